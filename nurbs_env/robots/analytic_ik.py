@@ -1,0 +1,295 @@
+"""Closed-form inverse kinematics of a KR15-like arm with a spherical wrist, batched in torch.
+
+Geometry (modified DH, Craig: ``T_{j-1,j} = RotX(alpha_{j-1}) TransX(a_{j-1}) RotZ(theta_j) TransZ(d_j)``,
+theta offsets 0). The solver takes the MDH table ``(alpha_{j-1}, a_{j-1}, d_j)`` as input and assumes only
+this structure, checked by :func:`mdh_geometry`:
+
+* alphas ``(alpha_0, pi/2, 0, pi/2, -pi/2, pi/2)`` with ``alpha_0`` any angle (pi for the KR15),
+* ``d_2 = d_3 = d_5 = d_6 = 0`` and ``a_4 = a_5 = 0`` (spherical wrist, flange origin at the wrist
+  centre); ``a_0``, ``d_1``, ``a_1``, ``a_2``, ``a_3``, ``d_4`` free, ``a_2 != 0``, ``(a_3, d_4) != 0``.
+
+Derivation. The flange position p is the wrist centre and depends on q1..q3 only. With the base part
+removed, ``p' = RotX(alpha_0)^T p - (a_0, 0, d_1) = (r cos q1, r sin q1, z)``, where in the arm plane
+``(r - a_1, z) = Rot2(q2) (a_2 + L cos beta, L sin beta)``, ``L = |(a_3, d_4)|``,
+``beta = q3 + phi``, ``phi = atan2(-d_4 sin alpha_3, a_3)``. Hence
+
+* shoulder: ``q1 = atan2(p'_y, p'_x)`` (front, ``r = +rho``) or that ``+ pi`` (back, ``r = -rho``),
+* elbow:    ``cos beta = ((r - a_1)^2 + z^2 - a_2^2 - L^2) / (2 a_2 L)``, ``beta = +-acos(.)``,
+  ``q3 = beta - phi``, ``q2 = atan2(z, r - a_1) - atan2(L sin beta, a_2 + L cos beta)``,
+* wrist: ``M = RotX(alpha_3)^T R_03^T R = RotZ(q4) RotY(q5) RotZ(q6)`` (because
+  ``RotX(-pi/2) RotZ(q5) RotX(pi/2) = RotY(q5)``), a ZYZ Euler split:
+  ``q4 = atan2(M_12, M_02)``, ``q5 = atan2(|(M_02, M_12)|, M_22)``, and ``q6`` from the well-conditioned
+  sum ``q4 + q6 = atan2(M_10 - M_01, M_00 + M_11)`` (``M_22 >= 0``) or difference
+  ``q4 - q6 = atan2(-M_10 - M_01, M_11 - M_00)`` (``M_22 < 0``), so that the pose is reproduced to
+  rounding even where q4 itself is ill-conditioned. Wrist flip: ``(q4 + pi, -q5, q6 + pi)``.
+
+Candidate order (the 8 branches of :func:`ik_candidates`): index ``4 * shoulder + 2 * elbow + wrist``
+with shoulder 0 = front (``r > 0``), 1 = back; elbow 0 = ``beta >= 0`` (the elbow of the paper's via
+points), 1 = ``beta <= 0``; wrist 0 = ``q5 >= 0``, 1 = flipped. See :data:`BRANCHES`.
+
+Singularities. Wrist (``|sin q5| <= singular_tol``): only ``q4 + q6`` (``q5 ~ 0``) or ``q4 - q6``
+(``q5 ~ pi``) is determined; q4 is set to ``q_ref[..., 3]`` (0 without ``q_ref``) in the unflipped branch
+(``+ pi`` in the flipped one) and q6 takes the rest; q5 is the signed angle in that q4-plane, so the
+orientation error is at most ``|sin q5| <= singular_tol`` [rad]. Shoulder (wrist centre within
+``singular_tol * (|a_1| + |a_2| + L)`` of axis 1): q1 = ``q_ref[..., 0]`` (0), position error at most
+twice that distance. Unreachable wrist centre (``|cos beta| > 1``): the branch is invalid, its values are
+computed from the clamped cosine and stay finite.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+__all__ = ["BRANCHES", "MDHGeometry", "ik_candidates", "mdh_geometry", "nearest_solution"]
+
+#: (shoulder, elbow, wrist) of candidate k = 4 * shoulder + 2 * elbow + wrist.
+BRANCHES: tuple[tuple[str, str, str], ...] = tuple(
+    (s, e, w) for s in ("front", "back") for e in ("beta+", "beta-") for w in ("q5+", "flip")
+)
+
+_TWO_PI = 2.0 * math.pi
+_ALPHA_PATTERN = (None, math.pi / 2, 0.0, math.pi / 2, -math.pi / 2, math.pi / 2)  # alpha_0 free
+_STRUCT_TOL = 1e-9  # [rad] and [m]: how far a "zero" or a pattern alpha may be off in the table
+
+
+@dataclass(frozen=True)
+class MDHGeometry:
+    """The free parameters of the supported MDH structure, as Python floats [rad] / [m]."""
+
+    alpha0: float
+    a0: float
+    d1: float
+    a1: float
+    a2: float
+    a3: float
+    d4: float
+    alpha3: float
+
+    @property
+    def forearm(self) -> tuple[float, float]:
+        """``(L, phi)``: length [m] and angle [rad] of the wrist centre in the elbow frame's x-y plane."""
+        y = -self.d4 * math.sin(self.alpha3)  # wrist centre in frame 3: (a3, -d4 sin alpha3, d4 cos alpha3)
+        return math.hypot(self.a3, y), math.atan2(y, self.a3)
+
+
+def _angle_close(x: float, target: float) -> bool:
+    return abs(math.remainder(x - target, _TWO_PI)) <= _STRUCT_TOL
+
+
+def mdh_geometry(mdh: Sequence[Sequence[float]] | Tensor | MDHGeometry) -> MDHGeometry:
+    """Check an MDH table ``(6, 3)`` of rows ``(alpha_{j-1} [rad], a_{j-1} [m], d_j [m])`` and extract it.
+
+    Raises ``ValueError`` when the table is not of the structure described in the module docstring.
+    """
+    if isinstance(mdh, MDHGeometry):
+        return mdh
+    try:
+        rows = [[float(v) for v in row] for row in (mdh.tolist() if hasattr(mdh, "tolist") else mdh)]
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"mdh must be a (6, 3) table of (alpha, a, d) numbers; got {mdh!r}") from err
+    if len(rows) != 6 or any(len(r) != 3 for r in rows):
+        shape = (len(rows), sorted({len(r) for r in rows}))
+        raise ValueError(f"mdh must have shape (6, 3) (rows alpha_{{j-1}}, a_{{j-1}}, d_j); got {shape}")
+    if not all(math.isfinite(v) for r in rows for v in r):
+        raise ValueError(f"mdh must be finite; got {rows}")
+    for j, want in enumerate(_ALPHA_PATTERN):
+        if want is not None and not _angle_close(rows[j][0], want):
+            raise ValueError(
+                f"mdh alpha_{j} (row {j}) must be {want:.6g} rad for this closed form "
+                f"(alpha pattern (any, pi/2, 0, pi/2, -pi/2, pi/2)); got {rows[j][0]!r}"
+            )
+    for name, value in (("d_2", rows[1][2]), ("d_3", rows[2][2]), ("d_5", rows[4][2]),
+                        ("d_6", rows[5][2]), ("a_4", rows[4][1]), ("a_5", rows[5][1])):
+        if abs(value) > _STRUCT_TOL:
+            raise ValueError(f"mdh {name} must be 0 (spherical wrist, no offsets); got {value!r}")
+    geo = MDHGeometry(alpha0=rows[0][0], a0=rows[0][1], d1=rows[0][2], a1=rows[1][1], a2=rows[2][1],
+                      a3=rows[3][1], d4=rows[3][2], alpha3=rows[3][0])
+    if abs(geo.a2) <= _STRUCT_TOL or geo.forearm[0] <= _STRUCT_TOL:
+        raise ValueError(f"mdh a_2 and |(a_3, d_4)| must be nonzero; got a_2={geo.a2}, (a_3, d_4)=({geo.a3}, {geo.d4})")
+    return geo
+
+
+def _check_pose(pose: Tensor) -> None:
+    if not isinstance(pose, Tensor) or pose.ndim < 2 or tuple(pose.shape[-2:]) != (4, 4):
+        got = tuple(pose.shape) if isinstance(pose, Tensor) else type(pose).__name__
+        raise ValueError(f"pose must be a tensor of shape (..., 4, 4); got {got}")
+    if not pose.is_floating_point():
+        raise ValueError(f"pose must be a floating-point tensor; got dtype {pose.dtype}")
+    if not bool(torch.isfinite(pose).all()):
+        raise ValueError("pose must be finite; got NaN or inf entries")
+
+
+def _check_joint_tensor(name: str, x: Tensor, shape: tuple[int, ...], like: Tensor) -> None:
+    if not isinstance(x, Tensor) or tuple(x.shape) != shape:
+        got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+        raise ValueError(f"{name} must be a tensor of shape {shape}; got {got}")
+    if x.dtype != like.dtype or x.device != like.device:
+        raise ValueError(f"{name} must have pose's dtype and device ({like.dtype}, {like.device}); "
+                         f"got ({x.dtype}, {x.device})")
+    if not bool(torch.isfinite(x).all()):
+        raise ValueError(f"{name} must be finite; got NaN or inf entries")
+
+
+def _wrap(x: Tensor) -> Tensor:
+    """Angles [rad] into [-pi, pi)."""
+    return torch.remainder(x + math.pi, _TWO_PI) - math.pi
+
+
+def _rot_x(alpha: float, like: Tensor) -> Tensor:
+    c, s = math.cos(alpha), math.sin(alpha)
+    return torch.tensor([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]], dtype=like.dtype, device=like.device)
+
+
+def _rot_z(theta: Tensor) -> Tensor:
+    """(...,) [rad] -> (..., 3, 3)."""
+    c, s = torch.cos(theta), torch.sin(theta)
+    zero, one = torch.zeros_like(c), torch.ones_like(c)
+    return torch.stack([c, -s, zero, s, c, zero, zero, zero, one], dim=-1).unflatten(-1, (3, 3))
+
+
+def _default_tol(dtype: torch.dtype) -> float:
+    return math.sqrt(torch.finfo(dtype).eps)
+
+
+def ik_candidates(
+    pose: Tensor,
+    mdh: Sequence[Sequence[float]] | Tensor | MDHGeometry,
+    q_ref: Tensor | None = None,
+    *,
+    singular_tol: float | None = None,
+) -> tuple[Tensor, Tensor]:
+    """All 8 closed-form IK branches of flange poses.
+
+    Args:
+        pose: (..., 4, 4) homogeneous flange poses in the base frame [m], rotation part orthonormal.
+        mdh: (6, 3) MDH table ``(alpha_{j-1} [rad], a_{j-1} [m], d_j [m])`` (e.g. ``kr15.MDH_TABLE``)
+            or an :class:`MDHGeometry`; structure as in the module docstring, else ``ValueError``.
+        q_ref: optional (..., 6) [rad] reference joints (pose's dtype and device); only used to fix the
+            free angle at singularities (q4 at the wrist one, q1 at the shoulder one). Default zeros.
+        singular_tol: threshold on ``|sin q5|`` (and, times the arm reach, on the wrist centre's distance
+            from axis 1 [m]); default ``sqrt(eps)`` of pose's dtype (1.5e-8 for float64).
+
+    Returns:
+        q: (..., 8, 6) [rad], every angle in [-pi, pi), branch order :data:`BRANCHES`; always finite.
+        valid: (..., 8) bool, False where the wrist centre is out of reach for that shoulder branch.
+    """
+    geo = mdh_geometry(mdh)
+    _check_pose(pose)
+    batch = tuple(pose.shape[:-2])
+    if q_ref is not None:
+        _check_joint_tensor("q_ref", q_ref, (*batch, 6), pose)
+        ref1, ref4 = q_ref[..., 0], q_ref[..., 3]  # (...,)
+    else:
+        ref1 = ref4 = pose.new_zeros(batch)
+    tol = _default_tol(pose.dtype) if singular_tol is None else float(singular_tol)
+    if not tol >= 0.0:
+        raise ValueError(f"singular_tol must be a number >= 0; got {singular_tol!r}")
+    length, phi = geo.forearm
+    eps = torch.finfo(pose.dtype).eps
+
+    # --- position: wrist centre = flange origin -> q1, q2, q3 (2 shoulder x 2 elbow) ---
+    ca0, sa0 = math.cos(geo.alpha0), math.sin(geo.alpha0)
+    p = pose[..., :3, 3]  # (..., 3)
+    px = p[..., 0] - geo.a0
+    py = ca0 * p[..., 1] + sa0 * p[..., 2]
+    pz = -sa0 * p[..., 1] + ca0 * p[..., 2] - geo.d1  # (...,)
+    rho = torch.hypot(px, py)  # (...,)
+    on_axis = rho <= tol * (abs(geo.a1) + abs(geo.a2) + length)
+    q1_front = torch.where(on_axis, _wrap(ref1), torch.atan2(py, px))  # (...,)
+    q1 = torch.stack([q1_front, _wrap(q1_front + math.pi)], dim=-1)  # (..., 2) shoulder
+    u = torch.stack([rho, -rho], dim=-1) - geo.a1  # (..., 2)  r - a1
+    z = pz.unsqueeze(-1).expand_as(u)  # (..., 2)
+    cos_beta = (u * u + z * z - geo.a2**2 - length**2) / (2.0 * geo.a2 * length)  # (..., 2)
+    reach = cos_beta.abs() <= 1.0 + 64.0 * eps  # (..., 2)
+    beta = torch.acos(cos_beta.clamp(-1.0, 1.0))
+    beta = torch.stack([beta, -beta], dim=-1)  # (..., 2, 2) shoulder x elbow
+    q3 = _wrap(beta - phi)
+    q2 = _wrap(torch.atan2(z, u).unsqueeze(-1)
+               - torch.atan2(length * torch.sin(beta), geo.a2 + length * torch.cos(beta)))  # (..., 2, 2)
+    q1 = q1.unsqueeze(-1).expand_as(q2)  # (..., 2, 2)
+
+    # --- orientation: M = RotX(alpha3)^T R03^T R = RotZ(q4) RotY(q5) RotZ(q6) ---
+    r03 = _rot_x(geo.alpha0, pose) @ _rot_z(q1) @ _rot_x(math.pi / 2, pose) @ _rot_z(q2 + q3)  # (..., 2, 2, 3, 3)
+    rot = pose[..., None, None, :3, :3]  # (..., 1, 1, 3, 3)
+    m = _rot_x(geo.alpha3, pose).transpose(-1, -2) @ r03.transpose(-1, -2) @ rot  # (..., 2, 2, 3, 3)
+    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    m22 = m[..., 2, 2]  # (..., 2, 2) each
+    singular = torch.hypot(m02, m12) <= tol
+    ref4 = _wrap(ref4)[..., None, None].expand_as(m02)
+    q4 = torch.where(singular, ref4, torch.atan2(m12, m02))  # (..., 2, 2)
+    q5 = torch.atan2(torch.cos(q4) * m02 + torch.sin(q4) * m12, m22)  # signed, >= 0 off the singularity
+    upper = m22 >= 0.0
+    q4_plus_q6 = torch.atan2(m10 - m01, m00 + m11)
+    q4_minus_q6 = torch.atan2(-m10 - m01, m11 - m00)
+    q6 = _wrap(torch.where(upper, q4_plus_q6 - q4, q4 - q4_minus_q6))  # (..., 2, 2)
+
+    wrist = torch.stack([torch.stack([q4, q5, q6], dim=-1),
+                         torch.stack([_wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)], dim=-1)],
+                        dim=-2)  # (..., 2, 2, 2, 3) shoulder x elbow x wrist
+    arm = torch.stack([q1, q2, q3], dim=-1).unsqueeze(-2).expand_as(wrist)  # (..., 2, 2, 2, 3)
+    q = torch.cat([arm, wrist], dim=-1).reshape(*batch, 8, 6)  # (..., 8, 6)
+    valid = reach[..., :, None].expand(*batch, 2, 4).reshape(*batch, 8)  # (..., 8)
+    return q, valid
+
+
+def nearest_solution(
+    pose: Tensor,
+    q_ref: Tensor,
+    mdh: Sequence[Sequence[float]] | Tensor | MDHGeometry,
+    joint_limits: Tensor,
+    *,
+    weights: Tensor | None = None,
+    singular_tol: float | None = None,
+) -> tuple[Tensor, Tensor]:
+    """The closed-form IK solution nearest a reference, within joint limits.
+
+    Every candidate of :func:`ik_candidates` (called with ``q_ref``) has each angle shifted by a
+    multiple of 2 pi to the value inside ``joint_limits`` nearest ``q_ref``; among the valid candidates
+    whose six angles all fit, the one with the smallest ``sum_j weights_j |q_j - q_ref_j|`` wins (the
+    L1 norm of the paper's joint-distance term f_q; ties go to the lower branch index).
+
+    Args:
+        pose: (..., 4, 4) flange poses [m].
+        q_ref: (..., 6) [rad] reference joints, pose's dtype and device (may lie outside the limits).
+        mdh: (6, 3) MDH table or :class:`MDHGeometry` (see :func:`ik_candidates`).
+        joint_limits: (2, 6) [rad], row 0 lower, row 1 upper, lower <= upper.
+        weights: optional (6,) positive per-joint weights of the distance; default ones.
+        singular_tol: see :func:`ik_candidates`.
+
+    Returns:
+        q: (..., 6) [rad] the chosen solution; ``q_ref`` itself where none is valid.
+        valid: (...,) bool, False where no candidate is reachable within the limits.
+    """
+    q, valid = ik_candidates(pose, mdh, q_ref, singular_tol=singular_tol)  # (..., 8, 6), (..., 8)
+    _check_joint_tensor("joint_limits", joint_limits, (2, 6), pose)
+    if not bool((joint_limits[0] <= joint_limits[1]).all()):
+        raise ValueError(f"joint_limits must have lower <= upper per joint; got {joint_limits.tolist()}")
+    if weights is None:
+        weights = pose.new_ones(6)
+    else:
+        _check_joint_tensor("weights", weights, (6,), pose)
+        if not bool((weights > 0).all()):
+            raise ValueError(f"weights must be positive; got {weights.tolist()}")
+    lower, upper = joint_limits[0], joint_limits[1]  # (6,)
+    ref = q_ref.unsqueeze(-2)  # (..., 1, 6)
+    target = torch.minimum(torch.maximum(ref, lower), upper)  # (..., 1, 6) ref clamped into the limits
+    # the nearest in-limit shift is one of the two shifts bracketing the clamped reference
+    low = q + _TWO_PI * torch.floor((target - q) / _TWO_PI)  # (..., 8, 6)  <= target
+    high = low + _TWO_PI  # (..., 8, 6)  > target
+    low_ok, high_ok = low >= lower, high <= upper
+    inf = torch.tensor(math.inf, dtype=q.dtype, device=q.device)
+    d_low = torch.where(low_ok, (low - ref).abs(), inf)
+    d_high = torch.where(high_ok, (high - ref).abs(), inf)
+    shifted = torch.where(d_high < d_low, high, low)  # (..., 8, 6)
+    fits = valid & (low_ok | high_ok).all(dim=-1)  # (..., 8)
+    distance = torch.where(fits, ((shifted - ref).abs() * weights).sum(dim=-1), inf)  # (..., 8)
+    best = distance.argmin(dim=-1, keepdim=True)  # (..., 1)
+    chosen = torch.gather(shifted, -2, best.unsqueeze(-1).expand(*best.shape, 6)).squeeze(-2)  # (..., 6)
+    ok = fits.any(dim=-1)  # (...,)
+    return torch.where(ok.unsqueeze(-1), chosen, q_ref), ok
