@@ -1,0 +1,83 @@
+"""Gymnasium environments of the NURBS weight-design problem.
+
+The ids (registered by :func:`register_envs`, which ``import nurbs_env`` calls):
+
+======================================  ==========================================================
+``nurbs_env/KR15Free-v0``               built-in scenario ``paper-free`` (Section 4.1 of the paper)
+``nurbs_env/KR15Obstacle-v0``           built-in scenario ``paper-obstacle`` (Section 4.2)
+``nurbs_env/KR15Random-v0``             a new random scenario at every reset, from ``np_random``
+``nurbs_env/KR15-v0``                   ``scenario=`` a built-in name, a TOML path or a Scenario
+======================================  ==========================================================
+
+Each id has a scalar entry point (:class:`~nurbs_env.envs.path_env.PathEnv`) and a native vector
+entry point (:class:`~nurbs_env.envs.vector_env.PathVectorEnv`, used by ``gymnasium.make_vec``).
+Entry points are strings, so registering imports neither torch nor the physics. The classes are
+importable from here too (``from nurbs_env.envs import PathEnv``), loaded on first access.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = [
+    "ENV_IDS",
+    "PathEnv",
+    "PathObjective",
+    "PathSB3VecEnv",
+    "PathVectorEnv",
+    "register_envs",
+]
+
+_NAMESPACE = "nurbs_env"
+_ENTRY_POINT = "nurbs_env.envs.path_env:PathEnv"
+_VECTOR_ENTRY_POINT = "nurbs_env.envs.vector_env:PathVectorEnv"
+
+#: id -> the keyword arguments its entry points receive.
+_IDS: dict[str, dict[str, Any]] = {
+    f"{_NAMESPACE}/KR15Free-v0": {"scenario": "paper-free"},
+    f"{_NAMESPACE}/KR15Obstacle-v0": {"scenario": "paper-obstacle"},
+    f"{_NAMESPACE}/KR15Random-v0": {"random_scenarios": True},
+    f"{_NAMESPACE}/KR15-v0": {},
+}
+
+#: The registered ids, in the order above.
+ENV_IDS: tuple[str, ...] = tuple(_IDS)
+
+# lazily imported public names -> "module:attribute"
+_LAZY = {
+    "PathEnv": _ENTRY_POINT,
+    "PathVectorEnv": _VECTOR_ENTRY_POINT,
+    "PathSB3VecEnv": "nurbs_env.envs.sb3:PathSB3VecEnv",
+    "PathObjective": "nurbs_env.envs.objective:PathObjective",
+}
+
+
+def register_envs() -> None:
+    """Register the ids above with Gymnasium's registry; calling it again does nothing.
+
+    Gymnasium 1.x has no plug-in autoloading: ``import nurbs_env`` calls this, and
+    ``gymnasium.make("nurbs_env:nurbs_env/KR15Obstacle-v0")`` imports ``nurbs_env`` first.
+    """
+    from gymnasium.envs.registration import register, registry
+
+    for env_id, kwargs in _IDS.items():
+        if env_id in registry:
+            continue
+        register(
+            id=env_id,
+            entry_point=_ENTRY_POINT,
+            vector_entry_point=_VECTOR_ENTRY_POINT,
+            kwargs=dict(kwargs),
+        )
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        module, attribute = _LAZY[name].split(":")
+        return getattr(importlib.import_module(module), attribute)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -1,0 +1,185 @@
+"""What the scalar env, the native vector env and the SB3 adapter share: where the problem comes
+from, the observation of a problem, and the step infos of a :class:`~nurbs_env.PathResult`.
+
+Nothing here computes physics: every number comes from ``PathProblem.evaluate``.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import torch
+
+from nurbs_env.envs import spaces as _spaces
+
+__all__ = ["ProblemSource", "TERM_KEYS", "observe", "result_infos"]
+
+#: The cost terms of :class:`~nurbs_env.PathResult`, each copied into ``info`` under its own name.
+TERM_KEYS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
+
+
+class ProblemSource:
+    """The :class:`~nurbs_env.PathProblem` an env evaluates, for a fixed or a random scenario.
+
+    Args:
+        scenario: a Scenario, a built-in name ("paper-free", "paper-obstacle"), a TOML path, or a
+            PathProblem to evaluate as it is (its robot, dtype and device; then ``robot`` must be
+            None and ``dtype``/``device`` are ignored); None when ``random_scenarios`` is True.
+        random_scenarios: draw a new scenario, ``random_scenario(rng, robot)``, at every :meth:`draw`.
+        dtype, device: of the problem's tensors (default float64 on the CPU).
+        robot: the Robot (default ``nurbs_env.robots.kr15``), built once and shared by every problem.
+    """
+
+    def __init__(
+        self,
+        scenario: Any = None,
+        *,
+        random_scenarios: bool = False,
+        dtype: torch.dtype = torch.float64,
+        device: str | torch.device = "cpu",
+        robot: Any = None,
+    ) -> None:
+        from nurbs_env.problem import PathProblem  # lazy: registering the ids must stay cheap
+
+        if not isinstance(random_scenarios, bool):
+            raise ValueError(f"random_scenarios must be a bool; got {random_scenarios!r}")
+        if random_scenarios and scenario is not None:
+            raise ValueError(
+                f"scenario must be None when random_scenarios=True (a new one is drawn at every reset); got {scenario!r}"
+            )
+        if not random_scenarios and scenario is None:
+            raise ValueError(
+                "scenario is required: a Scenario, a built-in name (see nurbs_env.scenarios.names()) "
+                "or the path of a TOML file; got None (or make nurbs_env/KR15Random-v0 for random scenarios)"
+            )
+        if dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"dtype must be torch.float32 or torch.float64; got {dtype!r}")
+        self._PathProblem = PathProblem
+        self.random_scenarios = random_scenarios
+        if isinstance(scenario, PathProblem):  # evaluate this very problem (its robot, dtype, device)
+            if robot is not None:
+                raise ValueError("robot must be None when scenario is a PathProblem (the problem has its robot)")
+            observe(scenario)
+            self._fixed = scenario
+            self.robot = scenario.robot
+            self.dtype = scenario.via_poses.dtype
+            self.device = scenario.via_poses.device
+            return
+        if not isinstance(scenario, (str, os.PathLike, type(None))) and not hasattr(scenario, "via_poses"):
+            raise ValueError(
+                f"scenario must be a Scenario, a built-in name, a TOML path or a PathProblem; got {type(scenario).__name__}"
+            )
+        if robot is None:
+            from nurbs_env.robots import kr15
+
+            robot = kr15(dtype=dtype, device=device)
+        self.robot = robot
+        self.dtype = dtype
+        self.device = torch.device(device)
+        self._fixed = None if random_scenarios else self._build(scenario)
+
+    def _build(self, scenario: Any):
+        problem = self._PathProblem(scenario, robot=self.robot, dtype=self.dtype, device=self.device)
+        observe(problem)  # refuse, now, a scenario that the observation cannot hold
+        return problem
+
+    @property
+    def fixed(self):
+        """The problem of a fixed scenario; None for random scenarios."""
+        return self._fixed
+
+    def draw(self, rng: np.random.Generator):
+        """The problem for a new episode: the fixed one, or one on ``random_scenario(rng, robot)``."""
+        if self._fixed is not None:
+            return self._fixed
+        from nurbs_env.scenarios import random_scenario
+
+        return self._build(random_scenario(rng, self.robot))
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The weight bounds ((16,), (16,)) float64 that the action space maps onto.
+
+        For random scenarios, the bounds of a problem drawn from a fixed generator: the
+        generator's scenarios all share them, which :meth:`check_bounds` asserts at each draw.
+        """
+        if self._fixed is None:
+            self._fixed_bounds = getattr(self, "_fixed_bounds", None) or _bounds(
+                self.draw(np.random.default_rng(0))
+            )
+            return self._fixed_bounds
+        return _bounds(self._fixed)
+
+    def check_bounds(self, problem, bounds: tuple[np.ndarray, np.ndarray]) -> None:
+        """Raise ``ValueError`` if ``problem``'s weight bounds differ from the env's action bounds."""
+        lower, upper = _bounds(problem)
+        if not (np.array_equal(lower, bounds[0]) and np.array_equal(upper, bounds[1])):
+            raise ValueError(
+                f"the drawn scenario's weight bounds [{lower.tolist()}, {upper.tolist()}] differ from the "
+                f"env's action bounds [{bounds[0].tolist()}, {bounds[1].tolist()}]"
+            )
+
+
+def _bounds(problem) -> tuple[np.ndarray, np.ndarray]:
+    lower, upper = problem.bounds
+    return np.asarray(lower, dtype=np.float64).copy(), np.asarray(upper, dtype=np.float64).copy()
+
+
+def observe(problem) -> np.ndarray:
+    """The (122,) float32 observation of ``problem``'s scenario (layout: :mod:`nurbs_env.envs.spaces`)."""
+    return _spaces.scenario_observation(problem.via_poses, _tangents(problem), problem.obstacles)
+
+
+def _tangents(problem):
+    tangents = getattr(problem, "tangents", None)
+    if tangents is None:
+        tangents = problem.scenario.tangents
+    return tangents
+
+
+def result_infos(result, weights: np.ndarray, clipped: np.ndarray, details: bool) -> dict[str, np.ndarray]:
+    """Batched step infos of a PathResult, every value a new numpy array with the batch first.
+
+    Args:
+        result: the PathResult of B weight vectors.
+        weights: (B, 16) float64, the weights that were evaluated.
+        clipped: (B,) bool, whether each action was clipped into the action box.
+        details: add "path" (B, n, 7) poses, "joints" (B, n, 6) [rad], "torques" (B, n, 6) [N m],
+            "times" (B, n) [s] (the result must have been evaluated with details=True).
+
+    Returns:
+        dict of arrays: each cost term of :data:`TERM_KEYS` (B,) float64, "cost" (B,) (= "value",
+        the minimised f), "fitness" (B,) (= the reward), "travel_time" (B,) [s] (= the "time"
+        term), "collisions" (B,) int64, "clearance" (B,) [m], "ik_converged" (B,) bool,
+        "weights" (B, 16), "clipped" (B,) bool, and the details when asked.
+    """
+    def np64(t: torch.Tensor) -> np.ndarray:
+        return t.detach().to("cpu", torch.float64).numpy().copy()
+
+    infos: dict[str, np.ndarray] = {key: np64(result.terms[key]) for key in TERM_KEYS}
+    cost = np64(result.cost)
+    infos["cost"] = cost
+    infos["value"] = cost.copy()
+    infos["fitness"] = np64(result.fitness)
+    infos["travel_time"] = infos["time"].copy()
+    infos["collisions"] = result.collisions.detach().cpu().numpy().astype(np.int64)
+    infos["clearance"] = np64(result.clearance)
+    infos["ik_converged"] = result.ik_converged.detach().cpu().numpy().astype(bool)
+    infos["weights"] = np.array(weights, dtype=np.float64)
+    infos["clipped"] = np.array(clipped, dtype=bool)
+    if details:
+        infos["path"] = np64(result.poses)
+        infos["joints"] = np64(result.joints)
+        infos["torques"] = np64(result.torques)
+        infos["times"] = np64(result.times)
+    return infos
+
+
+def row(infos: dict[str, np.ndarray], i: int) -> dict[str, Any]:
+    """Row ``i`` of batched infos as one env's info: scalars as Python numbers, arrays copied."""
+    out: dict[str, Any] = {}
+    for key, value in infos.items():
+        item = value[i]
+        out[key] = item.copy() if isinstance(item, np.ndarray) else item.item()
+    return out
