@@ -454,13 +454,13 @@ def evaluate(control_points: torch.Tensor, weights: torch.Tensor, basis: torch.T
 
 
 def _evaluate(control_points, weights, basis) -> CurveDerivatives:
-    hom = torch.cat([control_points * weights[..., None], weights[..., None]], -1)  # (B, m, D+1)
-    h = torch.einsum("rnm,bmd->brnd", basis[:3], hom)  # (B, 3, n, D+1)
-    a, w = h[..., :-1], h[..., -1:]  # (B, 3, n, D), (B, 3, n, 1)
-    inv = 1.0 / w[:, 0]  # (B, n, 1)
-    c0 = a[:, 0] * inv  # (B, n, D)
-    c1 = (a[:, 1] - w[:, 1] * c0) * inv  # (B, n, D)
-    c2 = (a[:, 2] - 2.0 * w[:, 1] * c1 - w[:, 2] * c0) * inv  # (B, n, D)
+    a = torch.einsum("rnm,bmd->rbnd", basis[:3], control_points * weights[..., None])  # (3, B, n, D)  A^(r)
+    w = torch.einsum("rnm,bm->rbn", basis[:3], weights)[..., None]  # (3, B, n, 1)  W^(r)
+    inv = w[0].reciprocal()  # (B, n, 1)
+    # in place on the fresh buffer a; each line is one of the quotient-rule formulas above
+    c0 = a[0].mul_(inv)  # (B, n, D)
+    c1 = a[1].addcmul_(w[1], c0, value=-1.0).mul_(inv)  # (B, n, D)
+    c2 = a[2].addcmul_(w[1], c1, value=-2.0).addcmul_(w[2], c0, value=-1.0).mul_(inv)  # (B, n, D)
     return CurveDerivatives(c0, c1, c2)
 
 
@@ -469,7 +469,7 @@ def _evaluate(control_points, weights, basis) -> CurveDerivatives:
 # --------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False, repr=False)
 class NurbsPath:
     """A NURBS through fixed via points whose weights vary: the parts that do not depend on them.
 
@@ -529,6 +529,13 @@ class NurbsPath:
             basis_via=bspline_basis(knots, u_via, DEGREE, 2),  # (3, K, m)
             u=u,
             basis=bspline_basis(knots, u, DEGREE, 2),  # (3, n, m)
+        )
+
+    def __repr__(self) -> str:
+        K, D = self.points.shape
+        return (
+            f"NurbsPath(K={K}, D={D}, degree={DEGREE}, control_points={self.n_control_points}, "
+            f"n_samples={self.n_samples}, dtype={self.points.dtype}, device={self.points.device})"
         )
 
     @property

@@ -197,6 +197,11 @@ def test_samples_match_geomdl(path):
         ref = _geomdl(s.control_points[b].numpy(), w[b].numpy(), path.knots.numpy(), path.u.numpy())
         for r, ours in enumerate((s.points, s.first, s.second)):
             assert _rel(ours[b] - torch.from_numpy(ref[:, r]), torch.from_numpy(ref[:, r])) <= 1e-10, (b, r)
+        # the solved control points, evaluated by geomdl alone, meet Eq. 16's conditions
+        at_via = torch.from_numpy(_geomdl(s.control_points[b].numpy(), w[b].numpy(), path.knots.numpy(), path.u_via.numpy()))
+        assert _rel(at_via[:, 0] - path.points, path.points) <= 1e-8
+        assert _rel(at_via[:, 1] - path.tangents, path.tangents) <= 1e-8
+        assert float(at_via[[0, -1], 2].abs().max()) <= 1e-8 * float(at_via[:, 2].abs().max())
 
 
 def test_samples_match_scipy_quotient_rule(path):
@@ -247,7 +252,7 @@ def test_batch_equals_loop_and_is_deterministic(paper_path):
     looped = [paper_path.sample(w[i : i + 1]) for i in range(w.shape[0])]
     for field, x in zip(batched._fields, batched):
         y = torch.cat([getattr(s, field) for s in looped])
-        torch.testing.assert_close(x, y, rtol=1e-13, atol=1e-13)
+        assert _rel(x - y, y) <= 1e-12, field  # equal up to summation order in the batched kernels
     again = paper_path.sample(w.clone())
     for x, y in zip(batched, again):
         assert torch.equal(x, y)
