@@ -151,6 +151,11 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
         """The PathProblem of the current episode (None for random scenarios before the first reset)."""
         return self._problem
 
+    @property
+    def renderer(self):
+        """The :class:`~nurbs_env.envs.render.SceneRenderer` (None before the first render)."""
+        return self._renderer
+
     def action_to_weights(self, action) -> np.ndarray:
         """The (16,) float64 weights an action maps to (after clipping into the action box)."""
         return _spaces.action_to_weights(action, self._action_kind, *self._bounds)[0]

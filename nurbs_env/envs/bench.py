@@ -1,0 +1,121 @@
+"""``python -m nurbs_env.bench env``: env steps per second, scalar vs native vector vs SyncVectorEnv.
+
+One env step is one path evaluated (one one-step episode). Rows:
+
+* ``scalar``: ``PathEnv.reset()`` + ``step()`` in a loop;
+* ``native``: :class:`~nurbs_env.envs.vector_env.PathVectorEnv` at N, one batched evaluation per step;
+* ``sync``: Gymnasium's ``SyncVectorEnv`` of N scalar envs (``SAME_STEP`` autoreset, like the
+  native one), N evaluations of one path per step.
+
+The speed-up column is steps/s over the sync env's at the same N.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, TextIO
+
+import numpy as np
+import torch
+
+__all__ = ["BenchRow", "bench_env"]
+
+
+@dataclass(frozen=True)
+class BenchRow:
+    """One measurement: ``steps`` env steps (paths evaluated) in ``seconds``."""
+
+    mode: str  # "scalar", "native" or "sync"
+    num_envs: int
+    steps: int
+    seconds: float
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.steps / self.seconds
+
+
+def _timed(step, steps_per_call: int, min_time: float, min_calls: int, warm_up: bool = True) -> tuple[int, float]:
+    if warm_up:
+        step()  # first-call allocations, lazy imports
+    calls, start = 0, time.perf_counter()
+    while calls < min_calls or time.perf_counter() - start < min_time:
+        step()
+        calls += 1
+    return calls * steps_per_call, time.perf_counter() - start
+
+
+def bench_env(
+    env_id: str = "nurbs_env/KR15Obstacle-v0",
+    sizes: tuple[int, ...] = (64, 1024),
+    *,
+    min_time: float = 2.0,
+    sync_min_time: float = 2.0,
+    device: str = "cpu",
+    dtype: torch.dtype = torch.float64,
+    seed: int = 0,
+    file: TextIO | None = None,
+) -> list[BenchRow]:
+    """Measure env steps/s and print a table to ``file`` (default stdout).
+
+    Args:
+        env_id: the registered id to measure.
+        sizes: the vector sizes N of the native and sync rows.
+        min_time: seconds (at least) each scalar/native measurement runs; at least 3 calls.
+        sync_min_time: the same for the sync rows (at least 1 call: N scalar steps).
+        device, dtype: the problem's tensors.
+        seed: of the actions and of the envs' resets.
+        file: where the table goes.
+
+    Returns:
+        The rows measured, in printed order.
+    """
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode
+
+    import nurbs_env  # noqa: F401  registers the ids
+    from nurbs_env.robots import kr15
+
+    out = sys.stdout if file is None else file
+    robot = kr15(dtype=dtype, device=device)  # shared: the sync envs would each load it otherwise
+    kwargs: dict[str, Any] = {"device": device, "dtype": dtype, "robot": robot}
+    rng = np.random.default_rng(seed)
+    rows: list[BenchRow] = []
+
+    env = gym.make(env_id, **kwargs).unwrapped
+    env.reset(seed=seed)
+    actions = rng.uniform(-1, 1, (64, *env.action_space.shape)).astype(np.float32)
+    counter = iter(range(10**9))
+
+    def scalar_step() -> None:
+        env.reset()
+        env.step(actions[next(counter) % len(actions)])
+
+    rows.append(BenchRow("scalar", 1, *_timed(scalar_step, 1, min_time, 3)))
+    env.close()
+
+    for n in sizes:
+        venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+        venv.reset(seed=seed)
+        batch = rng.uniform(-1, 1, venv.action_space.shape).astype(np.float32)
+        rows.append(BenchRow("native", n, *_timed(lambda: venv.step(batch), n, min_time, 3)))
+        venv.close()
+
+        sync = gym.make_vec(
+            env_id, num_envs=n, vectorization_mode="sync",
+            vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs,
+        )
+        sync.reset(seed=seed)
+        rows.append(BenchRow("sync", n, *_timed(lambda: sync.step(batch), n, sync_min_time, 1, warm_up=False)))
+        sync.close()
+
+    sync_rate = {r.num_envs: r.steps_per_second for r in rows if r.mode == "sync"}
+    print(f"env steps/s on {env_id} ({dtype}, {device}, torch threads {torch.get_num_threads()})", file=out)
+    print(f"{'mode':<8}{'N':>6}{'steps':>9}{'seconds':>10}{'steps/s':>12}{'vs sync':>10}", file=out)
+    for r in rows:
+        ratio = r.steps_per_second / sync_rate[r.num_envs] if r.num_envs in sync_rate else float("nan")
+        ratio_text = "" if r.mode == "sync" or r.num_envs not in sync_rate else f"{ratio:9.1f}x"
+        print(f"{r.mode:<8}{r.num_envs:>6}{r.steps:>9}{r.seconds:>10.2f}{r.steps_per_second:>12.1f}{ratio_text:>10}", file=out)
+    return rows

@@ -1,0 +1,92 @@
+"""The SB3 VecEnv adapter over the batched evaluation, the objective hook, and a PPO smoke run."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3.common.vec_env import VecEnv  # noqa: E402
+
+import nurbs_env  # noqa: E402,F401
+from nurbs_env.envs.objective import PathObjective  # noqa: E402
+from nurbs_env.envs.sb3 import PathSB3VecEnv, make_sb3_vec_env  # noqa: E402
+from nurbs_env.problem import PathProblem  # noqa: E402
+
+TERMS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
+
+
+def test_sb3_vec_env_steps_one_batched_episode_per_env():
+    n = 4
+    env = make_sb3_vec_env("nurbs_env/KR15Obstacle-v0", n, seed=3)
+    assert isinstance(env, VecEnv) and env.num_envs == n
+    assert env.action_space.shape == (16,) and env.observation_space.shape == (122,)
+    obs = env.reset()
+    assert obs.shape == (n, 122) and obs.dtype == np.float32
+    actions = np.random.default_rng(0).uniform(-1, 1, (n, 16)).astype(np.float32)
+    new_obs, rewards, dones, infos = env.step(actions)
+    assert rewards.shape == (n,) and dones.all() and len(infos) == n
+    problem = PathProblem("paper-obstacle")
+    lower, upper = problem.bounds
+    weights = lower + (actions.astype(np.float64) + 1) / 2 * (upper - lower)
+    expected = problem.evaluate(weights)
+    np.testing.assert_allclose(rewards, expected.fitness.numpy().astype(np.float32), rtol=1e-6)
+    for i, info in enumerate(infos):
+        np.testing.assert_array_equal(info["weights"], weights[i])
+        assert info["value"] == pytest.approx(float(expected.cost[i]), rel=1e-10)
+        assert info["value"] == pytest.approx(1.0 / info["fitness"] - 1.0, rel=1e-9)
+        for term in TERMS:
+            assert info[term] == pytest.approx(float(expected.terms[term][i]), rel=1e-9, abs=1e-12)
+        np.testing.assert_array_equal(info["terminal_observation"], obs[i])
+        assert info["TimeLimit.truncated"] is False
+    np.testing.assert_array_equal(new_obs, obs)  # a fixed scenario: the same observation after reset
+    assert env.get_attr("render_mode") == [None] * n
+    assert env.env_is_wrapped(gym.Wrapper) == [False] * n
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros((n + 1, 16), np.float32))
+    env.close()
+
+
+def test_sb3_vec_env_seeding_is_reproducible():
+    def first_obs(seed):
+        env = make_sb3_vec_env("nurbs_env/KR15Random-v0", 2, seed=seed)
+        obs = env.reset()
+        env.close()
+        return obs
+
+    np.testing.assert_array_equal(first_obs(5), first_obs(5))
+    assert not np.array_equal(first_obs(5), first_obs(6))
+
+
+def test_objective_hook_for_the_optimizers():
+    objective = PathObjective("paper-free")
+    problem = objective.problem
+    assert objective.dim == 16
+    np.testing.assert_array_equal(objective.bounds[0], problem.bounds[0])
+    x = np.random.default_rng(1).uniform(1, 10, (3, 16))
+    np.testing.assert_array_equal(objective(x), problem.evaluate(x).cost.numpy())
+    env = objective.make_sb3_vec_env(3, seed=0)
+    assert isinstance(env, PathSB3VecEnv) and env.num_envs == 3
+    assert env.venv.problem is problem  # the same problem object, no rebuild
+    env.reset()
+    _, _, _, infos = env.step(np.zeros((3, 16), np.float32))
+    midpoint = (problem.bounds[0] + problem.bounds[1]) / 2
+    assert infos[0]["value"] == pytest.approx(float(objective(midpoint[None])[0]), rel=1e-10)
+
+
+def test_ppo_smoke_on_obstacle_env():
+    from stable_baselines3 import PPO
+
+    env = make_sb3_vec_env("nurbs_env/KR15Obstacle-v0", 16, seed=0)
+    model = PPO("MlpPolicy", env, n_steps=25, batch_size=100, n_epochs=2, seed=0, device="cpu", verbose=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning from our side of the VecEnv
+        model.learn(total_timesteps=2000)
+    assert model.num_timesteps <= 2000
+    action, _ = model.predict(env.reset(), deterministic=True)
+    assert action.shape == (16, 16)
+    env.close()
