@@ -114,7 +114,7 @@ def draw_scene(
             ax.set_zlim(lo[2], hi[2])
             ax.set_box_aspect((1.0, 1.0, 1.0))
         else:
-            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_aspect("equal", adjustable="box")
     return artists
 
 
