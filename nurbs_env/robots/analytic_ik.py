@@ -140,18 +140,6 @@ def _wrap(x: Tensor) -> Tensor:
     return torch.remainder(x + math.pi, _TWO_PI) - math.pi
 
 
-def _rot_x(alpha: float, like: Tensor) -> Tensor:
-    c, s = math.cos(alpha), math.sin(alpha)
-    return torch.tensor([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]], dtype=like.dtype, device=like.device)
-
-
-def _rot_z(theta: Tensor) -> Tensor:
-    """(...,) [rad] -> (..., 3, 3)."""
-    c, s = torch.cos(theta), torch.sin(theta)
-    zero, one = torch.zeros_like(c), torch.ones_like(c)
-    return torch.stack([c, -s, zero, s, c, zero, zero, zero, one], dim=-1).unflatten(-1, (3, 3))
-
-
 def _default_tol(dtype: torch.dtype) -> float:
     return math.sqrt(torch.finfo(dtype).eps)
 
@@ -197,10 +185,14 @@ def ik_candidates(
     p = pose[..., :3, 3]  # (..., 3)
     px = p[..., 0] - geo.a0
     py = ca0 * p[..., 1] + sa0 * p[..., 2]
-    pz = -sa0 * p[..., 1] + ca0 * p[..., 2] - geo.d1  # (...,)
+    pz = -sa0 * p[..., 1] + ca0 * p[..., 2] - geo.d1  # (...,)  p' = RotX(alpha0)^T p - (a0, 0, d1)
     rho = torch.hypot(px, py)  # (...,)
-    on_axis = rho <= tol * (abs(geo.a1) + abs(geo.a2) + length)
-    q1_front = torch.where(on_axis, _wrap(ref1), torch.atan2(py, px))  # (...,)
+    on_axis = rho <= tol * (abs(geo.a1) + abs(geo.a2) + length)  # (...,)
+    ref1 = _wrap(ref1)
+    q1_front = torch.where(on_axis, ref1, torch.atan2(py, px))  # (...,)
+    rho_safe = torch.where(on_axis, torch.ones_like(rho), rho)
+    c1 = torch.where(on_axis, torch.cos(ref1), px / rho_safe)  # (...,)
+    s1 = torch.where(on_axis, torch.sin(ref1), py / rho_safe)
     q1 = torch.stack([q1_front, _wrap(q1_front + math.pi)], dim=-1)  # (..., 2) shoulder
     u = torch.stack([rho, -rho], dim=-1) - geo.a1  # (..., 2)  r - a1
     z = pz.unsqueeze(-1).expand_as(u)  # (..., 2)
@@ -208,32 +200,47 @@ def ik_candidates(
     reach = cos_beta.abs() <= 1.0 + 64.0 * eps  # (..., 2)
     beta = torch.acos(cos_beta.clamp(-1.0, 1.0))
     beta = torch.stack([beta, -beta], dim=-1)  # (..., 2, 2) shoulder x elbow
-    q3 = _wrap(beta - phi)
-    q2 = _wrap(torch.atan2(z, u).unsqueeze(-1)
-               - torch.atan2(length * torch.sin(beta), geo.a2 + length * torch.cos(beta)))  # (..., 2, 2)
-    q1 = q1.unsqueeze(-1).expand_as(q2)  # (..., 2, 2)
+    q3 = beta - phi
+    q2 = torch.atan2(z, u).unsqueeze(-1) - torch.atan2(length * torch.sin(beta), geo.a2 + length * torch.cos(beta))
+    q23 = q2 + q3  # (..., 2, 2)
 
-    # --- orientation: M = RotX(alpha3)^T R03^T R = RotZ(q4) RotY(q5) RotZ(q6) ---
-    r03 = _rot_x(geo.alpha0, pose) @ _rot_z(q1) @ _rot_x(math.pi / 2, pose) @ _rot_z(q2 + q3)  # (..., 2, 2, 3, 3)
-    rot = pose[..., None, None, :3, :3]  # (..., 1, 1, 3, 3)
-    m = _rot_x(geo.alpha3, pose).transpose(-1, -2) @ r03.transpose(-1, -2) @ rot  # (..., 2, 2, 3, 3)
-    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
-    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
-    m22 = m[..., 2, 2]  # (..., 2, 2) each
-    singular = torch.hypot(m02, m12) <= tol
-    ref4 = _wrap(ref4)[..., None, None].expand_as(m02)
+    # --- orientation: M = RotX(alpha3)^T Rz(q23)^T RotX(pi/2)^T Rz(q1)^T RotX(alpha0)^T R, row by row ---
+    rot = pose[..., :3, :3]  # (..., 3, 3)
+    g0, g1, g2 = rot[..., 0, :], ca0 * rot[..., 1, :] + sa0 * rot[..., 2, :], -sa0 * rot[..., 1, :] + ca0 * rot[..., 2, :]
+    h0 = c1[..., None] * g0 + s1[..., None] * g1  # (..., 3)  rows of Rz(q1)^T G (front shoulder)
+    h1 = -s1[..., None] * g0 + c1[..., None] * g1
+    sign = torch.tensor([1.0, -1.0], dtype=pose.dtype, device=pose.device)[:, None]  # (2, 1): back = q1 + pi
+    k0 = sign * h0.unsqueeze(-2)  # (..., 2, 3)  rows of RotX(pi/2)^T Rz(q1)^T G: (h0, h2, -h1)
+    k1 = g2.unsqueeze(-2).expand_as(k0)
+    k2 = -sign * h1.unsqueeze(-2)
+    c23, s23 = torch.cos(q23)[..., None], torch.sin(q23)[..., None]  # (..., 2, 2, 1)
+    l0 = c23 * k0.unsqueeze(-2) + s23 * k1.unsqueeze(-2)  # (..., 2, 2, 3)  rows of Rz(q23)^T K
+    l1 = -s23 * k0.unsqueeze(-2) + c23 * k1.unsqueeze(-2)
+    l2 = k2.unsqueeze(-2)  # (..., 2, 1, 3)
+    ca3, sa3 = math.cos(geo.alpha3), math.sin(geo.alpha3)
+    m0 = l0  # rows of M = RotX(alpha3)^T L
+    m1 = ca3 * l1 + sa3 * l2  # (..., 2, 2, 3)
+    m00, m01, m02 = m0.unbind(-1)
+    m10, m11, m12 = m1.unbind(-1)
+    m22 = -sa3 * l1[..., 2] + ca3 * l2[..., 2]  # (..., 2, 2)
+
+    sin_q5 = torch.hypot(m02, m12)  # (..., 2, 2)  |sin q5|
+    singular = sin_q5 <= tol
+    ref4 = _wrap(ref4)[..., None, None]  # (..., 1, 1)
     q4 = torch.where(singular, ref4, torch.atan2(m12, m02))  # (..., 2, 2)
-    q5 = torch.atan2(torch.cos(q4) * m02 + torch.sin(q4) * m12, m22)  # signed, >= 0 off the singularity
-    upper = m22 >= 0.0
+    # at the singularity q5 is the signed angle in the plane that q4 = ref4 fixes
+    sin_q5 = torch.where(singular, torch.cos(ref4) * m02 + torch.sin(ref4) * m12, sin_q5)
+    q5 = torch.atan2(sin_q5, m22)
     q4_plus_q6 = torch.atan2(m10 - m01, m00 + m11)
     q4_minus_q6 = torch.atan2(-m10 - m01, m11 - m00)
-    q6 = _wrap(torch.where(upper, q4_plus_q6 - q4, q4 - q4_minus_q6))  # (..., 2, 2)
+    q6 = torch.where(m22 >= 0.0, q4_plus_q6 - q4, q4 - q4_minus_q6)  # (..., 2, 2)
 
-    wrist = torch.stack([torch.stack([q4, q5, q6], dim=-1),
-                         torch.stack([_wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)], dim=-1)],
-                        dim=-2)  # (..., 2, 2, 2, 3) shoulder x elbow x wrist
-    arm = torch.stack([q1, q2, q3], dim=-1).unsqueeze(-2).expand_as(wrist)  # (..., 2, 2, 2, 3)
-    q = torch.cat([arm, wrist], dim=-1).reshape(*batch, 8, 6)  # (..., 8, 6)
+    q1 = q1.unsqueeze(-1).expand_as(q2)  # (..., 2, 2)
+    arm = torch.stack([q1, _wrap(q2), _wrap(q3)], dim=-1)  # (..., 2, 2, 3)
+    unflipped = torch.stack([q4, q5, _wrap(q6)], dim=-1)  # (..., 2, 2, 3)
+    flipped = torch.stack([_wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)], dim=-1)
+    q = torch.cat([arm, unflipped, arm, flipped], dim=-1)  # (..., 2, 2, 12)  wrist x 6 innermost
+    q = q.reshape(*batch, 8, 6)  # (..., 8, 6)
     valid = reach[..., :, None].expand(*batch, 2, 4).reshape(*batch, 8)  # (..., 8)
     return q, valid
 
@@ -267,6 +274,7 @@ def nearest_solution(
         valid: (...,) bool, False where no candidate is reachable within the limits.
     """
     q, valid = ik_candidates(pose, mdh, q_ref, singular_tol=singular_tol)  # (..., 8, 6), (..., 8)
+    batch_shape = tuple(pose.shape[:-2])
     _check_joint_tensor("joint_limits", joint_limits, (2, 6), pose)
     if not bool((joint_limits[0] <= joint_limits[1]).all()):
         raise ValueError(f"joint_limits must have lower <= upper per joint; got {joint_limits.tolist()}")
@@ -277,19 +285,19 @@ def nearest_solution(
         if not bool((weights > 0).all()):
             raise ValueError(f"weights must be positive; got {weights.tolist()}")
     lower, upper = joint_limits[0], joint_limits[1]  # (6,)
-    ref = q_ref.unsqueeze(-2)  # (..., 1, 6)
-    target = torch.minimum(torch.maximum(ref, lower), upper)  # (..., 1, 6) ref clamped into the limits
-    # the nearest in-limit shift is one of the two shifts bracketing the clamped reference
-    low = q + _TWO_PI * torch.floor((target - q) / _TWO_PI)  # (..., 8, 6)  <= target
-    high = low + _TWO_PI  # (..., 8, 6)  > target
-    low_ok, high_ok = low >= lower, high <= upper
-    inf = torch.tensor(math.inf, dtype=q.dtype, device=q.device)
-    d_low = torch.where(low_ok, (low - ref).abs(), inf)
-    d_high = torch.where(high_ok, (high - ref).abs(), inf)
-    shifted = torch.where(d_high < d_low, high, low)  # (..., 8, 6)
+    target = torch.minimum(torch.maximum(q_ref, lower), upper).unsqueeze(-2)  # (..., 1, 6) ref clamped
+    # The in-limit shift nearest the reference is one of the two shifts bracketing the clamped
+    # reference: low = target - rem <= target < high = low + 2 pi, rem in [0, 2 pi).
+    rem = torch.remainder(target - q, _TWO_PI)  # (..., 8, 6)
+    low_ok = rem <= target - lower  # (..., 8, 6)  low >= lower
+    high_ok = rem >= _TWO_PI - (upper - target)  # high <= upper
+    excess = rem - (target - q_ref.unsqueeze(-2))  # (..., 8, 6)  ref - low
+    use_high = high_ok & (~low_ok | (excess > math.pi))  # high strictly nearer, or the only one inside
+    distance = torch.where(use_high, _TWO_PI - excess, excess).abs_()  # (..., 8, 6)  |shifted - ref|
     fits = valid & (low_ok | high_ok).all(dim=-1)  # (..., 8)
-    distance = torch.where(fits, ((shifted - ref).abs() * weights).sum(dim=-1), inf)  # (..., 8)
-    best = distance.argmin(dim=-1, keepdim=True)  # (..., 1)
-    chosen = torch.gather(shifted, -2, best.unsqueeze(-1).expand(*best.shape, 6)).squeeze(-2)  # (..., 6)
+    total = (distance * weights).sum(dim=-1).masked_fill_(~fits, math.inf)  # (..., 8)
+    best = total.argmin(dim=-1, keepdim=True).unsqueeze(-1).expand(*batch_shape, 1, 6)  # (..., 1, 6)
+    low = target - torch.gather(rem, -2, best)  # (..., 1, 6)
+    chosen = torch.where(torch.gather(use_high, -2, best), low + _TWO_PI, low).squeeze(-2)  # (..., 6)
     ok = fits.any(dim=-1)  # (...,)
     return torch.where(ok.unsqueeze(-1), chosen, q_ref), ok

@@ -1,0 +1,72 @@
+"""Throughput of the closed-form IK: poses/s of ik_candidates and nearest_solution.
+
+    python examples/bench_analytic_ik.py [--threads 2] [--dtype float64] [--batches 2000 100000]
+
+Poses are FK images of random joints within KUKA-like limits; the figure is the median of several
+timed calls after one warm-up call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+
+import torch
+
+from nurbs_env.robots.analytic_ik import ik_candidates, nearest_solution
+from nurbs_env.robots.kr15 import MDH_TABLE
+
+LIMITS_DEG = ((-185.0, -155.0, -130.0, -350.0, -130.0, -350.0), (185.0, 35.0, 154.0, 350.0, 130.0, 350.0))
+
+
+def fk(q: torch.Tensor) -> torch.Tensor:
+    """(B, 6) -> (B, 4, 4), the MDH product (only to make benchmark inputs)."""
+    out = torch.eye(4, dtype=q.dtype).expand(q.shape[0], 4, 4)
+    for j, (alpha, a, d) in enumerate(MDH_TABLE):
+        c, s = torch.cos(q[:, j]), torch.sin(q[:, j])
+        ca, sa = math.cos(alpha), math.sin(alpha)
+        t = torch.zeros(q.shape[0], 4, 4, dtype=q.dtype)
+        t[:, 0, 0], t[:, 0, 1], t[:, 0, 3] = c, -s, a
+        t[:, 1, 0], t[:, 1, 1], t[:, 1, 2], t[:, 1, 3] = s * ca, c * ca, -sa, -sa * d
+        t[:, 2, 0], t[:, 2, 1], t[:, 2, 2], t[:, 2, 3] = s * sa, c * sa, ca, ca * d
+        t[:, 3, 3] = 1.0
+        out = out @ t
+    return out
+
+
+def timed(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    parser.add_argument("--batches", type=int, nargs="+", default=[2000, 100000])
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    dtype = getattr(torch, args.dtype)
+    gen = torch.Generator().manual_seed(0)
+    limits = torch.tensor(LIMITS_DEG, dtype=dtype).deg2rad()
+    print(f"torch {torch.__version__}, {args.threads} threads, {args.dtype}")
+    print(f"{'batch':>8} {'ik_candidates [poses/s]':>24} {'nearest_solution [poses/s]':>27}")
+    for batch in args.batches:
+        q = limits[0] + (limits[1] - limits[0]) * torch.rand(batch, 6, generator=gen, dtype=dtype)
+        pose = fk(q)
+        q_ref = q + 0.01 * torch.randn(batch, 6, generator=gen, dtype=dtype)
+        repeats = max(3, min(50, 200_000 // batch))
+        t_cand = timed(lambda: ik_candidates(pose, MDH_TABLE, q_ref), repeats)
+        t_near = timed(lambda: nearest_solution(pose, q_ref, MDH_TABLE, limits), repeats)
+        print(f"{batch:>8} {batch / t_cand:>24,.0f} {batch / t_near:>27,.0f}")
+
+
+if __name__ == "__main__":
+    main()
