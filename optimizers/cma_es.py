@@ -1,0 +1,91 @@
+"""CMA-ES baseline: a thin ask/tell wrapper of pycma's ``CMAEvolutionStrategy`` (extra ``[cma]``).
+
+pycma works in the normalised box ``[0, 1]^D`` (``bounds=[0, 1]``, pycma's default
+``BoundTransform``, so every asked point is feasible); :meth:`CMAES._to_box` /
+:meth:`CMAES._from_box` are the one affine map to and from the real bounds. With equal ranges
+this is the same as passing the real bounds and ``sigma0 = 0.25 (upper - lower)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ._extras import require
+from .base import Optimizer
+
+__all__ = ["CMAES"]
+
+# pycma's own termination criteria are switched off: an optimiser stops at the budget unless
+# told otherwise (honor_cma_stop=True reports pycma's reasons through stop()).
+_NO_TERMINATION = {
+    "tolfun": 0, "tolfunhist": 0, "tolfunrel": 0, "tolx": 0, "tolstagnation": np.inf,
+    "tolflatfitness": np.inf, "tolconditioncov": np.inf, "tolfacupx": np.inf,
+    "tolupsigma": np.inf, "tolxstagnation": False, "maxiter": np.inf, "maxfevals": np.inf,
+}
+_QUIET = {"verbose": -9, "verb_log": 0, "verb_disp": 0, "verb_plot": 0, "verb_time": False}
+
+
+class CMAES(Optimizer):
+    """CMA-ES (Hansen) via pycma, quiet (no prints, no files) and seeded from ``seed``.
+
+    Args (besides :class:`optimizers.Optimizer`'s):
+        sigma0: initial step size as a fraction of ``upper - lower`` (default 0.25).
+        x0: initial mean (D,) in real units; default uniform in the bounds from the generator.
+        honor_cma_stop: report pycma's termination reasons (tolfun, ...) through ``stop()``.
+        cma_options: extra pycma options (override the defaults above, not ``popsize``,
+            ``bounds`` or ``seed``).
+    ``tell`` hands pycma ``+inf`` values (``nonfinite="worst"``) as a finite value above the
+    batch's worst finite one, so the ranking is kept.
+    """
+
+    name = "cma"
+
+    def __init__(self, dim: int, bounds: Any, popsize: int = 20, seed: Any = None,
+                 nonfinite: str = "raise", sigma0: float = 0.25, x0: Any = None,
+                 honor_cma_stop: bool = False, cma_options: dict | None = None) -> None:
+        super().__init__(dim, bounds, popsize, seed, nonfinite)
+        cma = require("cma", "cma", "the 'cma' optimiser")
+        if not (np.isfinite(sigma0) and 0 < sigma0 <= 1):
+            raise ValueError(f"sigma0 must be in (0, 1] (fraction of upper - lower); got {sigma0!r}")
+        if x0 is None:
+            z0 = self.rng.random(self.dim)                                      # (D,)
+        else:
+            x0 = np.asarray(x0, dtype=np.float64)
+            if x0.shape != (self.dim,) or np.any(x0 < self.lower) or np.any(x0 > self.upper):
+                raise ValueError(f"x0 must have shape ({self.dim},) inside the bounds; got {x0!r}")
+            z0 = self._to_box(x0)
+        opts = {**_NO_TERMINATION, **_QUIET, **(cma_options or {}),
+                "bounds": [0.0, 1.0], "popsize": self.popsize,
+                "seed": int(self.rng.integers(1, 2**31 - 1))}
+        self.honor_cma_stop = bool(honor_cma_stop)
+        self.es = cma.CMAEvolutionStrategy(z0, float(sigma0), opts)
+        self._Z = self._X = np.empty((0, self.dim))
+
+    def _to_box(self, X: np.ndarray) -> np.ndarray:
+        return (X - self.lower) / (self.upper - self.lower)                    # (..., D)
+
+    def _from_box(self, Z: np.ndarray) -> np.ndarray:
+        return self.lower + (self.upper - self.lower) * Z                      # (..., D)
+
+    def _ask(self) -> np.ndarray:
+        self._Z = np.asarray(self.es.ask(), dtype=np.float64)                  # (P, D)
+        self._X = np.clip(self._from_box(self._Z), self.lower, self.upper)     # (P, D)
+        return self._X.copy()
+
+    def _tell(self, X: np.ndarray, values: np.ndarray) -> None:
+        finite = np.isfinite(values)
+        if not finite.all():
+            worst = values[finite].max() if finite.any() else 0.0
+            values = np.where(finite, values, worst + 1.0 + abs(worst))
+        # pycma needs the genotypes it asked for; told X that differ are re-mapped into the box
+        Z = self._Z if np.array_equal(X, self._X) else self._to_box(X)
+        self.es.tell(list(Z), values.tolist())
+
+    def _stop(self) -> dict[str, Any]:
+        return dict(self.es.stop()) if self.honor_cma_stop else {}
+
+    @property
+    def info(self) -> dict[str, Any]:
+        return {"sigma": float(self.es.sigma)}

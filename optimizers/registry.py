@@ -1,0 +1,137 @@
+"""Optimiser registry: ``make``, ``names``, ``register`` and the ``nurbs_env.optimizers`` plug-ins.
+
+A factory is any callable ``factory(dim, bounds, popsize, seed, **config) -> optimiser`` (an
+:class:`optimizers.Optimizer` subclass is one), or a lazy ``"module:attr"`` string naming it.
+
+Another installed package adds an optimiser without touching this one through an entry point:
+
+.. code-block:: toml
+
+    [project.entry-points."nurbs_env.optimizers"]
+    my-de = "my_package.de:DifferentialEvolution"
+
+The entry point's name is the optimiser's name; its object is loaded on the first ``make``.
+Names registered here (built-ins and :func:`register`) take precedence over entry points.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import importlib.metadata
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["ENTRY_POINT_GROUP", "make", "names", "register"]
+
+ENTRY_POINT_GROUP = "nurbs_env.optimizers"
+
+Factory = Callable[..., Any]
+
+_REGISTRY: dict[str, Factory | str] = {
+    "pso": "optimizers.pso:pso",
+    "pso-w": "optimizers.pso:pso_w",
+    "pso-c": "optimizers.pso:pso_c",
+    "pso-wc": "optimizers.pso:pso_wc",
+    "cma": "optimizers.cma_es:CMAES",
+    "random": "optimizers.random_search:RandomSearch",
+    "sb3-ppo": "optimizers.sb3:sb3_ppo",
+    "sb3-sac": "optimizers.sb3:sb3_sac",
+    "sb3-td3": "optimizers.sb3:sb3_td3",
+}
+
+
+def register(name: str, factory: Factory | str | None = None, *, overwrite: bool = False):
+    """Register ``factory`` under ``name``; without ``factory``, return a decorator.
+
+    ``factory`` is a callable ``(dim, bounds, popsize, seed, **config)`` or a ``"module:attr"``
+    string loaded on first use. Re-registering a name raises ``ValueError`` unless
+    ``overwrite=True``.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"name must be a non-empty string; got {name!r}")
+
+    def add(f: Factory | str) -> Factory | str:
+        if not (callable(f) or (isinstance(f, str) and ":" in f)):
+            raise ValueError(f"factory must be callable or a 'module:attr' string; got {f!r}")
+        if name in _REGISTRY and not overwrite:
+            raise ValueError(f"optimizer {name!r} is already registered; pass overwrite=True")
+        _REGISTRY[name] = f
+        return f
+
+    return add if factory is None else add(factory)
+
+
+def _entry_points() -> dict[str, Any]:
+    """Entry points of the plug-in group, read afresh each call (cheap, never cached)."""
+    eps = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
+    return {ep.name: ep for ep in eps}
+
+
+def names() -> tuple[str, ...]:
+    """All optimiser names: registered ones and installed plug-ins, sorted."""
+    return tuple(sorted(set(_REGISTRY) | set(_entry_points())))
+
+
+def _load(spec: Factory | str) -> Factory:
+    if not isinstance(spec, str):
+        return spec
+    module, _, attr = spec.partition(":")
+    obj: Any = importlib.import_module(module)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _lookup(name: str) -> Factory:
+    if not isinstance(name, str):
+        raise ValueError(f"name must be a string; got {name!r}")
+    if name in _REGISTRY:
+        return _load(_REGISTRY[name])
+    eps = _entry_points()
+    if name in eps:
+        factory = eps[name].load()
+        if not callable(factory):
+            raise ValueError(f"entry point {name!r} in group {ENTRY_POINT_GROUP!r} loaded "
+                             f"{factory!r}, which is not callable")
+        return factory
+    known = sorted(set(_REGISTRY) | set(eps))
+    close = difflib.get_close_matches(name.lower(), known, n=1, cutoff=0.5)
+    hint = f" Did you mean {close[0]!r}?" if close else ""
+    raise ValueError(f"unknown optimizer {name!r}.{hint} Known: {', '.join(known)}")
+
+
+def make(name: str, dim: int, bounds: Any, popsize: int = 20, seed: Any = None,
+         **config: Any) -> Any:
+    """Build optimiser ``name`` for ``dim`` variables in ``bounds=(lower, upper)``.
+
+    Args:
+        name: one of :func:`names` (a typo raises ``ValueError`` with "Did you mean").
+        dim: D >= 1.
+        bounds: ``(lower, upper)``, scalars or (D,) arrays, lower < upper.
+        popsize: points per iteration (>= 2; the paper's 20).
+        seed: int, None or ``numpy.random.Generator``; same seed, same run.
+        **config: the optimiser's own options (e.g. ``iterations=40``, ``topology="ring"`` for
+            PSO; ``sigma0`` for CMA); unknown options raise ``ValueError``.
+
+    Returns:
+        An :class:`optimizers.Optimizer` (ask/tell), or for ``sb3-*`` a self-driven optimiser
+        with ``run(objective, budget, callbacks)`` that :func:`optimizers.minimize` calls.
+    """
+    factory = _lookup(name)
+    try:
+        opt = factory(dim=dim, bounds=bounds, popsize=popsize, seed=seed, **config)
+    except TypeError as e:
+        if config and "unexpected keyword" in str(e):
+            raise ValueError(f"invalid option for optimizer {name!r}: {e}") from None
+        raise
+    if not (callable(getattr(opt, "run", None))
+            or (callable(getattr(opt, "ask", None)) and callable(getattr(opt, "tell", None)))):
+        raise ValueError(f"factory of {name!r} returned {opt!r}, which has neither ask/tell nor run")
+    if getattr(opt, "name", None) in (None, "optimizer"):
+        try:
+            opt.name = name
+        except AttributeError:
+            warnings.warn(f"could not set the name of optimizer {name!r}", stacklevel=2)
+    return opt
