@@ -1,0 +1,71 @@
+"""The paper's cost terms (Section 3.1-3.2, Eqs. 17-23) for batches of sampled paths.
+
+f = f_t + f_q + f_dis + f_ob + f_s (Eq. 17), unweighted as in the paper; fitness = 1 / (1 + f)
+(Eq. 23). Every function takes batch-first tensors and returns one value per path (B,).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+#: Names of the cost terms, in the order of Eq. 17.
+TERMS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
+
+OBSTACLE_WEIGHT = 1000.0  # f_ob = 1000 k n (Section 3.2)
+SINGULARITY_WEIGHT = 10.0  # f_s = 10 n max_iterations (Section 3.2)
+
+
+def joint_distance(joints: Tensor) -> Tensor:
+    """f_q (Eq. 19): sum over segments and joints of |q_{i+1,j} - q_{i,j}|, (B, n, dof) -> (B,) [rad]."""
+    return (joints[:, 1:] - joints[:, :-1]).abs().sum(dim=(1, 2))
+
+
+def cartesian_distance(positions: Tensor) -> Tensor:
+    """f_dis (Eq. 20): the Cartesian path length, sum of segment lengths, (B, n, 3) -> (B,) [m].
+
+    Eq. 20 as printed sums the norms of the positions themselves, which measures how far the
+    samples lie from the robot base, not the travelled distance the text describes ("total ...
+    traveling distance, in meter"); the path length is what the text means.
+    """
+    return (positions[:, 1:] - positions[:, :-1]).norm(dim=-1).sum(dim=1)
+
+
+def obstacle_penalty(collisions: Tensor, n_samples: int, dtype: torch.dtype) -> Tensor:
+    """f_ob (Eqs. 21-22, Section 3.2): 1000 k n for k of the n samples in collision, (B,) -> (B,)."""
+    return OBSTACLE_WEIGHT * n_samples * collisions.to(dtype)
+
+
+def singularity_penalty(failed: Tensor, n_samples: int, max_iterations: int, dtype: torch.dtype) -> Tensor:
+    """f_s (Section 3.2): 10 n max_iterations where the IK failed anywhere on the path, else 0, (B,) -> (B,)."""
+    return (SINGULARITY_WEIGHT * n_samples * max_iterations) * failed.to(dtype)
+
+
+def fitness(cost: Tensor) -> Tensor:
+    """Eq. 23: fitness = 1 / (1 + f), (B,) -> (B,)."""
+    return 1.0 / (1.0 + cost)
+
+
+def lower_bound(via_positions: Tensor, via_joints: Tensor, velocity_limits: Tensor, joints: int = 3) -> float:
+    """A lower bound on f for any path through the via points (so ``fitness(bound)`` bounds the fitness).
+
+    Every path passes through the via positions, so f_dis >= the chord length of the via
+    positions; joints 1-3 are fixed by the wrist-centre position, so f_q >= the via-to-via travel
+    of those joints, and each via-to-via stretch takes at least max_j |dq_j| / v_max,j over them
+    (f_t). f_ob and f_s are >= 0. Joints 4-6 add nothing: the wrist may meet a via orientation
+    with its joints shifted by whole turns.
+
+    Args:
+        via_positions: (K, 3) [m].
+        via_joints: (K, dof) [rad] joint vectors at the via points.
+        velocity_limits: (dof,) [rad/s].
+        joints: how many leading joints are fixed by position (3 for a spherical-wrist arm).
+
+    Returns:
+        The bound on f (chord [m] + joint travel [rad] + time [s]).
+    """
+    chord = (via_positions[1:] - via_positions[:-1]).norm(dim=-1).sum()
+    dq = (via_joints[1:, :joints] - via_joints[:-1, :joints]).abs()  # (K-1, joints)
+    travel = dq.sum()
+    time = (dq / velocity_limits[:joints]).amax(dim=-1).sum()
+    return float(chord + travel + time)
