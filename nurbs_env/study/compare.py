@@ -1,0 +1,102 @@
+"""Optimiser comparison: every (optimiser, seed) pair on one scenario and one evaluation budget.
+
+>>> from nurbs_env.study import compare
+>>> compare.compare("out", optimizers=["pso-wc", "cma"], seeds=5, budget=2000)   # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from .executors import Executor
+from .runner import StudyProgress, run_study
+from .runs import RunSpec
+from .store import StudyStore
+
+KIND = "compare"
+DEFAULT_OPTIMIZERS = ("pso-w", "pso-c", "pso-wc", "cma", "random", "sb3-ppo")
+REFERENCE = "pso-wc"
+
+
+def check_optimizer_names(names: Sequence[str]) -> list[str]:
+    """``names`` as a list, each known to the registry; ``ValueError`` with "Did you mean" if not."""
+    import optimizers
+
+    known = optimizers.names()
+    out = []
+    for name in names:
+        if name not in known:
+            close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise ValueError(f"unknown optimizer {name!r}.{hint} Known: {', '.join(known)}")
+        if name in out:
+            raise ValueError(f"optimizers must be distinct; {name!r} is given twice")
+        out.append(name)
+    if not out:
+        raise ValueError("optimizers must name at least one optimizer; got none")
+    return out
+
+
+def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str = "paper-obstacle",
+                   seeds: int = 5, budget: int = 800, seed: int = 0, popsize: int = 20,
+                   options: Mapping[str, Mapping[str, Any]] | None = None, target: float | None = None,
+                   reference: str = REFERENCE,
+                   scenario_overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The configuration of a comparison (what the manifest stores).
+
+    Args:
+        optimizers: registry names; each is run with ``seeds`` seeds ``seed, seed + 1, ...``.
+        scenario: a scenario name or TOML path.
+        budget: objective evaluations per run (>= popsize).
+        popsize: points per iteration for every optimiser (SB3: parallel environments).
+        options: per-optimiser keyword options, e.g. ``{"cma": {"sigma0": 0.3}}``.
+        target: fitness target of "evaluations to reach a target"; None: the median final best
+            fitness of ``reference`` (or of all runs when ``reference`` is not compared).
+        reference: the optimiser every other one is tested against (Mann-Whitney U).
+        scenario_overrides: scenario fields replaced for every run.
+    """
+    names = check_optimizer_names([optimizers] if isinstance(optimizers, str) else list(optimizers))
+    for name, value, low in (("seeds", seeds, 1), ("popsize", popsize, 2), ("budget", budget, popsize)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
+    options = {k: dict(v) for k, v in (options or {}).items()}
+    stray = sorted(set(options) - set(names))
+    if stray:
+        raise ValueError(f"options given for optimizers that are not compared: {stray}; compared: {names}")
+    if target is not None and not 0 < float(target) <= 1:
+        raise ValueError(f"target must be a fitness in (0, 1]; got {target!r}")
+    return {"optimizers": names, "scenario": scenario, "seeds": seeds, "seed": seed, "budget": budget,
+            "popsize": popsize, "options": {n: options.get(n, {}) for n in names},
+            "target": None if target is None else float(target), "reference": reference,
+            "scenario_overrides": dict(scenario_overrides or {})}
+
+
+def compare_specs(config: Mapping[str, Any]) -> list[RunSpec]:
+    """Every run of a comparison, seed-major (so a partial study has every optimiser)."""
+    return [RunSpec(label=name, optimizer=name, scenario=config["scenario"], seed=config["seed"] + s,
+                    budget=config["budget"], popsize=config["popsize"], iterations=None,
+                    config=config["options"].get(name, {}),
+                    scenario_overrides=config["scenario_overrides"])
+            for s in range(config["seeds"]) for name in config["optimizers"]]
+
+
+def compare(out: str | os.PathLike, *, executor: Executor | None = None, progress: bool = False,
+            max_runs: int | None = None, retry_failed: bool = False, render: bool = True,
+            **config: Any) -> StudyProgress:
+    """Run (or resume) a comparison in folder ``out``; write its tables, figures and report.
+
+    ``config`` goes to :func:`compare_config`; see :func:`nurbs_env.study.reproduce.reproduce`
+    for the other arguments.
+    """
+    cfg = compare_config(**config)
+    store = StudyStore.create_or_open(out, KIND, cfg)
+    outcome = run_study(store, compare_specs(cfg), executor=executor, progress=progress,
+                        max_runs=max_runs, retry_failed=retry_failed)
+    if render and outcome.complete:
+        from .render import render_study
+
+        render_study(out)
+    return outcome

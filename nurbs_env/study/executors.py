@@ -1,0 +1,156 @@
+"""Where runs execute: in this process, in local worker processes, or on a Ray cluster.
+
+An executor maps a picklable top-level function over items and yields ``(item, result)`` pairs
+as each one finishes (not in input order), so the study can store every run the moment it is done.
+
+- :class:`LocalExecutor` (``--workers N``): ``N = 1`` runs in this process (no pickling, Ctrl-C
+  stops at once); ``N > 1`` uses a ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn``
+  start method (forking a process that already ran torch's thread pool can hang the child), each
+  worker limited to ``cpu_count // N`` torch threads so the workers do not oversubscribe the cores.
+- :class:`RayExecutor` (``--executor ray [--address ADDR]``): one Ray task per item. Ray is
+  imported lazily; without it the error names the extra to install, ``nurbs-env[ray]``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any, Protocol
+
+
+def default_workers() -> int:
+    """The default number of local worker processes: ``min(2, cpu_count)``."""
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+class Executor(Protocol):
+    """Maps ``fn`` over ``items`` and yields ``(item, fn(item))`` in completion order."""
+
+    def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[tuple[Any, Any]]:
+        ...
+
+    def describe(self) -> str:
+        ...
+
+
+def _init_worker(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+class LocalExecutor:
+    """Runs items in this process (``workers=1``) or in ``workers`` spawned processes.
+
+    Args:
+        workers: number of processes, >= 1.
+        threads_per_worker: torch threads in each worker process; default ``cpu_count // workers``
+            (at least 1). Ignored for ``workers=1`` (this process keeps its own setting).
+    """
+
+    def __init__(self, workers: int = 1, threads_per_worker: int | None = None):
+        if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+            raise ValueError(f"workers must be an integer >= 1; got {workers!r}")
+        self.workers = workers
+        cpus = os.cpu_count() or 1
+        self.threads_per_worker = threads_per_worker or max(1, cpus // workers)
+
+    def describe(self) -> str:
+        if self.workers == 1:
+            return "local, in-process"
+        return f"local, {self.workers} worker processes x {self.threads_per_worker} torch threads"
+
+    def map_unordered(self, fn, items):
+        items = list(items)
+        if self.workers == 1 or len(items) <= 1:
+            for item in items:
+                yield item, fn(item)
+            return
+        context = multiprocessing.get_context("spawn")
+        pool = cf.ProcessPoolExecutor(max_workers=min(self.workers, len(items)), mp_context=context,
+                                      initializer=_init_worker, initargs=(self.threads_per_worker,))
+        try:
+            futures = {pool.submit(fn, item): item for item in items}
+            for future in cf.as_completed(futures):
+                yield futures[future], future.result()
+        finally:
+            # Reached on completion, on an error and when the consumer stops early (Ctrl-C):
+            # queued items are dropped, running ones are left to finish in the background.
+            pool.shutdown(wait=False, cancel_futures=True)
+
+
+def import_ray():
+    """Import ray, or raise ``ImportError`` naming the extra that installs it."""
+    try:
+        import ray
+    except ImportError as exc:  # pragma: no cover - ray is installed in the development venv
+        raise ImportError("the Ray executor needs ray: pip install 'nurbs-env[ray]'") from exc
+    return ray
+
+
+class RayExecutor:
+    """One Ray task per item, on a running cluster (``address``) or a local instance.
+
+    Args:
+        address: a Ray cluster address (``"auto"``, ``"ray://host:10001"``); ``None`` starts a local
+            instance unless Ray is already initialised in this process (then that one is used).
+        num_cpus: CPUs of a local instance started here (default: all).
+        cpus_per_task: CPUs Ray reserves for each run (default 1).
+    """
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None, cpus_per_task: float = 1):
+        self.address = address
+        self.num_cpus = num_cpus
+        self.cpus_per_task = cpus_per_task
+        self._ray = import_ray()
+
+    def describe(self) -> str:
+        return f"ray ({self.address or 'local instance'})"
+
+    def _ensure_initialised(self) -> None:
+        ray = self._ray
+        if ray.is_initialized():
+            return
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        if self.address is not None:
+            kwargs["address"] = self.address
+        elif self.num_cpus is not None:
+            kwargs["num_cpus"] = self.num_cpus
+        # Workers must import this package even when it runs from a source tree, not an install.
+        package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        kwargs["runtime_env"] = {"env_vars": {"PYTHONPATH": _join_path(package_root)}}
+        ray.init(**kwargs)
+
+    def map_unordered(self, fn, items):
+        ray = self._ray
+        items = list(items)
+        if not items:
+            return
+        self._ensure_initialised()
+        remote = ray.remote(num_cpus=self.cpus_per_task, max_retries=0)(fn)
+        pending = {remote.remote(item): item for item in items}
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    item = pending.pop(ref)
+                    yield item, ray.get(ref)
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+
+
+def _join_path(first: str) -> str:
+    current = os.environ.get("PYTHONPATH", "")
+    return first if not current else first + os.pathsep + current
+
+
+def make_executor(kind: str = "local", *, workers: int | None = None, address: str | None = None) -> Executor:
+    """Build an executor by name: ``"local"`` (``workers`` processes) or ``"ray"`` (``address``)."""
+    if kind == "local":
+        return LocalExecutor(default_workers() if workers is None else workers)
+    if kind == "ray":
+        return RayExecutor(address=address, num_cpus=workers)
+    raise ValueError(f"executor must be 'local' or 'ray'; got {kind!r}")

@@ -1,0 +1,189 @@
+"""The study's figures, drawn from stored runs alone (matplotlib, extra ``nurbs-env[plot]``).
+
+Every function takes a :class:`~nurbs_env.study.results.StudyData` (or one run's arrays) and a
+file path, draws one PNG through matplotlib's object API (no pyplot, no global backend) and
+returns the path. The path figures use :func:`nurbs_env.plotting.draw_scene`, the same scene
+drawing as the environment's renderer.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from . import stats
+from .results import StudyData, curves, finals, on_evaluation_grid
+
+COLORS = {"pso-w": "#1f77b4", "pso-c": "#d62728", "pso-wc": "#2ca02c", "pso-wc-alt": "#9467bd",
+          "cma": "#ff7f0e", "random": "#7f7f7f", "sb3-ppo": "#8c564b", "sb3-sac": "#e377c2",
+          "sb3-td3": "#17becf", "pso": "#bcbd22"}
+_FALLBACK = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+             "#7f7f7f", "#bcbd22", "#17becf")
+DASHED = {"pso-wc"}  # drawn dashed: with the paper's rule it coincides with PSO-C
+DPI = 110
+
+
+def _figure(width: float, height: float, **adjust: float):
+    """A figure with fixed margins (``subplots_adjust``): a layout engine doubles the drawing time."""
+    try:
+        from matplotlib.figure import Figure
+    except ImportError as exc:  # pragma: no cover - matplotlib is in the dev venv
+        raise ImportError("the study's figures need matplotlib: pip install 'nurbs-env[plot]'") from exc
+    fig = Figure(figsize=(width, height), dpi=DPI)
+    fig.subplots_adjust(**{"left": 0.11, "right": 0.97, "bottom": 0.12, "top": 0.91, **adjust})
+    return fig
+
+
+def color(label: str, labels: Sequence[str] = ()) -> str:
+    if label in COLORS:
+        return COLORS[label]
+    i = list(labels).index(label) if label in labels else abs(hash(label))
+    return _FALLBACK[i % len(_FALLBACK)]
+
+
+def _save(fig, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
+    fig.savefig(tmp, format="png")
+    os.replace(tmp, path)
+    return path
+
+
+def _band(ax, x, c, label, col, dashed=False):
+    med, q1, q3 = stats.band(c)
+    ax.plot(x, med, color=col, linestyle="--" if dashed else "-", linewidth=1.8, label=label)
+    ax.fill_between(x, q1, q3, color=col, alpha=0.15, linewidth=0)
+
+
+# -- reproduce -----------------------------------------------------------------------------------
+def convergence(data: StudyData, scenario: str, field: str, path, titles: Mapping[str, str] = {}) -> Path:
+    """Median (line) and inter-quartile band (shade) over the runs of ``field`` per iteration.
+
+    ``field``: ``"best_fitness"`` (best particle so far, paper Figs. 3 and 17) or
+    ``"mean_fitness"`` (mean fitness of the population, Figs. 4 and 18).
+    """
+    fig = _figure(6.4, 4.0)
+    ax = fig.add_subplot()
+    for label in data.labels:
+        runs = data.runs(scenario, label)
+        if not runs:
+            continue
+        c = curves(runs, field)  # (R, T)
+        x = np.arange(1, c.shape[1] + 1)
+        _band(ax, x, c, f"{titles.get(label, label)} (R={len(runs)})", color(label, data.labels),
+              label in DASHED)
+    what = "best particle (best so far)" if field == "best_fitness" else "population mean"
+    ax.set_title(f"{scenario}: fitness of the {what}, median and IQR over runs", fontsize=10)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("fitness 1 / (1 + f)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    return _save(fig, path)
+
+
+def final_distribution(data: StudyData, scenario: str, path, field: str = "best_fitness",
+                       bound: float | None = None, titles: Mapping[str, str] = {}) -> Path:
+    """Box plot with every run as a point (strip) of the final best fitness per optimiser."""
+    labels = [lab for lab in data.labels if data.runs(scenario, lab)]
+    fig = _figure(max(4.8, 1.3 * len(labels) + 1.5), 4.0, left=0.14)
+    ax = fig.add_subplot()
+    values = [finals(data.runs(scenario, lab), field) for lab in labels]
+    if labels:
+        ax.boxplot(values, positions=np.arange(len(labels)), widths=0.5, showfliers=False)
+        for i, (lab, v) in enumerate(zip(labels, values)):
+            jitter = np.linspace(-0.18, 0.18, v.size) if v.size > 1 else np.zeros(1)  # deterministic
+            ax.plot(i + jitter, v, "o", color=color(lab, data.labels), alpha=0.75, markersize=4)
+        ax.set_xticks(np.arange(len(labels)), [titles.get(lab, lab).split(" (")[0] for lab in labels],
+                      fontsize=8)
+    if bound is not None:
+        ax.axhline(bound, color="k", linestyle=":", linewidth=1, label=f"fitness bound {bound:.4f}")
+        ax.legend(fontsize=7, loc="lower right")
+    ax.set_ylabel("final best fitness")
+    ax.set_title(f"{scenario}: final best fitness of every run", fontsize=10)
+    ax.grid(alpha=0.3, axis="y")
+    return _save(fig, path)
+
+
+def path_figure(arrays: Mapping[str, np.ndarray], path, title: str, robot=None) -> Path:
+    """The best path in 3-D and in its xy and xz projections: arm at a few poses, via points,
+    obstacles (paper Figs. 5-10 and 19-24)."""
+    from nurbs_env.plotting import draw_scene
+
+    if robot is None:
+        from nurbs_env.robots import kr15
+
+        robot = kr15()
+    fig = _figure(12.0, 4.2, left=0.02, right=0.99, wspace=0.25, bottom=0.1, top=0.88)
+    scene = dict(path=arrays["poses"], via_points=arrays["via_poses"], robot=robot, joints=arrays["joints"],
+                 obstacles=arrays["obstacles"] if arrays["obstacles"].size else None)
+    ax3 = fig.add_subplot(1, 3, 1, projection="3d")
+    draw_scene(ax3, **scene)
+    ax3.set_title("3-D", fontsize=9)
+    for i, plane in enumerate(("xy", "xz")):
+        ax = fig.add_subplot(1, 3, i + 2)
+        draw_scene(ax, plane=plane, **scene)
+        ax.set_title(f"{plane} projection", fontsize=9)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def dynamics_figure(arrays: Mapping[str, np.ndarray], path, title: str) -> Path:
+    """Joint torques [N m] and the end-effector quaternion (w, x, y, z) against time [s] along the
+    best path, one panel each (paper Figs. 11-16 and 25-30)."""
+    fig = _figure(11.0, 3.8, left=0.07, right=0.985, wspace=0.22, bottom=0.14, top=0.86)
+    t, tau, quat = arrays["times"], arrays["torques"], arrays["poses"][:, 3:]  # (n,), (n, 6), (n, 4)
+    ax = fig.add_subplot(1, 2, 1)
+    for j in range(tau.shape[1]):
+        ax.plot(t, tau[:, j], linewidth=1.4, label=f"joint {j + 1}")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("torque [N m]")
+    ax.set_title("joint torques", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncols=3)
+    ax = fig.add_subplot(1, 2, 2)
+    for j, name in enumerate("wxyz"):
+        ax.plot(t, quat[:, j], linewidth=1.4, label=f"q{name}")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("quaternion component")
+    ax.set_title("end-effector orientation", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncols=4)
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+# -- compare -------------------------------------------------------------------------------------
+def evaluation_grid(data: StudyData, points: int = 200) -> np.ndarray:
+    """(G,) evaluation counts from the smallest first iteration to the budget."""
+    first = min((int(r["history"]["evaluations"][0]) for r in data.records if r["history"]["evaluations"]),
+                default=1)
+    return np.unique(np.linspace(first, data.config["budget"], points).round())
+
+
+def best_vs_evaluations(data: StudyData, path, target: float | None = None) -> Path:
+    """Best-so-far fitness against evaluations: median and IQR band over seeds per optimiser."""
+    scenario = data.scenarios[0]
+    grid = evaluation_grid(data)
+    fig = _figure(6.4, 4.0)
+    ax = fig.add_subplot()
+    for label in data.labels:
+        runs = data.runs(scenario, label)
+        if not runs:
+            continue
+        c = on_evaluation_grid(runs, grid)  # (R, G)
+        keep = ~np.isnan(c).any(axis=0)  # (G,) where every run has a value
+        if keep.any():
+            _band(ax, grid[keep], c[:, keep], f"{label} (n={len(runs)})", color(label, data.labels))
+    if target is not None:
+        ax.axhline(target, color="k", linestyle=":", linewidth=1, label=f"target {target:.4f}")
+    ax.set_xlabel("objective evaluations")
+    ax.set_ylabel("best fitness so far")
+    ax.set_title(f"{scenario}: best so far, median and IQR over seeds", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    return _save(fig, path)

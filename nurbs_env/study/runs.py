@@ -1,0 +1,216 @@
+"""One run of a study: (optimiser, scenario, seed, budget, config) -> a JSON record + arrays.
+
+A run is a pure function of its :class:`RunSpec`: the optimiser's generator comes from the seed
+and ``PathProblem.evaluate`` is deterministic, so running a spec twice gives the same record
+(wall times aside). That is what makes a study resumable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import re
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .objective import PopulationLog
+
+# Arrays of the best path kept with each run (the figures are drawn from these alone).
+PATH_ARRAYS = ("u", "times", "poses", "joints", "joint_velocities", "joint_accelerations", "torques",
+               "control_points")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything that determines one run.
+
+    Attributes:
+        label: the name the study shows (e.g. ``"pso-wc-alt"``); unique per scenario and seed.
+        optimizer: the registry name passed to ``optimizers.make`` (e.g. ``"pso-wc"``).
+        scenario: a built-in scenario name or a TOML path.
+        seed: the optimiser's seed.
+        budget: objective evaluations.
+        popsize: points per iteration.
+        iterations: the schedule horizon given to the optimiser (``iterations=``), or None.
+        config: further keyword options of the optimiser.
+        scenario_overrides: fields of the scenario replaced before the problem is built
+            (e.g. ``{"n_samples": 40}`` for quick tests).
+    """
+
+    label: str
+    optimizer: str
+    scenario: str
+    seed: int
+    budget: int
+    popsize: int = 20
+    iterations: int | None = None
+    config: Mapping[str, Any] = field(default_factory=dict)
+    scenario_overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", self.label):
+            raise ValueError(f"label must be letters, digits and _.+- (a file name); got {self.label!r}")
+
+    @property
+    def scenario_slug(self) -> str:
+        """The scenario as a file-name part: a built-in name, or a TOML file's stem."""
+        name = Path(self.scenario).stem if self.scenario.endswith(".toml") else self.scenario
+        return re.sub(r"[^A-Za-z0-9_.+-]", "_", name)
+
+    @property
+    def key(self) -> str:
+        """The run's file name in the store: ``<scenario>__<label>__seed<seed>``."""
+        return f"{self.scenario_slug}__{self.label}__seed{self.seed}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: (dict(v) if isinstance(v := getattr(self, f.name), Mapping) else v)
+                for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
+        return cls(**{f.name: data[f.name] for f in dataclasses.fields(cls) if f.name in data})
+
+
+@functools.lru_cache(maxsize=8)
+def _problem(scenario: str, overrides_json: str):
+    # Built once per process and scenario: construction only (evaluate is pure, nothing cached).
+    from nurbs_env import scenarios
+    from nurbs_env.problem import PathProblem
+
+    scn = scenarios.load(scenario)
+    overrides = json.loads(overrides_json)
+    if overrides:
+        scn = dataclasses.replace(scn, **overrides)
+    return PathProblem(scn)
+
+
+def build_problem(scenario: str, overrides: Mapping[str, Any] | None = None):
+    """The :class:`~nurbs_env.PathProblem` of ``scenario`` with ``overrides`` applied."""
+    return _problem(scenario, json.dumps(dict(overrides or {}), sort_keys=True))
+
+
+def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Run ``spec`` to its end; return its record (JSON-able) and the best path's arrays.
+
+    Record fields: ``key``, ``status`` ("ok"), ``spec``, ``best_weights`` (16,), ``best_fitness``,
+    ``best_cost``, ``terms`` (each cost term of the best [s, rad, m, -, -]), ``collisions``,
+    ``clearance`` [m] (None without obstacles), ``collision_free``, ``ik_success``,
+    ``via_position_error`` [m] and ``via_orientation_error`` [-] (the curve at the via
+    parameters against the via poses), ``evaluations``, ``iterations``, ``wall_time`` [s] (the
+    optimisation loop), ``total_time`` [s] (with set-up and the detailed evaluation),
+    ``switch_iteration`` (PSO-WC; None when it never switched or does not switch), ``stop`` and
+    ``history``: per iteration ``iteration``, ``evaluations``, ``best_cost``, ``best_fitness``
+    (best so far), ``mean_cost``, ``median_cost``, ``mean_fitness``, ``median_fitness`` (of
+    that iteration's population; fitness NaN where the optimiser drives its own evaluations,
+    e.g. SB3) and ``wall_time``.
+    """
+    import optimizers
+    import torch
+    from nurbs_env.envs.objective import PathObjective
+
+    t0 = time.perf_counter()
+    problem = build_problem(spec.scenario, spec.scenario_overrides)
+    objective = PopulationLog(PathObjective(problem))
+    config = dict(spec.config)
+    if spec.iterations is not None:
+        config["iterations"] = spec.iterations
+    opt = optimizers.make(spec.optimizer, dim=problem.dim, bounds=problem.bounds,
+                          popsize=spec.popsize, seed=spec.seed, **config)
+    result = optimizers.minimize(objective, opt, budget=spec.budget)
+    hist = result.history
+    best = problem.evaluate(np.asarray(result.x_best, dtype=np.float64)[None, :], details=True)
+
+    def scalar(t) -> float:
+        return float(t.detach().to("cpu", torch.float64).reshape(-1)[0])
+
+    arrays = {name: _numpy(getattr(best, name))[0] if name != "u" else _numpy(best.u)
+              for name in PATH_ARRAYS}
+    arrays["via_poses"] = _numpy(problem.via_poses)
+    arrays["obstacles"] = _numpy(problem.obstacles).reshape(-1, 5)
+    pos_err, rot_err = via_errors(best, problem)
+    fitness_pop = objective.aligned(len(hist))
+    clearance = scalar(best.clearance)
+    record = {
+        "key": spec.key,
+        "status": "ok",
+        "spec": spec.to_dict(),
+        "best_weights": np.asarray(result.x_best, dtype=np.float64),
+        "best_fitness": scalar(best.fitness),
+        "best_cost": scalar(best.cost),
+        "optimizer_best_cost": float(result.f_best),
+        "terms": {k: scalar(v) for k, v in best.terms.items()},
+        "collisions": int(scalar(best.collisions)),
+        "clearance": clearance if np.isfinite(clearance) else None,
+        "collision_free": bool(scalar(best.collisions) == 0),
+        "ik_success": bool(scalar(best.ik_converged.to(torch.float64)) == 1.0),
+        "via_position_error": pos_err,
+        "via_orientation_error": rot_err,
+        "fitness_bound": float(problem.fitness_bound()),
+        "evaluations": int(result.evaluations),
+        "iterations": int(result.iterations),
+        "wall_time": float(hist.wall_time[-1]) if len(hist) else 0.0,
+        "total_time": time.perf_counter() - t0,
+        "switch_iteration": result.info.get("switch_iteration"),
+        "stop": dict(result.stop),
+        "history": {
+            "iteration": np.arange(1, len(hist) + 1),
+            "evaluations": hist.evaluations,
+            "best_cost": hist.f_best,
+            "best_fitness": 1.0 / (1.0 + hist.f_best),
+            "mean_cost": hist.f_mean,
+            "median_cost": hist.f_median,
+            "mean_fitness": fitness_pop[:, 0],
+            "median_fitness": fitness_pop[:, 1],
+            "wall_time": hist.wall_time,
+        },
+    }
+    return record, arrays
+
+
+def via_errors(best, problem) -> tuple[float, float]:
+    """Largest deviation of the best curve from the via poses at their parameters u_k.
+
+    Returns (position error [m], quaternion component error [-]), from the NURBS evaluated
+    at the chord-length parameters with the result's control points and weights.
+    """
+    from nurbs_env import nurbs
+
+    via = problem.via_poses  # (K, 7)
+    u_via = nurbs.chord_length_parameters(via)  # (K,)
+    basis = nurbs.bspline_basis(best.knots, u_via, nurbs.DEGREE, 2)  # (3, K, m)
+    weights = best.weights.to(via.dtype)  # (1, m)
+    curve = nurbs.evaluate(best.control_points, weights, basis).points[0]  # (K, 7)
+    pos = (curve[:, :3] - via[:, :3]).norm(dim=-1).max()
+    rot = (curve[:, 3:] - via[:, 3:]).abs().max()
+    return float(pos), float(rot)
+
+
+def run_safely(spec: RunSpec, run: Callable[[RunSpec], tuple[dict, dict]] = execute_run):
+    """:func:`execute_run`, with an exception recorded as a failed run instead of raised.
+
+    The failed record has ``status="failed"``, ``error`` (type and message) and ``traceback``.
+    ``KeyboardInterrupt`` and ``SystemExit`` propagate (a stopped study is not a failed run).
+    """
+    t0 = time.perf_counter()
+    try:
+        return run(spec)
+    except Exception as exc:  # noqa: BLE001 - every failure of a run is recorded, the study goes on
+        record = {"key": spec.key, "status": "failed", "spec": spec.to_dict(),
+                  "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
+                  "total_time": time.perf_counter() - t0}
+        return record, {}
+
+
+def _numpy(t) -> np.ndarray:
+    if hasattr(t, "detach"):
+        import torch
+
+        return t.detach().to("cpu", torch.float64).numpy()
+    return np.asarray(t, dtype=np.float64)
