@@ -188,6 +188,22 @@ def test_wrist_singularity_with_coupled_sum(q5):
     assert angle_diff(coupled, want) < 1e-9
 
 
+@pytest.mark.parametrize("q5", [1e-5, 1e-7, 3e-8, PI - 1e-7])
+def test_near_wrist_singularity_pose_stays_exact(q5):
+    # just outside singular_tol q4 and q6 are ill-conditioned (error ~ eps / |sin q5|), but taking q6
+    # from the well-conditioned sum / difference keeps the pose exact to rounding (the textbook
+    # q6 = atan2(M21, -M20) gives errors up to ~1e-8 here)
+    q = random_joints(500, seed=11)
+    q[:, 4] = q5 * np.sign(np.random.default_rng(12).standard_normal(500))
+    pose = fk_numpy(q)
+    cand, valid = ik_candidates(torch.from_numpy(pose), MDH_TABLE)
+    cand, valid = cand.numpy(), valid.numpy()
+    back = fk_numpy(cand.reshape(-1, 6)).reshape(500, 8, 4, 4)
+    assert np.abs(back - pose[:, None]).max(axis=(-1, -2))[valid].max() < 1e-13
+    dist = np.where(valid, angle_diff(cand, q[:, None]).max(axis=-1), np.inf).min(axis=-1)
+    assert dist.max() < 1e-5  # the original is still found, up to the conditioning of q4
+
+
 def test_shoulder_singularity_takes_q1_from_reference():
     rot = fk_numpy(np.array([[0.3, -0.5, 0.2, 0.6, 0.8, -0.2]]))[0, :3, :3]
     pose = np.eye(4)
@@ -299,6 +315,28 @@ def test_nearest_solution_equals_brute_force_with_weights_and_far_references():
             np.testing.assert_allclose(sol.numpy(), want, atol=1e-12)
             n_checked += 1
     assert n_checked > 250
+
+
+def test_with_the_robot_model_fk_and_limits():
+    from nurbs_env.robots import PAPER_VIA_JOINTS, kr15
+
+    robot = kr15()
+    limits = robot.joint_limits  # (2, 6) MDH convention (theta_3 = A_3 - 90 deg: below -pi)
+    gen = torch.Generator().manual_seed(10)
+    q = limits[0] + (limits[1] - limits[0]) * torch.rand(2000, 6, generator=gen, dtype=torch.float64)
+    pose = robot.fk(q)  # (2000, 4, 4) through the URDF / pytorch-kinematics model
+    np.testing.assert_allclose(pose.numpy(), fk_numpy(q.numpy()), atol=1e-12)  # same MDH geometry
+    cand, valid = ik_candidates(pose, MDH_TABLE)
+    err = (robot.fk(cand) - pose[:, None]).abs().amax(dim=(-1, -2))  # (2000, 8)
+    assert err[valid].max() < 1e-9
+    good = torch.from_numpy(well_conditioned(q.numpy()))
+    sol, ok = nearest_solution(pose, q + 1e-4, MDH_TABLE, limits)
+    assert ok[good].all()
+    assert (sol[good] - q[good]).abs().max() < 1e-9  # unwrapped into the limits, e.g. theta_3 < -pi
+    assert ((sol >= limits[0]) & (sol <= limits[1]))[ok].all()
+    via = torch.tensor(PAPER_VIA_JOINTS, dtype=torch.float64)
+    sol, ok = nearest_solution(robot.fk(via), via, MDH_TABLE, limits)
+    assert ok.all() and (sol - via).abs().max() < 1e-12
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device on this machine")
