@@ -219,7 +219,9 @@ def bspline_basis(knots: torch.Tensor, u: torch.Tensor, degree: int = DEGREE, de
     last = int(torch.nonzero(nonempty & (right <= hi)).max())  # the last non-empty span inside the domain
     ui = u[:, None]  # (n, 1)
     b = ((ui >= left) & (ui < right)).to(u.dtype)  # (n, L-1) degree 0, half-open
-    b[:, last] = torch.where(u == hi, torch.ones_like(u), b[:, last])  # close the last span at u = hi
+    at_end = (u == hi)[:, None]  # (n, 1)
+    last_span = torch.arange(L - 1, device=u.device) == last  # (L-1,)
+    b = torch.where(at_end, last_span.to(u.dtype), b)  # (n, L-1) u = hi closes the last non-empty span
 
     # bases[q]: (n, L-1-q) for degree q = 0..p
     bases = [b]
