@@ -423,14 +423,14 @@ def minimize(objective: Callable[[np.ndarray], Any], optimizer: Any, budget: int
         :class:`Result` with ``history`` (one row per iteration), ``stop`` (``{"budget": n}``,
         ``{"callback": True}`` or the optimiser's own reasons) and ``info``.
     """
-    budget = check_budget(budget, optimizer.popsize)
     if not isinstance(optimizer, Optimizer):
         run = getattr(optimizer, "run", None)
-        if not callable(run):
+        if not callable(run) or not hasattr(optimizer, "popsize"):
             raise ValueError(
-                f"optimizer must be an optimizers.Optimizer or have a run() method; got {optimizer!r}"
+                f"optimizer must be an optimizers.Optimizer or have popsize and run(); got {optimizer!r}"
             )
-        return run(objective, budget, callbacks)
+        return run(objective, check_budget(budget, optimizer.popsize), callbacks)
+    budget = check_budget(budget, optimizer.popsize)
 
     optimizer.plan(budget)
     recorder = Recorder(budget, callbacks)

@@ -97,9 +97,17 @@ def _lookup(name: str) -> Factory:
                              f"{factory!r}, which is not callable")
         return factory
     known = sorted(set(_REGISTRY) | set(eps))
-    close = difflib.get_close_matches(name.lower(), known, n=1, cutoff=0.5)
-    hint = f" Did you mean {close[0]!r}?" if close else ""
+    close = _suggest(name, known)
+    hint = f" Did you mean {' or '.join(map(repr, close))}?" if close else ""
     raise ValueError(f"unknown optimizer {name!r}.{hint} Known: {', '.join(known)}")
+
+
+def _suggest(name: str, known: list[str]) -> list[str]:
+    """Up to two close names: same letters in another order first, then difflib's closest."""
+    key = name.lower()
+    swapped = [k for k in known if sorted(k) == sorted(key)]
+    rest = [k for k in difflib.get_close_matches(key, known, n=2, cutoff=0.5) if k not in swapped]
+    return (swapped + rest)[:2]
 
 
 def make(name: str, dim: int, bounds: Any, popsize: int = 20, seed: Any = None,
