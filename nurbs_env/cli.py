@@ -1,0 +1,298 @@
+"""The ``nurbs-env`` command line: reproduce, compare, evaluate, plot, bench, scenarios.
+
+    nurbs-env reproduce [--scenario paper-free|paper-obstacle|both] [--runs R] [--out DIR] [--seed S]
+    nurbs-env compare --optimizers pso-w,pso-c,pso-wc,cma,random,sb3-ppo --scenario S --seeds K --budget N --out DIR
+    nurbs-env evaluate --scenario S --weights FILE|LIST [--figure PNG]
+    nurbs-env plot DIR
+    nurbs-env bench [NAME ...]
+    nurbs-env scenarios
+
+Studies are resumable: rerunning the same command skips the runs already stored in DIR (after
+Ctrl-C or a crash); a different configuration in an existing DIR is refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+PROG = "nurbs-env"
+
+
+class CLIError(Exception):
+    """An error the command line reports as one line and exit status 2."""
+
+
+# -- shared options ------------------------------------------------------------------------------
+def _add_execution(p: argparse.ArgumentParser) -> None:
+    from .study.executors import default_workers
+
+    g = p.add_argument_group("execution")
+    g.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local worker processes (default) or Ray (needs nurbs-env[ray])")
+    g.add_argument("--workers", type=int, default=None,
+                   help=f"local worker processes (default min(2, cpus) = {default_workers()}); "
+                        "with --executor ray, the CPUs of a local Ray instance")
+    g.add_argument("--address", default=None, help="Ray cluster address (e.g. auto, ray://host:10001)")
+    g.add_argument("--max-runs", type=int, default=None, help="execute at most this many runs now, then stop")
+    g.add_argument("--retry-failed", action="store_true", help="run again the runs stored as failed")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a scenario field for every run, e.g. --set n_samples=50 (value as JSON)")
+
+
+def _overrides(items: Sequence[str]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise CLIError(f"--set expects FIELD=VALUE; got {item!r}")
+        key, value = item.split("=", 1)
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value
+    return out
+
+
+def _executor(args):
+    from .study.executors import make_executor
+
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers must be >= 1; got {args.workers}")
+    return make_executor(args.executor, workers=args.workers, address=args.address)
+
+
+def _finish(outcome, out: Path, what: str) -> int:
+    done = len(outcome.executed) + len(outcome.skipped)
+    print(f"{what}: {len(outcome.executed)} runs executed now, {len(outcome.skipped)} already stored, "
+          f"{len(outcome.failed)} failed now, {len(outcome.remaining)} remaining ({done} stored in {out})")
+    if outcome.remaining:
+        print("stopped before the end: rerun the same command to resume")
+        return 0
+    print(f"report: {out / 'report.md'}")
+    return 0
+
+
+# -- sub-commands --------------------------------------------------------------------------------
+def cmd_reproduce(args) -> int:
+    from .study import reproduce as R
+
+    scenarios = list(R.PAPER_SCENARIOS) if args.scenario == "both" else [args.scenario]
+    out = Path(args.out)
+    executor = _executor(args)
+    print(f"reproduce: {', '.join(scenarios)}, {args.runs} runs x {len(R.VARIANTS)} variants, "
+          f"{args.popsize} particles x {args.iterations} iterations, {executor.describe()} -> {out}", flush=True)
+    outcome = R.reproduce(out, scenarios=scenarios, runs=args.runs, seed=args.seed, popsize=args.popsize,
+                          iterations=args.iterations, scenario_overrides=_overrides(args.overrides),
+                          executor=executor, progress=not args.no_progress, max_runs=args.max_runs,
+                          retry_failed=args.retry_failed)
+    code = _finish(outcome, out, "reproduce")
+    if outcome.complete:
+        for md in sorted(out.glob("table_*.md")):
+            print(f"\n{md.stem.removeprefix('table_')}:\n{md.read_text()}")
+    return code
+
+
+def cmd_compare(args) -> int:
+    from .study import compare as C
+
+    names = [n.strip() for n in args.optimizers.split(",") if n.strip()]
+    try:
+        options = json.loads(args.options) if args.options else {}
+    except json.JSONDecodeError as exc:
+        raise CLIError(f"--options must be a JSON object like '{{\"cma\": {{\"sigma0\": 0.3}}}}': {exc}") from None
+    out = Path(args.out)
+    executor = _executor(args)
+    print(f"compare: {', '.join(names)} on {args.scenario}, {args.seeds} seeds, budget {args.budget}, "
+          f"{executor.describe()} -> {out}", flush=True)
+    outcome = C.compare(out, optimizers=names, scenario=args.scenario, seeds=args.seeds, budget=args.budget,
+                        seed=args.seed, popsize=args.popsize, options=options, target=args.target,
+                        scenario_overrides=_overrides(args.overrides), executor=executor,
+                        progress=not args.no_progress, max_runs=args.max_runs, retry_failed=args.retry_failed)
+    code = _finish(outcome, out, "compare")
+    if outcome.complete:
+        print("\n" + (out / "summary.md").read_text())
+    return code
+
+
+def cmd_plot(args) -> int:
+    from .study.render import render_study
+
+    t0 = time.perf_counter()
+    written = render_study(args.dir)
+    print(f"plot: wrote {len(written)} files in {time.perf_counter() - t0:.1f} s; report: "
+          f"{Path(args.dir) / 'report.md'}")
+    return 0
+
+
+def parse_weights(text: str) -> np.ndarray:
+    """Weights from a file (.json list or ``{"weights": [...]}``, .npy, or text) or a comma list."""
+    path = Path(text)
+    if path.is_file():
+        if path.suffix == ".npy":
+            values = np.load(path)
+        elif path.suffix == ".json":
+            data = json.loads(path.read_text())
+            if isinstance(data, dict):
+                if "weights" not in data:
+                    raise CLIError(f"{text}: a JSON object must have a 'weights' entry; keys: {sorted(data)}")
+                data = data["weights"]
+            values = np.asarray(data, dtype=np.float64)
+        else:
+            values = np.asarray(path.read_text().replace(",", " ").split(), dtype=np.float64)
+    else:
+        try:
+            values = np.asarray([float(v) for v in text.replace(",", " ").split()], dtype=np.float64)
+        except ValueError:
+            raise CLIError(f"--weights must be a file or a comma-separated list of numbers; got {text!r}") from None
+    return np.asarray(values, dtype=np.float64).reshape(-1)
+
+
+def cmd_evaluate(args) -> int:
+    import torch
+
+    from .problem import PathProblem
+    from .study import figures as F
+    from .study.runs import PATH_ARRAYS
+
+    weights = parse_weights(args.weights)
+    problem = PathProblem(args.scenario)
+    if weights.shape != (problem.dim,):
+        raise CLIError(f"--weights must hold {problem.dim} numbers; got {weights.size}")
+    res = problem.evaluate(weights[None, :], details=True)
+
+    def val(t) -> float:
+        return float(t.detach().to("cpu", torch.float64).reshape(-1)[0])
+
+    from .study.tables import TERM_UNITS
+
+    print(f"scenario {args.scenario}, weights {np.array2string(weights, precision=4, separator=', ')}")
+    print(f"{'term':<22}{'value':>14}  unit")
+    for name, t in res.terms.items():
+        print(f"{name:<22}{val(t):>14.6g}  {TERM_UNITS.get(name, '')}")
+    print(f"{'cost f':<22}{val(res.cost):>14.6g}")
+    print(f"{'fitness 1/(1+f)':<22}{val(res.fitness):>14.6g}   (bound {problem.fitness_bound():.4f})")
+    print(f"{'collisions':<22}{int(val(res.collisions)):>14d}  samples")
+    print(f"{'clearance':<22}{val(res.clearance):>14.6g}  m")
+    print(f"{'ik converged':<22}{str(bool(val(res.ik_converged.double()))):>14}")
+    arrays = {name: (getattr(res, name) if name == "u" else getattr(res, name)[0]).detach().cpu().double().numpy()
+              for name in PATH_ARRAYS}
+    arrays["via_poses"] = problem.via_poses.detach().cpu().double().numpy()
+    arrays["obstacles"] = problem.obstacles.detach().cpu().double().numpy().reshape(-1, 5)
+    figure = Path(args.figure or f"evaluate_{Path(args.scenario).stem}.png")
+    F.path_figure(arrays, figure, f"{args.scenario}: fitness {val(res.fitness):.4f}", problem.robot)
+    print(f"path figure: {figure}")
+    return 0
+
+
+def cmd_scenarios(args) -> int:
+    from . import scenarios
+
+    names = list(scenarios.names())
+    width = max((len(n) for n in names), default=0)
+    for name in names:
+        print(f"{name:<{width}}  {scenarios.describe(name)}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from . import bench
+
+    chosen = args.names or list(bench.BENCHMARKS)
+    unknown = [n for n in chosen if n not in bench.BENCHMARKS]
+    if unknown:
+        raise CLIError(f"unknown benchmark(s) {unknown}; known: {', '.join(bench.BENCHMARKS)}")
+    for name in chosen:
+        b = bench.BENCHMARKS[name]
+        parser = argparse.ArgumentParser(prog=f"{PROG} bench {name}")
+        if b.add_arguments:
+            b.add_arguments(parser)
+        print(f"== {name}: {b.help} ==", flush=True)
+        b.run(parser.parse_args([]))
+        print(flush=True)
+    return 0
+
+
+# -- parser --------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    from .study import compare as C
+    from .study import reproduce as R
+
+    parser = argparse.ArgumentParser(prog=PROG, description="NURBS path planning for the KUKA KR15: "
+                                     "reproduce the paper, compare optimisers, evaluate weights.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("reproduce", help="the paper's protocol: PSO-W, PSO-C, PSO-WC, figures, tables, report",
+                       description=R.__doc__.split("\n\n")[0])
+    p.add_argument("--scenario", default="both",
+                   help="paper-free, paper-obstacle, both (default), or any scenario name / TOML path")
+    p.add_argument("--runs", type=int, default=R.DEFAULT_RUNS, help=f"runs per variant (default {R.DEFAULT_RUNS})")
+    p.add_argument("--out", default="nurbs-env-reproduce", help="study folder (default ./nurbs-env-reproduce)")
+    p.add_argument("--seed", type=int, default=0, help="base seed; run r uses seed + r (default 0)")
+    p.add_argument("--iterations", type=int, default=R.PAPER_ITERATIONS, help="iterations (default 40)")
+    p.add_argument("--popsize", type=int, default=R.PAPER_POPSIZE, help="particles (default 20)")
+    _add_execution(p)
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("compare", help="every (optimiser, seed) pair on one budget: tables, tests, figures")
+    p.add_argument("--optimizers", default=",".join(C.DEFAULT_OPTIMIZERS),
+                   help=f"comma-separated registry names (default {','.join(C.DEFAULT_OPTIMIZERS)})")
+    p.add_argument("--scenario", default="paper-obstacle", help="scenario name or TOML path (default paper-obstacle)")
+    p.add_argument("--seeds", type=int, default=5, help="seeds per optimiser (default 5)")
+    p.add_argument("--budget", type=int, default=800, help="evaluations per run (default 800)")
+    p.add_argument("--out", default="nurbs-env-compare", help="study folder (default ./nurbs-env-compare)")
+    p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--popsize", type=int, default=20, help="population / parallel envs (default 20)")
+    p.add_argument("--target", type=float, default=None,
+                   help="fitness target for 'evaluations to target' (default: median final fitness of pso-wc)")
+    p.add_argument("--options", default=None, help="per-optimiser options as JSON, e.g. '{\"cma\": {\"sigma0\": 0.3}}'")
+    _add_execution(p)
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("evaluate", help="the cost breakdown and path figure of one weight vector")
+    p.add_argument("--scenario", default="paper-obstacle", help="scenario name or TOML path")
+    p.add_argument("--weights", required=True, help="a file (.json, .npy, text) or a comma-separated list of 16 numbers")
+    p.add_argument("--figure", default=None, help="PNG to write (default evaluate_<scenario>.png)")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("plot", help="redraw every figure, table and the report of a study folder from its raw data")
+    p.add_argument("dir", help="a study folder written by reproduce or compare")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("bench", help="run the benchmarks (all, or the ones named)")
+    p.add_argument("names", nargs="*", help="benchmark names (default: all)")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("scenarios", help="list the built-in scenarios")
+    p.set_defaults(func=cmd_scenarios)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``nurbs-env`` console script; returns the exit status."""
+    from .study.store import ConfigMismatchError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (CLIError, ConfigMismatchError, ValueError, ImportError) as exc:
+        if os.environ.get("NURBS_ENV_DEBUG"):
+            raise
+        print(f"{PROG} {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\n{PROG} {args.command}: interrupted; finished runs are stored, rerun the same command to resume",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
