@@ -1,0 +1,254 @@
+"""The :class:`Scenario` data of one path-planning task, validated on construction.
+
+A scenario holds numbers only (tuples of floats, no tensors, no robot): the problem converts them to
+tensors and computes via poses by forward kinematics where via joints are given. Units: joint angles
+[rad], joint speeds [rad/s], accelerations [rad/s^2], lengths [m], quaternions (w, x, y, z) unit norm.
+Every check raises :class:`ScenarioError` (a ``ValueError``) naming the field in the TOML spelling
+(``obstacles[1].radius``, ``ik.damping``, ``via_joints[3]``); the TOML loader adds the file.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["DOF", "IK_METHODS", "OBSTACLE_COLUMNS", "POSE_DIM", "IKSettings", "Scenario", "ScenarioError"]
+
+DOF = 6  #: joints of the arm (the KR15)
+POSE_DIM = 7  #: x, y, z [m], qw, qx, qy, qz
+OBSTACLE_COLUMNS = ("x", "y", "radius", "z_min", "z_max")  #: one obstacle row (x0, y0, r, z_min, z_max) [m]
+IK_METHODS = ("analytic", "iterative")
+_QUAT_TOL = 1e-3  # how far from unit norm a given quaternion may be; it is normalised on construction
+
+Matrix = tuple[tuple[float, ...], ...]
+
+
+class ScenarioError(ValueError):
+    """A malformed or out-of-range scenario value: ``field`` names it, ``source`` the file (or None)."""
+
+    def __init__(self, field: str, message: str, source: str | None = None) -> None:
+        self.field, self.message, self.source = field, message, source
+        super().__init__((f"{source}: " if source else "") + f"{field} {message}")
+
+    def with_source(self, source: str) -> ScenarioError:
+        return ScenarioError(self.field, self.message, source)
+
+
+# ---------------------------------------------------------------- value checks (shared with the TOML loader)
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
+
+def real(value, name: str, *, low: float | None = None, high: float | None = None, strict: bool = False,
+         unit: str = "") -> float:
+    """A finite float, optionally bounded below (``> low`` if strict else ``>= low``) and above."""
+    u = f" [{unit}]" if unit else ""
+    if not _is_number(value) or not math.isfinite(float(value)):
+        raise ScenarioError(name, f"must be a finite number{u}; got {value!r}")
+    v = float(value)
+    if low is not None and (v <= low if strict else v < low):
+        raise ScenarioError(name, f"must be {'>' if strict else '>='} {low:g}{u}; got {v!r}")
+    if high is not None and v > high:
+        raise ScenarioError(name, f"must be <= {high:g}{u}; got {v!r}")
+    return v
+
+
+def integer(value, name: str, *, low: int) -> int:
+    if not isinstance(value, (numbers.Integral,)) or isinstance(value, (bool, np.bool_)):
+        raise ScenarioError(name, f"must be an integer >= {low}; got {value!r}")
+    if int(value) < low:
+        raise ScenarioError(name, f"must be an integer >= {low}; got {int(value)}")
+    return int(value)
+
+
+def vector(value, name: str, length: int, *, positive: bool = False, unit: str = "") -> tuple[float, ...]:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ScenarioError(name, f"must be a list of {length} numbers; got {value!r}")
+    if len(value) != length:
+        raise ScenarioError(name, f"must have {length} numbers; got {len(value)}: {_short(value)}")
+    return tuple(real(v, f"{name}[{j}]", low=0.0 if positive else None, strict=positive, unit=unit)
+                 for j, v in enumerate(value))
+
+
+def matrix(value, name: str, cols: int, *, rows: int | None = None, min_rows: int = 0, unit: str = "") -> Matrix:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ScenarioError(name, f"must be a list of rows of {cols} numbers; got {value!r}")
+    if rows is not None and len(value) != rows:
+        raise ScenarioError(name, f"must have {rows} rows of {cols} numbers; got {len(value)} rows")
+    if len(value) < min_rows:
+        raise ScenarioError(name, f"must have at least {min_rows} rows; got {len(value)}")
+    return tuple(vector(row, f"{name}[{i}]", cols, unit=unit) for i, row in enumerate(value))
+
+
+def _short(value, limit: int = 80) -> str:
+    s = repr(list(value) if isinstance(value, (tuple, np.ndarray)) else value)
+    return s if len(s) <= limit else s[: limit - 3] + "..."
+
+
+# ---------------------------------------------------------------- the data
+
+
+@dataclass(frozen=True)
+class IKSettings:
+    """Inverse-kinematics settings of the path problem (Section 3.2; defaults may be retuned).
+
+    Attributes:
+        method: "analytic" (closed form near the interpolated via joints, checked and refined by the
+            iterative IK) or "iterative" (the damped pseudo-inverse alone).
+        max_iterations: iteration limit of the iterative IK; also sets f_s = 10 n max_iterations.
+        pos_tol: position tolerance [m]. rot_tol: orientation tolerance [rad].
+        damping: damped-least-squares factor (0 = plain pseudo-inverse).
+        jump_threshold: largest joint change between consecutive samples [rad] before the joint path
+            counts as an IK failure.
+    """
+
+    method: str = "analytic"
+    max_iterations: int = 100
+    pos_tol: float = 1e-5
+    rot_tol: float = 1e-4
+    damping: float = 1e-4
+    jump_threshold: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.method not in IK_METHODS:
+            raise ScenarioError("ik.method", f"must be one of {', '.join(map(repr, IK_METHODS))}; got {self.method!r}")
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        set_("max_iterations", integer(self.max_iterations, "ik.max_iterations", low=1))
+        set_("pos_tol", real(self.pos_tol, "ik.pos_tol", low=0.0, strict=True, unit="m"))
+        set_("rot_tol", real(self.rot_tol, "ik.rot_tol", low=0.0, strict=True, unit="rad"))
+        set_("damping", real(self.damping, "ik.damping", low=0.0))
+        set_("jump_threshold", real(self.jump_threshold, "ik.jump_threshold", low=0.0, strict=True, unit="rad"))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One path-planning task: via points, obstacles and the settings of the path problem.
+
+    Attributes:
+        name: identifier (a built-in's file stem). description: free text; its first line is the summary.
+        via_joints: (K, 6) joint vectors [rad] of the via points, or None. Exactly one of via_joints /
+            via_poses is given; the problem maps joints to poses by forward kinematics.
+        via_poses: (K, 7) via poses (x, y, z [m], qw, qx, qy, qz), or None; quaternions are normalised.
+        tangents: (K, 7) assigned curve derivatives d X / d u at the via points, or None for the default
+            (X_{k+1} - X_{k-1}) / (u_{k+1} - u_{k-1}), one-sided at the ends.
+        end_curvatures: (2, 7) second derivatives at u_0 and u_{K-1}, or None for zeros.
+        obstacles: (M, 5) vertical solid cylinders (x0, y0, r, z_min, z_max) [m], M >= 0.
+        n_samples: samples along the curve (>= 2). weight_bounds: (lower, upper), 0 < lower < upper.
+        link_radius: radius [m] of the link capsules (>= 0). collision_substeps: configurations checked
+            per sample interval (>= 1; the motion between consecutive samples is checked too).
+        ik: :class:`IKSettings`.
+        velocity_limits: (6,) joint speed limits [rad/s] > 0, or None for the robot's.
+        acceleration_limits: (6,) joint acceleration limits [rad/s^2] > 0, or None (speed limits only).
+
+    Arrays may be given as lists or numpy arrays; they are stored as tuples of floats.
+    """
+
+    name: str
+    via_joints: Matrix | None = None
+    via_poses: Matrix | None = None
+    description: str = ""
+    tangents: Matrix | None = None
+    end_curvatures: Matrix | None = None
+    obstacles: Matrix = ()
+    n_samples: int = 100
+    weight_bounds: tuple[float, float] = (1.0, 10.0)
+    link_radius: float = 0.08
+    collision_substeps: int = 4
+    ik: IKSettings = field(default_factory=IKSettings)
+    velocity_limits: tuple[float, ...] | None = None
+    acceleration_limits: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ScenarioError("name", f"must be a non-empty string; got {self.name!r}")
+        if not isinstance(self.description, str):
+            raise ScenarioError("description", f"must be a string; got {self.description!r}")
+        if (self.via_joints is None) == (self.via_poses is None):
+            both = "both are given" if self.via_joints is not None else "neither is given"
+            raise ScenarioError("via_joints", f"or via_poses must be given, exactly one of them; {both}")
+        if self.via_joints is not None:
+            q = matrix(self.via_joints, "via_joints", DOF, min_rows=2, unit="rad")
+            _distinct_rows(q, "via_joints")
+            set_("via_joints", q)
+            k = len(q)
+        else:
+            poses = tuple(_unit_pose(row, i) for i, row in enumerate(
+                matrix(self.via_poses, "via_poses", POSE_DIM, min_rows=2)))
+            _distinct_rows(tuple(p[:3] for p in poses), "via_poses", what="position")
+            set_("via_poses", poses)
+            k = len(poses)
+        if self.tangents is not None:
+            set_("tangents", matrix(self.tangents, "tangents", POSE_DIM, rows=k))
+        if self.end_curvatures is not None:
+            set_("end_curvatures", matrix(self.end_curvatures, "end_curvatures", POSE_DIM, rows=2))
+        set_("obstacles", tuple(_obstacle(row, i) for i, row in enumerate(_rows(self.obstacles, "obstacles"))))
+        set_("n_samples", integer(self.n_samples, "n_samples", low=2))
+        lo, hi = vector(self.weight_bounds, "weight_bounds", 2)
+        if not 0.0 < lo < hi:
+            raise ScenarioError("weight_bounds", f"must satisfy 0 < lower < upper; got [{lo!r}, {hi!r}]")
+        set_("weight_bounds", (lo, hi))
+        set_("link_radius", real(self.link_radius, "link_radius", low=0.0, unit="m"))
+        set_("collision_substeps", integer(self.collision_substeps, "collision_substeps", low=1))
+        if not isinstance(self.ik, IKSettings):
+            raise ScenarioError("ik", f"must be an IKSettings; got {type(self.ik).__name__}")
+        if self.velocity_limits is not None:
+            set_("velocity_limits", vector(self.velocity_limits, "velocity_limits", DOF, positive=True, unit="rad/s"))
+        if self.acceleration_limits is not None:
+            set_("acceleration_limits",
+                 vector(self.acceleration_limits, "acceleration_limits", DOF, positive=True, unit="rad/s^2"))
+
+    @property
+    def n_via(self) -> int:
+        """Number K of via points."""
+        return len(self.via_joints if self.via_joints is not None else self.via_poses)
+
+    @property
+    def summary(self) -> str:
+        """First line of the description (the one-line description for listings)."""
+        return self.description.strip().splitlines()[0] if self.description.strip() else ""
+
+    def obstacle_array(self) -> np.ndarray:
+        """(M, 5) float64 copy of ``obstacles`` (shape (0, 5) without obstacles)."""
+        return np.asarray(self.obstacles, dtype=np.float64).reshape(-1, 5)
+
+
+def _rows(value, name: str):
+    if isinstance(value, np.ndarray) and value.size == 0:
+        return ()
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ScenarioError(name, f"must be a list of rows (x0, y0, r, z_min, z_max); got {value!r}")
+    return value
+
+
+def _obstacle(row, i: int) -> tuple[float, ...]:
+    name = f"obstacles[{i}]"
+    if isinstance(row, (str, bytes)) or not isinstance(row, (Sequence, np.ndarray)) or len(row) != 5:
+        raise ScenarioError(name, f"must have the 5 values (x, y, radius, z_min, z_max) [m]; got {row!r}")
+    x, y, r, z_lo, z_hi = (real(v, f"{name}.{c}", unit="m") for v, c in zip(row, OBSTACLE_COLUMNS))
+    if r <= 0.0:
+        raise ScenarioError(f"{name}.radius", f"must be > 0 [m]; got {r!r}")
+    if z_lo > z_hi:
+        raise ScenarioError(f"{name}.z_min", f"must be <= {name}.z_max; got z_min={z_lo!r}, z_max={z_hi!r}")
+    return (x, y, r, z_lo, z_hi)
+
+
+def _unit_pose(row: tuple[float, ...], i: int) -> tuple[float, ...]:
+    n = math.sqrt(sum(c * c for c in row[3:]))
+    if abs(n - 1.0) > _QUAT_TOL:
+        raise ScenarioError(f"via_poses[{i}]", f"quaternion (qw, qx, qy, qz) must have unit norm (within "
+                            f"{_QUAT_TOL:g}); got norm {n!r}")
+    return row if abs(n - 1.0) <= 1e-12 else row[:3] + tuple(c / n for c in row[3:])
+
+
+def _distinct_rows(rows: Matrix, name: str, what: str = "row") -> None:
+    for i in range(1, len(rows)):
+        if rows[i] == rows[i - 1]:
+            raise ScenarioError(f"{name}[{i}]", f"repeats the {what} of {name}[{i - 1}] (consecutive via points "
+                                f"must differ); got {list(rows[i])}")
