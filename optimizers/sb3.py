@@ -49,16 +49,17 @@ __all__ = ["ALGORITHMS", "SB3Optimizer", "sb3_ppo", "sb3_sac", "sb3_td3"]
 ALGORITHMS = ("ppo", "sac", "td3")
 
 
-def _default_kwargs(algorithm: str, n_envs: int, budget: int) -> dict[str, Any]:
-    """Defaults for a one-step bandit; ``algo_kwargs`` override them."""
+def _algo_kwargs(algorithm: str, n_envs: int, budget: int, given: dict) -> dict[str, Any]:
+    """Defaults for a one-step bandit, overridden by the ``given`` algo_kwargs."""
     if algorithm == "ppo":
-        n_steps = max(1, 320 // n_envs)                   # rollouts of about 320 evaluations
+        n_steps = given.get("n_steps", max(1, 320 // n_envs))  # rollouts of ~320 evaluations
         # lr 3e-3 (SB3: 3e-4): on a 16-D shifted sphere, 2000 evaluations, SB3's default barely
         # moves the policy mean (best 88, random search 73); 3e-3 reaches 57.
-        return {"n_steps": n_steps, "batch_size": max(1, (n_steps * n_envs) // 5),
-                "learning_rate": 3e-3}
-    kw: dict[str, Any] = {"buffer_size": max(budget, 1), "learning_starts": min(100, budget // 2)}
-    return kw
+        kw = {"n_steps": n_steps, "batch_size": max(1, (n_steps * n_envs) // 5),
+              "learning_rate": 3e-3}
+    else:
+        kw = {"buffer_size": max(budget, 1), "learning_starts": min(100, budget // 2)}
+    return {**kw, **given}
 
 
 class SB3Optimizer:
@@ -71,7 +72,8 @@ class SB3Optimizer:
         n_envs: parallel environments (default ``popsize``).
         policy: SB3 policy name (default ``"MlpPolicy"``).
         algo_kwargs: keyword arguments of the SB3 algorithm (override the defaults: PPO
-            ``n_steps = 320 // n_envs``, ``batch_size`` = rollout / 5, ``learning_rate = 3e-3``;
+            ``n_steps = 320 // n_envs``, ``batch_size = n_steps * n_envs // 5``,
+            ``learning_rate = 3e-3``;
             SAC/TD3
             ``buffer_size = budget``, ``learning_starts = min(100, budget // 2)``; TD3 Gaussian
             action noise of std 0.1).
@@ -117,12 +119,11 @@ class SB3Optimizer:
         import stable_baselines3 as sb3
 
         cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[self.algorithm]
-        kw = _default_kwargs(self.algorithm, self.n_envs, budget)
-        if self.algorithm == "td3" and "action_noise" not in self.algo_kwargs:
+        kw = _algo_kwargs(self.algorithm, self.n_envs, budget, self.algo_kwargs)
+        if self.algorithm == "td3" and "action_noise" not in kw:
             from stable_baselines3.common.noise import NormalActionNoise
 
             kw["action_noise"] = NormalActionNoise(np.zeros(self.dim), np.full(self.dim, 0.1))
-        kw.update(self.algo_kwargs)
         seed = int(self.rng.integers(0, 2**31 - 1))
         return cls(self.policy, venv, seed=seed, device=self.device, verbose=0, **kw)
 
@@ -212,7 +213,7 @@ class _Tracker:
         self.evaluations += values.size
         self._buffer.extend(values.tolist())
         P = self.opt.popsize
-        while len(self._buffer) >= P and not self.done:
+        while len(self._buffer) >= P and "callback" not in self.stop:
             self._emit(self._buffer[:P])
             del self._buffer[:P]
         if not self.done and self.evaluations + self.opt.n_envs > self.budget:
@@ -226,7 +227,7 @@ class _Tracker:
             self.stop, self.done = {"callback": True}, True
 
     def finish(self) -> None:
-        if self._buffer and not self.done:
+        if self._buffer and "callback" not in self.stop:
             self._emit(self._buffer)
         self._buffer = []
         self.recorder.close()

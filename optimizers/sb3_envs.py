@@ -84,6 +84,8 @@ class ObjectiveVecEnv(VecEnv):
     ``info["terminal_observation"]``).
     """
 
+    render_mode = None
+
     def __init__(self, objective: Callable[[np.ndarray], Any], dim: int, bounds: Any,
                  num_envs: int) -> None:
         obs_space, act_space = _spaces(dim)

@@ -1,0 +1,164 @@
+"""The stable-baselines3 adapter: one-step envs, budget, history, the vec-env hook."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3.common.env_checker import check_env  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
+
+import optimizers  # noqa: E402
+from optimizers.functions import sphere  # noqa: E402
+from optimizers.sb3_envs import ObjectiveVecEnv, OneStepEnv, action_to_x  # noqa: E402
+
+LOWER, UPPER = np.array([-1.0, 0.0, 2.0, -5.0]), np.array([1.0, 5.0, 3.0, 5.0])
+
+
+def shifted(X):
+    return sphere(X - np.array([0.5, 4.0, 2.2, -3.0]))
+
+
+def test_one_step_env_passes_check_env():
+    env = OneStepEnv(shifted, 4, (LOWER, UPPER))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warnings either
+        check_env(env, warn=True)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (1,) and obs.dtype == np.float32 and np.all(obs == 0)
+    a = np.array([-1.0, 1.0, 0.0, 0.5], dtype=np.float32)
+    obs, reward, terminated, truncated, info = env.step(a)
+    x = np.array([-1.0, 5.0, 2.5, 2.5])  # lower + (a + 1) / 2 (upper - lower)
+    np.testing.assert_allclose(info["x"], x)
+    assert info["value"] == pytest.approx(shifted(x[None])[0]) and reward == -info["value"]
+    assert terminated and not truncated
+    np.testing.assert_allclose(action_to_x(np.array([[-7.0, 7, 0, 0]]), LOWER, UPPER)[0],
+                               [-1, 5, 2.5, 0])  # clipped to [-1, 1] first
+
+
+def test_vec_env_is_batched_and_equals_the_scalar_env():
+    calls = []
+
+    def objective(X):
+        calls.append(X.shape)
+        return shifted(X)
+
+    venv = ObjectiveVecEnv(objective, 4, (LOWER, UPPER), num_envs=6)
+    assert venv.reset().shape == (6, 1)
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(6, 4)).astype(np.float32)
+    obs, rewards, dones, infos = venv.step(actions)
+    assert calls == [(6, 4)] and obs.shape == (6, 1) and dones.all()
+    env = OneStepEnv(shifted, 4, (LOWER, UPPER))
+    for a, r, info in zip(actions, rewards, infos):
+        _, r_ref, _, _, info_ref = env.step(a)
+        assert r == pytest.approx(r_ref, rel=1e-6) and info["value"] == pytest.approx(info_ref["value"])
+        np.testing.assert_allclose(info["x"], info_ref["x"])
+        assert "terminal_observation" in info
+
+
+@pytest.mark.parametrize("name, budget, n_envs", [
+    ("sb3-ppo", 400, None), ("sb3-sac", 300, None), ("sb3-td3", 250, 8),
+])
+def test_adapter_runs_end_to_end(name, budget, n_envs):
+    seen = []
+
+    def objective(X):
+        f = shifted(X)
+        seen.append(f)
+        return f
+
+    config = {} if n_envs is None else {"n_envs": n_envs}
+    opt = optimizers.make(name, dim=4, bounds=(LOWER, UPPER), popsize=20, seed=0, **config)
+    statuses = []
+    res = optimizers.minimize(objective, opt, budget=budget, callbacks=[statuses.append])
+    n = opt.n_envs
+    values = np.concatenate(seen)
+    assert res.evaluations == values.size == n * (budget // n)  # never beyond the budget
+    assert res.stop == {"budget": budget} and res.info["env"] == "objective"
+    h = res.history
+    rows = -(-res.evaluations // 20)  # one row per popsize evaluations (+ a shorter last one)
+    assert len(h) == res.iterations == rows == len(statuses)
+    np.testing.assert_array_equal(h.evaluations[:-1], 20 * np.arange(1, rows))
+    assert h.evaluations[-1] == res.evaluations
+    np.testing.assert_allclose(h.f_best, [values[:e].min() for e in h.evaluations])
+    np.testing.assert_allclose(h.f_median[0], np.median(values[:20]))
+    assert res.f_best == values.min() and shifted(res.x_best[None])[0] == pytest.approx(res.f_best)
+    assert np.all((res.x_best >= LOWER) & (res.x_best <= UPPER))
+    assert opt.model._n_updates > 0  # the agent did train
+
+
+def test_adapter_is_seeded():
+    runs = [optimizers.minimize(shifted, optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER),
+                                                         popsize=10, seed=3,
+                                                         algo_kwargs={"n_steps": 4}), budget=100)
+            for _ in range(2)]
+    np.testing.assert_array_equal(runs[0].history.f_best, runs[1].history.f_best)
+
+
+class FitnessEnv(gym.Env):
+    """A robot-style env: reward = fitness 1 / (1 + f) (maximised), info["value"] = f."""
+
+    def __init__(self, log, with_value=True):
+        self.observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-1, 1, (4,), np.float32)
+        self.log, self.with_value = log, with_value
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        f = float(shifted(action_to_x(action[None], LOWER, UPPER))[0])
+        self.log.append(f)
+        info = {"value": f} if self.with_value else {}
+        return np.zeros(2, np.float32), 1.0 / (1.0 + f), True, False, info
+
+
+class RobotLikeProblem:
+    def __init__(self, with_value=True):
+        self.log, self.with_value, self.requested = [], with_value, []
+
+    def __call__(self, X):
+        raise AssertionError("the adapter must use make_sb3_vec_env")
+
+    def make_sb3_vec_env(self, num_envs):
+        self.requested.append(num_envs)
+        return DummyVecEnv([lambda: FitnessEnv(self.log, self.with_value)] * num_envs)
+
+
+def test_adapter_uses_the_objectives_vec_env_and_info_value():
+    problem = RobotLikeProblem()
+    opt = optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=5, seed=0,
+                          algo_kwargs={"n_steps": 8})
+    res = optimizers.minimize(problem, opt, budget=60)
+    assert problem.requested == [5] and res.info["env"] == "make_sb3_vec_env"
+    assert res.evaluations == len(problem.log) == 60
+    # the tracked value is info["value"] (minimised), not the reward (fitness, maximised)
+    assert res.f_best == min(problem.log) >= 0.0
+    assert shifted(res.x_best[None])[0] == pytest.approx(res.f_best, rel=1e-6)
+    with pytest.raises(ValueError, match=r"info\['value'\]"):
+        optimizers.minimize(RobotLikeProblem(with_value=False), optimizers.make(
+            "sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=5, seed=0), budget=60)
+    with pytest.raises(ValueError, match="action shape"):
+        optimizers.minimize(problem, optimizers.make("sb3-ppo", dim=3, bounds=(0, 1), popsize=5),
+                            budget=60)
+
+
+def test_adapter_bad_input_and_callback_stop():
+    with pytest.raises(ValueError, match=r"budget must be >= popsize \(20\)"):
+        optimizers.minimize(shifted, optimizers.make("sb3-sac", dim=4, bounds=(LOWER, UPPER)), budget=10)
+    with pytest.raises(ValueError, match="algorithm"):
+        optimizers.sb3.SB3Optimizer(4, (LOWER, UPPER), algorithm="a2c")
+    with pytest.raises(ValueError, match="finite"):
+        optimizers.minimize(lambda X: np.full(len(X), np.inf),
+                            optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=5),
+                            budget=20)
+    opt = optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=5, seed=0,
+                          algo_kwargs={"n_steps": 4})
+    res = optimizers.minimize(shifted, opt, budget=500, callbacks=[lambda s: s.iteration == 3])
+    assert res.stop == {"callback": True} and res.evaluations == 15 and len(res.history) == 3
