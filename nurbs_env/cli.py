@@ -195,10 +195,10 @@ def cmd_evaluate(args) -> int:
 def cmd_scenarios(args) -> int:
     from . import scenarios
 
-    names = list(scenarios.names())
-    width = max((len(n) for n in names), default=0)
-    for name in names:
-        print(f"{name:<{width}}  {scenarios.describe(name)}")
+    descriptions = scenarios.describe()
+    width = max((len(n) for n in descriptions), default=0)
+    for name, text in descriptions.items():
+        print(f"{name:<{width}}  {text}")
     return 0
 
 
