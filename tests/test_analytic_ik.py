@@ -213,7 +213,15 @@ def test_shoulder_singularity_takes_q1_from_reference():
     assert valid[0].all()
     assert abs(cand[0, 0, 0].item() - 1.3) < 1e-15 and abs(cand[0, 4, 0].item() - (1.3 - PI)) < 1e-12
     back = fk_numpy(cand[0].numpy())
-    np.testing.assert_allclose(back, np.broadcast_to(pose, (8, 4, 4)), atol=1e-9)
+    np.testing.assert_allclose(back, np.broadcast_to(pose, (8, 4, 4)), atol=1e-12)
+    # just off the axis q1 follows the wrist centre, and the pose stays exact
+    for dist in (1e-6, 1e-10, 1e-14):
+        pose[:3, 3] = (0.6 * dist, -0.8 * dist, 0.8)
+        cand, valid = ik_candidates(torch.from_numpy(pose)[None], MDH_TABLE, ref)
+        assert valid[0].all()
+        # (y flips with alpha_0 = pi); q1's own error grows like eps |p| / dist, the pose's does not
+        assert abs(cand[0, 0, 0].item() - math.atan2(0.8, 0.6)) < 1e-15 / dist
+        np.testing.assert_allclose(fk_numpy(cand[0].numpy()), np.broadcast_to(pose, (8, 4, 4)), atol=1e-12)
 
 
 def test_unreachable_pose_is_invalid_and_finite():
@@ -251,8 +259,10 @@ def test_float32_and_leading_batch_shape():
     assert torch.isfinite(cand).all()
     cand, valid = cand.reshape(2000, 8, 6).double().numpy(), valid.reshape(2000, 8).numpy()
     back = fk_numpy(cand.reshape(-1, 6)).reshape(2000, 8, 4, 4)
-    err = np.abs(back - pose64.numpy()[:, None]).max(axis=(-1, -2))
-    assert err[valid].max() < 2e-4
+    err = np.abs(back - pose64.numpy()[:, None]).max(axis=(-1, -2))  # (N, 8)
+    off_band = np.abs(np.sin(q[:, 4])) > 1e-3  # outside the float32 singular band (3.5e-4)
+    assert err[valid & off_band[:, None]].max() < 1e-5  # float32 rounding
+    assert err[valid].max() < 4e-4  # inside the band the orientation error is <= |sin q5|
     good = well_conditioned(q)
     dist = np.where(valid, angle_diff(cand, q[:, None]).max(axis=-1), np.inf).min(axis=-1)
     assert dist[good].max() < 1e-3

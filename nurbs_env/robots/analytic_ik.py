@@ -30,9 +30,11 @@ points), 1 = ``beta <= 0``; wrist 0 = ``q5 >= 0``, 1 = flipped. See :data:`BRANC
 Singularities. Wrist (``|sin q5| <= singular_tol``): only ``q4 + q6`` (``q5 ~ 0``) or ``q4 - q6``
 (``q5 ~ pi``) is determined; q4 is set to ``q_ref[..., 3]`` (0 without ``q_ref``) in the unflipped branch
 (``+ pi`` in the flipped one) and q6 takes the rest; q5 is the signed angle in that q4-plane, so the
-orientation error is at most ``|sin q5| <= singular_tol`` [rad]. Shoulder (wrist centre within
-``singular_tol * (|a_1| + |a_2| + L)`` of axis 1): q1 = ``q_ref[..., 0]`` (0), position error at most
-twice that distance. Unreachable wrist centre (``|cos beta| > 1``): the branch is invalid, its values are
+orientation error is at most ``|sin q5| <= singular_tol`` [rad]; outside that band the pose is
+reproduced to rounding, while q4 and q6 carry errors of about ``eps / |sin q5|``. Shoulder (wrist
+centre numerically on axis 1, within ``16 eps (|a_1| + |a_2| + L)``): q1 = ``q_ref[..., 0]`` (0); off
+the axis, q1 comes from the normalised ``(p'_x, p'_y) / rho``, exact in pose however small rho is.
+Unreachable wrist centre (``|cos beta| > 1``): the branch is invalid, its values are
 computed from the clamped cosine and stay finite.
 """
 
@@ -159,8 +161,9 @@ def ik_candidates(
             or an :class:`MDHGeometry`; structure as in the module docstring, else ``ValueError``.
         q_ref: optional (..., 6) [rad] reference joints (pose's dtype and device); only used to fix the
             free angle at singularities (q4 at the wrist one, q1 at the shoulder one). Default zeros.
-        singular_tol: threshold on ``|sin q5|`` (and, times the arm reach, on the wrist centre's distance
-            from axis 1 [m]); default ``sqrt(eps)`` of pose's dtype (1.5e-8 for float64).
+        singular_tol: threshold on ``|sin q5|`` of the wrist singularity band; default ``sqrt(eps)`` of
+            pose's dtype (1.5e-8 for float64, 3.5e-4 for float32), which also catches poses a little
+            off an exact singularity (e.g. path samples at the paper's via points, q5 = 0).
 
     Returns:
         q: (..., 8, 6) [rad], every angle in [-pi, pi), branch order :data:`BRANCHES`; always finite.
@@ -187,7 +190,7 @@ def ik_candidates(
     py = ca0 * p[..., 1] + sa0 * p[..., 2]
     pz = -sa0 * p[..., 1] + ca0 * p[..., 2] - geo.d1  # (...,)  p' = RotX(alpha0)^T p - (a0, 0, d1)
     rho = torch.hypot(px, py)  # (...,)
-    on_axis = rho <= tol * (abs(geo.a1) + abs(geo.a2) + length)  # (...,)
+    on_axis = rho <= 16.0 * eps * (abs(geo.a1) + abs(geo.a2) + length)  # (...,)
     ref1 = _wrap(ref1)
     q1_front = torch.where(on_axis, ref1, torch.atan2(py, px))  # (...,)
     rho_safe = torch.where(on_axis, torch.ones_like(rho), rho)
