@@ -26,7 +26,7 @@ import torch
 from torch import Tensor
 
 from . import cost as C
-from .collision import arm_clearance, moving_links, segment_cylinder_distance
+from .collision import moving_links, point_cylinder_distance, segment_cylinder_distance
 from .nurbs import NurbsPath
 from .path import interpolate_joints, segment_durations, solve_joint_path, time_derivatives, time_stamps
 from .robots import Robot, kr15
@@ -118,7 +118,11 @@ class PathProblem:
         self.acceleration_limits = (
             None if scenario.acceleration_limits is None else as_tensor(scenario.acceleration_limits)
         )
-        self._links = moving_links(self.robot.joint_origins(self.via_joints))
+        origins = self.robot.joint_origins(self.via_joints[0])  # (dof+1, 3)
+        self._links = moving_links(origins)
+        self._link_lengths = (origins[1:] - origins[:-1]).norm(dim=-1)  # (dof,) [m]
+        # reach beyond joint j: no arm point is farther from joint j's axis than the links after it
+        self._reach = self._link_lengths.flip(0).cumsum(0).flip(0) + float(scenario.link_radius)  # (dof,) [m]
         lower, upper = scenario.weight_bounds
         self.bounds = (np.full(self.dim, float(lower)), np.full(self.dim, float(upper)))
 
@@ -262,32 +266,70 @@ class PathProblem:
     def _collisions(self, joints: Tensor) -> tuple[Tensor, Tensor]:
         """Samples in collision (B,) and minimum clearance (B,) [m], motion between samples included.
 
-        The motion from sample i to i+1 is the straight line in joint space, checked at
-        ``collision_substeps`` configurations per segment (link capsules and end-effector point) and
-        along the straight end-effector segments between them (swept). Sample i counts as in
-        collision when anything between it and sample i+1 collides.
+        The arm (link capsules and end-effector point) is checked exactly at every sample. The
+        motion from sample i to i+1 is the straight line in joint space; along it no point of the arm
+        moves farther than L_i = sum_j |dq_ij| R_j (R_j: the arm's reach beyond joint j), so the
+        clearance over the segment is at least (c_i + c_{i+1} - L_i) / 2. Only segments where that
+        bound is below zero or below the path's clearance at the samples are refined, at
+        ``collision_substeps`` configurations with the end-effector motion between them checked as
+        straight segments (swept). Sample i counts as in collision when anything from it up to
+        sample i+1 collides.
         """
         B, n, dof = joints.shape
-        M = self.obstacles.shape[0]
-        if M == 0:
+        if self.obstacles.shape[0] == 0:
             return (torch.zeros(B, dtype=torch.int64, device=self.device),
                     torch.full((B,), math.inf, dtype=self.dtype, device=self.device))
+        origins = self.robot.joint_origins(joints, check=False)  # (B, n, dof+1, 3)
+        at_samples = self._arm_clearance(origins)  # (B, n)
+        motion = ((joints[:, 1:] - joints[:, :-1]).abs() * self._reach).sum(-1)  # (B, n-1) [m]
+        lower = (at_samples[:, :-1] + at_samples[:, 1:] - motion) / 2  # (B, n-1)
+        refine = (lower < 0) | (lower < at_samples.amin(1, keepdim=True))  # (B, n-1)
+        b, i = refine.nonzero(as_tuple=True)  # (K,), (K,)
+        between = torch.full((B, n - 1), math.inf, dtype=self.dtype, device=self.device)
         S = int(self.scenario.collision_substeps)
-        t = torch.arange(S, dtype=self.dtype, device=self.device) / S  # (S,)
-        start, step = joints[:, :-1, None], (joints[:, 1:] - joints[:, :-1])[:, :, None]  # (B, n-1, 1, dof)
-        inner = (start + t[:, None] * step).reshape(B, (n - 1) * S, dof)  # (B, (n-1)S, dof)
-        configs = torch.cat([inner, joints[:, -1:]], 1)  # (B, N, dof), N = (n-1) S + 1
-        origins = self.robot.joint_origins(configs)  # (B, N, dof+1, 3)
-        arm = arm_clearance(
-            origins, self.obstacles, link_radius=float(self.scenario.link_radius), links=self._links,
-            iterations=COLLISION_ITERATIONS,
-        ).minimum  # (B, N)
-        ee = origins[..., -1, :]  # (B, N, 3)
-        swept = segment_cylinder_distance(ee[:, :-1], ee[:, 1:], self.obstacles, COLLISION_ITERATIONS).amin(-1)  # (B, N-1)
-        per_config = torch.minimum(arm, torch.cat([swept, arm[:, -1:]], 1))  # (B, N)
-        pad = torch.full((B, n * S - per_config.shape[1]), math.inf, dtype=self.dtype, device=self.device)
-        per_sample = torch.cat([per_config, pad], 1).reshape(B, n, S).amin(-1)  # (B, n)
+        if b.numel() and S > 1:
+            q0, q1 = joints[b, i], joints[b, i + 1]  # (K, dof)
+            t = torch.arange(1, S, dtype=self.dtype, device=self.device)[:, None] / S  # (S-1, 1)
+            inner = self.robot.joint_origins(q0[:, None] + t * (q1 - q0)[:, None], check=False)  # (K, S-1, dof+1, 3)
+            ee = torch.cat([origins[b, i, None, -1], inner[..., -1, :], origins[b, i + 1, None, -1]], 1)  # (K, S+1, 3)
+            swept = segment_cylinder_distance(ee[:, :-1], ee[:, 1:], self.obstacles, COLLISION_ITERATIONS)  # (K, S, M)
+            arm = self._arm_clearance(inner, at_samples.amin(1)[b, None].clamp_min(0.0))  # (K, S-1)
+            between[b, i] = torch.minimum(arm.amin(1), swept.amin(dim=(1, 2)))
+        per_sample = torch.cat([torch.minimum(at_samples[:, :-1], between), at_samples[:, -1:]], 1)  # (B, n)
         return (per_sample < 0).sum(dim=1), per_sample.amin(dim=1)
+
+    def _arm_clearance(self, origins: Tensor, threshold: Tensor | None = None) -> Tensor:
+        """Clearance [m] of the link capsules and end-effector point to the obstacles.
+
+        A capsule whose end points lie at distances d_a, d_b from an obstacle has clearance at least
+        (d_a + d_b - length) / 2 - radius (the signed distance is 1-Lipschitz along the segment); the
+        exact search (:func:`segment_cylinder_distance`) runs only where that bound is below
+        ``threshold``. Elsewhere the bound is returned, so values >= ``threshold`` are lower bounds,
+        values below it are exact.
+
+        Args:
+            origins: (..., n, dof+1, 3) joint origins [m] of paths of n configurations.
+            threshold: broadcastable to ``origins.shape[:-2]`` [m]; default: per path (over n) the
+                smallest upper bound (capsule end points, end effector), clamped at 0, so that every
+                collision and each path's minimum come out exact.
+
+        Returns:
+            (...,) clearance [m]; < 0 in collision.
+        """
+        radius = float(self.scenario.link_radius)
+        links = torch.tensor(self._links, device=self.device)
+        a, b = origins.index_select(-2, links), origins.index_select(-2, links + 1)  # (..., L, 3)
+        d = point_cylinder_distance(origins, self.obstacles)  # (..., dof+1, M)
+        da, db = d.index_select(-2, links), d.index_select(-2, links + 1)  # (..., L, M)
+        length = self._link_lengths[links][:, None]  # (L, 1)
+        per_link = (da + db - length) / 2 - radius  # (..., L, M) lower bounds
+        if threshold is None:
+            upper = torch.minimum(torch.minimum(da, db).amin(-2) - radius, d[..., -1, :])  # (..., n, M)
+            threshold = upper.amin(dim=(-2, -1)).clamp_min(0.0)[..., None]  # (..., 1)
+        exact = per_link.amin(-1) < torch.as_tensor(threshold)[..., None]  # (..., L)
+        if bool(exact.any()):
+            per_link[exact] = segment_cylinder_distance(a[exact], b[exact], self.obstacles, COLLISION_ITERATIONS) - radius
+        return torch.minimum(per_link.amin(dim=(-2, -1)), d[..., -1, :].amin(-1))
 
 
 def _kr15_mdh():
