@@ -11,7 +11,7 @@ An optimiser *minimises* a batched objective ``f(X: (B, D)) -> (B,)``:
 10
 >>> res = optimizers.minimize(sphere, optimizers.make("pso-c", dim=4, bounds=(-5.12, 5.12),
 ...                                                   popsize=10, seed=0), budget=200)
->>> len(res.history), res.history.evaluations[-1]
+>>> len(res.history), int(res.history.evaluations[-1])
 (20, 200)
 
 Nothing here prints or writes files; progress attaches as a callback (:mod:`optimizers.callbacks`).

@@ -168,8 +168,8 @@ def apply_bounds(x: np.ndarray, v: np.ndarray, lower: np.ndarray,
 
     x, v: (P, D); lower, upper: (D,). Returns new (x, v); inputs are not modified.
     """
-    out = (x < lower) | (x > upper)              # (P, D)
-    return np.clip(x, lower, upper), np.where(out, 0.0, v)
+    clamped = np.minimum(np.maximum(x, lower), upper)                       # (P, D)
+    return clamped, np.where(clamped != x, 0.0, v)  # changed by the clamp <=> was outside
 
 
 class Swarm(Optimizer):
@@ -253,7 +253,7 @@ class Swarm(Optimizer):
             phi = self.rng.random((2, self.popsize, self.dim))                   # (2, P, D)
             v = velocity_update(self.x, self.v, self.pbest_x, self._informants(),
                                 phi[0], phi[1], cfg.c1, cfg.c2, chi, self.w)      # (P, D)
-            np.clip(v, -self.v_max, self.v_max, out=v)
+            np.minimum(np.maximum(v, -self.v_max, out=v), self.v_max, out=v)
             self.x, self.v = apply_bounds(self.x + v, v, self.lower, self.upper)
         return self.x.copy()
 

@@ -208,3 +208,12 @@ def test_cma_is_quiet_and_bounded(tmp_path, monkeypatch, capsys):
     assert opt.es.sigma0 == 0.25 and opt.stop() == {}
     with pytest.raises(ValueError, match="sigma0"):
         optimizers.make("cma", dim=2, bounds=(0, 1), sigma0=0.0)
+
+
+@pytest.mark.parametrize("module", ["optimizers", "optimizers.base"])
+def test_docstring_examples(module):
+    import doctest
+    import importlib
+
+    failed, attempted = doctest.testmod(importlib.import_module(module))
+    assert attempted > 0 and failed == 0

@@ -15,6 +15,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 import optimizers  # noqa: E402
 from optimizers.functions import sphere  # noqa: E402
+from optimizers.sb3 import SB3Optimizer  # noqa: E402
 from optimizers.sb3_envs import ObjectiveVecEnv, OneStepEnv, action_to_x  # noqa: E402
 
 LOWER, UPPER = np.array([-1.0, 0.0, 2.0, -5.0]), np.array([1.0, 5.0, 3.0, 5.0])
@@ -153,7 +154,7 @@ def test_adapter_bad_input_and_callback_stop():
     with pytest.raises(ValueError, match=r"budget must be >= popsize \(20\)"):
         optimizers.minimize(shifted, optimizers.make("sb3-sac", dim=4, bounds=(LOWER, UPPER)), budget=10)
     with pytest.raises(ValueError, match="algorithm"):
-        optimizers.sb3.SB3Optimizer(4, (LOWER, UPPER), algorithm="a2c")
+        SB3Optimizer(4, (LOWER, UPPER), algorithm="a2c")
     with pytest.raises(ValueError, match="finite"):
         optimizers.minimize(lambda X: np.full(len(X), np.inf),
                             optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=5),
