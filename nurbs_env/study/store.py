@@ -144,13 +144,16 @@ class StudyStore:
         manifest_path = root / MANIFEST
         if manifest_path.exists():
             store = cls.load(root)
-            old = {"kind": store.manifest.get("kind"), "config": store.manifest.get("config", {})}
-            new = {"kind": kind, "config": config}
-            diffs = config_differences(old, new)
+            old_cfg = store.manifest.get("config", {})
+            lines = []
+            diffs = config_differences(old_cfg, config)
+            if store.manifest.get("kind") != kind:
+                diffs.insert(0, "kind")
+                lines.append(f"  kind: existing {store.manifest.get('kind')!r}, requested {kind!r}")
             if diffs:
-                fa, fb = _flatten(to_jsonable(old)), _flatten(new)
-                lines = [f"  {k}: existing {fa.get(k, '<absent>')!r}, requested {fb.get(k, '<absent>')!r}"
-                         for k in diffs]
+                fa, fb = _flatten(to_jsonable(old_cfg)), _flatten(config)
+                lines += [f"  {k}: existing {fa.get(k, '<absent>')!r}, requested {fb.get(k, '<absent>')!r}"
+                          for k in diffs if k != "kind"]
                 raise ConfigMismatchError(
                     f"output folder {os.fspath(root)!r} already holds a study with a different "
                     f"configuration (differing keys: {', '.join(diffs)}):\n" + "\n".join(lines)

@@ -1,0 +1,48 @@
+"""A tiny study on a local Ray instance gives the same records as the in-process executor."""
+
+from __future__ import annotations
+
+import pytest
+
+from nurbs_env.study import compare
+from nurbs_env.study.executors import RayExecutor, make_executor
+from nurbs_env.study.results import StudyData
+from nurbs_env.study.tables import run_rows
+
+from study_helpers import SMALL
+
+ray = pytest.importorskip("ray", reason="ray is not installed (extra nurbs-env[ray])")
+
+CONFIG = dict(optimizers=["pso-w", "random"], scenario="paper-free", seeds=1, budget=20, popsize=10,
+              scenario_overrides=SMALL)
+
+
+@pytest.fixture(scope="module")
+def ray_executor():
+    executor = RayExecutor(num_cpus=1)
+    try:
+        executor._ensure_initialised()  # ray.init(num_cpus=1, include_dashboard=False, ...)
+    except Exception as exc:  # pragma: no cover - depends on the machine
+        pytest.skip(f"a local Ray instance could not start here: {exc}")
+    yield executor
+    ray.shutdown()
+
+
+def _table(out):
+    return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in run_rows(StudyData.load(out))]
+
+
+def test_a_tiny_study_on_local_ray(tmp_path, ray_executor):
+    outcome = compare.compare(tmp_path / "ray", executor=ray_executor, render=False, **CONFIG)
+    assert outcome.complete and len(outcome.executed) == 2 and not outcome.failed
+    local = compare.compare(tmp_path / "local", render=False, **CONFIG)
+    assert local.complete
+    assert _table(tmp_path / "ray") == _table(tmp_path / "local")
+    again = compare.compare(tmp_path / "ray", executor=ray_executor, render=False, **CONFIG)
+    assert not again.executed and len(again.skipped) == 2
+
+
+def test_make_executor_names():
+    assert make_executor("local", workers=3).workers == 3
+    with pytest.raises(ValueError, match="'local' or 'ray'"):
+        make_executor("dask")
