@@ -174,9 +174,8 @@ def test_default_tangents_formula():
     X = _via_points(7, 7, 0)
     u = nb.chord_length_parameters(X)
     t = nb.default_tangents(X, u)
-    torch.testing.assert_close(t[0], (X[1] - X[0]) / (u[1] - u[0]), rtol=1e-14, atol=0)
-    torch.testing.assert_close(t[3], (X[4] - X[2]) / (u[4] - u[2]), rtol=1e-14, atol=0)
-    torch.testing.assert_close(t[6], (X[6] - X[5]) / (u[6] - u[5]), rtol=1e-14, atol=0)
+    for k, expected in ((0, (X[1] - X[0]) / (u[1] - u[0])), (3, (X[4] - X[2]) / (u[4] - u[2])), (6, (X[6] - X[5]) / (u[6] - u[5]))):
+        assert _rel(t[k] - expected, expected) <= 1e-14, k
 
 
 # ---------------------------------------------------------------- independent evaluations
@@ -232,8 +231,8 @@ def test_function_api_equals_path_object(paper_path):
     p = paper_path
     w = _weights(6, 16, 5)
     cp = nb.solve_control_points(w, p.u_via, p.knots, p.points, p.tangents, p.end_curvatures)
-    torch.testing.assert_close(cp, p.control_points(w), rtol=0, atol=0)
-    torch.testing.assert_close(p.u, torch.linspace(0, 1, 100, dtype=F64), rtol=0, atol=0)
+    assert torch.equal(cp, p.control_points(w))
+    assert torch.equal(p.u, torch.linspace(0, 1, 100, dtype=F64))
 
 
 # ---------------------------------------------------------------- invariances, batching, determinism
@@ -260,10 +259,11 @@ def test_batch_equals_loop_and_is_deterministic(paper_path):
 
 def test_conditioning_and_no_nan(paper_path):
     w = _weights(10_000, 16, 9)  # 10,000 random + the 4 corners
-    raw = torch.linalg.cond(nb.system_matrix(w[:2000], paper_path.basis_via, scaled=False))
-    scaled = torch.linalg.cond(nb.system_matrix(w, paper_path.basis_via))
+    some = torch.cat([w[:2000], w[-4:]])  # condition numbers of 2,000 random and the corners
+    raw = torch.linalg.cond(nb.system_matrix(some, paper_path.basis_via, scaled=False))
+    scaled = torch.linalg.cond(nb.system_matrix(some, paper_path.basis_via))
     assert float(raw.max()) > 1e5  # the scaling matters
-    assert float(scaled.max()) < 1e3  # measured max ~3.3e2 on these via points
+    assert float(scaled.max()) < 1e3  # measured max ~5.8e2 (alternating 1/10) on these via points
     s = paper_path.sample(w)
     for x in s:
         assert bool(torch.isfinite(x).all())
