@@ -1,7 +1,7 @@
 """Optimiser overhead per iteration: ``python -m optimizers.bench [--dim 16] [--popsize 20]``.
 
-For each ask/tell optimiser: the time of ``ask()`` + ``tell()`` per iteration (the objective's
-time excluded), and of a whole :func:`optimizers.minimize` iteration with a free objective
+For each ask/tell optimiser: the time of ``ask()`` + ``tell()`` per iteration (wall clock and
+process CPU time, the latter less sensitive to a busy machine; no objective), and of a whole :func:`optimizers.minimize` iteration with a free objective
 (adds the loop's checks and the history record). Beside them pyswarms' ``GlobalBestPSO`` per
 iteration of its own loop, the objective's time subtracted, when pyswarms is installed.
 Target: below 0.2 ms per iteration. The SB3 adapter has no ask/tell and is not timed here.
@@ -23,47 +23,48 @@ from optimizers.functions import sphere
 TARGET_US = 200.0
 
 
-def time_ask_tell(name: str, dim: int, popsize: int, iterations: int) -> tuple[float, float]:
-    """Median over 5 repeats of (ask + tell, whole minimize loop) in microseconds/iteration."""
+def time_ask_tell(name: str, dim: int, popsize: int, iterations: int) -> tuple[float, float, float]:
+    """Median over 5 runs, microseconds per iteration: ask + tell (wall, CPU) and a whole
+    :func:`optimizers.minimize` iteration with a free objective (wall).
+
+    The told values are precomputed random numbers, so no objective time is included.
+    """
     bounds = (-5.12, 5.12)
-    per_it, loop = [], []
+    wall, cpu, loop = [], [], []
     for rep in range(5):
+        values = np.random.default_rng(rep).random((iterations, popsize))   # (iterations, P)
         opt = optimizers.make(name, dim=dim, bounds=bounds, popsize=popsize, seed=rep)
         opt.plan(iterations * popsize)
-        spent = 0.0
-        for _ in range(iterations):
-            t0 = time.perf_counter()
-            X = opt.ask()
-            t1 = time.perf_counter()
-            f = sphere(X)
-            t2 = time.perf_counter()
-            opt.tell(X, f)
-            spent += (t1 - t0) + (time.perf_counter() - t2)
-        per_it.append(spent / iterations * 1e6)
+        t0, c0 = time.perf_counter(), time.process_time()
+        for k in range(iterations):
+            opt.tell(opt.ask(), values[k])
+        wall.append((time.perf_counter() - t0) / iterations * 1e6)
+        cpu.append((time.process_time() - c0) / iterations * 1e6)
         zeros = np.zeros(popsize)
         opt = optimizers.make(name, dim=dim, bounds=bounds, popsize=popsize, seed=rep)
         t0 = time.perf_counter()
         optimizers.minimize(lambda X: zeros, opt, budget=iterations * popsize)
         loop.append((time.perf_counter() - t0) / iterations * 1e6)
-    return float(np.median(per_it)), float(np.median(loop))
+    return float(np.median(wall)), float(np.median(cpu)), float(np.median(loop))
 
 
-def time_pyswarms(dim: int, popsize: int, iterations: int) -> float | None:
-    """pyswarms GlobalBestPSO: microseconds per iteration of ``optimize``, objective excluded."""
+def time_pyswarms(dim: int, popsize: int, iterations: int) -> tuple[float, float] | None:
+    """pyswarms GlobalBestPSO: (wall, CPU) microseconds per iteration of ``optimize``, the
+    objective's time excluded; None when pyswarms is not installed."""
     try:
         from pyswarms.single import GlobalBestPSO
     except ImportError:
         return None
     logging.disable(logging.CRITICAL)  # pyswarms logs every run
-    calls = []
+    calls: list[tuple[float, float]] = []
 
     def objective(X: np.ndarray) -> np.ndarray:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         f = sphere(X)
-        calls.append(time.perf_counter() - t0)
+        calls.append((time.perf_counter() - t0, time.process_time() - c0))
         return f
 
-    runs = []
+    wall, cpu = [], []
     try:
         for rep in range(5):
             np.random.seed(rep)  # pyswarms draws from numpy's global generator
@@ -71,13 +72,15 @@ def time_pyswarms(dim: int, popsize: int, iterations: int) -> float | None:
                                 options={"c1": 2.05, "c2": 2.05, "w": 0.7298},
                                 bounds=(np.full(dim, -5.12), np.full(dim, 5.12)))
             calls.clear()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
                 opt.optimize(objective, iters=iterations, verbose=False)
-            runs.append((time.perf_counter() - t0 - sum(calls)) / iterations * 1e6)
+            w_obj, c_obj = np.sum(calls, axis=0)
+            wall.append((time.perf_counter() - t0 - w_obj) / iterations * 1e6)
+            cpu.append((time.process_time() - c0 - c_obj) / iterations * 1e6)
     finally:
         logging.disable(logging.NOTSET)
-    return float(np.median(runs))
+    return float(np.median(wall)), float(np.median(cpu))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -87,22 +90,23 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--iterations", type=int, default=2000)
     args = parser.parse_args(argv)
     names = [n for n in optimizers.names() if not n.startswith("sb3-")]
-    print(f"optimiser overhead per iteration, popsize {args.popsize}, dim {args.dim} "
+    print(f"optimiser overhead per iteration in us, popsize {args.popsize}, dim {args.dim} "
           f"(median of 5 runs; target < {TARGET_US:.0f} us)")
-    print(f"{'optimiser':<22}{'ask+tell [us]':>14}{'minimize loop [us]':>20}  target")
+    print(f"{'optimiser':<24}{'ask+tell wall':>14}{'ask+tell CPU':>14}{'minimize loop':>15}  target")
     for name in names:
         its = min(args.iterations, 300) if name == "cma" else args.iterations
         try:
-            at, loop = time_ask_tell(name, args.dim, args.popsize, its)
+            wall, cpu, loop = time_ask_tell(name, args.dim, args.popsize, its)
         except ImportError as e:
-            print(f"{name:<22}{'-':>14}{'-':>20}  ({e})")
+            print(f"{name:<24}{'-':>14}{'-':>14}{'-':>15}  ({e})")
             continue
-        print(f"{name:<22}{at:>14.1f}{loop:>20.1f}  {'ok' if at < TARGET_US else 'ABOVE'}")
+        print(f"{name:<24}{wall:>14.1f}{cpu:>14.1f}{loop:>15.1f}  {'ok' if wall < TARGET_US else 'ABOVE'}")
     ps = time_pyswarms(args.dim, args.popsize, args.iterations)
     if ps is None:
-        print(f"{'pyswarms GlobalBestPSO':<22}  (not installed)")
+        print(f"{'pyswarms GlobalBestPSO':<24}  (not installed)")
     else:
-        print(f"{'pyswarms GlobalBestPSO':<22}{ps:>14.1f}{'':>20}  {'ok' if ps < TARGET_US else 'ABOVE'}")
+        print(f"{'pyswarms GlobalBestPSO':<24}{ps[0]:>14.1f}{ps[1]:>14.1f}{'-':>15}  "
+              f"{'ok' if ps[0] < TARGET_US else 'ABOVE'}")
 
 
 if __name__ == "__main__":
