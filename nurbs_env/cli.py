@@ -202,22 +202,51 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
-def cmd_bench(args) -> int:
+def _benchmarks() -> dict:
+    """name -> (help, run()) for every benchmark: those registered in :mod:`nurbs_env.bench` (with
+    their default arguments) and the optimisers' overhead benchmark (``python -m optimizers.bench``)."""
     from . import bench
 
-    chosen = args.names or list(bench.BENCHMARKS)
-    unknown = [n for n in chosen if n not in bench.BENCHMARKS]
-    if unknown:
-        raise CLIError(f"unknown benchmark(s) {unknown}; known: {', '.join(bench.BENCHMARKS)}")
-    for name in chosen:
-        b = bench.BENCHMARKS[name]
+    table = {}
+    for name, b in bench.BENCHMARKS.items():
         parser = argparse.ArgumentParser(prog=f"{PROG} bench {name}")
         if b.add_arguments:
             b.add_arguments(parser)
-        print(f"== {name}: {b.help} ==", flush=True)
-        b.run(parser.parse_args([]))
+        table[name] = (b.help, lambda b=b, parser=parser: b.run(parser.parse_args([])))
+    if "optimizers" not in table:
+        def run_optimizers() -> None:
+            from optimizers import bench as obench
+
+            obench.main([])
+
+        table["optimizers"] = ("optimiser overhead per iteration (ask + tell), beside pyswarms", run_optimizers)
+    return table
+
+
+def cmd_bench(args) -> int:
+    table = _benchmarks()
+    chosen = args.names or list(table)
+    unknown = [n for n in chosen if n not in table]
+    if unknown:
+        raise CLIError(f"unknown benchmark(s) {unknown}; known: {', '.join(table)}")
+    summary = []
+    for name in chosen:
+        help_text, run = table[name]
+        print(f"== {name}: {help_text} ==", flush=True)
+        t0 = time.perf_counter()
+        try:
+            run()
+            status = "ok"
+        except Exception as exc:  # noqa: BLE001 - one broken benchmark must not hide the others
+            status = f"failed: {type(exc).__name__}: {exc}"
+            print(status, flush=True)
+        summary.append((name, status, time.perf_counter() - t0))
         print(flush=True)
-    return 0
+    width = max(len(n) for n, _, _ in summary)
+    print(f"{'benchmark':<{width}}  {'seconds':>8}  status")
+    for name, status, seconds in summary:
+        print(f"{name:<{width}}  {seconds:>8.1f}  {status}")
+    return 0 if all(s == "ok" for _, s, _ in summary) else 1
 
 
 # -- parser --------------------------------------------------------------------------------------
