@@ -217,3 +217,13 @@ def test_docstring_examples(module):
 
     failed, attempted = doctest.testmod(importlib.import_module(module))
     assert attempted > 0 and failed == 0
+
+
+def test_bench_prints_every_ask_tell_optimiser(capsys):
+    from optimizers import bench
+
+    bench.main(["--iterations", "3", "--dim", "4", "--popsize", "5"])
+    lines = capsys.readouterr().out.splitlines()
+    rows = {line.split()[0]: line.split()[1:] for line in lines[2:]}
+    assert set(ASK_TELL) | {"pyswarms"} <= set(rows)
+    assert all(float(rows[n][0]) > 0 for n in ASK_TELL)
