@@ -25,6 +25,15 @@ HEADLESS = ".*human rendering needs an interactive matplotlib backend"
 TERMS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
 
 
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Small batches: one torch thread is faster, and far faster on a shared, loaded machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def kwargs_for(env_id: str) -> dict:
     return {"scenario": "paper-obstacle"} if env_id.endswith("/KR15-v0") else {}
 
@@ -54,7 +63,8 @@ def test_make_from_a_fresh_interpreter_with_module_prefix():
         "obs, _ = env.reset(seed=0)\n"
         "print(obs.shape, env.unwrapped.problem.scenario.name)\n"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    environment = {**os.environ, "OMP_NUM_THREADS": "1"}  # the child's torch on one thread, as here
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=environment)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["(122,)", "paper-obstacle"]
 

@@ -7,6 +7,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 pytest.importorskip("stable_baselines3")
 
@@ -18,6 +19,15 @@ from nurbs_env.envs.sb3 import PathSB3VecEnv, make_sb3_vec_env  # noqa: E402
 from nurbs_env.problem import PathProblem  # noqa: E402
 
 TERMS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Small batches: one torch thread is faster, and far faster on a shared, loaded machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 def test_sb3_vec_env_steps_one_batched_episode_per_env():
@@ -90,3 +100,15 @@ def test_ppo_smoke_on_obstacle_env():
     action, _ = model.predict(env.reset(), deterministic=True)
     assert action.shape == (16, 16)
     env.close()
+
+
+def test_optimizers_sb3_baseline_uses_the_batched_vec_env():
+    import optimizers
+
+    objective = PathObjective("paper-obstacle")
+    opt = optimizers.make("sb3-ppo", dim=objective.dim, bounds=objective.bounds, popsize=16, seed=0)
+    result = optimizers.minimize(objective, opt, budget=64)
+    assert result.info["env"] == "make_sb3_vec_env"  # our VecEnv, not the generic fallback
+    assert result.evaluations == 64
+    # the best value it reports is the objective's value at the best weights it reports
+    assert result.f_best == pytest.approx(float(objective(result.x_best[None])[0]), rel=1e-10)

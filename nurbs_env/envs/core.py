@@ -132,9 +132,10 @@ def observe(problem) -> np.ndarray:
 
 
 def _tangents(problem):
+    """The (K, 7) tangents the problem's NURBS interpolates (the scenario's, or their defaults)."""
     tangents = getattr(problem, "tangents", None)
-    if tangents is None:
-        tangents = problem.scenario.tangents
+    if tangents is None:  # until PathProblem exposes them: its NurbsPath holds the ones in use
+        tangents = problem._nurbs.tangents
     return tangents
 
 

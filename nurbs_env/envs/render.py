@@ -82,6 +82,7 @@ class SceneRenderer:
         figure = self._figure
         figure.clear()
         ax = figure.add_subplot(projection="3d")
+        figure.subplots_adjust(left=0.0, right=0.95, bottom=0.02, top=0.95)
         ax.computed_zorder = False  # draw in zorder: the path stays visible over the arm
         joints = problem.via_joints if last is None else last["joints"]
         plotting.draw_scene(

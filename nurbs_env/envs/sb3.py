@@ -79,6 +79,7 @@ class PathSB3VecEnv(VecEnv):
             {key: _item(final_info[key][i]) for key in keys} for i in range(self.num_envs)
         ]  # list of N dicts: SB3's info layout
         for i, info in enumerate(step_infos):
+            info["x"] = info["weights"].copy()  # the design vector, as optimizers.sb3 reads it
             info["terminal_observation"] = infos["final_obs"][i]
             info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         self.reset_infos = [{"scenario": str(name)} for name in infos["scenario"]]
