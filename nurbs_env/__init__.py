@@ -17,3 +17,11 @@ def _warm_up_transcendentals() -> None:
 _warm_up_transcendentals()
 
 __version__ = "0.1.0"
+
+from . import robots, scenarios  # noqa: E402
+from .problem import PathProblem, PathResult  # noqa: E402
+from .envs import register_envs as _register_envs  # noqa: E402
+
+_register_envs()
+
+__all__ = ["PathProblem", "PathResult", "robots", "scenarios", "__version__"]

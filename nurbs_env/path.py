@@ -90,8 +90,8 @@ def resplit_singular_wrists(q: Tensor, tol: float = 1e-6) -> Tensor:
     singular = torch.sin(q[..., b]).abs() < tol  # (B, n)
     neighbour = torch.cat([q[:, 1:2, a], q[:, :-1, a]], 1)  # (B, n) q4 of sample 1, then of i - 1
     q4 = torch.where(singular, neighbour, q[..., a])
-    q6 = q[..., c] + q[..., a] - q4  # keeps q4 + q6 (cos q5 = +1) ...
-    q6 = torch.where(torch.cos(q[..., b]) < 0, q[..., c] - q[..., a] + q4, q6)  # ... or q6 - q4 (cos q5 = -1)
+    keep = torch.where(torch.cos(q[..., b]) < 0, q4 - q[..., a], q[..., a] - q4)  # q4 + q6, or q6 - q4 at cos q5 = -1
+    q6 = torch.where(singular, q[..., c] + keep, q[..., c])
     return torch.cat([q[..., :a], q4[..., None], q[..., a + 1 : c], q6[..., None], q[..., c + 1 :]], -1)
 
 

@@ -211,12 +211,11 @@ class PathProblem:
                 weights = torch.as_tensor(np.asarray(weights, dtype=np.float64))
             except (TypeError, ValueError) as err:
                 raise ValueError(f"{name} must be a (B, {self.dim}) or ({self.dim},) array of numbers; got {weights!r}") from err
+        given = tuple(weights.shape)
         if weights.ndim == 1:
             weights = weights[None]
         if weights.ndim != 2 or weights.shape[1] != self.dim or weights.shape[0] == 0:
-            raise ValueError(
-                f"{name} must have shape (B, {self.dim}) or ({self.dim},) with B >= 1; got shape {tuple(weights.shape)}"
-            )
+            raise ValueError(f"{name} must have shape (B, {self.dim}) or ({self.dim},) with B >= 1; got shape {given}")
         if not weights.dtype.is_floating_point and weights.dtype not in (torch.int32, torch.int64):
             raise ValueError(f"{name} must be real numbers; got dtype {weights.dtype}")
         w = weights.to(device=self.device, dtype=self.dtype)

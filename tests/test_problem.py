@@ -1,0 +1,282 @@
+"""PathProblem: the paper's cost for batches of weight vectors, against independent references."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from nurbs_env import PathProblem, scenarios
+from nurbs_env.robots import kr15
+from nurbs_env.robots.kr15 import PAPER_VIA_JOINTS
+from nurbs_env.rotations import matrix_to_quaternion
+
+@pytest.fixture(scope="module")
+def free() -> PathProblem:
+    return PathProblem("paper-free")
+
+
+@pytest.fixture(scope="module")
+def obstacle() -> PathProblem:
+    return PathProblem("paper-obstacle")
+
+
+@pytest.fixture(scope="module")
+def obstacle_sweep(obstacle):
+    """10,000 random weight vectors and the box corners, evaluated once on paper-obstacle."""
+    w = np.concatenate([_random_weights(10_000, seed=6), _corners()])
+    return w, obstacle.evaluate(w)
+
+
+def _random_weights(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(1.0, 10.0, (n, 16))
+
+
+def _corners() -> np.ndarray:
+    alternating = np.tile([1.0, 10.0], 8)
+    return np.stack([np.ones(16), np.full(16, 10.0), alternating, alternating[::-1]])
+
+
+# ---------------------------------------------------------------------------- via points and bound
+
+
+def test_via_poses_are_fk_of_the_paper_joints(free):
+    q = torch.tensor(PAPER_VIA_JOINTS, dtype=torch.float64)
+    T = kr15().fk(q)
+    quat = matrix_to_quaternion(T[:, :3, :3])
+    assert torch.allclose(free.via_poses[:, :3], T[:, :3, 3], atol=1e-12)
+    # same rotation up to the sign chosen for continuity, and consecutive quaternions in one hemisphere
+    assert torch.allclose((free.via_poses[:, 3:] * quat).sum(-1).abs(), torch.ones(7, dtype=torch.float64), atol=1e-12)
+    assert bool(((free.via_poses[1:, 3:] * free.via_poses[:-1, 3:]).sum(-1) > 0).all())
+
+
+def test_fitness_bound_matches_the_paper_via_points(free):
+    chord = (free.via_poses[1:, :3] - free.via_poses[:-1, :3]).norm(dim=-1).sum().item()
+    assert chord == pytest.approx(4.95, abs=0.01)
+    assert free.fitness_bound() == pytest.approx(1.0 / (1.0 + 4.95 + 6.72 + 1.73), abs=2e-4)
+    assert free.fitness_bound() < 0.07
+
+
+def test_no_weight_vector_exceeds_the_fitness_bound(free):
+    w = np.concatenate([_random_weights(500, seed=1), _corners()])
+    r = free.evaluate(w)
+    assert float(r.fitness.max()) <= free.fitness_bound()
+
+
+# ---------------------------------------------------------------------------- the curve
+
+
+def test_curve_fits_via_poses_tangents_and_end_curvatures(free):
+    from nurbs_env.nurbs import bspline_basis, evaluate
+
+    w = torch.as_tensor(_random_weights(8, seed=2))
+    r = free.evaluate(w, details=True)
+    basis = bspline_basis(r.knots, free._nurbs.u_via, 4, 2)  # (3, K, 16)
+    c = evaluate(r.control_points, w, basis)
+    K = free.via_poses.shape[0]
+    assert torch.allclose(c.points, free.via_poses.expand(8, K, 7), atol=1e-8)
+    assert torch.allclose(c.first, free._nurbs.tangents.expand(8, K, 7), atol=1e-8 * free._nurbs.tangents.abs().max())
+    assert c.second[:, [0, -1]].abs().max() < 1e-7
+
+
+def test_sampled_path_equals_geomdl_rational_curve(free):
+    from geomdl import NURBS
+
+    w = _random_weights(3, seed=3)
+    r = free.evaluate(w, details=True)
+    knots = r.knots.tolist()
+    for b in range(3):
+        curve = NURBS.Curve()
+        curve.degree = 4
+        cp = r.control_points[b].numpy()
+        curve.ctrlptsw = [list(np.append(p * wi, wi)) for p, wi in zip(cp, w[b])]
+        curve.knotvector = knots
+        ref = np.array([curve.evaluate_single(float(u)) for u in r.u])  # (n, 7)
+        assert np.allclose(r.poses[b, :, :3].numpy(), ref[:, :3], atol=1e-9)
+        quat = ref[:, 3:] / np.linalg.norm(ref[:, 3:], axis=1, keepdims=True)
+        assert np.allclose(r.poses[b, :, 3:].numpy(), quat, atol=1e-9)
+
+
+def test_path_depends_only_on_weight_ratios(free):
+    w = _random_weights(5, seed=4) / 10.0 * 3.0 + 0.7  # in [1, 3.7]
+    a, b = free.evaluate(w), free.evaluate(w * 2.7)
+    assert torch.allclose(a.cost, b.cost, rtol=1e-9)
+    assert torch.equal(a.ik_converged, b.ik_converged)
+
+
+# ---------------------------------------------------------------------------- batch, purity, robustness
+
+
+def test_batch_equals_per_item_loop_and_is_deterministic(obstacle):
+    w = np.concatenate([_random_weights(6, seed=5), _corners()[:2]])
+    batch = obstacle.evaluate(w)
+    again = obstacle.evaluate(w)
+    assert torch.equal(batch.cost, again.cost) and torch.equal(batch.clearance, again.clearance)
+    for i in range(len(w)):
+        one = obstacle.evaluate(w[i])
+        assert one.cost.shape == (1,)
+        assert torch.allclose(one.cost, batch.cost[i : i + 1], rtol=1e-10)
+        assert int(one.collisions) == int(batch.collisions[i])
+        assert torch.allclose(one.clearance, batch.clearance[i : i + 1], atol=1e-7)
+
+
+def test_no_nan_over_many_random_weights_and_corners(obstacle, obstacle_sweep):
+    _, r = obstacle_sweep
+    for name, value in [("cost", r.cost), ("fitness", r.fitness), *r.terms.items()]:
+        assert bool(torch.isfinite(value).all()), name
+    assert bool(((r.fitness > 0) & (r.fitness <= obstacle.fitness_bound())).all())
+
+
+def test_cost_is_the_sum_of_the_paper_terms(obstacle):
+    r = obstacle.evaluate(_random_weights(50, seed=7))
+    n = obstacle.n_samples
+    assert torch.allclose(r.cost, sum(r.terms.values()))
+    assert torch.allclose(r.fitness, 1.0 / (1.0 + r.cost))
+    assert torch.equal(r.terms["obstacle"], 1000.0 * n * r.collisions.double())
+    expected_fs = torch.where(r.ik_converged, 0.0, 10.0 * n * obstacle.scenario.ik.max_iterations).double()
+    assert torch.equal(r.terms["singularity"], expected_fs)
+
+
+def test_details_are_consistent(free):
+    r = free.evaluate(_random_weights(4, seed=8), details=True)
+    B, n = 4, free.n_samples
+    assert r.poses.shape == (B, n, 7) and r.joints.shape == (B, n, 6) and r.torques.shape == (B, n, 6)
+    assert r.control_points.shape == (B, 16, 7) and r.knots.shape == (21,) and r.u.shape == (n,)
+    assert torch.allclose(r.times[:, 0], torch.zeros(B, dtype=torch.float64))
+    assert torch.allclose(r.times[:, -1], r.terms["time"])
+    # joints reproduce the sampled poses
+    T = free.robot.fk(r.joints)
+    assert (T[..., :3, 3] - r.poses[..., :3]).norm(dim=-1).max() < 1e-5
+    # no joint exceeds its speed limit on any segment; the bottleneck joint is at its limit
+    dt = (r.times[:, 1:] - r.times[:, :-1])[..., None]
+    speed = (r.joints[:, 1:] - r.joints[:, :-1]).abs() / dt / free.robot.velocity_limits
+    assert speed.max() <= 1.0 + 1e-9
+    assert torch.allclose(speed.amax(-1), torch.ones_like(speed.amax(-1)))
+    # the joint path is continuous and inside the ranges
+    lo, hi = free.robot.joint_limits
+    assert bool(((r.joints >= lo - 1e-9) & (r.joints <= hi + 1e-9)).all())
+    # f_q and f_dis are what they say
+    assert torch.allclose(r.terms["joint_distance"], (r.joints[:, 1:] - r.joints[:, :-1]).abs().sum((1, 2)))
+    seg = (r.poses[:, 1:, :3] - r.poses[:, :-1, :3]).norm(dim=-1).sum(1)
+    assert torch.allclose(r.terms["cartesian_distance"], seg)
+    assert bool(torch.isfinite(r.torques).all())
+    assert torch.allclose(r.torques, free.robot.rnea(r.joints, r.joint_velocities, r.joint_accelerations))
+
+
+def test_joint_velocities_are_derivatives_of_the_joint_path(free):
+    r = free.evaluate(_random_weights(2, seed=9), details=True)
+    # integrating the velocities with the trapezoid rule gives back the joint motion
+    dt = (r.times[:, 1:] - r.times[:, :-1])[..., None]
+    integrated = ((r.joint_velocities[:, 1:] + r.joint_velocities[:, :-1]) / 2 * dt).cumsum(1)
+    motion = r.joints[:, 1:] - r.joints[:, :1]
+    assert (integrated - motion).abs().max() < 0.05 * motion.abs().max()
+
+
+# ---------------------------------------------------------------------------- obstacle scenario
+
+
+def test_paper_obstacle_all_ones_collides_and_some_path_is_free(obstacle, obstacle_sweep):
+    ones = obstacle.evaluate(np.ones(16))
+    assert int(ones.collisions) > 0 and float(ones.clearance) < 0
+    weights, sweep = obstacle_sweep
+    ok = ((sweep.collisions == 0) & sweep.ik_converged).nonzero().flatten()
+    assert ok.numel() > 0, "no collision-free weight vector among 10,000 random ones"
+    w = weights[int(ok[0])]
+    r = obstacle.evaluate(w)
+    assert int(r.collisions) == 0 and float(r.clearance) > 0
+    # the free path stays free when rechecked at 2,000 samples
+    fine = PathProblem(dataclasses.replace(obstacle.scenario, n_samples=2000))
+    assert int(fine.evaluate(w).collisions) == 0
+
+
+def test_free_fraction_on_paper_obstacle_is_small_but_nonzero(obstacle_sweep):
+    _, r = obstacle_sweep
+    frac = float((r.collisions == 0).double().mean())
+    assert 0.001 < frac < 0.1
+
+
+def test_swept_check_agrees_with_a_dense_recheck(obstacle, obstacle_sweep):
+    """Paths near the obstacle: the collision verdict at 100 samples (motion between samples checked)
+    equals the verdict at 2,000 samples, and free paths' clearances agree to a few millimetres."""
+    weights, r = obstacle_sweep
+    near = (r.clearance > -0.02).nonzero().flatten()[:40]  # grazing paths, free or barely colliding
+    assert near.numel() >= 10
+    w = weights[near.numpy()]
+    coarse = obstacle.evaluate(w)
+    fine = PathProblem(dataclasses.replace(obstacle.scenario, n_samples=2000, collision_substeps=1)).evaluate(w)
+    assert torch.equal(coarse.collisions == 0, fine.collisions == 0)
+    free = fine.clearance > 0
+    assert bool((coarse.clearance[free] <= fine.clearance[free] + 1e-3).all())
+    assert (coarse.clearance[free] - fine.clearance[free]).abs().max() < 5e-3
+
+
+def test_no_obstacles_gives_infinite_clearance(free):
+    r = free.evaluate(_random_weights(3))
+    assert bool(torch.isinf(r.clearance).all()) and int(r.collisions.sum()) == 0
+
+
+# ---------------------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize(
+    "weights, match",
+    [
+        (np.ones(15), r"shape \(B, 16\).*\(15,\)"),
+        (np.ones((2, 3, 16)), r"shape \(B, 16\)"),
+        (np.full(16, np.nan), "finite"),
+        (np.full(16, np.inf), "finite"),
+        (np.full(16, 0.5), r"bounds \[1, 10\]"),
+        (np.full(16, 11.0), r"bounds \[1, 10\]"),
+        (np.ones((0, 16)), r"B >= 1"),
+    ],
+)
+def test_bad_weights_raise_value_error_naming_the_argument(free, weights, match):
+    with pytest.raises(ValueError, match="weights") as err:
+        free.evaluate(weights)
+    assert err.match(match)
+
+
+def test_torch_and_numpy_inputs_agree(free):
+    w = _random_weights(3, seed=14)
+    assert torch.equal(free.evaluate(w).cost, free.evaluate(torch.as_tensor(w)).cost)
+    assert free.evaluate(torch.as_tensor(w, dtype=torch.float32)).cost.dtype == torch.float64
+
+
+def test_float32_problem_is_close_to_float64():
+    w = _random_weights(4, seed=15)
+    a = PathProblem("paper-free").evaluate(w)
+    b = PathProblem("paper-free", dtype=torch.float32).evaluate(w)
+    assert b.cost.dtype == torch.float32
+    ok = a.ik_converged & b.ik_converged
+    assert torch.allclose(a.cost[ok].float(), b.cost[ok], rtol=1e-3)
+
+
+def test_scenario_by_file_path(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text(scenarios.to_toml(scenarios.load("paper-free")))
+    p = PathProblem(str(path))
+    w = _random_weights(2)
+    assert torch.allclose(p.evaluate(w).cost, PathProblem("paper-free").evaluate(w).cost)
+
+
+def test_via_points_given_as_poses_reproduce_the_joint_scenario(free):
+    poses = free.via_poses.numpy()
+    sc = dataclasses.replace(free.scenario, via_joints=None, via_poses=tuple(map(tuple, poses)))
+    p = PathProblem(sc)
+    assert torch.allclose(p.via_joints, free.via_joints, atol=1e-9)
+    w = _random_weights(2)
+    assert torch.allclose(p.evaluate(w).cost, free.evaluate(w).cost, rtol=1e-9)
+
+
+def test_acceleration_limits_lengthen_the_travel_time(free):
+    acc = tuple(math.radians(a) for a in (300, 300, 300, 600, 600, 900))
+    p = PathProblem(dataclasses.replace(free.scenario, acceleration_limits=acc))
+    w = _random_weights(3, seed=16)
+    slow, fast = p.evaluate(w, details=True), free.evaluate(w)
+    assert bool((slow.terms["time"] > fast.terms["time"]).all())
+    dt = (slow.times[:, 1:] - slow.times[:, :-1])[..., None]
+    speed = (slow.joints[:, 1:] - slow.joints[:, :-1]).abs() / dt / free.robot.velocity_limits
+    assert speed.max() <= 1.0 + 1e-9
