@@ -360,6 +360,15 @@ def test_draw_scene_2d_projection():
         draw_scene(ax, joints=result.joints[0])
 
 
+def test_docstring_example_runs():
+    import doctest
+
+    from nurbs_env.envs import path_env
+
+    outcome = doctest.testmod(path_env, optionflags=doctest.ELLIPSIS)
+    assert outcome.attempted >= 6 and outcome.failed == 0
+
+
 def test_nurbs_env_import_registers():
     assert "nurbs_env/KR15Obstacle-v0" in gym.registry
     assert nurbs_env is not None

@@ -20,7 +20,7 @@ from typing import Any, TextIO
 import numpy as np
 import torch
 
-__all__ = ["BenchRow", "bench_env"]
+__all__ = ["BenchRow", "add_arguments", "bench_env", "run"]
 
 
 @dataclass(frozen=True)
@@ -119,3 +119,32 @@ def bench_env(
         ratio_text = "" if r.mode == "sync" or r.num_envs not in sync_rate else f"{ratio:9.1f}x"
         print(f"{r.mode:<8}{r.num_envs:>6}{r.steps:>9}{r.seconds:>10.2f}{r.steps_per_second:>12.1f}{ratio_text:>10}", file=out)
     return rows
+
+
+def add_arguments(parser) -> None:
+    """The options of ``python -m nurbs_env.bench env``."""
+    parser.add_argument("--env-id", default="nurbs_env/KR15Obstacle-v0")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[64, 1024], help="vector sizes N")
+    parser.add_argument("--min-time", type=float, default=2.0, help="seconds per scalar/native measurement")
+    parser.add_argument("--sync-min-time", type=float, default=2.0, help="seconds per sync measurement (>= 1 step)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+
+
+def run(args) -> None:
+    """``python -m nurbs_env.bench env``: :func:`bench_env` with the parsed options."""
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    bench_env(
+        args.env_id, tuple(args.sizes), min_time=args.min_time, sync_min_time=args.sync_min_time,
+        device=args.device, dtype=getattr(torch, args.dtype),
+    )
+
+
+if __name__ == "__main__":
+    import argparse
+
+    _parser = argparse.ArgumentParser(prog="python -m nurbs_env.envs.bench", description=__doc__.split("\n\n")[0])
+    add_arguments(_parser)
+    run(_parser.parse_args())

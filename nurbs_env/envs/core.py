@@ -58,6 +58,7 @@ class ProblemSource:
             raise ValueError(f"dtype must be torch.float32 or torch.float64; got {dtype!r}")
         self._PathProblem = PathProblem
         self.random_scenarios = random_scenarios
+        self._random_bounds: tuple[np.ndarray, np.ndarray] | None = None
         if isinstance(scenario, PathProblem):  # evaluate this very problem (its robot, dtype, device)
             if robot is not None:
                 raise ValueError("robot must be None when scenario is a PathProblem (the problem has its robot)")
@@ -101,15 +102,14 @@ class ProblemSource:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The weight bounds ((16,), (16,)) float64 that the action space maps onto.
 
-        For random scenarios, the bounds of a problem drawn from a fixed generator: the
-        generator's scenarios all share them, which :meth:`check_bounds` asserts at each draw.
+        For random scenarios: those of a scenario drawn from a fixed generator (the generator's
+        scenarios all share them; :meth:`check_bounds` asserts it at every draw).
         """
-        if self._fixed is None:
-            self._fixed_bounds = getattr(self, "_fixed_bounds", None) or _bounds(
-                self.draw(np.random.default_rng(0))
-            )
-            return self._fixed_bounds
-        return _bounds(self._fixed)
+        if self._fixed is not None:
+            return _bounds(self._fixed)
+        if self._random_bounds is None:
+            self._random_bounds = _bounds(self.draw(np.random.default_rng(0)))
+        return self._random_bounds[0].copy(), self._random_bounds[1].copy()
 
     def check_bounds(self, problem, bounds: tuple[np.ndarray, np.ndarray]) -> None:
         """Raise ``ValueError`` if ``problem``'s weight bounds differ from the env's action bounds."""
