@@ -124,8 +124,12 @@ class SB3Optimizer:
             from stable_baselines3.common.noise import NormalActionNoise
 
             kw["action_noise"] = NormalActionNoise(np.zeros(self.dim), np.full(self.dim, 0.1))
+        from stable_baselines3.common.logger import Logger
+
         seed = int(self.rng.integers(0, 2**31 - 1))
-        return cls(self.policy, venv, seed=seed, device=self.device, verbose=0, **kw)
+        model = cls(self.policy, venv, seed=seed, device=self.device, verbose=0, **kw)
+        model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger makes a temp folder
+        return model
 
     def run(self, objective: Callable[[np.ndarray], Any], budget: int,
             callbacks: Sequence[Callable[[Status], Any]] = ()) -> Result:

@@ -163,3 +163,14 @@ def test_adapter_bad_input_and_callback_stop():
                           algo_kwargs={"n_steps": 4})
     res = optimizers.minimize(shifted, opt, budget=500, callbacks=[lambda s: s.iteration == 3])
     assert res.stop == {"callback": True} and res.evaluations == 15 and len(res.history) == 3
+
+
+def test_adapter_writes_no_log_folder(tmp_path, monkeypatch):
+    """SB3's default logger creates a folder under the temp dir; the adapter replaces it."""
+    import tempfile
+
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    opt = optimizers.make("sb3-ppo", dim=2, bounds=(-1.0, 1.0), popsize=4, seed=0)
+    optimizers.minimize(sphere, opt, budget=40)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3")] == []

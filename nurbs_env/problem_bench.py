@@ -1,0 +1,83 @@
+"""Benchmark of :meth:`PathProblem.evaluate`: evaluations/s by batch size with a breakdown by stage.
+
+Run as ``python -m nurbs_env.bench problem``. Prints, for each scenario, evaluations/s of the whole
+``evaluate`` at batch 1, 20, 256 and 1024, the time of each stage (NURBS solve and sampling, IK along
+the path, timing, collision; dynamics only with ``details=True``), and the wall time of the paper's
+protocol: 40 batches of 20 (800 evaluations per PSO run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from .path import segment_durations, solve_joint_path, time_derivatives, time_stamps
+from .problem import PathProblem
+
+BATCHES = (1, 20, 256, 1024)
+
+
+def _best_of(fn, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def stage_times(problem: PathProblem, weights: torch.Tensor, repeats: int = 3) -> dict[str, float]:
+    """Seconds per call of each stage of ``evaluate`` for one batch (best of ``repeats``)."""
+    ik = problem.ik
+    w = problem._check_weights(weights)
+    samples = problem._nurbs.sample(w)
+    poses = torch.cat([samples.points[..., :3], samples.points[..., 3:] / samples.points[..., 3:].norm(dim=-1, keepdim=True)], -1)
+
+    def path():
+        return solve_joint_path(problem.robot, poses, problem._q_ref, method=ik.method, max_iterations=ik.max_iterations,
+                                pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping)
+
+    joints = path().joints
+    durations = segment_durations(joints, problem.velocity_limits, problem.acceleration_limits)
+    times = time_stamps(durations)
+    qd, qdd = time_derivatives(joints, times)
+    return {
+        "nurbs": _best_of(lambda: problem._nurbs.sample(w), repeats),
+        "ik": _best_of(path, repeats),
+        "timing": _best_of(lambda: segment_durations(joints, problem.velocity_limits, problem.acceleration_limits), repeats),
+        "collision": _best_of(lambda: problem._collisions(joints), repeats),
+        "dynamics*": _best_of(lambda: (time_derivatives(joints, times), problem.robot.rnea(joints, qd, qdd)), repeats),
+    }
+
+
+def run(args: argparse.Namespace) -> None:
+    rng = np.random.default_rng(0)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float64, CPU")
+    for name in args.scenarios:
+        problem = PathProblem(name)
+        print(f"\n== {name}: evaluate(weights (B, 16)), n = {problem.n_samples} samples")
+        header = f"{'batch':>6} {'eval/s':>9} {'ms/call':>9} | " + " ".join(f"{s:>10}" for s in ("nurbs", "ik", "timing", "collision", "dynamics*"))
+        print(header + "   (stage columns: ms per call)")
+        for batch in args.batches:
+            w = torch.as_tensor(rng.uniform(1.0, 10.0, (batch, problem.dim)))
+            problem.evaluate(w)  # warm-up
+            total = _best_of(lambda: problem.evaluate(w), args.repeats)
+            stages = stage_times(problem, w, args.repeats)
+            cols = " ".join(f"{1e3 * stages[s]:>10.2f}" for s in ("nurbs", "ik", "timing", "collision", "dynamics*"))
+            print(f"{batch:>6} {batch / total:>9.0f} {1e3 * total:>9.2f} | {cols}")
+        w = rng.uniform(1.0, 10.0, (40, 20, problem.dim))
+        t = time.perf_counter()
+        for it in range(40):  # the paper's protocol: 40 iterations of 20 particles, one batch each
+            problem.evaluate(w[it])
+        print(f"paper protocol, 40 batches of 20 (800 evaluations): {time.perf_counter() - t:.3f} s "
+              f"(paper: 28-41 min per run in MATLAB)")
+    print("\n* dynamics (velocities, accelerations and RNEA torques) runs only with details=True.")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenarios", nargs="+", default=["paper-free", "paper-obstacle"])
+    parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
+    parser.add_argument("--repeats", type=int, default=3)
