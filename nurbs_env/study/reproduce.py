@@ -29,9 +29,17 @@ PAPER_POPSIZE = 20  # Section 4: "the swarm includes twenty particles"
 PAPER_ITERATIONS = 40  # Section 4: "a forty iterations maximum"
 DEFAULT_RUNS = 10
 
-ALT_STAGNATION = 5
+ALT_STAGNATION = 3
 """Iterations without a strict improvement of the best after which ``pso-wc-alt`` switches from
-the constriction to the inertia rule (an eighth of the paper's 40 iterations)."""
+the constriction to the inertia rule.
+
+Chosen from a pilot (seeds 0-2, both paper scenarios, 20 x 40, on the first PathProblem): with 3
+the switch fired in 5 of 6 runs, at iterations 4-20, leaving most of the run to the inertia
+phase; with 5 it fired at iterations 15-25 and the runs ended where PSO-C ends; with 8 it fired in
+1 of 6 runs (PSO-C again). Best fitness of the free scenario with 3 / 5 / 8: 0.040 / 0.038 /
+0.038, 0.045 / 0.038 / 0.038, 0.043 / 0.038 / 0.038 (obstacle: equal within 0.0005). The pilot
+seeds overlap the default study's seeds 0-9; treat ``pso-wc-alt`` as one reasonable reading of
+the paper's rule, not as a tuned competitor."""
 
 # Section 3.3, Tables 3 and 4: average execution time per run [min] (MATLAB, i5-4200U, 2 cores).
 PAPER_MINUTES: dict[str, dict[str, float]] = {
