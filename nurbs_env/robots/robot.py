@@ -21,41 +21,16 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import NamedTuple
 
 import torch
 from torch import Tensor
 
-from ..rotations import check_quaternion, matrix_to_quaternion, quaternion_to_matrix, rotation_vector
+from ..rotations import check_quaternion
+from ._ik import IKResult, solve_ik
+from ._kinematics import ChainKernel, build_kernel, chain, jacobian_t, pose
 from ._urdf import SerialArmData, read_serial_arm
 
 __all__ = ["Robot", "IKResult"]
-
-
-class IKResult(NamedTuple):
-    """Result of :meth:`Robot.ik`; every field has the batch shape ``...`` of the target.
-
-    q: (..., dof) joint angles [rad] (the last iterate where not converged).
-    converged: (...) bool, position and rotation error within tolerance.
-    iterations: (...) int64, number of updates applied to that item.
-    pos_error: (...) flange position error |p_target - p| [m] at ``q``.
-    rot_error: (...) rotation angle between target and flange orientation [rad] at ``q``.
-    """
-
-    q: Tensor
-    converged: Tensor
-    iterations: Tensor
-    pos_error: Tensor
-    rot_error: Tensor
-
-
-class _Kernel(NamedTuple):
-    """Constants of the fused kernel for one (dtype, device)."""
-
-    all_z: bool  # every joint axis is +z: the RotZ-specialised path
-    first: Tensor  # (3, C, 1) fixed block of joint 0 (the base rotation is the identity)
-    blocks_t: Tensor  # (dof, C, 3) transposed fixed blocks, M_j = blocks_t[j] @ R_{j-1}
-    flange_t: Tensor | None  # (4, 3) transposed [R_f | t_f], None for an identity flange
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,8 +175,8 @@ class Robot:
             (..., 4, 4) homogeneous transforms, dtype and device of ``q``.
         """
         q2, batch = self._flatten(q, check)
-        rot, pos, _, _ = self._chain(q2, frames=False)
-        return _pose(rot, pos).reshape(*batch, 4, 4)
+        cols, pos, _, _ = self._chain(q2, False)
+        return pose(cols, pos).reshape(*batch, 4, 4)
 
     def joint_origins(self, q: Tensor, *, check: bool = True) -> Tensor:
         """Base origin, then the origin of joint frame 1..dof (for link segments and drawing).
@@ -214,9 +189,8 @@ class Robot:
             (..., dof + 1, 3) [m] in the base frame.
         """
         q2, batch = self._flatten(q, check)
-        _, _, _, origins = self._chain(q2, frames=True)  # (dof, 3, B)
-        base = origins.new_zeros(1, 3, origins.shape[-1])
-        out = torch.cat((base, origins), 0).permute(2, 0, 1)  # (B, dof + 1, 3)
+        _, pos, _, origins = self._chain(q2, True)  # dof x (3, B)
+        out = torch.stack([torch.zeros_like(pos)] + origins, 0).permute(2, 0, 1)  # (B, dof + 1, 3)
         return out.reshape(*batch, self.dof + 1, 3)
 
     def jacobian(self, q: Tensor, *, check: bool = True) -> Tensor:
@@ -232,9 +206,9 @@ class Robot:
     def fk_jacobian(self, q: Tensor, *, check: bool = True) -> tuple[Tensor, Tensor]:
         """Flange pose and Jacobian from one pass: ((..., 4, 4), (..., 6, dof))."""
         q2, batch = self._flatten(q, check)
-        rot, pos, axes, origins = self._chain(q2, frames=True)
-        jac = _jacobian_t(pos, axes, origins).permute(2, 1, 0)  # (B, 6, dof)
-        return _pose(rot, pos).reshape(*batch, 4, 4), jac.reshape(*batch, 6, self.dof)
+        cols, pos, axes, origins = self._chain(q2, True)
+        jac = jacobian_t(pos, axes, origins).permute(2, 1, 0)  # (B, 6, dof)
+        return pose(cols, pos).reshape(*batch, 4, 4), jac.reshape(*batch, 6, self.dof)
 
     # ------------------------------------------------------------------ dynamics (dynamics.py)
 
@@ -323,7 +297,7 @@ class Robot:
             for nm, v in (("pos_tol", pos_tol), ("rot_tol", rot_tol), ("damping", damping), ("max_step", max_step)):
                 if not (math.isfinite(v) and v > 0):
                     raise ValueError(f"{nm} must be a finite number > 0; got {v}")
-        return _solve_ik(self, target, q0, int(max_iterations), pos_tol, rot_tol, damping, max_step)
+        return solve_ik(self, target, q0, int(max_iterations), pos_tol, rot_tol, damping, max_step)
 
     # ------------------------------------------------------------------ internals
 
@@ -346,87 +320,19 @@ class Robot:
     def _kernels(self) -> dict:
         return {}
 
-    def _kernel(self, dtype: torch.dtype, device: torch.device) -> _Kernel:
+    def _kernel(self, dtype: torch.dtype, device: torch.device) -> ChainKernel:
         """Precomputed fixed blocks, cached per (dtype, device) (they depend on the model only)."""
         key = (dtype, device)
         kernel = self._kernels.get(key)
         if kernel is None:
-            kernel = self._kernels[key] = self._build_kernel(dtype, device)
+            kernel = self._kernels[key] = build_kernel(
+                self.joint_rotations, self.joint_translations, self.joint_axes, self.flange, dtype, device
+            )
         return kernel
 
-    def _build_kernel(self, dtype: torch.dtype, device: torch.device) -> _Kernel:
-        rot = self.joint_rotations.double().cpu()  # (dof, 3, 3)
-        trans = self.joint_translations.double().cpu()  # (dof, 3)
-        axes = self.joint_axes.double().cpu()  # (dof, 3)
-        axes = axes / axes.norm(dim=-1, keepdim=True)
-        z = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
-        all_z = bool(torch.equal(axes, z.expand_as(axes)))
-        if all_z:
-            # columns [Rf | t]: M = R_{j-1} Rf gives x, y (rotated by q_j) and the joint axis z
-            blocks = torch.cat((rot, trans.unsqueeze(-1)), -1)  # (dof, 3, 4)
-        else:
-            # Rodrigues: Rot(a, q) = cos q I + sin q [a]x + (1 - cos q) a a^T; columns
-            # [Rf | Rf [a]x | Rf a a^T | t | Rf a]
-            zero = torch.zeros_like(axes[:, 0])
-            ax, ay, az = axes.unbind(-1)
-            skew = torch.stack((zero, -az, ay, az, zero, -ax, -ay, ax, zero), -1).reshape(-1, 3, 3)
-            outer = axes.unsqueeze(-1) * axes.unsqueeze(-2)  # (dof, 3, 3)
-            blocks = torch.cat(
-                (rot, rot @ skew, rot @ outer, trans.unsqueeze(-1), (rot @ axes.unsqueeze(-1))), -1
-            )  # (dof, 3, 11)
-        flange = self.flange.double().cpu()
-        flange_t = None
-        if not torch.equal(flange, torch.eye(4, dtype=torch.float64)):
-            flange_t = flange[:3, :4].t().contiguous().to(device=device, dtype=dtype)  # (4, 3)
-        return _Kernel(
-            all_z=all_z,
-            first=blocks[0].unsqueeze(-1).to(device=device, dtype=dtype),
-            blocks_t=blocks.transpose(1, 2).contiguous().to(device=device, dtype=dtype),
-            flange_t=flange_t,
-        )
-
-    def _chain(self, q2: Tensor, *, frames: bool) -> tuple[Tensor, Tensor, Tensor | None, Tensor | None]:
-        """The fused forward pass, batch last.
-
-        Args:
-            q2: (B, dof) joint angles.
-            frames: also return every joint's world axis and origin (for Jacobians / origins).
-        Returns:
-            rot (3, 3, B) and pos (3, B) of the flange; axes (dof, 3, B) and origins (dof, 3, B) of
-            joint frames 1..dof (None unless ``frames``).
-        """
-        k = self._kernel(q2.dtype, q2.device)
-        n, b = self.dof, q2.shape[0]
-        qt = q2.t().contiguous()  # (dof, B)
-        cos, sin = torch.cos(qt), torch.sin(qt)  # (dof, B)
-        if k.all_z:
-            cs_x = torch.stack((cos, -sin), 1)  # (dof, 2, B): new x, y from old x
-            cs_y = torch.stack((sin, cos), 1)  # (dof, 2, B): new x, y from old y
-        axes, origins = [], []
-        rot = pos = None
-        for j in range(n):
-            m = k.first if j == 0 else torch.matmul(k.blocks_t[j], rot)  # (3, C, B) = R_{j-1} @ blocks
-            if k.all_z:
-                pos = m[:, 3] if j == 0 else pos + m[:, 3]  # (3, B)
-                xy = torch.addcmul(m[:, 0:1] * cs_x[j], m[:, 1:2], cs_y[j])  # (3, 2, B)
-                axis = m[:, 2:3].expand(3, 1, b)  # (3, 1, B)
-                rot = torch.cat((xy, axis), 1)  # (3, 3, B)
-                axis = axis[:, 0]
-            else:
-                pos = m[:, 9] if j == 0 else pos + m[:, 9]
-                c, s = cos[j], sin[j]  # (B,)
-                rot = m[:, 0:3] * c + m[:, 3:6] * s + m[:, 6:9] * (1.0 - c)  # (3, 3, B)
-                axis = m[:, 10].expand(3, b)
-            if frames:
-                axes.append(axis)
-                origins.append(pos.expand(3, b))
-        pos = pos.expand(3, b)
-        if k.flange_t is not None:
-            m = torch.matmul(k.flange_t, rot)  # (3, 4, B)
-            rot, pos = m[:, 0:3], pos + m[:, 3]
-        if not frames:
-            return rot, pos, None, None
-        return rot, pos, torch.stack(axes), torch.stack(origins)
+    def _chain(self, q2: Tensor, frames: bool):
+        """Fused forward pass of (B, dof) angles, batch last; see ``_kinematics.chain``."""
+        return chain(self._kernel(q2.dtype, q2.device), q2, frames)
 
 
 def _as_float(x, name: str, robot: Robot) -> Tensor:
@@ -438,115 +344,3 @@ def _as_float(x, name: str, robot: Robot) -> Tensor:
     if not x.is_floating_point():
         x = x.to(robot.dtype)
     return x
-
-
-def _pose(rot: Tensor, pos: Tensor) -> Tensor:
-    """(3, 3, B), (3, B) -> (B, 4, 4) homogeneous transforms."""
-    out = rot.new_zeros(rot.shape[-1], 4, 4)
-    out[:, :3, :3] = rot.permute(2, 0, 1)
-    out[:, :3, 3] = pos.t()
-    out[:, 3, 3] = 1.0
-    return out
-
-
-def _jacobian_t(pos: Tensor, axes: Tensor, origins: Tensor) -> Tensor:
-    """Transposed geometric Jacobian (dof, 6, B): rows [z_j x (p - o_j); z_j]."""
-    lin = torch.linalg.cross(axes, pos.unsqueeze(0) - origins, dim=1)  # (dof, 3, B)
-    return torch.cat((lin, axes), 1)  # (dof, 6, B)
-
-
-def _dls_step(jac_t: Tensor, err: Tensor, mu: Tensor) -> Tensor:
-    """dq = J^T (J J^T + mu I)^-1 e, batch last, by an unrolled Cholesky of the 6x6 system.
-
-    Args:
-        jac_t: (dof, 6, B) transposed Jacobians.
-        err: (6, B) task-space errors.
-        mu: (B,) > 0 damping.
-    Returns:
-        (dof, B) joint steps. Pivots are clamped to a tiny positive number: never NaN.
-    """
-    m = jac_t.shape[1]
-    a = (jac_t.unsqueeze(2) * jac_t.unsqueeze(1)).sum(0)  # (6, 6, B) = J J^T
-    a = a + torch.eye(m, dtype=a.dtype, device=a.device).unsqueeze(-1) * mu
-    # right-looking Cholesky a = L L^T; cols[j] = L[j:, j]. Exact pivots are >= mu, so clamping
-    # them at mu changes nothing but round-off and rules out a zero or negative pivot.
-    diag, cols = [], []  # diag[j] = L[j, j] (B,), cols[j] = L[j+1:, j] (m-j-1, B)
-    for j in range(m):
-        d = a[0, 0].clamp_min(mu).sqrt()  # (B,)
-        col = a[1:, 0] / d  # (m - j - 1, B)
-        diag.append(d)
-        cols.append(col)
-        if j + 1 < m:
-            a = a[1:, 1:] - col.unsqueeze(1) * col.unsqueeze(0)  # (m-j-1, m-j-1, B)
-    y = []
-    rhs = err  # (6, B)
-    for j in range(m):  # forward: L y = e
-        y.append(rhs[0] / diag[j])
-        rhs = rhs[1:] - cols[j] * y[j]
-    x = [err[0]] * m
-    for j in reversed(range(m)):  # backward: L^T x = y
-        acc = y[j]
-        if j + 1 < m:
-            acc = acc - (cols[j] * torch.stack(x[j + 1 :])).sum(0)
-        x[j] = acc / diag[j]
-    sol = torch.stack(x)  # (6, B)
-    return (jac_t * sol.unsqueeze(0)).sum(1)  # (dof, B)
-
-
-def _solve_ik(
-    robot: Robot,
-    target: Tensor,
-    q0: Tensor,
-    max_iterations: int,
-    pos_tol: float,
-    rot_tol: float,
-    damping: float,
-    max_step: float,
-) -> IKResult:
-    batch = tuple(q0.shape[:-1])
-    n = robot.dof
-    q = q0.reshape(-1, n).clone()  # (B, dof)
-    b = q.shape[0]
-    tgt = target.reshape(-1, 7)
-    p_t = tgt[:, :3].t().contiguous()  # (3, B)
-    r_t = quaternion_to_matrix(tgt[:, 3:]).permute(1, 2, 0).contiguous()  # (3, 3, B)
-    converged = torch.zeros(b, dtype=torch.bool, device=q.device)
-    iterations = torch.zeros(b, dtype=torch.int64, device=q.device)
-    pos_error = q.new_zeros(b)
-    rot_error = q.new_zeros(b)
-    idx = torch.arange(b, device=q.device)
-    lam2 = damping * damping
-    for it in range(max_iterations + 1):
-        qa = q.index_select(0, idx)  # (A, dof)
-        rot, pos, axes, origins = robot._chain(qa, frames=True)
-        e_pos = p_t.index_select(1, idx) - pos  # (3, A)
-        rt = r_t.index_select(2, idx)  # (3, 3, A)
-        r_err = (rt.unsqueeze(1) * rot.unsqueeze(0)).sum(2)  # (3, 3, A) = R_t R^T
-        e_rot = rotation_vector(matrix_to_quaternion(r_err.permute(2, 0, 1))).t()  # (3, A)
-        pe = torch.linalg.vector_norm(e_pos, dim=0)  # (A,)
-        re = torch.linalg.vector_norm(e_rot, dim=0)  # (A,)
-        done = (pe <= pos_tol) & (re <= rot_tol)  # (A,)
-        pos_error[idx] = pe
-        rot_error[idx] = re
-        converged[idx] = done
-        if it == max_iterations:
-            break
-        keep = ~done
-        if not bool(keep.any()):
-            break
-        if not bool(keep.all()):
-            idx, axes, origins, pos = idx[keep], axes[..., keep], origins[..., keep], pos[:, keep]
-            e_pos, e_rot = e_pos[:, keep], e_rot[:, keep]
-        err = torch.cat((e_pos, e_rot), 0)  # (6, A)
-        mu = lam2 + (err * err).sum(0)  # (A,)
-        dq = _dls_step(_jacobian_t(pos, axes, origins), err, mu)  # (dof, A)
-        scale = (max_step / dq.abs().amax(0).clamp_min(1e-300)).clamp(max=1.0)  # (A,)
-        q.index_add_(0, idx, (dq * scale).t())
-        iterations.index_add_(0, idx, torch.ones_like(idx))
-    return IKResult(
-        q=q.reshape(*batch, n),
-        converged=converged.reshape(batch),
-        iterations=iterations.reshape(batch),
-        pos_error=pos_error.reshape(batch),
-        rot_error=rot_error.reshape(batch),
-    )
