@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from .files import describe, load, loads, names, to_toml
+from .random import RandomScenarioConfig, random_scenario
 from .scenario import IKSettings, Scenario, ScenarioError
 
-__all__ = ["IKSettings", "Scenario", "ScenarioError", "describe", "load", "loads", "names", "to_toml"]
+__all__ = ["IKSettings", "RandomScenarioConfig", "Scenario", "ScenarioError", "describe", "load", "loads", "names", "random_scenario", "to_toml"]

@@ -62,7 +62,6 @@ _TOP_KEYS = (
 )
 _IK_KEYS = ("method", "max_iterations", "pos_tol", "rot_tol", "damping", "jump_threshold")
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
-_JOINT_KEYS = ("via_joints", "velocity_limits", "acceleration_limits")  # scaled by angle_unit
 
 
 def _data_dir():
@@ -140,8 +139,7 @@ def _from_mapping(data: dict, default_name: str | None) -> Scenario:
     _check_keys(data, _TOP_KEYS, "")
     unit = data.get("angle_unit", "rad")
     if unit not in _ANGLE_UNITS:
-        raise ScenarioError("angle_unit", f"must be \"rad\" or \"deg\"{did_you_mean(str(unit), _ANGLE_UNITS)}; "
-                            f"got {unit!r}")
+        raise ScenarioError("angle_unit", f"must be \"rad\" or \"deg\"; got {unit!r}{did_you_mean(str(unit), _ANGLE_UNITS)}")
     kwargs = {k: v for k, v in data.items() if k not in ("angle_unit", "obstacles", "ik")}
     kwargs.setdefault("name", default_name)
     if kwargs["name"] is None:
@@ -151,10 +149,11 @@ def _from_mapping(data: dict, default_name: str | None) -> Scenario:
 
         scale = _ANGLE_UNITS[unit]
         if "via_joints" in kwargs:
-            kwargs["via_joints"] = [[v * scale for v in row] for row in matrix(kwargs["via_joints"], "via_joints", 6)]
-        for key in _JOINT_KEYS[1:]:
+            rows = matrix(kwargs["via_joints"], "via_joints", 6, unit=unit)
+            kwargs["via_joints"] = [[v * scale for v in row] for row in rows]
+        for key, per in (("velocity_limits", "/s"), ("acceleration_limits", "/s^2")):
             if key in kwargs:
-                kwargs[key] = [v * scale for v in vector(kwargs[key], key, 6)]
+                kwargs[key] = [v * scale for v in vector(kwargs[key], key, 6, positive=True, unit=unit + per)]
     kwargs["obstacles"] = [_obstacle_row(t, i) for i, t in enumerate(_table_list(data.get("obstacles", [])))]
     ik = data.get("ik", {})
     if not isinstance(ik, dict):

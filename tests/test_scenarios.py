@@ -1,0 +1,307 @@
+"""nurbs_env.scenarios: built-ins, TOML round trip, validation errors (field and file named), random generator."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import textwrap
+
+import numpy as np
+import pytest
+import torch
+
+from nurbs_env import scenarios
+from nurbs_env.collision import arm_clearance, point_cylinder_distance, segment_cylinder_distance
+from nurbs_env.scenarios import IKSettings, RandomScenarioConfig, Scenario, ScenarioError, random_scenario
+
+PI = math.pi
+PAPER_VIA_JOINTS = [  # Section 4 of the paper
+    [0, -PI / 2, 0, 0, 0, 0],
+    [PI / 3, -PI / 3, -PI / 12, 0, 0, 0],
+    [PI / 3, -PI / 4, PI / 6, 0, 0, 0],
+    [5 * PI / 36, -PI / 4, PI / 18, 0, 0, 0],
+    [-5 * PI / 36, -PI / 4, PI / 18, 0, 0, 0],
+    [-PI / 3, -PI / 4, PI / 6, 0, 0, 0],
+    [-PI / 3, -PI / 3, -PI / 12, 0, 0, 0],
+]
+GOOD = """\
+name = "case"
+via_joints = [[0, -1.5, 0, 0, 0, 0], [0.5, -1.0, 0.2, 0, 0.3, 0]]
+"""
+
+
+# ---------------------------------------------------------------- built-ins
+
+
+def test_builtin_names_and_descriptions():
+    assert scenarios.names() == ["paper-free", "paper-obstacle"]
+    desc = scenarios.describe()
+    assert list(desc) == scenarios.names()
+    for name, line in desc.items():
+        assert line and "\n" not in line
+        assert scenarios.load(name).name == name  # file stem = name
+
+
+def test_builtins_hold_the_paper_via_points():
+    free, obst = scenarios.load("paper-free"), scenarios.load("paper-obstacle")
+    for s in (free, obst):
+        assert s.via_poses is None and s.n_via == 7
+        np.testing.assert_allclose(np.array(s.via_joints), PAPER_VIA_JOINTS, rtol=0, atol=1e-15)
+        assert (s.n_samples, s.weight_bounds, s.link_radius) == (100, (1.0, 10.0), 0.08)
+        assert s.tangents is None and s.end_curvatures is None and s.velocity_limits is None
+    assert free.obstacles == () and free.obstacle_array().shape == (0, 5)
+    assert obst.obstacles == ((1.15, 0.0, 0.06, -0.6, 0.25),)
+
+
+def test_paper_obstacle_crosses_the_chord_between_via_points_3_and_4():
+    from nurbs_env.robots import kr15
+
+    s = scenarios.load("paper-obstacle")
+    robot = kr15()
+    origins = robot.joint_origins(torch.tensor(s.via_joints, dtype=torch.float64))  # (7, 7, 3)
+    p = origins[:, -1, :]
+    cyl = torch.tensor(s.obstacles, dtype=torch.float64)
+    chords = segment_cylinder_distance(p[:-1], p[1:], cyl)[:, 0]  # (6,)
+    assert chords[3] < 0 and (chords[[0, 1, 2, 4, 5]] > 0).all()
+    assert (arm_clearance(origins, cyl, link_radius=s.link_radius).minimum > 0).all()  # every via point is free
+
+
+# ---------------------------------------------------------------- round trip
+
+
+def full_scenario() -> Scenario:
+    rng = np.random.default_rng(0)
+    poses = rng.normal(size=(5, 7))
+    poses[:, 3:] /= np.linalg.norm(poses[:, 3:], axis=1, keepdims=True)
+    return Scenario(
+        name='odd "name" \\ ü',
+        description="line one\nline two\twith a tab",
+        via_poses=poses,
+        tangents=rng.normal(size=(5, 7)),
+        end_curvatures=rng.normal(size=(2, 7)),
+        obstacles=[[1.0, 0.1, 0.05, -0.2, 0.3], [0.2, -0.7, 0.1, 0.0, 0.0]],
+        n_samples=57,
+        weight_bounds=(0.5, 3.0),
+        link_radius=0.0,
+        collision_substeps=1,
+        ik=IKSettings(method="iterative", max_iterations=7, pos_tol=1e-7, rot_tol=3e-6, damping=0.0, jump_threshold=0.4),
+        velocity_limits=rng.uniform(1, 3, 6),
+        acceleration_limits=rng.uniform(5, 9, 6),
+    )
+
+
+@pytest.mark.parametrize("make", [full_scenario, lambda: scenarios.load("paper-free"), lambda: scenarios.load("paper-obstacle")])
+def test_toml_round_trip(make, tmp_path):
+    s = make()
+    text = scenarios.to_toml(s)
+    assert scenarios.loads(text) == s
+    path = tmp_path / "written.toml"
+    path.write_text(text, encoding="utf-8")
+    assert scenarios.load(path) == s and scenarios.load(str(path)) == s
+
+
+def test_scenario_is_frozen_hashable_and_revalidated():
+    s = scenarios.load("paper-obstacle")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.n_samples = 3
+    assert hash(s) == hash(scenarios.load("paper-obstacle"))
+    assert dataclasses.replace(s, n_samples=200).n_samples == 200
+    with pytest.raises(ScenarioError, match="n_samples"):
+        dataclasses.replace(s, n_samples=1)
+
+
+def test_arrays_are_stored_as_tuples_and_quaternions_normalised():
+    q = np.array([[0.0, -1.5, 0, 0, 0, 0], [0.5, -1.0, 0.2, 0, 0.3, 0]])
+    s = Scenario(name="x", via_joints=q, obstacles=np.zeros((0, 5)))
+    assert s.via_joints == tuple(map(tuple, q.tolist())) and s.obstacles == ()
+    p = Scenario(name="p", via_poses=[[1, 0, 0, 0.7071, 0.7071, 0, 0], [0, 1, 0, 1, 0, 0, 0]])
+    assert math.isclose(np.linalg.norm(p.via_poses[0][3:]), 1.0, abs_tol=1e-15)
+    assert p.via_poses[1] == (0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+
+
+def test_angle_unit_degrees_and_defaults(tmp_path):
+    path = tmp_path / "my-scenario.toml"
+    path.write_text(textwrap.dedent("""\
+        angle_unit = "deg"
+        via_joints = [[0, -90, 0, 0, 0, 0], [60, -60, -15, 0, 0, 0]]
+        velocity_limits = [180, 180, 180, 360, 360, 360]
+        [ik]
+        jump_threshold = 0.5
+        """))
+    s = scenarios.load(path)
+    assert s.name == "my-scenario"  # default name: the file stem
+    np.testing.assert_allclose(s.via_joints[1], PAPER_VIA_JOINTS[1], atol=1e-15)
+    np.testing.assert_allclose(s.velocity_limits, [PI] * 3 + [2 * PI] * 3, rtol=1e-15)
+    assert s.ik == IKSettings(jump_threshold=0.5)  # [ik] stays in rad, other keys default
+    assert (s.n_samples, s.collision_substeps, s.obstacles) == (100, 4, ())
+
+
+def test_load_passes_a_scenario_through():
+    s = scenarios.load("paper-free")
+    assert scenarios.load(s) is s
+
+
+# ---------------------------------------------------------------- errors
+
+
+def test_unknown_name_lists_builtins_with_did_you_mean():
+    with pytest.raises(ValueError, match="did you mean 'paper-obstacle'") as info:
+        scenarios.load("paper-obstcle")
+    assert "paper-free" in str(info.value) and "paper-obstacle" in str(info.value)
+    with pytest.raises(ValueError, match="does not exist"):
+        scenarios.load("no/such/file.toml")
+    with pytest.raises(ValueError, match="must be a Scenario"):
+        scenarios.load(3)
+
+
+BAD_FILES = [  # (TOML text, field named in the error, extra text expected)
+    ("name = 'x'\nvia_joints = [[0, 0", "(file)", "not valid TOML"),
+    (GOOD + "obstacle = []\n", "obstacle", "did you mean 'obstacles'"),
+    (GOOD + "n_sample = 3\n", "n_sample", "did you mean 'n_samples'"),
+    (GOOD + "[ik]\ndampng = 0.1\n", "ik.dampng", "did you mean 'damping'"),
+    (GOOD + "[[obstacles]]\nx = 1\ny = 0\nraduis = 0.1\nz_min = 0\nz_max = 1\n", "obstacles[0].raduis", "did you mean 'radius'"),
+    (GOOD + "[[obstacles]]\nx = 1\ny = 0\nradius = 0.1\nz_min = 0\n", "obstacles[0].z_max", "missing"),
+    (GOOD + "[[obstacles]]\nx = 1\ny = 0\nradius = -0.1\nz_min = 0\nz_max = 1\n", "obstacles[0].radius", "> 0"),
+    (GOOD + "[[obstacles]]\nx = 1\ny = 0\nradius = 0\nz_min = 0\nz_max = 1\n", "obstacles[0].radius", "> 0"),
+    (GOOD + "[[obstacles]]\nx = 1\ny = 0\nradius = 0.1\nz_min = 2\nz_max = 1\n", "obstacles[0].z_min", "z_max"),
+    (GOOD + "[[obstacles]]\nx = 1\ny = 0\nradius = 0.1\nz_min = 0\nz_max = 1\n[[obstacles]]\nx = nan\ny = 0\nradius = 0.1\nz_min = 0\nz_max = 1\n",
+     "obstacles[1].x", "finite"),
+    (GOOD + "[[obstacles]]\nx = 1\ny = 'a'\nradius = 0.1\nz_min = 0\nz_max = 1\n", "obstacles[0].y", "number"),
+    (GOOD + "obstacles = 5\n", "obstacles", "array of tables"),
+    (GOOD + "obstacles = [1, 2]\n", "obstacles[0]", "table"),
+    ("via_joints = [[0, 0, 0, 0, 0, 0], [1, inf, 0, 0, 0, 0]]\n", "via_joints[1][1]", "finite"),
+    ("via_joints = [[0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0]]\n", "via_joints[1]", "6 numbers"),
+    ("via_joints = [[0, 0, 0, 0, 0, 0]]\n", "via_joints", "at least 2"),
+    ("via_joints = 'abc'\n", "via_joints", "rows"),
+    ("via_joints = [[0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0]]\n", "via_joints[1]", "repeats"),
+    ("n_samples = 10\n", "via_joints", "neither"),
+    (GOOD + "via_poses = [[0, 0, 0, 1, 0, 0, 0], [1, 0, 0, 1, 0, 0, 0]]\n", "via_joints", "both"),
+    ("via_poses = [[0, 0, 0, 1, 0, 0, 0], [1, 0, 0, 0.5, 0, 0, 0]]\n", "via_poses[1]", "unit norm"),
+    ("via_poses = [[0, 0, 0, 1, 0, 0], [1, 0, 0, 1, 0, 0, 0]]\n", "via_poses[0]", "7 numbers"),
+    ("via_poses = [[0, 0, 0, 1, 0, 0, 0], [0, 0, 0, 0, 1, 0, 0]]\n", "via_poses[1]", "position"),
+    (GOOD + "tangents = [[0, 0, 0, 0, 0, 0, 0]]\n", "tangents", "2 rows"),
+    (GOOD + "tangents = [[0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0]]\n", "tangents[1]", "7 numbers"),
+    (GOOD + "end_curvatures = [[0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0]]\n", "end_curvatures", "2 rows"),
+    (GOOD + "n_samples = 1\n", "n_samples", ">= 2"),
+    (GOOD + "n_samples = 10.5\n", "n_samples", "integer"),
+    (GOOD + "n_samples = true\n", "n_samples", "integer"),
+    (GOOD + "weight_bounds = [10, 1]\n", "weight_bounds", "0 < lower < upper"),
+    (GOOD + "weight_bounds = [0, 10]\n", "weight_bounds", "0 < lower < upper"),
+    (GOOD + "weight_bounds = [1]\n", "weight_bounds", "2 numbers"),
+    (GOOD + "weight_bounds = [1, nan]\n", "weight_bounds[1]", "finite"),
+    (GOOD + "link_radius = -0.1\n", "link_radius", ">= 0"),
+    (GOOD + "link_radius = 'big'\n", "link_radius", "number"),
+    (GOOD + "collision_substeps = 0\n", "collision_substeps", ">= 1"),
+    (GOOD + "velocity_limits = [1, 1, 1, 1, 1]\n", "velocity_limits", "6 numbers"),
+    (GOOD + "velocity_limits = [1, 1, -1, 1, 1, 1]\n", "velocity_limits[2]", "> 0"),
+    (GOOD + "acceleration_limits = [0, 1, 1, 1, 1, 1]\n", "acceleration_limits[0]", "> 0"),
+    (GOOD + "angle_unit = 'degrees'\n", "angle_unit", "did you mean 'deg'"),
+    ("angle_unit = 'deg'\nvia_joints = [[0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0]]\n", "via_joints[1]", "6 numbers"),
+    (GOOD + "ik = 3\n", "ik", "table"),
+    (GOOD + "[ik]\nmax_iterations = 0\n", "ik.max_iterations", ">= 1"),
+    (GOOD + "[ik]\npos_tol = -1e-5\n", "ik.pos_tol", "> 0"),
+    (GOOD + "[ik]\nrot_tol = 0\n", "ik.rot_tol", "> 0"),
+    (GOOD + "[ik]\ndamping = nan\n", "ik.damping", "finite"),
+    (GOOD + "[ik]\njump_threshold = 0\n", "ik.jump_threshold", "> 0"),
+    (GOOD + "[ik]\nmethod = 'analytical'\n", "ik.method", "'analytic'"),
+    ("name = ''\nvia_joints = [[0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0]]\n", "name", "non-empty"),
+    ("name = 5\nvia_joints = [[0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0]]\n", "name", "string"),
+    (GOOD + "description = 3\n", "description", "string"),
+]
+
+
+@pytest.mark.parametrize(("text", "field", "extra"), BAD_FILES, ids=[f"{i:02d}-{c[1]}" for i, c in enumerate(BAD_FILES)])
+def test_malformed_file_names_field_and_file(tmp_path, text, field, extra):
+    path = tmp_path / "bad-scenario.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ScenarioError) as info:
+        scenarios.load(path)
+    err = info.value
+    assert isinstance(err, ValueError)
+    assert err.field == field and err.source == str(path)
+    message = str(err)
+    assert str(path) in message and field in message and extra in message, message
+
+
+def test_unreadable_file_names_the_file(tmp_path):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(b"\xff\xfe\x00name")
+    with pytest.raises(ValueError, match="binary.toml"):
+        scenarios.load(path)
+
+
+def test_programmatic_errors_name_the_field():
+    with pytest.raises(ScenarioError, match=r"^obstacles\[0\]\.radius must be > 0"):
+        Scenario(name="x", via_joints=PAPER_VIA_JOINTS, obstacles=[[0, 0, -1, 0, 1]])
+    with pytest.raises(ScenarioError, match="ik"):
+        Scenario(name="x", via_joints=PAPER_VIA_JOINTS, ik={"damping": 1.0})
+
+
+# ---------------------------------------------------------------- random generator
+
+
+@pytest.fixture(scope="module")
+def robot():
+    from nurbs_env.robots import kr15
+
+    return kr15()
+
+
+@pytest.fixture(scope="module")
+def random_batch(robot):
+    return [random_scenario(seed, robot, n_obstacles=(1, 2)) for seed in range(6)]
+
+
+def test_random_same_seed_same_scenario(robot, random_batch):
+    assert random_scenario(3, robot, n_obstacles=(1, 2)) == random_batch[3]
+    gen_a, gen_b = np.random.default_rng(11), np.random.default_rng(11)
+    assert random_scenario(gen_a, robot) == random_scenario(gen_b, robot)
+    assert len({s.via_joints for s in random_batch}) == len(random_batch)  # different seeds differ
+    assert random_batch[0].name == "random-0" and random_scenario(gen_a, robot).name == "random"
+
+
+def test_random_via_points_inside_limits_and_spaced(robot, random_batch):
+    cfg = RandomScenarioConfig()
+    limits = robot.joint_limits.numpy()
+    for s in random_batch:
+        q = np.array(s.via_joints)  # (7, 6)
+        assert q.shape == (7, 6)
+        assert (q >= limits[0]).all() and (q <= limits[1]).all()
+        assert (np.abs(q[:, 4]) >= cfg.wrist_margin).all() and len(set(np.sign(q[:, 4]))) == 1
+        assert (np.abs(np.diff(q, axis=0)) <= np.array(cfg.joint_step)).all()
+        p = robot.joint_origins(torch.tensor(q))[:, -1, :].numpy()  # (7, 3)
+        step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+        assert (step >= cfg.step[0]).all() and (step <= cfg.step[1]).all()
+        rho = np.hypot(p[:, 0], p[:, 1])
+        assert (rho >= cfg.reach[0]).all() and (rho <= cfg.reach[1]).all()
+        assert scenarios.loads(scenarios.to_toml(s)) == s
+
+
+def test_random_obstacles_cross_one_chord_and_spare_the_via_points(robot, random_batch):
+    for s in random_batch:
+        assert 1 <= len(s.obstacles) <= 2
+        q = torch.tensor(s.via_joints, dtype=torch.float64)
+        origins = robot.joint_origins(q)  # (7, 7, 3)
+        p = origins[:, -1, :]
+        cyl = torch.tensor(s.obstacles, dtype=torch.float64)
+        chords = segment_cylinder_distance(p[:-1], p[1:], cyl)  # (6, M)
+        assert ((chords < 0).sum(dim=0) == 1).all()  # each obstacle crosses exactly one chord
+        assert (point_cylinder_distance(p, cyl) > 0).all()  # no via position inside
+        clr = arm_clearance(origins, cyl, link_radius=s.link_radius)
+        assert (clr.minimum >= RandomScenarioConfig().via_clearance).all()  # the whole arm clear at every via point
+
+
+def test_random_counts_settings_and_errors(robot):
+    s = random_scenario(5, robot, n_via=4, n_obstacles=0, n_samples=50, ik=IKSettings(max_iterations=20))
+    assert s.n_via == 4 and s.obstacles == () and s.n_samples == 50 and s.ik.max_iterations == 20
+    assert len(random_scenario(2, robot, n_via=5, n_obstacles=3).obstacles) == 3
+    with pytest.raises(ValueError, match="rng"):
+        random_scenario(None, robot)
+    with pytest.raises(ValueError, match="n_via"):
+        random_scenario(0, robot, n_via=1)
+    with pytest.raises(ValueError, match="crossing"):
+        RandomScenarioConfig(crossing=(0.5, 1.2))
+    with pytest.raises(ValueError, match="joint_step"):
+        RandomScenarioConfig(joint_step=(1.0, 1.0))
+    with pytest.raises(ValueError, match="no via point 1"):
+        random_scenario(0, robot, config=RandomScenarioConfig(step=(5.0, 6.0), max_rounds=2))
