@@ -25,7 +25,7 @@ import torch
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    parser.add_argument("--steps", type=int, default=12_000, help="environment steps (paths evaluated) to train for")
+    parser.add_argument("--steps", type=int, default=30_000, help="environment steps (paths evaluated) to train for")
     parser.add_argument("--num-envs", type=int, default=32, help="sub-envs evaluated per batched step")
     parser.add_argument("--pso-budget", type=int, default=800, help="evaluations of each PSO-WC run (paper: 20 x 40)")
     parser.add_argument("--seed", type=int, default=0)
@@ -105,7 +105,8 @@ def main() -> None:
     steps, rewards = np.array(log.steps), np.array(log.rewards)
     window = max(1, len(rewards) // 25)
     smooth = np.convolve(rewards, np.ones(window) / window, mode="valid")  # moving mean
-    ax.plot(steps, rewards, color="0.75", linewidth=0.8, label="batch mean reward (random scenarios)")
+    # the N sub-envs of a step share one random scenario: a batch mean is one scenario's mean reward
+    ax.plot(steps, rewards, color="0.75", linewidth=0.8, label="batch mean reward (one random scenario each)")
     ax.plot(steps[window - 1:], smooth, color="C0", label=f"moving mean ({window} batches)")
     for (scenario, fit, _, pso_fit, _, _), colour in zip(rows, ("C1", "C2")):
         ax.axhline(pso_fit, color=colour, linestyle="--", linewidth=1, label=f"PSO-WC, {scenario}")
@@ -113,7 +114,8 @@ def main() -> None:
     ax.set_xlabel("environment steps (paths evaluated)")
     ax.set_ylabel("reward = fitness 1 / (1 + f)")
     ax.set_title(f"{args.algo.upper()} on nurbs_env/KR15Random-v0")
-    ax.legend(fontsize=7, loc="lower right")
+    ax.set_ylim(bottom=0.0, top=1.35 * max(float(rewards.max()), max(r[3] for r in rows)))
+    ax.legend(fontsize=7, loc="upper left", ncol=2)
     fig.tight_layout()
     args.out.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out / "reward.png", dpi=120)

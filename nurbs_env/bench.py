@@ -187,6 +187,10 @@ def kinematics(args: argparse.Namespace) -> None:
             print(f"{task:<14}{b:>9}{_fmt_rate(ours):>14}{_fmt_rate(theirs):>14}{ratio:>10}", flush=True)
 
 
+from .envs.bench import add_arguments as _env_arguments, run as _env_run  # noqa: E402
+register("env", "env steps/s: scalar env, native vector env at N, Gymnasium SyncVectorEnv", _env_arguments)(_env_run)
+
+
 # ---------------------------------------------------------------------------------------------- entry point
 
 
