@@ -74,6 +74,8 @@ def _merge(body: tuple, other: tuple, pose: np.ndarray) -> tuple:
     c2 = rot @ c2 + pose[:3, 3]
     i2 = rot @ i2 @ rot.T
     m = m1 + m2
+    if m2 == 0.0:  # a massless (often empty) link: nothing moves, not even round-off
+        return m1, c1, i1 + i2
     if m <= 0.0:
         return m, c1, i1 + i2
     c = (m1 * c1 + m2 * c2) / m
