@@ -135,7 +135,7 @@ def path_figure(arrays: Mapping[str, np.ndarray], path, title: str, robot=None) 
 def dynamics_figure(arrays: Mapping[str, np.ndarray], path, title: str) -> Path:
     """Joint torques [N m] and the end-effector quaternion (w, x, y, z) against time [s] along the
     best path, one panel each (paper Figs. 11-16 and 25-30)."""
-    fig = _figure(11.0, 3.8, left=0.07, right=0.985, wspace=0.22, bottom=0.14, top=0.86)
+    fig = _figure(11.0, 3.8, left=0.085, right=0.985, wspace=0.25, bottom=0.14, top=0.86)
     t, tau, quat = arrays["times"], arrays["torques"], arrays["poses"][:, 3:]  # (n,), (n, 6), (n, 4)
     ax = fig.add_subplot(1, 2, 1)
     for j in range(tau.shape[1]):

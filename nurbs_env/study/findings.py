@@ -77,7 +77,7 @@ def _available(data: StudyData, scenario: str, labels: Sequence[str]) -> bool:
 
 
 def check_first_iteration(data: StudyData, scenario: str) -> Finding:
-    claim = f"{scenario}: the three PSOs almost converge to the optimum from the first iteration (Figs. 3)"
+    claim = f"{scenario}: the three PSOs almost converge to the optimum from the first iteration (Fig. 3)"
     labels = [lab for lab in ("pso-w", "pso-c", compromise_label(data)) if lab]
     if not _available(data, scenario, labels):
         return Finding(claim, "n/a", "the study lacks one of PSO-W, PSO-C, PSO-WC")
@@ -184,30 +184,43 @@ def check_obstacle(data: StudyData, scenario: str) -> Finding:
     return Finding(claim, verdict, "; ".join(parts))
 
 
-def torque_ranges(arrays) -> np.ndarray:
-    """(6,) max - min of each joint torque along a path [N m]."""
+def torque_ranges(arrays) -> tuple[np.ndarray, np.ndarray]:
+    """Variation of each joint torque along a path [N m]: (range max - min (6,), IQR over time (6,)).
+
+    The range is dominated by short spikes where the minimum-time timing changes speed abruptly; the
+    inter-quartile range over the samples measures the variation of the smooth part.
+    """
     tau = np.asarray(arrays["torques"])  # (n, 6)
-    return tau.max(axis=0) - tau.min(axis=0)
+    q1, q3 = np.percentile(tau, [25.0, 75.0], axis=0)  # (6,) each
+    return tau.max(axis=0) - tau.min(axis=0), q3 - q1
+
+
+def _top_two(values: np.ndarray) -> list[int]:
+    return sorted((np.argsort(values)[::-1][:2] + 1).tolist())
 
 
 def check_torques(data: StudyData) -> Finding:
     claim = ("the largest torque variation is on joints 2 and 5, small on joints 1, 3, 4 and 6 "
              "(Figs. 11-16, 25-30)")
-    parts, hits = [], []
+    parts, by_range, by_iqr = [], [], []
     for s in data.scenarios:
         for lab in data.labels:
             best = data.best_run(s, lab)
             if best is None:
                 continue
-            rng = torque_ranges(data.arrays(best))
-            top = sorted((np.argsort(rng)[::-1][:2] + 1).tolist())
-            hits.append(top == [2, 5])
-            parts.append(f"{s}/{lab}: top two joints {top}, ranges "
-                         + "/".join(f"{v:.0f}" for v in rng) + " N m")
-    if not hits:
+            rng, iqr = torque_ranges(data.arrays(best))
+            by_range.append(_top_two(rng) == [2, 5])
+            by_iqr.append(_top_two(iqr) == [2, 5])
+            parts.append(f"{s}/{lab}: largest range on joints {_top_two(rng)}, largest IQR on joints "
+                         f"{_top_two(iqr)} (ranges " + "/".join(f"{v:.0f}" for v in rng)
+                         + ", IQRs " + "/".join(f"{v:.0f}" for v in iqr) + " N m)")
+    if not parts:
         return Finding(claim, "n/a", "no runs")
-    verdict = "agree" if all(hits) else ("partly" if any(hits) else "disagree")
-    return Finding(claim, verdict, "torque range (max - min along the best path) of joints 1-6: " + "; ".join(parts))
+    hits = [a and b for a, b in zip(by_range, by_iqr)]
+    verdict = "agree" if all(hits) else ("partly" if any(by_range) or any(by_iqr) else "disagree")
+    return Finding(claim, verdict, "variation of each joint torque along the best path, joints 1-6, as range "
+                   "(max - min) and as inter-quartile range over time (robust to the spikes at abrupt speed "
+                   "changes): " + "; ".join(parts) + " (criterion: joints 2 and 5 largest by both measures)")
 
 
 def check_times(data: StudyData, scenario: str, slowest: str | None, fastest: str | None, claim: str) -> Finding:

@@ -47,18 +47,29 @@ def distribution_lines(data: StudyData, scenario: str) -> list[str]:
     return out
 
 
-def why_runs_lines(runs: int, comparisons: int) -> list[str]:
-    """Why R runs: the smallest p-value an exact two-sided Mann-Whitney test can reach with R vs R."""
+def why_runs_lines(data: StudyData, comparisons: int) -> list[str]:
+    """Why R runs: the smallest p-value an exact two-sided Mann-Whitney test can reach with R vs R,
+    and the cluster sizes of the bimodal final fitness seen in this study."""
+    runs = data.config["runs"]
     p_min = stats.min_p_value(runs, runs)
     need = next(r for r in range(2, 60) if stats.min_p_value(r, r) * comparisons < 0.01)
+    smaller = []
+    for s in data.scenarios:
+        for lab in data.labels:
+            split = stats.largest_gap_split(finals(data.runs(s, lab)))
+            if split and split["gap_ratio"] >= CLUSTER_GAP_RATIO:
+                smaller.append(min(split["n_low"], split["n_high"]))
+    clusters = (f"in this study {len(smaller)} of the {len(data.scenarios) * len(data.labels)} (scenario, variant) "
+                f"distributions split into two clusters, the smaller holding {min(smaller)}-{max(smaller)} of the "
+                f"{runs} runs" if smaller else "no distribution of this study splits into clear clusters")
     return [
         f"With R = {runs} runs per variant, the smallest two-sided p-value an exact Mann-Whitney test can "
-        f"give for R vs R is {p_min:.2g} (R = 3 cannot go below 0.1, R = 4 below 0.029). With "
+        f"give for R vs R is {p_min:.2g} (R = 3 cannot go below 0.1, R = 4 below 0.029); with "
         f"{comparisons} comparisons and a Bonferroni correction, p < 0.01 needs R >= {need}. The final "
-        "fitness is bimodal on this problem (the runs fall into a few basins), so a median of a handful of "
-        "runs can jump from one cluster to the other; R = 10 puts several runs in each cluster of "
-        "comparable weight and is the paper protocol's cost times ten in a few minutes here. The box "
-        "plots show every run, not only the medians.",
+        f"fitness is bimodal on this problem (the runs end in one of a few basins): {clusters}. With fewer "
+        "runs the median jumps from one cluster to the other with the seeds, so the tables give quartiles "
+        "and the box plots every run. R = 10 (the default) is the smallest round number that meets both "
+        "needs, and the whole study still runs in a few minutes on two cores.",
     ]
 
 
@@ -125,7 +136,7 @@ def reproduce_report(data: StudyData, rows: Sequence[Mapping], findings: Sequenc
                 if f"{lab}_{key}" in fig:
                     lines.append(_img(fig[f"{lab}_{key}"], f"{s} {lab} {key}"))
         lines.append("")
-    lines += ["## Why R runs", ""] + why_runs_lines(cfg["runs"], max(1, len(data.labels) - 1)) + [""]
+    lines += ["## Why R runs", ""] + why_runs_lines(data, max(1, len(data.labels) - 1)) + [""]
     lines += _failed_section(data)
     lines += ["## Files", "",
               "`runs/*.json` and `runs/*.npz`: one record and the best path's arrays per run (the raw data); "

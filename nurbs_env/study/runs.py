@@ -105,7 +105,8 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     ``via_position_error`` [m] and ``via_orientation_error`` [-] (the curve at the via
     parameters against the via poses), ``evaluations``, ``iterations``, ``wall_time`` [s] (the
     optimisation loop), ``total_time`` [s] (with set-up and the detailed evaluation),
-    ``switch_iteration`` (PSO-WC; None when it never switched or does not switch), ``stop`` and
+    ``can_switch`` (the optimiser has a switch, PSO-WC), ``switch_iteration`` (None when it never
+    switched or has no switch), ``stop`` and
     ``history``: per iteration ``iteration``, ``evaluations``, ``best_cost``, ``best_fitness``
     (best so far), ``mean_cost``, ``median_cost``, ``mean_fitness``, ``median_fitness`` (of
     that iteration's population; fitness NaN where the optimiser drives its own evaluations,
@@ -157,6 +158,7 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         "iterations": int(result.iterations),
         "wall_time": float(hist.wall_time[-1]) if len(hist) else 0.0,
         "total_time": time.perf_counter() - t0,
+        "can_switch": "switch_iteration" in result.info,
         "switch_iteration": result.info.get("switch_iteration"),
         "stop": dict(result.stop),
         "history": {

@@ -68,6 +68,7 @@ def reproduce_rows(data: StudyData, paper_minutes: Mapping[str, Mapping[str, flo
                 "collision_free_rate": stats.rate([r["collision_free"] for r in runs]),
                 "ik_success_rate": stats.rate([r["ik_success"] for r in runs]),
                 "success_rate": stats.rate([_success(r) for r in runs]),
+                "can_switch": any(r.get("can_switch", False) for r in runs),
                 "switched_runs": len(switches),
                 "median_switch_iteration": float(np.median(switches)) if switches else math.nan,
                 f"mannwhitney_p_vs_{reference}": test["p"],
@@ -221,6 +222,8 @@ def reproduce_markdown(rows: Sequence[Mapping[str, Any]], scenario: str, titles:
                 cells.append(f"{r['runs']} ({r['failed']})")
             elif name.startswith("Median final"):
                 cells.append(f"{_cell(r['median_fitness'])} [{_cell(r['q1_fitness'])}, {_cell(r['q3_fitness'])}]")
+            elif name.startswith("Runs that switched") and not r["can_switch"]:
+                cells.append("no switch")
             elif name.startswith("Runs that switched"):
                 cells.append(f"{r['switched_runs']}/{r['runs']}" + (
                     f" ({_cell(r['median_switch_iteration'])})" if r["switched_runs"] else ""))
