@@ -3,8 +3,9 @@
     python examples/bench_analytic_ik.py [--threads 2] [--dtype float64] [--batches 2000 100000]
 
 Poses are FK images of random joints within KUKA-like limits; after one warm-up call each figure
-is given for the best and the median of several timed calls (the best is the one to trust on a
-machine that other jobs share).
+is given for the best and the median wall time of several timed calls (the best is the one to
+trust on a machine that other jobs share) and, as "cpu", for the process CPU time per call (with
+one thread the work itself, whatever the load; with several it also counts threads that wait).
 """
 
 from __future__ import annotations
@@ -37,15 +38,16 @@ def fk(q: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def timed(fn, repeats: int) -> tuple[float, float]:
-    """(best, median) wall time [s] of ``repeats`` calls after one warm-up call."""
+def timed(fn, repeats: int) -> tuple[float, float, float]:
+    """(best, median wall time, mean process CPU time) [s] of ``repeats`` calls after a warm-up call."""
     fn()
     times = []
+    c0 = time.process_time()
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return min(times), statistics.median(times)
+    return min(times), statistics.median(times), (time.process_time() - c0) / repeats
 
 
 def main() -> None:
@@ -59,16 +61,16 @@ def main() -> None:
     gen = torch.Generator().manual_seed(0)
     limits = torch.tensor(LIMITS_DEG, dtype=dtype).deg2rad()
     print(f"torch {torch.__version__}, {args.threads} threads, {args.dtype}")
-    print(f"{'':>8} {'ik_candidates [poses/s]':>25} {'nearest_solution [poses/s]':>27}")
-    print(f"{'batch':>8} {'best':>12} {'median':>12} {'best':>13} {'median':>13}")
+    print(f"{'':>8} {'ik_candidates [poses/s]':>38} {'nearest_solution [poses/s]':>39}")
+    print(f"{'batch':>8}" + f" {'best':>12} {'median':>12} {'cpu':>12}" * 2)
     for batch in args.batches:
         q = limits[0] + (limits[1] - limits[0]) * torch.rand(batch, 6, generator=gen, dtype=dtype)
         pose = fk(q)
         q_ref = q + 0.01 * torch.randn(batch, 6, generator=gen, dtype=dtype)
         repeats = max(5, min(100, 1_000_000 // batch))
-        c_best, c_med = timed(lambda: ik_candidates(pose, MDH_TABLE, q_ref), repeats)
-        n_best, n_med = timed(lambda: nearest_solution(pose, q_ref, MDH_TABLE, limits), repeats)
-        print(f"{batch:>8} {batch / c_best:>12,.0f} {batch / c_med:>12,.0f} {batch / n_best:>13,.0f} {batch / n_med:>13,.0f}")
+        cand = timed(lambda: ik_candidates(pose, MDH_TABLE, q_ref), repeats)
+        near = timed(lambda: nearest_solution(pose, q_ref, MDH_TABLE, limits), repeats)
+        print(f"{batch:>8}" + "".join(f" {batch / t:>12,.0f}" for t in (*cand, *near)))
 
 
 if __name__ == "__main__":

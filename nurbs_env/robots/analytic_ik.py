@@ -138,8 +138,8 @@ def _check_joint_tensor(name: str, x: Tensor, shape: tuple[int, ...], like: Tens
 
 
 def _wrap(x: Tensor) -> Tensor:
-    """Angles [rad] into [-pi, pi)."""
-    return torch.remainder(x + math.pi, _TWO_PI) - math.pi
+    """Angles [rad] into [-pi, pi] ([-pi, pi) but for rounding); floor is ~3x faster than remainder."""
+    return x - _TWO_PI * torch.floor((x + math.pi) * (1.0 / _TWO_PI))
 
 
 def _default_tol(dtype: torch.dtype) -> float:
@@ -166,7 +166,7 @@ def ik_candidates(
             off an exact singularity (e.g. path samples at the paper's via points, q5 = 0).
 
     Returns:
-        q: (..., 8, 6) [rad], every angle in [-pi, pi), branch order :data:`BRANCHES`; always finite.
+        q: (..., 8, 6) [rad], every angle in [-pi, pi] (q4 at a singularity: wrapped q_ref), order :data:`BRANCHES`; always finite.
         valid: (..., 8) bool, False where the wrist centre is out of reach for that shoulder branch.
     """
     geo = mdh_geometry(mdh)
@@ -238,11 +238,12 @@ def ik_candidates(
     q4_minus_q6 = torch.atan2(-m10 - m01, m11 - m00)
     q6 = torch.where(m22 >= 0.0, q4_plus_q6 - q4, q4 - q4_minus_q6)  # (..., 2, 2)
 
-    q1 = q1.unsqueeze(-1).expand_as(q2)  # (..., 2, 2)
-    arm = torch.stack([q1, _wrap(q2), _wrap(q3)], dim=-1)  # (..., 2, 2, 3)
-    unflipped = torch.stack([q4, q5, _wrap(q6)], dim=-1)  # (..., 2, 2, 3)
-    flipped = torch.stack([_wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)], dim=-1)
-    q = torch.cat([arm, unflipped, arm, flipped], dim=-1)  # (..., 2, 2, 12)  wrist x 6 innermost
+    q = pose.new_empty(*batch, 2, 2, 2, 6)  # shoulder x elbow x wrist x joint
+    q[..., 0] = q1[..., None, None]
+    q[..., 1] = _wrap(q2).unsqueeze(-1)
+    q[..., 2] = _wrap(q3).unsqueeze(-1)
+    q[..., 0, 3], q[..., 0, 4], q[..., 0, 5] = q4, q5, _wrap(q6)
+    q[..., 1, 3], q[..., 1, 4], q[..., 1, 5] = _wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)
     q = q.reshape(*batch, 8, 6)  # (..., 8, 6)
     valid = reach[..., :, None].expand(*batch, 2, 4).reshape(*batch, 8)  # (..., 8)
     return q, valid
@@ -290,8 +291,9 @@ def nearest_solution(
     lower, upper = joint_limits[0], joint_limits[1]  # (6,)
     target = torch.minimum(torch.maximum(q_ref, lower), upper).unsqueeze(-2)  # (..., 1, 6) ref clamped
     # The in-limit shift nearest the reference is one of the two shifts bracketing the clamped
-    # reference: low = target - rem <= target < high = low + 2 pi, rem in [0, 2 pi).
-    rem = torch.remainder(target - q, _TWO_PI)  # (..., 8, 6)
+    # reference: low = target - rem <= target < high = low + 2 pi, rem in [0, 2 pi].
+    rem = target - q  # (..., 8, 6)
+    rem -= _TWO_PI * torch.floor(rem * (1.0 / _TWO_PI))  # mod 2 pi, in [0, 2 pi]
     low_ok = rem <= target - lower  # (..., 8, 6)  low >= lower
     high_ok = rem >= _TWO_PI - (upper - target)  # high <= upper
     excess = rem - (target - q_ref.unsqueeze(-2))  # (..., 8, 6)  ref - low
