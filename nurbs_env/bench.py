@@ -190,6 +190,11 @@ def kinematics(args: argparse.Namespace) -> None:
 from .envs.bench import add_arguments as _env_arguments, run as _env_run  # noqa: E402
 register("env", "env steps/s: scalar env, native vector env at N, Gymnasium SyncVectorEnv", _env_arguments)(_env_run)
 
+from .problem_bench import add_arguments as _problem_arguments, run as _problem_run  # noqa: E402
+
+register("problem", "PathProblem.evaluate: evaluations/s by batch, breakdown by stage, the paper's 800 evaluations",
+         _problem_arguments)(_problem_run)
+
 
 # ---------------------------------------------------------------------------------------------- entry point
 
