@@ -43,6 +43,7 @@ __all__ = [
 
 #: Bisection steps of :func:`segment_cylinder_distance`: error <= |b - a| * 2**-33 = 1.2e-10 |b - a|.
 DEFAULT_ITERATIONS = 32
+_CHUNK = 32768  # elements per chunk of the CPU bisection loop (cache-sized working set)
 
 
 def as_cylinders(cylinders, like: Tensor) -> Tensor:
@@ -164,7 +165,7 @@ def segment_cylinder_distance(a: Tensor, b: Tensor, cylinders, iterations: int =
 
 
 def _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations: int) -> Tensor:
-    """Minimiser of the convex f(t) = sdf(a + t d) on [0, 1] to within 2**-(iterations + 1).
+    """Minimiser of the convex f(t) = sdf(a + t d) on [0, 1] to within 2**-(iterations + 1), (..., M).
 
     A subgradient of the signed distance at p, dotted with d, has the sign of
     ``g = c_r (q . d_xy) / rho + c_a sign(z) d_z`` with weights ``c_r, c_a >= 0``: outside, the positive
@@ -173,25 +174,49 @@ def _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations: int) -> Tensor:
     Both cases are ``c_r = relu(radial - min(axial, 0))``, ``c_a = relu(axial - min(radial, 0))``. A tiny
     ``delta`` added to ``c_r`` picks the radial piece at an exact tie inside. The loop has no
     data-dependent control flow and keeps the bracket ``[t - h, t + h]`` around the minimiser.
+
+    On the CPU the work runs in chunks of ``_CHUNK`` elements with preallocated buffers: the ~20
+    elementwise kernels of a step then stay in cache (3x faster at a million segments than whole-tensor
+    ops, which are memory-bound there).
     """
-    delta = torch.finfo(ax.dtype).tiny ** 0.5
-    k0 = torch.addcmul(ax * dx, ay, dy)  # (..., M): q(t) . d_xy = k0 + t k1
-    k1 = torch.addcmul(dx * dx, dy, dy)  # (..., 1)
+    shape = ax.shape  # (..., M)
+    flat = [x.expand(shape).reshape(-1) for x in (ax, ay, az, dx, dy, dz, r, hz)]  # each (N,)
+    ax, ay, az, dx, dy, dz, r, hz = (x.contiguous() for x in flat)
+    k0 = torch.addcmul(ax * dx, ay, dy)  # (N,): q(t) . d_xy = k0 + t k1
+    k1 = torch.addcmul(dx * dx, dy, dy)  # (N,)
     t = torch.full_like(ax, 0.5)
+    n = t.numel()
+    chunk = n if t.device.type != "cpu" else _CHUNK
+    delta = torch.finfo(ax.dtype).tiny ** 0.5
+    buf = [torch.empty(min(chunk, n), dtype=t.dtype, device=t.device) for _ in range(8)]
+    for lo in range(0, n, chunk):
+        sl = slice(lo, min(lo + chunk, n))
+        m = sl.stop - sl.start
+        _bisect_chunk(*(x[sl] for x in (ax, ay, az, dx, dy, dz, r, hz, k0, k1, t)), [b[:m] for b in buf],
+                      iterations, delta)
+    return t.reshape(shape)
+
+
+def _bisect_chunk(ax, ay, az, dx, dy, dz, r, hz, k0, k1, t, buf, iterations: int, delta: float) -> None:
+    """The bisection steps on one chunk, in place on ``t``; all arguments (C,), ``buf`` 8 scratch (C,)."""
+    qx, qy, z, rho, kk, radial, axial, g = buf
     h = 0.5
     for _ in range(iterations):
-        qx = torch.addcmul(ax, t, dx)
-        qy = torch.addcmul(ay, t, dy)
-        z = torch.addcmul(az, t, dz)
-        rho = torch.sqrt(torch.addcmul(qx * qx, qy, qy))
-        radial = rho - r
-        axial = z.abs() - hz
-        c_r = (radial - axial.clamp(max=0.0)).clamp_(min=0.0).add_(delta)
-        c_a = (axial - radial.clamp(max=0.0)).clamp_(min=0.0)
-        g = c_r * torch.addcmul(k0, t, k1) + c_a * rho * torch.sign(z) * dz  # (..., M), sign of f'(t) * rho
+        torch.addcmul(ax, t, dx, out=qx)
+        torch.addcmul(ay, t, dy, out=qy)
+        torch.addcmul(az, t, dz, out=z)
+        torch.mul(qx, qx, out=rho).addcmul_(qy, qy).sqrt_()
+        torch.addcmul(k0, t, k1, out=kk)  # q . d_xy
+        torch.sub(rho, r, out=radial)
+        torch.abs(z, out=axial).sub_(hz)
+        torch.clamp(axial, max=0.0, out=g)
+        torch.sub(radial, g, out=g).clamp_(min=0.0).add_(delta).mul_(kk)  # c_r (q . d_xy)
+        torch.clamp(radial, max=0.0, out=qx)
+        torch.sub(axial, qx, out=qx).clamp_(min=0.0)  # c_a
+        z.sign_().mul_(dz).mul_(rho).mul_(qx)  # c_a rho sign(z) d_z
+        g.add_(z).sign_()  # sign of f'(t) * rho
         h *= 0.5
-        t = t - h * torch.sign(g)
-    return t
+        t.sub_(g, alpha=h)
 
 
 def capsule_clearance(a: Tensor, b: Tensor, radius: float, cylinders, iterations: int = DEFAULT_ITERATIONS) -> Tensor:

@@ -194,6 +194,16 @@ def test_batch_shapes_and_batch_equals_loop():
     assert torch.equal(seg, loop_m)
 
 
+def test_cpu_chunking_does_not_change_results(monkeypatch):
+    import nurbs_env.collision as collision
+
+    rng = np.random.default_rng(9)
+    a, b = (x.reshape(10, 7, 3) for x in random_segments(rng, 70))
+    whole = segment_cylinder_distance(a, b, CYL)  # 210 elements, one chunk
+    monkeypatch.setattr(collision, "_CHUNK", 16)  # 14 chunks, the last one partial
+    assert torch.equal(segment_cylinder_distance(a, b, CYL), whole)
+
+
 def test_zero_obstacles():
     a = torch.zeros(5, 7, 3, dtype=F64)
     b = torch.ones(5, 7, 3, dtype=F64)
