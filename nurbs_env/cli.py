@@ -287,7 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="the cost breakdown and path figure of one weight vector")
     p.add_argument("--scenario", default="paper-obstacle", help="scenario name or TOML path")
-    p.add_argument("--weights", required=True, help="a file (.json, .npy, text) or a comma-separated list of 16 numbers")
+    p.add_argument("--weights", required=True,
+                   help="a file (.json, .npy, text) or a comma-separated list of 16 numbers")
     p.add_argument("--figure", default=None, help="PNG to write (default evaluate_<scenario>.png)")
     p.set_defaults(func=cmd_evaluate)
 

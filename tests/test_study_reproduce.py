@@ -127,7 +127,9 @@ def test_paper_rule_pso_wc_is_pso_c(study):
     out, _ = study
     recs = records(out)
     for s in SCENARIOS:
-        assert recs[f"{s}__pso-wc__seed3"]["history"]["best_fitness"] == recs[f"{s}__pso-c__seed3"]["history"]["best_fitness"]
+        wc, c = recs[f"{s}__pso-wc__seed3"], recs[f"{s}__pso-c__seed3"]
+        assert wc["history"]["best_fitness"] == c["history"]["best_fitness"]
+        assert wc["best_weights"] == c["best_weights"]
 
 
 def test_report_checks_the_findings_point_by_point(study):

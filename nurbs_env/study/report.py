@@ -81,6 +81,7 @@ def reproduce_report(data: StudyData, rows: Sequence[Mapping], findings: Sequenc
     bound = max((float(r["fitness_bound"]) for r in data.records), default=math.nan)
     total = sum(float(r["wall_time"]) for r in data.records)
     alt_cfg = next((v["config"] for v in cfg["variants"] if v["label"] == "pso-wc-alt"), {})
+    trigger = ", ".join(f"{k}={v}" for k, v in alt_cfg.items()) or "none"
     lines = [
         "# Reproduction: NURBS-PSO path planning of the KUKA KR15",
         "",
@@ -96,7 +97,7 @@ def reproduce_report(data: StudyData, rows: Sequence[Mapping], findings: Sequenc
         f"reaches 0.1. On this problem no path can: every path passes through the via points, which bounds "
         f"its fitness by {bound:.4f} (`PathProblem.fitness_bound()`). With the paper's rule (`pso-wc`) PSO-WC "
         f"therefore never switches and is PSO-C: the same seed gives the very same run. We also run "
-        f"`pso-wc-alt`, which switches on another trigger ({', '.join(f'{k}={v}' for k, v in alt_cfg.items()) or 'none'}): "
+        f"`pso-wc-alt`, which switches on another trigger ({trigger}): "
         "after that many iterations without improvement of the best, i.e. once the fast constriction phase has "
         "found its basin, which is what the paper's threshold stands for, without depending on the scale of "
         f"the cost. The figures show all four variants, `pso-wc` dashed (it lies on PSO-C); the findings "
@@ -169,11 +170,12 @@ def compare_report(data: StudyData, rows: Sequence[Mapping], summary_md: str,
     ]
     sig = [r for r in rows if not math.isnan(r[f"mannwhitney_p_vs_{reference}"])]
     if sig:
-        lines += [""] + [
-            f"- {r['optimizer']}: {'better than' if r[f'A12_vs_{reference}'] > 0.5 else 'worse than' if r[f'A12_vs_{reference}'] < 0.5 else 'level with'} "
-            f"{reference} (A12 = {r[f'A12_vs_{reference}']:.2f}), p = {r[f'mannwhitney_p_vs_{reference}']:.3g}"
-            f"{' (significant at 0.05)' if r[f'mannwhitney_p_vs_{reference}'] < 0.05 else ''}"
-            for r in sig]
+        lines.append("")
+        for r in sig:
+            a12, p = r[f"A12_vs_{reference}"], r[f"mannwhitney_p_vs_{reference}"]
+            side = "tends above" if a12 > 0.5 else "tends below" if a12 < 0.5 else "level with"
+            lines.append(f"- {r['optimizer']}: final fitness {side} {reference}'s (A12 = {a12:.2f}), p = {p:.3g}, "
+                         + ("significant at 0.05" if p < 0.05 else "not significant at 0.05"))
     lines += ["", f"The smallest p an exact test can reach with {cfg['seeds']} vs {cfg['seeds']} runs is "
               f"{stats.min_p_value(cfg['seeds'], cfg['seeds']):.2g}.", ""]
     lines += ["## Figures", ""]
