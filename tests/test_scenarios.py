@@ -196,6 +196,7 @@ BAD_FILES = [  # (TOML text, field named in the error, extra text expected)
     (GOOD + "velocity_limits = [1, 1, -1, 1, 1, 1]\n", "velocity_limits[2]", "> 0"),
     (GOOD + "acceleration_limits = [0, 1, 1, 1, 1, 1]\n", "acceleration_limits[0]", "> 0"),
     (GOOD + "angle_unit = 'degrees'\n", "angle_unit", "did you mean 'deg'"),
+    (GOOD + "angle_unit = ['deg']\n", "angle_unit", "must be"),
     ("angle_unit = 'deg'\nvia_joints = [[0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0]]\n", "via_joints[1]", "6 numbers"),
     (GOOD + "ik = 3\n", "ik", "table"),
     (GOOD + "[ik]\nmax_iterations = 0\n", "ik.max_iterations", ">= 1"),

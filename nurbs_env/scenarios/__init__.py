@@ -14,4 +14,7 @@ from .files import describe, load, loads, names, to_toml
 from .random import RandomScenarioConfig, random_scenario
 from .scenario import IKSettings, Scenario, ScenarioError
 
-__all__ = ["IKSettings", "RandomScenarioConfig", "Scenario", "ScenarioError", "describe", "load", "loads", "names", "random_scenario", "to_toml"]
+__all__ = [
+    "IKSettings", "RandomScenarioConfig", "Scenario", "ScenarioError",
+    "describe", "load", "loads", "names", "random_scenario", "to_toml",
+]

@@ -110,7 +110,7 @@ def load(name_or_path) -> Scenario:
             raise ValueError(f"{path}: cannot read the scenario file: {err}") from err
         return loads(content, source=str(path), default_name=path.stem)
     listing = ", ".join(builtin)
-    if path.suffix == ".toml" or os.sep in text or "/" in text:
+    if not isinstance(name_or_path, str) or path.suffix == ".toml" or os.sep in text or "/" in text:
         raise ValueError(f"scenario file {text!r} does not exist (built-in scenarios: {listing})")
     raise ValueError(f"unknown scenario {text!r}{did_you_mean(text, builtin)} (built-in scenarios: {listing}; "
                      "or give the path of a .toml file)")
@@ -138,8 +138,9 @@ def _check_keys(table: dict, allowed, where: str) -> None:
 def _from_mapping(data: dict, default_name: str | None) -> Scenario:
     _check_keys(data, _TOP_KEYS, "")
     unit = data.get("angle_unit", "rad")
-    if unit not in _ANGLE_UNITS:
-        raise ScenarioError("angle_unit", f"must be \"rad\" or \"deg\"; got {unit!r}{did_you_mean(str(unit), _ANGLE_UNITS)}")
+    if not isinstance(unit, str) or unit not in _ANGLE_UNITS:
+        hint = did_you_mean(str(unit), _ANGLE_UNITS)
+        raise ScenarioError("angle_unit", f"must be \"rad\" or \"deg\"; got {unit!r}{hint}")
     kwargs = {k: v for k, v in data.items() if k not in ("angle_unit", "obstacles", "ik")}
     kwargs.setdefault("name", default_name)
     if kwargs["name"] is None:
@@ -171,7 +172,8 @@ def _table_list(value) -> list:
 
 def _obstacle_row(table, i: int) -> list:
     if not isinstance(table, dict):
-        raise ScenarioError(f"obstacles[{i}]", f"must be a table with keys {', '.join(OBSTACLE_COLUMNS)}; got {table!r}")
+        keys = ", ".join(OBSTACLE_COLUMNS)
+        raise ScenarioError(f"obstacles[{i}]", f"must be a table with keys {keys}; got {table!r}")
     _check_keys(table, OBSTACLE_COLUMNS, f"obstacles[{i}]")
     for key in OBSTACLE_COLUMNS:
         if key not in table:
