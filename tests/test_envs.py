@@ -102,6 +102,22 @@ def test_unknown_scenario_and_missing_scenario_are_refused():
         PathEnv("paper-free", render_mode="ascii")  # (gym.make would warn about the mode first)
 
 
+def test_scenario_that_the_observation_cannot_hold_is_refused():
+    import dataclasses
+
+    from nurbs_env import scenarios
+
+    base = scenarios.load("paper-obstacle")
+    five = dataclasses.replace(base, obstacles=tuple((3.0 + 0.3 * i, 3.0, 0.05, -0.5, 0.5) for i in range(5)))
+    with pytest.raises(ValueError, match=r"M <= 4"):
+        gym.make("nurbs_env/KR15-v0", scenario=five)
+    far = dataclasses.replace(base, obstacles=((9.0, 0.0, 0.05, -0.5, 0.5),))
+    with pytest.raises(ValueError, match=r"obstacle 0, field x0\) is 9, outside \[-5, 5\]"):
+        gym.make("nurbs_env/KR15-v0", scenario=far)
+    ok = gym.make("nurbs_env/KR15-v0", scenario=base).unwrapped  # a Scenario object is accepted
+    assert ok.problem.scenario is base
+
+
 @pytest.fixture(scope="module")
 def obstacle_env():
     env = gym.make("nurbs_env/KR15Obstacle-v0").unwrapped
