@@ -198,7 +198,7 @@ def solve_joint_path(
     ik = robot.ik(
         poses, guess, max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol, damping=damping
     )
-    joints = continuous_joint_path(ik.q) if method == "iterative" else ik.q
+    joints = continuous_joint_path(resplit_singular_wrists(ik.q)) if method == "iterative" else ik.q
     joints, within = wrap_into_limits(joints, robot.joint_limits)
     jump = (joints[:, 1:] - joints[:, :-1]).abs().amax(dim=(1, 2))  # (B,)
     return JointPath(joints, ik.converged, within, jump, ik.iterations)
@@ -265,27 +265,34 @@ def time_stamps(durations: Tensor) -> Tensor:
 
 
 def time_derivatives(joints: Tensor, times: Tensor) -> tuple[Tensor, Tensor]:
-    """Joint velocities and accelerations along non-uniform time stamps.
+    """Joint velocities and accelerations: the derivatives of the natural cubic spline through (t_i, q_i).
 
-    The derivatives of the quadratic through each three consecutive samples (second-order
-    non-uniform central differences); at the two ends the quadratic through the first or last three
-    samples. Segments shorter than 1e-9 s are treated as 1e-9 s.
+    The spline interpolates every sample and is twice continuously differentiable, so its velocity
+    integrates back to the joint path exactly and its acceleration is the one the torques need. The
+    tridiagonal system for the knot accelerations M_i (natural ends, M_0 = M_{n-1} = 0),
+    h_{i-1} M_{i-1} + 2 (h_{i-1} + h_i) M_i + h_i M_{i+1} = 6 (s_i - s_{i-1}), is solved for all paths
+    and joints at once. Segments shorter than 1e-9 s are treated as 1e-9 s.
 
     Args:
         joints: (B, n, dof) [rad], n >= 3.
         times: (B, n) [s] non-decreasing.
 
     Returns:
-        velocities (B, n, dof) [rad/s] and accelerations (B, n, dof) [rad/s^2].
+        velocities (B, n, dof) [rad/s] and accelerations (B, n, dof) [rad/s^2] at the samples.
     """
-    h = (times[:, 1:] - times[:, :-1]).clamp_min(1e-9)[..., None]  # (B, n-1, 1)
-    slope = (joints[:, 1:] - joints[:, :-1]) / h  # (B, n-1, dof)
-    h0, h1 = h[:, :-1], h[:, 1:]  # (B, n-2, 1) segment before / after each interior sample
-    s0, s1 = slope[:, :-1], slope[:, 1:]  # (B, n-2, dof)
-    acc = 2.0 * (s1 - s0) / (h0 + h1)  # (B, n-2, dof) constant along each quadratic
-    vel_mid = (s0 * h1 + s1 * h0) / (h0 + h1)  # (B, n-2, dof)
-    vel_first = s0[:, :1] - acc[:, :1] * h0[:, :1] / 2.0  # quadratic through samples 0..2 at t_0
-    vel_last = s1[:, -1:] + acc[:, -1:] * h1[:, -1:] / 2.0  # through samples n-3..n-1 at t_{n-1}
-    velocities = torch.cat([vel_first, vel_mid, vel_last], 1)
-    accelerations = torch.cat([acc[:, :1], acc, acc[:, -1:]], 1)
-    return velocities, accelerations
+    B, n, dof = joints.shape
+    h = (times[:, 1:] - times[:, :-1]).clamp_min(1e-9)  # (B, n-1)
+    slope = (joints[:, 1:] - joints[:, :-1]) / h[..., None]  # (B, n-1, dof)
+    system = torch.zeros(B, n, n, dtype=joints.dtype, device=joints.device)
+    inner = torch.arange(1, n - 1, device=joints.device)
+    system[:, inner, inner] = 2.0 * (h[:, :-1] + h[:, 1:])
+    system[:, inner, inner - 1] = h[:, :-1]
+    system[:, inner, inner + 1] = h[:, 1:]
+    system[:, 0, 0] = system[:, -1, -1] = 1.0  # natural ends
+    rhs = torch.zeros_like(joints)
+    rhs[:, 1:-1] = 6.0 * (slope[:, 1:] - slope[:, :-1])  # (B, n-2, dof)
+    acc = torch.linalg.solve(system, rhs)  # (B, n, dof) M_i
+    hh = h[..., None]  # (B, n-1, 1)
+    vel_start = slope - hh * (2.0 * acc[:, :-1] + acc[:, 1:]) / 6.0  # (B, n-1, dof) at t_i, i < n-1
+    vel_end = slope[:, -1:] + hh[:, -1:] * (acc[:, -2:-1] + 2.0 * acc[:, -1:]) / 6.0  # at t_{n-1}
+    return torch.cat([vel_start, vel_end], 1), acc

@@ -36,7 +36,7 @@ from .scenarios import Scenario, load as load_scenario
 
 __all__ = ["PathProblem", "PathResult"]
 
-#: Golden-section steps of the swept collision checks: error <= 0.618^24 = 1e-5 per metre of segment.
+#: Bisection steps of the segment-cylinder searches: error <= 2^-25 = 3e-8 m per metre of segment.
 COLLISION_ITERATIONS = 24
 
 
@@ -132,6 +132,16 @@ class PathProblem:
     def dim(self) -> int:
         """Number of NURBS weights (16 for 7 via points)."""
         return self._nurbs.n_control_points
+
+    @property
+    def tangents(self) -> Tensor:
+        """(K, 7) the tangents dC/du assigned at the via points (the scenario's, or the defaults)."""
+        return self._nurbs.tangents
+
+    @property
+    def u_via(self) -> Tensor:
+        """(K,) chord-length parameters of the via points."""
+        return self._nurbs.u_via
 
     @property
     def n_samples(self) -> int:

@@ -124,12 +124,18 @@ def test_acceleration_limited_durations_match_a_sequential_pass():
     assert bool((got >= segment_durations(torch.as_tensor(q), torch.as_tensor(vmax)).numpy() - 1e-15).all())
 
 
-def test_time_derivatives_are_exact_for_quadratics():
-    t = torch.tensor([[0.0, 0.1, 0.35, 0.4, 0.9, 1.3]], dtype=torch.float64)
-    q = torch.stack([3 * t**2 - t + 2, -0.5 * t**2], -1)  # (1, 6, 2)
-    qd, qdd = time_derivatives(q, t)
-    assert torch.allclose(qd, torch.stack([6 * t - 1, -t], -1), atol=1e-12)
-    assert torch.allclose(qdd, torch.tensor([6.0, -1.0], dtype=torch.float64).expand_as(qdd), atol=1e-10)
+def test_time_derivatives_equal_scipys_natural_cubic_spline():
+    from scipy.interpolate import CubicSpline
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.01, 0.3, (2, 30)), axis=1)
+    t -= t[:, :1]
+    q = np.cumsum(rng.normal(0, 0.1, (2, 30, 6)), axis=1)
+    qd, qdd = time_derivatives(torch.as_tensor(q), torch.as_tensor(t))
+    for b in range(2):
+        spline = CubicSpline(t[b], q[b], bc_type="natural")
+        assert np.allclose(qd[b].numpy(), spline(t[b], 1), atol=1e-9)
+        assert np.allclose(qdd[b].numpy(), spline(t[b], 2), atol=1e-8)
 
 
 @pytest.mark.parametrize("method", ["analytic", "iterative"])

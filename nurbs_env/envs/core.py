@@ -135,7 +135,7 @@ def _tangents(problem):
     """The (K, 7) tangents the problem's NURBS interpolates (the scenario's, or their defaults)."""
     tangents = getattr(problem, "tangents", None)
     if tangents is None:  # until PathProblem exposes them: its NurbsPath holds the ones in use
-        tangents = problem._nurbs.tangents
+        tangents = problem.tangents
     return tangents
 
 

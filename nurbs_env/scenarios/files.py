@@ -30,7 +30,7 @@ Schema (every key but one of ``via_joints`` / ``via_poses`` is optional; default
     pos_tol = 1e-5                  # [m]
     rot_tol = 1e-4                  # [rad]
     damping = 1e-4
-    jump_threshold = 1.0            # [rad]
+    jump_threshold = 2.0            # [rad]
 
 Errors (malformed TOML, an unknown key — with a "did you mean" —, a wrong type, length or range) raise
 :class:`ScenarioError` naming the field and the file. :func:`to_toml` writes radians with full

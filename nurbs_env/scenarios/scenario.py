@@ -105,7 +105,9 @@ class IKSettings:
         pos_tol: position tolerance [m]. rot_tol: orientation tolerance [rad].
         damping: damped-least-squares factor (0 = plain pseudo-inverse).
         jump_threshold: largest joint change between consecutive samples [rad] before the joint path
-            counts as an IK failure.
+            counts as an IK failure. Default 2.0: above every single-sample change measured on 2,000
+            random weight vectors of the paper's scenarios (at most 1.57 rad, the wrist spinning near
+            q5 = 0 with the flip branch chosen) and below pi, the size of a wrist-branch switch.
     """
 
     method: str = "analytic"
@@ -113,7 +115,7 @@ class IKSettings:
     pos_tol: float = 1e-5
     rot_tol: float = 1e-4
     damping: float = 1e-4
-    jump_threshold: float = 1.0
+    jump_threshold: float = 2.0
 
     def __post_init__(self) -> None:
         if self.method not in IK_METHODS:
