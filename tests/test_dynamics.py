@@ -245,6 +245,8 @@ def test_bad_inputs_raise_value_error_naming_the_argument(model):
         rnea(model, q, bad, qdd)
     with pytest.raises(ValueError, match=r"q must be a float32 or float64 tensor"):
         rnea(model, q.long(), qd, qdd)
+    with pytest.raises(ValueError, match=r"q must be a float32 or float64 tensor.*got dtype torch.float16"):
+        rnea(model, q.half(), qd.half(), qdd.half())
     with pytest.raises(ValueError, match=r"q must be a float32 or float64 tensor"):
         gravity_torques(model, [0.0] * 6)
     huge = torch.full((3, 6), 1e308, dtype=F64)  # finite, though its sum overflows
