@@ -79,7 +79,7 @@ def _random_arm(seed, dof=5):
     rng = np.random.default_rng(seed)
     rotations = np.stack([_random_rotation(rng) for _ in range(dof)])
     translations = rng.uniform(-0.5, 0.5, (dof, 3))
-    axes = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]] + [rng.standard_normal(3) for _ in range(dof - 3)])
+    axes = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0], *rng.standard_normal((dof - 3, 3))])
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     masses = rng.uniform(0.5, 20.0, dof)
     masses[1] = 0.0  # a massless link with rotor inertia, as the KR15's link 1

@@ -19,15 +19,15 @@ The recursion, written in link frames (Craig, *Introduction to Robotics*, eqs. 6
 
 How it is made fast. Every 3-vector is kept as three separate (n,) tensors, and the model's numbers
 are Python floats, so each component of each equation is one small sum of products. A symbolic pass
-(:class:`~nurbs_env.robots._symbolic.Program`) writes those sums once per model: it folds the constants, drops every term whose
-coefficient is exactly 0 (the KR15's fixed rotations are signed permutations once the cos(pi/2)
-round-off is snapped to 0, its inertias diagonal, its link-1 mass 0), carries scale factors instead
-of multiplying by them, and emits one ``mul`` / ``add`` / ``addcmul`` (in place where it can) per
-remaining term. The result is compiled into a straight-line Python function (about 250 torch calls
-for the KR15) and cached per model content, so a call costs one pass of that function over the
-batch (on the CPU in chunks of :data:`CPU_CHUNK` configurations, see there).
+(``_symbolic.Program``) writes those sums once per model: it folds the constants, drops every term
+whose coefficient is exactly 0 (the KR15's fixed rotations are signed permutations once the
+cos(pi/2) round-off is snapped to 0, its inertias diagonal, its link-1 mass 0), carries scale
+factors instead of multiplying by them, and emits one ``mul`` / ``add`` / ``addcmul`` (in place
+where it can) per remaining term. The result is compiled into a straight-line Python function
+(about 250 torch calls for the KR15) and cached per model content, so a call costs one pass of that
+function over the batch (on the CPU in chunks of :data:`CPU_CHUNK` configurations, see there).
 Joints about any unit axis are handled by re-expressing each link in a frame whose z axis is the
-joint axis (:func:`_z_aligned`), exactly, before the code is written.
+joint axis (:func:`_z_aligned`; exact for axes along +-x, +-y, +-z) before the code is written.
 """
 
 from __future__ import annotations
@@ -139,19 +139,18 @@ def _constants(model: Any, gravity: bool) -> tuple:
     inertia about it (3x3), all re-expressed so that every joint turns about its own z axis, and the
     base acceleration due to gravity ``g`` (zeros when ``gravity`` is False).
     """
-    A, P, axes, C, I = (  # noqa: E741
-        t.detach().tolist()
-        for t in (model.joint_rotations, model.joint_translations, model.joint_axes, model.coms, model.inertias)
-    )
-    m = model.masses.detach().tolist()
-    g = model.gravity.detach().tolist() if gravity else [0.0, 0.0, 0.0]
+    floats = lambda t: t.detach().to(torch.float64).tolist()  # noqa: E731 - Python floats
+    fields = (model.joint_rotations, model.joint_translations, model.joint_axes, model.coms, model.inertias)
+    A, P, axes, C, I = (floats(t) for t in fields)  # noqa: E741
+    m = floats(model.masses)
+    g = floats(model.gravity) if gravity else [0.0, 0.0, 0.0]
     A, P, C, I = _z_aligned(A, P, axes, C, I)  # noqa: E741
     snap = lambda x: 0.0 if abs(x) < SNAP else x  # noqa: E731
     A = tuple(tuple(tuple(snap(x) for x in row) for row in a) for a in A)
     P = tuple(tuple(snap(x) for x in p) for p in P)
     C = tuple(tuple(c) for c in C)
     I = tuple(tuple(tuple(row) for row in i) for i in I)  # noqa: E741
-    return A, P, tuple(m), C, I, tuple(float(x) for x in g)
+    return A, P, tuple(m), C, I, tuple(g)
 
 
 def _z_aligned(A: list, P: list, axes: list, C: list, I: list) -> tuple:  # noqa: E741
