@@ -25,7 +25,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from .robots.analytic_ik import mdh_geometry, nearest_solution
+from .robots.analytic_ik import branch_solution, ik_candidates, mdh_geometry, nearest_solution
 from .rotations import quaternion_to_matrix
 
 TWO_PI = 2.0 * math.pi
@@ -168,6 +168,7 @@ def solve_joint_path(
     pos_tol: float = 1e-5,
     rot_tol: float = 1e-4,
     damping: float = 1e-4,
+    branch: int | None = None,
 ) -> JointPath:
     """Inverse kinematics of every sample of B paths at once, chained for continuity.
 
@@ -178,6 +179,9 @@ def solve_joint_path(
         method: "analytic" (closed form nearest q_ref, checked and refined by the iterative IK) or
             "iterative" (the damped pseudo-inverse IK alone, started at q_ref).
         max_iterations, pos_tol, rot_tol, damping: settings of the iterative IK (Section 3.2).
+        branch: the closed-form branch (shoulder and elbow, see :func:`via_branch`) shared by the
+            via points; only that branch is solved and the wrist flip is left to the chaining.
+            None: every sample takes the candidate nearest ``q_ref`` (8 branches, 4x the work).
 
     Returns:
         :class:`JointPath`.
@@ -189,7 +193,10 @@ def solve_joint_path(
         pose[..., :3, :3] = quaternion_to_matrix(poses[..., 3:])
         pose[..., :3, 3] = poses[..., :3]
         pose[..., 3, 3] = 1.0
-        guess, _ = nearest_solution(pose, start, _mdh(robot), robot.joint_limits)  # (B, n, dof)
+        if branch is None:
+            guess, _ = nearest_solution(pose, start, _mdh(robot), robot.joint_limits)  # (B, n, dof)
+        else:
+            guess, _ = branch_solution(pose, _mdh(robot), branch, start)  # (B, n, dof)
         guess = continuous_joint_path(resplit_singular_wrists(guess))
     elif method == "iterative":
         guess = start
@@ -202,6 +209,21 @@ def solve_joint_path(
     joints, within = wrap_into_limits(joints, robot.joint_limits)
     jump = (joints[:, 1:] - joints[:, :-1]).abs().amax(dim=(1, 2))  # (B,)
     return JointPath(joints, ik.converged, within, jump, ik.iterations)
+
+
+def via_branch(robot, via_joints: Tensor) -> int | None:
+    """The closed-form branch (wrist unflipped) that every via joint vector lies on, or None.
+
+    Args:
+        robot: :class:`nurbs_env.robots.Robot` with the KR15 MDH layout.
+        via_joints: (K, dof) [rad].
+    """
+    T = robot.fk(via_joints)  # (K, 4, 4)
+    cand, valid = ik_candidates(T, _mdh(robot), via_joints)  # (K, 8, 6), (K, 8)
+    d = torch.remainder(cand[..., :3] - via_joints[:, None, :3] + math.pi, TWO_PI) - math.pi  # (K, 8, 3)
+    match = valid & (d.abs().amax(-1) < 1e-6)  # (K, 8) the arm joints agree
+    shared = match.all(dim=0)  # (8,)
+    return int(shared.nonzero()[0]) if bool(shared.any()) else None
 
 
 def _mdh(robot):

@@ -28,7 +28,7 @@ from torch import Tensor
 from . import cost as C
 from .collision import moving_links, point_cylinder_distance, segment_cylinder_distance
 from .nurbs import NurbsPath
-from .path import interpolate_joints, segment_durations, solve_joint_path, time_derivatives, time_stamps
+from .path import interpolate_joints, segment_durations, solve_joint_path, time_derivatives, time_stamps, via_branch
 from .robots import Robot, kr15
 from .robots.analytic_ik import mdh_geometry, nearest_solution
 from .rotations import make_continuous, matrix_to_quaternion, quaternion_to_matrix
@@ -111,6 +111,7 @@ class PathProblem:
         curvatures = None if scenario.end_curvatures is None else as_tensor(scenario.end_curvatures)
         self._nurbs = NurbsPath.build(self.via_poses, tangents, curvatures, n_samples=int(scenario.n_samples))
         self._q_ref = interpolate_joints(self._nurbs.u, self._nurbs.u_via, self.via_joints)  # (n, 6)
+        self._branch = via_branch(self.robot, self.via_joints)  # closed-form branch of the via points
         self.obstacles = as_tensor(scenario.obstacles).reshape(-1, 5)  # (M, 5)
         self.velocity_limits = (
             self.robot.velocity_limits if scenario.velocity_limits is None else as_tensor(scenario.velocity_limits)
@@ -182,7 +183,7 @@ class PathProblem:
 
         jp = solve_joint_path(
             self.robot, poses, self._q_ref, method=ik.method, max_iterations=ik.max_iterations,
-            pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping,
+            pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping, branch=self._branch,
         )
         joints = jp.joints  # (B, n, 6)
         ik_ok = jp.converged.all(dim=1) & jp.within_limits & (jp.max_jump <= ik.jump_threshold)  # (B,)

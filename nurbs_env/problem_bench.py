@@ -38,7 +38,7 @@ def stage_times(problem: PathProblem, weights: torch.Tensor, repeats: int = 3) -
 
     def path():
         return solve_joint_path(problem.robot, poses, problem._q_ref, method=ik.method, max_iterations=ik.max_iterations,
-                                pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping)
+                                pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping, branch=problem._branch)
 
     joints = path().joints
     durations = segment_durations(joints, problem.velocity_limits, problem.acceleration_limits)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from nurbs_env.robots.analytic_ik import BRANCHES, ik_candidates, mdh_geometry, nearest_solution
+from nurbs_env.robots.analytic_ik import BRANCHES, branch_solution, ik_candidates, mdh_geometry, nearest_solution
 from nurbs_env.robots.kr15 import MDH_TABLE
 
 PI = math.pi
@@ -92,6 +92,18 @@ def test_candidates_reproduce_pose_and_contain_original(table):
     assert good.sum() > 2000
     assert dist[good].max() < 1e-9
     assert dist.max() < 1e-6  # even near the singularities it stays close
+
+
+def test_branch_solution_is_one_candidate(table=MDH_TABLE):
+    q = random_joints(500, seed=7)
+    pose = torch.from_numpy(fk_numpy(q, table))
+    q_ref = torch.from_numpy(q) + 0.1
+    cand, valid = ik_candidates(pose, table, q_ref)
+    for k in range(8):
+        one, ok = branch_solution(pose, table, k, q_ref)
+        assert torch.allclose(one, cand[:, k], atol=1e-12, rtol=0) and torch.equal(ok, valid[:, k])
+    with pytest.raises(ValueError, match="branch"):
+        branch_solution(pose, table, 8)
 
 
 def test_candidates_are_distinct_branches():

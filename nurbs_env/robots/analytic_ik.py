@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["BRANCHES", "MDHGeometry", "ik_candidates", "mdh_geometry", "nearest_solution"]
+__all__ = ["BRANCHES", "MDHGeometry", "branch_solution", "ik_candidates", "mdh_geometry", "nearest_solution"]
 
 #: (shoulder, elbow, wrist) of candidate k = 4 * shoulder + 2 * elbow + wrist.
 BRANCHES: tuple[tuple[str, str, str], ...] = tuple(
@@ -180,10 +180,59 @@ def ik_candidates(
     tol = _default_tol(pose.dtype) if singular_tol is None else float(singular_tol)
     if not tol >= 0.0:
         raise ValueError(f"singular_tol must be a number >= 0; got {singular_tol!r}")
+    q, reach = _solve(pose, geo, ref1, ref4, tol, shoulders=(1.0, -1.0), elbows=(1.0, -1.0))  # (..., 2, 2, 2, 6)
+    q = q.reshape(*batch, 8, 6)  # (..., 8, 6)
+    valid = reach[..., :, None, None].expand(*batch, 2, 2, 2).reshape(*batch, 8)  # (..., 8)
+    return q, valid
+
+
+def branch_solution(
+    pose: Tensor,
+    mdh: Sequence[Sequence[float]] | Tensor | MDHGeometry,
+    branch: int,
+    q_ref: Tensor | None = None,
+    *,
+    singular_tol: float | None = None,
+) -> tuple[Tensor, Tensor]:
+    """One closed-form branch only: the cheap path when the branch is known (e.g. along a path).
+
+    Args:
+        pose: (..., 4, 4) flange poses [m].
+        mdh: as in :func:`ik_candidates`.
+        branch: candidate index k = 4 shoulder + 2 elbow + wrist (see :data:`BRANCHES`).
+        q_ref: optional (..., 6) [rad]; fixes the free angles at singularities as in :func:`ik_candidates`.
+        singular_tol: as in :func:`ik_candidates`.
+
+    Returns:
+        q (..., 6) [rad] equal to ``ik_candidates(...)[0][..., branch, :]``, and valid (...,) bool.
+    """
+    if not isinstance(branch, int) or not 0 <= branch < 8:
+        raise ValueError(f"branch must be an int in [0, 8) (see BRANCHES); got {branch!r}")
+    geo = mdh_geometry(mdh)
+    _check_pose(pose)
+    batch = tuple(pose.shape[:-2])
+    if q_ref is not None:
+        _check_joint_tensor("q_ref", q_ref, (*batch, 6), pose)
+        ref1, ref4 = q_ref[..., 0], q_ref[..., 3]
+    else:
+        ref1 = ref4 = pose.new_zeros(batch)
+    tol = _default_tol(pose.dtype) if singular_tol is None else float(singular_tol)
+    shoulder, elbow, wrist = branch // 4, (branch // 2) % 2, branch % 2
+    q, reach = _solve(pose, geo, ref1, ref4, tol, shoulders=(-1.0 if shoulder else 1.0,), elbows=(-1.0 if elbow else 1.0,))
+    return q[..., 0, 0, wrist, :], reach[..., 0]
+
+
+def _solve(pose, geo, ref1, ref4, tol, shoulders, elbows) -> tuple[Tensor, Tensor]:
+    """The branches ``shoulders`` (+1 front, -1 back) x ``elbows`` (+1: beta >= 0, -1) x 2 wrists.
+
+    Returns q (..., S, E, 2, 6) and reach (..., S) (the elbow circle reaches the wrist centre)."""
+    batch = tuple(pose.shape[:-2])
     length, phi = geo.forearm
     eps = torch.finfo(pose.dtype).eps
+    shoulder = torch.tensor(shoulders, dtype=pose.dtype, device=pose.device)  # (S,)
+    elbow = torch.tensor(elbows, dtype=pose.dtype, device=pose.device)  # (E,)
 
-    # --- position: wrist centre = flange origin -> q1, q2, q3 (2 shoulder x 2 elbow) ---
+    # --- position: wrist centre = flange origin -> q1, q2, q3 ---
     ca0, sa0 = math.cos(geo.alpha0), math.sin(geo.alpha0)
     p = pose[..., :3, 3]  # (..., 3)
     px = p[..., 0] - geo.a0
@@ -196,57 +245,53 @@ def ik_candidates(
     rho_safe = torch.where(on_axis, torch.ones_like(rho), rho)
     c1 = torch.where(on_axis, torch.cos(ref1), px / rho_safe)  # (...,)
     s1 = torch.where(on_axis, torch.sin(ref1), py / rho_safe)
-    q1 = torch.stack([q1_front, _wrap(q1_front + math.pi)], dim=-1)  # (..., 2) shoulder
-    u = torch.stack([rho, -rho], dim=-1) - geo.a1  # (..., 2)  r - a1
-    z = pz.unsqueeze(-1).expand_as(u)  # (..., 2)
-    cos_beta = (u * u + z * z - geo.a2**2 - length**2) / (2.0 * geo.a2 * length)  # (..., 2)
-    reach = cos_beta.abs() <= 1.0 + 64.0 * eps  # (..., 2)
-    beta = torch.acos(cos_beta.clamp(-1.0, 1.0))
-    beta = torch.stack([beta, -beta], dim=-1)  # (..., 2, 2) shoulder x elbow
+    q1 = _wrap(q1_front[..., None] + (1.0 - shoulder) * (math.pi / 2))  # (..., S): + pi for the back shoulder
+    u = shoulder * rho[..., None] - geo.a1  # (..., S)  r - a1
+    z = pz.unsqueeze(-1).expand_as(u)  # (..., S)
+    cos_beta = (u * u + z * z - geo.a2**2 - length**2) / (2.0 * geo.a2 * length)  # (..., S)
+    reach = cos_beta.abs() <= 1.0 + 64.0 * eps  # (..., S)
+    beta = torch.acos(cos_beta.clamp(-1.0, 1.0))[..., None] * elbow  # (..., S, E)
     q3 = beta - phi
     q2 = torch.atan2(z, u).unsqueeze(-1) - torch.atan2(length * torch.sin(beta), geo.a2 + length * torch.cos(beta))
-    q23 = q2 + q3  # (..., 2, 2)
+    q23 = q2 + q3  # (..., S, E)
 
     # --- orientation: M = RotX(alpha3)^T Rz(q23)^T RotX(pi/2)^T Rz(q1)^T RotX(alpha0)^T R, row by row ---
     rot = pose[..., :3, :3]  # (..., 3, 3)
     g0, g1, g2 = rot[..., 0, :], ca0 * rot[..., 1, :] + sa0 * rot[..., 2, :], -sa0 * rot[..., 1, :] + ca0 * rot[..., 2, :]
     h0 = c1[..., None] * g0 + s1[..., None] * g1  # (..., 3)  rows of Rz(q1)^T G (front shoulder)
     h1 = -s1[..., None] * g0 + c1[..., None] * g1
-    sign = torch.tensor([1.0, -1.0], dtype=pose.dtype, device=pose.device)[:, None]  # (2, 1): back = q1 + pi
-    k0 = sign * h0.unsqueeze(-2)  # (..., 2, 3)  rows of RotX(pi/2)^T Rz(q1)^T G: (h0, h2, -h1)
+    sign = shoulder[:, None]  # (S, 1): back = q1 + pi
+    k0 = sign * h0.unsqueeze(-2)  # (..., S, 3)  rows of RotX(pi/2)^T Rz(q1)^T G: (h0, h2, -h1)
     k1 = g2.unsqueeze(-2).expand_as(k0)
     k2 = -sign * h1.unsqueeze(-2)
-    c23, s23 = torch.cos(q23)[..., None], torch.sin(q23)[..., None]  # (..., 2, 2, 1)
-    l0 = c23 * k0.unsqueeze(-2) + s23 * k1.unsqueeze(-2)  # (..., 2, 2, 3)  rows of Rz(q23)^T K
+    c23, s23 = torch.cos(q23)[..., None], torch.sin(q23)[..., None]  # (..., S, E, 1)
+    l0 = c23 * k0.unsqueeze(-2) + s23 * k1.unsqueeze(-2)  # (..., S, E, 3)  rows of Rz(q23)^T K
     l1 = -s23 * k0.unsqueeze(-2) + c23 * k1.unsqueeze(-2)
-    l2 = k2.unsqueeze(-2)  # (..., 2, 1, 3)
+    l2 = k2.unsqueeze(-2)  # (..., S, 1, 3)
     ca3, sa3 = math.cos(geo.alpha3), math.sin(geo.alpha3)
     m0 = l0  # rows of M = RotX(alpha3)^T L
-    m1 = ca3 * l1 + sa3 * l2  # (..., 2, 2, 3)
+    m1 = ca3 * l1 + sa3 * l2  # (..., S, E, 3)
     m00, m01, m02 = m0.unbind(-1)
     m10, m11, m12 = m1.unbind(-1)
-    m22 = -sa3 * l1[..., 2] + ca3 * l2[..., 2]  # (..., 2, 2)
+    m22 = -sa3 * l1[..., 2] + ca3 * l2[..., 2]  # (..., S, E)
 
-    sin_q5 = torch.hypot(m02, m12)  # (..., 2, 2)  |sin q5|
+    sin_q5 = torch.hypot(m02, m12)  # (..., S, E)  |sin q5|
     singular = sin_q5 <= tol
     ref4 = _wrap(ref4)[..., None, None]  # (..., 1, 1)
-    q4 = torch.where(singular, ref4, torch.atan2(m12, m02))  # (..., 2, 2)
+    q4 = torch.where(singular, ref4, torch.atan2(m12, m02))  # (..., S, E)
     # at the singularity q5 is the signed angle in the plane that q4 = ref4 fixes
     sin_q5 = torch.where(singular, torch.cos(ref4) * m02 + torch.sin(ref4) * m12, sin_q5)
     q5 = torch.atan2(sin_q5, m22)
     q4_plus_q6 = torch.atan2(m10 - m01, m00 + m11)
     q4_minus_q6 = torch.atan2(-m10 - m01, m11 - m00)
-    q6 = torch.where(m22 >= 0.0, q4_plus_q6 - q4, q4 - q4_minus_q6)  # (..., 2, 2)
+    q6 = torch.where(m22 >= 0.0, q4_plus_q6 - q4, q4 - q4_minus_q6)  # (..., S, E)
 
-    q = pose.new_empty(*batch, 2, 2, 2, 6)  # shoulder x elbow x wrist x joint
-    q[..., 0] = q1[..., None, None]
-    q[..., 1] = _wrap(q2).unsqueeze(-1)
-    q[..., 2] = _wrap(q3).unsqueeze(-1)
-    q[..., 0, 3], q[..., 0, 4], q[..., 0, 5] = q4, q5, _wrap(q6)
-    q[..., 1, 3], q[..., 1, 4], q[..., 1, 5] = _wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)
-    q = q.reshape(*batch, 8, 6)  # (..., 8, 6)
-    valid = reach[..., :, None].expand(*batch, 2, 4).reshape(*batch, 8)  # (..., 8)
-    return q, valid
+    q1 = q1.unsqueeze(-1).expand_as(q2)  # (..., S, E)
+    arm = torch.stack([q1, _wrap(q2), _wrap(q3)], dim=-1)  # (..., S, E, 3)
+    unflipped = torch.stack([q4, q5, _wrap(q6)], dim=-1)  # (..., S, E, 3)
+    flipped = torch.stack([_wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)], dim=-1)
+    q = torch.stack([torch.cat([arm, unflipped], -1), torch.cat([arm, flipped], -1)], dim=-2)  # (..., S, E, 2, 6)
+    return q, reach
 
 
 def nearest_solution(
