@@ -51,8 +51,15 @@ def dls_step(jac_t: Tensor, err: Tensor, mu: Tensor) -> Tensor:
         changes only round-off and rules out a zero or negative pivot: never NaN.
     """
     m = jac_t.shape[1]
-    a = (jac_t.unsqueeze(2) * jac_t.unsqueeze(1)).sum(0)  # (m, m, B) = J J^T
-    a = a + torch.eye(m, dtype=a.dtype, device=a.device).unsqueeze(-1) * mu
+    a = jac_t.new_empty(m, m, jac_t.shape[-1])  # (m, m, B) = J J^T + mu I, one triangle computed
+    n = jac_t.shape[0]
+    for i in range(m):
+        row = jac_t[0, i:] * jac_t[0, i]  # (m - i, B): sum over joints of J[i, j] J[i:, j]
+        for j in range(1, n):
+            row = torch.addcmul(row, jac_t[j, i:], jac_t[j, i])
+        a[i, i:] = row
+        a[i + 1 :, i] = row[1:]
+    a.diagonal(dim1=0, dim2=1).add_(mu.unsqueeze(-1))
     diag, cols = [], []  # diag[j] = L[j, j] (B,), cols[j] = L[j+1:, j] (m-j-1, B)
     for j in range(m):
         d = a[0, 0].clamp_min(mu).sqrt()  # (B,)
@@ -72,8 +79,16 @@ def dls_step(jac_t: Tensor, err: Tensor, mu: Tensor) -> Tensor:
         if j + 1 < m:
             acc = acc - (cols[j] * torch.stack(x[j + 1 :])).sum(0)
         x[j] = acc / diag[j]
-    sol = torch.stack(x)  # (m, B)
-    return (jac_t * sol.unsqueeze(0)).sum(1)  # (dof, B)
+    dq = jac_t[:, 0] * x[0]  # (dof, B) = J^T x
+    for i in range(1, m):
+        dq = torch.addcmul(dq, jac_t[:, i], x[i])
+    return dq
+
+
+def _norm3(v: Tensor) -> Tensor:
+    """Euclidean norm over the first dimension of (3, B), as multiply-adds (cheaper than a strided
+    reduction over a batch-last tensor)."""
+    return torch.addcmul(torch.addcmul(v[0] * v[0], v[1], v[1]), v[2], v[2]).sqrt()
 
 
 def solve_ik(
@@ -110,8 +125,8 @@ def solve_ik(
         # R_t R^T [i, j] = sum_k R_t[i, k] R[j, k]
         r_err = sum(ra[k].unsqueeze(1) * cols[k].unsqueeze(0) for k in range(3))  # (3, 3, A)
         e_rot = rotation_vector(matrix_to_quaternion(r_err.permute(2, 0, 1))).t()  # (3, A)
-        pe = torch.linalg.vector_norm(e_pos, dim=0)  # (A,)
-        re = torch.linalg.vector_norm(e_rot, dim=0)  # (A,)
+        pe = _norm3(e_pos)  # (A,)
+        re = _norm3(e_rot)  # (A,)
         done = (pe <= pos_tol) & (re <= rot_tol)  # (A,)
         pos_error[idx] = pe
         rot_error[idx] = re

@@ -38,7 +38,7 @@ class ChainKernel(NamedTuple):
     # RotZ path
     x_terms: tuple[TrigTerms, ...]  # per joint, x' = sum value * col_l * (cos | sin)
     y_terms: tuple[TrigTerms, ...]  # per joint, y' likewise
-    first_xy: Tensor  # (2, 3, 2, 1) joint 0: [F[:, 0:2], (F[:, 1], -F[:, 0])], times (cos, sin)
+    first_xy: tuple[TrigTerms, TrigTerms]  # joint 0: rows of x', y' (base axes e_x, e_y, e_z)
     z_terms: tuple[Terms, ...]  # per joint, z' = sum F[l, 2] col_l
     t_terms: tuple[Terms, ...]  # per joint, p' - p = sum t[l] col_l
     first_z: Tensor  # (3, 1) z' of joint 0 (the base frame is the identity)
@@ -92,7 +92,7 @@ def build_kernel(
         # x' = c F[:, 0] + s F[:, 1] and y' = -s F[:, 0] + c F[:, 1] in the old columns
         x_terms=tuple(_trig_terms(rot[j, :, 0], rot[j, :, 1]) for j in range(dof)),
         y_terms=tuple(_trig_terms(rot[j, :, 1], -rot[j, :, 0]) for j in range(dof)),
-        first_xy=torch.stack((rot[0, :, 0:2], torch.stack((rot[0, :, 1], -rot[0, :, 0]), -1))).unsqueeze(-1).to(**cast),
+        first_xy=(_trig_terms(rot[0, :, 0], rot[0, :, 1]), _trig_terms(rot[0, :, 1], -rot[0, :, 0])),
         z_terms=tuple(_terms(rot[j, :, 2]) for j in range(dof)),
         t_terms=tuple(_terms(trans[j]) for j in range(dof)),
         first_z=rot[0, :, 2:3].to(**cast),
@@ -129,6 +129,16 @@ def _combine_trig(cols: tuple[Tensor, Tensor, Tensor], terms: TrigTerms, trig: t
     return out
 
 
+def _rows_trig(terms: TrigTerms, trig: tuple[Tensor, ...]) -> Tensor:
+    """(3, B) whose row l is the sum of value * trig[t] over the terms (l, t, value)."""
+    rows: list[Tensor | None] = [None, None, None]
+    for l, t, v in terms:
+        term = trig[t] if v == 1.0 else (trig[t + 2] if v == -1.0 else trig[t] * v)
+        rows[l] = term if rows[l] is None else rows[l] + term
+    zero = torch.zeros_like(trig[0])
+    return torch.stack([zero if r is None else r for r in rows])
+
+
 def chain(
     k: ChainKernel, q2: Tensor, frames: bool
 ) -> tuple[tuple[Tensor, Tensor, Tensor], Tensor, list[Tensor], list[Tensor]]:
@@ -148,10 +158,9 @@ def chain(
     qt = q2.t().contiguous()  # (dof, B)
     cos, sin = torch.cos(qt), torch.sin(qt)  # (dof, B)
     ncos, nsin = -cos, -sin
-    # joint 0: the base axes are e_x, e_y, e_z: x = c F[:, 0] + s F[:, 1], y = c F[:, 1] - s F[:, 0]
-    cs0 = torch.stack((cos[0], sin[0]))  # (2, B)
-    xy0 = (k.first_xy * cs0).sum(2)  # (2, 3, B)
-    x, y = xy0[0], xy0[1]
+    # joint 0: the base axes are e_x, e_y, e_z, so row l of x' is c F[l, 0] + s F[l, 1], etc.
+    trig = (cos[0], sin[0], ncos[0], nsin[0])
+    x, y = (_rows_trig(terms, trig) for terms in k.first_xy)  # (3, B) each
     z = k.first_z.expand(3, b)
     p = k.first_p.expand(3, b)
     axes, origins = ([z], [p]) if frames else ([], [])
@@ -206,10 +215,27 @@ def pose(cols: tuple[Tensor, Tensor, Tensor], p: Tensor) -> Tensor:
 
 
 def jacobian_t(p: Tensor, axes: list[Tensor], origins: list[Tensor]) -> Tensor:
-    """Transposed geometric Jacobian (dof, 6, B), rows [z_j x (p - o_j); z_j]."""
-    z = torch.stack(axes)  # (dof, 3, B)
-    d = p.unsqueeze(0) - torch.stack(origins)  # (dof, 3, B)
-    z0, z1, z2 = z.unbind(1)  # each (dof, B)
-    d0, d1, d2 = d.unbind(1)
-    lin = (z1 * d2 - z2 * d1, z2 * d0 - z0 * d2, z0 * d1 - z1 * d0)
-    return torch.stack((*lin, z0, z1, z2), 1)  # (dof, 6, B)
+    """Transposed geometric Jacobian (dof, 6, B), rows [z_j x (p - o_j); z_j].
+
+    Without autograd the rows are written into one buffer (no stacking of per-joint tensors);
+    with autograd the same values come from differentiable stacks.
+    """
+    n, b = len(axes), p.shape[-1]
+    if torch.is_grad_enabled() and (p.requires_grad or any(a.requires_grad for a in axes)):
+        z = torch.stack(axes)  # (dof, 3, B)
+        d = p.unsqueeze(0) - torch.stack(origins)  # (dof, 3, B)
+        z0, z1, z2 = z.unbind(1)  # each (dof, B)
+        d0, d1, d2 = d.unbind(1)
+        lin = (z1 * d2 - z2 * d1, z2 * d0 - z0 * d2, z0 * d1 - z1 * d0)
+        return torch.stack((*lin, z0, z1, z2), 1)  # (dof, 6, B)
+    out = p.new_empty(n, 6, b)
+    d = p.new_empty(n, 3, b)
+    for j in range(n):
+        out[j, 3:].copy_(axes[j])
+        torch.sub(p, origins[j], out=d[j])  # (3, B) lever arm p - o_j
+    z0, z1, z2 = out[:, 3], out[:, 4], out[:, 5]  # each (dof, B)
+    d0, d1, d2 = d[:, 0], d[:, 1], d[:, 2]
+    for row, (a, b_, c, e) in enumerate(((z1, d2, z2, d1), (z2, d0, z0, d2), (z0, d1, z1, d0))):
+        torch.mul(a, b_, out=out[:, row])
+        out[:, row].addcmul_(c, e, value=-1.0)
+    return out

@@ -278,8 +278,9 @@ class Robot:
                 raise ValueError(
                     f"target must have shape (..., 7) (xyz [m], quaternion w, x, y, z); got shape {tuple(target.shape)}"
                 )
-            if not bool(torch.isfinite(target).all()):
-                raise ValueError("target must be finite; got non-finite values")
+            if not _all_finite(target):
+                bad = int((~torch.isfinite(target)).sum())
+                raise ValueError(f"target must be finite; got {bad} non-finite value(s)")
             check_quaternion(target[..., 3:], "target[..., 3:] (quaternion)", unit_tol=1e-3)
             q0 = self._check_q(q0, "q0")
             if q0.shape[:-1] != target.shape[:-1]:
@@ -305,7 +306,7 @@ class Robot:
         q = _as_float(q, name, self)
         if q.ndim < 1 or q.shape[-1] != self.dof:
             raise ValueError(f"{name} must have shape (..., {self.dof}) [rad]; got shape {tuple(q.shape)}")
-        if not bool(torch.isfinite(q).all()):
+        if not _all_finite(q):
             bad = int((~torch.isfinite(q)).sum())
             raise ValueError(f"{name} must be finite; got {bad} non-finite value(s)")
         return q
@@ -333,6 +334,14 @@ class Robot:
     def _chain(self, q2: Tensor, frames: bool):
         """Fused forward pass of (B, dof) angles, batch last; see ``_kinematics.chain``."""
         return chain(self._kernel(q2.dtype, q2.device), q2, frames)
+
+
+def _all_finite(x: Tensor) -> bool:
+    """Exact, and cheap in the common case: one sum is finite unless some value is NaN or
+    infinite (or huge finite values overflow it; then the elementwise check decides)."""
+    if x.numel() == 0 or bool(torch.isfinite(x.sum())):
+        return True
+    return bool(torch.isfinite(x).all())
 
 
 def _as_float(x, name: str, robot: Robot) -> Tensor:
