@@ -37,8 +37,16 @@ def register(name: str, help: str, add_arguments: Callable[[argparse.ArgumentPar
     return deco
 
 
-def timeit(fn: Callable[[], object], *, min_time: float = 0.2, repeats: int = 3) -> float:
-    """Best time [s] of one call of ``fn``: ``repeats`` rounds, each of enough calls to last ``min_time``."""
+CLOCKS: dict[str, Callable[[], float]] = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
+def timeit(fn: Callable[[], object], *, min_time: float = 0.2, repeats: int = 3, clock: str = "wall") -> float:
+    """Best time [s] of one call of ``fn``: ``repeats`` rounds, each of enough calls to last ``min_time``.
+
+    ``clock="cpu"`` measures the process's CPU time (all threads summed) instead of wall time: with
+    one thread it is a figure that other processes competing for the cores do not inflate.
+    """
+    now = CLOCKS[clock]
     fn()  # warm-up
     t0 = time.perf_counter()
     fn()
@@ -46,11 +54,11 @@ def timeit(fn: Callable[[], object], *, min_time: float = 0.2, repeats: int = 3)
     calls = max(1, int(min_time / once))
     best = math.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = now()
         for _ in range(calls):
             fn()
-        best = min(best, (time.perf_counter() - t0) / calls)
-    return best
+        best = min(best, (now() - t0) / calls)
+    return max(best, 1e-12)
 
 
 # ---------------------------------------------------------------------------------------------- kinematics
@@ -62,6 +70,8 @@ def _kinematics_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--pin-items", type=int, default=2000, help="configurations per pinocchio loop")
     parser.add_argument("--min-time", type=float, default=0.2, help="seconds per timing round")
+    parser.add_argument("--clock", choices=tuple(CLOCKS), default="wall",
+                        help="wall time (default) or process CPU time (robust to a busy machine with --threads 1)")
 
 
 def _pinocchio_kr15():
@@ -84,7 +94,7 @@ def _pinocchio_kr15():
     return pin, model, model.createData(), frame
 
 
-def _pinocchio_rates(pin_setup, q, target, n_items: int, min_time: float) -> dict[str, float]:
+def _pinocchio_rates(pin_setup, q, target, n_items: int, min_time: float, clock: str) -> dict[str, float]:
     """Configurations/s of pinocchio in a Python loop over ``n_items`` configurations, per task."""
     import numpy as np
 
@@ -120,7 +130,7 @@ def _pinocchio_rates(pin_setup, q, target, n_items: int, min_time: float) -> dic
             pin.rnea(model, data, x, v, a)
 
     n = len(qs)
-    return {name: n / timeit(f, min_time=min_time) for name, f in
+    return {name: n / timeit(f, min_time=min_time, clock=clock) for name, f in
             (("fk", fk), ("fk+jacobian", fk_jac), ("ik iteration", ik_iteration), ("rnea", rnea))}
 
 
@@ -148,7 +158,7 @@ def kinematics(args: argparse.Namespace) -> None:
     target_all = torch.cat((pose[:, :3, 3], matrix_to_quaternion(pose[:, :3, :3])), -1)  # (N, 7)
     q_start = q_all + 0.2  # a start near each target
     pin_setup = _pinocchio_kr15()
-    pin_rates = (_pinocchio_rates(pin_setup, q_start, target_all, args.pin_items, args.min_time)
+    pin_rates = (_pinocchio_rates(pin_setup, q_start, target_all, args.pin_items, args.min_time, args.clock)
                  if pin_setup else {})
     ik_steps = 5
     try:
@@ -158,29 +168,30 @@ def kinematics(args: argparse.Namespace) -> None:
         rnea_error = f"{type(err).__name__}: {err}"
 
     print(f"kinematics benchmark: KR15, {args.dtype}, torch {torch.__version__}, "
-          f"{torch.get_num_threads()} thread(s); pinocchio: "
+          f"{torch.get_num_threads()} thread(s), {args.clock} clock; pinocchio: "
           + (f"Python loop over {min(args.pin_items, biggest)} configurations, 1 thread" if pin_setup else "not installed"))
     print(f"'ik iteration': robot.ik with {ik_steps} iterations, tolerances 1e-300 (every item stays "
           "active), time / iterations; pinocchio: the same DLS step per configuration")
     if rnea_error:
         print(f"rnea: unavailable ({rnea_error})")
+    timing = dict(min_time=args.min_time, clock=args.clock)
     print(f"{'task':<14}{'batch':>9}{'ours':>14}{'pinocchio':>14}{'ours/pin':>10}")
     for task in ("fk", "fk+jacobian", "ik iteration", "rnea"):
         for b in args.batches:
             q = q_all[:b].contiguous()
             if task == "fk":
-                seconds = timeit(lambda: robot.fk(q), min_time=args.min_time)
+                seconds = timeit(lambda: robot.fk(q), **timing)
             elif task == "fk+jacobian":
-                seconds = timeit(lambda: robot.fk_jacobian(q), min_time=args.min_time)
+                seconds = timeit(lambda: robot.fk_jacobian(q), **timing)
             elif task == "ik iteration":
                 tgt, q0 = target_all[:b].contiguous(), q_start[:b].contiguous()
                 seconds = timeit(lambda: robot.ik(tgt, q0, max_iterations=ik_steps, pos_tol=1e-300,
-                                                  rot_tol=1e-300), min_time=args.min_time) / ik_steps
+                                                  rot_tol=1e-300), **timing) / ik_steps
             else:
                 if rnea_error:
                     continue
                 qd, qdd = torch.full_like(q, 0.3), torch.full_like(q, -0.2)
-                seconds = timeit(lambda: robot.rnea(q, qd, qdd), min_time=args.min_time)
+                seconds = timeit(lambda: robot.rnea(q, qd, qdd), **timing)
             ours = b / seconds
             theirs = pin_rates.get(task)
             ratio = f"{ours / theirs:.2f}" if theirs else "n/a"

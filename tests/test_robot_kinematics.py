@@ -110,6 +110,17 @@ def test_float32_within_1e_4_of_float64(robot):
     assert (robot.fk(q.float()).double() - ref_pose).abs().max() <= 1e-4
 
 
+def test_autograd_through_fk_and_jacobian(robot):
+    q = random_q(3, 12).requires_grad_()
+    pose, jac = robot.fk_jacobian(q)  # the differentiable path
+    with torch.no_grad():
+        ref_pose, ref_jac = robot.fk_jacobian(q)  # the buffered path
+    assert torch.allclose(jac, ref_jac, atol=1e-15, rtol=0) and torch.allclose(pose, ref_pose, atol=1e-15, rtol=0)
+    grad = torch.autograd.grad(pose[:, 0, 3].sum(), q)[0]  # d x / d q = first row of the Jacobian
+    assert torch.allclose(grad, ref_jac[:, 0, :], atol=1e-12)
+    assert torch.autograd.gradcheck(robot.jacobian, (q,))
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device here")
 def test_device_follows_input_cuda(robot):
     q = random_q(100, 4)
