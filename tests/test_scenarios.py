@@ -84,7 +84,7 @@ def full_scenario() -> Scenario:
         weight_bounds=(0.5, 3.0),
         link_radius=0.0,
         collision_substeps=1,
-        ik=IKSettings(method="iterative", max_iterations=7, pos_tol=1e-7, rot_tol=3e-6, damping=0.0, jump_threshold=0.4),
+        ik=IKSettings(method="iterative", max_iterations=7, pos_tol=1e-7, rot_tol=3e-6, damping=2e-3, jump_threshold=0.4),
         velocity_limits=rng.uniform(1, 3, 6),
         acceleration_limits=rng.uniform(5, 9, 6),
     )
@@ -203,6 +203,7 @@ BAD_FILES = [  # (TOML text, field named in the error, extra text expected)
     (GOOD + "[ik]\npos_tol = -1e-5\n", "ik.pos_tol", "> 0"),
     (GOOD + "[ik]\nrot_tol = 0\n", "ik.rot_tol", "> 0"),
     (GOOD + "[ik]\ndamping = nan\n", "ik.damping", "finite"),
+    (GOOD + "[ik]\ndamping = 0.0\n", "ik.damping", "> 0"),
     (GOOD + "[ik]\njump_threshold = 0\n", "ik.jump_threshold", "> 0"),
     (GOOD + "[ik]\nmethod = 'analytical'\n", "ik.method", "'analytic'"),
     ("name = ''\nvia_joints = [[0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0]]\n", "name", "non-empty"),
