@@ -233,6 +233,24 @@ def test_ik_float32(robot):
     assert float(res.converged.float().mean()) >= 0.99
 
 
+def test_dls_step_equals_a_dense_solve_and_survives_singular_jacobians():
+    from nurbs_env.robots._ik import dls_step
+
+    gen = torch.Generator().manual_seed(13)
+    jac = torch.randn(200, 6, 6, generator=gen, dtype=F64)  # (B, 6, dof)
+    jac[:100, :, 5] = jac[:100, :, 3]  # rank-deficient half, like theta_5 = 0
+    err = torch.randn(200, 6, generator=gen, dtype=F64)
+    mu = torch.full((200,), 1e-8, dtype=F64)
+    mu[::2] = 0.3
+    eye = torch.eye(6, dtype=F64)
+    ref = (jac.mT @ torch.linalg.solve(jac @ jac.mT + mu[:, None, None] * eye, err.unsqueeze(-1))).squeeze(-1)
+    got = dls_step(jac.permute(2, 1, 0).contiguous(), err.t().contiguous(), mu).t()  # batch-last in, (B, dof)
+    assert torch.allclose(got, ref, rtol=1e-6, atol=1e-6)
+    # float32 with a damping below its resolution: finite, never NaN
+    got32 = dls_step(jac.float().permute(2, 1, 0).contiguous(), err.float().t().contiguous(), mu.float())
+    assert torch.isfinite(got32).all()
+
+
 def test_rnea_delegates_to_dynamics(robot):
     dynamics = pytest.importorskip("nurbs_env.robots.dynamics")
     q = random_q(4, 10)
