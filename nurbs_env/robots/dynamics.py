@@ -115,8 +115,15 @@ def _run(kernel: Any, q: Tensor, rates: Sequence[Tensor]) -> Tensor:
     """
     dof = q.shape[-1]
     batch = q.shape[:-1]
-    q_t = q.reshape(-1, dof).t().contiguous()  # (dof, n)
-    cos, sin = torch.cos(q_t), torch.sin(q_t)  # (dof, n)
+    q_t = q.reshape(-1, dof).t()  # (dof, n), a strided view
+    if q.requires_grad and torch.is_grad_enabled():  # out= does not record gradients
+        q_t = q_t.contiguous()
+        cos, sin = torch.cos(q_t), torch.sin(q_t)  # (dof, n)
+    else:  # one pass each, straight into joint-major rows
+        cos = torch.empty_like(q_t, memory_format=torch.contiguous_format)  # (dof, n)
+        sin = torch.empty_like(cos)
+        torch.cos(q_t, out=cos)
+        torch.sin(q_t, out=sin)
     flat = [x.reshape(-1, dof) for x in rates]  # each (n, dof)
     n = q_t.shape[1]
     if q.device.type != "cpu" or n <= CPU_CHUNK:
