@@ -28,6 +28,11 @@ where it can) per remaining term. The result is compiled into a straight-line Py
 function over the batch (on the CPU in chunks of :data:`CPU_CHUNK` configurations, see there).
 Joints about any unit axis are handled by re-expressing each link in a frame whose z axis is the
 joint axis (:func:`_z_aligned`; exact for axes along +-x, +-y, +-z) before the code is written.
+
+Threads: the kernel's ops run in the calling thread (each touches one chunk row, below torch's
+parallel grain); only cos q and sin q of the whole batch use torch's (MKL's) threads. On a machine
+whose cores are already busy, such parallel regions can stall for milliseconds when torch runs more
+than one thread; processes that share cores should call ``torch.set_num_threads(1)``.
 """
 
 from __future__ import annotations
@@ -70,8 +75,9 @@ def rnea(model: Any, q: Tensor, qd: Tensor, qdd: Tensor, gravity: bool = True) -
     Returns:
         (..., dof) joint torques [N m] (torques about the joint axes), dtype and device of ``q``.
     Raises:
-        ValueError: a model field of the wrong shape or not finite, ``q``/``qd``/``qdd`` not a
-            floating tensor of shape (..., dof), of different shapes, dtypes or devices, or not finite.
+        ValueError: a model field of the wrong shape or not finite, a joint axis not of unit length,
+            ``q``/``qd``/``qdd`` not a float32/float64 tensor of shape (..., dof), of different
+            shapes, dtypes or devices (nothing is broadcast), or not finite.
     """
     dof = _check_model(model)
     _check_joints(dof, q=q, qd=qd, qdd=qdd)
