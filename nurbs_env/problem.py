@@ -207,7 +207,7 @@ class PathProblem:
             out.update(
                 u=self._nurbs.u, knots=self._nurbs.knots, control_points=samples.control_points, poses=poses,
                 joints=joints, times=times, joint_velocities=qd, joint_accelerations=qdd,
-                torques=self.robot.rnea(joints, qd, qdd),
+                torques=self.robot.rnea(joints, qd, qdd, check=False),
             )
         return PathResult(**out)
 

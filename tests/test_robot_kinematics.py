@@ -257,4 +257,6 @@ def test_rnea_delegates_to_dynamics(robot):
     qd, qdd = torch.full_like(q, 0.3), torch.full_like(q, -0.2)
     assert torch.equal(robot.rnea(q, qd, qdd), dynamics.rnea(robot, q, qd, qdd, gravity=True))
     zero = torch.zeros_like(q)
-    assert torch.equal(robot.gravity_torques(q), dynamics.rnea(robot, q, zero, zero, gravity=True))
+    assert torch.equal(robot.gravity_torques(q), dynamics.gravity_torques(robot, q))
+    assert torch.allclose(robot.gravity_torques(q), dynamics.rnea(robot, q, zero, zero, gravity=True), atol=1e-10)
+    assert torch.equal(robot.rnea(q, qd, qdd, check=False), robot.rnea(q, qd, qdd))

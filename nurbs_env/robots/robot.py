@@ -214,25 +214,24 @@ class Robot:
 
     # ------------------------------------------------------------------ dynamics (dynamics.py)
 
-    def rnea(self, q: Tensor, qd: Tensor, qdd: Tensor, *, gravity: bool = True) -> Tensor:
+    def rnea(self, q: Tensor, qd: Tensor, qdd: Tensor, *, gravity: bool = True, check: bool = True) -> Tensor:
         """Inverse dynamics (recursive Newton-Euler), see :func:`nurbs_env.robots.dynamics.rnea`.
 
         Args:
             q, qd, qdd: (..., dof) [rad], [rad/s], [rad/s^2].
+            check: validate the inputs (shapes, dtypes, finite values); False for hot loops.
         Returns:
             (..., dof) joint torques [N m], gravity included unless ``gravity=False``.
         """
-        from .dynamics import rnea
+        from . import dynamics
 
-        return rnea(self, q, qd, qdd, gravity=gravity)
+        return (dynamics.rnea if check else dynamics._rnea_unchecked)(self, q, qd, qdd, gravity=gravity)
 
     def gravity_torques(self, q: Tensor) -> Tensor:
         """Torques [N m] that hold the arm still at ``q`` (..., dof): ``rnea(q, 0, 0)``."""
-        from .dynamics import rnea
+        from .dynamics import gravity_torques
 
-        q = _as_float(q, "q", self)
-        zero = torch.zeros_like(q)
-        return rnea(self, q, zero, zero, gravity=True)
+        return gravity_torques(self, q)
 
     # ------------------------------------------------------------------ inverse kinematics
 
