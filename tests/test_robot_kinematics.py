@@ -252,7 +252,7 @@ def test_dls_step_equals_a_dense_solve_and_survives_singular_jacobians():
 
 
 def test_rnea_delegates_to_dynamics(robot):
-    dynamics = pytest.importorskip("nurbs_env.robots.dynamics")
+    from nurbs_env.robots import dynamics
     q = random_q(4, 10)
     qd, qdd = torch.full_like(q, 0.3), torch.full_like(q, -0.2)
     assert torch.equal(robot.rnea(q, qd, qdd), dynamics.rnea(robot, q, qd, qdd, gravity=True))
