@@ -18,20 +18,15 @@ import nurbs_env
 from nurbs_env.envs import ENV_IDS, register_envs
 from nurbs_env.envs.path_env import PathEnv
 from nurbs_env.envs.vector_env import PathVectorEnv
+from nurbs_env import cost
 from nurbs_env.problem import PathProblem
 
 # the one warning we cannot fix on a machine without a display: "human" mode has no window to show
 HEADLESS = ".*human rendering needs an interactive matplotlib backend"
-TERMS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
+TERMS = cost.TERMS
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Small batches: one torch thread is faster, and far faster on a shared, loaded machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def kwargs_for(env_id: str) -> dict:

@@ -16,18 +16,13 @@ from stable_baselines3.common.vec_env import VecEnv  # noqa: E402
 import nurbs_env  # noqa: E402,F401
 from nurbs_env.envs.objective import PathObjective  # noqa: E402
 from nurbs_env.envs.sb3 import PathSB3VecEnv, make_sb3_vec_env  # noqa: E402
+from nurbs_env import cost
 from nurbs_env.problem import PathProblem  # noqa: E402
 
-TERMS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
+TERMS = cost.TERMS
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Small batches: one torch thread is faster, and far faster on a shared, loaded machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_sb3_vec_env_steps_one_batched_episode_per_env():
