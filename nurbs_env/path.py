@@ -287,34 +287,30 @@ def time_stamps(durations: Tensor) -> Tensor:
 
 
 def time_derivatives(joints: Tensor, times: Tensor) -> tuple[Tensor, Tensor]:
-    """Joint velocities and accelerations: the derivatives of the natural cubic spline through (t_i, q_i).
+    """Joint velocities and accelerations along the sample time stamps.
 
-    The spline interpolates every sample and is twice continuously differentiable, so its velocity
-    integrates back to the joint path exactly and its acceleration is the one the torques need. The
-    tridiagonal system for the knot accelerations M_i (natural ends, M_0 = M_{n-1} = 0),
-    h_{i-1} M_{i-1} + 2 (h_{i-1} + h_i) M_i + h_i M_{i+1} = 6 (s_i - s_{i-1}), is solved for all paths
-    and joints at once. Segments shorter than 1e-9 s are treated as 1e-9 s.
+    At an interior sample: the derivatives of the quadratic through it and its two neighbours (the
+    second-order non-uniform central difference, as ``numpy.gradient``). The velocity is then a convex
+    combination of the two adjacent segment velocities, so it never exceeds a joint's speed limit when
+    the segments do not; at the two ends it is the adjacent segment's velocity. (A cubic spline
+    through all samples was tried first: it overshot the speed limits by up to 1.5x.) The speed-limited
+    time law (Eq. 18) changes velocities abruptly between segments, so accelerations, and the torques
+    computed from them, show spikes there; acceleration limits in the scenario remove them.
+    Segments shorter than 1e-9 s are treated as 1e-9 s.
 
     Args:
         joints: (B, n, dof) [rad], n >= 3.
         times: (B, n) [s] non-decreasing.
 
     Returns:
-        velocities (B, n, dof) [rad/s] and accelerations (B, n, dof) [rad/s^2] at the samples.
+        velocities (B, n, dof) [rad/s] and accelerations (B, n, dof) [rad/s^2].
     """
-    B, n, dof = joints.shape
-    h = (times[:, 1:] - times[:, :-1]).clamp_min(1e-9)  # (B, n-1)
-    slope = (joints[:, 1:] - joints[:, :-1]) / h[..., None]  # (B, n-1, dof)
-    system = torch.zeros(B, n, n, dtype=joints.dtype, device=joints.device)
-    inner = torch.arange(1, n - 1, device=joints.device)
-    system[:, inner, inner] = 2.0 * (h[:, :-1] + h[:, 1:])
-    system[:, inner, inner - 1] = h[:, :-1]
-    system[:, inner, inner + 1] = h[:, 1:]
-    system[:, 0, 0] = system[:, -1, -1] = 1.0  # natural ends
-    rhs = torch.zeros_like(joints)
-    rhs[:, 1:-1] = 6.0 * (slope[:, 1:] - slope[:, :-1])  # (B, n-2, dof)
-    acc = torch.linalg.solve(system, rhs)  # (B, n, dof) M_i
-    hh = h[..., None]  # (B, n-1, 1)
-    vel_start = slope - hh * (2.0 * acc[:, :-1] + acc[:, 1:]) / 6.0  # (B, n-1, dof) at t_i, i < n-1
-    vel_end = slope[:, -1:] + hh[:, -1:] * (acc[:, -2:-1] + 2.0 * acc[:, -1:]) / 6.0  # at t_{n-1}
-    return torch.cat([vel_start, vel_end], 1), acc
+    h = (times[:, 1:] - times[:, :-1]).clamp_min(1e-9)[..., None]  # (B, n-1, 1)
+    slope = (joints[:, 1:] - joints[:, :-1]) / h  # (B, n-1, dof) segment velocities
+    h0, h1 = h[:, :-1], h[:, 1:]  # (B, n-2, 1) the segments before / after each interior sample
+    s0, s1 = slope[:, :-1], slope[:, 1:]  # (B, n-2, dof)
+    vel_mid = (s0 * h1 + s1 * h0) / (h0 + h1)  # (B, n-2, dof)
+    acc = 2.0 * (s1 - s0) / (h0 + h1)  # (B, n-2, dof)
+    velocities = torch.cat([slope[:, :1], vel_mid, slope[:, -1:]], 1)
+    accelerations = torch.cat([acc[:, :1], acc, acc[:, -1:]], 1)
+    return velocities, accelerations

@@ -32,7 +32,7 @@ from .path import interpolate_joints, segment_durations, solve_joint_path, time_
 from .robots import Robot, kr15
 from .robots.analytic_ik import mdh_geometry, nearest_solution
 from .rotations import make_continuous, matrix_to_quaternion, quaternion_to_matrix
-from .scenarios import Scenario, load as load_scenario
+from .scenarios import Scenario, ScenarioError, load as load_scenario
 
 __all__ = ["PathProblem", "PathResult"]
 
@@ -99,6 +99,7 @@ class PathProblem:
         dtype: torch.dtype = torch.float64,
         device: str | torch.device = "cpu",
     ) -> None:
+        source = None if isinstance(scenario, Scenario) else str(scenario)
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario)
         self.scenario = scenario
@@ -107,6 +108,7 @@ class PathProblem:
         as_tensor = lambda x: torch.as_tensor(np.asarray(x, dtype=np.float64), device=self.device).to(dtype)  # noqa: E731
 
         self.via_joints, self.via_poses = self._via_points(scenario, as_tensor)
+        self._check_via_points(source)
         tangents = None if scenario.tangents is None else as_tensor(scenario.tangents)
         curvatures = None if scenario.end_curvatures is None else as_tensor(scenario.end_curvatures)
         self._nurbs = NurbsPath.build(self.via_poses, tangents, curvatures, n_samples=int(scenario.n_samples))
@@ -219,14 +221,20 @@ class PathProblem:
         name = "weights"
         if isinstance(weights, np.ndarray) or not isinstance(weights, Tensor):
             try:
-                weights = torch.as_tensor(np.asarray(weights, dtype=np.float64))
+                array = np.asarray(weights)
+                if array.dtype.kind not in "fiu":
+                    raise TypeError(f"dtype {array.dtype}")
+                weights = torch.as_tensor(array.astype(np.float64))
             except (TypeError, ValueError) as err:
-                raise ValueError(f"{name} must be a (B, {self.dim}) or ({self.dim},) array of numbers; got {weights!r}") from err
+                raise ValueError(f"{name} must be a (B, {self.dim}) or ({self.dim},) array of real numbers; "
+                                 f"got {weights!r}") from err
         given = tuple(weights.shape)
         if weights.ndim == 1:
             weights = weights[None]
         if weights.ndim != 2 or weights.shape[1] != self.dim or weights.shape[0] == 0:
             raise ValueError(f"{name} must have shape (B, {self.dim}) or ({self.dim},) with B >= 1; got shape {given}")
+        if weights.dtype.is_complex or weights.dtype == torch.bool:
+            raise ValueError(f"{name} must be real numbers; got dtype {weights.dtype}")
         if not weights.dtype.is_floating_point and weights.dtype not in (torch.int32, torch.int64):
             raise ValueError(f"{name} must be real numbers; got dtype {weights.dtype}")
         w = weights.to(device=self.device, dtype=self.dtype)
@@ -255,6 +263,26 @@ class PathProblem:
             via_joints = self._via_joints_from_poses(poses)
         poses = torch.cat([poses[:, :3], make_continuous(poses[None, :, 3:], dim=-2)[0]], -1)
         return via_joints, poses
+
+    def _check_via_points(self, source: str | None) -> None:
+        """Via joints inside the robot's ranges, consecutive via positions distinct: else ScenarioError."""
+        where = source or f"scenario {self.scenario.name!r}"
+        field = "via_joints" if self.scenario.via_joints is not None else "via_poses"
+        lower, upper = self.robot.joint_limits
+        outside = (self.via_joints < lower - 1e-9) | (self.via_joints > upper + 1e-9)  # (K, dof)
+        if bool(outside.any()):
+            k, j = outside.nonzero()[0].tolist()
+            raise ScenarioError(
+                f"{field}[{k}][{j}]" if field == "via_joints" else f"{field}[{k}]",
+                f"puts joint {j + 1} at {float(self.via_joints[k, j]):.6g} rad, outside its range "
+                f"[{float(lower[j]):.6g}, {float(upper[j]):.6g}] rad ({self.robot.name})",
+                where,
+            )
+        gaps = (self.via_poses[1:, :3] - self.via_poses[:-1, :3]).norm(dim=-1)  # (K-1,)
+        if bool((gaps < 1e-9).any()):
+            k = int((gaps < 1e-9).nonzero()[0]) + 1
+            raise ScenarioError(f"{field}[{k}]", f"puts the flange where {field}[{k - 1}] does: "
+                                "consecutive via positions must differ (chord-length parameters)", where)
 
     def _via_joints_from_poses(self, poses: Tensor) -> Tensor:
         """Closed-form IK of via poses, each nearest the previous solution (the first nearest zero)."""

@@ -124,18 +124,19 @@ def test_acceleration_limited_durations_match_a_sequential_pass():
     assert bool((got >= segment_durations(torch.as_tensor(q), torch.as_tensor(vmax)).numpy() - 1e-15).all())
 
 
-def test_time_derivatives_equal_scipys_natural_cubic_spline():
-    from scipy.interpolate import CubicSpline
-
+def test_time_derivatives_equal_numpy_gradient_inside_and_are_exact_for_quadratics():
     rng = np.random.default_rng(3)
     t = np.cumsum(rng.uniform(0.01, 0.3, (2, 30)), axis=1)
-    t -= t[:, :1]
     q = np.cumsum(rng.normal(0, 0.1, (2, 30, 6)), axis=1)
-    qd, qdd = time_derivatives(torch.as_tensor(q), torch.as_tensor(t))
+    qd, _ = time_derivatives(torch.as_tensor(q), torch.as_tensor(t))
     for b in range(2):
-        spline = CubicSpline(t[b], q[b], bc_type="natural")
-        assert np.allclose(qd[b].numpy(), spline(t[b], 1), atol=1e-9)
-        assert np.allclose(qdd[b].numpy(), spline(t[b], 2), atol=1e-8)
+        ref = np.gradient(q[b], t[b], axis=0)
+        assert np.allclose(qd[b, 1:-1].numpy(), ref[1:-1], atol=1e-12)
+    tq = torch.tensor([[0.0, 0.1, 0.35, 0.4, 0.9, 1.3]], dtype=torch.float64)
+    quad = torch.stack([3 * tq**2 - tq + 2, -0.5 * tq**2], -1)  # (1, 6, 2)
+    qd, qdd = time_derivatives(quad, tq)
+    assert torch.allclose(qd[:, 1:-1], torch.stack([6 * tq - 1, -tq], -1)[:, 1:-1], atol=1e-12)
+    assert torch.allclose(qdd, torch.tensor([6.0, -1.0], dtype=torch.float64).expand_as(qdd), atol=1e-10)
 
 
 @pytest.mark.parametrize("method", ["analytic", "iterative"])

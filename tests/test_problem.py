@@ -85,6 +85,8 @@ def test_curve_fits_via_poses_tangents_and_end_curvatures(free):
 def test_sampled_path_equals_geomdl_rational_curve(free):
     from geomdl import NURBS
 
+    from nurbs_env.nurbs import evaluate
+
     w = _random_weights(3, seed=3)
     r = free.evaluate(w, details=True)
     knots = r.knots.tolist()
@@ -98,6 +100,12 @@ def test_sampled_path_equals_geomdl_rational_curve(free):
         assert np.allclose(r.poses[b, :, :3].numpy(), ref[:, :3], atol=1e-9)
         quat = ref[:, 3:] / np.linalg.norm(ref[:, 3:], axis=1, keepdims=True)
         assert np.allclose(r.poses[b, :, 3:].numpy(), quat, atol=1e-9)
+        # first and second u-derivatives of the same curve, ours from the problem's precomputed basis
+        ours = evaluate(r.control_points[b : b + 1], torch.as_tensor(w[b : b + 1]), free._nurbs.basis)
+        derivs = np.array([curve.derivatives(float(u), order=2) for u in r.u])  # (n, 3, 7)
+        scale = np.abs(derivs).max(axis=(0, 2))  # (3,)
+        assert np.abs(ours.first[0].numpy() - derivs[:, 1]).max() < 1e-9 * scale[1]
+        assert np.abs(ours.second[0].numpy() - derivs[:, 2]).max() < 1e-8 * scale[2]
 
 
 def test_path_depends_only_on_weight_ratios(free):
@@ -166,13 +174,25 @@ def test_details_are_consistent(free):
     assert torch.allclose(r.torques, free.robot.rnea(r.joints, r.joint_velocities, r.joint_accelerations))
 
 
-def test_joint_velocities_are_derivatives_of_the_joint_path(free):
-    r = free.evaluate(_random_weights(2, seed=9), details=True)
-    # the cubic's exact integral over each segment: h (v0 + v1) / 2 + h^2 (a0 - a1) / 12
-    h = (r.times[:, 1:] - r.times[:, :-1])[..., None]
-    v, a = r.joint_velocities, r.joint_accelerations
-    integral = h * (v[:, 1:] + v[:, :-1]) / 2 + h**2 * (a[:, :-1] - a[:, 1:]) / 12
-    assert torch.allclose(integral, r.joints[:, 1:] - r.joints[:, :-1], atol=1e-9)
+def test_joint_velocities_respect_the_speed_limits_and_torques_match_rnea(free):
+    r = free.evaluate(_random_weights(20, seed=9), details=True)
+    assert (r.joint_velocities.abs() / free.robot.velocity_limits).max() <= 1.0 + 1e-9
+    # the segments' mean velocities are what the velocities average to
+    dt = (r.times[:, 1:] - r.times[:, :-1])[..., None]
+    seg = (r.joints[:, 1:] - r.joints[:, :-1]) / dt
+    assert torch.allclose(r.joint_velocities[:, 0], seg[:, 0]) and torch.allclose(r.joint_velocities[:, -1], seg[:, -1])
+    mid = r.joint_velocities[:, 1:-1]
+    assert bool(((mid >= torch.minimum(seg[:, :-1], seg[:, 1:]) - 1e-9) & (mid <= torch.maximum(seg[:, :-1], seg[:, 1:]) + 1e-9)).all())
+    assert torch.allclose(r.torques, free.robot.rnea(r.joints, r.joint_velocities, r.joint_accelerations))
+
+
+def test_acceleration_limits_bound_the_torques(free):
+    acc = (5.0, 5.0, 5.0, 10.0, 10.0, 10.0)
+    p = PathProblem(dataclasses.replace(free.scenario, acceleration_limits=acc))
+    w = _random_weights(5, seed=17)
+    limited, speed_only = p.evaluate(w, details=True), free.evaluate(w, details=True)
+    assert limited.torques.abs().max() < speed_only.torques.abs().max()
+    assert limited.torques.abs().amax(dim=(1, 2)).max() < 20 * free.robot.gravity_torques(limited.joints).abs().max()
 
 
 # ---------------------------------------------------------------------------- obstacle scenario
@@ -233,12 +253,30 @@ def test_no_obstacles_gives_infinite_clearance(free):
         (np.full(16, 0.5), r"bounds \[1, 10\]"),
         (np.full(16, 11.0), r"bounds \[1, 10\]"),
         (np.ones((0, 16)), r"B >= 1"),
+        (np.ones(16, dtype=complex), "real numbers"),
+        (np.ones(16, dtype=bool), "real numbers"),
+        ("sixteen", "real numbers"),
     ],
 )
 def test_bad_weights_raise_value_error_naming_the_argument(free, weights, match):
     with pytest.raises(ValueError, match="weights") as err:
         free.evaluate(weights)
     assert err.match(match)
+
+
+def test_via_joints_outside_the_ranges_or_repeated_positions_are_refused(tmp_path):
+    base = scenarios.load("paper-free")
+    joints = [list(q) for q in base.via_joints]
+    joints[3][1] = 3.0  # joint 2 beyond +35 deg
+    path = tmp_path / "bad.toml"
+    path.write_text(scenarios.to_toml(dataclasses.replace(base, via_joints=tuple(map(tuple, joints)))))
+    with pytest.raises(ValueError, match=r"bad.toml.*via_joints\[3\]\[1\].*outside its range"):
+        PathProblem(str(path))
+    joints = [list(q) for q in base.via_joints]
+    joints[4] = list(joints[3])
+    joints[4][5] = 0.5  # same flange position, other orientation
+    with pytest.raises(ValueError, match=r"via_joints\[4\].*consecutive via positions must differ"):
+        PathProblem(dataclasses.replace(base, via_joints=tuple(map(tuple, joints))))
 
 
 def test_torch_and_numpy_inputs_agree(free):
