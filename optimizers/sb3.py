@@ -30,7 +30,8 @@ remainder of fewer evaluations gets a last, shorter row. Non-finite values raise
 ``ValueError``.
 
 Randomness: the agent is seeded with an int drawn from the generator of ``seed``; note that
-SB3 itself seeds the global ``random``, ``numpy`` and ``torch`` generators when seeded.
+SB3 itself seeds the global ``random``, ``numpy`` and ``torch`` generators when seeded; the adapter
+saves the caller's states of those generators and restores them when training ends.
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+
+import contextlib
+import random
 
 from ._extras import require
 from .base import Recorder, Result, Status, check_budget, check_problem, make_rng
@@ -149,8 +153,9 @@ class SB3Optimizer:
                 return not tracker.done
 
         try:
-            self.model = self._model(venv, budget)
-            self.model.learn(total_timesteps=budget, callback=_Step())
+            with _caller_rng_states_kept():
+                self.model = self._model(venv, budget)
+                self.model.learn(total_timesteps=budget, callback=_Step())
         finally:
             tracker.finish()
             venv.close()
@@ -250,3 +255,17 @@ def _factory(algorithm: str):
 sb3_ppo = _factory("ppo")
 sb3_sac = _factory("sac")
 sb3_td3 = _factory("td3")
+
+
+@contextlib.contextmanager
+def _caller_rng_states_kept():
+    """Restore the global ``random``, ``numpy`` and ``torch`` generator states that SB3's seeding changes."""
+    import torch
+
+    states = random.getstate(), np.random.get_state(), torch.random.get_rng_state()
+    try:
+        yield
+    finally:
+        random.setstate(states[0])
+        np.random.set_state(states[1])
+        torch.random.set_rng_state(states[2])

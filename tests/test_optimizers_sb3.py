@@ -174,3 +174,15 @@ def test_adapter_writes_no_log_folder(tmp_path, monkeypatch):
     opt = optimizers.make("sb3-ppo", dim=2, bounds=(-1.0, 1.0), popsize=4, seed=0)
     optimizers.minimize(sphere, opt, budget=40)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3")] == []
+
+
+def test_adapter_leaves_the_callers_global_generators_alone():
+    import random
+
+    import torch
+
+    random.seed(5), np.random.seed(5), torch.manual_seed(5)
+    expected = random.random(), np.random.rand(), torch.rand(1).item()
+    random.seed(5), np.random.seed(5), torch.manual_seed(5)
+    optimizers.minimize(sphere, optimizers.make("sb3-ppo", dim=2, bounds=(-1.0, 1.0), popsize=4, seed=3), budget=40)
+    assert (random.random(), np.random.rand(), torch.rand(1).item()) == expected
