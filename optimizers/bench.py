@@ -51,11 +51,25 @@ def time_ask_tell(name: str, dim: int, popsize: int, iterations: int) -> tuple[f
 def time_pyswarms(dim: int, popsize: int, iterations: int) -> tuple[float, float] | None:
     """pyswarms GlobalBestPSO: (wall, CPU) microseconds per iteration of ``optimize``, the
     objective's time excluded; None when pyswarms is not installed."""
+    import os
+    import tempfile
+
+    here, scratch = os.getcwd(), tempfile.TemporaryDirectory()
+    os.chdir(scratch.name)  # pyswarms' reporter writes report.log into the working directory
+    try:
+        return _time_pyswarms(dim, popsize, iterations)
+    finally:
+        os.chdir(here)
+        scratch.cleanup()
+
+
+def _time_pyswarms(dim: int, popsize: int, iterations: int) -> tuple[float, float] | None:
     try:
         from pyswarms.single import GlobalBestPSO
     except ImportError:
         return None
     logging.disable(logging.CRITICAL)  # pyswarms logs every run
+    numpy_state = np.random.get_state()  # pyswarms draws from numpy's global generator; restored below
     calls: list[tuple[float, float]] = []
 
     def objective(X: np.ndarray) -> np.ndarray:
@@ -80,6 +94,7 @@ def time_pyswarms(dim: int, popsize: int, iterations: int) -> tuple[float, float
             cpu.append((time.process_time() - c0 - c_obj) / iterations * 1e6)
     finally:
         logging.disable(logging.NOTSET)
+        np.random.set_state(numpy_state)
     return float(np.median(wall)), float(np.median(cpu))
 
 
