@@ -1,8 +1,10 @@
 """Benchmarks that print figures: ``python -m nurbs_env.bench <name> [options]``.
 
-Each benchmark is a function ``(args: argparse.Namespace) -> None`` registered in ``BENCHMARKS``
-with :func:`register` (name, help text, optional ``add_arguments(parser)``); ``main`` builds one
-sub-command per entry. Speed targets are shown here, never asserted by timed tests.
+Each benchmark is a function ``(args: argparse.Namespace) -> list[Headline] | None`` registered in
+``BENCHMARKS`` with :func:`register` (name, help text, optional ``add_arguments(parser)``); ``main``
+builds one sub-command per entry. A benchmark prints its own table and returns its headline figures
+(the ones with targets), which ``nurbs-env bench`` gathers into one table. Speed targets are shown
+here, never asserted by timed tests.
 """
 
 from __future__ import annotations
@@ -13,6 +15,35 @@ import time
 from typing import Callable, NamedTuple
 
 import torch
+
+
+class Headline(NamedTuple):
+    """One headline figure of a benchmark, beside its target."""
+
+    benchmark: str
+    figure: str
+    value: float
+    unit: str
+    target: str  # e.g. ">= 2e6"; "" when there is none
+    met: bool | None
+
+
+def headline(benchmark: str, figure: str, value: float, unit: str, at_least: float | None = None,
+             at_most: float | None = None) -> Headline:
+    """A :class:`Headline` whose target is ``value >= at_least`` or ``value <= at_most``."""
+    if at_least is not None:
+        return Headline(benchmark, figure, value, unit, f">= {at_least:g}", value >= at_least)
+    if at_most is not None:
+        return Headline(benchmark, figure, value, unit, f"<= {at_most:g}", value <= at_most)
+    return Headline(benchmark, figure, value, unit, "", None)
+
+
+def print_headlines(rows: list[Headline]) -> None:
+    """The headline figures of several benchmarks as one table."""
+    print(f"{'benchmark':<12}{'figure':<46}{'value':>14}  {'unit':<10}{'target':>10}  met")
+    for r in rows:
+        met = "" if r.met is None else ("yes" if r.met else "NO")
+        print(f"{r.benchmark:<12}{r.figure:<46}{r.value:>14.4g}  {r.unit:<10}{r.target:>10}  {met}")
 
 
 class Benchmark(NamedTuple):
@@ -176,6 +207,8 @@ def kinematics(args: argparse.Namespace) -> None:
         print(f"rnea: unavailable ({rnea_error})")
     timing = dict(min_time=args.min_time, clock=args.clock)
     print(f"{'task':<14}{'batch':>9}{'ours':>14}{'pinocchio':>14}{'ours/pin':>10}")
+    targets = {"fk+jacobian": 2e6, "rnea": 1.5e6}  # configurations/s at batch 10,000 (issue 2)
+    rows: list[Headline] = []
     for task in ("fk", "fk+jacobian", "ik iteration", "rnea"):
         for b in args.batches:
             q = q_all[:b].contiguous()
@@ -196,6 +229,11 @@ def kinematics(args: argparse.Namespace) -> None:
             theirs = pin_rates.get(task)
             ratio = f"{ours / theirs:.2f}" if theirs else "n/a"
             print(f"{task:<14}{b:>9}{_fmt_rate(ours):>14}{_fmt_rate(theirs):>14}{ratio:>10}", flush=True)
+            if b == 10_000 and task in targets:
+                rows.append(headline("kinematics", f"{task}, batch 10,000", ours, "config/s", at_least=targets[task]))
+                if theirs:
+                    rows.append(headline("kinematics", f"{task}, batch 10,000: ours / pinocchio", ours / theirs, "x"))
+    return rows
 
 
 from .envs.bench import add_arguments as _env_arguments, run as _env_run  # noqa: E402

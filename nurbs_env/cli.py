@@ -214,10 +214,12 @@ def _benchmarks() -> dict:
             b.add_arguments(parser)
         table[name] = (b.help, lambda b=b, parser=parser: b.run(parser.parse_args([])))
     if "optimizers" not in table:
-        def run_optimizers() -> None:
+        def run_optimizers() -> list:
             from optimizers import bench as obench
 
-            obench.main([])
+            return [bench.headline("optimizers", f"{name}: ask + tell per iteration", us, "us",
+                                   at_most=None if name == "pyswarms" else obench.TARGET_US)
+                    for name, us in obench.main([])]
 
         table["optimizers"] = ("optimiser overhead per iteration (ask + tell), beside pyswarms", run_optimizers)
     return table
@@ -229,13 +231,15 @@ def cmd_bench(args) -> int:
     unknown = [n for n in chosen if n not in table]
     if unknown:
         raise CLIError(f"unknown benchmark(s) {unknown}; known: {', '.join(table)}")
-    summary = []
+    from .bench import print_headlines
+
+    summary, headlines = [], []
     for name in chosen:
         help_text, run = table[name]
         print(f"== {name}: {help_text} ==", flush=True)
         t0 = time.perf_counter()
         try:
-            run()
+            headlines.extend(run() or [])
             status = "ok"
         except Exception as exc:  # noqa: BLE001 - one broken benchmark must not hide the others
             status = f"failed: {type(exc).__name__}: {exc}"
@@ -246,6 +250,9 @@ def cmd_bench(args) -> int:
     print(f"{'benchmark':<{width}}  {'seconds':>8}  status")
     for name, status, seconds in summary:
         print(f"{name:<{width}}  {seconds:>8.1f}  {status}")
+    if headlines:
+        print("\n== headline figures and their targets ==")
+        print_headlines(headlines)
     return 0 if all(s == "ok" for _, s, _ in summary) else 1
 
 

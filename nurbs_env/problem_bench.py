@@ -56,6 +56,9 @@ def stage_times(problem: PathProblem, weights: torch.Tensor, repeats: int = 3) -
 def run(args: argparse.Namespace) -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
+    from .bench import headline
+
+    rows = []
     rng = np.random.default_rng(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float64, CPU")
     for name in args.scenarios:
@@ -70,13 +73,18 @@ def run(args: argparse.Namespace) -> None:
             stages = stage_times(problem, w, args.repeats)
             cols = " ".join(f"{1e3 * stages[s]:>10.2f}" for s in ("nurbs", "ik", "timing", "collision", "dynamics*"))
             print(f"{batch:>6} {batch / total:>9.0f} {1e3 * total:>9.2f} | {cols}")
+            if batch == 1024:
+                rows.append(headline("problem", f"{name}: evaluations/s, batch 1024", batch / total, "1/s", at_least=2000))
         w = rng.uniform(1.0, 10.0, (40, 20, problem.dim))
         t = time.perf_counter()
         for it in range(40):  # the paper's protocol: 40 iterations of 20 particles, one batch each
             problem.evaluate(w[it])
-        print(f"paper protocol, 40 batches of 20 (800 evaluations): {time.perf_counter() - t:.3f} s "
+        seconds = time.perf_counter() - t
+        print(f"paper protocol, 40 batches of 20 (800 evaluations): {seconds:.3f} s "
               f"(paper: 28-41 min per run in MATLAB)")
+        rows.append(headline("problem", f"{name}: 800 evaluations (40 x 20)", seconds, "s", at_most=1.0))
     print("\n* dynamics (velocities, accelerations and RNEA torques) runs only with details=True.")
+    return rows
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

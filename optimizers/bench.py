@@ -98,7 +98,8 @@ def _time_pyswarms(dim: int, popsize: int, iterations: int) -> tuple[float, floa
     return float(np.median(wall)), float(np.median(cpu))
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> list[tuple[str, float]]:
+    """Print the overhead table; return (optimiser, ask+tell wall us per iteration) for each one measured."""
     parser = argparse.ArgumentParser(prog="python -m optimizers.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--dim", type=int, default=16)
     parser.add_argument("--popsize", type=int, default=20)
@@ -108,6 +109,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"optimiser overhead per iteration in us, popsize {args.popsize}, dim {args.dim} "
           f"(median of 5 runs; target < {TARGET_US:.0f} us)")
     print(f"{'optimiser':<24}{'ask+tell wall':>14}{'ask+tell CPU':>14}{'minimize loop':>15}  target")
+    measured: list[tuple[str, float]] = []
     for name in names:
         its = min(args.iterations, 300) if name == "cma" else args.iterations
         try:
@@ -116,12 +118,15 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{name:<24}{'-':>14}{'-':>14}{'-':>15}  ({e})")
             continue
         print(f"{name:<24}{wall:>14.1f}{cpu:>14.1f}{loop:>15.1f}  {'ok' if wall < TARGET_US else 'ABOVE'}")
+        measured.append((name, wall))
     ps = time_pyswarms(args.dim, args.popsize, args.iterations)
     if ps is None:
         print(f"{'pyswarms GlobalBestPSO':<24}  (not installed)")
     else:
         print(f"{'pyswarms GlobalBestPSO':<24}{ps[0]:>14.1f}{ps[1]:>14.1f}{'-':>15}  "
               f"{'ok' if ps[0] < TARGET_US else 'ABOVE'}")
+        measured.append(("pyswarms", ps[0]))
+    return measured
 
 
 if __name__ == "__main__":

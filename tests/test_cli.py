@@ -103,3 +103,18 @@ def test_console_script_and_module_entry_point():
     assert done.returncode == 0
     for command in ("reproduce", "compare", "evaluate", "plot", "bench", "scenarios"):
         assert command in done.stdout
+
+
+def test_bench_gathers_every_benchmarks_headlines_into_one_table(monkeypatch, capsys):
+    from nurbs_env import bench, cli
+
+    fake = {
+        "fast": ("a fake one", lambda: [bench.headline("fast", "things/s", 3e6, "1/s", at_least=2e6)]),
+        "slow": ("another", lambda: [bench.headline("slow", "seconds", 2.5, "s", at_most=1.0)]),
+    }
+    monkeypatch.setattr(cli, "_benchmarks", lambda: fake)
+    assert main(["bench"]) == 0
+    out = capsys.readouterr().out
+    table = out[out.index("headline figures"):].splitlines()
+    assert any(line.split()[0] == "fast" and line.split()[-1] == "yes" for line in table[2:])
+    assert any(line.split()[0] == "slow" and line.split()[-1] == "NO" for line in table[2:])

@@ -132,14 +132,20 @@ def add_arguments(parser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
 
 
-def run(args) -> None:
-    """``python -m nurbs_env.bench env``: :func:`bench_env` with the parsed options."""
+def run(args) -> list:
+    """``python -m nurbs_env.bench env``: :func:`bench_env` with the parsed options; the headline ratios."""
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    bench_env(
+    from nurbs_env.bench import headline
+
+    rows = bench_env(
         args.env_id, tuple(args.sizes), min_time=args.min_time, sync_min_time=args.sync_min_time,
         device=args.device, dtype=getattr(torch, args.dtype),
     )
+    sync = {r.num_envs: r.steps_per_second for r in rows if r.mode == "sync"}
+    return [headline("env", f"native vector env N={r.num_envs} / SyncVectorEnv", r.steps_per_second / sync[r.num_envs],
+                     "x", at_least=20.0 if r.num_envs == 1024 else None)
+            for r in rows if r.mode == "native" and r.num_envs in sync]
 
 
 if __name__ == "__main__":
