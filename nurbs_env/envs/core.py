@@ -121,6 +121,21 @@ class ProblemSource:
             )
 
 
+def check_arguments(render_mode: str | None, render_modes, action_space: str) -> None:
+    """The constructor checks the scalar and the vector env share: ``ValueError`` naming the argument."""
+    if render_mode is not None and render_mode not in render_modes:
+        raise ValueError(f"render_mode must be None or one of {render_modes}; got {render_mode!r}")
+    if action_space not in _spaces.ACTION_KINDS:
+        raise ValueError(f"action_space must be one of {_spaces.ACTION_KINDS}; got {action_space!r}")
+
+
+def new_random_episode(source: ProblemSource, rng: np.random.Generator, bounds) -> tuple[Any, np.ndarray]:
+    """A problem on a freshly drawn random scenario (its bounds checked against the env's) and its observation."""
+    problem = source.draw(rng)
+    source.check_bounds(problem, bounds)
+    return problem, observe(problem)
+
+
 def _bounds(problem) -> tuple[np.ndarray, np.ndarray]:
     lower, upper = problem.bounds
     return np.asarray(lower, dtype=np.float64).copy(), np.asarray(upper, dtype=np.float64).copy()

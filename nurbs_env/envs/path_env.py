@@ -128,10 +128,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
         dtype: torch.dtype = torch.float64,
         robot: Any = None,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}; got {render_mode!r}")
-        if action_space not in _spaces.ACTION_KINDS:
-            raise ValueError(f"action_space must be one of {_spaces.ACTION_KINDS}; got {action_space!r}")
+        core.check_arguments(render_mode, self.metadata["render_modes"], action_space)
         self.render_mode = render_mode
         self.return_details = bool(return_details)
         self._source = core.ProblemSource(
@@ -163,9 +160,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         if self._source.random_scenarios:
-            self._problem = self._source.draw(self.np_random)
-            self._source.check_bounds(self._problem, self._bounds)
-            self._obs = core.observe(self._problem)
+            self._problem, self._obs = core.new_random_episode(self._source, self.np_random, self._bounds)
         self._last = None
         if self.render_mode == "human":
             self.render()

@@ -68,10 +68,7 @@ class PathVectorEnv(VectorEnv):
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int; got {num_envs!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}; got {render_mode!r}")
-        if action_space not in _spaces.ACTION_KINDS:
-            raise ValueError(f"action_space must be one of {_spaces.ACTION_KINDS}; got {action_space!r}")
+        core.check_arguments(render_mode, self.metadata["render_modes"], action_space)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.return_details = bool(return_details)
@@ -96,9 +93,7 @@ class PathVectorEnv(VectorEnv):
 
     def _new_episodes(self) -> tuple[np.ndarray, dict[str, Any]]:
         if self._source.random_scenarios:
-            self._problem = self._source.draw(self.np_random)
-            self._source.check_bounds(self._problem, self._bounds)
-            self._obs = core.observe(self._problem)
+            self._problem, self._obs = core.new_random_episode(self._source, self.np_random, self._bounds)
         obs = np.repeat(self._obs[None], self.num_envs, axis=0)  # (N, 122) a new array
         name = str(self._problem.scenario.name)
         infos = {"scenario": np.full(self.num_envs, name, dtype=object), "_scenario": np.ones(self.num_envs, bool)}
