@@ -128,6 +128,7 @@ def test_reward_is_the_fitness_of_the_mapped_weights(obstacle_env):
     rng = np.random.default_rng(3)
     actions = rng.uniform(-1, 1, (3, 16)).astype(np.float32)
     for action in actions:
+        env.reset()
         obs, reward, terminated, truncated, info = env.step(action)
         expected = problem.evaluate(mapped(action, lower, upper))
         assert reward == float(expected.fitness[0])
@@ -142,8 +143,10 @@ def test_reward_is_the_fitness_of_the_mapped_weights(obstacle_env):
         assert info["clipped"] is False
         assert "path" not in info and "torques" not in info
     # the endpoints of the box map onto the bounds exactly
+    env.reset()
     _, _, _, _, info = env.step(np.ones(16, np.float32))
     np.testing.assert_array_equal(info["weights"], upper)
+    env.reset()
     _, _, _, _, info = env.step(-np.ones(16, np.float32))
     np.testing.assert_array_equal(info["weights"], lower)
 
@@ -173,6 +176,7 @@ def test_clipping_non_finite_and_shape(obstacle_env):
     lower, upper = problem.bounds
     action = np.zeros(16, np.float32)
     action[[0, 5]] = [3.0, -7.0]
+    env.reset()
     _, reward, _, _, info = env.step(action)
     assert info["clipped"] is True
     expected = mapped(np.clip(action, -1, 1), lower, upper)
@@ -182,8 +186,10 @@ def test_clipping_non_finite_and_shape(obstacle_env):
         action = np.zeros(16, np.float32)
         action[2] = bad
         with pytest.raises(ValueError, match="finite"):
+            env.reset()
             env.step(action)
     with pytest.raises(ValueError, match=r"shape \(16,\)"):
+        env.reset()
         env.step(np.zeros(15, np.float32))
 
 
@@ -197,9 +203,22 @@ def test_raw_weights_action_space():
     _, reward, _, _, info = env.step(w.astype(np.float32))
     np.testing.assert_array_equal(info["weights"], w)
     assert reward == float(env.problem.evaluate(w).fitness[0])
+    env.reset()
     _, _, _, _, info = env.step(np.full(16, 11.0, np.float32))
     assert info["clipped"] is True
     np.testing.assert_array_equal(info["weights"], upper)
+
+
+def test_an_episode_is_one_step_then_reset_is_needed():
+    env = gym.make("nurbs_env/KR15Free-v0").unwrapped
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.zeros(16, np.float32))
+    env.reset(seed=0)
+    env.step(np.zeros(16, np.float32))
+    with pytest.raises(gym.error.ResetNeeded, match="one step"):
+        env.step(np.zeros(16, np.float32))
+    env.reset()
+    assert env.step(np.zeros(16, np.float32))[2] is True
 
 
 def test_return_details_adds_path_joints_torques():

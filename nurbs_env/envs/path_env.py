@@ -142,6 +142,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
         self._obs = None if self._problem is None else core.observe(self._problem)
         self._last: dict[str, np.ndarray] | None = None  # the last step's weights/poses/joints
         self._renderer = None
+        self._episode_over = True  # until the first reset
 
     @property
     def problem(self):
@@ -162,13 +163,14 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._source.random_scenarios:
             self._problem, self._obs = core.new_random_episode(self._source, self.np_random, self._bounds)
         self._last = None
+        self._episode_over = False
         if self.render_mode == "human":
             self.render()
         return self._obs.copy(), {"scenario": str(self._problem.scenario.name)}
 
     def step(self, action):
-        if self._problem is None:
-            raise gym.error.ResetNeeded("call reset() before step()")
+        if self._problem is None or self._episode_over:
+            raise gym.error.ResetNeeded("call reset() before step(): every episode is one step")
         action = np.asarray(action)
         if action.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}; got shape {action.shape}")
@@ -184,6 +186,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
                     del info[key]
         if self.render_mode == "human":
             self.render()
+        self._episode_over = True
         return self._obs.copy(), float(info["fitness"]), True, False, info
 
     def render(self):
