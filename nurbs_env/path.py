@@ -194,9 +194,9 @@ def solve_joint_path(
         pose[..., :3, 3] = poses[..., :3]
         pose[..., 3, 3] = 1.0
         if branch is None:
-            guess, _ = nearest_solution(pose, start, _mdh(robot), robot.joint_limits)  # (B, n, dof)
+            guess, _ = nearest_solution(pose, start, robot_mdh(robot), robot.joint_limits)  # (B, n, dof)
         else:
-            guess, _ = branch_solution(pose, _mdh(robot), branch, start)  # (B, n, dof)
+            guess, _ = branch_solution(pose, robot_mdh(robot), branch, start)  # (B, n, dof)
         guess = continuous_joint_path(resplit_singular_wrists(guess))
     elif method == "iterative":
         guess = start
@@ -219,20 +219,27 @@ def via_branch(robot, via_joints: Tensor) -> int | None:
         via_joints: (K, dof) [rad].
     """
     T = robot.fk(via_joints)  # (K, 4, 4)
-    cand, valid = ik_candidates(T, _mdh(robot), via_joints)  # (K, 8, 6), (K, 8)
+    cand, valid = ik_candidates(T, robot_mdh(robot), via_joints)  # (K, 8, 6), (K, 8)
     d = torch.remainder(cand[..., :3] - via_joints[:, None, :3] + math.pi, TWO_PI) - math.pi  # (K, 8, 3)
     match = valid & (d.abs().amax(-1) < 1e-6)  # (K, 8) the arm joints agree
     shared = match.all(dim=0)  # (8,)
     return int(shared.nonzero()[0]) if bool(shared.any()) else None
 
 
-def _mdh(robot):
-    geometry = getattr(robot, "mdh", None)
-    if geometry is None:
-        from .robots.kr15 import MDH_TABLE
+def robot_mdh(robot):
+    """The modified-DH table (alpha_{j-1}, a_{j-1}, d_j) read back from a Robot's fixed joint transforms.
 
-        geometry = MDH_TABLE
-    return mdh_geometry(geometry)
+    Each fixed part is RotX(alpha) TransX(a) TransZ(d): rotation RotX(alpha), translation
+    (a, -d sin alpha, d cos alpha). :func:`~nurbs_env.robots.analytic_ik.mdh_geometry` then checks that the
+    table has the KR15's structure (ValueError otherwise), so the closed form serves any such arm.
+    """
+    rot = robot.joint_rotations.detach().to("cpu", torch.float64)  # (dof, 3, 3)
+    t = robot.joint_translations.detach().to("cpu", torch.float64)  # (dof, 3)
+    alpha = torch.atan2(rot[:, 2, 1], rot[:, 1, 1])  # (dof,)
+    d = t[:, 2] * torch.cos(alpha) - t[:, 1] * torch.sin(alpha)
+    return mdh_geometry(tuple(zip(alpha.tolist(), t[:, 0].tolist(), d.tolist())))
+
+
 
 
 def segment_durations(joints: Tensor, velocity_limits: Tensor, acceleration_limits: Tensor | None = None) -> Tensor:

@@ -28,9 +28,11 @@ from torch import Tensor
 from . import cost as C
 from .collision import moving_links, point_cylinder_distance, segment_cylinder_distance
 from .nurbs import NurbsPath
-from .path import interpolate_joints, segment_durations, solve_joint_path, time_derivatives, time_stamps, via_branch
+from .path import (
+    interpolate_joints, robot_mdh, segment_durations, solve_joint_path, time_derivatives, time_stamps, via_branch,
+)
 from .robots import Robot, kr15
-from .robots.analytic_ik import mdh_geometry, nearest_solution
+from .robots.analytic_ik import nearest_solution
 from .rotations import make_continuous, matrix_to_quaternion, quaternion_to_matrix
 from .scenarios import Scenario, ScenarioError, load as load_scenario
 
@@ -290,7 +292,7 @@ class PathProblem:
         T[:, :3, :3] = quaternion_to_matrix(poses[:, 3:])
         T[:, :3, 3] = poses[:, :3]
         T[:, 3, 3] = 1.0
-        geometry = mdh_geometry(self.robot.mdh if hasattr(self.robot, "mdh") else _kr15_mdh())
+        geometry = robot_mdh(self.robot)
         q_prev = torch.zeros(6, dtype=poses.dtype, device=poses.device)
         rows = []
         for k in range(poses.shape[0]):  # K via points, each seeded by the last
@@ -369,8 +371,3 @@ class PathProblem:
             per_link[exact] = segment_cylinder_distance(a[exact], b[exact], self.obstacles, COLLISION_ITERATIONS) - radius
         return torch.minimum(per_link.amin(dim=(-2, -1)), d[..., -1, :].amin(-1))
 
-
-def _kr15_mdh():
-    from .robots.kr15 import MDH_TABLE
-
-    return MDH_TABLE

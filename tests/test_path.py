@@ -151,3 +151,14 @@ def test_both_ik_methods_give_a_converged_continuous_path(method):
     assert bool(r.ik_converged.all())
     T = base.robot.fk(r.joints)
     assert (T[..., :3, 3] - r.poses[..., :3]).norm(dim=-1).max() < 1e-5
+
+
+def test_robot_mdh_reads_the_table_back_from_the_urdf_model():
+    from nurbs_env.path import robot_mdh
+    from nurbs_env.robots.analytic_ik import mdh_geometry
+    from nurbs_env.robots.kr15 import MDH_TABLE
+
+    import dataclasses
+
+    got, ref = dataclasses.astuple(robot_mdh(kr15())), dataclasses.astuple(mdh_geometry(MDH_TABLE))
+    assert all(math.isclose(a, b, abs_tol=1e-12) for a, b in zip(got, ref, strict=True))
