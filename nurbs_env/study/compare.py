@@ -12,9 +12,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .executors import Executor
-from .runner import StudyProgress, run_study
+from .runner import StudyProgress, run_and_render
 from .runs import RunSpec
-from .store import StudyStore
 
 KIND = "compare"
 DEFAULT_OPTIMIZERS = ("pso-w", "pso-c", "pso-wc", "cma", "random", "sb3-ppo")
@@ -92,11 +91,5 @@ def compare(out: str | os.PathLike, *, executor: Executor | None = None, progres
     for the other arguments.
     """
     cfg = compare_config(**config)
-    store = StudyStore.create_or_open(out, KIND, cfg)
-    outcome = run_study(store, compare_specs(cfg), executor=executor, progress=progress,
-                        max_runs=max_runs, retry_failed=retry_failed)
-    if render and outcome.complete:
-        from .render import render_study
-
-        render_study(out)
-    return outcome
+    return run_and_render(out, KIND, cfg, compare_specs(cfg), render=render, executor=executor, progress=progress,
+                          max_runs=max_runs, retry_failed=retry_failed)

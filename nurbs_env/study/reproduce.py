@@ -19,9 +19,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .executors import Executor
-from .runner import StudyProgress, run_study
+from .runner import StudyProgress, run_and_render
 from .runs import RunSpec
-from .store import StudyStore
 
 KIND = "reproduce"
 PAPER_SCENARIOS = ("paper-free", "paper-obstacle")
@@ -116,11 +115,5 @@ def reproduce(out: str | os.PathLike, *, executor: Executor | None = None, progr
     every run is stored (``render=False`` skips them; ``nurbs-env plot`` draws them later).
     """
     cfg = reproduce_config(**config)
-    store = StudyStore.create_or_open(out, KIND, cfg)
-    outcome = run_study(store, reproduce_specs(cfg), executor=executor, progress=progress,
-                        max_runs=max_runs, retry_failed=retry_failed)
-    if render and outcome.complete:
-        from .render import render_study
-
-        render_study(out)
-    return outcome
+    return run_and_render(out, KIND, cfg, reproduce_specs(cfg), render=render, executor=executor, progress=progress,
+                          max_runs=max_runs, retry_failed=retry_failed)

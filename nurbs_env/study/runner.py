@@ -94,3 +94,16 @@ def _short(record: dict) -> str:
     if record.get("status") != "ok":
         return f"FAILED ({record.get('error', '?')[:60]})"
     return f"fitness {record['best_fitness']:.4f}"
+
+
+def run_and_render(out, kind: str, config: dict, specs: Sequence[RunSpec], *, render: bool = True,
+                   **run_options) -> StudyProgress:
+    """Open (or create) the study folder ``out`` for ``config``, run the missing ``specs``
+    (:func:`run_study` with ``run_options``) and, once every run is stored, draw its figures and report."""
+    store = StudyStore.create_or_open(out, kind, config)
+    outcome = run_study(store, specs, **run_options)
+    if render and outcome.complete:
+        from .render import render_study
+
+        render_study(out)
+    return outcome
