@@ -9,22 +9,14 @@ import pytest
 import torch
 
 from nurbs_env.robots.analytic_ik import BRANCHES, branch_solution, ik_candidates, mdh_geometry, nearest_solution
-from nurbs_env.robots.kr15 import MDH_TABLE
+from nurbs_env.robots.kr15 import MDH_TABLE, PAPER_VIA_JOINTS
 
 PI = math.pi
 #: KUKA-like limits [rad] (joint 1 +-185, 2 -155..35, 3 -130..154, 4 +-350, 5 +-130, 6 +-350 deg).
 LIMITS = np.radians([[-185.0, -155.0, -130.0, -350.0, -130.0, -350.0],
                      [185.0, 35.0, 154.0, 350.0, 130.0, 350.0]])
-#: The paper's seven via points (Section 4), all with q5 = 0.
-VIA = np.array([
-    [0, -PI / 2, 0, 0, 0, 0],
-    [PI / 3, -PI / 3, -PI / 12, 0, 0, 0],
-    [PI / 3, -PI / 4, PI / 6, 0, 0, 0],
-    [5 * PI / 36, -PI / 4, PI / 18, 0, 0, 0],
-    [-5 * PI / 36, -PI / 4, PI / 18, 0, 0, 0],
-    [-PI / 3, -PI / 4, PI / 6, 0, 0, 0],
-    [-PI / 3, -PI / 3, -PI / 12, 0, 0, 0],
-])
+#: The paper's seven via points (Section 4), all with q5 = 0 (pinned by hand in test_kr15_tables.py).
+VIA = np.array(PAPER_VIA_JOINTS)
 
 
 def fk_numpy(q: np.ndarray, table=MDH_TABLE) -> np.ndarray:

@@ -12,18 +12,11 @@ import torch
 
 from nurbs_env import scenarios
 from nurbs_env.collision import arm_clearance, point_cylinder_distance, segment_cylinder_distance
+from nurbs_env.robots.kr15 import PAPER_VIA_JOINTS as KR15_VIA
 from nurbs_env.scenarios import IKSettings, RandomScenarioConfig, Scenario, ScenarioError, random_scenario
 
 PI = math.pi
-PAPER_VIA_JOINTS = [  # Section 4 of the paper
-    [0, -PI / 2, 0, 0, 0, 0],
-    [PI / 3, -PI / 3, -PI / 12, 0, 0, 0],
-    [PI / 3, -PI / 4, PI / 6, 0, 0, 0],
-    [5 * PI / 36, -PI / 4, PI / 18, 0, 0, 0],
-    [-5 * PI / 36, -PI / 4, PI / 18, 0, 0, 0],
-    [-PI / 3, -PI / 4, PI / 6, 0, 0, 0],
-    [-PI / 3, -PI / 3, -PI / 12, 0, 0, 0],
-]
+PAPER_VIA_JOINTS = [list(q) for q in KR15_VIA]  # Section 4, pinned by hand in test_kr15_tables.py
 GOOD = """\
 name = "case"
 via_joints = [[0, -1.5, 0, 0, 0, 0], [0.5, -1.0, 0.2, 0, 0.3, 0]]
