@@ -574,3 +574,18 @@ class NurbsPath:
         """Control points (B, m, D) and the curve with its first two u-derivatives (B, n, D) at ``u``."""
         cp = self.control_points(weights)  # (B, m, D)
         return NurbsSamples(cp, *_evaluate(cp, weights, self.basis))
+
+    def points_at(self, control_points: torch.Tensor, weights: torch.Tensor, rows: torch.Tensor,
+                  u: torch.Tensor) -> torch.Tensor:
+        """The curve C(u) of path ``rows[k]`` at ``u[k]``: parameters that differ from path to path.
+
+        Args:
+            control_points: (B, m, D) from :meth:`control_points`. weights: (B, m).
+            rows: (K,) int64 path index of each point. u: (K,) parameters in [0, 1].
+
+        Returns:
+            (K, D) points, equal to :meth:`sample`'s where ``u`` is a sample parameter.
+        """
+        basis = bspline_basis(self.knots, u, DEGREE, 0)[0]  # (K, m)
+        wb = basis * weights[rows]  # (K, m)  w_j B_j(u)
+        return torch.einsum("km,kmd->kd", wb, control_points[rows]) / wb.sum(-1, keepdim=True)  # (K, D)

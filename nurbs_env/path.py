@@ -1,47 +1,27 @@
-"""From sampled operational-space poses to a joint trajectory: IK along the path, timing, derivatives.
+"""Joint-path primitives: wrist-branch chaining, wrapping into the joint ranges, timing, derivatives.
 
-Pure batched functions (batch dimensions first). The path problem (:mod:`nurbs_env.problem`)
-chains them; nothing here keeps state.
+Pure batched functions (batch dimensions first), no robot and no state. The joint path of a curve
+(:mod:`nurbs_env.joint_path`) chains closed-form IK solutions with :func:`continuous_joint_path`
+(the wrist flip (q4 + pi, -q5, q6 + pi) and 2 pi unwraps, chosen per segment and composed with
+cumulative sums, no loop over samples) after :func:`resplit_singular_wrists`, and fits the ranges
+with :func:`wrap_into_limits`.
 
-Joint path (paper Section 3.2): every sample pose is solved by the closed-form IK of the KR15's
-spherical wrist (:mod:`nurbs_env.robots.analytic_ik`) nearest a reference, the piecewise-linear
-interpolation of the via-point joint vectors in u; the branches are then chained for continuity
-(:func:`continuous_joint_path`: the wrist flip (q4 + pi, -q5, q6 + pi) and 2 pi unwraps, chosen
-per segment and composed with cumulative sums, no loop over samples); finally the paper's iterative
-pseudo-inverse-Jacobian IK (:meth:`Robot.ik`), started from that solution, decides convergence
-(f_s). ``ik_method="iterative"`` skips the closed form and runs the damped pseudo-inverse from the
-interpolated reference, as the paper does.
-
-Timing (Eq. 18): with speed limits alone, the segment between samples i and i+1 takes
-max_j |q_{i+1,j} - q_{i,j}| / v_max,j; with acceleration limits too, a time-optimal
-forward-backward pass over the samples (:func:`segment_durations`).
+Timing (Eq. 18): with speed limits alone, the segment between points i and i+1 takes
+max_j |q_{i+1,j} - q_{i,j}| / v_max,j; with acceleration limits too, a forward-backward pass over the
+points (:func:`segment_durations`).
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import torch
 from torch import Tensor
-
-from .robots.analytic_ik import branch_solution, ik_candidates, mdh_geometry, nearest_solution
-from .rotations import quaternion_to_matrix
 
 TWO_PI = 2.0 * math.pi
 
 #: Joints (0-based) of the spherical wrist and the branch map between its two solutions.
 WRIST = (3, 4, 5)
-
-
-class JointPath(NamedTuple):
-    """IK along a sampled path for B paths of n samples."""
-
-    joints: Tensor  # (B, n, dof) [rad], continuous and inside the joint limits where possible
-    converged: Tensor  # (B, n) bool: iterative IK converged at that sample
-    within_limits: Tensor  # (B,) bool: the whole path fits the joint ranges
-    max_jump: Tensor  # (B,) [rad] largest single-joint change between consecutive samples
-    iterations: Tensor  # (B, n) iterations the iterative IK used
 
 
 def interpolate_joints(u: Tensor, u_via: Tensor, via_joints: Tensor) -> Tensor:
@@ -74,14 +54,18 @@ def _wrist_turn(q: Tensor) -> Tensor:
     return turn
 
 
-def resplit_singular_wrists(q: Tensor, tol: float = 1e-6) -> Tensor:
+def resplit_singular_wrists(q: Tensor, tol: float = 1e-6, take_next: Tensor | None = None) -> Tensor:
     """At samples where the wrist is singular (|sin q5| < tol) only q4 + q6 is defined: split it with
-    q4 taken from the neighbouring sample (the next for sample 0, else the previous), so the chain
-    does not start or end with a spurious swing of joints 4 and 6 (the paper's via points all have
-    q5 = 0, and the path's end points are via points).
+    q4 taken from a neighbouring sample, so that the chain does not swing joints 4 and 6 there.
+
+    The neighbour is the previous sample (the next one for sample 0), or the next one where
+    ``take_next`` says so (the departure side of a singular via point, see
+    :mod:`nurbs_env.joint_path`). The paper's via points all have q5 = 0.
 
     Args:
         q: (B, n, dof) [rad] per-sample IK solutions.
+        tol: threshold on |sin q5|.
+        take_next: optional (B, n) bool, True where q4 comes from sample i + 1.
 
     Returns:
         (B, n, dof), the same poses.
@@ -89,6 +73,9 @@ def resplit_singular_wrists(q: Tensor, tol: float = 1e-6) -> Tensor:
     a, b, c = WRIST
     singular = torch.sin(q[..., b]).abs() < tol  # (B, n)
     neighbour = torch.cat([q[:, 1:2, a], q[:, :-1, a]], 1)  # (B, n) q4 of sample 1, then of i - 1
+    if take_next is not None:
+        following = torch.cat([q[:, 1:, a], q[:, -1:, a]], 1)  # (B, n) q4 of i + 1 (the last: itself)
+        neighbour = torch.where(take_next, following, neighbour)
     q4 = torch.where(singular, neighbour, q[..., a])
     keep = torch.where(torch.cos(q[..., b]) < 0, q4 - q[..., a], q[..., a] - q4)  # q4 + q6, or q6 - q4 at cos q5 = -1
     q6 = torch.where(singular, q[..., c] + keep, q[..., c])
@@ -135,7 +122,37 @@ def continuous_joint_path(q: Tensor, wrist_flip: bool = True) -> Tensor:
     return torch.cat([q[:, :1], chained], dim=1)
 
 
-def wrap_into_limits(q: Tensor, joint_limits: Tensor) -> tuple[Tensor, Tensor]:
+def path_extremes(q: Tensor, u: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """Smallest and largest value of each joint along B joint paths, (B, dof) each.
+
+    With ``u`` the extremes are those of the continuous path, not of its points: at every interior
+    local extremum of a joint the parabola through it and its two neighbours (in u) gives the peak,
+    which is off by O(h^3) instead of the O(h^2) of the point itself. Triples around a zero-length
+    segment (padding, a reorientation at one u) keep their point values.
+
+    Args:
+        q: (B, m, dof) [rad]. u: optional (B, m) non-decreasing parameters of the points.
+    """
+    lo, hi = q.amin(dim=1), q.amax(dim=1)
+    if u is None or q.shape[1] < 3:
+        return lo, hi
+    h0, h1 = (u[:, 1:-1] - u[:, :-2])[..., None], (u[:, 2:] - u[:, 1:-1])[..., None]  # (B, m-2, 1)
+    y0, y1, y2 = q[:, :-2], q[:, 1:-1], q[:, 2:]  # (B, m-2, dof)
+    proper = (h0 > 0) & (h1 > 0)
+    h0s, h1s = torch.where(proper, h0, 1.0), torch.where(proper, h1, 1.0)
+    s0, s1 = (y1 - y0) / h0s, (y2 - y1) / h1s
+    slope = (s0 * h1s + s1 * h0s) / (h0s + h1s)  # q'(u) at the middle point
+    curvature = 2.0 * (s1 - s0) / (h0s + h1s)  # q''(u)
+    bend = torch.where(curvature != 0, curvature, 1.0)
+    peak = y1 - slope * slope / (2.0 * bend)  # (B, m-2, dof) the parabola's vertex value
+    is_max = proper & (y1 >= y0) & (y1 >= y2) & (curvature < 0)
+    is_min = proper & (y1 <= y0) & (y1 <= y2) & (curvature > 0)
+    hi = torch.maximum(hi, torch.where(is_max, peak, y1).amax(dim=1))
+    lo = torch.minimum(lo, torch.where(is_min, peak, y1).amin(dim=1))
+    return lo, hi
+
+
+def wrap_into_limits(q: Tensor, joint_limits: Tensor, u: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """Shift each joint's whole path by a multiple of 2 pi so that it fits the joint range.
 
     Among the shifts that fit, the one nearest zero is used (the path stays where the IK put it
@@ -145,101 +162,20 @@ def wrap_into_limits(q: Tensor, joint_limits: Tensor) -> tuple[Tensor, Tensor]:
     Args:
         q: (B, n, dof) [rad] continuous joint paths.
         joint_limits: (2, dof) [rad].
+        u: optional (B, n) parameters of the points: the extremes are then those of the continuous
+            path (:func:`path_extremes`).
 
     Returns:
-        q shifted (B, n, dof) and within (B,) bool: every joint inside its range at every sample.
+        q shifted (B, n, dof) and within (B,) bool: every joint inside its range along the path.
     """
     lower, upper = joint_limits[0], joint_limits[1]  # (dof,)
     tol = 1e-9
-    lowest = torch.ceil((lower - tol - q.amin(dim=1)) / TWO_PI)  # (B, dof) smallest shift fitting the minimum
-    highest = torch.floor((upper + tol - q.amax(dim=1)) / TWO_PI)  # (B, dof) largest fitting the maximum
+    q_min, q_max = path_extremes(q, u)  # (B, dof)
+    lowest = torch.ceil((lower - tol - q_min) / TWO_PI)  # (B, dof) smallest shift fitting the minimum
+    highest = torch.floor((upper + tol - q_max) / TWO_PI)  # (B, dof) largest fitting the maximum
     m = torch.minimum(torch.maximum(torch.zeros_like(lowest), lowest), highest.clamp_min(lowest))  # (B, dof)
     within = (lowest <= highest).all(dim=-1)  # (B,)
     return q + TWO_PI * m[:, None, :], within
-
-
-def solve_joint_path(
-    robot,
-    poses: Tensor,
-    q_ref: Tensor,
-    *,
-    method: str = "analytic",
-    max_iterations: int = 100,
-    pos_tol: float = 1e-5,
-    rot_tol: float = 1e-4,
-    damping: float = 1e-4,
-    branch: int | None = None,
-) -> JointPath:
-    """Inverse kinematics of every sample of B paths at once, chained for continuity.
-
-    Args:
-        robot: :class:`nurbs_env.robots.Robot` (the closed form assumes the KR15 MDH layout).
-        poses: (B, n, 7) sample poses: xyz [m] + unit quaternion (w, x, y, z).
-        q_ref: (n, dof) [rad] reference joints per sample (interpolated via-point joints).
-        method: "analytic" (closed form nearest q_ref, checked and refined by the iterative IK) or
-            "iterative" (the damped pseudo-inverse IK alone, started at q_ref).
-        max_iterations, pos_tol, rot_tol, damping: settings of the iterative IK (Section 3.2).
-        branch: the closed-form branch (shoulder and elbow, see :func:`via_branch`) shared by the
-            via points; only that branch is solved and the wrist flip is left to the chaining.
-            None: every sample takes the candidate nearest ``q_ref`` (8 branches, 4x the work).
-
-    Returns:
-        :class:`JointPath`.
-    """
-    B, n = poses.shape[:2]
-    start = q_ref.expand(B, n, q_ref.shape[-1])  # (B, n, dof)
-    if method == "analytic":
-        pose = torch.zeros(B, n, 4, 4, dtype=poses.dtype, device=poses.device)
-        pose[..., :3, :3] = quaternion_to_matrix(poses[..., 3:])
-        pose[..., :3, 3] = poses[..., :3]
-        pose[..., 3, 3] = 1.0
-        if branch is None:
-            guess, _ = nearest_solution(pose, start, robot_mdh(robot), robot.joint_limits)  # (B, n, dof)
-        else:
-            guess, _ = branch_solution(pose, robot_mdh(robot), branch, start)  # (B, n, dof)
-        guess = continuous_joint_path(resplit_singular_wrists(guess))
-    elif method == "iterative":
-        guess = start
-    else:
-        raise ValueError(f"ik method must be 'analytic' or 'iterative'; got {method!r}")
-    ik = robot.ik(
-        poses, guess, max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol, damping=damping
-    )
-    joints = continuous_joint_path(resplit_singular_wrists(ik.q)) if method == "iterative" else ik.q
-    joints, within = wrap_into_limits(joints, robot.joint_limits)
-    jump = (joints[:, 1:] - joints[:, :-1]).abs().amax(dim=(1, 2))  # (B,)
-    return JointPath(joints, ik.converged, within, jump, ik.iterations)
-
-
-def via_branch(robot, via_joints: Tensor) -> int | None:
-    """The closed-form branch (wrist unflipped) that every via joint vector lies on, or None.
-
-    Args:
-        robot: :class:`nurbs_env.robots.Robot` with the KR15 MDH layout.
-        via_joints: (K, dof) [rad].
-    """
-    T = robot.fk(via_joints)  # (K, 4, 4)
-    cand, valid = ik_candidates(T, robot_mdh(robot), via_joints)  # (K, 8, 6), (K, 8)
-    d = torch.remainder(cand[..., :3] - via_joints[:, None, :3] + math.pi, TWO_PI) - math.pi  # (K, 8, 3)
-    match = valid & (d.abs().amax(-1) < 1e-6)  # (K, 8) the arm joints agree
-    shared = match.all(dim=0)  # (8,)
-    return int(shared.nonzero()[0]) if bool(shared.any()) else None
-
-
-def robot_mdh(robot):
-    """The modified-DH table (alpha_{j-1}, a_{j-1}, d_j) read back from a Robot's fixed joint transforms.
-
-    Each fixed part is RotX(alpha) TransX(a) TransZ(d): rotation RotX(alpha), translation
-    (a, -d sin alpha, d cos alpha). :func:`~nurbs_env.robots.analytic_ik.mdh_geometry` then checks that the
-    table has the KR15's structure (ValueError otherwise), so the closed form serves any such arm.
-    """
-    rot = robot.joint_rotations.detach().to("cpu", torch.float64)  # (dof, 3, 3)
-    t = robot.joint_translations.detach().to("cpu", torch.float64)  # (dof, 3)
-    alpha = torch.atan2(rot[:, 2, 1], rot[:, 1, 1])  # (dof,)
-    d = t[:, 2] * torch.cos(alpha) - t[:, 1] * torch.sin(alpha)
-    return mdh_geometry(tuple(zip(alpha.tolist(), t[:, 0].tolist(), d.tolist())))
-
-
 
 
 def segment_durations(joints: Tensor, velocity_limits: Tensor, acceleration_limits: Tensor | None = None) -> Tensor:
@@ -251,7 +187,8 @@ def segment_durations(joints: Tensor, velocity_limits: Tensor, acceleration_limi
     limits through sdot_{i+1}^2 <= sdot_i^2 + 2 a_i, a_i = min_j a_max,j / |dq_ij| (the centripetal
     term q'' sdot^2 is neglected), forward from rest at the start and backward to rest at the end;
     both passes are closed-form min-plus recurrences solved with cumulative sums and ``cummin``.
-    Segment i then takes 2 / (sdot_i + sdot_{i+1}).
+    Segment i then takes 2 / (sdot_i + sdot_{i+1}). A zero-length segment (a padding point repeated)
+    takes no time and leaves sdot unchanged.
 
     Args:
         joints: (B, n, dof) [rad].
@@ -266,14 +203,15 @@ def segment_durations(joints: Tensor, velocity_limits: Tensor, acceleration_limi
     if acceleration_limits is None:
         return speed_time
     tiny = torch.finfo(joints.dtype).tiny
-    seg_speed = 1.0 / speed_time.clamp_min(tiny)  # (B, n-1) max sdot within each segment
+    still = speed_time == 0  # (B, n-1) zero-length segments (padding): no limit, no time
+    seg_speed = torch.where(still, math.inf, 1.0 / speed_time.clamp_min(tiny))  # (B, n-1) max sdot in each
     inf = torch.full_like(seg_speed[:, :1], float("inf"))
     left = torch.cat([inf, seg_speed], 1)  # (B, n)
     right = torch.cat([seg_speed, inf], 1)
     speed_sq = torch.minimum(left, right) ** 2  # (B, n) sdot^2 bound at the samples
     speed_sq[:, 0] = 0.0
     speed_sq[:, -1] = 0.0
-    acc = (acceleration_limits / dq.clamp_min(tiny)).amin(dim=-1)  # (B, n-1) max sddot per segment
+    acc = (acceleration_limits / dq.clamp_min(tiny)).amin(dim=-1).masked_fill(still, 0.0)  # (B, n-1) max sddot
     gain = torch.cat([torch.zeros_like(acc[:, :1]), torch.cumsum(2.0 * acc, 1)], 1)  # (B, n)
 
     def forward_pass(limit_sq: Tensor, gain: Tensor) -> Tensor:
@@ -285,7 +223,7 @@ def segment_durations(joints: Tensor, velocity_limits: Tensor, acceleration_limi
     bwd = forward_pass(speed_sq.flip(1), back_gain).flip(1)
     sdot = torch.minimum(fwd, bwd).clamp_min(0.0).sqrt()  # (B, n)
     accel_time = 2.0 / (sdot[:, 1:] + sdot[:, :-1]).clamp_min(tiny)  # (B, n-1)
-    return torch.maximum(accel_time, speed_time)
+    return torch.maximum(accel_time, speed_time).masked_fill(still, 0.0)
 
 
 def time_stamps(durations: Tensor) -> Tensor:
@@ -293,7 +231,7 @@ def time_stamps(durations: Tensor) -> Tensor:
     return torch.cat([torch.zeros_like(durations[:, :1]), torch.cumsum(durations, 1)], 1)
 
 
-def time_derivatives(joints: Tensor, times: Tensor) -> tuple[Tensor, Tensor]:
+def time_derivatives(joints: Tensor, times: Tensor, count: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """Joint velocities and accelerations along the sample time stamps.
 
     At an interior sample: the derivatives of the quadratic through it and its two neighbours (the
@@ -308,6 +246,8 @@ def time_derivatives(joints: Tensor, times: Tensor) -> tuple[Tensor, Tensor]:
     Args:
         joints: (B, n, dof) [rad], n >= 3.
         times: (B, n) [s] non-decreasing.
+        count: optional (B,) points per row before a padding that repeats the row's last point; the end
+            rule then applies at point count - 1 (the padding copies its values).
 
     Returns:
         velocities (B, n, dof) [rad/s] and accelerations (B, n, dof) [rad/s^2].
@@ -320,4 +260,10 @@ def time_derivatives(joints: Tensor, times: Tensor) -> tuple[Tensor, Tensor]:
     acc = 2.0 * (s1 - s0) / (h0 + h1)  # (B, n-2, dof)
     velocities = torch.cat([slope[:, :1], vel_mid, slope[:, -1:]], 1)
     accelerations = torch.cat([acc[:, :1], acc, acc[:, -1:]], 1)
+    if count is not None:
+        n = joints.shape[1]
+        end = (count - 1).clamp(2, n - 1)[:, None, None].expand(-1, 1, joints.shape[-1])  # (B, 1, dof)
+        after = torch.arange(n, device=joints.device)[None, :, None] >= end  # (B, n, 1) the end and its padding
+        velocities = torch.where(after, torch.gather(slope, 1, end - 1), velocities)
+        accelerations = torch.where(after, torch.gather(acc, 1, end - 2), accelerations)
     return velocities, accelerations

@@ -28,9 +28,11 @@ from torch import Tensor
 from . import cost as C
 from .collision import moving_links, point_cylinder_distance, segment_cylinder_distance
 from .nurbs import NurbsPath
-from .path import (
-    interpolate_joints, robot_mdh, segment_durations, solve_joint_path, time_derivatives, time_stamps, via_branch,
+from .joint_path import (
+    JointPath, TrackingGrid, refined_joint_path, robot_mdh, sampled_joint_path, singular_via_points,
+    solve_joint_path, via_branch,
 )
+from .path import interpolate_joints, segment_durations, time_derivatives, time_stamps
 from .robots import Robot, kr15
 from .robots.analytic_ik import nearest_solution
 from .rotations import make_continuous, matrix_to_quaternion, quaternion_to_matrix
@@ -55,7 +57,11 @@ class PathResult:
 
     With ``details=True`` (else None): u (n,), knots (21,), control_points (B, 16, 7), poses (B, n, 7)
     xyz [m] + unit quaternion (w, x, y, z), joints (B, n, 6) [rad], times (B, n) [s] from 0 to f_t,
-    joint_velocities (B, n, 6) [rad/s], joint_accelerations (B, n, 6) [rad/s^2], torques (B, n, 6) [N m].
+    joint_velocities (B, n, 6) [rad/s], joint_accelerations (B, n, 6) [rad/s^2], torques (B, n, 6) [N m]
+    (all at the n samples); and the refined joint path that the cost terms are summed over
+    (:mod:`nurbs_env.joint_path`): refined_u (B, m), refined_joints (B, m, 6) [rad], refined_times (B, m)
+    [s], refined_count (B,) points per row (rows are padded with their last point), refined_sample_index
+    (B, n) where each sample sits in those rows.
     """
 
     weights: Tensor
@@ -74,6 +80,11 @@ class PathResult:
     joint_velocities: Tensor | None = None
     joint_accelerations: Tensor | None = None
     torques: Tensor | None = None
+    refined_u: Tensor | None = None
+    refined_joints: Tensor | None = None
+    refined_times: Tensor | None = None
+    refined_count: Tensor | None = None
+    refined_sample_index: Tensor | None = None
 
     def __len__(self) -> int:
         return self.fitness.shape[0]
@@ -116,6 +127,8 @@ class PathProblem:
         self._nurbs = NurbsPath.build(self.via_poses, tangents, curvatures, n_samples=int(scenario.n_samples))
         self._q_ref = interpolate_joints(self._nurbs.u, self._nurbs.u_via, self.via_joints)  # (n, 6)
         self._branch = via_branch(self.robot, self.via_joints)  # closed-form branch of the via points
+        delta = 100.0 * math.sqrt(torch.finfo(dtype).eps)  # one-sided points beside singular via points (u)
+        self._grid = TrackingGrid.build(self._nurbs.u, self._nurbs.u_via, singular_via_points(self.via_joints), delta)
         self.obstacles = as_tensor(scenario.obstacles).reshape(-1, 5)  # (M, 5)
         self.velocity_limits = (
             self.robot.velocity_limits if scenario.velocity_limits is None else as_tensor(scenario.velocity_limits)
@@ -167,6 +180,10 @@ class PathProblem:
     def evaluate(self, weights, details: bool = False) -> PathResult:
         """The paper's cost and fitness for a batch of weight vectors.
 
+        The stages, each a public method: :meth:`curve` (the 16 x 16 solve) -> :meth:`joint_path`
+        (the continuous IK solution, refined) -> :meth:`timing` (Eq. 18 over the refined path) ->
+        :meth:`collisions` -> :meth:`cost_terms`.
+
         Args:
             weights: (B, 16) or (16,) NURBS weights inside ``bounds``, torch tensor or numpy array.
             details: also return the path, joints, times, joint velocities/accelerations and torques.
@@ -178,44 +195,97 @@ class PathProblem:
             ValueError: wrong shape, non-finite or out-of-bounds weights.
         """
         w = self._check_weights(weights)
-        ik = self.ik
-        samples = self._nurbs.sample(w)
-        xyz = samples.points[..., :3]  # (B, n, 3)
-        quat = samples.points[..., 3:]
-        quat = quat / quat.norm(dim=-1, keepdim=True).clamp_min(1e-12)  # (B, n, 4)
-        poses = torch.cat([xyz, quat], -1)  # (B, n, 7)
-
-        jp = solve_joint_path(
-            self.robot, poses, self._q_ref, method=ik.method, max_iterations=ik.max_iterations,
-            pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping, branch=self._branch,
-        )
-        joints = jp.joints  # (B, n, 6)
-        ik_ok = jp.converged.all(dim=1) & jp.within_limits & (jp.max_jump <= ik.jump_threshold)  # (B,)
-        durations = segment_durations(joints, self.velocity_limits, self.acceleration_limits)  # (B, n-1)
-        collisions, clearance = self._collisions(joints)
-
-        n = self.n_samples
-        terms = {
-            "time": durations.sum(dim=1),
-            "joint_distance": C.joint_distance(joints),
-            "cartesian_distance": C.cartesian_distance(xyz),
-            "obstacle": C.obstacle_penalty(collisions, n, self.dtype),
-            "singularity": C.singularity_penalty(~ik_ok, n, ik.max_iterations, self.dtype),
-        }
+        control_points = self.curve(w)
+        jp, poses = self.joint_path(w, control_points)
+        durations = self.timing(jp)
+        collisions, clearance = self.collisions(jp)
+        terms = self.cost_terms(jp, durations, collisions)
         total = sum(terms.values())
         out = dict(weights=w, fitness=C.fitness(total), cost=total, terms=terms,
-                   collisions=collisions, clearance=clearance, ik_converged=ik_ok)
+                   collisions=collisions, clearance=clearance, ik_converged=self.ik_feasible(jp))
         if details:
-            times = time_stamps(durations)
-            qd, qdd = time_derivatives(joints, times)
-            out.update(
-                u=self._nurbs.u, knots=self._nurbs.knots, control_points=samples.control_points, poses=poses,
-                joints=joints, times=times, joint_velocities=qd, joint_accelerations=qdd,
-                torques=self.robot.rnea(joints, qd, qdd, check=False),
-            )
+            out.update(self._details(jp, poses, durations, control_points))
         return PathResult(**out)
 
     __call__ = evaluate
+
+    # ------------------------------------------------------------------ stages
+
+    def curve(self, weights: Tensor) -> Tensor:
+        """Control points (B, 16, 7) of the NURBS through the via points (Eq. 16), weights (B, 16) checked."""
+        return self._nurbs.control_points(weights)
+
+    def poses_at(self, weights: Tensor, control_points: Tensor, rows: Tensor, u: Tensor) -> Tensor:
+        """Poses (K, 7) of the curves ``rows`` (K,) at ``u`` (K,): xyz [m] + unit quaternion (w, x, y, z)."""
+        p = self._nurbs.points_at(control_points, weights, rows, u)  # (K, 7)
+        quat = p[:, 3:] / p[:, 3:].norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        return torch.cat([p[:, :3], quat], -1)
+
+    def joint_path(self, weights: Tensor, control_points: Tensor) -> tuple[JointPath, Tensor]:
+        """The joint path of each curve and the sample poses (B, n, 7).
+
+        ``ik.method = "analytic"`` (default): the continuous IK solution refined where a joint moves
+        more than :data:`~nurbs_env.joint_path.MAX_STEP` (:func:`~nurbs_env.joint_path.refined_joint_path`);
+        the paper's iterative IK runs at the n samples from it and decides f_s. ``"iterative"``: the
+        paper's damped pseudo-inverse IK alone at the n samples, chained sample to sample (not refined).
+        """
+        ik = self.ik
+        B = weights.shape[0]
+        pose_at = lambda rows, u: self.poses_at(weights, control_points, rows, u)  # noqa: E731
+        if ik.method == "analytic":
+            return refined_joint_path(
+                self.robot, pose_at, self._grid, B, self._nurbs.u_via, self.via_joints, branch=self._branch,
+                max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping,
+            )
+        u = self._nurbs.u
+        poses = pose_at(torch.arange(B, device=self.device).repeat_interleave(u.shape[0]), u.repeat(B))
+        poses = poses.reshape(B, u.shape[0], 7)
+        joints, result = solve_joint_path(
+            self.robot, poses, self._q_ref, method=ik.method, max_iterations=ik.max_iterations,
+            pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping, branch=self._branch,
+        )
+        jp = sampled_joint_path(joints, u, poses[..., :3], result.converged, result.iterations, self.robot.joint_limits)
+        return jp, poses
+
+    def timing(self, jp: JointPath) -> Tensor:
+        """Durations (B, m-1) [s] of the refined path's segments under the scenario's limits (Eq. 18)."""
+        return segment_durations(jp.refined.joints, self.velocity_limits, self.acceleration_limits)
+
+    def collisions(self, jp: JointPath) -> tuple[Tensor, Tensor]:
+        """Samples in collision (B,) int64 and the clearance (B,) [m] of the arm along the joint path."""
+        return self._collisions(jp.joints)
+
+    def ik_feasible(self, jp: JointPath) -> Tensor:
+        """(B,) bool: IK converged at every sample, the path fits the ranges and has no jump (f_s = 0)."""
+        return jp.converged.all(dim=1) & jp.within_limits & (jp.max_jump <= self.ik.jump_threshold)
+
+    def cost_terms(self, jp: JointPath, durations: Tensor, collisions: Tensor) -> dict[str, Tensor]:
+        """The paper's terms (Eq. 17), each (B,): f_t and f_q summed over the refined path, f_dis its
+        Cartesian length, f_ob from the samples in collision, f_s from :meth:`ik_feasible`."""
+        n, ik = self.n_samples, self.ik
+        return {
+            "time": durations.sum(dim=1),
+            "joint_distance": C.joint_distance(jp.refined.joints),
+            "cartesian_distance": C.cartesian_distance(jp.refined.positions),
+            "obstacle": C.obstacle_penalty(collisions, n, self.dtype),
+            "singularity": C.singularity_penalty(~self.ik_feasible(jp), n, ik.max_iterations, self.dtype),
+        }
+
+    def _details(self, jp: JointPath, poses: Tensor, durations: Tensor, control_points: Tensor) -> dict:
+        """The trajectory at the samples and on the refined path (see :class:`PathResult`)."""
+        refined = jp.refined
+        times = time_stamps(durations)  # (B, m)
+        qd, qdd = time_derivatives(refined.joints, times, refined.count)  # (B, m, 6)
+        take = lambda x: torch.gather(x, 1, refined.sample_index[..., None].expand(-1, -1, x.shape[-1]))  # noqa: E731
+        joints, qd, qdd = jp.joints, take(qd), take(qdd)
+        return dict(
+            u=self._nurbs.u, knots=self._nurbs.knots, control_points=control_points, poses=poses,
+            joints=joints, times=torch.gather(times, 1, refined.sample_index), joint_velocities=qd,
+            joint_accelerations=qdd, torques=self.robot.rnea(joints, qd, qdd, check=False),
+            refined_u=refined.u, refined_joints=refined.joints, refined_times=times, refined_count=refined.count,
+            refined_sample_index=refined.sample_index,
+        )
+
 
     # ------------------------------------------------------------------ pieces
 
@@ -370,4 +440,5 @@ class PathProblem:
         if bool(exact.any()):
             per_link[exact] = segment_cylinder_distance(a[exact], b[exact], self.obstacles, COLLISION_ITERATIONS) - radius
         return torch.minimum(per_link.amin(dim=(-2, -1)), d[..., -1, :].amin(-1))
+
 

@@ -154,7 +154,7 @@ def test_both_ik_methods_give_a_converged_continuous_path(method):
 
 
 def test_robot_mdh_reads_the_table_back_from_the_urdf_model():
-    from nurbs_env.path import robot_mdh
+    from nurbs_env.joint_path import robot_mdh
     from nurbs_env.robots.analytic_ik import mdh_geometry
     from nurbs_env.robots.kr15 import MDH_TABLE
 

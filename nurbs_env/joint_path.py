@@ -1,0 +1,409 @@
+"""The joint path of a curve: the continuous IK solution, refined in u where the arm moves fast.
+
+The paper (Section 3.2) solves the IK at the n samples. Chained sample by sample, a wrist that turns
+by more than pi between two samples (near q5 = 0) is followed the wrong way round, and the joint
+values depend on n. Here the joint path is the continuous IK solution of the curve
+(:func:`track_joint_path`), batched over paths:
+
+1. Grid: the n samples and, at every *singular via point* (``|sin q5| <= tol`` of the closed form, see
+   :mod:`nurbs_env.robots.analytic_ik`; every via point of the paper), an arrival and a departure entry
+   at its parameter u_v plus two points at ``u_v -+ delta`` (:class:`TrackingGrid`).
+2. Every point is solved by the closed form of the spherical wrist (the via points' shoulder/elbow
+   branch; the wrist flip and 2 pi turns are left to the chaining).
+3. The points are chained (:func:`~nurbs_env.path.continuous_joint_path`); every segment over which
+   some joint moves more than ``max_step`` is bisected in u, its midpoint solved and inserted, and the
+   chain redone, until every step is within the bound. Only flagged segments are refined.
+   Why the bound makes the chain that of the continuous solution: the candidates the chaining chooses
+   from differ by 2 pi in one joint or by the flip (pi, 2 q5, pi) on the wrist, so with every step
+   below ``MAX_STEP`` = 0.1 rad the nearest candidate is the only one within pi - 0.1 of the
+   previous point. It assumes that no joint makes a whole turn between two neighbouring samples,
+   which the tests check against a tracking at 50x the samples.
+4. Singular via points: only q4 + q6 (q4 - q6 at q5 = pi) is defined there. The arrival entry takes
+   q4 from the point at ``u_v - delta``, the departure entry from ``u_v + delta`` (the one-sided limits
+   to O(delta), the same for every n); the chain then gives the departure the flip and turns nearest
+   the arrival: **the split with the smallest wrist motion**. Where the two differ by more than
+   ``SELF_MOTION_TOL`` the arm stops there and counter-rotates q4 and q6 with the flange fixed: a
+   *self-motion* segment (equal u, nonzero joint change), whose travel counts in f_q and whose
+   duration counts in f_t. Where they agree (a curve that crosses q5 = 0 transversally, followed
+   through the flip) the two entries are one configuration.
+
+The result (:class:`JointPath`) holds the joints at the n samples and the refined path
+(:class:`RefinedPath`: padded rows, batch first), from which the cost terms are summed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from .path import WRIST, continuous_joint_path, interpolate_joints, resplit_singular_wrists, wrap_into_limits
+from .robots.analytic_ik import branch_solution, ik_candidates, mdh_geometry, nearest_solution
+from .rotations import quaternion_to_matrix
+
+__all__ = [
+    "MAX_STEP", "SELF_MOTION_TOL", "JointPath", "RefinedPath", "TrackingGrid", "robot_mdh",
+    "solve_joint_path", "track_joint_path", "via_branch",
+]
+
+TWO_PI = 2.0 * math.pi
+
+#: Largest single-joint change [rad] between neighbouring points of the refined path.
+MAX_STEP = 0.1
+#: Wrist change [rad] at a singular via point above which the arm stops and reorients there.
+SELF_MOTION_TOL = 1e-3
+#: Most bisection rounds: 1/99 / 2^40 ~ 1e-14 in u, the resolution of float64 parameters.
+MAX_ROUNDS = 40
+
+#: How a singular wrist at a point takes its q4: the usual rule, from the previous or the next point.
+AUTO, ARRIVAL, DEPARTURE = 0, 1, 2
+
+PoseFunction = Callable[[Tensor, Tensor], Tensor]  # (rows (K,), u (K,)) -> poses (K, 7)
+
+
+class RefinedPath(NamedTuple):
+    """The refined joint path of B curves: m points per row, rows padded with their last point.
+
+    Padding points repeat the row's last point (u = 1), so sums over segments (joint travel, time,
+    length) and minima over points ignore them.
+    """
+
+    u: Tensor  # (B, m) curve parameter, non-decreasing
+    joints: Tensor  # (B, m, dof) [rad], continuous, inside the joint ranges where the path fits
+    positions: Tensor  # (B, m, 3) [m] flange positions C(u)
+    count: Tensor  # (B,) int64 points before the padding
+    sample_index: Tensor  # (B, n) int64 position of each sample in the row
+    self_motion: Tensor  # (B, m-1) bool: segment k reorients the wrist at a singular via point
+
+
+class JointPath(NamedTuple):
+    """IK along B paths: the joints at the n samples, the verdicts, and the refined path."""
+
+    joints: Tensor  # (B, n, dof) [rad] at the samples (rows of ``refined.joints``)
+    converged: Tensor  # (B, n) bool: the paper's iterative IK converged at that sample
+    within_limits: Tensor  # (B,) bool: the refined path fits the joint ranges
+    max_jump: Tensor  # (B,) [rad] largest single-joint change between neighbouring refined points
+    iterations: Tensor  # (B, n) iterations the iterative IK used
+    refined: RefinedPath
+
+
+@dataclass(frozen=True)
+class TrackingGrid:
+    """The initial points of the tracking, the same for every path (built once per problem).
+
+    Attributes:
+        u: (n0,) parameters, non-decreasing (an arrival entry before its departure entry).
+        side: (n0,) int8 AUTO / ARRIVAL / DEPARTURE.
+        is_sample: (n0,) bool, n of them True, in the order of the samples.
+    """
+
+    u: Tensor
+    side: Tensor
+    is_sample: Tensor
+
+    @classmethod
+    def build(cls, u_samples: Tensor, u_via: Tensor, singular_via: Tensor, delta: float) -> "TrackingGrid":
+        """Samples plus arrival/departure entries and -+ ``delta`` points at the singular via points.
+
+        Args:
+            u_samples: (n,) sample parameters, increasing, from 0 to 1.
+            u_via: (K,) via parameters, increasing, from 0 to 1.
+            singular_via: (K,) bool, the wrist is singular at that via point.
+            delta: offset in u of the one-sided points.
+        """
+        entries = [(float(x), AUTO, True) for x in u_samples.tolist()]  # (u, side, is_sample)
+        last = len(u_via) - 1
+        for k, (uv, singular) in enumerate(zip(u_via.tolist(), singular_via.tolist())):
+            if not singular:
+                continue
+            hit = [i for i, e in enumerate(entries) if e[2] and e[0] == uv]
+            if k > 0:  # arrival: the sample at u_v if there is one
+                if hit:
+                    entries[hit[0]] = (uv, ARRIVAL, True)
+                else:
+                    entries.append((uv, ARRIVAL, False))
+                entries.append((uv - delta, AUTO, False))
+            if k < last:
+                if hit and k == 0:
+                    entries[hit[0]] = (uv, DEPARTURE, True)
+                else:
+                    entries.append((uv, DEPARTURE, False))
+                entries.append((uv + delta, AUTO, False))
+        entries.sort(key=lambda e: (e[0], e[1] == DEPARTURE))  # arrival before departure at equal u
+        like = u_samples
+        return cls(
+            u=torch.tensor([e[0] for e in entries], dtype=like.dtype, device=like.device),
+            side=torch.tensor([e[1] for e in entries], dtype=torch.int8, device=like.device),
+            is_sample=torch.tensor([e[2] for e in entries], dtype=torch.bool, device=like.device),
+        )
+
+
+def _chain(raw: Tensor, side: Tensor, tol: float) -> Tensor:
+    """Chained joints (B, m, dof) of per-point closed-form solutions, singular wrists split by ``side``."""
+    return continuous_joint_path(resplit_singular_wrists(raw, tol, take_next=side == DEPARTURE))
+
+
+def _passes_near_wrist_pole(raw: Tensor, side: Tensor) -> Tensor:
+    """(B, m-1) bool: the wrist pole (q5 = 0 or pi) lies beside segment k, nearer than its length.
+
+    The wrist axis direction in the q4 plane, v = sin q5 (cos q4, sin q4), is the same for both wrist
+    solutions and smooth along the curve. Where the chord from v_k to v_{k+1} passes the origin at a
+    distance below its own length, the curve may go through the pole (q4 continuous, q5 changing
+    sign: the flip) or around it (q4 sweeping by about pi): the end points cannot tell, so the
+    segment is refined until the pole is either clearly beside it or behind an end point. Segments
+    touching a singular via point's entries (exactly at the pole) are handled by the split rule.
+    """
+    a, b, c = WRIST
+    s5 = torch.sin(raw[..., b])  # (B, m)
+    v = torch.stack([s5 * torch.cos(raw[..., a]), s5 * torch.sin(raw[..., a])], -1)  # (B, m, 2)
+    start, d = v[:, :-1], v[:, 1:] - v[:, :-1]  # (B, m-1, 2)
+    length_sq = (d * d).sum(-1)  # (B, m-1)
+    t = -(start * d).sum(-1) / length_sq.clamp_min(torch.finfo(v.dtype).tiny)  # closest point to the pole
+    miss_sq = (start + t[..., None] * d).square().sum(-1)  # (B, m-1)
+    ordinary = (side[:, :-1] == AUTO) & (side[:, 1:] == AUTO)
+    return ordinary & (t > 0) & (t < 1) & (miss_sq < length_sq)
+
+
+def _gather_rows(x: Tensor, index: Tensor) -> Tensor:
+    """x (B, m, ...) reordered along dim 1 by index (B, m')."""
+    shape = index.shape + x.shape[2:]
+    return torch.gather(x, 1, index.reshape(*index.shape, *([1] * (x.ndim - 2))).expand(shape))
+
+
+def track_joint_path(
+    solve: Callable[[Tensor, Tensor], Tensor],
+    pose_at: PoseFunction,
+    grid: TrackingGrid,
+    batch: int,
+    *,
+    max_step: float = MAX_STEP,
+    max_rounds: int = MAX_ROUNDS,
+    singular_tol: float,
+) -> tuple[RefinedPath, Tensor]:
+    """The continuous IK solution of B curves, refined until no joint moves more than ``max_step``.
+
+    Args:
+        solve: (poses (K, 7), u (K,)) -> (K, dof) closed-form IK of one branch at those points.
+        pose_at: (rows (K,), u (K,)) -> (K, 7) the curve of path ``rows[k]`` at ``u[k]``.
+        grid: the initial points, shared by all B paths.
+        batch: B.
+        max_step: bound [rad] on every single-joint change between neighbouring points.
+        max_rounds: most bisection rounds; segments still above the bound after them are left as
+            they are (a discontinuity of the closed form, reported as ``max_jump``).
+        singular_tol: |sin q5| below which the wrist split comes from a neighbour.
+
+    Returns:
+        the refined path (joints chained but not yet wrapped into the ranges) and the sample poses
+        (B, n, 7).
+    """
+    B, n0 = batch, grid.u.shape[0]
+    rows = torch.arange(B, device=grid.u.device).repeat_interleave(n0)  # (B n0,)
+    poses = pose_at(rows, grid.u.repeat(B)).reshape(B, n0, 7)  # (B, n0, 7)
+    U = grid.u.expand(B, n0).clone()  # (B, m)
+    raw = solve(poses.reshape(B * n0, 7), grid.u.repeat(B)).reshape(B, n0, -1)  # (B, m, dof)
+    X = poses[..., :3].clone()  # (B, m, 3)
+    side = grid.side.expand(B, n0).clone()  # (B, m)
+    sample = grid.is_sample.expand(B, n0).clone()  # (B, m)
+    count = torch.full((B,), n0, dtype=torch.int64, device=U.device)
+    min_du = 64.0 * torch.finfo(U.dtype).eps
+    for _ in range(max_rounds + 1):
+        joints = _chain(raw, side, singular_tol)  # (B, m, dof)
+        m = U.shape[1]
+        valid = torch.arange(1, m, device=U.device) < count[:, None]  # (B, m-1) segment inside the row
+        step = (joints[:, 1:] - joints[:, :-1]).abs().amax(-1)  # (B, m-1)
+        ambiguous = (step > max_step) | _passes_near_wrist_pole(raw, side)  # (B, m-1)
+        flag = valid & ambiguous & (U[:, 1:] - U[:, :-1] > min_du)  # (B, m-1)
+        if _ == max_rounds or not bool(flag.any()):
+            break
+        fb, fk = flag.nonzero(as_tuple=True)  # (F,), (F,)
+        um = 0.5 * (U[fb, fk] + U[fb, fk + 1])  # (F,)
+        pm = pose_at(fb, um)  # (F, 7)
+        qm = solve(pm, um)  # (F, dof)
+        new = flag.sum(1)  # (B,)
+        width = int(new.max())
+        col = torch.cumsum(flag, 1)[fb, fk] - 1  # (F,) place of each new point in its row's block
+        pad_u = torch.full((B, width), 2.0, dtype=U.dtype, device=U.device)  # sentinel: sorts last
+        pad_u[fb, col] = um
+        block = lambda x, v, shape: x.new_zeros((B, width, *shape)).index_put_((fb, col), v)  # noqa: E731
+        U = torch.cat([torch.where(valid_points(count, m), U, 2.0), pad_u], 1)  # (B, m + width)
+        order = torch.sort(U, dim=1, stable=True).indices  # (B, m + width)
+        U = torch.gather(U, 1, order)
+        raw = _gather_rows(torch.cat([raw, block(raw, qm, raw.shape[2:])], 1), order)
+        X = _gather_rows(torch.cat([X, block(X, pm[:, :3], (3,))], 1), order)
+        side = torch.gather(torch.cat([side, side.new_zeros(B, width)], 1), 1, order)
+        sample = torch.gather(torch.cat([sample, sample.new_zeros(B, width)], 1), 1, order)
+        count = count + new
+    # the padding repeats each row's last point
+    m = U.shape[1]
+    last = torch.minimum(torch.arange(m, device=U.device), (count - 1)[:, None])  # (B, m)
+    U, joints, X = torch.gather(U, 1, last), _gather_rows(joints, last), _gather_rows(X, last)
+    sample = sample & valid_points(count, m)
+    n = int(grid.is_sample.sum())
+    sample_index = sample.nonzero()[:, 1].reshape(B, n)  # row-major: the samples in order
+    du = U[:, 1:] - U[:, :-1]
+    wrist = (joints[:, 1:] - joints[:, :-1]).abs().amax(-1)  # (B, m-1)
+    self_motion = (du == 0) & (wrist > SELF_MOTION_TOL)
+    refined = RefinedPath(U, joints, X, count, sample_index, self_motion)
+    return refined, _gather_rows(poses, _grid_sample_positions(grid).expand(B, -1))
+
+
+def valid_points(count: Tensor, m: int) -> Tensor:
+    """(B, m) bool: point k of each row is before the padding."""
+    return torch.arange(m, device=count.device) < count[:, None]
+
+
+def _grid_sample_positions(grid: TrackingGrid) -> Tensor:
+    return grid.is_sample.nonzero().flatten()[None]  # (1, n)
+
+
+def solve_joint_path(
+    robot,
+    poses: Tensor,
+    q_ref: Tensor,
+    *,
+    method: str = "analytic",
+    max_iterations: int = 100,
+    pos_tol: float = 1e-5,
+    rot_tol: float = 1e-4,
+    damping: float = 1e-4,
+    branch: int | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Inverse kinematics of every sample of B paths at once, chained sample to sample (no refinement).
+
+    The paper's sampled joint path; :func:`track_joint_path` refines it into the continuous one.
+
+    Args:
+        robot: :class:`nurbs_env.robots.Robot` (the closed form assumes the KR15 MDH layout).
+        poses: (B, n, 7) sample poses: xyz [m] + unit quaternion (w, x, y, z).
+        q_ref: (n, dof) [rad] reference joints per sample (interpolated via-point joints).
+        method: "analytic" (closed form nearest q_ref) or "iterative" (the damped pseudo-inverse IK
+            alone, started at q_ref, as the paper does).
+        max_iterations, pos_tol, rot_tol, damping: settings of the iterative IK (Section 3.2).
+        branch: the closed-form branch (see :func:`via_branch`); None: per sample the candidate
+            nearest ``q_ref`` (8 branches, 4x the work).
+
+    Returns:
+        joints (B, n, dof) [rad], chained but not wrapped into the ranges, and the iterative IK's
+        :class:`~nurbs_env.robots.IKResult`-like (converged, iterations) of the samples.
+    """
+    B, n = poses.shape[:2]
+    start = q_ref.expand(B, n, q_ref.shape[-1])  # (B, n, dof)
+    if method == "analytic":
+        guess = closed_form(robot_mdh(robot), robot.joint_limits, branch)(poses, start)
+        guess = continuous_joint_path(resplit_singular_wrists(guess))
+    elif method == "iterative":
+        guess = start
+    else:
+        raise ValueError(f"ik method must be 'analytic' or 'iterative'; got {method!r}")
+    ik = robot.ik(poses, guess, max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol, damping=damping)
+    joints = continuous_joint_path(resplit_singular_wrists(ik.q)) if method == "iterative" else ik.q
+    return joints, ik
+
+
+def closed_form(mdh, joint_limits: Tensor, branch: int | None) -> Callable[[Tensor, Tensor], Tensor]:
+    """(poses (..., 7), q_ref (..., dof)) -> (..., dof): one branch of the closed form, or the nearest one."""
+
+    def solve(poses: Tensor, q_ref: Tensor) -> Tensor:
+        pose = torch.zeros(*poses.shape[:-1], 4, 4, dtype=poses.dtype, device=poses.device)
+        pose[..., :3, :3] = quaternion_to_matrix(poses[..., 3:])
+        pose[..., :3, 3] = poses[..., :3]
+        pose[..., 3, 3] = 1.0
+        if branch is None:
+            return nearest_solution(pose, q_ref, mdh, joint_limits)[0]
+        return branch_solution(pose, mdh, branch, q_ref)[0]
+
+    return solve
+
+
+def refined_joint_path(
+    robot,
+    pose_at: PoseFunction,
+    grid: TrackingGrid,
+    batch: int,
+    u_via: Tensor,
+    via_joints: Tensor,
+    *,
+    branch: int | None,
+    max_iterations: int = 100,
+    pos_tol: float = 1e-5,
+    rot_tol: float = 1e-4,
+    damping: float = 1e-4,
+    max_step: float = MAX_STEP,
+) -> tuple[JointPath, Tensor]:
+    """The continuous joint path of B curves (:func:`track_joint_path`), wrapped into the joint ranges,
+    with the paper's iterative pseudo-inverse IK run at the n samples from it to decide f_s.
+
+    Args:
+        robot: the arm (KR15 MDH layout).
+        pose_at, grid, batch: see :func:`track_joint_path`.
+        u_via: (K,) via parameters; via_joints: (K, dof) [rad]: the reference that fixes the free
+            angles of the closed form at singularities (interpolated in u).
+        branch: closed-form branch shared by the via points (:func:`via_branch`), or None.
+        max_iterations, pos_tol, rot_tol, damping: the iterative IK's settings.
+        max_step: see :func:`track_joint_path`.
+
+    Returns:
+        :class:`JointPath` and the sample poses (B, n, 7).
+    """
+    mdh = robot_mdh(robot)
+    solve_ref = closed_form(mdh, robot.joint_limits, branch)
+    solve = lambda poses, u: solve_ref(poses, interpolate_joints(u, u_via, via_joints))  # noqa: E731
+    tol = math.sqrt(torch.finfo(u_via.dtype).eps)  # the closed form's singular band
+    refined, poses = track_joint_path(solve, pose_at, grid, batch, max_step=max_step, singular_tol=tol)
+    joints, within = wrap_into_limits(refined.joints, robot.joint_limits, refined.u)
+    refined = refined._replace(joints=joints)
+    at_samples = _gather_rows(joints, refined.sample_index)  # (B, n, dof)
+    ik = robot.ik(poses, at_samples, max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol, damping=damping)
+    step = (joints[:, 1:] - joints[:, :-1]).abs().amax(-1).masked_fill(refined.self_motion, 0.0)  # (B, m-1)
+    return JointPath(at_samples, ik.converged, within, step.amax(-1), ik.iterations, refined), poses
+
+
+def sampled_joint_path(joints: Tensor, u: Tensor, positions: Tensor, converged: Tensor, iterations: Tensor,
+                       joint_limits: Tensor) -> JointPath:
+    """A :class:`JointPath` whose refined path is the samples themselves (the ``iterative`` IK method)."""
+    joints, within = wrap_into_limits(joints, joint_limits)
+    B, n = joints.shape[:2]
+    index = torch.arange(n, device=joints.device).expand(B, n)
+    refined = RefinedPath(u.expand(B, n), joints, positions, torch.full((B,), n, device=joints.device),
+                          index, torch.zeros(B, n - 1, dtype=torch.bool, device=joints.device))
+    jump = (joints[:, 1:] - joints[:, :-1]).abs().amax(dim=(1, 2))  # (B,)
+    return JointPath(joints, converged, within, jump, iterations, refined)
+
+
+def via_branch(robot, via_joints: Tensor) -> int | None:
+    """The closed-form branch (wrist unflipped) that every via joint vector lies on, or None.
+
+    Args:
+        robot: :class:`nurbs_env.robots.Robot` with the KR15 MDH layout.
+        via_joints: (K, dof) [rad].
+    """
+    T = robot.fk(via_joints)  # (K, 4, 4)
+    cand, valid = ik_candidates(T, robot_mdh(robot), via_joints)  # (K, 8, 6), (K, 8)
+    d = torch.remainder(cand[..., :3] - via_joints[:, None, :3] + math.pi, TWO_PI) - math.pi  # (K, 8, 3)
+    match = valid & (d.abs().amax(-1) < 1e-6)  # (K, 8) the arm joints agree
+    shared = match.all(dim=0)  # (8,)
+    return int(shared.nonzero()[0]) if bool(shared.any()) else None
+
+
+def singular_via_points(via_joints: Tensor) -> Tensor:
+    """(K,) bool: the wrist is singular at the via point (|sin q5| within the closed form's band)."""
+    tol = math.sqrt(torch.finfo(via_joints.dtype).eps)
+    return torch.sin(via_joints[:, WRIST[1]]).abs() <= tol
+
+
+def robot_mdh(robot):
+    """The modified-DH table (alpha_{j-1}, a_{j-1}, d_j) read back from a Robot's fixed joint transforms.
+
+    Each fixed part is RotX(alpha) TransX(a) TransZ(d): rotation RotX(alpha), translation
+    (a, -d sin alpha, d cos alpha). :func:`~nurbs_env.robots.analytic_ik.mdh_geometry` then checks that the
+    table has the KR15's structure (ValueError otherwise), so the closed form serves any such arm.
+    """
+    rot = robot.joint_rotations.detach().to("cpu", torch.float64)  # (dof, 3, 3)
+    t = robot.joint_translations.detach().to("cpu", torch.float64)  # (dof, 3)
+    alpha = torch.atan2(rot[:, 2, 1], rot[:, 1, 1])  # (dof,)
+    d = t[:, 2] * torch.cos(alpha) - t[:, 1] * torch.sin(alpha)
+    return mdh_geometry(tuple(zip(alpha.tolist(), t[:, 0].tolist(), d.tolist())))
