@@ -4,7 +4,7 @@
     nurbs-env compare --optimizers pso-w,pso-c,pso-wc,cma,random,sb3-ppo --scenario S --seeds K --budget N --out DIR
     nurbs-env evaluate --scenario S --weights FILE|LIST [--figure PNG]
     nurbs-env plot DIR
-    nurbs-env bench [NAME ...]
+    nurbs-env bench [NAME [options]]
     nurbs-env scenarios
 
 Studies are resumable: rerunning the same command skips the runs already stored in DIR (after
@@ -202,62 +202,15 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
-def _benchmarks() -> dict:
-    """name -> (help, run()) for every benchmark: those registered in :mod:`nurbs_env.bench` (with
-    their default arguments) and the optimisers' overhead benchmark (``python -m optimizers.bench``)."""
-    from . import bench
-
-    table = {}
-    for name, b in bench.BENCHMARKS.items():
-        parser = argparse.ArgumentParser(prog=f"{PROG} bench {name}")
-        if b.add_arguments:
-            b.add_arguments(parser)
-        table[name] = (b.help, lambda b=b, parser=parser: b.run(parser.parse_args([])))
-    if "optimizers" not in table:
-        def run_optimizers() -> list:
-            from optimizers import bench as obench
-
-            return [bench.headline("optimizers", f"{name}: ask + tell per iteration", us, "us",
-                                   at_most=None if name == "pyswarms" else obench.TARGET_US)
-                    for name, us in obench.main([])]
-
-        table["optimizers"] = ("optimiser overhead per iteration (ask + tell), beside pyswarms", run_optimizers)
-    return table
-
-
 def cmd_bench(args) -> int:
-    table = _benchmarks()
-    chosen = args.names or list(table)
-    unknown = [n for n in chosen if n not in table]
-    if unknown:
-        raise CLIError(f"unknown benchmark(s) {unknown}; known: {', '.join(table)}")
-    from .bench import print_headlines
+    from .benchmarks import run
 
-    summary, headlines = [], []
-    for name in chosen:
-        help_text, run = table[name]
-        print(f"== {name}: {help_text} ==", flush=True)
-        t0 = time.perf_counter()
-        try:
-            headlines.extend(run() or [])
-            status = "ok"
-        except Exception as exc:  # noqa: BLE001 - one broken benchmark must not hide the others
-            status = f"failed: {type(exc).__name__}: {exc}"
-            print(status, flush=True)
-        summary.append((name, status, time.perf_counter() - t0))
-        print(flush=True)
-    width = max(len(n) for n, _, _ in summary)
-    print(f"{'benchmark':<{width}}  {'seconds':>8}  status")
-    for name, status, seconds in summary:
-        print(f"{name:<{width}}  {seconds:>8.1f}  {status}")
-    if headlines:
-        print("\n== headline figures and their targets ==")
-        print_headlines(headlines)
-    return 0 if all(s == "ok" for _, s, _ in summary) else 1
+    return run(args)
 
 
 # -- parser --------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
+    from . import benchmarks
     from .study import compare as C
     from .study import reproduce as R
 
@@ -303,8 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", help="a study folder written by reproduce or compare")
     p.set_defaults(func=cmd_plot)
 
-    p = sub.add_parser("bench", help="run the benchmarks (all, or the ones named)")
-    p.add_argument("names", nargs="*", help="benchmark names (default: all)")
+    p = sub.add_parser("bench", help="run the benchmarks (all, or the one named, with its options)")
+    benchmarks.add_arguments(p)
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios")

@@ -98,13 +98,15 @@ def _time_pyswarms(dim: int, popsize: int, iterations: int) -> tuple[float, floa
     return float(np.median(wall)), float(np.median(cpu))
 
 
-def main(argv: list[str] | None = None) -> list[tuple[str, float]]:
-    """Print the overhead table; return (optimiser, ask+tell wall us per iteration) for each one measured."""
-    parser = argparse.ArgumentParser(prog="python -m optimizers.bench", description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``python -m optimizers.bench`` (and ``nurbs-env bench optimizers``)."""
     parser.add_argument("--dim", type=int, default=16)
     parser.add_argument("--popsize", type=int, default=20)
     parser.add_argument("--iterations", type=int, default=2000)
-    args = parser.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> list[tuple[str, float]]:
+    """Print the overhead table; return (optimiser, ask+tell wall us per iteration) for each one measured."""
     names = [n for n in optimizers.names() if not n.startswith("sb3-")]
     print(f"optimiser overhead per iteration in us, popsize {args.popsize}, dim {args.dim} "
           f"(median of 5 runs; target < {TARGET_US:.0f} us)")
@@ -127,6 +129,13 @@ def main(argv: list[str] | None = None) -> list[tuple[str, float]]:
               f"{'ok' if ps[0] < TARGET_US else 'ABOVE'}")
         measured.append(("pyswarms", ps[0]))
     return measured
+
+
+def main(argv: list[str] | None = None) -> list[tuple[str, float]]:
+    """``python -m optimizers.bench [options]``: :func:`run` with the parsed options."""
+    parser = argparse.ArgumentParser(prog="python -m optimizers.bench", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

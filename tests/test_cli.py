@@ -92,8 +92,34 @@ def test_compare_unknown_optimizer_says_did_you_mean(tmp_path, capsys):
 
 
 def test_bench_unknown_name(capsys):
-    assert main(["bench", "no-such-benchmark"]) == 2
-    assert "known:" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["bench", "no-such-benchmark"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "invalid choice" in err and "kinematics" in err
+
+
+def _subcommands(parser):
+    """name -> sub-parser of ``parser``'s sub-commands."""
+    import argparse
+
+    return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+
+
+def test_bench_command_and_module_take_the_same_options():
+    import argparse
+
+    from nurbs_env import benchmarks
+    from nurbs_env.cli import build_parser
+
+    def options(parser):
+        return {name: sorted(o for a in p._actions for o in a.option_strings) for name, p in _subcommands(parser).items()}
+
+    module = argparse.ArgumentParser()
+    benchmarks.add_arguments(module)
+    assert options(_subcommands(build_parser())["bench"]) == options(module)
+    assert set(options(module)) == set(benchmarks.BENCHMARKS) == {"kinematics", "problem", "env", "optimizers"}
+    assert all("--threads" in opts for opts in options(module).values())
 
 
 def test_console_script_and_module_entry_point():
@@ -106,13 +132,14 @@ def test_console_script_and_module_entry_point():
 
 
 def test_bench_gathers_every_benchmarks_headlines_into_one_table(monkeypatch, capsys):
-    from nurbs_env import bench, cli
+    from nurbs_env import benchmarks
+    from nurbs_env.benchmarks import Benchmark, headline
 
     fake = {
-        "fast": ("a fake one", lambda: [bench.headline("fast", "things/s", 3e6, "1/s", at_least=2e6)]),
-        "slow": ("another", lambda: [bench.headline("slow", "seconds", 2.5, "s", at_most=1.0)]),
+        "fast": Benchmark(lambda args: [headline("fast", "things/s", 3e6, "1/s", at_least=2e6)], "a fake one", None),
+        "slow": Benchmark(lambda args: [headline("slow", "seconds", 2.5, "s", at_most=1.0)], "another", None),
     }
-    monkeypatch.setattr(cli, "_benchmarks", lambda: fake)
+    monkeypatch.setattr(benchmarks, "BENCHMARKS", fake)
     assert main(["bench"]) == 0
     out = capsys.readouterr().out
     table = out[out.index("headline figures"):].splitlines()

@@ -1,4 +1,4 @@
-"""Tests of nurbs_env.robots.dynamics (RNEA) against pinocchio models built here from the paper's tables."""
+"""Tests of nurbs_env.robots.dynamics (RNEA) against pinocchio models of the paper's tables (benchmarks.pinocchio_models)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import torch
 
 from nurbs_env.robots import dynamics
 from nurbs_env.robots.dynamics import gravity_torques, rnea
-from nurbs_env.robots.kr15 import GRAVITY, LINK_INERTIALS, MDH_TABLE
 
 pin = pytest.importorskip("pinocchio")
+from nurbs_env.benchmarks.pinocchio_models import chain_model, kr15_arrays  # noqa: E402  (needs pinocchio)
 
 F64 = torch.float64
 
@@ -21,39 +21,9 @@ F64 = torch.float64
 # ------------------------------------------------------------------------------------ models
 
 
-def _rot_x(alpha: float) -> np.ndarray:
-    c, s = math.cos(alpha), math.sin(alpha)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _table_arrays():
-    """The KR15 (Tables 1-2) in the Robot field convention, as numpy arrays."""
-    rotations = np.stack([_rot_x(alpha) for alpha, _, _ in MDH_TABLE])
-    translations = np.array([[a, -d * math.sin(alpha), d * math.cos(alpha)] for alpha, a, d in MDH_TABLE])
-    axes = np.tile([0.0, 0.0, 1.0], (len(MDH_TABLE), 1))
-    masses = np.array([m for m, _, _ in LINK_INERTIALS])
-    coms = np.array([c for _, c, _ in LINK_INERTIALS])
-    inertias = np.stack([np.diag(i) for _, _, i in LINK_INERTIALS])
-    return rotations, translations, axes, masses, coms, inertias, np.array(GRAVITY)
-
-
 def _torch_model(arrays, dtype=F64):
     names = ("joint_rotations", "joint_translations", "joint_axes", "masses", "coms", "inertias", "gravity")
     return types.SimpleNamespace(**{n: torch.tensor(a, dtype=dtype) for n, a in zip(names, arrays)})
-
-
-def _pin_model(arrays):
-    """pinocchio chain of revolute joints with the same fixed placements, axes and inertials."""
-    rotations, translations, axes, masses, coms, inertias, gravity = arrays
-    model = pin.Model()
-    parent = 0
-    for j in range(len(masses)):
-        axis = axes[j]
-        joint = pin.JointModelRZ() if np.array_equal(axis, [0.0, 0.0, 1.0]) else pin.JointModelRevoluteUnaligned(axis)
-        parent = model.addJoint(parent, joint, pin.SE3(rotations[j], translations[j]), f"joint{j + 1}")
-        model.appendBodyToJoint(parent, pin.Inertia(masses[j], coms[j], inertias[j]), pin.SE3.Identity())
-    model.gravity.linear = gravity
-    return model
 
 
 def _pin_rnea(model, q, qd, qdd):
@@ -94,7 +64,7 @@ def _random_arm(seed, dof=5):
 
 @pytest.fixture(scope="module")
 def tables():
-    return _table_arrays()
+    return kr15_arrays()
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +74,7 @@ def model(tables):
 
 @pytest.fixture(scope="module")
 def pin_kr15(tables):
-    return _pin_model(tables)
+    return chain_model(*tables)
 
 
 # ------------------------------------------------------------------------------ against pinocchio
@@ -127,7 +97,7 @@ def test_rnea_matches_pinocchio(model, pin_kr15):
 
 def test_rnea_without_gravity_matches_pinocchio(tables, model):
     q, qd, qdd = _random_states(500, 6, seed=1)
-    no_gravity = _pin_model(tables[:-1] + (np.zeros(3),))
+    no_gravity = chain_model(*tables[:-1], np.zeros(3))
     expected = _pin_rnea(no_gravity, q.numpy(), qd.numpy(), qdd.numpy())
     np.testing.assert_allclose(rnea(model, q, qd, qdd, gravity=False).numpy(), expected, rtol=0, atol=1e-9)
 
@@ -149,7 +119,7 @@ def test_gravity_torques_match_pinocchio_and_rnea(model, pin_kr15):
 def test_generic_axes_and_inertias_match_pinocchio(seed):
     arm = _random_arm(seed)
     q, qd, qdd = _random_states(300, 5, seed=10 + seed)
-    expected = _pin_rnea(_pin_model(arm), q.numpy(), qd.numpy(), qdd.numpy())
+    expected = _pin_rnea(chain_model(*arm), q.numpy(), qd.numpy(), qdd.numpy())
     np.testing.assert_allclose(rnea(_torch_model(arm), q, qd, qdd).numpy(), expected, rtol=0, atol=1e-9)
 
 

@@ -1,6 +1,6 @@
 """Benchmark of :meth:`PathProblem.evaluate`: evaluations/s by batch size with a breakdown by stage.
 
-Run as ``python -m nurbs_env.bench problem``. Prints, for each scenario, evaluations/s of the whole
+Run as ``nurbs-env bench problem``. Prints, for each scenario, evaluations/s of the whole
 ``evaluate`` at batch 1, 20, 256 and 1024, the time of each stage (NURBS solve and sampling, IK along
 the path, timing, collision; dynamics only with ``details=True``), and the wall time of the paper's
 protocol: 40 batches of 20 (800 evaluations per PSO run).
@@ -14,9 +14,11 @@ import time
 import numpy as np
 import torch
 
-from .path import segment_durations, solve_joint_path, time_derivatives, time_stamps
-from .problem import PathProblem
+from ..path import segment_durations, solve_joint_path, time_derivatives, time_stamps
+from ..problem import PathProblem
+from .harness import Headline, headline
 
+HELP = "PathProblem.evaluate: evaluations/s by batch, breakdown by stage, the paper's 800 evaluations"
 BATCHES = (1, 20, 256, 1024)
 
 
@@ -53,11 +55,8 @@ def stage_times(problem: PathProblem, weights: torch.Tensor, repeats: int = 3) -
     }
 
 
-def run(args: argparse.Namespace) -> None:
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    from .bench import headline
-
+def run(args: argparse.Namespace) -> list[Headline]:
+    """``nurbs-env bench problem``: print the tables; the headline rates and the paper protocol's time."""
     rows = []
     rng = np.random.default_rng(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float64, CPU")
@@ -88,7 +87,7 @@ def run(args: argparse.Namespace) -> None:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``nurbs-env bench problem``."""
     parser.add_argument("--scenarios", nargs="+", default=["paper-free", "paper-obstacle"])
     parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")

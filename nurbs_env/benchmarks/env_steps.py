@@ -1,4 +1,4 @@
-"""``python -m nurbs_env.bench env``: env steps per second, scalar vs native vector vs SyncVectorEnv.
+"""``nurbs-env bench env``: env steps per second, scalar vs native vector vs SyncVectorEnv.
 
 One env step is one path evaluated (one one-step episode). Rows:
 
@@ -17,10 +17,17 @@ import time
 from dataclasses import dataclass
 from typing import Any, TextIO
 
+import gymnasium as gym
 import numpy as np
 import torch
+from gymnasium.vector import AutoresetMode
 
-__all__ = ["BenchRow", "add_arguments", "bench_env", "run"]
+from ..robots import kr15  # importing nurbs_env (the parent package) registered the env ids
+from .harness import Headline, headline
+
+__all__ = ["BenchRow", "HELP", "add_arguments", "bench_env", "run"]
+
+HELP = "env steps/s: scalar env, native vector env at N, Gymnasium SyncVectorEnv"
 
 
 @dataclass(frozen=True)
@@ -72,12 +79,6 @@ def bench_env(
     Returns:
         The rows measured, in printed order.
     """
-    import gymnasium as gym
-    from gymnasium.vector import AutoresetMode
-
-    import nurbs_env  # noqa: F401  registers the ids
-    from nurbs_env.robots import kr15
-
     out = sys.stdout if file is None else file
     robot = kr15(dtype=dtype, device=device)  # shared: the sync envs would each load it otherwise
     kwargs: dict[str, Any] = {"device": device, "dtype": dtype, "robot": robot}
@@ -122,22 +123,17 @@ def bench_env(
 
 
 def add_arguments(parser) -> None:
-    """The options of ``python -m nurbs_env.bench env``."""
+    """The options of ``nurbs-env bench env``."""
     parser.add_argument("--env-id", default="nurbs_env/KR15Obstacle-v0")
     parser.add_argument("--sizes", type=int, nargs="+", default=[64, 1024], help="vector sizes N")
     parser.add_argument("--min-time", type=float, default=2.0, help="seconds per scalar/native measurement")
     parser.add_argument("--sync-min-time", type=float, default=2.0, help="seconds per sync measurement (>= 1 step)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
-    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
 
 
-def run(args) -> list:
-    """``python -m nurbs_env.bench env``: :func:`bench_env` with the parsed options; the headline ratios."""
-    if args.threads is not None:
-        torch.set_num_threads(args.threads)
-    from nurbs_env.bench import headline
-
+def run(args) -> list[Headline]:
+    """``nurbs-env bench env``: :func:`bench_env` with the parsed options; the headline ratios."""
     rows = bench_env(
         args.env_id, tuple(args.sizes), min_time=args.min_time, sync_min_time=args.sync_min_time,
         device=args.device, dtype=getattr(torch, args.dtype),
@@ -147,10 +143,3 @@ def run(args) -> list:
                      "x", at_least=20.0 if r.num_envs == 1024 else None)
             for r in rows if r.mode == "native" and r.num_envs in sync]
 
-
-if __name__ == "__main__":
-    import argparse
-
-    _parser = argparse.ArgumentParser(prog="python -m nurbs_env.envs.bench", description=__doc__.split("\n\n")[0])
-    add_arguments(_parser)
-    run(_parser.parse_args())

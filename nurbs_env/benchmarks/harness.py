@@ -1,0 +1,88 @@
+"""The timing harness every benchmark shares: a timer, headline figures beside their targets, and the
+registry entry a benchmark is listed with.
+
+A benchmark is a :class:`Benchmark`: ``run(args) -> list[Headline] | None`` prints its own table and
+returns its headline figures (the ones with targets); ``add_arguments(parser)`` adds its options.
+Speed targets are shown by benchmarks, never asserted by timed tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from typing import Callable, NamedTuple
+
+
+class Headline(NamedTuple):
+    """One headline figure of a benchmark, beside its target."""
+
+    benchmark: str
+    figure: str
+    value: float
+    unit: str
+    target: str  # e.g. ">= 2e6"; "" when there is none
+    met: bool | None
+
+
+def headline(benchmark: str, figure: str, value: float, unit: str, at_least: float | None = None,
+             at_most: float | None = None) -> Headline:
+    """A :class:`Headline` whose target is ``value >= at_least`` or ``value <= at_most``."""
+    if at_least is not None:
+        return Headline(benchmark, figure, value, unit, f">= {at_least:g}", value >= at_least)
+    if at_most is not None:
+        return Headline(benchmark, figure, value, unit, f"<= {at_most:g}", value <= at_most)
+    return Headline(benchmark, figure, value, unit, "", None)
+
+
+def print_headlines(rows: list[Headline]) -> None:
+    """The headline figures of several benchmarks as one table."""
+    print(f"{'benchmark':<12}{'figure':<46}{'value':>14}  {'unit':<10}{'target':>10}  met")
+    for r in rows:
+        met = "" if r.met is None else ("yes" if r.met else "NO")
+        print(f"{r.benchmark:<12}{r.figure:<46}{r.value:>14.4g}  {r.unit:<10}{r.target:>10}  {met}")
+
+
+class Benchmark(NamedTuple):
+    """A registry entry: what ``nurbs-env bench NAME`` runs, its one-line help and its options."""
+
+    run: Callable[[argparse.Namespace], list[Headline] | None]
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None] | None
+
+
+def add_common_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options every benchmark takes (applied by :func:`apply_common_arguments`)."""
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+
+
+def apply_common_arguments(args: argparse.Namespace) -> None:
+    """Set what :func:`add_common_arguments` parsed before a benchmark runs."""
+    if getattr(args, "threads", None):
+        import torch
+
+        torch.set_num_threads(args.threads)
+
+
+CLOCKS: dict[str, Callable[[], float]] = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
+def timeit(fn: Callable[[], object], *, min_time: float = 0.2, repeats: int = 3, clock: str = "wall") -> float:
+    """Best time [s] of one call of ``fn``: ``repeats`` rounds, each of enough calls to last ``min_time``.
+
+    ``clock="cpu"`` measures the process's CPU time (all threads summed) instead of wall time: with
+    one thread it is a figure that other processes competing for the cores do not inflate.
+    """
+    now = CLOCKS[clock]
+    fn()  # warm-up
+    t0 = time.perf_counter()
+    fn()
+    once = max(time.perf_counter() - t0, 1e-9)
+    calls = max(1, int(min_time / once))
+    best = math.inf
+    for _ in range(repeats):
+        t0 = now()
+        for _ in range(calls):
+            fn()
+        best = min(best, (now() - t0) / calls)
+    return max(best, 1e-12)
