@@ -41,12 +41,10 @@ from typing import Any
 import numpy as np
 
 from .base import Optimizer
+from .paper import PAPER_ITERATIONS
 
 __all__ = ["PRESETS", "RULES", "Swarm", "SwarmConfig", "constriction_factor", "make_swarm",
            "velocity_update", "apply_bounds"]
-
-PAPER_ITERATIONS = 40  # Section 4: "twenty particles and ... forty iterations maximum"
-
 
 def constriction_factor(phi: float) -> float:
     """Eq. 12: ``chi = 2 / |2 - phi - sqrt(phi (phi - 4))|`` for ``phi = c1 + c2 > 4``."""

@@ -151,7 +151,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def renderer(self):
-        """The :class:`~nurbs_env.envs.render.SceneRenderer` (None before the first render)."""
+        """The :class:`~nurbs_env.envs.scene_renderer.SceneRenderer` (None before the first render)."""
         return self._renderer
 
     def action_to_weights(self, action) -> np.ndarray:
@@ -200,7 +200,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._problem is None:
             raise gym.error.ResetNeeded("call reset() before render()")
         if self._renderer is None:
-            from nurbs_env.envs.render import SceneRenderer
+            from nurbs_env.envs.scene_renderer import SceneRenderer
 
             self._renderer = SceneRenderer(self.render_mode, fps=self.metadata["render_fps"])
         return self._renderer.render(self._problem, self._last)

@@ -146,7 +146,7 @@ class PathVectorEnv(VectorEnv):
         if self._problem is None:
             raise gym.error.ResetNeeded("call reset() before render()")
         if self._renderer is None:
-            from nurbs_env.envs.render import SceneRenderer
+            from nurbs_env.envs.scene_renderer import SceneRenderer
 
             self._renderer = SceneRenderer(self.render_mode, fps=self.metadata["render_fps"])
         if self._last is None:

@@ -14,7 +14,7 @@ runs alone.
 
 Modules: ``runs`` (one run), ``store`` (the folder), ``executors``, ``runner``, ``reproduce`` and
 ``compare`` (the two study kinds), ``results`` (reading runs back), ``stats``, ``tables``,
-``figures``, ``findings`` (the paper's claims checked), ``report``, ``render``, ``objective``.
+``figures``, ``findings`` (the paper's claims checked), ``report``, ``render``, ``population_log``.
 """
 
 from __future__ import annotations

@@ -13,11 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from optimizers.paper import PAPER_MINUTES, TITLES
+
 from . import figures as F
 from . import tables as T
 from .findings import reproduce_findings
 from .report import compare_report, relpath, reproduce_report
-from .reproduce import PAPER_MINUTES, TITLES
 from .results import StudyData, finals
 from .store import atomic_write_text, to_jsonable
 

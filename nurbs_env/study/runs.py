@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .objective import PopulationLog
+from .population_log import PopulationLog
 
 # Arrays of the best path kept with each run (the figures are drawn from these alone).
 PATH_ARRAYS = ("u", "times", "poses", "joints", "joint_velocities", "joint_accelerations", "torques",
