@@ -53,7 +53,7 @@ def main() -> None:
 
     import optimizers
     from nurbs_env.envs.objective import PathObjective
-    from nurbs_env.envs.sb3 import make_sb3_vec_env
+    from nurbs_env.envs.sb3_vec_env import make_sb3_vec_env
 
     class RewardLog(BaseCallback):
         """Mean reward of every batched step, against the environment steps taken so far."""

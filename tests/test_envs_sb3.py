@@ -15,7 +15,7 @@ from stable_baselines3.common.vec_env import VecEnv  # noqa: E402
 
 import nurbs_env  # noqa: E402,F401
 from nurbs_env.envs.objective import PathObjective  # noqa: E402
-from nurbs_env.envs.sb3 import PathSB3VecEnv, make_sb3_vec_env  # noqa: E402
+from nurbs_env.envs.sb3_vec_env import PathSB3VecEnv, make_sb3_vec_env  # noqa: E402
 from nurbs_env import cost
 from nurbs_env.problem import PathProblem  # noqa: E402
 

@@ -48,7 +48,7 @@ ENV_IDS: tuple[str, ...] = tuple(_IDS)
 _LAZY = {
     "PathEnv": _ENTRY_POINT,
     "PathVectorEnv": _VECTOR_ENTRY_POINT,
-    "PathSB3VecEnv": "nurbs_env.envs.sb3:PathSB3VecEnv",
+    "PathSB3VecEnv": "nurbs_env.envs.sb3_vec_env:PathSB3VecEnv",
     "PathObjective": "nurbs_env.envs.objective:PathObjective",
 }
 

@@ -56,7 +56,7 @@ class PathObjective:
         info holds ``"value"`` (the cost f this objective returns for ``info["weights"]``) besides
         each cost term. ``seed`` applies at the VecEnv's first ``reset()``.
         """
-        from nurbs_env.envs.sb3 import PathSB3VecEnv
+        from nurbs_env.envs.sb3_vec_env import PathSB3VecEnv
         from nurbs_env.envs.vector_env import PathVectorEnv
 
         env = PathSB3VecEnv(PathVectorEnv(num_envs, self.problem))

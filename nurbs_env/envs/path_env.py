@@ -106,7 +106,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Vectorised
 
     ``gymnasium.make_vec(id, num_envs=N)`` builds :class:`~nurbs_env.envs.vector_env.PathVectorEnv`,
-    which evaluates all N actions in one batched call; :class:`~nurbs_env.envs.sb3.PathSB3VecEnv`
+    which evaluates all N actions in one batched call; :class:`~nurbs_env.envs.sb3_vec_env.PathSB3VecEnv`
     offers the same to stable-baselines3.
 
     ## Version History

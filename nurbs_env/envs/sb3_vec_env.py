@@ -19,7 +19,7 @@ try:
     from stable_baselines3.common.vec_env import VecEnv
 except ImportError as error:  # pragma: no cover - depends on the installed extras
     raise ImportError(
-        "nurbs_env.envs.sb3 needs stable-baselines3: pip install 'nurbs-env[sb3]'"
+        "nurbs_env.envs.sb3_vec_env needs stable-baselines3: pip install 'nurbs-env[sb3]'"
     ) from error
 
 from nurbs_env.envs.vector_env import PathVectorEnv
