@@ -156,38 +156,28 @@ def parse_weights(text: str) -> np.ndarray:
 
 
 def cmd_evaluate(args) -> int:
-    import torch
-
+    from .cost import TERM_UNITS
     from .problem import PathProblem
     from .study import figures as F
-    from .study.runs import PATH_ARRAYS
+    from .study.runs import path_arrays, scalar
 
     weights = parse_weights(args.weights)
     problem = PathProblem(args.scenario)
     if weights.shape != (problem.dim,):
         raise CLIError(f"--weights must hold {problem.dim} numbers; got {weights.size}")
     res = problem.evaluate(weights[None, :], details=True)
-
-    def val(t) -> float:
-        return float(t.detach().to("cpu", torch.float64).reshape(-1)[0])
-
-    from .study.tables import TERM_UNITS
-
     print(f"scenario {args.scenario}, weights {np.array2string(weights, precision=4, separator=', ')}")
     print(f"{'term':<22}{'value':>14}  unit")
     for name, t in res.terms.items():
-        print(f"{name:<22}{val(t):>14.6g}  {TERM_UNITS.get(name, '')}")
-    print(f"{'cost f':<22}{val(res.cost):>14.6g}")
-    print(f"{'fitness 1/(1+f)':<22}{val(res.fitness):>14.6g}   (bound {problem.fitness_bound():.4f})")
-    print(f"{'collisions':<22}{int(val(res.collisions)):>14d}  samples")
-    print(f"{'clearance':<22}{val(res.clearance):>14.6g}  m")
-    print(f"{'ik converged':<22}{str(bool(val(res.ik_converged.double()))):>14}")
-    arrays = {name: (getattr(res, name) if name == "u" else getattr(res, name)[0]).detach().cpu().double().numpy()
-              for name in PATH_ARRAYS}
-    arrays["via_poses"] = problem.via_poses.detach().cpu().double().numpy()
-    arrays["obstacles"] = problem.obstacles.detach().cpu().double().numpy().reshape(-1, 5)
+        print(f"{name:<22}{scalar(t):>14.6g}  {TERM_UNITS.get(name, '')}")
+    print(f"{'cost f':<22}{scalar(res.cost):>14.6g}")
+    print(f"{'fitness 1/(1+f)':<22}{scalar(res.fitness):>14.6g}   (bound {problem.fitness_bound():.4f})")
+    print(f"{'collisions':<22}{int(scalar(res.collisions)):>14d}  samples")
+    print(f"{'clearance':<22}{scalar(res.clearance):>14.6g}  m")
+    print(f"{'ik converged':<22}{str(bool(scalar(res.ik_converged.double()))):>14}")
+    arrays = path_arrays(res, problem)
     figure = Path(args.figure or f"evaluate_{Path(args.scenario).stem}.png")
-    F.path_figure(arrays, figure, f"{args.scenario}: fitness {val(res.fitness):.4f}", problem.robot)
+    F.path_figure(arrays, figure, f"{args.scenario}: fitness {scalar(res.fitness):.4f}", problem.robot)
     print(f"path figure: {figure}")
     return 0
 

@@ -6,11 +6,35 @@ f = f_t + f_q + f_dis + f_ob + f_s (Eq. 17), unweighted as in the paper; fitness
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 from torch import Tensor
 
+
+class Term(NamedTuple):
+    """One cost term: its key in ``PathResult.terms`` (and in env infos, run records, tables)."""
+
+    name: str
+    symbol: str  # the paper's symbol
+    unit: str
+    description: str
+
+
+#: The cost terms of Eq. 17, in its order: the one place their names, units and meanings are written.
+TERM_TABLE: tuple[Term, ...] = (
+    Term("time", "f_t", "s", "travel time at the joint velocity and acceleration limits (Eq. 18)"),
+    Term("joint_distance", "f_q", "rad", "summed absolute joint motion along the path (Eq. 19)"),
+    Term("cartesian_distance", "f_dis", "m", "length of the end-effector path (Eq. 20)"),
+    Term("obstacle", "f_ob", "-", "1000 k n for k of the n samples in collision (Eqs. 21-22)"),
+    Term("singularity", "f_s", "-", "10 n max_iterations where the IK failed on the path, else 0"),
+)
+
 #: Names of the cost terms, in the order of Eq. 17.
-TERMS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
+TERMS: tuple[str, ...] = tuple(t.name for t in TERM_TABLE)
+
+#: term name -> unit.
+TERM_UNITS: dict[str, str] = {t.name: t.unit for t in TERM_TABLE}
 
 OBSTACLE_WEIGHT = 1000.0  # f_ob = 1000 k n (Section 3.2)
 SINGULARITY_WEIGHT = 10.0  # f_s = 10 n max_iterations (Section 3.2)
@@ -39,6 +63,27 @@ def obstacle_penalty(collisions: Tensor, n_samples: int, dtype: torch.dtype) -> 
 def singularity_penalty(failed: Tensor, n_samples: int, max_iterations: int, dtype: torch.dtype) -> Tensor:
     """f_s (Section 3.2): 10 n max_iterations where the IK failed anywhere on the path, else 0, (B,) -> (B,)."""
     return (SINGULARITY_WEIGHT * n_samples * max_iterations) * failed.to(dtype)
+
+
+def terms(durations: Tensor, joints: Tensor, positions: Tensor, collisions: Tensor, ik_failed: Tensor,
+          max_iterations: int) -> dict[str, Tensor]:
+    """Every term of Eq. 17 for B sampled paths, keyed by :data:`TERMS` in order.
+
+    Args:
+        durations: (B, n-1) [s] segment durations (their sum is f_t).
+        joints: (B, n, dof) [rad] the joint path.
+        positions: (B, n, 3) [m] the sampled end-effector positions.
+        collisions: (B,) samples in collision.
+        ik_failed: (B,) bool, the IK failed somewhere on the path.
+        max_iterations: the IK's iteration limit (scales f_s).
+
+    Returns:
+        dict name -> (B,) tensor, in the order of :data:`TERMS`.
+    """
+    n, dtype = joints.shape[-2], durations.dtype
+    values = (durations.sum(dim=1), joint_distance(joints), cartesian_distance(positions),
+              obstacle_penalty(collisions, n, dtype), singularity_penalty(ik_failed, n, max_iterations, dtype))
+    return dict(zip(TERMS, values, strict=True))
 
 
 def fitness(cost: Tensor) -> Tensor:

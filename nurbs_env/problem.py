@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from . import cost as C
+from . import cost
 from .collision import moving_links, point_cylinder_distance, segment_cylinder_distance
 from .nurbs import NurbsPath
 from .path import (
@@ -47,8 +47,8 @@ class PathResult:
     """What :meth:`PathProblem.evaluate` returns for B weight vectors (batch first).
 
     Always: weights (B, 16); fitness (B,) = 1 / (1 + cost); cost (B,) = sum of ``terms``;
-    terms: dict of (B,) tensors ``time`` [s], ``joint_distance`` [rad], ``cartesian_distance`` [m],
-    ``obstacle`` [-], ``singularity`` [-]; collisions (B,) int64 samples in collision; clearance (B,)
+    terms: dict of (B,) tensors keyed by :data:`nurbs_env.cost.TERMS` (``time`` [s], ``joint_distance``
+    [rad], ... : units and meanings in ``cost.TERM_TABLE``); collisions (B,) int64 samples in collision; clearance (B,)
     minimum signed distance of the arm to the obstacles [m] (inf without obstacles, < 0 inside);
     ik_converged (B,) bool: the IK succeeded at every sample with a continuous joint path inside the
     joint ranges (f_s = 0).
@@ -159,7 +159,7 @@ class PathProblem:
 
     def fitness_bound(self) -> float:
         """Upper bound on the fitness of any path through the via points (see the module docstring)."""
-        f = C.lower_bound(self.via_poses[:, :3], self.via_joints, self.velocity_limits)
+        f = cost.lower_bound(self.via_poses[:, :3], self.via_joints, self.velocity_limits)
         return 1.0 / (1.0 + f)
 
     # ------------------------------------------------------------------ evaluation
@@ -194,16 +194,9 @@ class PathProblem:
         durations = segment_durations(joints, self.velocity_limits, self.acceleration_limits)  # (B, n-1)
         collisions, clearance = self._collisions(joints)
 
-        n = self.n_samples
-        terms = {
-            "time": durations.sum(dim=1),
-            "joint_distance": C.joint_distance(joints),
-            "cartesian_distance": C.cartesian_distance(xyz),
-            "obstacle": C.obstacle_penalty(collisions, n, self.dtype),
-            "singularity": C.singularity_penalty(~ik_ok, n, ik.max_iterations, self.dtype),
-        }
+        terms = cost.terms(durations, joints, xyz, collisions, ~ik_ok, ik.max_iterations)
         total = sum(terms.values())
-        out = dict(weights=w, fitness=C.fitness(total), cost=total, terms=terms,
+        out = dict(weights=w, fitness=cost.fitness(total), cost=total, terms=terms,
                    collisions=collisions, clearance=clearance, ik_converged=ik_ok)
         if details:
             times = time_stamps(durations)

@@ -176,6 +176,15 @@ def check_bounds(bounds: Any, dim: int) -> tuple[np.ndarray, np.ndarray]:
     return lower, upper
 
 
+def from_unit_box(a: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """The affine map of ``[-1, 1]^D`` onto ``[lower, upper]``: ``lower + (a + 1) / 2 (upper - lower)``.
+
+    The one place the action scaling is written: the SB3 adapter's environments and the path envs'
+    ``"normalized"`` action space both use it. ``a`` (..., D), not clipped here; returns (..., D) float64.
+    """
+    return lower + (np.asarray(a, dtype=np.float64) + 1.0) * 0.5 * (upper - lower)
+
+
 def check_problem(dim: Any, bounds: Any, popsize: Any) -> tuple[int, np.ndarray, np.ndarray, int]:
     """Validate the arguments every factory shares; see :func:`check_bounds`."""
     dim = _check_int("dim", dim, 1)

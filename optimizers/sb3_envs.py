@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from ._extras import require
-from .base import check_bounds, evaluate
+from .base import check_bounds, evaluate, from_unit_box
 
 require("stable_baselines3", "sb3", "the SB3 adapter (sb3-ppo / sb3-sac / sb3-td3)")
 
@@ -34,8 +34,7 @@ X_KEY = "x"          # info key: the step's design vector (D,), in the objective
 
 def action_to_x(actions: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """``[-1, 1]^D`` -> bounds, affinely; actions (..., D) are clipped to [-1, 1] first."""
-    a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)          # (..., D)
-    return lower + 0.5 * (a + 1.0) * (upper - lower)                        # (..., D)
+    return from_unit_box(np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0), lower, upper)  # (..., D)
 
 
 def _spaces(dim: int) -> tuple[gym.spaces.Box, gym.spaces.Box]:

@@ -12,12 +12,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from nurbs_env.cost import TERMS
 from nurbs_env.envs import spaces as _spaces
 
-__all__ = ["ProblemSource", "TERM_KEYS", "observe", "result_infos"]
-
-#: The cost terms of :class:`~nurbs_env.PathResult`, each copied into ``info`` under its own name.
-TERM_KEYS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
+__all__ = ["ProblemSource", "observe", "result_infos"]
 
 
 class ProblemSource:
@@ -165,7 +163,7 @@ def result_infos(result, weights: np.ndarray, clipped: np.ndarray, details: bool
             "times" (B, n) [s] (the result must have been evaluated with details=True).
 
     Returns:
-        dict of arrays: each cost term of :data:`TERM_KEYS` (B,) float64, "cost" (B,) (= "value",
+        dict of arrays: each cost term of :data:`nurbs_env.cost.TERMS` (B,) float64, "cost" (B,) (= "value",
         the minimised f), "fitness" (B,) (= the reward), "travel_time" (B,) [s] (= the "time"
         term), "collisions" (B,) int64, "clearance" (B,) [m], "ik_converged" (B,) bool,
         "weights" (B, 16), "clipped" (B,) bool, and the details when asked.
@@ -173,7 +171,7 @@ def result_infos(result, weights: np.ndarray, clipped: np.ndarray, details: bool
     def np64(t: torch.Tensor) -> np.ndarray:
         return t.detach().to("cpu", torch.float64).numpy().copy()
 
-    infos: dict[str, np.ndarray] = {key: np64(result.terms[key]) for key in TERM_KEYS}
+    infos: dict[str, np.ndarray] = {key: np64(result.terms[key]) for key in TERMS}
     cost = np64(result.cost)
     infos["cost"] = cost
     infos["value"] = cost.copy()

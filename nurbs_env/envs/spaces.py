@@ -4,8 +4,9 @@ Actions. ``action_space="normalized"`` (default) is ``Box(-1, 1, (16,), float32)
 onto the weight bounds [lower, upper] by :func:`action_to_weights` (a = -1 -> lower, a = +1 ->
 upper); ``action_space="weights"`` is the raw ``Box(lower, upper, (16,), float32)``, mapped by the
 identity. Either way an action outside its box is clipped into it (and reported), and a non-finite
-action is a ``ValueError``. The mapping lives only here; the scalar env, the vector env and the
-SB3 adapter all call it.
+action is a ``ValueError``. The scalar env, the vector env and the SB3 VecEnv all call
+:func:`action_to_weights`; its affine map is :func:`optimizers.base.from_unit_box`, the one the
+optimisers' SB3 adapter uses for any objective.
 
 Observation: one float32 vector of :data:`OBS_SIZE` = 122 values describing the scenario,
 
@@ -27,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 from gymnasium import spaces
+
+from optimizers.base import from_unit_box
 
 __all__ = [
     "ACTION_KINDS",
@@ -132,7 +135,7 @@ def action_space(kind: str, lower: np.ndarray, upper: np.ndarray) -> spaces.Box:
 def action_to_weights(
     action, kind: str, lower: np.ndarray, upper: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Map actions to NURBS weights: the one place where the action scaling is written.
+    """Map actions to NURBS weights (checked, clipped, then :func:`optimizers.base.from_unit_box`).
 
     Args:
         action: (..., D) actions (D = 16), any real dtype; in [-1, 1] for "normalized", in
@@ -164,7 +167,7 @@ def action_to_weights(
     clipped = ((a < lo - tol) | (a > hi + tol)).any(axis=-1)  # (...)
     a = np.clip(a, lo, hi)  # (..., D)
     if kind == "normalized":
-        a = lower + (a + 1.0) * 0.5 * (upper - lower)  # (..., D)
+        a = from_unit_box(a, lower, upper)  # (..., D)
     # guard the last ulp: the affine map must never leave [lower, upper]
     return np.clip(a, lower, upper), clipped
 

@@ -128,13 +128,7 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     hist = result.history
     best = problem.evaluate(np.asarray(result.x_best, dtype=np.float64)[None, :], details=True)
 
-    def scalar(t) -> float:
-        return float(t.detach().to("cpu", torch.float64).reshape(-1)[0])
-
-    arrays = {name: _numpy(getattr(best, name))[0] if name != "u" else _numpy(best.u)
-              for name in PATH_ARRAYS}
-    arrays["via_poses"] = _numpy(problem.via_poses)
-    arrays["obstacles"] = _numpy(problem.obstacles).reshape(-1, 5)
+    arrays = path_arrays(best, problem)
     pos_err, rot_err = via_errors(best, problem)
     fitness_pop = objective.aligned(len(hist))
     clearance = scalar(best.clearance)
@@ -174,6 +168,23 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         },
     }
     return record, arrays
+
+
+def scalar(t) -> float:
+    """The first value of a tensor or array, as a Python float."""
+    return float(_numpy(t).reshape(-1)[0])
+
+
+def path_arrays(result, problem, index: int = 0) -> dict[str, np.ndarray]:
+    """Path ``index`` of a detailed :class:`~nurbs_env.PathResult` as float64 numpy arrays, the
+    figures' input: :data:`PATH_ARRAYS` (``u`` (n,), ``times`` (n,), ``poses`` (n, 7), ...,
+    ``control_points`` (16, 7)) plus the problem's ``via_poses`` (K, 7) and ``obstacles`` (M, 5).
+    """
+    arrays = {name: _numpy(result.u) if name == "u" else _numpy(getattr(result, name))[index]
+              for name in PATH_ARRAYS}
+    arrays["via_poses"] = _numpy(problem.via_poses)
+    arrays["obstacles"] = _numpy(problem.obstacles).reshape(-1, 5)
+    return arrays
 
 
 def via_errors(best, problem) -> tuple[float, float]:

@@ -20,13 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from ..cost import TERMS
 from . import stats
 from .results import StudyData, finals, first_reach_evaluations
 from .store import atomic_write_text
 
-TERMS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
-TERM_UNITS = {"time": "s", "joint_distance": "rad", "cartesian_distance": "m", "obstacle": "-",
-              "singularity": "-"}
 
 
 def _success(r: Mapping) -> bool:
