@@ -123,6 +123,44 @@ def test_generic_axes_and_inertias_match_pinocchio(seed):
     np.testing.assert_allclose(rnea(_torch_model(arm), q, qd, qdd).numpy(), expected, rtol=0, atol=1e-9)
 
 
+# ---------------------------------------------------------------- the generated kernel, read back
+
+
+@pytest.mark.parametrize("seed", [None, 0, 1])
+def test_generated_kernel_equals_the_plain_reference_loop(seed, model):
+    """The generated straight-line kernel against reference_rnea, the recursion written as a loop
+    over joints (KR15 and generic arms); the reference itself against pinocchio."""
+    arm = model if seed is None else _torch_model(_random_arm(seed))
+    dof = arm.masses.shape[0]
+    q, qd, qdd = _random_states(200, dof, seed=30 + (seed or 0))
+    for gravity in (True, False):
+        reference = dynamics.reference_rnea(arm, q, qd, qdd, gravity=gravity)
+        torch.testing.assert_close(rnea(arm, q, qd, qdd, gravity=gravity), reference, rtol=0, atol=1e-9)
+    tables = kr15_arrays() if seed is None else _random_arm(seed)
+    expected = _pin_rnea(chain_model(*tables), q.numpy(), qd.numpy(), qdd.numpy())
+    np.testing.assert_allclose(dynamics.reference_rnea(arm, q, qd, qdd).numpy(), expected, rtol=0, atol=1e-9)
+
+
+def test_a_failure_inside_the_generated_kernel_shows_its_source_line(model):
+    import traceback
+
+    kernel = dynamics._kernel(dynamics._constants(model, True), True)
+    c, s = torch.ones(6, 4, dtype=F64), torch.zeros(6, 4, dtype=F64)
+    with pytest.raises(RuntimeError) as failure:
+        kernel(c, s, torch.zeros(3, 6, dtype=F64), torch.zeros(3, 6, dtype=F64))  # 4 vs 3 configurations
+    frames = [f for f in traceback.extract_tb(failure.value.__traceback__) if f.name == "rnea_kernel"]
+    assert len(frames) == 1 and frames[0].filename.startswith("<generated rnea_kernel ")
+    line = kernel.source.splitlines()[frames[0].lineno - 1].strip()
+    assert line and frames[0].line == line and "torch." in line
+    assert line in "".join(traceback.format_exception(failure.value))
+
+
+def test_module_prints_the_generated_source(capsys):
+    dynamics.main(["--source"])
+    out = capsys.readouterr().out
+    assert out.startswith("def rnea_kernel(c, s, qd, qdd):") and out.rstrip().splitlines()[-1].lstrip().startswith("return")
+
+
 def test_mass_matrix_from_rnea_is_symmetric_positive_definite(model, pin_kr15):
     q, _, _ = _random_states(50, 6, seed=3)
     eye = torch.eye(6, dtype=F64)

@@ -5,12 +5,15 @@ A value is a Python float (a constant) or ``(k, name)``: the tensor variable ``n
 are folded, terms with a zero coefficient vanish, like terms merge, scale factors are carried in the
 value instead of being multiplied out, and each remaining tensor term costs one ``mul`` (the first
 product), ``add`` or ``addcmul`` (in place on a temporary the sum owns). :meth:`Program.compile`
-drops dead code and ``exec``s the ops as one Python function. The 3-vector helpers below return
+drops dead code and ``exec``s the ops as one Python function whose source is registered with
+:mod:`linecache` (tracebacks and debuggers show the generated line). The 3-vector helpers below return
 per-component term lists for the rigid-body equations of :mod:`nurbs_env.robots.dynamics`.
 """
 
 from __future__ import annotations
 
+import hashlib
+import linecache
 from collections.abc import Sequence
 from typing import Any, Union
 
@@ -101,7 +104,8 @@ class Program:
 
     def compile(self, name: str, inputs: Sequence[str], prologue: Sequence[str], outputs: Sequence[Value]) -> Any:
         """Compile ``def name(*inputs)``: ``prologue`` lines, then the ops, then
-        ``return torch.stack(outputs, -1)``. The function's source is in its ``source`` attribute.
+        ``return torch.stack(outputs, -1)``. The function's source is in its ``source`` attribute
+        and in :mod:`linecache` under its code's file name (``<generated NAME HASH>``).
 
         Dead ops are dropped first; each temporary is deleted after its last use so that the
         working set stays small. A float output becomes ``torch.full_like(<first input>0, value)``.
@@ -128,8 +132,11 @@ class Program:
                 lines.append("del " + ", ".join(dead))
         body = "\n    ".join(lines)
         source = f"def {name}({', '.join(inputs)}):\n    {body}\n    return torch.stack(({', '.join(outs)},), -1)\n"
+        # one file name per source, kept in linecache: a traceback through the kernel shows its line
+        filename = f"<generated {name} {hashlib.sha1(source.encode()).hexdigest()[:12]}>"
+        linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
         namespace: dict[str, Any] = {"torch": torch}
-        exec(compile(source, f"<{name}>", "exec"), namespace)  # noqa: S102 - written above from names and floats
+        exec(compile(source, filename, "exec"), namespace)  # noqa: S102 - written above from names and floats
         function = namespace[name]
         function.source = source
         return function

@@ -1,6 +1,6 @@
 """Batched inverse dynamics of a serial revolute arm: the recursive Newton-Euler algorithm (RNEA).
 
-Conventions (those of :class:`nurbs_env.robots.Robot`, see ROBOT_API): joint j is reached from frame
+Conventions (those of :class:`nurbs_env.robots.Robot`, see its fields): joint j is reached from frame
 j-1 by ``T_{j-1,j}(q_j) = [joint_rotations[j], joint_translations[j]; 0 1] @ Rot(joint_axes[j], q_j)``;
 link j moves with frame j and has mass ``masses[j]``, centre of mass ``coms[j]`` and inertia
 ``inertias[j]`` about that centre, both in frame j. Gravity ``model.gravity`` is in the base frame and
@@ -29,6 +29,12 @@ function over the batch (on the CPU in chunks of :data:`CPU_CHUNK` configuration
 Joints about any unit axis are handled by re-expressing each link in a frame whose z axis is the
 joint axis (:func:`_z_aligned`; exact for axes along +-x, +-y, +-z) before the code is written.
 
+Reading the generated code. ``python -m nurbs_env.robots.dynamics --source`` prints the KR15's
+kernel (``--gravity`` the gravity-only one); the source is registered with :mod:`linecache`, so a
+traceback or a debugger inside the kernel shows the generated line. :func:`reference_rnea` is the
+same recursion written plainly, a loop over joints on (..., 3) vectors and (..., 3, 3) matrices; the
+tests hold the generated kernel to it and both to pinocchio.
+
 Threads: the kernel's ops run in the calling thread (each touches one chunk row, below torch's
 parallel grain); only cos q and sin q of the whole batch use torch's (MKL's) threads. On a machine
 whose cores are already busy, such parallel regions can stall for milliseconds when torch runs more
@@ -47,7 +53,7 @@ from torch import Tensor
 
 from ._symbolic import Program, Value, Vec, centripetal, cross, gyroscopic, matvec, plus, rot_z, rot_z_t, scaled
 
-__all__ = ["rnea", "gravity_torques"]
+__all__ = ["rnea", "gravity_torques", "reference_rnea"]
 
 #: Entries of the fixed rotations and translations smaller than this are taken as exact zeros:
 #: they are the round-off of cos(+-pi/2) (6e-17) in a model built from angles.
@@ -96,6 +102,62 @@ def gravity_torques(model: Any, q: Tensor) -> Tensor:
     dof = _check_model(model)
     _check_joints(dof, q=q)
     return _gravity_unchecked(model, q)
+
+
+def reference_rnea(model: Any, q: Tensor, qd: Tensor, qdd: Tensor, gravity: bool = True) -> Tensor:
+    """:func:`rnea` written plainly: the recursion of the module docstring as a loop over joints.
+
+    Slower than the generated kernel (3x3 matrix products instead of the nonzero terms alone) and
+    meant to be read and to check it. Same arguments, checks and result as :func:`rnea`.
+    """
+    dof = _check_model(model)
+    _check_joints(dof, q=q, qd=qd, qdd=qdd)
+    like = dict(dtype=q.dtype, device=q.device)
+    A, P, axes, m, C, I = (getattr(model, f).to(**like) for f in  # noqa: E741
+                           ("joint_rotations", "joint_translations", "joint_axes", "masses", "coms", "inertias"))
+    g = model.gravity.to(**like) if gravity else torch.zeros(3, **like)
+
+    def mv(M: Tensor, v: Tensor) -> Tensor:  # (..., 3, 3) @ (..., 3)
+        return (M @ v[..., None])[..., 0]
+
+    eye = torch.eye(3, **like)
+    R, z = [], []  # R_j = R_{j-1,j}(q_j) (..., 3, 3); z_j the joint axis in frame j (3,)
+    for j in range(dof):
+        k, o = axes[j], axes.new_zeros(())
+        K = torch.stack([torch.stack([o, -k[2], k[1]]), torch.stack([k[2], o, -k[0]]),
+                         torch.stack([-k[1], k[0], o])])  # the cross-product matrix of k
+        s, c = torch.sin(q[..., j])[..., None, None], torch.cos(q[..., j])[..., None, None]
+        R.append(A[j] @ (eye + s * K + (1 - c) * (K @ K)))  # A_j Rot(k, q_j) (Rodrigues)
+        z.append(k)
+
+    w = torch.zeros(*q.shape[:-1], 3, **like)  # frame j-1: angular velocity, acceleration, linear acceleration
+    wd = torch.zeros_like(w)
+    vd = (-g).expand_as(w)  # gravity as a base acceleration
+    F, N = [], []
+    for j in range(dof):
+        Rt = R[j].transpose(-1, -2)
+        qd_z, qdd_z = qd[..., j, None] * z[j], qdd[..., j, None] * z[j]
+        vd = mv(Rt, vd + torch.cross(wd, P[j].expand_as(wd), dim=-1)
+                + torch.cross(w, torch.cross(w, P[j].expand_as(w), dim=-1), dim=-1))
+        w_in = mv(Rt, w)
+        wd = mv(Rt, wd) + torch.cross(w_in, qd_z, dim=-1) + qdd_z
+        w = w_in + qd_z
+        c = C[j].expand_as(w)
+        F.append(m[j] * (vd + torch.cross(wd, c, dim=-1) + torch.cross(w, torch.cross(w, c, dim=-1), dim=-1)))
+        N.append(mv(I[j], wd) + torch.cross(w, mv(I[j], w), dim=-1))
+
+    tau = []
+    f = n = torch.zeros_like(w)
+    for j in range(dof - 1, -1, -1):
+        if j + 1 < dof:
+            f_child, n_child = mv(R[j + 1], f), mv(R[j + 1], n)  # R_{j+1} f_{j+1}, R_{j+1} n_{j+1}
+            p_child = P[j + 1].expand_as(f_child)
+        else:
+            f_child = n_child = p_child = torch.zeros_like(w)
+        f = f_child + F[j]
+        n = N[j] + n_child + torch.cross(C[j].expand_as(F[j]), F[j], dim=-1) + torch.cross(p_child, f_child, dim=-1)
+        tau.append((n * z[j]).sum(-1))
+    return torch.stack(tau[::-1], -1)
 
 
 def _rnea_unchecked(model: Any, q: Tensor, qd: Tensor, qdd: Tensor, gravity: bool = True) -> Tensor:
@@ -332,3 +394,24 @@ def _check_joints(dof: int, **arrays: Any) -> None:
         # overflowing sum of finite values needs the elementwise look.
         if not bool(torch.isfinite(x.sum())) and not bool(torch.isfinite(x).all()):
             raise ValueError(f"{name} must be finite; got {int((~torch.isfinite(x)).sum())} non-finite values")
+
+
+# ---------------------------------------------------------------------------------- command line
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m nurbs_env.robots.dynamics --source [--gravity]``: print the KR15's generated kernel."""
+    import argparse
+
+    from .kr15 import kr15
+
+    parser = argparse.ArgumentParser(prog="python -m nurbs_env.robots.dynamics",
+                                     description="Print the generated RNEA kernel of the KR15.")
+    parser.add_argument("--source", action="store_true", required=True, help="print the kernel's Python source")
+    parser.add_argument("--gravity", action="store_true", help="the gravity-only kernel (qd = qdd = 0)")
+    args = parser.parse_args(argv)
+    print(_kernel(_constants(kr15(), True), not args.gravity).source, end="")
+
+
+if __name__ == "__main__":
+    main()
