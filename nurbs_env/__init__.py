@@ -1,27 +1,40 @@
-"""nurbs-env: the NURBS path-planning problem of a KUKA KR15 as a black-box and Gymnasium benchmark."""
+"""nurbs-env: the NURBS path-planning problem of a KUKA KR15 as a black-box and Gymnasium benchmark.
+
+``import nurbs_env`` registers the Gymnasium ids (:func:`nurbs_env.envs.register_envs`) and nothing
+more: it imports neither torch nor the physics. :class:`PathProblem`, :class:`PathResult`,
+:mod:`robots` and :mod:`scenarios` are loaded on first access (``nurbs_env.PathProblem`` or
+``from nurbs_env import PathProblem``).
+"""
 
 from __future__ import annotations
 
-import torch as _torch
+import importlib
+from typing import Any
 
-
-def _warm_up_transcendentals() -> None:
-    # On these machines the first multi-threaded float64 cos/sin call of a fresh process
-    # was seen to return values off by ~7e-9; one small call of the kernels removes it.
-    x = _torch.linspace(0.0, 6.3, 4096, dtype=_torch.float64)
-    _torch.cos(x)
-    _torch.sin(x)
-    _torch.atan2(x, x + 1.0)
-
-
-_warm_up_transcendentals()
+from .envs import register_envs as _register_envs
 
 __version__ = "0.1.0"
 
-from . import robots, scenarios  # noqa: E402
-from .problem import PathProblem, PathResult  # noqa: E402
-from .envs import register_envs as _register_envs  # noqa: E402
+__all__ = ["PathProblem", "PathResult", "robots", "scenarios", "__version__"]
+
+# lazily loaded public names -> (module, attribute or None for the module itself)
+_LAZY = {
+    "PathProblem": ("nurbs_env.problem", "PathProblem"),
+    "PathResult": ("nurbs_env.problem", "PathResult"),
+    "robots": ("nurbs_env.robots", None),
+    "scenarios": ("nurbs_env.scenarios", None),
+}
 
 _register_envs()
 
-__all__ = ["PathProblem", "PathResult", "robots", "scenarios", "__version__"]
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        module_name, attribute = _LAZY[name]
+        module = importlib.import_module(module_name)
+        return module if attribute is None else getattr(module, attribute)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -156,7 +156,9 @@ def test_a_failure_inside_the_generated_kernel_shows_its_source_line(model):
 
 
 def test_module_prints_the_generated_source(capsys):
-    dynamics.main(["--source"])
+    from nurbs_env.robots import kr15
+
+    dynamics.main(kr15(), ["--source"])
     out = capsys.readouterr().out
     assert out.startswith("def rnea_kernel(c, s, qd, qdd):") and out.rstrip().splitlines()[-1].lstrip().startswith("return")
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from . import _warm_up  # noqa: F401  first: one cos/sin call before any kernel runs (see there)
 from .kr15 import PAPER_VIA_JOINTS, kr15, kr15_urdf
 from .robot import IKResult, Robot
 

@@ -399,19 +399,20 @@ def _check_joints(dof: int, **arrays: Any) -> None:
 # ---------------------------------------------------------------------------------- command line
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m nurbs_env.robots.dynamics --source [--gravity]``: print the KR15's generated kernel."""
+def main(model: Any, argv: Sequence[str] | None = None) -> None:
+    """``python -m nurbs_env.robots.dynamics --source [--gravity]``: print the generated kernel of
+    ``model`` (the KR15 from the command line)."""
     import argparse
-
-    from .kr15 import kr15
 
     parser = argparse.ArgumentParser(prog="python -m nurbs_env.robots.dynamics",
                                      description="Print the generated RNEA kernel of the KR15.")
     parser.add_argument("--source", action="store_true", required=True, help="print the kernel's Python source")
     parser.add_argument("--gravity", action="store_true", help="the gravity-only kernel (qd = qdd = 0)")
     args = parser.parse_args(argv)
-    print(_kernel(_constants(kr15(), True), not args.gravity).source, end="")
+    print(_kernel(_constants(model, True), not args.gravity).source, end="")
 
 
 if __name__ == "__main__":
-    main()
+    from nurbs_env.robots import kr15  # run as a script only: the KR15 is built on top of this module
+
+    main(kr15())
