@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .record import RunRecord
 from .runs import RunSpec
 from .store import StudyStore
 
@@ -51,6 +52,8 @@ class StudyData:
         slugs = [RunSpec("x", "x", s, 0, 1).scenario_slug for s in scenario_names]
         records = store.records()
         ok = [r for r in records if r.get("status") == "ok"]
+        for r in ok:
+            RunRecord.from_dict(r)  # every field of the schema is there (a clear error otherwise)
         failed = [r for r in records if r.get("status") != "ok"]
         return cls(Path(root), store.kind, cfg, ok, failed, slugs, labels, store)
 

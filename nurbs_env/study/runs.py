@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .population_log import PopulationLog
+from .record import RunRecord
 
 # Arrays of the best path kept with each run (the figures are drawn from these alone).
 PATH_ARRAYS = ("u", "times", "poses", "joints", "joint_velocities", "joint_accelerations", "torques",
@@ -97,20 +98,8 @@ def build_problem(scenario: str, overrides: Mapping[str, Any] | None = None):
 
 
 def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """Run ``spec`` to its end; return its record (JSON-able) and the best path's arrays.
-
-    Record fields: ``key``, ``status`` ("ok"), ``spec``, ``best_weights`` (16,), ``best_fitness``,
-    ``best_cost``, ``terms`` (each cost term of the best [s, rad, m, -, -]), ``collisions``,
-    ``clearance`` [m] (None without obstacles), ``collision_free``, ``ik_success``,
-    ``via_position_error`` [m] and ``via_orientation_error`` [-] (the curve at the via
-    parameters against the via poses), ``evaluations``, ``iterations``, ``wall_time`` [s] (the
-    optimisation loop), ``total_time`` [s] (with set-up and the detailed evaluation),
-    ``can_switch`` (the optimiser has a switch, PSO-WC), ``switch_iteration`` (None when it never
-    switched or has no switch), ``stop`` and
-    ``history``: per iteration ``iteration``, ``evaluations``, ``best_cost``, ``best_fitness``
-    (best so far), ``mean_cost``, ``median_cost``, ``mean_fitness``, ``median_fitness`` (of
-    that iteration's population; fitness NaN where the optimiser drives its own evaluations,
-    e.g. SB3) and ``wall_time``.
+    """Run ``spec`` to its end; return its record (:meth:`RunRecord.to_dict`, JSON-able; the fields
+    are documented on :class:`~nurbs_env.study.record.RunRecord`) and the best path's arrays.
     """
     import optimizers
     import torch
@@ -132,30 +121,30 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     pos_err, rot_err = via_errors(best, problem)
     fitness_pop = objective.aligned(len(hist))
     clearance = scalar(best.clearance)
-    record = {
-        "key": spec.key,
-        "status": "ok",
-        "spec": spec.to_dict(),
-        "best_weights": np.asarray(result.x_best, dtype=np.float64),
-        "best_fitness": scalar(best.fitness),
-        "best_cost": scalar(best.cost),
-        "optimizer_best_cost": float(result.f_best),
-        "terms": {k: scalar(v) for k, v in best.terms.items()},
-        "collisions": int(scalar(best.collisions)),
-        "clearance": clearance if np.isfinite(clearance) else None,
-        "collision_free": bool(scalar(best.collisions) == 0),
-        "ik_success": bool(scalar(best.ik_converged.to(torch.float64)) == 1.0),
-        "via_position_error": pos_err,
-        "via_orientation_error": rot_err,
-        "fitness_bound": float(problem.fitness_bound()),
-        "evaluations": int(result.evaluations),
-        "iterations": int(result.iterations),
-        "wall_time": float(hist.wall_time[-1]) if len(hist) else 0.0,
-        "total_time": time.perf_counter() - t0,
-        "can_switch": "switch_iteration" in result.info,
-        "switch_iteration": result.info.get("switch_iteration"),
-        "stop": dict(result.stop),
-        "history": {
+    record = RunRecord(
+        key=spec.key,
+        status="ok",
+        spec=spec.to_dict(),
+        best_weights=np.asarray(result.x_best, dtype=np.float64),
+        best_fitness=scalar(best.fitness),
+        best_cost=scalar(best.cost),
+        optimizer_best_cost=float(result.f_best),
+        terms={k: scalar(v) for k, v in best.terms.items()},
+        collisions=int(scalar(best.collisions)),
+        clearance=clearance if np.isfinite(clearance) else None,
+        collision_free=bool(scalar(best.collisions) == 0),
+        ik_success=bool(scalar(best.ik_converged.to(torch.float64)) == 1.0),
+        via_position_error=pos_err,
+        via_orientation_error=rot_err,
+        fitness_bound=float(problem.fitness_bound()),
+        evaluations=int(result.evaluations),
+        iterations=int(result.iterations),
+        wall_time=float(hist.wall_time[-1]) if len(hist) else 0.0,
+        total_time=time.perf_counter() - t0,
+        can_switch="switch_iteration" in result.info,
+        switch_iteration=result.info.get("switch_iteration"),
+        stop=dict(result.stop),
+        history={
             "iteration": np.arange(1, len(hist) + 1),
             "evaluations": hist.evaluations,
             "best_cost": hist.f_best,
@@ -166,8 +155,8 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
             "median_fitness": fitness_pop[:, 1],
             "wall_time": hist.wall_time,
         },
-    }
-    return record, arrays
+    )
+    return record.to_dict(), arrays
 
 
 def scalar(t) -> float:
