@@ -4,7 +4,7 @@
     nurbs-env compare --optimizers pso-w,pso-c,pso-wc,cma,random,sb3-ppo --scenario S --seeds K --budget N --out DIR
     nurbs-env evaluate --scenario S --weights FILE|LIST [--figure PNG]
     nurbs-env plot DIR
-    nurbs-env bench [NAME ...]
+    nurbs-env bench [NAME [options]]
     nurbs-env scenarios
 
 Studies are resumable: rerunning the same command skips the runs already stored in DIR (after
@@ -156,38 +156,28 @@ def parse_weights(text: str) -> np.ndarray:
 
 
 def cmd_evaluate(args) -> int:
-    import torch
-
+    from .cost import TERM_UNITS
     from .problem import PathProblem
     from .study import figures as F
-    from .study.runs import PATH_ARRAYS
+    from .study.runs import path_arrays, scalar
 
     weights = parse_weights(args.weights)
     problem = PathProblem(args.scenario)
     if weights.shape != (problem.dim,):
         raise CLIError(f"--weights must hold {problem.dim} numbers; got {weights.size}")
     res = problem.evaluate(weights[None, :], details=True)
-
-    def val(t) -> float:
-        return float(t.detach().to("cpu", torch.float64).reshape(-1)[0])
-
-    from .study.tables import TERM_UNITS
-
     print(f"scenario {args.scenario}, weights {np.array2string(weights, precision=4, separator=', ')}")
     print(f"{'term':<22}{'value':>14}  unit")
     for name, t in res.terms.items():
-        print(f"{name:<22}{val(t):>14.6g}  {TERM_UNITS.get(name, '')}")
-    print(f"{'cost f':<22}{val(res.cost):>14.6g}")
-    print(f"{'fitness 1/(1+f)':<22}{val(res.fitness):>14.6g}   (bound {problem.fitness_bound():.4f})")
-    print(f"{'collisions':<22}{int(val(res.collisions)):>14d}  samples")
-    print(f"{'clearance':<22}{val(res.clearance):>14.6g}  m")
-    print(f"{'ik converged':<22}{str(bool(val(res.ik_converged.double()))):>14}")
-    arrays = {name: (getattr(res, name) if name == "u" else getattr(res, name)[0]).detach().cpu().double().numpy()
-              for name in PATH_ARRAYS}
-    arrays["via_poses"] = problem.via_poses.detach().cpu().double().numpy()
-    arrays["obstacles"] = problem.obstacles.detach().cpu().double().numpy().reshape(-1, 5)
+        print(f"{name:<22}{scalar(t):>14.6g}  {TERM_UNITS.get(name, '')}")
+    print(f"{'cost f':<22}{scalar(res.cost):>14.6g}")
+    print(f"{'fitness 1/(1+f)':<22}{scalar(res.fitness):>14.6g}   (bound {problem.fitness_bound():.4f})")
+    print(f"{'collisions':<22}{int(scalar(res.collisions)):>14d}  samples")
+    print(f"{'clearance':<22}{scalar(res.clearance):>14.6g}  m")
+    print(f"{'ik converged':<22}{str(bool(scalar(res.ik_converged.double()))):>14}")
+    arrays = path_arrays(res, problem)
     figure = Path(args.figure or f"evaluate_{Path(args.scenario).stem}.png")
-    F.path_figure(arrays, figure, f"{args.scenario}: fitness {val(res.fitness):.4f}", problem.robot)
+    F.path_figure(arrays, figure, f"{args.scenario}: fitness {scalar(res.fitness):.4f}", problem.robot)
     print(f"path figure: {figure}")
     return 0
 
@@ -202,62 +192,15 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
-def _benchmarks() -> dict:
-    """name -> (help, run()) for every benchmark: those registered in :mod:`nurbs_env.bench` (with
-    their default arguments) and the optimisers' overhead benchmark (``python -m optimizers.bench``)."""
-    from . import bench
-
-    table = {}
-    for name, b in bench.BENCHMARKS.items():
-        parser = argparse.ArgumentParser(prog=f"{PROG} bench {name}")
-        if b.add_arguments:
-            b.add_arguments(parser)
-        table[name] = (b.help, lambda b=b, parser=parser: b.run(parser.parse_args([])))
-    if "optimizers" not in table:
-        def run_optimizers() -> list:
-            from optimizers import bench as obench
-
-            return [bench.headline("optimizers", f"{name}: ask + tell per iteration", us, "us",
-                                   at_most=None if name == "pyswarms" else obench.TARGET_US)
-                    for name, us in obench.main([])]
-
-        table["optimizers"] = ("optimiser overhead per iteration (ask + tell), beside pyswarms", run_optimizers)
-    return table
-
-
 def cmd_bench(args) -> int:
-    table = _benchmarks()
-    chosen = args.names or list(table)
-    unknown = [n for n in chosen if n not in table]
-    if unknown:
-        raise CLIError(f"unknown benchmark(s) {unknown}; known: {', '.join(table)}")
-    from .bench import print_headlines
+    from .benchmarks import run
 
-    summary, headlines = [], []
-    for name in chosen:
-        help_text, run = table[name]
-        print(f"== {name}: {help_text} ==", flush=True)
-        t0 = time.perf_counter()
-        try:
-            headlines.extend(run() or [])
-            status = "ok"
-        except Exception as exc:  # noqa: BLE001 - one broken benchmark must not hide the others
-            status = f"failed: {type(exc).__name__}: {exc}"
-            print(status, flush=True)
-        summary.append((name, status, time.perf_counter() - t0))
-        print(flush=True)
-    width = max(len(n) for n, _, _ in summary)
-    print(f"{'benchmark':<{width}}  {'seconds':>8}  status")
-    for name, status, seconds in summary:
-        print(f"{name:<{width}}  {seconds:>8.1f}  {status}")
-    if headlines:
-        print("\n== headline figures and their targets ==")
-        print_headlines(headlines)
-    return 0 if all(s == "ok" for _, s, _ in summary) else 1
+    return run(args)
 
 
 # -- parser --------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
+    from . import benchmarks
     from .study import compare as C
     from .study import reproduce as R
 
@@ -303,8 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", help="a study folder written by reproduce or compare")
     p.set_defaults(func=cmd_plot)
 
-    p = sub.add_parser("bench", help="run the benchmarks (all, or the ones named)")
-    p.add_argument("names", nargs="*", help="benchmark names (default: all)")
+    p = sub.add_parser("bench", help="run the benchmarks (all, or the one named, with its options)")
+    benchmarks.add_arguments(p)
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios")

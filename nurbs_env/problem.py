@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from . import cost as C
+from . import cost
 from .collision import moving_links, point_cylinder_distance, segment_cylinder_distance
 from .nurbs import NurbsPath
 from .joint_path import (
@@ -49,8 +49,8 @@ class PathResult:
     """What :meth:`PathProblem.evaluate` returns for B weight vectors (batch first).
 
     Always: weights (B, 16); fitness (B,) = 1 / (1 + cost); cost (B,) = sum of ``terms``;
-    terms: dict of (B,) tensors ``time`` [s], ``joint_distance`` [rad], ``cartesian_distance`` [m],
-    ``obstacle`` [-], ``singularity`` [-]; collisions (B,) int64 samples in collision; clearance (B,)
+    terms: dict of (B,) tensors keyed by :data:`nurbs_env.cost.TERMS` (``time`` [s], ``joint_distance``
+    [rad], ... : units and meanings in ``cost.TERM_TABLE``); collisions (B,) int64 samples in collision; clearance (B,)
     minimum signed distance of the arm to the obstacles [m] (inf without obstacles, < 0 inside);
     ik_converged (B,) bool: the IK succeeded at every sample with a continuous joint path inside the
     joint ranges (f_s = 0).
@@ -172,7 +172,7 @@ class PathProblem:
 
     def fitness_bound(self) -> float:
         """Upper bound on the fitness of any path through the via points (see the module docstring)."""
-        f = C.lower_bound(self.via_poses[:, :3], self.via_joints, self.velocity_limits)
+        f = cost.lower_bound(self.via_poses[:, :3], self.via_joints, self.velocity_limits)
         return 1.0 / (1.0 + f)
 
     # ------------------------------------------------------------------ evaluation
@@ -201,7 +201,7 @@ class PathProblem:
         collisions, clearance = self.collisions(jp)
         terms = self.cost_terms(jp, durations, collisions)
         total = sum(terms.values())
-        out = dict(weights=w, fitness=C.fitness(total), cost=total, terms=terms,
+        out = dict(weights=w, fitness=cost.fitness(total), cost=total, terms=terms,
                    collisions=collisions, clearance=clearance, ik_converged=self.ik_feasible(jp))
         if details:
             out.update(self._details(jp, poses, durations, control_points))
@@ -262,14 +262,9 @@ class PathProblem:
     def cost_terms(self, jp: JointPath, durations: Tensor, collisions: Tensor) -> dict[str, Tensor]:
         """The paper's terms (Eq. 17), each (B,): f_t and f_q summed over the refined path, f_dis its
         Cartesian length, f_ob from the samples in collision, f_s from :meth:`ik_feasible`."""
-        n, ik = self.n_samples, self.ik
-        return {
-            "time": durations.sum(dim=1),
-            "joint_distance": C.joint_distance(jp.refined.joints),
-            "cartesian_distance": C.cartesian_distance(jp.refined.positions),
-            "obstacle": C.obstacle_penalty(collisions, n, self.dtype),
-            "singularity": C.singularity_penalty(~self.ik_feasible(jp), n, ik.max_iterations, self.dtype),
-        }
+        refined = jp.refined
+        return cost.terms(durations, refined.joints, refined.positions, collisions, ~self.ik_feasible(jp),
+                          self.ik.max_iterations, n_samples=self.n_samples)
 
     def _details(self, jp: JointPath, poses: Tensor, durations: Tensor, control_points: Tensor) -> dict:
         """The trajectory at the samples and on the refined path (see :class:`PathResult`)."""

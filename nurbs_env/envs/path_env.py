@@ -106,7 +106,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Vectorised
 
     ``gymnasium.make_vec(id, num_envs=N)`` builds :class:`~nurbs_env.envs.vector_env.PathVectorEnv`,
-    which evaluates all N actions in one batched call; :class:`~nurbs_env.envs.sb3.PathSB3VecEnv`
+    which evaluates all N actions in one batched call; :class:`~nurbs_env.envs.sb3_vec_env.PathSB3VecEnv`
     offers the same to stable-baselines3.
 
     ## Version History
@@ -151,7 +151,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def renderer(self):
-        """The :class:`~nurbs_env.envs.render.SceneRenderer` (None before the first render)."""
+        """The :class:`~nurbs_env.envs.scene_renderer.SceneRenderer` (None before the first render)."""
         return self._renderer
 
     def action_to_weights(self, action) -> np.ndarray:
@@ -200,7 +200,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._problem is None:
             raise gym.error.ResetNeeded("call reset() before render()")
         if self._renderer is None:
-            from nurbs_env.envs.render import SceneRenderer
+            from nurbs_env.envs.scene_renderer import SceneRenderer
 
             self._renderer = SceneRenderer(self.render_mode, fps=self.metadata["render_fps"])
         return self._renderer.render(self._problem, self._last)
