@@ -178,7 +178,7 @@ def track_joint_path(
     solve: Callable[[Tensor, Tensor], Tensor],
     pose_at: PoseFunction,
     grid: TrackingGrid,
-    batch: int,
+    grid_poses: Tensor,
     *,
     max_step: float = MAX_STEP,
     max_rounds: int = MAX_ROUNDS,
@@ -190,7 +190,7 @@ def track_joint_path(
         solve: (poses (K, 7), u (K,)) -> (K, dof) closed-form IK of one branch at those points.
         pose_at: (rows (K,), u (K,)) -> (K, 7) the curve of path ``rows[k]`` at ``u[k]``.
         grid: the initial points, shared by all B paths.
-        batch: B.
+        grid_poses: (B, n0, 7) the curves at the grid's points.
         max_step: bound [rad] on every single-joint change between neighbouring points.
         max_rounds: most bisection rounds; segments still above the bound after them are left as
             they are (a discontinuity of the closed form, reported as ``max_jump``).
@@ -200,48 +200,44 @@ def track_joint_path(
         the refined path (joints chained but not yet wrapped into the ranges) and the sample poses
         (B, n, 7).
     """
-    B, n0 = batch, grid.u.shape[0]
-    rows = torch.arange(B, device=grid.u.device).repeat_interleave(n0)  # (B n0,)
-    poses = pose_at(rows, grid.u.repeat(B)).reshape(B, n0, 7)  # (B, n0, 7)
-    U = grid.u.expand(B, n0).clone()  # (B, m)
-    raw = solve(poses.reshape(B * n0, 7), grid.u.repeat(B)).reshape(B, n0, -1)  # (B, m, dof)
-    X = poses[..., :3].clone()  # (B, m, 3)
-    side = grid.side.expand(B, n0).clone()  # (B, m)
-    sample = grid.is_sample.expand(B, n0).clone()  # (B, m)
-    count = torch.full((B,), n0, dtype=torch.int64, device=U.device)
-    min_du = 64.0 * torch.finfo(U.dtype).eps
-    for _ in range(max_rounds + 1):
-        joints = _chain(raw, side, singular_tol)  # (B, m, dof)
-        m = U.shape[1]
-        valid = torch.arange(1, m, device=U.device) < count[:, None]  # (B, m-1) segment inside the row
-        step = (joints[:, 1:] - joints[:, :-1]).abs().amax(-1)  # (B, m-1)
-        ambiguous = (step > max_step) | _passes_near_wrist_pole(raw, side)  # (B, m-1)
-        flag = valid & ambiguous & (U[:, 1:] - U[:, :-1] > min_du)  # (B, m-1)
-        if _ == max_rounds or not bool(flag.any()):
+    (B, n0), poses = grid_poses.shape[:2], grid_poses
+    device, dtype = grid.u.device, grid.u.dtype
+    state = _Rows(
+        U=grid.u.expand(B, n0).clone(),  # (B, m)
+        raw=solve(poses.reshape(B * n0, 7), grid.u.repeat(B)).reshape(B, n0, -1),  # (B, m, dof)
+        X=poses[..., :3].clone(),  # (B, m, 3)
+        side=grid.side.expand(B, n0).clone(),  # (B, m)
+        sample=grid.is_sample.expand(B, n0).clone(),  # (B, m)
+        count=torch.full((B,), n0, dtype=torch.int64, device=device),  # (B,)
+    )
+    # The chain decides each pair of neighbours from their own two solutions, so a flagged segment
+    # is refined on its own: a work list of intervals (row, end points) bisected until every piece
+    # passes, and the new points are sorted into the rows once at the end.
+    fb, fk = _flagged(state.U, state.raw, state.side, max_step, singular_tol)  # (F,), (F,)
+    work = _Interval(fb, state.U[fb, fk], state.U[fb, fk + 1], state.raw[fb, fk], state.raw[fb, fk + 1],
+                     state.side[fb, fk], state.side[fb, fk + 1],
+                     ((state.raw[fb, fk + 1] - state.raw[fb, fk]).abs().amax(-1)))
+    new_rows, new_u, new_raw, new_x = [], [], [], []
+    for _ in range(max_rounds):
+        if work.row.numel() == 0:
             break
-        fb, fk = flag.nonzero(as_tuple=True)  # (F,), (F,)
-        um = 0.5 * (U[fb, fk] + U[fb, fk + 1])  # (F,)
-        pm = pose_at(fb, um)  # (F, 7)
-        qm = solve(pm, um)  # (F, dof)
-        new = flag.sum(1)  # (B,)
-        width = int(new.max())
-        col = torch.cumsum(flag, 1)[fb, fk] - 1  # (F,) place of each new point in its row's block
-        pad_u = torch.full((B, width), 2.0, dtype=U.dtype, device=U.device)  # sentinel: sorts last
-        pad_u[fb, col] = um
-        block = lambda x, v, shape: x.new_zeros((B, width, *shape)).index_put_((fb, col), v)  # noqa: E731
-        U = torch.cat([torch.where(valid_points(count, m), U, 2.0), pad_u], 1)  # (B, m + width)
-        order = torch.sort(U, dim=1, stable=True).indices  # (B, m + width)
-        U = torch.gather(U, 1, order)
-        raw = _gather_rows(torch.cat([raw, block(raw, qm, raw.shape[2:])], 1), order)
-        X = _gather_rows(torch.cat([X, block(X, pm[:, :3], (3,))], 1), order)
-        side = torch.gather(torch.cat([side, side.new_zeros(B, width)], 1), 1, order)
-        sample = torch.gather(torch.cat([sample, sample.new_zeros(B, width)], 1), 1, order)
-        count = count + new
+        pieces = work.pieces(max_step)  # (F,) new points per interval, >= 1
+        seg = torch.repeat_interleave(torch.arange(pieces.numel(), device=device), pieces)  # (T,)
+        first = torch.cumsum(pieces, 0) - pieces  # (F,)
+        j = (torch.arange(seg.numel(), device=device) - first[seg] + 1).to(dtype)  # (T,) 1..pieces
+        um = work.u0[seg] + (work.u1[seg] - work.u0[seg]) * (j / (pieces[seg] + 1).to(dtype))  # (T,)
+        pm = pose_at(work.row[seg], um)  # (T, 7)
+        qm = solve(pm, um)  # (T, dof)
+        new_rows.append(work.row[seg]), new_u.append(um), new_raw.append(qm), new_x.append(pm[:, :3])
+        work = work.split(seg, um, qm, pieces, max_step, singular_tol, min_du=64.0 * torch.finfo(dtype).eps)
+    if new_rows:
+        state = state.insert(torch.cat(new_rows), torch.cat(new_u), torch.cat(new_raw), torch.cat(new_x))
+    joints = _chain(state.raw, state.side, singular_tol)  # (B, m, dof)
+    U, X, count, width = state.U, state.X, state.count, state.U.shape[1]
     # the padding repeats each row's last point
-    m = U.shape[1]
-    last = torch.minimum(torch.arange(m, device=U.device), (count - 1)[:, None])  # (B, m)
+    last = torch.minimum(torch.arange(width, device=device), (count - 1)[:, None])  # (B, m)
     U, joints, X = torch.gather(U, 1, last), _gather_rows(joints, last), _gather_rows(X, last)
-    sample = sample & valid_points(count, m)
+    sample = state.sample & valid_points(count, width)
     n = int(grid.is_sample.sum())
     sample_index = sample.nonzero()[:, 1].reshape(B, n)  # row-major: the samples in order
     du = U[:, 1:] - U[:, :-1]
@@ -249,6 +245,126 @@ def track_joint_path(
     self_motion = (du == 0) & (wrist > SELF_MOTION_TOL)
     refined = RefinedPath(U, joints, X, count, sample_index, self_motion)
     return refined, _gather_rows(poses, _grid_sample_positions(grid).expand(B, -1))
+
+
+def _ambiguous(u0, u1, raw0, raw1, side0, side1, max_step: float, tol: float, min_du: float) -> tuple[Tensor, Tensor]:
+    """Which of F neighbour pairs need refining, and their chained step [rad]: (F,) bool, (F,)."""
+    raw = torch.stack([raw0, raw1], 1)  # (F, 2, dof)
+    side = torch.stack([side0, side1], 1)  # (F, 2)
+    pair = resplit_singular_wrists(raw, tol, take_next=side == DEPARTURE)  # (F, 2, dof)
+    step = _nearest_step(pair[:, 0], pair[:, 1])  # (F,)
+    flag = ((step > max_step) | _passes_near_wrist_pole(raw, side)[:, 0]) & (u1 - u0 > min_du)
+    return flag, step
+
+
+def _nearest_step(q0: Tensor, q1: Tensor) -> Tensor:
+    """(F,) [rad] largest joint change from q0 to the equivalent of q1 (wrist flip, 2 pi turns) nearest
+    it in L1: the step :func:`~nurbs_env.path.continuous_joint_path` takes between the two."""
+    a, b, c = WRIST
+    keep = torch.ones(q0.shape[-1], dtype=q0.dtype, device=q0.device)
+    keep[b] = 0.0  # joint 5 is never turned
+    flip = torch.zeros_like(keep)
+    flip[a] = flip[c] = math.pi
+    def reduced(d: Tensor) -> Tensor:  # d minus its nearest whole turns
+        return d - TWO_PI * torch.round(d / TWO_PI) * keep
+    same = reduced(q1 - q0)  # (F, dof)
+    q1f = q1 + flip
+    q1f[:, b] = -q1[:, b]
+    flipped = reduced(q1f - q0)
+    use_flip = (flipped.abs().sum(-1) < same.abs().sum(-1))[:, None]
+    return torch.where(use_flip, flipped, same).abs().amax(-1)
+
+
+def _flagged(U: Tensor, raw: Tensor, side: Tensor, max_step: float, tol: float) -> tuple[Tensor, Tensor]:
+    """(row, k) of the grid segments that need refining, each (F,)."""
+    m = U.shape[1]
+    f = lambda x: x[:, :-1].reshape(-1, *x.shape[2:])  # noqa: E731
+    g = lambda x: x[:, 1:].reshape(-1, *x.shape[2:])  # noqa: E731
+    flag, _ = _ambiguous(f(U), g(U), f(raw), g(raw), f(side), g(side), max_step, tol, 64.0 * torch.finfo(U.dtype).eps)
+    index = flag.nonzero().flatten()  # (F,)
+    return index // (m - 1), index % (m - 1)
+
+
+class _Interval(NamedTuple):
+    """F segments still to refine: their row, end parameters and closed-form solutions, last step."""
+
+    row: Tensor  # (F,)
+    u0: Tensor
+    u1: Tensor
+    raw0: Tensor  # (F, dof)
+    raw1: Tensor
+    side0: Tensor  # (F,) int8
+    side1: Tensor
+    step: Tensor  # (F,) [rad] chained step between the end points
+
+    def pieces(self, max_step: float) -> Tensor:
+        """New points per interval: evenly spaced for steps of 0.6 max_step if the motion were even
+        (the margin saves rounds where it is not, near the wrist pole)."""
+        return (self.step / (0.6 * max_step)).ceil().clamp(2, 17).to(torch.int64) - 1
+
+    def split(self, seg: Tensor, u: Tensor, raw: Tensor, pieces: Tensor, max_step: float, tol: float,
+              min_du: float) -> "_Interval":
+        """The sub-intervals between the new points (seg (T,) interval of each, u (T,), raw (T, dof)) that
+        still need refining."""
+        F, T = pieces.numel(), seg.numel()
+        # per interval: end points u0, the new points, u1 -> (pieces + 1) sub-intervals
+        end = torch.cumsum(pieces + 1, 0)  # (F,) one past each interval's last sub-interval
+        start = end - (pieces + 1)
+        total = int(end[-1])
+        owner = torch.repeat_interleave(torch.arange(F, device=u.device), pieces + 1)  # (S,)
+        pos = torch.arange(total, device=u.device) - start[owner]  # (S,) 0..pieces
+        first_new = torch.cumsum(pieces, 0) - pieces  # (F,) index of an interval's first new point
+        left_new = (first_new[owner] + pos - 1).clamp(0, max(T - 1, 0))  # new point on the left, if pos > 0
+        right_new = (first_new[owner] + pos).clamp(0, max(T - 1, 0))  # new point on the right, if pos < pieces
+        is_first, is_last = pos == 0, pos == pieces[owner]
+        pick = lambda at_end, end_value, new_value: torch.where(  # noqa: E731
+            at_end.reshape(-1, *([1] * (end_value.ndim - 1))), end_value, new_value)
+        u0 = pick(is_first, self.u0[owner], u[left_new])
+        u1 = pick(is_last, self.u1[owner], u[right_new])
+        raw0 = pick(is_first, self.raw0[owner], raw[left_new])
+        raw1 = pick(is_last, self.raw1[owner], raw[right_new])
+        side0 = torch.where(is_first, self.side0[owner], AUTO)
+        side1 = torch.where(is_last, self.side1[owner], AUTO)
+        flag, step = _ambiguous(u0, u1, raw0, raw1, side0, side1, max_step, tol, min_du)
+        row = self.row[owner]
+        return _Interval(row[flag], u0[flag], u1[flag], raw0[flag], raw1[flag], side0[flag], side1[flag], step[flag])
+
+
+class _Rows(NamedTuple):
+    """The points of the rows still being refined (A rows of width m; past ``count``: padding)."""
+
+    U: Tensor  # (A, m) parameters; 2.0 past count
+    raw: Tensor  # (A, m, dof) closed-form solutions, unchained
+    X: Tensor  # (A, m, 3) positions
+    side: Tensor  # (A, m) int8
+    sample: Tensor  # (A, m) bool
+    count: Tensor  # (A,)
+
+    def select(self, keep: Tensor) -> "_Rows":
+        return _Rows(*(x[keep] for x in self))
+
+    def insert(self, rows: Tensor, u: Tensor, raw: Tensor, X: Tensor) -> "_Rows":
+        """The rows with new points (rows (T,) into this state, u (T,), raw (T, dof), X (T, 3)) sorted in."""
+        A, m = self.U.shape
+        by_row = torch.argsort(rows, stable=True)
+        rows, u, raw, X = rows[by_row], u[by_row], raw[by_row], X[by_row]
+        new = torch.bincount(rows, minlength=A)  # (A,)
+        width = int(new.max())
+        col = torch.arange(rows.numel(), device=rows.device) - (torch.cumsum(new, 0) - new)[rows]  # (T,)
+        def block(x: Tensor, values, fill) -> Tensor:  # the new points of each row, (A, width, ...)
+            out = x.new_full((A, width, *x.shape[2:]), fill)
+            out[rows, col] = values
+            return torch.cat([x, out], 1)
+        U = block(torch.where(valid_points(self.count, m), self.U, 2.0), u, 2.0)  # 2.0: sorts last
+        order = torch.sort(U, dim=1, stable=True).indices  # (A, m + width)
+        return _Rows(
+            U=torch.gather(U, 1, order),
+            raw=_gather_rows(block(self.raw, raw, 0.0), order),
+            X=_gather_rows(block(self.X, X, 0.0), order),
+            side=torch.gather(block(self.side, AUTO, AUTO), 1, order),
+            sample=torch.gather(block(self.sample, False, False), 1, order),
+            count=self.count + new,
+        )
 
 
 def valid_points(count: Tensor, m: int) -> Tensor:
@@ -323,7 +439,7 @@ def refined_joint_path(
     robot,
     pose_at: PoseFunction,
     grid: TrackingGrid,
-    batch: int,
+    grid_poses: Tensor,
     u_via: Tensor,
     via_joints: Tensor,
     *,
@@ -339,7 +455,7 @@ def refined_joint_path(
 
     Args:
         robot: the arm (KR15 MDH layout).
-        pose_at, grid, batch: see :func:`track_joint_path`.
+        pose_at, grid, grid_poses: see :func:`track_joint_path`.
         u_via: (K,) via parameters; via_joints: (K, dof) [rad]: the reference that fixes the free
             angles of the closed form at singularities (interpolated in u).
         branch: closed-form branch shared by the via points (:func:`via_branch`), or None.
@@ -353,7 +469,7 @@ def refined_joint_path(
     solve_ref = closed_form(mdh, robot.joint_limits, branch)
     solve = lambda poses, u: solve_ref(poses, interpolate_joints(u, u_via, via_joints))  # noqa: E731
     tol = math.sqrt(torch.finfo(u_via.dtype).eps)  # the closed form's singular band
-    refined, poses = track_joint_path(solve, pose_at, grid, batch, max_step=max_step, singular_tol=tol)
+    refined, poses = track_joint_path(solve, pose_at, grid, grid_poses, max_step=max_step, singular_tol=tol)
     joints, within = wrap_into_limits(refined.joints, robot.joint_limits, refined.u)
     refined = refined._replace(joints=joints)
     at_samples = _gather_rows(joints, refined.sample_index)  # (B, n, dof)

@@ -579,6 +579,9 @@ class NurbsPath:
                   u: torch.Tensor) -> torch.Tensor:
         """The curve C(u) of path ``rows[k]`` at ``u[k]``: parameters that differ from path to path.
 
+        Only the p + 1 = 5 basis functions that are non-zero at u are computed (the Cox-de Boor
+        triangle of The NURBS Book, A2.2, on the knot span of each u).
+
         Args:
             control_points: (B, m, D) from :meth:`control_points`. weights: (B, m).
             rows: (K,) int64 path index of each point. u: (K,) parameters in [0, 1].
@@ -586,6 +589,27 @@ class NurbsPath:
         Returns:
             (K, D) points, equal to :meth:`sample`'s where ``u`` is a sample parameter.
         """
-        basis = bspline_basis(self.knots, u, DEGREE, 0)[0]  # (K, m)
-        wb = basis * weights[rows]  # (K, m)  w_j B_j(u)
-        return torch.einsum("km,kmd->kd", wb, control_points[rows]) / wb.sum(-1, keepdim=True)  # (K, D)
+        t, p, m = self.knots, DEGREE, self.n_control_points
+        span = (torch.searchsorted(t, u, right=True) - 1).clamp(p, m - 1)  # (K,) t[span] <= u < t[span+1]
+        basis = [torch.ones_like(u)]  # N_{span-j+r}, r = 0..j, at degree j
+        left, right = [None], [None]
+        for j in range(1, p + 1):
+            left.append(u - t[span + 1 - j])
+            right.append(t[span + j] - u)
+            saved = torch.zeros_like(u)
+            nxt = []
+            for r in range(j):
+                temp = basis[r] / (right[r + 1] + left[j - r])
+                nxt.append(saved + right[r + 1] * temp)
+                saved = left[j - r] * temp
+            basis = nxt + [saved]
+        index = span[:, None] - p + torch.arange(p + 1, device=u.device)  # (K, p+1) active control points
+        wb = torch.stack(basis, -1) * weights[rows[:, None], index]  # (K, p+1)  w_j N_j(u)
+        cp = control_points[rows[:, None], index]  # (K, p+1, D)
+        return torch.einsum("kj,kjd->kd", wb, cp) / wb.sum(-1, keepdim=True)  # (K, D)
+
+    def points_on(self, control_points: torch.Tensor, weights: torch.Tensor, basis: torch.Tensor) -> torch.Tensor:
+        """C(u) (B, n, D) at parameters shared by all paths whose basis (n, m) is precomputed
+        (``bspline_basis(knots, u, derivatives=0)[0]``)."""
+        wb = basis[None] * weights[:, None, :]  # (B, n, m)
+        return torch.einsum("bnm,bmd->bnd", wb, control_points) / wb.sum(-1, keepdim=True)

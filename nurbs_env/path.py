@@ -125,31 +125,35 @@ def continuous_joint_path(q: Tensor, wrist_flip: bool = True) -> Tensor:
 def path_extremes(q: Tensor, u: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """Smallest and largest value of each joint along B joint paths, (B, dof) each.
 
-    With ``u`` the extremes are those of the continuous path, not of its points: at every interior
-    local extremum of a joint the parabola through it and its two neighbours (in u) gives the peak,
-    which is off by O(h^3) instead of the O(h^2) of the point itself. Triples around a zero-length
-    segment (padding, a reorientation at one u) keep their point values.
+    With ``u`` the extremes are those of the continuous path, not of its points: at each joint's
+    extreme point the parabola through it and its two neighbours (in u) gives the peak, off by
+    O(h^3) instead of the O(h^2) of the point itself. An extreme at an end of the row, or beside a
+    zero-length segment (padding, a reorientation at one u), keeps its point value.
 
     Args:
         q: (B, m, dof) [rad]. u: optional (B, m) non-decreasing parameters of the points.
     """
-    lo, hi = q.amin(dim=1), q.amax(dim=1)
     if u is None or q.shape[1] < 3:
-        return lo, hi
-    h0, h1 = (u[:, 1:-1] - u[:, :-2])[..., None], (u[:, 2:] - u[:, 1:-1])[..., None]  # (B, m-2, 1)
-    y0, y1, y2 = q[:, :-2], q[:, 1:-1], q[:, 2:]  # (B, m-2, dof)
-    proper = (h0 > 0) & (h1 > 0)
-    h0s, h1s = torch.where(proper, h0, 1.0), torch.where(proper, h1, 1.0)
-    s0, s1 = (y1 - y0) / h0s, (y2 - y1) / h1s
-    slope = (s0 * h1s + s1 * h0s) / (h0s + h1s)  # q'(u) at the middle point
-    curvature = 2.0 * (s1 - s0) / (h0s + h1s)  # q''(u)
-    bend = torch.where(curvature != 0, curvature, 1.0)
-    peak = y1 - slope * slope / (2.0 * bend)  # (B, m-2, dof) the parabola's vertex value
-    is_max = proper & (y1 >= y0) & (y1 >= y2) & (curvature < 0)
-    is_min = proper & (y1 <= y0) & (y1 <= y2) & (curvature > 0)
-    hi = torch.maximum(hi, torch.where(is_max, peak, y1).amax(dim=1))
-    lo = torch.minimum(lo, torch.where(is_min, peak, y1).amin(dim=1))
-    return lo, hi
+        return q.amin(dim=1), q.amax(dim=1)
+    m = q.shape[1]
+    u = u[..., None].expand_as(q)  # (B, m, dof)
+
+    def peak(k: Tensor, value: Tensor) -> Tensor:  # k (B, dof) index of the extreme point
+        k = k.clamp(1, m - 2)[:, None]  # (B, 1, dof)
+        y0, y1, y2 = (torch.gather(q, 1, k + d)[:, 0] for d in (-1, 0, 1))  # (B, dof)
+        x0, x1, x2 = (torch.gather(u, 1, k + d)[:, 0] for d in (-1, 0, 1))
+        h0, h1 = x1 - x0, x2 - x1
+        proper = (h0 > 0) & (h1 > 0) & (((y1 - y0) * (y2 - y1)) <= 0)  # an interior extremum
+        h0, h1 = torch.where(proper, h0, 1.0), torch.where(proper, h1, 1.0)
+        s0, s1 = (y1 - y0) / h0, (y2 - y1) / h1
+        slope = (s0 * h1 + s1 * h0) / (h0 + h1)  # q'(u) at the extreme point
+        bend = 2.0 * (s1 - s0) / (h0 + h1)  # q''(u)
+        vertex = y1 - slope * slope / (2.0 * torch.where(bend != 0, bend, 1.0))
+        return torch.where(proper & (bend != 0), vertex, value)
+
+    lo, k_lo = q.min(dim=1)
+    hi, k_hi = q.max(dim=1)
+    return torch.minimum(lo, peak(k_lo, lo)), torch.maximum(hi, peak(k_hi, hi))
 
 
 def wrap_into_limits(q: Tensor, joint_limits: Tensor, u: Tensor | None = None) -> tuple[Tensor, Tensor]:

@@ -27,7 +27,7 @@ from torch import Tensor
 
 from . import cost
 from .collision import moving_links, point_cylinder_distance, segment_cylinder_distance
-from .nurbs import NurbsPath
+from .nurbs import DEGREE, NurbsPath, bspline_basis
 from .joint_path import (
     JointPath, TrackingGrid, refined_joint_path, robot_mdh, sampled_joint_path, singular_via_points,
     solve_joint_path, via_branch,
@@ -129,6 +129,7 @@ class PathProblem:
         self._branch = via_branch(self.robot, self.via_joints)  # closed-form branch of the via points
         delta = 100.0 * math.sqrt(torch.finfo(dtype).eps)  # one-sided points beside singular via points (u)
         self._grid = TrackingGrid.build(self._nurbs.u, self._nurbs.u_via, singular_via_points(self.via_joints), delta)
+        self._grid_basis = bspline_basis(self._nurbs.knots, self._grid.u, DEGREE, 0)[0]  # (n0, 16)
         self.obstacles = as_tensor(scenario.obstacles).reshape(-1, 5)  # (M, 5)
         self.velocity_limits = (
             self.robot.velocity_limits if scenario.velocity_limits is None else as_tensor(scenario.velocity_limits)
@@ -217,9 +218,7 @@ class PathProblem:
 
     def poses_at(self, weights: Tensor, control_points: Tensor, rows: Tensor, u: Tensor) -> Tensor:
         """Poses (K, 7) of the curves ``rows`` (K,) at ``u`` (K,): xyz [m] + unit quaternion (w, x, y, z)."""
-        p = self._nurbs.points_at(control_points, weights, rows, u)  # (K, 7)
-        quat = p[:, 3:] / p[:, 3:].norm(dim=-1, keepdim=True).clamp_min(1e-12)
-        return torch.cat([p[:, :3], quat], -1)
+        return _unit_quaternions(self._nurbs.points_at(control_points, weights, rows, u))
 
     def joint_path(self, weights: Tensor, control_points: Tensor) -> tuple[JointPath, Tensor]:
         """The joint path of each curve and the sample poses (B, n, 7).
@@ -233,8 +232,9 @@ class PathProblem:
         B = weights.shape[0]
         pose_at = lambda rows, u: self.poses_at(weights, control_points, rows, u)  # noqa: E731
         if ik.method == "analytic":
+            grid = _unit_quaternions(self._nurbs.points_on(control_points, weights, self._grid_basis))  # (B, n0, 7)
             return refined_joint_path(
-                self.robot, pose_at, self._grid, B, self._nurbs.u_via, self.via_joints, branch=self._branch,
+                self.robot, pose_at, self._grid, grid, self._nurbs.u_via, self.via_joints, branch=self._branch,
                 max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping,
             )
         u = self._nurbs.u
@@ -437,3 +437,7 @@ class PathProblem:
         return torch.minimum(per_link.amin(dim=(-2, -1)), d[..., -1, :].amin(-1))
 
 
+def _unit_quaternions(points: Tensor) -> Tensor:
+    """Curve points (..., 7) as poses: xyz [m] and the quaternion part normalised."""
+    quat = points[..., 3:] / points[..., 3:].norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    return torch.cat([points[..., :3], quat], -1)
