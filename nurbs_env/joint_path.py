@@ -257,22 +257,93 @@ def _ambiguous(u0, u1, raw0, raw1, side0, side1, max_step: float, tol: float, mi
     return flag, step
 
 
-def _nearest_step(q0: Tensor, q1: Tensor) -> Tensor:
-    """(F,) [rad] largest joint change from q0 to the equivalent of q1 (wrist flip, 2 pi turns) nearest
-    it in L1: the step :func:`~nurbs_env.path.continuous_joint_path` takes between the two."""
+def _nearest_equivalent(q0: Tensor, q1: Tensor) -> Tensor:
+    """(F, dof): the equivalent of q1 (wrist flip, 2 pi turns) nearest q0 (F, dof) in L1, the choice
+    :func:`~nurbs_env.path.continuous_joint_path` makes between neighbours."""
     a, b, c = WRIST
     keep = torch.ones(q0.shape[-1], dtype=q0.dtype, device=q0.device)
     keep[b] = 0.0  # joint 5 is never turned
     flip = torch.zeros_like(keep)
     flip[a] = flip[c] = math.pi
+
     def reduced(d: Tensor) -> Tensor:  # d minus its nearest whole turns
         return d - TWO_PI * torch.round(d / TWO_PI) * keep
+
     same = reduced(q1 - q0)  # (F, dof)
     q1f = q1 + flip
     q1f[:, b] = -q1[:, b]
     flipped = reduced(q1f - q0)
     use_flip = (flipped.abs().sum(-1) < same.abs().sum(-1))[:, None]
-    return torch.where(use_flip, flipped, same).abs().amax(-1)
+    return q0 + torch.where(use_flip, flipped, same)
+
+
+def _nearest_step(q0: Tensor, q1: Tensor) -> Tensor:
+    """(F,) [rad] the largest joint change from q0 to the nearest equivalent of q1."""
+    return (_nearest_equivalent(q0, q1) - q0).abs().amax(-1)
+
+
+def continuous_extremes(refined: RefinedPath, solve_at: Callable[[Tensor, Tensor], Tensor], joint_limits: Tensor,
+                        *, margin: float = 0.02, iterations: int = 40) -> tuple[Tensor, Tensor]:
+    """Each joint's smallest and largest value along the continuous path, (B, dof) each, exact where it
+    decides the joint-range verdict.
+
+    The extreme point of a refined row is off the continuous extreme by O(h^2) (4e-4 rad seen on
+    joint 5). Where a point extreme lies within ``margin`` of a value that would change the verdict
+    of :func:`~nurbs_env.path.wrap_into_limits` (a limit minus whole turns), a golden-section search
+    over the bracket of its two neighbours, the IK solved at each step and chained to the extreme
+    point, gives the continuous extreme (``iterations`` = 40 steps: 0.618^40 = 5e-9 of the bracket).
+    Every interior local extreme within ``margin`` of the row's extreme point is searched (the
+    polyline cuts a peak by up to ~0.01 rad at steps of 0.1 rad), except beside the wrist pole
+    (|sin q5| <= 0.01), where q4 and q6 are ill-conditioned; there the point value stands.
+
+    Args:
+        refined: the refined path (joints chained, before wrapping into the ranges).
+        solve_at: (rows (K,), u (K,)) -> (K, dof) closed-form IK of the curve of path ``rows`` at ``u``.
+        joint_limits: (2, dof) [rad].
+    """
+    q, u, count = refined.joints, refined.u, refined.count
+    B, m, dof = q.shape
+    invphi = (math.sqrt(5.0) - 1.0) / 2.0
+    inner = (torch.arange(m, device=q.device)[None, :] >= 1) & (torch.arange(m, device=q.device)[None, :] <= (count - 2)[:, None])
+    # near the wrist pole q4 and q6 are ill-conditioned and the search could pick another solution
+    away = torch.sin(q[..., WRIST[1]]).abs() > 0.01  # (B, m)
+    bounds = []
+    for sign, limit in ((1.0, joint_limits[1]), (-1.0, -joint_limits[0])):
+        y = sign * q  # (B, m, dof): find the largest
+        best = y.amax(dim=1)  # (B, dof)
+        gap = torch.remainder(limit - best, TWO_PI)  # distance to the next verdict boundary above
+        near = torch.minimum(gap, TWO_PI - gap) < margin  # (B, dof)
+        # every interior local maximum within the polyline's peak error (a step of 0.1 rad cuts a
+        # peak by ~0.01) of the row's largest point is a candidate for the continuous maximum
+        y_prev, y_next = torch.roll(y, 1, 1), torch.roll(y, -1, 1)
+        u3 = u[..., None].expand_as(y)
+        peak = (inner[..., None] & (y >= y_prev) & (y >= y_next) & (y >= best[:, None] - margin) & near[:, None]
+                & (torch.roll(u3, 1, 1) < torch.roll(u3, -1, 1)) & away[..., None])
+        cb, ck, cj = peak.nonzero(as_tuple=True)  # (K,) each
+        if cb.numel():
+            ref = q[cb, ck]  # (K, dof) the chained configuration at the candidate point
+            pick = torch.arange(cb.numel(), device=q.device)
+            f = lambda x: sign * _nearest_equivalent(ref, solve_at(cb, x))[pick, cj]  # noqa: E731
+            a, b = u[cb, ck - 1], u[cb, ck + 1]
+            c, d = b - invphi * (b - a), a + invphi * (b - a)
+            fc, fd = f(c), f(d)
+            top = torch.maximum(fc, fd)
+            for _ in range(iterations):
+                right = fd > fc  # the maximum lies in [c, b]
+                a, b = torch.where(right, c, a), torch.where(right, b, d)
+                c_new = torch.where(right, d, b - invphi * (b - a))
+                d_new = torch.where(right, a + invphi * (b - a), c)
+                x = torch.where(right, d_new, c_new)  # the one new point
+                fx = f(x)
+                fc, fd = torch.where(right, fd, fx), torch.where(right, fx, fc)
+                c, d = c_new, d_new
+                top = torch.maximum(top, fx)
+            flat = best.flatten().clone()
+            flat.scatter_reduce_(0, cb * dof + cj, top, reduce="amax")
+            best = flat.reshape(B, dof)
+        bounds.append(sign * best)
+    hi, lo = bounds
+    return lo, hi
 
 
 def _flagged(U: Tensor, raw: Tensor, side: Tensor, max_step: float, tol: float) -> tuple[Tensor, Tensor]:
@@ -470,7 +541,9 @@ def refined_joint_path(
     solve = lambda poses, u: solve_ref(poses, interpolate_joints(u, u_via, via_joints))  # noqa: E731
     tol = math.sqrt(torch.finfo(u_via.dtype).eps)  # the closed form's singular band
     refined, poses = track_joint_path(solve, pose_at, grid, grid_poses, max_step=max_step, singular_tol=tol)
-    joints, within = wrap_into_limits(refined.joints, robot.joint_limits, refined.u)
+    solve_at = lambda rows, u: solve(pose_at(rows, u), u)  # noqa: E731
+    extremes = continuous_extremes(refined, solve_at, robot.joint_limits)
+    joints, within = wrap_into_limits(refined.joints, robot.joint_limits, extremes=extremes)
     refined = refined._replace(joints=joints)
     at_samples = _gather_rows(joints, refined.sample_index)  # (B, n, dof)
     ik = robot.ik(poses, at_samples, max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol, damping=damping)

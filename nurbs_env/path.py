@@ -156,7 +156,8 @@ def path_extremes(q: Tensor, u: Tensor | None = None) -> tuple[Tensor, Tensor]:
     return torch.minimum(lo, peak(k_lo, lo)), torch.maximum(hi, peak(k_hi, hi))
 
 
-def wrap_into_limits(q: Tensor, joint_limits: Tensor, u: Tensor | None = None) -> tuple[Tensor, Tensor]:
+def wrap_into_limits(q: Tensor, joint_limits: Tensor, u: Tensor | None = None,
+                     extremes: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, Tensor]:
     """Shift each joint's whole path by a multiple of 2 pi so that it fits the joint range.
 
     Among the shifts that fit, the one nearest zero is used (the path stays where the IK put it
@@ -168,13 +169,15 @@ def wrap_into_limits(q: Tensor, joint_limits: Tensor, u: Tensor | None = None) -
         joint_limits: (2, dof) [rad].
         u: optional (B, n) parameters of the points: the extremes are then those of the continuous
             path (:func:`path_extremes`).
+        extremes: optional (lowest, highest) (B, dof) [rad] of each joint along the path, computed
+            elsewhere (e.g. :func:`nurbs_env.joint_path.continuous_extremes`).
 
     Returns:
         q shifted (B, n, dof) and within (B,) bool: every joint inside its range along the path.
     """
     lower, upper = joint_limits[0], joint_limits[1]  # (dof,)
     tol = 1e-9
-    q_min, q_max = path_extremes(q, u)  # (B, dof)
+    q_min, q_max = path_extremes(q, u) if extremes is None else extremes  # (B, dof)
     lowest = torch.ceil((lower - tol - q_min) / TWO_PI)  # (B, dof) smallest shift fitting the minimum
     highest = torch.floor((upper + tol - q_max) / TWO_PI)  # (B, dof) largest fitting the maximum
     m = torch.minimum(torch.maximum(torch.zeros_like(lowest), lowest), highest.clamp_min(lowest))  # (B, dof)
