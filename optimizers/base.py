@@ -311,6 +311,11 @@ class Optimizer(abc.ABC):
         self.evaluations += self.popsize
         self.iterations += 1
 
+    def discard(self) -> None:
+        """Drop the pending population without telling it (the state stays that of the last
+        ``tell``); :func:`minimize` does so with a last population the budget cuts."""
+        self._pending = False
+
     def stop(self) -> dict[str, Any]:
         """Termination reasons; empty while the optimiser wants to go on."""
         return self._stop()
@@ -410,8 +415,11 @@ def minimize(objective: Callable[[np.ndarray], Any], optimizer: Any, budget: int
         optimizer: an :class:`Optimizer` (ask/tell), or a self-driven optimiser that has a
             ``run(objective, budget, callbacks) -> Result`` method (the SB3 adapter), to which
             this function hands the run after checking the budget.
-        budget: evaluations, >= ``optimizer.popsize``. Only whole populations are evaluated,
-            so a run uses ``popsize * (budget // popsize)`` evaluations at most.
+        budget: evaluations, >= ``optimizer.popsize``; a run that is not stopped earlier uses
+            exactly ``budget``. When ``popsize`` does not divide it, the last population is cut:
+            its first ``budget % popsize`` points are evaluated and recorded (a last, shorter
+            history row; they can be the best) but not told, as ``tell`` takes whole
+            populations only; the optimiser is left with no pending ask (:meth:`Optimizer.discard`).
         callbacks: ``callback(status: Status) -> bool | None`` after each ``tell``; ``True``
             stops the run. See :func:`optimizers.callbacks.progress_bar`.
 
@@ -435,24 +443,33 @@ def minimize(objective: Callable[[np.ndarray], Any], optimizer: Any, budget: int
     optimizer.plan(budget)
     recorder = Recorder(budget, callbacks)
     P, used, stop = optimizer.popsize, 0, {}
+    x_best, f_best = None, np.inf
     try:
         while True:
-            if used + P > budget:
+            if used == budget:
                 stop = {"budget": budget}
                 break
             stop = optimizer.stop()
             if stop:
                 break
             X = optimizer.ask()
-            values = evaluate(objective, X, optimizer.nonfinite)
-            optimizer.tell(X, values)
-            used += P
-            if recorder.record(optimizer.evaluations, optimizer.f_best, optimizer.x_best,
-                               values, optimizer.info):
+            n = min(P, budget - used)
+            values = evaluate(objective, X[:n], optimizer.nonfinite)
+            if n == P:
+                optimizer.tell(X, values)
+                x_best, f_best = optimizer.x_best, optimizer.f_best
+            else:  # the cut last population: recorded, not told
+                optimizer.discard()
+                i = int(np.argmin(values))
+                if values[i] < f_best:
+                    x_best, f_best = X[i].copy(), float(values[i])
+            used += n
+            if recorder.record(used, f_best, x_best, values, optimizer.info):
                 stop = {"callback": True}
                 break
     finally:
         recorder.close()
     r = optimizer.result
-    return Result(r.x_best, r.f_best, r.evaluations, r.iterations,
-                  history=recorder.history(optimizer.events), stop=stop, info=r.info)
+    history = recorder.history(optimizer.events)
+    return Result(None if x_best is None else np.array(x_best), f_best, used, len(history),
+                  history=history, stop=stop, info=r.info)

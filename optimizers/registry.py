@@ -12,6 +12,12 @@ Another installed package adds an optimiser without touching this one through an
 
 The entry point's name is the optimiser's name; its object is loaded on the first ``make``.
 Names registered here (built-ins and :func:`register`) take precedence over entry points.
+
+Families of outside optimisers are names with a prefix (:data:`PATTERNS`): ``ng:<name>`` is
+any optimiser of Nevergrad's registry (``ng:NGOpt``, ``ng:TwoPointsDE``, ...; extra
+``[nevergrad]``) and ``optuna:<sampler>`` an Optuna sampler (``optuna:tpe``, ``optuna:cmaes``;
+extra ``[optuna]``). :func:`names` lists the tested members of each family; :func:`is_known`
+accepts any name of the pattern (the family's factory checks the part after the colon).
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["ENTRY_POINT_GROUP", "make", "names", "register"]
+__all__ = ["ENTRY_POINT_GROUP", "PATTERNS", "is_known", "make", "names", "register"]
 
 ENTRY_POINT_GROUP = "nurbs_env.optimizers"
 
@@ -39,6 +45,13 @@ _REGISTRY: dict[str, Factory | str] = {
     "sb3-ppo": "optimizers.sb3:sb3_ppo",
     "sb3-sac": "optimizers.sb3:sb3_sac",
     "sb3-td3": "optimizers.sb3:sb3_td3",
+    "pyswarms": "optimizers.external.pyswarms_:PySwarmsGlobalBest",
+}
+
+# prefix -> (factory "module:attr" taking ``name`` after the prefix, the tested names it lists)
+PATTERNS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "ng:": ("optimizers.external.nevergrad_:make", ("NGOpt", "TwoPointsDE", "PSO", "TBPSA", "CMA")),
+    "optuna:": ("optimizers.external.optuna_:make", ("tpe", "cmaes")),
 }
 
 
@@ -70,8 +83,23 @@ def _entry_points() -> dict[str, Any]:
 
 
 def names() -> tuple[str, ...]:
-    """All optimiser names: registered ones and installed plug-ins, sorted."""
-    return tuple(sorted(set(_REGISTRY) | set(_entry_points())))
+    """All optimiser names: registered ones, installed plug-ins and the tested members of each
+    pattern family (:data:`PATTERNS`, e.g. ``ng:NGOpt``), sorted."""
+    listed = {prefix + n for prefix, (_, tested) in PATTERNS.items() for n in tested}
+    return tuple(sorted(set(_REGISTRY) | set(_entry_points()) | listed))
+
+
+def _pattern(name: str) -> tuple[str, str] | None:
+    """``(prefix, rest)`` when ``name`` belongs to a pattern family, else None."""
+    for prefix in PATTERNS:
+        if name.startswith(prefix) and len(name) > len(prefix) and name not in _REGISTRY:
+            return prefix, name[len(prefix):]
+    return None
+
+
+def is_known(name: str) -> bool:
+    """Whether ``make(name, ...)`` can find a factory: a listed name or a pattern-family name."""
+    return isinstance(name, str) and (name in names() or _pattern(name) is not None)
 
 
 def _load(spec: Factory | str) -> Factory:
@@ -89,6 +117,11 @@ def _lookup(name: str) -> Factory:
         raise ValueError(f"name must be a string; got {name!r}")
     if name in _REGISTRY:
         return _load(_REGISTRY[name])
+    family = _pattern(name)
+    if family is not None:
+        prefix, rest = family
+        make_family = _load(PATTERNS[prefix][0])
+        return lambda **kw: make_family(rest, **kw)
     eps = _entry_points()
     if name in eps:
         factory = eps[name].load()
@@ -96,10 +129,11 @@ def _lookup(name: str) -> Factory:
             raise ValueError(f"entry point {name!r} in group {ENTRY_POINT_GROUP!r} loaded "
                              f"{factory!r}, which is not callable")
         return factory
-    known = sorted(set(_REGISTRY) | set(eps))
+    known = sorted(set(names()))
     close = _suggest(name, known)
     hint = f" Did you mean {' or '.join(map(repr, close))}?" if close else ""
-    raise ValueError(f"unknown optimizer {name!r}.{hint} Known: {', '.join(known)}")
+    families = ", ".join(f"{p}<name>" for p in PATTERNS)
+    raise ValueError(f"unknown optimizer {name!r}.{hint} Known: {', '.join(known)}; and the families {families}")
 
 
 def _suggest(name: str, known: list[str]) -> list[str]:

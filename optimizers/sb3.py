@@ -22,8 +22,10 @@ Environment used by ``run(objective, ...)``:
   affinely to the bounds, reward ``-value``, observation ``zeros(1)``, one step per episode,
   and one ``objective(X (num_envs, D))`` call per step.
 
-Budget and history: the run stops at the last vector step that keeps the evaluations within
-the budget (``num_envs * (budget // num_envs)`` evaluations). One history row (and one callback
+Budget and history: a run uses exactly ``budget`` evaluations. When ``num_envs`` does not
+divide it, the last vector step is cut: only its first ``budget % num_envs`` actions are
+evaluated, by one ``objective(X)`` call with ``X = action_to_x(actions)``, and training ends
+there (SB3 stops before it stores or learns from that step). One history row (and one callback
 status) per ``popsize`` evaluations, i.e. per vector step with the default
 ``num_envs = popsize``; its mean and median are those of the row's ``popsize`` values; a
 remainder of fewer evaluations gets a last, shorter row. Non-finite values raise
@@ -145,11 +147,15 @@ class SB3Optimizer:
             raise ValueError(f"budget must be >= n_envs ({self.n_envs}); got {budget}")
         venv, source = self._vec_env(objective)
         tracker = _Tracker(self, budget, callbacks)
-        venv = _ActionRecorder(venv)
+        venv = _ActionRecorder(venv, objective, self.lower, self.upper)
 
         class _Step(BaseCallback):
             def _on_step(self) -> bool:
-                tracker.observe(self.locals["infos"], venv.last_actions)
+                n = venv.evaluated
+                tracker.observe(self.locals["infos"][:n], venv.last_actions[:n])
+                remaining = budget - tracker.evaluations
+                if not tracker.done and remaining < venv.num_envs:
+                    venv.cut = remaining  # the next step evaluates only what the budget has left
                 return not tracker.done
 
         try:
@@ -167,22 +173,45 @@ class SB3Optimizer:
         return f"SB3Optimizer(name={self.name!r}, dim={self.dim}, n_envs={self.n_envs})"
 
 
-def _ActionRecorder(venv):
-    """Wrap ``venv`` so the actions of the last step are kept (``last_actions``, (n, D))."""
+def _ActionRecorder(venv, objective, lower: np.ndarray, upper: np.ndarray):
+    """Wrap ``venv`` so the actions of the last step are kept (``last_actions``, (n, D)) and a
+    step can be cut: with ``cut = r`` set, the next step evaluates ``objective`` on the first r
+    actions only (``evaluated = r``) and returns placeholder observations, zero rewards and
+    ``done`` for all envs (the run ends at that step, nothing learns from them)."""
     from stable_baselines3.common.vec_env.base_vec_env import VecEnvWrapper
+
+    from .base import evaluate
+    from .sb3_envs import VALUE_KEY, X_KEY, action_to_x
 
     class ActionRecorder(VecEnvWrapper):
         last_actions = None
+        cut: int | None = None
+        evaluated = 0
+        _obs = None
 
         def step_async(self, actions: np.ndarray) -> None:
-            self.last_actions = np.asarray(actions, dtype=np.float64)
-            self.venv.step_async(actions)
+            self.last_actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
+            if self.cut is None:
+                self.venv.step_async(actions)
 
         def step_wait(self):
-            return self.venv.step_wait()
+            if self.cut is None:
+                self.evaluated = self.num_envs
+                out = self.venv.step_wait()
+                self._obs = out[0]
+                return out
+            r, self.cut = self.cut, None
+            X = action_to_x(self.last_actions[:r], lower, upper)                  # (r, D)
+            values = evaluate(objective, X, "raise")                              # (r,)
+            infos = [{VALUE_KEY: float(v), X_KEY: x} for v, x in zip(values, X)]
+            infos += [{} for _ in range(self.num_envs - r)]
+            self.evaluated = r
+            return (self._obs, np.zeros(self.num_envs, dtype=np.float32),
+                    np.ones(self.num_envs, dtype=bool), infos)
 
         def reset(self):
-            return self.venv.reset()
+            self._obs = self.venv.reset()
+            return self._obs
 
     return ActionRecorder(venv)
 
@@ -225,7 +254,7 @@ class _Tracker:
         while len(self._buffer) >= P and "callback" not in self.stop:
             self._emit(self._buffer[:P])
             del self._buffer[:P]
-        if not self.done and self.evaluations + self.opt.n_envs > self.budget:
+        if not self.done and self.evaluations >= self.budget:
             self.stop, self.done = {"budget": self.budget}, True
 
     def _emit(self, values: list[float]) -> None:

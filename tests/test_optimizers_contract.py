@@ -10,7 +10,8 @@ import pytest
 import optimizers
 from optimizers.functions import sphere
 
-ASK_TELL = ["pso", "pso-w", "pso-c", "pso-wc", "cma", "random"]
+# every registered ask/tell optimiser: the built-ins and the outside plug-ins (ng:*, optuna:*, pyswarms)
+ASK_TELL = [n for n in optimizers.names() if not n.startswith("sb3-")]
 BOUNDS = (np.array([-1.0, 0.0, 2.0]), np.array([1.0, 5.0, 3.0]))
 
 
@@ -83,15 +84,22 @@ def test_same_seed_same_run(name):
 @pytest.mark.parametrize("name", ASK_TELL)
 def test_minimize_history(name):
     seen = []
-    res = optimizers.minimize(sphere, make(name), budget=125, callbacks=[seen.append])
+    calls = []
+
+    def objective(X):
+        calls.append(len(X))
+        return sphere(X)
+
+    res = optimizers.minimize(objective, make(name), budget=125, callbacks=[seen.append])
     h = res.history
-    assert res.iterations == len(h) == 20 and res.evaluations == 120  # whole populations only
+    # exactly the budget: 20 whole populations of 6, then the first 5 points of the 21st
+    assert res.iterations == len(h) == 21 and res.evaluations == 125 and calls == [6] * 20 + [5]
     assert res.stop == {"budget": 125}
-    np.testing.assert_array_equal(h.evaluations, 6 * np.arange(1, 21))
+    np.testing.assert_array_equal(h.evaluations, [*(6 * np.arange(1, 21)), 125])
     assert np.all(np.diff(h.f_best) <= 0) and h.f_best[-1] == res.f_best
     assert np.all(h.f_best <= h.f_median) and np.all(h.f_median <= h.f_mean * 3)
     assert np.all(np.diff(h.wall_time) >= 0)
-    assert [s.iteration for s in seen] == list(range(1, 21))
+    assert [s.iteration for s in seen] == list(range(1, 22))
     assert all(s.budget == 125 for s in seen) and seen[-1].f_best == res.f_best
     np.testing.assert_array_equal(seen[-1].x_best, res.x_best)
     d = h.as_dict()

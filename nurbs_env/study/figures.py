@@ -187,3 +187,48 @@ def best_vs_evaluations(data: StudyData, path, target: float | None = None) -> P
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     return _save(fig, path)
+
+
+# -- anytime (fixed target, fixed budget) -----------------------------------------------------------
+def ecdf_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence[str], path, title: str) -> Path:
+    """Fixed-target ECDF: fraction of (run, target) pairs reached against evaluations (log x);
+    ``rows`` are :attr:`nurbs_env.study.anytime.Anytime.ecdf` rows."""
+    fig = _figure(6.4, 4.0)
+    ax = fig.add_subplot()
+    for label in labels:
+        sel = [r for r in rows if r["scenario"] == scenario and r["optimizer"] == label]
+        if sel:
+            ax.step([r["evaluations"] for r in sel], [r["fraction"] for r in sel], where="post",
+                    color=color(label, labels), linewidth=1.8, label=label)
+    ax.set_xscale("log")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("objective evaluations")
+    ax.set_ylabel("fraction of (run, target) pairs reached")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    return _save(fig, path)
+
+
+def fixed_budget_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence[str], path, title: str,
+                        ylabel: str) -> Path:
+    """Fixed-budget curves: median (line) and IQR band (shade) over runs against evaluations;
+    ``rows`` are :attr:`nurbs_env.study.anytime.Anytime.fixed_budget` rows."""
+    fig = _figure(6.4, 4.0)
+    ax = fig.add_subplot()
+    for label in labels:
+        sel = [r for r in rows if r["scenario"] == scenario and r["optimizer"] == label]
+        if not sel:
+            continue
+        x = np.array([r["evaluations"] for r in sel], dtype=np.float64)
+        col = color(label, labels)
+        ax.plot(x, [r["median"] for r in sel], color=col, linewidth=1.8, label=f"{label} (n={sel[0]['runs']})")
+        ax.fill_between(x, [r["q1"] for r in sel], [r["q3"] for r in sel], color=col, alpha=0.15, linewidth=0)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("objective evaluations")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, loc="upper right")
+    return _save(fig, path)

@@ -108,6 +108,57 @@ def compare_target(data: StudyData) -> float:
     return float(np.median(finals(pool))) if pool else float("nan")
 
 
+def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
+    """Anytime CSVs (``anytime/``), figures and the IOHprofiler export (``ioh/``); the paths written
+    and the report's section."""
+    from . import anytime as A
+    from .ioh import export_ioh
+
+    root = data.root
+    if not data.records:
+        return [], []
+    result = A.study_anytime(data)
+    targets = [{"scenario": t.scenario, "target": k, "target_cost": float(c), "target_gap": float(c - t.bound),
+                "baseline_cost": t.baseline, "bound_cost": t.bound} for t in result.targets.values()
+               for k, c in enumerate(t.costs)]
+    written = [T.write_csv(rows, root / "anytime" / f"{name}.csv") for name, rows in
+               (("targets", targets), ("ecdf", result.ecdf), ("ert", result.ert),
+                ("fixed_budget", result.fixed_budget))]
+    figdir = root / "figures"
+    scenarios = list(result.targets) + ([A.ALL] if len(result.targets) > 1 else [])
+    for s in scenarios:
+        where = "all scenarios, pooled" if s == A.ALL else s
+        figs[f"ecdf_{s}"] = F.ecdf_figure(result.ecdf, s, data.labels, figdir / f"ecdf_{s}.png",
+                                          f"{where}: fixed-target ECDF ({len(targets) // max(len(result.targets), 1)} "
+                                          "targets per scenario)")
+        figs[f"fixed_budget_{s}"] = F.fixed_budget_figure(
+            result.fixed_budget, s, data.labels, figdir / f"fixed_budget_{s}.png",
+            f"{where}: best so far, median and IQR over runs",
+            "normalised gap (f - f*) / (f_base - f*)" if s == A.ALL else "best cost f so far")
+    written += [figs[k] for k in figs if k.startswith(("ecdf_", "fixed_budget_"))]
+    written += export_ioh(data, root / "ioh")
+    lines = ["## Anytime performance", "",
+             f"Targets: {len(targets) // len(result.targets)} costs per scenario, log-spaced in their gap to the bound "
+             f"f* = 1 / fitness_bound - 1 from the baseline f_base (the cost of equal weights, the plain B-spline) "
+             f"down to 1 % of that gap (`anytime/targets.csv`). Runtimes are counted at the end of the population "
+             f"that reached a target. ECDF: fraction of (run, target) pairs reached; ERT: (evaluations of the "
+             f"successful runs to the target + evaluations of the others) / successes.", ""]
+    for s in scenarios:
+        for key, alt in (("ecdf", "fixed-target ECDF"), ("fixed_budget", "fixed-budget curves")):
+            lines.append(f"![{s} {alt}]({relpath(figs[f'{key}_{s}'], root)})\n")
+    for s, t in result.targets.items():
+        ks = sorted({0, len(t.costs) // 2, len(t.costs) - 1})
+        header = ["optimizer"] + [f"ERT to f <= {t.costs[k]:.4g} (successes)" for k in ks]
+        body = []
+        for lab in data.labels:
+            row = {r["target"]: r for r in result.ert if r["scenario"] == s and r["optimizer"] == lab}
+            if row:
+                body.append([lab] + [f"{T._cell(row[k]['ert'])} ({row[k]['successes']}/{row[k]['runs']})" for k in ks])
+        lines += [f"ERT on `{s}` (baseline {t.baseline:.4g}, bound {t.bound:.4g}):", "", T.markdown_table(header, body)]
+    lines += ["IOHprofiler export of every run (IOHanalyzer loads the folder): `ioh/`.", ""]
+    return written, lines
+
+
 def render_compare(data: StudyData) -> list[Path]:
     root = data.root
     written = _exports(data, root, "results.csv")
@@ -128,7 +179,10 @@ def render_compare(data: StudyData) -> list[Path]:
         for key, path in made.items():
             figs[key] = relpath(path, root)
             written.append(path)
-    atomic_write_text(root / "report.md", compare_report(data, rows, summary_md, figs, target, reference))
+    anytime_paths, anytime_lines = render_anytime(data, {})
+    written += anytime_paths
+    atomic_write_text(root / "report.md", compare_report(data, rows, summary_md, figs, target, reference,
+                                                         sections=anytime_lines))
     return written + [root / "report.md"]
 
 

@@ -149,7 +149,8 @@ def reproduce_report(data: StudyData, rows: Sequence[Mapping], findings: Sequenc
 
 
 def compare_report(data: StudyData, rows: Sequence[Mapping], summary_md: str,
-                   figures: Mapping[str, str], target: float, reference: str) -> str:
+                   figures: Mapping[str, str], target: float, reference: str,
+                   sections: Sequence[str] = ()) -> str:
     cfg = data.config
     s = data.scenarios[0]
     lines = [
@@ -176,6 +177,11 @@ def compare_report(data: StudyData, rows: Sequence[Mapping], summary_md: str,
             side = "tends above" if a12 > 0.5 else "tends below" if a12 < 0.5 else "level with"
             lines.append(f"- {r['optimizer']}: final fitness {side} {reference}'s (A12 = {a12:.2f}), p = {p:.3g}, "
                          + ("significant at 0.05" if p < 0.05 else "not significant at 0.05"))
+    inexact = [r["optimizer"] for r in rows if not r.get("budget_exact", True)]
+    lines += ["", f"Budget: every run used exactly {cfg['budget']} evaluations (a last population cut where "
+              f"{cfg['popsize']} does not divide it)." if not inexact else
+              f"Budget: runs of {', '.join(inexact)} used fewer than {cfg['budget']} evaluations without stopping "
+              "themselves (see `results.csv`, column evaluations)."]
     lines += ["", f"The smallest p an exact test can reach with {cfg['seeds']} vs {cfg['seeds']} runs is "
               f"{stats.min_p_value(cfg['seeds'], cfg['seeds']):.2g}.", ""]
     lines += ["## Figures", ""]
@@ -184,6 +190,7 @@ def compare_report(data: StudyData, rows: Sequence[Mapping], summary_md: str,
     if "final_fitness" in figures:
         lines.append(_img(figures["final_fitness"], "final fitness"))
     lines += ["", "## Distributions", ""] + distribution_lines(data, s) + [""]
+    lines += list(sections)
     lines += _failed_section(data)
     lines += ["## Files", "", "`results.csv`: one row per run; `history.csv`: every iteration; `summary.csv` / "
               "`summary.md`: the table above; `best_weights.json`; `runs/`: the raw records. "

@@ -103,7 +103,8 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     ``best_cost``, ``terms`` (each cost term of the best [s, rad, m, -, -]), ``collisions``,
     ``clearance`` [m] (None without obstacles), ``collision_free``, ``ik_success``,
     ``via_position_error`` [m] and ``via_orientation_error`` [-] (the curve at the via
-    parameters against the via poses), ``evaluations``, ``iterations``, ``wall_time`` [s] (the
+    parameters against the via poses), ``fitness_bound``, ``baseline_cost`` (equal weights),
+    ``evaluations`` (used, exactly the budget unless the optimiser stopped itself), ``iterations``, ``wall_time`` [s] (the
     optimisation loop), ``total_time`` [s] (with set-up and the detailed evaluation),
     ``can_switch`` (the optimiser has a switch, PSO-WC), ``switch_iteration`` (None when it never
     switched or has no switch), ``stop`` and
@@ -154,6 +155,7 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         "via_position_error": pos_err,
         "via_orientation_error": rot_err,
         "fitness_bound": float(problem.fitness_bound()),
+        "baseline_cost": baseline_cost(problem),
         "evaluations": int(result.evaluations),
         "iterations": int(result.iterations),
         "wall_time": float(hist.wall_time[-1]) if len(hist) else 0.0,
@@ -174,6 +176,14 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         },
     }
     return record, arrays
+
+
+def baseline_cost(problem) -> float:
+    """The cost of equal weights, the plain B-spline through the via points: the baseline of the
+    anytime targets (:mod:`nurbs_env.study.anytime`)."""
+    lower, upper = (np.asarray(b, dtype=np.float64) for b in problem.bounds)
+    weights = np.full((1, problem.dim), float(np.max(lower) + np.min(upper)) / 2.0)  # (1, D) inside the bounds
+    return float(problem.evaluate(weights).cost.detach().cpu().double().reshape(-1)[0])
 
 
 def via_errors(best, problem) -> tuple[float, float]:

@@ -90,8 +90,10 @@ def compare_rows(data: StudyData, target: float, reference: str = "pso-wc") -> l
         reach = np.array([first_reach_evaluations(r, target) for r in runs], dtype=np.float64)
         reached = reach[np.isfinite(reach)]
         test = stats.mann_whitney(fit, ref) if label != reference else dict(U=math.nan, p=math.nan, A12=math.nan)
+        used = budget_check(runs, data.config["budget"])
         rows.append({
             "optimizer": label, "scenario": scenario, "budget": data.config["budget"], "runs": len(runs),
+            **used,
             "failed": len(data.failures(scenario, label)),
             "median_fitness": s["median"], "q1_fitness": s["q1"], "q3_fitness": s["q3"],
             "iqr_fitness": s["iqr"], "best_fitness": s["max"], "worst_fitness": s["min"],
@@ -107,6 +109,21 @@ def compare_rows(data: StudyData, target: float, reference: str = "pso-wc") -> l
             f"A12_vs_{reference}": test["A12"],
         })
     return rows
+
+
+def budget_check(runs: Sequence[Mapping], budget: int) -> dict[str, Any]:
+    """``evaluations_min``, ``evaluations_max`` and ``budget_exact`` (every run used exactly
+    ``budget`` evaluations, or fewer only where the optimiser itself stopped) of some run records.
+
+    Raises ``ValueError`` for a run charged more evaluations than the budget.
+    """
+    used = [int(r["evaluations"]) for r in runs]
+    over = [r["key"] for r in runs if int(r["evaluations"]) > budget]
+    if over:
+        raise ValueError(f"runs charged more than the budget of {budget} evaluations: {over}")
+    exact = all(int(r["evaluations"]) == budget or set(r.get("stop", {})) - {"budget", "callback"} for r in runs)
+    return {"evaluations_min": min(used, default=0), "evaluations_max": max(used, default=0),
+            "budget_exact": bool(exact)}
 
 
 def run_rows(data: StudyData) -> list[dict[str, Any]]:
