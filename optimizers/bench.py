@@ -121,11 +121,11 @@ def main(argv: list[str] | None = None) -> list[tuple[str, float]]:
         measured.append((name, wall))
     ps = time_pyswarms(args.dim, args.popsize, args.iterations)
     if ps is None:
-        print(f"{'pyswarms GlobalBestPSO':<24}  (not installed)")
+        print(f"{'GlobalBestPSO.optimize':<24}  (pyswarms not installed)")
     else:
-        print(f"{'pyswarms GlobalBestPSO':<24}{ps[0]:>14.1f}{ps[1]:>14.1f}{'-':>15}  "
+        print(f"{'GlobalBestPSO.optimize':<24}{ps[0]:>14.1f}{ps[1]:>14.1f}{'-':>15}  "
               f"{'ok' if ps[0] < TARGET_US else 'ABOVE'}")
-        measured.append(("pyswarms", ps[0]))
+        measured.append(("GlobalBestPSO.optimize", ps[0]))
     return measured
 
 

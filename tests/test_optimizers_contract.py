@@ -17,7 +17,9 @@ BOUNDS = (np.array([-1.0, 0.0, 2.0]), np.array([1.0, 5.0, 3.0]))
 
 def make(name, **kw):
     kw = {"dim": 3, "bounds": BOUNDS, "popsize": 6, "seed": 0, **kw}
-    return optimizers.make(name, **kw)
+    opt = optimizers.make(name, **kw)
+    opt.plan(600)  # as minimize does before the first ask (ng:NGOpt chooses its algorithm by it)
+    return opt
 
 
 @pytest.mark.parametrize("name", ASK_TELL)
@@ -233,5 +235,5 @@ def test_bench_prints_every_ask_tell_optimiser(capsys):
     bench.main(["--iterations", "3", "--dim", "4", "--popsize", "5"])
     lines = capsys.readouterr().out.splitlines()
     rows = {line.split()[0]: line.split()[1:] for line in lines[2:]}
-    assert set(ASK_TELL) | {"pyswarms"} <= set(rows)
+    assert set(ASK_TELL) | {"GlobalBestPSO.optimize"} <= set(rows)
     assert all(float(rows[n][0]) > 0 for n in ASK_TELL)

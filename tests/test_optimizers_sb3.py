@@ -79,7 +79,7 @@ def test_adapter_runs_end_to_end(name, budget, n_envs):
     res = optimizers.minimize(objective, opt, budget=budget, callbacks=[statuses.append])
     n = opt.n_envs
     values = np.concatenate(seen)
-    assert res.evaluations == values.size == n * (budget // n)  # never beyond the budget
+    assert res.evaluations == values.size == budget  # exactly (td3: 31 steps of 8, then 2 of a 32nd)
     assert res.stop == {"budget": budget} and res.info["env"] == "objective"
     h = res.history
     rows = -(-res.evaluations // 20)  # one row per popsize evaluations (+ a shorter last one)
@@ -91,6 +91,30 @@ def test_adapter_runs_end_to_end(name, budget, n_envs):
     assert res.f_best == values.min() and shifted(res.x_best[None])[0] == pytest.approx(res.f_best)
     assert np.all((res.x_best >= LOWER) & (res.x_best <= UPPER))
     assert opt.model._n_updates > 0  # the agent did train
+
+
+def test_budget_is_exact_with_rollouts_that_do_not_divide_it():
+    """PPO collects rollouts of n_steps x n_envs = 32 evaluations; a budget of 100 is 3 rollouts
+    and 4 of 8 envs of a 4th: exactly 100 are evaluated and charged, on either env."""
+    calls = []
+
+    def objective(X):
+        calls.append(len(X))
+        return shifted(X)
+
+    opt = optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=8, seed=0, algo_kwargs={"n_steps": 4})
+    res = optimizers.minimize(objective, opt, budget=100)
+    assert sum(calls) == res.evaluations == 100 and calls == [8] * 12 + [4]
+    assert res.history.evaluations[-1] == 100 and res.stop == {"budget": 100}
+
+    problem = RobotLikeProblem()
+    problem.__class__ = type("Callable", (RobotLikeProblem,), {"__call__": lambda self, X: objective(X)})
+    calls.clear()
+    opt = optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=8, seed=0, algo_kwargs={"n_steps": 4})
+    res = optimizers.minimize(problem, opt, budget=100)
+    # 96 evaluations in the objective's own vec env, the cut 97th-100th through objective(X)
+    assert len(problem.log) == 96 and calls == [4] and res.evaluations == 100
+    assert res.f_best <= min(problem.log) and len(res.history) == 13
 
 
 def test_adapter_is_seeded():

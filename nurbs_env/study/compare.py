@@ -1,14 +1,22 @@
-"""Optimiser comparison: every (optimiser, seed) pair on one scenario and one evaluation budget.
+"""Optimiser comparison: every (optimiser, seed) pair on one scenario, or on every scenario of a
+suite (:mod:`nurbs_env.scenarios.suite`), at one evaluation budget.
 
 >>> from nurbs_env.study import compare
 >>> compare.compare("out", optimizers=["pso-wc", "cma"], seeds=5, budget=2000)   # doctest: +SKIP
+>>> compare.compare("out", optimizers=["pso-wc", "cma"], suite="small-v1", seeds=5)   # doctest: +SKIP
+
+A suite study writes its members as TOML files into ``DIR/scenarios/`` (the runs load them from
+there, in any worker) and stores the suite's name, members and fingerprints in its manifest, so a
+suite whose scenarios changed is refused like any other configuration change.
 """
 
 from __future__ import annotations
 
 import difflib
+import functools
 import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from .executors import Executor
@@ -27,7 +35,7 @@ def check_optimizer_names(names: Sequence[str]) -> list[str]:
     known = optimizers.names()
     out = []
     for name in names:
-        if name not in known:
+        if not optimizers.registry.is_known(name):
             close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
             hint = f" Did you mean {close[0]!r}?" if close else ""
             raise ValueError(f"unknown optimizer {name!r}.{hint} Known: {', '.join(known)}")
@@ -43,7 +51,8 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
                    seeds: int = 5, budget: int = 800, seed: int = 0, popsize: int = 20,
                    options: Mapping[str, Mapping[str, Any]] | None = None, target: float | None = None,
                    reference: str = REFERENCE,
-                   scenario_overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                   scenario_overrides: Mapping[str, Any] | None = None,
+                   suite: str | None = None) -> dict[str, Any]:
     """The configuration of a comparison (what the manifest stores).
 
     Args:
@@ -56,6 +65,8 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
             fitness of ``reference`` (or of all runs when ``reference`` is not compared).
         reference: the optimiser every other one is tested against (Mann-Whitney U).
         scenario_overrides: scenario fields replaced for every run.
+        suite: a suite name (:func:`nurbs_env.scenarios.suite.names`); its members replace
+            ``scenario``, each run on every member.
     """
     names = check_optimizer_names([optimizers] if isinstance(optimizers, str) else list(optimizers))
     for name, value, low in (("seeds", seeds, 1), ("popsize", popsize, 2), ("budget", budget, popsize)):
@@ -67,19 +78,64 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
         raise ValueError(f"options given for optimizers that are not compared: {stray}; compared: {names}")
     if target is not None and not 0 < float(target) <= 1:
         raise ValueError(f"target must be a fitness in (0, 1]; got {target!r}")
-    return {"optimizers": names, "scenario": scenario, "seeds": seeds, "seed": seed, "budget": budget,
-            "popsize": popsize, "options": {n: options.get(n, {}) for n in names},
-            "target": None if target is None else float(target), "reference": reference,
-            "scenario_overrides": dict(scenario_overrides or {})}
+    cfg = {"optimizers": names, "scenario": scenario, "seeds": seeds, "seed": seed, "budget": budget,
+           "popsize": popsize, "options": {n: options.get(n, {}) for n in names},
+           "target": None if target is None else float(target), "reference": reference,
+           "scenario_overrides": dict(scenario_overrides or {})}
+    if suite is not None:
+        from nurbs_env.scenarios import suite as S
+
+        members = suite_members(suite)
+        cfg["scenario"] = None
+        cfg["suite"] = {"name": suite, "scenarios": [m.name for m in members],
+                        "fingerprints": S.fingerprints(members)}
+    return cfg
 
 
-def compare_specs(config: Mapping[str, Any]) -> list[RunSpec]:
-    """Every run of a comparison, seed-major (so a partial study has every optimiser)."""
-    return [RunSpec(label=name, optimizer=name, scenario=config["scenario"], seed=config["seed"] + s,
+@functools.lru_cache(maxsize=4)
+def suite_members(name: str) -> tuple:
+    """The scenarios of suite ``name`` (a pure function of the name, built once per process)."""
+    from nurbs_env.scenarios import suite as S
+
+    return tuple(S.scenarios(name))
+
+
+def scenario_files(config: Mapping[str, Any], root: str | os.PathLike) -> list[Path]:
+    """Write (or check) the suite members of ``config`` as ``root/scenarios/<name>.toml``; the paths.
+
+    Raises ``ValueError`` when an existing file differs from the member it should hold."""
+    from nurbs_env.scenarios import to_toml
+
+    from .store import atomic_write_text
+
+    folder = Path(root) / "scenarios"
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for member in suite_members(config["suite"]["name"]):
+        path, text = folder / f"{member.name}.toml", to_toml(member)
+        if path.is_file() and path.read_text(encoding="utf-8") != text:
+            raise ValueError(f"{path} differs from member {member.name!r} of suite {config['suite']['name']!r}; "
+                             "the folder was edited: choose another output folder")
+        if not path.is_file():
+            atomic_write_text(path, text)
+        paths.append(path)
+    return paths
+
+
+def compare_specs(config: Mapping[str, Any], root: str | os.PathLike | None = None) -> list[RunSpec]:
+    """Every run of a comparison, seed-major (so a partial study has every optimiser); a suite's
+    runs load their scenario from ``root/scenarios/`` (see :func:`scenario_files`)."""
+    if config.get("suite"):
+        if root is None:
+            raise ValueError("a suite comparison needs the study folder (root) for its scenario files")
+        scenarios = [os.fspath(Path(root).resolve() / "scenarios" / f"{n}.toml") for n in config["suite"]["scenarios"]]
+    else:
+        scenarios = [config["scenario"]]
+    return [RunSpec(label=name, optimizer=name, scenario=scn, seed=config["seed"] + s,
                     budget=config["budget"], popsize=config["popsize"], iterations=None,
                     config=config["options"].get(name, {}),
                     scenario_overrides=config["scenario_overrides"])
-            for s in range(config["seeds"]) for name in config["optimizers"]]
+            for s in range(config["seeds"]) for scn in scenarios for name in config["optimizers"]]
 
 
 def compare(out: str | os.PathLike, *, executor: Executor | None = None, progress: bool = False,
@@ -91,5 +147,10 @@ def compare(out: str | os.PathLike, *, executor: Executor | None = None, progres
     for the other arguments.
     """
     cfg = compare_config(**config)
-    return run_and_render(out, KIND, cfg, compare_specs(cfg), render=render, executor=executor, progress=progress,
-                          max_runs=max_runs, retry_failed=retry_failed)
+    if cfg.get("suite"):
+        from .store import StudyStore
+
+        StudyStore.create_or_open(out, KIND, cfg)  # the folder is a study before the files go in
+        scenario_files(cfg, out)
+    return run_and_render(out, KIND, cfg, compare_specs(cfg, out), render=render, executor=executor,
+                          progress=progress, max_runs=max_runs, retry_failed=retry_failed)

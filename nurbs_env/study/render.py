@@ -121,6 +121,7 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
     targets = [{"scenario": t.scenario, "target": k, "target_cost": float(c), "target_gap": float(c - t.bound),
                 "baseline_cost": t.baseline, "bound_cost": t.bound} for t in result.targets.values()
                for k, c in enumerate(t.costs)]
+    (root / "anytime").mkdir(exist_ok=True)
     written = [T.write_csv(rows, root / "anytime" / f"{name}.csv") for name, rows in
                (("targets", targets), ("ecdf", result.ecdf), ("ert", result.ert),
                 ("fixed_budget", result.fixed_budget))]

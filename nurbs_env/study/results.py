@@ -45,7 +45,7 @@ class StudyData:
             scenario_names = list(cfg["scenarios"])
         elif store.kind == "compare":
             labels = list(cfg["optimizers"])
-            scenario_names = [cfg["scenario"]]
+            scenario_names = list(cfg["suite"]["scenarios"]) if cfg.get("suite") else [cfg["scenario"]]
         else:
             raise ValueError(f"unknown study kind {store.kind!r} in {os.fspath(root)!r}")
         slugs = [RunSpec("x", "x", s, 0, 1).scenario_slug for s in scenario_names]

@@ -107,7 +107,14 @@ class NevergradOptimizer(UnitBoxOptimizer):
             if self.optimizer is None:
                 self.optimizer = self._factory(parametrization=self._param, budget=self.budget,
                                                num_workers=self.popsize)
-            self._candidates = [self.optimizer.ask() for _ in range(self.popsize)]
+            try:
+                self._candidates = [self.optimizer.ask() for _ in range(self.popsize)]
+            except AssertionError:
+                if self.budget is not None:
+                    raise
+                raise ValueError(f"{self.name} needs the evaluation budget before its first ask: pass "
+                                 "budget= to optimizers.make, call plan(budget), or run it through "
+                                 "optimizers.minimize") from None
         return np.stack([c.value for c in self._candidates])                     # (P, D)
 
     def _tell_box(self, Z: np.ndarray, values: np.ndarray, asked: np.ndarray) -> None:
