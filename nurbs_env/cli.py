@@ -2,6 +2,7 @@
 
     nurbs-env reproduce [--scenario paper-free|paper-obstacle|both] [--runs R] [--out DIR] [--seed S]
     nurbs-env compare --optimizers pso-w,pso-c,pso-wc,cma,random,sb3-ppo --scenario S --seeds K --budget N --out DIR
+    nurbs-env compare --optimizers pso-wc,cma,ng:NGOpt,optuna:tpe,pyswarms --suite small-v1 --out DIR
     nurbs-env evaluate --scenario S --weights FILE|LIST [--figure PNG]
     nurbs-env plot DIR
     nurbs-env bench [NAME ...]
@@ -110,15 +111,19 @@ def cmd_compare(args) -> int:
         raise CLIError(f"--options must be a JSON object like '{{\"cma\": {{\"sigma0\": 0.3}}}}': {exc}") from None
     out = Path(args.out)
     executor = _executor(args)
-    print(f"compare: {', '.join(names)} on {args.scenario}, {args.seeds} seeds, budget {args.budget}, "
+    where = f"suite {args.suite}" if args.suite else args.scenario
+    print(f"compare: {', '.join(names)} on {where}, {args.seeds} seeds, budget {args.budget}, "
           f"{executor.describe()} -> {out}", flush=True)
     outcome = C.compare(out, optimizers=names, scenario=args.scenario, seeds=args.seeds, budget=args.budget,
                         seed=args.seed, popsize=args.popsize, options=options, target=args.target,
                         scenario_overrides=_overrides(args.overrides), executor=executor,
-                        progress=not args.no_progress, max_runs=args.max_runs, retry_failed=args.retry_failed)
+                        progress=not args.no_progress, max_runs=args.max_runs, retry_failed=args.retry_failed,
+                        suite=args.suite)
     code = _finish(outcome, out, "compare")
     if outcome.complete:
-        print("\n" + (out / "summary.md").read_text())
+        summary = out / ("ranks.csv" if args.suite else "summary.md")
+        if summary.is_file():
+            print("\n" + summary.read_text())
     return code
 
 
@@ -281,6 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--optimizers", default=",".join(C.DEFAULT_OPTIMIZERS),
                    help=f"comma-separated registry names (default {','.join(C.DEFAULT_OPTIMIZERS)})")
     p.add_argument("--scenario", default="paper-obstacle", help="scenario name or TOML path (default paper-obstacle)")
+    p.add_argument("--suite", default=None,
+                   help="a scenario suite instead of --scenario (small-v1, standard-v1): optimisers x scenarios "
+                        "x seeds, ranks, Friedman test, critical differences")
     p.add_argument("--seeds", type=int, default=5, help="seeds per optimiser (default 5)")
     p.add_argument("--budget", type=int, default=800, help="evaluations per run (default 800)")
     p.add_argument("--out", default="nurbs-env-compare", help="study folder (default ./nurbs-env-compare)")

@@ -22,10 +22,10 @@ SEEDS, BUDGET, POPSIZE = 2, 35, 10  # 3 whole populations and a cut 4th of 5
 
 # -- hand-made ------------------------------------------------------------------------------------
 def test_targets_are_log_spaced_in_the_gap_to_the_bound():
-    t = A.cost_targets(11.0, 1.0, n=3, decades=1.0)
-    np.testing.assert_allclose(t, [11.0, 1.0 + 10.0 ** 0.5, 2.0], rtol=1e-15)
-    with pytest.raises(ValueError, match="baseline above the bound"):
-        A.cost_targets(1.0, 2.0)
+    t = A.cost_targets(11.0, 1.0, n=3, precision=0.1)  # gaps 10, 1, 0.1
+    np.testing.assert_allclose(t, [11.0, 2.0, 1.1], rtol=1e-15)
+    with pytest.raises(ValueError, match="baseline above the last target"):
+        A.cost_targets(1.005, 1.0)
 
 
 def test_hand_made_histories_have_the_known_answers():
@@ -71,8 +71,9 @@ def test_anytime_tables_equal_a_direct_recomputation(study):
     baseline = records[0]["baseline_cost"]
     bound = 1.0 / records[0]["fitness_bound"] - 1.0
     assert baseline > bound > 0
-    targets = [bound + (baseline - bound) * 10.0 ** (-A.DEFAULT_DECADES * k / (A.DEFAULT_TARGETS - 1))
-               for k in range(A.DEFAULT_TARGETS)]
+    ratio = A.DEFAULT_PRECISION * bound / (baseline - bound)  # the last gap over the first
+    targets = [bound + (baseline - bound) * ratio ** (k / (A.DEFAULT_TARGETS - 1)) for k in range(A.DEFAULT_TARGETS)]
+    assert targets[-1] == pytest.approx(bound * 1.01, rel=1e-12)
     stored = read_csv(out / "anytime" / "targets.csv")
     np.testing.assert_allclose([num(r["target_cost"]) for r in stored], targets, rtol=1e-12)
 

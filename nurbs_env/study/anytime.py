@@ -2,12 +2,14 @@
 
 The cost f is minimised. A scenario's *targets* are costs log-spaced in their distance to the
 scenario's bound ``f* = 1 / fitness_bound - 1`` (no path through the via points costs less,
-``PathProblem.fitness_bound()``), from a stated *baseline* down to ``10**-decades`` of its gap:
+``PathProblem.fitness_bound()``), from a stated *baseline* down to a gap of ``precision * f*``
+(default 1 % above the bound):
 
-    target_k = f* + (f_base - f*) * 10 ** (-decades * k / (K - 1)),   k = 0 .. K-1
+    target_k = f* + (f_base - f*) * r ** (k / (K - 1)),   r = precision f* / (f_base - f*),   k = 0 .. K-1
 
 The baseline ``f_base`` is the cost of equal weights (the plain B-spline through the via points,
-the path every weight vector ``c * ones`` gives; stored with each run as ``baseline_cost``).
+the path every weight vector ``c * ones`` gives; stored with each run as ``baseline_cost``). Where
+that path hits an obstacle its cost holds the obstacle penalty and the targets span more decades.
 
 - *Runtime* of a run for a target: the evaluations after which its best-so-far cost first is
   <= the target (``inf`` if never); at the resolution of the history, one row per population,
@@ -18,8 +20,8 @@ the path every weight vector ``c * ones`` gives; stored with each run as ``basel
 - *ERT* per target: (sum of the runtimes of the successful runs + the evaluations used by the
   unsuccessful ones) / number of successful runs (``inf`` with none), with that number.
 - *Fixed budget*: best-so-far cost after x evaluations, median and inter-quartile band over runs;
-  over a suite on the normalised gap ``(f - f*) / (f_base - f*)`` (1 at the baseline, 0 at the
-  bound).
+  over a suite on the relative gap to the bound ``(f - f*) / f*`` (scale-free: 0.01 is 1 % above
+  the bound on any scenario).
 
 Every function here takes plain arrays; :func:`study_anytime` applies them to a study's records.
 """
@@ -33,21 +35,22 @@ from dataclasses import dataclass
 import numpy as np
 
 DEFAULT_TARGETS = 21  # K
-DEFAULT_DECADES = 2.0  # the last target is 1 % of the baseline's gap above the bound
+DEFAULT_PRECISION = 0.01  # the last target is 1 % above the bound
 ALL = "all"  # the scenario label of the suite-wide aggregate
 
 
 def cost_targets(baseline: float, bound: float, n: int = DEFAULT_TARGETS,
-                 decades: float = DEFAULT_DECADES) -> np.ndarray:
-    """(n,) cost targets from ``baseline`` down towards ``bound`` (see the module docstring)."""
-    if not (math.isfinite(baseline) and math.isfinite(bound) and baseline > bound):
-        raise ValueError(f"targets need a finite baseline above the bound; got baseline={baseline!r}, "
-                         f"bound={bound!r}")
+                 precision: float = DEFAULT_PRECISION) -> np.ndarray:
+    """(n,) cost targets from ``baseline`` down to ``bound (1 + precision)`` (see the module docstring)."""
+    if not (math.isfinite(baseline) and math.isfinite(bound) and bound > 0):
+        raise ValueError(f"targets need a finite baseline and a bound > 0; got baseline={baseline!r}, bound={bound!r}")
+    if not (precision > 0 and baseline > bound * (1.0 + precision)):
+        raise ValueError(f"targets need a baseline above the last target; got baseline={baseline!r}, "
+                         f"bound={bound!r}, precision={precision!r}")
     if isinstance(n, bool) or not isinstance(n, int) or n < 2:
         raise ValueError(f"n must be an integer >= 2; got {n!r}")
-    if not decades > 0:
-        raise ValueError(f"decades must be > 0; got {decades!r}")
-    return bound + (baseline - bound) * np.logspace(0.0, -decades, n)  # (n,) decreasing
+    gap = baseline - bound
+    return bound + gap * (precision * bound / gap) ** (np.arange(n) / (n - 1))  # (n,) decreasing
 
 
 def runtimes(evaluations: Sequence[float], best_cost: Sequence[float], targets: np.ndarray) -> np.ndarray:
@@ -100,9 +103,9 @@ class ScenarioTargets:
     bound: float
     costs: np.ndarray
 
-    def normalised(self, cost: np.ndarray) -> np.ndarray:
-        """``(f - f*) / (f_base - f*)`` of costs of any shape."""
-        return (np.asarray(cost, dtype=np.float64) - self.bound) / (self.baseline - self.bound)
+    def relative_gap(self, cost: np.ndarray) -> np.ndarray:
+        """``(f - f*) / f*`` of costs of any shape."""
+        return (np.asarray(cost, dtype=np.float64) - self.bound) / self.bound
 
 
 def _history(record: Mapping) -> tuple[np.ndarray, np.ndarray]:
@@ -112,7 +115,7 @@ def _history(record: Mapping) -> tuple[np.ndarray, np.ndarray]:
 
 
 def scenario_targets(records: Sequence[Mapping], scenario: str, n: int = DEFAULT_TARGETS,
-                     decades: float = DEFAULT_DECADES) -> ScenarioTargets:
+                     precision: float = DEFAULT_PRECISION) -> ScenarioTargets:
     """The targets of the runs ``records`` of one scenario, from their stored baseline and bound."""
     if not records:
         raise ValueError(f"scenario {scenario!r} has no successful run to take targets from")
@@ -122,7 +125,7 @@ def scenario_targets(records: Sequence[Mapping], scenario: str, n: int = DEFAULT
         raise ValueError(f"the runs of scenario {scenario!r} disagree on the bound {sorted(bounds)} or "
                          f"the baseline {sorted(baselines)}")
     baseline, bound = baselines.pop(), bounds.pop()
-    return ScenarioTargets(scenario, baseline, bound, cost_targets(baseline, bound, n, decades))
+    return ScenarioTargets(scenario, baseline, bound, cost_targets(baseline, bound, n, precision))
 
 
 @dataclass(frozen=True)
@@ -135,7 +138,7 @@ class Anytime:
             for the pooled suite; only with more than one scenario).
         ert: rows ``scenario, optimizer, target, target_cost, target_gap, ert, successes, runs``.
         fixed_budget: rows ``scenario, optimizer, evaluations, median, q1, q3, runs`` of the best
-            cost (per scenario) or of the normalised gap (``"all"``).
+            cost (per scenario) or of the relative gap to the bound (``"all"``).
         grid: (G,) the evaluation counts of the ECDF and fixed-budget rows.
     """
 
@@ -146,7 +149,7 @@ class Anytime:
     grid: np.ndarray
 
 
-def study_anytime(data, n_targets: int = DEFAULT_TARGETS, decades: float = DEFAULT_DECADES) -> Anytime:
+def study_anytime(data, n_targets: int = DEFAULT_TARGETS, precision: float = DEFAULT_PRECISION) -> Anytime:
     """ECDF, ERT and fixed-budget tables of a :class:`~nurbs_env.study.results.StudyData`."""
     grid = np.unique(np.concatenate([_history(r)[0] for r in data.records] or [np.zeros(0)]))  # (G,)
     targets, ecdf_rows, ert_rows, fb_rows = {}, [], [], []
@@ -156,7 +159,7 @@ def study_anytime(data, n_targets: int = DEFAULT_TARGETS, decades: float = DEFAU
         runs_s = [r for lab in data.labels for r in data.runs(s, lab)]
         if not runs_s:
             continue
-        t = targets[s] = scenario_targets(runs_s, s, n_targets, decades)
+        t = targets[s] = scenario_targets(runs_s, s, n_targets, precision)
         for lab in data.labels:
             runs = data.runs(s, lab)
             if not runs:
@@ -172,7 +175,7 @@ def study_anytime(data, n_targets: int = DEFAULT_TARGETS, decades: float = DEFAU
             ecdf_rows += _ecdf_rows(s, lab, rt, grid)
             best = np.stack([best_on_grid(ev, b, grid) for ev, b in hist])  # (R, G)
             fb_rows += _band_rows(s, lab, best, grid)
-            pooled_gap[lab].append(t.normalised(best))
+            pooled_gap[lab].append(t.relative_gap(best))
     if len(targets) > 1:
         for lab in data.labels:
             if pooled[lab]:

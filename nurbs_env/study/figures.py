@@ -232,3 +232,37 @@ def fixed_budget_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="upper right")
     return _save(fig, path)
+
+
+def critical_difference_figure(mean_ranks: Mapping[str, float], cd: float, path, title: str) -> Path:
+    """Demšar's critical-difference diagram: optimisers on the mean-rank axis (1 = best, left),
+    the Nemenyi critical difference as a bar, and a thick line joining every group of optimisers
+    whose mean ranks lie within one CD of each other (not significantly different)."""
+    labels = sorted(mean_ranks, key=mean_ranks.get)
+    k = len(labels)
+    fig = _figure(7.0, 1.6 + 0.28 * k, left=0.05, right=0.95, bottom=0.04, top=0.84)
+    ax = fig.add_subplot()
+    ax.set_xlim(-1.2, k + 2.2)  # room for the names on both sides
+    ax.set_ylim(-(k + 1) * 0.5, 1.2)
+    ax.axis("off")
+    ax.hlines(0, 1, k, color="k", linewidth=1)
+    for r in range(1, k + 1):
+        ax.vlines(r, 0, 0.12, color="k", linewidth=1)
+        ax.text(r, 0.22, str(r), ha="center", fontsize=8)
+    ax.hlines(0.85, 1, 1 + cd, color="k", linewidth=2)
+    ax.text(1 + cd / 2, 0.95, f"CD = {cd:.2f}", ha="center", fontsize=8)
+    for i, lab in enumerate(labels):
+        y = -0.5 * (i + 1)
+        x = mean_ranks[lab]
+        side = 0.8 if i < (k + 1) // 2 else k + 0.2
+        ax.plot([x, x, side], [0, y, y], color=color(lab, labels), linewidth=1)
+        ax.text(side, y, f"{lab} ({x:.2f})", ha="right" if side < 1 else "left", va="center", fontsize=8)
+    level = 0
+    for i in range(k):  # maximal groups within one CD, drawn once each
+        j = max(jj for jj in range(i, k) if mean_ranks[labels[jj]] - mean_ranks[labels[i]] <= cd)
+        if j > i and (i == 0 or mean_ranks[labels[j]] - mean_ranks[labels[i - 1]] > cd):
+            ax.hlines(-0.12 - 0.12 * level, mean_ranks[labels[i]] - 0.03, mean_ranks[labels[j]] + 0.03,
+                      color="k", linewidth=3)
+            level += 1
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)

@@ -98,13 +98,15 @@ def render_reproduce(data: StudyData) -> list[Path]:
     return written + [root / "report.md"]
 
 
-def compare_target(data: StudyData) -> float:
-    """The configured target, else the median final fitness of the reference (or of all runs)."""
+def compare_target(data: StudyData, scenario: str | None = None) -> float:
+    """The configured target, else the median final fitness of the reference (or of all runs) on
+    ``scenario`` (default the first)."""
     cfg = data.config
     if cfg.get("target") is not None:
         return float(cfg["target"])
-    ref = data.runs(data.scenarios[0], cfg["reference"])
-    pool = ref if ref else data.records
+    scenario = data.scenarios[0] if scenario is None else scenario
+    ref = data.runs(scenario, cfg["reference"])
+    pool = ref if ref else [r for lab in data.labels for r in data.runs(scenario, lab)]
     return float(np.median(finals(pool))) if pool else float("nan")
 
 
@@ -135,13 +137,13 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
         figs[f"fixed_budget_{s}"] = F.fixed_budget_figure(
             result.fixed_budget, s, data.labels, figdir / f"fixed_budget_{s}.png",
             f"{where}: best so far, median and IQR over runs",
-            "normalised gap (f - f*) / (f_base - f*)" if s == A.ALL else "best cost f so far")
+            "relative gap to the bound (f - f*) / f*" if s == A.ALL else "best cost f so far")
     written += [figs[k] for k in figs if k.startswith(("ecdf_", "fixed_budget_"))]
     written += export_ioh(data, root / "ioh")
     lines = ["## Anytime performance", "",
              f"Targets: {len(targets) // len(result.targets)} costs per scenario, log-spaced in their gap to the bound "
              f"f* = 1 / fitness_bound - 1 from the baseline f_base (the cost of equal weights, the plain B-spline) "
-             f"down to 1 % of that gap (`anytime/targets.csv`). Runtimes are counted at the end of the population "
+             f"down to 1 % above the bound (`anytime/targets.csv`). Runtimes are counted at the end of the population "
              f"that reached a target. ECDF: fraction of (run, target) pairs reached; ERT: (evaluations of the "
              f"successful runs to the target + evaluations of the others) / successes.", ""]
     for s in scenarios:
@@ -161,6 +163,10 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
 
 
 def render_compare(data: StudyData) -> list[Path]:
+    if data.config.get("suite"):
+        from .suite_report import render_suite
+
+        return render_suite(data)
     root = data.root
     written = _exports(data, root, "results.csv")
     reference = data.config["reference"]

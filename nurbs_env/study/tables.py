@@ -29,6 +29,13 @@ TERM_UNITS = {"time": "s", "joint_distance": "rad", "cartesian_distance": "m", "
               "singularity": "-"}
 
 
+def _slug(spec: Mapping) -> str:
+    """The scenario as the study names it: a built-in name, or a TOML file's stem."""
+    from .runs import RunSpec
+
+    return RunSpec.from_dict(spec).scenario_slug
+
+
 def _success(r: Mapping) -> bool:
     return bool(r["collision_free"] and r["ik_success"])
 
@@ -78,9 +85,10 @@ def reproduce_rows(data: StudyData, paper_minutes: Mapping[str, Mapping[str, flo
     return rows
 
 
-def compare_rows(data: StudyData, target: float, reference: str = "pso-wc") -> list[dict[str, Any]]:
-    """One row per optimiser of a comparison (one scenario)."""
-    scenario = data.scenarios[0]
+def compare_rows(data: StudyData, target: float, reference: str = "pso-wc",
+                 scenario: str | None = None) -> list[dict[str, Any]]:
+    """One row per optimiser of a comparison on one scenario (default the first)."""
+    scenario = data.scenarios[0] if scenario is None else scenario
     ref = _reference_finals(data, scenario, reference)
     rows = []
     for label in data.labels:
@@ -132,8 +140,9 @@ def run_rows(data: StudyData) -> list[dict[str, Any]]:
     for r in sorted(data.records + data.failed, key=lambda r: r["key"]):
         spec = r["spec"]
         row = {"key": r["key"], "status": r["status"], "optimizer": spec["label"],
-               "registry_name": spec["optimizer"], "scenario": spec["scenario"], "seed": spec["seed"],
-               "budget": spec["budget"], "popsize": spec["popsize"]}
+               "registry_name": spec["optimizer"], "scenario": _slug(spec), "seed": spec["seed"],
+               "budget": spec["budget"], "popsize": spec["popsize"],
+               "scenario_file": spec["scenario"] if spec["scenario"].endswith(".toml") else ""}
         if r["status"] == "ok":
             row.update({"best_fitness": r["best_fitness"], "best_cost": r["best_cost"]})
             row.update({term: r["terms"][term] for term in TERMS})
@@ -157,7 +166,7 @@ def history_rows(data: StudyData) -> list[dict[str, Any]]:
         h, spec = r["history"], r["spec"]
         fields = [k for k in h if k != "iteration"]
         for i, it in enumerate(h["iteration"]):
-            row = {"key": r["key"], "optimizer": spec["label"], "scenario": spec["scenario"],
+            row = {"key": r["key"], "optimizer": spec["label"], "scenario": _slug(spec),
                    "seed": spec["seed"], "iteration": it}
             row.update({k: h[k][i] for k in fields})
             rows.append(row)
