@@ -223,7 +223,8 @@ def _benchmarks() -> dict:
             from optimizers import bench as obench
 
             return [bench.headline("optimizers", f"{name}: ask + tell per iteration", us, "us",
-                                   at_most=None if name == "GlobalBestPSO.optimize" else obench.TARGET_US)
+                                   at_most=None if name == "GlobalBestPSO.optimize" or obench.is_outside(name)
+                                   else obench.TARGET_US)
                     for name, us in obench.main([])]
 
         table["optimizers"] = ("optimiser overhead per iteration (ask + tell), beside pyswarms", run_optimizers)

@@ -4,7 +4,9 @@ For each ask/tell optimiser: the time of ``ask()`` + ``tell()`` per iteration (w
 process CPU time, the latter less sensitive to a busy machine; no objective), and of a whole :func:`optimizers.minimize` iteration with a free objective
 (adds the loop's checks and the history record). Beside them pyswarms' ``GlobalBestPSO`` per
 iteration of its own loop, the objective's time subtracted, when pyswarms is installed.
-Target: below 0.2 ms per iteration. The SB3 adapter has no ask/tell and is not timed here.
+Target: below 0.2 ms per iteration for this package's optimisers; the outside ones (``ng:*``,
+``optuna:*``, ``pyswarms``) are timed over 30 iterations and shown beside it. The SB3 adapter has
+no ask/tell and is not timed here.
 """
 
 from __future__ import annotations
@@ -98,6 +100,12 @@ def _time_pyswarms(dim: int, popsize: int, iterations: int) -> tuple[float, floa
     return float(np.median(wall)), float(np.median(cpu))
 
 
+def is_outside(name: str) -> bool:
+    """An outside library's optimiser (``ng:*``, ``optuna:*``, ``pyswarms``): timed over 30
+    iterations, beside the target rather than held to it."""
+    return ":" in name or name == "pyswarms"
+
+
 def main(argv: list[str] | None = None) -> list[tuple[str, float]]:
     """Print the overhead table; return (optimiser, ask+tell wall us per iteration) for each one measured."""
     parser = argparse.ArgumentParser(prog="python -m optimizers.bench", description=__doc__.splitlines()[0])
@@ -111,13 +119,15 @@ def main(argv: list[str] | None = None) -> list[tuple[str, float]]:
     print(f"{'optimiser':<24}{'ask+tell wall':>14}{'ask+tell CPU':>14}{'minimize loop':>15}  target")
     measured: list[tuple[str, float]] = []
     for name in names:
-        its = min(args.iterations, 300) if name == "cma" else args.iterations
+        outside = is_outside(name)
+        its = min(args.iterations, 30 if outside else 300) if outside or name == "cma" else args.iterations
         try:
             wall, cpu, loop = time_ask_tell(name, args.dim, args.popsize, its)
         except ImportError as e:
             print(f"{name:<24}{'-':>14}{'-':>14}{'-':>15}  ({e})")
             continue
-        print(f"{name:<24}{wall:>14.1f}{cpu:>14.1f}{loop:>15.1f}  {'ok' if wall < TARGET_US else 'ABOVE'}")
+        verdict = "(outside library)" if outside else "ok" if wall < TARGET_US else "ABOVE"
+        print(f"{name:<24}{wall:>14.1f}{cpu:>14.1f}{loop:>15.1f}  {verdict}")
         measured.append((name, wall))
     ps = time_pyswarms(args.dim, args.popsize, args.iterations)
     if ps is None:

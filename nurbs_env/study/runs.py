@@ -55,8 +55,9 @@ class RunSpec:
     scenario_overrides: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", self.label):
-            raise ValueError(f"label must be letters, digits and _.+- (a file name); got {self.label!r}")
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+:-]*", self.label):
+            raise ValueError(f"label must be letters, digits and _.+-: (a file name, ':' written '_'); "
+                             f"got {self.label!r}")
 
     @property
     def scenario_slug(self) -> str:
@@ -66,8 +67,9 @@ class RunSpec:
 
     @property
     def key(self) -> str:
-        """The run's file name in the store: ``<scenario>__<label>__seed<seed>``."""
-        return f"{self.scenario_slug}__{self.label}__seed{self.seed}"
+        """The run's file name in the store: ``<scenario>__<label>__seed<seed>`` (a ``:`` of the label,
+        as in ``ng:NGOpt``, written ``_``)."""
+        return f"{self.scenario_slug}__{self.label.replace(':', '_')}__seed{self.seed}"
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: (dict(v) if isinstance(v := getattr(self, f.name), Mapping) else v)
