@@ -158,3 +158,21 @@ def test_ioh_export_has_the_layout_of_the_ioh_writer(study, tmp_path):
     back = read_ioh(tmp_path / "ref")[("x", "nurbs_layout_check")]
     np.testing.assert_array_equal(back[0]["evaluations"], [1, 2, 4])
     np.testing.assert_array_equal(back[0]["raw_y"], [5.0, 4.0, 3.0])
+
+
+def test_runs_stored_without_a_baseline_are_rendered_without_anytime(study, tmp_path):
+    import shutil
+
+    from nurbs_env.study.render import render_study
+
+    out, _ = study
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    for path in (old / "runs").glob("*.json"):
+        record = json.loads(path.read_text())
+        del record["baseline_cost"]
+        path.write_text(json.dumps(record))
+    shutil.rmtree(old / "anytime")
+    render_study(old)
+    assert "Not drawn: runs stored before the runs recorded their `baseline_cost`" in (old / "report.md").read_text()
+    assert not (old / "anytime").exists()

@@ -22,7 +22,7 @@ from nurbs_env.study.store import StudyStore
 from study_helpers import SMALL, check_png, num, read_csv
 
 TINY = S.Suite("tiny-test-v1", "a paper scenario and one random scenario", ("paper-free",), (("medium", 1),))
-CONFIG = dict(optimizers=["pso-c", "random", "pyswarms"], suite=TINY.name, seeds=2, budget=25, popsize=10,
+CONFIG = dict(optimizers=["pso-c", "random", "ng:TBPSA"], suite=TINY.name, seeds=2, budget=25, popsize=10,
               scenario_overrides=SMALL)
 EXECUTED: Counter = Counter()
 
@@ -142,6 +142,8 @@ def test_the_rank_tables_equal_scipy_on_the_stored_results(uninterrupted):
     summary = read_csv(out / "summary.csv")
     assert {r["scenario"] for r in summary} == set(TINY.members) and all(r["budget_exact"] == "True" for r in summary)
     assert sorted(p.name for p in (out / "scenarios").iterdir()) == sorted(f"{m}.toml" for m in TINY.members)
+    assert (out / "runs" / "paper-free__ng_TBPSA__seed0.json").is_file()  # ':' is written '_' in keys
+    assert (out / "ioh" / "ng_TBPSA" / "IOHprofiler_f2_random-medium-1.json").is_file()
 
 
 def test_cli_compare_suite(tmp_path, capsys):

@@ -93,7 +93,9 @@ def render_reproduce(data: StudyData) -> list[Path]:
             f[key] = relpath(path, root)
         written += sorted(set(made.values()))
     findings = reproduce_findings(data)
-    text = reproduce_report(data, rows, findings, figs, tables_md, TITLES)
+    anytime_paths, anytime_lines = render_anytime(data, {})
+    written += anytime_paths
+    text = reproduce_report(data, rows, findings, figs, tables_md, TITLES) + "\n".join(anytime_lines)
     atomic_write_text(root / "report.md", text)
     return written + [root / "report.md"]
 
@@ -119,6 +121,9 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
     root = data.root
     if not data.records:
         return [], []
+    if any("baseline_cost" not in r for r in data.records):
+        return [], ["## Anytime performance", "", "Not drawn: runs stored before the runs recorded their "
+                    "`baseline_cost` (rerun them into a new folder).", ""]
     result = A.study_anytime(data)
     targets = [{"scenario": t.scenario, "target": k, "target_cost": float(c), "target_gap": float(c - t.bound),
                 "baseline_cost": t.baseline, "bound_cost": t.bound} for t in result.targets.values()
