@@ -93,6 +93,9 @@ def test_adapter_runs_end_to_end(name, budget, n_envs):
     assert opt.model._n_updates > 0  # the agent did train
 
 
+FAST_PPO = {"n_steps": 4, "batch_size": 32, "n_epochs": 1}  # rollouts of 4 x 8 = 32 evaluations
+
+
 def test_budget_is_exact_with_rollouts_that_do_not_divide_it():
     """PPO collects rollouts of n_steps x n_envs = 32 evaluations; a budget of 100 is 3 rollouts
     and 4 of 8 envs of a 4th: exactly 100 are evaluated and charged, on either env."""
@@ -102,7 +105,7 @@ def test_budget_is_exact_with_rollouts_that_do_not_divide_it():
         calls.append(len(X))
         return shifted(X)
 
-    opt = optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=8, seed=0, algo_kwargs={"n_steps": 4})
+    opt = optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=8, seed=0, algo_kwargs=FAST_PPO)
     res = optimizers.minimize(objective, opt, budget=100)
     assert sum(calls) == res.evaluations == 100 and calls == [8] * 12 + [4]
     assert res.history.evaluations[-1] == 100 and res.stop == {"budget": 100}
@@ -110,7 +113,7 @@ def test_budget_is_exact_with_rollouts_that_do_not_divide_it():
     problem = RobotLikeProblem()
     problem.__class__ = type("Callable", (RobotLikeProblem,), {"__call__": lambda self, X: objective(X)})
     calls.clear()
-    opt = optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=8, seed=0, algo_kwargs={"n_steps": 4})
+    opt = optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=8, seed=0, algo_kwargs=FAST_PPO)
     res = optimizers.minimize(problem, opt, budget=100)
     # 96 evaluations in the objective's own vec env, the cut 97th-100th through objective(X)
     assert len(problem.log) == 96 and calls == [4] and res.evaluations == 100

@@ -15,6 +15,7 @@ from nurbs_env import cli
 from nurbs_env.scenarios import suite as S
 from nurbs_env.scenarios import to_toml
 from nurbs_env.study import compare, ranking
+from nurbs_env.study.executors import LocalExecutor
 from nurbs_env.study.runner import run_study
 from nurbs_env.study.runs import run_safely
 from nurbs_env.study.store import StudyStore
@@ -77,8 +78,8 @@ def uninterrupted(tmp_path_factory):
     out = tmp_path_factory.mktemp("suite") / "study"
     mp = pytest.MonkeyPatch()
     mp.setitem(S.SUITES, TINY.name, TINY)
-    try:
-        outcome = compare.compare(out, **CONFIG)
+    try:  # in two worker processes: they load the members from the study's scenarios/ folder
+        outcome = compare.compare(out, **CONFIG, executor=LocalExecutor(2))
     finally:
         mp.undo()
     assert outcome.complete and not outcome.failed and len(outcome.executed) == 3 * 2 * 2
