@@ -10,8 +10,13 @@ scenario (a "function")::
 The ``.dat`` file holds one block per run, each a header line ``evaluations raw_y`` followed by
 one line ``<evaluations> <best-so-far cost>`` per improvement of the run's best cost (minimised),
 at the history's resolution (one population per row). Function ids are the scenarios' 1-based
-positions in the study; each run's seed is its ``instance``-free run index, recorded in
-``algorithm.info`` and in ``runs[i]["seed"]`` beside IOHanalyzer's own keys.
+positions in the study, ``suite`` the study's suite name (else ``nurbs-env``). Every run has
+``instance`` 1 (a scenario has one instance); its seed is kept beside IOHanalyzer's own keys as
+``runs[i]["seed"]`` and listed in ``algorithm.info``.
+
+``ioh`` has a writer (``ioh.logger.Analyzer``, attached to a problem it evaluates) but no reader;
+the runs here are already evaluated, so this module writes the documented files itself and
+:func:`read_ioh` parses them (and folders ``ioh`` wrote).
 """
 
 from __future__ import annotations
@@ -19,7 +24,6 @@ from __future__ import annotations
 import json
 import os
 import re
-from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -70,8 +74,8 @@ def export_ioh(data, out: str | os.PathLike) -> list[Path]:
                 atomic_write_text(path, "".join(blocks))
                 written.append(path)
                 scenarios_meta.append({"dimension": dim, "path": rel, "runs": meta_runs})
-            meta = {"version": VERSION, "suite": data.config.get("suite", {}).get("name", "nurbs-env")
-                    if isinstance(data.config.get("suite"), Mapping) else "nurbs-env",
+            suite = data.config.get("suite") or {}
+            meta = {"version": VERSION, "suite": suite.get("name", "nurbs-env"),
                     "function_id": fid, "function_name": scenario, "maximization": False,
                     "algorithm": {"name": label, "info": f"nurbs-env {data.kind} study, seeds "
                                                          f"{[r['spec']['seed'] for r in runs]}"},
