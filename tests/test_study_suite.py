@@ -138,6 +138,7 @@ def test_the_rank_tables_equal_scipy_on_the_stored_results(uninterrupted):
     assert len(read_csv(out / "pairwise.csv")) == 3
     check_png(out / "figures" / "critical_difference.png")
     check_png(out / "figures" / "ecdf_all.png")
+    check_png(out / "figures" / "final_fitness_random-medium-1.png")
     report = (out / "report.md").read_text()
     assert "## Ranks over the suite" in report and "Friedman test" in report and "### `random-medium-1`" in report
     summary = read_csv(out / "summary.csv")

@@ -9,7 +9,8 @@ Besides the per-run exports and the anytime section every comparison has, a suit
   difference at 0.05;
 - ``pairwise.csv``: two-sided Wilcoxon signed-rank tests of every pair over the scenarios, with
   Holm's correction;
-- ``figures/critical_difference.png``: the critical-difference diagram.
+- ``figures/critical_difference.png``: the critical-difference diagram;
+- ``figures/final_fitness_<scenario>.png``: every run's final best fitness per optimiser.
 
 Only scenarios on which every optimiser has a successful run enter the rank statistics.
 """
@@ -113,7 +114,14 @@ def render_suite(data: StudyData) -> list[Path]:
     lines += lines_ranks + anytime_lines
     lines += ["## Per scenario", ""]
     for s in data.scenarios:
-        lines += [f"### `{s}`", "", tables_md[s], ""] + distribution_lines(data, s) + [""]
+        lines += [f"### `{s}`", "", tables_md[s], ""]
+        runs = [r for lab in data.labels for r in data.runs(s, lab)]
+        if runs:
+            path = F.final_distribution(data, s, root / "figures" / f"final_fitness_{s}.png",
+                                        bound=float(runs[0]["fitness_bound"]))
+            written.append(path)
+            lines += [f"![{s} final fitness]({relpath(path, root)})", ""]
+        lines += distribution_lines(data, s) + [""]
     lines += _failed_section(data)
     lines += ["## Files", "", "`results.csv`: one row per run; `history.csv`: every iteration; `summary.csv`: the "
               "per-scenario tables; `ranks.csv`, `pairwise.csv`, `friedman.json`: the rank statistics; `anytime/`: "
