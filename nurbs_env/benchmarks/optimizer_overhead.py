@@ -20,5 +20,5 @@ add_arguments = bench.add_arguments
 def run(args: argparse.Namespace) -> list[Headline]:
     """Print :func:`optimizers.bench.run`'s table; each optimiser's ask + tell time against the target."""
     return [headline("optimizers", f"{name}: ask + tell per iteration", us, "us",
-                     at_most=None if name == "pyswarms" else bench.TARGET_US)
+                     at_most=None if name == "GlobalBestPSO.optimize" or bench.is_outside(name) else bench.TARGET_US)
             for name, us in bench.run(args)]

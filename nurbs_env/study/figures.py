@@ -19,7 +19,10 @@ from .results import StudyData, curves, finals, on_evaluation_grid
 
 COLORS = {"pso-w": "#1f77b4", "pso-c": "#d62728", "pso-wc": "#2ca02c", "pso-wc-alt": "#9467bd",
           "cma": "#ff7f0e", "random": "#7f7f7f", "sb3-ppo": "#8c564b", "sb3-sac": "#e377c2",
-          "sb3-td3": "#17becf", "pso": "#bcbd22"}
+          "sb3-td3": "#17becf", "pso": "#bcbd22",
+          # the outside plug-ins: darker shades, none shared with the above
+          "pyswarms": "#393b79", "ng:NGOpt": "#000000", "ng:TwoPointsDE": "#637939", "ng:PSO": "#8c6d31",
+          "ng:TBPSA": "#843c39", "ng:CMA": "#7b4173", "optuna:tpe": "#e7ba52", "optuna:cmaes": "#ce6dbd"}
 _FALLBACK = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
              "#7f7f7f", "#bcbd22", "#17becf")
 DASHED = {"pso-wc"}  # drawn dashed: with the paper's rule it coincides with PSO-C
@@ -186,4 +189,83 @@ def best_vs_evaluations(data: StudyData, path, target: float | None = None) -> P
     ax.set_title(f"{scenario}: best so far, median and IQR over seeds", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
+    return _save(fig, path)
+
+
+# -- anytime (fixed target, fixed budget) -----------------------------------------------------------
+def ecdf_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence[str], path, title: str) -> Path:
+    """Fixed-target ECDF: fraction of (run, target) pairs reached against evaluations (log x);
+    ``rows`` are :attr:`nurbs_env.study.anytime.Anytime.ecdf` rows."""
+    fig = _figure(6.4, 4.0)
+    ax = fig.add_subplot()
+    for label in labels:
+        sel = [r for r in rows if r["scenario"] == scenario and r["optimizer"] == label]
+        if sel:
+            ax.step([r["evaluations"] for r in sel], [r["fraction"] for r in sel], where="post",
+                    color=color(label, labels), linewidth=1.8, label=label)
+    ax.set_xscale("log")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("objective evaluations")
+    ax.set_ylabel("fraction of (run, target) pairs reached")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    return _save(fig, path)
+
+
+def fixed_budget_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence[str], path, title: str,
+                        ylabel: str) -> Path:
+    """Fixed-budget curves: median (line) and IQR band (shade) over runs against evaluations;
+    ``rows`` are :attr:`nurbs_env.study.anytime.Anytime.fixed_budget` rows."""
+    fig = _figure(6.4, 4.0)
+    ax = fig.add_subplot()
+    for label in labels:
+        sel = [r for r in rows if r["scenario"] == scenario and r["optimizer"] == label]
+        if not sel:
+            continue
+        x = np.array([r["evaluations"] for r in sel], dtype=np.float64)
+        col = color(label, labels)
+        ax.plot(x, [r["median"] for r in sel], color=col, linewidth=1.8, label=f"{label} (n={sel[0]['runs']})")
+        ax.fill_between(x, [r["q1"] for r in sel], [r["q3"] for r in sel], color=col, alpha=0.15, linewidth=0)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("objective evaluations")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, loc="upper right")
+    return _save(fig, path)
+
+
+def critical_difference_figure(mean_ranks: Mapping[str, float], cd: float, path, title: str) -> Path:
+    """Demšar's critical-difference diagram: optimisers on the mean-rank axis (1 = best, left),
+    the Nemenyi critical difference as a bar, and a thick line joining every group of optimisers
+    whose mean ranks lie within one CD of each other (not significantly different)."""
+    labels = sorted(mean_ranks, key=mean_ranks.get)
+    k = len(labels)
+    fig = _figure(7.0, 1.6 + 0.28 * k, left=0.05, right=0.95, bottom=0.04, top=0.84)
+    ax = fig.add_subplot()
+    ax.set_xlim(-1.2, k + 2.2)  # room for the names on both sides
+    ax.set_ylim(-(k + 1) * 0.5, 1.2)
+    ax.axis("off")
+    ax.hlines(0, 1, k, color="k", linewidth=1)
+    for r in range(1, k + 1):
+        ax.vlines(r, 0, 0.12, color="k", linewidth=1)
+        ax.text(r, 0.22, str(r), ha="center", fontsize=8)
+    ax.hlines(0.85, 1, 1 + cd, color="k", linewidth=2)
+    ax.text(1 + cd / 2, 0.95, f"CD = {cd:.2f}", ha="center", fontsize=8)
+    for i, lab in enumerate(labels):
+        y = -0.5 * (i + 1)
+        x = mean_ranks[lab]
+        side = 0.8 if i < (k + 1) // 2 else k + 0.2
+        ax.plot([x, x, side], [0, y, y], color=color(lab, labels), linewidth=1)
+        ax.text(side, y, f"{lab} ({x:.2f})", ha="right" if side < 1 else "left", va="center", fontsize=8)
+    level = 0
+    for i in range(k):  # maximal groups within one CD, drawn once each
+        j = max(jj for jj in range(i, k) if mean_ranks[labels[jj]] - mean_ranks[labels[i]] <= cd)
+        if j > i and (i == 0 or mean_ranks[labels[j]] - mean_ranks[labels[i - 1]] > cd):
+            ax.hlines(-0.12 - 0.12 * level, mean_ranks[labels[i]] - 0.03, mean_ranks[labels[j]] + 0.03,
+                      color="k", linewidth=3)
+            level += 1
+    ax.set_title(title, fontsize=10)
     return _save(fig, path)

@@ -39,6 +39,8 @@ class RunRecord:
             total_time [s]: with set-up and the detailed evaluation.
         can_switch: the optimiser has a switch (PSO-WC); switch_iteration: when it switched, or None.
         stop: the optimiser's stop reasons. history: :data:`HISTORY_FIELDS` -> (iterations,) series.
+        baseline_cost: the cost of equal weights, the anytime targets' baseline (None in studies
+            written before it was recorded).
     """
 
     key: str
@@ -64,6 +66,7 @@ class RunRecord:
     switch_iteration: int | None
     stop: Mapping[str, Any]
     history: Mapping[str, Any]
+    baseline_cost: float | None = None
 
     def __post_init__(self) -> None:
         if self.status != "ok":

@@ -56,8 +56,9 @@ class RunSpec:
     scenario_overrides: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", self.label):
-            raise ValueError(f"label must be letters, digits and _.+- (a file name); got {self.label!r}")
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+:-]*", self.label):
+            raise ValueError(f"label must be letters, digits and _.+-: (a file name, ':' written '_'); "
+                             f"got {self.label!r}")
 
     @property
     def scenario_slug(self) -> str:
@@ -67,8 +68,9 @@ class RunSpec:
 
     @property
     def key(self) -> str:
-        """The run's file name in the store: ``<scenario>__<label>__seed<seed>``."""
-        return f"{self.scenario_slug}__{self.label}__seed{self.seed}"
+        """The run's file name in the store: ``<scenario>__<label>__seed<seed>`` (a ``:`` of the label,
+        as in ``ng:NGOpt``, written ``_``)."""
+        return f"{self.scenario_slug}__{self.label.replace(':', '_')}__seed{self.seed}"
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: (dict(v) if isinstance(v := getattr(self, f.name), Mapping) else v)
@@ -137,6 +139,7 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         via_position_error=pos_err,
         via_orientation_error=rot_err,
         fitness_bound=float(problem.fitness_bound()),
+        baseline_cost=baseline_cost(problem),
         evaluations=int(result.evaluations),
         iterations=int(result.iterations),
         wall_time=float(hist.wall_time[-1]) if len(hist) else 0.0,
@@ -174,6 +177,14 @@ def path_arrays(result, problem, index: int = 0) -> dict[str, np.ndarray]:
     arrays["via_poses"] = _numpy(problem.via_poses)
     arrays["obstacles"] = _numpy(problem.obstacles).reshape(-1, 5)
     return arrays
+
+
+def baseline_cost(problem) -> float:
+    """The cost of equal weights, the plain B-spline through the via points: the baseline of the
+    anytime targets (:mod:`nurbs_env.study.anytime`)."""
+    lower, upper = (np.asarray(b, dtype=np.float64) for b in problem.bounds)
+    weights = np.full((1, problem.dim), float(np.max(lower) + np.min(upper)) / 2.0)  # (1, D) inside the bounds
+    return float(problem.evaluate(weights).cost.detach().cpu().double().reshape(-1)[0])
 
 
 def via_errors(best, problem) -> tuple[float, float]:

@@ -27,6 +27,13 @@ from .store import atomic_write_text
 
 
 
+def _slug(spec: Mapping) -> str:
+    """The scenario as the study names it: a built-in name, or a TOML file's stem."""
+    from .runs import RunSpec
+
+    return RunSpec.from_dict(spec).scenario_slug
+
+
 def _success(r: Mapping) -> bool:
     return bool(r["collision_free"] and r["ik_success"])
 
@@ -76,9 +83,10 @@ def reproduce_rows(data: StudyData, paper_minutes: Mapping[str, Mapping[str, flo
     return rows
 
 
-def compare_rows(data: StudyData, target: float, reference: str = "pso-wc") -> list[dict[str, Any]]:
-    """One row per optimiser of a comparison (one scenario)."""
-    scenario = data.scenarios[0]
+def compare_rows(data: StudyData, target: float, reference: str = "pso-wc",
+                 scenario: str | None = None) -> list[dict[str, Any]]:
+    """One row per optimiser of a comparison on one scenario (default the first)."""
+    scenario = data.scenarios[0] if scenario is None else scenario
     ref = _reference_finals(data, scenario, reference)
     rows = []
     for label in data.labels:
@@ -88,8 +96,10 @@ def compare_rows(data: StudyData, target: float, reference: str = "pso-wc") -> l
         reach = np.array([first_reach_evaluations(r, target) for r in runs], dtype=np.float64)
         reached = reach[np.isfinite(reach)]
         test = stats.mann_whitney(fit, ref) if label != reference else dict(U=math.nan, p=math.nan, A12=math.nan)
+        used = budget_check(runs, data.config["budget"])
         rows.append({
             "optimizer": label, "scenario": scenario, "budget": data.config["budget"], "runs": len(runs),
+            **used,
             "failed": len(data.failures(scenario, label)),
             "median_fitness": s["median"], "q1_fitness": s["q1"], "q3_fitness": s["q3"],
             "iqr_fitness": s["iqr"], "best_fitness": s["max"], "worst_fitness": s["min"],
@@ -107,14 +117,30 @@ def compare_rows(data: StudyData, target: float, reference: str = "pso-wc") -> l
     return rows
 
 
+def budget_check(runs: Sequence[Mapping], budget: int) -> dict[str, Any]:
+    """``evaluations_min``, ``evaluations_max`` and ``budget_exact`` (every run used exactly
+    ``budget`` evaluations, or fewer only where the optimiser itself stopped) of some run records.
+
+    Raises ``ValueError`` for a run charged more evaluations than the budget.
+    """
+    used = [int(r["evaluations"]) for r in runs]
+    over = [r["key"] for r in runs if int(r["evaluations"]) > budget]
+    if over:
+        raise ValueError(f"runs charged more than the budget of {budget} evaluations: {over}")
+    exact = all(int(r["evaluations"]) == budget or set(r.get("stop", {})) - {"budget", "callback"} for r in runs)
+    return {"evaluations_min": min(used, default=0), "evaluations_max": max(used, default=0),
+            "budget_exact": bool(exact)}
+
+
 def run_rows(data: StudyData) -> list[dict[str, Any]]:
     """The tidy results table: one row per stored run (failed runs included, with their error)."""
     rows = []
     for r in sorted(data.records + data.failed, key=lambda r: r["key"]):
         spec = r["spec"]
         row = {"key": r["key"], "status": r["status"], "optimizer": spec["label"],
-               "registry_name": spec["optimizer"], "scenario": spec["scenario"], "seed": spec["seed"],
-               "budget": spec["budget"], "popsize": spec["popsize"]}
+               "registry_name": spec["optimizer"], "scenario": _slug(spec), "seed": spec["seed"],
+               "budget": spec["budget"], "popsize": spec["popsize"],
+               "scenario_file": spec["scenario"] if spec["scenario"].endswith(".toml") else ""}
         if r["status"] == "ok":
             row.update({"best_fitness": r["best_fitness"], "best_cost": r["best_cost"]})
             row.update({term: r["terms"][term] for term in TERMS})
@@ -138,7 +164,7 @@ def history_rows(data: StudyData) -> list[dict[str, Any]]:
         h, spec = r["history"], r["spec"]
         fields = [k for k in h if k != "iteration"]
         for i, it in enumerate(h["iteration"]):
-            row = {"key": r["key"], "optimizer": spec["label"], "scenario": spec["scenario"],
+            row = {"key": r["key"], "optimizer": spec["label"], "scenario": _slug(spec),
                    "seed": spec["seed"], "iteration": it}
             row.update({k: h[k][i] for k in fields})
             rows.append(row)
