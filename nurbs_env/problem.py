@@ -18,7 +18,7 @@ PSO-WC switch at fitness 0.1 can therefore never fire on its scenarios.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np

@@ -28,6 +28,7 @@ from . import tables as T
 from .report import _failed_section, distribution_lines, relpath
 from .results import StudyData, finals
 from .store import atomic_write_text, to_jsonable
+from .study_sections import compare_target, exports, render_anytime
 
 ALPHA = 0.05
 
@@ -44,11 +45,10 @@ def rank_inputs(data: StudyData) -> tuple[list[str], np.ndarray]:
 
 
 def render_suite(data: StudyData) -> list[Path]:
-    from .render import _exports, compare_target, render_anytime
 
     root, cfg = data.root, data.config
     reference = cfg["reference"]
-    written = _exports(data, root, "results.csv")
+    written = exports(data, root, "results.csv")
     rows, tables_md = [], {}
     for s in data.scenarios:
         r = T.compare_rows(data, compare_target(data, s), reference, scenario=s)
