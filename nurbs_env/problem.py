@@ -29,12 +29,13 @@ from . import cost as C
 from .collision import moving_links, point_cylinder_distance, segment_cylinder_distance
 from .nurbs import NurbsPath
 from .path import (
-    interpolate_joints, robot_mdh, segment_durations, solve_joint_path, time_derivatives, time_stamps, via_branch,
+    interpolate_joints, robot_mdh, solve_joint_path, via_branch,
 )
 from .robots import Robot, kr15
 from .robots.analytic_ik import nearest_solution
 from .rotations import make_continuous, matrix_to_quaternion, quaternion_to_matrix
 from .scenarios import Scenario, ScenarioError, load as load_scenario
+from .time_law import TimeLaw
 
 __all__ = ["PathProblem", "PathResult"]
 
@@ -55,7 +56,14 @@ class PathResult:
 
     With ``details=True`` (else None): u (n,), knots (21,), control_points (B, 16, 7), poses (B, n, 7)
     xyz [m] + unit quaternion (w, x, y, z), joints (B, n, 6) [rad], times (B, n) [s] from 0 to f_t,
-    joint_velocities (B, n, 6) [rad/s], joint_accelerations (B, n, 6) [rad/s^2], torques (B, n, 6) [N m].
+    joint_velocities (B, n, 6) [rad/s], joint_accelerations (B, n, 6) [rad/s^2], torques (B, n, 6) [N m]
+    (RNEA of them). Under ``time_law = "speed"`` velocities and accelerations are finite differences
+    over the sample times; under ``"topp"`` they are the derivatives of the time-optimal
+    parametrisation (:mod:`nurbs_env.time_law`), which also fills trajectory_times (B, G) [s],
+    trajectory_joints (B, G, 6) [rad], trajectory_velocities (B, G, 6) [rad/s],
+    trajectory_accelerations (B, G, 6) [rad/s^2] and trajectory_torques (B, G, 6) [N m]: the same
+    trajectory on its TOPP-RA grid (G points, stops included; accelerations those of the stage that
+    starts at each point). None under ``"speed"``.
     """
 
     weights: Tensor
@@ -74,6 +82,11 @@ class PathResult:
     joint_velocities: Tensor | None = None
     joint_accelerations: Tensor | None = None
     torques: Tensor | None = None
+    trajectory_times: Tensor | None = None
+    trajectory_joints: Tensor | None = None
+    trajectory_velocities: Tensor | None = None
+    trajectory_accelerations: Tensor | None = None
+    trajectory_torques: Tensor | None = None
 
     def __len__(self) -> int:
         return self.fitness.shape[0]
@@ -90,7 +103,8 @@ class PathProblem:
 
     Attributes:
         scenario, robot, dim (16), bounds (lower (16,), upper (16,)) numpy float64, n_samples,
-        via_poses (K, 7), via_joints (K, 6) [rad], obstacles (M, 5) (x0, y0, r, z_min, z_max) [m].
+        via_poses (K, 7), via_joints (K, 6) [rad], obstacles (M, 5) (x0, y0, r, z_min, z_max) [m],
+        time_law (:class:`~nurbs_env.time_law.TimeLaw`, the scenario's, with its limits).
     """
 
     def __init__(
@@ -123,6 +137,7 @@ class PathProblem:
         self.acceleration_limits = (
             None if scenario.acceleration_limits is None else as_tensor(scenario.acceleration_limits)
         )
+        self.time_law = TimeLaw.from_scenario(scenario, self.robot, self.velocity_limits)
         origins = self.robot.joint_origins(self.via_joints[0])  # (dof+1, 3)
         self._links = moving_links(origins)
         self._link_lengths = (origins[1:] - origins[:-1]).norm(dim=-1)  # (dof,) [m]
@@ -191,12 +206,12 @@ class PathProblem:
         )
         joints = jp.joints  # (B, n, 6)
         ik_ok = jp.converged.all(dim=1) & jp.within_limits & (jp.max_jump <= ik.jump_threshold)  # (B,)
-        durations = segment_durations(joints, self.velocity_limits, self.acceleration_limits)  # (B, n-1)
+        timing = self.time_law(self._nurbs.u, joints)  # the scenario's time law: f_t (B,) and its trajectory
         collisions, clearance = self._collisions(joints)
 
         n = self.n_samples
         terms = {
-            "time": durations.sum(dim=1),
+            "time": timing.duration,
             "joint_distance": C.joint_distance(joints),
             "cartesian_distance": C.cartesian_distance(xyz),
             "obstacle": C.obstacle_penalty(collisions, n, self.dtype),
@@ -206,12 +221,9 @@ class PathProblem:
         out = dict(weights=w, fitness=C.fitness(total), cost=total, terms=terms,
                    collisions=collisions, clearance=clearance, ik_converged=ik_ok)
         if details:
-            times = time_stamps(durations)
-            qd, qdd = time_derivatives(joints, times)
             out.update(
                 u=self._nurbs.u, knots=self._nurbs.knots, control_points=samples.control_points, poses=poses,
-                joints=joints, times=times, joint_velocities=qd, joint_accelerations=qdd,
-                torques=self.robot.rnea(joints, qd, qdd, check=False),
+                joints=joints, **timing.details(self.robot),
             )
         return PathResult(**out)
 

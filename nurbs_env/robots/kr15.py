@@ -97,6 +97,23 @@ JOINT_LIMITS: tuple[tuple[float, float], ...] = _mdh_limits()
 #: Maximum joint speeds [rad/s] (a sign flip or offset does not change a speed).
 VELOCITY_LIMITS: tuple[float, ...] = tuple(math.radians(v) for v in KUKA_AXIS_SPEEDS_DEG)
 
+#: Time [s] in which each axis reaches its rated speed from rest: the basis of ACCELERATION_LIMITS.
+#: KUKA publishes no axis accelerations or torques for the KR 15 / KR 16 (its data sheets give ranges,
+#: speeds and payload only), and the paper gives none. 0.5 s to full speed is the figure used here:
+#: it is the order of what arms of this class (15-20 kg payload, 1.6 m reach) show in practice, gives
+#: 312 deg/s^2 on the main axes (5.4 rad/s^2, the [5, 5, 5, 10, 10, 10] rad/s^2 of the issue that
+#: measured a time-optimal reference at <= 951 N m on joint 2) and keeps the wrist's ratio of
+#: acceleration to speed equal to the main axes'. Override per scenario with ``acceleration_limits``.
+ACCELERATION_RAMP_TIME = 0.5
+
+#: Default joint acceleration limits [rad/s^2] of ``time_law = "topp"``: VELOCITY_LIMITS / ACCELERATION_RAMP_TIME
+#: (5.45, 5.45, 5.45, 11.5, 11.5, 21.5 rad/s^2; 312, 312, 312, 660, 660, 1230 deg/s^2).
+ACCELERATION_LIMITS: tuple[float, ...] = tuple(v / ACCELERATION_RAMP_TIME for v in VELOCITY_LIMITS)
+
+#: Default joint torque limits: none (KUKA publishes no gear or motor torques for the KR 15); give a
+#: scenario ``torque_limits`` [N m] to bound them.
+TORQUE_LIMITS: tuple[float, ...] | None = None
+
 #: The paper's seven via points q0..q6 (Section 4) [rad], MDH convention, shape (7, 6).
 PAPER_VIA_JOINTS: tuple[tuple[float, ...], ...] = (
     (0.0, -math.pi / 2, 0.0, 0.0, 0.0, 0.0),

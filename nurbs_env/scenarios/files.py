@@ -16,6 +16,8 @@ Schema (every key but one of ``via_joints`` / ``via_poses`` is optional; default
     collision_substeps = 4          # >= 1
     # velocity_limits = [...6...]   # > 0 (default: the robot's)
     # acceleration_limits = [...6...]
+    time_law = "speed"              # or "topp" (time-optimal, nurbs_env.time_law)
+    # torque_limits = [...6...]     # [N m] > 0, "topp" only (default: none)
 
     [[obstacles]]                   # one table per vertical solid cylinder, all lengths in m
     x = 1.15
@@ -58,7 +60,7 @@ __all__ = ["describe", "load", "loads", "names", "to_toml"]
 _TOP_KEYS = (
     "name", "description", "angle_unit", "via_joints", "via_poses", "tangents", "end_curvatures", "obstacles",
     "n_samples", "weight_bounds", "link_radius", "collision_substeps", "ik", "velocity_limits",
-    "acceleration_limits",
+    "acceleration_limits", "time_law", "torque_limits",
 )
 _IK_KEYS = ("method", "max_iterations", "pos_tol", "rot_tol", "damping", "jump_threshold")
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
@@ -225,6 +227,10 @@ def to_toml(scenario: Scenario) -> str:
         value = getattr(s, key)
         if value is not None:
             out.append(f"{key} = {_vec(value)}")
+    if s.time_law != "speed":
+        out.append(f"time_law = {_str(s.time_law)}")
+    if s.torque_limits is not None:
+        out.append(f"torque_limits = {_vec(s.torque_limits)}")
     for row in s.obstacles:
         out.append("\n[[obstacles]]")
         out += [f"{k} = {_num(v)}" for k, v in zip(OBSTACLE_COLUMNS, row)]

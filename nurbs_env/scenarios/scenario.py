@@ -22,6 +22,8 @@ DOF = 6  #: joints of the arm (the KR15)
 POSE_DIM = 7  #: x, y, z [m], qw, qx, qy, qz
 OBSTACLE_COLUMNS = ("x", "y", "radius", "z_min", "z_max")  #: one obstacle row (x0, y0, r, z_min, z_max) [m]
 IK_METHODS = ("analytic", "iterative")
+#: Time laws of the path problem (:mod:`nurbs_env.time_law`).
+TIME_LAWS = ("speed", "topp")
 _QUAT_TOL = 1e-3  # how far from unit norm a given quaternion may be; it is normalised on construction
 
 Matrix = tuple[tuple[float, ...], ...]
@@ -149,7 +151,11 @@ class Scenario:
             per sample interval (>= 1; the motion between consecutive samples is checked too).
         ik: :class:`IKSettings`.
         velocity_limits: (6,) joint speed limits [rad/s] > 0, or None for the robot's.
-        acceleration_limits: (6,) joint acceleration limits [rad/s^2] > 0, or None (speed limits only).
+        acceleration_limits: (6,) joint acceleration limits [rad/s^2] > 0, or None (``time_law = "speed"``:
+            speed limits only; ``"topp"``: the robot's defaults, :data:`nurbs_env.robots.kr15.ACCELERATION_LIMITS`).
+        time_law: ``"speed"`` (the paper's f_t, Eq. 18) or ``"topp"`` (time-optimal under velocity,
+            acceleration and torque limits, :mod:`nurbs_env.time_law`).
+        torque_limits: (6,) joint torque limits [N m] > 0 for ``time_law = "topp"``, or None (none).
 
     Arrays may be given as lists or numpy arrays; they are stored as tuples of floats.
     """
@@ -168,6 +174,8 @@ class Scenario:
     ik: IKSettings = field(default_factory=IKSettings)
     velocity_limits: tuple[float, ...] | None = None
     acceleration_limits: tuple[float, ...] | None = None
+    time_law: str = "speed"
+    torque_limits: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -208,6 +216,10 @@ class Scenario:
         if self.acceleration_limits is not None:
             set_("acceleration_limits",
                  vector(self.acceleration_limits, "acceleration_limits", DOF, positive=True, unit="rad/s^2"))
+        if self.time_law not in TIME_LAWS:
+            raise ScenarioError("time_law", f"must be one of {', '.join(map(repr, TIME_LAWS))}; got {self.time_law!r}")
+        if self.torque_limits is not None:
+            set_("torque_limits", vector(self.torque_limits, "torque_limits", DOF, positive=True, unit="N m"))
 
     @property
     def n_via(self) -> int:
