@@ -56,10 +56,14 @@ __all__ = [
 ]
 
 #: Uniform stages of the TOPP-RA grid per path (the knots and the midpoints between stops come on top).
-GRID_STAGES = 200
+GRID_STAGES = 400
 #: |a| below this (a joint or torque row that does not depend on s'') is treated as this, which turns
 #: the row's pair bounds into its own bound on x (exact in the limit).
 _TINY_ROW = 1e-12
+#: Allowed relative excess of a limit between grid points (the limits hold exactly at the grid points).
+TOLERANCE = 0.01
+#: Most stages one stage is split into per refinement.
+MAX_SPLIT = 16
 
 
 # ------------------------------------------------------------------------------ path representation
@@ -151,6 +155,7 @@ class JointSpline:
         ``"left"``: s_k < s <= s_{k+1} (the piece arriving at s), except at its start.
         """
         m = self.s.shape[1]
+        s = s.contiguous()
         right = torch.searchsorted(self.s, s, right=True) - 1
         left = torch.searchsorted(self.s, s, right=False) - 1
         end = self.s[:, -1:]
@@ -220,7 +225,7 @@ class Trajectory:
         return self.times[:, -1]
 
     def _stage(self, key: Tensor, where: Tensor) -> Tensor:
-        return (torch.searchsorted(key, where, right=True) - 1).clamp(0, key.shape[1] - 2)
+        return (torch.searchsorted(key, where.contiguous(), right=True) - 1).clamp(0, key.shape[1] - 2)
 
     def at_s(self, s: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Times (B, Q) [s], joints, velocities and accelerations (B, Q, dof) at path positions s (B, Q).
@@ -302,6 +307,30 @@ def _rows(spline: JointSpline, s: Tensor, delta: Tensor, acceleration_limits: Te
             speed, feasible)
 
 
+#: Stage rows per chunk of the pair enumeration (bounds its (chunk, R, R) temporaries to ~ 10 MB).
+_PAIR_CHUNK = 8192
+
+
+def _pair_bound(k: Tensor, hi: Tensor, lo: Tensor) -> Tensor:
+    """Largest x at which all rows' u-intervals [lo_r - k_r x, hi_r - k_r x] still meet (x = 0 does).
+
+    Rows p, q meet while lo_q - k_q x <= hi_p - k_p x, i.e. x <= (hi_p - lo_q) / (k_p - k_q) where
+    k_p > k_q; the set of x where all pairs meet is an interval [0, min over pairs].
+
+    Args: k, hi, lo: (B, S, R). Returns (B, S).
+    """
+    shape = k.shape[:-1]
+    k, hi, lo = (x.reshape(-1, x.shape[-1]) for x in (k, hi, lo))  # (B S, R)
+    out = torch.empty(k.shape[0], dtype=k.dtype, device=k.device)
+    inf = torch.tensor(math.inf, dtype=k.dtype, device=k.device)
+    for start in range(0, k.shape[0], _PAIR_CHUNK):  # chunks of stage rows, for memory
+        sl = slice(start, start + _PAIR_CHUNK)
+        dk = k[sl, :, None] - k[sl, None, :]  # (C, R, R)
+        gap = (hi[sl, :, None] - lo[sl, None, :]).clamp_min_(0.0)
+        out[sl] = torch.where(dk > 0, gap / dk, inf).amin((-2, -1))
+    return out.reshape(shape)
+
+
 def _controllable_sets(xh: Tensor, gain: Tensor, offset: Tensor) -> Tensor:
     """Backward pass: xmax_i = min(xh_i, min_r(gain_ir xmax_{i+1} + offset_ir)), xmax_{G-1} = xh_{G-1}.
 
@@ -339,6 +368,8 @@ def topp(
     torque_limits: Tensor | None = None,
     robot=None,
     stages: int = GRID_STAGES,
+    tolerance: float = TOLERANCE,
+    refinements: int = 2,
 ) -> Trajectory:
     """Time-optimal parametrisation of B joint paths by TOPP-RA (see the module docstring).
 
@@ -347,7 +378,10 @@ def topp(
         joints: (B, m, dof) [rad]; padding and self-motions as in the module docstring.
         velocity_limits: (dof,) [rad/s] > 0. acceleration_limits: (dof,) [rad/s^2] > 0.
         torque_limits: (dof,) [N m] > 0 or None; needs ``robot`` (its ``rnea``).
-        stages: uniform grid stages in s (stops and their midpoints are added).
+        stages: uniform grid stages in s (the knots and the midpoints between stops are added).
+        tolerance: relative excess of a limit allowed between grid points; stages whose midpoint
+            exceeds tolerance / 2 are split (so that the excess falls to about tolerance / 4) and the
+            problem solved again, at most ``refinements`` times.
 
     Returns:
         :class:`Trajectory`.
@@ -373,6 +407,21 @@ def topp(
     flags = torch.cat([stops, torch.zeros_like(uniform, dtype=torch.bool), torch.zeros_like(mids, dtype=torch.bool)], 1)
     s, order = torch.sort(torch.cat([knots, uniform, mids], 1), dim=1, stable=True)  # (B, G)
     is_stop = flags.gather(1, order)  # (B, G)
+    for _ in range(refinements + 1):
+        x, sdd, times, feasible = _solve(spline, s, is_stop, velocity_limits, acceleration_limits, torque_limits, robot)
+        excess = _excess(spline, s, x, sdd, velocity_limits, acceleration_limits, torque_limits, robot)  # (B, G-1)
+        excess = torch.where(feasible[:, None], excess, torch.zeros_like(excess))  # nothing to refine: time inf
+        split = torch.where(excess > tolerance / 2, torch.ceil((excess / (tolerance / 4)).sqrt()),
+                            torch.ones_like(excess)).clamp_max(MAX_SPLIT)
+        if _ == refinements or not bool((split > 1).any()):
+            break
+        s, is_stop = _subdivide(s, is_stop, split.to(torch.int64))
+    return Trajectory(spline, u, s, x, sdd, times, feasible)
+
+
+def _solve(spline: JointSpline, s: Tensor, is_stop: Tensor, velocity_limits: Tensor, acceleration_limits: Tensor,
+           torque_limits: Tensor | None, robot) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """TOPP-RA on the grid s (B, G) with x = 0 where ``is_stop``: x (B, G), s'' (B, G-1), times (B, G), feasible (B,)."""
     delta = s[:, 1:] - s[:, :-1]  # (B, G-1)
 
     a, b, centre, half, speed, feasible = _rows(spline, s, delta, acceleration_limits, torque_limits, robot)
@@ -380,17 +429,15 @@ def topp(
     a = torch.where(a.abs() < _TINY_ROW, torch.where(a < 0, -_TINY_ROW, _TINY_ROW), a)
     k, o, rho = b / a, centre / a, half / a.abs()  # (B, G-1, R)
     hi, lo = o + rho, o - rho  # (B, G-1, R) ends of u at x = 0
-    # rows p, q still meet at x while lo_q - k_q x <= hi_p - k_p x: x <= (hi_p - lo_q) / (k_p - k_q) if k_p > k_q
-    dk = k[..., :, None] - k[..., None, :]  # (B, G-1, R, R)
     inf = torch.tensor(math.inf, dtype=s.dtype, device=s.device)
-    pair = torch.where(dk > 0, (hi[..., :, None] - lo[..., None, :]).clamp_min_(0.0) / dk, inf).amin((-2, -1))  # (B, G-1)
+    pair = _pair_bound(k, hi, lo)  # (B, G-1)
     two_d = 2 * delta[..., None]  # (B, G-1, 1)
     top = two_d * hi  # (B, G-1, R) 2 delta x the upper end of u at x = 0
     # reaching x' >= 0 needs u >= -x / (2 delta): x <= 2 delta hi / (2 delta k - 1) where 2 delta k > 1
     slow = two_d * k - 1.0
     brake = torch.where(slow > 0, top.clamp_min(0.0) / slow, inf).amin(-1)
     vel = (velocity_limits**2 / speed.clamp_min(torch.finfo(s.dtype).tiny) ** 2).amin(-1)  # (B, G)
-    xh = torch.minimum(vel, torch.cat([torch.minimum(pair, brake), torch.zeros_like(total)], 1))  # (B, G)
+    xh = torch.minimum(vel, torch.cat([torch.minimum(pair, brake), torch.zeros_like(s[:, :1])], 1))  # (B, G)
     xh = torch.where(is_stop, torch.zeros_like(xh), xh)
 
     # backward: x_i <= (xmax_{i+1} - 2 delta lo) / (1 - 2 delta k) for rows with 1 - 2 delta k > 0
@@ -407,8 +454,63 @@ def topp(
     rate = x[:, 1:].sqrt() + x[:, :-1].sqrt()
     dt = torch.where(moving, 2 * delta / rate, torch.zeros_like(delta))  # inf where a stage never starts moving
     dt = torch.where(feasible[:, None], dt, inf)
-    times = torch.cat([torch.zeros_like(total), torch.cumsum(dt, 1)], 1)
-    return Trajectory(spline, u, s, x, sdd, times, feasible)
+    times = torch.cat([torch.zeros_like(s[:, :1]), torch.cumsum(dt, 1)], 1)
+    return x, sdd, times, feasible
+
+
+
+def _peak(f0: Tensor, fm: Tensor, f1: Tensor) -> Tensor:
+    """max |p| on [0, 1] of the quadratic p with p(0) = f0, p(1/2) = fm, p(1) = f1 (elementwise)."""
+    b, c = 4 * fm - 3 * f0 - f1, 2 * (f0 + f1) - 4 * fm  # p = f0 + b t + c t^2
+    vertex = (-b / torch.where(c != 0, 2 * c, torch.ones_like(c))).clamp(0.0, 1.0)
+    inside = f0 + b * vertex + c * vertex**2
+    return torch.maximum(torch.maximum(f0.abs(), f1.abs()), torch.where(c != 0, inside.abs(), torch.zeros_like(c)))
+
+
+def _excess(spline: JointSpline, s: Tensor, x: Tensor, sdd: Tensor, velocity_limits: Tensor,
+            acceleration_limits: Tensor, torque_limits: Tensor | None, robot) -> Tensor:
+    """(B, G-1) the largest relative excess of a limit inside each stage: max over joints and kinds
+    of peak |value| / limit - 1.
+
+    Within a stage (one spline piece, constant s'', x linear in s) the acceleration q' s'' + q'' x is
+    a quadratic in s, so its peak follows exactly from the stage's two ends and its midpoint; the
+    velocity and the torque are smooth and taken as quadratics through the same three points. The
+    excess of a stage split into n falls as 1 / n^2.
+    """
+    a = sdd[..., None]  # (B, G-1, 1)
+    ends = []
+    for where, side, xx in ((s[:, :-1], "right", x[:, :-1]), (0.5 * (s[:, 1:] + s[:, :-1]), "right",
+                            0.5 * (x[:, 1:] + x[:, :-1])), (s[:, 1:], "left", x[:, 1:])):
+        q, dq, ddq = spline(where, side)  # (B, G-1, dof)
+        xx = xx.clamp_min(0.0)[..., None]
+        ends.append((q, dq * xx.sqrt(), dq * a + ddq * xx))
+    (q0, v0, a0), (qm, vm, am), (q1, v1, a1) = ends
+    ratio = torch.maximum(_peak(v0, vm, v1) / velocity_limits, _peak(a0, am, a1) / acceleration_limits)
+    if torque_limits is not None:
+        tau = [robot.rnea(q, v, acc, check=False) for q, v, acc in ends]
+        ratio = torch.maximum(ratio, _peak(*tau) / torque_limits)
+    return ratio.amax(-1) - 1.0
+
+
+def _subdivide(s: Tensor, is_stop: Tensor, split: Tensor) -> tuple[Tensor, Tensor]:
+    """Split stage i of every path into split[b, i] >= 1 equal stages.
+
+    Args: s (B, G) grid, is_stop (B, G), split (B, G-1) int64.
+    Returns the new grid (B, G') and its stop flags; rows with fewer new points are padded at the end
+    with repeats of their last point (zero-length stages).
+    """
+    extra = split - 1  # (B, G-1) points inserted per stage
+    ends = torch.cumsum(extra, 1)  # (B, G-1)
+    n_new = int(ends[:, -1].max())
+    j = torch.arange(n_new, device=s.device).expand(s.shape[0], n_new).contiguous()  # (B, E)
+    stage = torch.searchsorted(ends, j, right=True).clamp_max(s.shape[1] - 2)  # (B, E) the stage of new point j
+    rank = j - (ends - extra).gather(1, stage) + 1  # 1 .. extra within its stage
+    s0, s1 = s.gather(1, stage), s.gather(1, stage + 1)
+    new = s0 + (s1 - s0) * rank / split.gather(1, stage)
+    new = torch.where(j < ends[:, -1:], new, s[:, -1:])  # (B, E)
+    grid, order = torch.sort(torch.cat([s, new], 1), dim=1, stable=True)
+    flags = torch.cat([is_stop, j >= ends[:, -1:]], 1).gather(1, order)  # padding sits on the end point: a stop
+    return grid, flags
 
 
 def rest_to_rest_time(displacement: Tensor, velocity_limits: Tensor, acceleration_limits: Tensor) -> Tensor:
