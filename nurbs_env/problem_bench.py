@@ -3,19 +3,24 @@
 Run as ``python -m nurbs_env.bench problem``. Prints, for each scenario, evaluations/s of the whole
 ``evaluate`` at batch 1, 20, 256 and 1024, the time of each stage (NURBS solve and sampling, IK along
 the path, timing, collision; dynamics only with ``details=True``), and the wall time of the paper's
-protocol: 40 batches of 20 (800 evaluations per PSO run).
+protocol: 40 batches of 20 (800 evaluations per PSO run). ``--set FIELD=VALUE`` overrides a scenario
+field, e.g. ``--set time_law=topp`` for the time-optimal time law (targets 1,000 evaluations/s at batch
+1024 and the protocol in 2 s, against 2,000/s and 1 s for the speed law).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import time
 
 import numpy as np
 import torch
 
-from .path import segment_durations, solve_joint_path, time_derivatives, time_stamps
+from .path import solve_joint_path
 from .problem import PathProblem
+from .scenarios import load
 
 BATCHES = (1, 20, 256, 1024)
 
@@ -41,15 +46,13 @@ def stage_times(problem: PathProblem, weights: torch.Tensor, repeats: int = 3) -
                                 pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping, branch=problem._branch)
 
     joints = path().joints
-    durations = segment_durations(joints, problem.velocity_limits, problem.acceleration_limits)
-    times = time_stamps(durations)
-    qd, qdd = time_derivatives(joints, times)
+    timing = problem.time_law(problem._nurbs.u, joints)
     return {
         "nurbs": _best_of(lambda: problem._nurbs.sample(w), repeats),
         "ik": _best_of(path, repeats),
-        "timing": _best_of(lambda: segment_durations(joints, problem.velocity_limits, problem.acceleration_limits), repeats),
+        "timing": _best_of(lambda: problem.time_law(problem._nurbs.u, joints), repeats),
         "collision": _best_of(lambda: problem._collisions(joints), repeats),
-        "dynamics*": _best_of(lambda: (time_derivatives(joints, times), problem.robot.rnea(joints, qd, qdd)), repeats),
+        "dynamics*": _best_of(lambda: timing.details(problem.robot), repeats),
     }
 
 
@@ -61,9 +64,18 @@ def run(args: argparse.Namespace) -> None:
     rows = []
     rng = np.random.default_rng(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float64, CPU")
+    overrides = {}
+    for item in args.overrides:
+        key, _, value = item.partition("=")
+        try:
+            overrides[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[key.strip()] = value
+    topp = overrides.get("time_law") == "topp"
     for name in args.scenarios:
-        problem = PathProblem(name)
-        print(f"\n== {name}: evaluate(weights (B, 16)), n = {problem.n_samples} samples")
+        problem = PathProblem(dataclasses.replace(load(name), **overrides))
+        print(f"\n== {name}: evaluate(weights (B, 16)), n = {problem.n_samples} samples, "
+              f"time law {problem.time_law.name!r}")
         header = f"{'batch':>6} {'eval/s':>9} {'ms/call':>9} | " + " ".join(f"{s:>10}" for s in ("nurbs", "ik", "timing", "collision", "dynamics*"))
         print(header + "   (stage columns: ms per call)")
         for batch in args.batches:
@@ -74,7 +86,8 @@ def run(args: argparse.Namespace) -> None:
             cols = " ".join(f"{1e3 * stages[s]:>10.2f}" for s in ("nurbs", "ik", "timing", "collision", "dynamics*"))
             print(f"{batch:>6} {batch / total:>9.0f} {1e3 * total:>9.2f} | {cols}")
             if batch == 1024:
-                rows.append(headline("problem", f"{name}: evaluations/s, batch 1024", batch / total, "1/s", at_least=2000))
+                rows.append(headline("problem", f"{name}: evaluations/s, batch 1024", batch / total, "1/s",
+                                     at_least=1000 if topp else 2000))
         w = rng.uniform(1.0, 10.0, (40, 20, problem.dim))
         t = time.perf_counter()
         for it in range(40):  # the paper's protocol: 40 iterations of 20 particles, one batch each
@@ -82,7 +95,7 @@ def run(args: argparse.Namespace) -> None:
         seconds = time.perf_counter() - t
         print(f"paper protocol, 40 batches of 20 (800 evaluations): {seconds:.3f} s "
               f"(paper: 28-41 min per run in MATLAB)")
-        rows.append(headline("problem", f"{name}: 800 evaluations (40 x 20)", seconds, "s", at_most=1.0))
+        rows.append(headline("problem", f"{name}: 800 evaluations (40 x 20)", seconds, "s", at_most=2.0 if topp else 1.0))
     print("\n* dynamics (velocities, accelerations and RNEA torques) runs only with details=True.")
     return rows
 
@@ -92,3 +105,5 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a scenario field, e.g. --set time_law=topp (value as JSON)")

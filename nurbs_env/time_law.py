@@ -269,24 +269,25 @@ class Trajectory:
 # ----------------------------------------------------------------------------------------- TOPP-RA
 
 
-def _rows(spline: JointSpline, s: Tensor, delta: Tensor, acceleration_limits: Tensor,
+def _rows(path: tuple[Tensor, ...], delta: Tensor, acceleration_limits: Tensor,
           torque_limits: Tensor | None, robot) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
     """Constraint rows of every stage, lo <= a u + b x <= hi written as centre/half-width.
 
-    Returns a, b, centre, half (B, G-1, R), the squared speed bound at the grid points (B, G) and,
+    Args: path: q, q', q'' (B, G, dof) at the grid points on the piece leaving them, then on the piece
+    arriving at them. delta: (B, G-1) stage lengths.
+
+    Returns a, b, centre, half (B, G-1, R), |q'| at the grid points (B, G, dof) (either side) and,
     per path, whether gravity alone fits the torque limits (B,).
     """
-    _, dq_r, ddq_r = spline(s, "right")  # (B, G, dof) the piece leaving each grid point
-    q_l, dq_l, ddq_l = spline(s, "left")  # the piece arriving at it
+    q_r, dq_r, ddq_r, q_l, dq_l, ddq_l = path
     d = delta[..., None]  # (B, G-1, 1)
     a_start, b_start = dq_r[:, :-1], ddq_r[:, :-1]  # (B, G-1, dof)
     a_end, b_end = dq_l[:, 1:] + 2 * d * ddq_l[:, 1:], ddq_l[:, 1:]
     a_rows, b_rows = [a_start, a_end], [b_start, b_end]
     half = acceleration_limits.expand_as(a_start)
     half_rows, centre_rows = [half, half], [torch.zeros_like(half)] * 2
-    feasible = torch.ones(s.shape[0], dtype=torch.bool, device=s.device)
+    feasible = torch.ones(delta.shape[0], dtype=torch.bool, device=delta.device)
     if torque_limits is not None:
-        q_r = spline(s, "right")[0]
         gravity = {}
         for side, q, dq, ddq in (("right", q_r, dq_r, ddq_r), ("left", q_l, dq_l, ddq_l)):
             zero = torch.zeros_like(q)
@@ -356,8 +357,8 @@ def _greedy(xmax: Tensor, top: Tensor, slope: Tensor) -> Tensor:
     xmax_, top_, slope_ = xmax.unbind(0), top.unbind(0), slope.unbind(0)
     for i in range(xmax.shape[0] - 1):
         step = torch.addcmul(top_[i], slope_[i], cols[i]).amin(-1)  # (B,) 2 delta u_max
-        torch.minimum(rows[i] + step, xmax_[i + 1], out=rows[i + 1]).clamp_min_(0.0)
-    return x
+        torch.minimum(rows[i] + step, xmax_[i + 1], out=rows[i + 1])
+    return x.clamp_min_(0.0)  # round-off below 0
 
 
 def topp(
@@ -408,8 +409,9 @@ def topp(
     s, order = torch.sort(torch.cat([knots, uniform, mids], 1), dim=1, stable=True)  # (B, G)
     is_stop = flags.gather(1, order)  # (B, G)
     for _ in range(refinements + 1):
-        x, sdd, times, feasible = _solve(spline, s, is_stop, velocity_limits, acceleration_limits, torque_limits, robot)
-        excess = _excess(spline, s, x, sdd, velocity_limits, acceleration_limits, torque_limits, robot)  # (B, G-1)
+        path = spline(s, "right") + spline(s, "left")  # q, q', q'' leaving and arriving at each grid point
+        x, sdd, times, feasible = _solve(path, s, is_stop, velocity_limits, acceleration_limits, torque_limits, robot)
+        excess = _excess(spline, path, s, x, sdd, velocity_limits, acceleration_limits, torque_limits, robot)
         excess = torch.where(feasible[:, None], excess, torch.zeros_like(excess))  # nothing to refine: time inf
         split = torch.where(excess > tolerance / 2, torch.ceil((excess / (tolerance / 4)).sqrt()),
                             torch.ones_like(excess)).clamp_max(MAX_SPLIT)
@@ -419,12 +421,13 @@ def topp(
     return Trajectory(spline, u, s, x, sdd, times, feasible)
 
 
-def _solve(spline: JointSpline, s: Tensor, is_stop: Tensor, velocity_limits: Tensor, acceleration_limits: Tensor,
+def _solve(path: tuple[Tensor, ...], s: Tensor, is_stop: Tensor, velocity_limits: Tensor, acceleration_limits: Tensor,
            torque_limits: Tensor | None, robot) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """TOPP-RA on the grid s (B, G) with x = 0 where ``is_stop``: x (B, G), s'' (B, G-1), times (B, G), feasible (B,)."""
+    """TOPP-RA on the grid s (B, G) with x = 0 where ``is_stop`` (``path`` as for :func:`_rows`):
+    x (B, G), s'' (B, G-1), times (B, G), feasible (B,)."""
     delta = s[:, 1:] - s[:, :-1]  # (B, G-1)
 
-    a, b, centre, half, speed, feasible = _rows(spline, s, delta, acceleration_limits, torque_limits, robot)
+    a, b, centre, half, speed, feasible = _rows(path, delta, acceleration_limits, torque_limits, robot)
     # each row: u in [o - rho - k x, o + rho - k x]
     a = torch.where(a.abs() < _TINY_ROW, torch.where(a < 0, -_TINY_ROW, _TINY_ROW), a)
     k, o, rho = b / a, centre / a, half / a.abs()  # (B, G-1, R)
@@ -467,7 +470,7 @@ def _peak(f0: Tensor, fm: Tensor, f1: Tensor) -> Tensor:
     return torch.maximum(torch.maximum(f0.abs(), f1.abs()), torch.where(c != 0, inside.abs(), torch.zeros_like(c)))
 
 
-def _excess(spline: JointSpline, s: Tensor, x: Tensor, sdd: Tensor, velocity_limits: Tensor,
+def _excess(spline: JointSpline, path: tuple[Tensor, ...], s: Tensor, x: Tensor, sdd: Tensor, velocity_limits: Tensor,
             acceleration_limits: Tensor, torque_limits: Tensor | None, robot) -> Tensor:
     """(B, G-1) the largest relative excess of a limit inside each stage: max over joints and kinds
     of peak |value| / limit - 1.
@@ -478,11 +481,12 @@ def _excess(spline: JointSpline, s: Tensor, x: Tensor, sdd: Tensor, velocity_lim
     excess of a stage split into n falls as 1 / n^2.
     """
     a = sdd[..., None]  # (B, G-1, 1)
+    q_r, dq_r, ddq_r, q_l, dq_l, ddq_l = path
+    mid = spline(0.5 * (s[:, 1:] + s[:, :-1]))
     ends = []
-    for where, side, xx in ((s[:, :-1], "right", x[:, :-1]), (0.5 * (s[:, 1:] + s[:, :-1]), "right",
-                            0.5 * (x[:, 1:] + x[:, :-1])), (s[:, 1:], "left", x[:, 1:])):
-        q, dq, ddq = spline(where, side)  # (B, G-1, dof)
-        xx = xx.clamp_min(0.0)[..., None]
+    for (q, dq, ddq), xx in (((q_r[:, :-1], dq_r[:, :-1], ddq_r[:, :-1]), x[:, :-1]),
+                             (mid, 0.5 * (x[:, 1:] + x[:, :-1])), ((q_l[:, 1:], dq_l[:, 1:], ddq_l[:, 1:]), x[:, 1:])):
+        xx = xx.clamp_min(0.0)[..., None]  # (B, G-1, 1)
         ends.append((q, dq * xx.sqrt(), dq * a + ddq * xx))
     (q0, v0, a0), (qm, vm, am), (q1, v1, a1) = ends
     ratio = torch.maximum(_peak(v0, vm, v1) / velocity_limits, _peak(a0, am, a1) / acceleration_limits)
