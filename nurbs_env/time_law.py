@@ -409,7 +409,7 @@ def topp(
     s, order = torch.sort(torch.cat([knots, uniform, mids], 1), dim=1, stable=True)  # (B, G)
     is_stop = flags.gather(1, order)  # (B, G)
     for _ in range(refinements + 1):
-        path = spline(s, "right") + spline(s, "left")  # q, q', q'' leaving and arriving at each grid point
+        path = _both_sides(spline, s, is_stop)  # q, q', q'' leaving and arriving at each grid point
         x, sdd, times, feasible = _solve(path, s, is_stop, velocity_limits, acceleration_limits, torque_limits, robot)
         excess = _excess(spline, path, s, x, sdd, velocity_limits, acceleration_limits, torque_limits, robot)
         excess = torch.where(feasible[:, None], excess, torch.zeros_like(excess))  # nothing to refine: time inf
@@ -419,6 +419,21 @@ def topp(
             break
         s, is_stop = _subdivide(s, is_stop, split.to(torch.int64))
     return Trajectory(spline, u, s, x, sdd, times, feasible)
+
+
+def _both_sides(spline: JointSpline, s: Tensor, is_stop: Tensor) -> tuple[Tensor, ...]:
+    """q, q', q'' (B, G, dof) at the grid points on the piece leaving them, then on the piece arriving.
+
+    The spline is C2 except at its breaks, which are stops: the arriving piece is evaluated there only.
+    """
+    right = spline(s, "right")
+    G = s.shape[1]
+    rank = torch.where(is_stop, torch.arange(G, device=s.device), G)  # (B, G)
+    n = int(is_stop.sum(1).max())
+    at = torch.sort(rank, 1).values[:, :n].clamp_max(G - 1)  # (B, n) the stops' grid indices (repeats pad)
+    left = spline(s.gather(1, at), "left")  # (B, n, dof) each
+    index = at[..., None].expand(*at.shape, right[0].shape[-1])  # (B, n, dof)
+    return right + tuple(r.scatter(1, index, l) for r, l in zip(right, left))
 
 
 def _solve(path: tuple[Tensor, ...], s: Tensor, is_stop: Tensor, velocity_limits: Tensor, acceleration_limits: Tensor,
