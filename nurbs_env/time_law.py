@@ -24,7 +24,10 @@ at the ends, around every self-motion and around every zero-length segment; a se
 the straight segment between its two points. Every break is a stop (s' = 0).
 
 TOPP-RA. Grid: the knots, ``stages`` stages uniform in s, and the midpoint between consecutive
-stops (so a piece shorter than a stage still has a bang-bang profile). Unknowns x = s'^2 at the grid
+stops (so a piece shorter than a stage still has a bang-bang profile); then, up to ``refinements``
+times, every stage inside which a velocity, acceleration or torque exceeds its limit by more than
+``tolerance`` / 2 (its peak from a quadratic through the stage's ends and midpoint: exact for the
+acceleration, which is quadratic in s within a stage) is split and the problem solved again. Unknowns x = s'^2 at the grid
 points and u = s'' per stage (x linear in s within a stage). Constraints per stage, at both of its
 ends ("interpolation" discretisation, as toppra's default): |q' s''+ q'' s'^2| <= a_max,
 |m(s) s'' + c(s) s'^2 + g(s)| <= tau_max with m = M(q) q', c = M(q) q'' + C(q, q') q' (both from the
@@ -35,8 +38,12 @@ bounded by one line per pair of rows (enumerated, batched), and the backward pas
 sets and the forward greedy pass (largest u) are each a min over rows. Where gravity alone exceeds a
 torque limit the path cannot be followed: its time is inf.
 
+The time of the returned trajectory converges as 1 / stages (the interpolation discretisation is
+conservative): about 1-2 % above the limit of a fine grid at the default 400 stages.
+
 Pure batched functions and frozen dataclasses; the only Python loops are the backward and forward
-passes over the grid stages (all paths at once) and the log2(m) levels of the tridiagonal solve.
+passes over the grid stages (all paths at once), the log2(m) levels of the tridiagonal solve, the
+refinement rounds and the chunks of the pair enumeration.
 """
 
 from __future__ import annotations

@@ -16,7 +16,8 @@ Schema (every key but one of ``via_joints`` / ``via_poses`` is optional; default
     collision_substeps = 4          # >= 1
     # velocity_limits = [...6...]   # > 0 (default: the robot's)
     # acceleration_limits = [...6...]
-    time_law = "speed"              # or "topp" (time-optimal, nurbs_env.time_law)
+    time_law = "speed"              # or "topp": time-optimal under velocity, acceleration (default
+                                    # nurbs_env.robots.kr15.ACCELERATION_LIMITS) and torque limits
     # torque_limits = [...6...]     # [N m] > 0, "topp" only (default: none)
 
     [[obstacles]]                   # one table per vertical solid cylinder, all lengths in m
