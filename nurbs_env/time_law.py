@@ -176,17 +176,23 @@ class JointSpline:
         """
         k = self.interval(s, side)  # (B, Q)
         dof = self.q.shape[-1]
-        take = lambda x, i: x.gather(1, i[..., None].expand(*i.shape, dof))  # noqa: E731
-        s0, s1 = self.s.gather(1, k), self.s.gather(1, k + 1)  # (B, Q)
-        h = (s1 - s0).clamp_min(torch.finfo(s.dtype).tiny)[..., None]  # (B, Q, 1)
-        q0, q1 = take(self.q, k), take(self.q, k + 1)  # (B, Q, dof)
-        m0, m1 = take(self.second, k), take(self.second, k + 1)
-        t1 = (s[..., None] - s0[..., None])  # (B, Q, 1) from the interval start
-        t0 = h - t1  # to the interval end
-        q = (m0 * t0**3 + m1 * t1**3) / (6 * h) + (q0 / h - m0 * h / 6) * t0 + (q1 / h - m1 * h / 6) * t1
-        dq = (m1 * t1**2 - m0 * t0**2) / (2 * h) + (q1 - q0) / h - (m1 - m0) * h / 6
-        ddq = (m0 * t0 + m1 * t1) / h
+        c = self.coefficients.gather(1, k[..., None].expand(*k.shape, 4 * dof))  # (B, Q, 4 dof)
+        c0, c1, c2, c3 = c.split(dof, -1)  # (B, Q, dof) each
+        t = (s - self.s.gather(1, k))[..., None]  # (B, Q, 1) from the interval's start
+        q = c0 + t * (c1 + t * (c2 + t * c3))
+        dq = c1 + t * (2 * c2 + 3 * c3 * t)
+        ddq = 2 * c2 + 6 * c3 * t
         return q, dq, ddq
+
+    @property
+    def coefficients(self) -> Tensor:
+        """(B, m-1, 4 dof): per interval q, q', q''/2 and q'''/6 at its start (slopes 0 on zero-length ones)."""
+        h = (self.s[:, 1:] - self.s[:, :-1])[..., None]  # (B, m-1, 1)
+        safe = torch.where(h > 0, h, torch.ones_like(h))
+        m0, m1 = self.second[:, :-1], self.second[:, 1:]  # (B, m-1, dof)
+        q0, q1 = self.q[:, :-1], self.q[:, 1:]
+        c1 = torch.where(h > 0, (q1 - q0) / safe - (2 * m0 + m1) * h / 6, torch.zeros_like(q0))
+        return torch.cat([q0, c1, m0 / 2, (m1 - m0) / (6 * safe)], -1)
 
 
 def _path_breaks(u: Tensor, joints: Tensor, s: Tensor) -> tuple[Tensor, Tensor]:
