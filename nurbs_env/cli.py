@@ -2,7 +2,7 @@
 
     nurbs-env reproduce [--scenario paper-free|paper-obstacle|both] [--runs R] [--out DIR] [--seed S]
     nurbs-env compare --optimizers pso-w,pso-c,pso-wc,cma,random,sb3-ppo --scenario S --seeds K --budget N --out DIR
-    nurbs-env evaluate --scenario S --weights FILE|LIST [--figure PNG]
+    nurbs-env evaluate --scenario S --weights FILE|LIST [--figure PNG] [--animate GIF]
     nurbs-env plot DIR
     nurbs-env bench [NAME ...]
     nurbs-env scenarios
@@ -189,6 +189,11 @@ def cmd_evaluate(args) -> int:
     figure = Path(args.figure or f"evaluate_{Path(args.scenario).stem}.png")
     F.path_figure(arrays, figure, f"{args.scenario}: fitness {val(res.fitness):.4f}", problem.robot)
     print(f"path figure: {figure}")
+    if args.animate:
+        from .study.animation import animate_path
+
+        gif = animate_path(problem, weights, args.animate, fps=args.fps, title=f"{args.scenario}")
+        print(f"animation (time-optimal trajectory, real time): {gif}")
     return 0
 
 
@@ -297,6 +302,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", required=True,
                    help="a file (.json, .npy, text) or a comma-separated list of 16 numbers")
     p.add_argument("--figure", default=None, help="PNG to write (default evaluate_<scenario>.png)")
+    p.add_argument("--animate", default=None, metavar="GIF",
+                   help="also write a GIF of the arm executing the path's time-optimal (topp) trajectory")
+    p.add_argument("--fps", type=int, default=15, help="frames per second of motion of --animate (default 15)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("plot", help="redraw every figure, table and the report of a study folder from its raw data")
