@@ -157,6 +157,28 @@ def dynamics_figure(arrays: Mapping[str, np.ndarray], path, title: str) -> Path:
     return _save(fig, path)
 
 
+def trajectory_figure(arrays: Mapping[str, np.ndarray], path, title: str, caption: str) -> Path:
+    """The best path's time-optimal (``topp``) trajectory against time [s]: joint velocities [rad/s],
+    accelerations [rad/s^2] and torques [N m], one panel each; ``caption`` (the limits) below."""
+    fig = _figure(13.0, 4.0, left=0.06, right=0.99, wspace=0.28, bottom=0.2, top=0.86)
+    t = arrays["topp_times"]
+    for i, (key, name, unit) in enumerate((("topp_velocities", "joint velocities", "rad/s"),
+                                           ("topp_accelerations", "joint accelerations", "rad/s^2"),
+                                           ("topp_torques", "joint torques", "N m"))):
+        ax = fig.add_subplot(1, 3, i + 1)
+        for j in range(arrays[key].shape[1]):
+            ax.plot(t, arrays[key][:, j], linewidth=1.2, label=f"joint {j + 1}")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(f"[{unit}]")
+        ax.set_title(name, fontsize=9)
+        ax.grid(alpha=0.3)
+        if i == 2:
+            ax.legend(fontsize=7, ncols=3)
+    fig.suptitle(title, fontsize=10)
+    fig.text(0.5, 0.02, caption, ha="center", fontsize=8)
+    return _save(fig, path)
+
+
 # -- compare -------------------------------------------------------------------------------------
 def evaluation_grid(data: StudyData, points: int = 200) -> np.ndarray:
     """(G,) evaluation counts from the smallest first iteration to the budget."""

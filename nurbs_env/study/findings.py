@@ -187,10 +187,12 @@ def check_obstacle(data: StudyData, scenario: str) -> Finding:
 def torque_ranges(arrays) -> tuple[np.ndarray, np.ndarray]:
     """Variation of each joint torque along a path [N m]: (range max - min (6,), IQR over time (6,)).
 
-    The range is dominated by short spikes where the minimum-time timing changes speed abruptly; the
-    inter-quartile range over the samples measures the variation of the smooth part.
+    The torques are those of the time-optimal (``topp``) trajectory where stored (``topp_torques``),
+    else those at the samples under the run's time law. Under the speed law the range is dominated by
+    short spikes where the timing changes speed abruptly; the inter-quartile range over time measures
+    the variation of the smooth part.
     """
-    tau = np.asarray(arrays["torques"])  # (n, 6)
+    tau = np.asarray(arrays["topp_torques"] if "topp_torques" in arrays else arrays["torques"])  # (n, 6)
     q1, q3 = np.percentile(tau, [25.0, 75.0], axis=0)  # (6,) each
     return tau.max(axis=0) - tau.min(axis=0), q3 - q1
 
@@ -218,7 +220,8 @@ def check_torques(data: StudyData) -> Finding:
         return Finding(claim, "n/a", "no runs")
     hits = [a and b for a, b in zip(by_range, by_iqr)]
     verdict = "agree" if all(hits) else ("partly" if any(by_range) or any(by_iqr) else "disagree")
-    return Finding(claim, verdict, "variation of each joint torque along the best path, joints 1-6, as range "
+    return Finding(claim, verdict, "variation of each joint torque along the best path (its time-optimal `topp` "
+                   "trajectory where stored), joints 1-6, as range "
                    "(max - min) and as inter-quartile range over time (robust to the spikes at abrupt speed "
                    "changes): " + "; ".join(parts) + " (criterion: joints 2 and 5 largest by both measures)")
 

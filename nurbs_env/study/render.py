@@ -44,6 +44,15 @@ def _exports(data: StudyData, root: Path, runs_name: str) -> list[Path]:
     return written + [path]
 
 
+def limits_caption(limits) -> str:
+    """One line naming the topp law's limits per joint."""
+    def row(name, values, unit):
+        return f"{name} " + "/".join(f"{v:.3g}" for v in values) + f" {unit}"
+    parts = [row("velocity", limits["velocity"], "rad/s"), row("acceleration", limits["acceleration"], "rad/s^2")]
+    parts.append(row("torque", limits["torque"], "N m") if limits.get("torque") is not None else "no torque limits")
+    return "limits, joints 1-6: " + "; ".join(parts)
+
+
 def render_reproduce(data: StudyData) -> list[Path]:
     root = data.root
     written = _exports(data, root, "runs.csv")
@@ -75,7 +84,9 @@ def render_reproduce(data: StudyData) -> list[Path]:
                 continue
             same = drawn.get(tuple(best["best_weights"]))
             if same is not None:  # e.g. pso-wc with the paper's rule: PSO-C's very path
-                made[f"{lab}_path"], made[f"{lab}_dynamics"] = made[f"{same}_path"], made[f"{same}_dynamics"]
+                for key in ("path", "dynamics", "topp"):
+                    if f"{same}_{key}" in made:
+                        made[f"{lab}_{key}"] = made[f"{same}_{key}"]
                 continue
             drawn[tuple(best["best_weights"])] = lab
             arrays = data.arrays(best)
@@ -89,6 +100,11 @@ def render_reproduce(data: StudyData) -> list[Path]:
             made[f"{lab}_dynamics"] = F.dynamics_figure(
                 arrays, figdir / f"{s}_{lab}_torques_quaternion.png",
                 f"{s}: best path of {TITLES.get(lab, lab).split(' (')[0]}")
+            if "topp_torques" in arrays and "time_laws" in best:
+                made[f"{lab}_topp"] = F.trajectory_figure(
+                    arrays, figdir / f"{s}_{lab}_topp_trajectory.png",
+                    f"{s}: best path of {TITLES.get(lab, lab).split(' (')[0]}, time-optimal (topp) trajectory, "
+                    f"f_t = {best['time_laws']['topp']['time']:.2f} s", limits_caption(best["time_laws"]["limits"]))
         for key, path in made.items():
             f[key] = relpath(path, root)
         written += sorted(set(made.values()))

@@ -131,9 +131,14 @@ def reproduce_report(data: StudyData, rows: Sequence[Mapping], findings: Sequenc
                          f"{best['best_fitness']:.4f}, {best['collisions']} samples in collision, IK "
                          f"{'succeeded' if best['ik_success'] else 'failed'}"
                          + (f"; the very path of {same} (same weights), drawn above." if same else ".") + "\n")
+            laws = best.get("time_laws")
+            if laws:
+                lines.append("f_t and the largest |torque| per joint (joints 1-6): " + "; ".join(
+                    f"`{law}` {laws[law]['time']:.2f} s, " + "/".join(f"{v:.0f}" for v in laws[law]["max_torque"])
+                    + " N m" for law in ("speed", "topp")) + ".\n")
             if same:
                 continue
-            for key in ("path", "dynamics"):
+            for key in ("path", "dynamics", "topp"):
                 if f"{lab}_{key}" in fig:
                     lines.append(_img(fig[f"{lab}_{key}"], f"{s} {lab} {key}"))
         lines.append("")

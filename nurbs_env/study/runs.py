@@ -103,7 +103,7 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     ``best_cost``, ``terms`` (each cost term of the best [s, rad, m, -, -]), ``collisions``,
     ``clearance`` [m] (None without obstacles), ``collision_free``, ``ik_success``,
     ``via_position_error`` [m] and ``via_orientation_error`` [-] (the curve at the via
-    parameters against the via poses), ``evaluations``, ``iterations``, ``wall_time`` [s] (the
+    parameters against the via poses), ``time_laws`` (see :func:`time_laws`), ``evaluations``, ``iterations``, ``wall_time`` [s] (the
     optimisation loop), ``total_time`` [s] (with set-up and the detailed evaluation),
     ``can_switch`` (the optimiser has a switch, PSO-WC), ``switch_iteration`` (None when it never
     switched or has no switch), ``stop`` and
@@ -135,6 +135,8 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
               for name in PATH_ARRAYS}
     arrays["via_poses"] = _numpy(problem.via_poses)
     arrays["obstacles"] = _numpy(problem.obstacles).reshape(-1, 5)
+    laws, topp_arrays = time_laws(problem, result.x_best)
+    arrays.update(topp_arrays)
     pos_err, rot_err = via_errors(best, problem)
     fitness_pop = objective.aligned(len(hist))
     clearance = scalar(best.clearance)
@@ -153,6 +155,7 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         "ik_success": bool(scalar(best.ik_converged.to(torch.float64)) == 1.0),
         "via_position_error": pos_err,
         "via_orientation_error": rot_err,
+        "time_laws": laws,
         "fitness_bound": float(problem.fitness_bound()),
         "evaluations": int(result.evaluations),
         "iterations": int(result.iterations),
@@ -174,6 +177,37 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         },
     }
     return record, arrays
+
+
+def time_laws(problem, weights) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The best path under both time laws (the scenario's limits; ``"topp"`` with its defaults).
+
+    Returns a record part: per law ``time`` f_t [s] and ``max_torque`` (6,) largest |torque| per joint
+    [N m] at the samples (``"topp"``: on its whole grid), and ``limits``: ``velocity``,
+    ``acceleration`` (of ``"topp"``), ``torque`` (or None); and arrays of the ``"topp"`` trajectory on
+    its grid: ``topp_times`` (G,), ``topp_velocities``, ``topp_accelerations``, ``topp_torques`` (G, 6).
+    """
+    import dataclasses
+
+    from nurbs_env.problem import PathProblem
+
+    w = np.asarray(weights, dtype=np.float64)[None, :]
+    out: dict[str, Any] = {}
+    arrays: dict[str, np.ndarray] = {}
+    for law in ("speed", "topp"):
+        p = problem if problem.scenario.time_law == law else PathProblem(
+            dataclasses.replace(problem.scenario, time_law=law), robot=problem.robot, dtype=problem.dtype,
+            device=problem.device)
+        r = p.evaluate(w, details=True)
+        torques = r.trajectory_torques if law == "topp" else r.torques
+        out[law] = {"time": float(r.terms["time"][0]), "max_torque": np.abs(_numpy(torques)[0]).max(0)}
+        if law == "topp":
+            arrays.update(topp_times=_numpy(r.trajectory_times)[0], topp_velocities=_numpy(r.trajectory_velocities)[0],
+                          topp_accelerations=_numpy(r.trajectory_accelerations)[0], topp_torques=_numpy(torques)[0])
+            tl = p.time_law
+            out["limits"] = {"velocity": _numpy(tl.velocity_limits), "acceleration": _numpy(tl.acceleration_limits),
+                             "torque": None if tl.torque_limits is None else _numpy(tl.torque_limits)}
+    return out, arrays
 
 
 def via_errors(best, problem) -> tuple[float, float]:
