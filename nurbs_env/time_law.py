@@ -383,7 +383,7 @@ def topp(
     robot=None,
     stages: int = GRID_STAGES,
     tolerance: float = TOLERANCE,
-    refinements: int = 2,
+    refinements: int = 3,
 ) -> Trajectory:
     """Time-optimal parametrisation of B joint paths by TOPP-RA (see the module docstring).
 
@@ -424,11 +424,14 @@ def topp(
     for _ in range(refinements + 1):
         path = _both_sides(spline, s, is_stop)  # q, q', q'' leaving and arriving at each grid point
         x, sdd, times, feasible = _solve(path, s, is_stop, velocity_limits, acceleration_limits, torque_limits, robot)
+        if _ == refinements:
+            break
         excess = _excess(spline, path, s, x, sdd, velocity_limits, acceleration_limits, torque_limits, robot)
-        excess = torch.where(feasible[:, None], excess, torch.zeros_like(excess))  # nothing to refine: time inf
+        # nothing to refine where the time is inf, nor in zero-length stages (no motion happens there)
+        excess = torch.where(feasible[:, None] & (s[:, 1:] > s[:, :-1]), excess, torch.zeros_like(excess))
         split = torch.where(excess > tolerance / 2, torch.ceil((excess / (tolerance / 4)).sqrt()),
                             torch.ones_like(excess)).clamp_max(MAX_SPLIT)
-        if _ == refinements or not bool((split > 1).any()):
+        if not bool((split > 1).any()):
             break
         s, is_stop = _subdivide(s, is_stop, split.to(torch.int64))
     return Trajectory(spline, u, s, x, sdd, times, feasible)
@@ -485,6 +488,8 @@ def _solve(path: tuple[Tensor, ...], s: Tensor, is_stop: Tensor, velocity_limits
     rate = x[:, 1:].sqrt() + x[:, :-1].sqrt()
     dt = torch.where(moving, 2 * delta / rate, torch.zeros_like(delta))  # inf where a stage never starts moving
     dt = torch.where(feasible[:, None], dt, inf)
+    x = torch.where(feasible[:, None], x, torch.zeros_like(x))  # a path that cannot be followed does not move
+    sdd = torch.where(feasible[:, None], sdd, torch.zeros_like(sdd))
     times = torch.cat([torch.zeros_like(s[:, :1]), torch.cumsum(dt, 1)], 1)
     return x, sdd, times, feasible
 
