@@ -17,26 +17,30 @@ arm stops before it, moves along the straight joint-space segment rest to rest u
 and stops after it.
 
 Representation of q(s) (``"topp"``). The parameter s [s] is the chord length of the joint points in
-speed-normalised joint space, ds = ||dq / v_max||_2 (a lower bound on the time of the segment at
-full speed, so s is close to time and stages are equal joint motion). q(s) is the natural cubic
-spline through the points in s, broken (second derivative 0 on both sides, first derivative free)
-at the ends, around every self-motion and around every zero-length segment; a self-motion is then
-the straight segment between its two points. Every break is a stop (s' = 0).
+speed-normalised joint space, ds = ||dq / v_max||_2 (between the speed-limited time of the segment,
+max_j |dq_j| / v_max,j, and sqrt(dof) times it: s is close to time and stages are equal joint
+motion). q(s) is the natural cubic spline through the points in s, broken (second derivative 0 on
+both sides, first derivative free) at the ends, around every self-motion and around every
+zero-length segment; a self-motion is then the straight segment between its two points. Every break
+is a stop (s' = 0).
 
-TOPP-RA. Grid: the knots, ``stages`` stages uniform in s, and the midpoint between consecutive
-stops (so a piece shorter than a stage still has a bang-bang profile); then, up to ``refinements``
-times, every stage inside which a velocity, acceleration or torque exceeds its limit by more than
-``tolerance`` / 2 (its peak from a quadratic through the stage's ends and midpoint: exact for the
-acceleration, which is quadratic in s within a stage) is split and the problem solved again. Unknowns x = s'^2 at the grid
-points and u = s'' per stage (x linear in s within a stage). Constraints per stage, at both of its
-ends ("interpolation" discretisation, as toppra's default): |q' s''+ q'' s'^2| <= a_max,
-|m(s) s'' + c(s) s'^2 + g(s)| <= tau_max with m = M(q) q', c = M(q) q'' + C(q, q') q' (both from the
-RNEA with gravity off: rnea(q, 0, q') and rnea(q, q', q'')), g = rnea(q, 0, 0); |q' s'| <= v_max at the
-grid points. Every constraint is one row lo <= a u + b x <= hi, i.e. u in an interval whose ends are
-lines in x, so each per-stage LP has a closed form: the x for which all rows' intervals intersect is
-bounded by one line per pair of rows (enumerated, batched), and the backward pass of controllable
-sets and the forward greedy pass (largest u) are each a min over rows. Where gravity alone exceeds a
-torque limit the path cannot be followed: its time is inf.
+TOPP-RA. Unknowns x = s'^2 at the grid points and u = s'' per stage (x linear in s within a stage).
+Constraints per stage, at both of its ends ("interpolation" discretisation, as toppra's default):
+|q' s'' + q'' s'^2| <= a_max, |m(s) s'' + c(s) s'^2 + g(s)| <= tau_max with m = M(q) q',
+c = M(q) q'' + C(q, q') q' (both from the RNEA with gravity off: rnea(q, 0, q') and rnea(q, q', q'')),
+g = rnea(q, 0, 0); |q' s'| <= v_max at the grid points. Every constraint is one row
+lo <= a u + b x <= hi, i.e. u in an interval whose ends are lines in x, so each per-stage LP has a
+closed form: the x for which all rows' intervals intersect is bounded by one line per pair of rows
+(enumerated, batched), and the backward pass of controllable sets and the forward greedy pass
+(largest u) are each a min over rows. Where gravity alone exceeds a torque limit the path cannot be
+followed: its time is inf and it does not move.
+
+Grid: the knots, ``stages`` stages uniform in s, and the midpoint between consecutive stops (so a
+piece shorter than a stage still has a bang-bang profile). Then, up to ``refinements`` times, every
+stage inside which a velocity, acceleration or torque exceeds its limit by more than ``tolerance`` / 2
+is split and the problem solved again. A stage's peak comes from the quadratic through its two ends
+and its midpoint: exact for the acceleration, which is quadratic in s within a stage (one spline
+piece, s'' constant, x linear).
 
 The time of the returned trajectory converges as 1 / stages (the interpolation discretisation is
 conservative): about 1-2 % above the limit of a fine grid at the default 400 stages.
