@@ -38,7 +38,7 @@ followed: its time is inf and it does not move.
 Grid: the knots, ``stages`` stages uniform in s, and the midpoint between consecutive stops (so a
 piece shorter than a stage still has a bang-bang profile). Then, up to ``refinements`` times, every
 stage inside which a velocity, acceleration or torque exceeds its limit by more than ``tolerance`` / 2
-is split and the problem solved again. A stage's peak comes from the quadratic through its two ends
+is split and the problem solved again, until no stage exceeds it by more than ``tolerance``. A stage's peak comes from the quadratic through its two ends
 and its midpoint: exact for the acceleration, which is quadratic in s within a stage (one spline
 piece, s'' constant, x linear).
 
@@ -397,9 +397,9 @@ def topp(
         velocity_limits: (dof,) [rad/s] > 0. acceleration_limits: (dof,) [rad/s^2] > 0.
         torque_limits: (dof,) [N m] > 0 or None; needs ``robot`` (its ``rnea``).
         stages: uniform grid stages in s (the knots and the midpoints between stops are added).
-        tolerance: relative excess of a limit allowed between grid points; stages whose midpoint
-            exceeds tolerance / 2 are split (so that the excess falls to about tolerance / 4) and the
-            problem solved again, at most ``refinements`` times.
+        tolerance: relative excess of a limit allowed between grid points; while a stage exceeds it,
+            the stages that exceed tolerance / 2 are split (so that their excess falls to about
+            tolerance / 4) and the problem solved again, at most ``refinements`` times.
 
     Returns:
         :class:`Trajectory`.
@@ -433,10 +433,10 @@ def topp(
         excess = _excess(spline, path, s, x, sdd, velocity_limits, acceleration_limits, torque_limits, robot)
         # nothing to refine where the time is inf, nor in zero-length stages (no motion happens there)
         excess = torch.where(feasible[:, None] & (s[:, 1:] > s[:, :-1]), excess, torch.zeros_like(excess))
+        if not bool((excess > tolerance).any()):  # every limit holds to the tolerance: done
+            break
         split = torch.where(excess > tolerance / 2, torch.ceil((excess / (tolerance / 4)).sqrt()),
                             torch.ones_like(excess)).clamp_max(MAX_SPLIT)
-        if not bool((split > 1).any()):
-            break
         s, is_stop = _subdivide(s, is_stop, split.to(torch.int64))
     return Trajectory(spline, u, s, x, sdd, times, feasible)
 
