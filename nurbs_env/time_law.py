@@ -433,10 +433,11 @@ def topp(
         excess = _excess(spline, path, s, x, sdd, velocity_limits, acceleration_limits, torque_limits, robot)
         # nothing to refine where the time is inf, nor in zero-length stages (no motion happens there)
         excess = torch.where(feasible[:, None] & (s[:, 1:] > s[:, :-1]), excess, torch.zeros_like(excess))
-        if not bool((excess > tolerance).any()):  # every limit holds to the tolerance: done
+        over = excess.amax(1, keepdim=True) > tolerance  # (B, 1) paths with a limit beyond the tolerance
+        if not bool(over.any()):
             break
-        split = torch.where(excess > tolerance / 2, torch.ceil((excess / (tolerance / 4)).sqrt()),
-                            torch.ones_like(excess)).clamp_max(MAX_SPLIT)
+        split = torch.where(over & (excess > tolerance / 2), torch.ceil((excess / (tolerance / 4)).sqrt()),
+                            torch.ones_like(excess)).clamp_max(MAX_SPLIT)  # per path: batch-independent
         s, is_stop = _subdivide(s, is_stop, split.to(torch.int64))
     return Trajectory(spline, u, s, x, sdd, times, feasible)
 
