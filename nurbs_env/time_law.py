@@ -601,7 +601,7 @@ class Timing:
             return dict(times=times, joint_velocities=qd, joint_accelerations=qdd,
                         torques=robot.rnea(self.joints, qd, qdd, check=False))
         traj = self.trajectory
-        times, _, qd, qdd = traj.at_s(traj.s_at_u(traj.u_knots))
+        times, _, qd, qdd = traj.at_s(traj.spline.s)  # at every path point (both ends of a self-motion)
         out = dict(times=times, joint_velocities=qd, joint_accelerations=qdd,
                    torques=robot.rnea(self.joints, qd, qdd, check=False))
         t, q, qd, qdd = traj.at_s(traj.s)

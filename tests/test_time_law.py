@@ -188,6 +188,9 @@ def test_a_self_motion_at_a_singular_via_point_is_a_stop_and_a_rest_to_rest_move
     tt = torch.linspace(float(t_a), float(t_b), 50, dtype=torch.float64)[None]
     flange = kr15().fk(traj.at_times(tt)[0])[0, :, :3, 3]
     assert float((flange - flange[0]).norm(dim=-1).max()) < 1e-12
+    # a parameter maps to its knot's position; the shared u of a self-motion to its arrival
+    assert torch.equal(traj.s_at_u(uu[:5]), traj.spline.s[:, :5])
+    assert torch.equal(traj.s_at_u(torch.tensor([0.5], dtype=torch.float64)), traj.spline.s[:, 20:21])
     # padding costs nothing
     same = topp(uu, q, V, A, stages=800)
     assert abs(float(same.duration) - float(traj.duration)) < 1e-9
