@@ -168,22 +168,25 @@ def test_problem_details_torques_are_the_rnea_of_the_returned_trajectory(robot):
     np.testing.assert_allclose(r.trajectory_times[:, -1].numpy(), r.terms["time"].numpy())
 
 
-def test_a_self_motion_at_a_singular_via_point_is_a_stop_and_a_rest_to_rest_move():
+@pytest.mark.parametrize("turn_by, tol", [(1.2, 1e-9), (4.0, 1e-5)])  # bang-bang (exact on the grid), trapezoid
+def test_a_self_motion_at_a_singular_via_point_is_a_stop_and_a_rest_to_rest_move(turn_by, tol):
     u = torch.linspace(0.0, 1.0, 41, dtype=torch.float64)
     a = torch.tensor([0.3, -1.2, 0.2, 0.4, 0.0, -0.3], dtype=torch.float64)  # q5 = 0: the wrist is singular
     b = torch.tensor([-0.5, -1.0, 0.5, 0.1, 0.6, 0.2], dtype=torch.float64)
     first = a + (u[:21, None] - 0.5) * (a - b) * 2 * torch.sin(3 * u[:21, None])  # arrives at a at u = 0.5
-    turn = torch.tensor([0.0, 0.0, 0.0, 1.2, 0.0, -1.2], dtype=torch.float64)  # q4, q6 counter-rotate
+    turn = torch.tensor([0.0, 0.0, 0.0, turn_by, 0.0, -turn_by], dtype=torch.float64)  # q4, q6 counter-rotate
     second = a + turn + (u[20:, None] - 0.5) * (b - a)
     q = torch.cat([first, second])[None]  # (1, 42, 6): points 20 and 21 share u = 0.5
     uu = torch.cat([u[:21], u[20:]])
     pad = torch.cat([q, q[:, -1:].expand(1, 5, 6)], 1)  # padding: repeats of the last point
-    traj = topp(torch.cat([uu, torch.ones(5, dtype=torch.float64)]), pad, V, A, stages=800)
+    traj = topp(torch.cat([uu, torch.ones(5, dtype=torch.float64)]), pad, V, A)
     t_a, q_a, qd_a, _ = traj.at_s(traj.spline.s[:, 20:21])
     t_b, q_b, qd_b, _ = traj.at_s(traj.spline.s[:, 21:22])
     assert float(qd_a.abs().max()) == 0.0 and float(qd_b.abs().max()) == 0.0  # stopped at both ends
-    expected = rest_to_rest_time(turn, V, A)  # q4 bottleneck: bang-bang or trapezoid
-    assert abs(float(t_b - t_a) / float(expected) - 1) < 0.005
+    expected = rest_to_rest_time(turn, V, A)  # q4 is the bottleneck
+    peak = (A[3] * turn_by) ** 0.5  # bang-bang's peak speed of joint 4
+    assert (float(peak) > float(V[3])) == (turn_by == 4.0)  # the second case is capped: a trapezoid
+    assert abs(float(t_b - t_a) / float(expected) - 1) < tol
     # during the self-motion the flange stays put
     tt = torch.linspace(float(t_a), float(t_b), 50, dtype=torch.float64)[None]
     flange = kr15().fk(traj.at_times(tt)[0])[0, :, :3, 3]
@@ -192,7 +195,7 @@ def test_a_self_motion_at_a_singular_via_point_is_a_stop_and_a_rest_to_rest_move
     assert torch.equal(traj.s_at_u(uu[:5]), traj.spline.s[:, :5])
     assert torch.equal(traj.s_at_u(torch.tensor([0.5], dtype=torch.float64)), traj.spline.s[:, 20:21])
     # padding costs nothing
-    same = topp(uu, q, V, A, stages=800)
+    same = topp(uu, q, V, A)
     assert abs(float(same.duration) - float(traj.duration)) < 1e-9
 
 
