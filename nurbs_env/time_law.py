@@ -354,12 +354,15 @@ def _controllable_sets(xh: Tensor, gain: Tensor, offset: Tensor) -> Tensor:
 
     Args: xh (G, B); gain, offset (G-1, B, R). Returns xmax (G, B): the controllable sets [0, xmax_i].
     """
+    # xh_i joins the rows as one more line (gain 0), so each stage is one addcmul and one amin
+    gain = torch.cat([gain, torch.zeros_like(gain[..., :1])], -1)  # (G-1, B, R+1)
+    offset = torch.cat([offset, xh[:-1, :, None]], -1)
     xmax = torch.empty_like(xh)
     xmax[-1] = xh[-1]
     rows, cols = xmax.unbind(0), xmax.unsqueeze(-1).unbind(0)  # views, so the loop does no indexing
-    xh_, gain_, offset_ = xh.unbind(0), gain.unbind(0), offset.unbind(0)
+    gain_, offset_ = gain.unbind(0), offset.unbind(0)
     for i in range(xh.shape[0] - 2, -1, -1):  # stages, all paths at once
-        torch.minimum(xh_[i], torch.addcmul(offset_[i], gain_[i], cols[i + 1]).amin(-1), out=rows[i])
+        torch.amin(torch.addcmul(offset_[i], gain_[i], cols[i + 1]), -1, out=rows[i])
     return xmax
 
 
@@ -369,12 +372,14 @@ def _greedy(xmax: Tensor, top: Tensor, slope: Tensor) -> Tensor:
     Args: xmax (G, B); top, slope (G-1, B, R) (2 delta times the upper end of u, as a line in x).
     Returns x (G, B).
     """
+    # x_i + min_r(top + slope x_i) = min_r(top + (1 + slope) x_i); xmax_{i+1} joins as a line of slope 0
+    top = torch.cat([top, xmax[1:, :, None]], -1)  # (G-1, B, R+1)
+    slope = torch.cat([slope + 1.0, torch.zeros_like(slope[..., :1])], -1)
     x = torch.zeros_like(xmax)
     rows, cols = x.unbind(0), x.unsqueeze(-1).unbind(0)
-    xmax_, top_, slope_ = xmax.unbind(0), top.unbind(0), slope.unbind(0)
+    top_, slope_ = top.unbind(0), slope.unbind(0)
     for i in range(xmax.shape[0] - 1):
-        step = torch.addcmul(top_[i], slope_[i], cols[i]).amin(-1)  # (B,) 2 delta u_max
-        torch.minimum(rows[i] + step, xmax_[i + 1], out=rows[i + 1])
+        torch.amin(torch.addcmul(top_[i], slope_[i], cols[i]), -1, out=rows[i + 1])
     return x.clamp_min_(0.0)  # round-off below 0
 
 
