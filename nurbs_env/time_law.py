@@ -305,15 +305,15 @@ def _rows(path: tuple[Tensor, ...], delta: Tensor, acceleration_limits: Tensor,
     half_rows, centre_rows = [half, half], [torch.zeros_like(half)] * 2
     feasible = torch.ones(delta.shape[0], dtype=torch.bool, device=delta.device)
     if torque_limits is not None:
-        gravity = {}
+        terms = {}  # per side: tau = m s'' + c s'^2 + g
         for side, q, dq, ddq in (("right", q_r, dq_r, ddq_r), ("left", q_l, dq_l, ddq_l)):
             zero = torch.zeros_like(q)
             m = robot.rnea(q, zero, dq, gravity=False, check=False)  # (B, G, dof) M(q) q'
             c = robot.rnea(q, dq, ddq, gravity=False, check=False)  # M(q) q'' + C(q, q') q'
             g = robot.rnea(q, zero, zero, gravity=True, check=False)  # g(q)
-            gravity[side] = (m, c, g)
-        m_r, c_r, g_r = gravity["right"]
-        m_l, c_l, g_l = gravity["left"]
+            terms[side] = (m, c, g)
+        m_r, c_r, g_r = terms["right"]
+        m_l, c_l, g_l = terms["left"]
         a_rows += [m_r[:, :-1], m_l[:, 1:] + 2 * d * c_l[:, 1:]]
         b_rows += [c_r[:, :-1], c_l[:, 1:]]
         tau = torque_limits.expand_as(a_start)
