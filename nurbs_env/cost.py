@@ -65,12 +65,12 @@ def singularity_penalty(failed: Tensor, n_samples: int, max_iterations: int, dty
     return (SINGULARITY_WEIGHT * n_samples * max_iterations) * failed.to(dtype)
 
 
-def terms(durations: Tensor, joints: Tensor, positions: Tensor, collisions: Tensor, ik_failed: Tensor,
+def terms(travel_time: Tensor, joints: Tensor, positions: Tensor, collisions: Tensor, ik_failed: Tensor,
           max_iterations: int, *, n_samples: int | None = None) -> dict[str, Tensor]:
     """Every term of Eq. 17 for B paths, keyed by :data:`TERMS` in order.
 
     Args:
-        durations: (B, m-1) [s] segment durations (their sum is f_t).
+        travel_time: (B,) f_t [s], from the time law.
         joints: (B, m, dof) [rad] the joint path (the refined path's m points).
         positions: (B, m, 3) [m] the end-effector positions at those points.
         collisions: (B,) samples in collision.
@@ -81,8 +81,8 @@ def terms(durations: Tensor, joints: Tensor, positions: Tensor, collisions: Tens
     Returns:
         dict name -> (B,) tensor, in the order of :data:`TERMS`.
     """
-    n, dtype = joints.shape[-2] if n_samples is None else n_samples, durations.dtype
-    values = (durations.sum(dim=1), joint_distance(joints), cartesian_distance(positions),
+    n, dtype = joints.shape[-2] if n_samples is None else n_samples, travel_time.dtype
+    values = (travel_time, joint_distance(joints), cartesian_distance(positions),
               obstacle_penalty(collisions, n, dtype), singularity_penalty(ik_failed, n, max_iterations, dtype))
     return dict(zip(TERMS, values, strict=True))
 

@@ -254,7 +254,9 @@ def time_derivatives(joints: Tensor, times: Tensor, count: Tensor | None = None)
         joints: (B, n, dof) [rad], n >= 3.
         times: (B, n) [s] non-decreasing.
         count: optional (B,) points per row before a padding that repeats the row's last point; the end
-            rule then applies at point count - 1 (the padding copies its values).
+            rule then applies at point count - 1 (the padding copies its values). Default: the points
+            up to the row's last segment of positive duration (trailing zero-duration segments are
+            padding).
 
     Returns:
         velocities (B, n, dof) [rad/s] and accelerations (B, n, dof) [rad/s^2].
@@ -267,10 +269,14 @@ def time_derivatives(joints: Tensor, times: Tensor, count: Tensor | None = None)
     acc = 2.0 * (s1 - s0) / (h0 + h1)  # (B, n-2, dof)
     velocities = torch.cat([slope[:, :1], vel_mid, slope[:, -1:]], 1)
     accelerations = torch.cat([acc[:, :1], acc, acc[:, -1:]], 1)
-    if count is not None:
-        n = joints.shape[1]
-        end = (count - 1).clamp(2, n - 1)[:, None, None].expand(-1, 1, joints.shape[-1])  # (B, 1, dof)
-        after = torch.arange(n, device=joints.device)[None, :, None] >= end  # (B, n, 1) the end and its padding
-        velocities = torch.where(after, torch.gather(slope, 1, end - 1), velocities)
-        accelerations = torch.where(after, torch.gather(acc, 1, end - 2), accelerations)
+    if count is None:
+        moving = (times[:, 1:] - times[:, :-1]) > 0  # (B, n-1)
+        last = torch.where(moving, torch.arange(1, moving.shape[1] + 1, device=times.device), 0).amax(1)  # (B,)
+        count = last + 1  # a row that never moves keeps the end rule at its last point
+        count = torch.where(last > 0, count, torch.full_like(count, joints.shape[1]))
+    n = joints.shape[1]
+    end = (count - 1).clamp(2, n - 1)[:, None, None].expand(-1, 1, joints.shape[-1])  # (B, 1, dof)
+    after = torch.arange(n, device=joints.device)[None, :, None] >= end  # (B, n, 1) the end and its padding
+    velocities = torch.where(after, torch.gather(slope, 1, end - 1), velocities)
+    accelerations = torch.where(after, torch.gather(acc, 1, end - 2), accelerations)
     return velocities, accelerations

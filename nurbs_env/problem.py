@@ -32,11 +32,12 @@ from .joint_path import (
     JointPath, TrackingGrid, refined_joint_path, robot_mdh, sampled_joint_path, singular_via_points,
     solve_joint_path, via_branch,
 )
-from .path import interpolate_joints, segment_durations, time_derivatives, time_stamps
+from .path import interpolate_joints
 from .robots import Robot, kr15
 from .robots.analytic_ik import nearest_solution
 from .rotations import make_continuous, matrix_to_quaternion, quaternion_to_matrix
 from .scenarios import Scenario, ScenarioError, load as load_scenario
+from .time_law import TimeLaw, Timing
 
 __all__ = ["PathProblem", "PathResult"]
 
@@ -62,6 +63,14 @@ class PathResult:
     (:mod:`nurbs_env.joint_path`): refined_u (B, m), refined_joints (B, m, 6) [rad], refined_times (B, m)
     [s], refined_count (B,) points per row (rows are padded with their last point), refined_sample_index
     (B, n) where each sample sits in those rows.
+    Times, velocities, accelerations and torques follow the scenario's time law. Under
+    ``time_law = "speed"`` velocities and accelerations are finite differences over the refined
+    path's times; under ``"topp"`` they are the derivatives of the time-optimal parametrisation
+    (:mod:`nurbs_env.time_law`), which also fills trajectory_times (B, G) [s], trajectory_joints
+    (B, G, 6) [rad], trajectory_velocities (B, G, 6) [rad/s], trajectory_accelerations (B, G, 6)
+    [rad/s^2] and trajectory_torques (B, G, 6) [N m]: the same trajectory on its TOPP-RA grid (G
+    points, stops included; accelerations those of the stage that starts at each point). None under
+    ``"speed"``.
     """
 
     weights: Tensor
@@ -85,6 +94,11 @@ class PathResult:
     refined_times: Tensor | None = None
     refined_count: Tensor | None = None
     refined_sample_index: Tensor | None = None
+    trajectory_times: Tensor | None = None
+    trajectory_joints: Tensor | None = None
+    trajectory_velocities: Tensor | None = None
+    trajectory_accelerations: Tensor | None = None
+    trajectory_torques: Tensor | None = None
 
     def __len__(self) -> int:
         return self.fitness.shape[0]
@@ -101,7 +115,8 @@ class PathProblem:
 
     Attributes:
         scenario, robot, dim (16), bounds (lower (16,), upper (16,)) numpy float64, n_samples,
-        via_poses (K, 7), via_joints (K, 6) [rad], obstacles (M, 5) (x0, y0, r, z_min, z_max) [m].
+        via_poses (K, 7), via_joints (K, 6) [rad], obstacles (M, 5) (x0, y0, r, z_min, z_max) [m],
+        time_law (:class:`~nurbs_env.time_law.TimeLaw`, the scenario's, with its limits).
     """
 
     def __init__(
@@ -137,6 +152,7 @@ class PathProblem:
         self.acceleration_limits = (
             None if scenario.acceleration_limits is None else as_tensor(scenario.acceleration_limits)
         )
+        self.time_law = TimeLaw.from_scenario(scenario, self.robot, self.velocity_limits)
         origins = self.robot.joint_origins(self.via_joints[0])  # (dof+1, 3)
         self._links = moving_links(origins)
         self._link_lengths = (origins[1:] - origins[:-1]).norm(dim=-1)  # (dof,) [m]
@@ -198,14 +214,14 @@ class PathProblem:
         w = self._check_weights(weights)
         control_points = self.curve(w)
         jp, poses = self.joint_path(w, control_points)
-        durations = self.timing(jp)
+        timing = self.timing(jp)
         collisions, clearance = self.collisions(jp)
-        terms = self.cost_terms(jp, durations, collisions)
+        terms = self.cost_terms(jp, timing, collisions)
         total = sum(terms.values())
         out = dict(weights=w, fitness=cost.fitness(total), cost=total, terms=terms,
                    collisions=collisions, clearance=clearance, ik_converged=self.ik_feasible(jp))
         if details:
-            out.update(self._details(jp, poses, durations, control_points))
+            out.update(self._details(jp, poses, timing, control_points))
         return PathResult(**out)
 
     __call__ = evaluate
@@ -247,9 +263,11 @@ class PathProblem:
         jp = sampled_joint_path(joints, u, poses[..., :3], result.converged, result.iterations, self.robot.joint_limits)
         return jp, poses
 
-    def timing(self, jp: JointPath) -> Tensor:
-        """Durations (B, m-1) [s] of the refined path's segments under the scenario's limits (Eq. 18)."""
-        return segment_durations(jp.refined.joints, self.velocity_limits, self.acceleration_limits)
+    def timing(self, jp: JointPath) -> Timing:
+        """The scenario's time law (:mod:`nurbs_env.time_law`) over the refined path: f_t (B,) [s]
+        (``"speed"``: Eq. 18, the speed-limited minimum time; ``"topp"``: time-optimal under velocity,
+        acceleration and torque limits) and its trajectory."""
+        return self.time_law(jp.refined.u, jp.refined.joints)
 
     def collisions(self, jp: JointPath) -> tuple[Tensor, Tensor]:
         """Samples in collision (B,) int64 and the clearance (B,) [m] of the arm along the joint path."""
@@ -259,28 +277,28 @@ class PathProblem:
         """(B,) bool: IK converged at every sample, the path fits the ranges and has no jump (f_s = 0)."""
         return jp.converged.all(dim=1) & jp.within_limits & (jp.max_jump <= self.ik.jump_threshold)
 
-    def cost_terms(self, jp: JointPath, durations: Tensor, collisions: Tensor) -> dict[str, Tensor]:
-        """The paper's terms (Eq. 17), each (B,): f_t and f_q summed over the refined path, f_dis its
-        Cartesian length, f_ob from the samples in collision, f_s from :meth:`ik_feasible`."""
+    def cost_terms(self, jp: JointPath, timing: Timing, collisions: Tensor) -> dict[str, Tensor]:
+        """The paper's terms (Eq. 17), each (B,): f_t of the time law, f_q summed over the refined
+        path, f_dis its Cartesian length, f_ob from the samples in collision, f_s from
+        :meth:`ik_feasible`."""
         refined = jp.refined
-        return cost.terms(durations, refined.joints, refined.positions, collisions, ~self.ik_feasible(jp),
+        return cost.terms(timing.duration, refined.joints, refined.positions, collisions, ~self.ik_feasible(jp),
                           self.ik.max_iterations, n_samples=self.n_samples)
 
-    def _details(self, jp: JointPath, poses: Tensor, durations: Tensor, control_points: Tensor) -> dict:
+    def _details(self, jp: JointPath, poses: Tensor, timing: Timing, control_points: Tensor) -> dict:
         """The trajectory at the samples and on the refined path (see :class:`PathResult`)."""
         refined = jp.refined
-        times = time_stamps(durations)  # (B, m)
-        qd, qdd = time_derivatives(refined.joints, times, refined.count)  # (B, m, 6)
-        take = lambda x: torch.gather(x, 1, refined.sample_index[..., None].expand(-1, -1, x.shape[-1]))  # noqa: E731
-        joints, qd, qdd = jp.joints, take(qd), take(qdd)
+        law = timing.details(self.robot)  # times, velocities, accelerations, torques at the refined points
+        index = refined.sample_index  # (B, n)
+        take = lambda x: torch.gather(x, 1, index[..., None].expand(-1, -1, x.shape[-1]))  # noqa: E731
+        trajectory = {k: v for k, v in law.items() if k.startswith("trajectory_")}
         return dict(
             u=self._nurbs.u, knots=self._nurbs.knots, control_points=control_points, poses=poses,
-            joints=joints, times=torch.gather(times, 1, refined.sample_index), joint_velocities=qd,
-            joint_accelerations=qdd, torques=self.robot.rnea(joints, qd, qdd, check=False),
-            refined_u=refined.u, refined_joints=refined.joints, refined_times=times, refined_count=refined.count,
-            refined_sample_index=refined.sample_index,
+            joints=jp.joints, times=torch.gather(law["times"], 1, index), joint_velocities=take(law["joint_velocities"]),
+            joint_accelerations=take(law["joint_accelerations"]), torques=take(law["torques"]),
+            refined_u=refined.u, refined_joints=refined.joints, refined_times=law["times"],
+            refined_count=refined.count, refined_sample_index=index, **trajectory,
         )
-
 
     # ------------------------------------------------------------------ pieces
 

@@ -16,13 +16,16 @@ def test_terms_are_the_named_functions_in_the_order_of_eq_17():
     durations = torch.rand(3, 8, generator=g, dtype=torch.float64)
     collisions = torch.tensor([0, 2, 5])
     failed = torch.tensor([False, True, False])
-    out = cost.terms(durations, joints, positions, collisions, failed, max_iterations=50)
+    out = cost.terms(durations.sum(1), joints, positions, collisions, failed, max_iterations=50)
     assert tuple(out) == cost.TERMS == ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
     torch.testing.assert_close(out["time"], durations.sum(1), rtol=0, atol=0)
     torch.testing.assert_close(out["joint_distance"], cost.joint_distance(joints), rtol=0, atol=0)
     torch.testing.assert_close(out["cartesian_distance"], cost.cartesian_distance(positions), rtol=0, atol=0)
     torch.testing.assert_close(out["obstacle"], torch.tensor([0.0, 18000.0, 45000.0], dtype=torch.float64))
     torch.testing.assert_close(out["singularity"], torch.tensor([0.0, 4500.0, 0.0], dtype=torch.float64))
+    # n of the penalties is the samples', not the refined path's points
+    refined = cost.terms(durations.sum(1), joints, positions, collisions, failed, max_iterations=50, n_samples=100)
+    torch.testing.assert_close(refined["obstacle"], torch.tensor([0.0, 2e5, 5e5], dtype=torch.float64))
     assert set(cost.TERM_UNITS) == set(cost.TERMS) and cost.TERM_UNITS["time"] == "s"
     assert all(t.description and t.symbol.startswith("f_") for t in cost.TERM_TABLE)
 

@@ -4,18 +4,24 @@ Run as ``nurbs-env bench problem``. Prints, for each scenario, evaluations/s of 
 ``evaluate`` at batch 1, 20, 256 and 1024, the time of each of its public stages (``curve``: the
 NURBS solve; ``joint_path``: the refined continuous IK; ``timing``; ``collisions``; ``cost_terms``;
 dynamics only with ``details=True``), the refined points per path, and the wall time of the paper's
-protocol: 40 batches of 20 (800 evaluations per PSO run).
+protocol: 40 batches of 20 (800 evaluations per PSO run). ``--set FIELD=VALUE``
+overrides a scenario field, e.g. ``--set time_law=topp`` for the time-optimal time law (targets 1,000
+evaluations/s at batch 1024 and the protocol in 2 s, against 4,000/s on paper-free and 0.5 s for the
+speed law).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import time
 
 import numpy as np
 import torch
 
 from ..problem import PathProblem
+from ..scenarios import load
 from .harness import Headline, headline
 
 HELP = "PathProblem.evaluate: evaluations/s by batch, breakdown by stage, the paper's 800 evaluations"
@@ -59,9 +65,18 @@ def run(args: argparse.Namespace) -> list[Headline]:
     rows = []
     rng = np.random.default_rng(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float64, CPU")
+    overrides = {}
+    for item in args.overrides:
+        key, _, value = item.partition("=")
+        try:
+            overrides[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[key.strip()] = value
+    topp = overrides.get("time_law") == "topp"
     for name in args.scenarios:
-        problem = PathProblem(name)
-        print(f"\n== {name}: evaluate(weights (B, 16)), n = {problem.n_samples} samples")
+        problem = PathProblem(dataclasses.replace(load(name), **overrides))
+        print(f"\n== {name}: evaluate(weights (B, 16)), n = {problem.n_samples} samples, "
+              f"time law {problem.time_law.name!r}")
         header = f"{'batch':>6} {'eval/s':>9} {'ms/call':>9} | " + " ".join(f"{s:>10}" for s in STAGES)
         print(header + " | refined points per path (median, max)   (stage columns: ms per call)")
         for batch in args.batches:
@@ -73,7 +88,8 @@ def run(args: argparse.Namespace) -> list[Headline]:
             med, most = stages["points"]
             print(f"{batch:>6} {batch / total:>9.0f} {1e3 * total:>9.2f} | {cols} | {med:>6.0f} {most:>6.0f}")
             if batch == 1024:
-                rows.append(headline("problem", f"{name}: evaluations/s, batch 1024", batch / total, "1/s", at_least=4000 if name == "paper-free" else None))
+                rows.append(headline("problem", f"{name}: evaluations/s, batch 1024", batch / total, "1/s",
+                                     at_least=1000 if topp else 4000 if name == "paper-free" else None))
         w = rng.uniform(1.0, 10.0, (40, 20, problem.dim))
         t = time.perf_counter()
         for it in range(40):  # the paper's protocol: 40 iterations of 20 particles, one batch each
@@ -81,7 +97,8 @@ def run(args: argparse.Namespace) -> list[Headline]:
         seconds = time.perf_counter() - t
         print(f"paper protocol, 40 batches of 20 (800 evaluations): {seconds:.3f} s "
               f"(paper: 28-41 min per run in MATLAB)")
-        rows.append(headline("problem", f"{name}: 800 evaluations (40 x 20)", seconds, "s", at_most=0.5))
+        rows.append(headline("problem", f"{name}: 800 evaluations (40 x 20)", seconds, "s",
+                             at_most=2.0 if topp else 0.5))
     print("\n* dynamics (velocities, accelerations and RNEA torques) runs only with details=True.")
     return rows
 
@@ -91,3 +108,5 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenarios", nargs="+", default=["paper-free", "paper-obstacle"])
     parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a scenario field, e.g. --set time_law=topp (value as JSON)")

@@ -41,6 +41,8 @@ class RunRecord:
         stop: the optimiser's stop reasons. history: :data:`HISTORY_FIELDS` -> (iterations,) series.
         baseline_cost: the cost of equal weights, the anytime targets' baseline (None in studies
             written before it was recorded).
+        time_laws: the best path's f_t and largest torque per joint under each time law
+            (:func:`nurbs_env.study.runs.time_laws`; None in older studies).
     """
 
     key: str
@@ -67,6 +69,7 @@ class RunRecord:
     stop: Mapping[str, Any]
     history: Mapping[str, Any]
     baseline_cost: float | None = None
+    time_laws: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.status != "ok":
