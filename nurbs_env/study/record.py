@@ -10,7 +10,7 @@ missing names, rather than somewhere in a table or a figure.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
 __all__ = ["HISTORY_FIELDS", "RunRecord"]
@@ -89,8 +89,8 @@ class RunRecord:
         Raises:
             ValueError: a field of the schema is missing, naming it.
         """
-        names = [f.name for f in fields(cls)]
-        missing = [n for n in names if n not in data]
+        required = [f.name for f in fields(cls) if f.default is MISSING]
+        missing = [n for n in required if n not in data]
         if missing:
             raise ValueError(f"run record {data.get('key')!r} lacks {missing} (schema: nurbs_env.study.record)")
-        return cls(**{n: data[n] for n in names})
+        return cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data})
