@@ -200,13 +200,16 @@ def test_joint_velocities_respect_the_speed_limits_and_torques_match_rnea(free):
 
 
 def test_acceleration_limits_bound_the_torques(free):
+    """The time-optimal law under acceleration limits gives torques of the order of gravity's; the
+    speed law's velocity steps give kN m spikes (the legacy forward-backward pass with
+    ``acceleration_limits`` under ``time_law = "speed"`` drops the q''(s) s'^2 term at the polyline's
+    corners and does not bound them either)."""
     acc = (5.0, 5.0, 5.0, 10.0, 10.0, 10.0)
-    p = PathProblem(dataclasses.replace(free.scenario, acceleration_limits=acc))
+    p = PathProblem(dataclasses.replace(free.scenario, acceleration_limits=acc, time_law="topp"))
     w = _random_weights(5, seed=17)
     limited, speed_only = p.evaluate(w, details=True), free.evaluate(w, details=True)
     assert limited.torques.abs().max() < speed_only.torques.abs().max()
-    # (the forward-backward pass drops the q''(s) s'^2 term at the polyline's corners, so its torques
-    # are not physical either; the time-optimal law of issue 10 is the one with deliverable torques)
+    assert limited.torques.abs().max() < 3 * free.robot.gravity_torques(limited.joints).abs().max()
 
 
 # ---------------------------------------------------------------------------- obstacle scenario

@@ -215,7 +215,8 @@ def test_batched_equals_one_path_at_a_time(smooth_paths):
 def test_speed_law_reproduces_todays_time_exactly():
     problem = PathProblem("paper-obstacle")
     r = problem.evaluate(np.random.default_rng(0).uniform(1.0, 10.0, (16, 16)), details=True)
-    assert torch.equal(r.terms["time"], segment_durations(r.joints, problem.velocity_limits).sum(1))
+    # Eq. 18 over the continuous (refined) joint path, as before the time law existed
+    assert torch.equal(r.terms["time"], segment_durations(r.refined_joints, problem.velocity_limits).sum(1))
     assert r.trajectory_times is None
     assert problem.time_law.name == "speed"
 
