@@ -142,7 +142,7 @@ class PathProblem:
         self._nurbs = NurbsPath.build(self.via_poses, tangents, curvatures, n_samples=int(scenario.n_samples))
         self._q_ref = interpolate_joints(self._nurbs.u, self._nurbs.u_via, self.via_joints)  # (n, 6)
         self._branch = via_branch(self.robot, self.via_joints)  # closed-form branch of the via points
-        delta = 100.0 * math.sqrt(torch.finfo(dtype).eps)  # one-sided points beside singular via points (u)
+        delta = 10.0 * math.sqrt(torch.finfo(dtype).eps)  # one-sided points beside singular via points (u)
         self._grid = TrackingGrid.build(self._nurbs.u, self._nurbs.u_via, singular_via_points(self.via_joints), delta)
         self._grid_basis = bspline_basis(self._nurbs.knots, self._grid.u, DEGREE, 0)[0]  # (n0, 16)
         self.obstacles = as_tensor(scenario.obstacles).reshape(-1, 5)  # (M, 5)
