@@ -8,14 +8,20 @@
     nurbs-env scenarios
 
 Studies are resumable: rerunning the same command skips the runs already stored in DIR (after
-Ctrl-C or a crash); a different configuration in an existing DIR is refused.
+Ctrl-C or a crash); a different configuration in an existing DIR is refused. Processes started on one
+DIR share its runs (none is executed twice).
+
+Exit status: 0 when the work was done; 1 when a benchmark or a run of the study failed (the first
+error is printed); 2 for an input error, a file that cannot be written or a corrupt study file (one
+line on stderr, naming the flag or the file); 130 after Ctrl-C. ``--debug`` (before the command)
+shows the traceback of those errors too; an unexpected exception always shows it.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
-import os
 import sys
 import time
 from collections.abc import Sequence
@@ -28,6 +34,15 @@ PROG = "nurbs-env"
 
 class CLIError(Exception):
     """An error the command line reports as one line and exit status 2."""
+
+
+@contextlib.contextmanager
+def _input(flag: str):
+    """Within the block a ``ValueError`` is a bad value of ``flag``: a :class:`CLIError` naming it."""
+    try:
+        yield
+    except ValueError as exc:
+        raise CLIError(f"{flag}: {exc}") from exc
 
 
 # -- shared options ------------------------------------------------------------------------------
@@ -45,20 +60,28 @@ def _add_execution(p: argparse.ArgumentParser) -> None:
     g.add_argument("--retry-failed", action="store_true", help="run again the runs stored as failed")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
-                   help="override a scenario field for every run, e.g. --set n_samples=50 (value as JSON)")
+                   help="override a scenario field for every run, e.g. --set n_samples=50 or a nested "
+                        "setting --set ik.method=iterative (value as JSON, else a string)")
 
 
 def _overrides(items: Sequence[str]) -> dict:
+    """``--set`` items -> nested scenario overrides (checked: unknown fields are refused here)."""
+    from .scenarios.overrides import nest
+
     out = {}
     for item in items:
         if "=" not in item:
             raise CLIError(f"--set expects FIELD=VALUE; got {item!r}")
         key, value = item.split("=", 1)
+        key = key.strip()
+        if key in out:
+            raise CLIError(f"--set: {key} is given twice")
         try:
-            out[key.strip()] = json.loads(value)
+            out[key] = json.loads(value)
         except json.JSONDecodeError:
-            out[key.strip()] = value
-    return out
+            out[key] = value
+    with _input("--set"):
+        return nest(out)
 
 
 def _executor(args):
@@ -70,14 +93,29 @@ def _executor(args):
 
 
 def _finish(outcome, out: Path, what: str) -> int:
+    """Print what the study did; 1 when a run of it is stored as failed (the first error printed)."""
+    from .study.store import StudyStore
+
+    for key, problem in outcome.invalid.items():
+        print(f"{what}: stored run {key} did not verify ({problem}); "
+              + ("it was run again" if key not in outcome.remaining else "it is not done"), file=sys.stderr)
     done = len(outcome.executed) + len(outcome.skipped)
     print(f"{what}: {len(outcome.executed)} runs executed now, {len(outcome.skipped)} already stored, "
           f"{len(outcome.failed)} failed now, {len(outcome.remaining)} remaining ({done} stored in {out})")
     if outcome.remaining:
         print("stopped before the end: rerun the same command to resume")
+    else:
+        print(f"report: {out / 'report.md'}")
+    store = StudyStore.load(out)
+    failed = [r for r in (store.read_record(k) for k in outcome.executed + outcome.skipped)
+              if r is not None and r.get("status") != "ok"]
+    if not failed:
         return 0
-    print(f"report: {out / 'report.md'}")
-    return 0
+    first = failed[0]
+    print(f"{PROG} {what}: {len(failed)} of {done} stored runs failed; first error ({first['key']}): "
+          f"{first.get('error', '?')}\n(traceback in {store.run_path(first['key'])}; fix the cause and rerun "
+          "with --retry-failed)", file=sys.stderr)
+    return 1
 
 
 # -- sub-commands --------------------------------------------------------------------------------
@@ -104,10 +142,13 @@ def cmd_compare(args) -> int:
     from .study import compare as C
 
     names = [n.strip() for n in args.optimizers.split(",") if n.strip()]
+    example = '\'{"cma": {"sigma0": 0.3}}\''
     try:
         options = json.loads(args.options) if args.options else {}
     except json.JSONDecodeError as exc:
-        raise CLIError(f"--options must be a JSON object like '{{\"cma\": {{\"sigma0\": 0.3}}}}': {exc}") from None
+        raise CLIError(f"--options must be a JSON object like {example}: {exc}") from None
+    if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
+        raise CLIError(f"--options must be a JSON object of objects like {example}; got {args.options}")
     out = Path(args.out)
     executor = _executor(args)
     print(f"compare: {', '.join(names)} on {args.scenario}, {args.seeds} seeds, budget {args.budget}, "
@@ -133,20 +174,30 @@ def cmd_plot(args) -> int:
 
 
 def parse_weights(text: str) -> np.ndarray:
-    """Weights from a file (.json list or ``{"weights": [...]}``, .npy, or text) or a comma list."""
+    """Weights (D,) from a file (.json list or ``{"weights": [...]}``, .npy, or text) or a comma list.
+
+    A file must hold one flat list of numbers (a 2-D array is refused, not flattened).
+    """
     path = Path(text)
+    if path.is_dir():
+        raise CLIError(f"--weights: {text} is a directory, not a weights file")
     if path.is_file():
-        if path.suffix == ".npy":
-            values = np.load(path)
-        elif path.suffix == ".json":
-            data = json.loads(path.read_text())
-            if isinstance(data, dict):
-                if "weights" not in data:
-                    raise CLIError(f"{text}: a JSON object must have a 'weights' entry; keys: {sorted(data)}")
-                data = data["weights"]
-            values = np.asarray(data, dtype=np.float64)
-        else:
-            values = np.asarray(path.read_text().replace(",", " ").split(), dtype=np.float64)
+        try:
+            if path.suffix == ".npy":
+                values = np.load(path, allow_pickle=False)
+            elif path.suffix == ".json":
+                data = json.loads(path.read_text())
+                if isinstance(data, dict):
+                    if "weights" not in data:
+                        raise CLIError(f"{text}: a JSON object must have a 'weights' entry; keys: {sorted(data)}")
+                    data = data["weights"]
+                values = np.asarray(data, dtype=np.float64)
+            else:
+                values = np.asarray(path.read_text().replace(",", " ").split(), dtype=np.float64)
+        except (ValueError, TypeError, UnicodeDecodeError) as exc:
+            raise CLIError(f"--weights: {text} does not hold a list of numbers ({exc})") from None
+        if values.ndim != 1:
+            raise CLIError(f"--weights: {text} must hold one flat list of numbers; got an array of shape {values.shape}")
     else:
         try:
             values = np.asarray([float(v) for v in text.replace(",", " ").split()], dtype=np.float64)
@@ -163,9 +214,17 @@ def cmd_evaluate(args) -> int:
     from .study.runs import PATH_ARRAYS
 
     weights = parse_weights(args.weights)
-    problem = PathProblem(args.scenario)
+    figure = Path(args.figure or f"evaluate_{Path(args.scenario).stem}.png")
+    if figure.is_dir():
+        raise CLIError(f"--figure: {figure} is a directory; give the path of a .png file")
+    if not figure.parent.is_dir():
+        raise CLIError(f"--figure: the folder {figure.parent} does not exist")
+    with _input("--scenario"):
+        problem = PathProblem(args.scenario)
     if weights.shape != (problem.dim,):
         raise CLIError(f"--weights must hold {problem.dim} numbers; got {weights.size}")
+    with _input("--weights"):
+        problem.check_weights(weights)
     res = problem.evaluate(weights[None, :], details=True)
 
     def val(t) -> float:
@@ -186,7 +245,6 @@ def cmd_evaluate(args) -> int:
               for name in PATH_ARRAYS}
     arrays["via_poses"] = problem.via_poses.detach().cpu().double().numpy()
     arrays["obstacles"] = problem.obstacles.detach().cpu().double().numpy().reshape(-1, 5)
-    figure = Path(args.figure or f"evaluate_{Path(args.scenario).stem}.png")
     F.path_figure(arrays, figure, f"{args.scenario}: fitness {val(res.fitness):.4f}", problem.robot)
     print(f"path figure: {figure}")
     return 0
@@ -263,6 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog=PROG, description="NURBS path planning for the KUKA KR15: "
                                      "reproduce the paper, compare optimisers, evaluate weights.")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an input, file or study error too (not only the one line)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("reproduce", help="the paper's protocol: PSO-W, PSO-C, PSO-WC, figures, tables, report",
@@ -312,18 +372,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``nurbs-env`` console script; returns the exit status."""
-    from .study.store import ConfigMismatchError
+def _one_line(exc: BaseException) -> str | None:
+    """The message of an error the user can fix (bad input, a file, a study), else None (a bug)."""
+    from .scenarios import ScenarioError
+    from .study.store import StudyError
 
+    if isinstance(exc, (CLIError, StudyError, ScenarioError)):
+        return str(exc)
+    if isinstance(exc, OSError):
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{exc.strerror or exc}"
+    if isinstance(exc, ImportError) and "pip install" in str(exc):  # a missing optional extra
+        return str(exc)
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``nurbs-env`` console script; returns the exit status (see the module)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (CLIError, ConfigMismatchError, ValueError, ImportError) as exc:
-        if os.environ.get("NURBS_ENV_DEBUG"):
+    except Exception as exc:
+        message = _one_line(exc)
+        if message is None or args.debug:
             raise
-        print(f"{PROG} {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{PROG} {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"\n{PROG} {args.command}: interrupted; finished runs are stored, rerun the same command to resume",

@@ -35,8 +35,16 @@ from .robots import Robot, kr15
 from .robots.analytic_ik import nearest_solution
 from .rotations import make_continuous, matrix_to_quaternion, quaternion_to_matrix
 from .scenarios import Scenario, ScenarioError, load as load_scenario
+from .validation import check_weights
 
-__all__ = ["PathProblem", "PathResult"]
+__all__ = ["MEMORY_BUDGET", "PathProblem", "PathResult"]
+
+MEMORY_BUDGET = 256 * 2**20
+"""Bytes one ``evaluate`` chunk may take (default): a batch larger than :attr:`PathProblem.max_batch`
+is evaluated in chunks of that size, so memory stays bounded whatever B is."""
+BYTES_PER_SAMPLE = 2_000
+"""Peak memory of ``evaluate`` per weight vector and curve sample [bytes], rounded up from the
+measured 1.4 kB (``nurbs-env bench problem`` prints the peak per evaluation)."""
 
 #: Bisection steps of the segment-cylinder searches: error <= 2^-25 = 3e-8 m per metre of segment.
 COLLISION_ITERATIONS = 24
@@ -78,6 +86,24 @@ class PathResult:
     def __len__(self) -> int:
         return self.fitness.shape[0]
 
+    #: fields shared by every row (not batched): the parameters and the knot vector
+    SHARED = ("u", "knots")
+
+    @classmethod
+    def concatenate(cls, parts: list[PathResult]) -> PathResult:
+        """The results of consecutive batches as one result (rows in order; ``u``, ``knots`` of the first)."""
+        if not parts:
+            raise ValueError("parts must hold at least one PathResult; got none")
+
+        def join(name: str, values: list):
+            if values[0] is None or name in cls.SHARED:
+                return values[0]
+            if isinstance(values[0], dict):
+                return {k: torch.cat([v[k] for v in values]) for k in values[0]}
+            return torch.cat(values)
+
+        return cls(**{f.name: join(f.name, [getattr(p, f.name) for p in parts]) for f in fields(cls)})
+
 
 class PathProblem:
     """The NURBS-weight design problem of the paper on one scenario.
@@ -87,10 +113,15 @@ class PathProblem:
             ``"paper-obstacle"``) or the path of a TOML scenario file.
         robot: the arm (default :func:`nurbs_env.robots.kr15`); moved to ``dtype``/``device``.
         dtype, device: of every tensor computed (float64 CPU by default).
+        max_batch: most weight vectors evaluated at once; ``evaluate`` splits a larger batch into
+            chunks of this size (results identical to one call). Default: from
+            :data:`MEMORY_BUDGET` and the samples, ``MEMORY_BUDGET // (BYTES_PER_SAMPLE n)``
+            (1,342 at n = 100, about 256 MB per chunk).
 
     Attributes:
         scenario, robot, dim (16), bounds (lower (16,), upper (16,)) numpy float64, n_samples,
-        via_poses (K, 7), via_joints (K, 6) [rad], obstacles (M, 5) (x0, y0, r, z_min, z_max) [m].
+        via_poses (K, 7), via_joints (K, 6) [rad], obstacles (M, 5) (x0, y0, r, z_min, z_max) [m],
+        max_batch.
     """
 
     def __init__(
@@ -100,6 +131,7 @@ class PathProblem:
         robot: Robot | None = None,
         dtype: torch.dtype = torch.float64,
         device: str | torch.device = "cpu",
+        max_batch: int | None = None,
     ) -> None:
         source = None if isinstance(scenario, Scenario) else str(scenario)
         if not isinstance(scenario, Scenario):
@@ -109,7 +141,10 @@ class PathProblem:
         self.dtype, self.device = dtype, torch.device(device)
         as_tensor = lambda x: torch.as_tensor(np.asarray(x, dtype=np.float64), device=self.device).to(dtype)  # noqa: E731
 
-        self.via_joints, self.via_poses = self._via_points(scenario, as_tensor)
+        try:
+            self.via_joints, self.via_poses = self._via_points(scenario, as_tensor)
+        except ScenarioError as err:
+            raise err.with_source(source or f"scenario {scenario.name!r}") from None
         self._check_via_points(source)
         tangents = None if scenario.tangents is None else as_tensor(scenario.tangents)
         curvatures = None if scenario.end_curvatures is None else as_tensor(scenario.end_curvatures)
@@ -130,6 +165,11 @@ class PathProblem:
         self._reach = self._link_lengths.flip(0).cumsum(0).flip(0) + float(scenario.link_radius)  # (dof,) [m]
         lower, upper = scenario.weight_bounds
         self.bounds = (np.full(self.dim, float(lower)), np.full(self.dim, float(upper)))
+        if max_batch is None:
+            max_batch = max(1, MEMORY_BUDGET // (BYTES_PER_SAMPLE * self.n_samples))
+        if isinstance(max_batch, bool) or not isinstance(max_batch, int) or max_batch < 1:
+            raise ValueError(f"max_batch must be an integer >= 1 or None; got {max_batch!r}")
+        self.max_batch = max_batch
 
     # ------------------------------------------------------------------ properties
 
@@ -167,6 +207,9 @@ class PathProblem:
     def evaluate(self, weights, details: bool = False) -> PathResult:
         """The paper's cost and fitness for a batch of weight vectors.
 
+        A batch larger than :attr:`max_batch` is evaluated chunk by chunk (memory bounded by the
+        chunk, results identical to one call).
+
         Args:
             weights: (B, 16) or (16,) NURBS weights inside ``bounds``, torch tensor or numpy array.
             details: also return the path, joints, times, joint velocities/accelerations and torques.
@@ -175,8 +218,23 @@ class PathProblem:
             :class:`PathResult` with batch size B (1 for a (16,) input).
 
         Raises:
-            ValueError: wrong shape, non-finite or out-of-bounds weights.
+            ValueError: not real numbers, wrong shape, non-finite or out-of-bounds weights
+                (:func:`nurbs_env.validation.check_weights`).
         """
+        w = self.check_weights(weights)
+        if w.shape[0] <= self.max_batch:
+            return self._evaluate(w, details)
+        return PathResult.concatenate([self._evaluate(chunk, details) for chunk in w.split(self.max_batch)])
+
+    __call__ = evaluate
+
+    def check_weights(self, weights) -> Tensor:
+        """Weights (B, 16) checked as ``evaluate`` checks them (the envs' actions go through the same
+        :func:`nurbs_env.validation.check_weights`); ``ValueError`` naming what is wrong."""
+        return check_weights(weights, self.dim, self.bounds, self.dtype, self.device)
+
+    def _evaluate(self, weights, details: bool = False) -> PathResult:
+        """:meth:`evaluate` of one chunk of at most :attr:`max_batch` weight vectors."""
         w = self._check_weights(weights)
         ik = self.ik
         samples = self._nurbs.sample(w)
@@ -215,43 +273,10 @@ class PathProblem:
             )
         return PathResult(**out)
 
-    __call__ = evaluate
-
     # ------------------------------------------------------------------ pieces
 
     def _check_weights(self, weights) -> Tensor:
-        name = "weights"
-        if isinstance(weights, np.ndarray) or not isinstance(weights, Tensor):
-            try:
-                array = np.asarray(weights)
-                if array.dtype.kind not in "fiu":
-                    raise TypeError(f"dtype {array.dtype}")
-                weights = torch.as_tensor(array.astype(np.float64))
-            except (TypeError, ValueError) as err:
-                raise ValueError(f"{name} must be a (B, {self.dim}) or ({self.dim},) array of real numbers; "
-                                 f"got {weights!r}") from err
-        given = tuple(weights.shape)
-        if weights.ndim == 1:
-            weights = weights[None]
-        if weights.ndim != 2 or weights.shape[1] != self.dim or weights.shape[0] == 0:
-            raise ValueError(f"{name} must have shape (B, {self.dim}) or ({self.dim},) with B >= 1; got shape {given}")
-        if weights.dtype.is_complex or weights.dtype == torch.bool:
-            raise ValueError(f"{name} must be real numbers; got dtype {weights.dtype}")
-        if not weights.dtype.is_floating_point and weights.dtype not in (torch.int32, torch.int64):
-            raise ValueError(f"{name} must be real numbers; got dtype {weights.dtype}")
-        w = weights.to(device=self.device, dtype=self.dtype)
-        finite = torch.isfinite(w)
-        if not bool(finite.all()):
-            bad = (~finite).nonzero()[0].tolist()
-            raise ValueError(f"{name} must be finite; got {w[bad[0], bad[1]].item()} at index {tuple(bad)}")
-        lo, hi = (float(b[0]) for b in self.bounds)
-        outside = (w < lo) | (w > hi)
-        if bool(outside.any()):
-            bad = outside.nonzero()[0].tolist()
-            raise ValueError(
-                f"{name} must lie in the bounds [{lo:g}, {hi:g}]; got {w[bad[0], bad[1]].item():g} at index {tuple(bad)}"
-            )
-        return w
+        return self.check_weights(weights)
 
     def _via_points(self, scenario: Scenario, as_tensor) -> tuple[Tensor, Tensor]:
         """Via joints (K, 6) and sign-continuous via poses (K, 7) from the scenario's joints or poses."""
@@ -298,7 +323,8 @@ class PathProblem:
         for k in range(poses.shape[0]):  # K via points, each seeded by the last
             q, valid = nearest_solution(T[k], q_prev, geometry, self.robot.joint_limits)
             if not bool(valid):
-                raise ValueError(f"scenario {self.scenario.name!r}: via pose {k} is not reachable within the joint limits")
+                raise ScenarioError(f"via_poses[{k}]", "is not reachable within the joint limits (no closed-form IK "
+                                    f"solution inside the ranges of {self.robot.name})")
             rows.append(q)
             q_prev = q
         return torch.stack(rows)

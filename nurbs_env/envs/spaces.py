@@ -28,6 +28,8 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
+from nurbs_env.validation import real_array
+
 __all__ = [
     "ACTION_KINDS",
     "MAX_OBSTACLES",
@@ -145,9 +147,12 @@ def action_to_weights(
         row's components lay outside the action box.
 
     Raises:
-        ValueError: the trailing dimension is not D, or an action is NaN or infinite.
+        ValueError: not real numbers (object, string, bool, complex: the message of
+            :func:`nurbs_env.validation.real_array`), the trailing dimension is not D, or an action
+            is NaN or infinite.
     """
-    a = np.asarray(action, dtype=np.float64)
+    a = real_array(action, "action")  # the check PathProblem.evaluate makes of its weights
+    a = a.detach().cpu().double().numpy() if hasattr(a, "detach") else a
     d = lower.shape[0]
     if a.ndim == 0 or a.shape[-1] != d:
         raise ValueError(f"action must have shape (..., {d}); got shape {a.shape}")

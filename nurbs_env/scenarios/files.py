@@ -10,15 +10,15 @@ Schema (every key but one of ``via_joints`` / ``via_poses`` is optional; default
     # via_poses = [[x, y, z, qw, qx, qy, qz], ...]                  # instead: K poses [m], unit quaternion
     # tangents = [[...7 numbers...], ...]     # K rows: d X / d u at the via points (default: chords)
     # end_curvatures = [[...7...], [...7...]] # d2 X / d u2 at the first and last via point (default: 0)
-    n_samples = 100                 # >= 2
-    weight_bounds = [1.0, 10.0]     # 0 < lower < upper
-    link_radius = 0.08              # [m], >= 0
+    n_samples = 100                 # 3 .. 100,000
+    weight_bounds = [1.0, 10.0]     # 0 < lower < upper, upper / lower <= 1e10
+    link_radius = 0.08              # [m], 0 .. 100
     collision_substeps = 4          # >= 1
     # velocity_limits = [...6...]   # > 0 (default: the robot's)
     # acceleration_limits = [...6...]
 
     [[obstacles]]                   # one table per vertical solid cylinder, all lengths in m
-    x = 1.15
+    x = 1.15                        # every obstacle value within +-100 m
     y = 0.0
     radius = 0.06                   # > 0
     z_min = -0.6                    # <= z_max
@@ -103,6 +103,8 @@ def load(name_or_path) -> Scenario:
         entry = _data_dir() / f"{text}.toml"
         return loads(entry.read_text(encoding="utf-8"), source=str(entry), default_name=text)
     path = Path(text)
+    if path.is_dir():
+        raise ValueError(f"scenario {text!r} is a directory, not a TOML file (built-in scenarios: {', '.join(builtin)})")
     if path.is_file():
         try:
             content = path.read_text(encoding="utf-8")

@@ -16,13 +16,37 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["DOF", "IK_METHODS", "OBSTACLE_COLUMNS", "POSE_DIM", "IKSettings", "Scenario", "ScenarioError"]
+__all__ = [
+    "DOF", "IK_METHODS", "LENGTH_LIMIT", "MAX_SAMPLES", "MAX_WEIGHT_RATIO", "MIN_SAMPLES", "OBSTACLE_COLUMNS",
+    "POSE_DIM", "WEIGHT_RANGE", "IKSettings", "Scenario", "ScenarioError",
+]
 
 DOF = 6  #: joints of the arm (the KR15)
 POSE_DIM = 7  #: x, y, z [m], qw, qx, qy, qz
 OBSTACLE_COLUMNS = ("x", "y", "radius", "z_min", "z_max")  #: one obstacle row (x0, y0, r, z_min, z_max) [m]
 IK_METHODS = ("analytic", "iterative")
 _QUAT_TOL = 1e-3  # how far from unit norm a given quaternion may be; it is normalised on construction
+
+MIN_SAMPLES = 3
+"""Fewest curve samples: the joint velocities (a central difference) need an interior sample, and with
+2 samples the path is the chord between the end points (the via points in between are not sampled)."""
+MAX_SAMPLES = 100_000
+"""Most curve samples. Building a PathProblem takes about 0.8 kB per sample and evaluating one weight
+vector about 1.4 kB per sample (both measured at n = 100 and 10,000), so 100,000 samples need about
+80 MB to build and 140 MB per weight vector, which one evaluation chunk still holds
+(:data:`nurbs_env.problem.MEMORY_BUDGET`); 10 million took 7.9 GB before failing."""
+MAX_WEIGHT_RATIO = 1e10
+"""Largest upper / lower weight bound. The 16 x 16 interpolation solve loses accuracy in proportion to
+the weight ratio R: at the via points the curve misses the via poses by about 6e-18 R m (float64,
+paper-obstacle, weights at the bounds: 6e-10 m at R = 1e8, 6e-8 m at 1e10, 5e-6 m at 1e12, 2e-4 m at
+1e14); 1e10 keeps that miss 100 times below the IK's position tolerance."""
+WEIGHT_RANGE = (1e-100, 1e100)
+"""Weights (and so their bounds) stay inside this range, where their powers in the rational basis
+stay finite in float64 (the curve depends only on the ratios of the weights)."""
+LENGTH_LIMIT = 100.0
+"""Largest absolute obstacle coordinate and largest obstacle or link radius [m]. The KR15 reaches 1.6 m;
+anything beyond 100 m is a unit mistake (mm for m), and values near the float64 range turn the
+clearance into inf and break the figures."""
 
 Matrix = tuple[tuple[float, ...], ...]
 
@@ -59,11 +83,13 @@ def real(value, name: str, *, low: float | None = None, high: float | None = Non
     return v
 
 
-def integer(value, name: str, *, low: int) -> int:
+def integer(value, name: str, *, low: int, high: int | None = None) -> int:
+    """An integer >= ``low`` (and <= ``high`` when given)."""
+    expect = f">= {low}" if high is None else f"in [{low}, {high:,}]"
     if not isinstance(value, (numbers.Integral,)) or isinstance(value, (bool, np.bool_)):
-        raise ScenarioError(name, f"must be an integer >= {low}; got {value!r}")
-    if int(value) < low:
-        raise ScenarioError(name, f"must be an integer >= {low}; got {int(value)}")
+        raise ScenarioError(name, f"must be an integer {expect}; got {value!r}")
+    if int(value) < low or (high is not None and int(value) > high):
+        raise ScenarioError(name, f"must be an integer {expect}; got {int(value)}")
     return int(value)
 
 
@@ -144,8 +170,10 @@ class Scenario:
             (X_{k+1} - X_{k-1}) / (u_{k+1} - u_{k-1}), one-sided at the ends.
         end_curvatures: (2, 7) second derivatives at u_0 and u_{K-1}, or None for zeros.
         obstacles: (M, 5) vertical solid cylinders (x0, y0, r, z_min, z_max) [m], M >= 0.
-        n_samples: samples along the curve (>= 2). weight_bounds: (lower, upper), 0 < lower < upper.
-        link_radius: radius [m] of the link capsules (>= 0). collision_substeps: configurations checked
+        n_samples: samples along the curve, in [:data:`MIN_SAMPLES`, :data:`MAX_SAMPLES`] = [3, 100,000].
+        weight_bounds: (lower, upper), 0 < lower < upper, upper / lower <= :data:`MAX_WEIGHT_RATIO`, both
+            inside :data:`WEIGHT_RANGE`.
+        link_radius: radius [m] of the link capsules (in [0, :data:`LENGTH_LIMIT`]). collision_substeps: configurations checked
             per sample interval (>= 1; the motion between consecutive samples is checked too).
         ik: :class:`IKSettings`.
         velocity_limits: (6,) joint speed limits [rad/s] > 0, or None for the robot's.
@@ -194,12 +222,9 @@ class Scenario:
         if self.end_curvatures is not None:
             set_("end_curvatures", matrix(self.end_curvatures, "end_curvatures", POSE_DIM, rows=2))
         set_("obstacles", tuple(_obstacle(row, i) for i, row in enumerate(_rows(self.obstacles, "obstacles"))))
-        set_("n_samples", integer(self.n_samples, "n_samples", low=2))
-        lo, hi = vector(self.weight_bounds, "weight_bounds", 2)
-        if not 0.0 < lo < hi:
-            raise ScenarioError("weight_bounds", f"must satisfy 0 < lower < upper; got [{lo!r}, {hi!r}]")
-        set_("weight_bounds", (lo, hi))
-        set_("link_radius", real(self.link_radius, "link_radius", low=0.0, unit="m"))
+        set_("n_samples", integer(self.n_samples, "n_samples", low=MIN_SAMPLES, high=MAX_SAMPLES))
+        set_("weight_bounds", _weight_bounds(self.weight_bounds))
+        set_("link_radius", real(self.link_radius, "link_radius", low=0.0, high=LENGTH_LIMIT, unit="m"))
         set_("collision_substeps", integer(self.collision_substeps, "collision_substeps", low=1))
         if not isinstance(self.ik, IKSettings):
             raise ScenarioError("ik", f"must be an IKSettings; got {type(self.ik).__name__}")
@@ -236,12 +261,26 @@ def _obstacle(row, i: int) -> tuple[float, ...]:
     name = f"obstacles[{i}]"
     if isinstance(row, (str, bytes)) or not isinstance(row, (Sequence, np.ndarray)) or len(row) != 5:
         raise ScenarioError(name, f"must have the 5 values (x, y, radius, z_min, z_max) [m]; got {row!r}")
-    x, y, r, z_lo, z_hi = (real(v, f"{name}.{c}", unit="m") for v, c in zip(row, OBSTACLE_COLUMNS))
+    x, y, r, z_lo, z_hi = (real(v, f"{name}.{c}", low=-LENGTH_LIMIT, high=LENGTH_LIMIT, unit="m")
+                           for v, c in zip(row, OBSTACLE_COLUMNS))
     if r <= 0.0:
         raise ScenarioError(f"{name}.radius", f"must be > 0 [m]; got {r!r}")
     if z_lo > z_hi:
         raise ScenarioError(f"{name}.z_min", f"must be <= {name}.z_max; got z_min={z_lo!r}, z_max={z_hi!r}")
     return (x, y, r, z_lo, z_hi)
+
+
+def _weight_bounds(value) -> tuple[float, float]:
+    lo, hi = vector(value, "weight_bounds", 2)
+    if not 0.0 < lo < hi:
+        raise ScenarioError("weight_bounds", f"must satisfy 0 < lower < upper; got [{lo!r}, {hi!r}]")
+    if lo < WEIGHT_RANGE[0] or hi > WEIGHT_RANGE[1]:
+        raise ScenarioError("weight_bounds", f"must lie inside [{WEIGHT_RANGE[0]:g}, {WEIGHT_RANGE[1]:g}] "
+                            f"(float64 range of the rational basis); got [{lo!r}, {hi!r}]")
+    if hi / lo > MAX_WEIGHT_RATIO:
+        raise ScenarioError("weight_bounds", f"must have upper / lower <= {MAX_WEIGHT_RATIO:g} (the interpolation "
+                            f"solve's accuracy); got [{lo!r}, {hi!r}], ratio {hi / lo:.3g}")
+    return (lo, hi)
 
 
 def _unit_pose(row: tuple[float, ...], i: int) -> tuple[float, ...]:

@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .executors import Executor
-from .runner import StudyProgress, run_and_render
+from .runner import StudyProgress, run_and_render, study_input
 from .runs import RunSpec
 
 KIND = "compare"
@@ -61,6 +61,11 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
     for name, value, low in (("seeds", seeds, 1), ("popsize", popsize, 2), ("budget", budget, popsize)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
+    if not isinstance(options or {}, Mapping) or not all(isinstance(v, Mapping) for v in (options or {}).values()):
+        raise ValueError(f"options must map optimizer names to mappings of options, e.g. "
+                         f"{{'cma': {{'sigma0': 0.3}}}}; got {options!r}")
     options = {k: dict(v) for k, v in (options or {}).items()}
     stray = sorted(set(options) - set(names))
     if stray:
@@ -90,6 +95,7 @@ def compare(out: str | os.PathLike, *, executor: Executor | None = None, progres
     ``config`` goes to :func:`compare_config`; see :func:`nurbs_env.study.reproduce.reproduce`
     for the other arguments.
     """
-    cfg = compare_config(**config)
+    with study_input():
+        cfg = compare_config(**config)
     return run_and_render(out, KIND, cfg, compare_specs(cfg), render=render, executor=executor, progress=progress,
                           max_runs=max_runs, retry_failed=retry_failed)

@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .executors import Executor
-from .runner import StudyProgress, run_and_render
+from .runner import StudyProgress, run_and_render, study_input
 from .runs import RunSpec
 
 KIND = "reproduce"
@@ -77,8 +77,8 @@ def reproduce_config(scenarios: Sequence[str] = PAPER_SCENARIOS, runs: int = DEF
     for name, value, low in (("runs", runs, 1), ("popsize", popsize, 2), ("iterations", iterations, 1)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise ValueError(f"seed must be an integer; got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
     if not scenarios:
         raise ValueError("scenarios must name at least one scenario; got none")
     return {
@@ -111,9 +111,11 @@ def reproduce(out: str | os.PathLike, *, executor: Executor | None = None, progr
     """Run (or resume) the reproduction in folder ``out`` and write its figures, tables and report.
 
     ``config`` goes to :func:`reproduce_config`. A folder holding another configuration is refused
-    (:class:`~nurbs_env.study.store.ConfigMismatchError`). Figures and the report are written once
+    (:class:`~nurbs_env.study.store.ConfigMismatchError`); a configuration that cannot run is refused
+    before anything is written (:class:`~nurbs_env.study.store.InvalidStudyError`). Figures and the report are written once
     every run is stored (``render=False`` skips them; ``nurbs-env plot`` draws them later).
     """
-    cfg = reproduce_config(**config)
+    with study_input():
+        cfg = reproduce_config(**config)
     return run_and_render(out, KIND, cfg, reproduce_specs(cfg), render=render, executor=executor, progress=progress,
                           max_runs=max_runs, retry_failed=retry_failed)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .runs import RunSpec
-from .store import StudyStore
+from .store import MANIFEST, CorruptStoreError, StudyError, StudyStore
 
 
 @dataclass
@@ -21,7 +21,8 @@ class StudyData:
         root: the study folder.
         kind: ``"reproduce"`` or ``"compare"``.
         config: the manifest's configuration.
-        records: the successful run records, in key order.
+        records: the successful run records of the configured runs (no other file of ``runs/``), in
+            the configuration's order.
         failed: the failed run records.
         scenarios: scenario slugs in configuration order.
         labels: optimiser labels in configuration order.
@@ -40,16 +41,25 @@ class StudyData:
     def load(cls, root: str | os.PathLike) -> StudyData:
         store = StudyStore.load(root)
         cfg = store.config
-        if store.kind == "reproduce":
-            labels = [v["label"] for v in cfg["variants"]]
-            scenario_names = list(cfg["scenarios"])
-        elif store.kind == "compare":
-            labels = list(cfg["optimizers"])
-            scenario_names = [cfg["scenario"]]
-        else:
-            raise ValueError(f"unknown study kind {store.kind!r} in {os.fspath(root)!r}")
+        if store.kind not in ("reproduce", "compare"):
+            raise StudyError(f"unknown study kind {store.kind!r} in {os.fspath(root)!r}")
+        from .runner import study_specs
+
+        try:
+            if store.kind == "reproduce":
+                labels = [v["label"] for v in cfg["variants"]]
+                scenario_names = list(cfg["scenarios"])
+            else:
+                labels = list(cfg["optimizers"])
+                scenario_names = [cfg["scenario"]]
+            specs = study_specs(store.kind, cfg)
+        except (KeyError, TypeError, ValueError) as err:
+            raise CorruptStoreError(f"{store.root / MANIFEST}: its configuration is incomplete or malformed "
+                                    f"({type(err).__name__}: {err}); delete the folder and run the study again") from None
         slugs = [RunSpec("x", "x", s, 0, 1).scenario_slug for s in scenario_names]
-        records = store.records()
+        # exactly the configured runs, each verified against its spec: a stray or copied file in
+        # runs/ is not read, a corrupt one raises CorruptStoreError naming it
+        records = [r for r in (store.read_record(s.key, s.to_dict()) for s in specs) if r is not None]
         ok = [r for r in records if r.get("status") == "ok"]
         failed = [r for r in records if r.get("status") != "ok"]
         return cls(Path(root), store.kind, cfg, ok, failed, slugs, labels, store)

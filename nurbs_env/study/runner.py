@@ -7,22 +7,29 @@ skips what is stored and ends with the same records as an uninterrupted one.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import contextlib
+import dataclasses
+import json
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from .executors import Executor, LocalExecutor
-from .runs import RunSpec, run_safely
-from .store import StudyStore
+from .runs import RunSpec, build_problem, run_safely
+from .store import InvalidStudyError, StudyError, StudyStore
 
 
 @dataclass
 class StudyProgress:
-    """What one call of :func:`run_study` did: keys executed now, skipped (stored), failed now."""
+    """What one call of :func:`run_study` did: keys executed now, skipped (stored, or run by another
+    process meanwhile), failed now, not done yet, and the stored runs that did not verify (key ->
+    why; they were run again or are among ``remaining``)."""
 
     executed: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
     failed: list[str] = field(default_factory=list)
     remaining: list[str] = field(default_factory=list)
+    invalid: dict[str, str] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -33,6 +40,11 @@ def run_study(store: StudyStore, specs: Sequence[RunSpec], *, executor: Executor
               run_fn: Callable = run_safely, max_runs: int | None = None, retry_failed: bool = False,
               progress: bool = False, on_record: Callable[[dict], None] | None = None) -> StudyProgress:
     """Execute the runs of ``specs`` that ``store`` does not hold yet, storing each as it finishes.
+
+    A stored run counts only when it verifies (:meth:`StudyStore.verify`, against its spec); one that
+    does not is run again and listed in ``invalid``. Each run is claimed by its lock first, so
+    processes sharing ``store`` never execute one run twice: runs claimed by another process are
+    left to it, then waited for, and run here only when that process stopped without storing them.
 
     Args:
         store: the study folder.
@@ -52,29 +64,60 @@ def run_study(store: StudyStore, specs: Sequence[RunSpec], *, executor: Executor
     if len(set(keys)) != len(keys):
         dup = sorted({k for k in keys if keys.count(k) > 1})
         raise ValueError(f"specs must have unique keys; duplicated: {dup}")
-    if max_runs is not None and max_runs < 0:
-        raise ValueError(f"max_runs must be >= 0 or None; got {max_runs}")
+    _check_max_runs(max_runs)
     executor = executor or LocalExecutor(1)
     outcome = StudyProgress()
-    pending: list[RunSpec] = []
-    for spec in specs:
-        status = store.status(spec.key)
-        if status == "ok" or (status == "failed" and not retry_failed):
-            outcome.skipped.append(spec.key)
-        else:
-            pending.append(spec)
-    todo = pending if max_runs is None else pending[:max_runs]
-    outcome.remaining = [s.key for s in pending]
+    budget = [len(specs) if max_runs is None else max_runs]
 
+    def done(spec: RunSpec) -> bool:
+        status, problem = store.verify(spec.key, spec.to_dict())
+        if problem:
+            outcome.invalid[spec.key] = problem
+        return status == "ok" or (status == "failed" and not retry_failed)
+
+    pending = [s for s in specs if not done(s)]
+    outcome.skipped = [s.key for s in specs if s not in pending]
+    outcome.remaining = [s.key for s in pending]
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(specs), initial=len(outcome.skipped), unit="run", desc="runs",
-                   dynamic_ncols=True)
+        bar = tqdm(total=len(specs), initial=len(outcome.skipped), unit="run", desc="runs", dynamic_ncols=True)
     try:
+        busy = _execute(store, pending, executor, run_fn, outcome, budget, done, bar, on_record, wait=False)
+        for spec in busy:  # one at a time: never wait for a lock while holding another
+            _execute(store, [spec], executor, run_fn, outcome, budget, done, bar, on_record, wait=True)
+    finally:
+        if bar is not None:
+            bar.close()
+    return outcome
+
+
+def _execute(store, specs, executor, run_fn, outcome, budget, done, bar, on_record, *, wait: bool) -> list[RunSpec]:
+    """Claim and execute ``specs`` (blocking on each claim when ``wait``); the ones claimed elsewhere."""
+    locks, todo, busy = {}, [], []
+    try:
+        for spec in specs:
+            if budget[0] <= len(todo):
+                break
+            lock = store.claim(spec.key, wait=wait)
+            if lock is None:
+                busy.append(spec)
+                continue
+            if done(spec):  # stored by another process since we looked
+                lock.release()
+                outcome.remaining.remove(spec.key)
+                outcome.skipped.append(spec.key)
+                outcome.invalid.pop(spec.key, None)
+                if bar is not None:
+                    bar.update(1)
+                continue
+            locks[spec.key] = lock
+            todo.append(spec)
+        budget[0] -= len(todo)
         for spec, (record, arrays) in executor.map_unordered(run_fn, todo):
             store.write_run(record, arrays)
+            locks.pop(spec.key).release()
             outcome.executed.append(spec.key)
             outcome.remaining.remove(spec.key)
             if record.get("status") != "ok":
@@ -85,9 +128,9 @@ def run_study(store: StudyStore, specs: Sequence[RunSpec], *, executor: Executor
             if on_record is not None:
                 on_record(record)
     finally:
-        if bar is not None:
-            bar.close()
-    return outcome
+        for lock in locks.values():
+            lock.release()
+    return busy
 
 
 def _short(record: dict) -> str:
@@ -96,10 +139,94 @@ def _short(record: dict) -> str:
     return f"fitness {record['best_fitness']:.4f}"
 
 
+def _check_max_runs(max_runs: int | None) -> None:
+    if max_runs is not None and (isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 0):
+        raise InvalidStudyError(f"max_runs must be an integer >= 0 or None; got {max_runs!r}")
+
+
+@contextlib.contextmanager
+def study_input(what: str = "") -> Iterator[None]:
+    """Within the block, a ``ValueError`` (or ``TypeError``) is the caller's input: re-raised as
+    :class:`~nurbs_env.study.store.InvalidStudyError`, prefixed with ``what``."""
+    try:
+        yield
+    except StudyError:
+        raise
+    except (ValueError, TypeError) as err:
+        raise InvalidStudyError(f"{what}{err}") from err
+
+
+def scenario_hashes(specs: Sequence[RunSpec]) -> dict[str, str]:
+    """scenario -> :func:`~nurbs_env.scenarios.content_hash` of every scenario the specs name."""
+    from nurbs_env import scenarios
+
+    out = {}
+    for name in dict.fromkeys(s.scenario for s in specs):
+        with study_input(f"scenario {name!r}: "):
+            out[name] = scenarios.content_hash(scenarios.load(name))
+    return out
+
+
+def stamp(config: Mapping[str, Any], specs: Sequence[RunSpec],
+          hashes: Mapping[str, str]) -> tuple[dict[str, Any], list[RunSpec]]:
+    """The configuration with the scenarios' content hashes and the package version added, and the
+    specs carrying their scenario's hash: what the manifest stores and the runs check."""
+    import nurbs_env
+
+    config = {**config, "scenario_hashes": dict(hashes), "package_version": nurbs_env.__version__}
+    return config, [dataclasses.replace(s, scenario_hash=hashes[s.scenario]) for s in specs]
+
+
+def check_specs(specs: Sequence[RunSpec]) -> None:
+    """Refuse, before any run starts, what would make the runs fail: every scenario with its
+    overrides must build a problem, every optimiser with its options and the smallest seed must be
+    constructible on it (a self-driven one, e.g. SB3, also gets its environment built).
+
+    Raises:
+        InvalidStudyError: the first problem, naming the scenario, the override or the optimiser.
+    """
+    import optimizers
+    from nurbs_env import scenarios
+    from nurbs_env.envs.objective import PathObjective
+
+    problems = {}
+    for spec in specs:
+        key = (spec.scenario, json.dumps(dict(spec.scenario_overrides), sort_keys=True, default=repr))
+        if key in problems:
+            continue
+        with study_input(f"scenario {spec.scenario!r}: "):
+            base = scenarios.load(spec.scenario)
+        with study_input(f"scenario_overrides (--set) of {spec.scenario!r}: "):
+            scenarios.apply_overrides(base, spec.scenario_overrides)
+        with study_input(f"scenario {spec.scenario!r}: "):
+            problems[key] = build_problem(spec.scenario, spec.scenario_overrides)
+    checked = set()
+    for spec in sorted(specs, key=lambda s: s.seed):
+        key = (spec.optimizer, json.dumps(dict(spec.config), sort_keys=True, default=repr), spec.popsize,
+               spec.iterations, spec.scenario, json.dumps(dict(spec.scenario_overrides), sort_keys=True, default=repr))
+        if key in checked:
+            continue
+        checked.add(key)
+        problem = problems[key[4:]]
+        config = dict(spec.config)
+        if spec.iterations is not None:
+            config["iterations"] = spec.iterations
+        with study_input(f"optimizer {spec.optimizer!r} (options {dict(spec.config)}) on {spec.scenario!r}: "):
+            opt = optimizers.make(spec.optimizer, dim=problem.dim, bounds=problem.bounds, popsize=spec.popsize,
+                                  seed=spec.seed, **config)
+            if not callable(getattr(opt, "ask", None)):  # self-driven: it trains on the problem's env
+                PathObjective(problem).make_sb3_vec_env(1).close()
+
+
 def run_and_render(out, kind: str, config: dict, specs: Sequence[RunSpec], *, render: bool = True,
                    **run_options) -> StudyProgress:
-    """Open (or create) the study folder ``out`` for ``config``, run the missing ``specs``
-    (:func:`run_study` with ``run_options``) and, once every run is stored, draw its figures and report."""
+    """Check the study (:func:`check_specs`), open (or create) the study folder ``out`` for
+    ``config`` (stamped with the scenarios' content hashes and the package version, :func:`stamp`),
+    run the missing ``specs`` (:func:`run_study` with ``run_options``) and, once every run is
+    stored, draw its figures and report. Nothing is written before the checks pass."""
+    _check_max_runs(run_options.get("max_runs"))
+    config, specs = stamp(config, specs, scenario_hashes(specs))
+    check_specs(specs)
     store = StudyStore.create_or_open(out, kind, config)
     outcome = run_study(store, specs, **run_options)
     if render and outcome.complete:
@@ -107,3 +234,15 @@ def run_and_render(out, kind: str, config: dict, specs: Sequence[RunSpec], *, re
 
         render_study(out)
     return outcome
+
+
+def study_specs(kind: str, config: Mapping[str, Any]) -> list[RunSpec]:
+    """Every run a stored study configures (its kind's spec list, stamped with the stored hashes)."""
+    from . import compare, reproduce
+
+    make = {reproduce.KIND: reproduce.reproduce_specs, compare.KIND: compare.compare_specs}.get(kind)
+    if make is None:
+        raise StudyError(f"unknown study kind {kind!r}")
+    specs = make(config)
+    hashes = config.get("scenario_hashes") or {}
+    return [dataclasses.replace(s, scenario_hash=hashes.get(s.scenario)) for s in specs]

@@ -41,7 +41,10 @@ class RunSpec:
         iterations: the schedule horizon given to the optimiser (``iterations=``), or None.
         config: further keyword options of the optimiser.
         scenario_overrides: fields of the scenario replaced before the problem is built
-            (e.g. ``{"n_samples": 40}`` for quick tests).
+            (e.g. ``{"n_samples": 40}`` for quick tests, ``{"ik": {"method": "iterative"}}``;
+            :func:`nurbs_env.scenarios.apply_overrides`).
+        scenario_hash: :func:`nurbs_env.scenarios.content_hash` of the scenario (before the
+            overrides) the study was started on, or None; a run refuses a scenario that differs.
     """
 
     label: str
@@ -53,10 +56,15 @@ class RunSpec:
     iterations: int | None = None
     config: Mapping[str, Any] = field(default_factory=dict)
     scenario_overrides: Mapping[str, Any] = field(default_factory=dict)
+    scenario_hash: str | None = None
 
     def __post_init__(self) -> None:
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", self.label):
+        if not isinstance(self.label, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", self.label):
             raise ValueError(f"label must be letters, digits and _.+- (a file name); got {self.label!r}")
+        for name, low in (("seed", 0), ("budget", 1), ("popsize", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
 
     @property
     def scenario_slug(self) -> str:
@@ -79,21 +87,25 @@ class RunSpec:
 
 
 @functools.lru_cache(maxsize=8)
-def _problem(scenario: str, overrides_json: str):
+def _problem(scenario: str, overrides_json: str, scenario_hash: str | None):
     # Built once per process and scenario: construction only (evaluate is pure, nothing cached).
     from nurbs_env import scenarios
     from nurbs_env.problem import PathProblem
 
     scn = scenarios.load(scenario)
-    overrides = json.loads(overrides_json)
-    if overrides:
-        scn = dataclasses.replace(scn, **overrides)
-    return PathProblem(scn)
+    if scenario_hash is not None and scenarios.content_hash(scn) != scenario_hash:
+        raise ValueError(f"scenario {scenario!r} changed since the study started (its content hash differs "
+                         "from the manifest's); restore it or start a new study")
+    return PathProblem(scenarios.apply_overrides(scn, json.loads(overrides_json)))
 
 
-def build_problem(scenario: str, overrides: Mapping[str, Any] | None = None):
-    """The :class:`~nurbs_env.PathProblem` of ``scenario`` with ``overrides`` applied."""
-    return _problem(scenario, json.dumps(dict(overrides or {}), sort_keys=True))
+def build_problem(scenario: str, overrides: Mapping[str, Any] | None = None, scenario_hash: str | None = None):
+    """The :class:`~nurbs_env.PathProblem` of ``scenario`` with ``overrides`` applied.
+
+    ``scenario_hash``: when given, the scenario's :func:`~nurbs_env.scenarios.content_hash` must
+    equal it (else ``ValueError``).
+    """
+    return _problem(scenario, json.dumps(dict(overrides or {}), sort_keys=True), scenario_hash)
 
 
 def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -117,7 +129,7 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     from nurbs_env.envs.objective import PathObjective
 
     t0 = time.perf_counter()
-    problem = build_problem(spec.scenario, spec.scenario_overrides)
+    problem = build_problem(spec.scenario, spec.scenario_overrides, spec.scenario_hash)
     objective = PopulationLog(PathObjective(problem))
     config = dict(spec.config)
     if spec.iterations is not None:

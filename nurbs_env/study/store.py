@@ -1,23 +1,37 @@
-"""The on-disk store of a study: one manifest, one file per finished run, nothing lost.
+"""The on-disk store of a study: one manifest, one file pair per finished run, nothing lost or faked.
 
 Layout of a study folder::
 
-    DIR/study.json              manifest: study kind + its configuration (refuses a different one)
-    DIR/runs/<key>.json         one record per finished run (the completion marker)
-    DIR/runs/<key>.npz          the arrays of that run's best path (optional, written first)
+    DIR/study.json              manifest: study kind + its configuration (refuses a different one);
+                                written first, before anything else in DIR
+    DIR/runs/<key>.npz          the arrays of that run's best path (written first)
+    DIR/runs/<key>.json         one record per finished run, holding the SHA-256 of its .npz
+    DIR/.study.lock             exclusive lock while the manifest is created or compared
+    DIR/runs/.<key>.lock        held by the process executing run <key>
 
 Every file is written atomically (a temporary file in the same folder, flushed, fsynced, then
 ``os.replace``), so a crash or Ctrl-C leaves either the old state or the complete new file, never a
-half-written one. A run counts as done when its JSON record exists; rerunning a study skips it.
+half-written one. A run counts as done only when it *verifies*: its JSON parses, names this key and
+the very spec the study configures, and (for a successful run) its ``.npz`` exists with the checksum
+the record holds. Anything else is not done: a resumed study runs it again, a reader
+(:meth:`StudyStore.read_record`, :meth:`StudyStore.read_arrays`) raises :class:`CorruptStoreError`
+naming the file and how to recover.
+
+Concurrency: several processes may run one study folder at once. Each run is claimed by an
+exclusive lock (``filelock``, an ``fcntl`` lock on POSIX) before it executes, so a run is executed by
+one process only; the others skip it while it is claimed and, once they have nothing else to do,
+wait for its lock and run it themselves only if the claimant died without storing it.
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import math
 import os
 import time
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -26,11 +40,24 @@ import numpy as np
 
 MANIFEST = "study.json"
 RUNS = "runs"
-FORMAT_VERSION = 1
+LOCK = ".study.lock"
+FORMAT_VERSION = 2  # 2: records hold arrays_sha256
 
 
-class ConfigMismatchError(ValueError):
+class StudyError(ValueError):
+    """A study that cannot go on for a reason the user can fix (the CLI prints it as one line)."""
+
+
+class ConfigMismatchError(StudyError):
     """An existing study folder holds a study with another configuration."""
+
+
+class InvalidStudyError(StudyError):
+    """A study configuration refused before any run starts (a scenario, an override, an optimiser...)."""
+
+
+class CorruptStoreError(StudyError):
+    """A file of a study folder that does not read back or does not verify; the message names it."""
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -127,7 +154,7 @@ class StudyStore:
     # -- opening -------------------------------------------------------------------------------
     @classmethod
     def create_or_open(cls, root: str | os.PathLike, kind: str, config: Mapping) -> StudyStore:
-        """Open the study in ``root``, creating it if needed.
+        """Open the study in ``root``, creating it if needed (under the folder's lock).
 
         Args:
             root: the study folder; created when missing. An existing, non-empty folder that is not
@@ -138,46 +165,73 @@ class StudyStore:
         Raises:
             ConfigMismatchError: the folder holds a study of another kind or configuration; the
                 message names every differing key with both values.
+            CorruptStoreError: the manifest does not read back.
+            OSError: ``root`` cannot be created (a file in the way, no permission).
         """
         root = Path(root)
         config = to_jsonable(config)
         manifest_path = root / MANIFEST
-        if manifest_path.exists():
-            store = cls.load(root)
-            old_cfg = store.manifest.get("config", {})
-            lines = []
-            diffs = config_differences(old_cfg, config)
-            if store.manifest.get("kind") != kind:
-                diffs.insert(0, "kind")
-                lines.append(f"  kind: existing {store.manifest.get('kind')!r}, requested {kind!r}")
-            if diffs:
-                fa, fb = _flatten(to_jsonable(old_cfg)), _flatten(config)
-                lines += [f"  {k}: existing {fa.get(k, '<absent>')!r}, requested {fb.get(k, '<absent>')!r}"
-                          for k in diffs if k != "kind"]
+        root.mkdir(parents=True, exist_ok=True)
+        with _lock(root / LOCK):
+            if manifest_path.exists():
+                store = cls.load(root)
+                store._check_same(kind, config)
+                return store
+            if any(p for p in root.iterdir() if not p.name.startswith(".")):
                 raise ConfigMismatchError(
-                    f"output folder {os.fspath(root)!r} already holds a study with a different "
-                    f"configuration (differing keys: {', '.join(diffs)}):\n" + "\n".join(lines)
-                    + "\nchoose another output folder, or delete this one to start over")
-            return store
-        if root.exists() and any(p for p in root.iterdir() if not p.name.startswith(".")):
+                    f"output folder {os.fspath(root)!r} exists, is not empty and holds no study "
+                    f"({MANIFEST} missing); choose an empty or new folder")
+            manifest = {"format": FORMAT_VERSION, "kind": kind, "config": config,
+                        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "versions": _versions()}
+            atomic_write_text(manifest_path, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+            (root / RUNS).mkdir(exist_ok=True)
+            return cls(root, manifest)
+
+    def _check_same(self, kind: str, config: Mapping) -> None:
+        old_cfg = self.manifest.get("config", {})
+        lines = []
+        diffs = config_differences(old_cfg, config)
+        if self.manifest.get("kind") != kind:
+            diffs.insert(0, "kind")
+            lines.append(f"  kind: existing {self.manifest.get('kind')!r}, requested {kind!r}")
+        if self.manifest.get("format") != FORMAT_VERSION:
+            diffs.insert(0, "format")
+            lines.append(f"  format: existing {self.manifest.get('format')!r}, requested {FORMAT_VERSION!r}")
+        if diffs:
+            fa, fb = _flatten(to_jsonable(old_cfg)), _flatten(config)
+            lines += [f"  {k}: existing {fa.get(k, '<absent>')!r}, requested {fb.get(k, '<absent>')!r}"
+                      for k in diffs if k not in ("kind", "format")]
+            hint = ""
+            if any(k.startswith("scenario_hashes") for k in diffs):
+                hint = "\na scenario's content changed since the study started (a TOML file edited?)"
+            if any(k.startswith("package_version") for k in diffs):
+                hint += "\nthe study was started by another nurbs-env version"
             raise ConfigMismatchError(
-                f"output folder {os.fspath(root)!r} exists, is not empty and holds no study "
-                f"({MANIFEST} missing); choose an empty or new folder")
-        (root / RUNS).mkdir(parents=True, exist_ok=True)
-        manifest = {"format": FORMAT_VERSION, "kind": kind, "config": config,
-                    "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "versions": _versions()}
-        atomic_write_text(manifest_path, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-        return cls(root, manifest)
+                f"output folder {os.fspath(self.root)!r} already holds a study with a different "
+                f"configuration (differing keys: {', '.join(diffs)}):\n" + "\n".join(lines) + hint
+                + "\nchoose another output folder, or delete this one to start over")
 
     @classmethod
     def load(cls, root: str | os.PathLike) -> StudyStore:
-        """Open an existing study folder for reading; ``ValueError`` when it holds no study."""
+        """Open an existing study folder for reading.
+
+        Raises:
+            StudyError: ``root`` holds no study.
+            CorruptStoreError: its manifest does not read back (the file named).
+        """
         root = Path(root)
         manifest_path = root / MANIFEST
         if not manifest_path.is_file():
-            raise ValueError(f"{os.fspath(root)!r} is not a study folder: {MANIFEST} is missing")
-        manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
-        (root / RUNS).mkdir(exist_ok=True)
+            raise StudyError(f"{os.fspath(root)!r} is not a study folder: {MANIFEST} is missing")
+        recover = "the study's configuration is lost: delete the folder and run the study again"
+        try:
+            manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise CorruptStoreError(f"{manifest_path}: not a valid study manifest ({err}); {recover}") from None
+        if not (isinstance(manifest, dict) and isinstance(manifest.get("kind"), str)
+                and isinstance(manifest.get("config"), dict)):
+            raise CorruptStoreError(f"{manifest_path}: not a study manifest (an object with 'kind' and 'config' "
+                                    f"expected; got {_short(manifest)}); {recover}")
         return cls(root, manifest)
 
     # -- properties ----------------------------------------------------------------------------
@@ -196,51 +250,156 @@ class StudyStore:
 
     # -- runs ----------------------------------------------------------------------------------
     def has(self, key: str) -> bool:
-        """Whether a record (finished or failed) of run ``key`` exists."""
+        """Whether a record file (finished, failed or corrupt) of run ``key`` exists."""
         return self.run_path(key).is_file()
 
-    def status(self, key: str) -> str | None:
-        """``"ok"``, ``"failed"`` or ``None`` when the run has no record."""
-        record = self.read_record(key)
-        return None if record is None else record.get("status")
+    def status(self, key: str, spec: Mapping | None = None) -> str | None:
+        """``"ok"`` or ``"failed"`` for a run that verifies (see :meth:`verify`), else ``None``."""
+        return self.verify(key, spec)[0]
+
+    def verify(self, key: str, spec: Mapping | None = None) -> tuple[str | None, str | None]:
+        """``(status, problem)`` of run ``key``: ``("ok" | "failed", None)`` when its files verify,
+        ``(None, None)`` when it has no record, ``(None, why)`` when its files do not verify.
+
+        Args:
+            key: the run's key.
+            spec: the spec the study configures for ``key`` (``RunSpec.to_dict()``); when given, the
+                record must hold exactly it.
+        """
+        path = self.run_path(key)
+        if not path.is_file():
+            return None, None
+        try:
+            record = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            return None, f"{path} does not read back ({err})"
+        if not isinstance(record, dict) or record.get("key") != key or record.get("status") not in ("ok", "failed"):
+            return None, f"{path} is not the record of run {key!r} (no 'key' {key!r} with a status)"
+        if spec is not None and record.get("spec") != to_jsonable(spec):
+            return None, f"{path} holds another spec than the study configures for {key!r}"
+        if record["status"] == "ok":
+            if "arrays_sha256" not in record:
+                return None, f"{path} has no arrays checksum (not written by StudyStore.write_run)"
+            problem = self._check_arrays(key, record["arrays_sha256"])
+            if problem:
+                return None, problem
+        return record["status"], None
+
+    def _check_arrays(self, key: str, digest: str | None) -> str | None:
+        npz = self.run_path(key, ".npz")
+        if digest is None:
+            return None
+        if not npz.is_file():
+            return f"{npz} is missing"
+        if _sha256(npz.read_bytes()) != digest:
+            return f"{npz} does not match the checksum in its record (truncated or replaced)"
+        return None
 
     def write_run(self, record: Mapping, arrays: Mapping[str, np.ndarray] | None = None) -> None:
-        """Store one run atomically: the arrays (``.npz``) first, the JSON record last.
+        """Store one run atomically: the arrays (``.npz``) first, the JSON record (with the arrays'
+        SHA-256 as ``arrays_sha256``, None without arrays) last.
 
         Args:
             record: a JSON-able mapping with at least ``key`` and ``status``.
             arrays: optional named arrays (e.g. the best path's ``times (n,)``, ``torques (n, 6)``).
         """
         key = record["key"]
+        digest = None
         if arrays:
             buffer = io.BytesIO()
             np.savez_compressed(buffer, **{k: np.asarray(v) for k, v in arrays.items()})
-            atomic_write_bytes(self.run_path(key, ".npz"), buffer.getvalue())
-        text = json.dumps(to_jsonable(record), indent=1, sort_keys=True, allow_nan=False)
+            data = buffer.getvalue()
+            digest = _sha256(data)
+            atomic_write_bytes(self.run_path(key, ".npz"), data)
+        text = json.dumps(to_jsonable({**record, "arrays_sha256": digest}), indent=1, sort_keys=True,
+                          allow_nan=False)
         atomic_write_text(self.run_path(key), text + "\n")
 
-    def read_record(self, key: str) -> dict | None:
-        path = self.run_path(key)
-        if not path.is_file():
+    def _recover(self, key: str) -> str:
+        return (f"rerun the study's command to run it again (with --retry-failed if it is stored as failed), "
+                f"or delete {self.run_path(key)} and {self.run_path(key, '.npz').name}")
+
+    def read_record(self, key: str, spec: Mapping | None = None) -> dict | None:
+        """The record of run ``key``, None when it has none.
+
+        Raises:
+            CorruptStoreError: the record (or, for a successful run, its arrays) does not verify.
+        """
+        status, problem = self.verify(key, spec)
+        if problem:
+            raise CorruptStoreError(f"{problem}; {self._recover(key)}")
+        if status is None:
             return None
-        return json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(self.run_path(key).read_text(encoding="utf-8"))
 
     def read_arrays(self, key: str) -> dict[str, np.ndarray]:
-        """The arrays stored with run ``key`` (empty when none were stored)."""
-        path = self.run_path(key, ".npz")
-        if not path.is_file():
-            return {}
-        with np.load(path) as data:
-            return {k: data[k] for k in data.files}
+        """The arrays stored with run ``key`` (empty when none were stored).
 
-    def records(self) -> list[dict]:
-        """Every stored run record, sorted by key."""
-        out = []
-        for path in sorted((self.root / RUNS).glob("*.json")):
-            if path.name.startswith("."):
-                continue
-            out.append(json.loads(path.read_text(encoding="utf-8")))
-        return out
+        Raises:
+            CorruptStoreError: the ``.npz`` is missing, truncated or does not match its record.
+        """
+        record = self.read_record(key)
+        if record is None or record.get("arrays_sha256") is None:
+            return {}
+        path = self.run_path(key, ".npz")
+        try:
+            with np.load(path) as data:
+                return {k: data[k] for k in data.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:  # changed since read_record
+            raise CorruptStoreError(f"{path} does not read back ({err}); {self._recover(key)}") from None
+
+    def records(self, keys: list[str] | None = None) -> list[dict]:
+        """The records of the runs ``keys`` that have one (every ``runs/*.json`` when None), in order.
+
+        Raises:
+            CorruptStoreError: one of them does not verify.
+        """
+        if keys is None:
+            keys = sorted(p.stem for p in (self.root / RUNS).glob("*.json") if not p.name.startswith("."))
+        return [r for r in (self.read_record(k) for k in keys) if r is not None]
+
+    # -- locks ---------------------------------------------------------------------------------
+    def claim(self, key: str, *, wait: bool = False):
+        """The exclusive lock of run ``key`` (release it with ``.release()``), or None when another
+        process holds it and ``wait`` is False. With ``wait``, block until it is free."""
+        lock = _file_lock(self.root / RUNS / f".{key}.lock")
+        import filelock
+
+        try:
+            lock.acquire(timeout=-1 if wait else 0)
+        except filelock.Timeout:
+            return None
+        return lock
+
+
+def _file_lock(path: Path):
+    import filelock
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return filelock.FileLock(os.fspath(path), thread_local=False)
+
+
+class _lock:
+    """``with _lock(path):`` holds an exclusive lock on the file ``path`` (blocking)."""
+
+    def __init__(self, path: Path):
+        self._lock = _file_lock(path)
+
+    def __enter__(self):
+        self._lock.acquire()
+        return self
+
+    def __exit__(self, *exc):
+        self._lock.release()
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _versions() -> dict[str, str]:

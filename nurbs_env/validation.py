@@ -1,0 +1,85 @@
+"""The one check of weight vectors and actions that ``PathProblem.evaluate`` and the envs' ``step`` share.
+
+:func:`real_array` refuses what is not an array of real numbers (objects, strings, bools, complex
+numbers) with one message for every entry point; :func:`check_weights` adds the shape, finiteness and
+bounds checks of NURBS weights.
+
+>>> real_array([1, 2.5], "weights").dtype
+dtype('float64')
+>>> real_array(["1", "2"], "action")
+Traceback (most recent call last):
+...
+ValueError: action must be an array of real numbers (int or float); got dtype <U1
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import Tensor
+
+__all__ = ["check_weights", "real_array"]
+
+_REAL_TORCH = (torch.float16, torch.bfloat16, torch.float32, torch.float64,
+               torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8)
+
+
+def real_array(value, name: str) -> np.ndarray | Tensor:
+    """``value`` as a float64 numpy array, or a torch tensor of a real dtype left as it is.
+
+    Raises:
+        ValueError: an object, string, bool or complex array (or anything numpy cannot read as an
+            array), naming ``name`` and the dtype given.
+    """
+    if isinstance(value, Tensor):
+        if value.dtype not in _REAL_TORCH:
+            raise ValueError(f"{name} must be an array of real numbers (int or float); got dtype {value.dtype}")
+        return value
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError) as err:  # ragged lists
+        raise ValueError(f"{name} must be an array of real numbers (int or float); got {value!r}") from err
+    if array.dtype.kind not in "fiu":
+        raise ValueError(f"{name} must be an array of real numbers (int or float); got dtype {array.dtype}")
+    return array.astype(np.float64)
+
+
+def check_weights(weights, dim: int, bounds: tuple[np.ndarray, np.ndarray], dtype: torch.dtype,
+                  device: torch.device | str) -> Tensor:
+    """Weights (B, dim) as a tensor of ``dtype`` on ``device``, checked.
+
+    Args:
+        weights: (B, dim) or (dim,) real numbers (numpy, torch, nested lists).
+        dim: the number of weights D.
+        bounds: (lower (D,), upper (D,)); every weight must lie in [lower, upper].
+        dtype, device: of the tensor returned.
+
+    Returns:
+        (B, dim) tensor (B = 1 for a (dim,) input).
+
+    Raises:
+        ValueError: not real numbers, a wrong shape, a non-finite or an out-of-bounds value; the
+            message names ``weights``, the expectation and what was given.
+    """
+    name = "weights"
+    weights = real_array(weights, name)
+    if isinstance(weights, np.ndarray):
+        weights = torch.as_tensor(weights)
+    given = tuple(weights.shape)
+    if weights.ndim == 1:
+        weights = weights[None]
+    if weights.ndim != 2 or weights.shape[1] != dim or weights.shape[0] == 0:
+        raise ValueError(f"{name} must have shape (B, {dim}) or ({dim},) with B >= 1; got shape {given}")
+    w = weights.to(device=device, dtype=dtype)
+    finite = torch.isfinite(w)
+    if not bool(finite.all()):
+        bad = (~finite).nonzero()[0].tolist()
+        raise ValueError(f"{name} must be finite; got {w[bad[0], bad[1]].item()} at index {tuple(bad)}")
+    lo, hi = (float(b[0]) for b in bounds)
+    outside = (w < lo) | (w > hi)
+    if bool(outside.any()):
+        bad = outside.nonzero()[0].tolist()
+        raise ValueError(
+            f"{name} must lie in the bounds [{lo:g}, {hi:g}]; got {w[bad[0], bad[1]].item():g} at index {tuple(bad)}"
+        )
+    return w
