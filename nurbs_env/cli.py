@@ -127,10 +127,11 @@ def cmd_reproduce(args) -> int:
     executor = _executor(args)
     print(f"reproduce: {', '.join(scenarios)}, {args.runs} runs x {len(R.VARIANTS)} variants, "
           f"{args.popsize} particles x {args.iterations} iterations, {executor.describe()} -> {out}", flush=True)
-    outcome = R.reproduce(out, scenarios=scenarios, runs=args.runs, seed=args.seed, popsize=args.popsize,
-                          iterations=args.iterations, scenario_overrides=_overrides(args.overrides),
-                          executor=executor, progress=not args.no_progress, max_runs=args.max_runs,
-                          retry_failed=args.retry_failed)
+    with executor:
+        outcome = R.reproduce(out, scenarios=scenarios, runs=args.runs, seed=args.seed, popsize=args.popsize,
+                              iterations=args.iterations, scenario_overrides=_overrides(args.overrides),
+                              executor=executor, progress=not args.no_progress, max_runs=args.max_runs,
+                              retry_failed=args.retry_failed)
     code = _finish(outcome, out, "reproduce")
     if outcome.complete:
         for md in sorted(out.glob("table_*.md")):
@@ -153,10 +154,11 @@ def cmd_compare(args) -> int:
     executor = _executor(args)
     print(f"compare: {', '.join(names)} on {args.scenario}, {args.seeds} seeds, budget {args.budget}, "
           f"{executor.describe()} -> {out}", flush=True)
-    outcome = C.compare(out, optimizers=names, scenario=args.scenario, seeds=args.seeds, budget=args.budget,
-                        seed=args.seed, popsize=args.popsize, options=options, target=args.target,
-                        scenario_overrides=_overrides(args.overrides), executor=executor,
-                        progress=not args.no_progress, max_runs=args.max_runs, retry_failed=args.retry_failed)
+    with executor:
+        outcome = C.compare(out, optimizers=names, scenario=args.scenario, seeds=args.seeds, budget=args.budget,
+                            seed=args.seed, popsize=args.popsize, options=options, target=args.target,
+                            scenario_overrides=_overrides(args.overrides), executor=executor,
+                            progress=not args.no_progress, max_runs=args.max_runs, retry_failed=args.retry_failed)
     code = _finish(outcome, out, "compare")
     if outcome.complete:
         print("\n" + (out / "summary.md").read_text())

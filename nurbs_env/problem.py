@@ -44,7 +44,8 @@ MEMORY_BUDGET = 256 * 2**20
 is evaluated in chunks of that size, so memory stays bounded whatever B is."""
 BYTES_PER_SAMPLE = 2_000
 """Peak memory of ``evaluate`` per weight vector and curve sample [bytes], rounded up from the
-measured 1.4 kB (``nurbs-env bench problem`` prints the peak per evaluation)."""
+largest measured, 1.8 kB at n = 100 (0.3 kB at n = 1,000; ``nurbs-env bench problem`` prints the
+peak of each evaluation)."""
 
 #: Bisection steps of the segment-cylinder searches: error <= 2^-25 = 3e-8 m per metre of segment.
 COLLISION_ITERATIONS = 24

@@ -3,12 +3,16 @@
 Run as ``python -m nurbs_env.bench problem``. Prints, for each scenario, evaluations/s of the whole
 ``evaluate`` at batch 1, 20, 256 and 1024, the time of each stage (NURBS solve and sampling, IK along
 the path, timing, collision; dynamics only with ``details=True``), and the wall time of the paper's
-protocol: 40 batches of 20 (800 evaluations per PSO run).
+protocol: 40 batches of 20 (800 evaluations per PSO run). The ``peak MB`` column is the resident
+memory the call adds at its peak (sampled every millisecond from ``/proc/self/statm`` on Linux); a
+last row evaluates a batch of 20,000 to show that chunking (``PathProblem.max_batch``) bounds it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import threading
 import time
 
 import numpy as np
@@ -27,6 +31,35 @@ def _best_of(fn, repeats: int) -> float:
         fn()
         best = min(best, time.perf_counter() - t)
     return best
+
+
+def peak_memory(fn) -> tuple[float, object]:
+    """(peak resident memory added while ``fn()`` ran [bytes], its result); NaN where
+    ``/proc/self/statm`` does not exist (not Linux)."""
+    statm = "/proc/self/statm"
+    if not os.path.exists(statm):
+        return float("nan"), fn()
+    page = os.sysconf("SC_PAGE_SIZE")
+
+    def rss() -> int:
+        with open(statm) as fh:
+            return int(fh.read().split()[1]) * page
+
+    base, peak, stop = rss(), [0], threading.Event()
+
+    def sample() -> None:
+        while not stop.is_set():
+            peak[0] = max(peak[0], rss())
+            time.sleep(0.001)
+
+    thread = threading.Thread(target=sample, daemon=True)
+    thread.start()
+    try:
+        out = fn()
+    finally:
+        stop.set()
+        thread.join()
+    return max(peak[0], rss()) - base, out
 
 
 def stage_times(problem: PathProblem, weights: torch.Tensor, repeats: int = 3) -> dict[str, float]:
@@ -64,17 +97,27 @@ def run(args: argparse.Namespace) -> None:
     for name in args.scenarios:
         problem = PathProblem(name)
         print(f"\n== {name}: evaluate(weights (B, 16)), n = {problem.n_samples} samples")
-        header = f"{'batch':>6} {'eval/s':>9} {'ms/call':>9} | " + " ".join(f"{s:>10}" for s in ("nurbs", "ik", "timing", "collision", "dynamics*"))
+        header = f"{'batch':>6} {'eval/s':>9} {'ms/call':>9} {'peak MB':>8} | " + " ".join(f"{s:>10}" for s in ("nurbs", "ik", "timing", "collision", "dynamics*"))
         print(header + "   (stage columns: ms per call)")
         for batch in args.batches:
             w = torch.as_tensor(rng.uniform(1.0, 10.0, (batch, problem.dim)))
             problem.evaluate(w)  # warm-up
             total = _best_of(lambda: problem.evaluate(w), args.repeats)
+            peak, _ = peak_memory(lambda: problem.evaluate(w))
             stages = stage_times(problem, w, args.repeats)
             cols = " ".join(f"{1e3 * stages[s]:>10.2f}" for s in ("nurbs", "ik", "timing", "collision", "dynamics*"))
-            print(f"{batch:>6} {batch / total:>9.0f} {1e3 * total:>9.2f} | {cols}")
+            print(f"{batch:>6} {batch / total:>9.0f} {1e3 * total:>9.2f} {peak / 2**20:>8.1f} | {cols}")
             if batch == 1024:
                 rows.append(headline("problem", f"{name}: evaluations/s, batch 1024", batch / total, "1/s", at_least=2000))
+        if args.large:
+            w = torch.as_tensor(rng.uniform(1.0, 10.0, (args.large, problem.dim)))
+            t = time.perf_counter()
+            peak, _ = peak_memory(lambda: problem.evaluate(w))
+            seconds = time.perf_counter() - t
+            print(f"{args.large:>6} {args.large / seconds:>9.0f} {1e3 * seconds:>9.0f} {peak / 2**20:>8.1f} | "
+                  f"in chunks of max_batch = {problem.max_batch}")
+            rows.append(headline("problem", f"{name}: peak memory of evaluate, batch {args.large}", peak / 2**20, "MB",
+                                 at_most=512))
         w = rng.uniform(1.0, 10.0, (40, 20, problem.dim))
         t = time.perf_counter()
         for it in range(40):  # the paper's protocol: 40 iterations of 20 particles, one batch each
@@ -91,4 +134,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenarios", nargs="+", default=["paper-free", "paper-obstacle"])
     parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--large", type=int, default=20_000,
+                        help="batch of the last row, evaluated in chunks (0: skip; default 20,000)")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")

@@ -33,7 +33,8 @@ def real_array(value, name: str) -> np.ndarray | Tensor:
     """
     if isinstance(value, Tensor):
         if value.dtype not in _REAL_TORCH:
-            raise ValueError(f"{name} must be an array of real numbers (int or float); got dtype {value.dtype}")
+            dtype = str(value.dtype).removeprefix("torch.")  # spelt as numpy spells it: one message
+            raise ValueError(f"{name} must be an array of real numbers (int or float); got dtype {dtype}")
         return value
     try:
         array = np.asarray(value)

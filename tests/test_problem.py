@@ -320,3 +320,40 @@ def test_acceleration_limits_lengthen_the_travel_time(free):
     dt = (slow.times[:, 1:] - slow.times[:, :-1])[..., None]
     speed = (slow.joints[:, 1:] - slow.joints[:, :-1]).abs() / dt / free.robot.velocity_limits
     assert speed.max() <= 1.0 + 1e-9
+
+
+# ---------------------------------------------------------------------------- bounded memory (issue 13)
+
+
+def test_a_batch_above_max_batch_is_evaluated_in_chunks_with_the_same_result(obstacle):
+    """Chunks of 7 give the one-call result: bit-equal where no batched matrix product is involved,
+    else equal to rounding (BLAS blocks a product by batch size; the same happens between any two B)."""
+    w = np.random.default_rng(3).uniform(1.0, 10.0, (23, 16))
+    whole = obstacle.evaluate(w, details=True)
+    chunked = PathProblem(obstacle.scenario, max_batch=7)
+    assert chunked.max_batch == 7 and obstacle.max_batch >= 1000
+    parts = chunked.evaluate(w, details=True)
+    assert len(parts) == 23
+    for f in dataclasses.fields(whole):
+        a, b = getattr(whole, f.name), getattr(parts, f.name)
+        for key in (a if isinstance(a, dict) else [None]):
+            x, y = (a[key], b[key]) if key is not None else (a, b)
+            assert x.shape == y.shape and x.dtype == y.dtype, f.name
+            if x.dtype.is_floating_point:
+                torch.testing.assert_close(y, x, rtol=1e-9, atol=1e-9, msg=f"{f.name} {key or ''}")
+            else:
+                assert torch.equal(x, y), f.name
+    # each chunk is exactly what evaluating it alone gives
+    alone = chunked.evaluate(w[7:14])
+    assert torch.equal(parts.cost[7:14], alone.cost) and torch.equal(parts.terms["time"][7:14], alone.terms["time"])
+    with pytest.raises(ValueError, match="max_batch must be an integer >= 1"):
+        PathProblem("paper-free", max_batch=0)
+
+
+def test_an_unreachable_via_pose_names_the_field_and_the_file(tmp_path):
+    base = scenarios.load("paper-free")
+    poses = [[0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0], [5.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]]  # 5 m: out of reach
+    path = tmp_path / "far.toml"
+    path.write_text(scenarios.to_toml(dataclasses.replace(base, via_joints=None, via_poses=poses)))
+    with pytest.raises(scenarios.ScenarioError, match=r"far.toml: via_poses\[\d\] is not reachable"):
+        PathProblem(str(path))

@@ -7,8 +7,13 @@ as each one finishes (not in input order), so the study can store every run the 
   stops at once); ``N > 1`` uses a ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn``
   start method (forking a process that already ran torch's thread pool can hang the child), each
   worker limited to ``cpu_count // N`` torch threads so the workers do not oversubscribe the cores.
+  A worker exits when its parent dies, even by ``kill -9`` (Linux: ``PR_SET_PDEATHSIG``; everywhere:
+  a thread that watches the parent's pid), so no orphan keeps its memory.
 - :class:`RayExecutor` (``--executor ray [--address ADDR]``): one Ray task per item. Ray is
-  imported lazily; without it the error names the extra to install, ``nurbs-env[ray]``.
+  imported lazily; without it the error names the extra to install, ``nurbs-env[ray]``. A local
+  instance it started is shut down by :meth:`RayExecutor.close`.
+
+Executors are context managers: ``with make_executor(...) as ex:`` closes them.
 """
 
 from __future__ import annotations
@@ -16,6 +21,10 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing
 import os
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, Protocol
 
@@ -34,14 +43,54 @@ class Executor(Protocol):
     def describe(self) -> str:
         ...
 
+    def close(self) -> None:
+        ...
 
-def _init_worker(threads: int) -> None:
+
+class _Closing:
+    def close(self) -> None:
+        """Release what the executor started (nothing for local processes: each map ends its pool)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _init_worker(threads: int, parent: int) -> None:
     import torch
 
+    exit_with_parent(parent)
     torch.set_num_threads(threads)
 
 
-class LocalExecutor:
+def exit_with_parent(parent: int, poll: float = 0.5) -> None:
+    """Make this process exit when process ``parent`` dies (it is then re-parented).
+
+    On Linux the kernel sends SIGKILL (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread
+    checks ``os.getppid()`` every ``poll`` seconds and calls ``os._exit(1)`` once it changed.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):  # pragma: no cover - a libc without prctl
+            pass
+    if os.getppid() != parent:  # the parent died before the death signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+class LocalExecutor(_Closing):
     """Runs items in this process (``workers=1``) or in ``workers`` spawned processes.
 
     Args:
@@ -70,7 +119,7 @@ class LocalExecutor:
             return
         context = multiprocessing.get_context("spawn")
         pool = cf.ProcessPoolExecutor(max_workers=min(self.workers, len(items)), mp_context=context,
-                                      initializer=_init_worker, initargs=(self.threads_per_worker,))
+                                      initializer=_init_worker, initargs=(self.threads_per_worker, os.getpid()))
         try:
             futures = {pool.submit(fn, item): item for item in items}
             for future in cf.as_completed(futures):
@@ -90,7 +139,7 @@ def import_ray():
     return ray
 
 
-class RayExecutor:
+class RayExecutor(_Closing):
     """One Ray task per item, on a running cluster (``address``) or a local instance.
 
     Args:
@@ -105,6 +154,7 @@ class RayExecutor:
         self.num_cpus = num_cpus
         self.cpus_per_task = cpus_per_task
         self._ray = import_ray()
+        self._started = False  # whether this executor started the Ray instance (close() stops it)
 
     def describe(self) -> str:
         return f"ray ({self.address or 'local instance'})"
@@ -122,6 +172,13 @@ class RayExecutor:
         package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         kwargs["runtime_env"] = {"env_vars": {"PYTHONPATH": _join_path(package_root)}}
         ray.init(**kwargs)
+        self._started = True
+
+    def close(self) -> None:
+        """Shut Ray down if this executor started it (a local instance's processes end with it)."""
+        if self._started and self._ray.is_initialized():
+            self._ray.shutdown()
+        self._started = False
 
     def map_unordered(self, fn, items):
         ray = self._ray
