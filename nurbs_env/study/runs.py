@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import re
 import time
 import traceback
@@ -87,25 +86,26 @@ class RunSpec:
 
 
 @functools.lru_cache(maxsize=8)
-def _problem(scenario: str, overrides_json: str, scenario_hash: str | None):
-    # Built once per process and scenario: construction only (evaluate is pure, nothing cached).
-    from nurbs_env import scenarios
+def _problem(scenario):
+    # Built once per process and scenario content: construction only (evaluate is pure, nothing cached).
     from nurbs_env.problem import PathProblem
 
-    scn = scenarios.load(scenario)
-    if scenario_hash is not None and scenarios.content_hash(scn) != scenario_hash:
-        raise ValueError(f"scenario {scenario!r} changed since the study started (its content hash differs "
-                         "from the manifest's); restore it or start a new study")
-    return PathProblem(scenarios.apply_overrides(scn, json.loads(overrides_json)))
+    return PathProblem(scenario)
 
 
 def build_problem(scenario: str, overrides: Mapping[str, Any] | None = None, scenario_hash: str | None = None):
     """The :class:`~nurbs_env.PathProblem` of ``scenario`` with ``overrides`` applied.
 
-    ``scenario_hash``: when given, the scenario's :func:`~nurbs_env.scenarios.content_hash` must
-    equal it (else ``ValueError``).
+    The scenario is read again at every call (a file edited since is noticed); ``scenario_hash``:
+    when given, its :func:`~nurbs_env.scenarios.content_hash` must equal it (else ``ValueError``).
     """
-    return _problem(scenario, json.dumps(dict(overrides or {}), sort_keys=True), scenario_hash)
+    from nurbs_env import scenarios
+
+    scn = scenarios.load(scenario)
+    if scenario_hash is not None and scenarios.content_hash(scn) != scenario_hash:
+        raise ValueError(f"scenario {scenario!r} changed since the study started (its content hash differs "
+                         "from the manifest's); restore it or start a new study")
+    return _problem(scenarios.apply_overrides(scn, overrides))
 
 
 def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
