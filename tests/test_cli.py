@@ -118,3 +118,123 @@ def test_bench_gathers_every_benchmarks_headlines_into_one_table(monkeypatch, ca
     table = out[out.index("headline figures"):].splitlines()
     assert any(line.split()[0] == "fast" and line.split()[-1] == "yes" for line in table[2:])
     assert any(line.split()[0] == "slow" and line.split()[-1] == "NO" for line in table[2:])
+
+
+# ---------------------------------------------------------------------------- issue 13: errors and exit status
+
+FAST = ["--runs", "1", "--iterations", "2", "--popsize", "6", "--workers", "1", "--no-progress"]
+FAST_COMPARE = ["--seeds", "1", "--budget", "12", "--popsize", "6", "--workers", "1", "--no-progress",
+                "--scenario", "paper-free"]
+THREE_VIA = """name = "three"
+angle_unit = "deg"
+via_joints = [[0, -90, 0, 0, 30, 0], [40, -70, -10, 0, 30, 0], [80, -60, -20, 0, 30, 0]]
+n_samples = 30
+"""
+
+
+@pytest.mark.parametrize(("args", "named"), [
+    (["reproduce", "--scenario", "nope", *FAST], "unknown scenario 'nope'"),
+    (["reproduce", "--scenario", "paper-free", *FAST, "--set", "nonsense=3"], "--set: nonsense is not a scenario field"),
+    (["reproduce", "--scenario", "paper-free", *FAST, "--set", "n_samples=abc"], "(--set) of 'paper-free': n_samples"),
+    (["reproduce", "--scenario", "paper-free", *FAST, "--set", "n_samples=2"], "n_samples must be an integer in [3"),
+    (["reproduce", "--scenario", "paper-free", *FAST, "--set", "weight_bounds=[10,1]"], "weight_bounds must satisfy"),
+    (["reproduce", "--scenario", "paper-free", *FAST, "--set", "ik.metod=iterative"], "ik.metod is not a known setting"),
+    (["reproduce", "--scenario", "paper-free", *FAST, "--seed", "-5"], "seed must be an integer >= 0; got -5"),
+    (["reproduce", "--scenario", "paper-free", *FAST, "--max-runs", "-1"], "max_runs must be an integer >= 0"),
+    (["reproduce", "--scenario", ".", *FAST], "'.' is a directory, not a TOML file"),
+    (["compare", "--optimizers", "pso-w", *FAST_COMPARE, "--options", '{"pso-w": {"nonsense": 1}}'],
+     "optimizer 'pso-w' (options {'nonsense': 1})"),
+    (["compare", "--optimizers", "pso-w", *FAST_COMPARE, "--options", "[1, 2]"], "--options must be a JSON object"),
+    (["compare", "--optimizers", "sb3-ppo", *FAST_COMPARE[:-2], "--scenario", "THREE"],
+     "optimizer 'sb3-ppo' (options {}) on"),
+], ids=lambda v: v[2] if isinstance(v, list) else None)
+def test_a_study_that_cannot_run_is_refused_before_writing_anything(tmp_path, capsys, args, named):
+    three = tmp_path / "three.toml"
+    three.write_text(THREE_VIA)
+    out = tmp_path / "study"
+    args = [str(three) if a == "THREE" else a for a in args]
+    assert main([*args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and named in err and "Traceback" not in err, err
+    assert not out.exists()  # validated up front: not even the folder
+
+
+def test_nested_set_reaches_the_ik_settings(tmp_path, capsys):
+    for spelling in ("ik.method=iterative", 'ik={"method": "iterative"}'):
+        out = tmp_path / spelling.split("=")[0]
+        assert main(["reproduce", "--scenario", "paper-free", *FAST, "--set", "n_samples=30", "--set", spelling,
+                     "--out", str(out), "--max-runs", "1"]) == 0
+        manifest = json.loads((out / "study.json").read_text())
+        assert manifest["config"]["scenario_overrides"] == {"n_samples": 30, "ik": {"method": "iterative"}}
+        record = json.loads(next((out / "runs").glob("*.json")).read_text())
+        assert record["status"] == "ok", record.get("error")
+    capsys.readouterr()
+
+
+def test_a_study_whose_runs_all_failed_exits_non_zero_with_the_first_error(tmp_path, capsys, monkeypatch):
+    from nurbs_env.study import runs
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the path problem broke on purpose")
+
+    monkeypatch.setattr(runs, "build_problem", broken)  # the runs fail; the up-front checks do not
+    out = tmp_path / "study"
+    assert main(["compare", "--optimizers", "random", *FAST_COMPARE, "--set", "n_samples=30", "--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    assert "1 failed now" in captured.out
+    assert "1 of 1 stored runs failed; first error (paper-free__random__seed0): RuntimeError: the path problem " \
+           "broke on purpose" in captured.err and "--retry-failed" in captured.err
+    # resuming does not make the failure disappear
+    assert main(["compare", "--optimizers", "random", *FAST_COMPARE, "--set", "n_samples=30", "--out", str(out)]) == 1
+
+
+@pytest.mark.parametrize("where", ["file", "below-file", "unwritable"])
+def test_an_output_folder_that_cannot_be_written_is_one_line(tmp_path, capsys, monkeypatch, where):
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    out = {"file": blocker, "below-file": blocker / "sub", "unwritable": tmp_path / "ro" / "study"}[where]
+    if where == "unwritable":  # what a folder without write permission gives (also as root, which may write)
+        real_mkdir = Path.mkdir
+
+        def mkdir(self, *args, **kwargs):
+            if "ro" in self.parts:
+                raise PermissionError(13, "Permission denied", str(self))
+            return real_mkdir(self, *args, **kwargs)
+
+        monkeypatch.setattr(Path, "mkdir", mkdir)
+    assert main(["reproduce", "--scenario", "paper-free", *FAST, "--set", "n_samples=30", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(out).split("/")[-1] in err and "Traceback" not in err
+
+
+def test_debug_shows_the_traceback_and_bugs_always_do(tmp_path, capsys, monkeypatch):
+    with pytest.raises(Exception, match="unknown scenario"):
+        main(["--debug", "reproduce", "--scenario", "nope", *FAST, "--out", str(tmp_path / "s")])
+    from nurbs_env import cli
+
+    def bug(args):
+        raise ValueError("a bug, not an input error")
+
+    monkeypatch.setattr(cli, "cmd_scenarios", bug)
+    with pytest.raises(ValueError, match="a bug"):
+        main(["scenarios"])  # the parser binds cmd_scenarios at build time: patch before
+    assert "--debug" in cli.build_parser().format_help()
+
+
+@pytest.mark.parametrize(("weights", "figure", "named"), [
+    ("2x8.npy", "f.png", "must hold one flat list of numbers; got an array of shape (2, 8)"),
+    ("2x8.json", "f.png", "must hold one flat list of numbers; got an array of shape (2, 8)"),
+    ("ok", ".", "--figure: . is a directory"),
+    ("ok", "/nonexistent/f.png", "--figure: the folder /nonexistent does not exist"),
+    ("ok", "f.png|scenario=.", "--scenario: scenario '.' is a directory"),
+])
+def test_evaluate_refuses_bad_files_in_one_line(tmp_path, capsys, monkeypatch, weights, figure, named):
+    monkeypatch.chdir(tmp_path)
+    np.save("2x8.npy", np.full((2, 8), 2.0))
+    Path("2x8.json").write_text(json.dumps(np.full((2, 8), 2.0).tolist()))
+    figure, _, scenario = figure.partition("|scenario=")
+    text = ",".join(["2"] * 16) if weights == "ok" else weights
+    assert main(["evaluate", "--scenario", scenario or "paper-free", "--weights", text, "--figure", figure]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and named in err, err
+    assert not Path("/nonexistent").exists() and not list(tmp_path.glob(".*.png"))
