@@ -4,7 +4,8 @@ Run as ``python -m nurbs_env.bench problem``. Prints, for each scenario, evaluat
 ``evaluate`` at batch 1, 20, 256 and 1024, the time of each stage (NURBS solve and sampling, IK along
 the path, timing, collision; dynamics only with ``details=True``), and the wall time of the paper's
 protocol: 40 batches of 20 (800 evaluations per PSO run). The ``peak MB`` column is the resident
-memory the call adds at its peak (sampled every millisecond from ``/proc/self/statm`` on Linux); a
+memory the call adds at its peak (sampled every millisecond from ``/proc/self/statm`` on Linux, after
+glibc's free memory is returned to the system); a
 last row evaluates a batch of 20,000 to show that chunking (``PathProblem.max_batch``) bounds it.
 """
 
@@ -45,6 +46,7 @@ def peak_memory(fn) -> tuple[float, object]:
         with open(statm) as fh:
             return int(fh.read().split()[1]) * page
 
+    _release_free_memory()  # else memory freed by an earlier call hides this call's footprint
     base, peak, stop = rss(), [0], threading.Event()
 
     def sample() -> None:
@@ -60,6 +62,15 @@ def peak_memory(fn) -> tuple[float, object]:
         stop.set()
         thread.join()
     return max(peak[0], rss()) - base, out
+
+
+def _release_free_memory() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).malloc_trim(0)  # glibc: return the free heap to the system
+    except (OSError, AttributeError):  # not glibc
+        pass
 
 
 def stage_times(problem: PathProblem, weights: torch.Tensor, repeats: int = 3) -> dict[str, float]:

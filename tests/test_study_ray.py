@@ -19,13 +19,15 @@ CONFIG = dict(optimizers=["pso-w", "random"], scenario="paper-free", seeds=1, bu
 
 @pytest.fixture(scope="module")
 def ray_executor():
-    executor = RayExecutor(num_cpus=1)
-    try:
-        executor._ensure_initialised()  # ray.init(num_cpus=1, include_dashboard=False, ...)
-    except Exception as exc:  # pragma: no cover - depends on the machine
-        pytest.skip(f"a local Ray instance could not start here: {exc}")
-    yield executor
-    ray.shutdown()
+    if ray.is_initialized():  # pragma: no cover - another module left one running
+        ray.shutdown()
+    with RayExecutor(num_cpus=1) as executor:
+        try:
+            executor._ensure_initialised()  # ray.init(num_cpus=1, include_dashboard=False, ...)
+        except Exception as exc:  # pragma: no cover - depends on the machine
+            pytest.skip(f"a local Ray instance could not start here: {exc}")
+        yield executor
+    assert not ray.is_initialized(), "closing the executor must shut down the local instance it started"
 
 
 def _table(out):

@@ -4,7 +4,9 @@ Where the ``optimizers`` package and the path problem meet. A study is a list of
 (:class:`~nurbs_env.study.runs.RunSpec`: optimiser, scenario, seed, budget, options), each a pure
 function of its spec; :func:`~nurbs_env.study.runner.run_study` executes the missing ones through an
 executor (in-process, local worker processes, Ray) into a :class:`~nurbs_env.study.store.StudyStore`
-(one atomic JSON + NPZ per run, a manifest that refuses another configuration), and
+(one atomic JSON + NPZ per run, verified by checksum; a manifest, written first, that refuses another
+configuration, an edited scenario or another package version; a lock per run so processes sharing a
+folder never double a run), and
 :func:`~nurbs_env.study.render.render_study` draws the tables, figures and report from the stored
 runs alone.
 
@@ -24,13 +26,16 @@ from .executors import LocalExecutor, RayExecutor, make_executor
 from .render import render_study
 from .runner import StudyProgress, run_study
 from .runs import RunSpec, execute_run, run_safely
-from .store import ConfigMismatchError, StudyStore
+from .store import ConfigMismatchError, CorruptStoreError, InvalidStudyError, StudyError, StudyStore
 
 __all__ = [
     "ConfigMismatchError",
+    "CorruptStoreError",
+    "InvalidStudyError",
     "LocalExecutor",
     "RayExecutor",
     "RunSpec",
+    "StudyError",
     "StudyProgress",
     "StudyStore",
     "compare",
