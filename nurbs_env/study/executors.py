@@ -2,6 +2,9 @@
 
 An executor maps a picklable top-level function over items and yields ``(item, result)`` pairs
 as each one finishes (not in input order), so the study can store every run the moment it is done.
+Items are drawn from the iterable lazily, only as many ahead as can execute at once (the workers, the
+cluster's CPUs), so the study claims a run just before it starts and processes sharing a study folder
+split its runs between them.
 
 - :class:`LocalExecutor` (``--workers N``): ``N = 1`` runs in this process (no pickling, Ctrl-C
   stops at once); ``N > 1`` uses a ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn``
@@ -19,6 +22,7 @@ Executors are context managers: ``with make_executor(...) as ex:`` closes them.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import itertools
 import multiprocessing
 import os
 import signal
@@ -112,18 +116,18 @@ class LocalExecutor(_Closing):
         return f"local, {self.workers} worker processes x {self.threads_per_worker} torch threads"
 
     def map_unordered(self, fn, items):
-        items = list(items)
-        if self.workers == 1 or len(items) <= 1:
-            for item in items:
+        items = iter(items)
+        first = list(itertools.islice(items, 2))  # one item (or none): no pool to start
+        if self.workers == 1 or len(first) <= 1:
+            for item in itertools.chain(first, items):
                 yield item, fn(item)
             return
         context = multiprocessing.get_context("spawn")
-        pool = cf.ProcessPoolExecutor(max_workers=min(self.workers, len(items)), mp_context=context,
+        pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=context,
                                       initializer=_init_worker, initargs=(self.threads_per_worker, os.getpid()))
         try:
-            futures = {pool.submit(fn, item): item for item in items}
-            for future in cf.as_completed(futures):
-                yield futures[future], future.result()
+            futures = {pool.submit(fn, item): item for item in first}
+            yield from _windowed(futures, items, self.workers, lambda item: pool.submit(fn, item), _wait_futures)
         finally:
             # Reached on completion, on an error and when the consumer stops early (Ctrl-C):
             # queued items are dropped, running ones are left to finish in the background.
@@ -182,21 +186,43 @@ class RayExecutor(_Closing):
 
     def map_unordered(self, fn, items):
         ray = self._ray
-        items = list(items)
-        if not items:
+        items = iter(items)
+        first = list(itertools.islice(items, 1))
+        if not first:
             return
         self._ensure_initialised()
         remote = ray.remote(num_cpus=self.cpus_per_task, max_retries=0)(fn)
-        pending = {remote.remote(item): item for item in items}
+        window = max(1, int(ray.cluster_resources().get("CPU", 1) // self.cpus_per_task))
+        pending = {remote.remote(item): item for item in first}
+
+        def wait(refs):
+            done, _ = ray.wait(list(refs), num_returns=1)
+            return [(ref, lambda ref=ref: ray.get(ref)) for ref in done]
+
         try:
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
-                for ref in done:
-                    item = pending.pop(ref)
-                    yield item, ray.get(ref)
+            yield from _windowed(pending, items, window, remote.remote, wait)
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
+
+
+def _wait_futures(futures):
+    done, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
+    return [(f, f.result) for f in done]
+
+
+def _windowed(pending: dict, items: Iterator, window: int, submit: Callable, wait: Callable):
+    """Keep up to ``window`` items of ``items`` in flight (``pending``: handle -> item, filled in
+    place), yielding ``(item, result)`` as each finishes; the next item is drawn only after the
+    consumer has handled a result."""
+    for item in itertools.islice(items, max(0, window - len(pending))):
+        pending[submit(item)] = item
+    while pending:
+        for handle, result in wait(pending):
+            item = pending.pop(handle)
+            yield item, result()
+        for item in itertools.islice(items, max(0, window - len(pending))):
+            pending[submit(item)] = item
 
 
 def _join_path(first: str) -> str:

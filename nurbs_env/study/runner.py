@@ -94,12 +94,17 @@ def run_study(store: StudyStore, specs: Sequence[RunSpec], *, executor: Executor
 
 
 def _execute(store, specs, executor, run_fn, outcome, budget, done, bar, on_record, *, wait: bool) -> list[RunSpec]:
-    """Claim and execute ``specs`` (blocking on each claim when ``wait``); the ones claimed elsewhere."""
-    locks, todo, busy = {}, [], []
-    try:
+    """Claim and execute ``specs`` (blocking on each claim when ``wait``); the ones claimed elsewhere.
+
+    Runs are claimed lazily, as the executor draws them (just before each starts), so that other
+    processes on the same folder take the runs this one has not reached yet.
+    """
+    locks, busy = {}, []
+
+    def claimed() -> Iterator[RunSpec]:
         for spec in specs:
-            if budget[0] <= len(todo):
-                break
+            if budget[0] <= 0:
+                return
             lock = store.claim(spec.key, wait=wait)
             if lock is None:
                 busy.append(spec)
@@ -113,9 +118,11 @@ def _execute(store, specs, executor, run_fn, outcome, budget, done, bar, on_reco
                     bar.update(1)
                 continue
             locks[spec.key] = lock
-            todo.append(spec)
-        budget[0] -= len(todo)
-        for spec, (record, arrays) in executor.map_unordered(run_fn, todo):
+            budget[0] -= 1
+            yield spec
+
+    try:
+        for spec, (record, arrays) in executor.map_unordered(run_fn, claimed()):
             store.write_run(record, arrays)
             locks.pop(spec.key).release()
             outcome.executed.append(spec.key)
