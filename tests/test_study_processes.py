@@ -108,3 +108,22 @@ def _threads(pid: int) -> int:
         if line.startswith("Threads:"):
             return int(line.split()[1])
     return 0
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_executors_draw_items_only_as_they_can_start_them(workers):
+    """A run is claimed when the executor draws it, so drawing ahead would hide it from other processes."""
+    from nurbs_env.study.executors import LocalExecutor
+
+    drawn = []
+
+    def items():
+        for i in range(-6, 0):
+            drawn.append(i)
+            yield i
+
+    results = LocalExecutor(workers).map_unordered(abs, items())
+    item, value = next(results)
+    assert value == -item and len(drawn) <= workers
+    rest = dict(results)
+    assert {item: value, **rest} == {i: -i for i in range(-6, 0)}

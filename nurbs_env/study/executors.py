@@ -117,7 +117,7 @@ class LocalExecutor(_Closing):
 
     def map_unordered(self, fn, items):
         items = iter(items)
-        first = list(itertools.islice(items, 2))  # one item (or none): no pool to start
+        first = [] if self.workers == 1 else list(itertools.islice(items, 2))  # one item or none: no pool
         if self.workers == 1 or len(first) <= 1:
             for item in itertools.chain(first, items):
                 yield item, fn(item)
