@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -357,3 +359,38 @@ def test_an_unreachable_via_pose_names_the_field_and_the_file(tmp_path):
     path.write_text(scenarios.to_toml(dataclasses.replace(base, via_joints=None, via_poses=poses)))
     with pytest.raises(scenarios.ScenarioError, match=r"far.toml: via_poses\[\d\] is not reachable"):
         PathProblem(str(path))
+
+
+MEMORY_SCRIPT = """
+import resource, sys, numpy as np, torch
+torch.set_num_threads(1)
+from nurbs_env import PathProblem
+B, max_batch = int(sys.argv[1]), int(sys.argv[2])
+problem = PathProblem("paper-obstacle", max_batch=max_batch)
+w = np.random.default_rng(0).uniform(1.0, 10.0, (B, 16))
+problem.evaluate(w[:2])
+size = int(open("/proc/self/statm").read().split()[0]) * resource.getpagesize()
+cap = size + 192 * 2**20  # 192 MB of address space beyond what is mapped now
+resource.setrlimit(resource.RLIMIT_AS, (cap, resource.getrlimit(resource.RLIMIT_AS)[1]))
+try:
+    r = problem.evaluate(w)
+except (MemoryError, RuntimeError) as err:
+    print("out of memory:", str(err)[:80]); sys.exit(3)
+print("ok", len(r), bool(torch.isfinite(r.cost).all()))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs /proc to size the address-space cap")
+def test_chunked_evaluation_fits_an_address_space_cap_that_one_call_exceeds():
+    """Issue 13: B = 2,000 in one call needs about 360 MB; in chunks of 250, about 45 MB."""
+    import subprocess
+    import sys
+
+    def run(max_batch: int) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "2000", str(max_batch)], capture_output=True,
+                              text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+    chunked = run(250)
+    assert chunked.returncode == 0 and chunked.stdout.split() == ["ok", "2000", "True"], chunked.stderr
+    whole = run(2000)
+    assert whole.returncode == 3 and "out of memory" in whole.stdout, (whole.stdout, whole.stderr[-500:])
