@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .record import RunRecord
 from .runs import RunSpec
 from .store import MANIFEST, CorruptStoreError, StudyError, StudyStore
 
@@ -61,6 +62,8 @@ class StudyData:
         # runs/ is not read, a corrupt one raises CorruptStoreError naming it
         records = [r for r in (store.read_record(s.key, s.to_dict()) for s in specs) if r is not None]
         ok = [r for r in records if r.get("status") == "ok"]
+        for r in ok:
+            RunRecord.from_dict(r)  # every field of the schema is there (a clear error otherwise)
         failed = [r for r in records if r.get("status") != "ok"]
         return cls(Path(root), store.kind, cfg, ok, failed, slugs, labels, store)
 
