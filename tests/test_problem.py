@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from nurbs_env import PathProblem, scenarios
+from nurbs_env.problem import PathResult
 from nurbs_env.robots import kr15
 from nurbs_env.robots.kr15 import PAPER_VIA_JOINTS
 from nurbs_env.rotations import matrix_to_quaternion
@@ -350,10 +351,15 @@ def test_a_batch_above_max_batch_is_evaluated_in_chunks_with_the_same_result(obs
     assert chunked.max_batch == 7 and obstacle.max_batch >= 1000
     parts = chunked.evaluate(w, details=True)
     assert len(parts) == 23
+    assert torch.equal(whole.refined_count, parts.refined_count)
     for f in dataclasses.fields(whole):
         a, b = getattr(whole, f.name), getattr(parts, f.name)
         for key in (a if isinstance(a, dict) else [None]):
             x, y = (a[key], b[key]) if key is not None else (a, b)
+            if f.name in PathResult.PADDED:  # rows padded with their last point: the width is the batch's
+                m = int(whole.refined_count.max())
+                assert y.shape[1] >= m and torch.equal(y[:, m:], y[:, m - 1:m].expand_as(y[:, m:])), f.name
+                x, y = x[:, :m], y[:, :m]
             assert x.shape == y.shape and x.dtype == y.dtype, f.name
             if x.dtype.is_floating_point:
                 torch.testing.assert_close(y, x, rtol=1e-9, atol=1e-9, msg=f"{f.name} {key or ''}")
