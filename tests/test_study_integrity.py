@@ -158,3 +158,13 @@ def test_the_manifest_is_written_before_the_runs_folder(tmp_path, monkeypatch):
     monkeypatch.setattr(Path, "mkdir", mkdir)
     StudyStore.create_or_open(tmp_path / "s", "compare", {"a": 1})
     assert seen == [True]
+
+
+def test_a_record_missing_a_schema_field_is_named(study, capsys):
+    path = study / "runs" / f"{KEYS[0]}.json"
+    record = json.loads(path.read_text())
+    del record["best_cost"]
+    path.write_text(json.dumps(record))
+    assert main(["plot", str(study)]) == 2
+    err = capsys.readouterr().err
+    assert f"{KEYS[0]}.json" in err and "best_cost" in err and "delete" in err

@@ -63,7 +63,10 @@ class StudyData:
         records = [r for r in (store.read_record(s.key, s.to_dict()) for s in specs) if r is not None]
         ok = [r for r in records if r.get("status") == "ok"]
         for r in ok:
-            RunRecord.from_dict(r)  # every field of the schema is there (a clear error otherwise)
+            try:
+                RunRecord.from_dict(r)  # every field of the schema is there (a clear error otherwise)
+            except ValueError as err:
+                raise CorruptStoreError(f"{store.run_path(r['key'])}: {err}; {store.recovery_hint(r['key'])}") from None
         failed = [r for r in records if r.get("status") != "ok"]
         return cls(Path(root), store.kind, cfg, ok, failed, slugs, labels, store)
 

@@ -315,7 +315,8 @@ class StudyStore:
                           allow_nan=False)
         atomic_write_text(self.run_path(key), text + "\n")
 
-    def _recover(self, key: str) -> str:
+    def recovery_hint(self, key: str) -> str:
+        """How to recover from a run ``key`` whose files do not verify (for error messages)."""
         return (f"rerun the study's command to run it again (with --retry-failed if it is stored as failed), "
                 f"or delete {self.run_path(key)} and {self.run_path(key, '.npz').name}")
 
@@ -327,7 +328,7 @@ class StudyStore:
         """
         status, problem = self.verify(key, spec)
         if problem:
-            raise CorruptStoreError(f"{problem}; {self._recover(key)}")
+            raise CorruptStoreError(f"{problem}; {self.recovery_hint(key)}")
         if status is None:
             return None
         return json.loads(self.run_path(key).read_text(encoding="utf-8"))
@@ -346,7 +347,7 @@ class StudyStore:
             with np.load(path) as data:
                 return {k: data[k] for k in data.files}
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:  # changed since read_record
-            raise CorruptStoreError(f"{path} does not read back ({err}); {self._recover(key)}") from None
+            raise CorruptStoreError(f"{path} does not read back ({err}); {self.recovery_hint(key)}") from None
 
     def records(self, keys: list[str] | None = None) -> list[dict]:
         """The records of the runs ``keys`` that have one (every ``runs/*.json`` when None), in order.
