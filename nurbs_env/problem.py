@@ -44,10 +44,11 @@ __all__ = ["MEMORY_BUDGET", "PathProblem", "PathResult"]
 MEMORY_BUDGET = 256 * 2**20
 """Bytes one ``evaluate`` chunk may take (default): a batch larger than :attr:`PathProblem.max_batch`
 is evaluated in chunks of that size, so memory stays bounded whatever B is."""
+BYTES_PER_VECTOR = 320_000
 BYTES_PER_SAMPLE = 2_000
-"""Peak memory of ``evaluate`` per weight vector and curve sample [bytes], rounded up from the
-largest measured, 1.8 kB at n = 100 (0.3 kB at n = 1,000; ``nurbs-env bench problem`` prints the
-peak of each evaluation)."""
+"""Peak memory of ``evaluate`` per weight vector [bytes]: ``BYTES_PER_VECTOR + BYTES_PER_SAMPLE n``,
+rounded up from the measured 500 kB at n = 100 (the refined joint path adds its points), 1.7 MB at
+n = 1,000 and 18 MB at n = 10,000 (``nurbs-env bench problem`` prints the peak of each evaluation)."""
 
 #: Bisection steps of the segment-cylinder searches: error <= 2^-25 = 3e-8 m per metre of segment.
 COLLISION_ITERATIONS = 24
@@ -135,9 +136,9 @@ class PathProblem:
         robot: the arm (default :func:`nurbs_env.robots.kr15`); moved to ``dtype``/``device``.
         dtype, device: of every tensor computed (float64 CPU by default).
         max_batch: most weight vectors evaluated at once; ``evaluate`` splits a larger batch into
-            chunks of this size (results identical to one call). Default: from
-            :data:`MEMORY_BUDGET` and the samples, ``MEMORY_BUDGET // (BYTES_PER_SAMPLE n)``
-            (1,342 at n = 100, about 256 MB per chunk).
+            chunks of this size (results those of one call). Default: from :data:`MEMORY_BUDGET`
+            and the samples, ``MEMORY_BUDGET // (BYTES_PER_VECTOR + BYTES_PER_SAMPLE n)`` (516 at
+            n = 100: about 256 MB per chunk).
 
     Attributes:
         scenario, robot, dim (16), bounds (lower (16,), upper (16,)) numpy float64, n_samples,
@@ -190,7 +191,7 @@ class PathProblem:
         lower, upper = scenario.weight_bounds
         self.bounds = (np.full(self.dim, float(lower)), np.full(self.dim, float(upper)))
         if max_batch is None:
-            max_batch = max(1, MEMORY_BUDGET // (BYTES_PER_SAMPLE * self.n_samples))
+            max_batch = max(1, MEMORY_BUDGET // (BYTES_PER_VECTOR + BYTES_PER_SAMPLE * self.n_samples))
         if isinstance(max_batch, bool) or not isinstance(max_batch, int) or max_batch < 1:
             raise ValueError(f"max_batch must be an integer >= 1 or None; got {max_batch!r}")
         self.max_batch = max_batch

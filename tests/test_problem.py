@@ -348,7 +348,7 @@ def test_a_batch_above_max_batch_is_evaluated_in_chunks_with_the_same_result(obs
     w = np.random.default_rng(3).uniform(1.0, 10.0, (23, 16))
     whole = obstacle.evaluate(w, details=True)
     chunked = PathProblem(obstacle.scenario, max_batch=7)
-    assert chunked.max_batch == 7 and obstacle.max_batch >= 1000
+    assert chunked.max_batch == 7 and obstacle.max_batch >= 500
     parts = chunked.evaluate(w, details=True)
     assert len(parts) == 23
     assert torch.equal(whole.refined_count, parts.refined_count)
@@ -402,7 +402,7 @@ print("ok", len(r), bool(torch.isfinite(r.cost).all()))
 
 @pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs /proc to size the address-space cap")
 def test_chunked_evaluation_fits_an_address_space_cap_that_one_call_exceeds():
-    """Issue 13: B = 2,000 in one call needs about 360 MB; in chunks of 250, about 45 MB."""
+    """Issue 13: B = 2,000 in one call needs about 1 GB; in chunks of 100, about 50 MB."""
     import subprocess
     import sys
 
@@ -410,7 +410,7 @@ def test_chunked_evaluation_fits_an_address_space_cap_that_one_call_exceeds():
         return subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "2000", str(max_batch)], capture_output=True,
                               text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
 
-    chunked = run(250)
+    chunked = run(100)
     assert chunked.returncode == 0 and chunked.stdout.split() == ["ok", "2000", "True"], chunked.stderr
     whole = run(2000)
     assert whole.returncode == 3 and "out of memory" in whole.stdout, (whole.stdout, whole.stderr[-500:])

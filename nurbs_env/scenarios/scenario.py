@@ -31,11 +31,11 @@ MIN_SAMPLES = 3
 """Fewest curve samples: the joint velocities (a central difference) need an interior sample, and with
 2 samples the path is the chord between the end points (the via points in between are not sampled)."""
 MAX_SAMPLES = 100_000
-"""Most curve samples. Building a PathProblem takes about 1.2 kB per sample (115 MB measured at
-n = 100,000) and evaluating one weight vector at most 1.8 kB per sample (measured at n = 100, 1,000
-and 10,000), so 100,000 samples need about 120 MB to build and 180 MB per weight vector, which one
-evaluation chunk still holds (:data:`nurbs_env.problem.MEMORY_BUDGET`, 256 MB); 10 million took
-7.9 GB before failing."""
+"""Most curve samples. Building a PathProblem takes about 2.2 kB per sample (221 MB measured at
+n = 100,000) and evaluating one weight vector about 1.8 kB per sample at large n (measured at
+n = 1,000 and 10,000), so 100,000 samples need about 220 MB to build and 200 MB per weight vector,
+which one evaluation chunk still holds (:data:`nurbs_env.problem.MEMORY_BUDGET`, 256 MB); 10 million
+took 7.9 GB before failing."""
 MAX_WEIGHT_RATIO = 1e10
 """Largest upper / lower weight bound. The 16 x 16 interpolation solve loses accuracy in proportion to
 the weight ratio R: at the via points the curve misses the via poses by about 6e-18 R m (float64,
