@@ -116,9 +116,10 @@ def test_a_broken_manifest_is_named_with_how_to_recover(study, manifest, capsys)
         rerun(study)
 
 
-def test_a_manifest_whose_configuration_is_malformed_is_named(study, capsys):
+@pytest.mark.parametrize("drop", ["optimizers", "runs"])
+def test_a_manifest_whose_configuration_is_malformed_is_named(study, capsys, drop):
     manifest = json.loads((study / "study.json").read_text())
-    del manifest["config"]["seeds"]
+    del (manifest["config"] if drop == "optimizers" else manifest)[drop]
     (study / "study.json").write_text(json.dumps(manifest))
     assert main(["plot", str(study)]) == 2
     assert "study.json: its configuration is incomplete" in capsys.readouterr().err

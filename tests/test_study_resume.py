@@ -31,7 +31,8 @@ def counting_run(spec):
 
 def open_study(out, **overrides):
     cfg = compare.compare_config(**{**CONFIG, **overrides})
-    return StudyStore.create_or_open(out, compare.KIND, cfg), compare.compare_specs(cfg)
+    specs = compare.compare_specs(cfg)
+    return StudyStore.create_or_open(out, compare.KIND, cfg, runs=[s.to_dict() for s in specs]), specs
 
 
 def table(out):

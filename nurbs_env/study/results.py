@@ -44,8 +44,6 @@ class StudyData:
         cfg = store.config
         if store.kind not in ("reproduce", "compare"):
             raise StudyError(f"unknown study kind {store.kind!r} in {os.fspath(root)!r}")
-        from .runner import study_specs
-
         try:
             if store.kind == "reproduce":
                 labels = [v["label"] for v in cfg["variants"]]
@@ -53,7 +51,9 @@ class StudyData:
             else:
                 labels = list(cfg["optimizers"])
                 scenario_names = [cfg["scenario"]]
-            specs = study_specs(store.kind, cfg)
+            if not isinstance(store.runs, list):
+                raise KeyError("runs (the list of the study's runs)")
+            specs = [RunSpec.from_dict(d) for d in store.runs]
         except (KeyError, TypeError, ValueError) as err:
             raise CorruptStoreError(f"{store.root / MANIFEST}: its configuration is incomplete or malformed "
                                     f"({type(err).__name__}: {err}); delete the folder and run the study again") from None

@@ -234,7 +234,7 @@ def run_and_render(out, kind: str, config: dict, specs: Sequence[RunSpec], *, re
     _check_max_runs(run_options.get("max_runs"))
     config, specs = stamp(config, specs, scenario_hashes(specs))
     check_specs(specs)
-    store = StudyStore.create_or_open(out, kind, config)
+    store = StudyStore.create_or_open(out, kind, config, runs=[s.to_dict() for s in specs])
     outcome = run_study(store, specs, **run_options)
     if render and outcome.complete:
         from .render import render_study
@@ -242,14 +242,3 @@ def run_and_render(out, kind: str, config: dict, specs: Sequence[RunSpec], *, re
         render_study(out)
     return outcome
 
-
-def study_specs(kind: str, config: Mapping[str, Any]) -> list[RunSpec]:
-    """Every run a stored study configures (its kind's spec list, stamped with the stored hashes)."""
-    from . import compare, reproduce
-
-    make = {reproduce.KIND: reproduce.reproduce_specs, compare.KIND: compare.compare_specs}.get(kind)
-    if make is None:
-        raise StudyError(f"unknown study kind {kind!r}")
-    specs = make(config)
-    hashes = config.get("scenario_hashes") or {}
-    return [dataclasses.replace(s, scenario_hash=hashes.get(s.scenario)) for s in specs]

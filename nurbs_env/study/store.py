@@ -2,8 +2,8 @@
 
 Layout of a study folder::
 
-    DIR/study.json              manifest: study kind + its configuration (refuses a different one);
-                                written first, before anything else in DIR
+    DIR/study.json              manifest: study kind, its configuration (refuses a different one) and
+                                the list of its runs; written first, before anything else in DIR
     DIR/runs/<key>.npz          the arrays of that run's best path (written first)
     DIR/runs/<key>.json         one record per finished run, holding the SHA-256 of its .npz
     DIR/.study.lock             exclusive lock while the manifest is created or compared
@@ -153,7 +153,8 @@ class StudyStore:
 
     # -- opening -------------------------------------------------------------------------------
     @classmethod
-    def create_or_open(cls, root: str | os.PathLike, kind: str, config: Mapping) -> StudyStore:
+    def create_or_open(cls, root: str | os.PathLike, kind: str, config: Mapping,
+                       runs: list[Mapping] | None = None) -> StudyStore:
         """Open the study in ``root``, creating it if needed (under the folder's lock).
 
         Args:
@@ -161,6 +162,8 @@ class StudyStore:
                 a study is refused rather than written into.
             kind: the study kind (``"reproduce"``, ``"compare"``).
             config: the configuration that determines every run (JSON-able).
+            runs: the spec of every run (``RunSpec.to_dict()``), stored with a new study: the runs
+                its tables read (:attr:`runs`); they follow from ``config``, so it is not compared.
 
         Raises:
             ConfigMismatchError: the folder holds a study of another kind or configuration; the
@@ -181,7 +184,7 @@ class StudyStore:
                 raise ConfigMismatchError(
                     f"output folder {os.fspath(root)!r} exists, is not empty and holds no study "
                     f"({MANIFEST} missing); choose an empty or new folder")
-            manifest = {"format": FORMAT_VERSION, "kind": kind, "config": config,
+            manifest = {"format": FORMAT_VERSION, "kind": kind, "config": config, "runs": to_jsonable(runs),
                         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "versions": _versions()}
             atomic_write_text(manifest_path, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
             (root / RUNS).mkdir(exist_ok=True)
@@ -242,6 +245,11 @@ class StudyStore:
     @property
     def config(self) -> dict:
         return self.manifest["config"]
+
+    @property
+    def runs(self) -> list[dict] | None:
+        """The spec of every run of the study (None when it was created without the list)."""
+        return self.manifest.get("runs")
 
     def run_path(self, key: str, suffix: str = ".json") -> Path:
         if not key or "/" in key or "\\" in key or key.startswith("."):
