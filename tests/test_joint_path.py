@@ -21,7 +21,7 @@ FINE = 4951  # every 50th of 4951 samples is a sample of 100
 
 def _stage(problem: PathProblem, w: np.ndarray):
     """The joint-path stage and its cost terms f_q, f_t, and the IK verdict."""
-    weights = problem._check_weights(w)
+    weights = problem.check_weights(w)
     jp, _ = problem.joint_path(weights, problem.curve(weights))
     return jp, problem.timing(jp).sum(1), problem.ik_feasible(jp)
 
@@ -71,7 +71,7 @@ def test_joint_path_does_not_depend_on_the_number_of_samples_on_random_scenarios
 def _walk(problem: PathProblem, w: np.ndarray, start: torch.Tensor, steps_per_sample: int) -> torch.Tensor:
     """Reference: walk the curve in tiny uniform steps, taking at every step the closed-form
     candidate (8 branches, 2 pi shifts) nearest the previous configuration. (P, n, 6) at the samples."""
-    weights = problem._check_weights(w)
+    weights = problem.check_weights(w)
     cp = problem.curve(weights)
     n = problem.n_samples
     u = torch.linspace(0.0, 1.0, (n - 1) * steps_per_sample + 1, dtype=torch.float64)  # (N,)

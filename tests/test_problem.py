@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from nurbs_env import PathProblem, scenarios
+from nurbs_env.problem import PathResult
 from nurbs_env.robots import kr15
 from nurbs_env.robots.kr15 import PAPER_VIA_JOINTS
 from nurbs_env.rotations import matrix_to_quaternion
@@ -337,3 +340,80 @@ def test_acceleration_limits_lengthen_the_travel_time(free):
     dt = (slow.times[:, 1:] - slow.times[:, :-1])[..., None]
     speed = (slow.joints[:, 1:] - slow.joints[:, :-1]).abs() / dt / free.robot.velocity_limits
     assert speed.max() <= 1.0 + 1e-9
+
+
+# ---------------------------------------------------------------------------- bounded memory (issue 13)
+
+
+def test_a_batch_above_max_batch_is_evaluated_in_chunks_with_the_same_result(obstacle):
+    """Chunks of 7 give the one-call result: bit-equal where no batched matrix product is involved,
+    else equal to rounding (BLAS blocks a product by batch size; the same happens between any two B)."""
+    w = np.random.default_rng(3).uniform(1.0, 10.0, (23, 16))
+    whole = obstacle.evaluate(w, details=True)
+    chunked = PathProblem(obstacle.scenario, max_batch=7)
+    assert chunked.max_batch == 7 and obstacle.max_batch >= 500
+    parts = chunked.evaluate(w, details=True)
+    assert len(parts) == 23
+    assert torch.equal(whole.refined_count, parts.refined_count)
+    for f in dataclasses.fields(whole):
+        a, b = getattr(whole, f.name), getattr(parts, f.name)
+        for key in (a if isinstance(a, dict) else [None]):
+            x, y = (a[key], b[key]) if key is not None else (a, b)
+            if f.name in PathResult.PADDED:  # rows padded with their last point: the width is the batch's
+                m = int(whole.refined_count.max())
+                assert y.shape[1] >= m and torch.equal(y[:, m:], y[:, m - 1:m].expand_as(y[:, m:])), f.name
+                x, y = x[:, :m], y[:, :m]
+            assert x.shape == y.shape and x.dtype == y.dtype, f.name
+            if x.dtype.is_floating_point:
+                torch.testing.assert_close(y, x, rtol=1e-9, atol=1e-9, msg=f"{f.name} {key or ''}")
+            else:
+                assert torch.equal(x, y), f.name
+    # each chunk is exactly what evaluating it alone gives
+    alone = chunked.evaluate(w[7:14])
+    assert torch.equal(parts.cost[7:14], alone.cost) and torch.equal(parts.terms["time"][7:14], alone.terms["time"])
+    with pytest.raises(ValueError, match="max_batch must be an integer >= 1"):
+        PathProblem("paper-free", max_batch=0)
+
+
+def test_an_unreachable_via_pose_names_the_field_and_the_file(tmp_path):
+    base = scenarios.load("paper-free")
+    poses = [[0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0], [5.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]]  # 5 m: out of reach
+    path = tmp_path / "far.toml"
+    path.write_text(scenarios.to_toml(dataclasses.replace(base, via_joints=None, via_poses=poses)))
+    with pytest.raises(scenarios.ScenarioError, match=r"far.toml: via_poses\[\d\] is not reachable"):
+        PathProblem(str(path))
+
+
+MEMORY_SCRIPT = """
+import resource, sys, numpy as np, torch
+torch.set_num_threads(1)
+from nurbs_env import PathProblem
+B, max_batch = int(sys.argv[1]), int(sys.argv[2])
+problem = PathProblem("paper-obstacle", max_batch=max_batch)
+w = np.random.default_rng(0).uniform(1.0, 10.0, (B, 16))
+problem.evaluate(w[:2])
+size = int(open("/proc/self/statm").read().split()[0]) * resource.getpagesize()
+cap = size + 192 * 2**20  # 192 MB of address space beyond what is mapped now
+resource.setrlimit(resource.RLIMIT_AS, (cap, resource.getrlimit(resource.RLIMIT_AS)[1]))
+try:
+    r = problem.evaluate(w)
+except (MemoryError, RuntimeError) as err:
+    print("out of memory:", str(err)[:80]); sys.exit(3)
+print("ok", len(r), bool(torch.isfinite(r.cost).all()))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs /proc to size the address-space cap")
+def test_chunked_evaluation_fits_an_address_space_cap_that_one_call_exceeds():
+    """Issue 13: B = 2,000 in one call needs about 1 GB; in chunks of 100, about 50 MB."""
+    import subprocess
+    import sys
+
+    def run(max_batch: int) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "2000", str(max_batch)], capture_output=True,
+                              text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+    chunked = run(100)
+    assert chunked.returncode == 0 and chunked.stdout.split() == ["ok", "2000", "True"], chunked.stderr
+    whole = run(2000)
+    assert whole.returncode == 3 and "out of memory" in whole.stdout, (whole.stdout, whole.stderr[-500:])

@@ -2,20 +2,33 @@
 
 An executor maps a picklable top-level function over items and yields ``(item, result)`` pairs
 as each one finishes (not in input order), so the study can store every run the moment it is done.
+Items are drawn from the iterable lazily, only as many ahead as can execute at once (the workers, the
+cluster's CPUs), so the study claims a run just before it starts and processes sharing a study folder
+split its runs between them.
 
 - :class:`LocalExecutor` (``--workers N``): ``N = 1`` runs in this process (no pickling, Ctrl-C
   stops at once); ``N > 1`` uses a ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn``
   start method (forking a process that already ran torch's thread pool can hang the child), each
   worker limited to ``cpu_count // N`` torch threads so the workers do not oversubscribe the cores.
+  A worker exits when its parent dies, even by ``kill -9`` (Linux: ``PR_SET_PDEATHSIG``; everywhere:
+  a thread that watches the parent's pid), so no orphan keeps its memory.
 - :class:`RayExecutor` (``--executor ray [--address ADDR]``): one Ray task per item. Ray is
-  imported lazily; without it the error names the extra to install, ``nurbs-env[ray]``.
+  imported lazily; without it the error names the extra to install, ``nurbs-env[ray]``. A local
+  instance it started is shut down by :meth:`RayExecutor.close`.
+
+Executors are context managers: ``with make_executor(...) as ex:`` closes them.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import itertools
 import multiprocessing
 import os
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, Protocol
 
@@ -34,14 +47,54 @@ class Executor(Protocol):
     def describe(self) -> str:
         ...
 
+    def close(self) -> None:
+        ...
 
-def _init_worker(threads: int) -> None:
+
+class _Closing:
+    def close(self) -> None:
+        """Release what the executor started (nothing for local processes: each map ends its pool)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _init_worker(threads: int, parent: int) -> None:
     import torch
 
+    exit_with_parent(parent)
     torch.set_num_threads(threads)
 
 
-class LocalExecutor:
+def exit_with_parent(parent: int, poll: float = 0.5) -> None:
+    """Make this process exit when process ``parent`` dies (it is then re-parented).
+
+    On Linux the kernel sends SIGKILL (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread
+    checks ``os.getppid()`` every ``poll`` seconds and calls ``os._exit(1)`` once it changed.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):  # pragma: no cover - a libc without prctl
+            pass
+    if os.getppid() != parent:  # the parent died before the death signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+class LocalExecutor(_Closing):
     """Runs items in this process (``workers=1``) or in ``workers`` spawned processes.
 
     Args:
@@ -63,18 +116,18 @@ class LocalExecutor:
         return f"local, {self.workers} worker processes x {self.threads_per_worker} torch threads"
 
     def map_unordered(self, fn, items):
-        items = list(items)
-        if self.workers == 1 or len(items) <= 1:
-            for item in items:
+        items = iter(items)
+        first = [] if self.workers == 1 else list(itertools.islice(items, 2))  # one item or none: no pool
+        if self.workers == 1 or len(first) <= 1:
+            for item in itertools.chain(first, items):
                 yield item, fn(item)
             return
         context = multiprocessing.get_context("spawn")
-        pool = cf.ProcessPoolExecutor(max_workers=min(self.workers, len(items)), mp_context=context,
-                                      initializer=_init_worker, initargs=(self.threads_per_worker,))
+        pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=context,
+                                      initializer=_init_worker, initargs=(self.threads_per_worker, os.getpid()))
         try:
-            futures = {pool.submit(fn, item): item for item in items}
-            for future in cf.as_completed(futures):
-                yield futures[future], future.result()
+            futures = {pool.submit(fn, item): item for item in first}
+            yield from _windowed(futures, items, self.workers, lambda item: pool.submit(fn, item), _wait_futures)
         finally:
             # Reached on completion, on an error and when the consumer stops early (Ctrl-C):
             # queued items are dropped, running ones are left to finish in the background.
@@ -90,7 +143,7 @@ def import_ray():
     return ray
 
 
-class RayExecutor:
+class RayExecutor(_Closing):
     """One Ray task per item, on a running cluster (``address``) or a local instance.
 
     Args:
@@ -105,6 +158,7 @@ class RayExecutor:
         self.num_cpus = num_cpus
         self.cpus_per_task = cpus_per_task
         self._ray = import_ray()
+        self._started = False  # whether this executor started the Ray instance (close() stops it)
 
     def describe(self) -> str:
         return f"ray ({self.address or 'local instance'})"
@@ -122,24 +176,53 @@ class RayExecutor:
         package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         kwargs["runtime_env"] = {"env_vars": {"PYTHONPATH": _join_path(package_root)}}
         ray.init(**kwargs)
+        self._started = True
+
+    def close(self) -> None:
+        """Shut Ray down if this executor started it (a local instance's processes end with it)."""
+        if self._started and self._ray.is_initialized():
+            self._ray.shutdown()
+        self._started = False
 
     def map_unordered(self, fn, items):
         ray = self._ray
-        items = list(items)
-        if not items:
+        items = iter(items)
+        first = list(itertools.islice(items, 1))
+        if not first:
             return
         self._ensure_initialised()
         remote = ray.remote(num_cpus=self.cpus_per_task, max_retries=0)(fn)
-        pending = {remote.remote(item): item for item in items}
+        window = max(1, int(ray.cluster_resources().get("CPU", 1) // self.cpus_per_task))
+        pending = {remote.remote(item): item for item in first}
+
+        def wait(refs):
+            done, _ = ray.wait(list(refs), num_returns=1)
+            return [(ref, lambda ref=ref: ray.get(ref)) for ref in done]
+
         try:
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
-                for ref in done:
-                    item = pending.pop(ref)
-                    yield item, ray.get(ref)
+            yield from _windowed(pending, items, window, remote.remote, wait)
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
+
+
+def _wait_futures(futures):
+    done, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
+    return [(f, f.result) for f in done]
+
+
+def _windowed(pending: dict, items: Iterator, window: int, submit: Callable, wait: Callable):
+    """Keep up to ``window`` items of ``items`` in flight (``pending``: handle -> item, filled in
+    place), yielding ``(item, result)`` as each finishes; the next item is drawn only after the
+    consumer has handled a result."""
+    for item in itertools.islice(items, max(0, window - len(pending))):
+        pending[submit(item)] = item
+    while pending:
+        for handle, result in wait(pending):
+            item = pending.pop(handle)
+            yield item, result()
+        for item in itertools.islice(items, max(0, window - len(pending))):
+            pending[submit(item)] = item
 
 
 def _join_path(first: str) -> str:
