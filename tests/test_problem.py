@@ -325,7 +325,9 @@ def test_via_points_given_as_poses_reproduce_the_joint_scenario(free):
     p = PathProblem(sc)
     assert torch.allclose(p.via_joints, free.via_joints, atol=1e-9)
     w = _random_weights(2)
-    assert torch.allclose(p.evaluate(w).cost, free.evaluate(w).cost, rtol=1e-9)
+    # the wrist split at the singular via points is read 1.5e-7 in u beside them, where q4 carries
+    # errors of about eps / |sin q5| ~ 1e-9 rad: the via joints' 1e-16 differences show at 1e-9
+    assert torch.allclose(p.evaluate(w).cost, free.evaluate(w).cost, rtol=1e-7)
 
 
 def test_acceleration_limits_lengthen_the_travel_time(free):
