@@ -1,48 +1,62 @@
-"""Batched signed distances between points, segments, arm capsules and vertical solid cylinders.
+"""Arm-versus-obstacle clearance: signed distances to vertical cylinders, link capsules, certified motion.
 
-Pure torch, no robot knowledge. An obstacle is a vertical solid (capped) cylinder, a row
-``(x0, y0, r, z_min, z_max)`` [m] of a tensor ``cylinders`` (M, 5): axis through ``(x0, y0)``, radius
-``r >= 0``, extent ``z_min <= z <= z_max``. Every distance is *signed*: positive outside (the exact
-Euclidean distance to the solid), negative inside (minus the distance to the surface, i.e. minus the
-penetration depth), zero on the surface. ``M = 0`` is allowed: the obstacle dimension is then empty and
-every minimum over it is ``+inf``.
+Obstacles. A vertical solid (capped) cylinder is a row ``(x0, y0, r, z_min, z_max)`` [m] of a tensor
+``cylinders`` (M, 5): axis through ``(x0, y0)``, radius ``r >= 0``, extent ``z_min <= z <= z_max``. Every
+distance is *signed*: positive outside (the exact Euclidean distance to the solid), negative inside
+(minus the distance to the surface, i.e. minus the penetration depth), zero on the surface. ``M = 0``
+is allowed: every minimum over obstacles is then ``+inf``.
 
-Along a segment ``p(t) = a + t (b - a)``, ``t`` in [0, 1], the signed distance to a convex set is a convex
-function of ``t`` (the distance outside, the negated distance to the boundary inside, and both glue
-convexly), and it is ``|b - a|``-Lipschitz in ``t``. :func:`segment_cylinder_distance` minimises it by a
-golden-section search of a fixed number of steps (no data-dependent control flow, all segments and
-obstacles at once); the bracket that holds the minimiser shrinks by 0.618 per step, so after ``k`` steps
-the returned value exceeds the true minimum by at most ``|b - a| * 0.618**k`` (``k = 45``: 4e-10 per metre
-of segment). The end points are always candidates, so a minimum at an end point is exact. There is no
-cheap closed form: the closest point of a line to the rim circle of a cap is a root of a quartic.
+Segments. Along ``p(t) = a + t (b - a)``, ``t`` in [0, 1], the signed distance ``f(t)`` to a convex set is
+convex in ``t``. :func:`segment_cylinder_distance` minimises it in closed form where that is exact:
+``f >= radial(t) = |p_xy(t) - (x0, y0)| - r`` everywhere, and ``radial`` is minimised at
+``t_r = clamp(-q . d_xy / |d_xy|^2, 0, 1)``; where the point ``p(t_r)`` lies within the cylinder's height
+and ``f(t_r) = radial(t_r)`` (beside the side, or inside nearer the side than the caps), ``t_r`` minimises
+``f`` exactly. The same holds for a vertical segment (``radial`` constant: ``t`` nearest mid-height) and a
+horizontal one (the axial excess constant). Elsewhere (the minimiser near a cap or a rim, 0-0.3 % of
+the arm's pairs in ``paper-obstacle``) a bisection on the sign of a subgradient of ``f`` runs,
+``iterations`` steps, result within ``|b - a| * 2**-(iterations + 1)`` of the minimum and exact at the end
+points. The closest point of a line to a rim circle is a root of a quartic; the bisection avoids it.
 
-Dtype and device follow the points; ``cylinders`` may be a tensor or any array-like and is converted
-to the points' dtype and device. The kernels do not check the points for NaN (a NaN point gives NaN in
-its own entries only); shapes and the obstacle table are validated.
+Arm. :class:`ArmObstacleModel` is the one home of the arm's clearance: capsules of radius
+``link_radius`` around the segments between consecutive joint origins of non-zero length, plus the
+end-effector point (the last joint origin) where it is not already the end of a capsule's axis. Its
+:meth:`~ArmObstacleModel.configuration_clearance` is exact; its
+:meth:`~ArmObstacleModel.motion_clearance` certifies the straight joint-space motion between
+consecutive configurations by adaptive bisection under a Lipschitz bound (see there), and
+:func:`samples_in_collision` turns the result into the per-sample collision verdicts of the paper's
+obstacle term.
+
+Dtype and device follow the points (or the model); ``cylinders`` may be a tensor or any array-like and
+is converted. The kernels do not check for NaN (a NaN gives NaN in its own entries only); shapes and
+the obstacle table are validated at the public functions.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import torch
 from torch import Tensor
 
 __all__ = [
     "DEFAULT_ITERATIONS",
-    "ArmClearance",
-    "arm_clearance",
+    "DEFAULT_TOLERANCE",
+    "ArmObstacleModel",
+    "MotionClearance",
     "as_cylinders",
     "capsule_clearance",
     "moving_links",
     "point_cylinder_distance",
+    "samples_in_collision",
     "segment_cylinder_distance",
 ]
 
-#: Bisection steps of :func:`segment_cylinder_distance`: error <= |b - a| * 2**-33 = 1.2e-10 |b - a|.
+#: Bisection steps of the segment search where no closed form is exact: error <= |b - a| * 2**-33.
 DEFAULT_ITERATIONS = 32
+#: Accuracy [m] of :meth:`ArmObstacleModel.motion_clearance` where a value decides something.
+DEFAULT_TOLERANCE = 1e-4
+_MAX_DEPTH = 48  # bisection levels of a motion at most (the tolerance stops it long before)
 _CHUNK = 32768  # elements per chunk of the CPU bisection loop (cache-sized working set)
 
 
@@ -124,18 +138,22 @@ def point_cylinder_distance(p: Tensor, cylinders) -> Tensor:
     return _sdf(px - x0, py - y0, pz - zc, r, hz)  # (..., M)
 
 
-def segment_cylinder_distance(a: Tensor, b: Tensor, cylinders, iterations: int = DEFAULT_ITERATIONS) -> Tensor:
+def segment_cylinder_distance(
+    a: Tensor, b: Tensor, cylinders, iterations: int = DEFAULT_ITERATIONS, *, closed_form: bool = True
+) -> Tensor:
     """Minimum over the segment a-b of the signed distance [m] to each solid vertical cylinder.
 
-    Method: bisection on the sign of a subgradient of the convex ``f(t) = sdf(a + t (b - a))``, then
-    the minimum of ``f`` at the final point and at both end points.
+    Method (module docstring): the closed-form minimiser of the radial distance where it is exact,
+    else bisection on the sign of a subgradient of the convex ``f(t) = sdf(a + t (b - a))``; then the
+    minimum of ``f`` at that point and at both end points.
 
     Args:
         a, b: (..., 3) segment end points [m], the same shape (no broadcasting).
         cylinders: (M, 5) rows ``(x0, y0, r, z_min, z_max)`` [m].
-        iterations: bisection steps; the result exceeds the exact minimum by at most
-            ``|b - a| * 2**-(iterations + 1)`` [m] (float64) and is exact where the minimum lies at an
-            end point.
+        iterations: bisection steps where the closed form is not exact; the result there exceeds the
+            exact minimum by at most ``|b - a| * 2**-(iterations + 1)`` [m] (float64) and is exact
+            where the minimum lies at an end point.
+        closed_form: False bisects every pair (the reference the closed form is tested against).
 
     Returns:
         (..., M): ``min_t sdf(a + t (b - a))``, negative where the segment enters the cylinder.
@@ -150,18 +168,64 @@ def segment_cylinder_distance(a: Tensor, b: Tensor, cylinders, iterations: int =
     if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
         raise ValueError(f"iterations must be an int >= 0; got {iterations!r}")
     cyl = as_cylinders(cylinders, a)
-    x0, y0, zc, r, hz = _centred(cyl)
-    d = (b - a).unsqueeze(-2)  # (..., 1, 3)
-    ar = a.unsqueeze(-2) - torch.stack((x0, y0, zc), dim=-1)  # (..., M, 3): a relative to each centre
-    ax, ay, az = (c.contiguous() for c in ar.unbind(-1))  # each (..., M); contiguous: 10x faster kernels
-    dx, dy, dz = (c.contiguous() for c in d.unbind(-1))  # each (..., 1)
+    ax, ay, az, dx, dy, dz, r, hz = _relative(a, b, cyl)
 
     def f(t: Tensor | float) -> Tensor:  # (..., M) signed distance at p(t)
         return _sdf(ax + t * dx, ay + t * dy, az + t * dz, r, hz)
 
     with torch.no_grad():
-        t = _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations)  # (..., M)
+        if closed_form:
+            t, exact, _, _ = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
+            t_z = (-az / dz).nan_to_num_(0.0).clamp_(0.0, 1.0)  # nearest mid-height (vertical segments)
+            t = torch.where(dx.eq(0) & dy.eq(0), t_z, t)
+            t = _bisect_where(~exact, t, (ax, ay, az, dx, dy, dz, r, hz), iterations)
+        else:
+            t = _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations)
     return torch.minimum(f(t), torch.minimum(f(0.0), f(1.0)))  # (..., M), with gradient
+
+
+def _relative(a: Tensor, b: Tensor, cyl: Tensor) -> tuple[Tensor, ...]:
+    """Segment a-b relative to each cylinder's centre: ax, ay, az (..., M), dx, dy, dz (..., 1), r, hz (M,)."""
+    x0, y0, zc, r, hz = _centred(cyl)
+    d = (b - a).unsqueeze(-2)  # (..., 1, 3)
+    ar = a.unsqueeze(-2) - torch.stack((x0, y0, zc), dim=-1)  # (..., M, 3): a relative to each centre
+    ax, ay, az = (c.contiguous() for c in ar.unbind(-1))  # each (..., M); contiguous: 10x faster kernels
+    dx, dy, dz = (c.contiguous() for c in d.unbind(-1))  # each (..., 1)
+    return ax, ay, az, dx, dy, dz, r, hz
+
+
+def _closed_form(ax, ay, az, dx, dy, dz, r, hz) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Closed-form minimiser of the radial distance along each segment, with what it proves, (..., M) each.
+
+    Returns ``t`` (the minimiser of the radial excess; 0 for a vertical segment), ``exact`` (the value
+    below is the minimum of f), an upper bound of the minimum (f at ``t``; for a vertical segment f at
+    the height nearest mid-height) and a lower bound ``max(min radial, min axial)`` (f is at least
+    either excess everywhere; equal to the upper bound where exact). ``f >= radial`` and ``f`` is
+    non-decreasing in each excess, so ``t`` minimises ``f`` where ``f(t) = radial(t)`` (the axial excess
+    at ``t`` <= 0 and <= the radial one), where the segment is horizontal (axial excess constant), and a
+    vertical segment (radial excess constant; zero-length ones included) is minimised at its least
+    axial excess.
+    """
+    k1 = torch.addcmul(dx * dx, dy, dy)  # |d_xy|^2, (..., 1)
+    t = torch.addcmul(ax * dx, ay, dy).div_(k1).neg_().nan_to_num_(0.0).clamp_(0.0, 1.0)  # 0/0: vertical
+    radial = _norm2(torch.addcmul(ax, t, dx), torch.addcmul(ay, t, dy)) - r  # least radial excess
+    bz = az + dz
+    axial_min = torch.minimum(az, bz).clamp_(min=0.0) - torch.maximum(az, bz).clamp_(max=0.0) - hz  # least |z| - hz
+    vertical = k1 == 0  # (..., 1)
+    axial = torch.where(vertical, axial_min, torch.addcmul(az, t, dz).abs_() - hz)  # at the candidate point
+    upper = torch.maximum(radial, axial).clamp_(max=0.0) + _norm2(radial.clamp(min=0.0), axial.clamp(min=0.0))
+    exact = ((axial <= 0.0) & (axial <= radial)) | vertical | (dz == 0)
+    lower = torch.where(exact, upper, torch.maximum(radial, axial_min))
+    return t, exact, upper, lower
+
+
+def _bisect_where(mask: Tensor, t: Tensor, args: tuple[Tensor, ...], iterations: int) -> Tensor:
+    """``t`` with the entries under ``mask`` (..., M) replaced by the bisection's minimiser (compacted)."""
+    if not bool(mask.any()):
+        return t
+    idx = mask.reshape(-1).nonzero().squeeze(1)  # (K,)
+    sub = [x.expand(t.shape).reshape(-1).index_select(0, idx) for x in args]  # each (K,)
+    return t.reshape(-1).index_copy(0, idx, _bisect(*sub, iterations)).reshape(t.shape)
 
 
 def _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations: int) -> Tensor:
@@ -249,8 +313,7 @@ def moving_links(origins: Tensor, min_length: float = 1e-6) -> tuple[int, ...]:
     joint-1 origins coincide, and so do the origins of joints 4, 5 and 6 (spherical wrist): the moving
     links are 1 (shoulder offset a_1), 2 (upper arm) and 3 (forearm to the wrist centre). A zero-length
     segment's capsule is a ball at a joint origin, already the end cap of its neighbour's capsule, so
-    dropping it changes no minimum over links; it only saves work. Call it once (e.g. at q = 0) and pass
-    the result as ``links`` to :func:`arm_clearance`.
+    dropping it changes no minimum over links; it only saves work.
 
     Args:
         origins: (..., K, 3) joint origins [m], K >= 1.
@@ -263,91 +326,341 @@ def moving_links(origins: Tensor, min_length: float = 1e-6) -> tuple[int, ...]:
     return tuple(int(i) for i in (longest > min_length).nonzero().flatten().tolist())
 
 
+# ---------------------------------------------------------------- the arm
+
+
 @dataclass(frozen=True)
-class ArmClearance:
-    """Signed clearances [m] of an arm's link capsules and end-effector point to M cylinders.
+class MotionClearance:
+    """What :meth:`ArmObstacleModel.motion_clearance` returns for B joint paths of m configurations.
 
     Attributes:
-        per_link: (..., L, M) capsule clearance of each counted link (order of ``link_indices``).
-        end_effector: (..., M) signed distance of the end-effector point (the last origin).
-        link_indices: the L segment indices i (origins[i] -> origins[i + 1]) that were counted.
+        points: (B, m) exact clearance [m] at each configuration.
+        segments: (B, m-1) certified minimum [m] over the straight joint-space motion from configuration
+            k to k+1, both end points included (so ``segments[:, k] <= points[:, k], points[:, k+1]``).
+            Never above the true minimum; within the model's ``tolerance`` of it where it decides: its
+            sign, and the path's minimum (see :meth:`ArmObstacleModel.motion_clearance`).
+        configurations: (B,) int64 configurations checked per path: the m given plus those inserted.
     """
 
-    per_link: Tensor
-    end_effector: Tensor
-    link_indices: tuple[int, ...]
+    points: Tensor
+    segments: Tensor
+    configurations: Tensor
 
     @property
-    def links(self) -> Tensor:
-        """(..., M) minimum over the counted links; +inf where none is counted."""
-        if self.per_link.shape[-2] == 0:
-            return torch.full_like(self.end_effector, math.inf)
-        return self.per_link.amin(dim=-2)
+    def clearance(self) -> Tensor:
+        """(B,) minimum over the whole continuous motion [m]; +inf without obstacles, < 0 in collision."""
+        lowest = self.points.amin(dim=1)
+        return torch.minimum(lowest, self.segments.amin(dim=1)) if self.segments.shape[1] else lowest
+
+
+@dataclass(frozen=True, eq=False)
+class ArmObstacleModel:
+    """Clearance [m] of a serial arm to vertical cylinders: link capsules and end-effector point.
+
+    The arm is modelled as capsules of radius ``link_radius`` around the segments between consecutive
+    joint origins of non-zero length (:func:`moving_links`), plus the end-effector point (the last joint
+    origin) where it lies farther than ``link_radius`` from the end of the last capsule's axis (else a
+    capsule is always at least as close; for the KR15 it is the wrist centre, the forearm capsule's end).
+    Build it with :meth:`build`; move it with :meth:`to`.
+
+    Fields:
+        chain: the robot's first ``len(reach)`` joints (a :class:`~nurbs_env.robots.Robot`); the later
+            ones move no checked point (for the KR15 the wrist joints 4-6 move none).
+        dof: joints of the full arm, the last dimension of the joint tensors it takes.
+        obstacles: (M, 5) cylinders ``(x0, y0, r, z_min, z_max)`` [m], M >= 0.
+        links: (L,) int64 segment indices i (origins[i] -> origins[i + 1]) that carry a capsule.
+        reach: (k,) [m] R_j: no checked point is farther from joint j's axis than R_j (the sum of the
+            link lengths after joint j's origin), so a motion dq moves every point by <= sum_j |dq_j| R_j.
+        link_radius: capsule radius [m]. end_point: whether the end-effector point is checked.
+        tolerance: accuracy [m] of :meth:`motion_clearance` (default :data:`DEFAULT_TOLERANCE`).
+        iterations: bisection steps where the closed-form segment distance is not exact.
+    """
+
+    chain: object
+    dof: int
+    obstacles: Tensor
+    links: Tensor
+    reach: Tensor
+    link_radius: float
+    end_point: bool
+    tolerance: float = DEFAULT_TOLERANCE
+    iterations: int = DEFAULT_ITERATIONS
+
+    @classmethod
+    def build(cls, robot, obstacles, link_radius: float, *, tolerance: float = DEFAULT_TOLERANCE) -> ArmObstacleModel:
+        """The model of ``robot`` (a :class:`~nurbs_env.robots.Robot`) among ``obstacles``.
+
+        Args:
+            robot: the arm; the model takes its dtype and device.
+            obstacles: (M, 5) rows ``(x0, y0, r, z_min, z_max)`` [m], tensor or array-like; M may be 0.
+            link_radius: capsule radius [m], >= 0.
+            tolerance: [m] > 0, see :meth:`motion_clearance`.
+        """
+        _check_radius("link_radius", link_radius)
+        if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not tolerance > 0 \
+                or not math.isfinite(tolerance):
+            raise ValueError(f"tolerance must be a finite number > 0 [m]; got {tolerance!r}")
+        like = robot.joint_axes
+        cyl = as_cylinders(obstacles, like)
+        origins = robot.joint_origins(torch.zeros(robot.dof, dtype=like.dtype, device=like.device), check=False)
+        links = moving_links(origins)  # link lengths do not depend on the configuration
+        last = links[-1] + 1 if links else 0  # highest origin on a capsule axis
+        end_point = not links or float((origins[-1] - origins[last]).norm()) > float(link_radius)
+        k = robot.dof if end_point else last  # joints that move a checked point
+        lengths = (origins[1 : k + 1] - origins[:k]).norm(dim=-1)  # (k,) [m]
+        after = lengths.flip(0).cumsum(0).flip(0)  # (k,) sum of lengths[j:]
+        reach = torch.cat([after[1:], after.new_zeros(1)])  # (k,) sum of lengths[j+1:]: beyond joint j's origin
+        return cls(chain=_first_joints(robot, k), dof=robot.dof, obstacles=cyl,
+                   links=torch.tensor(links, dtype=torch.int64, device=like.device), reach=reach,
+                   link_radius=float(link_radius), end_point=end_point, tolerance=float(tolerance))
+
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> ArmObstacleModel:
+        """A copy with every tensor (and the chain) on ``device`` and floating tensors of ``dtype``."""
+        changes = {"chain": self.chain.to(device=device, dtype=dtype)}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, Tensor):
+                changes[f.name] = value.to(device=device, dtype=dtype if value.is_floating_point() else None)
+        return replace(self, **changes)
 
     @property
-    def combined(self) -> Tensor:
-        """(..., M) minimum of links and end effector per obstacle."""
-        return torch.minimum(self.links, self.end_effector)
+    def dtype(self) -> torch.dtype:
+        return self.reach.dtype
 
     @property
-    def minimum(self) -> Tensor:
-        """(...,) clearance of the whole arm to the nearest obstacle; +inf without obstacles. < 0: collision."""
-        c = self.combined
-        if c.shape[-1] == 0:
-            return c.new_full(c.shape[:-1], math.inf)
-        return c.amin(dim=-1)
+    def device(self) -> torch.device:
+        return self.reach.device
+
+    # ------------------------------------------------------------------ configurations
+
+    def obstacle_clearance(self, joints: Tensor) -> Tensor:
+        """Exact clearance [m] of the arm to each obstacle, (..., dof) -> (..., M); < 0 in collision."""
+        self._check_joints(joints, min_ndim=1)
+        return self._bounds(joints[..., : len(self.reach)])[0]
+
+    def configuration_clearance(self, joints: Tensor) -> Tensor:
+        """Exact clearance [m] of the arm to the nearest obstacle, (..., dof) -> (...,); +inf without any."""
+        self._check_joints(joints, min_ndim=1)
+        return self._clearance(joints[..., : len(self.reach)])[0]
+
+    def _bounds(self, q: Tensor, below=None) -> tuple[Tensor, Tensor]:
+        """Lower and upper bounds (..., M) of the clearance to each obstacle of chain joints q (..., k).
+
+        Equal (exact) wherever the lower bound is below ``below`` [m]: a tensor broadcastable to
+        ``q.shape[:-1]``, or a function of the configurations' upper bounds (...,) that returns one, or
+        None (exact everywhere). Elsewhere the lower bound is >= ``below``. No checks.
+        """
+        batch = q.shape[:-1]
+        origins = self.chain.joint_origins(q, check=False)  # (..., k+1, 3)
+        o = origins.reshape(-1, *origins.shape[-2:]).permute(1, 2, 0).contiguous()  # (k+1, 3, N): batch last
+        x0, y0, zc, r, hz = _centred(self.obstacles)  # each (M,)
+        end = None
+        if self.end_point or self.links.numel() == 0:
+            end = _sdf(o[-1, 0, :, None] - x0, o[-1, 1, :, None] - y0, o[-1, 2, :, None] - zc, r, hz)  # (N, M)
+            if self.links.numel() == 0:
+                return end.reshape(*batch, -1), end.reshape(*batch, -1)
+        a = o.index_select(0, self.links)  # (L, 3, N) capsule axis starts
+        d = o.index_select(0, self.links + 1) - a  # (L, 3, N) axis vectors
+        args = (a[:, 0, :, None] - x0, a[:, 1, :, None] - y0, a[:, 2, :, None] - zc,
+                d[:, 0, :, None], d[:, 1, :, None], d[:, 2, :, None], r, hz)  # pairs (L, N, M) / (L, N, 1)
+        t, exact, upper, lower = _closed_form(*args)  # (L, N, M)
+        todo = ~exact
+        if below is not None:
+            if callable(below):
+                reach = _min_over_links(upper).amin(dim=-1) - self.link_radius  # (N,)
+                below = below((reach if end is None else torch.minimum(reach, end.amin(-1))).reshape(batch))
+            todo &= lower < (torch.as_tensor(below).expand(batch).reshape(-1) + self.link_radius)[:, None]
+        if bool(todo.any()):
+            idx = todo.reshape(-1).nonzero().squeeze(1)  # (K,) compacted
+            sx, sy, sz, ex, ey, ez, sr, sh = (x.expand(t.shape).reshape(-1).index_select(0, idx) for x in args)
+            tb = _bisect(sx, sy, sz, ex, ey, ez, sr, sh, self.iterations)
+            at = torch.minimum(_sdf(sx + tb * ex, sy + tb * ey, sz + tb * ez, sr, sh),
+                               torch.minimum(_sdf(sx, sy, sz, sr, sh), _sdf(sx + ex, sy + ey, sz + ez, sr, sh)))
+            lower = lower.reshape(-1).index_copy(0, idx, at).reshape(t.shape)
+            upper = upper.reshape(-1).index_copy(0, idx, at).reshape(t.shape)
+        lower, upper = _min_over_links(lower) - self.link_radius, _min_over_links(upper) - self.link_radius  # (N, M)
+        if end is not None:
+            lower, upper = torch.minimum(lower, end), torch.minimum(upper, end)
+        return lower.reshape(*batch, -1), upper.reshape(*batch, -1)
+
+    def _clearance(self, q: Tensor, below: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Lower and upper bounds (...,) of the clearance of chain joints q (..., k), see :meth:`_bounds`."""
+        if self.obstacles.shape[0] == 0:
+            inf = q.new_full(q.shape[:-1], math.inf)
+            return inf, inf
+        lower, upper = self._bounds(q, below)
+        return lower.amin(dim=-1), upper.amin(dim=-1)
+
+    def _check_joints(self, joints: Tensor, min_ndim: int, shape: str = "(..., dof)") -> None:
+        want = shape.replace("dof", str(self.dof))
+        if not isinstance(joints, Tensor) or not joints.is_floating_point():
+            what = f"tensor of dtype {joints.dtype}" if isinstance(joints, Tensor) else type(joints).__name__
+            raise ValueError(f"joints must be a floating-point torch tensor of shape {want} [rad]; got {what}")
+        if joints.ndim < min_ndim or joints.shape[-1] != self.dof:
+            raise ValueError(f"joints must have shape {want} [rad]; got shape {tuple(joints.shape)}")
+        if joints.dtype != self.dtype or joints.device != self.device:
+            raise ValueError(f"joints must have the model's dtype and device ({self.dtype}, {self.device}); got "
+                             f"({joints.dtype}, {joints.device}): move the model with .to(device, dtype)")
+
+    # ------------------------------------------------------------------ motions
+
+    def motion_clearance(self, joints: Tensor) -> MotionClearance:
+        """Clearance of B joint paths: exact at each configuration, certified over each straight motion.
+
+        The motion from configuration k to k+1 is ``q(t) = q_k + t (q_{k+1} - q_k)``, t in [0, 1]. Along
+        it no checked point moves farther than ``L_k t`` with ``L_k = sum_j |dq_j| R_j`` (``reach``), and
+        the clearance is 1-Lipschitz in the points' positions, so over a stretch [t0, t1] whose end
+        clearances are c0, c1 it is at least ``(c0 + c1 - L_k (t1 - t0)) / 2`` and at most ``min(c0, c1)``.
+        Stretches are halved (all flagged stretches of all paths at once, compacted each round; no fixed
+        sub-step count) while that bound leaves open something that matters:
+
+        - the sign: the lower bound is < 0 and no configuration of the motion is known to collide;
+        - the path's minimum: the lower bound is below the least clearance found on the path less the
+          tolerance;
+
+        and the stretch is wider than the tolerance in value (``min(c0, c1) - lower > tolerance``). So every
+        motion ends proven free (lower bound >= 0), or with a configuration in collision found, or, where
+        it only grazes an obstacle, with its minimum pinned to within ``tolerance`` of 0: such a motion
+        reports a value in [-tolerance, 0) and counts as colliding (conservative; its true clearance is
+        below ``tolerance``). Each segment reports the least lower bound of its stretches: never above the
+        true minimum, within ``tolerance`` of it for the path's minimum, and of the true sign (up to the
+        grazing rule). A zero-length motion (repeated configuration) reports its configuration's clearance
+        and costs nothing.
+
+        Args:
+            joints: (B, m, dof) [rad], m >= 1, the model's dtype and device.
+
+        Returns:
+            :class:`MotionClearance` with points (B, m), segments (B, m-1), configurations (B,).
+        """
+        self._check_joints(joints, min_ndim=3, shape="(B, m, dof)")
+        if joints.ndim != 3 or joints.shape[1] == 0:
+            raise ValueError(f"joints must have shape (B, m, {self.dof}) with m >= 1 [rad]; got shape "
+                             f"{tuple(joints.shape)}")
+        B, m, _ = joints.shape
+        q = joints[..., : len(self.reach)]  # (B, m, k)
+        # exact wherever a configuration could be the path's minimum or in collision
+        lower, upper = self._clearance(q, lambda up: up.amin(dim=1, keepdim=True).clamp(min=0.0).expand_as(up))
+        counts = torch.full((B,), m, dtype=torch.int64, device=joints.device)
+        if m == 1 or self.obstacles.shape[0] == 0:
+            ends = torch.minimum(lower[:, :-1], lower[:, 1:])  # (B, m-1): +inf without obstacles
+            return MotionClearance(points=lower, segments=ends, configurations=counts)
+        q0 = q[:, :-1].reshape(B * (m - 1), -1)  # (F, k)
+        dq = (q[:, 1:] - q[:, :-1]).reshape(B * (m - 1), -1)  # (F, k)
+        lipschitz = (dq.abs() * self.reach).sum(dim=-1)  # (F,) [m]
+        segments = self._refine(q0, dq, lipschitz, lower, upper, counts)  # (F,)
+        return MotionClearance(points=lower, segments=segments.reshape(B, m - 1), configurations=counts)
+
+    def _refine(self, q0: Tensor, dq: Tensor, lipschitz: Tensor, lower: Tensor, upper: Tensor,
+                counts: Tensor) -> Tensor:
+        """Certified minimum (F,) of the F = B (m-1) motions q0 + t dq, by batched bisection.
+
+        ``lower``, ``upper``: (B, m) bounds of the clearance at the configurations; ``counts`` (B,) is
+        increased by the configurations inserted.
+        """
+        B, m = lower.shape
+        tol = self.tolerance
+        path = torch.arange(B, device=q0.device).repeat_interleave(m - 1)  # (F,) path of each motion
+        lo_a, lo_b = lower[:, :-1].reshape(-1), lower[:, 1:].reshape(-1)  # (F,) at the motions' ends
+        hi_a, hi_b = upper[:, :-1].reshape(-1), upper[:, 1:].reshape(-1)
+        found = torch.minimum(hi_a, hi_b)  # (F,) least clearance found on each motion (attained)
+        best = upper.amin(dim=1)  # (B,) least clearance found on each path (attained)
+
+        def bounds(lo_a, lo_b, hi_a, hi_b, width):  # of a stretch's minimum; min(...): bound <= both ends
+            return torch.minimum((lo_a + lo_b - width) / 2, torch.minimum(lo_a, lo_b)), torch.minimum(hi_a, hi_b)
+
+        def flagged(seg: Tensor, low: Tensor, high: Tensor) -> Tensor:
+            open_sign = (low < 0) & (found[seg] >= 0)  # may collide, no collision found yet
+            open_min = low < best[path[seg]] - tol  # may hold the path's minimum
+            return (high - low > tol) & (open_sign | open_min)
+
+        low, high = bounds(lo_a, lo_b, hi_a, hi_b, lipschitz)
+        out = low.clone()  # (F,) final: least lower bound over each motion's retired stretches
+        seg = flagged(torch.arange(low.numel(), device=q0.device), low, high).nonzero().squeeze(1)  # (S,)
+        out[seg] = math.inf
+        t0 = torch.zeros_like(low[seg])  # (S,) start of each open stretch
+        lo_a, lo_b, hi_a, hi_b = lo_a[seg], lo_b[seg], hi_a[seg], hi_b[seg]  # (S,) at its ends
+        width = 1.0
+        for depth in range(1, _MAX_DEPTH + 1):
+            if seg.numel() == 0:
+                break
+            width *= 0.5  # every open stretch has width 2**-depth
+            tm = t0 + width  # (S,) midpoints
+            owner = path[seg]
+            lo_m, hi_m = self._clearance(torch.addcmul(q0[seg], tm[:, None], dq[seg]), best[owner].clamp(min=0.0))
+            found.scatter_reduce_(0, seg, hi_m, "amin")
+            best.scatter_reduce_(0, owner, hi_m, "amin")
+            counts.add_(torch.bincount(owner, minlength=B))
+            seg, t0 = torch.cat([seg, seg]), torch.cat([t0, tm])  # (2S,) left halves, then right halves
+            lo_a, lo_b = torch.cat([lo_a, lo_m]), torch.cat([lo_m, lo_b])
+            hi_a, hi_b = torch.cat([hi_a, hi_m]), torch.cat([hi_m, hi_b])
+            low, high = bounds(lo_a, lo_b, hi_a, hi_b, lipschitz[seg] * width)
+            keep = flagged(seg, low, high) if depth < _MAX_DEPTH else torch.zeros_like(seg, dtype=torch.bool)
+            done = ~keep
+            out.scatter_reduce_(0, seg[done], low[done], "amin")
+            idx = keep.nonzero().squeeze(1)
+            seg, t0, lo_a, lo_b, hi_a, hi_b = (x[idx] for x in (seg, t0, lo_a, lo_b, hi_a, hi_b))
+        return out
 
 
-def arm_clearance(
-    origins: Tensor,
-    cylinders,
-    *,
-    link_radius: float | Sequence[float] = 0.08,
-    links: Sequence[int] | None = None,
-    iterations: int = DEFAULT_ITERATIONS,
-) -> ArmClearance:
-    """Clearance of an arm, modelled as capsules between consecutive joint origins, to the cylinders.
+def _min_over_links(x: Tensor) -> Tensor:
+    """(L, N, M) -> (N, M), L >= 1 (a chain of minimums over contiguous slices beats amin over dim 0)."""
+    out = x[0]
+    for row in x[1:]:
+        out = torch.minimum(out, row)
+    return out
+
+
+def _first_joints(robot, k: int):
+    """The robot's first k joints as a robot (identity flange), for their joint origins only."""
+    if k == robot.dof:
+        return robot
+    return replace(
+        robot, joint_rotations=robot.joint_rotations[:k], joint_translations=robot.joint_translations[:k],
+        joint_axes=robot.joint_axes[:k], flange=torch.eye(4, dtype=robot.dtype, device=robot.device),
+        masses=robot.masses[:k], coms=robot.coms[:k], inertias=robot.inertias[:k],
+        joint_limits=robot.joint_limits[:, :k], velocity_limits=robot.velocity_limits[:k],
+        joint_names=tuple(robot.joint_names[:k]),
+    )
+
+
+def samples_in_collision(points: Tensor, segments: Tensor, sample_index: Tensor) -> Tensor:
+    """Which samples of a path are in collision, from the clearances along a finer joint path.
+
+    Sample i is in collision when anything from it up to and including sample i + 1 collides: with
+    ``s = sample_index``, a configuration ``points[:, j] < 0`` for ``s[:, i] <= j <= s[:, i + 1]`` or a
+    motion ``segments[:, j] < 0`` (motion j joins configurations j and j + 1) for ``s[:, i] <= j <
+    s[:, i + 1]``. The last sample counts its own configuration only.
 
     Args:
-        origins: (..., K, 3) [m]: base origin, each joint origin, the flange (``robot.joint_origins``).
-            The last origin is the end-effector point; segment i joins origins[i] and origins[i + 1].
-        cylinders: (M, 5) rows ``(x0, y0, r, z_min, z_max)`` [m].
-        link_radius: capsule radius [m], one number or one per counted link (length L).
-        links: segment indices to count; None = :func:`moving_links` of ``origins`` (every segment of
-            non-zero length). Which segments count is a modelling choice: the base segment (base origin
-            to joint 1) is zero-length for the KR15 (d_1 = 0) and so never counts; the paper's model has
-            no column below the shoulder, so the floor-to-shoulder part of a real robot is not checked.
-        iterations: golden-section steps per segment (see :func:`segment_cylinder_distance`).
+        points: (B, m) clearance [m] at the configurations of the joint path.
+        segments: (B, m-1) clearance [m] over the motions between them.
+        sample_index: (B, n) int64 position of each sample in the joint path, strictly increasing, from
+            0 to m - 1 (``arange(n)`` when the joint path is the samples).
 
     Returns:
-        :class:`ArmClearance`; ``.minimum`` (...,) < 0 marks a configuration in collision.
+        (B, n) bool.
     """
-    _check_points("origins", origins)
-    if origins.ndim < 2 or origins.shape[-2] < 1:
-        raise ValueError(f"origins must have shape (..., K, 3) with K >= 1; got shape {tuple(origins.shape)}")
-    k = origins.shape[-2]
-    idx = moving_links(origins) if links is None else tuple(links)
-    for i in idx:
-        if isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < k - 1:
-            raise ValueError(f"links must hold segment indices in [0, {k - 2}] for {k} origins; got {tuple(links)}")
-    if isinstance(link_radius, (int, float)) and not isinstance(link_radius, bool):
-        _check_radius("link_radius", link_radius)
-        radii = [float(link_radius)] * len(idx)
-    else:
-        radii = list(link_radius)
-        if len(radii) != len(idx):
-            raise ValueError(f"link_radius must be one number or {len(idx)} numbers (one per link {idx}); "
-                             f"got {len(radii)}")
-        for rr in radii:
-            _check_radius("link_radius", rr)
-    cyl = as_cylinders(cylinders, origins)
-    ee = point_cylinder_distance(origins[..., -1, :], cyl)  # (..., M)
-    if idx:
-        sel = torch.tensor(idx, device=origins.device)
-        a = origins.index_select(-2, sel)  # (..., L, 3)
-        b = origins.index_select(-2, sel + 1)  # (..., L, 3)
-        rad = torch.tensor(radii, dtype=origins.dtype, device=origins.device).unsqueeze(-1)  # (L, 1)
-        per_link = segment_cylinder_distance(a, b, cyl, iterations) - rad  # (..., L, M)
-    else:
-        per_link = origins.new_zeros((*origins.shape[:-2], 0, cyl.shape[0]))
-    return ArmClearance(per_link=per_link, end_effector=ee, link_indices=idx)
+    if not isinstance(points, Tensor) or points.ndim != 2 or points.shape[1] < 1:
+        raise ValueError(f"points must be a tensor of shape (B, m) with m >= 1; got "
+                         f"{tuple(points.shape) if isinstance(points, Tensor) else type(points).__name__}")
+    B, m = points.shape
+    if not isinstance(segments, Tensor) or tuple(segments.shape) != (B, m - 1):
+        raise ValueError(f"segments must have shape (B, m-1) = ({B}, {m - 1}); got "
+                         f"{tuple(segments.shape) if isinstance(segments, Tensor) else type(segments).__name__}")
+    if (not isinstance(sample_index, Tensor) or sample_index.dtype != torch.int64 or sample_index.ndim != 2
+            or sample_index.shape[0] != B or sample_index.shape[1] < 1):
+        raise ValueError(f"sample_index must be an int64 tensor of shape (B, n) = ({B}, n) with n >= 1; got "
+                         + (f"{sample_index.dtype} of shape {tuple(sample_index.shape)}"
+                            if isinstance(sample_index, Tensor) else type(sample_index).__name__))
+    s = sample_index
+    if not (bool((s[:, 0] == 0).all()) and bool((s[:, -1] == m - 1).all()) and bool((s[:, 1:] > s[:, :-1]).all())):
+        raise ValueError(f"sample_index must increase strictly along each row from 0 to m - 1 = {m - 1}; got "
+                         f"rows from {s[:, 0].tolist()[:3]} to {s[:, -1].tolist()[:3]} ...")
+    zero = s.new_zeros(B, 1)
+    hit_pt = torch.cat([zero, (points < 0).cumsum(dim=1)], dim=1)  # (B, m+1): points hit before position j
+    hit_seg = torch.cat([zero, (segments < 0).cumsum(dim=1)], dim=1)  # (B, m): motions hit before position j
+    nxt = torch.cat([s[:, 1:], s[:, -1:]], dim=1)  # (B, n): the next sample's position (the last: itself)
+    pts = hit_pt.gather(1, nxt + 1) - hit_pt.gather(1, s)  # points in [s_i, s_{i+1}]
+    segs = hit_seg.gather(1, nxt) - hit_seg.gather(1, s)  # motions in [s_i, s_{i+1})
+    return (pts > 0) | (segs > 0)

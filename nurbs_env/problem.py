@@ -17,7 +17,6 @@ PSO-WC switch at fitness 0.1 can therefore never fire on its scenarios.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -26,7 +25,7 @@ import torch
 from torch import Tensor
 
 from . import cost as C
-from .collision import moving_links, point_cylinder_distance, segment_cylinder_distance
+from .collision import ArmObstacleModel, samples_in_collision
 from .nurbs import NurbsPath
 from .path import (
     interpolate_joints, robot_mdh, segment_durations, solve_joint_path, time_derivatives, time_stamps, via_branch,
@@ -37,10 +36,6 @@ from .rotations import make_continuous, matrix_to_quaternion, quaternion_to_matr
 from .scenarios import Scenario, ScenarioError, load as load_scenario
 
 __all__ = ["PathProblem", "PathResult"]
-
-#: Bisection steps of the segment-cylinder searches: error <= 2^-25 = 3e-8 m per metre of segment.
-COLLISION_ITERATIONS = 24
-
 
 @dataclass(frozen=True)
 class PathResult:
@@ -90,7 +85,8 @@ class PathProblem:
 
     Attributes:
         scenario, robot, dim (16), bounds (lower (16,), upper (16,)) numpy float64, n_samples,
-        via_poses (K, 7), via_joints (K, 6) [rad], obstacles (M, 5) (x0, y0, r, z_min, z_max) [m].
+        via_poses (K, 7), via_joints (K, 6) [rad], obstacles (M, 5) (x0, y0, r, z_min, z_max) [m],
+        collision_model (:class:`~nurbs_env.collision.ArmObstacleModel`: link capsules, end effector).
     """
 
     def __init__(
@@ -123,11 +119,7 @@ class PathProblem:
         self.acceleration_limits = (
             None if scenario.acceleration_limits is None else as_tensor(scenario.acceleration_limits)
         )
-        origins = self.robot.joint_origins(self.via_joints[0])  # (dof+1, 3)
-        self._links = moving_links(origins)
-        self._link_lengths = (origins[1:] - origins[:-1]).norm(dim=-1)  # (dof,) [m]
-        # reach beyond joint j: no arm point is farther from joint j's axis than the links after it
-        self._reach = self._link_lengths.flip(0).cumsum(0).flip(0) + float(scenario.link_radius)  # (dof,) [m]
+        self.collision_model = ArmObstacleModel.build(self.robot, self.obstacles, float(scenario.link_radius))
         lower, upper = scenario.weight_bounds
         self.bounds = (np.full(self.dim, float(lower)), np.full(self.dim, float(upper)))
 
@@ -304,70 +296,15 @@ class PathProblem:
         return torch.stack(rows)
 
     def _collisions(self, joints: Tensor) -> tuple[Tensor, Tensor]:
-        """Samples in collision (B,) and minimum clearance (B,) [m], motion between samples included.
+        """Samples in collision (B,) and clearance (B,) [m] of joint paths (B, n, dof) at the samples.
 
-        The arm (link capsules and end-effector point) is checked exactly at every sample. The
-        motion from sample i to i+1 is the straight line in joint space; along it no point of the arm
-        moves farther than L_i = sum_j |dq_ij| R_j (R_j: the arm's reach beyond joint j), so the
-        clearance over the segment is at least (c_i + c_{i+1} - L_i) / 2. Only segments where that
-        bound is below zero or below the path's clearance at the samples are refined, at
-        ``collision_substeps`` configurations with the end-effector motion between them checked as
-        straight segments (swept). Sample i counts as in collision when anything from it up to
-        sample i+1 collides.
+        The motion between consecutive samples is the straight line in joint space, certified by
+        :meth:`~nurbs_env.collision.ArmObstacleModel.motion_clearance`; sample i counts as in
+        collision when anything from it up to and including sample i+1 collides
+        (:func:`~nurbs_env.collision.samples_in_collision`); clearance is the minimum over the whole
+        continuous motion.
         """
-        B, n, dof = joints.shape
-        if self.obstacles.shape[0] == 0:
-            return (torch.zeros(B, dtype=torch.int64, device=self.device),
-                    torch.full((B,), math.inf, dtype=self.dtype, device=self.device))
-        origins = self.robot.joint_origins(joints, check=False)  # (B, n, dof+1, 3)
-        at_samples = self._arm_clearance(origins)  # (B, n)
-        motion = ((joints[:, 1:] - joints[:, :-1]).abs() * self._reach).sum(-1)  # (B, n-1) [m]
-        lower = (at_samples[:, :-1] + at_samples[:, 1:] - motion) / 2  # (B, n-1)
-        refine = (lower < 0) | (lower < at_samples.amin(1, keepdim=True))  # (B, n-1)
-        b, i = refine.nonzero(as_tuple=True)  # (K,), (K,)
-        between = torch.full((B, n - 1), math.inf, dtype=self.dtype, device=self.device)
-        S = int(self.scenario.collision_substeps)
-        if b.numel() and S > 1:
-            q0, q1 = joints[b, i], joints[b, i + 1]  # (K, dof)
-            t = torch.arange(1, S, dtype=self.dtype, device=self.device)[:, None] / S  # (S-1, 1)
-            inner = self.robot.joint_origins(q0[:, None] + t * (q1 - q0)[:, None], check=False)  # (K, S-1, dof+1, 3)
-            ee = torch.cat([origins[b, i, None, -1], inner[..., -1, :], origins[b, i + 1, None, -1]], 1)  # (K, S+1, 3)
-            swept = segment_cylinder_distance(ee[:, :-1], ee[:, 1:], self.obstacles, COLLISION_ITERATIONS)  # (K, S, M)
-            arm = self._arm_clearance(inner, at_samples.amin(1)[b, None].clamp_min(0.0))  # (K, S-1)
-            between[b, i] = torch.minimum(arm.amin(1), swept.amin(dim=(1, 2)))
-        per_sample = torch.cat([torch.minimum(at_samples[:, :-1], between), at_samples[:, -1:]], 1)  # (B, n)
-        return (per_sample < 0).sum(dim=1), per_sample.amin(dim=1)
-
-    def _arm_clearance(self, origins: Tensor, threshold: Tensor | None = None) -> Tensor:
-        """Clearance [m] of the link capsules and end-effector point to the obstacles.
-
-        A capsule whose end points lie at distances d_a, d_b from an obstacle has clearance at least
-        (d_a + d_b - length) / 2 - radius (the signed distance is 1-Lipschitz along the segment); the
-        exact search (:func:`segment_cylinder_distance`) runs only where that bound is below
-        ``threshold``. Elsewhere the bound is returned, so values >= ``threshold`` are lower bounds,
-        values below it are exact.
-
-        Args:
-            origins: (..., n, dof+1, 3) joint origins [m] of paths of n configurations.
-            threshold: broadcastable to ``origins.shape[:-2]`` [m]; default: per path (over n) the
-                smallest upper bound (capsule end points, end effector), clamped at 0, so that every
-                collision and each path's minimum come out exact.
-
-        Returns:
-            (...,) clearance [m]; < 0 in collision.
-        """
-        radius = float(self.scenario.link_radius)
-        links = torch.tensor(self._links, device=self.device)
-        a, b = origins.index_select(-2, links), origins.index_select(-2, links + 1)  # (..., L, 3)
-        d = point_cylinder_distance(origins, self.obstacles)  # (..., dof+1, M)
-        da, db = d.index_select(-2, links), d.index_select(-2, links + 1)  # (..., L, M)
-        length = self._link_lengths[links][:, None]  # (L, 1)
-        per_link = (da + db - length) / 2 - radius  # (..., L, M) lower bounds
-        if threshold is None:
-            upper = torch.minimum(torch.minimum(da, db).amin(-2) - radius, d[..., -1, :])  # (..., n, M)
-            threshold = upper.amin(dim=(-2, -1)).clamp_min(0.0)[..., None]  # (..., 1)
-        exact = per_link.amin(-1) < torch.as_tensor(threshold)[..., None]  # (..., L)
-        if bool(exact.any()):
-            per_link[exact] = segment_cylinder_distance(a[exact], b[exact], self.obstacles, COLLISION_ITERATIONS) - radius
-        return torch.minimum(per_link.amin(dim=(-2, -1)), d[..., -1, :].amin(-1))
-
+        motion = self.collision_model.motion_clearance(joints)
+        index = torch.arange(joints.shape[1], device=joints.device).expand(joints.shape[0], -1)  # (B, n)
+        hit = samples_in_collision(motion.points, motion.segments, index)  # (B, n)
+        return hit.sum(dim=1), motion.clearance

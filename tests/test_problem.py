@@ -227,7 +227,7 @@ def test_swept_check_agrees_with_a_dense_recheck(obstacle, obstacle_sweep):
     assert near.numel() >= 10
     w = weights[near.numpy()]
     coarse = obstacle.evaluate(w)
-    fine = PathProblem(dataclasses.replace(obstacle.scenario, n_samples=2000, collision_substeps=1)).evaluate(w)
+    fine = PathProblem(dataclasses.replace(obstacle.scenario, n_samples=2000)).evaluate(w)
     assert bool((coarse.collisions[fine.collisions > 0] > 0).all())  # nothing slips through
     assert float(((coarse.collisions == 0) == (fine.collisions == 0)).double().mean()) >= 0.8
     free = (fine.clearance > 0) & (coarse.clearance > 0)

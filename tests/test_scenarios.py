@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from nurbs_env import scenarios
-from nurbs_env.collision import arm_clearance, point_cylinder_distance, segment_cylinder_distance
+from nurbs_env.collision import ArmObstacleModel, point_cylinder_distance, segment_cylinder_distance
 from nurbs_env.robots.kr15 import PAPER_VIA_JOINTS as KR15_VIA
 from nurbs_env.scenarios import IKSettings, RandomScenarioConfig, Scenario, ScenarioError, random_scenario
 
@@ -51,12 +51,14 @@ def test_paper_obstacle_crosses_the_chord_between_via_points_3_and_4():
 
     s = scenarios.load("paper-obstacle")
     robot = kr15()
-    origins = robot.joint_origins(torch.tensor(s.via_joints, dtype=torch.float64))  # (7, 7, 3)
+    q = torch.tensor(s.via_joints, dtype=torch.float64)  # (7, 6)
+    origins = robot.joint_origins(q)  # (7, 7, 3)
     p = origins[:, -1, :]
     cyl = torch.tensor(s.obstacles, dtype=torch.float64)
     chords = segment_cylinder_distance(p[:-1], p[1:], cyl)[:, 0]  # (6,)
     assert chords[3] < 0 and (chords[[0, 1, 2, 4, 5]] > 0).all()
-    assert (arm_clearance(origins, cyl, link_radius=s.link_radius).minimum > 0).all()  # every via point is free
+    arm = ArmObstacleModel.build(robot, cyl, s.link_radius)
+    assert (arm.configuration_clearance(q) > 0).all()  # every via point is free
 
 
 # ---------------------------------------------------------------- round trip
@@ -76,7 +78,6 @@ def full_scenario() -> Scenario:
         n_samples=57,
         weight_bounds=(0.5, 3.0),
         link_radius=0.0,
-        collision_substeps=1,
         ik=IKSettings(method="iterative", max_iterations=7, pos_tol=1e-7, rot_tol=3e-6, damping=2e-3, jump_threshold=0.4),
         velocity_limits=rng.uniform(1, 3, 6),
         acceleration_limits=rng.uniform(5, 9, 6),
@@ -126,7 +127,7 @@ def test_angle_unit_degrees_and_defaults(tmp_path):
     np.testing.assert_allclose(s.via_joints[1], PAPER_VIA_JOINTS[1], atol=1e-15)
     np.testing.assert_allclose(s.velocity_limits, [PI] * 3 + [2 * PI] * 3, rtol=1e-15)
     assert s.ik == IKSettings(jump_threshold=0.5)  # [ik] stays in rad, other keys default
-    assert (s.n_samples, s.collision_substeps, s.obstacles) == (100, 4, ())
+    assert (s.n_samples, s.obstacles) == (100, ())
 
 
 def test_load_passes_a_scenario_through():
@@ -184,7 +185,7 @@ BAD_FILES = [  # (TOML text, field named in the error, extra text expected)
     (GOOD + "weight_bounds = [1, nan]\n", "weight_bounds[1]", "finite"),
     (GOOD + "link_radius = -0.1\n", "link_radius", ">= 0"),
     (GOOD + "link_radius = 'big'\n", "link_radius", "number"),
-    (GOOD + "collision_substeps = 0\n", "collision_substeps", ">= 1"),
+    (GOOD + "collision_substeps = 4\n", "collision_substeps", "was removed: collisions between samples are certified"),
     (GOOD + "velocity_limits = [1, 1, 1, 1, 1]\n", "velocity_limits", "6 numbers"),
     (GOOD + "velocity_limits = [1, 1, -1, 1, 1, 1]\n", "velocity_limits[2]", "> 0"),
     (GOOD + "acceleration_limits = [0, 1, 1, 1, 1, 1]\n", "acceleration_limits[0]", "> 0"),
@@ -282,8 +283,8 @@ def test_random_obstacles_cross_one_chord_and_spare_the_via_points(robot, random
         chords = segment_cylinder_distance(p[:-1], p[1:], cyl)  # (6, M)
         assert ((chords < 0).sum(dim=0) == 1).all()  # each obstacle crosses exactly one chord
         assert (point_cylinder_distance(p, cyl) > 0).all()  # no via position inside
-        clr = arm_clearance(origins, cyl, link_radius=s.link_radius)
-        assert (clr.minimum >= RandomScenarioConfig().via_clearance).all()  # the whole arm clear at every via point
+        clr = ArmObstacleModel.build(robot, cyl, s.link_radius).configuration_clearance(q)
+        assert (clr >= RandomScenarioConfig().via_clearance).all()  # the whole arm clear at every via point
 
 
 def test_random_counts_settings_and_errors(robot):

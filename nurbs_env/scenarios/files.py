@@ -13,7 +13,6 @@ Schema (every key but one of ``via_joints`` / ``via_poses`` is optional; default
     n_samples = 100                 # >= 2
     weight_bounds = [1.0, 10.0]     # 0 < lower < upper
     link_radius = 0.08              # [m], >= 0
-    collision_substeps = 4          # >= 1
     # velocity_limits = [...6...]   # > 0 (default: the robot's)
     # acceleration_limits = [...6...]
 
@@ -57,7 +56,7 @@ __all__ = ["describe", "load", "loads", "names", "to_toml"]
 
 _TOP_KEYS = (
     "name", "description", "angle_unit", "via_joints", "via_poses", "tangents", "end_curvatures", "obstacles",
-    "n_samples", "weight_bounds", "link_radius", "collision_substeps", "ik", "velocity_limits",
+    "n_samples", "weight_bounds", "link_radius", "ik", "velocity_limits",
     "acceleration_limits",
 )
 _IK_KEYS = ("method", "max_iterations", "pos_tol", "rot_tol", "damping", "jump_threshold")
@@ -135,7 +134,18 @@ def _check_keys(table: dict, allowed, where: str) -> None:
             raise ScenarioError(field, f"is not a known key{did_you_mean(key, allowed)} (known: {', '.join(allowed)})")
 
 
+#: Keys of older files that are refused with a reason rather than as unknown.
+_REMOVED_KEYS = {
+    "collision_substeps": "was removed: collisions between samples are certified by a Lipschitz bound and "
+                          "adaptive refinement (nurbs_env.collision.ArmObstacleModel), no sub-step count decides; "
+                          "delete the line",
+}
+
+
 def _from_mapping(data: dict, default_name: str | None) -> Scenario:
+    for key, why in _REMOVED_KEYS.items():
+        if key in data:
+            raise ScenarioError(key, why)
     _check_keys(data, _TOP_KEYS, "")
     unit = data.get("angle_unit", "rad")
     if not isinstance(unit, str) or unit not in _ANGLE_UNITS:
@@ -219,7 +229,6 @@ def to_toml(scenario: Scenario) -> str:
         f"n_samples = {s.n_samples}",
         f"weight_bounds = {_vec(s.weight_bounds)}",
         f"link_radius = {_num(s.link_radius)}",
-        f"collision_substeps = {s.collision_substeps}",
     ]
     for key in ("velocity_limits", "acceleration_limits"):
         value = getattr(s, key)

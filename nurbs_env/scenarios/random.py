@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..collision import arm_clearance, moving_links, segment_cylinder_distance
+from ..collision import ArmObstacleModel, segment_cylinder_distance
 from .scenario import Scenario
 
 __all__ = ["RandomScenarioConfig", "random_scenario"]
@@ -133,7 +133,7 @@ def random_scenario(
         n_via: number of via points (>= 2).
         name: the scenario name; default ``random-<seed>`` (``random`` for a Generator).
         config: geometry settings (default :class:`RandomScenarioConfig`).
-        **fields: other :class:`Scenario` fields (``n_samples``, ``ik``, ``collision_substeps``, ...).
+        **fields: other :class:`Scenario` fields (``n_samples``, ``ik``, ...).
 
     Raises:
         ValueError: bad arguments, or constraints that no draw satisfies within the configured rounds.
@@ -243,8 +243,8 @@ def _via_walk(rng, robot, n_via: int, lo: np.ndarray, hi: np.ndarray, cfg: Rando
 
 def _obstacles(rng, robot, via_q: np.ndarray, count: int, cfg: RandomScenarioConfig) -> list | None:
     """``count`` cylinders (x0, y0, r, z_min, z_max), each across one chord; None if one does not fit."""
-    origins = robot.joint_origins(torch.from_numpy(via_q))  # (K, 7, 3)
-    links = moving_links(origins)
+    via = torch.from_numpy(via_q)  # (K, 6)
+    origins = robot.joint_origins(via)  # (K, 7, 3)
     p_via = origins[:, -1, :].numpy()  # (K, 3)
     chord_a, chord_b = torch.from_numpy(p_via[:-1]), torch.from_numpy(p_via[1:])  # (K-1, 3)
     nb, out, used = _OBSTACLE_BATCH, [], []
@@ -268,7 +268,7 @@ def _obstacles(rng, robot, via_q: np.ndarray, count: int, cfg: RandomScenarioCon
             ok = (chords[seg, idx] < 0.0) & torch.from_numpy(flat >= 2.0 * cfg.obstacle_radius[1])
             chords[seg, idx] = math.inf  # the others must keep away: each obstacle blocks one chord
             ok &= chords.amin(dim=0) >= cfg.link_radius + cfg.via_clearance
-            clear = arm_clearance(origins, ct, link_radius=cfg.link_radius, links=links).combined  # (K, nb)
+            clear = ArmObstacleModel.build(robot, ct, cfg.link_radius).obstacle_clearance(via)  # (K, nb)
             ok &= clear.amin(dim=0) >= cfg.via_clearance
             ok &= torch.from_numpy(np.hypot(cand[:, 0], cand[:, 1]) >= r + cfg.base_keepout)
             hits = ok.nonzero()

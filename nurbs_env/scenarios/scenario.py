@@ -145,8 +145,8 @@ class Scenario:
         end_curvatures: (2, 7) second derivatives at u_0 and u_{K-1}, or None for zeros.
         obstacles: (M, 5) vertical solid cylinders (x0, y0, r, z_min, z_max) [m], M >= 0.
         n_samples: samples along the curve (>= 2). weight_bounds: (lower, upper), 0 < lower < upper.
-        link_radius: radius [m] of the link capsules (>= 0). collision_substeps: configurations checked
-            per sample interval (>= 1; the motion between consecutive samples is checked too).
+        link_radius: radius [m] of the link capsules (>= 0); the motion between samples is certified
+            collision-free or not by :class:`nurbs_env.collision.ArmObstacleModel` (no sub-step count).
         ik: :class:`IKSettings`.
         velocity_limits: (6,) joint speed limits [rad/s] > 0, or None for the robot's.
         acceleration_limits: (6,) joint acceleration limits [rad/s^2] > 0, or None (speed limits only).
@@ -164,7 +164,6 @@ class Scenario:
     n_samples: int = 100
     weight_bounds: tuple[float, float] = (1.0, 10.0)
     link_radius: float = 0.08
-    collision_substeps: int = 4
     ik: IKSettings = field(default_factory=IKSettings)
     velocity_limits: tuple[float, ...] | None = None
     acceleration_limits: tuple[float, ...] | None = None
@@ -200,7 +199,6 @@ class Scenario:
             raise ScenarioError("weight_bounds", f"must satisfy 0 < lower < upper; got [{lo!r}, {hi!r}]")
         set_("weight_bounds", (lo, hi))
         set_("link_radius", real(self.link_radius, "link_radius", low=0.0, unit="m"))
-        set_("collision_substeps", integer(self.collision_substeps, "collision_substeps", low=1))
         if not isinstance(self.ik, IKSettings):
             raise ScenarioError("ik", f"must be an IKSettings; got {type(self.ik).__name__}")
         if self.velocity_limits is not None:
