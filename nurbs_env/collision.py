@@ -405,7 +405,7 @@ class ArmObstacleModel:
         origins = robot.joint_origins(torch.zeros(robot.dof, dtype=like.dtype, device=like.device), check=False)
         links = moving_links(origins)  # link lengths do not depend on the configuration
         last = links[-1] + 1 if links else 0  # highest origin on a capsule axis
-        end_point = not links or float((origins[-1] - origins[last]).norm()) > float(link_radius)
+        end_point = not links or float((origins[-1] - origins[last]).norm()) > float(link_radius) + 1e-9
         k = robot.dof if end_point else last  # joints that move a checked point
         lengths = (origins[1 : k + 1] - origins[:k]).norm(dim=-1)  # (k,) [m]
         after = lengths.flip(0).cumsum(0).flip(0)  # (k,) sum of lengths[j:]

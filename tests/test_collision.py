@@ -1,7 +1,11 @@
-"""nurbs_env.collision against an independent projection-based reference, dense sampling and hand cases."""
+"""nurbs_env.collision against an independent projection-based reference, dense sampling and hand cases:
+point and segment distances, the closed form against the bisection, the arm model (capsules, end point),
+certified motions against dense scans, the per-sample verdicts, and the problem's counts on grazing paths
+against a check at 4,951 samples."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,13 +14,16 @@ import torch
 
 from nurbs_env.collision import (
     DEFAULT_ITERATIONS,
-    arm_clearance,
+    DEFAULT_TOLERANCE,
+    ArmObstacleModel,
     as_cylinders,
     capsule_clearance,
     moving_links,
     point_cylinder_distance,
+    samples_in_collision,
     segment_cylinder_distance,
 )
+from nurbs_env.robots import kr15
 
 F64 = torch.float64
 CYL = torch.tensor([[0.1, -0.2, 0.15, -0.3, 0.4], [1.0, 0.5, 0.05, 0.0, 0.1], [-0.4, 0.3, 0.3, 0.2, 0.25]], dtype=F64)
@@ -112,10 +119,11 @@ def test_point_gradient_matches_finite_differences():
 # ---------------------------------------------------------------- segments
 
 
-def test_segment_matches_dense_reference():
+@pytest.mark.parametrize("closed_form", [True, False])
+def test_segment_matches_dense_reference(closed_form):
     rng = np.random.default_rng(2)
     a, b = random_segments(rng, 1000)
-    ours = segment_cylinder_distance(a, b, CYL).numpy()  # (S, M)
+    ours = segment_cylinder_distance(a, b, CYL, closed_form=closed_form).numpy()  # (S, M)
     ref = reference_segment(a.numpy(), b.numpy(), CYL.numpy())
     length = (b - a).norm(dim=-1, keepdim=True).numpy()
     err = ours - ref
@@ -124,13 +132,14 @@ def test_segment_matches_dense_reference():
     assert (ours < 0).any(axis=0).all() and (ours > 0).any(axis=0).all()  # crossing and missing, every cylinder
 
 
-def test_segment_error_bound_with_few_iterations():
+@pytest.mark.parametrize("closed_form", [True, False])
+def test_segment_error_bound_with_few_iterations(closed_form):
     rng = np.random.default_rng(3)
     a, b = random_segments(rng, 400)
     ref = reference_segment(a.numpy(), b.numpy(), CYL.numpy())
     length = (b - a).norm(dim=-1, keepdim=True).numpy()
     for k in (0, 3, 8):
-        err = segment_cylinder_distance(a, b, CYL, iterations=k).numpy() - ref
+        err = segment_cylinder_distance(a, b, CYL, iterations=k, closed_form=closed_form).numpy() - ref
         assert err.min() >= -1e-12
         assert (err <= length * 2.0 ** -(k + 1) + 1e-12).all()
 
@@ -149,12 +158,17 @@ def test_segment_error_bound_with_few_iterations():
         ((0.5, 0.5, 0.5), (2.0, 2.0, 0.5), math.hypot(0.5, 0.5) - 0.1),  # pointing away: nearest at a
         ((0.0, 0.0, 0.5), (0.0, 0.0, 0.5), -0.1),  # zero length = the point
         ((0.3, -1.0, 1.6), (0.3, 1.0, 0.4), None),  # slanted past the rim: checked against the reference
+        ((0.05, 0.0, 1.5), (0.05, 0.0, 0.5), -0.05),  # vertical, into the top, nearer the side
+        ((0.3, 0.0, 2.0), (0.3, 0.0, 1.2), math.hypot(0.2, 0.2)),  # vertical, above the rim
+        ((-1.0, 0.0, -0.3), (1.0, 0.0, -0.3), 0.3),  # horizontal under the bottom cap
+        ((0.05, 0.0, 0.5), (0.2, 0.0, 1.5), None),  # from inside out through the top cap
     ],
 )
-def test_segment_hand_cases(a, b, expected):
+@pytest.mark.parametrize("closed_form", [True, False])
+def test_segment_hand_cases(a, b, expected, closed_form):
     cyl = torch.tensor([[0.0, 0.0, 0.1, 0.0, 1.0]], dtype=F64)
     ta, tb = torch.tensor(a, dtype=F64), torch.tensor(b, dtype=F64)
-    d = segment_cylinder_distance(ta, tb, cyl)
+    d = segment_cylinder_distance(ta, tb, cyl, closed_form=closed_form)
     if expected is None:
         expected = reference_segment(ta[None].numpy(), tb[None].numpy(), cyl.numpy())[0, 0]
     assert d.shape == (1,)
@@ -199,9 +213,9 @@ def test_cpu_chunking_does_not_change_results(monkeypatch):
 
     rng = np.random.default_rng(9)
     a, b = (x.reshape(10, 7, 3) for x in random_segments(rng, 70))
-    whole = segment_cylinder_distance(a, b, CYL)  # 210 elements, one chunk
+    whole = segment_cylinder_distance(a, b, CYL, closed_form=False)  # 210 elements, one chunk
     monkeypatch.setattr(collision, "_CHUNK", 16)  # 14 chunks, the last one partial
-    assert torch.equal(segment_cylinder_distance(a, b, CYL), whole)
+    assert torch.equal(segment_cylinder_distance(a, b, CYL, closed_form=False), whole)
 
 
 def test_zero_obstacles():
@@ -211,9 +225,6 @@ def test_zero_obstacles():
     assert point_cylinder_distance(a, empty).shape == (5, 7, 0)
     assert segment_cylinder_distance(a, b, empty).shape == (5, 7, 0)
     assert point_cylinder_distance(a, []).shape == (5, 7, 0)  # an empty list works as well
-    clr = arm_clearance(torch.rand(4, 8, 3, dtype=F64), empty)
-    assert clr.minimum.shape == (4,) and torch.isinf(clr.minimum).all() and (clr.minimum > 0).all()
-    assert clr.combined.shape == (4, 0)
 
 
 def test_float32_and_array_like_cylinders():
@@ -235,46 +246,6 @@ def test_cuda_follows_input():
     gpu = segment_cylinder_distance(a.cuda(), b.cuda(), CYL)  # cylinders moved to the points' device
     assert gpu.device.type == "cuda"
     assert (gpu.cpu() - cpu).abs().max() <= 1e-9
-    assert arm_clearance(a.cuda().reshape(100, 3, 3), CYL).minimum.device.type == "cuda"
-
-
-# ---------------------------------------------------------------- arm
-
-
-def kr15_like_origins(rng: np.random.Generator, batch: tuple[int, ...]) -> torch.Tensor:
-    """(..., 7, 3) origins with the KR15's coincidences: base = joint 1, joint 4 = joint 5 = joint 6."""
-    o = torch.tensor(rng.uniform(-1.0, 1.0, (*batch, 4, 3)))  # base, joint 2, joint 3, wrist
-    return torch.stack([o[..., 0, :], o[..., 0, :], o[..., 1, :], o[..., 2, :], o[..., 3, :], o[..., 3, :], o[..., 3, :]], -2)
-
-
-def test_arm_clearance_links_and_end_effector():
-    rng = np.random.default_rng(8)
-    origins = kr15_like_origins(rng, (6, 5))
-    clr = arm_clearance(origins, CYL, link_radius=0.08)
-    assert clr.link_indices == (1, 2, 3) == moving_links(origins)
-    assert clr.per_link.shape == (6, 5, 3, 3) and clr.end_effector.shape == (6, 5, 3)
-    for k, i in enumerate(clr.link_indices):
-        expected = capsule_clearance(origins[..., i, :], origins[..., i + 1, :], 0.08, CYL)
-        assert torch.equal(clr.per_link[..., k, :], expected)
-    assert torch.equal(clr.end_effector, point_cylinder_distance(origins[..., -1, :], CYL))
-    assert torch.equal(clr.minimum, torch.minimum(clr.per_link.amin(dim=(-2, -1)), clr.end_effector.amin(-1)))
-    # zero-length links are balls already covered by their neighbours: counting all segments changes no minimum
-    every = arm_clearance(origins, CYL, links=range(6))
-    assert torch.allclose(every.links, clr.links, atol=1e-12, rtol=0.0)
-    # per-link radii, and a subset of links
-    sub = arm_clearance(origins, CYL, link_radius=[0.1, 0.02], links=[2, 3])
-    assert torch.equal(sub.per_link[..., 0, :], capsule_clearance(origins[..., 2, :], origins[..., 3, :], 0.1, CYL))
-    assert torch.equal(sub.per_link[..., 1, :], capsule_clearance(origins[..., 3, :], origins[..., 4, :], 0.02, CYL))
-
-
-def test_arm_clearance_detects_a_link_through_an_obstacle():
-    # a link crossing the cylinder while both its end points (and the end effector) are outside
-    origins = torch.tensor([[[0.0, 0.0, 0.0], [-1.0, 0.0, 0.5], [1.0, 0.0, 0.5], [1.0, 0.5, 0.5]]], dtype=F64)
-    cyl = torch.tensor([[0.0, 0.0, 0.1, 0.0, 1.0]], dtype=F64)
-    clr = arm_clearance(origins, cyl, link_radius=0.05)
-    assert clr.end_effector.item() > 0
-    assert clr.per_link[0, 1, 0].item() == pytest.approx(-0.15, abs=1e-9)
-    assert clr.minimum.item() == pytest.approx(-0.15, abs=1e-9)
 
 
 @pytest.mark.parametrize(
@@ -289,9 +260,6 @@ def test_arm_clearance_detects_a_link_through_an_obstacle():
         (lambda: segment_cylinder_distance(torch.zeros(4, 3), torch.zeros(3), CYL), "a and b must have the same shape"),
         (lambda: segment_cylinder_distance(torch.zeros(3), torch.zeros(3, dtype=F64), CYL), "share dtype"),
         (lambda: segment_cylinder_distance(torch.zeros(3), torch.zeros(3), CYL, iterations=-1), "iterations"),
-        (lambda: arm_clearance(torch.zeros(4, 3, dtype=F64), CYL, links=[3]), r"links must hold segment indices in \[0, 2\]"),
-        (lambda: arm_clearance(torch.zeros(4, 3, dtype=F64), CYL, links=[0, 1], link_radius=[0.1]), "one per link"),
-        (lambda: arm_clearance(torch.zeros(4, 3, dtype=F64), CYL, link_radius=-0.01), "link_radius"),
     ],
 )
 def test_bad_input_raises(call, match):
@@ -303,3 +271,309 @@ def test_as_cylinders_converts_dtype_and_device():
     like = torch.zeros(1, dtype=torch.float32)
     c = as_cylinders([[1.15, 0.0, 0.06, -0.6, 0.25]], like)
     assert c.dtype == torch.float32 and c.shape == (1, 5)
+
+
+# ---------------------------------------------------------------- the closed form
+
+
+def test_closed_form_is_exact_where_it_claims_and_brackets_elsewhere():
+    from nurbs_env.collision import _closed_form, _relative
+
+    rng = np.random.default_rng(10)
+    a, b = random_segments(rng, 3000)
+    a[:100, :2] = b[:100, :2]  # some vertical segments
+    b[100:200, 2] = a[100:200, 2]  # some horizontal ones
+    _, exact, upper, lower = _closed_form(*_relative(a, b, CYL))  # (S, M) each
+    ref = reference_segment(a.numpy(), b.numpy(), CYL.numpy())
+    bisected = segment_cylinder_distance(a, b, CYL, closed_form=False).numpy()
+    ex = exact.numpy()
+    assert 0.3 < ex.mean() < 0.99 and ex[:200].all()  # both branches taken; vertical and horizontal exact
+    assert np.abs(upper.numpy()[ex] - ref[ex]).max() <= 1e-12  # exact: equals the dense reference
+    assert np.abs(upper.numpy()[ex] - bisected[ex]).max() <= 1e-9  # and the bisection
+    assert (lower.numpy() <= ref + 1e-12).all() and (upper.numpy() >= ref - 1e-12).all()  # bounds elsewhere
+
+
+# ---------------------------------------------------------------- the arm model
+
+R = 0.08  # the paper scenarios' link radius
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return kr15()
+
+
+def reference_clearance(robot, q: torch.Tensor, cyl: torch.Tensor, radius: float = R) -> torch.Tensor:
+    """Capsules on every segment of non-zero length and the end point, all by bisection: (..., 6) -> (...,)."""
+    o = robot.joint_origins(q)  # (..., 7, 3)
+    per_link = torch.stack([segment_cylinder_distance(o[..., i, :], o[..., i + 1, :], cyl, closed_form=False) - radius
+                            for i in range(6) if float((o[..., i + 1, :] - o[..., i, :]).norm(dim=-1).max()) > 1e-9], -2)
+    end = point_cylinder_distance(o[..., -1, :], cyl)  # (..., M)
+    return torch.minimum(per_link.amin(-2), end).amin(-1)
+
+
+def test_build_kr15(robot):
+    arm = ArmObstacleModel.build(robot, CYL, R)
+    assert arm.links.tolist() == [1, 2, 3] and not arm.end_point  # the wrist centre ends the forearm capsule
+    assert arm.chain.dof == 4 and arm.dof == 6  # the wrist joints move no checked point
+    o = robot.joint_origins(torch.zeros(6, dtype=F64))
+    upper_arm, forearm = float((o[3] - o[2]).norm()), float((o[4] - o[3]).norm())
+    expected = [float((o[2] - o[1]).norm()) + upper_arm + forearm, upper_arm + forearm, forearm, 0.0]
+    assert arm.reach.tolist() == pytest.approx(expected, abs=1e-12)
+    assert arm.tolerance == DEFAULT_TOLERANCE
+
+
+def _cyl(*row) -> torch.Tensor:
+    return torch.tensor([row], dtype=F64)
+
+
+@pytest.mark.parametrize(
+    ("cylinder", "expected"),
+    [
+        # at q = 0 the upper arm runs along x at z = 0 from x = 0.3 to 0.95; the forearm goes down to the wrist
+        (_cyl(0.6, 0.3, 0.1, -1.0, 1.0), 0.2 - R),  # beside the upper arm
+        (_cyl(0.6, 0.0, 0.1, -1.0, -0.2), 0.2 - R),  # above a cap: the upper arm 0.2 m over the top
+        (_cyl(0.6, 0.13, 0.1, -1.0, -0.04), 0.05 - R),  # beside the rim: sqrt(0.03^2 + 0.04^2) - R
+        (_cyl(0.6, 0.0, 0.05, -1.0, 1.0), -0.05 - R),  # through: the upper arm's axis crosses the cylinder's
+        (_cyl(1.3, 0.0, 0.05, -1.0, 1.0), None),  # beside the slanted forearm: against the reference
+        (_cyl(1.0, 0.02, 0.05, -1.0, -0.1), None),  # through the forearm near the cap: against the reference
+    ],
+)
+def test_capsule_cases_at_a_known_pose(robot, cylinder, expected):
+    q = torch.zeros(6, dtype=F64)
+    arm = ArmObstacleModel.build(robot, cylinder, R)
+    c = arm.configuration_clearance(q)
+    assert c.shape == ()
+    ref = float(reference_clearance(robot, q, cylinder))
+    assert float(c) == pytest.approx(ref, abs=1e-9)
+    if expected is not None:
+        assert float(c) == pytest.approx(expected, abs=1e-9)
+    assert arm.obstacle_clearance(q).shape == (1,)
+
+
+def near_configurations(rng: np.random.Generator, n: int) -> torch.Tensor:
+    """(n, 6) configurations of the KR15 around the paper's via points 3-4 (the arm near the obstacle)."""
+    via = torch.tensor(kr15_via(), dtype=F64)
+    s = torch.tensor(rng.uniform(0.0, 1.0, (n, 1)))
+    q = via[3] + s * (via[4] - via[3]) + torch.tensor(rng.normal(0.0, 0.15, (n, 6)))
+    return q
+
+
+def kr15_via() -> np.ndarray:
+    from nurbs_env.robots.kr15 import PAPER_VIA_JOINTS
+
+    return np.asarray(PAPER_VIA_JOINTS, dtype=np.float64)
+
+
+PAPER_CYL = torch.tensor([[1.15, 0.0, 0.06, -0.6, 0.25]], dtype=F64)  # paper-obstacle's cylinder
+
+
+def test_configuration_clearance_matches_the_bisection_reference(robot):
+    rng = np.random.default_rng(11)
+    q = near_configurations(rng, 4000).reshape(40, 100, 6)
+    cyl = torch.cat([PAPER_CYL, torch.tensor([[0.9, 0.4, 0.1, 0.3, 0.5]], dtype=F64)])  # a cap to pass over
+    arm = ArmObstacleModel.build(robot, cyl, R)
+    ours, ref = arm.configuration_clearance(q), reference_clearance(robot, q, cyl)
+    assert ours.shape == (40, 100)
+    assert (ours - ref).abs().max() <= 1e-9
+    assert (ref < 0).double().mean() > 0.1 and (ref > 0).double().mean() > 0.1  # both sides
+    per = arm.obstacle_clearance(q)
+    assert per.shape == (40, 100, 2) and torch.equal(per.amin(-1), ours)
+
+
+def test_end_point_is_redundant_where_a_capsule_ends_there(robot):
+    # the flange joint's origin moved 0.3 m: a fourth capsule, the end point is its end, all joints count
+    far = dataclasses.replace(robot, joint_translations=robot.joint_translations.clone())
+    far.joint_translations[5, 2] = 0.3
+    arm = ArmObstacleModel.build(far, PAPER_CYL, R)
+    assert arm.links.tolist() == [1, 2, 3, 5] and not arm.end_point and arm.chain.dof == 6
+    q = near_configurations(np.random.default_rng(12), 500)
+    assert (arm.configuration_clearance(q) - reference_clearance(far, q, PAPER_CYL)).abs().max() <= 1e-9
+    # zero radius: the capsules are segments; the reference still checks the end point separately
+    thin = ArmObstacleModel.build(robot, PAPER_CYL, 0.0)
+    assert not thin.end_point
+    assert (thin.configuration_clearance(q) - reference_clearance(robot, q, PAPER_CYL, 0.0)).abs().max() <= 1e-9
+
+
+def test_end_point_alone_without_capsules(robot):
+    # a robot whose joint origins all coincide: no capsule, only the end point (here the base origin)
+    point = dataclasses.replace(robot, joint_translations=torch.zeros_like(robot.joint_translations))
+    arm = ArmObstacleModel.build(point, _cyl(0.1, 0.0, 0.05, -1.0, 1.0), R)
+    assert arm.links.numel() == 0 and arm.end_point
+    q = near_configurations(np.random.default_rng(19), 5)
+    assert torch.allclose(arm.configuration_clearance(q), torch.full((5,), 0.05, dtype=F64), atol=1e-12)
+
+
+def test_lipschitz_bound_holds_on_random_motions(robot):
+    """Every checked point moves along q0 -> q1 by at most sum_j |dq_j| R_j (its dense path length)."""
+    arm = ArmObstacleModel.build(robot, PAPER_CYL, R)
+    g = torch.Generator().manual_seed(13)
+    lo, hi = robot.joint_limits
+    q0 = lo + (hi - lo) * torch.rand(300, 6, generator=g, dtype=F64)
+    q1 = q0 + 0.5 * torch.randn(300, 6, generator=g, dtype=F64)
+    t = torch.linspace(0.0, 1.0, 2001, dtype=F64)[:, None, None]
+    o = robot.joint_origins(q0 + t * (q1 - q0))  # (T, 300, 7, 3)
+    travelled = (o[1:] - o[:-1]).norm(dim=-1).sum(0)  # (300, 7)
+    bound = ((q1 - q0)[:, :4].abs() * arm.reach).sum(-1)  # (300,)
+    assert (travelled <= bound[:, None] * (1 + 1e-9)).all()
+    assert (travelled[:, -1] / bound).max() > 0.7  # and it is not loose by much for the wrist centre
+
+
+# ---------------------------------------------------------------- motions
+
+
+def dense_motion(arm: ArmObstacleModel, joints: torch.Tensor, steps: int = 2000) -> torch.Tensor:
+    """Exact clearance at ``steps + 1`` configurations of every straight motion: (B, m, 6) -> (B, m-1)."""
+    t = torch.linspace(0.0, 1.0, steps + 1, dtype=joints.dtype)[:, None]  # (T, 1)
+    q = joints[:, :-1, None] + t * (joints[:, 1:, None] - joints[:, :-1, None])  # (B, m-1, T, 6)
+    return arm.configuration_clearance(q).amin(-1)
+
+
+def test_swept_motion_between_free_configurations_is_caught(robot):
+    # the arm at q = 0 has its upper arm through the cylinder; turning joint 1 from -0.5 to 0.7 rad sweeps
+    # it through, while both end configurations are clear
+    arm = ArmObstacleModel.build(robot, _cyl(0.6, 0.0, 0.05, -1.0, 1.0), R)
+    q = torch.zeros(1, 2, 6, dtype=F64)
+    q[0, 0, 0], q[0, 1, 0] = -0.5, 0.7
+    m = arm.motion_clearance(q)
+    assert (m.points > 0).all()
+    assert float(m.segments[0, 0]) == pytest.approx(-0.05 - R, abs=DEFAULT_TOLERANCE)  # the path's minimum
+    assert float(m.segments[0, 0]) <= -0.05 - R + 1e-12  # never above the true minimum
+    assert float(m.clearance[0]) == float(m.segments[0, 0]) and int(m.configurations[0]) > 2
+    hit = samples_in_collision(m.points, m.segments, torch.arange(2)[None])
+    assert hit.tolist() == [[True, False]]
+
+
+def test_certified_motion_against_a_dense_scan(robot):
+    """Random motions near the obstacle: the pruning bound never excludes a true collision, every
+    reported value is a lower bound of the true minimum, grazes within the tolerance, the path's minimum
+    within the tolerance."""
+    rng = np.random.default_rng(14)
+    arm = ArmObstacleModel.build(robot, PAPER_CYL, R)
+    joints = near_configurations(rng, 64 * 12).reshape(64, 12, 6)
+    joints = joints[:, :1] + 0.15 * (joints - joints[:, :1])  # shorter motions: many grazing ones
+    m = arm.motion_clearance(joints)
+    dense = dense_motion(arm, joints)  # (64, 11), >= the true minimum by at most L / 4000
+    lipschitz = ((joints[:, 1:, :4] - joints[:, :-1, :4]).abs() * arm.reach).sum(-1)
+    slack = lipschitz / 4000 + 1e-12
+    assert (m.segments <= dense + 1e-12).all()  # certified: never above the true minimum
+    assert ((dense < 0) <= (m.segments < 0)).all()  # no collision excluded
+    assert (dense[m.segments < 0] < DEFAULT_TOLERANCE).all()  # a reported collision is one, or a graze
+    assert ((m.clearance - dense.amin(1)).abs() <= DEFAULT_TOLERANCE + slack.amax(1)).all()
+    assert (m.segments <= torch.minimum(m.points[:, :-1], m.points[:, 1:])).all()  # end points included
+    free, hit = (dense > 0.01).sum(), (dense < -0.01).sum()
+    assert free > 50 and hit > 50 and (dense.abs() < 0.01).sum() > 20  # free, colliding and grazing motions
+
+
+def test_zero_length_segments_cost_nothing(robot):
+    rng = np.random.default_rng(15)
+    arm = ArmObstacleModel.build(robot, PAPER_CYL, R)
+    joints = near_configurations(rng, 8 * 10).reshape(8, 10, 6)
+    padded = torch.cat([joints, joints[:, -1:].expand(8, 5, 6)], 1)  # the last configuration repeated
+    padded = torch.cat([padded[:, :4], padded[:, 3:4], padded[:, 4:]], 1)  # and one in the middle
+    a, b = arm.motion_clearance(joints), arm.motion_clearance(padded)
+    assert torch.equal(b.configurations - a.configurations, torch.full((8,), 6))  # only the 6 given ones
+    pad = torch.tensor([3] + list(range(10, 15)))  # the zero-length motions
+    assert torch.equal(b.segments[:, pad], torch.minimum(b.points[:, pad], b.points[:, pad + 1]))
+    keep = torch.tensor([i for i in range(15) if i not in pad.tolist()])
+    assert torch.allclose(b.segments[:, keep], a.segments, rtol=0.0, atol=1e-12)
+    assert torch.allclose(b.clearance, a.clearance, rtol=0.0, atol=1e-12)
+
+
+def test_empty_obstacle_table(robot):
+    arm = ArmObstacleModel.build(robot, torch.zeros(0, 5, dtype=F64), R)
+    joints = near_configurations(np.random.default_rng(16), 30).reshape(3, 10, 6)
+    m = arm.motion_clearance(joints)
+    assert torch.isinf(m.points).all() and torch.isinf(m.segments).all() and torch.isinf(m.clearance).all()
+    assert m.segments.shape == (3, 9) and (m.configurations == 10).all()
+    assert not samples_in_collision(m.points, m.segments, torch.arange(10).expand(3, 10)).any()
+    assert arm.obstacle_clearance(joints).shape == (3, 10, 0)
+    assert torch.isinf(arm.configuration_clearance(joints)).all()
+
+
+def test_one_configuration(robot):
+    arm = ArmObstacleModel.build(robot, PAPER_CYL, R)
+    q = torch.zeros(2, 1, 6, dtype=F64)
+    m = arm.motion_clearance(q)
+    assert m.segments.shape == (2, 0) and torch.equal(m.clearance, m.points[:, 0])
+
+
+def test_float32(robot):
+    rng = np.random.default_rng(17)
+    joints = near_configurations(rng, 32 * 10).reshape(32, 10, 6)
+    arm = ArmObstacleModel.build(robot, PAPER_CYL, R)
+    arm32 = arm.to(dtype=torch.float32)
+    assert arm32.obstacles.dtype == torch.float32 and arm32.links.dtype == torch.int64
+    m64, m32 = arm.motion_clearance(joints), arm32.motion_clearance(joints.float())
+    assert m32.segments.dtype == torch.float32
+    assert (m32.points.double() - m64.points).abs().max() <= 1e-5
+    assert (m32.clearance.double() - m64.clearance).abs().max() <= 2 * DEFAULT_TOLERANCE
+    sure = m64.segments.abs() > 1e-3
+    assert torch.equal((m32.segments < 0)[sure], (m64.segments < 0)[sure])
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device on this machine")
+def test_model_on_cuda(robot):
+    rng = np.random.default_rng(18)
+    joints = near_configurations(rng, 16 * 10).reshape(16, 10, 6)
+    arm = ArmObstacleModel.build(robot, PAPER_CYL, R)
+    gpu = arm.to(device="cuda")
+    assert gpu.reach.device.type == "cuda" and gpu.chain.device.type == "cuda"
+    a, b = arm.motion_clearance(joints), gpu.motion_clearance(joints.cuda())
+    assert b.segments.device.type == "cuda"
+    assert (b.points.cpu() - a.points).abs().max() <= 1e-9
+    assert (b.clearance.cpu() - a.clearance).abs().max() <= 1e-9
+    assert torch.equal(b.segments.cpu() < 0, a.segments < 0)
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (lambda arm: arm.motion_clearance(torch.zeros(2, 5, dtype=F64)), r"joints must have shape \(B, m, 6\)"),
+        (lambda arm: arm.motion_clearance(torch.zeros(2, 0, 6, dtype=F64)), r"m >= 1"),
+        (lambda arm: arm.configuration_clearance(torch.zeros(3, 5, dtype=F64)), r"joints must have shape \(\.\.\., 6\)"),
+        (lambda arm: arm.configuration_clearance(torch.zeros(3, 6)), "model's dtype and device"),
+        (lambda arm: arm.configuration_clearance(np.zeros((3, 6))), "floating-point torch tensor"),
+        (lambda arm: ArmObstacleModel.build(kr15(), PAPER_CYL, -0.1), "link_radius"),
+        (lambda arm: ArmObstacleModel.build(kr15(), PAPER_CYL, R, tolerance=0.0), "tolerance"),
+        (lambda arm: ArmObstacleModel.build(kr15(), torch.zeros(2, 4, dtype=F64), R), r"cylinders must have shape"),
+    ],
+)
+def test_model_bad_input(robot, call, match):
+    with pytest.raises(ValueError, match=match):
+        call(ArmObstacleModel.build(robot, PAPER_CYL, R))
+
+
+# ---------------------------------------------------------------- per-sample verdicts
+
+
+def test_samples_in_collision_hand_case():
+    inf = math.inf
+    # 7 configurations, samples at 0, 3, 6: sample 0 covers points 0-3 and motions 0-2, sample 1 points 3-6
+    points = torch.tensor([[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0],  # nothing
+                           [1.0, 1.0, 1.0, -1.0, 1.0, 1.0, 1.0],  # point 3: samples 0 and 1
+                           [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0],  # motion 4: sample 1
+                           [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, -1.0]])  # the last point: samples 1 and 2
+    segments = torch.full((4, 6), inf)
+    segments[2, 4] = -0.5
+    s = torch.tensor([0, 3, 6]).expand(4, 3)
+    hit = samples_in_collision(points, segments, s)
+    assert hit.tolist() == [[False, False, False], [True, True, False], [False, True, False], [False, True, True]]
+    # identity index: sample i is hit by point i, motion i or point i+1
+    seg = torch.tensor([[1.0, -1.0, 1.0]])
+    assert samples_in_collision(torch.ones(1, 4), seg, torch.arange(4)[None]).tolist() == [[False, True, False, False]]
+
+
+@pytest.mark.parametrize(
+    ("index", "match"),
+    [
+        (torch.tensor([[0, 2, 2, 6]]), "increase strictly"),
+        (torch.tensor([[1, 3, 6]]), "from 0 to m - 1"),
+        (torch.tensor([[0, 3, 5]]), "from 0 to m - 1"),
+        (torch.tensor([[0, 3, 6]], dtype=torch.int32), "int64"),
+        (torch.tensor([0, 3, 6]), r"shape \(B, n\)"),
+    ],
+)
+def test_samples_in_collision_bad_index(index, match):
+    with pytest.raises(ValueError, match=match):
+        samples_in_collision(torch.ones(1, 7), torch.ones(1, 6), index)
