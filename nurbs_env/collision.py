@@ -54,8 +54,10 @@ __all__ = [
 
 #: Bisection steps of the segment search where no closed form is exact: error <= |b - a| * 2**-33.
 DEFAULT_ITERATIONS = 32
-#: Accuracy [m] of :meth:`ArmObstacleModel.motion_clearance` where a value decides something.
+#: Accuracy [m] of :meth:`ArmObstacleModel.motion_clearance` for each path's minimum clearance.
 DEFAULT_TOLERANCE = 1e-4
+#: Width [m] of the band around 0 in which a motion's sign may stay unresolved (it then counts as colliding).
+DEFAULT_GRAZE = 1e-6
 _MAX_DEPTH = 48  # bisection levels of a motion at most (the tolerance stops it long before)
 _CHUNK = 32768  # elements per chunk of the CPU bisection loop (cache-sized working set)
 
@@ -334,11 +336,13 @@ class MotionClearance:
     """What :meth:`ArmObstacleModel.motion_clearance` returns for B joint paths of m configurations.
 
     Attributes:
-        points: (B, m) exact clearance [m] at each configuration.
+        points: (B, m) clearance [m] at each configuration: exact wherever it could be the path's
+            minimum or negative, else a lower bound above both (see
+            :meth:`ArmObstacleModel.motion_clearance`).
         segments: (B, m-1) certified minimum [m] over the straight joint-space motion from configuration
             k to k+1, both end points included (so ``segments[:, k] <= points[:, k], points[:, k+1]``).
-            Never above the true minimum; within the model's ``tolerance`` of it where it decides: its
-            sign, and the path's minimum (see :meth:`ArmObstacleModel.motion_clearance`).
+            Never above the true minimum; of its sign (a graze within the model's ``graze`` of 0 counts
+            as < 0); within ``tolerance`` of it where it is the path's minimum.
         configurations: (B,) int64 configurations checked per path: the m given plus those inserted.
     """
 
@@ -372,7 +376,9 @@ class ArmObstacleModel:
         reach: (k,) [m] R_j: no checked point is farther from joint j's axis than R_j (the sum of the
             link lengths after joint j's origin), so a motion dq moves every point by <= sum_j |dq_j| R_j.
         link_radius: capsule radius [m]. end_point: whether the end-effector point is checked.
-        tolerance: accuracy [m] of :meth:`motion_clearance` (default :data:`DEFAULT_TOLERANCE`).
+        tolerance: accuracy [m] of each path's minimum in :meth:`motion_clearance` (default
+            :data:`DEFAULT_TOLERANCE`). graze: how close [m] to an obstacle a motion may come and still
+            count as colliding because it was not proven free (default :data:`DEFAULT_GRAZE`).
         iterations: bisection steps where the closed-form segment distance is not exact.
     """
 
@@ -384,22 +390,24 @@ class ArmObstacleModel:
     link_radius: float
     end_point: bool
     tolerance: float = DEFAULT_TOLERANCE
+    graze: float = DEFAULT_GRAZE
     iterations: int = DEFAULT_ITERATIONS
 
     @classmethod
-    def build(cls, robot, obstacles, link_radius: float, *, tolerance: float = DEFAULT_TOLERANCE) -> ArmObstacleModel:
+    def build(cls, robot, obstacles, link_radius: float, *, tolerance: float = DEFAULT_TOLERANCE,
+              graze: float = DEFAULT_GRAZE) -> ArmObstacleModel:
         """The model of ``robot`` (a :class:`~nurbs_env.robots.Robot`) among ``obstacles``.
 
         Args:
             robot: the arm; the model takes its dtype and device.
             obstacles: (M, 5) rows ``(x0, y0, r, z_min, z_max)`` [m], tensor or array-like; M may be 0.
             link_radius: capsule radius [m], >= 0.
-            tolerance: [m] > 0, see :meth:`motion_clearance`.
+            tolerance, graze: [m] > 0, see :meth:`motion_clearance`.
         """
         _check_radius("link_radius", link_radius)
-        if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not tolerance > 0 \
-                or not math.isfinite(tolerance):
-            raise ValueError(f"tolerance must be a finite number > 0 [m]; got {tolerance!r}")
+        for name, value in (("tolerance", tolerance), ("graze", graze)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0 or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number > 0 [m]; got {value!r}")
         like = robot.joint_axes
         cyl = as_cylinders(obstacles, like)
         origins = robot.joint_origins(torch.zeros(robot.dof, dtype=like.dtype, device=like.device), check=False)
@@ -412,7 +420,8 @@ class ArmObstacleModel:
         reach = torch.cat([after[1:], after.new_zeros(1)])  # (k,) sum of lengths[j+1:]: beyond joint j's origin
         return cls(chain=_first_joints(robot, k), dof=robot.dof, obstacles=cyl,
                    links=torch.tensor(links, dtype=torch.int64, device=like.device), reach=reach,
-                   link_radius=float(link_radius), end_point=end_point, tolerance=float(tolerance))
+                   link_radius=float(link_radius), end_point=end_point, tolerance=float(tolerance),
+                   graze=float(graze))
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> ArmObstacleModel:
         """A copy with every tensor (and the chain) on ``device`` and floating tensors of ``dtype``."""
@@ -514,18 +523,23 @@ class ArmObstacleModel:
         Stretches are halved (all flagged stretches of all paths at once, compacted each round; no fixed
         sub-step count) while that bound leaves open something that matters:
 
-        - the sign: the lower bound is < 0 and no configuration of the motion is known to collide;
-        - the path's minimum: the lower bound is below the least clearance found on the path less the
-          tolerance;
+        - the sign: the lower bound is < 0, no configuration of the motion is known to collide, and the
+          bounds are more than ``graze`` apart (``min(c0, c1) - lower > graze``);
+        - the path's minimum: the lower bound is below the least clearance found on the path less
+          ``tolerance``, and the bounds are more than ``tolerance`` apart.
 
-        and the stretch is wider than the tolerance in value (``min(c0, c1) - lower > tolerance``). So every
-        motion ends proven free (lower bound >= 0), or with a configuration in collision found, or, where
-        it only grazes an obstacle, with its minimum pinned to within ``tolerance`` of 0: such a motion
-        reports a value in [-tolerance, 0) and counts as colliding (conservative; its true clearance is
-        below ``tolerance``). Each segment reports the least lower bound of its stretches: never above the
-        true minimum, within ``tolerance`` of it for the path's minimum, and of the true sign (up to the
-        grazing rule). A zero-length motion (repeated configuration) reports its configuration's clearance
-        and costs nothing.
+        So every motion ends proven free (lower bound >= 0), or with a configuration in collision found,
+        or, where it only grazes an obstacle, with its minimum pinned to within ``graze`` of 0: such a
+        motion reports a value in [-graze, 0) and counts as colliding (conservative: its true clearance
+        is below ``graze``). Each segment reports the least lower bound of its stretches: never above the
+        true minimum, of the true sign (up to that grazing rule), within ``tolerance`` of the true minimum
+        where it is the path's minimum (so ``clearance`` is), and otherwise a bound: at least the path's
+        minimum less ``tolerance``, below 0 for a colliding motion. A zero-length motion (repeated
+        configuration) reports its configuration's clearance and costs nothing.
+
+        ``points`` are exact wherever they could decide something: below max(0, the least upper bound of
+        the path's configurations); elsewhere (configurations far from every obstacle) they are lower
+        bounds above that, which spares the bisection of the far capsule-cylinder pairs.
 
         Args:
             joints: (B, m, dof) [rad], m >= 1, the model's dtype and device.
@@ -570,9 +584,10 @@ class ArmObstacleModel:
             return torch.minimum((lo_a + lo_b - width) / 2, torch.minimum(lo_a, lo_b)), torch.minimum(hi_a, hi_b)
 
         def flagged(seg: Tensor, low: Tensor, high: Tensor) -> Tensor:
-            open_sign = (low < 0) & (found[seg] >= 0)  # may collide, no collision found yet
-            open_min = low < best[path[seg]] - tol  # may hold the path's minimum
-            return (high - low > tol) & (open_sign | open_min)
+            gap = high - low
+            open_sign = (low < 0) & (found[seg] >= 0) & (gap > self.graze)  # may collide, none found yet
+            open_min = (low < best[path[seg]] - tol) & (gap > tol)  # may hold the path's minimum
+            return open_sign | open_min
 
         low, high = bounds(lo_a, lo_b, hi_a, hi_b, lipschitz)
         out = low.clone()  # (F,) final: least lower bound over each motion's retired stretches

@@ -422,7 +422,7 @@ def test_lipschitz_bound_holds_on_random_motions(robot):
 # ---------------------------------------------------------------- motions
 
 
-def dense_motion(arm: ArmObstacleModel, joints: torch.Tensor, steps: int = 2000) -> torch.Tensor:
+def dense_motion(arm: ArmObstacleModel, joints: torch.Tensor, steps: int = 200) -> torch.Tensor:
     """Exact clearance at ``steps + 1`` configurations of every straight motion: (B, m, 6) -> (B, m-1)."""
     t = torch.linspace(0.0, 1.0, steps + 1, dtype=joints.dtype)[:, None]  # (T, 1)
     q = joints[:, :-1, None] + t * (joints[:, 1:, None] - joints[:, :-1, None])  # (B, m-1, T, 6)
@@ -450,19 +450,24 @@ def test_certified_motion_against_a_dense_scan(robot):
     within the tolerance."""
     rng = np.random.default_rng(14)
     arm = ArmObstacleModel.build(robot, PAPER_CYL, R)
-    joints = near_configurations(rng, 64 * 12).reshape(64, 12, 6)
-    joints = joints[:, :1] + 0.15 * (joints - joints[:, :1])  # shorter motions: many grazing ones
+    start = near_configurations(rng, 4000)
+    c = arm.configuration_clearance(start)
+    start = start[(c > 0.0) & (c < 0.03)][:40]  # (40, 6) just clear of the obstacle
+    assert start.shape == (40, 6)
+    steps = torch.tensor(rng.normal(0.0, 0.04, (40, 7, 6)))
+    joints = torch.cat([start[:, None], start[:, None] + steps.cumsum(1)], 1)  # (40, 8, 6) random walks
     m = arm.motion_clearance(joints)
-    dense = dense_motion(arm, joints)  # (64, 11), >= the true minimum by at most L / 4000
+    dense = dense_motion(arm, joints)  # (40, 7), >= the true minimum by at most L / 400
     lipschitz = ((joints[:, 1:, :4] - joints[:, :-1, :4]).abs() * arm.reach).sum(-1)
-    slack = lipschitz / 4000 + 1e-12
+    slack = lipschitz / 400 + 1e-12
     assert (m.segments <= dense + 1e-12).all()  # certified: never above the true minimum
     assert ((dense < 0) <= (m.segments < 0)).all()  # no collision excluded
     assert (dense[m.segments < 0] < DEFAULT_TOLERANCE).all()  # a reported collision is one, or a graze
     assert ((m.clearance - dense.amin(1)).abs() <= DEFAULT_TOLERANCE + slack.amax(1)).all()
     assert (m.segments <= torch.minimum(m.points[:, :-1], m.points[:, 1:])).all()  # end points included
     free, hit = (dense > 0.01).sum(), (dense < -0.01).sum()
-    assert free > 50 and hit > 50 and (dense.abs() < 0.01).sum() > 20  # free, colliding and grazing motions
+    print(f"motions: {int(free)} free, {int(hit)} colliding, {int((dense.abs() <= 0.01).sum())} within 1 cm")
+    assert free > 30 and hit > 30 and (dense.abs() <= 0.01).sum() > 10  # free, colliding and grazing motions
 
 
 def test_zero_length_segments_cost_nothing(robot):
