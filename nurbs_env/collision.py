@@ -645,13 +645,14 @@ def samples_in_collision(points: Tensor, segments: Tensor, sample_index: Tensor)
     Sample i is in collision when anything from it up to and including sample i + 1 collides: with
     ``s = sample_index``, a configuration ``points[:, j] < 0`` for ``s[:, i] <= j <= s[:, i + 1]`` or a
     motion ``segments[:, j] < 0`` (motion j joins configurations j and j + 1) for ``s[:, i] <= j <
-    s[:, i + 1]``. The last sample counts its own configuration only.
+    s[:, i + 1]``. The last sample covers the rest of the row: its own configuration and any padding
+    after it (rows padded with their last configuration, as the refined joint path is).
 
     Args:
         points: (B, m) clearance [m] at the configurations of the joint path.
         segments: (B, m-1) clearance [m] over the motions between them.
-        sample_index: (B, n) int64 position of each sample in the joint path, strictly increasing, from
-            0 to m - 1 (``arange(n)`` when the joint path is the samples).
+        sample_index: (B, n) int64 position of each sample in the joint path, strictly increasing from 0,
+            at most m - 1 (``arange(n)`` when the joint path is the samples).
 
     Returns:
         (B, n) bool.
@@ -669,13 +670,13 @@ def samples_in_collision(points: Tensor, segments: Tensor, sample_index: Tensor)
                          + (f"{sample_index.dtype} of shape {tuple(sample_index.shape)}"
                             if isinstance(sample_index, Tensor) else type(sample_index).__name__))
     s = sample_index
-    if not (bool((s[:, 0] == 0).all()) and bool((s[:, -1] == m - 1).all()) and bool((s[:, 1:] > s[:, :-1]).all())):
-        raise ValueError(f"sample_index must increase strictly along each row from 0 to m - 1 = {m - 1}; got "
-                         f"rows from {s[:, 0].tolist()[:3]} to {s[:, -1].tolist()[:3]} ...")
+    if not (bool((s[:, 0] == 0).all()) and bool((s[:, -1] <= m - 1).all()) and bool((s[:, 1:] > s[:, :-1]).all())):
+        raise ValueError(f"sample_index must increase strictly along each row from 0 to at most m - 1 = {m - 1}; "
+                         f"got rows from {s[:, 0].tolist()[:3]} to {s[:, -1].tolist()[:3]} ...")
     zero = s.new_zeros(B, 1)
     hit_pt = torch.cat([zero, (points < 0).cumsum(dim=1)], dim=1)  # (B, m+1): points hit before position j
     hit_seg = torch.cat([zero, (segments < 0).cumsum(dim=1)], dim=1)  # (B, m): motions hit before position j
-    nxt = torch.cat([s[:, 1:], s[:, -1:]], dim=1)  # (B, n): the next sample's position (the last: itself)
+    nxt = torch.cat([s[:, 1:], s.new_full((B, 1), m - 1)], dim=1)  # (B, n): the next sample's position, the last: the end
     pts = hit_pt.gather(1, nxt + 1) - hit_pt.gather(1, s)  # points in [s_i, s_{i+1}]
     segs = hit_seg.gather(1, nxt) - hit_seg.gather(1, s)  # motions in [s_i, s_{i+1})
     return (pts > 0) | (segs > 0)

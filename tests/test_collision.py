@@ -567,14 +567,18 @@ def test_samples_in_collision_hand_case():
     # identity index: sample i is hit by point i, motion i or point i+1
     seg = torch.tensor([[1.0, -1.0, 1.0]])
     assert samples_in_collision(torch.ones(1, 4), seg, torch.arange(4)[None]).tolist() == [[False, True, False, False]]
+    # a padded row: the last sample at position 4 of 7, the padding repeats it
+    points = torch.tensor([[1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0]])
+    segments = torch.tensor([[1.0, 1.0, 1.0, -1.0, -1.0, -1.0]])
+    assert samples_in_collision(points, segments, torch.tensor([[0, 2, 4]])).tolist() == [[False, True, True]]
 
 
 @pytest.mark.parametrize(
     ("index", "match"),
     [
         (torch.tensor([[0, 2, 2, 6]]), "increase strictly"),
-        (torch.tensor([[1, 3, 6]]), "from 0 to m - 1"),
-        (torch.tensor([[0, 3, 5]]), "from 0 to m - 1"),
+        (torch.tensor([[1, 3, 6]]), "from 0 to at most m - 1"),
+        (torch.tensor([[0, 3, 7]]), "from 0 to at most m - 1"),
         (torch.tensor([[0, 3, 6]], dtype=torch.int32), "int64"),
         (torch.tensor([0, 3, 6]), r"shape \(B, n\)"),
     ],
