@@ -586,3 +586,65 @@ def test_samples_in_collision_hand_case():
 def test_samples_in_collision_bad_index(index, match):
     with pytest.raises(ValueError, match=match):
         samples_in_collision(torch.ones(1, 7), torch.ones(1, 6), index)
+
+
+# ---------------------------------------------------------------- the problem's counts on grazing paths
+
+
+@pytest.fixture(scope="module")
+def grazing(one_torch_thread):
+    """>= 300 paths of paper-obstacle with |clearance| < 2 cm: random weight vectors in [1, 10]^16 (fixed
+    seed; about 1 % graze), and more found by bisecting the segment between a random free and a random
+    colliding vector for the clearance's sign (each midpoint is a path; those within 2 cm are kept)."""
+    from nurbs_env import PathProblem
+
+    problem = PathProblem("paper-obstacle")
+    g = torch.Generator().manual_seed(0)
+    w = 1.0 + 9.0 * torch.rand(512, 16, generator=g, dtype=F64)
+    c = problem.evaluate(w).clearance
+    found = [w[c.abs() < 0.02]]
+    free, hit = w[c > 0], w[c < 0]
+    a = free[torch.arange(96) % free.shape[0]]
+    b = hit[torch.randperm(hit.shape[0], generator=g)[:96]]
+    lo, hi = torch.zeros(96, dtype=F64), torch.ones(96, dtype=F64)
+    for _ in range(6):
+        s = (lo + hi) / 2
+        ws = a + s[:, None] * (b - a)
+        cs = problem.evaluate(ws).clearance
+        found.append(ws[cs.abs() < 0.02])
+        lo, hi = torch.where(cs > 0, s, lo), torch.where(cs > 0, hi, s)
+    weights = torch.cat(found)
+    assert weights.shape[0] >= 300 and ((weights >= 1.0) & (weights <= 10.0)).all()
+    return problem, weights
+
+
+def subdivided(joints: torch.Tensor, sample_index: torch.Tensor, parts: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each straight motion of joint paths (B, m, 6) cut into ``parts``: (B, parts (m-1) + 1, 6), and the
+    samples' new positions (B, n)."""
+    B, m, _ = joints.shape
+    t = torch.arange(parts, dtype=joints.dtype)[:, None] / parts  # (parts, 1)
+    fine = joints[:, :-1, None] + t * (joints[:, 1:, None] - joints[:, :-1, None])  # (B, m-1, parts, 6)
+    return torch.cat([fine.reshape(B, -1, 6), joints[:, -1:]], 1), parts * sample_index
+
+
+def test_collision_counts_on_grazing_paths_equal_a_check_at_4951_samples(grazing):
+    """The problem's collision count k, verdict and clearance at n = 100 equal a check of the same joint
+    path at 4,951 configurations (every 50th is a sample; 49 between consecutive samples on the motion
+    that the problem checks between them, each motion then certified): the collision certification alone.
+    (The joint path checked is the one at the samples, ``jp.joints``; ``collisions(jp)`` checks it.)"""
+    problem, weights = grazing
+    jp, _ = problem.joint_path(weights, problem.curve(weights))
+    k, clearance = problem.collisions(jp)
+    B, n = jp.joints.shape[:2]
+    joints, index = jp.joints, torch.arange(n).expand(B, n)
+    dense, dense_index = subdivided(joints, index, 50)
+    assert dense.shape[1] == 4951
+    m = problem.collision_model.motion_clearance(dense)
+    k_dense = samples_in_collision(m.points, m.segments, dense_index).sum(1)  # (B,)
+    print(f"{B} grazing paths ({int((clearance < 0).sum())} colliding): k mismatches {int((k != k_dense).sum())}, "
+          f"max clearance error {float((clearance - m.clearance).abs().max()):.2e} m")
+    assert (clearance.abs() < 0.02).all() and (clearance < 0).sum() > 50 and (clearance > 0).sum() > 50
+    assert torch.equal(k, k_dense)
+    assert torch.equal(k == 0, k_dense == 0)
+    assert (clearance - m.clearance).abs().max() <= 5e-4
+    assert (clearance - m.clearance).abs().max() <= 2 * DEFAULT_TOLERANCE  # in fact within the tolerance
