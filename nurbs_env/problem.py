@@ -25,9 +25,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from . import cost as C
+from . import cost
 from .collision import ArmObstacleModel, samples_in_collision
-from .nurbs import NurbsPath
+from .nurbs import DEGREE, NurbsPath, bspline_basis
 from .joint_path import (
     JointPath, TrackingGrid, refined_joint_path, robot_mdh, sampled_joint_path, singular_via_points,
     solve_joint_path, via_branch,
@@ -45,8 +45,8 @@ class PathResult:
     """What :meth:`PathProblem.evaluate` returns for B weight vectors (batch first).
 
     Always: weights (B, 16); fitness (B,) = 1 / (1 + cost); cost (B,) = sum of ``terms``;
-    terms: dict of (B,) tensors ``time`` [s], ``joint_distance`` [rad], ``cartesian_distance`` [m],
-    ``obstacle`` [-], ``singularity`` [-]; collisions (B,) int64 samples in collision; clearance (B,)
+    terms: dict of (B,) tensors keyed by :data:`nurbs_env.cost.TERMS` (``time`` [s], ``joint_distance``
+    [rad], ... : units and meanings in ``cost.TERM_TABLE``); collisions (B,) int64 samples in collision; clearance (B,)
     minimum signed distance of the arm to the obstacles [m] (inf without obstacles, < 0 inside);
     ik_converged (B,) bool: the IK succeeded at every sample with a continuous joint path inside the
     joint ranges (f_s = 0).
@@ -126,6 +126,7 @@ class PathProblem:
         self._branch = via_branch(self.robot, self.via_joints)  # closed-form branch of the via points
         delta = 100.0 * math.sqrt(torch.finfo(dtype).eps)  # one-sided points beside singular via points (u)
         self._grid = TrackingGrid.build(self._nurbs.u, self._nurbs.u_via, singular_via_points(self.via_joints), delta)
+        self._grid_basis = bspline_basis(self._nurbs.knots, self._grid.u, DEGREE, 0)[0]  # (n0, 16)
         self.obstacles = as_tensor(scenario.obstacles).reshape(-1, 5)  # (M, 5)
         self.velocity_limits = (
             self.robot.velocity_limits if scenario.velocity_limits is None else as_tensor(scenario.velocity_limits)
@@ -165,7 +166,7 @@ class PathProblem:
 
     def fitness_bound(self) -> float:
         """Upper bound on the fitness of any path through the via points (see the module docstring)."""
-        f = C.lower_bound(self.via_poses[:, :3], self.via_joints, self.velocity_limits)
+        f = cost.lower_bound(self.via_poses[:, :3], self.via_joints, self.velocity_limits)
         return 1.0 / (1.0 + f)
 
     # ------------------------------------------------------------------ evaluation
@@ -194,7 +195,7 @@ class PathProblem:
         collisions, clearance = self.collisions(jp)
         terms = self.cost_terms(jp, durations, collisions)
         total = sum(terms.values())
-        out = dict(weights=w, fitness=C.fitness(total), cost=total, terms=terms,
+        out = dict(weights=w, fitness=cost.fitness(total), cost=total, terms=terms,
                    collisions=collisions, clearance=clearance, ik_converged=self.ik_feasible(jp))
         if details:
             out.update(self._details(jp, poses, durations, control_points))
@@ -210,9 +211,7 @@ class PathProblem:
 
     def poses_at(self, weights: Tensor, control_points: Tensor, rows: Tensor, u: Tensor) -> Tensor:
         """Poses (K, 7) of the curves ``rows`` (K,) at ``u`` (K,): xyz [m] + unit quaternion (w, x, y, z)."""
-        p = self._nurbs.points_at(control_points, weights, rows, u)  # (K, 7)
-        quat = p[:, 3:] / p[:, 3:].norm(dim=-1, keepdim=True).clamp_min(1e-12)
-        return torch.cat([p[:, :3], quat], -1)
+        return _unit_quaternions(self._nurbs.points_at(control_points, weights, rows, u))
 
     def joint_path(self, weights: Tensor, control_points: Tensor) -> tuple[JointPath, Tensor]:
         """The joint path of each curve and the sample poses (B, n, 7).
@@ -226,8 +225,9 @@ class PathProblem:
         B = weights.shape[0]
         pose_at = lambda rows, u: self.poses_at(weights, control_points, rows, u)  # noqa: E731
         if ik.method == "analytic":
+            grid = _unit_quaternions(self._nurbs.points_on(control_points, weights, self._grid_basis))  # (B, n0, 7)
             return refined_joint_path(
-                self.robot, pose_at, self._grid, B, self._nurbs.u_via, self.via_joints, branch=self._branch,
+                self.robot, pose_at, self._grid, grid, self._nurbs.u_via, self.via_joints, branch=self._branch,
                 max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping,
             )
         u = self._nurbs.u
@@ -255,14 +255,9 @@ class PathProblem:
     def cost_terms(self, jp: JointPath, durations: Tensor, collisions: Tensor) -> dict[str, Tensor]:
         """The paper's terms (Eq. 17), each (B,): f_t and f_q summed over the refined path, f_dis its
         Cartesian length, f_ob from the samples in collision, f_s from :meth:`ik_feasible`."""
-        n, ik = self.n_samples, self.ik
-        return {
-            "time": durations.sum(dim=1),
-            "joint_distance": C.joint_distance(jp.refined.joints),
-            "cartesian_distance": C.cartesian_distance(jp.refined.positions),
-            "obstacle": C.obstacle_penalty(collisions, n, self.dtype),
-            "singularity": C.singularity_penalty(~self.ik_feasible(jp), n, ik.max_iterations, self.dtype),
-        }
+        refined = jp.refined
+        return cost.terms(durations, refined.joints, refined.positions, collisions, ~self.ik_feasible(jp),
+                          self.ik.max_iterations, n_samples=self.n_samples)
 
     def _details(self, jp: JointPath, poses: Tensor, durations: Tensor, control_points: Tensor) -> dict:
         """The trajectory at the samples and on the refined path (see :class:`PathResult`)."""
@@ -384,3 +379,7 @@ class PathProblem:
         hit = samples_in_collision(motion.points, motion.segments, sample_index)  # (B, n)
         return hit.sum(dim=1), motion.clearance
 
+def _unit_quaternions(points: Tensor) -> Tensor:
+    """Curve points (..., 7) as poses: xyz [m] and the quaternion part normalised."""
+    quat = points[..., 3:] / points[..., 3:].norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    return torch.cat([points[..., :3], quat], -1)
