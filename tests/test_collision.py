@@ -315,6 +315,7 @@ def reference_clearance(robot, q: torch.Tensor, cyl: torch.Tensor, radius: float
 def test_build_kr15(robot):
     arm = ArmObstacleModel.build(robot, CYL, R)
     assert arm.links.tolist() == [1, 2, 3] and not arm.end_point  # the wrist centre ends the forearm capsule
+    assert moving_links(robot.joint_origins(torch.rand(5, 6, dtype=F64))) == (1, 2, 3)
     assert arm.chain.dof == 4 and arm.dof == 6  # the wrist joints move no checked point
     o = robot.joint_origins(torch.zeros(6, dtype=F64))
     upper_arm, forearm = float((o[3] - o[2]).norm()), float((o[4] - o[3]).norm())
