@@ -176,8 +176,9 @@ class Scenario:
         n_samples: samples along the curve, in [:data:`MIN_SAMPLES`, :data:`MAX_SAMPLES`] = [3, 100,000].
         weight_bounds: (lower, upper), 0 < lower < upper, upper / lower <= :data:`MAX_WEIGHT_RATIO`, both
             inside :data:`WEIGHT_RANGE`.
-        link_radius: radius [m] of the link capsules (in [0, :data:`LENGTH_LIMIT`]). collision_substeps: configurations checked
-            per sample interval (>= 1; the motion between consecutive samples is checked too).
+        link_radius: radius [m] of the link capsules (in [0, :data:`LENGTH_LIMIT`]); the motion between
+            samples is certified collision-free or not by :class:`nurbs_env.collision.ArmObstacleModel`
+            (no sub-step count).
         ik: :class:`IKSettings`.
         velocity_limits: (6,) joint speed limits [rad/s] > 0, or None for the robot's.
         acceleration_limits: (6,) joint acceleration limits [rad/s^2] > 0, or None (``time_law = "speed"``:
@@ -199,7 +200,6 @@ class Scenario:
     n_samples: int = 100
     weight_bounds: tuple[float, float] = (1.0, 10.0)
     link_radius: float = 0.08
-    collision_substeps: int = 4
     ik: IKSettings = field(default_factory=IKSettings)
     velocity_limits: tuple[float, ...] | None = None
     acceleration_limits: tuple[float, ...] | None = None
@@ -234,7 +234,6 @@ class Scenario:
         set_("n_samples", integer(self.n_samples, "n_samples", low=MIN_SAMPLES, high=MAX_SAMPLES))
         set_("weight_bounds", _weight_bounds(self.weight_bounds))
         set_("link_radius", real(self.link_radius, "link_radius", low=0.0, high=LENGTH_LIMIT, unit="m"))
-        set_("collision_substeps", integer(self.collision_substeps, "collision_substeps", low=1))
         if not isinstance(self.ik, IKSettings):
             raise ScenarioError("ik", f"must be an IKSettings; got {type(self.ik).__name__}")
         if self.velocity_limits is not None:
