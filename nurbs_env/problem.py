@@ -304,6 +304,13 @@ class PathProblem:
         """
         ik = self.ik
         B = weights.shape[0]
+        if ik.method == "analytic" and self.dtype != torch.float64:
+            # The branch decisions near the wrist pole need float64: tracked in float32, 4 of 12 random
+            # paths of paper-free took other wrist turns (up to 5.7 rad more joint travel).
+            twin = self._float64_twin()
+            w64 = weights.to(torch.float64)
+            jp, poses = twin.joint_path(w64, twin.curve(w64))
+            return _cast(jp, self.dtype), poses.to(self.dtype)
         pose_at = lambda rows, u: self.poses_at(weights, control_points, rows, u)  # noqa: E731
         if ik.method == "analytic":
             grid = _unit_quaternions(self._nurbs.points_on(control_points, weights, self._grid_basis))  # (B, n0, 7)
@@ -320,6 +327,12 @@ class PathProblem:
         )
         jp = sampled_joint_path(joints, u, poses[..., :3], result.converged, result.iterations, self.robot.joint_limits)
         return jp, poses
+
+    def _float64_twin(self) -> PathProblem:
+        """This problem in float64 on the same device (built once), for the joint-path stage."""
+        if getattr(self, "_twin", None) is None:
+            self._twin = PathProblem(self.scenario, robot=self.robot, dtype=torch.float64, device=self.device)
+        return self._twin
 
     def timing(self, jp: JointPath) -> Timing:
         """The scenario's time law (:mod:`nurbs_env.time_law`) over the refined path: f_t (B,) [s]
@@ -435,3 +448,10 @@ def _unit_quaternions(points: Tensor) -> Tensor:
     """Curve points (..., 7) as poses: xyz [m] and the quaternion part normalised."""
     quat = points[..., 3:] / points[..., 3:].norm(dim=-1, keepdim=True).clamp_min(1e-12)
     return torch.cat([points[..., :3], quat], -1)
+
+
+def _cast(x, dtype: torch.dtype):
+    """A (nested) named tuple of tensors with its floating tensors cast to ``dtype``."""
+    if isinstance(x, Tensor):
+        return x.to(dtype) if x.is_floating_point() else x
+    return type(x)(*(_cast(v, dtype) for v in x))
