@@ -23,7 +23,7 @@ def _stage(problem: PathProblem, w: np.ndarray):
     """The joint-path stage and its cost terms f_q, f_t, and the IK verdict."""
     weights = problem.check_weights(w)
     jp, _ = problem.joint_path(weights, problem.curve(weights))
-    return jp, problem.timing(jp).sum(1), problem.ik_feasible(jp)
+    return jp, problem.timing(jp).duration, problem.ik_feasible(jp)
 
 
 def _compare(problem: PathProblem, w: np.ndarray, label: str) -> dict:

@@ -361,6 +361,9 @@ def test_a_batch_above_max_batch_is_evaluated_in_chunks_with_the_same_result(obs
         a, b = getattr(whole, f.name), getattr(parts, f.name)
         for key in (a if isinstance(a, dict) else [None]):
             x, y = (a[key], b[key]) if key is not None else (a, b)
+            if x is None:  # a field of another time law
+                assert y is None, f.name
+                continue
             if f.name in PathResult.PADDED:  # rows padded with their last point: the width is the batch's
                 m = int(whole.refined_count.max())
                 assert y.shape[1] >= m and torch.equal(y[:, m:], y[:, m - 1:m].expand_as(y[:, m:])), f.name

@@ -95,9 +95,12 @@ def test_a_suite_study_resumes_without_redoing_runs(tmp_path, uninterrupted):
     EXECUTED.clear()
     out = tmp_path / "study"
     cfg = compare.compare_config(**CONFIG)
-    store = StudyStore.create_or_open(out, compare.KIND, cfg)
     compare.scenario_files(cfg, out)
     specs = compare.compare_specs(cfg, out)
+    from nurbs_env.study import runner
+
+    cfg, specs = runner.stamp(cfg, specs, runner.scenario_hashes(specs))  # as run_and_render opens it
+    store = StudyStore.create_or_open(out, compare.KIND, cfg, runs=[s.to_dict() for s in specs])
     seen = []
 
     def interrupt_after_three(record):
@@ -111,7 +114,7 @@ def test_a_suite_study_resumes_without_redoing_runs(tmp_path, uninterrupted):
     assert outcome.complete and sorted(outcome.skipped) == sorted(seen) and len(outcome.executed) == 9
     assert max(EXECUTED.values()) == 1 and len(EXECUTED) == 3
     assert _tidy(out) == _tidy(uninterrupted)
-    with pytest.raises(ValueError, match="differing keys: suite.fingerprints.random-medium-1"):
+    with pytest.raises(ValueError, match=r"differing keys: .*suite.fingerprints.random-medium-1"):
         other = S.Suite(TINY.name, "changed", ("paper-free",), (("medium", 2),))
         mp = pytest.MonkeyPatch()
         mp.setitem(S.SUITES, TINY.name, other)

@@ -49,7 +49,7 @@ def animate_path(problem, weights, path: str | os.PathLike, *, fps: int = 15, ti
         problem = PathProblem(dataclasses.replace(problem.scenario, time_law="topp"), robot=problem.robot,
                               dtype=problem.dtype, device=problem.device)
     res = problem.evaluate(np.asarray(weights, dtype=np.float64)[None], details=True)
-    traj = problem.time_law(res.u, res.joints).trajectory
+    traj = problem.time_law(res.refined_u, res.refined_joints).trajectory  # the continuous joint path
     duration = float(traj.duration[0])
     if not np.isfinite(duration):
         raise ValueError("the path cannot be followed under the torque limits (its time is inf): nothing to animate")

@@ -154,9 +154,7 @@ def compare(out: str | os.PathLike, *, executor: Executor | None = None, progres
     with study_input():
         cfg = compare_config(**config)
     if cfg.get("suite"):
-        from .store import StudyStore
-
-        StudyStore.create_or_open(out, KIND, cfg)  # the folder is a study before the files go in
-        scenario_files(cfg, out)
+        with study_input():
+            scenario_files(cfg, out)  # the members as files: the runs name them, the manifest hashes them
     return run_and_render(out, KIND, cfg, compare_specs(cfg, out), render=render, executor=executor,
                           progress=progress, max_runs=max_runs, retry_failed=retry_failed)

@@ -180,7 +180,8 @@ class StudyStore:
                 store = cls.load(root)
                 store._check_same(kind, config)
                 return store
-            if any(p for p in root.iterdir() if not p.name.startswith(".")):
+            # a suite study writes its inputs (scenarios/) before its manifest, which hashes them
+            if any(p for p in root.iterdir() if not p.name.startswith(".") and p.name != "scenarios"):
                 raise ConfigMismatchError(
                     f"output folder {os.fspath(root)!r} exists, is not empty and holds no study "
                     f"({MANIFEST} missing); choose an empty or new folder")
