@@ -15,7 +15,7 @@ values depend on n. Here the joint path is the continuous IK solution of the cur
    chain redone, until every step is within the bound. Only flagged segments are refined.
    Why the bound makes the chain that of the continuous solution: the candidates the chaining chooses
    from differ by 2 pi in one joint or by the flip (pi, 2 q5, pi) on the wrist, so with every step
-   below ``MAX_STEP`` = 0.1 rad the nearest candidate is the only one within pi - 0.1 of the
+   below ``MAX_STEP`` = 0.2 rad the nearest candidate is the only one within pi - 0.2 of the
    previous point. It assumes that no joint makes a whole turn between two neighbouring samples,
    which the tests check against a tracking at 50x the samples.
 4. Singular via points: only q4 + q6 (q4 - q6 at q5 = pi) is defined there. The arrival entry takes
@@ -52,8 +52,10 @@ __all__ = [
 
 TWO_PI = 2.0 * math.pi
 
-#: Largest single-joint change [rad] between neighbouring points of the refined path.
-MAX_STEP = 0.1
+#: Largest single-joint change [rad] between neighbouring points of the refined path. Measured: 0.1
+#: and 0.2 give the same joints (n = 100 against 4,951, 1e-12 rad) and f_q, f_t within 0.2 % (median);
+#: 0.2 takes 200 points per paper path instead of 290 and 60 % of the time.
+MAX_STEP = 0.2
 #: Wrist change [rad] at a singular via point above which the arm stops and reorients there.
 SELF_MOTION_TOL = 1e-3
 #: Most bisection rounds: 1/99 / 2^40 ~ 1e-14 in u, the resolution of float64 parameters.
@@ -283,7 +285,7 @@ def _nearest_step(q0: Tensor, q1: Tensor) -> Tensor:
 
 
 def continuous_extremes(refined: RefinedPath, solve_at: Callable[[Tensor, Tensor], Tensor], joint_limits: Tensor,
-                        *, margin: float = 0.02, iterations: int = 40) -> tuple[Tensor, Tensor]:
+                        *, margin: float = 0.05, iterations: int = 40) -> tuple[Tensor, Tensor]:
     """Each joint's smallest and largest value along the continuous path, (B, dof) each, exact where it
     decides the joint-range verdict.
 
@@ -293,7 +295,7 @@ def continuous_extremes(refined: RefinedPath, solve_at: Callable[[Tensor, Tensor
     over the bracket of its two neighbours, the IK solved at each step and chained to the extreme
     point, gives the continuous extreme (``iterations`` = 40 steps: 0.618^40 = 5e-9 of the bracket).
     Every interior local extreme within ``margin`` of the row's extreme point is searched (the
-    polyline cuts a peak by up to ~0.01 rad at steps of 0.1 rad), except beside the wrist pole
+    polyline cuts a peak by up to ~0.04 rad at steps of 0.2 rad), except beside the wrist pole
     (|sin q5| <= 0.01), where q4 and q6 are ill-conditioned; there the point value stands.
 
     Args:
@@ -313,8 +315,8 @@ def continuous_extremes(refined: RefinedPath, solve_at: Callable[[Tensor, Tensor
         best = y.amax(dim=1)  # (B, dof)
         gap = torch.remainder(limit - best, TWO_PI)  # distance to the next verdict boundary above
         near = torch.minimum(gap, TWO_PI - gap) < margin  # (B, dof)
-        # every interior local maximum within the polyline's peak error (a step of 0.1 rad cuts a
-        # peak by ~0.01) of the row's largest point is a candidate for the continuous maximum
+        # every interior local maximum within the polyline's peak error (a step of 0.2 rad cuts a
+        # peak by ~0.04) of the row's largest point is a candidate for the continuous maximum
         y_prev, y_next = torch.roll(y, 1, 1), torch.roll(y, -1, 1)
         u3 = u[..., None].expand_as(y)
         peak = (inner[..., None] & (y >= y_prev) & (y >= y_next) & (y >= best[:, None] - margin) & near[:, None]
