@@ -16,6 +16,7 @@ Schema (every key but one of ``via_joints`` / ``via_poses`` is optional; default
     collision_substeps = 4          # >= 1
     # velocity_limits = [...6...]   # > 0 (default: the robot's)
     # acceleration_limits = [...6...]
+    # witness = [...2K + 2...]      # weights of a path known to be feasible (random scenarios carry one)
 
     [[obstacles]]                   # one table per vertical solid cylinder, all lengths in m
     x = 1.15
@@ -58,7 +59,7 @@ __all__ = ["describe", "load", "loads", "names", "to_toml"]
 _TOP_KEYS = (
     "name", "description", "angle_unit", "via_joints", "via_poses", "tangents", "end_curvatures", "obstacles",
     "n_samples", "weight_bounds", "link_radius", "collision_substeps", "ik", "velocity_limits",
-    "acceleration_limits",
+    "acceleration_limits", "witness",
 )
 _IK_KEYS = ("method", "max_iterations", "pos_tol", "rot_tol", "damping", "jump_threshold")
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
@@ -221,7 +222,7 @@ def to_toml(scenario: Scenario) -> str:
         f"link_radius = {_num(s.link_radius)}",
         f"collision_substeps = {s.collision_substeps}",
     ]
-    for key in ("velocity_limits", "acceleration_limits"):
+    for key in ("velocity_limits", "acceleration_limits", "witness"):
         value = getattr(s, key)
         if value is not None:
             out.append(f"{key} = {_vec(value)}")

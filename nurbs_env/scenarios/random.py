@@ -1,27 +1,34 @@
-"""Seeded random scenarios: via points from a random walk in joint space, cylinders across the chords.
+"""Seeded random scenarios that are solvable by construction: via points from a random walk in joint
+space, cylinders across the all-equal-weights path beside a verified witness path.
 
 Everything random comes from one ``numpy.random.Generator`` (or an int seed): the same seed, robot and
 settings give the identical scenario. The geometry is computed in float64 on the CPU whatever the
-robot's device. The checks use :mod:`nurbs_env.collision`, which is pure geometry (torch only).
+robot's device. The checks use :mod:`nurbs_env.collision` and, for the witness, ``PathProblem.evaluate``.
+
+Difficulty: ``n_obstacles`` and :attr:`RandomScenarioConfig.depth` (how deep [m] the all-equal arm
+cuts into each obstacle, so how far a path must bend away from it: the deeper, the narrower the free
+region); :data:`DIFFICULTIES` names three settings. ``python -m nurbs_env.scenarios.measure`` prints,
+per difficulty, the share of generated scenarios with a verified witness and the share of uniformly
+random weight vectors that are feasible.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields as dataclass_fields
+from dataclasses import dataclass, fields as dataclass_fields, replace
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from ..collision import arm_clearance, moving_links, segment_cylinder_distance
+from ..collision import arm_clearance, segment_cylinder_distance
 from .scenario import Scenario
 
-__all__ = ["RandomScenarioConfig", "random_scenario"]
+__all__ = ["DIFFICULTIES", "RandomScenarioConfig", "random_scenario"]
 
 _BATCH = 256  # joint vectors drawn per round
-_OBSTACLE_BATCH = 32  # obstacle candidates per round
+_PROPOSALS = 8  # obstacle proposals per round
 _MAX_EXTENSION = 0.97  # |shoulder-to-wrist| / (upper arm + forearm) at most: the elbow stays bent
 _INTERPOLATION_STEPS = 8  # joint-space checks between consecutive via points
 _F64 = torch.float64
@@ -43,14 +50,16 @@ class RandomScenarioConfig:
             via positions, of the end effector along the joint interpolation between them, and of an
             obstacle's surface.
 
-    Obstacles (vertical cylinders, each across one chord):
-        obstacle_radius: radius r. crossing: horizontal chord-to-axis distance as fractions of r (< 1,
-            so the chord passes through the cylinder). obstacle_half_height: extent above and below
-            the chord point. via_clearance: least clearance of every via configuration (link capsules
-            and end effector) to an obstacle, and (plus ``link_radius``) of the other chords.
+    Obstacles (vertical cylinders, each across the all-equal-weights path, beside a witness path):
+        obstacle_radius: radius r. depth: penetration [m] of the all-equal arm (link capsules) into the
+            obstacle, i.e. how far beyond the all-equal path a path must bend to pass it (larger is
+            narrower; 0.105 m in ``paper-obstacle``). obstacle_half_height: extent above and below
+            the path point. via_clearance: least clearance of the witness's arm (link capsules and end
+            effector, every sample, so every via configuration too) to every obstacle.
         link_radius: capsule radius of the links for those checks, stored in the scenario.
-        max_rounds: rounds of draws (256 joint vectors, 32 obstacle candidates) per via point and per
-            obstacle; max_attempts: fresh via sequences tried when the obstacles do not fit.
+        n_candidates: random weight vectors whose paths are tried as witnesses.
+        max_rounds: rounds of draws (256 joint vectors, 8 obstacle proposals) per via point and per
+            obstacle; max_attempts: fresh via sequences tried when the obstacles or the witness do not fit.
     """
 
     joint_step: tuple[float, ...] = (1.2, 0.8, 0.8, 1.2, 0.8, 1.2)
@@ -61,11 +70,12 @@ class RandomScenarioConfig:
     step: tuple[float, float] = (0.35, 1.0)
     base_keepout: float = 0.3
     obstacle_radius: tuple[float, float] = (0.03, 0.08)
-    crossing: tuple[float, float] = (0.25, 0.9)
-    obstacle_half_height: tuple[float, float] = (0.15, 0.5)
-    via_clearance: float = 0.02
+    depth: tuple[float, float] = (0.01, 0.03)
+    obstacle_half_height: tuple[float, float] = (0.05, 0.2)
+    via_clearance: float = 0.005
     link_radius: float = 0.08
-    max_rounds: int = 50
+    n_candidates: int = 48
+    max_rounds: int = 20
     max_attempts: int = 20
 
     def __post_init__(self) -> None:
@@ -76,7 +86,7 @@ class RandomScenarioConfig:
                 if arr.shape != (6,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
                     raise ValueError(f"joint_step must be 6 finite numbers > 0 [rad]; got {value!r}")
                 object.__setattr__(self, f.name, tuple(float(v) for v in arr))
-            elif f.name in ("max_rounds", "max_attempts"):
+            elif f.name in ("max_rounds", "max_attempts", "n_candidates"):
                 if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                     raise ValueError(f"{f.name} must be an int >= 1; got {value!r}")
             elif isinstance(f.default, tuple):
@@ -86,8 +96,8 @@ class RandomScenarioConfig:
                 raise ValueError(f"{f.name} must be a finite number >= 0; got {value!r}")
         if self.obstacle_radius[0] <= 0.0:
             raise ValueError(f"obstacle_radius must be > 0; got {self.obstacle_radius!r}")
-        if self.crossing[1] >= 1.0:
-            raise ValueError(f"crossing must be fractions of the radius below 1; got {self.crossing!r}")
+        if self.depth[0] <= 0.0:
+            raise ValueError(f"depth must be > 0 [m] (the all-equal path must cut into the obstacle); got {self.depth!r}")
 
 
 def _pair(value, name: str, *, low: float) -> tuple[float, float]:
@@ -100,6 +110,16 @@ def _pair(value, name: str, *, low: float) -> tuple[float, float]:
     return lo, hi
 
 
+#: Named difficulties: (obstacle count range, config). "easy" obstacles leave a wide free region,
+#: "hard" ones a narrow one (see ``python -m nurbs_env.scenarios.measure`` for the feasible shares).
+DIFFICULTIES: dict[str, tuple[tuple[int, int], RandomScenarioConfig]] = {
+    "free": ((0, 0), RandomScenarioConfig()),
+    "easy": ((1, 1), RandomScenarioConfig(depth=(0.003, 0.01))),
+    "medium": ((1, 2), RandomScenarioConfig()),
+    "hard": ((2, 2), RandomScenarioConfig(depth=(0.015, 0.03))),
+}
+
+
 def random_scenario(
     rng: np.random.Generator | int,
     robot,
@@ -110,7 +130,7 @@ def random_scenario(
     config: RandomScenarioConfig | None = None,
     **fields,
 ) -> Scenario:
-    """A random, reachable scenario with each obstacle across one straight via-to-via segment.
+    """A random, reachable scenario, solvable by construction, whose obstacles block the all-equal path.
 
     Via points: the first joint vector uniform inside the joint limits (joints 4 and 6 within
     [-pi, pi]), each next one the previous plus a uniform step of at most ``joint_step``; kept when
@@ -120,12 +140,15 @@ def random_scenario(
     continuous joint path between them exists, the straight joint interpolation is one.
 
     Obstacles: ``n_obstacles`` of them, or a count drawn uniformly from the inclusive range
-    ``(lo, hi)``. Each axis passes beside a point 30-70 % along a random chord, ``crossing * r`` from it
-    horizontally, on the side away from the base axis: a path can then pass between robot and obstacle
-    with the forearm (which trails towards the base) clear, as in ``paper-obstacle``. A path must bend by
-    ``r + link_radius - distance`` to get past (0.105 m in ``paper-obstacle``). Every via configuration
-    is collision-free; a collision-free path need not exist (the NURBS deviates from the chords by a few
-    centimetres at typical weights): where one is needed, filter scenarios by evaluating them.
+    ``(lo, hi)``, each beside a point 30-70 % along a different via-to-via segment of the all-equal-
+    weights path, so that the all-equal arm cuts into every one of them (each obstacle alone blocks the
+    all-equal path), on the side away from a candidate path that keeps ``via_clearance`` from all of
+    them (see :class:`RandomScenarioConfig`, ``depth``); unlike chords, the all-equal path is the one
+    every obstacle must block.
+
+    Witness: the returned scenario's ``witness`` holds weights whose path ``PathProblem.evaluate``
+    found collision-free and IK-feasible on it (the fittest such candidate); with obstacles, the same
+    call found the all-equal path in collision. Via sequences where that fails are redrawn.
 
     Args:
         rng: a ``numpy.random.Generator`` or an int seed (no global randomness).
@@ -136,7 +159,8 @@ def random_scenario(
         **fields: other :class:`Scenario` fields (``n_samples``, ``ik``, ``collision_substeps``, ...).
 
     Raises:
-        ValueError: bad arguments, or constraints that no draw satisfies within the configured rounds.
+        ValueError: bad arguments, or constraints (a verified witness included) that no draw satisfies
+            within the configured rounds and attempts.
     """
     seed = None
     if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
@@ -161,24 +185,34 @@ def random_scenario(
     lo, hi = _joint_box(rng, robot.joint_limits.numpy(), cfg)
 
     count = int(rng.integers(count_range[0], count_range[1] + 1))
-    for _ in range(cfg.max_attempts):
-        via_q = _via_walk(rng, robot, n_via, lo, hi, cfg)  # (K, 6)
-        obstacles = _obstacles(rng, robot, via_q, count, cfg)
-        if obstacles is not None:
-            break
-    else:
-        raise ValueError(f"could not fit {count} obstacle(s) across the chords of {cfg.max_attempts} random via "
-                         f"sequences (radius {cfg.obstacle_radius}, via_clearance {cfg.via_clearance}); loosen them")
-
     label = f" (seed {seed})" if seed is not None else ""
-    return Scenario(
-        name=name if name is not None else (f"random-{seed}" if seed is not None else "random"),
-        description=f"Random scenario{label}: {n_via} via points, {count} obstacle{'s' if count != 1 else ''}.",
-        via_joints=tuple(tuple(float(v) for v in row) for row in via_q),
-        obstacles=tuple(obstacles),
-        link_radius=cfg.link_radius,
-        **fields,
-    )
+    for _ in range(cfg.max_attempts):
+        try:
+            via_q = _via_walk(rng, robot, n_via, lo, hi, cfg)  # (K, 6)
+        except _NoViaPoint:
+            continue
+        scenario = Scenario(
+            name=name if name is not None else (f"random-{seed}" if seed is not None else "random"),
+            description=f"Random scenario{label}: {n_via} via points, {count} obstacle{'s' if count != 1 else ''}.",
+            via_joints=tuple(tuple(float(v) for v in row) for row in via_q),
+            link_radius=cfg.link_radius,
+            **fields,
+        )
+        placed = _solvable_obstacles(rng, robot, scenario, count, cfg)
+        if placed is None:
+            continue
+        scenario = replace(scenario, obstacles=tuple(placed[0]))
+        witness = _verified_witness(robot, scenario, placed[1])
+        if witness is not None:
+            return replace(scenario, witness=witness)
+    raise ValueError(f"could not place {count} obstacle(s) beside a verified witness path (radius "
+                     f"{cfg.obstacle_radius}, depth {cfg.depth}, via_clearance {cfg.via_clearance}) or find the via "
+                     f"points (reach={cfg.reach}, height={cfg.height}, step={cfg.step}, joint_step={cfg.joint_step}, "
+                     f"base_keepout={cfg.base_keepout}) in {cfg.max_attempts} random via sequences; loosen them")
+
+
+class _NoViaPoint(ValueError):
+    """A via walk that found no next via point (the generator starts a new walk)."""
 
 
 def _joint_box(rng: np.random.Generator, limits: np.ndarray, cfg: RandomScenarioConfig):
@@ -235,47 +269,107 @@ def _via_walk(rng, robot, n_via: int, lo: np.ndarray, hi: np.ndarray, cfg: Rando
                 via_q.append(q[int(hits[0, 0])])
                 break
         else:
-            raise ValueError(f"no via point {k} found in {cfg.max_rounds} x {_BATCH} draws within reach={cfg.reach}, "
+            raise _NoViaPoint(f"no via point {k} found in {cfg.max_rounds} x {_BATCH} draws within reach={cfg.reach}, "
                              f"height={cfg.height}, step={cfg.step}, joint_step={cfg.joint_step}, "
                              f"base_keepout={cfg.base_keepout}; loosen them")
     return np.stack(via_q)
 
 
-def _obstacles(rng, robot, via_q: np.ndarray, count: int, cfg: RandomScenarioConfig) -> list | None:
-    """``count`` cylinders (x0, y0, r, z_min, z_max), each across one chord; None if one does not fit."""
-    origins = robot.joint_origins(torch.from_numpy(via_q))  # (K, 7, 3)
-    links = moving_links(origins)
-    p_via = origins[:, -1, :].numpy()  # (K, 3)
-    chord_a, chord_b = torch.from_numpy(p_via[:-1]), torch.from_numpy(p_via[1:])  # (K-1, 3)
-    nb, out, used = _OBSTACLE_BATCH, [], []
-    for _ in range(count):
-        free = np.array([k for k in range(len(p_via) - 1) if k not in used] or range(len(p_via) - 1))
+def _candidates(rng: np.random.Generator, n: int, dim: int, bounds: tuple[float, float]) -> np.ndarray:
+    """(n + 1, dim) weights: all-equal first, then thirds uniform, log-uniform and at the corners of the box."""
+    lo, hi = bounds
+    k = n // 3
+    uniform = rng.uniform(lo, hi, (n - 2 * k, dim))
+    log_uniform = np.exp(rng.uniform(math.log(lo), math.log(hi), (k, dim)))
+    corners = np.where(rng.uniform(size=(k, dim)) < 0.5, lo, hi)
+    return np.vstack([np.full((1, dim), lo), uniform, log_uniform, corners])
+
+
+def _clearance(origins: Tensor, cylinders: Tensor, link_radius: float) -> Tensor:
+    """(..., M) clearance [m] of the arm at joint origins (..., 7, 3) to each cylinder (M, 5): the one
+    place this module asks :mod:`nurbs_env.collision` about the whole arm."""
+    return arm_clearance(origins, cylinders, link_radius=link_radius).combined
+
+
+def _solvable_obstacles(rng, robot, scenario: Scenario, count: int, cfg: RandomScenarioConfig):
+    """Obstacles across the all-equal-weights path that candidate witness paths pass.
+
+    The paths of ``cfg.n_candidates`` random weight vectors (and of all-equal weights, the first row)
+    are evaluated once on the obstacle-free scenario. Each obstacle's axis lies beside a point ``c`` of
+    the all-equal path 30-70 % along a via-to-via segment (a different one per obstacle while there are
+    enough), ``r + link_radius - depth`` from ``c`` along the path's horizontal normal, away from the
+    base axis: the all-equal arm cuts ``depth`` into it. A proposal is kept when some still-alive
+    candidate keeps ``via_clearance`` from it (link capsules and end effector at every sample); the
+    candidates that do stay alive.
+
+    Returns:
+        (obstacles list of (x0, y0, r, z_min, z_max), alive candidate weights (A, 16)), or None when an
+        obstacle does not fit in ``cfg.max_rounds`` rounds.
+    """
+    from nurbs_env.problem import PathProblem  # lazy: the generator checks its paths with the problem
+
+    problem = PathProblem(scenario, robot=robot)
+    weights = _candidates(rng, cfg.n_candidates, problem.dim, scenario.weight_bounds)  # (C+1, 16)
+    result = problem.evaluate(weights, details=True)
+    feasible = result.ik_converged.numpy()  # (C+1,)
+    if count == 0 or not feasible[0]:  # no obstacle to place / the all-equal path is not IK-feasible
+        return ([], weights[1:][feasible[1:]]) if count == 0 else None
+    origins = robot.joint_origins(result.joints, check=False)  # (C+1, n, 7, 3)
+    xyz = result.poses[..., :3].numpy()  # (C+1, n, 3) end-effector path
+    u, u_via = result.u.numpy(), problem.u_via.numpy()  # (n,), (K,)
+    alive = feasible.copy()
+    alive[0] = False
+    lr, nb = cfg.link_radius, _PROPOSALS
+    out: list[tuple[float, ...]] = []
+    segments = rng.permutation(len(u_via) - 1)
+    tangent = np.gradient(xyz[0, :, :2], axis=0)  # (n, 2) horizontal direction of the all-equal path
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    normal *= np.where(np.sum(normal * xyz[0, :, :2], axis=1) >= 0.0, 1.0, -1.0)[:, None]  # away from the base axis
+    for j in range(count):
+        k = segments[j % len(segments)]
+        inside = np.flatnonzero((u >= u_via[k] + 0.3 * (u_via[k + 1] - u_via[k]))
+                                & (u <= u_via[k] + 0.7 * (u_via[k + 1] - u_via[k])))
         for _ in range(cfg.max_rounds):
-            seg = free[rng.integers(0, len(free), size=nb)]  # (nb,) which chord: an unused one while any is left
-            chord = p_via[seg + 1] - p_via[seg]  # (nb, 3)
-            c = p_via[seg] + rng.uniform(0.3, 0.7, (nb, 1)) * chord  # (nb, 3) points on the chords
-            r = rng.uniform(*cfg.obstacle_radius, nb)
-            flat = np.hypot(chord[:, 0], chord[:, 1])  # (nb,) horizontal extent of the chord
-            normal = np.stack([-chord[:, 1], chord[:, 0]], axis=1) / np.maximum(flat, 1e-12)[:, None]  # (nb, 2)
-            outward = np.where(np.sum(normal * c[:, :2], axis=1) >= 0.0, 1.0, -1.0)  # away from the base axis
-            off = outward * rng.uniform(*cfg.crossing, nb) * r  # (nb,) signed chord-to-axis distance
-            cand = np.stack([c[:, 0] + off * normal[:, 0], c[:, 1] + off * normal[:, 1], r,
+            live = np.flatnonzero(alive)
+            if not len(live) or not len(inside):
+                return None
+            i = inside[rng.integers(0, len(inside), nb)]  # (nb,) samples of the all-equal path
+            c, r = xyz[0, i], rng.uniform(*cfg.obstacle_radius, nb)  # (nb, 3), (nb,)
+            off = r + lr - rng.uniform(*cfg.depth, nb)  # (nb,) axis beyond c: the all-equal arm cuts in by depth
+            cand = np.stack([c[:, 0] + off * normal[i, 0], c[:, 1] + off * normal[i, 1], r,
                              c[:, 2] - rng.uniform(*cfg.obstacle_half_height, nb),
                              c[:, 2] + rng.uniform(*cfg.obstacle_half_height, nb)], axis=1)  # (nb, 5)
-            ct = torch.from_numpy(cand)
-            chords = segment_cylinder_distance(chord_a, chord_b, ct)  # (K-1, nb) every chord vs every candidate
-            idx = torch.arange(nb)
-            ok = (chords[seg, idx] < 0.0) & torch.from_numpy(flat >= 2.0 * cfg.obstacle_radius[1])
-            chords[seg, idx] = math.inf  # the others must keep away: each obstacle blocks one chord
-            ok &= chords.amin(dim=0) >= cfg.link_radius + cfg.via_clearance
-            clear = arm_clearance(origins, ct, link_radius=cfg.link_radius, links=links).combined  # (K, nb)
-            ok &= clear.amin(dim=0) >= cfg.via_clearance
-            ok &= torch.from_numpy(np.hypot(cand[:, 0], cand[:, 1]) >= r + cfg.base_keepout)
-            hits = ok.nonzero()
+            cyl = torch.from_numpy(cand)
+            clear = _clearance(origins[np.r_[0, live]], cyl, lr).amin(dim=1).numpy()  # (1 + A, nb)
+            passes = clear[1:] >= cfg.via_clearance  # (A, nb) candidates that keep clear of each proposal
+            ok = (clear[0] < 0.0) & passes.any(axis=0) & (np.hypot(cand[:, 0], cand[:, 1]) >= r + cfg.base_keepout)
+            hits = np.flatnonzero(ok)
             if len(hits):
-                out.append(tuple(float(v) for v in cand[int(hits[0, 0])]))
-                used.append(int(seg[int(hits[0, 0])]))
+                h = int(hits[passes[:, hits].sum(axis=0).argmax()])  # the proposal most candidates pass
+                out.append(tuple(float(v) for v in cand[h]))
+                alive[live] = passes[:, h]
                 break
         else:
             return None
-    return out
+    return out, weights[alive]
+
+
+def _verified_witness(robot, scenario: Scenario, candidates: np.ndarray) -> tuple[float, ...] | None:
+    """The fittest of ``candidates`` (A, 16) that ``PathProblem.evaluate`` finds collision-free and
+    IK-feasible on ``scenario``, provided the all-equal-weights path collides there (when it has
+    obstacles); None otherwise."""
+    from nurbs_env.problem import PathProblem
+
+    if not len(candidates):
+        return None
+    problem = PathProblem(scenario, robot=robot)
+    lo = scenario.weight_bounds[0]
+    result = problem.evaluate(np.vstack([np.full((1, problem.dim), lo), candidates]))
+    if scenario.obstacles and int(result.collisions[0]) == 0:
+        return None
+    ok = ((result.collisions == 0) & result.ik_converged).numpy()[1:]  # (A,)
+    if not ok.any():
+        return None
+    fitness = np.where(ok, result.fitness.numpy()[1:], -np.inf)
+    return tuple(float(v) for v in candidates[int(np.argmax(fitness))])

@@ -150,6 +150,9 @@ class Scenario:
         ik: :class:`IKSettings`.
         velocity_limits: (6,) joint speed limits [rad/s] > 0, or None for the robot's.
         acceleration_limits: (6,) joint acceleration limits [rad/s^2] > 0, or None (speed limits only).
+        witness: (2K + 2,) NURBS weights inside ``weight_bounds`` of a path known to be collision-free
+            and IK-feasible (``PathProblem.evaluate`` verified it when the scenario was made, as
+            :func:`~nurbs_env.scenarios.random_scenario` does), or None where none is known.
 
     Arrays may be given as lists or numpy arrays; they are stored as tuples of floats.
     """
@@ -168,6 +171,7 @@ class Scenario:
     ik: IKSettings = field(default_factory=IKSettings)
     velocity_limits: tuple[float, ...] | None = None
     acceleration_limits: tuple[float, ...] | None = None
+    witness: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -208,6 +212,11 @@ class Scenario:
         if self.acceleration_limits is not None:
             set_("acceleration_limits",
                  vector(self.acceleration_limits, "acceleration_limits", DOF, positive=True, unit="rad/s^2"))
+        if self.witness is not None:
+            w = vector(self.witness, "witness", 2 * k + 2)
+            if not all(lo <= v <= hi for v in w):
+                raise ScenarioError("witness", f"must lie in weight_bounds [{lo!r}, {hi!r}]; got {list(w)}")
+            set_("witness", w)
 
     @property
     def n_via(self) -> int:
