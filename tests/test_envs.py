@@ -21,8 +21,6 @@ from nurbs_env.envs.vector_env import PathVectorEnv
 from nurbs_env import cost
 from nurbs_env.problem import PathProblem
 
-# the one warning we cannot fix on a machine without a display: "human" mode has no window to show
-HEADLESS = ".*human rendering needs an interactive matplotlib backend"
 TERMS = cost.TERMS
 
 
@@ -71,8 +69,7 @@ def test_gymnasium_check_env_without_warnings(env_id):
     env = gym.make(env_id, **kwargs_for(env_id))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        warnings.filterwarnings("ignore", message=HEADLESS)
-        check_env(env.unwrapped)
+        check_env(env.unwrapped)  # silent on a headless machine too (no "human rendering" warning)
     assert [str(w.message) for w in caught] == []
     env.close()
 
@@ -323,6 +320,9 @@ def test_rgb_array_frame_shows_the_path():
     assert "path" not in info  # rendering needs details; the info still follows return_details
     frame = env.render()
     assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8
+    title = env.renderer.axes.get_title()  # the frame reads without the logs
+    assert f"fitness {info['fitness']:.4f}" in title and f"{info['collisions']} samples in collision" in title
+    assert f"clearance {info['clearance']:.3f} m" in title
     magenta = _near_path_colour(frame)
     path = env.problem.evaluate(env.action_to_weights(np.full(16, 0.5)), details=True).poses[0, :, :3].numpy()
     pixels = np.round(env.renderer.project(path)).astype(int)  # (n, 2) column, row
@@ -355,10 +355,15 @@ def test_human_mode_without_display_warns_once_and_returns_none():
     if os.environ.get("DISPLAY") and matplotlib.get_backend().lower() != "agg":
         pytest.skip("a display exists: human mode would open a window")
     env = gym.make("nurbs_env/KR15Free-v0", render_mode="human").unwrapped
-    with pytest.warns(UserWarning, match="human rendering needs"):
-        env.reset(seed=0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        env.reset(seed=0)  # nothing to show yet: silent (so check_env is)
+        assert env.render() is None
+    with pytest.warns(UserWarning, match="human rendering needs"):
+        env.step(np.zeros(16, np.float32))  # the first path that cannot be shown
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env.reset()
         env.step(np.zeros(16, np.float32))  # no second warning
         assert env.render() is None
 
@@ -402,3 +407,48 @@ def test_docstring_example_runs():
 def test_nurbs_env_import_registers():
     assert "nurbs_env/KR15Obstacle-v0" in gym.registry
     assert nurbs_env is not None
+
+
+@pytest.mark.parametrize("env_id", ["nurbs_env/KR15Free-v0", "nurbs_env/KR15Obstacle-v0"])
+def test_reward_options_values_range_and_order_follow_the_cost(env_id):
+    actions = np.random.default_rng(7).uniform(-1, 1, (48, 16)).astype(np.float32)
+    rewards, infos = {}, {}
+    for kind in ("fitness", "log"):
+        venv = gym.make_vec(env_id, num_envs=len(actions), reward=kind)
+        venv.reset(seed=0)
+        _, rewards[kind], _, _, step = venv.step(actions)
+        infos[kind] = step["final_info"]
+        problem = venv.unwrapped.problem
+        venv.close()
+    expected = problem.evaluate(mapped(actions, *problem.bounds))
+    cost = expected.cost.numpy()
+    bound = problem.fitness_bound()
+    for kind in ("fitness", "log"):  # info: fitness, cost and the bound, whatever the reward
+        np.testing.assert_array_equal(infos[kind]["cost"], cost)
+        np.testing.assert_array_equal(infos[kind]["fitness"], expected.fitness.numpy())
+        np.testing.assert_array_equal(infos[kind]["fitness_bound"], np.full(len(actions), bound))
+    np.testing.assert_allclose(rewards["fitness"], 1.0 / (1.0 + cost), rtol=1e-12)
+    np.testing.assert_allclose(rewards["log"], np.log1p(bound_cost(bound)) - np.log1p(cost), rtol=1e-9)
+    assert (rewards["fitness"] > 0).all() and (rewards["fitness"] <= bound).all()
+    assert (rewards["log"] <= 0).all() and np.isfinite(rewards["log"]).all()
+    order = np.argsort(cost, kind="stable")  # the lower the cost, the higher every reward
+    for kind in ("fitness", "log"):
+        assert (np.diff(rewards[kind][order]) <= 0).all()
+    feasible = (infos["log"]["collisions"] == 0) & infos["log"]["ik_converged"]
+    if feasible.any() and (~feasible).any():  # the log reward separates collisions by orders of magnitude less
+        assert rewards["log"][feasible].min() - rewards["log"][~feasible].max() > 5.0
+
+
+def bound_cost(bound: float) -> float:
+    """The cost f_min whose fitness is the bound: 1 / (1 + f_min) = bound."""
+    return 1.0 / bound - 1.0
+
+
+def test_reward_option_is_checked_and_scalar_env_agrees():
+    with pytest.raises(ValueError, match="reward must be one of"):
+        gym.make("nurbs_env/KR15Free-v0", reward="fitnes")
+    env = gym.make("nurbs_env/KR15Free-v0", reward="log").unwrapped
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(np.full(16, 0.25, np.float32))
+    assert reward == pytest.approx(np.log(info["fitness"] / info["fitness_bound"]), rel=1e-12)
+    assert info["fitness_bound"] == env.problem.fitness_bound()

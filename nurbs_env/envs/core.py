@@ -14,10 +14,37 @@ import torch
 
 from nurbs_env.envs import spaces as _spaces
 
-__all__ = ["ProblemSource", "TERM_KEYS", "observe", "result_infos"]
+__all__ = ["REWARDS", "ProblemSource", "TERM_KEYS", "observe", "result_infos", "reward"]
 
 #: The cost terms of :class:`~nurbs_env.PathResult`, each copied into ``info`` under its own name.
 TERM_KEYS = ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
+
+#: The reward options of every env id (``reward=``), see :func:`reward`.
+REWARDS = ("fitness", "log")
+
+
+def check_reward(kind: str) -> str:
+    """``kind`` if it is one of :data:`REWARDS`, else ``ValueError`` naming the argument."""
+    if kind not in REWARDS:
+        raise ValueError(f"reward must be one of {REWARDS}; got {kind!r}")
+    return kind
+
+
+def reward(infos: dict[str, np.ndarray], kind: str) -> np.ndarray:
+    """The (B,) float64 rewards of batched step infos.
+
+    ``"fitness"``: the paper's ``1 / (1 + f)``, in (0, b] with b = ``info["fitness_bound"]``
+    (``PathProblem.fitness_bound()``, no path through the via points does better). Collisions
+    score 1e-7..1e-5, collision-free paths of the paper's scenarios about 0.02-0.04.
+
+    ``"log"``: ``log(fitness / b) = log(1 + f_min) - log(1 + f)``, in (-inf, 0], 0 only for a path
+    as good as the bound. The same order as the fitness, on a scale an agent can learn from: on
+    500 uniform random actions, collision-free paths of the paper's scenarios score -1.2..-0.5,
+    colliding (or IK-failing) ones -10.8..-8.8; the fitness puts them at 0.021-0.042 and ~1e-5.
+    """
+    if kind == "fitness":
+        return infos["fitness"].copy()
+    return np.log(infos["fitness"]) - np.log(infos["fitness_bound"])
 
 
 class ProblemSource:
@@ -154,7 +181,9 @@ def _tangents(problem):
     return tangents
 
 
-def result_infos(result, weights: np.ndarray, clipped: np.ndarray, details: bool) -> dict[str, np.ndarray]:
+def result_infos(
+    result, weights: np.ndarray, clipped: np.ndarray, details: bool, fitness_bound: float
+) -> dict[str, np.ndarray]:
     """Batched step infos of a PathResult, every value a new numpy array with the batch first.
 
     Args:
@@ -163,10 +192,11 @@ def result_infos(result, weights: np.ndarray, clipped: np.ndarray, details: bool
         clipped: (B,) bool, whether each action was clipped into the action box.
         details: add "path" (B, n, 7) poses, "joints" (B, n, 6) [rad], "torques" (B, n, 6) [N m],
             "times" (B, n) [s] (the result must have been evaluated with details=True).
+        fitness_bound: ``PathProblem.fitness_bound()`` of the problem evaluated.
 
     Returns:
         dict of arrays: each cost term of :data:`TERM_KEYS` (B,) float64, "cost" (B,) (= "value",
-        the minimised f), "fitness" (B,) (= the reward), "travel_time" (B,) [s] (= the "time"
+        the minimised f), "fitness" (B,), "fitness_bound" (B,), "travel_time" (B,) [s] (= the "time"
         term), "collisions" (B,) int64, "clearance" (B,) [m], "ik_converged" (B,) bool,
         "weights" (B, 16), "clipped" (B,) bool, and the details when asked.
     """
@@ -178,6 +208,7 @@ def result_infos(result, weights: np.ndarray, clipped: np.ndarray, details: bool
     infos["cost"] = cost
     infos["value"] = cost.copy()
     infos["fitness"] = np64(result.fitness)
+    infos["fitness_bound"] = np.full(cost.shape, float(fitness_bound))
     infos["travel_time"] = infos["time"].copy()
     infos["collisions"] = result.collisions.detach().cpu().numpy().astype(np.int64)
     infos["clearance"] = np64(result.clearance)

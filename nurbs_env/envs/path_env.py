@@ -50,9 +50,15 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Rewards
 
-    The paper's fitness ``1 / (1 + f)`` in (0, 1], where f is the cost: travel time [s] + joint
-    travel distance [rad] + Cartesian path length [m] + the weighted obstacle and singularity
-    terms. It equals ``PathProblem.evaluate(weights).fitness`` for the mapped weights.
+    ``reward="fitness"`` (default): the paper's fitness ``1 / (1 + f)``, where f is the cost: travel
+    time [s] + joint travel distance [rad] + Cartesian path length [m] + the weighted obstacle and
+    singularity terms. It equals ``PathProblem.evaluate(weights).fitness`` for the mapped weights
+    and lies in (0, b], b = ``info["fitness_bound"]`` = ``env.unwrapped.problem.fitness_bound()``
+    (no path through the scenario's via points does better; about 0.07 on the paper's scenarios).
+    ``spec.reward_threshold`` is None: the bound depends on the scenario, so it is in ``info``.
+
+    ``reward="log"``: ``log(fitness / b)`` in (-inf, 0], the same order as the fitness on a scale an
+    agent can learn from (see :func:`nurbs_env.envs.core.reward` for the measured ranges).
 
     ## Starting State
 
@@ -67,8 +73,8 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Info
 
     After a step: each cost term ("time" [s], "joint_distance" [rad], "cartesian_distance" [m],
-    "obstacle", "singularity"), "cost" and "value" (both f, the minimised cost), "fitness" (the
-    reward), "travel_time" [s] (the time term), "collisions" (samples in collision),
+    "obstacle", "singularity"), "cost" and "value" (both f, the minimised cost), "fitness",
+    "fitness_bound", "travel_time" [s] (the time term), "collisions" (samples in collision),
     "clearance" [m] (inf without obstacles), "ik_converged", "weights" (16,) and "clipped".
     With ``return_details=True`` also "path" (n, 7) poses, "joints" (n, 6) [rad],
     "torques" (n, 6) [N m] and "times" (n,) [s]. ``reset`` returns ``{"scenario": name}``.
@@ -80,6 +86,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     | `scenario`         | Scenario, str or path      | per id         | built-in name or TOML path (``KR15-v0``)      |
     | `random_scenarios` | bool                       | per id         | a new random scenario at every reset          |
     | `action_space`     | "normalized" or "weights"  | "normalized"   | [-1, 1] box, or the raw weight bounds         |
+    | `reward`           | "fitness" or "log"         | "fitness"      | the paper's fitness, or log(fitness / bound)  |
     | `return_details`   | bool                       | False          | add path, joints, torques, times to ``info``  |
     | `render_mode`      | None, "rgb_array", "human" | None           | draw the arm, path, via points, obstacles     |
     | `device`           | str or torch.device        | "cpu"          | where the problem's tensors live              |
@@ -111,7 +118,8 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version; ``reward=`` and ``info["fitness_bound"]`` added without a version bump
+      (the default reward is unchanged).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
@@ -122,6 +130,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
         *,
         random_scenarios: bool = False,
         action_space: str = "normalized",
+        reward: str = "fitness",
         return_details: bool = False,
         render_mode: str | None = None,
         device: str | torch.device = "cpu",
@@ -130,6 +139,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> None:
         core.check_arguments(render_mode, self.metadata["render_modes"], action_space)
         self.render_mode = render_mode
+        self.reward = core.check_reward(reward)
         self.return_details = bool(return_details)
         self._source = core.ProblemSource(
             scenario, random_scenarios=random_scenarios, dtype=dtype, device=device, robot=robot
@@ -177,17 +187,19 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
         weights, clipped = _spaces.action_to_weights(action[None], self._action_kind, *self._bounds)  # (1, 16), (1,)
         details = self.return_details or self.render_mode is not None
         result = self._problem.evaluate(weights, details=details)
-        infos = core.result_infos(result, weights, clipped, details)
+        infos = core.result_infos(result, weights, clipped, details, self._problem.fitness_bound())
         info = core.row(infos, 0)
+        reward = float(core.reward(infos, self.reward)[0])
         if self.render_mode is not None:
-            self._last = {"weights": info["weights"], "poses": infos["path"][0], "joints": infos["joints"][0]}
+            self._last = {"weights": info["weights"], "poses": infos["path"][0], "joints": infos["joints"][0],
+                          **{key: info[key] for key in ("fitness", "collisions", "clearance")}}
             if not self.return_details:
                 for key in ("path", "joints", "torques", "times"):
                     del info[key]
         if self.render_mode == "human":
             self.render()
         self._episode_over = True
-        return self._obs.copy(), float(info["fitness"]), True, False, info
+        return self._obs.copy(), reward, True, False, info
 
     def render(self):
         """The last step's scene: an (H, W, 3) uint8 frame for "rgb_array", a window for "human".

@@ -3,7 +3,11 @@
 "rgb_array" draws on a ``matplotlib.figure.Figure`` with its own Agg canvas: no pyplot, no
 global backend change, so it works headless and beside a user's own figures. "human" draws in a
 pyplot window; where matplotlib has no interactive backend (no display) it draws nothing and
-warns once.
+warns once, at the first frame that would show a path (so making, resetting and checking a
+"human" env stays silent on a headless machine: ``check_env`` prints nothing).
+
+A frame of an evaluated path carries, in its title, the scenario, the fitness, the number of
+samples in collision and the clearance [m], so a video of an agent reads without the logs.
 """
 
 from __future__ import annotations
@@ -68,10 +72,11 @@ class SceneRenderer:
         Args:
             problem: the PathProblem (its robot, via_poses, via_joints, obstacles, scenario name).
             last: None (draw the arm at the via poses), or one evaluated path:
-                {"poses": (n, 7), "joints": (n, 6) [rad], ...}.
+                {"poses": (n, 7), "joints": (n, 6) [rad], and optionally "fitness", "collisions",
+                "clearance" [m] for the title}.
         """
         if self.mode == "human" and not _interactive():
-            if not self._headless_warned:
+            if last is not None and not self._headless_warned:
                 import gymnasium as gym
 
                 gym.logger.warn(_HEADLESS_WARNING)
@@ -94,7 +99,7 @@ class SceneRenderer:
             joints=joints,
             n_poses=self.n_poses,
         )
-        ax.set_title(str(problem.scenario.name), fontsize=9)
+        ax.set_title(title(problem, last), fontsize=9)
         self._axes = ax
         if self.mode == "human":
             import matplotlib.pyplot as plt
@@ -125,6 +130,16 @@ class SceneRenderer:
             plt.close(self._figure)
         self._figure = None
         self._axes = None
+
+
+def title(problem: Any, last: dict | None) -> str:
+    """The frame title: the scenario name, then the path's fitness, collisions and clearance if known."""
+    parts = [str(problem.scenario.name)]
+    if last is not None and "fitness" in last:
+        parts.append(f"fitness {float(last['fitness']):.4f}")
+        parts.append(f"{int(last['collisions'])} samples in collision")
+        parts.append(f"clearance {float(last['clearance']):.3f} m")
+    return "   ".join(parts)
 
 
 def _interactive() -> bool:

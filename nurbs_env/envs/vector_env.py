@@ -27,7 +27,8 @@ class PathVectorEnv(VectorEnv):
 
     Step: ``step(actions (N, 16))`` maps the N actions to weights (the scalar env's map, clipping
     and ``ValueError`` for non-finite values), evaluates them in ONE ``PathProblem.evaluate`` call
-    and returns rewards (N,) float64 = the fitness of each, terminations all True, truncations
+    and returns rewards (N,) float64 (the ``reward=`` option of the scalar env, the fitness by
+    default), terminations all True, truncations
     all False. Sub-env i's reward equals that of a scalar env stepped with ``actions[i]``.
 
     Autoreset: ``metadata["autoreset_mode"]`` is ``AutoresetMode.SAME_STEP``. Every episode is one
@@ -60,6 +61,7 @@ class PathVectorEnv(VectorEnv):
         *,
         random_scenarios: bool = False,
         action_space: str = "normalized",
+        reward: str = "fitness",
         return_details: bool = False,
         render_mode: str | None = None,
         device: str | torch.device = "cpu",
@@ -71,6 +73,7 @@ class PathVectorEnv(VectorEnv):
         core.check_arguments(render_mode, self.metadata["render_modes"], action_space)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
+        self.reward = core.check_reward(reward)
         self.return_details = bool(return_details)
         self._source = core.ProblemSource(
             scenario, random_scenarios=random_scenarios, dtype=dtype, device=device, robot=robot
@@ -113,14 +116,15 @@ class PathVectorEnv(VectorEnv):
         weights, clipped = _spaces.action_to_weights(actions, self._action_kind, *self._bounds)  # (N, 16), (N,)
         details = self.return_details or self.render_mode is not None
         result = self._problem.evaluate(weights, details=details)  # one batched call
-        step_infos = core.result_infos(result, weights, clipped, details)
-        rewards = step_infos["fitness"].copy()  # (N,)
+        step_infos = core.result_infos(result, weights, clipped, details, self._problem.fitness_bound())
+        rewards = core.reward(step_infos, self.reward)  # (N,)
         if self.render_mode is not None:
             self._last = {
                 "problem": self._problem,
                 "weights": step_infos["weights"],
                 "poses": step_infos["path"],
                 "joints": step_infos["joints"],
+                **{key: step_infos[key] for key in ("fitness", "collisions", "clearance")},
             }
             if not self.return_details:
                 for key in ("path", "joints", "torques", "times"):
@@ -153,11 +157,9 @@ class PathVectorEnv(VectorEnv):
             frame = self._renderer.render(self._problem, None)
             return tuple(frame.copy() for _ in range(self.num_envs))
         last = self._last
+        keys = [key for key in last if key != "problem"]
         return tuple(
-            self._renderer.render(
-                last["problem"], {"weights": last["weights"][i], "poses": last["poses"][i], "joints": last["joints"][i]}
-            )
-            for i in range(self.num_envs)
+            self._renderer.render(last["problem"], {key: last[key][i] for key in keys}) for i in range(self.num_envs)
         )
 
     def close_extras(self, **kwargs: Any) -> None:
