@@ -452,3 +452,42 @@ def test_reward_option_is_checked_and_scalar_env_agrees():
     _, reward, _, _, info = env.step(np.full(16, 0.25, np.float32))
     assert reward == pytest.approx(np.log(info["fitness"] / info["fitness_bound"]), rel=1e-12)
     assert info["fitness_bound"] == env.problem.fitness_bound()
+
+
+def test_make_vec_gives_same_step_and_one_info_layout_in_every_mode():
+    from nurbs_env.envs import make_vec
+
+    actions = np.random.default_rng(1).uniform(-1, 1, (3, 16)).astype(np.float32)
+    out = {}
+    for mode in ("vector_entry_point", "sync"):
+        venv = make_vec("nurbs_env/KR15Free-v0", 3, vectorization_mode=mode)
+        assert venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+        _, reset_infos = venv.reset(seed=0)
+        out[mode] = (reset_infos, *venv.step(actions))
+        venv.close()
+    native, sync = out["vector_entry_point"], out["sync"]
+    assert sorted(native[0]) == sorted(sync[0]) and sorted(native[5]) == sorted(sync[5])
+    assert sorted(native[5]["final_info"]) == sorted(sync[5]["final_info"])
+    # every step counts (no reset step with reward 0); batched and one-by-one agree to rounding
+    np.testing.assert_allclose(native[2], sync[2], rtol=1e-12)
+    for key in ("fitness", "cost", "fitness_bound", "collisions"):
+        np.testing.assert_allclose(native[5]["final_info"][key], sync[5]["final_info"][key], rtol=1e-12)
+    np.testing.assert_array_equal(native[1], sync[1])
+
+
+def test_a_scenario_pool_draws_one_per_reset_and_reset_info_has_the_witness():
+    from nurbs_env import scenarios
+    from nurbs_env.robots import kr15
+
+    pool = [scenarios.random_scenario(seed, kr15(), n_obstacles=0) for seed in (1, 2)]
+    env = gym.make("nurbs_env/KR15-v0", scenario=pool).unwrapped
+    seen = set()
+    for seed in range(8):
+        obs, info = env.reset(seed=seed)
+        chosen = next(s for s in pool if s.name == info["scenario"])
+        np.testing.assert_array_equal(info["witness"], chosen.witness)
+        np.testing.assert_array_equal(obs, nurbs_env.envs.core.observe(PathProblem(chosen)))
+        seen.add(info["scenario"])
+    assert seen == {"random-1", "random-2"}
+    _, info = gym.make("nurbs_env/KR15Free-v0").reset(seed=0)
+    assert info["scenario"] == "paper-free" and np.isnan(info["witness"]).all()  # none known

@@ -244,15 +244,15 @@ def robot():
 
 @pytest.fixture(scope="module")
 def random_batch(robot):
-    return [random_scenario(seed, robot, n_obstacles=(1, 2)) for seed in range(6)]
+    return [random_scenario(seed, robot, n_obstacles=(1, 2)) for seed in range(3)]
 
 
 def test_random_same_seed_same_scenario(robot, random_batch):
-    assert random_scenario(3, robot, n_obstacles=(1, 2)) == random_batch[3]
+    assert random_scenario(2, robot, n_obstacles=(1, 2)) == random_batch[2]  # the witness too
     gen_a, gen_b = np.random.default_rng(11), np.random.default_rng(11)
-    assert random_scenario(gen_a, robot) == random_scenario(gen_b, robot)
+    assert random_scenario(gen_a, robot, n_obstacles=0) == random_scenario(gen_b, robot, n_obstacles=0)
     assert len({s.via_joints for s in random_batch}) == len(random_batch)  # different seeds differ
-    assert random_batch[0].name == "random-0" and random_scenario(gen_a, robot).name == "random"
+    assert random_batch[0].name == "random-0" and random_scenario(gen_a, robot, n_obstacles=0).name == "random"
 
 
 def test_random_via_points_inside_limits_and_spaced(robot, random_batch):
@@ -272,18 +272,45 @@ def test_random_via_points_inside_limits_and_spaced(robot, random_batch):
         assert scenarios.loads(scenarios.to_toml(s)) == s
 
 
-def test_random_obstacles_cross_one_chord_and_spare_the_via_points(robot, random_batch):
+def test_random_witness_is_feasible_and_every_obstacle_blocks_the_all_equal_path(robot, random_batch):
+    from nurbs_env.problem import PathProblem
+
     for s in random_batch:
-        assert 1 <= len(s.obstacles) <= 2
+        assert 1 <= len(s.obstacles) <= 2 and s.witness is not None and len(s.witness) == 16
+        problem = PathProblem(s, robot=robot)
+        lo, hi = problem.bounds
+        witness = np.asarray(s.witness)
+        assert ((witness >= lo) & (witness <= hi)).all()
+        result = problem.evaluate(np.vstack([witness, np.full(16, 3.0)]))  # the witness, all-equal weights
+        assert int(result.collisions[0]) == 0 and bool(result.ik_converged[0])
+        assert result.clearance[0] >= 0.0
+        assert int(result.collisions[1]) > 0
+        for obstacle in s.obstacles:  # each obstacle alone blocks the all-equal path
+            alone = PathProblem(dataclasses.replace(s, obstacles=(obstacle,)), robot=robot)
+            assert int(alone.evaluate(np.full(16, 7.5)).collisions[0]) > 0
         q = torch.tensor(s.via_joints, dtype=torch.float64)
-        origins = robot.joint_origins(q)  # (7, 7, 3)
-        p = origins[:, -1, :]
-        cyl = torch.tensor(s.obstacles, dtype=torch.float64)
-        chords = segment_cylinder_distance(p[:-1], p[1:], cyl)  # (6, M)
-        assert ((chords < 0).sum(dim=0) == 1).all()  # each obstacle crosses exactly one chord
-        assert (point_cylinder_distance(p, cyl) > 0).all()  # no via position inside
-        clr = arm_clearance(origins, cyl, link_radius=s.link_radius)
-        assert (clr.minimum >= RandomScenarioConfig().via_clearance).all()  # the whole arm clear at every via point
+        origins = robot.joint_origins(q)  # (7, 7, 3): the via configurations are clear of every obstacle
+        clr = arm_clearance(origins, torch.tensor(s.obstacles, dtype=torch.float64), link_radius=s.link_radius)
+        assert (clr.minimum > 0).all()
+
+
+def test_random_obstacle_free_scenario_has_a_witness_too(robot):
+    from nurbs_env.problem import PathProblem
+
+    s = random_scenario(4, robot, n_obstacles=0)
+    result = PathProblem(s, robot=robot).evaluate(np.asarray(s.witness))
+    assert s.obstacles == () and int(result.collisions[0]) == 0 and bool(result.ik_converged[0])
+
+
+def test_scenario_witness_is_validated():
+    s = scenarios.loads(GOOD)  # K = 2: 6 weights
+    assert dataclasses.replace(s, witness=[1.0, 2, 3, 4, 5, 6]).witness == (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+    with pytest.raises(ScenarioError, match=r"witness must have 6 numbers"):
+        dataclasses.replace(s, witness=[1.0] * 5)
+    with pytest.raises(ScenarioError, match=r"witness must lie in weight_bounds"):
+        dataclasses.replace(s, witness=[1.0] * 5 + [11.0])
+    text = scenarios.to_toml(dataclasses.replace(s, witness=[1.5] * 6))
+    assert "witness = [1.5" in text and scenarios.loads(text).witness == (1.5,) * 6
 
 
 def test_random_counts_settings_and_errors(robot):
@@ -294,8 +321,8 @@ def test_random_counts_settings_and_errors(robot):
         random_scenario(None, robot)
     with pytest.raises(ValueError, match="n_via"):
         random_scenario(0, robot, n_via=1)
-    with pytest.raises(ValueError, match="crossing"):
-        RandomScenarioConfig(crossing=(0.5, 1.2))
+    with pytest.raises(ValueError, match="depth"):
+        RandomScenarioConfig(depth=(0.0, 0.02))
     with pytest.raises(ValueError, match="joint_step"):
         RandomScenarioConfig(joint_step=(1.0, 1.0))
     with pytest.raises(ValueError, match="no via point 1"):

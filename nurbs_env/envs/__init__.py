@@ -9,9 +9,20 @@ The ids (registered by :func:`register_envs`, which ``import nurbs_env`` calls):
 ``nurbs_env/KR15-v0``                   ``scenario=`` a built-in name, a TOML path or a Scenario
 ======================================  ==========================================================
 
+Every id takes ``reward="fitness"`` (the paper's, default) or ``reward="log"`` (``log(fitness /
+bound)``, see :func:`nurbs_env.envs.core.reward`); ``info`` always carries "fitness", "cost" and
+"fitness_bound" (``PathProblem.fitness_bound()``, the largest fitness any path through the via
+points can reach; ``spec.reward_threshold`` stays None because the bound depends on the scenario).
+
 Each id has a scalar entry point (:class:`~nurbs_env.envs.path_env.PathEnv`) and a native vector
 entry point (:class:`~nurbs_env.envs.vector_env.PathVectorEnv`, used by ``gymnasium.make_vec``).
-Entry points are strings, so registering imports neither torch nor the physics. The classes are
+Entry points are strings, so registering imports neither torch nor the physics.
+:func:`make_vec` is ``gymnasium.make_vec`` with SAME_STEP autoreset in the "sync" and "async" modes
+too (Gymnasium's default there, NEXT_STEP, would spend every other step of these one-step episodes
+on a reset: reward 0, action ignored); with ``gymnasium.make_vec`` itself pass
+``vector_kwargs={"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP}``. In every mode a step's
+infos hold "final_obs" and "final_info" (the finished episodes' step infos, batched, with ``_key``
+masks) and the new episodes' "scenario" and "witness". The classes are
 importable from here too (``from nurbs_env.envs import PathEnv``), loaded on first access.
 """
 
@@ -26,6 +37,7 @@ __all__ = [
     "PathObjective",
     "PathSB3VecEnv",
     "PathVectorEnv",
+    "make_vec",
     "register_envs",
 ]
 
@@ -70,6 +82,23 @@ def register_envs() -> None:
             vector_entry_point=_VECTOR_ENTRY_POINT,
             kwargs=dict(kwargs),
         )
+
+
+def make_vec(env_id: str, num_envs: int = 1, vectorization_mode: str = "vector_entry_point", **kwargs: Any):
+    """``gymnasium.make_vec(env_id, num_envs, vectorization_mode, **kwargs)`` with SAME_STEP autoreset.
+
+    For "sync" and "async" it adds ``vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}``
+    (unless ``vector_kwargs`` names another mode); the native "vector_entry_point" is SAME_STEP
+    already. So every mode returns the finished episode's step in ``infos["final_info"]`` and the
+    next episode's first observation at once.
+    """
+    import gymnasium as gym
+
+    if vectorization_mode in ("sync", "async"):
+        vector_kwargs = dict(kwargs.pop("vector_kwargs", None) or {})
+        vector_kwargs.setdefault("autoreset_mode", gym.vector.AutoresetMode.SAME_STEP)
+        kwargs["vector_kwargs"] = vector_kwargs
+    return gym.make_vec(env_id, num_envs, vectorization_mode=vectorization_mode, **kwargs)
 
 
 def __getattr__(name: str) -> Any:

@@ -53,7 +53,9 @@ class ProblemSource:
     Args:
         scenario: a Scenario, a built-in name ("paper-free", "paper-obstacle"), a TOML path, or a
             PathProblem to evaluate as it is (its robot, dtype and device; then ``robot`` must be
-            None and ``dtype``/``device`` are ignored); None when ``random_scenarios`` is True.
+            None and ``dtype``/``device`` are ignored); or a list/tuple of Scenarios, names or paths,
+            a pool from which every :meth:`draw` picks one uniformly (each problem built once);
+            None when ``random_scenarios`` is True.
         random_scenarios: draw a new scenario, ``random_scenario(rng, robot)``, at every :meth:`draw`.
         dtype, device: of the problem's tensors (default float64 on the CPU).
         robot: the Robot (default ``nurbs_env.robots.kr15``), built once and shared by every problem.
@@ -72,11 +74,11 @@ class ProblemSource:
 
         if not isinstance(random_scenarios, bool):
             raise ValueError(f"random_scenarios must be a bool; got {random_scenarios!r}")
-        if random_scenarios and scenario is not None:
+        if random_scenarios and scenario is not None and not isinstance(scenario, (list, tuple)):
             raise ValueError(
                 f"scenario must be None when random_scenarios=True (a new one is drawn at every reset); got {scenario!r}"
             )
-        if not random_scenarios and scenario is None:
+        if not random_scenarios and scenario is None and not isinstance(scenario, (list, tuple)):
             raise ValueError(
                 "scenario is required: a Scenario, a built-in name (see nurbs_env.scenarios.names()) "
                 "or the path of a TOML file; got None (or make nurbs_env/KR15Random-v0 for random scenarios)"
@@ -84,6 +86,12 @@ class ProblemSource:
         if dtype not in (torch.float32, torch.float64):
             raise ValueError(f"dtype must be torch.float32 or torch.float64; got {dtype!r}")
         self._PathProblem = PathProblem
+        self._pool: list | None = None
+        if isinstance(scenario, (list, tuple)):
+            if not scenario:
+                raise ValueError("scenario must not be an empty list (a pool needs at least one scenario)")
+            self._pool, scenario = list(scenario), None
+            random_scenarios = True
         self.random_scenarios = random_scenarios
         self._random_bounds: tuple[np.ndarray, np.ndarray] | None = None
         if isinstance(scenario, PathProblem):  # evaluate this very problem (its robot, dtype, device)
@@ -122,6 +130,11 @@ class ProblemSource:
         """The problem for a new episode: the fixed one, or one on ``random_scenario(rng, robot)``."""
         if self._fixed is not None:
             return self._fixed
+        if self._pool is not None:
+            i = int(rng.integers(len(self._pool)))
+            if not hasattr(self._pool[i], "evaluate"):
+                self._pool[i] = self._build(self._pool[i])
+            return self._pool[i]
         from nurbs_env.scenarios import random_scenario
 
         return self._build(random_scenario(rng, self.robot))
@@ -130,12 +143,18 @@ class ProblemSource:
         """The weight bounds ((16,), (16,)) float64 that the action space maps onto.
 
         For random scenarios: those of a scenario drawn from a fixed generator (the generator's
-        scenarios all share them; :meth:`check_bounds` asserts it at every draw).
+        scenarios all share them; :meth:`check_bounds` asserts it at every draw); for a pool, those
+        of its first scenario (the others must share them).
         """
         if self._fixed is not None:
             return _bounds(self._fixed)
         if self._random_bounds is None:
-            self._random_bounds = _bounds(self.draw(np.random.default_rng(0)))
+            if self._pool is not None:
+                if not hasattr(self._pool[0], "evaluate"):
+                    self._pool[0] = self._build(self._pool[0])
+                self._random_bounds = _bounds(self._pool[0])
+            else:
+                self._random_bounds = _bounds(self.draw(np.random.default_rng(0)))
         return self._random_bounds[0].copy(), self._random_bounds[1].copy()
 
     def check_bounds(self, problem, bounds: tuple[np.ndarray, np.ndarray]) -> None:
@@ -161,6 +180,16 @@ def new_random_episode(source: ProblemSource, rng: np.random.Generator, bounds) 
     problem = source.draw(rng)
     source.check_bounds(problem, bounds)
     return problem, observe(problem)
+
+
+def reset_info(problem) -> dict[str, Any]:
+    """A reset's info: ``"scenario"`` (its name) and ``"witness"`` ((16,) float64 weights of a path
+    known to be feasible, ``Scenario.witness``; all NaN where the scenario has none)."""
+    witness = problem.scenario.witness
+    return {
+        "scenario": str(problem.scenario.name),
+        "witness": np.full(problem.dim, np.nan) if witness is None else np.array(witness, dtype=np.float64),
+    }
 
 
 def _bounds(problem) -> tuple[np.ndarray, np.ndarray]:

@@ -21,6 +21,8 @@ class PathObjective:
     Args:
         problem: a PathProblem, or a scenario (Scenario, built-in name, TOML path) to build one on.
         dtype, device, robot: used only when ``problem`` is a scenario.
+        reward: the reward of :meth:`make_sb3_vec_env`'s env, "log" (default: ``log(fitness /
+            bound)``, which the SB3 baselines learn from; see ``optimizers.sb3``) or "fitness".
 
     Attributes:
         problem: the PathProblem evaluated.
@@ -35,7 +37,11 @@ class PathObjective:
         dtype: torch.dtype = torch.float64,
         device: str | torch.device = "cpu",
         robot: Any = None,
+        reward: str = "log",
     ) -> None:
+        from nurbs_env.envs.core import check_reward
+
+        self.reward = check_reward(reward)
         if not hasattr(problem, "evaluate"):
             from nurbs_env.problem import PathProblem
 
@@ -52,14 +58,15 @@ class PathObjective:
     def make_sb3_vec_env(self, num_envs: int, seed: int | None = None):
         """An SB3 VecEnv of ``num_envs`` one-step episodes on this problem, for the SB3 baseline.
 
-        Actions are ``Box(-1, 1, (D,), float32)`` mapped affinely onto :attr:`bounds`; every step's
+        Actions are ``Box(-1, 1, (D,), float32)`` mapped affinely onto :attr:`bounds`; the reward is
+        :attr:`reward`'s; every step's
         info holds ``"value"`` (the cost f this objective returns for ``info["weights"]``) besides
         each cost term. ``seed`` applies at the VecEnv's first ``reset()``.
         """
         from nurbs_env.envs.sb3 import PathSB3VecEnv
         from nurbs_env.envs.vector_env import PathVectorEnv
 
-        env = PathSB3VecEnv(PathVectorEnv(num_envs, self.problem))
+        env = PathSB3VecEnv(PathVectorEnv(num_envs, self.problem, reward=self.reward))
         if seed is not None:
             env.seed(seed)
         return env

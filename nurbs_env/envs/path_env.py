@@ -64,7 +64,10 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
 
     The scenario: fixed (``KR15Free-v0``, ``KR15Obstacle-v0``, ``KR15-v0``), or, for
     ``KR15Random-v0``, a new ``random_scenario(self.np_random, robot)`` with 7 via points at every
-    reset, so ``reset(seed=s)`` always draws the same scenario.
+    reset, so ``reset(seed=s)`` always draws the same scenario. Random scenarios are solvable by
+    construction (a witness path, verified by ``PathProblem.evaluate``) and their obstacles block
+    the all-equal-weights path; drawing one takes about 0.5-3 s. ``scenario=[s0, s1, ...]`` (any id)
+    draws each reset's scenario uniformly from that pool instead, each problem built once.
 
     ## Episode End
 
@@ -77,13 +80,15 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     "fitness_bound", "travel_time" [s] (the time term), "collisions" (samples in collision),
     "clearance" [m] (inf without obstacles), "ik_converged", "weights" (16,) and "clipped".
     With ``return_details=True`` also "path" (n, 7) poses, "joints" (n, 6) [rad],
-    "torques" (n, 6) [N m] and "times" (n,) [s]. ``reset`` returns ``{"scenario": name}``.
+    "torques" (n, 6) [N m] and "times" (n,) [s]. ``reset`` returns ``{"scenario": name, "witness": (16,) weights}``: the
+    weights of a path known to be collision-free and IK-feasible (``Scenario.witness``; random
+    scenarios always carry one), all NaN where none is known.
 
     ## Arguments
 
     | Parameter          | Type                       | Default        | Description                                  |
     |--------------------|----------------------------|----------------|----------------------------------------------|
-    | `scenario`         | Scenario, str or path      | per id         | built-in name or TOML path (``KR15-v0``)      |
+    | `scenario`         | Scenario, str, path, list  | per id         | built-in name or TOML path, or a pool         |
     | `random_scenarios` | bool                       | per id         | a new random scenario at every reset          |
     | `action_space`     | "normalized" or "weights"  | "normalized"   | [-1, 1] box, or the raw weight bounds         |
     | `reward`           | "fitness" or "log"         | "fitness"      | the paper's fitness, or log(fitness / bound)  |
@@ -176,7 +181,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
         self._episode_over = False
         if self.render_mode == "human":
             self.render()
-        return self._obs.copy(), {"scenario": str(self._problem.scenario.name)}
+        return self._obs.copy(), core.reset_info(self._problem)
 
     def step(self, action):
         if self._problem is None or self._episode_over:

@@ -35,7 +35,7 @@ class PathSB3VecEnv(VecEnv):
             and render_mode are this VecEnv's).
 
     Step (``step_async`` + ``step_wait``): observations (N, 122) float32 of the NEW episodes (every
-    episode is one step), rewards (N,) float32 = fitness, dones (N,) all True, and a list of N info
+    episode is one step), rewards (N,) float32 (the vector env's ``reward=``, fitness by default), dones (N,) all True, and a list of N info
     dicts, each with the scalar env's step info (every cost term, ``"value"`` = ``"cost"`` = the
     minimised f, ``"fitness"``, ``"weights"`` (16,), ...), ``"terminal_observation"`` (the
     observation the finished episode saw) and ``"TimeLimit.truncated"`` False.
@@ -58,7 +58,7 @@ class PathSB3VecEnv(VecEnv):
 
     def reset(self) -> np.ndarray:
         obs, infos = self.venv.reset(seed=self._seeds[0], options=self._options[0] or None)
-        self.reset_infos = [{"scenario": str(name)} for name in infos["scenario"]]
+        self.reset_infos = _reset_infos(infos, self.num_envs)
         self._reset_seeds()
         self._reset_options()
         return obs
@@ -82,7 +82,7 @@ class PathSB3VecEnv(VecEnv):
             info["x"] = info["weights"].copy()  # the design vector, as optimizers.sb3 reads it
             info["terminal_observation"] = infos["final_obs"][i]
             info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-        self.reset_infos = [{"scenario": str(name)} for name in infos["scenario"]]
+        self.reset_infos = _reset_infos(infos, self.num_envs)
         dones = terminated | truncated  # (N,) all True
         return obs, rewards.astype(np.float32), dones, step_infos
 
@@ -113,6 +113,11 @@ class PathSB3VecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
+
+
+def _reset_infos(infos: dict, n: int) -> list[dict[str, Any]]:
+    """The vector env's batched reset infos as N dicts ("scenario", "witness")."""
+    return [{"scenario": str(infos["scenario"][i]), "witness": infos["witness"][i].copy()} for i in range(n)]
 
 
 def _item(value: Any) -> Any:

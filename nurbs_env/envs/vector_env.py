@@ -98,8 +98,12 @@ class PathVectorEnv(VectorEnv):
         if self._source.random_scenarios:
             self._problem, self._obs = core.new_random_episode(self._source, self.np_random, self._bounds)
         obs = np.repeat(self._obs[None], self.num_envs, axis=0)  # (N, 122) a new array
-        name = str(self._problem.scenario.name)
-        infos = {"scenario": np.full(self.num_envs, name, dtype=object), "_scenario": np.ones(self.num_envs, bool)}
+        info = core.reset_info(self._problem)
+        every = np.ones(self.num_envs, bool)
+        infos = {
+            "scenario": np.full(self.num_envs, info["scenario"], dtype=object), "_scenario": every,
+            "witness": np.repeat(info["witness"][None], self.num_envs, axis=0), "_witness": every.copy(),
+        }
         return obs, infos
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -29,6 +29,9 @@ __all__ = ["DIFFICULTIES", "RandomScenarioConfig", "random_scenario"]
 
 _BATCH = 256  # joint vectors drawn per round
 _PROPOSALS = 8  # obstacle proposals per round
+_ITERATIONS = 12  # golden-section steps of the placement checks: <= 0.618^12 = 0.3 % of a link's length
+# over (the witness is then verified by PathProblem.evaluate, which searches exactly)
+_WALK_RETRIES = 3  # via walks that may find no next via point before the settings are blamed
 _MAX_EXTENSION = 0.97  # |shoulder-to-wrist| / (upper arm + forearm) at most: the elbow stays bent
 _INTERPOLATION_STEPS = 8  # joint-space checks between consecutive via points
 _F64 = torch.float64
@@ -75,7 +78,7 @@ class RandomScenarioConfig:
     via_clearance: float = 0.005
     link_radius: float = 0.08
     n_candidates: int = 48
-    max_rounds: int = 20
+    max_rounds: int = 10
     max_attempts: int = 20
 
     def __post_init__(self) -> None:
@@ -186,10 +189,14 @@ def random_scenario(
 
     count = int(rng.integers(count_range[0], count_range[1] + 1))
     label = f" (seed {seed})" if seed is not None else ""
+    walk_failures = 0
     for _ in range(cfg.max_attempts):
         try:
             via_q = _via_walk(rng, robot, n_via, lo, hi, cfg)  # (K, 6)
         except _NoViaPoint:
+            walk_failures += 1
+            if walk_failures >= _WALK_RETRIES:  # the via constraints, not bad luck
+                raise
             continue
         scenario = Scenario(
             name=name if name is not None else (f"random-{seed}" if seed is not None else "random"),
@@ -205,10 +212,9 @@ def random_scenario(
         witness = _verified_witness(robot, scenario, placed[1])
         if witness is not None:
             return replace(scenario, witness=witness)
-    raise ValueError(f"could not place {count} obstacle(s) beside a verified witness path (radius "
-                     f"{cfg.obstacle_radius}, depth {cfg.depth}, via_clearance {cfg.via_clearance}) or find the via "
-                     f"points (reach={cfg.reach}, height={cfg.height}, step={cfg.step}, joint_step={cfg.joint_step}, "
-                     f"base_keepout={cfg.base_keepout}) in {cfg.max_attempts} random via sequences; loosen them")
+    raise ValueError(f"could not place {count} obstacle(s) beside a verified witness path in {cfg.max_attempts} "
+                     f"random via sequences (radius {cfg.obstacle_radius}, depth {cfg.depth}, "
+                     f"via_clearance {cfg.via_clearance}); loosen them")
 
 
 class _NoViaPoint(ValueError):
@@ -288,7 +294,7 @@ def _candidates(rng: np.random.Generator, n: int, dim: int, bounds: tuple[float,
 def _clearance(origins: Tensor, cylinders: Tensor, link_radius: float) -> Tensor:
     """(..., M) clearance [m] of the arm at joint origins (..., 7, 3) to each cylinder (M, 5): the one
     place this module asks :mod:`nurbs_env.collision` about the whole arm."""
-    return arm_clearance(origins, cylinders, link_radius=link_radius).combined
+    return arm_clearance(origins, cylinders, link_radius=link_radius, iterations=_ITERATIONS).combined
 
 
 def _solvable_obstacles(rng, robot, scenario: Scenario, count: int, cfg: RandomScenarioConfig):
