@@ -48,22 +48,52 @@ import random
 from ._extras import require
 from .base import Recorder, Result, Status, check_budget, check_problem, make_rng
 
-__all__ = ["ALGORITHMS", "SB3Optimizer", "sb3_ppo", "sb3_sac", "sb3_td3"]
+__all__ = ["ALGORITHMS", "SB3Optimizer", "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
 
 ALGORITHMS = ("ppo", "sac", "td3")
+TD3_ACTION_NOISE_STD = 0.1  # std of TD3's Gaussian exploration noise on the [-1, 1] action
 
 
-def _algo_kwargs(algorithm: str, n_envs: int, budget: int, given: dict) -> dict[str, Any]:
-    """Defaults for a one-step bandit, overridden by the ``given`` algo_kwargs."""
+def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | None = None) -> dict[str, Any]:
+    """SB3 keyword arguments for one-step episodes (a contextual bandit), overridden by ``given``.
+
+    Every episode is one step and ends ``terminated``, so no target or advantage ever bootstraps:
+    ``gamma`` cannot matter and is set to 0 to say so. The rest was chosen by a sweep at 800
+    evaluations (``examples/bench_sb3.py --budgets 800``, env reward ``"log"``; figures: best /
+    deterministic-policy fitness on ``paper-obstacle``, policy feasible in k of n seeds; PSO-WC,
+    CMA and random search reach 0.0362, 0.0373 and 0.0304 there, 2 seeds):
+
+    - PPO (seeds 0-2): ``n_steps = max(1, 80 // n_envs)`` (a rollout of ~80 evaluations: 10
+      updates per 800), ``learning_rate = 3e-3``, ``policy_kwargs = {"log_std_init": -1}`` (action
+      std 0.37; SB3's 1 clips most of a [-1, 1] action): 0.0336 / 0.0293, 3/3 (paper-free 0.0398 /
+      0.0364). The previous default, rollouts of 320 with std 1: 0.0345 / 0.0097, 1/3 (free 0.0395
+      / 0.0309); ``log_std_init=-1`` alone: 0.0208 / 0.0, 0/3; with ``learning_rate=1e-3``: 0.0348 /
+      0.0287, 3/3 (free 0.0396 / 0.0313). Mini-batches: a fifth (or quarter, half) of a rollout.
+    - SAC (seeds 0-1): ``gradient_steps = 5`` per vector step (SB3's 1 is 1/20 of a gradient step
+      per evaluation at 20 envs), ``ent_coef = 0.01``: 0.0361 / 0.0158, 1/2. SB3's defaults
+      (``gradient_steps=1``, ``ent_coef="auto"``, 3 seeds): 0.0315 / 0.0, 0/3 (its mean never left
+      the all-equal weights); ``gradient_steps=5`` with "auto": 0.0329 / 0.0, 0/2; with 0.001:
+      0.0324 / 0.0164, 1/2; ``gradient_steps=20``: 0.0341 / 0.0, 0/3 at 3x the time.
+    - TD3 (seeds 0-1): ``learning_starts = min(400, budget // 2)`` random evaluations,
+      ``learning_rate = 1e-4``, action noise std 0.1: 0.0326 / 0.0, 0/2, no saturated component.
+      SB3's defaults (``learning_starts=100``, lr 1e-3): 0.0000 (no feasible path found), 31 % of
+      the policy's components at +-1; with ``gradient_steps=5``: 0.0000, 97 % saturated (noise 0.1
+      or 0.3).
+    - SAC and TD3: ``buffer_size = budget``; SAC ``learning_starts = min(100, budget // 2)``.
+    """
     if algorithm == "ppo":
-        n_steps = given.get("n_steps", max(1, 320 // n_envs))  # rollouts of ~320 evaluations
-        # lr 3e-3 (SB3: 3e-4): on a 16-D shifted sphere, 2000 evaluations, SB3's default barely
-        # moves the policy mean (best 88, random search 73); 3e-3 reaches 57.
-        kw = {"n_steps": n_steps, "batch_size": max(1, (n_steps * n_envs) // 5),
-              "learning_rate": 3e-3}
+        n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))
+        rollout = n_steps * n_envs
+        parts = next(k for k in (5, 4, 2, 1) if rollout % k == 0)
+        kw = {"n_steps": n_steps, "batch_size": rollout // parts, "learning_rate": 3e-3, "gamma": 0.0,
+              "policy_kwargs": {"log_std_init": -1.0}}
+    elif algorithm == "sac":
+        kw = {"buffer_size": max(budget, 1), "learning_starts": min(100, budget // 2), "gamma": 0.0,
+              "gradient_steps": 5, "ent_coef": 0.01}
     else:
-        kw = {"buffer_size": max(budget, 1), "learning_starts": min(100, budget // 2)}
-    return {**kw, **given}
+        kw = {"buffer_size": max(budget, 1), "learning_starts": min(400, budget // 2), "gamma": 0.0,
+              "learning_rate": 1e-4}
+    return {**kw, **(given or {})}
 
 
 class SB3Optimizer:
@@ -75,12 +105,9 @@ class SB3Optimizer:
         algorithm: ``"ppo"``, ``"sac"`` or ``"td3"``.
         n_envs: parallel environments (default ``popsize``).
         policy: SB3 policy name (default ``"MlpPolicy"``).
-        algo_kwargs: keyword arguments of the SB3 algorithm (override the defaults: PPO
-            ``n_steps = 320 // n_envs``, ``batch_size = n_steps * n_envs // 5``,
-            ``learning_rate = 3e-3``;
-            SAC/TD3
-            ``buffer_size = budget``, ``learning_starts = min(100, budget // 2)``; TD3 Gaussian
-            action noise of std 0.1).
+        algo_kwargs: keyword arguments of the SB3 algorithm, overriding :func:`one_step_defaults`.
+        action_noise_std: std of TD3's Gaussian action noise (default
+            :data:`TD3_ACTION_NOISE_STD`); ignored by PPO and SAC.
         device: torch device for the agent (default ``"cpu"``).
 
     After ``run``, ``model`` is the trained SB3 model.
@@ -88,7 +115,8 @@ class SB3Optimizer:
 
     def __init__(self, dim: int, bounds: Any, popsize: int = 20, seed: Any = None,
                  algorithm: str = "ppo", n_envs: int | None = None, policy: str = "MlpPolicy",
-                 algo_kwargs: dict | None = None, device: str = "cpu") -> None:
+                 algo_kwargs: dict | None = None, device: str = "cpu",
+                 action_noise_std: float = TD3_ACTION_NOISE_STD) -> None:
         require("stable_baselines3", "sb3", f"the 'sb3-{algorithm}' optimiser")
         self.dim, self.lower, self.upper, self.popsize = check_problem(dim, bounds, popsize)
         if algorithm not in ALGORITHMS:
@@ -101,6 +129,10 @@ class SB3Optimizer:
         self.policy = policy
         self.algo_kwargs = dict(algo_kwargs or {})
         self.device = device
+        if not (isinstance(action_noise_std, (int, float)) and not isinstance(action_noise_std, bool)
+                and action_noise_std >= 0):
+            raise ValueError(f"action_noise_std must be a number >= 0; got {action_noise_std!r}")
+        self.action_noise_std = float(action_noise_std)
         self.rng = make_rng(seed)
         self.model = None
 
@@ -123,11 +155,11 @@ class SB3Optimizer:
         import stable_baselines3 as sb3
 
         cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[self.algorithm]
-        kw = _algo_kwargs(self.algorithm, self.n_envs, budget, self.algo_kwargs)
+        kw = one_step_defaults(self.algorithm, self.n_envs, budget, self.algo_kwargs)
         if self.algorithm == "td3" and "action_noise" not in kw:
             from stable_baselines3.common.noise import NormalActionNoise
 
-            kw["action_noise"] = NormalActionNoise(np.zeros(self.dim), np.full(self.dim, 0.1))
+            kw["action_noise"] = NormalActionNoise(np.zeros(self.dim), np.full(self.dim, self.action_noise_std))
         from stable_baselines3.common.logger import Logger
 
         seed = int(self.rng.integers(0, 2**31 - 1))

@@ -186,3 +186,17 @@ def test_adapter_leaves_the_callers_global_generators_alone():
     random.seed(5), np.random.seed(5), torch.manual_seed(5)
     optimizers.minimize(sphere, optimizers.make("sb3-ppo", dim=2, bounds=(-1.0, 1.0), popsize=4, seed=3), budget=40)
     assert (random.random(), np.random.rand(), torch.rand(1).item()) == expected
+
+
+def test_one_step_defaults_no_discount_and_whole_minibatches():
+    from optimizers.sb3 import one_step_defaults
+
+    for algorithm in ("ppo", "sac", "td3"):
+        kw = one_step_defaults(algorithm, 20, 800)
+        assert kw["gamma"] == 0.0  # one-step episodes never bootstrap
+        assert one_step_defaults(algorithm, 20, 800, {"gamma": 0.5})["gamma"] == 0.5  # given wins
+    for n_envs in (1, 7, 20, 32, 64, 100):
+        kw = one_step_defaults("ppo", n_envs, 800)
+        assert (kw["n_steps"] * n_envs) % kw["batch_size"] == 0
+    assert one_step_defaults("td3", 20, 800)["learning_starts"] == 400
+    assert one_step_defaults("sac", 20, 100)["buffer_size"] == 100

@@ -1,0 +1,87 @@
+"""The SB3 baselines beside PSO-WC, CMA-ES and random search on the paper's two scenarios.
+
+For every method, scenario, budget and seed: one :func:`optimizers.minimize` run on
+``PathObjective(scenario)`` (popsize 20, the SB3 agents on 20 parallel envs of the objective's
+own batched VecEnv, whose reward is ``reward="log"`` by default). Prints, per method, scenario and
+budget, the best fitness found (mean and median over the seeds), and for the SB3 agents the
+fitness of the trained policy's deterministic action, in how many seeds it is feasible
+(collision-free with the IK converged) and the share of its action components at +-1.
+
+    python examples/bench_sb3.py                                  # 5 seeds, budgets 800 and 20000
+    python examples/bench_sb3.py --budgets 800 --seeds 2 --methods sb3-sac \\
+        --config '{"algo_kwargs": {"ent_coef": 0.01}}'            # one sweep point
+
+Figures from this machine depend on its load only through the time column.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+
+METHODS = ("sb3-ppo", "sb3-sac", "sb3-td3", "pso-wc", "cma", "random")
+SCENARIOS = ("paper-free", "paper-obstacle")
+
+
+def run_one(method: str, scenario: str, budget: int, seed: int, config: dict, reward: str) -> dict:
+    """One run: best fitness, and for an SB3 agent its deterministic policy's fitness and collisions."""
+    import optimizers
+    from nurbs_env.envs.objective import PathObjective
+
+    objective = PathObjective(scenario, reward=reward)
+    opt = optimizers.make(method, dim=objective.dim, bounds=objective.bounds, popsize=20, seed=seed,
+                          **(config if method.startswith("sb3-") else {}))
+    start = time.perf_counter()
+    result = optimizers.minimize(objective, opt, budget=budget)
+    row = {"best": 1.0 / (1.0 + result.f_best), "seconds": time.perf_counter() - start}
+    if method.startswith("sb3-"):
+        from nurbs_env.envs import core
+
+        obs = core.observe(objective.problem)
+        action, _ = opt.model.predict(obs, deterministic=True)
+        lower, upper = objective.bounds
+        weights = lower + (np.clip(action, -1, 1) + 1.0) / 2.0 * (upper - lower)
+        evaluated = objective.problem.evaluate(weights)
+        feasible = int(evaluated.collisions[0]) == 0 and bool(evaluated.ik_converged[0])
+        row.update(policy=float(evaluated.fitness[0]), collision_free=feasible,
+                   saturated=float(np.mean(np.abs(action) >= 0.999)))
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
+    parser.add_argument("--budgets", nargs="+", type=int, default=[800, 20_000])
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--config", type=json.loads, default={}, help="JSON keyword arguments of the SB3 optimisers")
+    parser.add_argument("--reward", choices=("log", "fitness"), default="log", help="the SB3 env's reward")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+
+    print(f"{'method':<9}{'scenario':<16}{'budget':>7}{'best mean':>11}{'best med':>10}"
+          f"{'policy mean':>13}{'policy med':>12}{'policy ok':>10}{'saturated':>10}{'s/run':>8}")
+    for scenario in args.scenarios:
+        for budget in args.budgets:
+            for method in args.methods:
+                rows = [run_one(method, scenario, budget, seed, args.config, args.reward) for seed in range(args.seeds)]
+                best = np.array([r["best"] for r in rows])
+                line = f"{method:<9}{scenario:<16}{budget:>7}{best.mean():>11.4f}{np.median(best):>10.4f}"
+                if "policy" in rows[0]:
+                    policy = np.array([r["policy"] for r in rows])
+                    ok = sum(r["collision_free"] for r in rows)
+                    sat = np.mean([r["saturated"] for r in rows])
+                    line += f"{policy.mean():>13.4f}{np.median(policy):>12.4f}{f'{ok}/{len(rows)}':>10}{sat:>10.2f}"
+                else:
+                    line += f"{'':>13}{'':>12}{'':>10}{'':>10}"
+                seconds = np.mean([r["seconds"] for r in rows])
+                print(line + f"{seconds:>8.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
