@@ -66,7 +66,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     ``KR15Random-v0``, a new ``random_scenario(self.np_random, robot)`` with 7 via points at every
     reset, so ``reset(seed=s)`` always draws the same scenario. Random scenarios are solvable by
     construction (a witness path, verified by ``PathProblem.evaluate``) and their obstacles block
-    the all-equal-weights path; drawing one takes about 0.5-3 s. ``scenario=[s0, s1, ...]`` (any id)
+    the all-equal-weights path; drawing one takes about 0.3-6 s (2 loaded cores). ``scenario=[s0, s1, ...]`` (any id)
     draws each reset's scenario uniformly from that pool instead, each problem built once.
 
     ## Episode End

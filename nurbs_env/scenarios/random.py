@@ -114,7 +114,11 @@ def _pair(value, name: str, *, low: float) -> tuple[float, float]:
 
 
 #: Named difficulties: (obstacle count range, config). "easy" obstacles leave a wide free region,
-#: "hard" ones a narrow one (see ``python -m nurbs_env.scenarios.measure`` for the feasible shares).
+#: "hard" ones a narrow one. Measured (``python -m nurbs_env.scenarios.measure``, 12 scenarios each,
+#: seeds 500-511; medium also 100 scenarios, seeds 0-99): every generated scenario carried a verified
+#: witness; "hard" failed to generate one of its 12 (``ValueError`` after ``max_attempts``). Mean share
+#: of uniform random weight vectors that are feasible: free 0.88, easy 0.25, medium 0.10 (0.075 over
+#: the 100), hard 0.022.
 DIFFICULTIES: dict[str, tuple[tuple[int, int], RandomScenarioConfig]] = {
     "free": ((0, 0), RandomScenarioConfig()),
     "easy": ((1, 1), RandomScenarioConfig(depth=(0.003, 0.01))),
