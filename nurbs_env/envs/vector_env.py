@@ -42,7 +42,9 @@ class PathVectorEnv(VectorEnv):
     this env's ``np_random`` (so the N actions still go in one batched call on one problem); a new
     one is drawn at every step's autoreset. With ``reset(seed=s)`` the shared scenario is the one
     a scalar env draws with ``reset(seed=s)``. For N independent scenarios per step use
-    ``gymnasium.make_vec(id, N, vectorization_mode="sync")`` instead (N problems, N calls).
+    ``nurbs_env.envs.make_vec(id, N, vectorization_mode="sync")`` instead (N problems, N calls,
+    SAME_STEP autoreset; with ``gymnasium.make_vec`` pass
+    ``vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}``, or every other step is a reset).
 
     Rendering: ``render()`` returns a tuple of N frames (rgb_array) of the last step's paths, all
     drawn over the shared scenario.

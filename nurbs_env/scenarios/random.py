@@ -150,8 +150,7 @@ def random_scenario(
     ``(lo, hi)``, each beside a point 30-70 % along a different via-to-via segment of the all-equal-
     weights path, so that the all-equal arm cuts into every one of them (each obstacle alone blocks the
     all-equal path), on the side away from a candidate path that keeps ``via_clearance`` from all of
-    them (see :class:`RandomScenarioConfig`, ``depth``); unlike chords, the all-equal path is the one
-    every obstacle must block.
+    them (see :class:`RandomScenarioConfig`, ``depth``).
 
     Witness: the returned scenario's ``witness`` holds weights whose path ``PathProblem.evaluate``
     found collision-free and IK-feasible on it (the fittest such candidate); with obstacles, the same
