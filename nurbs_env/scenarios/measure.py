@@ -27,13 +27,13 @@ def measure(difficulty: str, count: int, first_seed: int, n_weights: int, robot)
 
     n_obstacles, config = DIFFICULTIES[difficulty]
     rng = np.random.default_rng(first_seed)
-    verified, feasible, failed = 0, [], 0
+    verified, feasible, failed, unverified = 0, [], [], []
     start = time.perf_counter()
     for seed in range(first_seed, first_seed + count):
         try:
             scenario = random_scenario(seed, robot, n_obstacles=n_obstacles, config=config)
         except ValueError:
-            failed += 1
+            failed.append(seed)
             continue
         problem = PathProblem(scenario, robot=robot)
         lower, upper = problem.bounds
@@ -43,9 +43,11 @@ def measure(difficulty: str, count: int, first_seed: int, n_weights: int, robot)
         ok = ((result.collisions == 0) & result.ik_converged).numpy()
         blocked = not scenario.obstacles or int(result.collisions[1]) > 0
         verified += int(ok[0] and blocked)
+        if not (ok[0] and blocked):
+            unverified.append(seed)
         feasible.append(float(ok[2:].mean()))
     seconds = time.perf_counter() - start
-    return {"difficulty": difficulty, "count": count, "verified": verified, "failed": failed,
+    return {"difficulty": difficulty, "count": count, "verified": verified, "failed": failed, "unverified": unverified,
             "feasible": np.asarray(feasible), "seconds": seconds}
 
 
@@ -81,6 +83,9 @@ def main(argv=None) -> int:
         print(f"{difficulty:<11}{f'{n_obstacles[0]}-{n_obstacles[1]}':>10}{depth:>14}{row['count']:>10}"
               f"{share:>10.1%} {row['seconds'] / row['count']:>11.2f}"
               f"{f'{f.mean():.3f} [{q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}]' if len(f) else 'n/a':>52}")
+        if row["failed"] or row["unverified"]:
+            print(f"  {difficulty}: no scenario (ValueError) for seeds {row['failed']}; witness or blocking "
+                  f"not confirmed for seeds {row['unverified']}")
     return 0 if worst >= args.require else 1
 
 
