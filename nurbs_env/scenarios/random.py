@@ -79,7 +79,7 @@ class RandomScenarioConfig:
     link_radius: float = 0.08
     n_candidates: int = 48
     max_rounds: int = 10
-    max_attempts: int = 20
+    max_attempts: int = 60
 
     def __post_init__(self) -> None:
         for f in dataclass_fields(self):
@@ -115,10 +115,11 @@ def _pair(value, name: str, *, low: float) -> tuple[float, float]:
 
 #: Named difficulties: (obstacle count range, config). "easy" obstacles leave a wide free region,
 #: "hard" ones a narrow one. Measured (``python -m nurbs_env.scenarios.measure``, 12 scenarios each,
-#: seeds 500-511; medium also 100 scenarios, seeds 0-99): every generated scenario carried a verified
-#: witness; "hard" failed to generate one of its 12 (``ValueError`` after ``max_attempts``). Mean share
-#: of uniform random weight vectors that are feasible: free 0.88, easy 0.25, medium 0.10 (0.075 over
-#: the 100), hard 0.022.
+#: seeds 500-511; medium also seeds 0-249): every generated scenario carried a witness and blocked
+#: the all-equal path when re-checked by ``PathProblem.evaluate``. With ``max_attempts=20``, 2 of the
+#: 250 medium seeds (208, 212) and 1 of the 12 hard ones raised ``ValueError``; the medium two
+#: generate with the default 60. Mean share of uniform random weight vectors that are feasible:
+#: free 0.88, easy 0.25, medium 0.10 (0.075-0.081 over the 250), hard 0.022.
 DIFFICULTIES: dict[str, tuple[tuple[int, int], RandomScenarioConfig]] = {
     "free": ((0, 0), RandomScenarioConfig()),
     "easy": ((1, 1), RandomScenarioConfig(depth=(0.003, 0.01))),
