@@ -11,7 +11,22 @@ fitness of the trained policy's deterministic action, in how many seeds it is fe
     python examples/bench_sb3.py --budgets 800 --seeds 2 --methods sb3-sac \\
         --config '{"algo_kwargs": {"ent_coef": 0.01}}'            # one sweep point
 
-Figures from this machine depend on its load only through the time column.
+Figures from this machine depend on its load only through the time column. Measured with the
+defaults of ``optimizers.sb3.one_step_defaults`` (best mean over seeds / deterministic policy mean,
+policy feasible in k seeds):
+
+=================  =====================================  =====================================
+budget, seeds      paper-free                             paper-obstacle
+=================  =====================================  =====================================
+800, 5 seeds       PPO 0.0405 / 0.0363 5/5, SAC 0.0382 /  PPO 0.0343 / 0.0293 5/5, SAC 0.0343 /
+                   0.0318 5/5, TD3 0.0371 / 0.0301 5/5;   0.0169 3/5, TD3 0.0312 / 0.0 0/5;
+                   PSO-WC 0.0463, CMA 0.0438, random      PSO-WC 0.0396, CMA 0.0388, random
+                   0.0409                                 0.0315
+20000, 1 seed      PPO 0.0467 / 0.0375 1/1; PSO-WC        PPO 0.0447 / 0.0361 1/1, SAC 0.0374 /
+                   0.0478, CMA 0.0392, random 0.0425      0.0341 1/1, TD3 0.0332 / 0.0 0/1;
+                                                          PSO-WC 0.0365, CMA 0.0365, random
+                                                          0.0353
+=================  =====================================  =====================================
 """
 
 from __future__ import annotations
