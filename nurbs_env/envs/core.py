@@ -15,7 +15,34 @@ import torch
 from nurbs_env.cost import TERMS
 from nurbs_env.envs import spaces as _spaces
 
-__all__ = ["ProblemSource", "observe", "result_infos"]
+__all__ = ["REWARDS", "ProblemSource", "observe", "result_infos", "reward"]
+
+#: The reward options of every env id (``reward=``), see :func:`reward`.
+REWARDS = ("fitness", "log")
+
+
+def check_reward(kind: str) -> str:
+    """``kind`` if it is one of :data:`REWARDS`, else ``ValueError`` naming the argument."""
+    if kind not in REWARDS:
+        raise ValueError(f"reward must be one of {REWARDS}; got {kind!r}")
+    return kind
+
+
+def reward(infos: dict[str, np.ndarray], kind: str) -> np.ndarray:
+    """The (B,) float64 rewards of batched step infos.
+
+    ``"fitness"``: the paper's ``1 / (1 + f)``, in (0, b] with b = ``info["fitness_bound"]``
+    (``PathProblem.fitness_bound()``, no path through the via points does better). Collisions
+    score 1e-7..1e-5, collision-free paths of the paper's scenarios about 0.02-0.04.
+
+    ``"log"``: ``log(fitness / b) = log(1 + f_min) - log(1 + f)``, in (-inf, 0], 0 only for a path
+    as good as the bound. The same order as the fitness, on a scale an agent can learn from: on
+    500 uniform random actions, collision-free paths of the paper's scenarios score -1.2..-0.5,
+    colliding (or IK-failing) ones -10.8..-8.8; the fitness puts them at 0.021-0.042 and ~1e-5.
+    """
+    if kind == "fitness":
+        return infos["fitness"].copy()
+    return np.log(infos["fitness"]) - np.log(infos["fitness_bound"])
 
 
 class ProblemSource:
@@ -24,7 +51,9 @@ class ProblemSource:
     Args:
         scenario: a Scenario, a built-in name ("paper-free", "paper-obstacle"), a TOML path, or a
             PathProblem to evaluate as it is (its robot, dtype and device; then ``robot`` must be
-            None and ``dtype``/``device`` are ignored); None when ``random_scenarios`` is True.
+            None and ``dtype``/``device`` are ignored); or a list/tuple of Scenarios, names or paths,
+            a pool from which every :meth:`draw` picks one uniformly (each problem built once);
+            None when ``random_scenarios`` is True.
         random_scenarios: draw a new scenario, ``random_scenario(rng, robot)``, at every :meth:`draw`.
         dtype, device: of the problem's tensors (default float64 on the CPU).
         robot: the Robot (default ``nurbs_env.robots.kr15``), built once and shared by every problem.
@@ -43,11 +72,11 @@ class ProblemSource:
 
         if not isinstance(random_scenarios, bool):
             raise ValueError(f"random_scenarios must be a bool; got {random_scenarios!r}")
-        if random_scenarios and scenario is not None:
+        if random_scenarios and scenario is not None and not isinstance(scenario, (list, tuple)):
             raise ValueError(
                 f"scenario must be None when random_scenarios=True (a new one is drawn at every reset); got {scenario!r}"
             )
-        if not random_scenarios and scenario is None:
+        if not random_scenarios and scenario is None and not isinstance(scenario, (list, tuple)):
             raise ValueError(
                 "scenario is required: a Scenario, a built-in name (see nurbs_env.scenarios.names()) "
                 "or the path of a TOML file; got None (or make nurbs_env/KR15Random-v0 for random scenarios)"
@@ -55,6 +84,12 @@ class ProblemSource:
         if dtype not in (torch.float32, torch.float64):
             raise ValueError(f"dtype must be torch.float32 or torch.float64; got {dtype!r}")
         self._PathProblem = PathProblem
+        self._pool: list | None = None
+        if isinstance(scenario, (list, tuple)):
+            if not scenario:
+                raise ValueError("scenario must not be an empty list (a pool needs at least one scenario)")
+            self._pool, scenario = list(scenario), None
+            random_scenarios = True
         self.random_scenarios = random_scenarios
         self._random_bounds: tuple[np.ndarray, np.ndarray] | None = None
         if isinstance(scenario, PathProblem):  # evaluate this very problem (its robot, dtype, device)
@@ -93,6 +128,11 @@ class ProblemSource:
         """The problem for a new episode: the fixed one, or one on ``random_scenario(rng, robot)``."""
         if self._fixed is not None:
             return self._fixed
+        if self._pool is not None:
+            i = int(rng.integers(len(self._pool)))
+            if not hasattr(self._pool[i], "evaluate"):
+                self._pool[i] = self._build(self._pool[i])
+            return self._pool[i]
         from nurbs_env.scenarios import random_scenario
 
         return self._build(random_scenario(rng, self.robot))
@@ -101,12 +141,18 @@ class ProblemSource:
         """The weight bounds ((16,), (16,)) float64 that the action space maps onto.
 
         For random scenarios: those of a scenario drawn from a fixed generator (the generator's
-        scenarios all share them; :meth:`check_bounds` asserts it at every draw).
+        scenarios all share them; :meth:`check_bounds` asserts it at every draw); for a pool, those
+        of its first scenario (the others must share them).
         """
         if self._fixed is not None:
             return _bounds(self._fixed)
         if self._random_bounds is None:
-            self._random_bounds = _bounds(self.draw(np.random.default_rng(0)))
+            if self._pool is not None:
+                if not hasattr(self._pool[0], "evaluate"):
+                    self._pool[0] = self._build(self._pool[0])
+                self._random_bounds = _bounds(self._pool[0])
+            else:
+                self._random_bounds = _bounds(self.draw(np.random.default_rng(0)))
         return self._random_bounds[0].copy(), self._random_bounds[1].copy()
 
     def check_bounds(self, problem, bounds: tuple[np.ndarray, np.ndarray]) -> None:
@@ -134,6 +180,16 @@ def new_random_episode(source: ProblemSource, rng: np.random.Generator, bounds) 
     return problem, observe(problem)
 
 
+def reset_info(problem) -> dict[str, Any]:
+    """A reset's info: ``"scenario"`` (its name) and ``"witness"`` ((16,) float64 weights of a path
+    known to be feasible, ``Scenario.witness``; all NaN where the scenario has none)."""
+    witness = problem.scenario.witness
+    return {
+        "scenario": str(problem.scenario.name),
+        "witness": np.full(problem.dim, np.nan) if witness is None else np.array(witness, dtype=np.float64),
+    }
+
+
 def _bounds(problem) -> tuple[np.ndarray, np.ndarray]:
     lower, upper = problem.bounds
     return np.asarray(lower, dtype=np.float64).copy(), np.asarray(upper, dtype=np.float64).copy()
@@ -152,7 +208,9 @@ def _tangents(problem):
     return tangents
 
 
-def result_infos(result, weights: np.ndarray, clipped: np.ndarray, details: bool) -> dict[str, np.ndarray]:
+def result_infos(
+    result, weights: np.ndarray, clipped: np.ndarray, details: bool, fitness_bound: float
+) -> dict[str, np.ndarray]:
     """Batched step infos of a PathResult, every value a new numpy array with the batch first.
 
     Args:
@@ -161,10 +219,11 @@ def result_infos(result, weights: np.ndarray, clipped: np.ndarray, details: bool
         clipped: (B,) bool, whether each action was clipped into the action box.
         details: add "path" (B, n, 7) poses, "joints" (B, n, 6) [rad], "torques" (B, n, 6) [N m],
             "times" (B, n) [s] (the result must have been evaluated with details=True).
+        fitness_bound: ``PathProblem.fitness_bound()`` of the problem evaluated.
 
     Returns:
         dict of arrays: each cost term of :data:`nurbs_env.cost.TERMS` (B,) float64, "cost" (B,) (= "value",
-        the minimised f), "fitness" (B,) (= the reward), "travel_time" (B,) [s] (= the "time"
+        the minimised f), "fitness" (B,), "fitness_bound" (B,), "travel_time" (B,) [s] (= the "time"
         term), "collisions" (B,) int64, "clearance" (B,) [m], "ik_converged" (B,) bool,
         "weights" (B, 16), "clipped" (B,) bool, and the details when asked.
     """
@@ -176,6 +235,7 @@ def result_infos(result, weights: np.ndarray, clipped: np.ndarray, details: bool
     infos["cost"] = cost
     infos["value"] = cost.copy()
     infos["fitness"] = np64(result.fitness)
+    infos["fitness_bound"] = np.full(cost.shape, float(fitness_bound))
     infos["travel_time"] = infos["time"].copy()
     infos["collisions"] = result.collisions.detach().cpu().numpy().astype(np.int64)
     infos["clearance"] = np64(result.clearance)

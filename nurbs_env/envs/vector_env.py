@@ -27,7 +27,8 @@ class PathVectorEnv(VectorEnv):
 
     Step: ``step(actions (N, 16))`` maps the N actions to weights (the scalar env's map, clipping
     and ``ValueError`` for non-finite values), evaluates them in ONE ``PathProblem.evaluate`` call
-    and returns rewards (N,) float64 = the fitness of each, terminations all True, truncations
+    and returns rewards (N,) float64 (the ``reward=`` option of the scalar env, the fitness by
+    default), terminations all True, truncations
     all False. Sub-env i's reward equals that of a scalar env stepped with ``actions[i]``.
 
     Autoreset: ``metadata["autoreset_mode"]`` is ``AutoresetMode.SAME_STEP``. Every episode is one
@@ -41,7 +42,9 @@ class PathVectorEnv(VectorEnv):
     this env's ``np_random`` (so the N actions still go in one batched call on one problem); a new
     one is drawn at every step's autoreset. With ``reset(seed=s)`` the shared scenario is the one
     a scalar env draws with ``reset(seed=s)``. For N independent scenarios per step use
-    ``gymnasium.make_vec(id, N, vectorization_mode="sync")`` instead (N problems, N calls).
+    ``nurbs_env.envs.make_vec(id, N, vectorization_mode="sync")`` instead (N problems, N calls,
+    SAME_STEP autoreset; with ``gymnasium.make_vec`` pass
+    ``vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}``, or every other step is a reset).
 
     Rendering: ``render()`` returns a tuple of N frames (rgb_array) of the last step's paths, all
     drawn over the shared scenario.
@@ -60,6 +63,7 @@ class PathVectorEnv(VectorEnv):
         *,
         random_scenarios: bool = False,
         action_space: str = "normalized",
+        reward: str = "fitness",
         return_details: bool = False,
         render_mode: str | None = None,
         device: str | torch.device = "cpu",
@@ -71,6 +75,7 @@ class PathVectorEnv(VectorEnv):
         core.check_arguments(render_mode, self.metadata["render_modes"], action_space)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
+        self.reward = core.check_reward(reward)
         self.return_details = bool(return_details)
         self._source = core.ProblemSource(
             scenario, random_scenarios=random_scenarios, dtype=dtype, device=device, robot=robot
@@ -95,8 +100,12 @@ class PathVectorEnv(VectorEnv):
         if self._source.random_scenarios:
             self._problem, self._obs = core.new_random_episode(self._source, self.np_random, self._bounds)
         obs = np.repeat(self._obs[None], self.num_envs, axis=0)  # (N, 122) a new array
-        name = str(self._problem.scenario.name)
-        infos = {"scenario": np.full(self.num_envs, name, dtype=object), "_scenario": np.ones(self.num_envs, bool)}
+        info = core.reset_info(self._problem)
+        every = np.ones(self.num_envs, bool)
+        infos = {
+            "scenario": np.full(self.num_envs, info["scenario"], dtype=object), "_scenario": every,
+            "witness": np.repeat(info["witness"][None], self.num_envs, axis=0), "_witness": every.copy(),
+        }
         return obs, infos
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -113,14 +122,15 @@ class PathVectorEnv(VectorEnv):
         weights, clipped = _spaces.action_to_weights(actions, self._action_kind, *self._bounds)  # (N, 16), (N,)
         details = self.return_details or self.render_mode is not None
         result = self._problem.evaluate(weights, details=details)  # one batched call
-        step_infos = core.result_infos(result, weights, clipped, details)
-        rewards = step_infos["fitness"].copy()  # (N,)
+        step_infos = core.result_infos(result, weights, clipped, details, self._problem.fitness_bound())
+        rewards = core.reward(step_infos, self.reward)  # (N,)
         if self.render_mode is not None:
             self._last = {
                 "problem": self._problem,
                 "weights": step_infos["weights"],
                 "poses": step_infos["path"],
                 "joints": step_infos["joints"],
+                **{key: step_infos[key] for key in ("fitness", "collisions", "clearance")},
             }
             if not self.return_details:
                 for key in ("path", "joints", "torques", "times"):
@@ -153,11 +163,9 @@ class PathVectorEnv(VectorEnv):
             frame = self._renderer.render(self._problem, None)
             return tuple(frame.copy() for _ in range(self.num_envs))
         last = self._last
+        keys = [key for key in last if key != "problem"]
         return tuple(
-            self._renderer.render(
-                last["problem"], {"weights": last["weights"][i], "poses": last["poses"][i], "joints": last["joints"][i]}
-            )
-            for i in range(self.num_envs)
+            self._renderer.render(last["problem"], {key: last[key][i] for key in keys}) for i in range(self.num_envs)
         )
 
     def close_extras(self, **kwargs: Any) -> None:

@@ -18,6 +18,7 @@ Schema (every key but one of ``via_joints`` / ``via_poses`` is optional; default
     time_law = "speed"              # or "topp": time-optimal under velocity, acceleration (default
                                     # nurbs_env.robots.kr15.ACCELERATION_LIMITS) and torque limits
     # torque_limits = [...6...]     # [N m] > 0, "topp" only (default: none)
+    # witness = [...2K + 2...]      # weights of a path known to be feasible (random scenarios carry one)
 
     [[obstacles]]                   # one table per vertical solid cylinder, all lengths in m
     x = 1.15                        # every obstacle value within +-100 m
@@ -60,7 +61,7 @@ __all__ = ["describe", "load", "loads", "names", "to_toml"]
 _TOP_KEYS = (
     "name", "description", "angle_unit", "via_joints", "via_poses", "tangents", "end_curvatures", "obstacles",
     "n_samples", "weight_bounds", "link_radius", "ik", "velocity_limits",
-    "acceleration_limits", "time_law", "torque_limits",
+    "acceleration_limits", "time_law", "torque_limits", "witness",
 )
 _IK_KEYS = ("method", "max_iterations", "pos_tol", "rot_tol", "damping", "jump_threshold")
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
@@ -235,7 +236,7 @@ def to_toml(scenario: Scenario) -> str:
         f"weight_bounds = {_vec(s.weight_bounds)}",
         f"link_radius = {_num(s.link_radius)}",
     ]
-    for key in ("velocity_limits", "acceleration_limits"):
+    for key in ("velocity_limits", "acceleration_limits", "witness"):
         value = getattr(s, key)
         if value is not None:
             out.append(f"{key} = {_vec(value)}")

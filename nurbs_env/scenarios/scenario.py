@@ -186,6 +186,9 @@ class Scenario:
         time_law: ``"speed"`` (the paper's f_t, Eq. 18) or ``"topp"`` (time-optimal under velocity,
             acceleration and torque limits, :mod:`nurbs_env.time_law`).
         torque_limits: (6,) joint torque limits [N m] > 0 for ``time_law = "topp"``, or None (none).
+        witness: (2K + 2,) NURBS weights inside ``weight_bounds`` of a path known to be collision-free
+            and IK-feasible (``PathProblem.evaluate`` verified it when the scenario was made, as
+            :func:`~nurbs_env.scenarios.random_scenario` does), or None where none is known.
 
     Arrays may be given as lists or numpy arrays; they are stored as tuples of floats.
     """
@@ -205,6 +208,7 @@ class Scenario:
     acceleration_limits: tuple[float, ...] | None = None
     time_law: str = "speed"
     torque_limits: tuple[float, ...] | None = None
+    witness: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -245,6 +249,12 @@ class Scenario:
             raise ScenarioError("time_law", f"must be one of {', '.join(map(repr, TIME_LAWS))}; got {self.time_law!r}")
         if self.torque_limits is not None:
             set_("torque_limits", vector(self.torque_limits, "torque_limits", DOF, positive=True, unit="N m"))
+        if self.witness is not None:
+            w = vector(self.witness, "witness", 2 * k + 2)
+            lo, hi = self.weight_bounds
+            if not all(lo <= v <= hi for v in w):
+                raise ScenarioError("witness", f"must lie in weight_bounds [{lo!r}, {hi!r}]; got {list(w)}")
+            set_("witness", w)
 
     @property
     def n_via(self) -> int:
