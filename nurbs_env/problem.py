@@ -36,7 +36,8 @@ from .path import interpolate_joints
 from .robots import Robot, kr15
 from .robots.analytic_ik import nearest_solution
 from .rotations import make_continuous, matrix_to_quaternion, quaternion_to_matrix
-from .scenarios import Scenario, ScenarioError, load as load_scenario
+from .scenarios.files import load as load_scenario
+from .scenarios.scenario import Scenario, ScenarioError
 from .time_law import TimeLaw, Timing
 from .validation import check_weights
 

@@ -37,7 +37,7 @@ def test_the_problem_the_env_and_the_tables_use_the_term_table():
 
     result = PathProblem("paper-free").evaluate(torch.full((2, 16), 5.0, dtype=torch.float64))
     assert tuple(result.terms) == cost.TERMS
-    infos = core.result_infos(result, np.full((2, 16), 5.0), np.zeros(2, bool), details=False)
+    infos = core.result_infos(result, np.full((2, 16), 5.0), np.zeros(2, bool), details=False, fitness_bound=0.07)
     assert all(infos[t].shape == (2,) for t in cost.TERMS)
     assert tables.TERMS is cost.TERMS
 
