@@ -413,9 +413,6 @@ class _Rows(NamedTuple):
     sample: Tensor  # (A, m) bool
     count: Tensor  # (A,)
 
-    def select(self, keep: Tensor) -> "_Rows":
-        return _Rows(*(x[keep] for x in self))
-
     def insert(self, rows: Tensor, u: Tensor, raw: Tensor, X: Tensor) -> "_Rows":
         """The rows with new points (rows (T,) into this state, u (T,), raw (T, dof), X (T, 3)) sorted in."""
         A, m = self.U.shape

@@ -122,41 +122,7 @@ def continuous_joint_path(q: Tensor, wrist_flip: bool = True) -> Tensor:
     return torch.cat([q[:, :1], chained], dim=1)
 
 
-def path_extremes(q: Tensor, u: Tensor | None = None) -> tuple[Tensor, Tensor]:
-    """Smallest and largest value of each joint along B joint paths, (B, dof) each.
-
-    With ``u`` the extremes are those of the continuous path, not of its points: at each joint's
-    extreme point the parabola through it and its two neighbours (in u) gives the peak, off by
-    O(h^3) instead of the O(h^2) of the point itself. An extreme at an end of the row, or beside a
-    zero-length segment (padding, a reorientation at one u), keeps its point value.
-
-    Args:
-        q: (B, m, dof) [rad]. u: optional (B, m) non-decreasing parameters of the points.
-    """
-    if u is None or q.shape[1] < 3:
-        return q.amin(dim=1), q.amax(dim=1)
-    m = q.shape[1]
-    u = u[..., None].expand_as(q)  # (B, m, dof)
-
-    def peak(k: Tensor, value: Tensor) -> Tensor:  # k (B, dof) index of the extreme point
-        k = k.clamp(1, m - 2)[:, None]  # (B, 1, dof)
-        y0, y1, y2 = (torch.gather(q, 1, k + d)[:, 0] for d in (-1, 0, 1))  # (B, dof)
-        x0, x1, x2 = (torch.gather(u, 1, k + d)[:, 0] for d in (-1, 0, 1))
-        h0, h1 = x1 - x0, x2 - x1
-        proper = (h0 > 0) & (h1 > 0) & (((y1 - y0) * (y2 - y1)) <= 0)  # an interior extremum
-        h0, h1 = torch.where(proper, h0, 1.0), torch.where(proper, h1, 1.0)
-        s0, s1 = (y1 - y0) / h0, (y2 - y1) / h1
-        slope = (s0 * h1 + s1 * h0) / (h0 + h1)  # q'(u) at the extreme point
-        bend = 2.0 * (s1 - s0) / (h0 + h1)  # q''(u)
-        vertex = y1 - slope * slope / (2.0 * torch.where(bend != 0, bend, 1.0))
-        return torch.where(proper & (bend != 0), vertex, value)
-
-    lo, k_lo = q.min(dim=1)
-    hi, k_hi = q.max(dim=1)
-    return torch.minimum(lo, peak(k_lo, lo)), torch.maximum(hi, peak(k_hi, hi))
-
-
-def wrap_into_limits(q: Tensor, joint_limits: Tensor, u: Tensor | None = None,
+def wrap_into_limits(q: Tensor, joint_limits: Tensor,
                      extremes: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, Tensor]:
     """Shift each joint's whole path by a multiple of 2 pi so that it fits the joint range.
 
@@ -167,17 +133,15 @@ def wrap_into_limits(q: Tensor, joint_limits: Tensor, u: Tensor | None = None,
     Args:
         q: (B, n, dof) [rad] continuous joint paths.
         joint_limits: (2, dof) [rad].
-        u: optional (B, n) parameters of the points: the extremes are then those of the continuous
-            path (:func:`path_extremes`).
-        extremes: optional (lowest, highest) (B, dof) [rad] of each joint along the path, computed
-            elsewhere (e.g. :func:`nurbs_env.joint_path.continuous_extremes`).
+        extremes: optional (lowest, highest) (B, dof) [rad] of each joint along the continuous path
+            (:func:`nurbs_env.joint_path.continuous_extremes`); default: those of the points.
 
     Returns:
         q shifted (B, n, dof) and within (B,) bool: every joint inside its range along the path.
     """
     lower, upper = joint_limits[0], joint_limits[1]  # (dof,)
     tol = 1e-9
-    q_min, q_max = path_extremes(q, u) if extremes is None else extremes  # (B, dof)
+    q_min, q_max = (q.amin(dim=1), q.amax(dim=1)) if extremes is None else extremes  # (B, dof)
     lowest = torch.ceil((lower - tol - q_min) / TWO_PI)  # (B, dof) smallest shift fitting the minimum
     highest = torch.floor((upper + tol - q_max) / TWO_PI)  # (B, dof) largest fitting the maximum
     m = torch.minimum(torch.maximum(torch.zeros_like(lowest), lowest), highest.clamp_min(lowest))  # (B, dof)
