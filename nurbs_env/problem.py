@@ -43,7 +43,7 @@ from .validation import check_weights
 
 __all__ = ["MEMORY_BUDGET", "PathProblem", "PathResult"]
 
-MEMORY_BUDGET = 512 * 2**20
+MEMORY_BUDGET = 256 * 2**20
 """Bytes one ``evaluate`` chunk may take (default): a batch larger than :attr:`PathProblem.max_batch`
 is evaluated in chunks of that size, so memory stays bounded whatever B is."""
 BYTES_PER_VECTOR = 320_000
@@ -149,8 +149,8 @@ class PathProblem:
         dtype, device: of every tensor computed (float64 CPU by default).
         max_batch: most weight vectors evaluated at once; ``evaluate`` splits a larger batch into
             chunks of this size (results those of one call). Default: from :data:`MEMORY_BUDGET`
-            and the samples, ``MEMORY_BUDGET // (BYTES_PER_VECTOR + BYTES_PER_SAMPLE n)`` (1,032 at
-            n = 100: about 512 MB per chunk; the benchmark's batch of 1,024 is one call).
+            and the samples, ``MEMORY_BUDGET // (BYTES_PER_VECTOR + BYTES_PER_SAMPLE n)`` (516 at
+            n = 100: about 256 MB per chunk; B = 200,000 then fits a 2 GiB address-space cap).
 
     Attributes:
         scenario, robot, dim (16), bounds (lower (16,), upper (16,)) numpy float64, n_samples,
