@@ -25,7 +25,7 @@ import os
 
 import torch
 
-__all__ = ["available", "enabled", "is_enabled", "use_kernels"]
+__all__ = ["available", "enabled", "is_enabled", "match_torch_threads", "use_kernels"]
 
 _ENV_VAR = "NURBS_ENV_KERNELS"
 _enabled: contextvars.ContextVar[bool] = contextvars.ContextVar(
@@ -66,3 +66,17 @@ def use_kernels(*tensors: torch.Tensor) -> bool:
         if t.device.type != "cpu" or t.requires_grad or (t.is_floating_point() and t.dtype != torch.float64):
             return False
     return True
+
+
+def match_torch_threads() -> int:
+    """Set numba's thread count for parallel kernels to torch's (capped at numba's pool); returns it.
+
+    Call before a ``prange`` kernel so that ``torch.set_num_threads`` (and the benchmarks' ``--threads``) govern
+    both paths alike.
+    """
+    import numba
+
+    n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS))
+    if numba.get_num_threads() != n:
+        numba.set_num_threads(n)
+    return n

@@ -1,0 +1,110 @@
+"""Forward kinematics and the geometric Jacobian of one configuration, as numba kernels.
+
+The scalar counterparts of :meth:`nurbs_env.robots.Robot.fk`, :meth:`~nurbs_env.robots.Robot.joint_origins` and
+:meth:`~nurbs_env.robots.Robot.jacobian` for an arm whose joints all turn about their local +z (every modified-DH
+arm, the KR15 included), to be called from the other kernels inside their loop over paths and points. Frame j is
+``T_{j-1} [F_j, t_j; 0, 1] RotZ(q_j)`` with the fixed parts of :class:`~nurbs_env.robots.Robot`, and the flange is
+``T_dof @ flange``.
+
+:func:`arm_constants` turns a Robot into the plain float64 arrays these functions take.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from numba import njit
+
+__all__ = ["arm_constants", "flange_pose", "frames", "jacobian"]
+
+
+def arm_constants(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rotations (dof, 3, 3), translations (dof, 3) [m], flange (4, 4)) as contiguous float64 arrays.
+
+    Raises:
+        ValueError: some joint axis is not +z (the kernels cover only that layout).
+    """
+    axes = robot.joint_axes.detach().to("cpu", torch.float64)
+    axes = axes / axes.norm(dim=-1, keepdim=True)
+    if not torch.allclose(axes, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand_as(axes), atol=0.0):
+        raise ValueError(f"the kernels need every joint axis to be +z; got joint_axes {axes.tolist()}")
+
+    def arr(t):
+        return np.ascontiguousarray(t.detach().to("cpu", torch.float64).numpy())
+
+    return arr(robot.joint_rotations), arr(robot.joint_translations), arr(robot.flange)
+
+
+@njit(cache=True, nogil=True)
+def frames(rot, trans, q, R, p):
+    """World rotation and origin of every joint frame, after its joint's rotation.
+
+    Args:
+        rot: (dof, 3, 3), trans: (dof, 3) [m]: the arm's fixed parts (:func:`arm_constants`).
+        q: (dof,) [rad].
+        R: (dof + 1, 3, 3) out; R[0] is the base (identity), R[j] the frame of joint j.
+        p: (dof + 1, 3) out [m]; p[0] = 0, p[j] the origin of joint frame j (``Robot.joint_origins``).
+    """
+    dof = q.shape[0]
+    for a in range(3):
+        p[0, a] = 0.0
+        for b in range(3):
+            R[0, a, b] = 1.0 if a == b else 0.0
+    for j in range(dof):
+        c = np.cos(q[j])
+        s = np.sin(q[j])
+        for a in range(3):
+            acc = p[j, a]
+            for l in range(3):
+                acc += R[j, a, l] * trans[j, l]
+            p[j + 1, a] = acc
+            for b in range(3):  # (R_prev F)[a, b]
+                m = 0.0
+                for l in range(3):
+                    m += R[j, a, l] * rot[j, l, b]
+                R[j + 1, a, b] = m
+            x = R[j + 1, a, 0]
+            y = R[j + 1, a, 1]
+            R[j + 1, a, 0] = c * x + s * y  # (R_prev F RotZ(q))[a, 0]
+            R[j + 1, a, 1] = -s * x + c * y
+
+
+@njit(cache=True, nogil=True)
+def flange_pose(R, p, flange, out):
+    """out (4, 4) = [R[-1], p[-1]; 0, 1] @ flange: the pose of ``Robot.fk`` from :func:`frames`' output."""
+    d = R.shape[0] - 1
+    for a in range(3):
+        for b in range(4):
+            m = p[d, a] * flange[3, b]
+            for l in range(3):
+                m += R[d, a, l] * flange[l, b]
+            out[a, b] = m
+    out[3, 0] = 0.0
+    out[3, 1] = 0.0
+    out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+@njit(cache=True, nogil=True)
+def jacobian(R, p, tip, J):
+    """Geometric Jacobian at the point ``tip`` (3,) [m] (the flange origin for ``Robot.jacobian``).
+
+    Args:
+        R, p: :func:`frames`' output.
+        tip: (3,) [m].
+        J: (6, dof) out, rows [v; omega]: column j is [z_j x (tip - p_j); z_j] for joint frame j's z axis z_j.
+    """
+    dof = J.shape[1]
+    for j in range(dof):
+        zx = R[j + 1, 0, 2]
+        zy = R[j + 1, 1, 2]
+        zz = R[j + 1, 2, 2]
+        rx = tip[0] - p[j + 1, 0]
+        ry = tip[1] - p[j + 1, 1]
+        rz = tip[2] - p[j + 1, 2]
+        J[0, j] = zy * rz - zz * ry
+        J[1, j] = zz * rx - zx * rz
+        J[2, j] = zx * ry - zy * rx
+        J[3, j] = zx
+        J[4, j] = zy
+        J[5, j] = zz
