@@ -28,7 +28,7 @@ def test_switch_follows_dtype_device_grad_and_the_context():
 
 
 def test_frames_flange_and_jacobian_equal_the_robot(robot):
-    from nurbs_env.kernels.kinematics import arm_constants, flange_pose, frames, jacobian
+    from nurbs_env.kernels.forward_kinematics import arm_constants, flange_pose, frames, jacobian
 
     rot, trans, flange = arm_constants(robot)
     q = torch.rand(50, robot.dof, dtype=torch.float64, generator=torch.Generator().manual_seed(0)) * 6 - 3
