@@ -121,15 +121,15 @@ def _finish(outcome, out: Path, what: str) -> int:
 
 # -- sub-commands --------------------------------------------------------------------------------
 def cmd_reproduce(args) -> int:
-    from .study import reproduce as R
+    from .study import reproduce
 
-    scenarios = list(R.PAPER_SCENARIOS) if args.scenario == "both" else [args.scenario]
+    scenarios = list(reproduce.PAPER_SCENARIOS) if args.scenario == "both" else [args.scenario]
     out = Path(args.out)
     executor = _executor(args)
-    print(f"reproduce: {', '.join(scenarios)}, {args.runs} runs x {len(R.VARIANTS)} variants, "
+    print(f"reproduce: {', '.join(scenarios)}, {args.runs} runs x {len(reproduce.VARIANTS)} variants, "
           f"{args.popsize} particles x {args.iterations} iterations, {executor.describe()} -> {out}", flush=True)
     with executor:
-        outcome = R.reproduce(out, scenarios=scenarios, runs=args.runs, seed=args.seed, popsize=args.popsize,
+        outcome = reproduce.reproduce(out, scenarios=scenarios, runs=args.runs, seed=args.seed, popsize=args.popsize,
                               iterations=args.iterations, scenario_overrides=_overrides(args.overrides),
                               executor=executor, progress=not args.no_progress, max_runs=args.max_runs,
                               retry_failed=args.retry_failed)
@@ -141,7 +141,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .study import compare as C
+    from .study import compare
 
     names = [n.strip() for n in args.optimizers.split(",") if n.strip()]
     example = '\'{"cma": {"sigma0": 0.3}}\''
@@ -157,7 +157,7 @@ def cmd_compare(args) -> int:
     print(f"compare: {', '.join(names)} on {where}, {args.seeds} seeds, budget {args.budget}, "
           f"{executor.describe()} -> {out}", flush=True)
     with executor:
-        outcome = C.compare(out, optimizers=names, scenario=args.scenario, seeds=args.seeds, budget=args.budget,
+        outcome = compare.compare(out, optimizers=names, scenario=args.scenario, seeds=args.seeds, budget=args.budget,
                             seed=args.seed, popsize=args.popsize, options=options, target=args.target,
                             scenario_overrides=_overrides(args.overrides), executor=executor,
                             progress=not args.no_progress, max_runs=args.max_runs, retry_failed=args.retry_failed,
@@ -216,7 +216,7 @@ def parse_weights(text: str) -> np.ndarray:
 def cmd_evaluate(args) -> int:
     from .cost import TERM_UNITS
     from .problem import PathProblem
-    from .study import figures as F
+    from .study import figures
     from .study.runs import path_arrays, scalar
 
     weights = parse_weights(args.weights)
@@ -242,7 +242,7 @@ def cmd_evaluate(args) -> int:
     print(f"{'clearance':<22}{scalar(res.clearance):>14.6g}  m")
     print(f"{'ik converged':<22}{str(bool(scalar(res.ik_converged.double()))):>14}")
     arrays = path_arrays(res, problem)
-    F.path_figure(arrays, figure, f"{args.scenario}: fitness {scalar(res.fitness):.4f}", problem.robot)
+    figures.path_figure(arrays, figure, f"{args.scenario}: fitness {scalar(res.fitness):.4f}", problem.robot)
     print(f"path figure: {figure}")
     if args.animate:
         from .study.animation import animate_path
@@ -271,8 +271,8 @@ def cmd_bench(args) -> int:
 # -- parser --------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     from . import benchmarks
-    from .study import compare as C
-    from .study import reproduce as R
+    from .study import compare
+    from .study import reproduce
 
     parser = argparse.ArgumentParser(prog=PROG, description="NURBS path planning for the KUKA KR15: "
                                      "reproduce the paper, compare optimisers, evaluate weights.")
@@ -281,20 +281,20 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("reproduce", help="the paper's protocol: PSO-W, PSO-C, PSO-WC, figures, tables, report",
-                       description=R.__doc__.split("\n\n")[0])
+                       description=reproduce.__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="both",
                    help="paper-free, paper-obstacle, both (default), or any scenario name / TOML path")
-    p.add_argument("--runs", type=int, default=R.DEFAULT_RUNS, help=f"runs per variant (default {R.DEFAULT_RUNS})")
+    p.add_argument("--runs", type=int, default=reproduce.DEFAULT_RUNS, help=f"runs per variant (default {reproduce.DEFAULT_RUNS})")
     p.add_argument("--out", default="nurbs-env-reproduce", help="study folder (default ./nurbs-env-reproduce)")
     p.add_argument("--seed", type=int, default=0, help="base seed; run r uses seed + r (default 0)")
-    p.add_argument("--iterations", type=int, default=R.PAPER_ITERATIONS, help="iterations (default 40)")
-    p.add_argument("--popsize", type=int, default=R.PAPER_POPSIZE, help="particles (default 20)")
+    p.add_argument("--iterations", type=int, default=reproduce.PAPER_ITERATIONS, help="iterations (default 40)")
+    p.add_argument("--popsize", type=int, default=reproduce.PAPER_POPSIZE, help="particles (default 20)")
     _add_execution(p)
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("compare", help="every (optimiser, seed) pair on one budget: tables, tests, figures")
-    p.add_argument("--optimizers", default=",".join(C.DEFAULT_OPTIMIZERS),
-                   help=f"comma-separated registry names (default {','.join(C.DEFAULT_OPTIMIZERS)})")
+    p.add_argument("--optimizers", default=",".join(compare.DEFAULT_OPTIMIZERS),
+                   help=f"comma-separated registry names (default {','.join(compare.DEFAULT_OPTIMIZERS)})")
     p.add_argument("--scenario", default="paper-obstacle", help="scenario name or TOML path (default paper-obstacle)")
     p.add_argument("--suite", default=None,
                    help="a scenario suite instead of --scenario (small-v1, standard-v1): optimisers x scenarios "

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from optimizers.paper import PAPER_MINUTES, TITLES
 
-from . import figures as F
-from . import tables as T
+from . import figures
+from . import tables
 from .findings import reproduce_findings
 from .report import compare_report, relpath, reproduce_report
 from .results import StudyData
@@ -33,11 +33,11 @@ def limits_caption(limits) -> str:
 def render_reproduce(data: StudyData) -> list[Path]:
     root = data.root
     written = exports(data, root, "runs.csv")
-    rows = T.reproduce_rows(data, PAPER_MINUTES)
-    written.append(T.write_csv(rows, root / "table.csv"))
+    rows = tables.reproduce_rows(data, PAPER_MINUTES)
+    written.append(tables.write_csv(rows, root / "table.csv"))
     tables_md = {}
     for s in data.scenarios:
-        tables_md[s] = T.reproduce_markdown(rows, s, TITLES)
+        tables_md[s] = tables.reproduce_markdown(rows, s, TITLES)
         atomic_write_text(root / f"table_{s}.md", tables_md[s])
         written.append(root / f"table_{s}.md")
     figdir = root / "figures"
@@ -48,10 +48,10 @@ def render_reproduce(data: StudyData) -> list[Path]:
             continue
         f = figs[s] = {}
         made = {
-            "convergence_best": F.convergence(data, s, "best_fitness", figdir / f"{s}_convergence_best.png", TITLES),
-            "convergence_population": F.convergence(data, s, "mean_fitness",
+            "convergence_best": figures.convergence(data, s, "best_fitness", figdir / f"{s}_convergence_best.png", TITLES),
+            "convergence_population": figures.convergence(data, s, "mean_fitness",
                                                     figdir / f"{s}_convergence_population.png", TITLES),
-            "final_fitness": F.final_distribution(data, s, figdir / f"{s}_final_fitness.png", bound=bound,
+            "final_fitness": figures.final_distribution(data, s, figdir / f"{s}_final_fitness.png", bound=bound,
                                                   titles=TITLES),
         }
         robot, drawn = None, {}
@@ -73,12 +73,12 @@ def render_reproduce(data: StudyData) -> list[Path]:
                 robot = kr15()
             title = f"{s}: best path of {TITLES.get(lab, lab)} (seed {best['spec']['seed']}, " \
                     f"fitness {best['best_fitness']:.4f})"
-            made[f"{lab}_path"] = F.path_figure(arrays, figdir / f"{s}_{lab}_path.png", title, robot)
-            made[f"{lab}_dynamics"] = F.dynamics_figure(
+            made[f"{lab}_path"] = figures.path_figure(arrays, figdir / f"{s}_{lab}_path.png", title, robot)
+            made[f"{lab}_dynamics"] = figures.dynamics_figure(
                 arrays, figdir / f"{s}_{lab}_torques_quaternion.png",
                 f"{s}: best path of {TITLES.get(lab, lab).split(' (')[0]}")
             if "topp_torques" in arrays and "time_laws" in best:
-                made[f"{lab}_topp"] = F.trajectory_figure(
+                made[f"{lab}_topp"] = figures.trajectory_figure(
                     arrays, figdir / f"{s}_{lab}_topp_trajectory.png",
                     f"{s}: best path of {TITLES.get(lab, lab).split(' (')[0]}, time-optimal (topp) trajectory, "
                     f"f_t = {best['time_laws']['topp']['time']:.2f} s", limits_caption(best["time_laws"]["limits"]))
@@ -102,17 +102,17 @@ def render_compare(data: StudyData) -> list[Path]:
     written = exports(data, root, "results.csv")
     reference = data.config["reference"]
     target = compare_target(data)
-    rows = T.compare_rows(data, target, reference)
-    written.append(T.write_csv(rows, root / "summary.csv"))
-    summary_md = T.compare_markdown(rows, reference)
+    rows = tables.compare_rows(data, target, reference)
+    written.append(tables.write_csv(rows, root / "summary.csv"))
+    summary_md = tables.compare_markdown(rows, reference)
     atomic_write_text(root / "summary.md", summary_md)
     written.append(root / "summary.md")
     figs = {}
     if data.records:
         figdir = root / "figures"
         bound = max(float(r["fitness_bound"]) for r in data.records)
-        made = {"best_vs_evaluations": F.best_vs_evaluations(data, figdir / "best_vs_evaluations.png", target),
-                "final_fitness": F.final_distribution(data, data.scenarios[0], figdir / "final_fitness.png",
+        made = {"best_vs_evaluations": figures.best_vs_evaluations(data, figdir / "best_vs_evaluations.png", target),
+                "final_fitness": figures.final_distribution(data, data.scenarios[0], figdir / "final_fitness.png",
                                                       bound=bound)}
         for key, path in made.items():
             figs[key] = relpath(path, root)

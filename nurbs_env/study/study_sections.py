@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import figures as F
-from . import tables as T
+from . import figures
+from . import tables
 from .report import relpath
 from .results import StudyData, finals
 from .store import atomic_write_text, to_jsonable
@@ -33,8 +33,8 @@ def best_weights(data: StudyData) -> dict:
 
 
 def exports(data: StudyData, root: Path, runs_name: str) -> list[Path]:
-    written = [T.write_csv(T.run_rows(data), root / runs_name),
-               T.write_csv(T.history_rows(data), root / "history.csv")]
+    written = [tables.write_csv(tables.run_rows(data), root / runs_name),
+               tables.write_csv(tables.history_rows(data), root / "history.csv")]
     path = root / "best_weights.json"
     atomic_write_text(path, json.dumps(to_jsonable(best_weights(data)), indent=1, sort_keys=True) + "\n")
     return written + [path]
@@ -69,17 +69,17 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
                 "baseline_cost": t.baseline, "bound_cost": t.bound} for t in result.targets.values()
                for k, c in enumerate(t.costs)]
     (root / "anytime").mkdir(exist_ok=True)
-    written = [T.write_csv(rows, root / "anytime" / f"{name}.csv") for name, rows in
+    written = [tables.write_csv(rows, root / "anytime" / f"{name}.csv") for name, rows in
                (("targets", targets), ("ecdf", result.ecdf), ("ert", result.ert),
                 ("fixed_budget", result.fixed_budget))]
     figdir = root / "figures"
     scenarios = list(result.targets) + ([A.ALL] if len(result.targets) > 1 else [])
     for s in scenarios:
         where = "all scenarios, pooled" if s == A.ALL else s
-        figs[f"ecdf_{s}"] = F.ecdf_figure(result.ecdf, s, data.labels, figdir / f"ecdf_{s}.png",
+        figs[f"ecdf_{s}"] = figures.ecdf_figure(result.ecdf, s, data.labels, figdir / f"ecdf_{s}.png",
                                           f"{where}: fixed-target ECDF ({len(targets) // max(len(result.targets), 1)} "
                                           "targets per scenario)")
-        figs[f"fixed_budget_{s}"] = F.fixed_budget_figure(
+        figs[f"fixed_budget_{s}"] = figures.fixed_budget_figure(
             result.fixed_budget, s, data.labels, figdir / f"fixed_budget_{s}.png",
             f"{where}: best so far, median and IQR over runs",
             "relative gap to the bound (f - f*) / f*" if s == A.ALL else "best cost f so far")
@@ -101,7 +101,7 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
         for lab in data.labels:
             row = {r["target"]: r for r in result.ert if r["scenario"] == s and r["optimizer"] == lab}
             if row:
-                body.append([lab] + [f"{T._cell(row[k]['ert'])} ({row[k]['successes']}/{row[k]['runs']})" for k in ks])
-        lines += [f"ERT on `{s}` (baseline {t.baseline:.4g}, bound {t.bound:.4g}):", "", T.markdown_table(header, body)]
+                body.append([lab] + [f"{tables._cell(row[k]['ert'])} ({row[k]['successes']}/{row[k]['runs']})" for k in ks])
+        lines += [f"ERT on `{s}` (baseline {t.baseline:.4g}, bound {t.bound:.4g}):", "", tables.markdown_table(header, body)]
     lines += ["IOHprofiler export of every run (IOHanalyzer loads the folder): `ioh/`.", ""]
     return written, lines

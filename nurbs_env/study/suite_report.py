@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import figures as F
+from . import figures
 from . import ranking
-from . import tables as T
+from . import tables
 from .report import _failed_section, distribution_lines, relpath
 from .results import StudyData, finals
 from .store import atomic_write_text, to_jsonable
@@ -51,10 +51,10 @@ def render_suite(data: StudyData) -> list[Path]:
     written = exports(data, root, "results.csv")
     rows, tables_md = [], {}
     for s in data.scenarios:
-        r = T.compare_rows(data, compare_target(data, s), reference, scenario=s)
+        r = tables.compare_rows(data, compare_target(data, s), reference, scenario=s)
         rows += r
-        tables_md[s] = T.compare_markdown(r, reference)
-    written.append(T.write_csv(rows, root / "summary.csv"))
+        tables_md[s] = tables.compare_markdown(r, reference)
+    written.append(tables.write_csv(rows, root / "summary.csv"))
 
     blocks, values = rank_inputs(data)
     figs: dict[str, Path] = {}
@@ -69,31 +69,31 @@ def render_suite(data: StudyData) -> list[Path]:
                       **{f"median_fitness_{s}": float(values[i, j]) for i, s in enumerate(blocks)}}
                      for j, lab in enumerate(data.labels)]
         rank_rows.sort(key=lambda row: row["mean_rank"])
-        written.append(T.write_csv(rank_rows, root / "ranks.csv"))
+        written.append(tables.write_csv(rank_rows, root / "ranks.csv"))
         pairs = ranking.pairwise_wilcoxon(values, data.labels)
-        written.append(T.write_csv(pairs, root / "pairwise.csv"))
+        written.append(tables.write_csv(pairs, root / "pairwise.csv"))
         path = root / "friedman.json"
         atomic_write_text(path, json.dumps(to_jsonable({"statistic": fr["statistic"], "p": fr["p"], "k": fr["k"],
                                                         "n_blocks": fr["n_blocks"], "blocks": blocks,
                                                         "mean_ranks": mean, "critical_difference": cd,
                                                         "alpha": ALPHA}), indent=1) + "\n")
         written.append(path)
-        figs["cd"] = F.critical_difference_figure(mean, cd, root / "figures" / "critical_difference.png",
+        figs["cd"] = figures.critical_difference_figure(mean, cd, root / "figures" / "critical_difference.png",
                                                   f"mean rank over {len(blocks)} scenarios (Nemenyi CD at {ALPHA})")
         written.append(figs["cd"])
         header = ["optimizer", "mean rank"] + [f"`{s}`" for s in blocks]
-        body = [[row["optimizer"], T._cell(row["mean_rank"], 3)] + [T._cell(row[f"rank_{s}"], 2) for s in blocks]
+        body = [[row["optimizer"], tables._cell(row["mean_rank"], 3)] + [tables._cell(row[f"rank_{s}"], 2) for s in blocks]
                 for row in rank_rows]
         significant = [p for p in pairs if p["p_holm"] < ALPHA]
         lines_ranks = [
             "## Ranks over the suite", "",
             f"Performance on a scenario: the median final best fitness over the {cfg['seeds']} seeds; rank 1 = best, "
             f"ties averaged; {len(blocks)} of {len(data.scenarios)} scenarios have runs of every optimiser.", "",
-            T.markdown_table(header, body),
+            tables.markdown_table(header, body),
             f"Friedman test over the scenarios: chi2 = {fr['statistic']:.3f}, p = {fr['p']:.3g} "
             f"(k = {fr['k']}, N = {fr['n_blocks']}). Nemenyi critical difference at {ALPHA}: {cd:.3f} mean ranks.", "",
             f"![critical-difference diagram]({relpath(figs['cd'], root)})", "",
-            f"Pairwise two-sided Wilcoxon signed-rank tests over the scenarios, Holm-corrected (`pairwise.csv`): "
+            "Pairwise two-sided Wilcoxon signed-rank tests over the scenarios, Holm-corrected (`pairwise.csv`): "
             + (", ".join(f"{p['a']} vs {p['b']} (p_Holm = {p['p_holm']:.3g})" for p in significant)
                if significant else f"no pair differs at {ALPHA}") + ".", "",
         ]
@@ -117,7 +117,7 @@ def render_suite(data: StudyData) -> list[Path]:
         lines += [f"### `{s}`", "", tables_md[s], ""]
         runs = [r for lab in data.labels for r in data.runs(s, lab)]
         if runs:
-            path = F.final_distribution(data, s, root / "figures" / f"final_fitness_{s}.png",
+            path = figures.final_distribution(data, s, root / "figures" / f"final_fitness_{s}.png",
                                         bound=float(runs[0]["fitness_bound"]))
             written.append(path)
             lines += [f"![{s} final fitness]({relpath(path, root)})", ""]
