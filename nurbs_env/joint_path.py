@@ -33,21 +33,26 @@ The result (:class:`JointPath`) holds the joints at the n samples and the refine
 
 from __future__ import annotations
 
+import functools
 import math
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
 import torch
 from torch import Tensor
+
+from . import kernels
 
 from .path import WRIST, continuous_joint_path, interpolate_joints, resplit_singular_wrists, wrap_into_limits
 from .robots.analytic_ik import branch_solution, ik_candidates, mdh_geometry, nearest_solution
 from .rotations import quaternion_to_matrix
 
 __all__ = [
-    "MAX_STEP", "SELF_MOTION_TOL", "JointPath", "RefinedPath", "TrackingGrid", "robot_mdh",
-    "solve_joint_path", "track_joint_path", "via_branch",
+    "MAX_STEP", "SELF_MOTION_TOL", "Curves", "JointPath", "RefinedPath", "TrackingGrid", "compiled_joint_path",
+    "robot_mdh", "solve_joint_path", "track_joint_path", "via_branch",
 ]
 
 TWO_PI = 2.0 * math.pi
@@ -65,6 +70,15 @@ MAX_ROUNDS = 40
 AUTO, ARRIVAL, DEPARTURE = 0, 1, 2
 
 PoseFunction = Callable[[Tensor, Tensor], Tensor]  # (rows (K,), u (K,)) -> poses (K, 7)
+
+
+class Curves(NamedTuple):
+    """B rational B-spline curves of poses (xyz, quaternion), for :func:`compiled_joint_path`."""
+
+    control_points: Tensor  # (B, m, 7)
+    weights: Tensor  # (B, m) positive
+    knots: Tensor  # (m + degree + 1,) clamped
+    degree: int
 
 
 class RefinedPath(NamedTuple):
@@ -494,6 +508,16 @@ def closed_form(mdh, joint_limits: Tensor, branch: int | None) -> Callable[[Tens
     """(poses (..., 7), q_ref (..., dof)) -> (..., dof): one branch of the closed form, or the nearest one."""
 
     def solve(poses: Tensor, q_ref: Tensor) -> Tensor:
+        if kernels.use_kernels(poses, q_ref, joint_limits):
+            from .kernels.wrist_ik import closed_form_batch
+
+            kernels.match_torch_threads()
+            shape = poses.shape[:-1]
+            q = closed_form_batch(np.ascontiguousarray(poses.reshape(-1, 7).numpy()),
+                                  np.ascontiguousarray(q_ref.expand(*shape, q_ref.shape[-1]).reshape(-1, 6).numpy()),
+                                  _constants(mdh), -1 if branch is None else branch,
+                                  np.ascontiguousarray(joint_limits.numpy()), math.sqrt(torch.finfo(poses.dtype).eps))
+            return torch.from_numpy(q).reshape(*shape, 6)
         pose = torch.zeros(*poses.shape[:-1], 4, 4, dtype=poses.dtype, device=poses.device)
         pose[..., :3, :3] = quaternion_to_matrix(poses[..., 3:])
         pose[..., :3, 3] = poses[..., :3]
@@ -548,6 +572,92 @@ def refined_joint_path(
     ik = robot.ik(poses, at_samples, max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol, damping=damping)
     step = (joints[:, 1:] - joints[:, :-1]).abs().amax(-1).masked_fill(refined.self_motion, 0.0)  # (B, m-1)
     return JointPath(at_samples, ik.converged, within, step.amax(-1), ik.iterations, refined), poses
+
+
+def compiled_joint_path(
+    robot,
+    curves: Curves,
+    grid: TrackingGrid,
+    u_via: Tensor,
+    via_joints: Tensor,
+    *,
+    branch: int | None,
+    max_iterations: int = 100,
+    pos_tol: float = 1e-5,
+    rot_tol: float = 1e-4,
+    damping: float = 1e-4,
+    max_step: float = MAX_STEP,
+) -> tuple[JointPath, Tensor]:
+    """:func:`refined_joint_path` of B curves as one compiled loop per path (:mod:`nurbs_env.kernels.joint_tracking`),
+    for CPU float64 tensors; the same results (joints to rounding, identical counts and verdicts).
+
+    The curve points are evaluated inside the kernel (``curves`` instead of ``pose_at``/``grid_poses``). The
+    iterative IK's check at the samples is decided in the kernel where the tracked joints reproduce the pose
+    within half its tolerances (it then stops at iteration 0); the other samples go through ``robot.ik``.
+
+    Args:
+        robot: the arm (KR15 MDH layout). curves: the B curves. grid, u_via, via_joints, branch, max_iterations,
+            pos_tol, rot_tol, damping, max_step: as in :func:`refined_joint_path`.
+
+    Returns:
+        :class:`JointPath` and the sample poses (B, n, 7).
+    """
+    from .kernels.joint_tracking import pad_rows, track_paths
+
+    arm = _arm(robot)
+    cps = np.ascontiguousarray(curves.control_points.detach().numpy())
+    ws = np.ascontiguousarray(curves.weights.detach().numpy())
+    n0 = grid.u.shape[0]
+    grid_u, grid_side, grid_sample = grid.u.numpy(), grid.side.numpy().astype(np.int64), grid.is_sample.numpy()
+    eps = torch.finfo(u_via.dtype).eps
+    kernels.match_torch_threads()
+    cap = 4 * n0 + 64
+    while True:
+        U, Q, X, SM, count, sample_index, within, max_jump, poses, passed = track_paths(
+            cps, ws, curves.knots.numpy(), int(curves.degree), grid_u, grid_side, grid_sample, u_via.numpy(),
+            np.ascontiguousarray(via_joints.numpy()), arm["geometry"], -1 if branch is None else int(branch),
+            arm["limits"], math.sqrt(eps), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL,
+            arm["rot"], arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap)
+        if count.min() >= 0:
+            break
+        cap *= 4  # some row needs more room: the whole batch again (rows are independent, results the same)
+    u, q, x, sm = pad_rows(U, Q, X, SM, count, int(count.max()))
+    at_samples = np.take_along_axis(q, sample_index[..., None], 1)  # (B, n, dof)
+    converged, iterations = torch.from_numpy(passed), torch.zeros(passed.shape, dtype=torch.int64)
+    at_samples, poses = torch.from_numpy(at_samples), torch.from_numpy(poses)
+    if not passed.all():
+        rest = torch.from_numpy(~passed)
+        ik = robot.ik(poses[rest], at_samples[rest], max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol,
+                      damping=damping)
+        converged[rest], iterations[rest] = ik.converged, ik.iterations
+    refined = RefinedPath(torch.from_numpy(u), torch.from_numpy(q), torch.from_numpy(x), torch.from_numpy(count),
+                          torch.from_numpy(sample_index), torch.from_numpy(sm))
+    return JointPath(at_samples, converged, torch.from_numpy(within), torch.from_numpy(max_jump), iterations,
+                     refined), poses
+
+
+_ARMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _arm(robot) -> dict:
+    """The kernels' float64 constants of a robot (closed form, joint ranges, FK), computed once per robot."""
+    arm = _ARMS.get(robot)
+    if arm is None:
+        from .kernels.forward_kinematics import arm_constants
+
+        rot, trans, flange = arm_constants(robot)
+        limits = np.ascontiguousarray(robot.joint_limits.detach().to("cpu", torch.float64).numpy())
+        arm = dict(geometry=_constants(robot_mdh(robot)), limits=limits, rot=rot, trans=trans, flange=flange)
+        _ARMS[robot] = arm
+    return arm
+
+
+@functools.cache
+def _constants(mdh) -> np.ndarray:
+    """The closed form's kernel constants of an MDH geometry."""
+    from .kernels.wrist_ik import geometry_constants
+
+    return geometry_constants(mdh)
 
 
 def sampled_joint_path(joints: Tensor, u: Tensor, positions: Tensor, converged: Tensor, iterations: Tensor,

@@ -1,0 +1,213 @@
+"""The closed-form IK of the KR15 spherical wrist for one pose, as numba kernels.
+
+The scalar counterparts of :func:`nurbs_env.robots.analytic_ik.branch_solution` and
+:func:`~nurbs_env.robots.analytic_ik.nearest_solution` (same formulas, same operation order, equal to rounding),
+to be called inside the other kernels' loops, and :func:`closed_form_batch`, the batched call behind
+:func:`nurbs_env.joint_path.closed_form` on the CPU in float64.
+
+:func:`geometry_constants` turns an :class:`~nurbs_env.robots.analytic_ik.MDHGeometry` into the float64 array
+these functions take (indices ``G_*``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["branch_solve", "closed_form_batch", "geometry_constants", "nearest_solve", "quaternion_matrix"]
+
+TWO_PI = 2.0 * math.pi
+INV_TWO_PI = 1.0 / TWO_PI
+HALF_PI = math.pi / 2
+EPS = float(np.finfo(np.float64).eps)
+# indices into the geometry array
+G_CA0, G_SA0, G_A0, G_D1, G_A1, G_A2, G_L, G_PHI, G_CA3, G_SA3, G_A2SQ, G_LSQ, G_DEN, G_AXIS, G_REACH = range(15)
+
+
+def geometry_constants(geo) -> np.ndarray:
+    """(15,) float64 constants of an :class:`~nurbs_env.robots.analytic_ik.MDHGeometry`, computed as the torch
+    closed form computes them (Python floats)."""
+    length, phi = geo.forearm
+    values = [0.0] * 15
+    values[G_CA0], values[G_SA0] = math.cos(geo.alpha0), math.sin(geo.alpha0)
+    values[G_A0], values[G_D1], values[G_A1], values[G_A2] = geo.a0, geo.d1, geo.a1, geo.a2
+    values[G_L], values[G_PHI] = length, phi
+    values[G_CA3], values[G_SA3] = math.cos(geo.alpha3), math.sin(geo.alpha3)
+    values[G_A2SQ], values[G_LSQ], values[G_DEN] = geo.a2**2, length**2, 2.0 * geo.a2 * length
+    values[G_AXIS] = 16.0 * EPS * (abs(geo.a1) + abs(geo.a2) + length)
+    values[G_REACH] = 1.0 + 64.0 * EPS
+    return np.array(values, dtype=np.float64)
+
+
+@njit(cache=True, nogil=True)
+def _wrap(x):
+    return x - TWO_PI * math.floor((x + math.pi) * INV_TWO_PI)
+
+
+@njit(cache=True, nogil=True)
+def quaternion_matrix(w, x, y, z, R):
+    """R (3, 3) out: the rotation of the quaternion (w, x, y, z), as :func:`nurbs_env.rotations.quaternion_to_matrix`."""
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    xx, yy, zz = s * x * x, s * y * y, s * z * z
+    xy, xz, yz = s * x * y, s * x * z, s * y * z
+    wx, wy, wz = s * w * x, s * w * y, s * w * z
+    R[0, 0], R[0, 1], R[0, 2] = 1.0 - yy - zz, xy - wz, xz + wy
+    R[1, 0], R[1, 1], R[1, 2] = xy + wz, 1.0 - xx - zz, yz - wx
+    R[2, 0], R[2, 1], R[2, 2] = xz - wy, yz + wx, 1.0 - xx - yy
+
+
+@njit(cache=True, nogil=True)
+def _column(r0, r1, r2, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
+    """Column entries (M_0c, M_1c, M_2c) of M = RotX(alpha3)^T Rz(q23)^T RotX(pi/2)^T Rz(q1)^T RotX(alpha0)^T R
+    from the rotation's column (r0, r1, r2)."""
+    g0 = r0
+    g1 = ca0 * r1 + sa0 * r2
+    g2 = -sa0 * r1 + ca0 * r2
+    h0 = c1 * g0 + s1 * g1
+    h1 = -s1 * g0 + c1 * g1
+    k0 = shoulder * h0
+    k2 = -shoulder * h1
+    l0 = c23 * k0 + s23 * g2
+    l1 = -s23 * k0 + c23 * g2
+    return l0, ca3 * l1 + sa3 * k2, -sa3 * l1 + ca3 * k2
+
+
+@njit(cache=True, nogil=True)
+def _wrist_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
+    m00, m10, _ = _column(r00, r10, r20, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3)
+    m01, m11, _ = _column(r01, r11, r21, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3)
+    m02, m12, m22 = _column(r02, r12, r22, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3)
+    return m00, m01, m02, m10, m11, m12, m22
+
+
+@njit(cache=True, nogil=True)
+def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
+    """One branch of the closed form at one pose; returns whether the wrist centre is in reach.
+
+    Args:
+        pose: (7,) xyz [m] + quaternion (w, x, y, z) (normalised here as the rotation matrix does).
+        g: (15,) :func:`geometry_constants`.
+        shoulder, elbow: +1.0 or -1.0 (front / back; beta >= 0 / <= 0); wrist: 0 unflipped, 1 flipped.
+        ref1, ref4: [rad] the free q1 (wrist centre on axis 1) and q4 (singular wrist).
+        tol: |sin q5| band of the wrist singularity.
+        out: (6,) [rad] out.
+    """
+    w, x, y, z = pose[3], pose[4], pose[5], pose[6]
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    xx, yy, zz = s * x * x, s * y * y, s * z * z
+    xy, xz, yz = s * x * y, s * x * z, s * y * z
+    wx, wy, wz = s * w * x, s * w * y, s * w * z
+    ca0, sa0 = g[G_CA0], g[G_SA0]
+    length = g[G_L]
+    px = pose[0] - g[G_A0]
+    py = ca0 * pose[1] + sa0 * pose[2]
+    pz = -sa0 * pose[1] + ca0 * pose[2] - g[G_D1]
+    rho = math.hypot(px, py)
+    on_axis = rho <= g[G_AXIS]
+    r1 = _wrap(ref1)
+    if on_axis:
+        q1_front, c1, s1 = r1, math.cos(r1), math.sin(r1)
+    else:
+        q1_front, c1, s1 = math.atan2(py, px), px / rho, py / rho
+    q1 = _wrap(q1_front + (1.0 - shoulder) * HALF_PI)
+    u = shoulder * rho - g[G_A1]
+    z = pz
+    cos_beta = (u * u + z * z - g[G_A2SQ] - g[G_LSQ]) / g[G_DEN]
+    reach = abs(cos_beta) <= g[G_REACH]
+    beta = math.acos(min(max(cos_beta, -1.0), 1.0)) * elbow
+    q3 = beta - g[G_PHI]
+    q2 = math.atan2(z, u) - math.atan2(length * math.sin(beta), g[G_A2] + length * math.cos(beta))
+    q23 = q2 + q3
+    c23, s23 = math.cos(q23), math.sin(q23)
+    ca3, sa3 = g[G_CA3], g[G_SA3]
+    m00, m01, m02, m10, m11, m12, m22 = _wrist_matrix(
+        1.0 - yy - zz, xy - wz, xz + wy, xy + wz, 1.0 - xx - zz, yz - wx, xz - wy, yz + wx, 1.0 - xx - yy,
+        ca0, sa0, c1, s1, shoulder, c23, s23, g[G_CA3], g[G_SA3])
+    sin_q5 = math.hypot(m02, m12)
+    r4 = _wrap(ref4)
+    if sin_q5 <= tol:
+        q4 = r4
+        sin_q5 = math.cos(r4) * m02 + math.sin(r4) * m12
+    else:
+        q4 = math.atan2(m12, m02)
+    q5 = math.atan2(sin_q5, m22)
+    if m22 >= 0.0:
+        q6 = math.atan2(m10 - m01, m00 + m11) - q4
+    else:
+        q6 = q4 - math.atan2(-m10 - m01, m11 - m00)
+    out[0] = q1
+    out[1] = _wrap(q2)
+    out[2] = _wrap(q3)
+    if wrist == 0:
+        out[3], out[4], out[5] = q4, q5, _wrap(q6)
+    else:
+        out[3], out[4], out[5] = _wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)
+    return reach
+
+
+@njit(cache=True, nogil=True)
+def nearest_solve(pose, q_ref, g, limits, tol, out):
+    """The closed-form solution nearest ``q_ref`` (6,) within ``limits`` (2, 6) (unit weights), as
+    :func:`~nurbs_env.robots.analytic_ik.nearest_solution`; ``q_ref`` where none fits. Returns whether one fits."""
+    cand = np.empty(6)
+    rem = np.empty(6)
+    best_rem = np.empty(6)
+    best_high = np.zeros(6, dtype=np.bool_)
+    high = np.zeros(6, dtype=np.bool_)
+    best_total = math.inf
+    found = False
+    for k in range(8):
+        shoulder = -1.0 if k // 4 else 1.0
+        elbow = -1.0 if (k // 2) % 2 else 1.0
+        valid = branch_solve(pose, g, shoulder, elbow, k % 2, q_ref[0], q_ref[3], tol, cand)
+        fits = valid
+        total = 0.0
+        for j in range(6):
+            lower, upper = limits[0, j], limits[1, j]
+            target = min(max(q_ref[j], lower), upper)
+            r = target - cand[j]
+            r -= TWO_PI * math.floor(r * INV_TWO_PI)
+            low_ok = r <= target - lower
+            high_ok = r >= TWO_PI - (upper - target)
+            excess = r - (target - q_ref[j])
+            use_high = high_ok and ((not low_ok) or excess > math.pi)
+            total += abs(TWO_PI - excess if use_high else excess)
+            fits = fits and (low_ok or high_ok)
+            rem[j] = r
+            high[j] = use_high
+        if fits and total < best_total:
+            best_total = total
+            found = True
+            best_rem[:] = rem
+            best_high[:] = high
+    for j in range(6):
+        if found:
+            target = min(max(q_ref[j], limits[0, j]), limits[1, j])
+            low = target - best_rem[j]
+            out[j] = low + TWO_PI if best_high[j] else low
+        else:
+            out[j] = q_ref[j]
+    return found
+
+
+@njit(cache=True, nogil=True)
+def solve_pose(pose, q_ref, g, branch, limits, tol, out):
+    """``branch`` (0..7) of the closed form at ``pose`` with the free angles from ``q_ref``, or (branch < 0) the
+    solution nearest ``q_ref`` within ``limits``."""
+    if branch < 0:
+        nearest_solve(pose, q_ref, g, limits, tol, out)
+    else:
+        branch_solve(pose, g, -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0, branch % 2,
+                     q_ref[0], q_ref[3], tol, out)
+
+
+@njit(cache=True, parallel=True)
+def closed_form_batch(poses, q_ref, g, branch, limits, tol):
+    """(K, 6) [rad]: :func:`solve_pose` of poses (K, 7) with references q_ref (K, 6)."""
+    K = poses.shape[0]
+    out = np.empty((K, 6))
+    for i in prange(K):
+        solve_pose(poses[i], q_ref[i], g, branch, limits, tol, out[i])
+    return out
