@@ -587,6 +587,7 @@ def compiled_joint_path(
     rot_tol: float = 1e-4,
     damping: float = 1e-4,
     max_step: float = MAX_STEP,
+    capacity: int | None = None,
 ) -> tuple[JointPath, Tensor]:
     """:func:`refined_joint_path` of B curves as one compiled loop per path (:mod:`nurbs_env.kernels.joint_tracking`),
     for CPU float64 tensors; the same results (joints to rounding, identical counts and verdicts).
@@ -598,6 +599,8 @@ def compiled_joint_path(
     Args:
         robot: the arm (KR15 MDH layout). curves: the B curves. grid, u_via, via_joints, branch, max_iterations,
             pos_tol, rot_tol, damping, max_step: as in :func:`refined_joint_path`.
+        capacity: points per row tried first (default 4 n0 + 64); a batch with a longer row runs again with
+            4x the room.
 
     Returns:
         :class:`JointPath` and the sample poses (B, n, 7).
@@ -611,7 +614,7 @@ def compiled_joint_path(
     grid_u, grid_side, grid_sample = grid.u.numpy(), grid.side.numpy().astype(np.int64), grid.is_sample.numpy()
     eps = torch.finfo(u_via.dtype).eps
     kernels.match_torch_threads()
-    cap = 4 * n0 + 64
+    cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
         U, Q, X, SM, count, sample_index, within, max_jump, poses, passed = track_paths(
             cps, ws, curves.knots.numpy(), int(curves.degree), grid_u, grid_side, grid_sample, u_via.numpy(),

@@ -29,7 +29,7 @@ def knot_span(knots, u, degree, n_control):
 
 
 @njit(cache=True, nogil=True)
-def curve_pose(control_points, weights, knots, degree, u, out):
+def curve_pose(control_points, weights, knots, degree, u, out, scratch):
     """out (D,): the curve C(u) of one path, its quaternion part (out[3:7]) normalised.
 
     Args:
@@ -39,12 +39,11 @@ def curve_pose(control_points, weights, knots, degree, u, out):
         degree: p.
         u: parameter in [knots[p], knots[m]].
         out: (D,) out.
+        scratch: (3, degree + 1) work space.
     """
     m, D = control_points.shape
     span = knot_span(knots, u, degree, m)
-    basis = np.empty(degree + 1)
-    left = np.empty(degree + 1)
-    right = np.empty(degree + 1)
+    basis, left, right = scratch[0], scratch[1], scratch[2]
     basis[0] = 1.0
     for j in range(1, degree + 1):
         left[j] = u - knots[span + 1 - j]

@@ -53,9 +53,10 @@ def _reference(u, u_via, via_joints, out):
 
 
 @njit(cache=True, nogil=True)
-def _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, q_ref, q):
-    """The curve pose (7,) at u and its closed-form solution q (6,) (q_ref scratch)."""
-    curve_pose(cp, w, knots, degree, u, pose)
+def _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, scratch, q):
+    """The curve pose (7,) at u and its closed-form solution q (6,) (scratch: (4, max(6, degree + 1)))."""
+    curve_pose(cp, w, knots, degree, u, pose, scratch[1:, : degree + 1])
+    q_ref = scratch[0, :6]
     _reference(u, u_via, via_joints, q_ref)
     solve_pose(pose, q_ref, g, branch, limits, tol, q)
 
@@ -65,20 +66,25 @@ def _nearest_equivalent(q0, q1, out):
     """out (6,): the equivalent of q1 (wrist flip, 2 pi turns) nearest q0 in L1 (as the torch chaining)."""
     cost_same = 0.0
     cost_flip = 0.0
-    same = np.empty(6)
-    flipped = np.empty(6)
     for j in range(6):
-        d = q1[j] - q0[j]
-        df = (-q1[j] if j == B5 else (q1[j] + math.pi if (j == A or j == C) else q1[j] + 0.0)) - q0[j]
-        if j != B5:
-            d = d - TWO_PI * np.rint(d / TWO_PI) * 1.0
-            df = df - TWO_PI * np.rint(df / TWO_PI) * 1.0
-        same[j], flipped[j] = d, df
+        d, df = _differences(q0[j], q1[j], j)
         cost_same += abs(d)
         cost_flip += abs(df)
-    use = flipped if cost_flip < cost_same else same
+    flip = cost_flip < cost_same
     for j in range(6):
-        out[j] = q0[j] + use[j]
+        d, df = _differences(q0[j], q1[j], j)
+        out[j] = q0[j] + (df if flip else d)
+
+
+@njit(cache=True, nogil=True)
+def _differences(a, b, j):
+    """Joint j's change from a to b and to b's wrist flip, less their nearest whole turns (none on joint 5)."""
+    d = b - a
+    df = (-b if j == B5 else (b + math.pi if (j == A or j == C) else b + 0.0)) - a
+    if j != B5:
+        d = d - TWO_PI * np.rint(d / TWO_PI) * 1.0
+        df = df - TWO_PI * np.rint(df / TWO_PI) * 1.0
+    return d, df
 
 
 @njit(cache=True, nogil=True)
@@ -177,7 +183,7 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
               lo, hi):
     """lo, hi (6,) out: each joint's extremes along the continuous path (joint_path.continuous_extremes)."""
     pose = np.empty(7)
-    q_ref = np.empty(6)
+    scratch = np.empty((4, max(6, degree + 1)))
     sol = np.empty(6)
     eq = np.empty(6)
     for s in range(2):
@@ -197,10 +203,10 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
                         continue
                     a, b = u[k - 1], u[k + 1]
                     c, d = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
-                    _solve_at(cp, w, knots, degree, c, u_via, via_joints, g, branch, limits, tol, pose, q_ref, sol)
+                    _solve_at(cp, w, knots, degree, c, u_via, via_joints, g, branch, limits, tol, pose, scratch, sol)
                     _nearest_equivalent(q[k], sol, eq)
                     fc = sign * eq[j]
-                    _solve_at(cp, w, knots, degree, d, u_via, via_joints, g, branch, limits, tol, pose, q_ref, sol)
+                    _solve_at(cp, w, knots, degree, d, u_via, via_joints, g, branch, limits, tol, pose, scratch, sol)
                     _nearest_equivalent(q[k], sol, eq)
                     fd = sign * eq[j]
                     peak = max(fc, fd)
@@ -216,7 +222,7 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
                             c_new = b - INV_PHI * (b - a)
                             d_new = c
                             x = c_new
-                        _solve_at(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, pose, q_ref, sol)
+                        _solve_at(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, pose, scratch, sol)
                         _nearest_equivalent(q[k], sol, eq)
                         fx = sign * eq[j]
                         if right:
@@ -243,10 +249,10 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     pside = np.empty(cap, dtype=np.int64)
     psample = np.zeros(cap, dtype=np.bool_)
     pose = np.empty(7)
-    q_ref = np.empty(6)
+    scratch = np.empty((4, max(6, degree + 1)))
     s = 0
     for i in range(n0):
-        _solve_at(cp, w, knots, degree, grid_u[i], u_via, via_joints, g, branch, limits, tol, pose, q_ref, praw[i])
+        _solve_at(cp, w, knots, degree, grid_u[i], u_via, via_joints, g, branch, limits, tol, pose, scratch, praw[i])
         pu[i] = grid_u[i]
         px[i, 0], px[i, 1], px[i, 2] = pose[0], pose[1], pose[2]
         pside[i] = grid_side[i]
@@ -286,7 +292,7 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
             u0, u1 = pu[i0], pu[i1]
             for j in range(pieces):
                 um = u0 + (u1 - u0) * ((j + 1.0) / (pieces + 1.0))
-                _solve_at(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, tol, pose, q_ref,
+                _solve_at(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, tol, pose, scratch,
                           praw[P + j])
                 pu[P + j] = um
                 px[P + j, 0], px[P + j, 1], px[P + j, 2] = pose[0], pose[1], pose[2]

@@ -1,0 +1,230 @@
+"""The compiled joint path (nurbs_env.kernels.wrist_ik / curve_points / joint_tracking) against the torch path.
+
+Both paths give the same refined rows (u, counts, sample positions, self-motions) and verdicts. Joints agree to
+1e-12 rad, except joints 4 and 6 near the wrist pole, where the closed form itself determines them only to about
+eps / |sin q5| (their sum, the pose, to 1e-12): one-ulp differences between torch's and libm's sin/cos/atan2
+show there, and both sides are equally right.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from nurbs_env import PathProblem, kernels
+from nurbs_env.joint_path import closed_form, robot_mdh
+from nurbs_env.robots import kr15
+from nurbs_env.robots.analytic_ik import branch_solution, ik_candidates
+from nurbs_env.rotations import matrix_to_quaternion
+from nurbs_env.scenarios import random_scenario
+from nurbs_env.scenarios.random import DIFFICULTIES
+
+pytestmark = pytest.mark.skipif(not kernels.available(), reason="numba is not installed")
+
+TOL = 1e-12
+
+
+def _angle_gap(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(a - b + math.pi, 2 * math.pi) - math.pi
+
+
+def _wrist_tolerance(q: torch.Tensor) -> torch.Tensor:
+    """(...,) the agreement expected of q4 and q6: 1e-12 plus the closed form's conditioning eps / |sin q5|
+    (an exactly singular point takes q4 from a neighbour within 1e-7 in u, hence the floor)."""
+    return TOL + 1e-14 / torch.sin(q[..., 4]).abs().clamp_min(1e-6)
+
+
+def _assert_joints_equal(got: torch.Tensor, want: torch.Tensor) -> float:
+    """Joints (..., 6) equal as the module docstring says; returns the worst difference of joints 1-3 and 5."""
+    d = (got - want).abs()
+    arm = float(d[..., [0, 1, 2, 4]].max())
+    assert arm <= TOL, arm
+    tol = _wrist_tolerance(want)
+    assert bool((d[..., 3] <= tol).all() and (d[..., 5] <= tol).all()), float(d[..., [3, 5]].max())
+    cos5 = torch.cos(want[..., 4])
+    combined = torch.where(cos5 >= 0, got[..., 3] + got[..., 5] - want[..., 3] - want[..., 5],
+                           got[..., 3] - got[..., 5] - want[..., 3] + want[..., 5])
+    assert float(combined.abs().max()) <= 1e-11, float(combined.abs().max())
+    return arm
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return kr15()
+
+
+def _poses(robot, q: torch.Tensor) -> torch.Tensor:
+    T = robot.fk(q)
+    return torch.cat([T[:, :3, 3], matrix_to_quaternion(T[:, :3, :3])], -1)
+
+
+def test_closed_form_equals_torch_on_every_branch_and_singular_wrists(robot):
+    gen = torch.Generator().manual_seed(3)
+    q = (torch.rand(3000, 6, generator=gen, dtype=torch.float64) * 2 - 1) * 3.0
+    q[:300, 4] = 0.0  # exactly singular wrists (|sin q5| ~ 1e-16 after FK)
+    q[300:400, 4] = math.pi
+    q[400:700, 4] = 1e-8 * torch.randn(300, generator=gen, dtype=torch.float64)  # at the band's edge (1.5e-8)
+    q[700:1000, 4] = 1e-5 * torch.randn(300, generator=gen, dtype=torch.float64)  # near the pole
+    poses = _poses(robot, q)
+    q_ref = q + 0.2 * torch.randn(q.shape, generator=gen, dtype=torch.float64)
+    mdh = robot_mdh(robot)
+    worst = 0.0
+    for branch in [*range(8), None]:
+        solve = closed_form(mdh, robot.joint_limits, branch)
+        got = solve(poses, q_ref)  # the kernel (CPU float64)
+        with kernels.enabled(False):
+            want = solve(poses, q_ref)
+        assert got.shape == want.shape == (3000, 6)
+        # angles wrapped to [-pi, pi] may land on the other end at +-pi
+        gap = _angle_gap(got, want)
+        band = slice(400, 700)  # in the band's edge the singular test itself may go either way
+        outside = torch.ones(3000, dtype=torch.bool)
+        outside[band] = False
+        worst = max(worst, _assert_joints_equal(want[outside] + gap[outside], want[outside]))
+        # in the band: the arm joints and q5 agree; the pose is reproduced by both
+        assert float(gap[band][:, [0, 1, 2, 4]].abs().max()) <= TOL
+        if branch is not None:
+            fk_got, fk_want = robot.fk(got[band]), robot.fk(want[band])
+            assert float((fk_got - fk_want).abs().max()) <= 1e-7  # both within |sin q5| <= tol of the pose
+    print(f"\nclosed form kernel vs torch, 9 x 3,000 poses: arm joints and q5 worst {worst:.1e} rad")
+
+
+def _stage(problem: PathProblem, w: torch.Tensor):
+    weights = problem.check_weights(w)
+    return problem.joint_path(weights, problem.curve(weights))
+
+
+def _compare(problem: PathProblem, w: np.ndarray) -> dict:
+    (a, pa) = _stage(problem, w)
+    with kernels.enabled(False):
+        (b, pb) = _stage(problem, w)
+    ra, rb = a.refined, b.refined
+    assert torch.equal(ra.count, rb.count)
+    assert ra.u.shape == rb.u.shape and ra.joints.shape == rb.joints.shape
+    assert float((ra.u - rb.u).abs().max()) <= 1e-15
+    assert torch.equal(ra.sample_index, rb.sample_index)
+    assert torch.equal(ra.self_motion, rb.self_motion)
+    assert float((ra.positions - rb.positions).abs().max()) <= 1e-13
+    assert float((pa - pb).abs().max()) <= 1e-13
+    worst = _assert_joints_equal(ra.joints, rb.joints)
+    _assert_joints_equal(a.joints, b.joints)
+    assert torch.equal(a.converged, b.converged) and torch.equal(a.iterations, b.iterations)
+    assert torch.equal(a.within_limits, b.within_limits)
+    # the largest step: within the tolerance of the joints of the row
+    jump_tol = 2 * _wrist_tolerance(rb.joints).amax(-1)
+    assert bool(((a.max_jump - b.max_jump).abs() <= jump_tol).all())
+    return dict(rows=len(w), arm=worst, wrist=float((ra.joints - rb.joints).abs().max()),
+                points=int(ra.count.sum()), self_motions=int(ra.self_motion.sum()))
+
+
+def _report(label: str, stats: dict) -> None:
+    print(f"\n{label}: {stats['rows']} paths, {stats['points']} refined points, {stats['self_motions']} self-motions "
+          f"identical; joints 1-3, 5 worst {stats['arm']:.1e} rad, joints 4, 6 worst {stats['wrist']:.1e} rad")
+
+
+def test_refined_joint_path_equals_torch_on_the_paper_scenarios():
+    rng = np.random.default_rng(21)
+    _report("paper-free", _compare(PathProblem("paper-free"), rng.uniform(1.0, 10.0, (100, 16))))
+    _report("paper-obstacle", _compare(PathProblem("paper-obstacle"), rng.uniform(1.0, 10.0, (30, 16))))
+    # the extremes' golden-section searches and the wrap run where a joint comes near its range
+    w = np.concatenate([np.full((1, 16), 1.0), np.full((1, 16), 10.0), rng.choice([1.0, 10.0], (8, 16))])
+    _report("paper-free, corner weights", _compare(PathProblem("paper-free"), w))
+
+
+def _random_problems(robot):
+    free = [random_scenario(seed, robot, n_obstacles=0) for seed in (1, 2)]
+    n_obstacles, config = DIFFICULTIES["medium"]
+    medium = random_scenario(3, robot, n_obstacles=n_obstacles, config=config)
+    # via point 3 on another shoulder or elbow: no shared branch, the closed form takes the nearest solution
+    via = torch.tensor(free[0].via_joints, dtype=torch.float64)
+    cand, valid = ik_candidates(robot.fk(via), robot_mdh(robot), via)
+    other = next(k for k in range(8) if bool(valid[3, k]) and float(_angle_gap(cand[3, k, :3], via[3, :3]).abs().max()) > 0.1)
+    via[3] = cand[3, other]
+    mixed = dataclasses.replace(free[0], name="mixed-branches", via_joints=tuple(map(tuple, via.tolist())),
+                                via_poses=None, witness=None)
+    return [("random-1 free", free[0]), ("random-2 free", free[1]), ("random-3 medium", medium),
+            ("random-1, mixed branches", mixed)]
+
+
+def test_refined_joint_path_equals_torch_on_random_scenarios(robot):
+    rng = np.random.default_rng(5)
+    branches = []
+    for label, scenario in _random_problems(robot):
+        problem = PathProblem(scenario)
+        branches.append(problem._branch)
+        lo, hi = problem.bounds
+        _report(label, _compare(problem, rng.uniform(lo, hi, (25, 16))))
+    assert branches[-1] is None and all(b is not None for b in branches[:-1])
+
+
+def test_evaluate_details_equal_torch():
+    problem = PathProblem("paper-obstacle")
+    w = np.random.default_rng(8).uniform(1.0, 10.0, (12, 16))
+    a = problem.evaluate(w, details=True)
+    with kernels.enabled(False):
+        b = problem.evaluate(w, details=True)
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, dict):
+            assert x.keys() == y.keys()
+            pairs = [(f"{f.name}.{k}", x[k], y[k]) for k in x]
+        else:
+            pairs = [(f.name, x, y)]
+        for name, u, v in pairs:
+            if not isinstance(u, torch.Tensor):
+                continue
+            assert u.shape == v.shape and u.dtype == v.dtype, name
+            if name.endswith("joints"):
+                _assert_joints_equal(u, v)
+            elif name in ("joint_velocities", "joint_accelerations", "torques"):
+                # differences over the shortest segments (beside the singular via points) amplify the wrist
+                # joints' 1e-9 rad of conditioning
+                assert float((u - v).abs().max()) <= 1e-4 * float(v.abs().max()), name
+            elif u.is_floating_point():
+                rel = float((u - v).abs().max()) / max(1.0, float(v.abs().max()))
+                assert rel <= 1e-9, (name, rel)
+            else:
+                assert torch.equal(u, v), name
+    assert torch.equal(a.collisions, b.collisions) and torch.equal(a.ik_converged, b.ik_converged)
+    rel = float(((a.fitness - b.fitness).abs() / b.fitness).max())
+    print(f"\nevaluate(details=True) kernel vs torch, paper-obstacle: fitness rel. diff worst {rel:.1e}")
+    assert rel <= 1e-9
+
+
+def test_float32_problems_track_in_float64_through_the_kernel():
+    w = np.random.default_rng(2).uniform(1.0, 10.0, (6, 16))
+    p32 = PathProblem("paper-free", dtype=torch.float32)
+    a = p32.evaluate(w)
+    with kernels.enabled(False):
+        b = p32.evaluate(w)
+    assert a.fitness.dtype == torch.float32
+    assert torch.allclose(a.fitness, b.fitness, rtol=1e-6)
+    assert torch.equal(a.ik_converged, b.ik_converged)
+
+
+def test_rows_longer_than_the_first_capacity_and_samples_that_iterate():
+    """A batch run again with more room, and samples the kernel leaves to the iterative IK, give the same."""
+    from nurbs_env.joint_path import Curves, compiled_joint_path
+    from nurbs_env.nurbs import DEGREE
+
+    problem = PathProblem("paper-free")
+    weights = problem.check_weights(np.random.default_rng(4).uniform(1.0, 10.0, (5, 16)))
+    cp = problem.curve(weights)
+    args = (problem.robot, Curves(cp, weights, problem._nurbs.knots, DEGREE), problem._grid, problem.u_via,
+            problem.via_joints)
+    a, _ = compiled_joint_path(*args, branch=problem._branch)
+    small, _ = compiled_joint_path(*args, branch=problem._branch, capacity=1)
+    for x, y in zip(a.refined, small.refined):
+        assert torch.equal(x, y)
+    # a position tolerance most tracked samples miss: those go through robot.ik, as on the torch path
+    tight = dict(max_iterations=3, pos_tol=1e-18, rot_tol=1e-4)
+    b, _ = compiled_joint_path(*args, branch=problem._branch, **tight)
+    with kernels.enabled(False):
+        scenario = dataclasses.replace(problem.scenario, ik=dataclasses.replace(problem.scenario.ik, **tight))
+        c, _ = PathProblem(scenario).joint_path(weights, cp)
+    assert torch.equal(b.converged, c.converged) and torch.equal(b.iterations, c.iterations)
+    assert int((b.iterations == 3).sum()) > b.iterations.numel() // 2
