@@ -220,10 +220,9 @@ def test_rows_longer_than_the_first_capacity_and_samples_that_iterate():
     small, _ = compiled_joint_path(*args, branch=problem._branch, capacity=1)
     for x, y in zip(a.refined, small.refined):
         assert torch.equal(x, y)
-    # a position tolerance most tracked samples miss: those go through robot.ik (here: its iteration-0 test)
-    tight = dict(max_iterations=0, pos_tol=1e-18, rot_tol=1e-4)
+    # a tolerance below rounding: the kernel decides no sample, all go through robot.ik from the tracked joints
+    tight = dict(max_iterations=3, pos_tol=1e-18, rot_tol=1e-4)
     b, poses = compiled_joint_path(*args, branch=problem._branch, **tight)
     ik = problem.robot.ik(poses, b.joints, **tight)
-    clear = ik.pos_error > 1e-17  # missed clearly (a zero error is a matter of rounding)
-    assert int(clear.sum()) > clear.numel() // 2
-    assert not bool(b.converged[clear].any()) and bool((b.iterations == 0).all())
+    assert torch.equal(b.converged, ik.converged) and torch.equal(b.iterations, ik.iterations)
+    assert int((b.iterations == 3).sum()) > b.iterations.numel() // 2

@@ -338,8 +338,8 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, v
     Returns:
         U (B, cap), Q (B, cap, 6) wrapped into the ranges, X (B, cap, 3), self_motion (B, cap - 1) bool,
         count (B,) (-1: the row needs more than ``cap``), sample_index (B, n), within (B,) bool, max_jump (B,),
-        sample_poses (B, n, 7), passed (B, n) bool: the samples' error is within half the IK's tolerances at
-        the tracked joints, so the iterative IK stops at iteration 0 there.
+        sample_poses (B, n, 7), passed (B, n) bool: the samples' error at the tracked joints is within half the
+        IK's tolerances (less 1e-12), so the iterative IK stops at iteration 0 there whatever the rounding.
     """
     Bn = cps.shape[0]
     n = 0
@@ -412,7 +412,8 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, v
                     fro += (Rt[a, e] - T[a, e]) ** 2
             # |R_t - R|_F = 2 sqrt(2) sin(theta / 2)
             angle = 2.0 * math.asin(min(math.sqrt(fro) / (2.0 * math.sqrt(2.0)), 1.0))
-            passed[b, s] = math.sqrt(pe) <= 0.5 * pos_tol and angle <= 0.5 * rot_tol
+            # clear of the tolerances by far more than the two FKs' rounding
+            passed[b, s] = math.sqrt(pe) <= 0.5 * pos_tol - 1e-12 and angle <= 0.5 * rot_tol - 1e-12
             s += 1
     return U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed
 
