@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -509,11 +510,11 @@ def closed_form(mdh, joint_limits: Tensor, branch: int | None) -> Callable[[Tens
 
     def solve(poses: Tensor, q_ref: Tensor) -> Tensor:
         if kernels.use_kernels(poses, q_ref, joint_limits):
-            from .kernels.wrist_ik import closed_form_batch
+            from .kernels.wrist_ik import closed_form_batch, closed_form_serial
 
-            kernels.match_torch_threads()
             shape = poses.shape[:-1]
-            q = closed_form_batch(np.ascontiguousarray(poses.reshape(-1, 7).numpy()),
+            kernel = closed_form_batch if _parallel(shape.numel() >= 64) else closed_form_serial
+            q = kernel(np.ascontiguousarray(poses.reshape(-1, 7).numpy()),
                                   np.ascontiguousarray(q_ref.expand(*shape, q_ref.shape[-1]).reshape(-1, 6).numpy()),
                                   _constants(mdh), -1 if branch is None else branch,
                                   np.ascontiguousarray(joint_limits.numpy()), math.sqrt(torch.finfo(poses.dtype).eps))
@@ -605,7 +606,7 @@ def compiled_joint_path(
     Returns:
         :class:`JointPath` and the sample poses (B, n, 7).
     """
-    from .kernels.joint_tracking import pad_rows, track_paths
+    from .kernels.joint_tracking import pad_rows, track_paths, track_paths_serial
 
     arm = _arm(robot)
     cps = np.ascontiguousarray(curves.control_points.detach().numpy())
@@ -613,10 +614,10 @@ def compiled_joint_path(
     n0 = grid.u.shape[0]
     grid_u, grid_side, grid_sample = grid.u.numpy(), grid.side.numpy().astype(np.int64), grid.is_sample.numpy()
     eps = torch.finfo(u_via.dtype).eps
-    kernels.match_torch_threads()
+    kernel = track_paths if _parallel(cps.shape[0] > 1) else track_paths_serial
     cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
-        U, Q, X, SM, count, sample_index, within, max_jump, poses, passed = track_paths(
+        U, Q, X, SM, count, sample_index, within, max_jump, poses, passed = kernel(
             cps, ws, curves.knots.numpy(), int(curves.degree), grid_u, grid_side, grid_sample, u_via.numpy(),
             np.ascontiguousarray(via_joints.numpy()), arm["geometry"], -1 if branch is None else int(branch),
             arm["limits"], math.sqrt(eps), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL,
@@ -640,6 +641,20 @@ def compiled_joint_path(
 
 
 _ARMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_PARALLEL_PID: list[int] = []  # the process that started numba's parallel threads (inherited by a fork)
+
+
+def _parallel(worth_it: bool) -> bool:
+    """Whether to run a kernel's parallel version (else its serial one): worth it, more than one thread, and not
+    in a forked child of a process whose OpenMP threads are running (numba would terminate it there)."""
+    if _PARALLEL_PID and _PARALLEL_PID[0] != os.getpid():
+        return False
+    if not worth_it or kernels.match_torch_threads() == 1:
+        return False
+    if not _PARALLEL_PID:
+        _PARALLEL_PID.append(os.getpid())
+    return True
+
 
 
 def _arm(robot) -> dict:

@@ -6,7 +6,8 @@ tracking grid solved by the closed form (:mod:`nurbs_env.kernels.wrist_ik`) at c
 beside the wrist pole) refined by the same even splits as the torch work list, depth first, so that a row holds
 the same points in the same order; then the chain (singular wrists split by their side, wrist flips and 2 pi
 turns), the continuous extremes (golden-section searches), the wrap into the joint ranges, the self-motions, the
-largest step, and the iteration-0 test of the iterative IK at the samples. Paths run in parallel (``prange``).
+largest step, and the iteration-0 test of the iterative IK at the samples. Paths run in parallel (``prange``,
+:func:`track_paths`) or in the calling thread (:func:`track_paths_serial`).
 
 :func:`track_paths` writes rows of a fixed capacity; a path that needs more points reports -1 and the caller
 runs again with more room (:func:`nurbs_env.joint_path.compiled_joint_path`). :func:`pad_rows` then cuts the
@@ -24,7 +25,7 @@ from .curve_points import curve_pose
 from .forward_kinematics import flange_pose, frames
 from .wrist_ik import quaternion_matrix, solve_pose
 
-__all__ = ["pad_rows", "track_paths"]
+__all__ = ["pad_rows", "track_paths", "track_paths_serial"]
 
 TWO_PI = 2.0 * math.pi
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
@@ -318,6 +319,84 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     return count
 
 
+@njit(cache=True, nogil=True)
+def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
+          max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
+          rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed):
+    """Path b of :func:`track_paths` (arguments and outputs as there)."""
+    dof = rot.shape[0]
+    side_row = np.empty(cap, dtype=np.int64)
+    sample_row = np.empty(cap, dtype=np.bool_)
+    c = _track_row(cps[b], ws[b], knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch,
+                   limits, tol, max_step, max_rounds, min_du, cap, U[b], Q[b], X[b], side_row, sample_row,
+                   sample_poses[b])
+    count[b] = c
+    if c < 0:
+        return
+    q = Q[b]
+    for k in range(c - 1):  # self-motions, on the chained joints
+        wrist = 0.0
+        for j in range(6):
+            wrist = max(wrist, abs(q[k + 1, j] - q[k, j]))
+        SM[b, k] = U[b, k + 1] - U[b, k] == 0 and wrist > self_motion_tol
+    lo, hi = np.empty(6), np.empty(6)
+    _extremes(q, U[b], c, cps[b], ws[b], knots, degree, u_via, via_joints, g, branch, limits, tol, margin,
+              golden_iterations, lo, hi)
+    ok = True
+    for j in range(6):  # path.wrap_into_limits
+        lowest = math.ceil((limits[0, j] - 1e-9 - lo[j]) / TWO_PI)
+        highest = math.floor((limits[1, j] + 1e-9 - hi[j]) / TWO_PI)
+        shift = min(max(0.0, lowest), max(highest, lowest))
+        ok = ok and lowest <= highest
+        for k in range(c):
+            q[k, j] = q[k, j] + TWO_PI * shift
+    within[b] = ok
+    jump = 0.0
+    for k in range(c - 1):
+        if SM[b, k]:
+            continue
+        for j in range(6):
+            jump = max(jump, abs(q[k + 1, j] - q[k, j]))
+    max_jump[b] = jump
+    R = np.empty((dof + 1, 3, 3))
+    p = np.empty((dof + 1, 3))
+    T = np.empty((4, 4))
+    Rt = np.empty((3, 3))
+    s = 0
+    for k in range(c):
+        if not sample_row[k]:
+            continue
+        sample_index[b, s] = k
+        frames(rot, trans, q[k], R, p)
+        flange_pose(R, p, flange, T)
+        pose = sample_poses[b, s]
+        quaternion_matrix(pose[3], pose[4], pose[5], pose[6], Rt)
+        pe = 0.0
+        for a in range(3):
+            pe += (pose[a] - T[a, 3]) ** 2
+        fro = 0.0
+        for a in range(3):
+            for e in range(3):
+                fro += (Rt[a, e] - T[a, e]) ** 2
+        # |R_t - R|_F = 2 sqrt(2) sin(theta / 2)
+        angle = 2.0 * math.asin(min(math.sqrt(fro) / (2.0 * math.sqrt(2.0)), 1.0))
+        # clear of the tolerances by far more than the two FKs' rounding
+        passed[b, s] = math.sqrt(pe) <= 0.5 * pos_tol - 1e-12 and angle <= 0.5 * rot_tol - 1e-12
+        s += 1
+
+
+@njit(cache=True, nogil=True)
+def _outputs(Bn, grid_sample, cap):
+    """The output arrays of :func:`track_paths`."""
+    n = 0
+    for i in range(grid_sample.shape[0]):
+        n += 1 if grid_sample[i] else 0
+    return (np.empty((Bn, cap)), np.empty((Bn, cap, 6)), np.empty((Bn, cap, 3)),
+            np.zeros((Bn, max(cap - 1, 0)), dtype=np.bool_), np.empty(Bn, dtype=np.int64),
+            np.empty((Bn, n), dtype=np.int64), np.empty(Bn, dtype=np.bool_), np.empty(Bn), np.empty((Bn, n, 7)),
+            np.zeros((Bn, n), dtype=np.bool_))
+
+
 @njit(cache=True, parallel=True)
 def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
                 max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange,
@@ -342,83 +421,30 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, v
         IK's tolerances (less 1e-12), so the iterative IK stops at iteration 0 there whatever the rounding.
     """
     Bn = cps.shape[0]
-    n = 0
-    for i in range(grid_sample.shape[0]):
-        n += 1 if grid_sample[i] else 0
-    U = np.empty((Bn, cap))
-    Q = np.empty((Bn, cap, 6))
-    X = np.empty((Bn, cap, 3))
-    SM = np.zeros((Bn, max(cap - 1, 0)), dtype=np.bool_)
-    count = np.empty(Bn, dtype=np.int64)
-    sample_index = np.empty((Bn, n), dtype=np.int64)
-    within = np.empty(Bn, dtype=np.bool_)
-    max_jump = np.empty(Bn)
-    sample_poses = np.empty((Bn, n, 7))
-    passed = np.zeros((Bn, n), dtype=np.bool_)
-    dof = rot.shape[0]
+    U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed = _outputs(Bn, grid_sample, cap)
     for b in prange(Bn):
-        side_row = np.empty(cap, dtype=np.int64)
-        sample_row = np.empty(cap, dtype=np.bool_)
-        c = _track_row(cps[b], ws[b], knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch,
-                       limits, tol, max_step, max_rounds, min_du, cap, U[b], Q[b], X[b], side_row, sample_row,
-                       sample_poses[b])
-        count[b] = c
-        if c < 0:
-            continue
-        q = Q[b]
-        for k in range(c - 1):  # self-motions, on the chained joints
-            wrist = 0.0
-            for j in range(6):
-                wrist = max(wrist, abs(q[k + 1, j] - q[k, j]))
-            SM[b, k] = U[b, k + 1] - U[b, k] == 0 and wrist > self_motion_tol
-        lo, hi = np.empty(6), np.empty(6)
-        _extremes(q, U[b], c, cps[b], ws[b], knots, degree, u_via, via_joints, g, branch, limits, tol, margin,
-                  golden_iterations, lo, hi)
-        ok = True
-        for j in range(6):  # path.wrap_into_limits
-            lowest = math.ceil((limits[0, j] - 1e-9 - lo[j]) / TWO_PI)
-            highest = math.floor((limits[1, j] + 1e-9 - hi[j]) / TWO_PI)
-            shift = min(max(0.0, lowest), max(highest, lowest))
-            ok = ok and lowest <= highest
-            for k in range(c):
-                q[k, j] = q[k, j] + TWO_PI * shift
-        within[b] = ok
-        jump = 0.0
-        for k in range(c - 1):
-            if SM[b, k]:
-                continue
-            for j in range(6):
-                jump = max(jump, abs(q[k + 1, j] - q[k, j]))
-        max_jump[b] = jump
-        R = np.empty((dof + 1, 3, 3))
-        p = np.empty((dof + 1, 3))
-        T = np.empty((4, 4))
-        Rt = np.empty((3, 3))
-        s = 0
-        for k in range(c):
-            if not sample_row[k]:
-                continue
-            sample_index[b, s] = k
-            frames(rot, trans, q[k], R, p)
-            flange_pose(R, p, flange, T)
-            pose = sample_poses[b, s]
-            quaternion_matrix(pose[3], pose[4], pose[5], pose[6], Rt)
-            pe = 0.0
-            for a in range(3):
-                pe += (pose[a] - T[a, 3]) ** 2
-            fro = 0.0
-            for a in range(3):
-                for e in range(3):
-                    fro += (Rt[a, e] - T[a, e]) ** 2
-            # |R_t - R|_F = 2 sqrt(2) sin(theta / 2)
-            angle = 2.0 * math.asin(min(math.sqrt(fro) / (2.0 * math.sqrt(2.0)), 1.0))
-            # clear of the tolerances by far more than the two FKs' rounding
-            passed[b, s] = math.sqrt(pe) <= 0.5 * pos_tol - 1e-12 and angle <= 0.5 * rot_tol - 1e-12
-            s += 1
+        _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
+              max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
+              rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed)
     return U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
+def track_paths_serial(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits,
+                       tol, max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans,
+                       flange, pos_tol, rot_tol, cap):
+    """:func:`track_paths` in the calling thread: for one path, and in a forked child of a process that ran a
+    parallel kernel (where the OpenMP threading layer cannot start)."""
+    Bn = cps.shape[0]
+    U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed = _outputs(Bn, grid_sample, cap)
+    for b in range(Bn):
+        _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
+              max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
+              rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed)
+    return U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed
+
+
+@njit(cache=True)
 def pad_rows(U, Q, X, SM, count, width):
     """The rows cut to ``width`` points, each padded with its last point: U (B, width), Q (B, width, 6),
     X (B, width, 3), self_motion (B, width - 1)."""
@@ -427,7 +453,7 @@ def pad_rows(U, Q, X, SM, count, width):
     q = np.empty((Bn, width, Q.shape[2]))
     x = np.empty((Bn, width, 3))
     sm = np.zeros((Bn, width - 1), dtype=np.bool_)
-    for b in prange(Bn):
+    for b in range(Bn):
         c = count[b]
         for k in range(width):
             src = min(k, c - 1)
