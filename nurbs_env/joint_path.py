@@ -53,7 +53,7 @@ from .rotations import quaternion_to_matrix
 
 __all__ = [
     "MAX_STEP", "SELF_MOTION_TOL", "Curves", "JointPath", "RefinedPath", "TrackingGrid", "compiled_joint_path",
-    "robot_mdh", "solve_joint_path", "track_joint_path", "via_branch",
+    "robot_mdh", "solve_joint_path", "track_joint_path", "use_compiled", "via_branch",
 ]
 
 TWO_PI = 2.0 * math.pi
@@ -509,12 +509,11 @@ def closed_form(mdh, joint_limits: Tensor, branch: int | None) -> Callable[[Tens
     """(poses (..., 7), q_ref (..., dof)) -> (..., dof): one branch of the closed form, or the nearest one."""
 
     def solve(poses: Tensor, q_ref: Tensor) -> Tensor:
-        if kernels.use_kernels(poses, q_ref, joint_limits):
-            from .kernels.wrist_ik import closed_form_batch, closed_form_serial
+        if use_compiled(poses, q_ref, joint_limits):
+            from .kernels.wrist_ik import closed_form_batch
 
             shape = poses.shape[:-1]
-            kernel = closed_form_batch if _parallel(shape.numel() >= 64) else closed_form_serial
-            q = kernel(np.ascontiguousarray(poses.reshape(-1, 7).numpy()),
+            q = closed_form_batch(np.ascontiguousarray(poses.reshape(-1, 7).numpy()),
                                   np.ascontiguousarray(q_ref.expand(*shape, q_ref.shape[-1]).reshape(-1, 6).numpy()),
                                   _constants(mdh), -1 if branch is None else branch,
                                   np.ascontiguousarray(joint_limits.numpy()), math.sqrt(torch.finfo(poses.dtype).eps))
@@ -606,7 +605,7 @@ def compiled_joint_path(
     Returns:
         :class:`JointPath` and the sample poses (B, n, 7).
     """
-    from .kernels.joint_tracking import pad_rows, track_paths, track_paths_serial
+    from .kernels.joint_tracking import pad_rows, track_paths
 
     arm = _arm(robot)
     cps = np.ascontiguousarray(curves.control_points.detach().numpy())
@@ -614,10 +613,10 @@ def compiled_joint_path(
     n0 = grid.u.shape[0]
     grid_u, grid_side, grid_sample = grid.u.numpy(), grid.side.numpy().astype(np.int64), grid.is_sample.numpy()
     eps = torch.finfo(u_via.dtype).eps
-    kernel = track_paths if _parallel(cps.shape[0] > 1) else track_paths_serial
+    kernels.match_torch_threads()
     cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
-        U, Q, X, SM, count, sample_index, within, max_jump, poses, passed = kernel(
+        U, Q, X, SM, count, sample_index, within, max_jump, poses, passed = track_paths(
             cps, ws, curves.knots.numpy(), int(curves.degree), grid_u, grid_side, grid_sample, u_via.numpy(),
             np.ascontiguousarray(via_joints.numpy()), arm["geometry"], -1 if branch is None else int(branch),
             arm["limits"], math.sqrt(eps), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL,
@@ -644,17 +643,16 @@ _ARMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _PARALLEL_PID: list[int] = []  # the process that started numba's parallel threads (inherited by a fork)
 
 
-def _parallel(worth_it: bool) -> bool:
-    """Whether to run a kernel's parallel version (else its serial one): worth it, more than one thread, and not
-    in a forked child of a process whose OpenMP threads are running (numba would terminate it there)."""
-    if _PARALLEL_PID and _PARALLEL_PID[0] != os.getpid():
+def use_compiled(*tensors: Tensor) -> bool:
+    """Whether the joint-path kernels run for these tensors: :func:`nurbs_env.kernels.use_kernels`, and not in a
+    forked child of a process whose numba (OpenMP) threads run, which numba would terminate (the torch path runs
+    there)."""
+    if not kernels.use_kernels(*tensors):
         return False
-    if not worth_it or kernels.match_torch_threads() == 1:
-        return False
-    if not _PARALLEL_PID:
-        _PARALLEL_PID.append(os.getpid())
+    if _PARALLEL_PID:
+        return _PARALLEL_PID[0] == os.getpid()
+    _PARALLEL_PID.append(os.getpid())
     return True
-
 
 
 def _arm(robot) -> dict:

@@ -25,11 +25,11 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from . import cost, kernels
+from . import cost
 from .collision import ArmObstacleModel, samples_in_collision
 from .nurbs import DEGREE, NurbsPath, bspline_basis
 from .joint_path import (
-    Curves, JointPath, TrackingGrid, compiled_joint_path, refined_joint_path, robot_mdh, sampled_joint_path, singular_via_points,
+    Curves, JointPath, TrackingGrid, compiled_joint_path, refined_joint_path, use_compiled, robot_mdh, sampled_joint_path, singular_via_points,
     solve_joint_path, via_branch,
 )
 from .path import interpolate_joints
@@ -313,7 +313,7 @@ class PathProblem:
             jp, poses = twin.joint_path(w64, twin.curve(w64))
             return _cast(jp, self.dtype), poses.to(self.dtype)
         pose_at = lambda rows, u: self.poses_at(weights, control_points, rows, u)  # noqa: E731
-        if ik.method == "analytic" and kernels.use_kernels(weights, control_points, self.via_joints):
+        if ik.method == "analytic" and use_compiled(weights, control_points, self.via_joints):
             return compiled_joint_path(
                 self.robot, Curves(control_points, weights, self._nurbs.knots, DEGREE), self._grid, self._nurbs.u_via,
                 self.via_joints, branch=self._branch, max_iterations=ik.max_iterations, pos_tol=ik.pos_tol,

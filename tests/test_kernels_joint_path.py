@@ -228,39 +228,29 @@ def test_rows_longer_than_the_first_capacity_and_samples_that_iterate():
     assert int((b.iterations == 3).sum()) > b.iterations.numel() // 2
 
 
-def _joint_path_args(batch: int):
-    from nurbs_env.joint_path import Curves
-    from nurbs_env.nurbs import DEGREE
+def _use_compiled_in_child(queue) -> None:
+    from nurbs_env.joint_path import use_compiled
 
-    problem = PathProblem("paper-free")
-    weights = problem.check_weights(np.full((batch, 16), 4.0))
-    curves = Curves(problem.curve(weights), weights, problem._nurbs.knots, DEGREE)
-    return (problem.robot, curves, problem._grid, problem.u_via, problem.via_joints), problem._branch
+    queue.put(use_compiled(torch.zeros(3, dtype=torch.float64)))
 
 
-def _joints_in_child(args, branch, queue) -> None:
-    from nurbs_env.joint_path import compiled_joint_path
-
-    queue.put(compiled_joint_path(*args, branch=branch)[0].refined.joints.numpy())
-
-
-def test_a_forked_child_of_a_process_that_ran_the_parallel_kernel_runs_the_serial_one():
-    """numba terminates a forked child that starts OpenMP threads its parent had running; the child runs the
-    serial kernel instead (torch's own linear algebra may hang in such a child: this calls the kernel alone)."""
+def test_a_forked_child_of_a_process_that_ran_the_parallel_kernel_takes_the_torch_path():
+    """numba terminates a forked child that starts OpenMP threads its parent had running (seen: "Terminating:
+    fork() called from a process already using GNU OpenMP"); such a child takes the torch path."""
     import multiprocessing
 
-    from nurbs_env.joint_path import compiled_joint_path
+    from nurbs_env.joint_path import use_compiled
 
-    args, branch = _joint_path_args(3)
-    want = compiled_joint_path(*args, branch=branch)[0].refined.joints.numpy()  # starts the parallel threads
+    PathProblem("paper-free").evaluate(np.full((3, 16), 4.0))  # starts the parallel threads here
+    assert use_compiled(torch.zeros(3, dtype=torch.float64))
     ctx = multiprocessing.get_context("fork")
     queue = ctx.Queue()
-    child = ctx.Process(target=_joints_in_child, args=(args, branch, queue))
+    child = ctx.Process(target=_use_compiled_in_child, args=(queue,))
     child.start()
     try:
-        got = queue.get(timeout=60)
+        in_child = queue.get(timeout=60)
     finally:
         child.join(timeout=30)
         if child.exitcode is None:
             child.kill()
-    assert child.exitcode == 0 and np.array_equal(got, want)
+    assert child.exitcode == 0 and in_child is False

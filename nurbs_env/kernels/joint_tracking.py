@@ -6,8 +6,7 @@ tracking grid solved by the closed form (:mod:`nurbs_env.kernels.wrist_ik`) at c
 beside the wrist pole) refined by the same even splits as the torch work list, depth first, so that a row holds
 the same points in the same order; then the chain (singular wrists split by their side, wrist flips and 2 pi
 turns), the continuous extremes (golden-section searches), the wrap into the joint ranges, the self-motions, the
-largest step, and the iteration-0 test of the iterative IK at the samples. Paths run in parallel (``prange``,
-:func:`track_paths`) or in the calling thread (:func:`track_paths_serial`).
+largest step, and the iteration-0 test of the iterative IK at the samples. Paths run in parallel (``prange``).
 
 :func:`track_paths` writes rows of a fixed capacity; a path that needs more points reports -1 and the caller
 runs again with more room (:func:`nurbs_env.joint_path.compiled_joint_path`). :func:`pad_rows` then cuts the
@@ -25,7 +24,7 @@ from .curve_points import curve_pose
 from .forward_kinematics import flange_pose, frames
 from .wrist_ik import quaternion_matrix, solve_pose
 
-__all__ = ["pad_rows", "track_paths", "track_paths_serial"]
+__all__ = ["pad_rows", "track_paths"]
 
 TWO_PI = 2.0 * math.pi
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
@@ -423,21 +422,6 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, v
     Bn = cps.shape[0]
     U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed = _outputs(Bn, grid_sample, cap)
     for b in prange(Bn):
-        _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
-              max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
-              rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed)
-    return U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed
-
-
-@njit(cache=True)
-def track_paths_serial(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits,
-                       tol, max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans,
-                       flange, pos_tol, rot_tol, cap):
-    """:func:`track_paths` in the calling thread: for one path, and in a forked child of a process that ran a
-    parallel kernel (where the OpenMP threading layer cannot start)."""
-    Bn = cps.shape[0]
-    U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed = _outputs(Bn, grid_sample, cap)
-    for b in range(Bn):
         _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
               max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
               rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed)

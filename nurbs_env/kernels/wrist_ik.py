@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["branch_solve", "closed_form_batch", "closed_form_serial", "geometry_constants", "nearest_solve", "quaternion_matrix"]
+__all__ = ["branch_solve", "closed_form_batch", "geometry_constants", "nearest_solve", "quaternion_matrix"]
 
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
@@ -212,13 +212,3 @@ def closed_form_batch(poses, q_ref, g, branch, limits, tol):
         solve_pose(poses[i], q_ref[i], g, branch, limits, tol, out[i])
     return out
 
-
-@njit(cache=True)
-def closed_form_serial(poses, q_ref, g, branch, limits, tol):
-    """:func:`closed_form_batch` in the calling thread (few poses; a forked child of a process that ran a parallel
-    kernel)."""
-    K = poses.shape[0]
-    out = np.empty((K, 6))
-    for i in range(K):
-        solve_pose(poses[i], q_ref[i], g, branch, limits, tol, out[i])
-    return out
