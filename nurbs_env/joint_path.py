@@ -509,13 +509,14 @@ def closed_form(mdh, joint_limits: Tensor, branch: int | None) -> Callable[[Tens
     """(poses (..., 7), q_ref (..., dof)) -> (..., dof): one branch of the closed form, or the nearest one."""
 
     def solve(poses: Tensor, q_ref: Tensor) -> Tensor:
-        if use_compiled(poses, q_ref, joint_limits):
+        if (poses.shape[-1] == 7 and q_ref.shape == (*poses.shape[:-1], 6)
+                and use_compiled(poses, q_ref, joint_limits)):  # else the torch path, which checks the input
             from .kernels.wrist_ik import closed_form_batch
 
             shape = poses.shape[:-1]
             q = closed_form_batch(np.ascontiguousarray(poses.reshape(-1, 7).numpy()),
-                                  np.ascontiguousarray(q_ref.expand(*shape, q_ref.shape[-1]).reshape(-1, 6).numpy()),
-                                  _constants(mdh), -1 if branch is None else branch,
+                                  np.ascontiguousarray(q_ref.reshape(-1, 6).numpy()),
+                                  _constants(mdh_geometry(mdh)), -1 if branch is None else branch,
                                   np.ascontiguousarray(joint_limits.numpy()), math.sqrt(torch.finfo(poses.dtype).eps))
             return torch.from_numpy(q).reshape(*shape, 6)
         pose = torch.zeros(*poses.shape[:-1], 4, 4, dtype=poses.dtype, device=poses.device)
