@@ -29,6 +29,10 @@ values depend on n. Here the joint path is the continuous IK solution of the cur
 
 The result (:class:`JointPath`) holds the joints at the n samples and the refined path
 (:class:`RefinedPath`: padded rows, batch first), from which the cost terms are summed.
+
+On the CPU in float64 (:func:`use_compiled`) the same stage runs as one compiled loop per path
+(:func:`compiled_joint_path`, :mod:`nurbs_env.kernels.joint_tracking`): the same points and verdicts, the
+joints equal to rounding (joints 4 and 6 to the closed form's conditioning eps / |sin q5| near the pole).
 """
 
 from __future__ import annotations
@@ -46,7 +50,6 @@ import torch
 from torch import Tensor
 
 from . import kernels
-
 from .path import WRIST, continuous_joint_path, interpolate_joints, resplit_singular_wrists, wrap_into_limits
 from .robots.analytic_ik import branch_solution, ik_candidates, mdh_geometry, nearest_solution
 from .rotations import quaternion_to_matrix

@@ -29,8 +29,8 @@ from . import cost
 from .collision import ArmObstacleModel, samples_in_collision
 from .nurbs import DEGREE, NurbsPath, bspline_basis
 from .joint_path import (
-    Curves, JointPath, TrackingGrid, compiled_joint_path, refined_joint_path, use_compiled, robot_mdh, sampled_joint_path, singular_via_points,
-    solve_joint_path, via_branch,
+    Curves, JointPath, TrackingGrid, compiled_joint_path, refined_joint_path, robot_mdh, sampled_joint_path,
+    singular_via_points, solve_joint_path, use_compiled, via_branch,
 )
 from .path import interpolate_joints
 from .robots import Robot, kr15
@@ -300,8 +300,9 @@ class PathProblem:
 
         ``ik.method = "analytic"`` (default): the continuous IK solution refined where a joint moves
         more than :data:`~nurbs_env.joint_path.MAX_STEP` (:func:`~nurbs_env.joint_path.refined_joint_path`);
-        the paper's iterative IK runs at the n samples from it and decides f_s. ``"iterative"``: the
-        paper's damped pseudo-inverse IK alone at the n samples, chained sample to sample (not refined).
+        the paper's iterative IK runs at the n samples from it and decides f_s; on the CPU in float64 as
+        compiled kernels (:func:`~nurbs_env.joint_path.compiled_joint_path`, the same results). ``"iterative"``:
+        the paper's damped pseudo-inverse IK alone at the n samples, chained sample to sample (not refined).
         """
         ik = self.ik
         B = weights.shape[0]

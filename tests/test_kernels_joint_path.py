@@ -142,7 +142,8 @@ def _random_problems(robot):
     # via point 3 on another shoulder or elbow: no shared branch, the closed form takes the nearest solution
     via = torch.tensor(free[0].via_joints, dtype=torch.float64)
     cand, valid = ik_candidates(robot.fk(via), robot_mdh(robot), via)
-    other = next(k for k in range(8) if bool(valid[3, k]) and float(_angle_gap(cand[3, k, :3], via[3, :3]).abs().max()) > 0.1)
+    other = next(k for k in range(8)
+                 if bool(valid[3, k]) and float(_angle_gap(cand[3, k, :3], via[3, :3]).abs().max()) > 0.1)
     via[3] = cand[3, other]
     mixed = dataclasses.replace(free[0], name="mixed-branches", via_joints=tuple(map(tuple, via.tolist())),
                                 via_poses=None, witness=None)

@@ -222,7 +222,8 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
                             c_new = b - INV_PHI * (b - a)
                             d_new = c
                             x = c_new
-                        _solve_at(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, pose, scratch, sol)
+                        _solve_at(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, pose, scratch,
+                                  sol)
                         _nearest_equivalent(q[k], sol, eq)
                         fx = sign * eq[j]
                         if right:
@@ -404,7 +405,8 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, v
 
     Args:
         cps: (B, m, 7) control points; ws: (B, m) weights; knots: (m + degree + 1,); degree: p.
-        grid_u, grid_side (int64), grid_sample (bool): (n0,) the tracking grid (:class:`~nurbs_env.joint_path.TrackingGrid`).
+        grid_u, grid_side (int64), grid_sample (bool): (n0,) the tracking grid
+            (:class:`~nurbs_env.joint_path.TrackingGrid`).
         u_via: (K,), via_joints: (K, 6) [rad]: the references of the closed form's free angles.
         g: (15,) closed-form geometry; branch: 0..7 or -1 (nearest within ``limits`` (2, 6) [rad]).
         tol: the singular band; max_step [rad], max_rounds, min_du: the refinement's bounds.

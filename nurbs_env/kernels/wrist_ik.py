@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["branch_solve", "closed_form_batch", "geometry_constants", "nearest_solve", "quaternion_matrix"]
+__all__ = ["branch_solve", "closed_form_batch", "geometry_constants", "nearest_solve", "quaternion_matrix", "solve_pose"]
 
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
@@ -48,7 +48,8 @@ def _wrap(x):
 
 @njit(cache=True, nogil=True)
 def quaternion_matrix(w, x, y, z, R):
-    """R (3, 3) out: the rotation of the quaternion (w, x, y, z), as :func:`nurbs_env.rotations.quaternion_to_matrix`."""
+    """R (3, 3) out: the rotation of the quaternion (w, x, y, z), as
+    :func:`nurbs_env.rotations.quaternion_to_matrix`."""
     s = 2.0 / (w * w + x * x + y * y + z * z)
     xx, yy, zz = s * x * x, s * y * y, s * z * z
     xy, xz, yz = s * x * y, s * x * z, s * y * z
@@ -121,7 +122,6 @@ def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
     q2 = math.atan2(z, u) - math.atan2(length * math.sin(beta), g[G_A2] + length * math.cos(beta))
     q23 = q2 + q3
     c23, s23 = math.cos(q23), math.sin(q23)
-    ca3, sa3 = g[G_CA3], g[G_SA3]
     m00, m01, m02, m10, m11, m12, m22 = _wrist_matrix(
         1.0 - yy - zz, xy - wz, xz + wy, xy + wz, 1.0 - xx - zz, yz - wx, xz - wy, yz + wx, 1.0 - xx - yy,
         ca0, sa0, c1, s1, shoulder, c23, s23, g[G_CA3], g[G_SA3])
