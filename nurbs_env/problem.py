@@ -29,8 +29,8 @@ from . import cost
 from .collision import ArmObstacleModel, samples_in_collision
 from .nurbs import DEGREE, NurbsPath, bspline_basis
 from .joint_path import (
-    JointPath, TrackingGrid, refined_joint_path, robot_mdh, sampled_joint_path, singular_via_points,
-    solve_joint_path, via_branch,
+    Curves, JointPath, TrackingGrid, compiled_joint_path, refined_joint_path, robot_mdh, sampled_joint_path,
+    singular_via_points, solve_joint_path, use_compiled, via_branch,
 )
 from .path import interpolate_joints
 from .robots import Robot, kr15
@@ -300,8 +300,9 @@ class PathProblem:
 
         ``ik.method = "analytic"`` (default): the continuous IK solution refined where a joint moves
         more than :data:`~nurbs_env.joint_path.MAX_STEP` (:func:`~nurbs_env.joint_path.refined_joint_path`);
-        the paper's iterative IK runs at the n samples from it and decides f_s. ``"iterative"``: the
-        paper's damped pseudo-inverse IK alone at the n samples, chained sample to sample (not refined).
+        the paper's iterative IK runs at the n samples from it and decides f_s; on the CPU in float64 as
+        compiled kernels (:func:`~nurbs_env.joint_path.compiled_joint_path`, the same results). ``"iterative"``:
+        the paper's damped pseudo-inverse IK alone at the n samples, chained sample to sample (not refined).
         """
         ik = self.ik
         B = weights.shape[0]
@@ -313,6 +314,12 @@ class PathProblem:
             jp, poses = twin.joint_path(w64, twin.curve(w64))
             return _cast(jp, self.dtype), poses.to(self.dtype)
         pose_at = lambda rows, u: self.poses_at(weights, control_points, rows, u)  # noqa: E731
+        if ik.method == "analytic" and use_compiled(weights, control_points, self.via_joints):
+            return compiled_joint_path(
+                self.robot, Curves(control_points, weights, self._nurbs.knots, DEGREE), self._grid, self._nurbs.u_via,
+                self.via_joints, branch=self._branch, max_iterations=ik.max_iterations, pos_tol=ik.pos_tol,
+                rot_tol=ik.rot_tol, damping=ik.damping,
+            )
         if ik.method == "analytic":
             grid = _unit_quaternions(self._nurbs.points_on(control_points, weights, self._grid_basis))  # (B, n0, 7)
             return refined_joint_path(
