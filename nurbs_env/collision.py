@@ -34,15 +34,18 @@ the obstacle table are validated at the public functions.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 
 import torch
 from torch import Tensor
 
 __all__ = [
+    "CHORD_SAFETY",
     "DEFAULT_ITERATIONS",
     "DEFAULT_TOLERANCE",
     "ArmObstacleModel",
+    "CurveSolver",
     "MotionClearance",
     "as_cylinders",
     "capsule_clearance",
@@ -60,6 +63,13 @@ DEFAULT_TOLERANCE = 1e-4
 DEFAULT_GRAZE = 1e-6
 _MAX_DEPTH = 48  # bisection levels of a motion at most (the tolerance stops it long before)
 _CHUNK = 32768  # elements per chunk of the CPU bisection loop (cache-sized working set)
+#: Factor on the chord's midpoint deviation from the curve's IK taken as its bound (see
+#: :meth:`ArmObstacleModel.curve_clearance`).
+CHORD_SAFETY = 2.0
+_MAX_CHORD_ROUNDS = 40  # halvings in u of a motion at most (1e-14 in u after 40)
+
+#: ``(rows (K,), u (K,), near (K, dof)) -> (K, dof)``: the IK of curve ``rows[i]`` at ``u[i]``, nearest ``near[i]``.
+CurveSolver = Callable[[Tensor, Tensor, Tensor], Tensor]
 
 
 def as_cylinders(cylinders, like: Tensor) -> Tensor:
@@ -616,6 +626,115 @@ class ArmObstacleModel:
             idx = keep.nonzero().squeeze(1)
             seg, t0, lo_a, lo_b, hi_a, hi_b = (x[idx] for x in (seg, t0, lo_a, lo_b, hi_a, hi_b))
         return out
+
+    # ------------------------------------------------------------------ the curve between the points
+
+    def curve_clearance(self, joints: Tensor, u: Tensor, solve: CurveSolver, *, count: Tensor | None = None,
+                        motion: MotionClearance | None = None) -> MotionClearance:
+        """:meth:`motion_clearance` of joint paths that sample a curve's IK, with each motion refined in u
+        until the straight chord stands for the curve's own motion.
+
+        Between two points of a joint path the arm follows the IK of the curve, ``q(u)``, not the straight
+        joint-space chord that :meth:`motion_clearance` certifies; the two differ by up to about 1 cm at
+        the refined path's spacing (:data:`~nurbs_env.joint_path.MAX_STEP`). Any point of the arm moves by
+        at most ``sum_j |dq_j| R_j`` between two configurations (``reach``), and the clearance is
+        1-Lipschitz in the points, so the chord's certified minimum c is within ``D`` of the curve's,
+        where ``D`` bounds ``sum_j R_j |q_j(u) - chord_j(u)|`` over the motion. The estimate used is
+        ``D = CHORD_SAFETY x`` that sum at the midpoint ``u_m`` (``q(u_m)`` solved by ``solve``): for a
+        locally quadratic ``q(u)`` the midpoint deviation of the linear interpolant is its maximum (the
+        factor covers the higher-order terms; it falls 4x per halving). A motion is split at ``u_m``
+        (the IK point inserted, both halves certified as chords, and so on, all flagged motions of all
+        paths at once) while
+
+        - its sign is open: ``|c| <= D``, neither end configuration collides, and ``D > graze``;
+        - it may hold the path's minimum: ``c - D`` below the least clearance of a configuration of the
+          path (the points and those inserted: attained on the curve) less ``tolerance``, and
+          ``D > tolerance``.
+
+        So the reported minimum is within about ``2 tolerance`` below and ``tolerance`` above the
+        curve's (the chord certificate's accuracy plus the deviation left).
+
+        Motions whose clearance stays beyond their length ``L_k = sum_j |dq_j| R_j`` of 0 (and of the
+        path's minimum) are not looked at: the curve's deviation from the chord is taken to be below
+        the chord's own length (a curve that leaves the chord by more than the chord's length between
+        two points of a path refined to joint steps of 0.2 rad is not a case the refined path allows).
+        Zero-length motions in u (a self-motion at a via point, which is the straight joint motion,
+        and the rows' padding) are left as chords.
+
+        Args:
+            joints: (B, m, dof) [rad] the joint path, chained (a refined joint path).
+            u: (B, m) the curve parameter of each point, non-decreasing along each row.
+            solve: ``(rows (K,), u (K,), near (K, dof)) -> (K, dof)`` the curve's IK at ``u`` of path
+                ``rows``, the equivalent (wrist flip, 2 pi turns) nearest ``near``.
+            count: (B,) int64 points per row before the padding (default: all m).
+            motion: :meth:`motion_clearance` of ``joints`` if already computed.
+
+        Returns:
+            :class:`MotionClearance`: ``points`` those of ``joints``; ``segments[:, k]`` the least
+            clearance over motion k including the points inserted inside it (so the per-sample rule of
+            :func:`samples_in_collision` holds unchanged); ``configurations`` counts the inserted ones.
+        """
+        self._check_joints(joints, min_ndim=3, shape="(B, m, dof)")
+        B, m = joints.shape[:2]
+        if not isinstance(u, Tensor) or tuple(u.shape) != (B, m) or u.dtype != joints.dtype:
+            raise ValueError(f"u must be a tensor of shape (B, m) = ({B}, {m}) and dtype {joints.dtype}; got "
+                             + (f"{u.dtype} of shape {tuple(u.shape)}" if isinstance(u, Tensor) else type(u).__name__))
+        if motion is None:
+            motion = self.motion_clearance(joints)
+        if m == 1 or self.obstacles.shape[0] == 0:
+            return motion
+        k = len(self.reach)
+        q = joints[..., :k]
+        seg_c = motion.segments  # (B, m-1)
+        ends_hit = (motion.points[:, :-1] < 0) | (motion.points[:, 1:] < 0)  # (B, m-1) the motion's sample is hit
+        length = ((q[:, 1:] - q[:, :-1]).abs() * self.reach).sum(-1)  # (B, m-1) [m]
+        best = motion.points.amin(dim=1)  # (B,) least clearance of a configuration on the curve (attained)
+        moving = u[:, 1:] > u[:, :-1]
+        if count is not None:
+            moving &= torch.arange(m - 1, device=u.device) < (count - 1)[:, None]
+        near_zero = (seg_c.abs() <= length) & ~ends_hit
+        near_min = seg_c - length < best[:, None] - self.tolerance
+        rows, cols = (moving & (near_zero | near_min)).nonzero(as_tuple=True)  # (S,) each
+        segments = seg_c.clone()
+        counts = motion.configurations.clone()
+        if rows.numel() == 0:
+            return replace(motion, segments=segments)
+        segments[rows, cols] = math.inf  # rebuilt from the pieces
+        owner = rows * (m - 1) + cols  # (S,) flat index of each piece's motion
+        u0, u1 = u[rows, cols], u[rows, cols + 1]
+        q0, q1 = joints[rows, cols], joints[rows, cols + 1]  # (S, dof)
+        c, hit = seg_c[rows, cols], ends_hit[rows, cols]
+        flat = segments.view(-1)
+        for depth in range(_MAX_CHORD_ROUNDS + 1):
+            if owner.numel() == 0:
+                break
+            um = 0.5 * (u0 + u1)
+            mid = 0.5 * (q0 + q1)
+            qm = solve(rows, um, mid)  # (S, dof) the curve's IK at the midpoints
+            deviation = CHORD_SAFETY * ((qm[:, :k] - mid[:, :k]).abs() * self.reach).sum(-1)  # (S,) D [m]
+            open_sign = (c.abs() <= deviation) & ~hit & (deviation > self.graze)
+            open_min = (c - deviation < best[rows] - self.tolerance) & (deviation > self.tolerance)
+            split = (open_sign | open_min) & (um > u0) & (um < u1)
+            if depth == _MAX_CHORD_ROUNDS:
+                split = torch.zeros_like(split)
+            done = ~split
+            flat.scatter_reduce_(0, owner[done], c[done], "amin")
+            idx = split.nonzero().squeeze(1)  # (S',)
+            if idx.numel() == 0:
+                break
+            rows, owner, u0, um, u1 = rows[idx], owner[idx], u0[idx], um[idx], u1[idx]
+            q0, qm, q1 = q0[idx], qm[idx], q1[idx]
+            halves = self.motion_clearance(torch.stack([q0, qm, q1], 1))  # (S', 3) points, (S', 2) segments
+            counts.add_(torch.bincount(rows, weights=(halves.configurations - 2).to(counts.dtype),
+                                       minlength=B).to(counts.dtype))
+            best.scatter_reduce_(0, rows, halves.points.amin(dim=1), "amin")  # the least is exact
+            hit_mid = halves.points[:, 1] < 0  # (S',) the inserted configuration collides
+            rows, owner = torch.cat([rows, rows]), torch.cat([owner, owner])
+            c = torch.cat([halves.segments[:, 0], halves.segments[:, 1]])  # left halves, then right halves
+            hit = torch.cat([(halves.points[:, 0] < 0) | hit_mid, hit_mid | (halves.points[:, 2] < 0)])
+            u0, u1 = torch.cat([u0, um]), torch.cat([um, u1])
+            q0, q1 = torch.cat([q0, qm]), torch.cat([qm, q1])
+        return MotionClearance(points=motion.points, segments=segments, configurations=counts)
 
 
 def _min_over_links(x: Tensor) -> Tensor:

@@ -29,8 +29,8 @@ from . import cost
 from .collision import ArmObstacleModel, samples_in_collision
 from .nurbs import DEGREE, NurbsPath, bspline_basis
 from .joint_path import (
-    JointPath, TrackingGrid, refined_joint_path, robot_mdh, sampled_joint_path, singular_via_points,
-    solve_joint_path, via_branch,
+    JointPath, TrackingGrid, _nearest_equivalent, closed_form, refined_joint_path, robot_mdh, sampled_joint_path,
+    singular_via_points, solve_joint_path, via_branch,
 )
 from .path import interpolate_joints
 from .robots import Robot, kr15
@@ -276,7 +276,7 @@ class PathProblem:
         control_points = self.curve(w)
         jp, poses = self.joint_path(w, control_points)
         timing = self.timing(jp)
-        collisions, clearance = self.collisions(jp)
+        collisions, clearance = self.collisions(jp, w, control_points)
         terms = self.cost_terms(jp, timing, collisions)
         total = sum(terms.values())
         out = dict(weights=w, fitness=cost.fitness(total), cost=total, terms=terms,
@@ -341,11 +341,34 @@ class PathProblem:
         acceleration and torque limits) and its trajectory."""
         return self.time_law(jp.refined.u, jp.refined.joints)
 
-    def collisions(self, jp: JointPath) -> tuple[Tensor, Tensor]:
+    def collisions(self, jp: JointPath, weights: Tensor, control_points: Tensor) -> tuple[Tensor, Tensor]:
         """Samples in collision (B,) int64 and the clearance (B,) [m] of the arm along the refined joint
-        path: every configuration of it and the straight joint-space motion between neighbours,
-        certified (:meth:`_collisions`)."""
-        return self._collisions(jp.refined.joints, jp.refined.sample_index)
+        path: every configuration of it and the motion between neighbours, certified
+        (:meth:`_collisions`). With ``ik.method = "analytic"`` that motion is the curve's own IK: each
+        motion is refined in u (the IK solved at inserted points, :meth:`curve_solver`) until its
+        straight joint-space chord decides it (:meth:`~nurbs_env.collision.ArmObstacleModel.curve_clearance`);
+        the inserted points serve the verdicts and the clearance only (f_q, f_t are summed over
+        ``jp.refined``). With ``"iterative"`` the motion is the straight chord between the samples.
+
+        Args:
+            jp: :meth:`joint_path`'s result; weights (B, 16), control_points (B, 16, 7): its curves.
+        """
+        refined = jp.refined
+        solve = self.curve_solver(weights, control_points) if self.ik.method == "analytic" else None
+        return self._collisions(refined.joints, refined.sample_index, u=refined.u, count=refined.count, solve=solve)
+
+    def curve_solver(self, weights: Tensor, control_points: Tensor):
+        """The IK of the curves at any u, ``(rows (K,), u (K,), near (K, 6)) -> (K, 6)`` [rad]: the closed
+        form of the via points' branch at ``poses_at(rows, u)`` (reference joints interpolated from the via
+        points, as :func:`~nurbs_env.joint_path.refined_joint_path` solves), the equivalent (wrist flip,
+        2 pi turns) nearest ``near`` (a :data:`~nurbs_env.collision.CurveSolver`)."""
+        solve = closed_form(robot_mdh(self.robot), self.robot.joint_limits, self._branch)
+
+        def at(rows: Tensor, u: Tensor, near: Tensor) -> Tensor:
+            poses = self.poses_at(weights, control_points, rows, u)  # (K, 7)
+            return _nearest_equivalent(near, solve(poses, interpolate_joints(u, self._nurbs.u_via, self.via_joints)))
+
+        return at
 
     def ik_feasible(self, jp: JointPath) -> Tensor:
         """(B,) bool: IK converged at every sample, the path fits the ranges and has no jump (f_s = 0)."""
@@ -427,19 +450,25 @@ class PathProblem:
             q_prev = q
         return torch.stack(rows)
 
-    def _collisions(self, joints: Tensor, sample_index: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    def _collisions(self, joints: Tensor, sample_index: Tensor | None = None, *, u: Tensor | None = None,
+                    count: Tensor | None = None, solve=None) -> tuple[Tensor, Tensor]:
         """Samples in collision (B,) and clearance (B,) [m] along joint paths (B, m, dof).
 
         ``joints`` are the samples (``sample_index`` None) or a finer joint path through them, with
         ``sample_index`` (B, n) the samples' positions in it (e.g. ``jp.refined.joints`` and
-        ``jp.refined.sample_index``; padded rows are fine). The motion between consecutive
-        configurations is the straight line in joint space, certified by
-        :meth:`~nurbs_env.collision.ArmObstacleModel.motion_clearance`; sample i counts as in collision
-        when anything from it up to and including sample i+1 collides
+        ``jp.refined.sample_index``; padded rows are fine). Without ``solve`` the motion between
+        consecutive configurations is the straight line in joint space, certified by
+        :meth:`~nurbs_env.collision.ArmObstacleModel.motion_clearance`; with ``solve`` (a
+        :data:`~nurbs_env.collision.CurveSolver`), ``u`` (B, m) and ``count`` (B,) it is the curve's IK,
+        certified by :meth:`~nurbs_env.collision.ArmObstacleModel.curve_clearance`. Sample i counts as in
+        collision when anything from it up to and including sample i+1 collides
         (:func:`~nurbs_env.collision.samples_in_collision`); clearance is the minimum over the whole
         continuous motion.
         """
-        motion = self.collision_model.motion_clearance(joints)
+        if solve is None:
+            motion = self.collision_model.motion_clearance(joints)
+        else:
+            motion = self.collision_model.curve_clearance(joints, u, solve, count=count)
         if sample_index is None:
             sample_index = torch.arange(joints.shape[1], device=joints.device).expand(joints.shape[0], -1)  # (B, n)
         hit = samples_in_collision(motion.points, motion.segments, sample_index)  # (B, n)

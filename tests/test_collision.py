@@ -23,6 +23,7 @@ from nurbs_env.collision import (
     samples_in_collision,
     segment_cylinder_distance,
 )
+from nurbs_env import PathProblem
 from nurbs_env.robots import kr15
 
 F64 = torch.float64
@@ -619,33 +620,31 @@ def grazing(one_torch_thread):
     return problem, weights
 
 
-def subdivided(joints: torch.Tensor, sample_index: torch.Tensor, parts: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Each straight motion of joint paths (B, m, 6) cut into ``parts``: (B, parts (m-1) + 1, 6), and the
-    samples' new positions (B, n)."""
-    B, m, _ = joints.shape
-    t = torch.arange(parts, dtype=joints.dtype)[:, None] / parts  # (parts, 1)
-    fine = joints[:, :-1, None] + t * (joints[:, 1:, None] - joints[:, :-1, None])  # (B, m-1, parts, 6)
-    return torch.cat([fine.reshape(B, -1, 6), joints[:, -1:]], 1), parts * sample_index
-
-
 def test_collision_counts_on_grazing_paths_equal_a_check_at_4951_samples(grazing):
-    """The problem's collision count k, verdict and clearance at n = 100 equal a check of the same joint
-    path at 4,951 configurations (every 50th is a sample; 49 between consecutive samples on the motion
-    that the problem checks between them, each motion then certified): the collision certification alone.
-    (The joint path checked is the one at the samples, ``jp.joints``; ``collisions(jp)`` checks it.)"""
+    """On >= 300 grazing paths the problem's collision count k, verdict and clearance at n = 100 (its
+    refined joint path, each motion refined in u until the chord stands for the curve's IK) equal those
+    of the same curves sampled at n = 4,951 (every 50th sample is a sample of 100), tracked by that
+    problem's own joint path and checked as straight chords between its refined points (no curve
+    refinement: at 50x the samples the chords deviate from the curve by ~1e-8 m), counted on the
+    n = 100 samples."""
     problem, weights = grazing
-    jp, _ = problem.joint_path(weights, problem.curve(weights))
-    k, clearance = problem.collisions(jp)
-    B, n = jp.joints.shape[:2]
-    joints, index = jp.joints, torch.arange(n).expand(B, n)
-    dense, dense_index = subdivided(joints, index, 50)
-    assert dense.shape[1] == 4951
-    m = problem.collision_model.motion_clearance(dense)
-    k_dense = samples_in_collision(m.points, m.segments, dense_index).sum(1)  # (B,)
-    print(f"{B} grazing paths ({int((clearance < 0).sum())} colliding): k mismatches {int((k != k_dense).sum())}, "
-          f"max clearance error {float((clearance - m.clearance).abs().max()):.2e} m")
-    assert (clearance.abs() < 0.02).all() and (clearance < 0).sum() > 50 and (clearance > 0).sum() > 50
+    control_points = problem.curve(weights)
+    jp, _ = problem.joint_path(weights, control_points)
+    k, clearance = problem.collisions(jp, weights, control_points)
+    fine = PathProblem(dataclasses.replace(problem.scenario, n_samples=4951))
+    jp_fine, _ = fine.joint_path(weights, fine.curve(weights))
+    assert torch.allclose(fine._nurbs.u[::50], problem._nurbs.u, atol=1e-15, rtol=0)
+    m = fine.collision_model.motion_clearance(jp_fine.refined.joints)
+    k_dense = samples_in_collision(m.points, m.segments, jp_fine.refined.sample_index[:, ::50]).sum(1)  # (B,)
+    chord_k, chord_clearance = problem._collisions(jp.refined.joints, jp.refined.sample_index)  # chords only
+    B = weights.shape[0]
+    print(f"{B} grazing paths ({int((clearance < 0).sum())} colliding): k mismatches {int((k != k_dense).sum())} "
+          f"(chords alone: {int((chord_k != k_dense).sum())}), max clearance error "
+          f"{float((clearance - m.clearance).abs().max()):.2e} m (chords alone: "
+          f"{float((chord_clearance - m.clearance).abs().max()):.2e} m)")
+    assert B >= 300 and (clearance.abs() < 0.02).all()
+    assert (m.clearance < 0).sum() > 50 and (m.clearance > 0).sum() > 50
     assert torch.equal(k, k_dense)
     assert torch.equal(k == 0, k_dense == 0)
     assert (clearance - m.clearance).abs().max() <= 5e-4
-    assert (clearance - m.clearance).abs().max() <= 2 * DEFAULT_TOLERANCE  # in fact within the tolerance
+    assert (clearance - m.clearance).abs().max() <= 2 * DEFAULT_TOLERANCE  # in fact within the tolerances
