@@ -37,8 +37,11 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 
+import numpy as np
 import torch
 from torch import Tensor
+
+from . import kernels
 
 __all__ = [
     "CHORD_SAFETY",
@@ -562,6 +565,8 @@ class ArmObstacleModel:
             raise ValueError(f"joints must have shape (B, m, {self.dof}) with m >= 1 [rad]; got shape "
                              f"{tuple(joints.shape)}")
         B, m, _ = joints.shape
+        if m > 1 and self.obstacles.shape[0] > 0 and kernels.use_kernels(joints, self.reach, self.obstacles):
+            return self._motion_clearance_kernel(joints)
         q = joints[..., : len(self.reach)]  # (B, m, k)
         # exact wherever a configuration could be the path's minimum or in collision
         lower, upper = self._clearance(q, lambda up: up.amin(dim=1, keepdim=True).clamp(min=0.0).expand_as(up))
@@ -574,6 +579,33 @@ class ArmObstacleModel:
         lipschitz = (dq.abs() * self.reach).sum(dim=-1)  # (F,) [m]
         segments = self._refine(q0, dq, lipschitz, lower, upper, counts)  # (F,)
         return MotionClearance(points=lower, segments=segments.reshape(B, m - 1), configurations=counts)
+
+    def _kernel_constants(self) -> tuple:
+        """The model as the plain arrays of :mod:`nurbs_env.kernels.arm_clearance` (built once per model)."""
+        cached = self.__dict__.get("_kernel_arrays")
+        if cached is None:
+            from .kernels.forward_kinematics import arm_constants
+
+            rot, trans, _ = arm_constants(self.chain)
+            centred = torch.stack(_centred(self.obstacles), dim=-1)  # (M, 5): x0, y0, zc, r, hz
+            cached = (rot, trans, self.links.numpy().astype(np.int64), self.reach.numpy().copy(),
+                      np.ascontiguousarray(centred.numpy()))
+            object.__setattr__(self, "_kernel_arrays", cached)
+        return cached
+
+    def _motion_clearance_kernel(self, joints: Tensor) -> MotionClearance:
+        """:meth:`motion_clearance` by the compiled kernel (CPU float64, m >= 2, M >= 1)."""
+        from .kernels import arm_clearance
+
+        B, m, _ = joints.shape
+        q = np.ascontiguousarray(joints[..., : len(self.reach)].detach().numpy())  # (B, m, k)
+        points, segments = np.empty((B, m)), np.empty((B, m - 1))
+        counts = np.empty(B, dtype=np.int64)
+        kernels.match_torch_threads()
+        arm_clearance.motion_clearance(*self._kernel_constants(), self.link_radius, self.end_point, self.tolerance,
+                                       self.graze, self.iterations, _MAX_DEPTH, q, points, segments, counts)
+        return MotionClearance(points=torch.from_numpy(points), segments=torch.from_numpy(segments),
+                               configurations=torch.from_numpy(counts))
 
     def _refine(self, q0: Tensor, dq: Tensor, lipschitz: Tensor, lower: Tensor, upper: Tensor,
                 counts: Tensor) -> Tensor:
@@ -789,6 +821,16 @@ def samples_in_collision(points: Tensor, segments: Tensor, sample_index: Tensor)
                          + (f"{sample_index.dtype} of shape {tuple(sample_index.shape)}"
                             if isinstance(sample_index, Tensor) else type(sample_index).__name__))
     s = sample_index
+    if kernels.use_kernels(points, segments, s):
+        from .kernels import arm_clearance
+
+        hit = np.empty(tuple(s.shape), dtype=np.bool_)
+        kernels.match_torch_threads()
+        bad = arm_clearance.samples_in_collision(np.ascontiguousarray(points.detach().numpy()),
+                                                 np.ascontiguousarray(segments.detach().numpy()),
+                                                 np.ascontiguousarray(s.numpy()), hit)
+        if bad < 0:
+            return torch.from_numpy(hit)
     if not (bool((s[:, 0] == 0).all()) and bool((s[:, -1] <= m - 1).all()) and bool((s[:, 1:] > s[:, :-1]).all())):
         raise ValueError(f"sample_index must increase strictly along each row from 0 to at most m - 1 = {m - 1}; "
                          f"got rows from {s[:, 0].tolist()[:3]} to {s[:, -1].tolist()[:3]} ...")
