@@ -64,6 +64,7 @@ DEFAULT_ITERATIONS = 32
 DEFAULT_TOLERANCE = 1e-4
 #: Width [m] of the band around 0 in which a motion's sign may stay unresolved (it then counts as colliding).
 DEFAULT_GRAZE = 1e-6
+_FLAT = 1e-12  # [m] a segment rising (or moving sideways) this little counts as horizontal (vertical)
 _MAX_DEPTH = 48  # bisection levels of a motion at most (the tolerance stops it long before)
 _CHUNK = 32768  # elements per chunk of the CPU bisection loop (cache-sized working set)
 #: Factor on the chord's midpoint deviation from the curve's IK taken as its bound (see
@@ -192,7 +193,7 @@ def segment_cylinder_distance(
         if closed_form:
             t, exact, _, _ = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
             t_z = (-az / dz).nan_to_num_(0.0).clamp_(0.0, 1.0)  # nearest mid-height (vertical segments)
-            t = torch.where(dx.eq(0) & dy.eq(0), t_z, t)
+            t = torch.where(torch.addcmul(dx * dx, dy, dy) <= _FLAT * _FLAT, t_z, t)  # as _closed_form's vertical
             t = _bisect_where(~exact, t, (ax, ay, az, dx, dy, dz, r, hz), iterations)
         else:
             t = _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations)
@@ -219,17 +220,19 @@ def _closed_form(ax, ay, az, dx, dy, dz, r, hz) -> tuple[Tensor, Tensor, Tensor,
     non-decreasing in each excess, so ``t`` minimises ``f`` where ``f(t) = radial(t)`` (the axial excess
     at ``t`` <= 0 and <= the radial one), where the segment is horizontal (axial excess constant), and a
     vertical segment (radial excess constant; zero-length ones included) is minimised at its least
-    axial excess.
+    axial excess. "Horizontal" and "vertical" allow ``_FLAT`` = 1e-12 m of the other direction (the
+    value is then exact to that), so that rounding in the joint origins (a KR15 shoulder link is
+    horizontal in every configuration) does not decide which branch runs.
     """
     k1 = torch.addcmul(dx * dx, dy, dy)  # |d_xy|^2, (..., 1)
     t = torch.addcmul(ax * dx, ay, dy).div_(k1).neg_().nan_to_num_(0.0).clamp_(0.0, 1.0)  # 0/0: vertical
     radial = _norm2(torch.addcmul(ax, t, dx), torch.addcmul(ay, t, dy)) - r  # least radial excess
     bz = az + dz
     axial_min = torch.minimum(az, bz).clamp_(min=0.0) - torch.maximum(az, bz).clamp_(max=0.0) - hz  # least |z| - hz
-    vertical = k1 == 0  # (..., 1)
+    vertical = k1 <= _FLAT * _FLAT  # (..., 1)
     axial = torch.where(vertical, axial_min, torch.addcmul(az, t, dz).abs_() - hz)  # at the candidate point
     upper = torch.maximum(radial, axial).clamp_(max=0.0) + _norm2(radial.clamp(min=0.0), axial.clamp(min=0.0))
-    exact = ((axial <= 0.0) & (axial <= radial)) | vertical | (dz == 0)
+    exact = ((axial <= 0.0) & (axial <= radial)) | vertical | (dz.abs() <= _FLAT)
     lower = torch.where(exact, upper, torch.maximum(radial, axial_min))
     return t, exact, upper, lower
 

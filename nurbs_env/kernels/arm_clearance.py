@@ -26,6 +26,7 @@ __all__ = ["motion_clearance", "samples_in_collision"]
 _TINY = 2.2250738585072014e-308  # torch.finfo(float64).tiny: the clamp of the 2-norm
 _DELTA = math.sqrt(_TINY)  # tie-break of the bisection's subgradient (collision._bisect)
 _INF = math.inf
+_FLAT = 1e-12  # collision._FLAT
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -79,13 +80,13 @@ def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
     radial = _norm2(ax + t * dx, ay + t * dy) - r
     bz = az + dz
     axial_min = max(min(az, bz), 0.0) - min(max(az, bz), 0.0) - hz
-    vertical = k1 == 0.0
+    vertical = k1 <= _FLAT * _FLAT
     axial = axial_min if vertical else abs(az + t * dz) - hz
     inside = max(radial, axial)
     if inside > 0.0:
         inside = 0.0
     upper = inside + _norm2(max(radial, 0.0), max(axial, 0.0))
-    exact = ((axial <= 0.0) and (axial <= radial)) or vertical or (dz == 0.0)
+    exact = ((axial <= 0.0) and (axial <= radial)) or vertical or (abs(dz) <= _FLAT)
     lower = upper if exact else max(radial, axial_min)
     return exact, upper, lower
 
