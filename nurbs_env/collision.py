@@ -255,7 +255,9 @@ def _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations: int) -> Tensor:
     positive factor); inside, the indicator of the larger of the two (the active piece of the max).
     Both cases are ``c_r = relu(radial - min(axial, 0))``, ``c_a = relu(axial - min(radial, 0))``. A tiny
     ``delta`` added to ``c_r`` picks the radial piece at an exact tie inside. The loop has no
-    data-dependent control flow and keeps the bracket ``[t - h, t + h]`` around the minimiser.
+    data-dependent control flow and keeps the bracket ``[t - h, t + h]`` around the minimiser. The sign
+    is taken of ``rho g`` (no division); on the axis (``rho = 0``) of ``g`` itself with the radial
+    piece's subgradient 0.
 
     On the CPU the work runs in chunks of ``_CHUNK`` elements with preallocated buffers: the ~20
     elementwise kernels of a step then stay in cache (3x faster at a million segments than whole-tensor
@@ -295,6 +297,7 @@ def _bisect_chunk(ax, ay, az, dx, dy, dz, r, hz, k0, k1, t, buf, iterations: int
         torch.sub(radial, g, out=g).clamp_(min=0.0).add_(delta).mul_(kk)  # c_r (q . d_xy)
         torch.clamp(radial, max=0.0, out=qx)
         torch.sub(axial, qx, out=qx).clamp_(min=0.0)  # c_a
+        rho.masked_fill_(rho == 0.0, 1.0)  # on the axis the radial piece's subgradient 0 is taken (q . d_xy = 0)
         z.sign_().mul_(dz).mul_(rho).mul_(qx)  # c_a rho sign(z) d_z
         g.add_(z).sign_()  # sign of f'(t) * rho
         h *= 0.5

@@ -294,6 +294,60 @@ def test_closed_form_is_exact_where_it_claims_and_brackets_elsewhere():
     assert (lower.numpy() <= ref + 1e-12).all() and (upper.numpy() >= ref - 1e-12).all()  # bounds elsewhere
 
 
+
+@pytest.mark.parametrize(
+    ("a", "b", "exact"),
+    [
+        ((-1.0, 0.0, 1.05), (1.0, 0.0, 1.05), True),  # horizontal over the top: axial excess constant
+        ((-1.0, 0.0, 1.2), (1.0, 0.0, 1.0), False),  # radial minimiser's height above the cylinder: fallback
+        ((-1.0, 0.02, -0.1), (1.0, 0.02, -0.3), False),  # below the bottom cap: fallback
+        ((-0.05, 0.0, 0.97), (0.05, 0.01, 0.99), False),  # inside, nearer the top than the side: fallback
+        ((0.3, -1.0, 1.7), (0.3, 1.0, 0.5), False),  # slanted past the rim: fallback
+        ((0.5, 0.0, 1.5), (0.9, 0.0, 1.8), False),  # minimiser clamped at the end a, above the cap
+        ((0.5, 0.0, 0.5), (0.5, 0.0, 0.5), True),  # zero length, beside
+        ((0.0, 0.0, 1.3), (0.0, 0.0, 1.3), True),  # zero length, above
+        ((0.02, 0.0, 0.5), (0.02, 0.0, 0.5), True),  # zero length, inside
+        ((0.3, 0.0, 2.0), (0.3, 0.0, 1.2), True),  # vertical above the rim: the end nearest mid-height
+        ((0.3, 1e-13, 2.0), (0.3, 0.0, 1.2), True),  # within 1e-12 m of vertical: treated as vertical
+        ((-1.0, 0.0, 1.05), (1.0, 0.0, 1.05 + 1e-13), True),  # within 1e-12 m of horizontal
+        ((-1.0, 0.05, 1.05), (1.0, 0.05, 1.05 + 1e-9), False),  # not horizontal: the fallback
+    ],
+)
+def test_closed_form_branch_and_fallback_equal_bisection_and_dense_scan(a, b, exact):
+    """Each case takes the branch it should (closed form where exact, bisection fallback elsewhere); the
+    result equals the bisection of every pair and a dense scan (with golden-section polish); the closed
+    form's bounds bracket the true minimum."""
+    from nurbs_env.collision import _closed_form, _relative
+
+    cyl = torch.tensor([[0.0, 0.0, 0.1, 0.0, 1.0], [0.0, 0.0, 0.0, 0.2, 0.9], [0.0, 0.0, 0.1, 0.6, 0.6]],
+                       dtype=F64)  # solid, a zero-radius segment, a zero-height disc
+    ta, tb = torch.tensor([a], dtype=F64), torch.tensor([b], dtype=F64)
+    _, flag, upper, lower = _closed_form(*_relative(ta, tb, cyl))  # (1, 3)
+    ref = reference_segment(ta.numpy(), tb.numpy(), cyl.numpy(), n=4001)  # (1, 3)
+    ours = segment_cylinder_distance(ta, tb, cyl).numpy()
+    bisected = segment_cylinder_distance(ta, tb, cyl, closed_form=False).numpy()
+    assert bool(flag[0, 0]) == exact
+    length = float((tb - ta).norm())
+    assert np.abs(ours - ref).max() <= max(1e-12, length * 2.0 ** -(DEFAULT_ITERATIONS + 1)) + 1e-12
+    assert np.abs(ours - bisected).max() <= max(1e-12, length * 2.0 ** -DEFAULT_ITERATIONS) + 1e-12
+    assert (lower.numpy() <= ref + 1e-12).all() and (upper.numpy() >= ref - 1e-12).all()
+    assert np.allclose(upper.numpy()[flag.numpy()], ref[flag.numpy()], atol=1e-12, rtol=0)
+
+
+def test_nearly_flat_segments_equal_flat_ones():
+    """Rounding (1e-13 m) in a horizontal or vertical segment's ends changes the distance by no more."""
+    rng = np.random.default_rng(11)
+    a, b = random_segments(rng, 500)
+    b[:250, 2] = a[:250, 2]  # horizontal
+    b[250:, :2] = a[250:, :2]  # vertical
+    nudge = torch.zeros_like(b)
+    nudge[:250, 2] = 1e-13
+    nudge[250:, 0] = 1e-13
+    flat = segment_cylinder_distance(a, b, CYL)
+    assert (segment_cylinder_distance(a, b + nudge, CYL) - flat).abs().max() <= 1e-12
+    ref = reference_segment(a.numpy(), b.numpy(), CYL.numpy())
+    assert np.abs(flat.numpy() - ref).max() <= 1e-12
+
 # ---------------------------------------------------------------- the arm model
 
 R = 0.08  # the paper scenarios' link radius

@@ -63,6 +63,8 @@ def _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations):
         axial = abs(z) - hz
         g = (max(radial - min(axial, 0.0), 0.0) + _DELTA) * kk
         ca = max(axial - min(radial, 0.0), 0.0)
+        if rho == 0.0:
+            rho = 1.0
         g = np.sign(g + np.sign(z) * dz * rho * ca)
         h *= 0.5
         t = t - h * g
