@@ -70,7 +70,8 @@ _CHUNK = 32768  # elements per chunk of the CPU bisection loop (cache-sized work
 #: Factor on the chord's midpoint deviation from the curve's IK taken as its bound (see
 #: :meth:`ArmObstacleModel.curve_clearance`).
 CHORD_SAFETY = 2.0
-_MAX_CHORD_ROUNDS = 40  # halvings in u of a motion at most (1e-14 in u after 40)
+_CHORD_PIECES = 4  # pieces a flagged motion is cut into per round (its deviation falls ~16x)
+_MAX_CHORD_ROUNDS = 20  # rounds at most (4**-20 ~ 1e-12 of a motion's width in u)
 
 #: ``(rows (K,), u (K,), near (K, dof)) -> (K, dof)``: the IK of curve ``rows[i]`` at ``u[i]``, nearest ``near[i]``.
 CurveSolver = Callable[[Tensor, Tensor, Tensor], Tensor]
@@ -680,9 +681,12 @@ class ArmObstacleModel:
         where ``D`` bounds ``sum_j R_j |q_j(u) - chord_j(u)|`` over the motion. The estimate used is
         ``D = CHORD_SAFETY x`` that sum at the midpoint ``u_m`` (``q(u_m)`` solved by ``solve``): for a
         locally quadratic ``q(u)`` the midpoint deviation of the linear interpolant is its maximum (the
-        factor covers the higher-order terms; it falls 4x per halving). A motion is split at ``u_m``
-        (the IK point inserted, both halves certified as chords, and so on, all flagged motions of all
-        paths at once) while
+        factor covers the higher-order terms; it falls 4x per halving. Measured on 7,585 motions of 40
+        refined paths of paper-obstacle at 31 points each: the largest deviation is at most 1.16 times
+        the midpoint's and at most 0.73 L, with L below). A motion is cut into
+        ``_CHORD_PIECES`` = 4 equal pieces in u (the IK solved at their ends and midpoints, the pieces
+        certified as chords, and so on, all flagged motions of all paths at once, one IK call per
+        round) while
 
         - its sign is open: ``|c| <= D``, neither end configuration collides, and ``D > graze``;
         - it may hold the path's minimum: ``c - D`` below the least clearance of a configuration of the
@@ -743,12 +747,13 @@ class ArmObstacleModel:
         q0, q1 = joints[rows, cols], joints[rows, cols + 1]  # (S, dof)
         c, hit = seg_c[rows, cols], ends_hit[rows, cols]
         flat = segments.view(-1)
+        P = _CHORD_PIECES
+        frac = torch.arange(1, 2 * P, dtype=u.dtype, device=u.device) / (2 * P)  # (2P-1,) j / 2P, j = 1 .. 2P-1
+        fresh = torch.tensor([j for j in range(2 * P - 1) if j != P - 1], device=u.device)  # all but the midpoint
+        um = 0.5 * (u0 + u1)
+        mid = 0.5 * (q0 + q1)
+        qm = solve(rows, um, mid)  # (S, dof) the curve's IK at the midpoints
         for depth in range(_MAX_CHORD_ROUNDS + 1):
-            if owner.numel() == 0:
-                break
-            um = 0.5 * (u0 + u1)
-            mid = 0.5 * (q0 + q1)
-            qm = solve(rows, um, mid)  # (S, dof) the curve's IK at the midpoints
             deviation = CHORD_SAFETY * ((qm[:, :k] - mid[:, :k]).abs() * self.reach).sum(-1)  # (S,) D [m]
             open_sign = (c.abs() <= deviation) & ~hit & (deviation > self.graze)
             open_min = (c - deviation < best[rows] - self.tolerance) & (deviation > self.tolerance)
@@ -760,18 +765,28 @@ class ArmObstacleModel:
             idx = split.nonzero().squeeze(1)  # (S',)
             if idx.numel() == 0:
                 break
-            rows, owner, u0, um, u1 = rows[idx], owner[idx], u0[idx], um[idx], u1[idx]
-            q0, qm, q1 = q0[idx], qm[idx], q1[idx]
-            halves = self.motion_clearance(torch.stack([q0, qm, q1], 1))  # (S', 3) points, (S', 2) segments
-            counts.add_(torch.bincount(rows, weights=(halves.configurations - 2).to(counts.dtype),
+            rows, owner, u0, u1, q0, qm, q1 = (x[idx] for x in (rows, owner, u0, u1, q0, qm, q1))
+            # the curve at j / 2P of each motion: even j the ends of its P pieces, odd j their midpoints
+            uj = torch.addcmul(u0[:, None], frac, (u1 - u0)[:, None])  # (S', 2P-1)
+            chord = q0[:, None] + frac[:, None] * (q1 - q0)[:, None]  # (S', 2P-1, dof)
+            qj = torch.empty_like(chord)
+            qj[:, P - 1] = qm
+            qj[:, fresh] = solve(rows.repeat_interleave(fresh.numel()), uj[:, fresh].reshape(-1),
+                                 chord[:, fresh].reshape(-1, chord.shape[-1])).reshape(-1, fresh.numel(), chord.shape[-1])
+            ends = torch.cat([q0[:, None], qj[:, 1::2], q1[:, None]], 1)  # (S', P+1, dof)
+            pieces = self.motion_clearance(ends)  # (S', P+1) points, (S', P) segments
+            counts.add_(torch.bincount(rows, weights=(pieces.configurations - 2).to(torch.float64),
                                        minlength=B).to(counts.dtype))
-            best.scatter_reduce_(0, rows, halves.points.amin(dim=1), "amin")  # the least is exact
-            hit_mid = halves.points[:, 1] < 0  # (S',) the inserted configuration collides
-            rows, owner = torch.cat([rows, rows]), torch.cat([owner, owner])
-            c = torch.cat([halves.segments[:, 0], halves.segments[:, 1]])  # left halves, then right halves
-            hit = torch.cat([(halves.points[:, 0] < 0) | hit_mid, hit_mid | (halves.points[:, 2] < 0)])
-            u0, u1 = torch.cat([u0, um]), torch.cat([um, u1])
-            q0, q1 = torch.cat([q0, qm]), torch.cat([qm, q1])
+            best.scatter_reduce_(0, rows, pieces.points.amin(dim=1), "amin")  # the least is exact
+            struck = pieces.points < 0  # (S', P+1)
+            u_ends = torch.cat([u0[:, None], uj[:, 1::2], u1[:, None]], 1)  # (S', P+1)
+            rows, owner = rows.repeat_interleave(P), owner.repeat_interleave(P)  # (P S',) piece by piece
+            c = pieces.segments.reshape(-1)
+            hit = (struck[:, :-1] | struck[:, 1:]).reshape(-1)
+            u0, u1, um = u_ends[:, :-1].reshape(-1), u_ends[:, 1:].reshape(-1), uj[:, 0::2].reshape(-1)
+            q0, q1 = ends[:, :-1].reshape(-1, ends.shape[-1]), ends[:, 1:].reshape(-1, ends.shape[-1])
+            qm = qj[:, 0::2].reshape(-1, ends.shape[-1])
+            mid = 0.5 * (q0 + q1)
         return MotionClearance(points=motion.points, segments=segments, configurations=counts)
 
 
