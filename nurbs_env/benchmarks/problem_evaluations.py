@@ -88,13 +88,13 @@ def stage_times(problem: PathProblem, weights: torch.Tensor, repeats: int = 3) -
     control_points = problem.curve(w)
     jp, poses = problem.joint_path(w, control_points)
     durations = problem.timing(jp)
-    collisions, _ = problem.collisions(jp)
+    collisions, _ = problem.collisions(jp, w, control_points)
     count = jp.refined.count.double()
     return {
         "nurbs": _best_of(lambda: problem.curve(w), repeats),
         "ik": _best_of(lambda: problem.joint_path(w, control_points), repeats),
         "timing": _best_of(lambda: problem.timing(jp), repeats),
-        "collision": _best_of(lambda: problem.collisions(jp), repeats),
+        "collision": _best_of(lambda: problem.collisions(jp, w, control_points), repeats),
         "cost": _best_of(lambda: problem.cost_terms(jp, durations, collisions), repeats),
         "dynamics*": _best_of(lambda: problem._details(jp, poses, durations, control_points), repeats),
         "points": (float(count.median()), float(count.max())),
