@@ -34,15 +34,21 @@ the obstacle table are validated at the public functions.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from . import kernels
+
 __all__ = [
+    "CHORD_SAFETY",
     "DEFAULT_ITERATIONS",
     "DEFAULT_TOLERANCE",
     "ArmObstacleModel",
+    "CurveSolver",
     "MotionClearance",
     "as_cylinders",
     "capsule_clearance",
@@ -58,8 +64,17 @@ DEFAULT_ITERATIONS = 32
 DEFAULT_TOLERANCE = 1e-4
 #: Width [m] of the band around 0 in which a motion's sign may stay unresolved (it then counts as colliding).
 DEFAULT_GRAZE = 1e-6
+_FLAT = 1e-12  # [m] a segment rising (or moving sideways) this little counts as horizontal (vertical)
 _MAX_DEPTH = 48  # bisection levels of a motion at most (the tolerance stops it long before)
 _CHUNK = 32768  # elements per chunk of the CPU bisection loop (cache-sized working set)
+#: Factor on the chord's midpoint deviation from the curve's IK taken as its bound (see
+#: :meth:`ArmObstacleModel.curve_clearance`).
+CHORD_SAFETY = 2.0
+_CHORD_PIECES = 4  # pieces a flagged motion is cut into per round (its deviation falls ~16x)
+_MAX_CHORD_ROUNDS = 20  # rounds at most (4**-20 ~ 1e-12 of a motion's width in u)
+
+#: ``(rows (K,), u (K,), near (K, dof)) -> (K, dof)``: the IK of curve ``rows[i]`` at ``u[i]``, nearest ``near[i]``.
+CurveSolver = Callable[[Tensor, Tensor, Tensor], Tensor]
 
 
 def as_cylinders(cylinders, like: Tensor) -> Tensor:
@@ -179,7 +194,7 @@ def segment_cylinder_distance(
         if closed_form:
             t, exact, _, _ = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
             t_z = (-az / dz).nan_to_num_(0.0).clamp_(0.0, 1.0)  # nearest mid-height (vertical segments)
-            t = torch.where(dx.eq(0) & dy.eq(0), t_z, t)
+            t = torch.where(torch.addcmul(dx * dx, dy, dy) <= _FLAT * _FLAT, t_z, t)  # as _closed_form's vertical
             t = _bisect_where(~exact, t, (ax, ay, az, dx, dy, dz, r, hz), iterations)
         else:
             t = _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations)
@@ -206,17 +221,19 @@ def _closed_form(ax, ay, az, dx, dy, dz, r, hz) -> tuple[Tensor, Tensor, Tensor,
     non-decreasing in each excess, so ``t`` minimises ``f`` where ``f(t) = radial(t)`` (the axial excess
     at ``t`` <= 0 and <= the radial one), where the segment is horizontal (axial excess constant), and a
     vertical segment (radial excess constant; zero-length ones included) is minimised at its least
-    axial excess.
+    axial excess. "Horizontal" and "vertical" allow ``_FLAT`` = 1e-12 m of the other direction (the
+    value is then exact to that), so that rounding in the joint origins (a KR15 shoulder link is
+    horizontal in every configuration) does not decide which branch runs.
     """
     k1 = torch.addcmul(dx * dx, dy, dy)  # |d_xy|^2, (..., 1)
     t = torch.addcmul(ax * dx, ay, dy).div_(k1).neg_().nan_to_num_(0.0).clamp_(0.0, 1.0)  # 0/0: vertical
     radial = _norm2(torch.addcmul(ax, t, dx), torch.addcmul(ay, t, dy)) - r  # least radial excess
     bz = az + dz
     axial_min = torch.minimum(az, bz).clamp_(min=0.0) - torch.maximum(az, bz).clamp_(max=0.0) - hz  # least |z| - hz
-    vertical = k1 == 0  # (..., 1)
+    vertical = k1 <= _FLAT * _FLAT  # (..., 1)
     axial = torch.where(vertical, axial_min, torch.addcmul(az, t, dz).abs_() - hz)  # at the candidate point
     upper = torch.maximum(radial, axial).clamp_(max=0.0) + _norm2(radial.clamp(min=0.0), axial.clamp(min=0.0))
-    exact = ((axial <= 0.0) & (axial <= radial)) | vertical | (dz == 0)
+    exact = ((axial <= 0.0) & (axial <= radial)) | vertical | (dz.abs() <= _FLAT)
     lower = torch.where(exact, upper, torch.maximum(radial, axial_min))
     return t, exact, upper, lower
 
@@ -239,7 +256,9 @@ def _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations: int) -> Tensor:
     positive factor); inside, the indicator of the larger of the two (the active piece of the max).
     Both cases are ``c_r = relu(radial - min(axial, 0))``, ``c_a = relu(axial - min(radial, 0))``. A tiny
     ``delta`` added to ``c_r`` picks the radial piece at an exact tie inside. The loop has no
-    data-dependent control flow and keeps the bracket ``[t - h, t + h]`` around the minimiser.
+    data-dependent control flow and keeps the bracket ``[t - h, t + h]`` around the minimiser. The sign
+    is taken of ``rho g`` (no division); on the axis (``rho = 0``) of ``g`` itself with the radial
+    piece's subgradient 0.
 
     On the CPU the work runs in chunks of ``_CHUNK`` elements with preallocated buffers: the ~20
     elementwise kernels of a step then stay in cache (3x faster at a million segments than whole-tensor
@@ -279,6 +298,7 @@ def _bisect_chunk(ax, ay, az, dx, dy, dz, r, hz, k0, k1, t, buf, iterations: int
         torch.sub(radial, g, out=g).clamp_(min=0.0).add_(delta).mul_(kk)  # c_r (q . d_xy)
         torch.clamp(radial, max=0.0, out=qx)
         torch.sub(axial, qx, out=qx).clamp_(min=0.0)  # c_a
+        rho.masked_fill_(rho == 0.0, 1.0)  # on the axis the radial piece's subgradient 0 is taken (q . d_xy = 0)
         z.sign_().mul_(dz).mul_(rho).mul_(qx)  # c_a rho sign(z) d_z
         g.add_(z).sign_()  # sign of f'(t) * rho
         h *= 0.5
@@ -552,6 +572,8 @@ class ArmObstacleModel:
             raise ValueError(f"joints must have shape (B, m, {self.dof}) with m >= 1 [rad]; got shape "
                              f"{tuple(joints.shape)}")
         B, m, _ = joints.shape
+        if m > 1 and self.obstacles.shape[0] > 0 and kernels.use_kernels(joints, self.reach, self.obstacles):
+            return self._motion_clearance_kernel(joints)
         q = joints[..., : len(self.reach)]  # (B, m, k)
         # exact wherever a configuration could be the path's minimum or in collision
         lower, upper = self._clearance(q, lambda up: up.amin(dim=1, keepdim=True).clamp(min=0.0).expand_as(up))
@@ -564,6 +586,33 @@ class ArmObstacleModel:
         lipschitz = (dq.abs() * self.reach).sum(dim=-1)  # (F,) [m]
         segments = self._refine(q0, dq, lipschitz, lower, upper, counts)  # (F,)
         return MotionClearance(points=lower, segments=segments.reshape(B, m - 1), configurations=counts)
+
+    def _kernel_constants(self) -> tuple:
+        """The model as the plain arrays of :mod:`nurbs_env.kernels.arm_clearance` (built once per model)."""
+        cached = self.__dict__.get("_kernel_arrays")
+        if cached is None:
+            from .kernels.forward_kinematics import arm_constants
+
+            rot, trans, _ = arm_constants(self.chain)
+            centred = torch.stack(_centred(self.obstacles), dim=-1)  # (M, 5): x0, y0, zc, r, hz
+            cached = (rot, trans, self.links.numpy().astype(np.int64), self.reach.numpy().copy(),
+                      np.ascontiguousarray(centred.numpy()))
+            object.__setattr__(self, "_kernel_arrays", cached)
+        return cached
+
+    def _motion_clearance_kernel(self, joints: Tensor) -> MotionClearance:
+        """:meth:`motion_clearance` by the compiled kernel (CPU float64, m >= 2, M >= 1)."""
+        from .kernels import arm_clearance
+
+        B, m, _ = joints.shape
+        q = np.ascontiguousarray(joints[..., : len(self.reach)].detach().numpy())  # (B, m, k)
+        points, segments = np.empty((B, m)), np.empty((B, m - 1))
+        counts = np.empty(B, dtype=np.int64)
+        kernels.match_torch_threads()
+        arm_clearance.motion_clearance(*self._kernel_constants(), self.link_radius, self.end_point, self.tolerance,
+                                       self.graze, self.iterations, _MAX_DEPTH, q, points, segments, counts)
+        return MotionClearance(points=torch.from_numpy(points), segments=torch.from_numpy(segments),
+                               configurations=torch.from_numpy(counts))
 
     def _refine(self, q0: Tensor, dq: Tensor, lipschitz: Tensor, lower: Tensor, upper: Tensor,
                 counts: Tensor) -> Tensor:
@@ -616,6 +665,129 @@ class ArmObstacleModel:
             idx = keep.nonzero().squeeze(1)
             seg, t0, lo_a, lo_b, hi_a, hi_b = (x[idx] for x in (seg, t0, lo_a, lo_b, hi_a, hi_b))
         return out
+
+    # ------------------------------------------------------------------ the curve between the points
+
+    def curve_clearance(self, joints: Tensor, u: Tensor, solve: CurveSolver, *, count: Tensor | None = None,
+                        motion: MotionClearance | None = None) -> MotionClearance:
+        """:meth:`motion_clearance` of joint paths that sample a curve's IK, with each motion refined in u
+        until the straight chord stands for the curve's own motion.
+
+        Between two points of a joint path the arm follows the IK of the curve, ``q(u)``, not the straight
+        joint-space chord that :meth:`motion_clearance` certifies; the two differ by up to about 1 cm at
+        the refined path's spacing (:data:`~nurbs_env.joint_path.MAX_STEP`). Any point of the arm moves by
+        at most ``sum_j |dq_j| R_j`` between two configurations (``reach``), and the clearance is
+        1-Lipschitz in the points, so the chord's certified minimum c is within ``D`` of the curve's,
+        where ``D`` bounds ``sum_j R_j |q_j(u) - chord_j(u)|`` over the motion. The estimate used is
+        ``D = CHORD_SAFETY x`` that sum at the midpoint ``u_m`` (``q(u_m)`` solved by ``solve``): for a
+        locally quadratic ``q(u)`` the midpoint deviation of the linear interpolant is its maximum (the
+        factor covers the higher-order terms; it falls 4x per halving. Measured on 7,585 motions of 40
+        refined paths of paper-obstacle at 31 points each: the largest deviation is at most 1.16 times
+        the midpoint's and at most 0.73 L, with L below). A motion is cut into
+        ``_CHORD_PIECES`` = 4 equal pieces in u (the IK solved at their ends and midpoints, the pieces
+        certified as chords, and so on, all flagged motions of all paths at once, one IK call per
+        round) while
+
+        - its sign is open: ``|c| <= D``, neither end configuration collides, and ``D > graze``;
+        - it may hold the path's minimum: ``c - D`` below the least clearance of a configuration of the
+          path (the points and those inserted: attained on the curve) less ``tolerance``, and
+          ``D > tolerance``.
+
+        So the reported minimum is within about ``2 tolerance`` below and ``tolerance`` above the
+        curve's (the chord certificate's accuracy plus the deviation left).
+
+        Motions whose clearance stays beyond their length ``L_k = sum_j |dq_j| R_j`` of 0 (and of the
+        path's minimum) are not looked at: the curve's deviation from the chord is taken to be below
+        the chord's own length (a curve that leaves the chord by more than the chord's length between
+        two points of a path refined to joint steps of 0.2 rad is not a case the refined path allows).
+        Zero-length motions in u (a self-motion at a via point, which is the straight joint motion,
+        and the rows' padding) are left as chords.
+
+        Args:
+            joints: (B, m, dof) [rad] the joint path, chained (a refined joint path).
+            u: (B, m) the curve parameter of each point, non-decreasing along each row.
+            solve: ``(rows (K,), u (K,), near (K, dof)) -> (K, dof)`` the curve's IK at ``u`` of path
+                ``rows``, the equivalent (wrist flip, 2 pi turns) nearest ``near``.
+            count: (B,) int64 points per row before the padding (default: all m).
+            motion: :meth:`motion_clearance` of ``joints`` if already computed.
+
+        Returns:
+            :class:`MotionClearance`: ``points`` those of ``joints``; ``segments[:, k]`` the least
+            clearance over motion k including the points inserted inside it (so the per-sample rule of
+            :func:`samples_in_collision` holds unchanged); ``configurations`` counts the inserted ones.
+        """
+        self._check_joints(joints, min_ndim=3, shape="(B, m, dof)")
+        B, m = joints.shape[:2]
+        if not isinstance(u, Tensor) or tuple(u.shape) != (B, m) or u.dtype != joints.dtype:
+            raise ValueError(f"u must be a tensor of shape (B, m) = ({B}, {m}) and dtype {joints.dtype}; got "
+                             + (f"{u.dtype} of shape {tuple(u.shape)}" if isinstance(u, Tensor) else type(u).__name__))
+        if motion is None:
+            motion = self.motion_clearance(joints)
+        if m == 1 or self.obstacles.shape[0] == 0:
+            return motion
+        k = len(self.reach)
+        q = joints[..., :k]
+        seg_c = motion.segments  # (B, m-1)
+        ends_hit = (motion.points[:, :-1] < 0) | (motion.points[:, 1:] < 0)  # (B, m-1) the motion's sample is hit
+        length = ((q[:, 1:] - q[:, :-1]).abs() * self.reach).sum(-1)  # (B, m-1) [m]
+        best = motion.points.amin(dim=1)  # (B,) least clearance of a configuration on the curve (attained)
+        moving = u[:, 1:] > u[:, :-1]
+        if count is not None:
+            moving &= torch.arange(m - 1, device=u.device) < (count - 1)[:, None]
+        near_zero = (seg_c.abs() <= length) & ~ends_hit
+        near_min = seg_c - length < best[:, None] - self.tolerance
+        rows, cols = (moving & (near_zero | near_min)).nonzero(as_tuple=True)  # (S,) each
+        segments = seg_c.clone()
+        counts = motion.configurations.clone()
+        if rows.numel() == 0:
+            return replace(motion, segments=segments)
+        segments[rows, cols] = math.inf  # rebuilt from the pieces
+        owner = rows * (m - 1) + cols  # (S,) flat index of each piece's motion
+        u0, u1 = u[rows, cols], u[rows, cols + 1]
+        q0, q1 = joints[rows, cols], joints[rows, cols + 1]  # (S, dof)
+        c, hit = seg_c[rows, cols], ends_hit[rows, cols]
+        flat = segments.view(-1)
+        P = _CHORD_PIECES
+        frac = torch.arange(1, 2 * P, dtype=u.dtype, device=u.device) / (2 * P)  # (2P-1,) j / 2P, j = 1 .. 2P-1
+        fresh = torch.tensor([j for j in range(2 * P - 1) if j != P - 1], device=u.device)  # all but the midpoint
+        um = 0.5 * (u0 + u1)
+        mid = 0.5 * (q0 + q1)
+        qm = solve(rows, um, mid)  # (S, dof) the curve's IK at the midpoints
+        for depth in range(_MAX_CHORD_ROUNDS + 1):
+            deviation = CHORD_SAFETY * ((qm[:, :k] - mid[:, :k]).abs() * self.reach).sum(-1)  # (S,) D [m]
+            open_sign = (c.abs() <= deviation) & ~hit & (deviation > self.graze)
+            open_min = (c - deviation < best[rows] - self.tolerance) & (deviation > self.tolerance)
+            split = (open_sign | open_min) & (um > u0) & (um < u1)
+            if depth == _MAX_CHORD_ROUNDS:
+                split = torch.zeros_like(split)
+            done = ~split
+            flat.scatter_reduce_(0, owner[done], c[done], "amin")
+            idx = split.nonzero().squeeze(1)  # (S',)
+            if idx.numel() == 0:
+                break
+            rows, owner, u0, u1, q0, qm, q1 = (x[idx] for x in (rows, owner, u0, u1, q0, qm, q1))
+            # the curve at j / 2P of each motion: even j the ends of its P pieces, odd j their midpoints
+            uj = torch.addcmul(u0[:, None], frac, (u1 - u0)[:, None])  # (S', 2P-1)
+            chord = q0[:, None] + frac[:, None] * (q1 - q0)[:, None]  # (S', 2P-1, dof)
+            qj = torch.empty_like(chord)
+            qj[:, P - 1] = qm
+            qj[:, fresh] = solve(rows.repeat_interleave(fresh.numel()), uj[:, fresh].reshape(-1),
+                                 chord[:, fresh].reshape(-1, chord.shape[-1])).reshape(-1, fresh.numel(), chord.shape[-1])
+            ends = torch.cat([q0[:, None], qj[:, 1::2], q1[:, None]], 1)  # (S', P+1, dof)
+            pieces = self.motion_clearance(ends)  # (S', P+1) points, (S', P) segments
+            counts.add_(torch.bincount(rows, weights=(pieces.configurations - 2).to(torch.float64),
+                                       minlength=B).to(counts.dtype))
+            best.scatter_reduce_(0, rows, pieces.points.amin(dim=1), "amin")  # the least is exact
+            struck = pieces.points < 0  # (S', P+1)
+            u_ends = torch.cat([u0[:, None], uj[:, 1::2], u1[:, None]], 1)  # (S', P+1)
+            rows, owner = rows.repeat_interleave(P), owner.repeat_interleave(P)  # (P S',) piece by piece
+            c = pieces.segments.reshape(-1)
+            hit = (struck[:, :-1] | struck[:, 1:]).reshape(-1)
+            u0, u1, um = u_ends[:, :-1].reshape(-1), u_ends[:, 1:].reshape(-1), uj[:, 0::2].reshape(-1)
+            q0, q1 = ends[:, :-1].reshape(-1, ends.shape[-1]), ends[:, 1:].reshape(-1, ends.shape[-1])
+            qm = qj[:, 0::2].reshape(-1, ends.shape[-1])
+            mid = 0.5 * (q0 + q1)
+        return MotionClearance(points=motion.points, segments=segments, configurations=counts)
 
 
 def _min_over_links(x: Tensor) -> Tensor:
@@ -670,6 +842,16 @@ def samples_in_collision(points: Tensor, segments: Tensor, sample_index: Tensor)
                          + (f"{sample_index.dtype} of shape {tuple(sample_index.shape)}"
                             if isinstance(sample_index, Tensor) else type(sample_index).__name__))
     s = sample_index
+    if kernels.use_kernels(points, segments, s):
+        from .kernels import arm_clearance
+
+        hit = np.empty(tuple(s.shape), dtype=np.bool_)
+        kernels.match_torch_threads()
+        bad = arm_clearance.samples_in_collision(np.ascontiguousarray(points.detach().numpy()),
+                                                 np.ascontiguousarray(segments.detach().numpy()),
+                                                 np.ascontiguousarray(s.numpy()), hit)
+        if bad < 0:
+            return torch.from_numpy(hit)
     if not (bool((s[:, 0] == 0).all()) and bool((s[:, -1] <= m - 1).all()) and bool((s[:, 1:] > s[:, :-1]).all())):
         raise ValueError(f"sample_index must increase strictly along each row from 0 to at most m - 1 = {m - 1}; "
                          f"got rows from {s[:, 0].tolist()[:3]} to {s[:, -1].tolist()[:3]} ...")
