@@ -11,6 +11,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from . import kernels
+
 
 class Term(NamedTuple):
     """One cost term: its key in ``PathResult.terms`` (and in env infos, run records, tables)."""
@@ -42,7 +44,7 @@ SINGULARITY_WEIGHT = 10.0  # f_s = 10 n max_iterations (Section 3.2)
 
 def joint_distance(joints: Tensor) -> Tensor:
     """f_q (Eq. 19): sum over segments and joints of |q_{i+1,j} - q_{i,j}|, (B, n, dof) -> (B,) [rad]."""
-    return (joints[:, 1:] - joints[:, :-1]).abs().sum(dim=(1, 2))
+    return joints.diff(dim=1).abs().sum(dim=(1, 2))
 
 
 def cartesian_distance(positions: Tensor) -> Tensor:
@@ -52,7 +54,7 @@ def cartesian_distance(positions: Tensor) -> Tensor:
     samples lie from the robot base, not the travelled distance the text describes ("total ...
     traveling distance, in meter"); the path length is what the text means.
     """
-    return (positions[:, 1:] - positions[:, :-1]).norm(dim=-1).sum(dim=1)
+    return positions.diff(dim=1).norm(dim=-1).sum(dim=1)
 
 
 def obstacle_penalty(collisions: Tensor, n_samples: int, dtype: torch.dtype) -> Tensor:
@@ -82,7 +84,13 @@ def terms(travel_time: Tensor, joints: Tensor, positions: Tensor, collisions: Te
         dict name -> (B,) tensor, in the order of :data:`TERMS`.
     """
     n, dtype = joints.shape[-2] if n_samples is None else n_samples, travel_time.dtype
-    values = (travel_time, joint_distance(joints), cartesian_distance(positions),
+    if kernels.use_kernels(joints, positions):  # f_q and f_dis in one pass (equal to rounding)
+        from .kernels.segment_costs import path_lengths
+
+        f_q, f_dis = path_lengths(joints, positions)
+    else:
+        f_q, f_dis = joint_distance(joints), cartesian_distance(positions)
+    values = (travel_time, f_q, f_dis,
               obstacle_penalty(collisions, n, dtype), singularity_penalty(ik_failed, n, max_iterations, dtype))
     return dict(zip(TERMS, values, strict=True))
 

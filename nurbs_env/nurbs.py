@@ -39,6 +39,7 @@ __all__ = [
     "chord_length_parameters",
     "default_tangents",
     "evaluate",
+    "homogeneous_control_map",
     "knot_vector",
     "rational_basis",
     "solve_control_points",
@@ -421,6 +422,43 @@ def solve_control_points(
     return _solve(weights, basis_via, _conditions(points, tangents, end_curvatures))
 
 
+def homogeneous_control_map(basis_via: torch.Tensor, points: torch.Tensor, tangents: torch.Tensor,
+                            end_curvatures: torch.Tensor) -> torch.Tensor:
+    """The weight-independent linear map G with ``w_j P_j = (w @ G).reshape(m, D)_j`` (Eq. 16).
+
+    In homogeneous form (A = sum_j B_j w_j P_j, W = sum_j B_j w_j, C = A / W) the conditions of
+    Eq. 16 are linear in Q_j = w_j P_j with a constant matrix and a right-hand side linear in w:
+
+        A(u_k) = X_k W(u_k)                                            (values)
+        A'(u_k) = t_k W(u_k) + X_k W'(u_k)                             (first derivatives)
+        A''(u_e) = c_e W(u_e) + 2 t_e W'(u_e) + X_e W''(u_e)           (second, at both ends)
+
+    i.e. M Q = S w with M = [B(u_k); B'(u_k); B''(u_0); B''(u_{K-1})], the B-spline (not rational)
+    collocation matrix, so Q = (M^-1 S) w and every batch of weights costs one matrix product
+    instead of m x m solves. M is invertible exactly when N(w) is (N(w) = L(w) M diag(w) with L
+    triangular, W > 0); on the paper's via points cond(M) ~ 1e4, and the control points agree with
+    an exact (40-digit) solve to ~1e-15 relative (the row-scaled solve of N(w): ~1e-14).
+
+    Args:
+        basis_via: (3, K, m) B-spline basis and two derivatives at the via parameters.
+        points, tangents: (K, D). end_curvatures: (2, D).
+
+    Returns:
+        (m, m D): ``G[j, i D + d]`` = dQ_id / dw_j.
+    """
+    dtype = basis_via.dtype
+    wide = torch.float64 if basis_via.device.type != "mps" else dtype  # solved in float64, then cast
+    b0, b1, b2 = basis_via.to(wide)  # each (K, m)
+    ends = [0, -1]
+    X, t, c = (x.to(wide)[:, :, None] for x in (points, tangents, end_curvatures))  # (K, D, 1), (K, D, 1), (2, D, 1)
+    collocation = torch.cat([b0, b1, b2[ends]])  # (m, m) M
+    rhs = torch.cat([X * b0[:, None], t * b0[:, None] + X * b1[:, None],
+                     c * b0[ends, None] + 2.0 * t[ends] * b1[ends, None] + X[ends] * b2[ends, None]])  # (m, D, m) S
+    m, D = rhs.shape[0], rhs.shape[1]
+    G = torch.linalg.solve(collocation, rhs.reshape(m, D * m)).reshape(m, D, m)  # (m, D, m)  [i, d, j]
+    return G.permute(2, 0, 1).reshape(m, m * D).to(dtype).contiguous()  # (m, m D)  [j, (i, d)]
+
+
 # --------------------------------------------------------------------------------------
 # evaluation
 # --------------------------------------------------------------------------------------
@@ -488,6 +526,8 @@ class NurbsPath:
         basis_via: (3, K, m) B-spline basis and two derivatives at u_via.
         u: (n,) sample parameters, uniform in [0, 1].
         basis: (3, n, m) B-spline basis and two derivatives at u.
+        control_map: (m, m D) the linear map from weights to homogeneous control points,
+            ``(w @ control_map).reshape(B, m, D) = w_j P_j`` (:func:`homogeneous_control_map`).
     """
 
     points: torch.Tensor
@@ -498,6 +538,7 @@ class NurbsPath:
     basis_via: torch.Tensor
     u: torch.Tensor
     basis: torch.Tensor
+    control_map: torch.Tensor
 
     @classmethod
     def build(
@@ -522,15 +563,17 @@ class NurbsPath:
         _check_conditions(points, tangents, end_curvatures)
         knots = knot_vector(u_via, DEGREE)  # (2K+7,)
         u = torch.linspace(0.0, 1.0, n_samples, dtype=points.dtype, device=points.device)  # (n,)
+        basis_via = bspline_basis(knots, u_via, DEGREE, 2)  # (3, K, m)
         return cls(
             points=points,
             tangents=tangents,
             end_curvatures=end_curvatures,
             u_via=u_via,
             knots=knots,
-            basis_via=bspline_basis(knots, u_via, DEGREE, 2),  # (3, K, m)
+            basis_via=basis_via,
             u=u,
             basis=bspline_basis(knots, u, DEGREE, 2),  # (3, n, m)
+            control_map=homogeneous_control_map(basis_via, points, tangents, end_curvatures),  # (m, m D)
         )
 
     def __repr__(self) -> str:
@@ -565,10 +608,19 @@ class NurbsPath:
         """
         return type(self)(**{f.name: getattr(self, f.name).to(device=device, dtype=dtype) for f in fields(self)})
 
-    def control_points(self, weights: torch.Tensor) -> torch.Tensor:
-        """Control points (B, m, D) for weights (B, m), by one batched row-scaled solve (Eq. 16)."""
-        _check_weights(weights, self.n_control_points, "the path", self.basis)
-        return _solve(weights, self.basis_via, self.conditions)
+    def control_points(self, weights: torch.Tensor, *, check: bool = True) -> torch.Tensor:
+        """Control points (B, m, D) for weights (B, m) (Eq. 16), ``P_j = (w @ control_map)_j / w_j``.
+
+        One matrix product and one division whatever B (:func:`homogeneous_control_map`); equal to
+        :func:`solve_control_points` to rounding (both within ~1e-14 of an exact solve, this one
+        closer). ``check=False`` skips the checks of ``weights`` (positive, finite, shape) for
+        callers that made them already.
+        """
+        m = self.n_control_points
+        if check:
+            _check_weights(weights, m, "the path", self.basis)
+        homogeneous = (weights @ self.control_map).view(weights.shape[0], m, -1)  # (B, m, D)  w_j P_j
+        return homogeneous / weights[..., None]  # (B, m, D)
 
     def sample(self, weights: torch.Tensor) -> NurbsSamples:
         """Control points (B, m, D) and the curve with its first two u-derivatives (B, n, D) at ``u``."""

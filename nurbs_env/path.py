@@ -169,7 +169,7 @@ def segment_durations(joints: Tensor, velocity_limits: Tensor, acceleration_limi
     Returns:
         (B, n - 1) [s].
     """
-    dq = (joints[:, 1:] - joints[:, :-1]).abs()  # (B, n-1, dof)
+    dq = joints.diff(dim=1).abs()  # (B, n-1, dof)
     speed_time = (dq / velocity_limits).amax(dim=-1)  # (B, n-1)
     if acceleration_limits is None:
         return speed_time

@@ -26,6 +26,7 @@ import torch
 from torch import Tensor
 
 from . import cost
+from . import kernels as _kernels
 from .collision import ArmObstacleModel, samples_in_collision
 from .nurbs import DEGREE, NurbsPath, bspline_basis
 from .joint_path import (
@@ -151,6 +152,11 @@ class PathProblem:
             chunks of this size (results those of one call). Default: from :data:`MEMORY_BUDGET`
             and the samples, ``MEMORY_BUDGET // (BYTES_PER_VECTOR + BYTES_PER_SAMPLE n)`` (516 at
             n = 100: about 256 MB per chunk; B = 200,000 then fits a 2 GiB address-space cap).
+        kernels: the compiled CPU kernels (:mod:`nurbs_env.kernels`) for this problem's ``evaluate``:
+            None (default) follows the process-wide switch (``NURBS_ENV_KERNELS``,
+            ``kernels.enabled``); False always takes the torch path; True switches them on for its
+            calls even inside ``kernels.enabled(False)`` (they still run only where they can: numba
+            importable, float64 CPU tensors without gradients). Both paths give the same results.
 
     Attributes:
         scenario, robot, dim (16), bounds (lower (16,), upper (16,)) numpy float64, n_samples,
@@ -167,7 +173,11 @@ class PathProblem:
         dtype: torch.dtype = torch.float64,
         device: str | torch.device = "cpu",
         max_batch: int | None = None,
+        kernels: bool | None = None,
     ) -> None:
+        if kernels is not None and not isinstance(kernels, bool):
+            raise ValueError(f"kernels must be None, True or False; got {kernels!r}")
+        self.kernels = kernels
         source = None if isinstance(scenario, Scenario) else str(scenario)
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario)
@@ -234,8 +244,10 @@ class PathProblem:
 
     def fitness_bound(self) -> float:
         """Upper bound on the fitness of any path through the via points (see the module docstring)."""
-        f = cost.lower_bound(self.via_poses[:, :3], self.via_joints, self.velocity_limits)
-        return 1.0 / (1.0 + f)
+        if getattr(self, "_fitness_bound", None) is None:  # a constant of the problem, computed once
+            f = cost.lower_bound(self.via_poses[:, :3], self.via_joints, self.velocity_limits)
+            self._fitness_bound = 1.0 / (1.0 + f)
+        return self._fitness_bound
 
     # ------------------------------------------------------------------ evaluation
 
@@ -259,9 +271,10 @@ class PathProblem:
                 (:func:`nurbs_env.validation.check_weights`).
         """
         w = self.check_weights(weights)
-        if w.shape[0] <= self.max_batch:
-            return self._evaluate(w, details)
-        return PathResult.concatenate([self._evaluate(chunk, details) for chunk in w.split(self.max_batch)])
+        if self.kernels is not None:
+            with _kernels.enabled(self.kernels):
+                return self._evaluate_chunks(w, details)
+        return self._evaluate_chunks(w, details)
 
     __call__ = evaluate
 
@@ -270,6 +283,11 @@ class PathProblem:
         :func:`nurbs_env.validation.check_weights`); ``ValueError`` naming what is wrong."""
         return check_weights(weights, self.dim, self.bounds, self.dtype, self.device)
 
+    def _evaluate_chunks(self, w: Tensor, details: bool) -> PathResult:
+        if w.shape[0] <= self.max_batch:
+            return self._evaluate(w, details)
+        return PathResult.concatenate([self._evaluate(chunk, details) for chunk in w.split(self.max_batch)])
+
     def _evaluate(self, weights, details: bool = False) -> PathResult:
         """:meth:`evaluate` of one chunk of at most :attr:`max_batch` checked weight vectors (B, 16)."""
         w = weights
@@ -277,10 +295,14 @@ class PathProblem:
         jp, poses = self.joint_path(w, control_points)
         timing = self.timing(jp)
         collisions, clearance = self.collisions(jp)
-        terms = self.cost_terms(jp, timing, collisions)
-        total = sum(terms.values())
+        feasible = self.ik_feasible(jp)
+        terms = self._cost_terms(jp, timing, collisions, feasible)
+        values = iter(terms.values())
+        total = next(values)
+        for value in values:  # f_t + f_q + f_dis + f_ob + f_s, in the order of Eq. 17
+            total = total + value
         out = dict(weights=w, fitness=cost.fitness(total), cost=total, terms=terms,
-                   collisions=collisions, clearance=clearance, ik_converged=self.ik_feasible(jp))
+                   collisions=collisions, clearance=clearance, ik_converged=feasible)
         if details:
             out.update(self._details(jp, poses, timing, control_points))
         return PathResult(**out)
@@ -288,8 +310,9 @@ class PathProblem:
     # ------------------------------------------------------------------ stages
 
     def curve(self, weights: Tensor) -> Tensor:
-        """Control points (B, 16, 7) of the NURBS through the via points (Eq. 16), weights (B, 16) checked."""
-        return self._nurbs.control_points(weights)
+        """Control points (B, 16, 7) of the NURBS through the via points (Eq. 16), weights (B, 16) checked
+        (:meth:`check_weights`: not checked again here)."""
+        return self._nurbs.control_points(weights, check=False)
 
     def poses_at(self, weights: Tensor, control_points: Tensor, rows: Tensor, u: Tensor) -> Tensor:
         """Poses (K, 7) of the curves ``rows`` (K,) at ``u`` (K,): xyz [m] + unit quaternion (w, x, y, z)."""
@@ -355,8 +378,11 @@ class PathProblem:
         """The paper's terms (Eq. 17), each (B,): f_t of the time law, f_q summed over the refined
         path, f_dis its Cartesian length, f_ob from the samples in collision, f_s from
         :meth:`ik_feasible`."""
+        return self._cost_terms(jp, timing, collisions, self.ik_feasible(jp))
+
+    def _cost_terms(self, jp: JointPath, timing: Timing, collisions: Tensor, feasible: Tensor) -> dict[str, Tensor]:
         refined = jp.refined
-        return cost.terms(timing.duration, refined.joints, refined.positions, collisions, ~self.ik_feasible(jp),
+        return cost.terms(timing.duration, refined.joints, refined.positions, collisions, ~feasible,
                           self.ik.max_iterations, n_samples=self.n_samples)
 
     def _details(self, jp: JointPath, poses: Tensor, timing: Timing, control_points: Tensor) -> dict:

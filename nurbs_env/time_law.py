@@ -58,6 +58,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from . import kernels
 from .path import segment_durations, time_derivatives, time_stamps
 from .scenarios.scenario import TIME_LAWS
 
@@ -653,6 +654,11 @@ class TimeLaw:
     def __call__(self, u: Tensor, joints: Tensor) -> Timing:
         """Time B joint paths: u (m,) or (B, m), joints (B, m, dof) [rad] -> :class:`Timing`."""
         if self.name == "speed":
+            if self.acceleration_limits is None and kernels.use_kernels(joints, self.velocity_limits):
+                from .kernels.segment_costs import speed_timing
+
+                durations, duration = speed_timing(joints, self.velocity_limits)  # (B, m-1), (B,)
+                return Timing(duration, joints, durations=durations)
             durations = segment_durations(joints, self.velocity_limits, self.acceleration_limits)  # (B, m-1)
             return Timing(durations.sum(1), joints, durations=durations)
         traj = topp(u, joints, self.velocity_limits, self.acceleration_limits, self.torque_limits, self.robot,

@@ -64,23 +64,33 @@ def check_weights(weights, dim: int, bounds: tuple[np.ndarray, np.ndarray], dtyp
     """
     name = "weights"
     weights = real_array(weights, name)
-    if isinstance(weights, np.ndarray):
-        weights = torch.as_tensor(weights)
     given = tuple(weights.shape)
     if weights.ndim == 1:
         weights = weights[None]
     if weights.ndim != 2 or weights.shape[1] != dim or weights.shape[0] == 0:
         raise ValueError(f"{name} must have shape (B, {dim}) or ({dim},) with B >= 1; got shape {given}")
-    w = weights.to(device=device, dtype=dtype)
+    lo, hi = (float(b[0]) for b in bounds)
+    # One pass for the common case: min and max inside the bounds (NaN fails both comparisons); the
+    # diagnosis below runs only on failure. Float64 numpy input is checked before the (exact) conversion.
+    if isinstance(weights, np.ndarray) and dtype == torch.float64:
+        inside = lo <= weights.min() and weights.max() <= hi
+        w = torch.from_numpy(weights).to(device=device)
+    else:
+        w = (torch.from_numpy(weights) if isinstance(weights, np.ndarray) else weights).to(device=device, dtype=dtype)
+        smallest, largest = torch.aminmax(w)
+        inside = lo <= smallest.item() and largest.item() <= hi
+    if not inside:
+        _diagnose(w, name, lo, hi)
+    return w
+
+
+def _diagnose(w: Tensor, name: str, lo: float, hi: float) -> None:
+    """Raise the ``ValueError`` for weights that are not all finite and inside [lo, hi]."""
     finite = torch.isfinite(w)
     if not bool(finite.all()):
         bad = (~finite).nonzero()[0].tolist()
         raise ValueError(f"{name} must be finite; got {w[bad[0], bad[1]].item()} at index {tuple(bad)}")
-    lo, hi = (float(b[0]) for b in bounds)
-    outside = (w < lo) | (w > hi)
-    if bool(outside.any()):
-        bad = outside.nonzero()[0].tolist()
-        raise ValueError(
-            f"{name} must lie in the bounds [{lo:g}, {hi:g}]; got {w[bad[0], bad[1]].item():g} at index {tuple(bad)}"
-        )
-    return w
+    bad = ((w < lo) | (w > hi)).nonzero()[0].tolist()
+    raise ValueError(
+        f"{name} must lie in the bounds [{lo:g}, {hi:g}]; got {w[bad[0], bad[1]].item():g} at index {tuple(bad)}"
+    )

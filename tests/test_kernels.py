@@ -1,13 +1,23 @@
-"""The compiled kernels against the torch reference (nurbs_env.kernels)."""
+"""The compiled kernels against the torch reference (nurbs_env.kernels), the switch, the cache folder,
+threads, and the package without numba."""
+
+import json
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from nurbs_env import kernels
+from nurbs_env.problem import PathProblem
 from nurbs_env.robots import kr15
 
-pytestmark = pytest.mark.skipif(not kernels.available(), reason="numba is not installed")
+needs_numba = pytest.mark.skipif(not kernels.available(), reason="numba is not installed")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -15,6 +25,7 @@ def robot():
     return kr15()
 
 
+@needs_numba
 def test_switch_follows_dtype_device_grad_and_the_context():
     x = torch.zeros(3, dtype=torch.float64)
     assert kernels.use_kernels(x)
@@ -27,6 +38,7 @@ def test_switch_follows_dtype_device_grad_and_the_context():
     assert kernels.use_kernels(x)
 
 
+@needs_numba
 def test_frames_flange_and_jacobian_equal_the_robot(robot):
     from nurbs_env.kernels.forward_kinematics import arm_constants, flange_pose, frames, jacobian
 
@@ -47,3 +59,187 @@ def test_frames_flange_and_jacobian_equal_the_robot(robot):
         np.testing.assert_allclose(T, T_ref[i], atol=1e-13)
         np.testing.assert_allclose(p, origins_ref[i], atol=1e-13)
         np.testing.assert_allclose(J, J_ref[i], atol=1e-12)
+
+
+# ------------------------------------------------------------------ the switch across threads and problems
+
+
+def test_the_switch_is_local_to_each_thread():
+    """A thread's ``enabled(False)`` leaves another thread (running at the same time) on the default."""
+    inside, seen, done = threading.Event(), {}, threading.Event()
+
+    def switched_off():
+        with kernels.enabled(False):
+            seen["off"] = kernels.is_enabled()
+            inside.set()
+            done.wait(10)
+
+    def default():
+        inside.wait(10)
+        seen["other"] = kernels.is_enabled()
+        done.set()
+
+    threads = [threading.Thread(target=switched_off), threading.Thread(target=default)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(20)
+    assert seen == {"off": False, "other": kernels.is_enabled()}
+
+
+def _recording_switch(problem: PathProblem) -> list[bool]:
+    """Record ``kernels.is_enabled()`` inside every call of the problem's time-law stage."""
+    seen: list[bool] = []
+    timing = problem.timing
+
+    def recorded(jp):
+        seen.append(kernels.is_enabled())
+        return timing(jp)
+
+    problem.timing = recorded
+    return seen
+
+
+def test_problem_option_sets_the_switch_for_its_calls():
+    w = np.random.default_rng(0).uniform(1, 10, (2, 16))
+    free = PathProblem("paper-free")
+    torch_only = PathProblem("paper-free", kernels=False)
+    forced = PathProblem("paper-free", kernels=True)
+    seen = {name: _recording_switch(p) for name, p in (("default", free), ("off", torch_only), ("on", forced))}
+    with kernels.enabled(False):
+        forced.evaluate(w)
+        free.evaluate(w)
+    torch_only.evaluate(w)
+    assert seen == {"default": [False], "off": [False], "on": [True]}
+    ref = free.evaluate(w)
+    for p in (torch_only, forced):
+        out = p.evaluate(w)
+        torch.testing.assert_close(out.cost, ref.cost, rtol=1e-12, atol=0)
+        assert torch.equal(out.collisions, ref.collisions)
+    with pytest.raises(ValueError, match="kernels must be None, True or False; got 'yes'"):
+        PathProblem("paper-free", kernels="yes")
+
+
+@pytest.mark.parametrize("scenario", ["paper-free", "paper-obstacle"])
+def test_two_threads_evaluating_at_once_get_the_sequential_results(scenario):
+    """Study executors and vector envs may call ``evaluate`` from several threads: with the kernels on,
+    each thread's results equal those of the same calls made one after the other."""
+    problem = PathProblem(scenario)
+    rng = np.random.default_rng(1)
+    batches = [rng.uniform(1, 10, (b, 16)) for b in (1, 20, 7, 20, 1, 33)]
+    expected = [problem.evaluate(w) for w in batches]
+    results: dict[int, list] = {}
+    start = threading.Barrier(2)
+
+    def worker(k: int) -> None:
+        start.wait(10)
+        results[k] = [problem.evaluate(w) for w in (batches if k == 0 else batches[::-1])]
+
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(300)
+    assert sorted(results) == [0, 1]
+    for got, ref in zip(results[0] + results[1][::-1], expected + expected):
+        assert torch.equal(got.cost, ref.cost) and torch.equal(got.collisions, ref.collisions)
+        assert torch.equal(got.ik_converged, ref.ik_converged) and torch.equal(got.clearance, ref.clearance)
+
+
+@needs_numba
+def test_parallel_kernels_run_from_two_threads_at_once():
+    """numba's threading layer takes concurrent ``prange`` launches (omp, tbb), or the kernels stay in
+    the main thread (workqueue)."""
+    import numba
+
+    @numba.njit(parallel=True)
+    def row_sums(x, out):  # (B, n) -> (B,)
+        for b in numba.prange(x.shape[0]):
+            s = 0.0
+            for i in range(x.shape[1]):
+                s += x[b, i] * x[b, i]
+            out[b] = s
+
+    x = np.random.default_rng(2).random((4000, 50))
+    ref = (x * x).sum(1)
+    kernels.match_torch_threads()
+    row_sums(x, np.empty(len(x)))  # compile in this thread
+    layer = kernels.threading_layer()
+    assert layer in ("omp", "tbb", "workqueue")
+    errors: list[str] = []
+    in_worker: list[bool] = []
+
+    def worker() -> None:
+        in_worker.append(kernels.use_kernels(torch.zeros(1, dtype=torch.float64)))
+        if layer == "workqueue":
+            return
+        for _ in range(50):
+            out = np.empty(len(x))
+            row_sums(x, out)
+            if not np.allclose(out, ref, rtol=1e-14):
+                errors.append("wrong sums")
+
+    threads = [threading.Thread(target=worker) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert errors == []
+    assert in_worker == [kernels.is_enabled() and layer != "workqueue"] * 2
+
+
+# ------------------------------------------------------------------ where the compiled code is cached
+
+
+@needs_numba
+def test_cache_folder_falls_back_to_a_writable_one(monkeypatch, tmp_path):
+    import numba
+
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
+    assert kernels.cache_dir() == kernels._IN_TREE  # this checkout is writable
+    fallback = str(tmp_path / "tmp")
+    monkeypatch.setattr(kernels.tempfile, "gettempdir", lambda: fallback)
+    read_only = lambda folder: folder.startswith(fallback)  # noqa: E731 - the package and ~/.cache not writable
+    monkeypatch.setattr(kernels, "_writable", read_only)
+    assert kernels.cache_dir().startswith(fallback)
+    assert kernels.available.__wrapped__() and numba.config.CACHE_DIR.startswith(fallback)
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
+    monkeypatch.setattr(kernels, "_writable", lambda folder: False)
+    assert kernels.cache_dir() is None
+    assert not kernels.available.__wrapped__()  # nowhere to cache: the torch path, quietly
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path / "mine"))
+    assert kernels.cache_dir() == str(tmp_path / "mine")  # NUMBA_CACHE_DIR wins
+
+
+# ------------------------------------------------------------------ without numba
+
+
+NO_NUMBA = r"""
+import json, sys
+sys.modules["numba"] = None  # "import numba" now raises ImportError, as where numba is not installed
+import numpy as np
+from nurbs_env import kernels
+from nurbs_env.problem import PathProblem
+w = np.random.default_rng(3).uniform(1, 10, (3, 16))
+out = {"available": kernels.available(), "use": kernels.use_kernels()}
+for name in ("paper-free", "paper-obstacle"):
+    r = PathProblem(name).evaluate(w)
+    out[name] = [r.cost.tolist(), r.collisions.tolist()]
+out["numba"] = [m for m in sys.modules if m.startswith("numba.")]
+print(json.dumps(out))
+"""
+
+
+def test_the_package_imports_and_evaluates_without_numba():
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-c", NO_NUMBA], capture_output=True, text=True, env=env, timeout=300,
+                          cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["available"] is False and out["use"] is False and out["numba"] == []
+    w = np.random.default_rng(3).uniform(1, 10, (3, 16))
+    with kernels.enabled(False):
+        for name in ("paper-free", "paper-obstacle"):
+            ref = PathProblem(name).evaluate(w)
+            np.testing.assert_allclose(out[name][0], ref.cost.numpy(), rtol=1e-12, atol=0)
+            assert out[name][1] == ref.collisions.tolist()

@@ -165,9 +165,52 @@ def test_curve_meets_every_condition(custom):
     assert _rel(at_via.first - t_ref, t_ref) <= 1e-8
     c_err = at_via.second[:, [0, -1]] - c_ref
     assert float(c_err.abs().max()) <= 1e-8 * max(1.0, float(c_ref.abs().max()))
-    # the residual of the unscaled Eq. 16
+    # the residual of the unscaled Eq. 16 (entries of N up to ~1e6: the second-derivative rows)
     N = nb.system_matrix(w, path.basis_via, scaled=False)
-    assert _rel(N @ cp - path.conditions, path.conditions) <= 1e-10
+    assert _rel(N @ cp - path.conditions, path.conditions) <= 1e-9
+
+
+def _exact_control_points(path: nb.NurbsPath, w: torch.Tensor) -> np.ndarray:
+    """Eq. 16 solved in exact rational arithmetic on the float64 basis, conditions and weights (m, D):
+    Gauss-Jordan on N(w) = [R(u_k); R'(u_k); R''(u_0); R''(u_{K-1})] built from the quotient rule."""
+    from fractions import Fraction as Q
+
+    b = [[[Q(x) for x in row] for row in r] for r in path.basis_via.tolist()]  # (3, K, m)
+    wq = [Q(x) for x in w.tolist()]
+    K, m = len(b[0]), len(wq)
+
+    def rational(k: int) -> list[list[Q]]:  # R, R', R'' at u_k, each (m,)
+        W = [sum(b[r][k][j] * wq[j] for j in range(m)) for r in range(3)]
+        r0 = [b[0][k][j] * wq[j] / W[0] for j in range(m)]
+        r1 = [(b[1][k][j] * wq[j] - W[1] * r0[j]) / W[0] for j in range(m)]
+        r2 = [(b[2][k][j] * wq[j] - 2 * W[1] * r1[j] - W[2] * r0[j]) / W[0] for j in range(m)]
+        return [r0, r1, r2]
+
+    R = [rational(k) for k in range(K)]
+    N = [R[k][0] for k in range(K)] + [R[k][1] for k in range(K)] + [R[0][2], R[K - 1][2]]
+    A = [row + [Q(x) for x in rhs] for row, rhs in zip(N, path.conditions.tolist())]  # (m, m + D)
+    for c in range(m):
+        p = next(i for i in range(c, m) if A[i][c] != 0)
+        A[c], A[p] = A[p], A[c]
+        A[c] = [x / A[c][c] for x in A[c]]
+        for i in range(m):
+            if i != c and A[i][c] != 0:
+                f = A[i][c]
+                A[i] = [x - f * y for x, y in zip(A[i], A[c])]
+    return np.array([[float(x) for x in row[m:]] for row in A])
+
+
+def test_control_points_equal_an_exact_solve():
+    """The homogeneous map (one product per batch) against Eq. 16 solved exactly, and beside the
+    row-scaled LU solve of :func:`nurbs.solve_control_points`: both to rounding, the map closer."""
+    path = nb.NurbsPath.build(_via_points(7, 7, 0))
+    w = torch.cat([_weights(2, 16, 7, corners=False), _corners(16)[2:]])  # random, alternating 1/10
+    ours = path.control_points(w)
+    lu = nb.solve_control_points(w, path.u_via, path.knots, path.points, path.tangents, path.end_curvatures)
+    for b in range(w.shape[0]):
+        exact = torch.from_numpy(_exact_control_points(path, w[b]))
+        assert _rel(ours[b] - exact, exact) <= 5e-15, b
+        assert _rel(lu[b] - exact, exact) <= 1e-13, b
 
 
 def test_default_tangents_formula():
@@ -227,11 +270,21 @@ def test_evaluate_equals_rational_basis_times_control_points(paper_path):
         assert _rel(ours - direct[:, r], direct[:, r]) <= 1e-11
 
 
+def test_control_points_of_a_row_do_not_depend_on_its_batch(paper_path):
+    """Bit-equal whatever batch a weight vector is evaluated in (so chunked evaluations equal one call)."""
+    w = _weights(1100, 16, 8, corners=False)
+    whole = paper_path.control_points(w)
+    for size in (1, 7, 23, 516):
+        assert torch.equal(torch.cat([paper_path.control_points(c) for c in w[:1100 // size * size].split(size)]),
+                           whole[:1100 // size * size]), size
+
+
 def test_function_api_equals_path_object(paper_path):
     p = paper_path
     w = _weights(6, 16, 5)
     cp = nb.solve_control_points(w, p.u_via, p.knots, p.points, p.tangents, p.end_curvatures)
-    assert torch.equal(cp, p.control_points(w))
+    assert _rel(p.control_points(w) - cp, cp) <= 1e-13  # the object uses the homogeneous map, the function LU
+    assert torch.equal(p.control_points(w, check=False), p.control_points(w))
     assert torch.equal(p.u, torch.linspace(0, 1, 100, dtype=F64))
 
 

@@ -7,7 +7,8 @@ One env step is one path evaluated (one one-step episode). Rows:
 * ``sync``: Gymnasium's ``SyncVectorEnv`` of N scalar envs (``SAME_STEP`` autoreset, like the
   native one), N evaluations of one path per step.
 
-The speed-up column is steps/s over the sync env's at the same N.
+The speed-up column is steps/s over the sync env's at the same N. The headline figures: the scalar env's
+steps/s against the 1,500/s target (issue 15) and the native env's speed-up over the sync env.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from .harness import Headline, headline
 __all__ = ["BenchRow", "HELP", "add_arguments", "bench_env", "run"]
 
 HELP = "env steps/s: scalar env, native vector env at N, Gymnasium SyncVectorEnv"
+SCALAR_TARGET = 1500.0  # scalar env steps/s (issue 15: one evaluate <= 0.5 ms plus the step's own work)
 
 
 @dataclass(frozen=True)
@@ -113,7 +115,8 @@ def bench_env(
         sync.close()
 
     sync_rate = {r.num_envs: r.steps_per_second for r in rows if r.mode == "sync"}
-    print(f"env steps/s on {env_id} ({dtype}, {device}, torch threads {torch.get_num_threads()})", file=out)
+    print(f"env steps/s on {env_id} ({dtype}, {device}, torch threads {torch.get_num_threads()}); "
+          f"target: scalar >= {SCALAR_TARGET:.0f}/s", file=out)
     print(f"{'mode':<8}{'N':>6}{'steps':>9}{'seconds':>10}{'steps/s':>12}{'vs sync':>10}", file=out)
     for r in rows:
         ratio = r.steps_per_second / sync_rate[r.num_envs] if r.num_envs in sync_rate else float("nan")
@@ -139,7 +142,10 @@ def run(args) -> list[Headline]:
         device=args.device, dtype=getattr(torch, args.dtype),
     )
     sync = {r.num_envs: r.steps_per_second for r in rows if r.mode == "sync"}
-    return [headline("env", f"native vector env N={r.num_envs} / SyncVectorEnv", r.steps_per_second / sync[r.num_envs],
-                     "x", at_least=20.0 if r.num_envs == 1024 else None)
-            for r in rows if r.mode == "native" and r.num_envs in sync]
+    scalar = [headline("env", f"scalar env steps/s ({args.env_id.split('/')[-1]})", r.steps_per_second, "1/s",
+                       at_least=SCALAR_TARGET)
+              for r in rows if r.mode == "scalar"]
+    return scalar + [headline("env", f"native vector env N={r.num_envs} / SyncVectorEnv",
+                              r.steps_per_second / sync[r.num_envs], "x", at_least=20.0 if r.num_envs == 1024 else None)
+                     for r in rows if r.mode == "native" and r.num_envs in sync]
 

@@ -1,45 +1,72 @@
-"""Benchmark of :meth:`PathProblem.evaluate`: evaluations/s by batch size with a breakdown by stage.
+"""Benchmark of :meth:`PathProblem.evaluate`: evaluations/s by batch size with a breakdown by stage,
+the compiled kernels (:mod:`nurbs_env.kernels`) beside the torch path in the same run.
 
-Run as ``nurbs-env bench problem``. Prints, for each scenario, evaluations/s of the whole
-``evaluate`` at batch 1, 20, 256 and 1024, the time of each of its public stages (``curve``: the
-NURBS solve; ``joint_path``: the refined continuous IK; ``timing``; ``collisions``; ``cost_terms``;
-dynamics only with ``details=True``), the refined points per path, and the wall time of the paper's
-protocol: 40 batches of 20 (800 evaluations per PSO run). ``--set FIELD=VALUE``
-overrides a scenario field, e.g. ``--set time_law=topp`` for the time-optimal time law (targets 1,000
-evaluations/s at batch 1024 and the protocol in 2 s, against 4,000/s on paper-free and 0.5 s for the
-speed law). The ``peak MB`` column is the
-resident memory the call adds at its peak (sampled every millisecond from ``/proc/self/statm`` on
-Linux, after glibc's free memory is returned to the system); a last row evaluates a batch of 20,000
-to show that chunking (``PathProblem.max_batch``) bounds it.
+Run as ``nurbs-env bench problem``. For each scenario and each path (``kernels``: the default
+dispatch; ``torch``: inside ``kernels.enabled(False)``) it prints:
+
+* evaluations/s of the whole ``evaluate`` at batch 1, 20, 256 and 1024, the time of each public stage
+  (``curve``: the NURBS solve; ``joint_path``: the refined continuous IK; ``timing``; ``collisions``;
+  ``cost_terms``; dynamics only with ``details=True``), the refined points per path and the peak
+  memory the call adds (``/proc/self/statm``, sampled every millisecond, Linux only);
+* a least-squares fit of the time per call against the batch size (``--fit-batches``, relative
+  errors weighted alike): the fixed per-call overhead [ms] and the cost per weight vector [us];
+* the torch ops per call at batch 1 and 20: Python-level calls into torch (``TorchFunctionMode``,
+  what the per-op overhead scales with) and the aten ops they dispatch, nested ones included;
+* the pipeline outside the hot stages: ``evaluate`` with the joint path (after its grid poses),
+  the collision check and a ``"topp"`` time law replaced by their precomputed outputs, i.e. the
+  weights check, the curve solve, the grid poses, the speed time law, the cost terms and the
+  PathResult (target: well under 0.15 ms at batch 1);
+* the paper's protocol: 40 batches of 20 (800 evaluations per PSO run).
+
+Before the tables, the first-call cost of the kernels: the first ``evaluate`` of each scenario in a
+fresh process with an empty numba cache (everything compiled) and again with that cache written
+(``--first-call``), and in this process (which uses the user's cache). Every timed loop runs after
+a warm-up, so no compilation is timed. ``--set FIELD=VALUE`` overrides a scenario field, e.g.
+``--set time_law=topp``. A last row evaluates a batch of 20,000 (``--large``) to show that chunking
+(``PathProblem.max_batch``) bounds the memory.
+
+Targets (issue 15, float64, 2 threads, the kernels' path): the protocol <= 0.1 s on both paper
+scenarios; >= 25,000 evaluations/s at batch 1,024 on ``paper-free``, >= 12,000 on ``paper-obstacle``
+(``"topp"``: >= 5,000 on ``paper-free``); batch 1 <= 0.5 ms (so the scalar env steps >= 1,500/s).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import itertools
 import json
 import os
+import subprocess
+import sys
+import tempfile
 import threading
 import time
 
 import numpy as np
 import torch
 
-from ..problem import PathProblem
+from .. import kernels
+from ..problem import PathProblem, _unit_quaternions
 from ..scenarios import load
-from .harness import Headline, headline
+from .harness import Headline, headline, timeit
 
-HELP = "PathProblem.evaluate: evaluations/s by batch, breakdown by stage, the paper's 800 evaluations"
+HELP = "PathProblem.evaluate: evaluations/s by batch, stages, fixed overhead, ops, kernels vs torch"
 BATCHES = (1, 20, 256, 1024)
+FIT_BATCHES = (1, 2, 5, 20, 100, 1024)
+STAGES = ("nurbs", "ik", "timing", "collision", "cost", "dynamics*")
+OVERHEAD_TARGET_MS = 0.15  # the pipeline outside the hot stages at batch 1 (issue 15)
+BATCH1_TARGET_MS = 0.5
 
 
-def _best_of(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
+def _path_switch(path: str):
+    """The context of one path: the default dispatch ("kernels") or the torch path."""
+    return kernels.enabled(False) if path == "torch" else contextlib.nullcontext()
+
+
+def _paths() -> tuple[str, ...]:
+    return ("kernels", "torch") if kernels.available() and kernels.is_enabled() else ("torch",)
 
 
 def peak_memory(fn) -> tuple[float, object]:
@@ -81,7 +108,8 @@ def _release_free_memory() -> None:
         pass
 
 
-def stage_times(problem: PathProblem, weights: torch.Tensor, repeats: int = 3) -> dict[str, float]:
+def stage_times(problem: PathProblem, weights: torch.Tensor, min_time: float = 0.05,
+                repeats: int = 3) -> dict[str, float]:
     """Seconds per call of each public stage of ``evaluate`` for one batch (best of ``repeats``), and
     the refined points per path (median, max)."""
     w = problem.check_weights(weights)
@@ -90,25 +118,259 @@ def stage_times(problem: PathProblem, weights: torch.Tensor, repeats: int = 3) -
     durations = problem.timing(jp)
     collisions, _ = problem.collisions(jp)
     count = jp.refined.count.double()
+    best = lambda fn: timeit(fn, min_time=min_time, repeats=repeats)  # noqa: E731
     return {
-        "nurbs": _best_of(lambda: problem.curve(w), repeats),
-        "ik": _best_of(lambda: problem.joint_path(w, control_points), repeats),
-        "timing": _best_of(lambda: problem.timing(jp), repeats),
-        "collision": _best_of(lambda: problem.collisions(jp), repeats),
-        "cost": _best_of(lambda: problem.cost_terms(jp, durations, collisions), repeats),
-        "dynamics*": _best_of(lambda: problem._details(jp, poses, durations, control_points), repeats),
+        "nurbs": best(lambda: problem.curve(w)),
+        "ik": best(lambda: problem.joint_path(w, control_points)),
+        "timing": best(lambda: problem.timing(jp)),
+        "collision": best(lambda: problem.collisions(jp)),
+        "cost": best(lambda: problem.cost_terms(jp, durations, collisions)),
+        "dynamics*": best(lambda: problem._details(jp, poses, durations, control_points)),
         "points": (float(count.median()), float(count.max())),
     }
 
 
-STAGES = ("nurbs", "ik", "timing", "collision", "cost", "dynamics*")
+@contextlib.contextmanager
+def hot_stages_stubbed(problem: PathProblem, weights: torch.Tensor):
+    """``problem`` with its hot stages replaced by their outputs for ``weights`` (instance attributes
+    shadow the methods): the joint path (its grid poses still computed, as the analytic path does),
+    the collision check and a ``"topp"`` time law, for each chunk of ``max_batch`` rows. What
+    ``evaluate(weights)`` then spends is the rest of the pipeline."""
+    w = problem.check_weights(weights)
+    outputs = []  # the hot stages' outputs of each chunk, in the order evaluate takes them
+    for chunk in w.split(problem.max_batch):
+        jp, poses = problem.joint_path(chunk, problem.curve(chunk))
+        timing = problem.timing(jp) if problem.time_law.name != "speed" else None
+        outputs.append(((jp, poses), problem.collisions(jp), timing))
+    current, calls = [None], itertools.count()
+    grid_basis = problem._grid_basis
+
+    def joint_path(chunk, control_points):
+        _unit_quaternions(problem._nurbs.points_on(control_points, chunk, grid_basis))  # (B, n0, 7) grid poses
+        current[0] = outputs[next(calls) % len(outputs)]
+        return current[0][0]
+
+    stubs = {"joint_path": joint_path, "collisions": lambda jp: current[0][1]}
+    if problem.time_law.name != "speed":
+        stubs["timing"] = lambda jp: current[0][2]
+    for name, fn in stubs.items():
+        setattr(problem, name, fn)
+    try:
+        yield problem
+    finally:
+        for name in stubs:
+            delattr(problem, name)
+
+
+class _FunctionCounter(torch.overrides.TorchFunctionMode):
+    """Counts the Python-level calls into torch (functions, methods, operators, properties)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.count = 0
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        self.count += 1
+        return func(*args, **(kwargs or {}))
+
+
+def count_ops(fn) -> tuple[int, int]:
+    """(Python-level torch calls, aten ops dispatched, nested included) of one call of ``fn``."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class AtenCounter(TorchDispatchMode):
+        def __init__(self) -> None:
+            super().__init__()
+            self.count = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            self.count += 1
+            return func(*args, **(kwargs or {}))
+
+    with _FunctionCounter() as top:
+        fn()
+    with AtenCounter() as aten:
+        fn()
+    return top.count, aten.count
+
+
+def fit_overhead(batches, seconds) -> tuple[float, float]:
+    """Least-squares (fixed [s], per vector [s]) of ``seconds = fixed + per_vector * batch``, each
+    point's relative error weighted alike (so batch 1 decides the fixed part, not batch 1,024)."""
+    b, t = np.asarray(batches, dtype=float), np.asarray(seconds, dtype=float)
+    A = np.stack([np.ones_like(b), b], 1) / t[:, None]
+    (fixed, per_vector), *_ = np.linalg.lstsq(A, np.ones_like(t), rcond=None)
+    return float(fixed), float(per_vector)
+
+
+# ------------------------------------------------------------------------ first call (compile cost)
+
+_FIRST_CALL = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import torch
+torch.set_num_threads({threads})
+from nurbs_env import kernels
+from nurbs_env.problem import PathProblem
+from nurbs_env.scenarios import load
+import dataclasses, numpy as np
+out = {{"import_s": time.perf_counter() - t0, "available": kernels.available()}}
+for name in {scenarios!r}:
+    problem = PathProblem(dataclasses.replace(load(name), **{overrides!r}))
+    w = torch.as_tensor(np.random.default_rng(0).uniform(1.0, 10.0, (20, problem.dim)))
+    t = time.perf_counter(); problem.evaluate(w); first = time.perf_counter() - t
+    t = time.perf_counter(); problem.evaluate(w); second = time.perf_counter() - t
+    out[name] = (first, second)
+print("FIRST-CALL " + json.dumps(out))
+"""
+
+
+def first_call_costs(scenarios, overrides, threads: int, cache_dir: str) -> dict | None:
+    """The first and second ``evaluate`` (batch 20) of each scenario [s] in a fresh process whose numba
+    cache is ``cache_dir``; None if the process failed."""
+    code = _FIRST_CALL.format(threads=threads, scenarios=list(scenarios), overrides=overrides)
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=1800)
+    for line in done.stdout.splitlines():
+        if line.startswith("FIRST-CALL "):
+            return json.loads(line.removeprefix("FIRST-CALL "))
+    print(f"  (the first-call process failed: {done.stderr.strip().splitlines()[-1:]})")
+    return None
+
+
+def _print_first_calls(scenarios, overrides) -> None:
+    print("\nfirst evaluate (batch 20) in a fresh process [s]: compile (empty numba cache) / cached / the next call")
+    with tempfile.TemporaryDirectory(prefix="nurbs-env-numba-") as cache:
+        cold = first_call_costs(scenarios, overrides, torch.get_num_threads(), cache)
+        warm = first_call_costs(scenarios, overrides, torch.get_num_threads(), cache)
+    if cold is None or warm is None:
+        return
+    print(f"  import nurbs_env + torch: {warm['import_s']:.2f} s; kernels available: {warm['available']}")
+    for name in scenarios:
+        print(f"  {name:<16} empty cache {cold[name][0]:7.2f}   cached {warm[name][0]:7.3f}   next call {warm[name][1]:7.4f}")
+
+
+# ------------------------------------------------------------------------ the tables
+
+
+@dataclasses.dataclass
+class _Figures:
+    """One path's figures on one scenario."""
+
+    rate: dict[int, float] = dataclasses.field(default_factory=dict)  # batch -> evaluations/s
+    seconds: dict[int, float] = dataclasses.field(default_factory=dict)  # batch -> s per call
+    fit: tuple[float, float] = (float("nan"), float("nan"))
+    ops: dict[int, tuple[int, int]] = dataclasses.field(default_factory=dict)
+    overhead: dict[int, float] = dataclasses.field(default_factory=dict)  # batch -> s per call
+    protocol: float = float("nan")
+
+
+def _scenario(name: str, overrides: dict, args: argparse.Namespace, rng: np.random.Generator,
+              rows: list[Headline], topp: bool) -> None:
+    problem = PathProblem(dataclasses.replace(load(name), **overrides))
+    paths = _paths()
+    print(f"\n== {name}: evaluate(weights (B, 16)), n = {problem.n_samples} samples, time law "
+          f"{problem.time_law.name!r}; paths: {', '.join(paths)}")
+    w20 = torch.as_tensor(rng.uniform(1.0, 10.0, (20, problem.dim)))
+    t = time.perf_counter()
+    problem.evaluate(w20)
+    print(f"first evaluate in this process (batch 20, kernels loaded from the cache or compiled): "
+          f"{time.perf_counter() - t:.3f} s")
+    batches = sorted(set(args.batches) | set(args.fit_batches))
+    weights = {b: torch.as_tensor(rng.uniform(1.0, 10.0, (b, problem.dim))) for b in batches}
+    figures = {path: _Figures() for path in paths}
+    header = (f"{'path':<8}{'batch':>6} {'eval/s':>9} {'ms/call':>9} {'peak MB':>8} | "
+              + " ".join(f"{s:>10}" for s in STAGES))
+    print(header + " | refined points per path (median, max)   (stage columns: ms per call)")
+    for batch in batches:
+        for path in paths:
+            with _path_switch(path):
+                w = weights[batch]
+                total = timeit(lambda: problem.evaluate(w), min_time=args.min_time, repeats=args.repeats)
+                fig = figures[path]
+                fig.seconds[batch], fig.rate[batch] = total, batch / total
+                if batch not in args.batches:
+                    continue
+                peak, _ = peak_memory(lambda: problem.evaluate(w))
+                stages = stage_times(problem, w, args.min_time / 4, args.repeats)
+            cols = " ".join(f"{1e3 * stages[s]:>10.3f}" for s in STAGES)
+            med, most = stages["points"]
+            print(f"{path:<8}{batch:>6} {batch / total:>9.0f} {1e3 * total:>9.3f} {peak / 2**20:>8.1f} | {cols} | "
+                  f"{med:>6.0f} {most:>6.0f}")
+
+    for path in paths:
+        fig = figures[path]
+        with _path_switch(path):
+            fig.fit = fit_overhead(args.fit_batches, [fig.seconds[b] for b in args.fit_batches])
+            for batch in (1, 20):
+                w = weights.get(batch, torch.as_tensor(rng.uniform(1.0, 10.0, (batch, problem.dim))))
+                fig.ops[batch] = count_ops(lambda: problem.evaluate(w))
+            for batch in (1, 20, 1024):
+                w = weights.get(batch, torch.as_tensor(rng.uniform(1.0, 10.0, (batch, problem.dim))))
+                with hot_stages_stubbed(problem, w):
+                    fig.overhead[batch] = timeit(lambda: problem.evaluate(w), min_time=args.min_time,
+                                                 repeats=args.repeats)
+            protocol = rng.uniform(1.0, 10.0, (40, 20, problem.dim))
+            problem.evaluate(protocol[0])  # warm
+            t = time.perf_counter()
+            for it in range(40):  # the paper's protocol: 40 iterations of 20 particles, one batch each
+                problem.evaluate(protocol[it])
+            fig.protocol = time.perf_counter() - t
+
+    fit_label = ", ".join(map(str, args.fit_batches))
+    print(f"\n{'path':<8} {'fixed ms':>9} {'us/vector':>10} | {'ops/call b=1':>13} {'b=20':>6} {'aten b=1':>9} "
+          f"{'b=20':>6} | {'rest ms b=1':>11} {'b=20':>7} {'b=1024':>7} | {'40x20 s':>8}")
+    for path in paths:
+        fig = figures[path]
+        (top1, aten1), (top20, aten20) = fig.ops[1], fig.ops[20]
+        rest = fig.overhead
+        print(f"{path:<8} {1e3 * fig.fit[0]:>9.3f} {1e6 * fig.fit[1]:>10.2f} | {top1:>13d} {top20:>6d} {aten1:>9d} "
+              f"{aten20:>6d} | {1e3 * rest[1]:>11.3f} {1e3 * rest[20]:>7.3f} {1e3 * rest[1024]:>7.2f} | "
+              f"{fig.protocol:>8.3f}")
+    print(f"(fixed + per vector: least squares over batches {fit_label}; ops: Python-level torch calls and the "
+          f"aten ops they dispatch; rest: evaluate with the joint path, collisions and a topp law stubbed)")
+
+    if args.large:
+        w = torch.as_tensor(rng.uniform(1.0, 10.0, (args.large, problem.dim)))
+        t = time.perf_counter()
+        peak, _ = peak_memory(lambda: problem.evaluate(w))
+        seconds = time.perf_counter() - t
+        print(f"batch {args.large}: {args.large / seconds:.0f} eval/s, {seconds:.2f} s, peak {peak / 2**20:.1f} MB "
+              f"in chunks of max_batch = {problem.max_batch} ({paths[0]} path)")
+        rows.append(headline("problem", f"{name}: peak memory of evaluate, batch {args.large}", peak / 2**20, "MB",
+                             at_most=512))
+
+    best = paths[0]
+    for path in paths:
+        fig, tag = figures[path], f" ({path})"
+        target = (lambda value: value) if path == best else (lambda value: None)  # targets on the default path
+        if 1024 in fig.rate:
+            goal = 5000 if topp and name == "paper-free" else None if topp else \
+                25000 if name == "paper-free" else 12000 if name == "paper-obstacle" else None
+            rows.append(headline("problem", f"{name}: eval/s, batch 1024{tag}", fig.rate[1024], "1/s",
+                                 at_least=target(goal)))
+        rows.append(headline("problem", f"{name}: 800 evaluations (40 x 20){tag}", fig.protocol, "s",
+                             at_most=target(None if topp else 0.1)))
+        if 1 in fig.seconds:
+            rows.append(headline("problem", f"{name}: ms per call, batch 1{tag}", 1e3 * fig.seconds[1], "ms",
+                                 at_most=target(None if topp else BATCH1_TARGET_MS)))
+        rows.append(headline("problem", f"{name}: fixed overhead per call{tag}", 1e3 * fig.fit[0], "ms"))
+        rows.append(headline("problem", f"{name}: outside hot stages, batch 1{tag}", 1e3 * fig.overhead[1], "ms",
+                             at_most=target(OVERHEAD_TARGET_MS)))
 
 
 def run(args: argparse.Namespace) -> list[Headline]:
-    """``nurbs-env bench problem``: print the tables; the headline rates and the paper protocol's time."""
-    rows = []
+    """``nurbs-env bench problem``: print the tables; the headline figures beside issue 15's targets."""
+    rows: list[Headline] = []
     rng = np.random.default_rng(0)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float64, CPU")
+    layer = ""
+    if kernels.available():
+        import numba
+
+        layer = f", numba {numba.__version__}"
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float64, CPU{layer}; kernels "
+          f"{'available' if kernels.available() else 'unavailable (numba does not import)'}, "
+          f"{'on' if kernels.is_enabled() else 'off (NURBS_ENV_KERNELS=0)'}")
     overrides = {}
     for item in args.overrides:
         key, _, value = item.partition("=")
@@ -117,42 +379,12 @@ def run(args: argparse.Namespace) -> list[Headline]:
         except json.JSONDecodeError:
             overrides[key.strip()] = value
     topp = overrides.get("time_law") == "topp"
+    if args.first_call and kernels.available():
+        _print_first_calls(args.scenarios, overrides)
     for name in args.scenarios:
-        problem = PathProblem(dataclasses.replace(load(name), **overrides))
-        print(f"\n== {name}: evaluate(weights (B, 16)), n = {problem.n_samples} samples, "
-              f"time law {problem.time_law.name!r}")
-        header = f"{'batch':>6} {'eval/s':>9} {'ms/call':>9} {'peak MB':>8} | " + " ".join(f"{s:>10}" for s in STAGES)
-        print(header + " | refined points per path (median, max)   (stage columns: ms per call)")
-        for batch in args.batches:
-            w = torch.as_tensor(rng.uniform(1.0, 10.0, (batch, problem.dim)))
-            problem.evaluate(w)  # warm-up
-            total = _best_of(lambda: problem.evaluate(w), args.repeats)
-            peak, _ = peak_memory(lambda: problem.evaluate(w))
-            stages = stage_times(problem, w, args.repeats)
-            cols = " ".join(f"{1e3 * stages[s]:>10.2f}" for s in STAGES)
-            med, most = stages["points"]
-            print(f"{batch:>6} {batch / total:>9.0f} {1e3 * total:>9.2f} {peak / 2**20:>8.1f} | {cols} | {med:>6.0f} {most:>6.0f}")
-            if batch == 1024:
-                rows.append(headline("problem", f"{name}: evaluations/s, batch 1024", batch / total, "1/s",
-                                     at_least=1000 if topp else 4000 if name == "paper-free" else None))
-        if args.large:
-            w = torch.as_tensor(rng.uniform(1.0, 10.0, (args.large, problem.dim)))
-            t = time.perf_counter()
-            peak, _ = peak_memory(lambda: problem.evaluate(w))
-            seconds = time.perf_counter() - t
-            print(f"{args.large:>6} {args.large / seconds:>9.0f} {1e3 * seconds:>9.0f} {peak / 2**20:>8.1f} | "
-                  f"in chunks of max_batch = {problem.max_batch}")
-            rows.append(headline("problem", f"{name}: peak memory of evaluate, batch {args.large}", peak / 2**20, "MB",
-                                 at_most=512))
-        w = rng.uniform(1.0, 10.0, (40, 20, problem.dim))
-        t = time.perf_counter()
-        for it in range(40):  # the paper's protocol: 40 iterations of 20 particles, one batch each
-            problem.evaluate(w[it])
-        seconds = time.perf_counter() - t
-        print(f"paper protocol, 40 batches of 20 (800 evaluations): {seconds:.3f} s "
-              f"(paper: 28-41 min per run in MATLAB)")
-        rows.append(headline("problem", f"{name}: 800 evaluations (40 x 20)", seconds, "s",
-                             at_most=2.0 if topp else 0.5))
+        _scenario(name, overrides, args, rng, rows, topp)
+    if kernels.available():
+        print(f"\nnumba threading layer: {kernels.threading_layer()}")
     print("\n* dynamics (velocities, accelerations and RNEA torques) runs only with details=True.")
     return rows
 
@@ -161,8 +393,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``nurbs-env bench problem``."""
     parser.add_argument("--scenarios", nargs="+", default=["paper-free", "paper-obstacle"])
     parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
+    parser.add_argument("--fit-batches", nargs="+", type=int, default=list(FIT_BATCHES),
+                        help="batches of the fit of time against batch size (fixed overhead, cost per vector)")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--min-time", type=float, default=0.1, help="seconds (at least) of each timed round")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a scenario field, e.g. --set time_law=topp (value as JSON)")
     parser.add_argument("--large", type=int, default=20_000,
                         help="batch of the last row, evaluated in chunks (0: skip; default 20,000)")
+    parser.add_argument("--first-call", action=argparse.BooleanOptionalAction, default=True,
+                        help="time the kernels' first call in fresh processes (empty and written numba cache)")

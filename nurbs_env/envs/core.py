@@ -230,15 +230,15 @@ def result_infos(
     def np64(t: torch.Tensor) -> np.ndarray:
         return t.detach().to("cpu", torch.float64).numpy().copy()
 
-    infos: dict[str, np.ndarray] = {key: np64(result.terms[key]) for key in TERMS}
-    cost = np64(result.cost)
-    infos["cost"] = cost
-    infos["value"] = cost.copy()
-    infos["fitness"] = np64(result.fitness)
-    infos["fitness_bound"] = np.full(cost.shape, float(fitness_bound))
+    # the (B,) float figures in one conversion (one device copy, a row each), then the rest
+    keys = (*TERMS, "cost", "fitness", "clearance")
+    table = torch.stack([*(result.terms[key] for key in TERMS), result.cost, result.fitness, result.clearance])
+    table = table.detach().to("cpu", torch.float64).numpy()  # (len(keys), B), a new array
+    infos: dict[str, np.ndarray] = dict(zip(keys, table))
+    infos["value"] = infos["cost"].copy()
+    infos["fitness_bound"] = np.full(table.shape[1], float(fitness_bound))
     infos["travel_time"] = infos["time"].copy()
     infos["collisions"] = result.collisions.detach().cpu().numpy().astype(np.int64)
-    infos["clearance"] = np64(result.clearance)
     infos["ik_converged"] = result.ik_converged.detach().cpu().numpy().astype(bool)
     infos["weights"] = np.array(weights, dtype=np.float64)
     infos["clipped"] = np.array(clipped, dtype=bool)

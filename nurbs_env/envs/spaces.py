@@ -160,20 +160,23 @@ def action_to_weights(
         raise ValueError(f"action must have shape (..., {d}); got shape {a.shape}")
     if not np.isfinite(a).all():
         raise ValueError(f"action must be finite; got {a[~np.isfinite(a)][:4].tolist()} among its values")
+    # float32 actions of the "weights" box may round just past float64 bounds: not a clip
     if kind == "normalized":
-        lo, hi = -1.0, 1.0
+        lo, hi, tol = -1.0, 1.0, _FLOAT32_ROUNDING
     elif kind == "weights":
         lo, hi = lower, upper
+        tol = _FLOAT32_ROUNDING * np.maximum(np.abs(lo), np.abs(hi))
     else:
         raise ValueError(f"action_space must be one of {ACTION_KINDS}; got {kind!r}")
-    # float32 actions of the "weights" box may round just past float64 bounds: not a clip
-    tol = 4 * np.finfo(np.float32).eps * np.maximum(np.abs(lo), np.abs(hi))
     clipped = ((a < lo - tol) | (a > hi + tol)).any(axis=-1)  # (...)
-    a = np.clip(a, lo, hi)  # (..., D)
+    a = np.minimum(np.maximum(a, lo), hi)  # (..., D) np.clip, without its per-call overhead
     if kind == "normalized":
         a = from_unit_box(a, lower, upper)  # (..., D)
     # guard the last ulp: the affine map must never leave [lower, upper]
-    return np.clip(a, lower, upper), clipped
+    return np.minimum(np.maximum(a, lower), upper), clipped
+
+
+_FLOAT32_ROUNDING = 4 * float(np.finfo(np.float32).eps)  # relative rounding of a float32 action
 
 
 def _as_numpy(name: str, x, shape: tuple[int, ...] | None) -> np.ndarray:

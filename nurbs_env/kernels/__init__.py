@@ -13,7 +13,15 @@ with the environment variable ``NURBS_ENV_KERNELS=0``, or for a block of code (t
         problem.evaluate(w)          # the torch path
 
 The package imports without numba; the kernels' modules are imported only when first used. Compilation is cached
-on disk (numba's ``cache=True``), so only the first process after an install pays for it.
+on disk (numba's ``cache=True``), so only the first process after an install pays for it: in the kernels'
+``__pycache__`` where that is writable, else numba's user-wide cache (``~/.cache/numba``), else a folder in the
+temporary directory; ``NUMBA_CACHE_DIR`` overrides all three. Where nothing is writable the kernels are
+unavailable and the torch path runs.
+
+Threads: the switch is per thread (a new thread starts with the process-wide default). Several Python threads may
+call ``evaluate`` at once with the kernels on where numba's threading layer is thread-safe (``omp`` or ``tbb``,
+numba's first choices); where it has only ``workqueue``, which aborts the process on concurrent use, the kernels
+run in the main thread only and other threads take the torch path (:func:`threading_layer` says which).
 """
 
 from __future__ import annotations
@@ -22,10 +30,13 @@ import contextlib
 import contextvars
 import functools
 import os
+import tempfile
+import threading
 
 import torch
 
-__all__ = ["available", "enabled", "is_enabled", "match_torch_threads", "use_kernels"]
+__all__ = ["available", "cache_dir", "enabled", "is_enabled", "match_torch_threads", "threading_layer",
+           "use_kernels"]
 
 _ENV_VAR = "NURBS_ENV_KERNELS"
 _enabled: contextvars.ContextVar[bool] = contextvars.ContextVar(
@@ -34,12 +45,63 @@ _enabled: contextvars.ContextVar[bool] = contextvars.ContextVar(
 
 @functools.cache
 def available() -> bool:
-    """Whether numba imports (the kernels' only requirement)."""
+    """Whether the kernels can run: numba imports and a writable folder can hold their compiled code."""
     try:
-        import numba  # noqa: F401
+        import numba
     except ImportError:
         return False
+    if not numba.config.CACHE_DIR:
+        folder = cache_dir()
+        if folder is None:
+            return False
+        if folder != _IN_TREE:  # numba's own locators would not find a writable place
+            numba.config.CACHE_DIR = folder
     return True
+
+
+_IN_TREE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__")
+
+
+def _writable(folder: str) -> bool:
+    """Whether ``folder`` exists or can be made, and a file can be written in it (numba's own test)."""
+    try:
+        os.makedirs(folder, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError:
+        return False
+    return True
+
+
+def cache_dir() -> str | None:
+    """Where the kernels' compiled code is cached: ``NUMBA_CACHE_DIR`` if set, else the first writable of the
+    kernels' ``__pycache__`` (an install the user can write), numba's user-wide cache and
+    ``<tempdir>/nurbs-env-numba-<uid>``; None when none is writable (the kernels are then unavailable)."""
+    import numba
+    from numba.misc.appdirs import AppDirs
+
+    if numba.config.CACHE_DIR:
+        return numba.config.CACHE_DIR
+    user = os.getuid() if hasattr(os, "getuid") else os.getpid()
+    for folder in (_IN_TREE, AppDirs(appname="numba", appauthor=False).user_cache_dir,
+                   os.path.join(tempfile.gettempdir(), f"nurbs-env-numba-{user}")):
+        if _writable(folder):
+            return folder
+    return None
+
+
+_layer: list[str] = []  # the threading layer, once numba's thread pool is up
+
+
+def threading_layer() -> str:
+    """numba's threading layer for the parallel kernels (``"omp"``, ``"tbb"`` or ``"workqueue"``), starting
+    numba's thread pool if it is not yet running. Only ``workqueue`` is unsafe for concurrent callers."""
+    if not _layer:
+        import numba
+        from numba.np.ufunc.parallel import _launch_threads
+
+        _launch_threads()
+        _layer.append(numba.threading_layer())
+    return _layer[0]
 
 
 def is_enabled() -> bool:
@@ -59,9 +121,12 @@ def enabled(flag: bool = True):
 
 def use_kernels(*tensors: torch.Tensor) -> bool:
     """True when these tensors should go through the compiled kernels: switched on, numba importable, and every
-    tensor float64 (or integer/bool) on the CPU without ``requires_grad``."""
+    tensor float64 (or integer/bool) on the CPU without ``requires_grad`` (and, under numba's ``workqueue``
+    threading layer, called from the main thread)."""
     if not (_enabled.get() and available()):
         return False
+    if threading_layer() == "workqueue" and threading.current_thread() is not threading.main_thread():
+        return False  # workqueue aborts on concurrent use: the kernels stay in the main thread
     for t in tensors:
         if t.device.type != "cpu" or t.requires_grad or (t.is_floating_point() and t.dtype != torch.float64):
             return False
