@@ -243,3 +243,76 @@ def test_the_package_imports_and_evaluates_without_numba():
             ref = PathProblem(name).evaluate(w)
             np.testing.assert_allclose(out[name][0], ref.cost.numpy(), rtol=1e-12, atol=0)
             assert out[name][1] == ref.collisions.tolist()
+
+
+# ------------------------------------------------------------------ the speed law and the path lengths
+
+
+def _scenario_problems():
+    from nurbs_env.scenarios import random_scenario
+
+    robot = kr15()
+    yield "paper-free", PathProblem("paper-free")
+    yield "paper-obstacle", PathProblem("paper-obstacle")
+    for seed in (4, 9):
+        yield f"random-{seed}", PathProblem(random_scenario(np.random.default_rng(seed), robot), robot=robot)
+
+
+@needs_numba
+@pytest.mark.usefixtures("one_torch_thread")
+def test_speed_law_and_path_lengths_equal_the_torch_path():
+    """Kernels on against ``enabled(False)``: f_t, f_q, f_dis to 1e-13 relative, the segment durations (and the
+    times of ``details=True``) bit-equal, on the paper's scenarios and random ones."""
+    rng = np.random.default_rng(5)
+    for name, problem in _scenario_problems():
+        for batch in (1, 12):
+            w = rng.uniform(1, 10, (batch, 16))
+            ours = problem.evaluate(w, details=True)
+            with kernels.enabled(False):
+                ref = problem.evaluate(w, details=True)
+            for key in ("time", "joint_distance", "cartesian_distance"):
+                torch.testing.assert_close(ours.terms[key], ref.terms[key], rtol=1e-13, atol=0, msg=f"{name} {key}")
+            assert torch.equal(ours.refined_times, ref.refined_times), name
+            assert torch.equal(ours.collisions, ref.collisions) and torch.equal(ours.ik_converged, ref.ik_converged)
+            torch.testing.assert_close(ours.fitness, ref.fitness, rtol=1e-13, atol=0)
+
+
+@needs_numba
+def test_kernels_leave_torch_thread_count_alone():
+    """numba's omp layer shares torch's OpenMP runtime and resets its thread count when its pool starts:
+    ``kernels`` puts it back, so ``torch.set_num_threads(1)`` holds after the first kernel."""
+    code = ("import torch; torch.set_num_threads(1)\n"
+            "from nurbs_env import kernels\n"
+            "kernels.match_torch_threads(1000); kernels.threading_layer()\n"
+            "print(torch.get_num_threads())")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[-1] == "1"
+
+
+@needs_numba
+def test_segment_kernels_equal_the_torch_functions_on_several_threads():
+    """The kernels alone, on padded random joint paths, above :data:`kernels.PARALLEL_MIN_ITEMS` (two threads)
+    and below it (one)."""
+    from nurbs_env import cost
+    from nurbs_env.kernels.segment_costs import path_lengths, speed_timing
+    from nurbs_env.path import segment_durations
+
+    g = torch.Generator().manual_seed(6)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        for batch in (kernels.PARALLEL_MIN_ITEMS + 6, 3):
+            joints = torch.cumsum(0.1 * torch.randn(batch, 150, 6, generator=g, dtype=torch.float64), 1)
+            joints[:, 120:] = joints[:, 119:120]  # rows padded with their last point
+            positions = torch.randn(batch, 150, 3, generator=g, dtype=torch.float64)
+            limits = torch.tensor([2.7, 2.7, 2.7, 6.0, 5.5, 9.0], dtype=torch.float64)
+            durations, total = speed_timing(joints, limits)
+            assert torch.equal(durations, segment_durations(joints, limits))
+            torch.testing.assert_close(total, durations.sum(1), rtol=1e-14, atol=0)
+            f_q, f_dis = path_lengths(joints, positions)
+            torch.testing.assert_close(f_q, cost.joint_distance(joints), rtol=1e-14, atol=0)
+            torch.testing.assert_close(f_dis, cost.cartesian_distance(positions), rtol=1e-14, atol=0)
+    finally:
+        torch.set_num_threads(threads)

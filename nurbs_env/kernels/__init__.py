@@ -35,8 +35,8 @@ import threading
 
 import torch
 
-__all__ = ["available", "cache_dir", "enabled", "is_enabled", "match_torch_threads", "threading_layer",
-           "use_kernels"]
+__all__ = ["PARALLEL_MIN_ITEMS", "available", "cache_dir", "enabled", "is_enabled", "match_torch_threads",
+           "threading_layer", "use_kernels"]
 
 _ENV_VAR = "NURBS_ENV_KERNELS"
 _enabled: contextvars.ContextVar[bool] = contextvars.ContextVar(
@@ -99,7 +99,12 @@ def threading_layer() -> str:
         import numba
         from numba.np.ufunc.parallel import _launch_threads
 
+        threads = torch.get_num_threads()
         _launch_threads()
+        # numba's omp layer shares torch's OpenMP runtime and sets its thread count to numba's pool size on
+        # launch: torch.set_num_threads(1) would silently become 2 (and every torch op past its grain size
+        # would wake a second thread). Put torch's back.
+        torch.set_num_threads(threads)
         _layer.append(numba.threading_layer())
     return _layer[0]
 
@@ -133,15 +138,26 @@ def use_kernels(*tensors: torch.Tensor) -> bool:
     return True
 
 
-def match_torch_threads() -> int:
+PARALLEL_MIN_ITEMS = 64
+"""Fewest independent items (paths) for which :func:`match_torch_threads` lets a kernel run on several threads.
+Each parallel launch wakes numba's thread team: about 10 us on idle cores, but a scheduler time slice (measured
+16 ms) when the cores are busy with other processes, while one path of the cheapest kernel takes a few us."""
+
+
+def match_torch_threads(items: int | None = None) -> int:
     """Set numba's thread count for parallel kernels to torch's (capped at numba's pool); returns it.
 
     Call before a ``prange`` kernel so that ``torch.set_num_threads`` (and the benchmarks' ``--threads``) govern
-    both paths alike.
+    both paths alike. With ``items`` (the kernel's independent items, e.g. paths) below
+    :data:`PARALLEL_MIN_ITEMS` the kernel runs on one thread (the launch would cost more than it saves). numba's
+    count is per calling thread, so concurrent callers do not disturb each other.
     """
     import numba
 
+    threading_layer()  # numba's pool up, torch's thread count kept
     n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS))
+    if items is not None and items < PARALLEL_MIN_ITEMS:
+        n = 1
     if numba.get_num_threads() != n:
         numba.set_num_threads(n)
     return n

@@ -53,11 +53,11 @@ def _path_lengths(joints, positions, joint_distance, cartesian_distance):  # (B,
 def speed_timing(joints: torch.Tensor, velocity_limits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Segment durations (B, m-1) [s] at the speed limits, dt_i = max_j |dq_ij| / v_max,j, and their sums f_t
     (B,) [s]; joints (B, m, dof) [rad], velocity_limits (dof,) [rad/s], float64 CPU tensors."""
-    q = joints.detach().contiguous().numpy()
+    q = joints.contiguous().numpy()  # use_kernels: CPU float64, no gradient
     B, m, _ = q.shape
     durations, total = np.empty((B, max(m - 1, 0))), np.empty(B)
-    match_torch_threads()
-    _speed_timing(q, velocity_limits.detach().contiguous().numpy(), durations, total)
+    match_torch_threads(B)
+    _speed_timing(q, velocity_limits.contiguous().numpy(), durations, total)
     return torch.from_numpy(durations), torch.from_numpy(total)
 
 
@@ -66,7 +66,7 @@ def path_lengths(joints: torch.Tensor, positions: torch.Tensor) -> tuple[torch.T
     (B, m, dof) [rad] with flange positions (B, m, 3) [m], float64 CPU tensors."""
     B = joints.shape[0]
     joint_distance, cartesian_distance = np.empty(B), np.empty(B)
-    match_torch_threads()
-    _path_lengths(joints.detach().contiguous().numpy(), positions.detach().contiguous().numpy(),
+    match_torch_threads(B)
+    _path_lengths(joints.contiguous().numpy(), positions.contiguous().numpy(),
                   joint_distance, cartesian_distance)
     return torch.from_numpy(joint_distance), torch.from_numpy(cartesian_distance)
