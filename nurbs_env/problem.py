@@ -161,7 +161,7 @@ class PathProblem:
     Attributes:
         scenario, robot, dim (16), bounds (lower (16,), upper (16,)) numpy float64, n_samples,
         via_poses (K, 7), via_joints (K, 6) [rad], obstacles (M, 5) (x0, y0, r, z_min, z_max) [m],
-        time_law (:class:`~nurbs_env.time_law.TimeLaw`, the scenario's, with its limits), max_batch,
+        time_law (:class:`~nurbs_env.time_law.TimeLaw`, the scenario's, with its limits), max_batch, kernels,
         collision_model (:class:`~nurbs_env.collision.ArmObstacleModel`: link capsules, end effector).
     """
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from nurbs_env import PathProblem
+from nurbs_env import PathProblem, kernels
 from nurbs_env.path import segment_durations
 from nurbs_env.robots import kr15
 from nurbs_env.robots.kr15 import ACCELERATION_LIMITS, GRAVITY, URDF_PATH, VELOCITY_LIMITS
@@ -214,9 +214,15 @@ def test_batched_equals_one_path_at_a_time(smooth_paths):
 
 def test_speed_law_reproduces_todays_time_exactly():
     problem = PathProblem("paper-obstacle")
-    r = problem.evaluate(np.random.default_rng(0).uniform(1.0, 10.0, (16, 16)), details=True)
+    w = np.random.default_rng(0).uniform(1.0, 10.0, (16, 16))
+    with kernels.enabled(False):
+        r = problem.evaluate(w, details=True)
     # Eq. 18 over the continuous (refined) joint path, as before the time law existed
-    assert torch.equal(r.terms["time"], segment_durations(r.refined_joints, problem.velocity_limits).sum(1))
+    expected = segment_durations(r.refined_joints, problem.velocity_limits)  # (B, m-1)
+    assert torch.equal(r.terms["time"], expected.sum(1))
+    compiled = problem.evaluate(w, details=True)  # the kernels, where numba is: sums in path order
+    torch.testing.assert_close(compiled.terms["time"], r.terms["time"], rtol=1e-14, atol=0)
+    assert torch.equal(compiled.refined_times, r.refined_times)
     assert r.trajectory_times is None
     assert problem.time_law.name == "speed"
 
