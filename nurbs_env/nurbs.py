@@ -662,6 +662,12 @@ class NurbsPath:
 
     def points_on(self, control_points: torch.Tensor, weights: torch.Tensor, basis: torch.Tensor) -> torch.Tensor:
         """C(u) (B, n, D) at parameters shared by all paths whose basis (n, m) is precomputed
-        (``bspline_basis(knots, u, derivatives=0)[0]``)."""
-        wb = basis[None] * weights[:, None, :]  # (B, n, m)
-        return torch.einsum("bnm,bmd->bnd", wb, control_points) / wb.sum(-1, keepdim=True)
+        (``bspline_basis(knots, u, derivatives=0)[0]``).
+
+        In homogeneous form, [A, W] = sum_j B_j w_j [P_j, 1] as one batched product (one product per
+        path, so a path's result does not depend on the batch it is in), then C = A / W.
+        """
+        B, m, D = control_points.shape
+        homogeneous = torch.cat([control_points * weights[..., None], weights[..., None]], -1)  # (B, m, D+1)
+        h = torch.matmul(basis.expand(B, -1, -1), homogeneous)  # (B, n, D+1)  [A, W] at the n parameters
+        return h[..., :D] / h[..., D:]  # (B, n, D)

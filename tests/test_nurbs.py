@@ -270,13 +270,29 @@ def test_evaluate_equals_rational_basis_times_control_points(paper_path):
         assert _rel(ours - direct[:, r], direct[:, r]) <= 1e-11
 
 
-def test_control_points_of_a_row_do_not_depend_on_its_batch(paper_path):
+@pytest.mark.parametrize("name", ["paper", *VIA_SETS])
+def test_control_points_of_a_row_do_not_depend_on_its_batch(name, paper_path):
     """Bit-equal whatever batch a weight vector is evaluated in (so chunked evaluations equal one call)."""
-    w = _weights(1100, 16, 8, corners=False)
-    whole = paper_path.control_points(w)
+    path = paper_path if name == "paper" else nb.NurbsPath.build(_via_points(*VIA_SETS[name]))
+    w = _weights(1100, path.n_control_points, 8, corners=False)
+    whole = path.control_points(w)
     for size in (1, 7, 23, 516):
-        assert torch.equal(torch.cat([paper_path.control_points(c) for c in w[:1100 // size * size].split(size)]),
+        assert torch.equal(torch.cat([path.control_points(c) for c in w[:1100 // size * size].split(size)]),
                            whole[:1100 // size * size]), size
+
+
+def test_points_on_a_shared_grid_equal_the_samples_and_do_not_depend_on_the_batch(path):
+    """``points_on`` (one product over the homogeneous coordinates) against :meth:`NurbsPath.sample` and
+    geomdl, and bit-equal whatever batch a row is in."""
+    w = torch.cat([_weights(40, path.n_control_points, 9, corners=False), _corners(path.n_control_points)])
+    cp = path.control_points(w)
+    basis = nb.bspline_basis(path.knots, path.u, nb.DEGREE, 0)[0]  # (n, m)
+    ours = path.points_on(cp, w, basis)  # (B, n, D)
+    assert _rel(ours - path.sample(w).points, path.sample(w).points) <= 1e-14
+    ref = torch.from_numpy(_geomdl(cp[-1].numpy(), w[-1].numpy(), path.knots.numpy(), path.u.numpy())[:, 0])
+    assert _rel(ours[-1] - ref, ref) <= 1e-12
+    assert torch.equal(torch.cat([path.points_on(c, x, basis) for c, x in zip(cp.split(7), w.split(7))]), ours)
+    assert torch.equal(path.points_on(cp[:1], w[:1], basis), ours[:1])
 
 
 def test_function_api_equals_path_object(paper_path):
