@@ -608,7 +608,7 @@ class ArmObstacleModel:
         q = np.ascontiguousarray(joints[..., : len(self.reach)].detach().numpy())  # (B, m, k)
         points, segments = np.empty((B, m)), np.empty((B, m - 1))
         counts = np.empty(B, dtype=np.int64)
-        kernels.match_torch_threads()
+        kernels.match_torch_threads(B, min_items=4)
         arm_clearance.motion_clearance(*self._kernel_constants(), self.link_radius, self.end_point, self.tolerance,
                                        self.graze, self.iterations, _MAX_DEPTH, q, points, segments, counts)
         return MotionClearance(points=torch.from_numpy(points), segments=torch.from_numpy(segments),
@@ -846,7 +846,7 @@ def samples_in_collision(points: Tensor, segments: Tensor, sample_index: Tensor)
         from .kernels import arm_clearance
 
         hit = np.empty(tuple(s.shape), dtype=np.bool_)
-        kernels.match_torch_threads()
+        kernels.match_torch_threads(s.shape[0])
         bad = arm_clearance.samples_in_collision(np.ascontiguousarray(points.detach().numpy()),
                                                  np.ascontiguousarray(segments.detach().numpy()),
                                                  np.ascontiguousarray(s.numpy()), hit)

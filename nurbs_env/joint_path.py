@@ -30,7 +30,7 @@ values depend on n. Here the joint path is the continuous IK solution of the cur
 The result (:class:`JointPath`) holds the joints at the n samples and the refined path
 (:class:`RefinedPath`: padded rows, batch first), from which the cost terms are summed.
 
-On the CPU in float64 (:func:`use_compiled`) the same stage runs as one compiled loop per path
+On the CPU in float64 (:func:`nurbs_env.kernels.use_kernels`) the same stage runs as one compiled loop per path
 (:func:`compiled_joint_path`, :mod:`nurbs_env.kernels.joint_tracking`): the same points and verdicts, the
 joints equal to rounding (joints 4 and 6 to the closed form's conditioning eps / |sin q5| near the pole).
 """
@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -55,8 +54,8 @@ from .robots.analytic_ik import branch_solution, ik_candidates, mdh_geometry, ne
 from .rotations import quaternion_to_matrix
 
 __all__ = [
-    "MAX_STEP", "SELF_MOTION_TOL", "Curves", "JointPath", "RefinedPath", "TrackingGrid", "compiled_joint_path",
-    "robot_mdh", "solve_joint_path", "track_joint_path", "use_compiled", "via_branch",
+    "MAX_STEP", "SELF_MOTION_TOL", "Curves", "JointPath", "RefinedPath", "TrackingGrid", "compiled_curve_solver",
+    "compiled_joint_path", "robot_mdh", "solve_joint_path", "track_joint_path", "via_branch",
 ]
 
 TWO_PI = 2.0 * math.pi
@@ -513,10 +512,11 @@ def closed_form(mdh, joint_limits: Tensor, branch: int | None) -> Callable[[Tens
 
     def solve(poses: Tensor, q_ref: Tensor) -> Tensor:
         if (poses.shape[-1] == 7 and q_ref.shape == (*poses.shape[:-1], 6)
-                and use_compiled(poses, q_ref, joint_limits)):  # else the torch path, which checks the input
+                and kernels.use_kernels(poses, q_ref, joint_limits)):  # else the torch path, which checks the input
             from .kernels.wrist_ik import closed_form_batch
 
             shape = poses.shape[:-1]
+            kernels.match_torch_threads(shape.numel(), min_items=256)
             q = closed_form_batch(np.ascontiguousarray(poses.reshape(-1, 7).numpy()),
                                   np.ascontiguousarray(q_ref.reshape(-1, 6).numpy()),
                                   _constants(mdh_geometry(mdh)), -1 if branch is None else branch,
@@ -617,7 +617,7 @@ def compiled_joint_path(
     n0 = grid.u.shape[0]
     grid_u, grid_side, grid_sample = grid.u.numpy(), grid.side.numpy().astype(np.int64), grid.is_sample.numpy()
     eps = torch.finfo(u_via.dtype).eps
-    kernels.match_torch_threads()
+    kernels.match_torch_threads(cps.shape[0], min_items=2)  # ~0.1 ms per path: a second thread pays from 2 paths
     cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
         U, Q, X, SM, count, sample_index, within, max_jump, poses, passed = track_paths(
@@ -644,19 +644,29 @@ def compiled_joint_path(
 
 
 _ARMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-_PARALLEL_PID: list[int] = []  # the process that started numba's parallel threads (inherited by a fork)
+def compiled_curve_solver(robot, curves: Curves, u_via: Tensor, via_joints: Tensor, *,
+                          branch: int | None) -> Callable[[Tensor, Tensor, Tensor], Tensor]:
+    """The IK of the curves at any u as one compiled call, ``(rows (K,), u (K,), near (K, dof)) -> (K, dof)``
+    [rad]: the closed form at the pose ``(rows, u)`` with the via joints interpolated in u as reference, the
+    equivalent (wrist flip, 2 pi turns) nearest ``near``. CPU float64 only (:func:`nurbs_env.kernels.use_kernels`);
+    the torch counterpart is :meth:`nurbs_env.problem.PathProblem.curve_solver`'s own."""
+    from .kernels.joint_tracking import solve_on_curves
 
+    arm = _arm(robot)
+    cps = np.ascontiguousarray(curves.control_points.detach().numpy())
+    ws = np.ascontiguousarray(curves.weights.detach().numpy())
+    knots, uv = curves.knots.numpy(), u_via.numpy()
+    vj = np.ascontiguousarray(via_joints.numpy())
+    tol = math.sqrt(torch.finfo(u_via.dtype).eps)
 
-def use_compiled(*tensors: Tensor) -> bool:
-    """Whether the joint-path kernels run for these tensors: :func:`nurbs_env.kernels.use_kernels`, and not in a
-    forked child of a process whose numba (OpenMP) threads run, which numba would terminate (the torch path runs
-    there)."""
-    if not kernels.use_kernels(*tensors):
-        return False
-    if _PARALLEL_PID:
-        return _PARALLEL_PID[0] == os.getpid()
-    _PARALLEL_PID.append(os.getpid())
-    return True
+    def at(rows: Tensor, u: Tensor, near: Tensor) -> Tensor:
+        kernels.match_torch_threads(rows.shape[0], min_items=256)
+        q = solve_on_curves(cps, ws, knots, int(curves.degree), np.ascontiguousarray(rows.numpy().astype(np.int64)),
+                            np.ascontiguousarray(u.numpy()), np.ascontiguousarray(near.detach().numpy()), uv, vj,
+                            arm["geometry"], -1 if branch is None else int(branch), arm["limits"], tol)
+        return torch.from_numpy(q)
+
+    return at
 
 
 def _arm(robot) -> dict:

@@ -30,8 +30,8 @@ from . import kernels as _kernels
 from .collision import ArmObstacleModel, samples_in_collision
 from .nurbs import DEGREE, NurbsPath, bspline_basis
 from .joint_path import (
-    Curves, JointPath, TrackingGrid, _nearest_equivalent, closed_form, compiled_joint_path, refined_joint_path,
-    robot_mdh, sampled_joint_path, singular_via_points, solve_joint_path, use_compiled, via_branch,
+    Curves, JointPath, TrackingGrid, _nearest_equivalent, closed_form, compiled_curve_solver, compiled_joint_path,
+    refined_joint_path, robot_mdh, sampled_joint_path, singular_via_points, solve_joint_path, via_branch,
 )
 from .path import interpolate_joints
 from .robots import Robot, kr15
@@ -337,7 +337,7 @@ class PathProblem:
             jp, poses = twin.joint_path(w64, twin.curve(w64))
             return _cast(jp, self.dtype), poses.to(self.dtype)
         pose_at = lambda rows, u: self.poses_at(weights, control_points, rows, u)  # noqa: E731
-        if ik.method == "analytic" and use_compiled(weights, control_points, self.via_joints):
+        if ik.method == "analytic" and _kernels.use_kernels(weights, control_points, self.via_joints):
             return compiled_joint_path(
                 self.robot, Curves(control_points, weights, self._nurbs.knots, DEGREE), self._grid, self._nurbs.u_via,
                 self.via_joints, branch=self._branch, max_iterations=ik.max_iterations, pos_tol=ik.pos_tol,
@@ -392,6 +392,9 @@ class PathProblem:
         form of the via points' branch at ``poses_at(rows, u)`` (reference joints interpolated from the via
         points, as :func:`~nurbs_env.joint_path.refined_joint_path` solves), the equivalent (wrist flip,
         2 pi turns) nearest ``near`` (a :data:`~nurbs_env.collision.CurveSolver`)."""
+        if _kernels.use_kernels(weights, control_points, self.via_joints):
+            return compiled_curve_solver(self.robot, Curves(control_points, weights, self._nurbs.knots, DEGREE),
+                                         self._nurbs.u_via, self.via_joints, branch=self._branch)
         solve = closed_form(robot_mdh(self.robot), self.robot.joint_limits, self._branch)
 
         def at(rows: Tensor, u: Tensor, near: Tensor) -> Tensor:

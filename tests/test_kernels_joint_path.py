@@ -230,9 +230,9 @@ def test_rows_longer_than_the_first_capacity_and_samples_that_iterate():
 
 
 def _use_compiled_in_child(queue) -> None:
-    from nurbs_env.joint_path import use_compiled
+    from nurbs_env.kernels import use_kernels
 
-    queue.put(use_compiled(torch.zeros(3, dtype=torch.float64)))
+    queue.put(use_kernels(torch.zeros(3, dtype=torch.float64)))
 
 
 def test_a_forked_child_of_a_process_that_ran_the_parallel_kernel_takes_the_torch_path():
@@ -240,10 +240,10 @@ def test_a_forked_child_of_a_process_that_ran_the_parallel_kernel_takes_the_torc
     fork() called from a process already using GNU OpenMP"); such a child takes the torch path."""
     import multiprocessing
 
-    from nurbs_env.joint_path import use_compiled
+    from nurbs_env.kernels import use_kernels
 
     PathProblem("paper-free").evaluate(np.full((3, 16), 4.0))  # starts the parallel threads here
-    assert use_compiled(torch.zeros(3, dtype=torch.float64))
+    assert use_kernels(torch.zeros(3, dtype=torch.float64))
     ctx = multiprocessing.get_context("fork")
     queue = ctx.Queue()
     child = ctx.Process(target=_use_compiled_in_child, args=(queue,))

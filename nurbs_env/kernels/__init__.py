@@ -90,6 +90,7 @@ def cache_dir() -> str | None:
 
 
 _layer: list[str] = []  # the threading layer, once numba's thread pool is up
+_pool_pid: list[int] = []  # the process that started numba's thread pool (a forked child inherits this list)
 
 
 def threading_layer() -> str:
@@ -106,6 +107,7 @@ def threading_layer() -> str:
         # would wake a second thread). Put torch's back.
         torch.set_num_threads(threads)
         _layer.append(numba.threading_layer())
+        _pool_pid.append(os.getpid())
     return _layer[0]
 
 
@@ -126,9 +128,12 @@ def enabled(flag: bool = True):
 
 def use_kernels(*tensors: torch.Tensor) -> bool:
     """True when these tensors should go through the compiled kernels: switched on, numba importable, and every
-    tensor float64 (or integer/bool) on the CPU without ``requires_grad`` (and, under numba's ``workqueue``
-    threading layer, called from the main thread)."""
+    tensor float64 (or integer/bool) on the CPU without ``requires_grad``; not in a forked child of a process whose
+    numba thread pool runs (numba terminates such a child when it starts parallel work: the torch path runs
+    there); and, under numba's ``workqueue`` threading layer, called from the main thread."""
     if not (_enabled.get() and available()):
+        return False
+    if _pool_pid and _pool_pid[0] != os.getpid():
         return False
     if threading_layer() == "workqueue" and threading.current_thread() is not threading.main_thread():
         return False  # workqueue aborts on concurrent use: the kernels stay in the main thread
@@ -144,19 +149,19 @@ Each parallel launch wakes numba's thread team: about 10 us on idle cores, but a
 16 ms) when the cores are busy with other processes, while one path of the cheapest kernel takes a few us."""
 
 
-def match_torch_threads(items: int | None = None) -> int:
+def match_torch_threads(items: int | None = None, min_items: int = PARALLEL_MIN_ITEMS) -> int:
     """Set numba's thread count for parallel kernels to torch's (capped at numba's pool); returns it.
 
     Call before a ``prange`` kernel so that ``torch.set_num_threads`` (and the benchmarks' ``--threads``) govern
-    both paths alike. With ``items`` (the kernel's independent items, e.g. paths) below
-    :data:`PARALLEL_MIN_ITEMS` the kernel runs on one thread (the launch would cost more than it saves). numba's
+    both paths alike. With ``items`` (the kernel's independent items, e.g. paths) below ``min_items``
+    (default :data:`PARALLEL_MIN_ITEMS`, lower for kernels whose item is expensive) the kernel runs on one thread (the launch would cost more than it saves). numba's
     count is per calling thread, so concurrent callers do not disturb each other.
     """
     import numba
 
     threading_layer()  # numba's pool up, torch's thread count kept
     n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS))
-    if items is not None and items < PARALLEL_MIN_ITEMS:
+    if items is not None and items < min_items:
         n = 1
     if numba.get_num_threads() != n:
         numba.set_num_threads(n)

@@ -24,7 +24,7 @@ from .curve_points import curve_pose
 from .forward_kinematics import flange_pose, frames
 from .wrist_ik import quaternion_matrix, solve_pose
 
-__all__ = ["pad_rows", "track_paths"]
+__all__ = ["pad_rows", "solve_on_curves", "track_paths"]
 
 TWO_PI = 2.0 * math.pi
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
@@ -449,3 +449,24 @@ def pad_rows(U, Q, X, SM, count, width):
             if k < c - 1:
                 sm[b, k] = SM[b, k]
     return u, q, x, sm
+
+
+@njit(cache=True, parallel=True)
+def solve_on_curves(cps, ws, knots, degree, rows, u, near, u_via, via_joints, g, branch, limits, tol):
+    """(K, 6) [rad]: the closed form at the curves' poses ``(rows[k], u[k])``, each the equivalent (wrist flip,
+    2 pi turns) nearest ``near[k]``: :meth:`nurbs_env.problem.PathProblem.curve_solver` as one kernel.
+
+    Args:
+        cps: (B, m, 7), ws: (B, m), knots, degree: the curves. rows: (K,) int64, u: (K,), near: (K, 6).
+        u_via, via_joints, g, branch, limits, tol: as :func:`track_paths`.
+    """
+    K = rows.shape[0]
+    out = np.empty((K, 6))
+    for k in prange(K):
+        pose = np.empty(7)
+        scratch = np.empty((4, max(6, degree + 1)))
+        q = np.empty(6)
+        r = rows[k]
+        _solve_at(cps[r], ws[r], knots, degree, u[k], u_via, via_joints, g, branch, limits, tol, pose, scratch, q)
+        _nearest_equivalent(near[k], q, out[k])
+    return out
