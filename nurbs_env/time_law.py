@@ -55,9 +55,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from . import kernels
 from .path import segment_durations, time_derivatives, time_stamps
 from .scenarios.scenario import TIME_LAWS
 
@@ -417,6 +419,10 @@ def topp(
         raise ValueError("torque_limits need the robot (its RNEA); got robot=None")
     knots = joint_arc_length(joints, velocity_limits)  # (B, m)
     stops, _ = _path_breaks(u, joints, knots)
+    limits = [x for x in (velocity_limits, acceleration_limits, torque_limits) if x is not None]
+    if kernels.use_kernels(u, joints, *limits):
+        return _topp_compiled(u, joints, knots, stops, velocity_limits, acceleration_limits, torque_limits, robot,
+                              stages, tolerance, refinements)
     spline = JointSpline.through(knots, joints, stops)
     total = knots[:, -1:]  # (B, 1)
 
@@ -445,6 +451,57 @@ def topp(
                             torch.ones_like(excess)).clamp_max(MAX_SPLIT)  # per path: batch-independent
         s, is_stop = _subdivide(s, is_stop, split.to(torch.int64))
     return Trajectory(spline, u, s, x, sdd, times, feasible)
+
+
+def _topp_compiled(u: Tensor, joints: Tensor, knots: Tensor, stops: Tensor, velocity_limits: Tensor,
+                   acceleration_limits: Tensor, torque_limits: Tensor | None, robot, stages: int, tolerance: float,
+                   refinements: int) -> Trajectory:
+    """:func:`topp` by the compiled kernel (:mod:`nurbs_env.kernels.reachability`), one loop per path: the same
+    grid, x, s'' and times as the torch code (its padding included)."""
+    from .kernels.reachability import dynamics_constants, topp_paths
+
+    B, m, dof = joints.shape
+    as_np = lambda x: x.detach().contiguous().numpy()  # noqa: E731
+    torque = torque_limits is not None
+    if torque:
+        arm = dynamics_constants(robot)
+    else:  # never read
+        arm = (np.zeros((dof, 3, 3)), np.zeros((dof, 3)), np.zeros(dof), np.zeros((dof, 3)), np.zeros((dof, 3, 3)),
+               np.zeros(3))
+    tau = as_np(torque_limits) if torque else np.ones(dof)
+    fractions = torch.linspace(0.0, 1.0, stages + 1, dtype=joints.dtype)[1:-1]  # as the torch grid's
+    total = knots[:, -1:]
+    n_inner = int((stops & (knots > 0) & (knots < total)).sum(1).max())
+    width = m + stages + n_inner  # the initial grid; grown below if a refined one does not fit
+    width += width // 2
+    kn, jo, st = as_np(knots), as_np(joints), as_np(stops)
+    vmax, amax = as_np(velocity_limits), as_np(acceleration_limits)
+    second = np.empty((B, m, dof))
+    feasible = np.empty(B, dtype=np.bool_)
+    length = np.empty(B, dtype=np.int64)
+    new = np.empty((B, refinements + 1), dtype=np.int64)
+    kernels.match_torch_threads()
+    while True:
+        s, x, times = np.empty((B, width)), np.empty((B, width)), np.empty((B, width))
+        sdd = np.empty((B, width - 1))
+        topp_paths(kn, jo, st, as_np(fractions), vmax, amax, tau, *arm, torque, float(tolerance), int(refinements),
+                   MAX_SPLIT, s, x, sdd, times, second, feasible, length, new)
+        if int(length.max()) <= width:
+            break
+        width = int(length.max())
+    # the torch grid's width: its initial grid (the widest row's midpoints) plus, per round, the most points added
+    full = m + stages - 1 + int(new[:, 0].max()) + int(new[:, 1:].max(0).sum())
+    s, x, sdd, times = (torch.from_numpy(a) for a in (s, x, sdd, times))
+    if full <= width:
+        s, x, sdd, times = s[:, :full], x[:, :full], sdd[:, :full - 1], times[:, :full]
+    else:  # padding as the torch code's: the end point, at rest, at the path's duration
+        more = full - width
+        s = torch.cat([s, s[:, -1:].expand(B, more)], 1)
+        x = torch.cat([x, x.new_zeros(B, more)], 1)
+        sdd = torch.cat([sdd, sdd.new_zeros(B, more)], 1)
+        times = torch.cat([times, times[:, -1:].expand(B, more)], 1)
+    spline = JointSpline(knots, joints, torch.from_numpy(second))
+    return Trajectory(spline, u, s, x, sdd, times, torch.from_numpy(feasible))
 
 
 def _both_sides(spline: JointSpline, s: Tensor, is_stop: Tensor) -> tuple[Tensor, ...]:
