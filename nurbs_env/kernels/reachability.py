@@ -22,7 +22,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 __all__ = ["dynamics_constants", "inverse_dynamics", "spline_second", "topp_paths"]
 
@@ -31,6 +32,17 @@ TINY_ROW = 1e-12
 #: Filter margin of the pair minimum: a pair is divided out only when gap <= best * dk * (1 + PAIR_MARGIN), which
 #: keeps every pair whose rounded quotient could be below the best so far (the minimum is then the torch one's).
 PAIR_MARGIN = 1e-9
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma): what torch's ``addcmul`` computes on CPUs with FMA."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
 
 
 def dynamics_constants(robot) -> tuple[np.ndarray, ...]:
@@ -350,132 +362,128 @@ def _peak(f0, fm, f1):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _solve_path(knots, coef, s, stop, vmax, amax, tmax, dyn, torque, tolerance, want_excess):
-    """One TOPP-RA solve on the grid s (G,): x (G,), s'' (G-1,), times (G,), feasible, and (``want_excess``) the
-    largest relative excess of a limit inside each stage (G-1,) (zero where infeasible or of zero length)."""
-    rot, trans, mass, com, inertia, gravity = dyn
-    G = s.shape[0]
+def _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+    """The data of grid point g: q, q', q'' leaving (side 0) and arriving (side 1; the same off the stops), the
+    torque terms m, c, g per side (T[g, 3 side + 0..2]) and the velocity bound on x; returns whether gravity alone
+    fits the torque limits there."""
     dof = coef.shape[2]
-    R = 4 * dof if torque else 2 * dof
-    # q, q', q'' leaving (0) and arriving (1) at each grid point; torque terms m, c, g per side
-    Q = np.empty((2, G, dof))
-    D = np.empty((2, G, dof))
-    DD = np.empty((2, G, dof))
-    for g in range(G):
-        _evaluate(knots, coef, s[g], True, Q[0, g], D[0, g], DD[0, g])
-        if stop[g]:
-            _evaluate(knots, coef, s[g], False, Q[1, g], D[1, g], DD[1, g])
-        else:
-            for j in range(dof):
-                Q[1, g, j] = Q[0, g, j]
-                D[1, g, j] = D[0, g, j]
-                DD[1, g, j] = DD[0, g, j]
-    feasible = True
-    Mt = np.empty((2, G if torque else 1, dof))
-    Ct = np.empty_like(Mt)
-    Gt = np.empty_like(Mt)
-    if torque:
-        zero = np.zeros(dof)
-        for side in range(2):
-            for g in range(G):
-                if side == 1 and not stop[g]:
-                    for j in range(dof):
-                        Mt[1, g, j] = Mt[0, g, j]
-                        Ct[1, g, j] = Ct[0, g, j]
-                        Gt[1, g, j] = Gt[0, g, j]
-                    continue
-                inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[side, g], zero, D[side, g], False,
-                                 Mt[side, g])
-                inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[side, g], D[side, g], DD[side, g], False,
-                                 Ct[side, g])
-                inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[side, g], zero, zero, True, Gt[side, g])
-                for j in range(dof):
-                    if not abs(Gt[side, g, j]) <= tmax[j]:
-                        feasible = False
-
-    gain = np.empty((G - 1, R))
-    offset = np.empty((G - 1, R))
-    top = np.empty((G - 1, R))
-    slope = np.empty((G - 1, R))
-    xh = np.empty(G)
-    kk = np.empty(R)
-    hh = np.empty(R)
-    ll = np.empty(R)
-    tiny = np.finfo(np.float64).tiny
-    for i in range(G):
-        vel = np.inf
+    _evaluate(knots, coef, s[g], True, Q[g, 0], D[g, 0], DD[g, 0])
+    if stop[g]:
+        _evaluate(knots, coef, s[g], False, Q[g, 1], D[g, 1], DD[g, 1])
+    else:
         for j in range(dof):
-            sp = max(abs(D[0, i, j]), abs(D[1, i, j]))
-            sp = max(sp, tiny)
-            vel = _minimum(vel, (vmax[j] * vmax[j]) / (sp * sp))
-        if i == G - 1:
-            xh[i] = 0.0 if stop[i] else min(vel, 0.0)
-            break
-        delta = s[i + 1] - s[i]
-        two_d = 2 * delta
-        for r in range(R):
-            j = r % dof
-            kind = r // dof  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
-            if kind == 0:
-                a = D[0, i, j]
-                b = DD[0, i, j]
-            elif kind == 1:
-                a = D[1, i + 1, j] + 2 * delta * DD[1, i + 1, j]
-                b = DD[1, i + 1, j]
-            elif kind == 2:
-                a = Mt[0, i, j]
-                b = Ct[0, i, j]
-            else:
-                a = Mt[1, i + 1, j] + 2 * delta * Ct[1, i + 1, j]
-                b = Ct[1, i + 1, j]
-            if abs(a) < TINY_ROW:
-                a = -TINY_ROW if a < 0 else TINY_ROW
-            k = b / a
-            if kind < 2:
-                rho = amax[j] / abs(a)
-                hi = rho
-                lo = -rho
-            else:
-                o = (-(Gt[0, i, j] if kind == 2 else Gt[1, i + 1, j])) / a
-                rho = tmax[j] / abs(a)
-                hi = o + rho
-                lo = o - rho
-            kk[r] = k
-            hh[r] = hi
-            ll[r] = lo
-            top[i, r] = two_d * hi
-            grow = 1.0 - two_d * k
-            if grow > 0:
-                gain[i, r] = 1.0 / grow
-                offset[i, r] = -two_d * lo * gain[i, r]
-            else:
-                gain[i, r] = 0.0
-                offset[i, r] = np.inf
-            slope[i, r] = -two_d * k + 1.0
-        pair, brake = _stage_bounds(kk, hh, ll, two_d)
-        xi = _minimum(vel, _minimum(pair, brake))
-        xh[i] = 0.0 if stop[i] else xi
+            Q[g, 1, j] = Q[g, 0, j]
+            D[g, 1, j] = D[g, 0, j]
+            DD[g, 1, j] = DD[g, 0, j]
+    ok = True
+    if torque:
+        rot, trans, mass, com, inertia, gravity = dyn
+        zero = np.zeros(dof)
+        for side in range(2 if stop[g] else 1):
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, D[g, side], False,
+                             T[g, 3 * side])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], D[g, side], DD[g, side], False,
+                             T[g, 3 * side + 1])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, zero, True,
+                             T[g, 3 * side + 2])
+        if not stop[g]:
+            for t in range(3):
+                for j in range(dof):
+                    T[g, 3 + t, j] = T[g, t, j]
+        for side in range(2):
+            for j in range(dof):
+                if not abs(T[g, 3 * side + 2, j]) <= tmax[j]:
+                    ok = False
+    tiny = np.finfo(np.float64).tiny
+    v = np.inf
+    for j in range(dof):
+        sp = max(max(abs(D[g, 0, j]), abs(D[g, 1, j])), tiny)
+        v = _minimum(v, (vmax[j] * vmax[j]) / (sp * sp))
+    vel[g] = v
+    return ok
 
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MDD, kk, hh, ll):
+    """The data of stage i (grid points i, i + 1): per row r its backward line (gain, offset: L[i, 0:2, r]) and its
+    greedy line (top, slope: L[i, 2:4, r]), the bound min(pair, brake) on x at its start, and the spline at its
+    midpoint (for the excess)."""
+    dof = coef.shape[2]
+    R = L.shape[2]
+    delta = s[i + 1] - s[i]
+    two_d = 2 * delta
+    for r in range(R):
+        j = r % dof
+        kind = r // dof  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
+        if kind == 0:
+            a = D[i, 0, j]
+            b = DD[i, 0, j]
+        elif kind == 1:
+            a = D[i + 1, 1, j] + 2 * delta * DD[i + 1, 1, j]
+            b = DD[i + 1, 1, j]
+        elif kind == 2:
+            a = T[i, 0, j]
+            b = T[i, 1, j]
+        else:
+            a = T[i + 1, 3, j] + 2 * delta * T[i + 1, 4, j]
+            b = T[i + 1, 4, j]
+        if abs(a) < TINY_ROW:
+            a = -TINY_ROW if a < 0 else TINY_ROW
+        k = b / a
+        if kind < 2:  # centre 0: o = 0 / a and o +- rho are +-rho exactly
+            rho = amax[j] / abs(a)
+            hi = rho
+            lo = -rho
+        else:
+            o = (-(T[i, 2, j] if kind == 2 else T[i + 1, 5, j])) / a
+            rho = tmax[j] / abs(a)
+            hi = o + rho
+            lo = o - rho
+        kk[r] = k
+        hh[r] = hi
+        ll[r] = lo
+        grow = 1.0 - two_d * k
+        if grow > 0:
+            g = 1.0 / grow
+            L[i, 0, r] = g
+            L[i, 1, r] = -two_d * lo * g
+        else:
+            L[i, 0, r] = 0.0
+            L[i, 1, r] = np.inf
+        L[i, 2, r] = two_d * hi
+        L[i, 3, r] = -two_d * k + 1.0
+    pair, brake = _stage_bounds(kk, hh, ll, two_d)
+    bound[i] = _minimum(pair, brake)
+    if delta > 0:
+        _evaluate(knots, coef, 0.5 * (s[i + 1] + s[i]), True, MQ[i], MD[i], MDD[i])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _passes(s, stop, vel, L, bound, feasible):
+    """Backward pass of controllable sets, forward greedy pass, s'' and times on the grid: x (G,), s'' (G-1,),
+    times (G,) (the torch ``_solve`` after its rows)."""
+    G = s.shape[0]
+    R = L.shape[2]
     xmax = np.empty(G)
-    xmax[G - 1] = xh[G - 1]
+    xmax[G - 1] = 0.0 if stop[G - 1] else min(vel[G - 1], 0.0)
     for i in range(G - 2, -1, -1):
         nxt = xmax[i + 1]
         best = np.inf
         for r in range(R):
-            best = _minimum(best, offset[i, r] + gain[i, r] * nxt)
-        xmax[i] = _minimum(best, xh[i] + 0.0 * nxt)
+            best = _minimum(best, _fma(L[i, 0, r], nxt, L[i, 1, r]))
+        xh = 0.0 if stop[i] else _minimum(vel[i], bound[i])
+        xmax[i] = _minimum(best, _fma(0.0, nxt, xh))
     x = np.empty(G)
     x[0] = 0.0
     for i in range(G - 1):
         cur = x[i]
         best = np.inf
         for r in range(R):
-            best = _minimum(best, top[i, r] + slope[i, r] * cur)
-        x[i + 1] = _minimum(best, xmax[i + 1] + 0.0 * cur)
+            best = _minimum(best, _fma(L[i, 3, r], cur, L[i, 2, r]))
+        x[i + 1] = _minimum(best, _fma(0.0, cur, xmax[i + 1]))
     for i in range(G):
         if x[i] < 0:
             x[i] = 0.0
-
     sdd = np.empty(G - 1)
     times = np.empty(G)
     times[0] = 0.0
@@ -493,67 +501,151 @@ def _solve_path(knots, coef, s, stop, vmax, amax, tmax, dyn, torque, tolerance, 
     if not feasible:
         x[:] = 0.0
         sdd[:] = 0.0
-
-    excess = np.zeros(G - 1)
-    if want_excess and feasible:
-        qm = np.empty(dof)
-        dm = np.empty(dof)
-        ddm = np.empty(dof)
-        v3 = np.empty((3, dof))
-        a3 = np.empty((3, dof))
-        t3 = np.empty((3, dof))
-        for i in range(G - 1):
-            if not s[i + 1] > s[i]:
-                continue
-            _evaluate(knots, coef, 0.5 * (s[i + 1] + s[i]), True, qm, dm, ddm)
-            a = sdd[i]
-            x0 = max(x[i], 0.0)
-            xm = max(0.5 * (x[i + 1] + x[i]), 0.0)
-            x1 = max(x[i + 1], 0.0)
-            r0 = math.sqrt(x0)
-            rm = math.sqrt(xm)
-            r1 = math.sqrt(x1)
-            for j in range(dof):
-                v3[0, j] = D[0, i, j] * r0
-                v3[1, j] = dm[j] * rm
-                v3[2, j] = D[1, i + 1, j] * r1
-                a3[0, j] = D[0, i, j] * a + DD[0, i, j] * x0
-                a3[1, j] = dm[j] * a + ddm[j] * xm
-                a3[2, j] = D[1, i + 1, j] * a + DD[1, i + 1, j] * x1
-            if torque:
-                inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[0, i], v3[0], a3[0], True, t3[0])
-                inverse_dynamics(rot, trans, mass, com, inertia, gravity, qm, v3[1], a3[1], True, t3[1])
-                inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[1, i + 1], v3[2], a3[2], True, t3[2])
-            worst = -np.inf
-            for j in range(dof):
-                ratio = max(_peak(v3[0, j], v3[1, j], v3[2, j]) / vmax[j], _peak(a3[0, j], a3[1, j], a3[2, j]) / amax[j])
-                if torque:
-                    ratio = max(ratio, _peak(t3[0, j], t3[1, j], t3[2, j]) / tmax[j])
-                worst = _maximum(worst, ratio)
-            excess[i] = worst - 1.0
-    return x, sdd, times, feasible, excess
+    return x, sdd, times
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _subdivide(s, stop, split):
-    """Split stage i of the grid into split[i] >= 1 equal stages (``time_law._subdivide`` on one row)."""
+def _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, excess):
+    """The largest relative excess of a limit inside each stage (G-1,) (the torch ``_excess``), 0 on stages of
+    zero length."""
+    rot, trans, mass, com, inertia, gravity = dyn
+    dof = D.shape[2]
+    v3 = np.empty((3, dof))
+    a3 = np.empty((3, dof))
+    t3 = np.empty((3, dof))
+    for i in range(s.shape[0] - 1):
+        if not s[i + 1] > s[i]:
+            excess[i] = 0.0
+            continue
+        a = sdd[i]
+        x0 = max(x[i], 0.0)
+        xm = max(0.5 * (x[i + 1] + x[i]), 0.0)
+        x1 = max(x[i + 1], 0.0)
+        r0 = math.sqrt(x0)
+        rm = math.sqrt(xm)
+        r1 = math.sqrt(x1)
+        for j in range(dof):
+            v3[0, j] = D[i, 0, j] * r0
+            v3[1, j] = MD[i, j] * rm
+            v3[2, j] = D[i + 1, 1, j] * r1
+            a3[0, j] = D[i, 0, j] * a + DD[i, 0, j] * x0
+            a3[1, j] = MD[i, j] * a + MDD[i, j] * xm
+            a3[2, j] = D[i + 1, 1, j] * a + DD[i + 1, 1, j] * x1
+        if torque:
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[i, 0], v3[0], a3[0], True, t3[0])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, MQ[i], v3[1], a3[1], True, t3[1])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[i + 1, 1], v3[2], a3[2], True, t3[2])
+        worst = -np.inf
+        for j in range(dof):
+            ratio = _maximum(_peak(v3[0, j], v3[1, j], v3[2, j]) / vmax[j], _peak(a3[0, j], a3[1, j], a3[2, j]) / amax[j])
+            if torque:
+                ratio = _maximum(ratio, _peak(t3[0, j], t3[1, j], t3[2, j]) / tmax[j])
+            worst = _maximum(worst, ratio)
+        excess[i] = worst - 1.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, tolerance, refinements, max_split,
+              second, new):
+    """TOPP-RA of one path: grid s, x, s'', times, feasible. Point and stage data are kept across the refinement
+    rounds (a stage that is not split has the same rows); ``new`` gets the points each round added."""
+    m, dof = joints.shape
+    R = 4 * dof if torque else 2 * dof
+    nt = 6 if torque else 1
+    spline_second(knots, joints, stops, second)
+    coef = _coefficients(knots, joints, second)
+    s, stop, nb = _initial_grid(knots, stops, fractions)
+    new[0] = nb + 1
+    for r in range(1, new.shape[0]):
+        new[r] = 0
+    kk = np.empty(R)
+    hh = np.empty(R)
+    ll = np.empty(R)
     G = s.shape[0]
-    extra = 0
+    Q = np.empty((G, 2, dof))
+    D = np.empty((G, 2, dof))
+    DD = np.empty((G, 2, dof))
+    T = np.empty((G, nt, dof))
+    vel = np.empty(G)
+    L = np.empty((G - 1, 4, R))
+    bound = np.empty(G - 1)
+    MQ = np.empty((G - 1, dof))
+    MD = np.empty((G - 1, dof))
+    MDD = np.empty((G - 1, dof))
+    feasible = True
+    for g in range(G):
+        if not _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+            feasible = False
     for i in range(G - 1):
-        extra += split[i] - 1
-    out = np.empty(G + extra)
-    flag = np.zeros(G + extra, dtype=np.bool_)
-    g = 0
-    for i in range(G):
-        out[g] = s[i]
-        flag[g] = stop[i]
-        g += 1
-        if i < G - 1:
-            n = split[i]
-            for rank in range(1, n):
-                out[g] = s[i] + (s[i + 1] - s[i]) * rank / n
-                g += 1
-    return out, flag, extra
+        _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MDD, kk, hh, ll)
+    rnd = 0
+    while True:
+        x, sdd, times = _passes(s, stop, vel, L, bound, feasible)
+        if rnd == refinements or not feasible:
+            break
+        excess = np.empty(G - 1)
+        _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, excess)
+        worst = -np.inf
+        for i in range(G - 1):
+            worst = _maximum(worst, excess[i])
+        if not worst > tolerance:
+            break
+        split = np.ones(G - 1, dtype=np.int64)
+        extra = 0
+        for i in range(G - 1):
+            if excess[i] > tolerance / 2:
+                split[i] = min(math.ceil(math.sqrt(excess[i] / (tolerance / 4))), max_split)
+                extra += split[i] - 1
+        # the refined grid; old points and unsplit stages keep their data
+        G2 = G + extra
+        s2 = np.empty(G2)
+        stop2 = np.zeros(G2, dtype=np.bool_)
+        Q2 = np.empty((G2, 2, dof))
+        D2 = np.empty((G2, 2, dof))
+        DD2 = np.empty((G2, 2, dof))
+        T2 = np.empty((G2, nt, dof))
+        vel2 = np.empty(G2)
+        L2 = np.empty((G2 - 1, 4, R))
+        bound2 = np.empty(G2 - 1)
+        MQ2 = np.empty((G2 - 1, dof))
+        MD2 = np.empty((G2 - 1, dof))
+        MDD2 = np.empty((G2 - 1, dof))
+        old = np.empty(G2, dtype=np.int64)  # the old index of each new point, -1 for an inserted one
+        g = 0
+        for i in range(G):
+            s2[g] = s[i]
+            stop2[g] = stop[i]
+            old[g] = i
+            Q2[g] = Q[i]
+            D2[g] = D[i]
+            DD2[g] = DD[i]
+            T2[g] = T[i]
+            vel2[g] = vel[i]
+            if i < G - 1 and split[i] == 1:
+                L2[g] = L[i]
+                bound2[g] = bound[i]
+                MQ2[g] = MQ[i]
+                MD2[g] = MD[i]
+                MDD2[g] = MDD[i]
+            g += 1
+            if i < G - 1:
+                n = split[i]
+                for rank in range(1, n):
+                    s2[g] = s[i] + (s[i + 1] - s[i]) * rank / n
+                    old[g] = -1
+                    g += 1
+        for g in range(G2):
+            if old[g] < 0:
+                if not _point(knots, coef, s2, stop2, g, torque, dyn, tmax, vmax, Q2, D2, DD2, T2, vel2):
+                    feasible = False
+        for g in range(G2 - 1):
+            if old[g] < 0 or old[g + 1] < 0:
+                _stage(knots, coef, s2, g, torque, amax, tmax, D2, DD2, T2, L2, bound2, MQ2, MD2, MDD2, kk, hh, ll)
+        s, stop, Q, D, DD, T, vel, L, bound, MQ, MD, MDD = s2, stop2, Q2, D2, DD2, T2, vel2, L2, bound2, MQ2, MD2, MDD2
+        G = G2
+        rnd += 1
+        new[rnd] = extra
+    return s, x, sdd, times, feasible
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -572,35 +664,12 @@ def topp_paths(knots, joints, stops, fractions, vmax, amax, tmax, rot, trans, ma
             length of each path's grid (a row is left unwritten when it exceeds W). out_new: (B, refinements + 1)
             the points each round added (column 0: the initial grid's midpoints between stops, nb + 1).
     """
-    B, m, dof = joints.shape
+    B = joints.shape[0]
     W = out_s.shape[1]
     dyn = (rot, trans, mass, com, inertia, gravity)
     for b in prange(B):
-        spline_second(knots[b], joints[b], stops[b], out_second[b])
-        coef = _coefficients(knots[b], joints[b], out_second[b])
-        s, stop, nb = _initial_grid(knots[b], stops[b], fractions)
-        out_new[b, 0] = nb + 1
-        for r in range(1, refinements + 1):
-            out_new[b, r] = 0
-        rnd = 0
-        while True:
-            last = rnd == refinements
-            x, sdd, times, feasible, excess = _solve_path(knots[b], coef, s, stop, vmax, amax, tmax, dyn, torque,
-                                                          tolerance, not last)
-            if last:
-                break
-            worst = -np.inf
-            for i in range(excess.shape[0]):
-                worst = _maximum(worst, excess[i])
-            if not worst > tolerance:
-                break
-            split = np.ones(excess.shape[0], dtype=np.int64)
-            for i in range(excess.shape[0]):
-                if excess[i] > tolerance / 2:
-                    split[i] = min(math.ceil(math.sqrt(excess[i] / (tolerance / 4))), max_split)
-            s, stop, extra = _subdivide(s, stop, split)
-            rnd += 1
-            out_new[b, rnd] = extra
+        s, x, sdd, times, feasible = _one_path(knots[b], joints[b], stops[b], fractions, vmax, amax, tmax, dyn, torque,
+                                               tolerance, refinements, max_split, out_second[b], out_new[b])
         G = s.shape[0]
         out_len[b] = G
         out_feasible[b] = feasible
