@@ -25,13 +25,12 @@ import numpy as np
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
-__all__ = ["dynamics_constants", "inverse_dynamics", "spline_second", "topp_paths"]
+__all__ = ["dynamics_constants", "inverse_dynamics", "pair_bound", "pair_enumeration", "spline_second", "topp_paths"]
 
+#: The smallest normal float64 (torch.finfo(float64).tiny: the torch code's floor on |q'|).
+TINY = 2.2250738585072014e-308
 #: |a| below this is treated as this (the torch code's ``_TINY_ROW``).
 TINY_ROW = 1e-12
-#: Filter margin of the pair minimum: a pair is divided out only when gap <= best * dk * (1 + PAIR_MARGIN), which
-#: keeps every pair whose rounded quotient could be below the best so far (the minimum is then the torch one's).
-PAIR_MARGIN = 1e-9
 
 
 @intrinsic
@@ -226,8 +225,9 @@ def _count(knots, v, inclusive):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _evaluate(knots, coef, v, right, q, dq, ddq):
-    """q, q', q'' (dof,) at s = v on the piece leaving it (``right``) or arriving at it (``JointSpline.__call__``)."""
+def _evaluate(knots, coef, v, right, q, dq, ddq, g, side):
+    """q, q', q'' at s = v on the piece leaving it (``right``) or arriving at it (``JointSpline.__call__``), into
+    q[g, side], dq[g, side], ddq[g, side] (each (dof,))."""
     m = knots.shape[0]
     if right:
         k = _count(knots, v, v < knots[m - 1]) - 1
@@ -240,9 +240,9 @@ def _evaluate(knots, coef, v, right, q, dq, ddq):
         c1 = coef[k, 1, j]
         c2 = coef[k, 2, j]
         c3 = coef[k, 3, j]
-        q[j] = c0 + t * (c1 + t * (c2 + t * c3))
-        dq[j] = c1 + t * (2 * c2 + 3 * c3 * t)
-        ddq[j] = 2 * c2 + 6 * c3 * t
+        q[g, side, j] = c0 + t * (c1 + t * (c2 + t * c3))
+        dq[g, side, j] = c1 + t * (2 * c2 + 3 * c3 * t)
+        ddq[g, side, j] = 2 * c2 + 6 * c3 * t
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -310,40 +310,106 @@ def _maximum(best, v):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _stage_bounds(k, hi, lo, two_d):
-    """(pair, brake) of one stage from its rows u in [lo_r - k_r x, hi_r - k_r x].
-
-    pair: the largest x at which all rows' intervals still meet, min over pairs with k_p > k_q of
-    max(hi_p - lo_q, 0) / (k_p - k_q) (the torch ``_pair_bound``); a pair is divided out only when it can beat the
-    best so far (``PAIR_MARGIN``), so the minimum is the same rounded quotient. brake: the largest x from which
-    x' >= 0 is still reachable, min over rows with 2 delta k - 1 > 0 of max(2 delta hi, 0) / (2 delta k - 1).
-    """
+def pair_enumeration(k, hi, lo):
+    """The largest x at which all rows' u-intervals [lo_r - k_r x, hi_r - k_r x] still meet: the minimum over row
+    pairs with k_p > k_q of max(hi_p - lo_q, 0) / (k_p - k_q), every pair divided out (the torch ``_pair_bound``)."""
     R = k.shape[0]
     pair = np.inf
-    limit = np.inf  # pair * (1 + margin)
     for p in range(R):
-        kp = k[p]
-        hp = hi[p]
         for r in range(R):
-            dk = kp - k[r]
+            dk = k[p] - k[r]
             if dk > 0:
-                gap = hp - lo[r]
-                if gap < 0:
-                    gap = 0.0
-                if gap <= limit * dk:
-                    v = gap / dk
-                    if v < pair:
-                        pair = v
-                        limit = pair * (1.0 + PAIR_MARGIN)
+                gap = hi[p] - lo[r]
+                pair = _minimum(pair, (gap if gap > 0 else 0.0) / dk)
             elif dk != dk:
                 pair = np.nan
+    return pair
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def pair_bound(k, hi, lo):
+    """:func:`pair_enumeration`'s value, found by Newton's method on the concave f(x) = U(x) - L(x), U = min_r
+    (hi_r - k_r x), L = max_r (lo_r - k_r x).
+
+    Where every interval holds 0 at x = 0 (hi_r >= 0 >= lo_r: always for the acceleration rows, and for the torque
+    rows where gravity fits the limits), the bound is the root x* of f, and the minimising pair is the one active
+    there. Starting from x = inf (the rows of the largest and the smallest k), each step goes to the root of the
+    tangent of f, from the right and in a finite number of steps (f is piecewise linear). A pair whose rounded
+    quotient could tie the minimum has both rows active at x* to within round-off, so the result is the minimum
+    of the quotients over the pairs of nearly active rows: the enumeration's, whose quotients are the same
+    expressions. Elsewhere (or on NaN) the rows are enumerated.
+    """
+    R = k.shape[0]
+    kmax = -np.inf
+    kmin = np.inf
+    for r in range(R):
+        if not (hi[r] >= 0 and lo[r] <= 0 and k[r] == k[r]):
+            return pair_enumeration(k, hi, lo)
+        kmax = max(kmax, k[r])
+        kmin = min(kmin, k[r])
+    if not kmax > kmin:
+        return np.inf
+    p = -1
+    q = -1
+    for r in range(R):  # U and L at x = inf
+        if k[r] == kmax and (p < 0 or hi[r] < hi[p]):
+            p = r
+        if k[r] == kmin and (q < 0 or lo[r] > lo[q]):
+            q = r
+    x = (hi[p] - lo[q]) / (k[p] - k[q])
+    for _ in range(2 * R):
+        pn = 0
+        qn = 0
+        un = hi[0] - k[0] * x
+        ln = lo[0] - k[0] * x
+        for r in range(1, R):
+            ur = hi[r] - k[r] * x
+            lr = lo[r] - k[r] * x
+            if ur < un:
+                un = ur
+                pn = r
+            if lr > ln:
+                ln = lr
+                qn = r
+        if un >= ln or not k[pn] > k[qn]:
+            break
+        xn = (hi[pn] - lo[qn]) / (k[pn] - k[qn])
+        if not xn < x:
+            break
+        x = xn
+    scale = 0.0
+    for r in range(R):
+        scale = max(scale, max(hi[r], -lo[r]) + abs(k[r] * x))
+    eps = 1e-10 * scale
+    un = np.inf
+    ln = -np.inf
+    for r in range(R):
+        un = min(un, hi[r] - k[r] * x)
+        ln = max(ln, lo[r] - k[r] * x)
+    pair = x
+    for a in range(R):
+        if hi[a] - k[a] * x <= un + eps:
+            for b in range(R):
+                dk = k[a] - k[b]
+                if dk > 0 and lo[b] - k[b] * x >= ln - eps:
+                    gap = hi[a] - lo[b]
+                    pair = min(pair, (gap if gap > 0 else 0.0) / dk)
+    return pair
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _stage_bounds(k, hi, lo, two_d):
+    """(pair, brake) of one stage from its rows u in [lo_r - k_r x, hi_r - k_r x]: :func:`pair_bound`, and the
+    largest x from which x' >= 0 is still reachable, min over rows with 2 delta k - 1 > 0 of max(2 delta hi, 0) /
+    (2 delta k - 1)."""
+    R = k.shape[0]
     brake = np.inf
     for r in range(R):
         slow = two_d * k[r] - 1.0
         if slow > 0:
             top = two_d * hi[r]
             brake = _minimum(brake, (top if top > 0 else 0.0) / slow)
-    return pair, brake
+    return pair_bound(k, hi, lo), brake
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -367,9 +433,9 @@ def _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
     torque terms m, c, g per side (T[g, 3 side + 0..2]) and the velocity bound on x; returns whether gravity alone
     fits the torque limits there."""
     dof = coef.shape[2]
-    _evaluate(knots, coef, s[g], True, Q[g, 0], D[g, 0], DD[g, 0])
+    _evaluate(knots, coef, s[g], True, Q, D, DD, g, 0)
     if stop[g]:
-        _evaluate(knots, coef, s[g], False, Q[g, 1], D[g, 1], DD[g, 1])
+        _evaluate(knots, coef, s[g], False, Q, D, DD, g, 1)
     else:
         for j in range(dof):
             Q[g, 1, j] = Q[g, 0, j]
@@ -394,10 +460,9 @@ def _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
             for j in range(dof):
                 if not abs(T[g, 3 * side + 2, j]) <= tmax[j]:
                     ok = False
-    tiny = np.finfo(np.float64).tiny
     v = np.inf
     for j in range(dof):
-        sp = max(max(abs(D[g, 0, j]), abs(D[g, 1, j])), tiny)
+        sp = max(max(abs(D[g, 0, j]), abs(D[g, 1, j])), TINY)
         v = _minimum(v, (vmax[j] * vmax[j]) / (sp * sp))
     vel[g] = v
     return ok
@@ -455,7 +520,7 @@ def _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MD
     pair, brake = _stage_bounds(kk, hh, ll, two_d)
     bound[i] = _minimum(pair, brake)
     if delta > 0:
-        _evaluate(knots, coef, 0.5 * (s[i + 1] + s[i]), True, MQ[i], MD[i], MDD[i])
+        _evaluate(knots, coef, 0.5 * (s[i + 1] + s[i]), True, MQ, MD, MDD, i, 0)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -526,14 +591,14 @@ def _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, exc
         r1 = math.sqrt(x1)
         for j in range(dof):
             v3[0, j] = D[i, 0, j] * r0
-            v3[1, j] = MD[i, j] * rm
+            v3[1, j] = MD[i, 0, j] * rm
             v3[2, j] = D[i + 1, 1, j] * r1
             a3[0, j] = D[i, 0, j] * a + DD[i, 0, j] * x0
-            a3[1, j] = MD[i, j] * a + MDD[i, j] * xm
+            a3[1, j] = MD[i, 0, j] * a + MDD[i, 0, j] * xm
             a3[2, j] = D[i + 1, 1, j] * a + DD[i + 1, 1, j] * x1
         if torque:
             inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[i, 0], v3[0], a3[0], True, t3[0])
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, MQ[i], v3[1], a3[1], True, t3[1])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, MQ[i, 0], v3[1], a3[1], True, t3[1])
             inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[i + 1, 1], v3[2], a3[2], True, t3[2])
         worst = -np.inf
         for j in range(dof):
@@ -569,9 +634,9 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
     vel = np.empty(G)
     L = np.empty((G - 1, 4, R))
     bound = np.empty(G - 1)
-    MQ = np.empty((G - 1, dof))
-    MD = np.empty((G - 1, dof))
-    MDD = np.empty((G - 1, dof))
+    MQ = np.empty((G - 1, 1, dof))
+    MD = np.empty((G - 1, 1, dof))
+    MDD = np.empty((G - 1, 1, dof))
     feasible = True
     for g in range(G):
         if not _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
@@ -607,9 +672,9 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
         vel2 = np.empty(G2)
         L2 = np.empty((G2 - 1, 4, R))
         bound2 = np.empty(G2 - 1)
-        MQ2 = np.empty((G2 - 1, dof))
-        MD2 = np.empty((G2 - 1, dof))
-        MDD2 = np.empty((G2 - 1, dof))
+        MQ2 = np.empty((G2 - 1, 1, dof))
+        MD2 = np.empty((G2 - 1, 1, dof))
+        MDD2 = np.empty((G2 - 1, 1, dof))
         old = np.empty(G2, dtype=np.int64)  # the old index of each new point, -1 for an inserted one
         g = 0
         for i in range(G):
