@@ -493,7 +493,7 @@ def _topp_compiled(u: Tensor, joints: Tensor, knots: Tensor, stops: Tensor, velo
     full = m + stages - 1 + int(new[:, 0].max()) + int(new[:, 1:].max(0).sum())
     s, x, sdd, times = (torch.from_numpy(a) for a in (s, x, sdd, times))
     if full <= width:
-        s, x, sdd, times = s[:, :full], x[:, :full], sdd[:, :full - 1], times[:, :full]
+        s, x, sdd, times = (a.contiguous() for a in (s[:, :full], x[:, :full], sdd[:, :full - 1], times[:, :full]))
     else:  # padding as the torch code's: the end point, at rest, at the path's duration
         more = full - width
         s = torch.cat([s, s[:, -1:].expand(B, more)], 1)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from nurbs_env import PathProblem
+from nurbs_env import PathProblem, kernels
 from nurbs_env.path import segment_durations
 from nurbs_env.robots import kr15
 from nurbs_env.robots.kr15 import ACCELERATION_LIMITS, GRAVITY, URDF_PATH, VELOCITY_LIMITS
@@ -33,6 +33,15 @@ TAU = torch.tensor([700.0, 1100.0, 500.0, 40.0, 60.0, 30.0], dtype=torch.float64
 @pytest.fixture(scope="module")
 def robot():
     return kr15()
+
+
+@pytest.fixture(params=["kernels", "torch"])
+def law_path(request):
+    """Run the test on the compiled CPU path (where numba is there) and on the torch reference."""
+    if request.param == "kernels" and not kernels.available():
+        pytest.skip("numba is not installed")
+    with kernels.enabled(request.param == "kernels"):
+        yield request.param
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +84,7 @@ def test_spline_is_scipys_natural_cubic_spline_piecewise_at_breaks():
             np.testing.assert_allclose(got[0].numpy(), ref(x[0].numpy(), order), atol=1e-9)
 
 
-def test_topp_matches_toppra_on_smooth_paths(smooth_paths):
+def test_topp_matches_toppra_on_smooth_paths(smooth_paths, law_path):
     u, q = smooth_paths
     ours = topp(u, q, V, A).duration
     s = joint_arc_length(q, V)
@@ -84,7 +93,7 @@ def test_topp_matches_toppra_on_smooth_paths(smooth_paths):
         assert abs(float(ours[b]) / ref - 1) < 0.03, (b, float(ours[b]), ref)
 
 
-def test_topp_with_torque_limits_matches_toppra(smooth_paths, robot):
+def test_topp_with_torque_limits_matches_toppra(smooth_paths, robot, law_path):
     u, q = smooth_paths
     q = q[:2]
     ours = topp(u, q, V, A, TAU, robot)
@@ -104,7 +113,7 @@ def test_topp_with_torque_limits_matches_toppra(smooth_paths, robot):
         assert abs(float(ours.duration[b]) / ref - 1) < 0.03, (b, float(ours.duration[b]), ref)
 
 
-def test_refined_grid_changes_the_time_little(smooth_paths):
+def test_refined_grid_changes_the_time_little(smooth_paths, law_path):
     u, q = smooth_paths
     coarse, fine = topp(u, q, V, A).duration, topp(u, q, V, A, stages=1600).duration
     assert bool((coarse >= fine * (1 - 1e-9)).all())  # the interpolation discretisation is conservative
@@ -119,7 +128,7 @@ def _dense(traj, per_stage: int = 8):
 
 
 @pytest.mark.parametrize("torques", [False, True])
-def test_every_limit_holds_to_one_percent_on_a_dense_grid(smooth_paths, robot, torques):
+def test_every_limit_holds_to_one_percent_on_a_dense_grid(smooth_paths, robot, torques, law_path):
     u, q = smooth_paths
     tau = TAU if torques else None
     traj = topp(u, q[:2], V, A, tau, robot if torques else None)
@@ -132,7 +141,7 @@ def test_every_limit_holds_to_one_percent_on_a_dense_grid(smooth_paths, robot, t
         assert 0.9 < float((tau_t.abs() / TAU).max()) <= 1.01
 
 
-def test_velocities_and_accelerations_are_the_derivatives_of_the_returned_motion(smooth_paths):
+def test_velocities_and_accelerations_are_the_derivatives_of_the_returned_motion(smooth_paths, law_path):
     u, q = smooth_paths
     traj = topp(u, q[:1], V, A)
     dt = traj.times[:, 1:] - traj.times[:, :-1]
@@ -150,7 +159,7 @@ def test_velocities_and_accelerations_are_the_derivatives_of_the_returned_motion
     assert bool((times[:, 1:] >= times[:, :-1]).all())
 
 
-def test_problem_details_torques_are_the_rnea_of_the_returned_trajectory(robot):
+def test_problem_details_torques_are_the_rnea_of_the_returned_trajectory(robot, law_path):
     import pinocchio as pin
 
     free = PathProblem("paper-free")
@@ -169,7 +178,7 @@ def test_problem_details_torques_are_the_rnea_of_the_returned_trajectory(robot):
 
 
 @pytest.mark.parametrize("turn_by, tol", [(1.2, 1e-9), (4.0, 1e-5)])  # bang-bang (exact on the grid), trapezoid
-def test_a_self_motion_at_a_singular_via_point_is_a_stop_and_a_rest_to_rest_move(turn_by, tol):
+def test_a_self_motion_at_a_singular_via_point_is_a_stop_and_a_rest_to_rest_move(turn_by, tol, law_path):
     u = torch.linspace(0.0, 1.0, 41, dtype=torch.float64)
     a = torch.tensor([0.3, -1.2, 0.2, 0.4, 0.0, -0.3], dtype=torch.float64)  # q5 = 0: the wrist is singular
     b = torch.tensor([-0.5, -1.0, 0.5, 0.1, 0.6, 0.2], dtype=torch.float64)
@@ -205,7 +214,7 @@ def test_rest_to_rest_time_is_bang_bang_or_trapezoidal():
     assert float(rest_to_rest_time(torch.tensor([3.0]), v, a)) == pytest.approx(3.0 / 2 + 2 / 4)  # trapezoid
 
 
-def test_batched_equals_one_path_at_a_time(smooth_paths):
+def test_batched_equals_one_path_at_a_time(smooth_paths, law_path):
     u, q = smooth_paths
     together = topp(u, q, V, A).duration
     alone = torch.cat([topp(u, q[b : b + 1], V, A).duration for b in range(q.shape[0])])
@@ -221,7 +230,7 @@ def test_speed_law_reproduces_todays_time_exactly():
     assert problem.time_law.name == "speed"
 
 
-def test_gravity_beyond_a_torque_limit_is_an_infinite_time(smooth_paths, robot):
+def test_gravity_beyond_a_torque_limit_is_an_infinite_time(smooth_paths, robot, law_path):
     u, q = smooth_paths
     traj = topp(u, q[:1], V, A, torch.full((6,), 1.0, dtype=torch.float64), robot)
     assert not bool(traj.feasible[0]) and float(traj.duration[0]) == float("inf")
