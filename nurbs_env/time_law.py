@@ -48,6 +48,13 @@ conservative): about 1-2 % above the limit of a fine grid at the default 400 sta
 Pure batched functions and frozen dataclasses; the only Python loops are the backward and forward
 passes over the grid stages (all paths at once), the log2(m) levels of the tridiagonal solve, the
 refinement rounds and the chunks of the pair enumeration.
+
+On the CPU in float64 without gradients (:func:`nurbs_env.kernels.use_kernels`) :func:`topp` runs as
+the compiled kernel :mod:`nurbs_env.kernels.reachability`, one loop per path (its per-stage bound by
+Newton's method on the rows' envelopes instead of the enumeration, the same value): the same grid,
+padding, x, s'' and times as this torch code, bit for bit under velocity and acceleration limits, to
+round-off (1e-11 relative) with torque limits, whose RNEA it evaluates itself. The torch code is the
+reference and the path for CUDA, float32 and autograd.
 """
 
 from __future__ import annotations
