@@ -66,12 +66,13 @@ def _assert_same(compiled, reference, rtol):
             np.testing.assert_allclose(got.numpy(), want.numpy(), rtol=rtol, atol=rtol * float(want[torch.isfinite(want)].abs().max()), err_msg=name)
 
 
-def test_box_limits_give_the_torch_trajectory_bit_for_bit(paths):
+def test_box_limits_give_the_torch_trajectory(paths):
     problem, u, q = paths
     compiled, reference = _both(u, q, problem)
-    # same operations in the same order (torch's fused addcmul is an fma in the kernel): equal, not close
-    _assert_same(compiled, reference, rtol=0)
-    assert torch.equal(compiled.duration, reference.duration)
+    # the same operations in the same order (torch's fused addcmul is an fma in the kernel): equal here; torch's
+    # own result moves by an ulp with the batch's layout (1e-16: its vectorised and scalar loops), so 1e-13
+    _assert_same(compiled, reference, rtol=1e-13)
+    np.testing.assert_allclose(compiled.duration.numpy(), reference.duration.numpy(), rtol=1e-14)
 
 
 def test_torque_limits_give_the_torch_trajectory(paths):
@@ -86,7 +87,7 @@ def test_gravity_beyond_a_torque_limit_is_infeasible_on_both_paths(paths):
     problem, u, q = paths
     compiled, reference = _both(u, q, problem, (1.0,) * 6)
     assert not bool(compiled.feasible.any())
-    _assert_same(compiled, reference, rtol=0)
+    _assert_same(compiled, reference, rtol=1e-13)
 
 
 def test_evaluate_details_are_the_same_on_both_paths():

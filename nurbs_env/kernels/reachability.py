@@ -210,7 +210,7 @@ def _coefficients(s, q, second):
     return coef
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _count(knots, v, inclusive):
     """Number of knots < v (or <= v when ``inclusive``): torch.searchsorted on one row."""
     lo = 0
@@ -224,7 +224,7 @@ def _count(knots, v, inclusive):
     return lo
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _evaluate(knots, coef, v, right, q, dq, ddq, g, side):
     """q, q', q'' at s = v on the piece leaving it (``right``) or arriving at it (``JointSpline.__call__``), into
     q[g, side], dq[g, side], ddq[g, side] (each (dof,))."""
@@ -293,7 +293,7 @@ def _initial_grid(knots, stops, fractions):
     return s, flag, nb
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _minimum(best, v):
     """min that propagates NaN, as torch's amin."""
     if v < best or v != v:
@@ -301,7 +301,7 @@ def _minimum(best, v):
     return best
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _maximum(best, v):
     """max that propagates NaN, as torch's amax."""
     if v > best or v != v:
@@ -412,7 +412,7 @@ def _stage_bounds(k, hi, lo, two_d):
     return pair_bound(k, hi, lo), brake
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _peak(f0, fm, f1):
     """max |p| on [0, 1] of the quadratic through (0, f0), (1/2, fm), (1, f1) (``time_law._peak``)."""
     b = 4 * fm - 3 * f0 - f1
@@ -427,7 +427,7 @@ def _peak(f0, fm, f1):
     return out
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
     """The data of grid point g: q, q', q'' leaving (side 0) and arriving (side 1; the same off the stops), the
     torque terms m, c, g per side (T[g, 3 side + 0..2]) and the velocity bound on x; returns whether gravity alone
@@ -468,7 +468,7 @@ def _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
     return ok
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MDD, kk, hh, ll):
     """The data of stage i (grid points i, i + 1): per row r its backward line (gain, offset: L[i, 0:2, r]) and its
     greedy line (top, slope: L[i, 2:4, r]), the bound min(pair, brake) on x at its start, and the spline at its
