@@ -1,0 +1,753 @@
+"""TOPP-RA of whole joint paths, one compiled loop per path: the CPU path of :func:`nurbs_env.time_law.topp`.
+
+Each path (``prange`` over the batch) runs what the torch code does for all paths at once, in the same order of
+floating-point operations, so that the results are the torch reference's bit for bit where no torque limit is
+given (the torque rows use the inverse dynamics of :func:`inverse_dynamics`, equal to the torch RNEA to round-off):
+
+1. the natural cubic spline q(s) with breaks (the same parallel cyclic reduction as
+   :func:`nurbs_env.time_law._solve_tridiagonal`);
+2. the grid: the knots, the uniform stages and the midpoints between stops, merged in the order of torch's stable
+   sort (knots, then uniform points, then midpoints on ties);
+3. per round: the constraint rows of every stage, the per-stage bound on x = s'^2 (the largest x at which every
+   row's interval of u = s'' still meets: the minimum over row pairs, computed exactly, see :func:`_stage_bounds`),
+   the backward pass of controllable sets, the forward greedy pass, s'', the times, and the largest relative
+   excess of a limit inside each stage, whose stages are then split as :func:`nurbs_env.time_law.topp` splits them.
+
+Per path the grid has its own length; :func:`topp_paths` writes it into rows of a common width and fills each row
+past its end as the torch code's padding reads (s at the path's end, x = s'' = 0, times the duration).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange, types
+from numba.extending import intrinsic
+
+__all__ = ["dynamics_constants", "inverse_dynamics", "pair_bound", "pair_enumeration", "spline_second", "topp_paths"]
+
+#: The smallest normal float64 (torch.finfo(float64).tiny: the torch code's floor on |q'|).
+TINY = 2.2250738585072014e-308
+#: |a| below this is treated as this (the torch code's ``_TINY_ROW``).
+TINY_ROW = 1e-12
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma): what torch's ``addcmul`` computes on CPUs with FMA."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+def dynamics_constants(robot) -> tuple[np.ndarray, ...]:
+    """(rotations (dof, 3, 3), translations (dof, 3), masses (dof,), coms (dof, 3), inertias (dof, 3, 3),
+    gravity (3,)) as contiguous float64 arrays, for :func:`inverse_dynamics` (joint axes +z, as the FK kernels)."""
+    from .forward_kinematics import arm_constants
+
+    rot, trans, _ = arm_constants(robot)  # checks the axes
+
+    def arr(t):
+        return np.ascontiguousarray(t.detach().to("cpu").double().numpy())
+
+    return rot, trans, arr(robot.masses), arr(robot.coms), arr(robot.inertias), arr(robot.gravity)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def inverse_dynamics(rot, trans, mass, com, inertia, gravity, q, qd, qdd, use_gravity, tau):
+    """Joint torques (dof,) [N m] by the recursive Newton-Euler algorithm (``Robot.rnea``'s recursion, in link
+    frames; :mod:`nurbs_env.robots.dynamics`) into ``tau``; gravity is included when ``use_gravity``."""
+    dof = q.shape[0]
+    R = np.empty((dof, 3, 3))
+    F = np.empty((dof, 3))
+    N = np.empty((dof, 3))
+    w = np.zeros(3)
+    wd = np.zeros(3)
+    vd = np.zeros(3)
+    if use_gravity:
+        for a in range(3):
+            vd[a] = -gravity[a]
+    t1 = np.empty(3)
+    t2 = np.empty(3)
+    for j in range(dof):
+        c = math.cos(q[j])
+        s = math.sin(q[j])
+        for a in range(3):  # R_j = A_j RotZ(q_j)
+            x = rot[j, a, 0]
+            y = rot[j, a, 1]
+            R[j, a, 0] = x * c + y * s
+            R[j, a, 1] = -x * s + y * c
+            R[j, a, 2] = rot[j, a, 2]
+        p = trans[j]
+        # t1 = vd + wd x p + w x (w x p), then vd = R^T t1
+        cx = w[1] * p[2] - w[2] * p[1]
+        cy = w[2] * p[0] - w[0] * p[2]
+        cz = w[0] * p[1] - w[1] * p[0]
+        t1[0] = vd[0] + (wd[1] * p[2] - wd[2] * p[1]) + (w[1] * cz - w[2] * cy)
+        t1[1] = vd[1] + (wd[2] * p[0] - wd[0] * p[2]) + (w[2] * cx - w[0] * cz)
+        t1[2] = vd[2] + (wd[0] * p[1] - wd[1] * p[0]) + (w[0] * cy - w[1] * cx)
+        for a in range(3):
+            vd[a] = R[j, 0, a] * t1[0] + R[j, 1, a] * t1[1] + R[j, 2, a] * t1[2]
+            t2[a] = R[j, 0, a] * w[0] + R[j, 1, a] * w[1] + R[j, 2, a] * w[2]  # w_in
+        for a in range(3):
+            t1[a] = R[j, 0, a] * wd[0] + R[j, 1, a] * wd[1] + R[j, 2, a] * wd[2]
+        # wd = R^T wd + w_in x (qd z) + qdd z;  w = w_in + qd z
+        wd[0] = t1[0] + t2[1] * qd[j]
+        wd[1] = t1[1] - t2[0] * qd[j]
+        wd[2] = t1[2] + qdd[j]
+        w[0] = t2[0]
+        w[1] = t2[1]
+        w[2] = t2[2] + qd[j]
+        cc = com[j]
+        cx = w[1] * cc[2] - w[2] * cc[1]
+        cy = w[2] * cc[0] - w[0] * cc[2]
+        cz = w[0] * cc[1] - w[1] * cc[0]
+        F[j, 0] = mass[j] * (vd[0] + (wd[1] * cc[2] - wd[2] * cc[1]) + (w[1] * cz - w[2] * cy))
+        F[j, 1] = mass[j] * (vd[1] + (wd[2] * cc[0] - wd[0] * cc[2]) + (w[2] * cx - w[0] * cz))
+        F[j, 2] = mass[j] * (vd[2] + (wd[0] * cc[1] - wd[1] * cc[0]) + (w[0] * cy - w[1] * cx))
+        I = inertia[j]  # noqa: E741
+        for a in range(3):
+            t1[a] = I[a, 0] * w[0] + I[a, 1] * w[1] + I[a, 2] * w[2]
+        N[j, 0] = I[0, 0] * wd[0] + I[0, 1] * wd[1] + I[0, 2] * wd[2] + (w[1] * t1[2] - w[2] * t1[1])
+        N[j, 1] = I[1, 0] * wd[0] + I[1, 1] * wd[1] + I[1, 2] * wd[2] + (w[2] * t1[0] - w[0] * t1[2])
+        N[j, 2] = I[2, 0] * wd[0] + I[2, 1] * wd[1] + I[2, 2] * wd[2] + (w[0] * t1[1] - w[1] * t1[0])
+    f = np.zeros(3)
+    n = np.zeros(3)
+    for j in range(dof - 1, -1, -1):
+        if j + 1 < dof:
+            for a in range(3):  # R_{j+1} f, R_{j+1} n
+                t1[a] = R[j + 1, a, 0] * f[0] + R[j + 1, a, 1] * f[1] + R[j + 1, a, 2] * f[2]
+                t2[a] = R[j + 1, a, 0] * n[0] + R[j + 1, a, 1] * n[1] + R[j + 1, a, 2] * n[2]
+            p = trans[j + 1]
+            px = p[1] * t1[2] - p[2] * t1[1]
+            py = p[2] * t1[0] - p[0] * t1[2]
+            pz = p[0] * t1[1] - p[1] * t1[0]
+        else:
+            for a in range(3):
+                t1[a] = 0.0
+                t2[a] = 0.0
+            px = py = pz = 0.0
+        cc = com[j]
+        n[0] = N[j, 0] + t2[0] + (cc[1] * F[j, 2] - cc[2] * F[j, 1]) + px
+        n[1] = N[j, 1] + t2[1] + (cc[2] * F[j, 0] - cc[0] * F[j, 2]) + py
+        n[2] = N[j, 2] + t2[2] + (cc[0] * F[j, 1] - cc[1] * F[j, 0]) + pz
+        for a in range(3):
+            f[a] = t1[a] + F[j, a]
+        tau[j] = n[2]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def spline_second(s, q, breaks, second):
+    """q''(s) at the knots (m, dof) of the natural cubic spline through (s (m,), q (m, dof)) with ``breaks`` (m,)
+    (the row ends always), into ``second``: :meth:`nurbs_env.time_law.JointSpline.through`, its parallel cyclic
+    reduction included (same operations, same order)."""
+    m, dof = q.shape
+    a = np.empty(m)
+    b = np.empty(m)
+    c = np.empty(m)
+    d = np.empty((m, dof))
+    for k in range(m):
+        brk = breaks[k] or k == 0 or k == m - 1
+        h0 = s[k] - s[k - 1] if k > 0 else 0.0
+        h1 = s[k + 1] - s[k] if k < m - 1 else 0.0
+        a[k] = 0.0 if brk else h0
+        c[k] = 0.0 if brk else h1
+        b[k] = 1.0 if brk else 2.0 * (h0 + h1)
+        for j in range(dof):
+            after = 0.0
+            before = 0.0
+            if k < m - 1:
+                after = (q[k + 1, j] - q[k, j]) / (h1 if h1 > 0 else 1.0)
+            if k > 0:
+                before = (q[k, j] - q[k - 1, j]) / (h0 if h0 > 0 else 1.0)
+            d[k, j] = 0.0 if brk else 6.0 * (after - before)
+    na = np.empty(m)
+    nb = np.empty(m)
+    nc = np.empty(m)
+    nd = np.empty((m, dof))
+    stride = 1
+    while stride < m:
+        for k in range(m):
+            lo = k - stride
+            hi = k + stride
+            alpha = -a[k] / (b[lo] if lo >= 0 else 1.0)
+            gamma = -c[k] / (b[hi] if hi < m else 1.0)
+            nb[k] = b[k] + alpha * (c[lo] if lo >= 0 else 0.0) + gamma * (a[hi] if hi < m else 0.0)
+            for j in range(dof):
+                nd[k, j] = d[k, j] + alpha * (d[lo, j] if lo >= 0 else 0.0) + gamma * (d[hi, j] if hi < m else 0.0)
+            na[k] = alpha * (a[lo] if lo >= 0 else 0.0)
+            nc[k] = gamma * (c[hi] if hi < m else 0.0)
+        a, na = na, a
+        b, nb = nb, b
+        c, nc = nc, c
+        d, nd = nd, d
+        stride *= 2
+    for k in range(m):
+        for j in range(dof):
+            second[k, j] = d[k, j] / b[k]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _coefficients(s, q, second):
+    """(m-1, 4, dof): q, q', q''/2, q'''/6 at each interval's start (``JointSpline.coefficients``)."""
+    m, dof = q.shape
+    coef = np.empty((m - 1, 4, dof))
+    for k in range(m - 1):
+        h = s[k + 1] - s[k]
+        safe = h if h > 0 else 1.0
+        for j in range(dof):
+            m0 = second[k, j]
+            m1 = second[k + 1, j]
+            q0 = q[k, j]
+            coef[k, 0, j] = q0
+            coef[k, 1, j] = (q[k + 1, j] - q0) / safe - (2 * m0 + m1) * h / 6 if h > 0 else 0.0
+            coef[k, 2, j] = m0 / 2
+            coef[k, 3, j] = (m1 - m0) / (6 * safe)
+    return coef
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _count(knots, v, inclusive):
+    """Number of knots < v (or <= v when ``inclusive``): torch.searchsorted on one row."""
+    lo = 0
+    hi = knots.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if knots[mid] < v or (inclusive and knots[mid] == v):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _evaluate(knots, coef, v, right, q, dq, ddq, g, side):
+    """q, q', q'' at s = v on the piece leaving it (``right``) or arriving at it (``JointSpline.__call__``), into
+    q[g, side], dq[g, side], ddq[g, side] (each (dof,))."""
+    m = knots.shape[0]
+    if right:
+        k = _count(knots, v, v < knots[m - 1]) - 1
+    else:
+        k = _count(knots, v, not (v > 0)) - 1
+    k = min(max(k, 0), m - 2)
+    t = v - knots[k]
+    for j in range(coef.shape[2]):
+        c0 = coef[k, 0, j]
+        c1 = coef[k, 1, j]
+        c2 = coef[k, 2, j]
+        c3 = coef[k, 3, j]
+        q[g, side, j] = c0 + t * (c1 + t * (c2 + t * c3))
+        dq[g, side, j] = c1 + t * (2 * c2 + 3 * c3 * t)
+        ddq[g, side, j] = 2 * c2 + 6 * c3 * t
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _initial_grid(knots, stops, fractions):
+    """The grid (G,) and its stop flags: knots, uniform points ``total * fractions``, midpoints between stops,
+    in torch's stable-sort order."""
+    m = knots.shape[0]
+    total = knots[m - 1]
+    nb = 0
+    for k in range(m):
+        if stops[k] and knots[k] > 0 and knots[k] < total:
+            nb += 1
+    bounds = np.empty(nb + 2)
+    bounds[0] = 0.0
+    i = 1
+    for k in range(m):
+        if stops[k] and knots[k] > 0 and knots[k] < total:
+            bounds[i] = knots[k]
+            i += 1
+    bounds[nb + 1] = total
+    mids = np.empty(nb + 1)
+    for i in range(nb + 1):
+        mids[i] = 0.5 * (bounds[i + 1] + bounds[i])
+    n_u = fractions.shape[0]
+    uniform = np.empty(n_u)
+    for i in range(n_u):
+        uniform[i] = total * fractions[i]
+    G = m + n_u + nb + 1
+    s = np.empty(G)
+    flag = np.zeros(G, dtype=np.bool_)
+    ia = 0
+    ib = 0
+    ic = 0
+    for g in range(G):  # three-way merge; ties go to the knots, then the uniform points
+        va = knots[ia] if ia < m else np.inf
+        vb = uniform[ib] if ib < n_u else np.inf
+        vc = mids[ic] if ic < nb + 1 else np.inf
+        if ia < m and va <= vb and va <= vc:
+            s[g] = va
+            flag[g] = stops[ia]
+            ia += 1
+        elif ib < n_u and vb <= vc:
+            s[g] = vb
+            ib += 1
+        else:
+            s[g] = vc
+            ic += 1
+    return s, flag, nb
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _minimum(best, v):
+    """min that propagates NaN, as torch's amin."""
+    if v < best or v != v:
+        return v
+    return best
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _maximum(best, v):
+    """max that propagates NaN, as torch's amax."""
+    if v > best or v != v:
+        return v
+    return best
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def pair_enumeration(k, hi, lo):
+    """The largest x at which all rows' u-intervals [lo_r - k_r x, hi_r - k_r x] still meet: the minimum over row
+    pairs with k_p > k_q of max(hi_p - lo_q, 0) / (k_p - k_q), every pair divided out (the torch ``_pair_bound``)."""
+    R = k.shape[0]
+    pair = np.inf
+    for p in range(R):
+        for r in range(R):
+            dk = k[p] - k[r]
+            if dk > 0:
+                gap = hi[p] - lo[r]
+                pair = _minimum(pair, (gap if gap > 0 else 0.0) / dk)
+            elif dk != dk:
+                pair = np.nan
+    return pair
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def pair_bound(k, hi, lo):
+    """:func:`pair_enumeration`'s value, found by Newton's method on the concave f(x) = U(x) - L(x), U = min_r
+    (hi_r - k_r x), L = max_r (lo_r - k_r x).
+
+    Where every interval holds 0 at x = 0 (hi_r >= 0 >= lo_r: always for the acceleration rows, and for the torque
+    rows where gravity fits the limits), the bound is the root x* of f, and the minimising pair is the one active
+    there. Starting from x = inf (the rows of the largest and the smallest k), each step goes to the root of the
+    tangent of f, from the right and in a finite number of steps (f is piecewise linear). A pair whose rounded
+    quotient could tie the minimum has both rows active at x* to within round-off, so the result is the minimum
+    of the quotients over the pairs of nearly active rows: the enumeration's, whose quotients are the same
+    expressions. Elsewhere (or on NaN) the rows are enumerated.
+    """
+    R = k.shape[0]
+    kmax = -np.inf
+    kmin = np.inf
+    for r in range(R):
+        if not (hi[r] >= 0 and lo[r] <= 0 and k[r] == k[r]):
+            return pair_enumeration(k, hi, lo)
+        kmax = max(kmax, k[r])
+        kmin = min(kmin, k[r])
+    if not kmax > kmin:
+        return np.inf
+    p = -1
+    q = -1
+    for r in range(R):  # U and L at x = inf
+        if k[r] == kmax and (p < 0 or hi[r] < hi[p]):
+            p = r
+        if k[r] == kmin and (q < 0 or lo[r] > lo[q]):
+            q = r
+    x = (hi[p] - lo[q]) / (k[p] - k[q])
+    for _ in range(2 * R):
+        pn = 0
+        qn = 0
+        un = hi[0] - k[0] * x
+        ln = lo[0] - k[0] * x
+        for r in range(1, R):
+            ur = hi[r] - k[r] * x
+            lr = lo[r] - k[r] * x
+            if ur < un:
+                un = ur
+                pn = r
+            if lr > ln:
+                ln = lr
+                qn = r
+        if un >= ln or not k[pn] > k[qn]:
+            break
+        xn = (hi[pn] - lo[qn]) / (k[pn] - k[qn])
+        if not xn < x:
+            break
+        x = xn
+    scale = 0.0
+    for r in range(R):
+        scale = max(scale, max(hi[r], -lo[r]) + abs(k[r] * x))
+    eps = 1e-10 * scale
+    un = np.inf
+    ln = -np.inf
+    for r in range(R):
+        un = min(un, hi[r] - k[r] * x)
+        ln = max(ln, lo[r] - k[r] * x)
+    pair = x
+    for a in range(R):
+        if hi[a] - k[a] * x <= un + eps:
+            for b in range(R):
+                dk = k[a] - k[b]
+                if dk > 0 and lo[b] - k[b] * x >= ln - eps:
+                    gap = hi[a] - lo[b]
+                    pair = min(pair, (gap if gap > 0 else 0.0) / dk)
+    return pair
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _stage_bounds(k, hi, lo, two_d):
+    """(pair, brake) of one stage from its rows u in [lo_r - k_r x, hi_r - k_r x]: :func:`pair_bound`, and the
+    largest x from which x' >= 0 is still reachable, min over rows with 2 delta k - 1 > 0 of max(2 delta hi, 0) /
+    (2 delta k - 1)."""
+    R = k.shape[0]
+    brake = np.inf
+    for r in range(R):
+        slow = two_d * k[r] - 1.0
+        if slow > 0:
+            top = two_d * hi[r]
+            brake = _minimum(brake, (top if top > 0 else 0.0) / slow)
+    return pair_bound(k, hi, lo), brake
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _peak(f0, fm, f1):
+    """max |p| on [0, 1] of the quadratic through (0, f0), (1/2, fm), (1, f1) (``time_law._peak``)."""
+    b = 4 * fm - 3 * f0 - f1
+    c = 2 * (f0 + f1) - 4 * fm
+    out = max(abs(f0), abs(f1))
+    if c != 0:
+        vertex = -b / (2 * c)
+        vertex = min(max(vertex, 0.0), 1.0)
+        inside = abs(f0 + b * vertex + c * (vertex * vertex))
+        if inside > out or inside != inside:
+            out = inside
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+    """The data of grid point g: q, q', q'' leaving (side 0) and arriving (side 1; the same off the stops), the
+    torque terms m, c, g per side (T[g, 3 side + 0..2]) and the velocity bound on x; returns whether gravity alone
+    fits the torque limits there."""
+    dof = coef.shape[2]
+    _evaluate(knots, coef, s[g], True, Q, D, DD, g, 0)
+    if stop[g]:
+        _evaluate(knots, coef, s[g], False, Q, D, DD, g, 1)
+    else:
+        for j in range(dof):
+            Q[g, 1, j] = Q[g, 0, j]
+            D[g, 1, j] = D[g, 0, j]
+            DD[g, 1, j] = DD[g, 0, j]
+    ok = True
+    if torque:
+        rot, trans, mass, com, inertia, gravity = dyn
+        zero = np.zeros(dof)
+        for side in range(2 if stop[g] else 1):
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, D[g, side], False,
+                             T[g, 3 * side])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], D[g, side], DD[g, side], False,
+                             T[g, 3 * side + 1])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, zero, True,
+                             T[g, 3 * side + 2])
+        if not stop[g]:
+            for t in range(3):
+                for j in range(dof):
+                    T[g, 3 + t, j] = T[g, t, j]
+        for side in range(2):
+            for j in range(dof):
+                if not abs(T[g, 3 * side + 2, j]) <= tmax[j]:
+                    ok = False
+    v = np.inf
+    for j in range(dof):
+        sp = max(max(abs(D[g, 0, j]), abs(D[g, 1, j])), TINY)
+        v = _minimum(v, (vmax[j] * vmax[j]) / (sp * sp))
+    vel[g] = v
+    return ok
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MDD, kk, hh, ll):
+    """The data of stage i (grid points i, i + 1): per row r its backward line (gain, offset: L[i, 0:2, r]) and its
+    greedy line (top, slope: L[i, 2:4, r]), the bound min(pair, brake) on x at its start, and the spline at its
+    midpoint (for the excess)."""
+    dof = coef.shape[2]
+    R = L.shape[2]
+    delta = s[i + 1] - s[i]
+    two_d = 2 * delta
+    for r in range(R):
+        j = r % dof
+        kind = r // dof  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
+        if kind == 0:
+            a = D[i, 0, j]
+            b = DD[i, 0, j]
+        elif kind == 1:
+            a = D[i + 1, 1, j] + 2 * delta * DD[i + 1, 1, j]
+            b = DD[i + 1, 1, j]
+        elif kind == 2:
+            a = T[i, 0, j]
+            b = T[i, 1, j]
+        else:
+            a = T[i + 1, 3, j] + 2 * delta * T[i + 1, 4, j]
+            b = T[i + 1, 4, j]
+        if abs(a) < TINY_ROW:
+            a = -TINY_ROW if a < 0 else TINY_ROW
+        k = b / a
+        if kind < 2:  # centre 0: o = 0 / a and o +- rho are +-rho exactly
+            rho = amax[j] / abs(a)
+            hi = rho
+            lo = -rho
+        else:
+            o = (-(T[i, 2, j] if kind == 2 else T[i + 1, 5, j])) / a
+            rho = tmax[j] / abs(a)
+            hi = o + rho
+            lo = o - rho
+        kk[r] = k
+        hh[r] = hi
+        ll[r] = lo
+        grow = 1.0 - two_d * k
+        if grow > 0:
+            g = 1.0 / grow
+            L[i, 0, r] = g
+            L[i, 1, r] = -two_d * lo * g
+        else:
+            L[i, 0, r] = 0.0
+            L[i, 1, r] = np.inf
+        L[i, 2, r] = two_d * hi
+        L[i, 3, r] = -two_d * k + 1.0
+    pair, brake = _stage_bounds(kk, hh, ll, two_d)
+    bound[i] = _minimum(pair, brake)
+    if delta > 0:
+        _evaluate(knots, coef, 0.5 * (s[i + 1] + s[i]), True, MQ, MD, MDD, i, 0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _passes(s, stop, vel, L, bound, feasible):
+    """Backward pass of controllable sets, forward greedy pass, s'' and times on the grid: x (G,), s'' (G-1,),
+    times (G,) (the torch ``_solve`` after its rows)."""
+    G = s.shape[0]
+    R = L.shape[2]
+    xmax = np.empty(G)
+    xmax[G - 1] = 0.0 if stop[G - 1] else min(vel[G - 1], 0.0)
+    for i in range(G - 2, -1, -1):
+        nxt = xmax[i + 1]
+        best = np.inf
+        for r in range(R):
+            best = _minimum(best, _fma(L[i, 0, r], nxt, L[i, 1, r]))
+        xh = 0.0 if stop[i] else _minimum(vel[i], bound[i])
+        xmax[i] = _minimum(best, _fma(0.0, nxt, xh))
+    x = np.empty(G)
+    x[0] = 0.0
+    for i in range(G - 1):
+        cur = x[i]
+        best = np.inf
+        for r in range(R):
+            best = _minimum(best, _fma(L[i, 3, r], cur, L[i, 2, r]))
+        x[i + 1] = _minimum(best, _fma(0.0, cur, xmax[i + 1]))
+    for i in range(G):
+        if x[i] < 0:
+            x[i] = 0.0
+    sdd = np.empty(G - 1)
+    times = np.empty(G)
+    times[0] = 0.0
+    for i in range(G - 1):
+        delta = s[i + 1] - s[i]
+        if delta > 0:
+            sdd[i] = (x[i + 1] - x[i]) / (2 * delta)
+            dt = 2 * delta / (math.sqrt(x[i + 1]) + math.sqrt(x[i]))
+        else:
+            sdd[i] = 0.0
+            dt = 0.0
+        if not feasible:
+            dt = np.inf
+        times[i + 1] = times[i] + dt
+    if not feasible:
+        x[:] = 0.0
+        sdd[:] = 0.0
+    return x, sdd, times
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, excess):
+    """The largest relative excess of a limit inside each stage (G-1,) (the torch ``_excess``), 0 on stages of
+    zero length."""
+    rot, trans, mass, com, inertia, gravity = dyn
+    dof = D.shape[2]
+    v3 = np.empty((3, dof))
+    a3 = np.empty((3, dof))
+    t3 = np.empty((3, dof))
+    for i in range(s.shape[0] - 1):
+        if not s[i + 1] > s[i]:
+            excess[i] = 0.0
+            continue
+        a = sdd[i]
+        x0 = max(x[i], 0.0)
+        xm = max(0.5 * (x[i + 1] + x[i]), 0.0)
+        x1 = max(x[i + 1], 0.0)
+        r0 = math.sqrt(x0)
+        rm = math.sqrt(xm)
+        r1 = math.sqrt(x1)
+        for j in range(dof):
+            v3[0, j] = D[i, 0, j] * r0
+            v3[1, j] = MD[i, 0, j] * rm
+            v3[2, j] = D[i + 1, 1, j] * r1
+            a3[0, j] = D[i, 0, j] * a + DD[i, 0, j] * x0
+            a3[1, j] = MD[i, 0, j] * a + MDD[i, 0, j] * xm
+            a3[2, j] = D[i + 1, 1, j] * a + DD[i + 1, 1, j] * x1
+        if torque:
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[i, 0], v3[0], a3[0], True, t3[0])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, MQ[i, 0], v3[1], a3[1], True, t3[1])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[i + 1, 1], v3[2], a3[2], True, t3[2])
+        worst = -np.inf
+        for j in range(dof):
+            ratio = _maximum(_peak(v3[0, j], v3[1, j], v3[2, j]) / vmax[j], _peak(a3[0, j], a3[1, j], a3[2, j]) / amax[j])
+            if torque:
+                ratio = _maximum(ratio, _peak(t3[0, j], t3[1, j], t3[2, j]) / tmax[j])
+            worst = _maximum(worst, ratio)
+        excess[i] = worst - 1.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, tolerance, refinements, max_split,
+              second, new):
+    """TOPP-RA of one path: grid s, x, s'', times, feasible. Point and stage data are kept across the refinement
+    rounds (a stage that is not split has the same rows); ``new`` gets the points each round added."""
+    m, dof = joints.shape
+    R = 4 * dof if torque else 2 * dof
+    nt = 6 if torque else 1
+    spline_second(knots, joints, stops, second)
+    coef = _coefficients(knots, joints, second)
+    s, stop, nb = _initial_grid(knots, stops, fractions)
+    new[0] = nb + 1
+    for r in range(1, new.shape[0]):
+        new[r] = 0
+    kk = np.empty(R)
+    hh = np.empty(R)
+    ll = np.empty(R)
+    G = s.shape[0]
+    Q = np.empty((G, 2, dof))
+    D = np.empty((G, 2, dof))
+    DD = np.empty((G, 2, dof))
+    T = np.empty((G, nt, dof))
+    vel = np.empty(G)
+    L = np.empty((G - 1, 4, R))
+    bound = np.empty(G - 1)
+    MQ = np.empty((G - 1, 1, dof))
+    MD = np.empty((G - 1, 1, dof))
+    MDD = np.empty((G - 1, 1, dof))
+    feasible = True
+    for g in range(G):
+        if not _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+            feasible = False
+    for i in range(G - 1):
+        _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MDD, kk, hh, ll)
+    rnd = 0
+    while True:
+        x, sdd, times = _passes(s, stop, vel, L, bound, feasible)
+        if rnd == refinements or not feasible:
+            break
+        excess = np.empty(G - 1)
+        _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, excess)
+        worst = -np.inf
+        for i in range(G - 1):
+            worst = _maximum(worst, excess[i])
+        if not worst > tolerance:
+            break
+        split = np.ones(G - 1, dtype=np.int64)
+        extra = 0
+        for i in range(G - 1):
+            if excess[i] > tolerance / 2:
+                split[i] = min(math.ceil(math.sqrt(excess[i] / (tolerance / 4))), max_split)
+                extra += split[i] - 1
+        # the refined grid; old points and unsplit stages keep their data
+        G2 = G + extra
+        s2 = np.empty(G2)
+        stop2 = np.zeros(G2, dtype=np.bool_)
+        Q2 = np.empty((G2, 2, dof))
+        D2 = np.empty((G2, 2, dof))
+        DD2 = np.empty((G2, 2, dof))
+        T2 = np.empty((G2, nt, dof))
+        vel2 = np.empty(G2)
+        L2 = np.empty((G2 - 1, 4, R))
+        bound2 = np.empty(G2 - 1)
+        MQ2 = np.empty((G2 - 1, 1, dof))
+        MD2 = np.empty((G2 - 1, 1, dof))
+        MDD2 = np.empty((G2 - 1, 1, dof))
+        old = np.empty(G2, dtype=np.int64)  # the old index of each new point, -1 for an inserted one
+        g = 0
+        for i in range(G):
+            s2[g] = s[i]
+            stop2[g] = stop[i]
+            old[g] = i
+            Q2[g] = Q[i]
+            D2[g] = D[i]
+            DD2[g] = DD[i]
+            T2[g] = T[i]
+            vel2[g] = vel[i]
+            if i < G - 1 and split[i] == 1:
+                L2[g] = L[i]
+                bound2[g] = bound[i]
+                MQ2[g] = MQ[i]
+                MD2[g] = MD[i]
+                MDD2[g] = MDD[i]
+            g += 1
+            if i < G - 1:
+                n = split[i]
+                for rank in range(1, n):
+                    s2[g] = s[i] + (s[i + 1] - s[i]) * rank / n
+                    old[g] = -1
+                    g += 1
+        for g in range(G2):
+            if old[g] < 0:
+                if not _point(knots, coef, s2, stop2, g, torque, dyn, tmax, vmax, Q2, D2, DD2, T2, vel2):
+                    feasible = False
+        for g in range(G2 - 1):
+            if old[g] < 0 or old[g + 1] < 0:
+                _stage(knots, coef, s2, g, torque, amax, tmax, D2, DD2, T2, L2, bound2, MQ2, MD2, MDD2, kk, hh, ll)
+        s, stop, Q, D, DD, T, vel, L, bound, MQ, MD, MDD = s2, stop2, Q2, D2, DD2, T2, vel2, L2, bound2, MQ2, MD2, MDD2
+        G = G2
+        rnd += 1
+        new[rnd] = extra
+    return s, x, sdd, times, feasible
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def topp_paths(knots, joints, stops, fractions, vmax, amax, tmax, rot, trans, mass, com, inertia, gravity, torque,
+               tolerance, refinements, max_split, out_s, out_x, out_sdd, out_times, out_second, out_feasible, out_len,
+               out_new):
+    """TOPP-RA of B paths (:func:`nurbs_env.time_law.topp`), one path per ``prange`` iteration.
+
+    Args:
+        knots: (B, m) s of the joint points [s]. joints: (B, m, dof) [rad]. stops: (B, m) bool.
+        fractions: (N-1,) the uniform stages' inner points as fractions of the path (torch's linspace).
+        vmax, amax, tmax: (dof,) limits (tmax read only when ``torque``). rot .. gravity: the arm
+            (:func:`dynamics_constants`). tolerance, refinements, max_split: as ``topp``'s.
+        out_s, out_x, out_times: (B, W) grid, s'^2 and times; out_sdd (B, W-1); rows past their grid's end are the
+            torch padding. out_second: (B, m, dof) the spline's q''. out_feasible: (B,) bool. out_len: (B,) the
+            length of each path's grid (a row is left unwritten when it exceeds W). out_new: (B, refinements + 1)
+            the points each round added (column 0: the initial grid's midpoints between stops, nb + 1).
+    """
+    B = joints.shape[0]
+    W = out_s.shape[1]
+    dyn = (rot, trans, mass, com, inertia, gravity)
+    for b in prange(B):
+        s, x, sdd, times, feasible = _one_path(knots[b], joints[b], stops[b], fractions, vmax, amax, tmax, dyn, torque,
+                                               tolerance, refinements, max_split, out_second[b], out_new[b])
+        G = s.shape[0]
+        out_len[b] = G
+        out_feasible[b] = feasible
+        if G > W:
+            continue
+        for g in range(W):
+            if g < G:
+                out_s[b, g] = s[g]
+                out_x[b, g] = x[g]
+                out_times[b, g] = times[g]
+            else:
+                out_s[b, g] = s[G - 1]
+                out_x[b, g] = 0.0
+                out_times[b, g] = times[G - 1]
+            if g < W - 1:
+                out_sdd[b, g] = sdd[g] if g < G - 1 else 0.0
