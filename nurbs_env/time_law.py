@@ -487,7 +487,7 @@ def _topp_compiled(u: Tensor, joints: Tensor, knots: Tensor, stops: Tensor, velo
     feasible = np.empty(B, dtype=np.bool_)
     length = np.empty(B, dtype=np.int64)
     new = np.empty((B, refinements + 1), dtype=np.int64)
-    kernels.match_torch_threads()
+    kernels.match_torch_threads(B, min_items=2)  # ~1 ms per path
     while True:
         s, x, times = np.empty((B, width)), np.empty((B, width)), np.empty((B, width))
         sdd = np.empty((B, width - 1))
