@@ -1,6 +1,6 @@
 """The SB3 baselines beside PSO-WC, CMA-ES and random search on the paper's two scenarios.
 
-For every method, scenario, budget and seed: one :func:`optimizers.minimize` run on
+For every budget, scenario, method and seed (in that order): one :func:`optimizers.minimize` run on
 ``PathObjective(scenario)`` (popsize 20, the SB3 agents on 20 parallel envs of the objective's
 own batched VecEnv, whose reward is ``reward="log"`` by default). Prints, per method, scenario and
 budget, the best fitness found (mean and median over the seeds), and for the SB3 agents the
@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import numpy as np
@@ -76,15 +77,21 @@ def main() -> None:
     parser.add_argument("--config", type=json.loads, default={}, help="JSON keyword arguments of the SB3 optimisers")
     parser.add_argument("--reward", choices=("log", "fitness"), default="log", help="the SB3 env's reward")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--progress", action="store_true", help="print every run to stderr as it ends")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
     print(f"{'method':<9}{'scenario':<16}{'budget':>7}{'best mean':>11}{'best med':>10}"
           f"{'policy mean':>13}{'policy med':>12}{'policy ok':>10}{'saturated':>10}{'s/run':>8}")
-    for scenario in args.scenarios:
-        for budget in args.budgets:
+    for budget in args.budgets:
+        for scenario in args.scenarios:
             for method in args.methods:
-                rows = [run_one(method, scenario, budget, seed, args.config, args.reward) for seed in range(args.seeds)]
+                rows = []
+                for seed in range(args.seeds):
+                    rows.append(run_one(method, scenario, budget, seed, args.config, args.reward))
+                    if args.progress:
+                        print(f"  {method} {scenario} {budget} seed {seed}: "
+                              + ", ".join(f"{k} {v:.4g}" for k, v in rows[-1].items()), file=sys.stderr, flush=True)
                 best = np.array([r["best"] for r in rows])
                 line = f"{method:<9}{scenario:<16}{budget:>7}{best.mean():>11.4f}{np.median(best):>10.4f}"
                 if "policy" in rows[0]:

@@ -1,20 +1,34 @@
 """Train an SB3 agent on random scenarios, then test it on held-out random scenarios and the paper's two.
 
-The policy sees the scenario (via poses, tangents, obstacles: the env's observation) and answers
-with the 16 NURBS weights in one step. It trains on a pool of ``--train-scenarios`` random
-scenarios (``random_scenario``: solvable by construction, every obstacle blocking the all-equal
-path), through the batched SB3 VecEnv with ``reward="log"``, and is then evaluated (deterministic
-action) on ``--test-scenarios`` held-out random scenarios (other seeds) and on ``paper-free`` and
-``paper-obstacle``, beside two baselines that do not look at the scenario:
+The policy sees the scenario (via poses, tangents, obstacles: the env's observation, normalised
+by SB3's ``VecNormalize``) and answers with the 16 NURBS weights in one step. It trains on a pool
+of ``--train-scenarios`` random scenarios (``random_scenario``: solvable by construction, every
+obstacle blocking the all-equal path) through the batched SB3 VecEnv with ``reward="log"``, and is
+then evaluated (deterministic action) on ``--test-scenarios`` held-out random scenarios (other
+seeds) and on ``paper-free`` and ``paper-obstacle``, beside three baselines that do not look at
+the scenario:
 
 - constant weights: all-equal weights (action 0; with obstacles it collides by construction),
+- best constant action: of ``--constant-candidates`` uniform random actions, the one with the
+  best mean log reward over the training scenarios (what a policy that ignores its observation
+  could at best learn, up to the search),
 - random actions: the mean fitness of ``--random-actions`` uniform random actions per scenario.
 
-A one-sided paired Wilcoxon signed-rank test (``scipy.stats.wilcoxon``) over the held-out
-scenarios says whether the policy's fitness beats each baseline.
+Training signal (``--group-eps``, on by default): the native vector env gives all N sub-envs of a
+step one scenario, so a step's N rewards are N actions on one scenario. :class:`GroupRelative`
+replaces each by ``(r - mean) / (std + eps)`` over the step: a per-scenario baseline (as in GRPO),
+which takes out the spread between scenarios (collisions score -11..-9, collision-free paths
+-1..-0.5) that otherwise swamps the differences between actions on one scenario.
 
-    python examples/train_sb3.py                       # PPO, defaults: a few minutes on 2 cores
-    python examples/train_sb3.py --algo sac --steps 20000
+One-sided paired Wilcoxon signed-rank tests (``scipy.stats.wilcoxon``) over the held-out scenarios
+say whether the policy beats each baseline, on the fitness and on its log (the reward trained on:
+the fitness test ranks the differences of colliding paths, ~1e-6, below those of free ones).
+
+    python examples/train_sb3.py                       # PPO, defaults (see the figures below)
+    python examples/train_sb3.py --steps 8000 --train-scenarios 24    # a quick look
+
+Figures (PPO defaults, seed 0, 2 cores shared with other jobs, so the times are upper bounds):
+see the README / the SB3 notes of the lead; the script prints what it reaches every run.
 
 Prints the tables; writes nothing. Needs the extra ``sb3`` (and scipy).
 """
@@ -23,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import torch
@@ -31,24 +46,70 @@ import torch
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", choices=("ppo", "sac", "td3"), default="ppo")
-    parser.add_argument("--steps", type=int, default=20_000, help="environment steps (paths evaluated) to train for")
-    parser.add_argument("--num-envs", type=int, default=32, help="sub-envs evaluated per batched step")
-    parser.add_argument("--train-scenarios", type=int, default=48, help="random training scenarios (seeds 10000...)")
+    parser.add_argument("--steps", type=int, default=24_000, help="environment steps (paths evaluated) to train for")
+    parser.add_argument("--num-envs", type=int, default=16, help="sub-envs evaluated per batched step (one scenario)")
+    parser.add_argument("--train-scenarios", type=int, default=96, help="random training scenarios (seeds 10000...)")
     parser.add_argument("--test-scenarios", type=int, default=50, help="held-out random scenarios (seeds 0...)")
     parser.add_argument("--random-actions", type=int, default=32, help="random actions per scenario for the baseline")
+    parser.add_argument("--constant-candidates", type=int, default=32,
+                        help="random constant actions tried on the training scenarios for the best-constant baseline")
+    parser.add_argument("--group-eps", type=float, default=1e-3,
+                        help="eps of the per-step reward standardisation; a negative value turns it off")
+    parser.add_argument("--workers", type=int, default=2, help="processes generating the scenarios")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for these small batches)")
     return parser.parse_args()
 
 
+def _scenarios(seeds: list[int]):
+    torch.set_num_threads(1)
+    from nurbs_env.robots import kr15
+    from nurbs_env.scenarios import random_scenario
+
+    robot = kr15()
+    return [random_scenario(seed, robot) for seed in seeds]
+
+
+def generate(seeds: list[int], workers: int) -> list:
+    """``random_scenario(seed, kr15())`` for every seed, in ``workers`` processes, in seed order."""
+    if workers <= 1:
+        return _scenarios(seeds)
+    chunks = [seeds[i::workers] for i in range(workers)]
+    with ProcessPoolExecutor(workers) as pool:
+        parts = list(pool.map(_scenarios, chunks))
+    out = [None] * len(seeds)
+    for i, part in enumerate(parts):
+        out[i::workers] = part
+    return out
+
+
+def group_relative(venv, eps: float):
+    """A VecEnv wrapper: each step's rewards standardised over the step's N sub-envs (one scenario)."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class GroupRelative(VecEnvWrapper):
+        def reset(self):
+            return self.venv.reset()
+
+        def step_wait(self):
+            obs, rewards, dones, infos = self.venv.step_wait()
+            r = rewards.astype(np.float64)  # (N,)
+            return obs, ((r - r.mean()) / (r.std() + eps)).astype(np.float32), dones, infos
+
+    return GroupRelative(venv)
+
+
 def make_model(algo: str, env, seed: int):
-    """The agent with the one-step defaults of ``optimizers.sb3`` (see its module docstring)."""
+    """The agent with the one-step defaults of ``optimizers.sb3``, PPO with a rollout of 16 steps."""
     import stable_baselines3 as sb3
     from stable_baselines3.common.noise import NormalActionNoise
 
     from optimizers.sb3 import TD3_ACTION_NOISE_STD, one_step_defaults
 
-    kwargs = one_step_defaults(algo, env.num_envs, budget=100_000)
+    given = {"n_steps": 16, "learning_rate": 1e-3, "policy_kwargs": {"log_std_init": -1.0, "net_arch": [64, 64]}}
+    kwargs = one_step_defaults(algo, env.num_envs, budget=100_000, given=given if algo == "ppo" else None)
+    if algo == "ppo":
+        kwargs["batch_size"] = kwargs["n_steps"] * env.num_envs // 4
     if algo == "td3":
         d = env.action_space.shape[0]
         kwargs["action_noise"] = NormalActionNoise(np.zeros(d), np.full(d, TD3_ACTION_NOISE_STD))
@@ -56,62 +117,95 @@ def make_model(algo: str, env, seed: int):
     return cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
 
 
-def evaluate(model, problem, rng: np.random.Generator, n_random: int) -> tuple[float, float, float, bool]:
-    """Fitness of the policy's deterministic action, of all-equal weights and the mean over random
-    actions on one problem; and whether the policy's path is feasible."""
+def to_weights(problem, actions: np.ndarray) -> np.ndarray:
+    lower, upper = (np.asarray(b, dtype=np.float64) for b in problem.bounds)
+    return lower + (np.clip(actions, -1, 1) + 1.0) / 2.0 * (upper - lower)
+
+
+def best_constant(problems, candidates: np.ndarray) -> np.ndarray:
+    """The candidate action (D,) with the best mean log fitness over ``problems`` (C evaluations each)."""
+    log_fitness = np.stack([np.log(p.evaluate(to_weights(p, candidates)).fitness.numpy()) for p in problems])
+    return candidates[int(np.argmax(log_fitness.mean(axis=0)))]
+
+
+def evaluate(policy, problem, constant: np.ndarray, rng: np.random.Generator, n_random: int) -> np.ndarray:
+    """On one problem: fitness of the policy's action, of all-equal weights, of the best constant
+    action, the mean over random actions, and whether the policy's path is feasible: (5,)."""
     from nurbs_env.envs import core
 
-    lower, upper = problem.bounds
-    action, _ = model.predict(core.observe(problem), deterministic=True)
-    actions = np.vstack([np.clip(action, -1, 1), np.zeros(problem.dim), rng.uniform(-1, 1, (n_random, problem.dim))])
-    result = problem.evaluate(lower + (actions + 1.0) / 2.0 * (upper - lower))
+    action = policy(core.observe(problem))
+    d = problem.dim
+    actions = np.vstack([action, np.zeros(d), constant, rng.uniform(-1, 1, (n_random, d))])
+    result = problem.evaluate(to_weights(problem, actions))
     fitness = result.fitness.numpy()
     feasible = int(result.collisions[0]) == 0 and bool(result.ik_converged[0])
-    return float(fitness[0]), float(fitness[1]), float(fitness[2:].mean()), feasible
+    return np.array([fitness[0], fitness[1], fitness[2], fitness[3:].mean(), feasible])
 
 
 def main() -> None:
+    wall = time.perf_counter()
     args = parse_args()
     torch.set_num_threads(args.threads)
     from scipy.stats import wilcoxon
+    from stable_baselines3.common.vec_env import VecNormalize
 
     from nurbs_env.envs.sb3_vec_env import make_sb3_vec_env
     from nurbs_env.problem import PathProblem
     from nurbs_env.robots import kr15
-    from nurbs_env.scenarios import random_scenario
 
     robot = kr15()
     start = time.perf_counter()
-    train = [random_scenario(10_000 + i, robot) for i in range(args.train_scenarios)]
-    test = [random_scenario(i, robot) for i in range(args.test_scenarios)]
+    scenarios = generate([10_000 + i for i in range(args.train_scenarios)] + list(range(args.test_scenarios)),
+                         args.workers)
+    train, test = scenarios[: args.train_scenarios], scenarios[args.train_scenarios:]
     generate_seconds = time.perf_counter() - start
 
-    env = make_sb3_vec_env("nurbs_env/KR15-v0", args.num_envs, seed=args.seed, scenario=train, reward="log")
-    model = make_model(args.algo, env, args.seed)
+    env = make_sb3_vec_env("nurbs_env/KR15-v0", args.num_envs, seed=args.seed, scenario=train, reward="log",
+                           robot=robot)
+    venv = env if args.group_eps < 0 else group_relative(env, args.group_eps)
+    venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=0.0)
+    model = make_model(args.algo, venv, args.seed)
     start = time.perf_counter()
     model.learn(total_timesteps=args.steps)
     train_seconds = time.perf_counter() - start
-    env.close()
+    venv.training = False  # freeze the observation statistics
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        action, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
+        return np.clip(action, -1, 1)
 
     rng = np.random.default_rng(args.seed)
-    held_out = np.array([evaluate(model, PathProblem(s, robot=robot), rng, args.random_actions) for s in test])
-    paper = {name: evaluate(model, PathProblem(name, robot=robot), rng, args.random_actions)
+    start = time.perf_counter()
+    train_problems = [PathProblem(s, robot=robot) for s in train]
+    constant = best_constant(train_problems, rng.uniform(-1, 1, (args.constant_candidates, train_problems[0].dim)))
+    held_out = np.array([evaluate(policy, PathProblem(s, robot=robot), constant, rng, args.random_actions)
+                         for s in test])
+    paper = {name: evaluate(policy, PathProblem(name, robot=robot), constant, rng, args.random_actions)
              for name in ("paper-free", "paper-obstacle")}
+    eval_seconds = time.perf_counter() - start
+    env.close()
 
     print(f"{args.algo.upper()}: {len(train)} training + {len(test)} held-out scenarios generated in "
-          f"{generate_seconds:.0f} s; {args.steps} steps trained in {train_seconds:.0f} s ({args.num_envs} envs)")
-    policy, constant, random_mean = held_out[:, 0], held_out[:, 1], held_out[:, 2]
-    print(f"\nheld-out random scenarios ({len(test)}): mean fitness (median)")
-    print(f"  policy            {policy.mean():.4f} ({np.median(policy):.4f}), feasible in "
-          f"{int(held_out[:, 3].sum())}/{len(test)}")
-    for label, baseline in (("constant weights", constant), ("random actions", random_mean)):
-        p = wilcoxon(policy, baseline, alternative="greater").pvalue
-        wins = int((policy > baseline).sum())
-        print(f"  {label:<17} {baseline.mean():.4f} ({np.median(baseline):.4f}); policy better in "
-              f"{wins}/{len(test)}, one-sided paired Wilcoxon p = {p:.2g}")
-    print(f"\n{'scenario':<16}{'policy':>9}{'feasible':>10}{'constant':>10}{'random mean':>13}")
-    for name, (fit, const, rand, ok) in paper.items():
-        print(f"{name:<16}{fit:>9.4f}{str(ok):>10}{const:>10.4f}{rand:>13.4f}")
+          f"{generate_seconds:.0f} s ({args.workers} processes); {args.steps} steps trained in {train_seconds:.0f} s "
+          f"({args.num_envs} envs); baselines and tests in {eval_seconds:.0f} s; {time.perf_counter() - wall:.0f} s "
+          f"in all")
+    obstacles = np.array([len(s.obstacles) > 0 for s in test])
+    policy_fit, ok = held_out[:, 0], held_out[:, 4] > 0
+    print(f"\nheld-out random scenarios ({len(test)}, {int(obstacles.sum())} with obstacles): mean fitness (median)")
+    print(f"  policy               {policy_fit.mean():.4f} ({np.median(policy_fit):.4f}); feasible in "
+          f"{int(ok[obstacles].sum())}/{int(obstacles.sum())} with obstacles, {int(ok[~obstacles].sum())}/"
+          f"{int((~obstacles).sum())} without")
+    labels = ("constant weights", "best constant action", "random actions")
+    for label, baseline in zip(labels, held_out[:, 1:4].T):
+        p_fit = wilcoxon(policy_fit, baseline, alternative="greater").pvalue
+        p_log = wilcoxon(np.log(policy_fit), np.log(baseline), alternative="greater").pvalue
+        wins = policy_fit > baseline
+        print(f"  {label:<20} {baseline.mean():.4f} ({np.median(baseline):.4f}); policy better in "
+              f"{int(wins.sum())}/{len(test)} ({int(wins[obstacles].sum())}/{int(obstacles.sum())} with obstacles); "
+              f"one-sided paired Wilcoxon p = {p_fit:.2g} on fitness, {p_log:.2g} on log fitness")
+    print(f"\n{'scenario':<16}{'policy':>9}{'feasible':>10}{'constant':>10}{'best const':>12}{'random mean':>13}")
+    for name, (fit, const, best, rand, feasible) in paper.items():
+        print(f"{name:<16}{fit:>9.4f}{str(bool(feasible)):>10}{const:>10.4f}{best:>12.4f}{rand:>13.4f}")
 
 
 if __name__ == "__main__":

@@ -80,7 +80,18 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       ``learning_rate = 1e-4``, action noise std 0.1: 0.0326 / 0.0, 0/2, no saturated component.
       SB3's defaults (``learning_starts=100``, lr 1e-3): 0.0000 (no feasible path found), 31 % of
       the policy's components at +-1; with ``gradient_steps=5``: 0.0000, 97 % saturated (noise 0.1
-      or 0.3).
+      or 0.3). Re-measured after the cost changes on main (5 seeds, paper-obstacle, 800
+      evaluations; best mean, policy feasible in k of 5, share of saturated components; random
+      search 0.0247 over 2 seeds): these defaults 0.0244, 0/5, 0.00; noise 0.05: 0.0243 (with
+      ``learning_starts=600``: 0.0247), noise 0.3: 0.0144, noise 0.5: 0.0147 (2 seeds found no
+      feasible path), ``learning_starts=200`` with noise 0.3: 0.0095; ``gradient_steps`` 5 or 10
+      (noise 0.3): 0.0144, 0/5; ``gradient_steps=5``, lr 1e-3: 0.0147, saturated 1.00;
+      ``net_arch=[64, 64]``, ``gradient_steps=10``, lr 1e-3: 0.0244, 1/5, saturated 0.72;
+      ``gradient_steps=20``, lr 3e-4, ``batch_size=128``: 0.0245, 1/5, saturated 0.99, 3x the time.
+      In every setting the best path is one of the warm-up's (SB3 adds the action noise to the
+      uniform warm-up actions too, hence the spread with the noise); only ``gradient_steps=20``
+      improved on it, in 2 of 5 seeds, by 1 %. So at 800 evaluations TD3 is random search with
+      half the budget: no setting tried beats random search, and none is adopted over these.
     - SAC and TD3: ``buffer_size = budget``; SAC ``learning_starts = min(100, budget // 2)``.
     """
     if algorithm == "ppo":
