@@ -48,7 +48,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--algo", choices=("ppo", "sac", "td3"), default="ppo")
     parser.add_argument("--steps", type=int, default=24_000, help="environment steps (paths evaluated) to train for")
     parser.add_argument("--num-envs", type=int, default=16, help="sub-envs evaluated per batched step (one scenario)")
-    parser.add_argument("--train-scenarios", type=int, default=96, help="random training scenarios (seeds 10000...)")
+    parser.add_argument("--train-scenarios", type=int, default=120, help="random training scenarios (seeds 10000...)")
     parser.add_argument("--test-scenarios", type=int, default=50, help="held-out random scenarios (seeds 0...)")
     parser.add_argument("--random-actions", type=int, default=32, help="random actions per scenario for the baseline")
     parser.add_argument("--constant-candidates", type=int, default=32,
@@ -180,6 +180,7 @@ def main() -> None:
     constant = best_constant(train_problems, rng.uniform(-1, 1, (args.constant_candidates, train_problems[0].dim)))
     held_out = np.array([evaluate(policy, PathProblem(s, robot=robot), constant, rng, args.random_actions)
                          for s in test])
+    seen = np.array([evaluate(policy, p, constant, rng, args.random_actions) for p in train_problems[: len(test)]])
     paper = {name: evaluate(policy, PathProblem(name, robot=robot), constant, rng, args.random_actions)
              for name in ("paper-free", "paper-obstacle")}
     eval_seconds = time.perf_counter() - start
@@ -203,6 +204,12 @@ def main() -> None:
         print(f"  {label:<20} {baseline.mean():.4f} ({np.median(baseline):.4f}); policy better in "
               f"{int(wins.sum())}/{len(test)} ({int(wins[obstacles].sum())}/{int(obstacles.sum())} with obstacles); "
               f"one-sided paired Wilcoxon p = {p_fit:.2g} on fitness, {p_log:.2g} on log fitness")
+    obstacles = np.array([len(s.obstacles) > 0 for s in train[: len(seen)]])
+    wins = seen[:, 0] > seen[:, 1]
+    print(f"\ntraining scenarios (the first {len(seen)}, {int(obstacles.sum())} with obstacles), to tell learning from "
+          f"generalising: policy {seen[:, 0].mean():.4f}, feasible in {int(seen[obstacles, 4].sum())}/"
+          f"{int(obstacles.sum())} with obstacles; better than constant weights in {int(wins.sum())}/{len(seen)}, "
+          f"p = {wilcoxon(seen[:, 0], seen[:, 1], alternative='greater').pvalue:.2g} on fitness")
     print(f"\n{'scenario':<16}{'policy':>9}{'feasible':>10}{'constant':>10}{'best const':>12}{'random mean':>13}")
     for name, (fit, const, best, rand, feasible) in paper.items():
         print(f"{name:<16}{fit:>9.4f}{str(bool(feasible)):>10}{const:>10.4f}{best:>12.4f}{rand:>13.4f}")
