@@ -15,7 +15,7 @@ the scenario:
 - random actions: the mean fitness of ``--random-actions`` uniform random actions per scenario.
 
 Training signal (``--group-eps``, on by default): the native vector env gives all N sub-envs of a
-step one scenario, so a step's N rewards are N actions on one scenario. :class:`GroupRelative`
+step one scenario, so a step's N rewards are N actions on one scenario. :func:`group_relative`
 replaces each by ``(r - mean) / (std + eps)`` over the step: a per-scenario baseline (as in GRPO),
 which takes out the spread between scenarios (collisions score -11..-9, collision-free paths
 -1..-0.5) that otherwise swamps the differences between actions on one scenario.
@@ -27,8 +27,21 @@ the fitness test ranks the differences of colliding paths, ~1e-6, below those of
     python examples/train_sb3.py                       # PPO, defaults (see the figures below)
     python examples/train_sb3.py --steps 8000 --train-scenarios 24    # a quick look
 
-Figures (PPO defaults, seed 0, 2 cores shared with other jobs, so the times are upper bounds):
-see the README / the SB3 notes of the lead; the script prints what it reaches every run.
+What it reaches (defaults, seed 0; 860 s wall on 2 cores shared with ~6 other jobs, 34 % of a
+core: 291 s of CPU; scenario generation 601 s of that wall time): on the 50 held-out scenarios
+(35 with obstacles) the policy beats constant weights in 27/50, p = 0.089 on fitness, 0.057 on log
+fitness, collision-free in 3 of the 35 with obstacles (constant weights: 0); the best constant
+action and the random actions are not beaten (p = 0.12, 0.76). On its training scenarios the
+same policy beats constant weights in 47/50 (p = 4e-13), collision-free in 18 of 31 with
+obstacles. So it learns the scenarios it sees and generalises little: the target p < 0.01 is NOT
+met. Measured with the same settings (PPO, 24,000 steps): 40 training scenarios p = 0.43 / 0.14
+(fitness / log); 120: 0.089 / 0.057; 120 with 48,000 steps: 0.13 / 0.030 (training scenarios 49/50).
+The standardisation with eps 0.1 (weak for collision-free scenarios) at lr 3e-4: p = 0.58 / 0.41 at 8,000 steps, 0.58 / 0.21 at 24,000; at lr 1e-3: 0.26 /
+0.032; exploration std 0.14 or 0.22 instead of 0.37, or 32 envs of 8 steps per rollout: p
+0.22-0.35 (the example before these changes, raw rewards and observations: p = 0.65). More
+steps do not close the gap; more training scenarios narrow it, and each costs ~1.4 s (idle) to
+3 s (loaded) to generate. The paper's two scenarios are not drawn from the random generator: the
+policy's path is infeasible on both (all-equal weights are feasible on paper-free).
 
 Prints the tables; writes nothing. Needs the extra ``sb3`` (and scipy).
 """
