@@ -18,6 +18,8 @@ from optimizers.functions import sphere  # noqa: E402
 from optimizers.sb3 import SB3Optimizer  # noqa: E402
 from optimizers.sb3_envs import ObjectiveVecEnv, OneStepEnv, action_to_x  # noqa: E402
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # SAC's updates: 40 s with 2 threads on a loaded machine, 6 s with 1
+
 LOWER, UPPER = np.array([-1.0, 0.0, 2.0, -5.0]), np.array([1.0, 5.0, 3.0, 5.0])
 
 
