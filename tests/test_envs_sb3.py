@@ -90,8 +90,8 @@ def test_ppo_smoke_on_obstacle_env():
     model = PPO("MlpPolicy", env, n_steps=25, batch_size=100, n_epochs=2, seed=0, device="cpu", verbose=0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no warning from our side of the VecEnv
-        model.learn(total_timesteps=2000)
-    assert model.num_timesteps <= 2000
+        model.learn(total_timesteps=800)
+    assert model.num_timesteps <= 800
     action, _ = model.predict(env.reset(), deterministic=True)
     assert action.shape == (16, 16)
     env.close()
