@@ -12,21 +12,25 @@ fitness of the trained policy's deterministic action, in how many seeds it is fe
         --config '{"algo_kwargs": {"ent_coef": 0.01}}'            # one sweep point
 
 Figures from this machine depend on its load only through the time column. Measured with the
-defaults of ``optimizers.sb3.one_step_defaults`` (best mean over seeds / deterministic policy mean,
-policy feasible in k seeds):
+defaults of ``optimizers.sb3.one_step_defaults`` at 800 evaluations, seeds 0-4 (best found: mean
+over the seeds (median); for the SB3 agents the deterministic policy's mean (median) and in how
+many seeds it is feasible), on the cost of main at commit aaa7292, 2 shared cores at ``nice 19``:
 
-=================  =====================================  =====================================
-budget, seeds      paper-free                             paper-obstacle
-=================  =====================================  =====================================
-800, 5 seeds       PPO 0.0405 / 0.0363 5/5, SAC 0.0382 /  PPO 0.0343 / 0.0293 5/5, SAC 0.0343 /
-                   0.0318 5/5, TD3 0.0371 / 0.0301 5/5;   0.0169 3/5, TD3 0.0312 / 0.0 0/5;
-                   PSO-WC 0.0463, CMA 0.0438, random      PSO-WC 0.0396, CMA 0.0388, random
-                   0.0409                                 0.0315
-20000, 1 seed      PPO 0.0467 / 0.0375 1/1; PSO-WC        PPO 0.0447 / 0.0361 1/1, SAC 0.0374 /
-                   0.0478, CMA 0.0392, random 0.0425      0.0341 1/1, TD3 0.0332 / 0.0 0/1;
-                                                          PSO-WC 0.0365, CMA 0.0365, random
-                                                          0.0353
-=================  =====================================  =====================================
+==========  ====================================  ====================================
+method      paper-free                            paper-obstacle
+==========  ====================================  ====================================
+sb3-ppo     0.0274 (0.0274); policy 0.0272, 5/5   0.0203 (0.0253); policy 0.0194, 4/5
+sb3-sac     0.0271 (0.0271); policy 0.0233, 5/5   0.0200 (0.0248); policy 0.0044, 1/5
+sb3-td3     0.0271 (0.0271); policy 0.0104, 2/5   0.0244 (0.0244); policy 0.0, 0/5
+pso-wc      0.0275 (0.0275)                       0.0208 (0.0259)
+cma         0.0275 (0.0275)                       0.0103 (0.0000)
+random      0.0270 (0.0270)                       0.0245 (0.0246)
+==========  ====================================  ====================================
+
+On paper-obstacle the means are set by the seeds that found no collision-free path (fitness
+~1e-5): PPO 1 of 5, SAC 1, PSO-WC 1, CMA 3, TD3 and random none; TD3's best is always one of its
+400 random warm-up evaluations (see ``one_step_defaults``). The 20,000-evaluation figures
+(``--budgets 20000``: 60 runs of 20,000 evaluations) were not re-measured on this cost.
 """
 
 from __future__ import annotations

@@ -63,7 +63,9 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
     ``gamma`` cannot matter and is set to 0 to say so. The rest was chosen by a sweep at 800
     evaluations (``examples/bench_sb3.py --budgets 800``, env reward ``"log"``; figures: best /
     deterministic-policy fitness on ``paper-obstacle``, policy feasible in k of n seeds; PSO-WC,
-    CMA and random search reach 0.0362, 0.0373 and 0.0304 there, 2 seeds):
+    CMA and random search reach 0.0362, 0.0373 and 0.0304 there, 2 seeds; these PPO and SAC
+    figures predate a change of the cost on main, which lowered every fitness: the current 5-seed
+    table is in ``examples/bench_sb3.py``):
 
     - PPO (seeds 0-2): ``n_steps = max(1, 80 // n_envs)`` (a rollout of ~80 evaluations: 10
       updates per 800), ``learning_rate = 3e-3``, ``policy_kwargs = {"log_std_init": -1}`` (action
