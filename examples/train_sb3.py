@@ -49,6 +49,7 @@ Prints the tables; writes nothing. Needs the extra ``sb3`` (and scipy).
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -88,7 +89,7 @@ def generate(seeds: list[int], workers: int) -> list:
     if workers <= 1:
         return _scenarios(seeds)
     chunks = [seeds[i::workers] for i in range(workers)]
-    with ProcessPoolExecutor(workers) as pool:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:  # no fork of torch
         parts = list(pool.map(_scenarios, chunks))
     out = [None] * len(seeds)
     for i, part in enumerate(parts):
