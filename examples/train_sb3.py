@@ -38,7 +38,9 @@ met. Measured with the same settings (PPO, 24,000 steps): 40 training scenarios 
 (fitness / log); 120: 0.089 / 0.057; 120 with 48,000 steps: 0.13 / 0.030 (training scenarios 49/50).
 The standardisation with eps 0.1 (weak for collision-free scenarios) at lr 3e-4: p = 0.58 / 0.41 at 8,000 steps, 0.58 / 0.21 at 24,000; at lr 1e-3: 0.26 /
 0.032; exploration std 0.14 or 0.22 instead of 0.37, or 32 envs of 8 steps per rollout: p
-0.22-0.35 (the example before these changes, raw rewards and observations: p = 0.65). More
+0.22-0.35 (the example before these changes, raw rewards and observations: p = 0.65); observations
+rotated about the base axis to put the first via point at azimuth 0 (the cost is invariant to that
+rotation up to the joint-1 limits): 0.12 / 0.067, not adopted. More
 steps do not close the gap; more training scenarios narrow it, and each costs ~1.4 s (idle) to
 3 s (loaded) to generate. The paper's two scenarios are not drawn from the random generator: the
 policy's path is infeasible on both (all-equal weights are feasible on paper-free).
