@@ -1,6 +1,6 @@
 """The SB3 baselines beside PSO-WC, CMA-ES and random search on the paper's two scenarios.
 
-For every method, scenario, budget and seed: one :func:`optimizers.minimize` run on
+For every budget, scenario, method and seed (in that order): one :func:`optimizers.minimize` run on
 ``PathObjective(scenario)`` (popsize 20, the SB3 agents on 20 parallel envs of the objective's
 own batched VecEnv, whose reward is ``reward="log"`` by default). Prints, per method, scenario and
 budget, the best fitness found (mean and median over the seeds), and for the SB3 agents the
@@ -12,27 +12,35 @@ fitness of the trained policy's deterministic action, in how many seeds it is fe
         --config '{"algo_kwargs": {"ent_coef": 0.01}}'            # one sweep point
 
 Figures from this machine depend on its load only through the time column. Measured with the
-defaults of ``optimizers.sb3.one_step_defaults`` (best mean over seeds / deterministic policy mean,
-policy feasible in k seeds):
+defaults of ``optimizers.sb3.one_step_defaults`` at 800 evaluations, seeds 0-4 (best found: mean
+over the seeds (median); for the SB3 agents the deterministic policy's mean (median) and in how
+many seeds it is feasible), on the cost of main at commit aaa7292, 2 shared cores at ``nice 19``:
 
-=================  =====================================  =====================================
-budget, seeds      paper-free                             paper-obstacle
-=================  =====================================  =====================================
-800, 5 seeds       PPO 0.0405 / 0.0363 5/5, SAC 0.0382 /  PPO 0.0343 / 0.0293 5/5, SAC 0.0343 /
-                   0.0318 5/5, TD3 0.0371 / 0.0301 5/5;   0.0169 3/5, TD3 0.0312 / 0.0 0/5;
-                   PSO-WC 0.0463, CMA 0.0438, random      PSO-WC 0.0396, CMA 0.0388, random
-                   0.0409                                 0.0315
-20000, 1 seed      PPO 0.0467 / 0.0375 1/1; PSO-WC        PPO 0.0447 / 0.0361 1/1, SAC 0.0374 /
-                   0.0478, CMA 0.0392, random 0.0425      0.0341 1/1, TD3 0.0332 / 0.0 0/1;
-                                                          PSO-WC 0.0365, CMA 0.0365, random
-                                                          0.0353
-=================  =====================================  =====================================
+==========  ====================================  ====================================
+method      paper-free                            paper-obstacle
+==========  ====================================  ====================================
+sb3-ppo     0.0274 (0.0274); policy 0.0272, 5/5   0.0203 (0.0253); policy 0.0194, 4/5
+sb3-sac     0.0271 (0.0271); policy 0.0233, 5/5   0.0200 (0.0248); policy 0.0044, 1/5
+sb3-td3     0.0271 (0.0271); policy 0.0104, 2/5   0.0244 (0.0244); policy 0.0, 0/5
+pso-wc      0.0275 (0.0275)                       0.0208 (0.0259)
+cma         0.0275 (0.0275)                       0.0103 (0.0000)
+random      0.0270 (0.0270)                       0.0245 (0.0246)
+==========  ====================================  ====================================
+
+On paper-obstacle the means are set by the seeds that found no collision-free path (fitness
+~1e-5): PPO 1 of 5, SAC 1, PSO-WC 1, CMA 3, TD3 and random none; TD3's best is always one of its
+400 random warm-up evaluations (see ``one_step_defaults``). At 20,000 evaluations only part of the
+grid ran (paper-obstacle, same machine, seeds 0-4 unless said): PPO 0.0261 (0.0261), policy 0.0052,
+feasible 1/5, 82 % of its components at +-1; SAC (seeds 0-1) 0.0255, 0.0254, policy feasible
+2/2; PSO-WC 0.0209 (0.0261; seed 3 found no feasible path); random 0.0254 (0.0254). TD3, CMA and
+paper-free at 20,000 were not run (``--budgets 20000``: 60 runs, 2-20 minutes each here).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import numpy as np
@@ -76,15 +84,21 @@ def main() -> None:
     parser.add_argument("--config", type=json.loads, default={}, help="JSON keyword arguments of the SB3 optimisers")
     parser.add_argument("--reward", choices=("log", "fitness"), default="log", help="the SB3 env's reward")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--progress", action="store_true", help="print every run to stderr as it ends")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
     print(f"{'method':<9}{'scenario':<16}{'budget':>7}{'best mean':>11}{'best med':>10}"
           f"{'policy mean':>13}{'policy med':>12}{'policy ok':>10}{'saturated':>10}{'s/run':>8}")
-    for scenario in args.scenarios:
-        for budget in args.budgets:
+    for budget in args.budgets:
+        for scenario in args.scenarios:
             for method in args.methods:
-                rows = [run_one(method, scenario, budget, seed, args.config, args.reward) for seed in range(args.seeds)]
+                rows = []
+                for seed in range(args.seeds):
+                    rows.append(run_one(method, scenario, budget, seed, args.config, args.reward))
+                    if args.progress:
+                        print(f"  {method} {scenario} {budget} seed {seed}: "
+                              + ", ".join(f"{k} {v:.4g}" for k, v in rows[-1].items()), file=sys.stderr, flush=True)
                 best = np.array([r["best"] for r in rows])
                 line = f"{method:<9}{scenario:<16}{budget:>7}{best.mean():>11.4f}{np.median(best):>10.4f}"
                 if "policy" in rows[0]:
