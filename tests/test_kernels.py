@@ -114,7 +114,9 @@ def test_problem_option_sets_the_switch_for_its_calls():
     ref = free.evaluate(w)
     for p in (torch_only, forced):
         out = p.evaluate(w)
-        torch.testing.assert_close(out.cost, ref.cost, rtol=1e-12, atol=0)
+        # the compiled joint path agrees with torch's to the closed form's resolution near the wrist pole
+        # (joints 4 and 6 to ~5e-9 rad there, tests/test_kernels_joint_path.py): costs to ~1e-10 relative
+        torch.testing.assert_close(out.cost, ref.cost, rtol=1e-9, atol=0)
         assert torch.equal(out.collisions, ref.collisions)
     with pytest.raises(ValueError, match="kernels must be None, True or False; got 'yes'"):
         PathProblem("paper-free", kernels="yes")
@@ -241,7 +243,7 @@ def test_the_package_imports_and_evaluates_without_numba():
     with kernels.enabled(False):
         for name in ("paper-free", "paper-obstacle"):
             ref = PathProblem(name).evaluate(w)
-            np.testing.assert_allclose(out[name][0], ref.cost.numpy(), rtol=1e-12, atol=0)
+            np.testing.assert_allclose(out[name][0], ref.cost.numpy(), rtol=1e-9, atol=0)  # kernels on in this process
             assert out[name][1] == ref.collisions.tolist()
 
 
@@ -266,15 +268,18 @@ def test_speed_law_and_path_lengths_equal_the_torch_path():
     rng = np.random.default_rng(5)
     for name, problem in _scenario_problems():
         for batch in (1, 12):
-            w = rng.uniform(1, 10, (batch, 16))
-            ours = problem.evaluate(w, details=True)
-            with kernels.enabled(False):
-                ref = problem.evaluate(w, details=True)
+            w = torch.as_tensor(rng.uniform(1, 10, (batch, 16)))
+            with kernels.enabled(False):  # one joint path for both sides (the joint-path kernel is tested apart)
+                jp, _ = problem.joint_path(w, problem.curve(w))
+                collisions = torch.zeros(batch, dtype=torch.int64)
+                ref_timing = problem.timing(jp)
+                ref = problem.cost_terms(jp, ref_timing, collisions)
+                ref_times = ref_timing.details(problem.robot)["times"]
+            timing = problem.timing(jp)
+            ours = problem.cost_terms(jp, timing, collisions)
             for key in ("time", "joint_distance", "cartesian_distance"):
-                torch.testing.assert_close(ours.terms[key], ref.terms[key], rtol=1e-13, atol=0, msg=f"{name} {key}")
-            assert torch.equal(ours.refined_times, ref.refined_times), name
-            assert torch.equal(ours.collisions, ref.collisions) and torch.equal(ours.ik_converged, ref.ik_converged)
-            torch.testing.assert_close(ours.fitness, ref.fitness, rtol=1e-13, atol=0)
+                torch.testing.assert_close(ours[key], ref[key], rtol=1e-13, atol=0, msg=f"{name} {key}")
+            assert torch.equal(timing.details(problem.robot)["times"], ref_times), name
 
 
 @needs_numba
