@@ -459,7 +459,8 @@ def test_make_vec_gives_same_step_and_one_info_layout_in_every_mode():
 
     actions = np.random.default_rng(1).uniform(-1, 1, (3, 16)).astype(np.float32)
     out = {}
-    for mode in ("vector_entry_point", "sync"):
+    PathProblem("paper-free").evaluate(np.full((2, 16), 3.0))  # this process's thread pools run: async must not fork
+    for mode in ("vector_entry_point", "sync", "async"):
         venv = make_vec("nurbs_env/KR15Free-v0", 3, vectorization_mode=mode)
         assert venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
         _, reset_infos = venv.reset(seed=0)
@@ -473,6 +474,8 @@ def test_make_vec_gives_same_step_and_one_info_layout_in_every_mode():
     for key in ("fitness", "cost", "fitness_bound", "collisions"):
         np.testing.assert_allclose(native[5]["final_info"][key], sync[5]["final_info"][key], rtol=1e-12)
     np.testing.assert_array_equal(native[1], sync[1])
+    np.testing.assert_array_equal(out["async"][2], sync[2])  # spawned workers: the same scalar env
+    assert sorted(out["async"][5]["final_info"]) == sorted(sync[5]["final_info"])
 
 
 def test_a_scenario_pool_draws_one_per_reset_and_reset_info_has_the_witness():

@@ -90,13 +90,17 @@ def make_vec(env_id: str, num_envs: int = 1, vectorization_mode: str = "vector_e
     For "sync" and "async" it adds ``vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}``
     (unless ``vector_kwargs`` names another mode); the native "vector_entry_point" is SAME_STEP
     already. So every mode returns the finished episode's step in ``infos["final_info"]`` and the
-    next episode's first observation at once.
+    next episode's first observation at once. "async" starts its workers with ``context="spawn"`` unless
+    ``vector_kwargs`` names another: a forked child of a process that already ran torch's or numba's thread
+    pools can hang or be terminated.
     """
     import gymnasium as gym
 
     if vectorization_mode in ("sync", "async"):
         vector_kwargs = dict(kwargs.pop("vector_kwargs", None) or {})
         vector_kwargs.setdefault("autoreset_mode", gym.vector.AutoresetMode.SAME_STEP)
+        if vectorization_mode == "async":
+            vector_kwargs.setdefault("context", "spawn")
         kwargs["vector_kwargs"] = vector_kwargs
     return gym.make_vec(env_id, num_envs, vectorization_mode=vectorization_mode, **kwargs)
 
