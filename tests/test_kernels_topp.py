@@ -93,7 +93,10 @@ def test_gravity_beyond_a_torque_limit_is_infeasible_on_both_paths(paths):
 def test_evaluate_details_are_the_same_on_both_paths():
     free = PathProblem("paper-free")
     problem = PathProblem(dataclasses.replace(free.scenario, time_law="topp", torque_limits=TAU))
-    w = np.random.default_rng(8).uniform(1.0, 10.0, (2, 16))
+    w = torch.as_tensor(np.random.default_rng(8).uniform(1.0, 10.0, (2, 16)))
+    with kernels.enabled(False):  # one joint path for both (the compiled joint path is tested on its own)
+        fixed = problem.joint_path(w, problem.curve(w))
+    problem.joint_path = lambda weights, control_points: fixed
     with kernels.enabled(True):
         compiled = problem.evaluate(w, details=True)
     with kernels.enabled(False):

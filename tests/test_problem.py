@@ -416,7 +416,9 @@ def test_chunked_evaluation_fits_an_address_space_cap_that_one_call_exceeds():
 
     def run(max_batch: int) -> subprocess.CompletedProcess:
         return subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "2000", str(max_batch)], capture_output=True,
-                              text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+                              text=True, timeout=300,
+                              # the torch path: the compiled kernels need far less memory (B = 2,000 fits at once)
+                              env={**os.environ, "OMP_NUM_THREADS": "1", "NURBS_ENV_KERNELS": "0"})
 
     chunked = run(100)
     assert chunked.returncode == 0 and chunked.stdout.split() == ["ok", "2000", "True"], chunked.stderr

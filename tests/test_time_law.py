@@ -229,9 +229,9 @@ def test_speed_law_reproduces_todays_time_exactly():
     # Eq. 18 over the continuous (refined) joint path, as before the time law existed
     expected = segment_durations(r.refined_joints, problem.velocity_limits)  # (B, m-1)
     assert torch.equal(r.terms["time"], expected.sum(1))
-    compiled = problem.evaluate(w, details=True)  # the kernels, where numba is: sums in path order
-    torch.testing.assert_close(compiled.terms["time"], r.terms["time"], rtol=1e-14, atol=0)
-    assert torch.equal(compiled.refined_times, r.refined_times)
+    compiled = problem.time_law(r.refined_u, r.refined_joints)  # the kernels, where numba is: sums in path order
+    torch.testing.assert_close(compiled.duration, r.terms["time"], rtol=1e-14, atol=0)
+    assert torch.equal(compiled.details(problem.robot)["times"], r.refined_times)
     assert r.trajectory_times is None
     assert problem.time_law.name == "speed"
 
