@@ -609,6 +609,15 @@ def _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, exc
         excess[i] = worst - 1.0
 
 
+@njit(cache=True, nogil=True)
+def _grid_buffers(G, nt, dof, R):
+    """Per-point (G) and per-stage (G - 1) work arrays of a grid of G points: Q, D, DD (G, 2, dof), T (G, nt, dof),
+    vel (G,), L (G - 1, 4, R), bound (G - 1,), MQ, MD, MDD (G - 1, 1, dof)."""
+    return (np.empty((G, 2, dof)), np.empty((G, 2, dof)), np.empty((G, 2, dof)), np.empty((G, nt, dof)), np.empty(G),
+            np.empty((G - 1, 4, R)), np.empty(G - 1), np.empty((G - 1, 1, dof)), np.empty((G - 1, 1, dof)),
+            np.empty((G - 1, 1, dof)))
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, tolerance, refinements, max_split,
               second, new):
@@ -627,16 +636,7 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
     hh = np.empty(R)
     ll = np.empty(R)
     G = s.shape[0]
-    Q = np.empty((G, 2, dof))
-    D = np.empty((G, 2, dof))
-    DD = np.empty((G, 2, dof))
-    T = np.empty((G, nt, dof))
-    vel = np.empty(G)
-    L = np.empty((G - 1, 4, R))
-    bound = np.empty(G - 1)
-    MQ = np.empty((G - 1, 1, dof))
-    MD = np.empty((G - 1, 1, dof))
-    MDD = np.empty((G - 1, 1, dof))
+    Q, D, DD, T, vel, L, bound, MQ, MD, MDD = _grid_buffers(G, nt, dof, R)
     feasible = True
     for g in range(G):
         if not _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
@@ -665,16 +665,7 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
         G2 = G + extra
         s2 = np.empty(G2)
         stop2 = np.zeros(G2, dtype=np.bool_)
-        Q2 = np.empty((G2, 2, dof))
-        D2 = np.empty((G2, 2, dof))
-        DD2 = np.empty((G2, 2, dof))
-        T2 = np.empty((G2, nt, dof))
-        vel2 = np.empty(G2)
-        L2 = np.empty((G2 - 1, 4, R))
-        bound2 = np.empty(G2 - 1)
-        MQ2 = np.empty((G2 - 1, 1, dof))
-        MD2 = np.empty((G2 - 1, 1, dof))
-        MDD2 = np.empty((G2 - 1, 1, dof))
+        Q2, D2, DD2, T2, vel2, L2, bound2, MQ2, MD2, MDD2 = _grid_buffers(G2, nt, dof, R)
         old = np.empty(G2, dtype=np.int64)  # the old index of each new point, -1 for an inserted one
         g = 0
         for i in range(G):
