@@ -214,9 +214,8 @@ def parse_weights(text: str) -> np.ndarray:
 
 
 def cmd_evaluate(args) -> int:
-    from .cost import TERM_UNITS
     from .problem import PathProblem
-    from .study import figures
+    from .study import figures, tables
     from .study.runs import path_arrays, scalar
 
     weights = parse_weights(args.weights)
@@ -233,14 +232,8 @@ def cmd_evaluate(args) -> int:
         problem.check_weights(weights)
     res = problem.evaluate(weights[None, :], details=True)
     print(f"scenario {args.scenario}, weights {np.array2string(weights, precision=4, separator=', ')}")
-    print(f"{'term':<22}{'value':>14}  unit")
-    for name, t in res.terms.items():
-        print(f"{name:<22}{scalar(t):>14.6g}  {TERM_UNITS.get(name, '')}")
-    print(f"{'cost f':<22}{scalar(res.cost):>14.6g}")
-    print(f"{'fitness 1/(1+f)':<22}{scalar(res.fitness):>14.6g}   (bound {problem.fitness_bound():.4f})")
-    print(f"{'collisions':<22}{int(scalar(res.collisions)):>14d}  samples")
-    print(f"{'clearance':<22}{scalar(res.clearance):>14.6g}  m")
-    print(f"{'ik converged':<22}{str(bool(scalar(res.ik_converged.double()))):>14}")
+    print(tables.aligned_text(("term", "value", "unit"), tables.evaluation_rows(res, problem.fitness_bound())),
+          end="")
     arrays = path_arrays(res, problem)
     figures.path_figure(arrays, figure, f"{args.scenario}: fitness {scalar(res.fitness):.4f}", problem.robot)
     print(f"path figure: {figure}")

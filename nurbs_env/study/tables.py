@@ -6,6 +6,8 @@
   Mann-Whitney U test of the final fitness against PSO-WC.
 - compare: one row per optimiser: median and IQR of the final fitness, success rates,
   evaluations to reach a target, Mann-Whitney U against the reference (PSO-WC).
+- evaluation: the breakdown of one evaluated weight vector (``nurbs-env evaluate``): each cost
+  term with its unit, the cost, the fitness beside its bound, collisions, clearance, IK verdict.
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from ..cost import TERMS
+from ..cost import TERM_UNITS, TERMS
 from . import stats
 from .results import StudyData, finals, first_reach_evaluations
+from .runs import scalar
 from .store import atomic_write_text
 
 
@@ -205,6 +208,31 @@ def write_csv(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike) -> Pat
                              else v) for k in columns})
     atomic_write_text(path, buffer.getvalue())
     return Path(path)
+
+
+def evaluation_rows(result, fitness_bound: float, index: int = 0) -> list[tuple[str, str, str]]:
+    """(label, formatted value, unit) of path ``index`` of a :class:`~nurbs_env.PathResult`: the cost
+    terms, the cost f, the fitness (with the scenario's ``fitness_bound``), the samples in
+    collision, the clearance [m] and whether the IK converged."""
+    def at(t) -> float:
+        return scalar(t.reshape(-1)[index:])
+
+    rows = [(name, f"{at(t):.6g}", TERM_UNITS.get(name, "")) for name, t in result.terms.items()]
+    rows += [("cost f", f"{at(result.cost):.6g}", ""),
+             ("fitness 1/(1+f)", f"{at(result.fitness):.6g}", f"(bound {fitness_bound:.4f})"),
+             ("collisions", str(int(at(result.collisions))), "samples"),
+             ("clearance", f"{at(result.clearance):.6g}", "m"),
+             ("ik converged", str(bool(at(result.ik_converged.double()))), "")]
+    return rows
+
+
+def aligned_text(header: Sequence[str], rows: Sequence[Sequence[str]], widths: Sequence[int] = (22, 14)) -> str:
+    """Rows as fixed-width console text: the first column left-aligned, the second right-aligned,
+    the rest after two spaces."""
+    def line(cells: Sequence[str]) -> str:
+        return f"{cells[0]:<{widths[0]}}{cells[1]:>{widths[1]}}" + "".join(f"  {c}" for c in cells[2:])
+
+    return "\n".join(line(r).rstrip() for r in [header, *rows]) + "\n"
 
 
 def markdown_table(header: Sequence[str], body: Sequence[Sequence[Any]]) -> str:
