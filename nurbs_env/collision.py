@@ -49,9 +49,12 @@ __all__ = [
     "DEFAULT_TOLERANCE",
     "ArmObstacleModel",
     "CurveSolver",
+    "CurveTables",
     "MotionClearance",
+    "ObstacleTables",
     "as_cylinders",
     "capsule_clearance",
+    "compiled_collisions",
     "moving_links",
     "point_cylinder_distance",
     "samples_in_collision",
@@ -788,6 +791,166 @@ class ArmObstacleModel:
             qm = qj[:, 0::2].reshape(-1, ends.shape[-1])
             mid = 0.5 * (q0 + q1)
         return MotionClearance(points=motion.points, segments=segments, configurations=counts)
+
+
+# ---------------------------------------------------------------- the compiled collision stage
+
+
+@dataclass(frozen=True, eq=False)
+class ObstacleTables:
+    """The obstacles of S scenarios as the compiled collision stage takes them (:func:`compiled_collisions`).
+
+    Build it with :meth:`build` from one :class:`ArmObstacleModel` per scenario; the models share the arm (its
+    chain, capsules, reach and end point) and the certificate's settings (tolerance, graze, iterations), and
+    may differ in their obstacles and link radius.
+
+    Fields:
+        model: the first model (the arm and the settings).
+        cylinders: (S, M, 5) float64 rows ``(x0, y0, zc, r, hz)`` [m] (centre height, half height), each
+            scenario's first ``counts[s]``, zero-padded to the largest M (at least 1).
+        counts: (S,) int64 obstacles per scenario.
+        radius: (S,) float64 link radius [m] per scenario.
+    """
+
+    model: ArmObstacleModel
+    cylinders: np.ndarray
+    counts: np.ndarray
+    radius: np.ndarray
+
+    @classmethod
+    def build(cls, models) -> ObstacleTables:
+        """The tables of ``models`` (an :class:`ArmObstacleModel` or a sequence of S >= 1 of them, CPU)."""
+        models = [models] if isinstance(models, ArmObstacleModel) else list(models)
+        if not models or not all(isinstance(m, ArmObstacleModel) for m in models):
+            raise ValueError(f"models must be an ArmObstacleModel or a non-empty sequence of them; got {models!r}")
+        first = models[0]
+        rot, trans, links, reach, _ = first._kernel_constants()
+        for i, m in enumerate(models[1:], 1):
+            r2, t2, l2, re2, _ = m._kernel_constants()
+            same = (m.dof == first.dof and m.end_point == first.end_point and np.array_equal(l2, links)
+                    and np.array_equal(re2, reach) and np.array_equal(r2, rot) and np.array_equal(t2, trans)
+                    and (m.tolerance, m.graze, m.iterations) == (first.tolerance, first.graze, first.iterations))
+            if not same:
+                raise ValueError(f"models[{i}] must share models[0]'s arm (chain, links, reach, end point) and "
+                                 f"tolerance, graze and iterations; it differs")
+        counts = np.array([m.obstacles.shape[0] for m in models], dtype=np.int64)
+        cylinders = np.zeros((len(models), max(1, int(counts.max())), 5))
+        for i, m in enumerate(models):
+            cylinders[i, : counts[i]] = m._kernel_constants()[4]
+        radius = np.array([m.link_radius for m in models], dtype=np.float64)
+        return cls(model=first, cylinders=cylinders, counts=counts, radius=radius)
+
+
+@dataclass(frozen=True, eq=False)
+class CurveTables:
+    """The curves' closed-form IK of S scenarios for :func:`compiled_collisions` (float64 numpy tables).
+
+    Fields:
+        knots: (S, nk) each scenario's knot vector; degree: the curves' degree.
+        u_via: (S, K) the via points' parameters; via_joints: (S, K, 6) [rad] (the IK's reference joints are
+            interpolated between them); branch: (S,) int64 the closed form's branch (-1: the nearest solution).
+        geometry, limits, tol: the closed form's constants (``kernels.wrist_ik.geometry_constants``), the joint
+            ranges (2, 6) [rad] and its tolerance, of the robot all scenarios share.
+    """
+
+    knots: np.ndarray
+    degree: int
+    u_via: np.ndarray
+    via_joints: np.ndarray
+    branch: np.ndarray
+    geometry: np.ndarray
+    limits: np.ndarray
+    tol: float
+
+    @classmethod
+    def build(cls, robot, knots, degree: int, u_via, via_joints, branch) -> CurveTables:
+        """From per-scenario sequences (each of S entries: knots (nk,), u_via (K,), via_joints (K, 6), branch
+        int or None) of scenarios that share ``robot``."""
+        from .joint_path import _arm
+
+        stack = lambda xs: np.ascontiguousarray(np.stack([np.asarray(torch.as_tensor(x).detach().cpu(), np.float64)  # noqa: E731
+                                                          for x in xs]))
+        knots, u_via, via_joints = stack(knots), stack(u_via), stack(via_joints)
+        S = knots.shape[0]
+        branch = np.array([-1 if b is None else int(b) for b in branch], dtype=np.int64)
+        if not (u_via.shape[0] == via_joints.shape[0] == branch.shape[0] == S) or via_joints.shape[-1] != 6:
+            raise ValueError(f"knots, u_via, via_joints (K, 6) and branch need one entry per scenario; got "
+                             f"{knots.shape[0]}, {u_via.shape[0]}, {via_joints.shape} and {branch.shape[0]}")
+        arm = _arm(robot)
+        return cls(knots=knots, degree=int(degree), u_via=u_via, via_joints=via_joints, branch=branch,
+                   geometry=arm["geometry"], limits=arm["limits"], tol=math.sqrt(torch.finfo(torch.float64).eps))
+
+
+def compiled_collisions(obstacles: ObstacleTables, joints: Tensor, sample_index: Tensor, *,
+                        scenario: Tensor | None = None, u: Tensor | None = None, count: Tensor | None = None,
+                        curves: CurveTables | None = None, control_points: Tensor | None = None,
+                        weights: Tensor | None = None) -> tuple[Tensor, Tensor, MotionClearance]:
+    """The collision stage of B joint paths as one compiled call (CPU float64; the caller checks
+    :func:`nurbs_env.kernels.use_kernels`): :meth:`ArmObstacleModel.motion_clearance`, with ``curves`` also
+    :meth:`ArmObstacleModel.curve_clearance` (the curve's IK solved inside the kernel), then
+    :func:`samples_in_collision` and the clearance; the same results as those torch functions.
+
+    Args:
+        obstacles: the scenarios' obstacles (:meth:`ObstacleTables.build`).
+        joints: (B, m, 6) [rad], m >= 2, the (refined) joint paths, rows padded with their last point.
+        sample_index: (B, n) int64 the samples' positions in the rows.
+        scenario: (B,) int64 each row's scenario (default: all 0).
+        u: (B, m) the curve parameter, count: (B,) int64 points before the padding, curves, control_points
+            (B, nc, 7) and weights (B, nc): the curves (all or none of them); without them the motion is the
+            straight joint-space chord.
+
+    Returns:
+        collisions (B,) int64 samples in collision, clearance (B,) [m], and the :class:`MotionClearance`.
+    """
+    from .kernels import arm_clearance
+
+    model = obstacles.model
+    model._check_joints(joints, min_ndim=3, shape="(B, m, dof)")
+    B, m = joints.shape[:2]
+    if joints.ndim != 3 or m < 2:
+        raise ValueError(f"joints must have shape (B, m, {model.dof}) with m >= 2 [rad]; got {tuple(joints.shape)}")
+    S = obstacles.counts.shape[0]
+    if scenario is None:
+        scenario_np = np.zeros(B, dtype=np.int64)
+    else:
+        scenario_np = np.ascontiguousarray(scenario.numpy().astype(np.int64, copy=False))
+        if scenario_np.shape != (B,) or (B and (scenario_np.min() < 0 or scenario_np.max() >= S)):
+            raise ValueError(f"scenario must be int64 of shape (B,) = ({B},) with entries in [0, {S}); got "
+                             f"shape {scenario_np.shape}")
+    if curves is None:
+        cps, ws, knots, u_via, vj = np.zeros((B, 1, 7)), np.ones((B, 1)), np.zeros((S, 1)), np.zeros((S, 1)), \
+            np.zeros((S, 1, 6))
+        branch, geometry, limits, degree, tol, rounds = np.full(S, -1, np.int64), np.zeros(15), np.zeros((2, 6)), 0, \
+            0.0, -1
+        u_np, count_np = np.zeros((B, m)), np.full(B, m, dtype=np.int64)
+    else:
+        if u is None or count is None or control_points is None or weights is None:
+            raise ValueError("with curves, u (B, m), count (B,), control_points and weights are needed")
+        if curves.knots.shape[0] != S:
+            raise ValueError(f"curves must have one row per scenario ({S}); got {curves.knots.shape[0]}")
+        cps = np.ascontiguousarray(control_points.detach().numpy())
+        ws = np.ascontiguousarray(weights.detach().numpy())
+        knots, u_via, vj, branch = curves.knots, curves.u_via, curves.via_joints, curves.branch
+        geometry, limits, degree, tol, rounds = curves.geometry, curves.limits, curves.degree, curves.tol, \
+            _MAX_CHORD_ROUNDS
+        u_np = np.ascontiguousarray(u.detach().numpy())
+        count_np = np.ascontiguousarray(count.numpy().astype(np.int64, copy=False))
+    rot, trans, links, reach, _ = model._kernel_constants()
+    q = np.ascontiguousarray(joints.detach().numpy())
+    index = np.ascontiguousarray(sample_index.numpy())
+    points, segments = np.empty((B, m)), np.empty((B, m - 1))
+    configs, hits, clearance = np.empty(B, np.int64), np.empty(B, np.int64), np.empty(B)
+    kernels.match_torch_threads(B, min_items=4)
+    bad = arm_clearance.curve_collisions(
+        rot, trans, links, reach, model.end_point, model.tolerance, model.graze, model.iterations, _MAX_DEPTH,
+        CHORD_SAFETY, _CHORD_PIECES, rounds, obstacles.cylinders, obstacles.counts, obstacles.radius, scenario_np,
+        cps, ws, knots, degree, u_via, vj, geometry, branch, limits, tol, q, u_np, count_np, index, points, segments,
+        configs, hits, clearance)
+    points, segments = torch.from_numpy(points), torch.from_numpy(segments)
+    if bad >= 0:
+        samples_in_collision(points, segments, sample_index)  # raises, naming the index
+    motion = MotionClearance(points=points, segments=segments, configurations=torch.from_numpy(configs))
+    return torch.from_numpy(hits), torch.from_numpy(clearance), motion
 
 
 def _min_over_links(x: Tensor) -> Tensor:

@@ -27,7 +27,7 @@ from torch import Tensor
 
 from . import cost
 from . import kernels as _kernels
-from .collision import ArmObstacleModel, samples_in_collision
+from .collision import ArmObstacleModel, CurveTables, ObstacleTables, compiled_collisions, samples_in_collision
 from .nurbs import DEGREE, NurbsPath, bspline_basis
 from .joint_path import (
     Curves, JointPath, TrackingGrid, _nearest_equivalent, closed_form, compiled_curve_solver, compiled_joint_path,
@@ -384,8 +384,31 @@ class PathProblem:
             jp: :meth:`joint_path`'s result; weights (B, 16), control_points (B, 16, 7): its curves.
         """
         refined = jp.refined
-        solve = self.curve_solver(weights, control_points) if self.ik.method == "analytic" else None
+        B = refined.joints.shape[0]
+        if self.collision_model.obstacles.shape[0] == 0:  # nothing to check (what the stage gives without obstacles)
+            return (torch.zeros(B, dtype=torch.int64, device=refined.joints.device),
+                    torch.full((B,), math.inf, dtype=refined.joints.dtype, device=refined.joints.device))
+        analytic = self.ik.method == "analytic"
+        if refined.joints.shape[1] >= 2 and _kernels.use_kernels(weights, control_points, refined.joints, self.via_joints):
+            collisions, clearance, _ = compiled_collisions(
+                self._obstacle_tables(), refined.joints, refined.sample_index, u=refined.u, count=refined.count,
+                curves=self._curve_tables() if analytic else None, control_points=control_points, weights=weights)
+            return collisions, clearance
+        solve = self.curve_solver(weights, control_points) if analytic else None
         return self._collisions(refined.joints, refined.sample_index, u=refined.u, count=refined.count, solve=solve)
+
+    def _obstacle_tables(self) -> ObstacleTables:
+        """The scenario's obstacles as one-scenario tables of the compiled collision stage (built once)."""
+        if getattr(self, "_obstacles_s1", None) is None:
+            self._obstacles_s1 = ObstacleTables.build(self.collision_model)
+        return self._obstacles_s1
+
+    def _curve_tables(self) -> CurveTables:
+        """The curves' closed-form IK as one-scenario tables of the compiled collision stage (built once)."""
+        if getattr(self, "_curves_s1", None) is None:
+            self._curves_s1 = CurveTables.build(self.robot, [self._nurbs.knots], DEGREE, [self._nurbs.u_via],
+                                                [self.via_joints], [self._branch])
+        return self._curves_s1
 
     def curve_solver(self, weights: Tensor, control_points: Tensor):
         """The IK of the curves at any u, ``(rows (K,), u (K,), near (K, 6)) -> (K, 6)`` [rad]: the closed

@@ -20,8 +20,9 @@ import numpy as np
 from numba import njit, prange
 
 from .forward_kinematics import frames
+from .joint_tracking import _nearest_equivalent, _solve_at
 
-__all__ = ["motion_clearance", "samples_in_collision"]
+__all__ = ["curve_collisions", "motion_clearance", "samples_in_collision"]
 
 _TINY = 2.2250738585072014e-308  # torch.finfo(float64).tiny: the clamp of the 2-norm
 _DELTA = math.sqrt(_TINY)  # tie-break of the bisection's subgradient (collision._bisect)
@@ -162,6 +163,14 @@ def _bounds(p, links, obst, radius, end_point, iterations, below):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _equal(a, b):
+    for j in range(a.shape[0]):
+        if a[j] != b[j]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _flag(low, high, found_k, best, tol, graze):
     gap = high - low
     open_sign = (low < 0.0) and (found_k >= 0.0) and (gap > graze)
@@ -181,13 +190,22 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
     upper = np.empty(m)
     lower = points
     # the pruning threshold: the path's least closed-form upper bound, at least 0
+    # a configuration equal to the one before (the rows' padding, self-motions of the wrist) is copied
+    same = np.zeros(m, np.bool_)
     thr = _INF
     for j in range(m):
+        if j > 0 and _equal(q[j], q[j - 1]):
+            same[j] = True
+            origins[j, :, :] = origins[j - 1]
+            continue
         _origins(rot, trans, q[j], R, origins[j])
         thr = min(thr, _reach(origins[j], links, obst, radius, end_point))
     thr = max(thr, 0.0)
     for j in range(m):
-        lower[j], upper[j] = _bounds(origins[j], links, obst, radius, end_point, iterations, thr)
+        if same[j]:
+            lower[j], upper[j] = lower[j - 1], upper[j - 1]
+        else:
+            lower[j], upper[j] = _bounds(origins[j], links, obst, radius, end_point, iterations, thr)
     count = m
     F = m - 1
     lip = np.empty(F)
@@ -316,6 +334,230 @@ def samples_in_collision(points, segments, sample_index, hit):
                         h = True
                         break
             hit[b, i] = h
+    for b in range(B):
+        if bad[b] >= 0:
+            return b
+    return -1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _solve(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol, near, pose, scratch, q, out):
+    """out (6,): the curve's closed-form IK at u, the equivalent nearest ``near`` (PathProblem.curve_solver)."""
+    _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol, pose, scratch, q)
+    _nearest_equivalent(near, q, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth, safety,
+                      pieces, max_rounds, cp, w, knots, degree, u_via, via_joints, g, branch, limits, ik_tol, q, u,
+                      count, points, segments):
+    """ArmObstacleModel.curve_clearance of one path after its motion clearance: the flagged motions cut into
+    ``pieces`` in u round by round, in place on segments (m-1,); returns the configurations inserted.
+
+    The decisions of a round use the path's least clearance found before it, as the batched torch code does
+    (the pieces of a round are certified as their own short paths, then the least is taken)."""
+    m, dof = q.shape
+    k = reach.shape[0]
+    P = pieces
+    J = 2 * P - 1
+    best = _INF
+    for j in range(m):
+        best = min(best, points[j])
+    flagged = np.zeros(m - 1, np.bool_)
+    S = 0
+    for f in range(min(count, m) - 1):
+        if not u[f + 1] > u[f]:
+            continue  # a self-motion at a via point or the padding: the chord is the motion
+        length = 0.0
+        for j in range(k):
+            length += abs(q[f + 1, j] - q[f, j]) * reach[j]
+        c = segments[f]
+        hit = points[f] < 0.0 or points[f + 1] < 0.0
+        if (abs(c) <= length and not hit) or (c - length < best - tol):
+            flagged[f] = True
+            S += 1
+    if S == 0:
+        return 0
+    pose = np.empty(7)
+    scratch = np.empty((4, max(6, degree + 1)))
+    qs = np.empty(dof)
+    chord = np.empty(dof)
+    own = np.empty(S, np.int64)
+    val = np.empty((S, 4))  # c, u0, u1, um of each open motion (or piece)
+    hits = np.empty(S, np.bool_)
+    Q = np.empty((S, 3, dof))  # q0, q1, q(um)
+    s = 0
+    for f in range(m - 1):
+        if flagged[f]:
+            u0, u1 = u[f], u[f + 1]
+            um = 0.5 * (u0 + u1)
+            own[s], val[s, 0], val[s, 1], val[s, 2], val[s, 3] = f, segments[f], u0, u1, um
+            hits[s] = points[f] < 0.0 or points[f + 1] < 0.0
+            for j in range(dof):
+                Q[s, 0, j] = q[f, j]
+                Q[s, 1, j] = q[f + 1, j]
+                chord[j] = 0.5 * (q[f, j] + q[f + 1, j])
+            _solve(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, ik_tol, chord, pose, scratch, qs,
+                   Q[s, 2])
+            segments[f] = _INF  # rebuilt from the pieces
+            s += 1
+    inserted = 0
+    ends = np.empty((P + 1, dof))
+    u_ends = np.empty(P + 1)
+    uj = np.empty(J)
+    qj = np.empty((J, dof))
+    p_pts = np.empty(P + 1)
+    p_seg = np.empty(P)
+    for depth in range(max_rounds + 1):
+        split = np.zeros(S, np.bool_)
+        n_split = 0
+        for s in range(S):
+            dev = 0.0
+            for j in range(k):
+                dev += abs(Q[s, 2, j] - 0.5 * (Q[s, 0, j] + Q[s, 1, j])) * reach[j]
+            dev = safety * dev
+            c = val[s, 0]
+            open_sign = abs(c) <= dev and not hits[s] and dev > graze
+            open_min = c - dev < best - tol and dev > tol
+            if (open_sign or open_min) and val[s, 3] > val[s, 1] and val[s, 3] < val[s, 2] and depth < max_rounds:
+                split[s] = True
+                n_split += 1
+            else:
+                segments[own[s]] = min(segments[own[s]], c)
+        if n_split == 0:
+            break
+        N = P * n_split
+        n_own = np.empty(N, np.int64)
+        n_val = np.empty((N, 4))
+        n_hits = np.empty(N, np.bool_)
+        nQ = np.empty((N, 3, dof))
+        best_round = best
+        t = 0
+        for s in range(S):
+            if not split[s]:
+                continue
+            u0, u1 = val[s, 1], val[s, 2]
+            for i in range(J):  # the curve at (i + 1) / 2P: odd i + 1 the pieces' midpoints, even their ends
+                fr = (i + 1) / (2 * P)
+                uj[i] = u0 + fr * (u1 - u0)
+                if i == P - 1:
+                    qj[i, :] = Q[s, 2]
+                else:
+                    for j in range(dof):
+                        chord[j] = Q[s, 0, j] + fr * (Q[s, 1, j] - Q[s, 0, j])
+                    _solve(cp, w, knots, degree, uj[i], u_via, via_joints, g, branch, limits, ik_tol, chord, pose,
+                           scratch, qs, qj[i])
+            ends[0, :] = Q[s, 0]
+            ends[P, :] = Q[s, 1]
+            u_ends[0], u_ends[P] = u0, u1
+            for p in range(1, P):
+                ends[p, :] = qj[2 * p - 1]
+                u_ends[p] = uj[2 * p - 1]
+            inserted += _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations,
+                                  max_depth, ends[:, :k], p_pts, p_seg) - 2
+            for p in range(P + 1):
+                best_round = min(best_round, p_pts[p])
+            for p in range(P):
+                n_own[t] = own[s]
+                n_val[t, 0], n_val[t, 1], n_val[t, 2], n_val[t, 3] = p_seg[p], u_ends[p], u_ends[p + 1], uj[2 * p]
+                n_hits[t] = p_pts[p] < 0.0 or p_pts[p + 1] < 0.0
+                nQ[t, 0, :] = ends[p]
+                nQ[t, 1, :] = ends[p + 1]
+                nQ[t, 2, :] = qj[2 * p]
+                t += 1
+        best = best_round
+        own, val, hits, Q, S = n_own, n_val, n_hits, nQ, N
+    return inserted
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _index_ok(s, m):
+    n = s.shape[0]
+    if s[0] != 0 or s[n - 1] > m - 1:
+        return False
+    for i in range(1, n):
+        if s[i] <= s[i - 1]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _samples_hit(points, segments, s):
+    """Samples in collision of one path (collision.samples_in_collision's rule), index s checked."""
+    m = points.shape[0]
+    n = s.shape[0]
+    total = 0
+    for i in range(n):
+        start = s[i]
+        stop = s[i + 1] if i + 1 < n else m - 1
+        h = False
+        for j in range(start, stop + 1):
+            if points[j] < 0.0:
+                h = True
+                break
+        if not h:
+            for j in range(start, stop):
+                if segments[j] < 0.0:
+                    h = True
+                    break
+        if h:
+            total += 1
+    return total
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def curve_collisions(rot, trans, links, reach, end_point, tol, graze, iterations, max_depth, safety, pieces,
+                     max_rounds, obst, n_obst, radius, scenario, cps, ws, knots, degree, u_via, via_joints, g, branch,
+                     limits, ik_tol, joints, u, count, sample_index, points, segments, configs, hits, clearance):
+    """The collision stage of B paths in one call: PathProblem.collisions (motion clearance, chord refinement along
+    the curves' IK, per-sample verdicts, clearance), in place; returns the first row whose sample_index is bad
+    (-1: none; see :func:`samples_in_collision`).
+
+    Args:
+        rot (k, 3, 3), trans (k, 3), links (L,) int64, reach (k,), end_point, tol, graze, iterations, max_depth:
+            the arm model, as :func:`motion_clearance`; shared by every scenario.
+        safety, pieces, max_rounds: the chord refinement (collision.CHORD_SAFETY, _CHORD_PIECES,
+            _MAX_CHORD_ROUNDS); ``max_rounds < 0``: none (the motion is the straight chord).
+        obst: (S, M, 5) centred cylinders of each scenario, the first n_obst[s] (S,) int64 of row s used;
+            radius: (S,) link radius [m]; scenario: (B,) int64 the scenario of each path.
+        cps (B, nc, 7), ws (B, nc): each path's curve; knots (S, nk), degree; u_via (S, K), via_joints (S, K, 6),
+            branch (S,) int64 (-1: the nearest solution): each scenario's; g, limits, ik_tol: the closed form's
+            (as :func:`nurbs_env.kernels.joint_tracking.solve_on_curves`).
+        joints: (B, m, 6) [rad] the refined joint paths, u (B, m), count (B,) int64 points before the padding,
+            sample_index (B, n) int64.
+        points (B, m), segments (B, m-1), configs (B,) int64, hits (B,) int64, clearance (B,): out.
+    """
+    B, m = u.shape
+    k = reach.shape[0]
+    bad = np.full(B, -1, np.int64)
+    for b in prange(B):
+        if not _index_ok(sample_index[b], m):
+            bad[b] = b
+            continue
+        sc = scenario[b]
+        M = n_obst[sc]
+        if M == 0:
+            points[b, :] = _INF
+            segments[b, :] = _INF
+            configs[b] = m
+            hits[b] = 0
+            clearance[b] = _INF
+            continue
+        ob = obst[sc, :M]
+        configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze, iterations, max_depth,
+                               joints[b, :, :k], points[b], segments[b])
+        if max_rounds >= 0:
+            configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze,
+                                            iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
+                                            knots[sc], degree, u_via[sc], via_joints[sc], g, branch[sc], limits,
+                                            ik_tol, joints[b], u[b], count[b], points[b], segments[b])
+        hits[b] = _samples_hit(points[b], segments[b], sample_index[b])
+        c = _INF
+        for j in range(m):
+            c = min(c, points[b, j])
+        for j in range(m - 1):
+            c = min(c, segments[b, j])
+        clearance[b] = c
     for b in range(B):
         if bad[b] >= 0:
             return b
