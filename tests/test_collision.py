@@ -23,7 +23,7 @@ from nurbs_env.collision import (
     samples_in_collision,
     segment_cylinder_distance,
 )
-from nurbs_env import PathProblem
+from nurbs_env import PathProblem, kernels
 from nurbs_env.robots import kr15
 
 F64 = torch.float64
@@ -684,7 +684,9 @@ def test_collision_counts_on_grazing_paths_equal_a_check_at_4951_samples(grazing
     problem, weights = grazing
     control_points = problem.curve(weights)
     jp, _ = problem.joint_path(weights, control_points)
-    k, clearance = problem.collisions(jp, weights, control_points)
+    k, clearance = problem.collisions(jp, weights, control_points)  # the compiled stage where numba is there
+    with kernels.enabled(False):
+        k_torch, clearance_torch = problem.collisions(jp, weights, control_points)  # the torch stage
     fine = PathProblem(dataclasses.replace(problem.scenario, n_samples=4951))
     jp_fine, _ = fine.joint_path(weights, fine.curve(weights))
     assert torch.allclose(fine._nurbs.u[::50], problem._nurbs.u, atol=1e-15, rtol=0)
@@ -698,7 +700,8 @@ def test_collision_counts_on_grazing_paths_equal_a_check_at_4951_samples(grazing
           f"{float((chord_clearance - m.clearance).abs().max()):.2e} m)")
     assert B >= 300 and (clearance.abs() < 0.02).all()
     assert (m.clearance < 0).sum() > 50 and (m.clearance > 0).sum() > 50
-    assert torch.equal(k, k_dense)
+    assert torch.equal(k, k_dense) and torch.equal(k_torch, k_dense)
     assert torch.equal(k == 0, k_dense == 0)
+    assert (clearance - clearance_torch).abs().max() <= 1e-12
     assert (clearance - m.clearance).abs().max() <= 5e-4
     assert (clearance - m.clearance).abs().max() <= 2 * DEFAULT_TOLERANCE  # in fact within the tolerances

@@ -1,6 +1,7 @@
 """The compiled arm-clearance kernels (nurbs_env.kernels.arm_clearance) against the torch reference:
-the certified motion clearance, the per-sample verdicts and the problem's collision stage, on
-paper-obstacle and on random scenarios with one or two obstacles, free, grazing and colliding paths."""
+the certified motion clearance, the per-sample verdicts and the problem's collision stage (one compiled call,
+the curve refinement's IK inside it), on paper-obstacle and on random scenarios with one or two obstacles,
+free, grazing and colliding paths, and on batches that mix scenarios (the obstacle and curve tables)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,10 @@ import pytest
 import torch
 
 from nurbs_env import PathProblem, kernels
-from nurbs_env.collision import ArmObstacleModel, samples_in_collision
+from nurbs_env.collision import (ArmObstacleModel, CurveTables, ObstacleTables, compiled_collisions,
+                                 samples_in_collision)
+from nurbs_env.nurbs import DEGREE
+from nurbs_env.scenarios import random_scenario
 from nurbs_env.scenarios.files import load
 
 pytestmark = pytest.mark.skipif(not kernels.available(), reason="numba is not installed")
@@ -127,6 +131,153 @@ def test_collision_stage_equals_torch(cases):
         assert int((k_off > 0).sum()) > 0, name
         with_free += int((k_off == 0).any())
     assert with_free >= 3
+
+
+def _fused(problem, jp, w, cp):
+    r = jp.refined
+    return compiled_collisions(problem._obstacle_tables(), r.joints, r.sample_index, u=r.u, count=r.count,
+                               curves=problem._curve_tables(), control_points=cp, weights=w)
+
+
+def test_fused_stage_equals_curve_clearance(cases):
+    """The one-call stage's clearances along the refined path (the points, each motion's minimum over the curve's
+    IK) equal the torch curve_clearance's to 1e-12 m, with the same configurations checked (the same points
+    inserted), the same signs, and the per-sample verdicts equal."""
+    inserted = 0
+    for name, problem, w in cases:
+        cp = problem.curve(w)
+        jp, _ = problem.joint_path(w, cp)
+        r = jp.refined
+        k, c, on = _fused(problem, jp, w, cp)
+        with kernels.enabled(False):
+            off = problem.collision_model.curve_clearance(r.joints, r.u, problem.curve_solver(w, cp), count=r.count)
+            hit = samples_in_collision(off.points, off.segments, r.sample_index)
+        assert torch.equal(on.configurations, off.configurations), name
+        for field in ("points", "segments"):
+            x, y = getattr(on, field), getattr(off, field)
+            assert torch.equal(torch.isinf(x), torch.isinf(y)), (name, field)
+            fin = torch.isfinite(y)
+            assert (x[fin] - y[fin]).abs().max() <= 1e-12, (name, field)
+            assert torch.equal(x < 0, y < 0), (name, field)
+        assert torch.equal(k, hit.sum(1)) and (c - off.clearance).abs().max() <= 1e-12, name
+        plain = problem.collision_model.motion_clearance(r.joints)
+        inserted += int((off.configurations - plain.configurations).sum())
+    assert inserted > 1000  # the curve refinement did work
+
+
+def test_the_stage_is_one_kernel_call(monkeypatch, cases):
+    """PathProblem.collisions on the CPU in float64 is one call of the fused kernel: no solver callback, no
+    separate motion or verdict kernel."""
+    import nurbs_env.problem as problem_module
+    from nurbs_env.kernels import arm_clearance
+
+    calls = []
+    real = arm_clearance.curve_collisions
+    monkeypatch.setattr(arm_clearance, "curve_collisions", lambda *a: calls.append(1) or real(*a))
+    for name in ("motion_clearance", "samples_in_collision"):
+        monkeypatch.setattr(arm_clearance, name, None)
+    monkeypatch.setattr(problem_module, "compiled_curve_solver", None)
+    _, problem, w = cases[0]
+    cp = problem.curve(w[:8])
+    jp, _ = problem.joint_path(w[:8], cp)
+    k, c = problem.collisions(jp, w[:8], cp)
+    assert len(calls) == 1 and k.dtype == torch.int64 and k.shape == c.shape == (8,)
+
+
+def test_no_obstacles_no_work(monkeypatch):
+    """paper-free: no kernel, no torch clearance; the counts 0 and the clearance +inf that the torch stage gives."""
+    from nurbs_env.kernels import arm_clearance
+
+    problem = PathProblem("paper-free")
+    w = 1.0 + 9.0 * torch.rand(5, 16, generator=torch.Generator().manual_seed(2), dtype=F64)
+    cp = problem.curve(w)
+    jp, _ = problem.joint_path(w, cp)
+    with kernels.enabled(False):
+        k_ref, c_ref = problem._collisions(jp.refined.joints, jp.refined.sample_index)
+    monkeypatch.setattr(arm_clearance, "curve_collisions", None)
+    for flag in (True, False):
+        with kernels.enabled(flag):
+            k, c = problem.collisions(jp, w, cp)
+        assert torch.equal(k, k_ref) and torch.equal(c, c_ref) and torch.isinf(c).all() and (k == 0).all()
+        assert k.dtype == torch.int64 and c.dtype == F64
+
+
+@pytest.fixture(scope="module")
+def mixed(one_torch_thread):
+    """Problems sharing the KR15 (paper-obstacle, paper-free and four scenarios of
+    nurbs_env.scenarios.random_scenario with one or two obstacles), each with 12 weight vectors (random, and the
+    random scenarios' witness), their curves and refined joint paths, and the torch stage's results."""
+    from nurbs_env.robots import kr15
+
+    robot = kr15()
+    problems = [PathProblem("paper-obstacle"), PathProblem("paper-free")]
+    problems += [PathProblem(random_scenario(seed, robot, n_obstacles=n)) for seed, n in ((3, 1), (6, 2), (8, 2), (9, 2))]
+    g = torch.Generator().manual_seed(4)
+    out = []
+    for problem in problems:
+        w = 1.0 + 9.0 * torch.rand(12, 16, generator=g, dtype=F64)
+        if problem.scenario.witness is not None:
+            w[0] = torch.tensor(problem.scenario.witness, dtype=F64)
+        cp = problem.curve(w)
+        jp, _ = problem.joint_path(w, cp)
+        with kernels.enabled(False):
+            k, c = problem.collisions(jp, w, cp)
+        out.append((problem, w, cp, jp, k, c))
+    return out
+
+
+def _pad(x, m):
+    return torch.cat([x, x[:, -1:].expand(x.shape[0], m - x.shape[1], *x.shape[2:])], 1)
+
+
+def test_mixed_scenario_batch_equals_each_problem(mixed):
+    """One call over rows of six scenarios in shuffled order (obstacle tables with 0, 1 and 2 obstacles, curve
+    tables per scenario) gives each row its own problem's torch result: k identical, clearance to 1e-12 m."""
+    problems = [p for p, *_ in mixed]
+    obstacles = ObstacleTables.build([p.collision_model for p in problems])
+    assert obstacles.cylinders.shape == (6, 2, 5) and obstacles.counts.tolist()[:2] == [1, 0]
+    curves = CurveTables.build(problems[0].robot, [p._nurbs.knots for p in problems], DEGREE,
+                               [p.u_via for p in problems], [p.via_joints for p in problems],
+                               [p._branch for p in problems])
+    m = max(jp.refined.joints.shape[1] for _, _, _, jp, _, _ in mixed)
+    cat = lambda f: torch.cat([f(row) for row in mixed])  # noqa: E731
+    joints = cat(lambda r: _pad(r[3].refined.joints, m))
+    u = cat(lambda r: _pad(r[3].refined.u, m))
+    index, count = cat(lambda r: r[3].refined.sample_index), cat(lambda r: r[3].refined.count)
+    w, cp = cat(lambda r: r[1]), cat(lambda r: r[2])
+    scenario = torch.cat([torch.full((r[1].shape[0],), i, dtype=torch.int64) for i, r in enumerate(mixed)])
+    k_ref, c_ref = cat(lambda r: r[4]), cat(lambda r: r[5])
+    perm = torch.randperm(scenario.shape[0], generator=torch.Generator().manual_seed(0))
+    k, c, _ = compiled_collisions(obstacles, joints[perm], index[perm], scenario=scenario[perm], u=u[perm],
+                                  count=count[perm], curves=curves, control_points=cp[perm], weights=w[perm])
+    assert torch.equal(k, k_ref[perm])
+    assert torch.equal(torch.isinf(c), torch.isinf(c_ref[perm])) and int(torch.isinf(c).sum()) == 12
+    fin = torch.isfinite(c)
+    assert (c[fin] - c_ref[perm][fin]).abs().max() <= 1e-12
+    assert int((k_ref > 0).sum()) > 10 and int(((k_ref == 0) & torch.isfinite(c_ref)).sum()) >= 4
+    with pytest.raises(ValueError, match="scenario must be"):
+        compiled_collisions(obstacles, joints, index, scenario=scenario + 1, u=u, count=count, curves=curves,
+                            control_points=cp, weights=w)
+    bad = index.clone()
+    bad[3, 4] = bad[3, 3]
+    with pytest.raises(ValueError, match="increase strictly"):
+        compiled_collisions(obstacles, joints, bad, scenario=scenario, u=u, count=count, curves=curves,
+                            control_points=cp, weights=w)
+    other = dataclasses.replace(problems[0].collision_model, tolerance=1e-3)
+    with pytest.raises(ValueError, match="must share"):
+        ObstacleTables.build([problems[0].collision_model, other])
+
+
+def test_iterative_ik_stage_equals_torch(mixed):
+    """With ik.method = "iterative" the fused call certifies the straight chords between the samples (no curve):
+    the torch stage's results."""
+    base = mixed[0][0].scenario
+    problem = PathProblem(dataclasses.replace(base, ik=dataclasses.replace(base.ik, method="iterative")))
+    w = mixed[0][1]
+    cp = problem.curve(w)
+    jp, _ = problem.joint_path(w, cp)
+    (k_on, c_on), (k_off, c_off) = _both(lambda: problem.collisions(jp, w, cp))
+    assert torch.equal(k_on, k_off) and (c_on - c_off).abs().max() <= 1e-12 and int((k_off > 0).sum()) > 0
 
 
 def test_samples_in_collision_equals_torch_and_checks_its_index():

@@ -96,31 +96,69 @@ def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _origins(rot, trans, q, R, p):
-    frames(rot, trans, q, R, p)
+    """The joint origins p (k+1, 3) of :func:`~nurbs_env.kernels.forward_kinematics.frames` (the same operations
+    in the same order, so the same bits), with the rotations kept in registers (R unused)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    px, py, pz = 0.0, 0.0, 0.0
+    p[0, 0], p[0, 1], p[0, 2] = 0.0, 0.0, 0.0
+    for j in range(q.shape[0]):
+        c = np.cos(q[j])
+        s = np.sin(q[j])
+        t0, t1, t2 = trans[j, 0], trans[j, 1], trans[j, 2]
+        px = px + r00 * t0 + r01 * t1 + r02 * t2
+        py = py + r10 * t0 + r11 * t1 + r12 * t2
+        pz = pz + r20 * t0 + r21 * t1 + r22 * t2
+        p[j + 1, 0], p[j + 1, 1], p[j + 1, 2] = px, py, pz
+        f = rot[j]
+        m00 = 0.0 + r00 * f[0, 0] + r01 * f[1, 0] + r02 * f[2, 0]
+        m01 = 0.0 + r00 * f[0, 1] + r01 * f[1, 1] + r02 * f[2, 1]
+        m02 = 0.0 + r00 * f[0, 2] + r01 * f[1, 2] + r02 * f[2, 2]
+        m10 = 0.0 + r10 * f[0, 0] + r11 * f[1, 0] + r12 * f[2, 0]
+        m11 = 0.0 + r10 * f[0, 1] + r11 * f[1, 1] + r12 * f[2, 1]
+        m12 = 0.0 + r10 * f[0, 2] + r11 * f[1, 2] + r12 * f[2, 2]
+        m20 = 0.0 + r20 * f[0, 0] + r21 * f[1, 0] + r22 * f[2, 0]
+        m21 = 0.0 + r20 * f[0, 1] + r21 * f[1, 1] + r22 * f[2, 1]
+        m22 = 0.0 + r20 * f[0, 2] + r21 * f[1, 2] + r22 * f[2, 2]
+        r00, r01, r02 = c * m00 + s * m01, -s * m00 + c * m01, m02
+        r10, r11, r12 = c * m10 + s * m11, -s * m10 + c * m11, m12
+        r20, r21, r22 = c * m20 + s * m21, -s * m20 + c * m21, m22
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _reach(p, links, obst, radius, end_point):
-    """Least upper bound over obstacles of a configuration's clearance from the closed form alone (the
-    torch code's pruning threshold), joint origins p (k+1, 3)."""
+def _closed_bounds(p, links, obst, radius, end_point):
+    """A configuration's clearance from the closed form alone, joint origins p (k+1, 3): (lower, upper) as
+    :func:`_bounds` gives them where it bisects no pair, and the least lower bound of a pair where the closed
+    form is not exact (+inf: none; :func:`_bounds` bisects such pairs below its threshold). ``upper`` is the
+    torch code's pruning threshold's term."""
     L = links.shape[0]
     M = obst.shape[0]
     k = p.shape[0] - 1
-    best = _INF
+    lo_all = _INF
+    up_all = _INF
+    open_lo = _INF
     for o in range(M):
         x0, y0, zc, r, hz = obst[o, 0], obst[o, 1], obst[o, 2], obst[o, 3], obst[o, 4]
+        lo_o = _INF
+        up_o = _INF
         if L > 0:
-            up = _INF
             for li in range(L):
                 i = links[li]
                 ax, ay, az = p[i, 0] - x0, p[i, 1] - y0, p[i, 2] - zc
                 dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
-                _, u, _ = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
-                up = min(up, u)
-            best = min(best, up - radius)
+                exact, up, lo = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
+                if not exact:
+                    open_lo = min(open_lo, lo)
+                lo_o = min(lo_o, lo)
+                up_o = min(up_o, up)
+            lo_o -= radius
+            up_o -= radius
         if end_point or L == 0:
-            best = min(best, _sdf(p[k, 0] - x0, p[k, 1] - y0, p[k, 2] - zc, r, hz))
-    return best
+            e = _sdf(p[k, 0] - x0, p[k, 1] - y0, p[k, 2] - zc, r, hz)
+            lo_o = min(lo_o, e)
+            up_o = min(up_o, e)
+        lo_all = min(lo_all, lo_o)
+        up_all = min(up_all, up_o)
+    return lo_all, up_all, open_lo
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -179,48 +217,58 @@ def _flag(low, high, found_k, best, tol, graze):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _workspace(m, k, cap):
+    """Work arrays of :func:`_one_path` for paths of up to m configurations of k joints, ``cap`` open stretches
+    (grown when more are needed): origins (m, k+1, 3); per configuration (3, m): upper bound, and per motion
+    Lipschitz bound, least clearance found; the stretches (12, cap) float and (2, cap) int64 (two generations);
+    R (k+1, 3, 3), p (k+1, 3), q (k,) for one configuration."""
+    return (np.empty((m, k + 1, 3)), np.empty((3, m)), np.empty((12, cap)), np.empty((2, cap), np.int64),
+            np.empty((k + 1, 3, 3)), np.empty((k + 1, 3)), np.empty(k))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _grow(fb, ib, need):
+    cap = max(need, 2 * fb.shape[1])
+    nf = np.empty((fb.shape[0], cap))
+    nf[:, : fb.shape[1]] = fb
+    ni = np.empty((ib.shape[0], cap), np.int64)
+    ni[:, : ib.shape[1]] = ib
+    return nf, ni
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth,
-              q, points, segments):
+              q, points, segments, work):
     """Certified clearance of one joint path q (m, k): points (m,) and segments (m-1,) written, returns the
-    configurations checked."""
+    configurations checked. ``work``: :func:`_workspace` for at least m configurations."""
     m, k = q.shape
-    R = np.empty((k + 1, 3, 3))
-    p = np.empty((k + 1, 3))
-    origins = np.empty((m, k + 1, 3))
-    upper = np.empty(m)
+    origins, cfg, fb, ib, R, p, qm = work
+    upper, lip, found = cfg[0], cfg[1], cfg[2]
     lower = points
-    # the pruning threshold: the path's least closed-form upper bound, at least 0
-    # a configuration equal to the one before (the rows' padding, self-motions of the wrist) is copied
-    same = np.zeros(m, np.bool_)
+    # the pruning threshold: the path's least closed-form upper bound, at least 0; a configuration equal to the
+    # one before (the rows' padding, self-motions of the wrist) is copied
     thr = _INF
     for j in range(m):
         if j > 0 and _equal(q[j], q[j - 1]):
-            same[j] = True
-            origins[j, :, :] = origins[j - 1]
             continue
         _origins(rot, trans, q[j], R, origins[j])
-        thr = min(thr, _reach(origins[j], links, obst, radius, end_point))
+        lower[j], upper[j], found[j] = _closed_bounds(origins[j], links, obst, radius, end_point)
+        thr = min(thr, upper[j])
     thr = max(thr, 0.0)
+    cut = thr + radius
     for j in range(m):
-        if same[j]:
+        if j > 0 and _equal(q[j], q[j - 1]):
             lower[j], upper[j] = lower[j - 1], upper[j - 1]
-        else:
+        elif found[j] < cut:  # a pair the closed form leaves open lies below the threshold: bisected
             lower[j], upper[j] = _bounds(origins[j], links, obst, radius, end_point, iterations, thr)
     count = m
     F = m - 1
-    lip = np.empty(F)
-    found = np.empty(F)
     best = _INF
     for j in range(m):
         best = min(best, upper[j])
-    # the open stretches: motion, start, bounds at both ends
-    cap = max(F, 16)
-    s_k = np.empty(cap, np.int64)
-    s_t = np.empty(cap)
-    s_la = np.empty(cap)
-    s_lb = np.empty(cap)
-    s_ha = np.empty(cap)
-    s_hb = np.empty(cap)
+    if fb.shape[1] < F:
+        fb, ib = _grow(fb, ib, F)
+    cur, ic = 0, 0  # the stretches' generation: rows cur .. cur+4 (start, bounds at both ends), ib[ic] (motion)
     S = 0
     for f in range(F):
         acc = 0.0
@@ -233,54 +281,50 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
         high = min(ha, hb)
         if _flag(low, high, found[f], best, tol, graze):
             segments[f] = _INF
-            s_k[S], s_t[S], s_la[S], s_lb[S], s_ha[S], s_hb[S] = f, 0.0, la, lb, ha, hb
+            ib[ic, S] = f
+            fb[cur, S], fb[cur + 1, S], fb[cur + 2, S], fb[cur + 3, S], fb[cur + 4, S] = 0.0, la, lb, ha, hb
             S += 1
         else:
             segments[f] = low
     width = 1.0
-    qm = np.empty(k)
     for depth in range(1, max_depth + 1):
         if S == 0:
             break
         width *= 0.5
         below = max(best, 0.0)  # the level's threshold: the least clearance found before it
-        lo_m = np.empty(S)
-        hi_m = np.empty(S)
+        if fb.shape[1] < 2 * S:
+            fb, ib = _grow(fb, ib, 2 * S)
         for s in range(S):
-            f = s_k[s]
-            tm = s_t[s] + width
+            f = ib[ic, s]
+            tm = fb[cur, s] + width
             for j in range(k):
                 qm[j] = q[f, j] + tm * (q[f + 1, j] - q[f, j])
             _origins(rot, trans, qm, R, p)
-            lo_m[s], hi_m[s] = _bounds(p, links, obst, radius, end_point, iterations, below)
+            fb[10, s], fb[11, s] = _bounds(p, links, obst, radius, end_point, iterations, below)
         for s in range(S):
-            f = s_k[s]
-            found[f] = min(found[f], hi_m[s])
-            best = min(best, hi_m[s])
+            f = ib[ic, s]
+            found[f] = min(found[f], fb[11, s])
+            best = min(best, fb[11, s])
         count += S
-        n_k = np.empty(2 * S, np.int64)
-        n_t = np.empty(2 * S)
-        n_la = np.empty(2 * S)
-        n_lb = np.empty(2 * S)
-        n_ha = np.empty(2 * S)
-        n_hb = np.empty(2 * S)
+        nx, inx = 5 - cur, 1 - ic
         N = 0
         for s in range(S):
-            f = s_k[s]
+            f = ib[ic, s]
             w = lip[f] * width
             for side in range(2):
                 if side == 0:
-                    t0, la, lb, ha, hb = s_t[s], s_la[s], lo_m[s], s_ha[s], hi_m[s]
+                    t0, la, lb, ha, hb = fb[cur, s], fb[cur + 1, s], fb[10, s], fb[cur + 3, s], fb[11, s]
                 else:
-                    t0, la, lb, ha, hb = s_t[s] + width, lo_m[s], s_lb[s], hi_m[s], s_hb[s]
+                    t0, la, lb, ha, hb = fb[cur, s] + width, fb[10, s], fb[cur + 2, s], fb[11, s], fb[cur + 4, s]
                 low = min((la + lb - w) / 2, min(la, lb))
                 high = min(ha, hb)
                 if depth < max_depth and _flag(low, high, found[f], best, tol, graze):
-                    n_k[N], n_t[N], n_la[N], n_lb[N], n_ha[N], n_hb[N] = f, t0, la, lb, ha, hb
+                    ib[inx, N] = f
+                    fb[nx, N], fb[nx + 1, N], fb[nx + 2, N], fb[nx + 3, N], fb[nx + 4, N] = t0, la, lb, ha, hb
                     N += 1
                 else:
                     segments[f] = min(segments[f], low)
-        s_k, s_t, s_la, s_lb, s_ha, s_hb = n_k, n_t, n_la, n_lb, n_ha, n_hb
+        cur, ic = nx, inx
         S = N
     return count
 
@@ -297,9 +341,10 @@ def motion_clearance(rot, trans, links, reach, obst, radius, end_point, tol, gra
         points (B, m), segments (B, m-1), counts (B,) int64: out.
     """
     B = joints.shape[0]
+    m, k = joints.shape[1], joints.shape[2]
     for b in prange(B):
         counts[b] = _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth,
-                              joints[b], points[b], segments[b])
+                              joints[b], points[b], segments[b], _workspace(m, k, 2 * m))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -408,6 +453,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
     qj = np.empty((J, dof))
     p_pts = np.empty(P + 1)
     p_seg = np.empty(P)
+    work = _workspace(P + 1, k, 64)
     for depth in range(max_rounds + 1):
         split = np.zeros(S, np.bool_)
         n_split = 0
@@ -454,7 +500,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
                 ends[p, :] = qj[2 * p - 1]
                 u_ends[p] = uj[2 * p - 1]
             inserted += _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations,
-                                  max_depth, ends[:, :k], p_pts, p_seg) - 2
+                                  max_depth, ends[:, :k], p_pts, p_seg, work) - 2
             for p in range(P + 1):
                 best_round = min(best_round, p_pts[p])
             for p in range(P):
@@ -545,7 +591,7 @@ def curve_collisions(rot, trans, links, reach, end_point, tol, graze, iterations
             continue
         ob = obst[sc, :M]
         configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze, iterations, max_depth,
-                               joints[b, :, :k], points[b], segments[b])
+                               joints[b, :, :k], points[b], segments[b], _workspace(m, k, 2 * m))
         if max_rounds >= 0:
             configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze,
                                             iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
