@@ -20,8 +20,9 @@ import numpy as np
 from numba import njit, prange
 
 from .forward_kinematics import frames
+from .joint_tracking import _nearest_equivalent, _solve_at
 
-__all__ = ["motion_clearance", "samples_in_collision"]
+__all__ = ["curve_collisions", "motion_clearance", "samples_in_collision"]
 
 _TINY = 2.2250738585072014e-308  # torch.finfo(float64).tiny: the clamp of the 2-norm
 _DELTA = math.sqrt(_TINY)  # tie-break of the bisection's subgradient (collision._bisect)
@@ -95,31 +96,69 @@ def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _origins(rot, trans, q, R, p):
-    frames(rot, trans, q, R, p)
+    """The joint origins p (k+1, 3) of :func:`~nurbs_env.kernels.forward_kinematics.frames` (the same operations
+    in the same order, so the same bits), with the rotations kept in registers (R unused)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    px, py, pz = 0.0, 0.0, 0.0
+    p[0, 0], p[0, 1], p[0, 2] = 0.0, 0.0, 0.0
+    for j in range(q.shape[0]):
+        c = np.cos(q[j])
+        s = np.sin(q[j])
+        t0, t1, t2 = trans[j, 0], trans[j, 1], trans[j, 2]
+        px = px + r00 * t0 + r01 * t1 + r02 * t2
+        py = py + r10 * t0 + r11 * t1 + r12 * t2
+        pz = pz + r20 * t0 + r21 * t1 + r22 * t2
+        p[j + 1, 0], p[j + 1, 1], p[j + 1, 2] = px, py, pz
+        f = rot[j]
+        m00 = 0.0 + r00 * f[0, 0] + r01 * f[1, 0] + r02 * f[2, 0]
+        m01 = 0.0 + r00 * f[0, 1] + r01 * f[1, 1] + r02 * f[2, 1]
+        m02 = 0.0 + r00 * f[0, 2] + r01 * f[1, 2] + r02 * f[2, 2]
+        m10 = 0.0 + r10 * f[0, 0] + r11 * f[1, 0] + r12 * f[2, 0]
+        m11 = 0.0 + r10 * f[0, 1] + r11 * f[1, 1] + r12 * f[2, 1]
+        m12 = 0.0 + r10 * f[0, 2] + r11 * f[1, 2] + r12 * f[2, 2]
+        m20 = 0.0 + r20 * f[0, 0] + r21 * f[1, 0] + r22 * f[2, 0]
+        m21 = 0.0 + r20 * f[0, 1] + r21 * f[1, 1] + r22 * f[2, 1]
+        m22 = 0.0 + r20 * f[0, 2] + r21 * f[1, 2] + r22 * f[2, 2]
+        r00, r01, r02 = c * m00 + s * m01, -s * m00 + c * m01, m02
+        r10, r11, r12 = c * m10 + s * m11, -s * m10 + c * m11, m12
+        r20, r21, r22 = c * m20 + s * m21, -s * m20 + c * m21, m22
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _reach(p, links, obst, radius, end_point):
-    """Least upper bound over obstacles of a configuration's clearance from the closed form alone (the
-    torch code's pruning threshold), joint origins p (k+1, 3)."""
+def _closed_bounds(p, links, obst, radius, end_point):
+    """A configuration's clearance from the closed form alone, joint origins p (k+1, 3): (lower, upper) as
+    :func:`_bounds` gives them where it bisects no pair, and the least lower bound of a pair where the closed
+    form is not exact (+inf: none; :func:`_bounds` bisects such pairs below its threshold). ``upper`` is the
+    torch code's pruning threshold's term."""
     L = links.shape[0]
     M = obst.shape[0]
     k = p.shape[0] - 1
-    best = _INF
+    lo_all = _INF
+    up_all = _INF
+    open_lo = _INF
     for o in range(M):
         x0, y0, zc, r, hz = obst[o, 0], obst[o, 1], obst[o, 2], obst[o, 3], obst[o, 4]
+        lo_o = _INF
+        up_o = _INF
         if L > 0:
-            up = _INF
             for li in range(L):
                 i = links[li]
                 ax, ay, az = p[i, 0] - x0, p[i, 1] - y0, p[i, 2] - zc
                 dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
-                _, u, _ = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
-                up = min(up, u)
-            best = min(best, up - radius)
+                exact, up, lo = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
+                if not exact:
+                    open_lo = min(open_lo, lo)
+                lo_o = min(lo_o, lo)
+                up_o = min(up_o, up)
+            lo_o -= radius
+            up_o -= radius
         if end_point or L == 0:
-            best = min(best, _sdf(p[k, 0] - x0, p[k, 1] - y0, p[k, 2] - zc, r, hz))
-    return best
+            e = _sdf(p[k, 0] - x0, p[k, 1] - y0, p[k, 2] - zc, r, hz)
+            lo_o = min(lo_o, e)
+            up_o = min(up_o, e)
+        lo_all = min(lo_all, lo_o)
+        up_all = min(up_all, up_o)
+    return lo_all, up_all, open_lo
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -162,6 +201,14 @@ def _bounds(p, links, obst, radius, end_point, iterations, below):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _equal(a, b):
+    for j in range(a.shape[0]):
+        if a[j] != b[j]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _flag(low, high, found_k, best, tol, graze):
     gap = high - low
     open_sign = (low < 0.0) and (found_k >= 0.0) and (gap > graze)
@@ -170,39 +217,58 @@ def _flag(low, high, found_k, best, tol, graze):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _workspace(m, k, cap):
+    """Work arrays of :func:`_one_path` for paths of up to m configurations of k joints, ``cap`` open stretches
+    (grown when more are needed): origins (m, k+1, 3); per configuration (3, m): upper bound, and per motion
+    Lipschitz bound, least clearance found; the stretches (12, cap) float and (2, cap) int64 (two generations);
+    R (k+1, 3, 3), p (k+1, 3), q (k,) for one configuration."""
+    return (np.empty((m, k + 1, 3)), np.empty((3, m)), np.empty((12, cap)), np.empty((2, cap), np.int64),
+            np.empty((k + 1, 3, 3)), np.empty((k + 1, 3)), np.empty(k))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _grow(fb, ib, need):
+    cap = max(need, 2 * fb.shape[1])
+    nf = np.empty((fb.shape[0], cap))
+    nf[:, : fb.shape[1]] = fb
+    ni = np.empty((ib.shape[0], cap), np.int64)
+    ni[:, : ib.shape[1]] = ib
+    return nf, ni
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth,
-              q, points, segments):
+              q, points, segments, work):
     """Certified clearance of one joint path q (m, k): points (m,) and segments (m-1,) written, returns the
-    configurations checked."""
+    configurations checked. ``work``: :func:`_workspace` for at least m configurations."""
     m, k = q.shape
-    R = np.empty((k + 1, 3, 3))
-    p = np.empty((k + 1, 3))
-    origins = np.empty((m, k + 1, 3))
-    upper = np.empty(m)
+    origins, cfg, fb, ib, R, p, qm = work
+    upper, lip, found = cfg[0], cfg[1], cfg[2]
     lower = points
-    # the pruning threshold: the path's least closed-form upper bound, at least 0
+    # the pruning threshold: the path's least closed-form upper bound, at least 0; a configuration equal to the
+    # one before (the rows' padding, self-motions of the wrist) is copied
     thr = _INF
     for j in range(m):
+        if j > 0 and _equal(q[j], q[j - 1]):
+            continue
         _origins(rot, trans, q[j], R, origins[j])
-        thr = min(thr, _reach(origins[j], links, obst, radius, end_point))
+        lower[j], upper[j], found[j] = _closed_bounds(origins[j], links, obst, radius, end_point)
+        thr = min(thr, upper[j])
     thr = max(thr, 0.0)
+    cut = thr + radius
     for j in range(m):
-        lower[j], upper[j] = _bounds(origins[j], links, obst, radius, end_point, iterations, thr)
+        if j > 0 and _equal(q[j], q[j - 1]):
+            lower[j], upper[j] = lower[j - 1], upper[j - 1]
+        elif found[j] < cut:  # a pair the closed form leaves open lies below the threshold: bisected
+            lower[j], upper[j] = _bounds(origins[j], links, obst, radius, end_point, iterations, thr)
     count = m
     F = m - 1
-    lip = np.empty(F)
-    found = np.empty(F)
     best = _INF
     for j in range(m):
         best = min(best, upper[j])
-    # the open stretches: motion, start, bounds at both ends
-    cap = max(F, 16)
-    s_k = np.empty(cap, np.int64)
-    s_t = np.empty(cap)
-    s_la = np.empty(cap)
-    s_lb = np.empty(cap)
-    s_ha = np.empty(cap)
-    s_hb = np.empty(cap)
+    if fb.shape[1] < F:
+        fb, ib = _grow(fb, ib, F)
+    cur, ic = 0, 0  # the stretches' generation: rows cur .. cur+4 (start, bounds at both ends), ib[ic] (motion)
     S = 0
     for f in range(F):
         acc = 0.0
@@ -215,54 +281,50 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
         high = min(ha, hb)
         if _flag(low, high, found[f], best, tol, graze):
             segments[f] = _INF
-            s_k[S], s_t[S], s_la[S], s_lb[S], s_ha[S], s_hb[S] = f, 0.0, la, lb, ha, hb
+            ib[ic, S] = f
+            fb[cur, S], fb[cur + 1, S], fb[cur + 2, S], fb[cur + 3, S], fb[cur + 4, S] = 0.0, la, lb, ha, hb
             S += 1
         else:
             segments[f] = low
     width = 1.0
-    qm = np.empty(k)
     for depth in range(1, max_depth + 1):
         if S == 0:
             break
         width *= 0.5
         below = max(best, 0.0)  # the level's threshold: the least clearance found before it
-        lo_m = np.empty(S)
-        hi_m = np.empty(S)
+        if fb.shape[1] < 2 * S:
+            fb, ib = _grow(fb, ib, 2 * S)
         for s in range(S):
-            f = s_k[s]
-            tm = s_t[s] + width
+            f = ib[ic, s]
+            tm = fb[cur, s] + width
             for j in range(k):
                 qm[j] = q[f, j] + tm * (q[f + 1, j] - q[f, j])
             _origins(rot, trans, qm, R, p)
-            lo_m[s], hi_m[s] = _bounds(p, links, obst, radius, end_point, iterations, below)
+            fb[10, s], fb[11, s] = _bounds(p, links, obst, radius, end_point, iterations, below)
         for s in range(S):
-            f = s_k[s]
-            found[f] = min(found[f], hi_m[s])
-            best = min(best, hi_m[s])
+            f = ib[ic, s]
+            found[f] = min(found[f], fb[11, s])
+            best = min(best, fb[11, s])
         count += S
-        n_k = np.empty(2 * S, np.int64)
-        n_t = np.empty(2 * S)
-        n_la = np.empty(2 * S)
-        n_lb = np.empty(2 * S)
-        n_ha = np.empty(2 * S)
-        n_hb = np.empty(2 * S)
+        nx, inx = 5 - cur, 1 - ic
         N = 0
         for s in range(S):
-            f = s_k[s]
+            f = ib[ic, s]
             w = lip[f] * width
             for side in range(2):
                 if side == 0:
-                    t0, la, lb, ha, hb = s_t[s], s_la[s], lo_m[s], s_ha[s], hi_m[s]
+                    t0, la, lb, ha, hb = fb[cur, s], fb[cur + 1, s], fb[10, s], fb[cur + 3, s], fb[11, s]
                 else:
-                    t0, la, lb, ha, hb = s_t[s] + width, lo_m[s], s_lb[s], hi_m[s], s_hb[s]
+                    t0, la, lb, ha, hb = fb[cur, s] + width, fb[10, s], fb[cur + 2, s], fb[11, s], fb[cur + 4, s]
                 low = min((la + lb - w) / 2, min(la, lb))
                 high = min(ha, hb)
                 if depth < max_depth and _flag(low, high, found[f], best, tol, graze):
-                    n_k[N], n_t[N], n_la[N], n_lb[N], n_ha[N], n_hb[N] = f, t0, la, lb, ha, hb
+                    ib[inx, N] = f
+                    fb[nx, N], fb[nx + 1, N], fb[nx + 2, N], fb[nx + 3, N], fb[nx + 4, N] = t0, la, lb, ha, hb
                     N += 1
                 else:
                     segments[f] = min(segments[f], low)
-        s_k, s_t, s_la, s_lb, s_ha, s_hb = n_k, n_t, n_la, n_lb, n_ha, n_hb
+        cur, ic = nx, inx
         S = N
     return count
 
@@ -279,9 +341,10 @@ def motion_clearance(rot, trans, links, reach, obst, radius, end_point, tol, gra
         points (B, m), segments (B, m-1), counts (B,) int64: out.
     """
     B = joints.shape[0]
+    m, k = joints.shape[1], joints.shape[2]
     for b in prange(B):
         counts[b] = _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth,
-                              joints[b], points[b], segments[b])
+                              joints[b], points[b], segments[b], _workspace(m, k, 2 * m))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -316,6 +379,231 @@ def samples_in_collision(points, segments, sample_index, hit):
                         h = True
                         break
             hit[b, i] = h
+    for b in range(B):
+        if bad[b] >= 0:
+            return b
+    return -1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _solve(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol, near, pose, scratch, q, out):
+    """out (6,): the curve's closed-form IK at u, the equivalent nearest ``near`` (PathProblem.curve_solver)."""
+    _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol, pose, scratch, q)
+    _nearest_equivalent(near, q, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth, safety,
+                      pieces, max_rounds, cp, w, knots, degree, u_via, via_joints, g, branch, limits, ik_tol, q, u,
+                      count, points, segments):
+    """ArmObstacleModel.curve_clearance of one path after its motion clearance: the flagged motions cut into
+    ``pieces`` in u round by round, in place on segments (m-1,); returns the configurations inserted.
+
+    The decisions of a round use the path's least clearance found before it, as the batched torch code does
+    (the pieces of a round are certified as their own short paths, then the least is taken)."""
+    m, dof = q.shape
+    k = reach.shape[0]
+    P = pieces
+    J = 2 * P - 1
+    best = _INF
+    for j in range(m):
+        best = min(best, points[j])
+    flagged = np.zeros(m - 1, np.bool_)
+    S = 0
+    for f in range(min(count, m) - 1):
+        if not u[f + 1] > u[f]:
+            continue  # a self-motion at a via point or the padding: the chord is the motion
+        length = 0.0
+        for j in range(k):
+            length += abs(q[f + 1, j] - q[f, j]) * reach[j]
+        c = segments[f]
+        hit = points[f] < 0.0 or points[f + 1] < 0.0
+        if (abs(c) <= length and not hit) or (c - length < best - tol):
+            flagged[f] = True
+            S += 1
+    if S == 0:
+        return 0
+    pose = np.empty(7)
+    scratch = np.empty((4, max(6, degree + 1)))
+    qs = np.empty(dof)
+    chord = np.empty(dof)
+    own = np.empty(S, np.int64)
+    val = np.empty((S, 4))  # c, u0, u1, um of each open motion (or piece)
+    hits = np.empty(S, np.bool_)
+    Q = np.empty((S, 3, dof))  # q0, q1, q(um)
+    s = 0
+    for f in range(m - 1):
+        if flagged[f]:
+            u0, u1 = u[f], u[f + 1]
+            um = 0.5 * (u0 + u1)
+            own[s], val[s, 0], val[s, 1], val[s, 2], val[s, 3] = f, segments[f], u0, u1, um
+            hits[s] = points[f] < 0.0 or points[f + 1] < 0.0
+            for j in range(dof):
+                Q[s, 0, j] = q[f, j]
+                Q[s, 1, j] = q[f + 1, j]
+                chord[j] = 0.5 * (q[f, j] + q[f + 1, j])
+            _solve(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, ik_tol, chord, pose, scratch, qs,
+                   Q[s, 2])
+            segments[f] = _INF  # rebuilt from the pieces
+            s += 1
+    inserted = 0
+    ends = np.empty((P + 1, dof))
+    u_ends = np.empty(P + 1)
+    uj = np.empty(J)
+    qj = np.empty((J, dof))
+    p_pts = np.empty(P + 1)
+    p_seg = np.empty(P)
+    work = _workspace(P + 1, k, 64)
+    for depth in range(max_rounds + 1):
+        split = np.zeros(S, np.bool_)
+        n_split = 0
+        for s in range(S):
+            dev = 0.0
+            for j in range(k):
+                dev += abs(Q[s, 2, j] - 0.5 * (Q[s, 0, j] + Q[s, 1, j])) * reach[j]
+            dev = safety * dev
+            c = val[s, 0]
+            open_sign = abs(c) <= dev and not hits[s] and dev > graze
+            open_min = c - dev < best - tol and dev > tol
+            if (open_sign or open_min) and val[s, 3] > val[s, 1] and val[s, 3] < val[s, 2] and depth < max_rounds:
+                split[s] = True
+                n_split += 1
+            else:
+                segments[own[s]] = min(segments[own[s]], c)
+        if n_split == 0:
+            break
+        N = P * n_split
+        n_own = np.empty(N, np.int64)
+        n_val = np.empty((N, 4))
+        n_hits = np.empty(N, np.bool_)
+        nQ = np.empty((N, 3, dof))
+        best_round = best
+        t = 0
+        for s in range(S):
+            if not split[s]:
+                continue
+            u0, u1 = val[s, 1], val[s, 2]
+            for i in range(J):  # the curve at (i + 1) / 2P: odd i + 1 the pieces' midpoints, even their ends
+                fr = (i + 1) / (2 * P)
+                uj[i] = u0 + fr * (u1 - u0)
+                if i == P - 1:
+                    qj[i, :] = Q[s, 2]
+                else:
+                    for j in range(dof):
+                        chord[j] = Q[s, 0, j] + fr * (Q[s, 1, j] - Q[s, 0, j])
+                    _solve(cp, w, knots, degree, uj[i], u_via, via_joints, g, branch, limits, ik_tol, chord, pose,
+                           scratch, qs, qj[i])
+            ends[0, :] = Q[s, 0]
+            ends[P, :] = Q[s, 1]
+            u_ends[0], u_ends[P] = u0, u1
+            for p in range(1, P):
+                ends[p, :] = qj[2 * p - 1]
+                u_ends[p] = uj[2 * p - 1]
+            inserted += _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations,
+                                  max_depth, ends[:, :k], p_pts, p_seg, work) - 2
+            for p in range(P + 1):
+                best_round = min(best_round, p_pts[p])
+            for p in range(P):
+                n_own[t] = own[s]
+                n_val[t, 0], n_val[t, 1], n_val[t, 2], n_val[t, 3] = p_seg[p], u_ends[p], u_ends[p + 1], uj[2 * p]
+                n_hits[t] = p_pts[p] < 0.0 or p_pts[p + 1] < 0.0
+                nQ[t, 0, :] = ends[p]
+                nQ[t, 1, :] = ends[p + 1]
+                nQ[t, 2, :] = qj[2 * p]
+                t += 1
+        best = best_round
+        own, val, hits, Q, S = n_own, n_val, n_hits, nQ, N
+    return inserted
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _index_ok(s, m):
+    n = s.shape[0]
+    if s[0] != 0 or s[n - 1] > m - 1:
+        return False
+    for i in range(1, n):
+        if s[i] <= s[i - 1]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _samples_hit(points, segments, s):
+    """Samples in collision of one path (collision.samples_in_collision's rule), index s checked."""
+    m = points.shape[0]
+    n = s.shape[0]
+    total = 0
+    for i in range(n):
+        start = s[i]
+        stop = s[i + 1] if i + 1 < n else m - 1
+        h = False
+        for j in range(start, stop + 1):
+            if points[j] < 0.0:
+                h = True
+                break
+        if not h:
+            for j in range(start, stop):
+                if segments[j] < 0.0:
+                    h = True
+                    break
+        if h:
+            total += 1
+    return total
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def curve_collisions(rot, trans, links, reach, end_point, tol, graze, iterations, max_depth, safety, pieces,
+                     max_rounds, obst, n_obst, radius, scenario, cps, ws, knots, degree, u_via, via_joints, g, branch,
+                     limits, ik_tol, joints, u, count, sample_index, points, segments, configs, hits, clearance):
+    """The collision stage of B paths in one call: PathProblem.collisions (motion clearance, chord refinement along
+    the curves' IK, per-sample verdicts, clearance), in place; returns the first row whose sample_index is bad
+    (-1: none; see :func:`samples_in_collision`).
+
+    Args:
+        rot (k, 3, 3), trans (k, 3), links (L,) int64, reach (k,), end_point, tol, graze, iterations, max_depth:
+            the arm model, as :func:`motion_clearance`; shared by every scenario.
+        safety, pieces, max_rounds: the chord refinement (collision.CHORD_SAFETY, _CHORD_PIECES,
+            _MAX_CHORD_ROUNDS); ``max_rounds < 0``: none (the motion is the straight chord).
+        obst: (S, M, 5) centred cylinders of each scenario, the first n_obst[s] (S,) int64 of row s used;
+            radius: (S,) link radius [m]; scenario: (B,) int64 the scenario of each path.
+        cps (B, nc, 7), ws (B, nc): each path's curve; knots (S, nk), degree; u_via (S, K), via_joints (S, K, 6),
+            branch (S,) int64 (-1: the nearest solution): each scenario's; g, limits, ik_tol: the closed form's
+            (as :func:`nurbs_env.kernels.joint_tracking.solve_on_curves`).
+        joints: (B, m, 6) [rad] the refined joint paths, u (B, m), count (B,) int64 points before the padding,
+            sample_index (B, n) int64.
+        points (B, m), segments (B, m-1), configs (B,) int64, hits (B,) int64, clearance (B,): out.
+    """
+    B, m = u.shape
+    k = reach.shape[0]
+    bad = np.full(B, -1, np.int64)
+    for b in prange(B):
+        if not _index_ok(sample_index[b], m):
+            bad[b] = b
+            continue
+        sc = scenario[b]
+        M = n_obst[sc]
+        if M == 0:
+            points[b, :] = _INF
+            segments[b, :] = _INF
+            configs[b] = m
+            hits[b] = 0
+            clearance[b] = _INF
+            continue
+        ob = obst[sc, :M]
+        configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze, iterations, max_depth,
+                               joints[b, :, :k], points[b], segments[b], _workspace(m, k, 2 * m))
+        if max_rounds >= 0:
+            configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze,
+                                            iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
+                                            knots[sc], degree, u_via[sc], via_joints[sc], g, branch[sc], limits,
+                                            ik_tol, joints[b], u[b], count[b], points[b], segments[b])
+        hits[b] = _samples_hit(points[b], segments[b], sample_index[b])
+        c = _INF
+        for j in range(m):
+            c = min(c, points[b, j])
+        for j in range(m - 1):
+            c = min(c, segments[b, j])
+        clearance[b] = c
     for b in range(B):
         if bad[b] >= 0:
             return b
