@@ -588,7 +588,8 @@ class ArmObstacleModel:
         return MotionClearance(points=lower, segments=segments.reshape(B, m - 1), configurations=counts)
 
     def _kernel_constants(self) -> tuple:
-        """The model as the plain arrays of :mod:`nurbs_env.kernels.arm_clearance` (built once per model)."""
+        """The model as the plain arrays of :mod:`nurbs_env.kernels.arm_clearance` (built once per model): the
+        chain, and the obstacles as a one-scenario table (1, M, 5) with its count (1,)."""
         cached = self.__dict__.get("_kernel_arrays")
         if cached is None:
             from .kernels.forward_kinematics import arm_constants
@@ -596,23 +597,34 @@ class ArmObstacleModel:
             rot, trans, _ = arm_constants(self.chain)
             centred = torch.stack(_centred(self.obstacles), dim=-1)  # (M, 5): x0, y0, zc, r, hz
             cached = (rot, trans, self.links.numpy().astype(np.int64), self.reach.numpy().copy(),
-                      np.ascontiguousarray(centred.numpy()))
+                      np.ascontiguousarray(centred.numpy()[None]), np.array([centred.shape[0]], dtype=np.int64))
             object.__setattr__(self, "_kernel_arrays", cached)
         return cached
 
-    def _motion_clearance_kernel(self, joints: Tensor) -> MotionClearance:
-        """:meth:`motion_clearance` by the compiled kernel (CPU float64, m >= 2, M >= 1)."""
+    def _motion_clearance_kernel(self, joints: Tensor, scenario: np.ndarray | None = None) -> MotionClearance:
+        """:meth:`motion_clearance` by the compiled kernel (CPU float64, m >= 2); ``scenario`` (B,) int64 the
+        obstacle-table row of each path (default: all 0, this model's obstacles)."""
         from .kernels import arm_clearance
 
         B, m, _ = joints.shape
         q = np.ascontiguousarray(joints[..., : len(self.reach)].detach().numpy())  # (B, m, k)
         points, segments = np.empty((B, m)), np.empty((B, m - 1))
         counts = np.empty(B, dtype=np.int64)
+        if scenario is None:
+            scenario = np.zeros(B, dtype=np.int64)
         kernels.match_torch_threads(B, min_items=4)
-        arm_clearance.motion_clearance(*self._kernel_constants(), self.link_radius, self.end_point, self.tolerance,
-                                       self.graze, self.iterations, _MAX_DEPTH, q, points, segments, counts)
+        rot, trans, links, reach, obst, obst_count = self._kernel_constants()
+        arm_clearance.motion_clearance(rot, trans, links, reach, obst, obst_count, self.link_radius, self.end_point,
+                                       self.tolerance, self.graze, self.iterations, _MAX_DEPTH, q,
+                                       np.ascontiguousarray(scenario, dtype=np.int64), points, segments, counts)
         return MotionClearance(points=torch.from_numpy(points), segments=torch.from_numpy(segments),
                                configurations=torch.from_numpy(counts))
+
+    def _rows_clearance(self, joints: Tensor, rows: Tensor | None) -> MotionClearance:
+        """:meth:`motion_clearance` of joint paths (K, m, dof) that belong to the paths ``rows`` (K,) of a
+        :meth:`curve_clearance` call (None: those paths themselves, in order). A model whose obstacles differ
+        from path to path (:class:`nurbs_env.scenario_batch.ScenarioBatch`) overrides it."""
+        return self.motion_clearance(joints)
 
     def _refine(self, q0: Tensor, dq: Tensor, lipschitz: Tensor, lower: Tensor, upper: Tensor,
                 counts: Tensor) -> Tensor:
@@ -722,7 +734,7 @@ class ArmObstacleModel:
             raise ValueError(f"u must be a tensor of shape (B, m) = ({B}, {m}) and dtype {joints.dtype}; got "
                              + (f"{u.dtype} of shape {tuple(u.shape)}" if isinstance(u, Tensor) else type(u).__name__))
         if motion is None:
-            motion = self.motion_clearance(joints)
+            motion = self._rows_clearance(joints, None)
         if m == 1 or self.obstacles.shape[0] == 0:
             return motion
         k = len(self.reach)
@@ -774,7 +786,7 @@ class ArmObstacleModel:
             qj[:, fresh] = solve(rows.repeat_interleave(fresh.numel()), uj[:, fresh].reshape(-1),
                                  chord[:, fresh].reshape(-1, chord.shape[-1])).reshape(-1, fresh.numel(), chord.shape[-1])
             ends = torch.cat([q0[:, None], qj[:, 1::2], q1[:, None]], 1)  # (S', P+1, dof)
-            pieces = self.motion_clearance(ends)  # (S', P+1) points, (S', P) segments
+            pieces = self._rows_clearance(ends, rows)  # (S', P+1) points, (S', P) segments
             counts.add_(torch.bincount(rows, weights=(pieces.configurations - 2).to(torch.float64),
                                        minlength=B).to(counts.dtype))
             best.scatter_reduce_(0, rows, pieces.points.amin(dim=1), "amin")  # the least is exact

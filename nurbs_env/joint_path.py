@@ -54,8 +54,9 @@ from .robots.analytic_ik import branch_solution, ik_candidates, mdh_geometry, ne
 from .rotations import quaternion_to_matrix
 
 __all__ = [
-    "MAX_STEP", "SELF_MOTION_TOL", "Curves", "JointPath", "RefinedPath", "TrackingGrid", "compiled_curve_solver",
-    "compiled_joint_path", "robot_mdh", "solve_joint_path", "track_joint_path", "via_branch",
+    "MAX_STEP", "SELF_MOTION_TOL", "Curves", "JointPath", "RefinedPath", "ScenarioTables", "TrackingGrid",
+    "compiled_curve_solver", "compiled_joint_path", "robot_mdh", "solve_joint_path", "tabled_curve_solver",
+    "tabled_joint_path", "track_joint_path", "via_branch",
 ]
 
 TWO_PI = 2.0 * math.pi
@@ -578,6 +579,52 @@ def refined_joint_path(
     return JointPath(at_samples, ik.converged, within, step.amax(-1), ik.iterations, refined), poses
 
 
+class ScenarioTables(NamedTuple):
+    """The joint-path kernels' per-scenario data on a leading scenario axis S (float64 / int64 numpy arrays),
+    the "scenario tables" of :mod:`nurbs_env.kernels`: a batch row b reads row ``scenario[b]``.
+
+    Attributes:
+        knots: (S, m + p + 1). grid_u, grid_side (int64), grid_sample (bool): (S, G) the tracking grids
+            (:class:`TrackingGrid`), row s padded after ``grid_count[s]`` points; grid_count: (S,) int64.
+        u_via: (S, K). via_joints: (S, K, dof) [rad]. branch: (S,) int64 closed-form branch, -1 for none.
+    """
+
+    knots: np.ndarray
+    grid_u: np.ndarray
+    grid_side: np.ndarray
+    grid_sample: np.ndarray
+    grid_count: np.ndarray
+    u_via: np.ndarray
+    via_joints: np.ndarray
+    branch: np.ndarray
+
+    @classmethod
+    def stack(cls, knots: list[Tensor], grids: list[TrackingGrid], u_via: list[Tensor], via_joints: list[Tensor],
+              branches: list[int | None]) -> "ScenarioTables":
+        """The tables of S scenarios from their knots (m + p + 1,), grids, u_via (K,), via_joints (K, dof) and
+        branches (equal K, equal knot counts and the same number of samples in every grid: ``ValueError``)."""
+        S = len(grids)
+        if not (len(knots) == len(u_via) == len(via_joints) == len(branches) == S) or S == 0:
+            raise ValueError(f"the tables need the same number >= 1 of knots, grids, u_via, via_joints and branches; "
+                             f"got {len(knots)}, {S}, {len(u_via)}, {len(via_joints)}, {len(branches)}")
+        for name, items in (("knots", knots), ("u_via", u_via), ("via_joints", via_joints)):
+            shapes = {tuple(x.shape) for x in items}
+            if len(shapes) != 1:
+                raise ValueError(f"{name} must have one shape across the scenarios; got {sorted(shapes)}")
+        samples = {int(g.is_sample.sum()) for g in grids}
+        if len(samples) != 1:
+            raise ValueError(f"every scenario must have the same number of samples; got {sorted(samples)}")
+        count = np.array([g.u.shape[0] for g in grids], dtype=np.int64)
+        G = int(count.max())
+        grid_u, grid_side, grid_sample = np.zeros((S, G)), np.zeros((S, G), np.int64), np.zeros((S, G), np.bool_)
+        for i, g in enumerate(grids):  # S scenarios, each built once
+            n0 = g.u.shape[0]
+            grid_u[i, :n0], grid_side[i, :n0], grid_sample[i, :n0] = g.u.numpy(), g.side.numpy(), g.is_sample.numpy()
+        as64 = lambda xs: np.ascontiguousarray(torch.stack([x.detach().cpu() for x in xs]).to(torch.float64).numpy())  # noqa: E731
+        branch = np.array([-1 if b is None else int(b) for b in branches], dtype=np.int64)
+        return cls(as64(knots), grid_u, grid_side, grid_sample, count, as64(u_via), as64(via_joints), branch)
+
+
 def compiled_joint_path(
     robot,
     curves: Curves,
@@ -609,22 +656,36 @@ def compiled_joint_path(
     Returns:
         :class:`JointPath` and the sample poses (B, n, 7).
     """
+    tables = ScenarioTables.stack([curves.knots], [grid], [u_via], [via_joints], [branch])
+    scenario = np.zeros(curves.weights.shape[0], dtype=np.int64)
+    return tabled_joint_path(robot, curves.control_points, curves.weights, int(curves.degree), tables, scenario,
+                             max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol, damping=damping,
+                             max_step=max_step, capacity=capacity)
+
+
+def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: int, tables: ScenarioTables,
+                      scenario: np.ndarray, *, max_iterations: int = 100, pos_tol: float = 1e-5,
+                      rot_tol: float = 1e-4, damping: float = 1e-4, max_step: float = MAX_STEP,
+                      capacity: int | None = None) -> tuple[JointPath, Tensor]:
+    """:func:`compiled_joint_path` of B curves on several scenarios: curve b is tracked on the scenario
+    ``scenario[b]`` ((B,) int64) of ``tables`` (:class:`ScenarioTables`); control_points (B, m, 7) and weights
+    (B, m) CPU float64. Row b equals :func:`compiled_joint_path` of that scenario alone."""
     from .kernels.joint_tracking import pad_rows, track_paths
 
     arm = _arm(robot)
-    cps = np.ascontiguousarray(curves.control_points.detach().numpy())
-    ws = np.ascontiguousarray(curves.weights.detach().numpy())
-    n0 = grid.u.shape[0]
-    grid_u, grid_side, grid_sample = grid.u.numpy(), grid.side.numpy().astype(np.int64), grid.is_sample.numpy()
-    eps = torch.finfo(u_via.dtype).eps
+    cps = np.ascontiguousarray(control_points.detach().numpy())
+    ws = np.ascontiguousarray(weights.detach().numpy())
+    scenario = np.ascontiguousarray(scenario, dtype=np.int64)
+    n0 = int(tables.grid_count.max())
+    eps = float(np.finfo(np.float64).eps)
     kernels.match_torch_threads(cps.shape[0], min_items=2)  # ~0.1 ms per path: a second thread pays from 2 paths
     cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
         U, Q, X, SM, count, sample_index, within, max_jump, poses, passed = track_paths(
-            cps, ws, curves.knots.numpy(), int(curves.degree), grid_u, grid_side, grid_sample, u_via.numpy(),
-            np.ascontiguousarray(via_joints.numpy()), arm["geometry"], -1 if branch is None else int(branch),
-            arm["limits"], math.sqrt(eps), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL,
-            arm["rot"], arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap)
+            cps, ws, tables.knots, int(degree), tables.grid_u, tables.grid_side, tables.grid_sample,
+            tables.grid_count, tables.u_via, tables.via_joints, arm["geometry"], tables.branch, arm["limits"],
+            math.sqrt(eps), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL, arm["rot"],
+            arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap, scenario)
         if count.min() >= 0:
             break
         cap *= 4  # some row needs more room: the whole batch again (rows are independent, results the same)
@@ -650,20 +711,37 @@ def compiled_curve_solver(robot, curves: Curves, u_via: Tensor, via_joints: Tens
     [rad]: the closed form at the pose ``(rows, u)`` with the via joints interpolated in u as reference, the
     equivalent (wrist flip, 2 pi turns) nearest ``near``. CPU float64 only (:func:`nurbs_env.kernels.use_kernels`);
     the torch counterpart is :meth:`nurbs_env.problem.PathProblem.curve_solver`'s own."""
+    tables = _solver_tables(curves.knots, u_via, via_joints, branch)
+    return tabled_curve_solver(robot, curves.control_points, curves.weights, int(curves.degree), tables,
+                               np.zeros(curves.weights.shape[0], dtype=np.int64))
+
+
+def _solver_tables(knots: Tensor, u_via: Tensor, via_joints: Tensor, branch: int | None) -> ScenarioTables:
+    """S = 1 tables of what the curve solver reads (no grid)."""
+    none = np.zeros((1, 0))
+    as64 = lambda x: np.ascontiguousarray(x.detach().numpy()[None])  # noqa: E731
+    return ScenarioTables(as64(knots), none, none.astype(np.int64), none.astype(np.bool_), np.zeros(1, np.int64),
+                          as64(u_via), as64(via_joints), np.array([-1 if branch is None else int(branch)], np.int64))
+
+
+def tabled_curve_solver(robot, control_points: Tensor, weights: Tensor, degree: int, tables: ScenarioTables,
+                        scenario: np.ndarray) -> Callable[[Tensor, Tensor, Tensor], Tensor]:
+    """:func:`compiled_curve_solver` of B curves on several scenarios: curve b on the scenario ``scenario[b]``
+    ((B,) int64) of ``tables`` (its knots, u_via, via_joints, branch; the grids are not read)."""
     from .kernels.joint_tracking import solve_on_curves
 
     arm = _arm(robot)
-    cps = np.ascontiguousarray(curves.control_points.detach().numpy())
-    ws = np.ascontiguousarray(curves.weights.detach().numpy())
-    knots, uv = curves.knots.numpy(), u_via.numpy()
-    vj = np.ascontiguousarray(via_joints.numpy())
-    tol = math.sqrt(torch.finfo(u_via.dtype).eps)
+    cps = np.ascontiguousarray(control_points.detach().numpy())
+    ws = np.ascontiguousarray(weights.detach().numpy())
+    scenario = np.ascontiguousarray(scenario, dtype=np.int64)
+    tol = math.sqrt(float(np.finfo(np.float64).eps))
 
     def at(rows: Tensor, u: Tensor, near: Tensor) -> Tensor:
         kernels.match_torch_threads(rows.shape[0], min_items=256)
-        q = solve_on_curves(cps, ws, knots, int(curves.degree), np.ascontiguousarray(rows.numpy().astype(np.int64)),
-                            np.ascontiguousarray(u.numpy()), np.ascontiguousarray(near.detach().numpy()), uv, vj,
-                            arm["geometry"], -1 if branch is None else int(branch), arm["limits"], tol)
+        q = solve_on_curves(cps, ws, tables.knots, int(degree), np.ascontiguousarray(rows.numpy().astype(np.int64)),
+                            np.ascontiguousarray(u.numpy()), np.ascontiguousarray(near.detach().numpy()),
+                            tables.u_via, tables.via_joints, arm["geometry"], tables.branch, arm["limits"], tol,
+                            scenario)
         return torch.from_numpy(q)
 
     return at

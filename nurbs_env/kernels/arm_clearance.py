@@ -268,20 +268,22 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def motion_clearance(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth, joints,
-                     points, segments, counts):
-    """ArmObstacleModel.motion_clearance of B paths, in place.
+def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_point, tol, graze, iterations, max_depth,
+                     joints, scenario, points, segments, counts):
+    """ArmObstacleModel.motion_clearance of B paths, in place, each among its own scenario's obstacles.
 
     Args:
         rot (k, 3, 3), trans (k, 3): the chain's fixed parts (``arm_constants``); links (L,) int64; reach (k,)
-        [m]; obst (M, 5) centred cylinders; radius [m]; end_point bool; tol, graze [m]; iterations, max_depth.
-        joints: (B, m, k) [rad] (the chain's joints only), m >= 2.
+        [m]; obst (S, M, 5) centred cylinders per scenario, row s valid up to ``obst_count[s]`` (S,) int64 (a
+        scenario table: S = 1 for one scenario); radius [m]; end_point bool; tol, graze [m]; iterations, max_depth.
+        joints: (B, m, k) [rad] (the chain's joints only), m >= 2. scenario: (B,) int64 each path's table row.
         points (B, m), segments (B, m-1), counts (B,) int64: out.
     """
     B = joints.shape[0]
     for b in prange(B):
-        counts[b] = _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth,
-                              joints[b], points[b], segments[b])
+        s = scenario[b]
+        counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, graze,
+                              iterations, max_depth, joints[b], points[b], segments[b])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

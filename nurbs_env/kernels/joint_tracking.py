@@ -398,22 +398,26 @@ def _outputs(Bn, grid_sample, cap):
 
 
 @njit(cache=True, parallel=True)
-def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
-                max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange,
-                pos_tol, rot_tol, cap):
-    """The refined joint paths of B curves, rows of capacity ``cap``.
+def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_count, u_via, via_joints, g, branch,
+                limits, tol, max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans,
+                flange, pos_tol, rot_tol, cap, scenario):
+    """The refined joint paths of B curves, rows of capacity ``cap``, each on its own scenario.
+
+    The per-scenario data are tables with a leading scenario axis S (the "scenario tables" convention):
+    row b uses table row ``scenario[b]``; a single-scenario call passes S = 1 and zeros.
 
     Args:
-        cps: (B, m, 7) control points; ws: (B, m) weights; knots: (m + degree + 1,); degree: p.
-        grid_u, grid_side (int64), grid_sample (bool): (n0,) the tracking grid
-            (:class:`~nurbs_env.joint_path.TrackingGrid`).
-        u_via: (K,), via_joints: (K, 6) [rad]: the references of the closed form's free angles.
-        g: (15,) closed-form geometry; branch: 0..7 or -1 (nearest within ``limits`` (2, 6) [rad]).
+        cps: (B, m, 7) control points; ws: (B, m) weights; knots: (S, m + degree + 1); degree: p.
+        grid_u, grid_side (int64), grid_sample (bool): (S, G) the tracking grids
+            (:class:`~nurbs_env.joint_path.TrackingGrid`), row s valid up to ``grid_count[s]`` (S,) int64;
+            every scenario has the same number n of samples.
+        u_via: (S, K), via_joints: (S, K, 6) [rad]: the references of the closed form's free angles.
+        g: (15,) closed-form geometry; branch: (S,) int64 0..7 or -1 (nearest within ``limits`` (2, 6) [rad]).
         tol: the singular band; max_step [rad], max_rounds, min_du: the refinement's bounds.
         margin, golden_iterations: of the continuous extremes; self_motion_tol [rad].
         rot, trans, flange: the arm (:func:`~nurbs_env.kernels.forward_kinematics.arm_constants`).
         pos_tol [m], rot_tol [rad]: of the iterative IK's test at iteration 0.
-        cap: points per row at most.
+        cap: points per row at most. scenario: (B,) int64 the table row of each path.
 
     Returns:
         U (B, cap), Q (B, cap, 6) wrapped into the ranges, X (B, cap, 3), self_motion (B, cap - 1) bool,
@@ -422,11 +426,15 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, v
         IK's tolerances (less 1e-12), so the iterative IK stops at iteration 0 there whatever the rounding.
     """
     Bn = cps.shape[0]
-    U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed = _outputs(Bn, grid_sample, cap)
+    U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed = _outputs(
+        Bn, grid_sample[0, : grid_count[0]], cap)
     for b in prange(Bn):
-        _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
-              max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
-              rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed)
+        s = scenario[b]
+        n0 = grid_count[s]
+        _path(b, cps, ws, knots[s], degree, grid_u[s, :n0], grid_side[s, :n0], grid_sample[s, :n0], u_via[s],
+              via_joints[s], g, branch[s], limits, tol, max_step, max_rounds, min_du, margin, golden_iterations,
+              self_motion_tol, rot, trans, flange, pos_tol, rot_tol, cap, U, Q, X, SM, count, sample_index, within,
+              max_jump, sample_poses, passed)
     return U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed
 
 
@@ -452,13 +460,15 @@ def pad_rows(U, Q, X, SM, count, width):
 
 
 @njit(cache=True, parallel=True)
-def solve_on_curves(cps, ws, knots, degree, rows, u, near, u_via, via_joints, g, branch, limits, tol):
+def solve_on_curves(cps, ws, knots, degree, rows, u, near, u_via, via_joints, g, branch, limits, tol, scenario):
     """(K, 6) [rad]: the closed form at the curves' poses ``(rows[k], u[k])``, each the equivalent (wrist flip,
     2 pi turns) nearest ``near[k]``: :meth:`nurbs_env.problem.PathProblem.curve_solver` as one kernel.
 
     Args:
-        cps: (B, m, 7), ws: (B, m), knots, degree: the curves. rows: (K,) int64, u: (K,), near: (K, 6).
-        u_via, via_joints, g, branch, limits, tol: as :func:`track_paths`.
+        cps: (B, m, 7), ws: (B, m), knots (S, m + degree + 1), degree: the curves. rows: (K,) int64, u: (K,),
+            near: (K, 6).
+        u_via (S, K), via_joints (S, K, 6), g, branch (S,), limits, tol: as :func:`track_paths`.
+        scenario: (B,) int64 the table row of each curve (S = 1 and zeros for one scenario).
     """
     K = rows.shape[0]
     out = np.empty((K, 6))
@@ -467,6 +477,8 @@ def solve_on_curves(cps, ws, knots, degree, rows, u, near, u_via, via_joints, g,
         scratch = np.empty((4, max(6, degree + 1)))
         q = np.empty(6)
         r = rows[k]
-        _solve_at(cps[r], ws[r], knots, degree, u[k], u_via, via_joints, g, branch, limits, tol, pose, scratch, q)
+        s = scenario[r]
+        _solve_at(cps[r], ws[r], knots[s], degree, u[k], u_via[s], via_joints[s], g, branch[s], limits, tol, pose,
+                  scratch, q)
         _nearest_equivalent(near[k], q, out[k])
     return out

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 from .files import describe, load, loads, names, to_toml
 from .overrides import apply_overrides, content_hash
+from .pool import random_pool
 from .random import RandomScenarioConfig, random_scenario
 from .scenario import IKSettings, Scenario, ScenarioError
 
 __all__ = [
     "IKSettings", "RandomScenarioConfig", "Scenario", "ScenarioError",
-    "apply_overrides", "content_hash", "describe", "load", "loads", "names", "random_scenario", "to_toml",
+    "apply_overrides", "content_hash", "describe", "load", "loads", "names", "random_pool", "random_scenario", "to_toml",
 ]

@@ -1,0 +1,305 @@
+"""The path problem over a batch whose rows lie on different scenarios: ``ScenarioBatch.evaluate``.
+
+:meth:`PathProblem.evaluate <nurbs_env.problem.PathProblem.evaluate>` evaluates B weight vectors on one
+scenario. A vector env whose N sub-envs each have their own scenario (different via poses, obstacles,
+knots, tracking grids, IK branches) needs row i evaluated on scenario ``scenario[i]``: looping over the
+problems costs one call (and its fixed overhead) per scenario. :class:`ScenarioBatch` holds S problems
+and evaluates all rows together:
+
+* on the compiled CPU kernels (float64, no gradients, ``ik.method = "analytic"``; :mod:`nurbs_env.kernels`):
+  in ONE pass through the stages. The per-scenario data are tables with a leading scenario axis S
+  (control maps (S, 16, 112), :class:`~nurbs_env.joint_path.ScenarioTables`, obstacle tables (S, M, 5)
+  padded with a count per scenario) and each kernel reads row ``scenario[b]`` of them inside its loop
+  over paths, so the per-path code is the single-scenario kernels' own;
+* otherwise (CUDA, float32, autograd, the iterative IK, kernels off): the rows are grouped by scenario
+  and each group goes through its problem's own ``evaluate`` (one torch call per scenario present in the
+  batch), the results put back in row order.
+
+Either way row i equals ``problems[scenario[i]].evaluate(weights[i])`` (costs to rounding, identical
+counts and verdicts; tested row by row in tests/test_scenario_batch.py).
+
+What the scenarios must share (checked, ``ValueError`` naming the scenario and the setting): the robot,
+dtype and device, the number of weights (K = 7 via points: 16) and their bounds, ``n_samples``, the IK
+settings, the link radius and the time law with its limits (so the cost scales and the timing are one
+for the batch). What may differ: via points, tangents, obstacles (any number per scenario), knots,
+tracking grids (singular via points add grid points), IK branch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from . import cost
+from . import kernels as _kernels
+from .collision import ArmObstacleModel, MotionClearance, _centred, samples_in_collision
+from .joint_path import ScenarioTables, tabled_curve_solver, tabled_joint_path
+from .nurbs import DEGREE
+from .problem import PathProblem, PathResult
+from .scenarios.scenario import Scenario
+
+__all__ = ["ScenarioBatch"]
+
+
+class ScenarioBatch:
+    """S path problems evaluated together: row i of a batch on scenario ``scenario[i]``.
+
+    Args:
+        problems: S >= 1 :class:`~nurbs_env.PathProblem` objects, or anything ``PathProblem`` takes
+            (Scenario, built-in name, TOML path), built with ``robot``, ``dtype``, ``device``.
+        robot, dtype, device: for the problems built here (default: the KR15, float64, CPU).
+        kernels: as :class:`~nurbs_env.PathProblem`'s: None follows the process-wide switch, False always
+            takes the grouped torch path, True switches the kernels on for this batch's calls. The
+            problems' own ``kernels`` settings are not consulted.
+
+    Attributes:
+        problems: the S problems (a tuple), in table order. dim (16), bounds ((16,), (16,)) numpy,
+        n_samples, max_batch: those of the first problem (shared by all).
+    """
+
+    def __init__(self, problems: Sequence, *, robot=None, dtype: torch.dtype = torch.float64,
+                 device: str | torch.device = "cpu", kernels: bool | None = None) -> None:
+        if isinstance(problems, (str, Path, Scenario, PathProblem)) or not isinstance(problems, Sequence):
+            raise ValueError(f"problems must be a sequence of PathProblems or scenarios; got {type(problems).__name__}")
+        if len(problems) == 0:
+            raise ValueError("problems must hold at least one problem or scenario; got none")
+        if kernels is not None and not isinstance(kernels, bool):
+            raise ValueError(f"kernels must be None, True or False; got {kernels!r}")
+        self.kernels = kernels
+        built = []
+        for p in problems:
+            if not isinstance(p, PathProblem):
+                if robot is None:
+                    from .robots import kr15
+
+                    robot = kr15()
+                p = PathProblem(p, robot=robot, dtype=dtype, device=device)
+            built.append(p)
+        self.problems: tuple[PathProblem, ...] = tuple(built)
+        self._check_shared()
+        self._tables: dict | None = None
+
+    def __len__(self) -> int:
+        return len(self.problems)
+
+    @property
+    def dim(self) -> int:
+        return self.problems[0].dim
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.problems[0].bounds
+
+    @property
+    def n_samples(self) -> int:
+        return self.problems[0].n_samples
+
+    @property
+    def max_batch(self) -> int:
+        return self.problems[0].max_batch
+
+    def fitness_bounds(self) -> np.ndarray:
+        """(S,) float64 ``PathProblem.fitness_bound()`` of each scenario."""
+        return np.array([p.fitness_bound() for p in self.problems], dtype=np.float64)
+
+    # ------------------------------------------------------------------ evaluation
+
+    def evaluate(self, weights, scenario, details: bool = False) -> PathResult:
+        """:meth:`PathProblem.evaluate` of each row on its own scenario, all rows in one call.
+
+        Args:
+            weights: (B, 16) NURBS weights inside ``bounds`` (torch tensor or numpy array; checked as
+                ``PathProblem.evaluate`` checks them).
+            scenario: (B,) integers in [0, S): the problem of each row (tensor, array or list).
+            details: as in ``PathProblem.evaluate``; ``knots`` is then (B, 21), each row's own (the
+                sample parameters ``u`` (n,) are shared).
+
+        Returns:
+            :class:`~nurbs_env.PathResult` of B rows; row i equals
+            ``problems[scenario[i]].evaluate(weights[i])``.
+
+        Raises:
+            ValueError: bad weights (:func:`nurbs_env.validation.check_weights`), or ``scenario`` not of
+                shape (B,), not integers, or outside [0, S).
+        """
+        w = self.problems[0].check_weights(weights)
+        scen = self._check_scenario(scenario, w.shape[0])
+        if self.kernels is not None:
+            with _kernels.enabled(self.kernels):
+                return self._evaluate_chunks(w, scen, details)
+        return self._evaluate_chunks(w, scen, details)
+
+    __call__ = evaluate
+
+    def _check_scenario(self, scenario, B: int) -> Tensor:
+        S = len(self.problems)
+        if isinstance(scenario, Tensor):
+            ok_dtype = not scenario.is_floating_point() and not scenario.is_complex() and scenario.dtype != torch.bool
+            values = scenario.detach().cpu()
+        else:
+            arr = np.asarray(scenario)
+            ok_dtype = arr.dtype.kind in "iu"
+            values = torch.from_numpy(arr.astype(np.int64)) if ok_dtype else None
+        if not ok_dtype:
+            raise ValueError(f"scenario must be integers (the problem index of each row) of shape ({B},); got "
+                             f"{getattr(scenario, 'dtype', type(scenario).__name__)}")
+        if tuple(values.shape) != (B,):
+            raise ValueError(f"scenario must have shape (B,) = ({B},), one problem index per weight vector; got "
+                             f"shape {tuple(values.shape)}")
+        values = values.to(torch.int64)
+        if B and (int(values.min()) < 0 or int(values.max()) >= S):
+            raise ValueError(f"scenario must lie in [0, {S}) (the {S} problems of the batch); got values from "
+                             f"{int(values.min())} to {int(values.max())}")
+        return values
+
+    def _evaluate_chunks(self, w: Tensor, scen: Tensor, details: bool) -> PathResult:
+        size = self.max_batch
+        if w.shape[0] <= size:
+            return self._evaluate(w, scen, details)
+        return PathResult.concatenate([self._evaluate(a, b, details) for a, b in zip(w.split(size), scen.split(size))])
+
+    def _evaluate(self, w: Tensor, scen: Tensor, details: bool) -> PathResult:
+        analytic = self.problems[0].ik.method == "analytic"
+        if analytic and _kernels.use_kernels(w, self.problems[0].via_joints):
+            return self._evaluate_tables(w, scen, details)
+        return self._evaluate_groups(w, scen, details)
+
+    def _evaluate_tables(self, w: Tensor, scen: Tensor, details: bool) -> PathResult:
+        """One pass of the stages over all rows, the kernels reading each row's scenario from the tables."""
+        t = self._scenario_tables()
+        first = self.problems[0]
+        ik = first.ik
+        B, m = w.shape
+        rows = scen.numpy()
+        control_points = torch.bmm(w[:, None, :], t["maps"][scen]).view(B, m, -1) / w[..., None]  # (B, 16, 7)
+        jp, poses = tabled_joint_path(first.robot, control_points, w, DEGREE, t["joint_path"], rows,
+                                      max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol,
+                                      damping=ik.damping)
+        timing = first.timing(jp)  # the time law is the batch's (checked shared)
+        refined = jp.refined
+        model = _RowObstacles.of(first.collision_model, t["obstacles"], t["obstacle_count"], rows)
+        solve = tabled_curve_solver(first.robot, control_points, w, DEGREE, t["joint_path"], rows)
+        motion = model.curve_clearance(refined.joints, refined.u, solve, count=refined.count)
+        hit = samples_in_collision(motion.points, motion.segments, refined.sample_index)  # (B, n)
+        collisions, clearance = hit.sum(dim=1), motion.clearance
+        feasible = first.ik_feasible(jp)  # IK settings shared
+        terms = first._cost_terms(jp, timing, collisions, feasible)  # cost scales shared
+        values = iter(terms.values())
+        total = next(values)
+        for value in values:  # f_t + f_q + f_dis + f_ob + f_s, in the order of Eq. 17
+            total = total + value
+        out = dict(weights=w, fitness=cost.fitness(total), cost=total, terms=terms,
+                   collisions=collisions, clearance=clearance, ik_converged=feasible)
+        if details:
+            out.update(first._details(jp, poses, timing, control_points))
+            out["knots"] = t["knots"][scen]
+        return PathResult(**out)
+
+    def _evaluate_groups(self, w: Tensor, scen: Tensor, details: bool) -> PathResult:
+        """The torch path: the rows of each scenario present in one ``evaluate`` of its problem, put back
+        in row order (one call per distinct scenario: the torch stages take one scenario's data)."""
+        order = torch.argsort(scen, stable=True)
+        present, counts = torch.unique_consecutive(scen[order], return_counts=True)
+        groups = order.split(counts.tolist())
+        parts = [self.problems[s]._evaluate_chunks(w[rows.to(w.device)], details)
+                 for s, rows in zip(present.tolist(), groups)]  # one call per scenario present
+        joined = PathResult.concatenate(parts)
+        inverse = torch.empty_like(order)
+        inverse[order] = torch.arange(order.shape[0])
+        inverse = inverse.to(w.device)
+
+        def back(name: str, value):
+            if value is None or name == "u":
+                return value
+            if name == "knots":
+                return torch.stack([p._nurbs.knots for p in self.problems])[scen.to(w.device)]
+            if isinstance(value, dict):
+                return {k: v[inverse] for k, v in value.items()}
+            return value[inverse]
+
+        return PathResult(**{f.name: back(f.name, getattr(joined, f.name)) for f in fields(PathResult)})
+
+    # ------------------------------------------------------------------ tables
+
+    def _scenario_tables(self) -> dict:
+        """The kernels' tables of the S scenarios (built once)."""
+        if self._tables is None:
+            ps = self.problems
+            centred = [torch.stack(_centred(p.obstacles), dim=-1) for p in ps]  # (M_s, 5) x0, y0, zc, r, hz
+            count = np.array([c.shape[0] for c in centred], dtype=np.int64)
+            obstacles = np.zeros((len(ps), max(int(count.max()), 1), 5))
+            for s, c in enumerate(centred):  # S scenarios, once
+                obstacles[s, : c.shape[0]] = c.numpy()
+            self._tables = dict(
+                maps=torch.stack([p._nurbs.control_map for p in ps]),  # (S, m, m D)
+                knots=torch.stack([p._nurbs.knots for p in ps]),  # (S, m + p + 1)
+                joint_path=ScenarioTables.stack([p._nurbs.knots for p in ps], [p._grid for p in ps],
+                                                [p.u_via for p in ps], [p.via_joints for p in ps],
+                                                [p._branch for p in ps]),
+                obstacles=obstacles, obstacle_count=count,
+            )
+        return self._tables
+
+    def _check_shared(self) -> None:
+        """``ValueError`` naming the first problem whose shared settings differ from problem 0's."""
+        first = self.problems[0]
+
+        def same(a, b) -> bool:
+            if isinstance(a, Tensor) or isinstance(b, Tensor):
+                return (isinstance(a, Tensor) and isinstance(b, Tensor) and a.shape == b.shape
+                        and bool(torch.equal(a.cpu(), b.cpu())))
+            if isinstance(a, tuple) and isinstance(b, tuple):
+                return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                return np.array_equal(a, b)
+            return a == b
+
+        def settings(p: PathProblem) -> dict:
+            law = p.time_law
+            return {
+                "dtype": p.dtype, "device": p.device, "dim": p.dim, "n_samples": p.n_samples,
+                "weight bounds": tuple(p.bounds), "sample parameters u": p._nurbs.u, "ik settings": p.ik,
+                "link_radius": float(p.scenario.link_radius),
+                "robot": (p.robot.joint_rotations, p.robot.joint_translations, p.robot.joint_limits, p.robot.flange),
+                "collision tolerance/graze": (p.collision_model.tolerance, p.collision_model.graze),
+                "time law": tuple(getattr(law, f.name) for f in fields(law)),
+            }
+
+        want = settings(first)
+        for i, p in enumerate(self.problems[1:], start=1):
+            for key, value in settings(p).items():
+                if not same(value, want[key]):
+                    raise ValueError(f"problems[{i}] ({p.scenario.name!r}) differs from problems[0] "
+                                     f"({first.scenario.name!r}) in its {key}: a ScenarioBatch's scenarios must "
+                                     "share it (see nurbs_env.scenario_batch)")
+
+
+@dataclass(frozen=True, eq=False)
+class _RowObstacles(ArmObstacleModel):
+    """An arm model whose obstacles differ from path to path: path b among the obstacles of table row
+    ``row_scenario[b]`` (compiled kernel only: CPU float64)."""
+
+    table: np.ndarray | None = None  # (S, M, 5) centred cylinders (x0, y0, zc, r, hz), padded
+    table_count: np.ndarray | None = None  # (S,) int64 obstacles per scenario
+    row_scenario: np.ndarray | None = None  # (B,) int64
+
+    @classmethod
+    def of(cls, model: ArmObstacleModel, table: np.ndarray, count: np.ndarray, rows: np.ndarray) -> _RowObstacles:
+        shared = {f.name: getattr(model, f.name) for f in fields(ArmObstacleModel)}
+        # any non-empty obstacles tell curve_clearance to look (rows without obstacles come back +inf)
+        shared["obstacles"] = model.obstacles.new_zeros(int(count.max() > 0), 5)
+        out = cls(**shared, table=table, table_count=count, row_scenario=rows)
+        rot, trans, links, reach, _, _ = model._kernel_constants()
+        object.__setattr__(out, "_kernel_arrays", (rot, trans, links, reach, table, count))
+        return out
+
+    def _rows_clearance(self, joints: Tensor, rows: Tensor | None) -> MotionClearance:
+        scenario = self.row_scenario if rows is None else self.row_scenario[rows.numpy()]
+        if joints.shape[1] < 2:
+            raise ValueError(f"joints must have m >= 2 configurations per path; got shape {tuple(joints.shape)}")
+        return self._motion_clearance_kernel(joints, scenario)

@@ -1,0 +1,124 @@
+"""A pool of seeded random scenarios, generated once and cached on disk: what vector envs draw from.
+
+:func:`~nurbs_env.scenarios.random_scenario` takes seconds per scenario (it places obstacles and verifies a
+witness path by ``PathProblem.evaluate``), so N sub-envs cannot each get a freshly generated scenario at
+every step. :func:`random_pool` returns ``size`` scenarios, ``random_scenario(seed)`` for the seeds
+``seed, seed + 1, ...``; every env id takes such a list as ``scenario=pool`` and then draws each episode's
+scenario uniformly from it (each sub-env of a vector env from its own random stream):
+
+>>> from nurbs_env.scenarios import random_pool                        # doctest: +SKIP
+>>> pool = random_pool(64)             # the first call generates (progress on stderr), later ones load
+>>> venv = gymnasium.make_vec("nurbs_env/KR15Random-v0", 256, scenario=pool)
+
+The scenarios are stored as TOML files under :func:`cache_dir` in a folder named by a hash of everything
+that decides them (seeds, generator arguments, robot, package version); delete it to regenerate. A
+scenario read back equals the one generated (the TOML numbers round-trip exactly).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import time
+from pathlib import Path
+from typing import TextIO
+
+from .files import load, to_toml
+from .random import random_scenario
+from .scenario import Scenario
+
+__all__ = ["cache_dir", "random_pool"]
+
+_ENV_VAR = "NURBS_ENV_CACHE_DIR"
+
+
+def cache_dir() -> Path:
+    """The folder of nurbs-env's on-disk caches: ``$NURBS_ENV_CACHE_DIR`` if set, else
+    ``$XDG_CACHE_HOME/nurbs-env`` (``~/.cache/nurbs-env``; ``%LOCALAPPDATA%\\nurbs-env`` on Windows)."""
+    if os.environ.get(_ENV_VAR):
+        return Path(os.environ[_ENV_VAR])
+    if os.name == "nt" and os.environ.get("LOCALAPPDATA"):
+        return Path(os.environ["LOCALAPPDATA"]) / "nurbs-env"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "nurbs-env"
+
+
+def random_pool(size: int, seed: int = 0, *, robot=None, cache: bool = True, progress: bool | TextIO = True,
+                **settings) -> list[Scenario]:
+    """``size`` random scenarios, ``random_scenario(s, robot, **settings)`` for the seeds s = seed, seed + 1, ...
+
+    Args:
+        size: scenarios in the pool (>= 1).
+        seed: the first seed (>= 0). A seed whose generation raises ``ValueError`` (no via sequence fits the
+            settings) is skipped and the next one taken; the scenarios' names say their seeds.
+        robot: the arm (default :func:`nurbs_env.robots.kr15`, float64 CPU).
+        cache: read the scenarios from, and write new ones to, :func:`cache_dir` ``/ "scenario-pools"``.
+        progress: print a line per generated scenario to stderr (True), to that stream, or nothing (False).
+        **settings: :func:`random_scenario`'s keyword arguments (``n_obstacles``, ``config``, ``n_via``, ...).
+
+    Returns:
+        list of ``size`` :class:`Scenario` objects, in seed order.
+    """
+    if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+        raise ValueError(f"size must be an int >= 1; got {size!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an int >= 0; got {seed!r}")
+    if robot is None:
+        from ..robots import kr15
+
+        robot = kr15()
+    out = sys.stderr if progress is True else (progress or None)
+    folder = cache_dir() / "scenario-pools" / _key(robot, settings) if cache else None
+    pool: list[Scenario] = []
+    s = seed
+    start = time.perf_counter()
+    while len(pool) < size:
+        path = None if folder is None else folder / f"seed-{s}.toml"
+        skipped = None if folder is None else folder / f"seed-{s}.skipped"
+        if skipped is not None and skipped.exists():
+            s += 1
+            continue
+        if path is not None and path.exists():
+            pool.append(load(path))
+            s += 1
+            continue
+        t0 = time.perf_counter()
+        try:
+            scenario = random_scenario(s, robot, **settings)
+        except ValueError as error:
+            if out is not None:
+                print(f"scenario pool: seed {s} skipped ({error})", file=out, flush=True)
+            if skipped is not None:
+                _write(skipped, str(error))
+            s += 1
+            continue
+        if path is not None:
+            _write(path, to_toml(scenario))
+        pool.append(scenario)
+        if out is not None:
+            print(f"scenario pool: {len(pool)}/{size} generated (seed {s}, {len(scenario.obstacles)} obstacles, "
+                  f"{time.perf_counter() - t0:.1f} s; {time.perf_counter() - start:.0f} s in all)"
+                  + (f" -> {folder}" if folder is not None and len(pool) == size else ""), file=out, flush=True)
+        s += 1
+    return pool
+
+
+def _key(robot, settings: dict) -> str:
+    """A folder name for everything that decides the pool's scenarios (not the count or the first seed)."""
+    from .. import __version__
+
+    tables = (robot.joint_rotations, robot.joint_translations, robot.joint_limits, robot.flange)
+    digest = hashlib.sha256()
+    digest.update(repr(sorted((k, repr(v)) for k, v in settings.items())).encode())
+    digest.update(repr((getattr(robot, "name", ""), __version__)).encode())
+    for t in tables:
+        digest.update(t.detach().cpu().double().numpy().tobytes())
+    return f"random-{digest.hexdigest()[:16]}"
+
+
+def _write(path: Path, text: str) -> None:
+    """``text`` to ``path`` atomically (a partial file is never read back)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f"{path.suffix}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
