@@ -267,7 +267,7 @@ class ScenarioBatch:
                 "link_radius": float(p.scenario.link_radius),
                 "robot": (p.robot.joint_rotations, p.robot.joint_translations, p.robot.joint_limits, p.robot.flange),
                 "collision tolerance/graze": (p.collision_model.tolerance, p.collision_model.graze),
-                "time law": tuple(getattr(law, f.name) for f in fields(law)),
+                "time law": tuple(getattr(law, f.name) for f in fields(law) if f.name != "robot"),
             }
 
         want = settings(first)

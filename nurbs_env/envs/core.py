@@ -126,16 +126,39 @@ class ProblemSource:
 
     def draw(self, rng: np.random.Generator):
         """The problem for a new episode: the fixed one, or one on ``random_scenario(rng, robot)``."""
+        return self.pick(rng)[1]
+
+    def pick(self, rng: np.random.Generator) -> tuple[int, Any]:
+        """(index, problem) for a new episode: index 0 for a fixed scenario, the pool index for a pool
+        (``rng.integers(len(pool))``), -1 for a newly generated random scenario. ``draw`` is ``pick``'s problem:
+        the same draws from ``rng``."""
         if self._fixed is not None:
-            return self._fixed
+            return 0, self._fixed
         if self._pool is not None:
             i = int(rng.integers(len(self._pool)))
-            if not hasattr(self._pool[i], "evaluate"):
-                self._pool[i] = self._build(self._pool[i])
-            return self._pool[i]
+            return i, self._pool_problem(i)
         from nurbs_env.scenarios import random_scenario
 
-        return self._build(random_scenario(rng, self.robot))
+        return -1, self._build(random_scenario(rng, self.robot))
+
+    def _pool_problem(self, i: int):
+        if not hasattr(self._pool[i], "evaluate"):
+            self._pool[i] = self._build(self._pool[i])
+        return self._pool[i]
+
+    @property
+    def finite(self) -> bool:
+        """Whether every problem drawn is one of :meth:`problems` (a fixed scenario or a pool)."""
+        return self._fixed is not None or self._pool is not None
+
+    def problems(self) -> list:
+        """Every problem :meth:`pick` can return, in index order (the pool's built on the first call); [] when
+        scenarios are generated at random."""
+        if self._fixed is not None:
+            return [self._fixed]
+        if self._pool is not None:
+            return [self._pool_problem(i) for i in range(len(self._pool))]
+        return []
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The weight bounds ((16,), (16,)) float64 that the action space maps onto.
@@ -219,7 +242,7 @@ def result_infos(
         clipped: (B,) bool, whether each action was clipped into the action box.
         details: add "path" (B, n, 7) poses, "joints" (B, n, 6) [rad], "torques" (B, n, 6) [N m],
             "times" (B, n) [s] (the result must have been evaluated with details=True).
-        fitness_bound: ``PathProblem.fitness_bound()`` of the problem evaluated.
+        fitness_bound: ``PathProblem.fitness_bound()`` of the problem evaluated, or (B,) each row's.
 
     Returns:
         dict of arrays: each cost term of :data:`nurbs_env.cost.TERMS` (B,) float64, "cost" (B,) (= "value",
@@ -236,7 +259,7 @@ def result_infos(
     table = table.detach().to("cpu", torch.float64).numpy()  # (len(keys), B), a new array
     infos: dict[str, np.ndarray] = dict(zip(keys, table))
     infos["value"] = infos["cost"].copy()
-    infos["fitness_bound"] = np.full(table.shape[1], float(fitness_bound))
+    infos["fitness_bound"] = np.array(np.broadcast_to(np.asarray(fitness_bound, dtype=np.float64), table.shape[1:]))
     infos["travel_time"] = infos["time"].copy()
     infos["collisions"] = result.collisions.detach().cpu().numpy().astype(np.int64)
     infos["ik_converged"] = result.ik_converged.detach().cpu().numpy().astype(bool)

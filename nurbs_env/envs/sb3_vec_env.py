@@ -40,10 +40,11 @@ class PathSB3VecEnv(VecEnv):
     minimised f, ``"fitness"``, ``"weights"`` (16,), ...), ``"terminal_observation"`` (the
     observation the finished episode saw) and ``"TimeLimit.truncated"`` False.
 
-    Seeding: ``seed(s)`` takes effect at the next ``reset()``, which seeds the vector env with
-    ``s`` (SB3 hands sub-env i the seed s + i; the sub-envs here share one generator, seeded by
-    sub-env 0's seed). For random scenarios the N sub-envs share one scenario per step, as in
-    :class:`~nurbs_env.envs.vector_env.PathVectorEnv`.
+    Seeding: ``seed(s)`` takes effect at the next ``reset()``, which hands the vector env SB3's seeds
+    ``s + i``, one per sub-env. For random scenarios or a pool (``scenario=[...]``) every sub-env draws
+    its own scenario at each reset from its own stream seeded with ``s + i``, evaluated together in one
+    call, as in :class:`~nurbs_env.envs.vector_env.PathVectorEnv` (whose ``shared_scenario=True``, a
+    keyword of :func:`make_sb3_vec_env`, gives all sub-envs one scenario per step instead).
 
     ``get_attr``, ``set_attr`` and ``env_method`` act on the one shared vector env and return one
     entry per requested index; there are no per-sub-env objects (``env_is_wrapped`` is False).
@@ -57,7 +58,8 @@ class PathSB3VecEnv(VecEnv):
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
 
     def reset(self) -> np.ndarray:
-        obs, infos = self.venv.reset(seed=self._seeds[0], options=self._options[0] or None)
+        seeds = None if any(seed is None for seed in self._seeds) else [int(seed) for seed in self._seeds]
+        obs, infos = self.venv.reset(seed=seeds, options=self._options[0] or None)
         self.reset_infos = _reset_infos(infos, self.num_envs)
         self._reset_seeds()
         self._reset_options()
@@ -127,7 +129,8 @@ def _item(value: Any) -> Any:
 
 
 def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwargs: Any) -> PathSB3VecEnv:
-    """An SB3 VecEnv of ``num_envs`` sub-envs of a registered id (keyword arguments as ``make_vec``).
+    """An SB3 VecEnv of ``num_envs`` sub-envs of a registered id (keyword arguments as ``make_vec``; for
+    ``KR15Random-v0`` pass ``scenario=nurbs_env.scenarios.random_pool(P)`` to draw from P cached scenarios).
 
     Args:
         env_id: a registered id, e.g. "nurbs_env/KR15Obstacle-v0".

@@ -1,4 +1,4 @@
-"""The native vector env: N one-step episodes evaluated by one batched ``PathProblem.evaluate``."""
+"""The native vector env: N one-step episodes, each on its own scenario, evaluated by one batched call."""
 
 from __future__ import annotations
 
@@ -8,10 +8,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.utils import seeding
 from gymnasium.vector.utils import batch_space
 
 from nurbs_env.envs import core
 from nurbs_env.envs import spaces as _spaces
+from nurbs_env.scenario_batch import ScenarioBatch
 
 __all__ = ["PathVectorEnv"]
 
@@ -20,16 +22,17 @@ class PathVectorEnv(VectorEnv):
     """N copies of :class:`~nurbs_env.envs.path_env.PathEnv` stepped by one batched evaluation.
 
     Built by ``gymnasium.make_vec(id, num_envs=N)`` (the ids' ``vector_entry_point``); takes the
-    arguments of :class:`~nurbs_env.envs.path_env.PathEnv` plus ``num_envs``.
+    arguments of :class:`~nurbs_env.envs.path_env.PathEnv` plus ``num_envs`` and ``shared_scenario``.
 
     Spaces: ``single_action_space`` and ``single_observation_space`` are the scalar env's;
     ``action_space`` is (N, 16), ``observation_space`` (N, 122).
 
     Step: ``step(actions (N, 16))`` maps the N actions to weights (the scalar env's map, clipping
-    and ``ValueError`` for non-finite values), evaluates them in ONE ``PathProblem.evaluate`` call
-    and returns rewards (N,) float64 (the ``reward=`` option of the scalar env, the fitness by
-    default), terminations all True, truncations
-    all False. Sub-env i's reward equals that of a scalar env stepped with ``actions[i]``.
+    and ``ValueError`` for non-finite values), evaluates them in ONE call, each on its sub-env's
+    scenario (``PathProblem.evaluate`` for one scenario, :class:`~nurbs_env.scenario_batch.ScenarioBatch`
+    for several), and returns rewards (N,) float64 (the ``reward=`` option of the scalar env, the
+    fitness by default), terminations all True, truncations all False. Sub-env i's reward equals
+    that of a scalar env on its scenario stepped with ``actions[i]``.
 
     Autoreset: ``metadata["autoreset_mode"]`` is ``AutoresetMode.SAME_STEP``. Every episode is one
     step, so every step ends all N episodes and resets them at once: the returned observations
@@ -38,16 +41,24 @@ class PathVectorEnv(VectorEnv):
     batched (each key an array with the batch first, plus its ``_key`` mask), with the keys of
     the scalar env's step info.
 
-    Random scenarios (``KR15Random-v0``): all N sub-envs share ONE scenario per reset, drawn from
-    this env's ``np_random`` (so the N actions still go in one batched call on one problem); a new
-    one is drawn at every step's autoreset. With ``reset(seed=s)`` the shared scenario is the one
-    a scalar env draws with ``reset(seed=s)``. For N independent scenarios per step use
-    ``nurbs_env.envs.make_vec(id, N, vectorization_mode="sync")`` instead (N problems, N calls,
-    SAME_STEP autoreset; with ``gymnasium.make_vec`` pass
-    ``vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}``, or every other step is a reset).
+    Scenarios (random ones, ``KR15Random-v0``, or a pool, ``scenario=[...]``): every sub-env draws its
+    own scenario at each reset and autoreset, from its own random stream, as N scalar envs would:
+    ``reset(seed=s)`` seeds sub-env i's stream with ``s + i`` (a list of N seeds sets them one by one),
+    so sub-env i sees the scenarios of a scalar env reset with ``seed=s + i`` and then autoreset, the
+    same as Gymnasium's ``SyncVectorEnv`` (``make_vec(..., vectorization_mode="sync")``) and SB3
+    (which hands sub-env i the seed ``s + i``). ``reset()`` without a seed seeds the streams from
+    ``np_random`` the first time and then continues them. ``infos["scenario"]`` (names) and
+    ``infos["witness"]`` (N, 16) say each sub-env's scenario. The N rows go through one
+    :class:`~nurbs_env.scenario_batch.ScenarioBatch` call (over the whole pool, or over the N problems
+    drawn). Generating a random scenario takes seconds, so for more than a few sub-envs draw from a
+    pool: ``scenario=nurbs_env.scenarios.random_pool(P)`` (P seeded random scenarios, generated once
+    and cached on disk).
 
-    Rendering: ``render()`` returns a tuple of N frames (rgb_array) of the last step's paths, all
-    drawn over the shared scenario.
+    ``shared_scenario=True`` keeps the earlier behaviour: all N sub-envs share ONE scenario per reset,
+    drawn from ``np_random`` (with ``reset(seed=s)``: the one a scalar env draws with ``reset(seed=s)``).
+
+    Rendering: ``render()`` returns a tuple of N frames (rgb_array) of the last step's paths, each
+    drawn over its sub-env's scenario.
     """
 
     metadata = {
@@ -62,6 +73,7 @@ class PathVectorEnv(VectorEnv):
         scenario: Any = None,
         *,
         random_scenarios: bool = False,
+        shared_scenario: bool = False,
         action_space: str = "normalized",
         reward: str = "fitness",
         return_details: bool = False,
@@ -72,11 +84,14 @@ class PathVectorEnv(VectorEnv):
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int; got {num_envs!r}")
+        if not isinstance(shared_scenario, bool):
+            raise ValueError(f"shared_scenario must be a bool; got {shared_scenario!r}")
         core.check_arguments(render_mode, self.metadata["render_modes"], action_space)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.reward = core.check_reward(reward)
         self.return_details = bool(return_details)
+        self.shared_scenario = shared_scenario
         self._source = core.ProblemSource(
             scenario, random_scenarios=random_scenarios, dtype=dtype, device=device, robot=robot
         )
@@ -86,47 +101,115 @@ class PathVectorEnv(VectorEnv):
         self.single_observation_space = _spaces.observation_space()
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self._problem = self._source.fixed
-        self._obs = None if self._problem is None else core.observe(self._problem)  # (122,)
-        self._last: dict[str, np.ndarray] | None = None
+        fixed = self._source.fixed
+        self._problems: list | None = None if fixed is None else [fixed] * self.num_envs  # each sub-env's
+        self._index: np.ndarray | None = None if fixed is None else np.zeros(self.num_envs, dtype=np.int64)
+        self._batch = None  # the ScenarioBatch the rows are evaluated on (a pool's: built once)
+        self._observations: dict[int, np.ndarray] = {}  # id(problem) -> (122,)
+        self._rngs: list[np.random.Generator] | None = None
+        self._last: dict[str, Any] | None = None
         self._renderer = None
+        if self._source.random_scenarios and not self._source.finite and not shared_scenario and self.num_envs > 4:
+            gym.logger.warn(
+                f"{self.num_envs} sub-envs each draw a newly generated random scenario at every step (seconds "
+                "each): pass scenario=nurbs_env.scenarios.random_pool(P) to draw from P cached scenarios instead"
+            )
 
     @property
     def problem(self):
-        """The PathProblem shared by the sub-envs in the current episodes."""
-        return self._problem
+        """The PathProblem shared by the sub-envs (a fixed scenario, or ``shared_scenario=True``); with
+        a scenario per sub-env, ``ValueError`` (see :attr:`problems`)."""
+        if self._problems is None:
+            return None
+        first = self._problems[0]
+        if any(p is not first for p in self._problems):
+            raise ValueError("the sub-envs have their own scenarios: use .problems (one per sub-env)")
+        return first
+
+    @property
+    def problems(self) -> tuple | None:
+        """The N sub-envs' PathProblems in the current episodes (None before the first reset of random ones)."""
+        return None if self._problems is None else tuple(self._problems)
+
+    def _observe(self, problem) -> np.ndarray:
+        obs = self._observations.get(id(problem))
+        if obs is None:
+            obs = core.observe(problem)
+            if self._source.finite:  # a pool's problems live as long as the env: keep theirs
+                self._observations[id(problem)] = obs
+        return obs
 
     def _new_episodes(self) -> tuple[np.ndarray, dict[str, Any]]:
         if self._source.random_scenarios:
-            self._problem, self._obs = core.new_random_episode(self._source, self.np_random, self._bounds)
-        obs = np.repeat(self._obs[None], self.num_envs, axis=0)  # (N, 122) a new array
-        info = core.reset_info(self._problem)
+            if self.shared_scenario:
+                picks = [self._source.pick(self.np_random)] * self.num_envs
+            else:
+                picks = [self._source.pick(rng) for rng in self._rngs]  # N streams, one draw each
+            for _, problem in picks[: 1 if self.shared_scenario else None]:
+                self._source.check_bounds(problem, self._bounds)
+            self._index = np.array([i for i, _ in picks], dtype=np.int64)
+            self._problems = [p for _, p in picks]
+        obs = np.stack([self._observe(p) for p in self._problems])  # (N, 122) a new array
+        infos_each = [core.reset_info(p) for p in self._problems]
         every = np.ones(self.num_envs, bool)
+        scenario = np.empty(self.num_envs, dtype=object)
+        scenario[:] = [info["scenario"] for info in infos_each]
         infos = {
-            "scenario": np.full(self.num_envs, info["scenario"], dtype=object), "_scenario": every,
-            "witness": np.repeat(info["witness"][None], self.num_envs, axis=0), "_witness": every.copy(),
+            "scenario": scenario, "_scenario": every,
+            "witness": np.stack([info["witness"] for info in infos_each]), "_witness": every.copy(),
         }
         return obs, infos
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
+        seeds = None
+        if isinstance(seed, (list, tuple)):
+            if len(seed) != self.num_envs or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool)
+                                                     for s in seed):
+                raise ValueError(f"seed must be an int, None or a list of {self.num_envs} ints; got {seed!r}")
+            seeds = [int(s) for s in seed]
+            seed = seeds[0]
         super().reset(seed=seed)  # seeds self.np_random
+        if self._source.random_scenarios and not self.shared_scenario:
+            if seeds is None and seed is not None:
+                seeds = [seed + i for i in range(self.num_envs)]
+            if seeds is not None:
+                self._rngs = [seeding.np_random(s)[0] for s in seeds]
+            elif self._rngs is None:
+                self._rngs = [seeding.np_random(int(s))[0] for s in self.np_random.integers(2**31, size=self.num_envs)]
         self._last = None
         return self._new_episodes()
 
+    def _evaluate(self, weights: np.ndarray, details: bool):
+        """(PathResult, fitness bounds (N,)) of the N rows, each on its sub-env's problem, in one call."""
+        first = self._problems[0]
+        if all(p is first for p in self._problems):
+            return first.evaluate(weights, details=details), first.fitness_bound()
+        if self._source.finite:  # a pool: rows index its problems
+            if self._batch is None:
+                self._batch = ScenarioBatch(self._source.problems())
+            index = self._index
+        else:  # newly generated scenarios: a batch of this step's distinct problems
+            distinct = {id(p): p for p in self._problems}
+            position = {key: i for i, key in enumerate(distinct)}
+            self._batch = ScenarioBatch(list(distinct.values()))
+            index = np.array([position[id(p)] for p in self._problems], dtype=np.int64)
+        result = self._batch.evaluate(weights, index, details=details)
+        return result, self._batch.fitness_bounds()[index]
+
     def step(self, actions):
-        if self._problem is None:
+        if self._problems is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions must have shape {self.action_space.shape}; got shape {actions.shape}")
         weights, clipped = _spaces.action_to_weights(actions, self._action_kind, *self._bounds)  # (N, 16), (N,)
         details = self.return_details or self.render_mode is not None
-        result = self._problem.evaluate(weights, details=details)  # one batched call
-        step_infos = core.result_infos(result, weights, clipped, details, self._problem.fitness_bound())
+        result, bounds = self._evaluate(weights, details)  # one batched call
+        step_infos = core.result_infos(result, weights, clipped, details, bounds)
         rewards = core.reward(step_infos, self.reward)  # (N,)
         if self.render_mode is not None:
             self._last = {
-                "problem": self._problem,
+                "problems": list(self._problems),
                 "weights": step_infos["weights"],
                 "poses": step_infos["path"],
                 "joints": step_infos["joints"],
@@ -135,7 +218,7 @@ class PathVectorEnv(VectorEnv):
             if not self.return_details:
                 for key in ("path", "joints", "torques", "times"):
                     del step_infos[key]
-        ended = np.repeat(self._obs[None], self.num_envs, axis=0)  # (N, 122) a new array
+        ended = np.stack([self._observe(p) for p in self._problems])  # (N, 122) a new array
         final_obs = np.empty(self.num_envs, dtype=object)  # Gymnasium's layout: one array per sub-env
         for i in range(self.num_envs):  # object-array fill (numpy would broadcast a list of rows)
             final_obs[i] = ended[i]
@@ -153,19 +236,19 @@ class PathVectorEnv(VectorEnv):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; make the env with render_mode='rgb_array'")
             return None
-        if self._problem is None:
+        if self._problems is None:
             raise gym.error.ResetNeeded("call reset() before render()")
         if self._renderer is None:
             from nurbs_env.envs.scene_renderer import SceneRenderer
 
             self._renderer = SceneRenderer(self.render_mode, fps=self.metadata["render_fps"])
         if self._last is None:
-            frame = self._renderer.render(self._problem, None)
-            return tuple(frame.copy() for _ in range(self.num_envs))
+            return tuple(self._renderer.render(p, None).copy() for p in self._problems)
         last = self._last
-        keys = [key for key in last if key != "problem"]
+        keys = [key for key in last if key != "problems"]
         return tuple(
-            self._renderer.render(last["problem"], {key: last[key][i] for key in keys}) for i in range(self.num_envs)
+            self._renderer.render(problem, {key: last[key][i] for key in keys})
+            for i, problem in enumerate(last["problems"])
         )
 
     def close_extras(self, **kwargs: Any) -> None:
