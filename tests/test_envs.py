@@ -253,21 +253,23 @@ def test_same_seed_same_observations_and_rewards():
 
 @pytest.mark.parametrize("env_id", ["nurbs_env/KR15Obstacle-v0", "nurbs_env/KR15Random-v0"])
 def test_vector_env_equals_n_scalar_envs(env_id):
-    n = 5
+    random = env_id.endswith("Random-v0")
+    n = 3 if random else 5  # random: every sub-env generates its own scenario (seconds each)
     venv = gym.make_vec(env_id, num_envs=n)
     assert isinstance(venv.unwrapped, PathVectorEnv)
     assert venv.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
     assert venv.action_space.shape == (n, 16) and venv.observation_space.shape == (n, 122)
     rng = np.random.default_rng(11)
     actions = rng.uniform(-1.2, 1.2, (n, 16)).astype(np.float32)  # some clipped
-    obs, _ = venv.reset(seed=5)
+    seed = 2 if random else 5  # random: seeds 2-4 generate fast
+    obs, _ = venv.reset(seed=seed)
     next_obs, rewards, terminations, truncations, infos = venv.step(actions)
     assert rewards.shape == (n,) and rewards.dtype == np.float64
     assert terminations.all() and not truncations.any()
     scalar = gym.make(env_id).unwrapped
     final = infos["final_info"]
     for i in range(n):
-        obs_i, _ = scalar.reset(seed=5)
+        obs_i, _ = scalar.reset(seed=seed + i if random else seed)  # sub-env i: the stream of seed s + i
         np.testing.assert_array_equal(obs[i], obs_i)
         np.testing.assert_array_equal(infos["final_obs"][i], obs_i)
         end_obs, reward, _, _, info = scalar.step(actions[i])
