@@ -16,6 +16,12 @@ points can reach; ``spec.reward_threshold`` stays None because the bound depends
 
 Each id has a scalar entry point (:class:`~nurbs_env.envs.path_env.PathEnv`) and a native vector
 entry point (:class:`~nurbs_env.envs.vector_env.PathVectorEnv`, used by ``gymnasium.make_vec``).
+With random scenarios or a pool (``scenario=[...]``, e.g. ``nurbs_env.scenarios.random_pool(64)``:
+seeded random scenarios generated once and cached on disk) every sub-env of the native vector env
+draws its own scenario from its own stream (``reset(seed=s)``: sub-env i as a scalar env reset with
+``seed=s + i``, as in the "sync" mode), and all N are evaluated in one call
+(:class:`~nurbs_env.scenario_batch.ScenarioBatch`); ``shared_scenario=True`` gives all N one scenario
+per step instead.
 Entry points are strings, so registering imports neither torch nor the physics.
 :func:`make_vec` is ``gymnasium.make_vec`` with SAME_STEP autoreset in the "sync" and "async" modes
 too (Gymnasium's default there, NEXT_STEP, would spend every other step of these one-step episodes

@@ -118,8 +118,11 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Vectorised
 
     ``gymnasium.make_vec(id, num_envs=N)`` builds :class:`~nurbs_env.envs.vector_env.PathVectorEnv`,
-    which evaluates all N actions in one batched call; :class:`~nurbs_env.envs.sb3_vec_env.PathSB3VecEnv`
-    offers the same to stable-baselines3.
+    which evaluates all N actions in one batched call, each sub-env on its own scenario (drawn from its
+    own stream: sub-env i as this env reset with ``seed=s + i``); :class:`~nurbs_env.envs.sb3_vec_env.PathSB3VecEnv`
+    offers the same to stable-baselines3. For many sub-envs of ``KR15Random-v0`` pass
+    ``scenario=nurbs_env.scenarios.random_pool(P)``: P seeded random scenarios, generated once (seconds
+    each, progress on stderr) and cached on disk, drawn from uniformly.
 
     ## Version History
 

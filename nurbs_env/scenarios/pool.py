@@ -18,6 +18,7 @@ scenario read back equals the one generated (the TOML numbers round-trip exactly
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import os
 import sys
 import time
@@ -105,12 +106,14 @@ def random_pool(size: int, seed: int = 0, *, robot=None, cache: bool = True, pro
 
 def _key(robot, settings: dict) -> str:
     """A folder name for everything that decides the pool's scenarios (not the count or the first seed)."""
-    from .. import __version__
-
+    try:
+        version = importlib.metadata.version("nurbs-env")
+    except importlib.metadata.PackageNotFoundError:  # a source tree that was not installed
+        version = "unknown"
     tables = (robot.joint_rotations, robot.joint_translations, robot.joint_limits, robot.flange)
     digest = hashlib.sha256()
     digest.update(repr(sorted((k, repr(v)) for k, v in settings.items())).encode())
-    digest.update(repr((getattr(robot, "name", ""), __version__)).encode())
+    digest.update(repr((getattr(robot, "name", ""), version)).encode())
     for t in tables:
         digest.update(t.detach().cpu().double().numpy().tobytes())
     return f"random-{digest.hexdigest()[:16]}"
