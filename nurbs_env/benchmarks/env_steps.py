@@ -96,7 +96,11 @@ def bench_env(
     if pool is not None:
         from ..scenarios import random_pool
 
-        kwargs["scenario"] = random_pool(pool, robot=robot.to(device="cpu", dtype=torch.float64))
+        from ..problem import PathProblem
+
+        # built once and shared by every env (a problem is a pure function): no env builds one inside the timing
+        scenarios = random_pool(pool, robot=robot.to(device="cpu", dtype=torch.float64))
+        kwargs["scenario"] = [PathProblem(s, robot=robot, dtype=dtype, device=device) for s in scenarios]
     rng = np.random.default_rng(seed)
     rows: list[BenchRow] = []
 

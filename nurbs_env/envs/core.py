@@ -51,8 +51,9 @@ class ProblemSource:
     Args:
         scenario: a Scenario, a built-in name ("paper-free", "paper-obstacle"), a TOML path, or a
             PathProblem to evaluate as it is (its robot, dtype and device; then ``robot`` must be
-            None and ``dtype``/``device`` are ignored); or a list/tuple of Scenarios, names or paths,
-            a pool from which every :meth:`draw` picks one uniformly (each problem built once);
+            None and ``dtype``/``device`` are ignored); or a list/tuple of Scenarios, names, paths or
+            PathProblems (used as they are, so several envs can share them), a pool from which every
+            :meth:`draw` picks one uniformly (each problem built once, on its first draw);
             None when ``random_scenarios`` is True.
         random_scenarios: draw a new scenario, ``random_scenario(rng, robot)``, at every :meth:`draw`.
         dtype, device: of the problem's tensors (default float64 on the CPU).
