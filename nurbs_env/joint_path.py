@@ -656,11 +656,29 @@ def compiled_joint_path(
     Returns:
         :class:`JointPath` and the sample poses (B, n, 7).
     """
-    tables = ScenarioTables.stack([curves.knots], [grid], [u_via], [via_joints], [branch])
+    tables = _single_tables(curves.knots, grid, u_via, via_joints, branch)
     scenario = np.zeros(curves.weights.shape[0], dtype=np.int64)
     return tabled_joint_path(robot, curves.control_points, curves.weights, int(curves.degree), tables, scenario,
                              max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol, damping=damping,
                              max_step=max_step, capacity=capacity)
+
+
+_SINGLE: dict[int, tuple] = {}  # id(grid) -> (weakref(grid), (knots, u_via, via_joints, branch), tables)
+
+
+def _single_tables(knots: Tensor, grid: TrackingGrid, u_via: Tensor, via_joints: Tensor,
+                   branch: int | None) -> ScenarioTables:
+    """The S = 1 tables of one scenario, built once per grid (a problem passes the same tensors at every call;
+    stacking them anew costs ~0.1 ms, a fifth of a small evaluation)."""
+    hit = _SINGLE.get(id(grid))
+    if hit is not None and hit[0]() is grid and all(a is b for a, b in zip(hit[1][:3], (knots, u_via, via_joints))) \
+            and hit[1][3] == branch:
+        return hit[2]
+    tables = ScenarioTables.stack([knots], [grid], [u_via], [via_joints], [branch])
+    for key in [k for k, v in _SINGLE.items() if v[0]() is None]:  # the entries of grids that are gone
+        del _SINGLE[key]
+    _SINGLE[id(grid)] = (weakref.ref(grid), (knots, u_via, via_joints, branch), tables)
+    return tables
 
 
 def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: int, tables: ScenarioTables,
