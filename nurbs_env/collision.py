@@ -26,6 +26,12 @@ consecutive configurations by adaptive bisection under a Lipschitz bound (see th
 :func:`samples_in_collision` turns the result into the per-sample collision verdicts of the paper's
 obstacle term.
 
+Compiled stage. On the CPU in float64 :func:`compiled_collisions` runs the whole check of a batch as one call of
+:func:`nurbs_env.kernels.arm_clearance.curve_collisions` (the motion clearance, the curve refinement with the
+curve's IK solved inside the kernel, the verdicts and the clearance; paths in parallel), with the same results as
+the torch functions here, which stay the reference and the path for CUDA, float32 and autograd. Its obstacles come
+as scenario tables (:class:`ObstacleTables`, :class:`CurveTables`) so that one batch may mix scenarios.
+
 Dtype and device follow the points (or the model); ``cylinders`` may be a tensor or any array-like and
 is converted. The kernels do not check for NaN (a NaN gives NaN in its own entries only); shapes and
 the obstacle table are validated at the public functions.
@@ -704,7 +710,8 @@ class ArmObstacleModel:
         the chord's own length (a curve that leaves the chord by more than the chord's length between
         two points of a path refined to joint steps of 0.2 rad is not a case the refined path allows).
         Zero-length motions in u (a self-motion at a via point, which is the straight joint motion,
-        and the rows' padding) are left as chords.
+        and the rows' padding) are left as chords. :func:`compiled_collisions` is the compiled counterpart
+        (the same rounds, the same points inserted).
 
         Args:
             joints: (B, m, dof) [rad] the joint path, chained (a refined joint path).

@@ -4,9 +4,18 @@ The compiled counterpart of :meth:`nurbs_env.collision.ArmObstacleModel.motion_c
 :func:`nurbs_env.collision.samples_in_collision`: the same closed-form segment distance with the same
 bisection where it is not exact, the same pruning of far capsule-cylinder pairs, and the same
 level-by-level Lipschitz bisection of each motion, with the same flags (the decisions of a level use the
-path's least clearance found before it, as the batched torch code does). The joint origins come from
-:func:`~nurbs_env.kernels.forward_kinematics.frames` (equal to ``Robot.joint_origins`` to 1e-13 m), so the
-results equal the torch path's to that order.
+path's least clearance found before it, as the batched torch code does). The joint origins are those of
+:func:`~nurbs_env.kernels.forward_kinematics.frames` (the same operations; equal to ``Robot.joint_origins`` to
+1e-13 m), so the results equal the torch path's to that order.
+
+:func:`curve_collisions` is the whole collision stage of :meth:`nurbs_env.problem.PathProblem.collisions` in one
+call: per path the motion clearance above, then the chord refinement of
+:meth:`~nurbs_env.collision.ArmObstacleModel.curve_clearance` (the curve's closed-form IK solved in the loop by
+:mod:`nurbs_env.kernels.joint_tracking`'s per-point functions, the rounds' decisions taken as the batched torch code
+takes them), the per-sample verdicts, the count k and the clearance. Per-scenario data come as tables with a leading
+scenario axis S (obstacles padded, with a count per scenario) and ``scenario (B,)``, so that a batch may mix
+scenarios. Pair distances use the closed form where it is exact and the bisection elsewhere
+(:func:`nurbs_env.collision.segment_cylinder_distance`), only where the pair could decide something.
 
 Obstacles are passed centred: rows ``(x0, y0, zc, r, hz)`` with ``zc = (z_min + z_max) / 2`` and
 ``hz = (z_max - z_min) / 2`` [m], computed as the torch code computes them.
@@ -19,7 +28,6 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .forward_kinematics import frames
 from .joint_tracking import _nearest_equivalent, _solve_at
 
 __all__ = ["curve_collisions", "motion_clearance", "samples_in_collision"]
@@ -96,7 +104,7 @@ def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _origins(rot, trans, q, R, p):
-    """The joint origins p (k+1, 3) of :func:`~nurbs_env.kernels.forward_kinematics.frames` (the same operations
+    """The joint origins p (k+1, 3) of :func:`nurbs_env.kernels.forward_kinematics.frames` (the same operations
     in the same order, so the same bits), with the rotations kept in registers (R unused)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     px, py, pz = 0.0, 0.0, 0.0
