@@ -57,14 +57,19 @@ def cartesian_distance(positions: Tensor) -> Tensor:
     return positions.diff(dim=1).norm(dim=-1).sum(dim=1)
 
 
+def penalty_weights(n_samples: int, max_iterations: int) -> tuple[float, float]:
+    """(f_ob per sample in collision, f_s where the IK failed): (1000 n, 10 n max_iterations) (Section 3.2)."""
+    return OBSTACLE_WEIGHT * n_samples, SINGULARITY_WEIGHT * n_samples * max_iterations
+
+
 def obstacle_penalty(collisions: Tensor, n_samples: int, dtype: torch.dtype) -> Tensor:
     """f_ob (Eqs. 21-22, Section 3.2): 1000 k n for k of the n samples in collision, (B,) -> (B,)."""
-    return OBSTACLE_WEIGHT * n_samples * collisions.to(dtype)
+    return penalty_weights(n_samples, 1)[0] * collisions.to(dtype)
 
 
 def singularity_penalty(failed: Tensor, n_samples: int, max_iterations: int, dtype: torch.dtype) -> Tensor:
     """f_s (Section 3.2): 10 n max_iterations where the IK failed anywhere on the path, else 0, (B,) -> (B,)."""
-    return (SINGULARITY_WEIGHT * n_samples * max_iterations) * failed.to(dtype)
+    return penalty_weights(n_samples, max_iterations)[1] * failed.to(dtype)
 
 
 def terms(travel_time: Tensor, joints: Tensor, positions: Tensor, collisions: Tensor, ik_failed: Tensor,

@@ -295,13 +295,23 @@ class PathProblem:
         jp, poses = self.joint_path(w, control_points)
         timing = self.timing(jp)
         collisions, clearance = self.collisions(jp, w, control_points)
-        feasible = self.ik_feasible(jp)
-        terms = self._cost_terms(jp, timing, collisions, feasible)
-        values = iter(terms.values())
-        total = next(values)
-        for value in values:  # f_t + f_q + f_dis + f_ob + f_s, in the order of Eq. 17
-            total = total + value
-        out = dict(weights=w, fitness=cost.fitness(total), cost=total, terms=terms,
+        refined = jp.refined
+        if _kernels.use_kernels(timing.duration, refined.joints, refined.positions):
+            from .kernels.segment_costs import path_costs  # the same values in one pass (bit-equal but f_q, f_dis)
+
+            values, feasible = path_costs(timing.duration, refined.joints, refined.positions, jp.converged,
+                                          jp.within_limits, jp.max_jump, collisions, self._cost_tables())
+            *values, total, fitness = values.unbind(0)  # (B,) each
+            terms = dict(zip(cost.TERMS, values, strict=True))
+        else:
+            feasible = self.ik_feasible(jp)
+            terms = self._cost_terms(jp, timing, collisions, feasible)
+            values = iter(terms.values())
+            total = next(values)
+            for value in values:  # f_t + f_q + f_dis + f_ob + f_s, in the order of Eq. 17
+                total = total + value
+            fitness = cost.fitness(total)
+        out = dict(weights=w, fitness=fitness, cost=total, terms=terms,
                    collisions=collisions, clearance=clearance, ik_converged=feasible)
         if details:
             out.update(self._details(jp, poses, timing, control_points))
@@ -417,6 +427,16 @@ class PathProblem:
         refined = jp.refined
         return cost.terms(timing.duration, refined.joints, refined.positions, collisions, ~feasible,
                           self.ik.max_iterations, n_samples=self.n_samples)
+
+    def _cost_tables(self) -> dict[str, np.ndarray]:
+        """The inputs of the compiled cost pass (:func:`nurbs_env.kernels.segment_costs.path_costs`) that depend on
+        the problem alone, one scenario row: ``jump_threshold`` (1,) [rad], ``penalties`` (1, 2). Built once."""
+        tables = self.__dict__.get("_tables")
+        if tables is None:
+            penalties = cost.penalty_weights(self.n_samples, self.ik.max_iterations)
+            tables = self._tables = {"jump_threshold": np.array([float(self.ik.jump_threshold)]),
+                                     "penalties": np.array([penalties], dtype=np.float64)}
+        return tables
 
     def _details(self, jp: JointPath, poses: Tensor, timing: Timing, control_points: Tensor) -> dict:
         """The trajectory at the samples and on the refined path (see :class:`PathResult`)."""

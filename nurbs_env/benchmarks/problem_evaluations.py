@@ -133,9 +133,11 @@ def stage_times(problem: PathProblem, weights: torch.Tensor, min_time: float = 0
 @contextlib.contextmanager
 def hot_stages_stubbed(problem: PathProblem, weights: torch.Tensor):
     """``problem`` with its hot stages replaced by their outputs for ``weights`` (instance attributes
-    shadow the methods): the joint path (its grid poses still computed, as the analytic path does),
-    the collision check and a ``"topp"`` time law, for each chunk of ``max_batch`` rows. What
-    ``evaluate(weights)`` then spends is the rest of the pipeline."""
+    shadow the methods): the joint path, the collision check and a ``"topp"`` time law, for each chunk
+    of ``max_batch`` rows. What ``evaluate(weights)`` then spends is the rest of the pipeline: the
+    weights check, the curve solve, the grid poses where the joint path takes them from torch (the
+    torch path's analytic IK; the compiled joint path evaluates its curve points inside its kernel),
+    the speed time law, the cost terms, the PathResult and the chunking."""
     w = problem.check_weights(weights)
     outputs = []  # the hot stages' outputs of each chunk, in the order evaluate takes them
     for chunk in w.split(problem.max_batch):
@@ -147,7 +149,8 @@ def hot_stages_stubbed(problem: PathProblem, weights: torch.Tensor):
     grid_basis = problem._grid_basis
 
     def joint_path(chunk, control_points):
-        _unit_quaternions(problem._nurbs.points_on(control_points, chunk, grid_basis))  # (B, n0, 7) grid poses
+        if problem.ik.method == "analytic" and not kernels.use_kernels(chunk, control_points, problem.via_joints):
+            _unit_quaternions(problem._nurbs.points_on(control_points, chunk, grid_basis))  # (B, n0, 7) grid poses
         current[0] = outputs[next(calls) % len(outputs)]
         return current[0][0]
 

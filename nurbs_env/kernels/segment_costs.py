@@ -1,9 +1,12 @@
 """The speed time law (Eq. 18, speed limits alone) and the path-length cost terms (Eqs. 19-20) as one pass
 over each joint path: what :func:`nurbs_env.path.segment_durations` and :func:`nurbs_env.cost.joint_distance` /
-:func:`~nurbs_env.cost.cartesian_distance` compute with several tensor passes.
+:func:`~nurbs_env.cost.cartesian_distance` compute with several tensor passes; and :func:`path_costs`, everything
+``PathProblem.evaluate`` computes after the time law and the collision check (f_s's verdict, the
+terms of Eq. 17, their sum and the fitness) as one call.
 
 Equal to the torch functions to rounding (the sums run in path order, torch's vectorised sums in another order:
-about 1e-15 relative). Parallel over the paths; float64 arrays, batch first.
+about 1e-15 relative); the penalties, the sum of the terms and the fitness bit-equal (the same operations in the
+same order). Parallel over the paths; float64 arrays, batch first.
 """
 
 from __future__ import annotations
@@ -12,9 +15,9 @@ import numpy as np
 import torch
 from numba import njit, prange
 
-from . import match_torch_threads
+from . import PARALLEL_MIN_ITEMS, match_torch_threads
 
-__all__ = ["path_lengths", "speed_timing"]
+__all__ = ["path_costs", "path_lengths", "speed_timing"]
 
 
 @njit(parallel=True, cache=True)
@@ -70,3 +73,87 @@ def path_lengths(joints: torch.Tensor, positions: torch.Tensor) -> tuple[torch.T
     _path_lengths(joints.contiguous().numpy(), positions.contiguous().numpy(),
                   joint_distance, cartesian_distance)
     return torch.from_numpy(joint_distance), torch.from_numpy(cartesian_distance)
+
+
+@njit(cache=True)
+def _row_costs(b, s, joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold, collisions,
+               penalties, values, feasible):
+    """Row b of :func:`path_costs` (scenario s): ``values[:, b]`` = f_t, f_q, f_dis, f_ob, f_s, f, fitness."""
+    m, dof = joints.shape[1], joints.shape[2]
+    f_q = 0.0
+    f_dis = 0.0
+    for i in range(m - 1):  # Eqs. 19-20, in the order of _path_lengths
+        for j in range(dof):
+            f_q += abs(joints[b, i + 1, j] - joints[b, i, j])
+        dx = positions[b, i + 1, 0] - positions[b, i, 0]
+        dy = positions[b, i + 1, 1] - positions[b, i, 1]
+        dz = positions[b, i + 1, 2] - positions[b, i, 2]
+        f_dis += np.sqrt(dx * dx + dy * dy + dz * dz)
+    ok = within_limits[b] and max_jump[b] <= jump_threshold[s]
+    for i in range(converged.shape[1]):
+        ok = ok and converged[b, i]
+    feasible[b] = ok
+    f_t = travel_time[b]
+    f_ob = penalties[s, 0] * float(collisions[b])
+    f_s = penalties[s, 1] * (0.0 if ok else 1.0)
+    f = f_t + f_q + f_dis + f_ob + f_s  # Eq. 17, left to right as PathProblem sums cost.terms
+    values[0, b] = f_t
+    values[1, b] = f_q
+    values[2, b] = f_dis
+    values[3, b] = f_ob
+    values[4, b] = f_s
+    values[5, b] = f
+    values[6, b] = 1.0 / (1.0 + f)  # Eq. 23
+
+
+@njit(parallel=True, cache=True)
+def _path_costs_parallel(scenario, joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold,
+                         collisions, penalties, values, feasible):
+    for b in prange(joints.shape[0]):
+        _row_costs(b, scenario[b], joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold,
+                   collisions, penalties, values, feasible)
+
+
+@njit(cache=True)
+def _path_costs_serial(scenario, joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold,
+                       collisions, penalties, values, feasible):
+    for b in range(joints.shape[0]):  # few paths: no thread-team launch (a few us, more than the work)
+        _row_costs(b, scenario[b], joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold,
+                   collisions, penalties, values, feasible)
+
+
+def path_costs(travel_time: torch.Tensor, joints: torch.Tensor, positions: torch.Tensor, converged: torch.Tensor,
+               within_limits: torch.Tensor, max_jump: torch.Tensor, collisions: torch.Tensor,
+               tables: dict[str, np.ndarray], scenario: np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eq. 17's terms, their sum and the fitness of B paths in one pass per path (float64 CPU tensors).
+
+    Args:
+        travel_time: (B,) f_t [s] from the time law.
+        joints: (B, m, dof) [rad] the refined joint paths (rows padded with their last point).
+        positions: (B, m, 3) [m] their flange positions.
+        converged: (B, n) bool, the iterative IK at the samples. within_limits: (B,) bool. max_jump: (B,) [rad].
+        collisions: (B,) int64 samples in collision.
+        tables: per scenario (S rows): ``jump_threshold`` (S,) [rad] (f_s where ``max_jump`` exceeds it) and
+            ``penalties`` (S, 2): f_ob per sample in collision (1000 n) and f_s (10 n max_iterations)
+            (:func:`nurbs_env.cost.penalty_weights`).
+        scenario: (B,) int64 each row's scenario (default: all 0).
+
+    Returns:
+        ``(values (7, B), feasible (B,) bool)``: rows f_t, f_q, f_dis, f_ob, f_s (the terms in the order of
+        :data:`nurbs_env.cost.TERMS`), their sum f and the fitness 1 / (1 + f); feasible as
+        ``PathProblem.ik_feasible`` (IK converged at every sample, within the ranges, no jump).
+    """
+    B = joints.shape[0]
+    if scenario is None:
+        scenario = np.zeros(B, dtype=np.int64)
+    values, feasible = np.empty((7, B)), np.empty(B, dtype=np.bool_)
+    c = np.ascontiguousarray  # no copy where the tensor is contiguous (as the joint path builds them)
+    args = (scenario, c(joints.numpy()), c(positions.numpy()), c(travel_time.numpy()), c(converged.numpy()),
+            c(within_limits.numpy()), c(max_jump.numpy()), tables["jump_threshold"], c(collisions.numpy()),
+            tables["penalties"], values, feasible)
+    if B < PARALLEL_MIN_ITEMS:
+        _path_costs_serial(*args)
+    else:
+        match_torch_threads(B)
+        _path_costs_parallel(*args)
+    return torch.from_numpy(values), torch.from_numpy(feasible)
