@@ -296,7 +296,7 @@ class PathProblem:
         timing = self.timing(jp)
         collisions, clearance = self.collisions(jp, w, control_points)
         refined = jp.refined
-        if _kernels.use_kernels(timing.duration, refined.joints, refined.positions):
+        if _kernels.use_kernels(timing.duration, refined.joints):  # positions and verdicts: of the same path
             from .kernels.segment_costs import path_costs  # the same values in one pass (bit-equal but f_q, f_dis)
 
             values, feasible = path_costs(timing.duration, refined.joints, refined.positions, jp.converged,

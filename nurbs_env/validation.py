@@ -65,11 +65,11 @@ def check_weights(weights, dim: int, bounds: tuple[np.ndarray, np.ndarray], dtyp
     name = "weights"
     weights = real_array(weights, name)
     given = tuple(weights.shape)
-    if weights.ndim == 1:
+    if len(given) == 1:
         weights = weights[None]
-    if weights.ndim != 2 or weights.shape[1] != dim or weights.shape[0] == 0:
+    if len(given) not in (1, 2) or given[-1] != dim or (len(given) == 2 and given[0] == 0):
         raise ValueError(f"{name} must have shape (B, {dim}) or ({dim},) with B >= 1; got shape {given}")
-    lo, hi = (float(b[0]) for b in bounds)
+    lo, hi = float(bounds[0][0]), float(bounds[1][0])
     # One pass for the common case: min and max inside the bounds (NaN fails both comparisons); the
     # diagnosis below runs only on failure. Float64 numpy input is checked before the (exact) conversion.
     if isinstance(weights, np.ndarray) and dtype == torch.float64:

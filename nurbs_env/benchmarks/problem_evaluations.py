@@ -12,11 +12,13 @@ dispatch; ``torch``: inside ``kernels.enabled(False)``) it prints:
   errors weighted alike): the fixed per-call overhead [ms] and the cost per weight vector [us];
 * the torch ops per call at batch 1 and 20: Python-level calls into torch (``TorchFunctionMode``,
   what the per-op overhead scales with) and the aten ops they dispatch, nested ones included;
-* the pipeline outside the hot stages: ``evaluate`` with the joint path (after its grid poses),
-  the collision check and a ``"topp"`` time law replaced by their precomputed outputs, i.e. the
-  weights check, the curve solve, the grid poses, the speed time law, the cost terms and the
-  PathResult (target: well under 0.15 ms at batch 1);
-* the paper's protocol: 40 batches of 20 (800 evaluations per PSO run).
+* the pipeline outside the hot stages ("rest"): ``evaluate`` with the joint path, the collision
+  check and a ``"topp"`` time law replaced by their precomputed outputs (:func:`hot_stages_stubbed`),
+  i.e. the weights check, the curve solve, the grid poses (where the torch joint path takes them;
+  the compiled one evaluates its curve inside its kernel), the speed time law, the cost terms, the
+  PathResult and the chunking (target: <= 0.15 ms at batch 1);
+* the paper's protocol: 40 batches of 20 (800 evaluations per PSO run);
+* per scenario, the headline figures of both paths side by side with issue 15's targets.
 
 Before the tables, the first-call cost of the kernels: the first ``evaluate`` of each scenario in a
 fresh process with an empty numba cache (everything compiled) and again with that cache written
@@ -344,23 +346,40 @@ def _scenario(name: str, overrides: dict, args: argparse.Namespace, rng: np.rand
         rows.append(headline("problem", f"{name}: peak memory of evaluate, batch {args.large}", peak / 2**20, "MB",
                              at_most=512))
 
-    best = paths[0]
-    for path in paths:
-        fig, tag = figures[path], f" ({path})"
-        target = (lambda value: value) if path == best else (lambda value: None)  # targets on the default path
-        if 1024 in fig.rate:
-            goal = 5000 if topp and name == "paper-free" else None if topp else \
-                25000 if name == "paper-free" else 12000 if name == "paper-obstacle" else None
-            rows.append(headline("problem", f"{name}: eval/s, batch 1024{tag}", fig.rate[1024], "1/s",
-                                 at_least=target(goal)))
-        rows.append(headline("problem", f"{name}: 800 evaluations (40 x 20){tag}", fig.protocol, "s",
-                             at_most=target(None if topp else 0.1)))
-        if 1 in fig.seconds:
-            rows.append(headline("problem", f"{name}: ms per call, batch 1{tag}", 1e3 * fig.seconds[1], "ms",
-                                 at_most=target(None if topp else BATCH1_TARGET_MS)))
-        rows.append(headline("problem", f"{name}: fixed overhead per call{tag}", 1e3 * fig.fit[0], "ms"))
-        rows.append(headline("problem", f"{name}: outside hot stages, batch 1{tag}", 1e3 * fig.overhead[1], "ms",
-                             at_most=target(OVERHEAD_TARGET_MS)))
+    specs = _headline_specs(name, topp, figures[paths[0]])
+    print(f"\n{name}: headline figures, {' beside '.join(paths)} (targets: issue 15, on the {paths[0]} path)")
+    print(f"  {'figure':<38}" + "".join(f"{path:>12}" for path in paths) + f"{'target':>12}  met")
+    for label, unit, value, bound, goal in specs:
+        values = [value(figures[path]) for path in paths]
+        met = "" if goal is None else ("yes" if (values[0] >= goal if bound == "at_least" else values[0] <= goal)
+                                       else "NO")
+        target = "" if goal is None else f"{'>=' if bound == 'at_least' else '<='} {goal:g}"
+        print(f"  {label + ' [' + unit + ']':<38}" + "".join(f"{v:>12.4g}" for v in values) + f"{target:>12}  {met}")
+        for path, v in zip(paths, values):
+            rows.append(headline("problem", f"{name}: {label} ({path})", v, unit,
+                                 **({bound: goal} if path == paths[0] and goal is not None else {})))
+
+
+def _headline_specs(name: str, topp: bool, fig: _Figures) -> list[tuple]:
+    """The headline figures of one scenario: (label, unit, value of a path's :class:`_Figures`, "at_least" or
+    "at_most", issue 15's goal or None)."""
+    rate_goal = (5000 if name == "paper-free" else None) if topp else \
+        25000 if name == "paper-free" else 12000 if name == "paper-obstacle" else None
+    specs = []
+    if 1024 in fig.rate:
+        specs.append(("eval/s, batch 1024", "1/s", lambda f: f.rate[1024], "at_least", rate_goal))
+    specs.append(("800 evaluations (40 x 20)", "s", lambda f: f.protocol, "at_most", None if topp else 0.1))
+    if 1 in fig.seconds:
+        specs.append(("per call, batch 1", "ms", lambda f: 1e3 * f.seconds[1], "at_most",
+                      None if topp else BATCH1_TARGET_MS))
+    specs += [
+        ("fixed overhead per call", "ms", lambda f: 1e3 * f.fit[0], "at_most", None),
+        ("per weight vector", "us", lambda f: 1e6 * f.fit[1], "at_most", None),
+        ("outside hot stages, batch 1", "ms", lambda f: 1e3 * f.overhead[1], "at_most", OVERHEAD_TARGET_MS),
+        ("outside hot stages, batch 20", "ms", lambda f: 1e3 * f.overhead[20], "at_most", None),
+        ("torch calls per evaluate, batch 1", "-", lambda f: f.ops[1][0], "at_most", None),
+    ]
+    return specs
 
 
 def run(args: argparse.Namespace) -> list[Headline]:

@@ -137,8 +137,8 @@ def use_kernels(*tensors: torch.Tensor) -> bool:
         return False
     if threading_layer() == "workqueue" and threading.current_thread() is not threading.main_thread():
         return False  # workqueue aborts on concurrent use: the kernels stay in the main thread
-    for t in tensors:
-        if t.device.type != "cpu" or t.requires_grad or (t.is_floating_point() and t.dtype != torch.float64):
+    for t in tensors:  # is_cpu and the dtype first: cheaper than t.device (a new object per access)
+        if not t.is_cpu or t.requires_grad or (t.dtype is not torch.float64 and t.is_floating_point()):
             return False
     return True
 

@@ -20,37 +20,54 @@ from . import PARALLEL_MIN_ITEMS, match_torch_threads
 __all__ = ["path_costs", "path_lengths", "speed_timing"]
 
 
+@njit(cache=True)
+def _speed_row(b, joints, velocity_limits, durations, total):
+    """Row b of :func:`speed_timing`: durations[b] (m-1,) and total[b]."""
+    m, dof = joints.shape[1], joints.shape[2]
+    s = 0.0
+    for i in range(m - 1):
+        t = 0.0
+        for j in range(dof):
+            x = abs(joints[b, i + 1, j] - joints[b, i, j]) / velocity_limits[j]
+            if x > t:
+                t = x
+        durations[b, i] = t
+        s += t
+    total[b] = s
+
+
 @njit(parallel=True, cache=True)
 def _speed_timing(joints, velocity_limits, durations, total):  # (B, m, dof), (dof,) -> (B, m-1), (B,)
-    B, m, dof = joints.shape
-    for b in prange(B):
-        s = 0.0
-        for i in range(m - 1):
-            t = 0.0
-            for j in range(dof):
-                x = abs(joints[b, i + 1, j] - joints[b, i, j]) / velocity_limits[j]
-                if x > t:
-                    t = x
-            durations[b, i] = t
-            s += t
-        total[b] = s
+    for b in prange(joints.shape[0]):
+        _speed_row(b, joints, velocity_limits, durations, total)
+
+
+@njit(cache=True)
+def _speed_timing_serial(joints, velocity_limits, durations, total):  # few paths: no thread-team launch
+    for b in range(joints.shape[0]):
+        _speed_row(b, joints, velocity_limits, durations, total)
+
+
+@njit(cache=True)
+def _row_lengths(b, joints, positions):
+    """(f_q, f_dis) of row b: summed absolute joint motion [rad] and Cartesian length [m], in path order."""
+    m, dof = joints.shape[1], joints.shape[2]
+    q = 0.0
+    c = 0.0
+    for i in range(m - 1):
+        for j in range(dof):
+            q += abs(joints[b, i + 1, j] - joints[b, i, j])
+        dx = positions[b, i + 1, 0] - positions[b, i, 0]
+        dy = positions[b, i + 1, 1] - positions[b, i, 1]
+        dz = positions[b, i + 1, 2] - positions[b, i, 2]
+        c += np.sqrt(dx * dx + dy * dy + dz * dz)
+    return q, c
 
 
 @njit(parallel=True, cache=True)
 def _path_lengths(joints, positions, joint_distance, cartesian_distance):  # (B, m, dof), (B, m, 3) -> (B,), (B,)
-    B, m, dof = joints.shape
-    for b in prange(B):
-        q = 0.0
-        c = 0.0
-        for i in range(m - 1):
-            for j in range(dof):
-                q += abs(joints[b, i + 1, j] - joints[b, i, j])
-            dx = positions[b, i + 1, 0] - positions[b, i, 0]
-            dy = positions[b, i + 1, 1] - positions[b, i, 1]
-            dz = positions[b, i + 1, 2] - positions[b, i, 2]
-            c += np.sqrt(dx * dx + dy * dy + dz * dz)
-        joint_distance[b] = q
-        cartesian_distance[b] = c
+    for b in prange(joints.shape[0]):
+        joint_distance[b], cartesian_distance[b] = _row_lengths(b, joints, positions)
 
 
 def speed_timing(joints: torch.Tensor, velocity_limits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -59,8 +76,11 @@ def speed_timing(joints: torch.Tensor, velocity_limits: torch.Tensor) -> tuple[t
     q = joints.contiguous().numpy()  # use_kernels: CPU float64, no gradient
     B, m, _ = q.shape
     durations, total = np.empty((B, max(m - 1, 0))), np.empty(B)
-    match_torch_threads(B)
-    _speed_timing(q, velocity_limits.contiguous().numpy(), durations, total)
+    if B < PARALLEL_MIN_ITEMS:
+        _speed_timing_serial(q, velocity_limits.contiguous().numpy(), durations, total)
+    else:
+        match_torch_threads(B)
+        _speed_timing(q, velocity_limits.contiguous().numpy(), durations, total)
     return torch.from_numpy(durations), torch.from_numpy(total)
 
 
@@ -79,16 +99,7 @@ def path_lengths(joints: torch.Tensor, positions: torch.Tensor) -> tuple[torch.T
 def _row_costs(b, s, joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold, collisions,
                penalties, values, feasible):
     """Row b of :func:`path_costs` (scenario s): ``values[:, b]`` = f_t, f_q, f_dis, f_ob, f_s, f, fitness."""
-    m, dof = joints.shape[1], joints.shape[2]
-    f_q = 0.0
-    f_dis = 0.0
-    for i in range(m - 1):  # Eqs. 19-20, in the order of _path_lengths
-        for j in range(dof):
-            f_q += abs(joints[b, i + 1, j] - joints[b, i, j])
-        dx = positions[b, i + 1, 0] - positions[b, i, 0]
-        dy = positions[b, i + 1, 1] - positions[b, i, 1]
-        dz = positions[b, i + 1, 2] - positions[b, i, 2]
-        f_dis += np.sqrt(dx * dx + dy * dy + dz * dz)
+    f_q, f_dis = _row_lengths(b, joints, positions)  # Eqs. 19-20
     ok = within_limits[b] and max_jump[b] <= jump_threshold[s]
     for i in range(converged.shape[1]):
         ok = ok and converged[b, i]
