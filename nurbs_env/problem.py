@@ -257,7 +257,9 @@ class PathProblem:
         The stages, each a public method: :meth:`curve` (the 16 x 16 solve) -> :meth:`joint_path`
         (the continuous IK solution, refined) -> :meth:`timing` (Eq. 18 over the refined path) ->
         :meth:`collisions` -> :meth:`cost_terms`. A batch larger than :attr:`max_batch` is evaluated
-        chunk by chunk (memory bounded by the chunk, results those of one call).
+        chunk by chunk (memory bounded by the chunk, results those of one call). With the compiled kernels
+        the cost terms, the verdict of :meth:`ik_feasible`, their sum and the fitness are one compiled pass
+        (:func:`nurbs_env.kernels.segment_costs.path_costs`).
 
         Args:
             weights: (B, 16) or (16,) NURBS weights inside ``bounds``, torch tensor or numpy array.
@@ -297,7 +299,7 @@ class PathProblem:
         collisions, clearance = self.collisions(jp, w, control_points)
         refined = jp.refined
         if _kernels.use_kernels(timing.duration, refined.joints):  # positions and verdicts: of the same path
-            from .kernels.segment_costs import path_costs  # the same values in one pass (bit-equal but f_q, f_dis)
+            from .kernels.segment_costs import path_costs  # the torch path's values (f_q, f_dis to rounding), one pass
 
             values, feasible = path_costs(timing.duration, refined.joints, refined.positions, jp.converged,
                                           jp.within_limits, jp.max_jump, collisions, self._cost_tables())
