@@ -629,12 +629,6 @@ class ArmObstacleModel:
         return MotionClearance(points=torch.from_numpy(points), segments=torch.from_numpy(segments),
                                configurations=torch.from_numpy(counts))
 
-    def _rows_clearance(self, joints: Tensor, rows: Tensor | None) -> MotionClearance:
-        """:meth:`motion_clearance` of joint paths (K, m, dof) that belong to the paths ``rows`` (K,) of a
-        :meth:`curve_clearance` call (None: those paths themselves, in order). A model whose obstacles differ
-        from path to path (:class:`nurbs_env.scenario_batch.ScenarioBatch`) overrides it."""
-        return self.motion_clearance(joints)
-
     def _refine(self, q0: Tensor, dq: Tensor, lipschitz: Tensor, lower: Tensor, upper: Tensor,
                 counts: Tensor) -> Tensor:
         """Certified minimum (F,) of the F = B (m-1) motions q0 + t dq, by batched bisection.
@@ -744,7 +738,7 @@ class ArmObstacleModel:
             raise ValueError(f"u must be a tensor of shape (B, m) = ({B}, {m}) and dtype {joints.dtype}; got "
                              + (f"{u.dtype} of shape {tuple(u.shape)}" if isinstance(u, Tensor) else type(u).__name__))
         if motion is None:
-            motion = self._rows_clearance(joints, None)
+            motion = self.motion_clearance(joints)
         if m == 1 or self.obstacles.shape[0] == 0:
             return motion
         k = len(self.reach)
@@ -796,7 +790,7 @@ class ArmObstacleModel:
             qj[:, fresh] = solve(rows.repeat_interleave(fresh.numel()), uj[:, fresh].reshape(-1),
                                  chord[:, fresh].reshape(-1, chord.shape[-1])).reshape(-1, fresh.numel(), chord.shape[-1])
             ends = torch.cat([q0[:, None], qj[:, 1::2], q1[:, None]], 1)  # (S', P+1, dof)
-            pieces = self._rows_clearance(ends, rows)  # (S', P+1) points, (S', P) segments
+            pieces = self.motion_clearance(ends)  # (S', P+1) points, (S', P) segments
             counts.add_(torch.bincount(rows, weights=(pieces.configurations - 2).to(torch.float64),
                                        minlength=B).to(counts.dtype))
             best.scatter_reduce_(0, rows, pieces.points.amin(dim=1), "amin")  # the least is exact
@@ -843,9 +837,9 @@ class ObstacleTables:
         if not models or not all(isinstance(m, ArmObstacleModel) for m in models):
             raise ValueError(f"models must be an ArmObstacleModel or a non-empty sequence of them; got {models!r}")
         first = models[0]
-        rot, trans, links, reach, _ = first._kernel_constants()
+        rot, trans, links, reach, _, _ = first._kernel_constants()
         for i, m in enumerate(models[1:], 1):
-            r2, t2, l2, re2, _ = m._kernel_constants()
+            r2, t2, l2, re2, _, _ = m._kernel_constants()
             same = (m.dof == first.dof and m.end_point == first.end_point and np.array_equal(l2, links)
                     and np.array_equal(re2, reach) and np.array_equal(r2, rot) and np.array_equal(t2, trans)
                     and (m.tolerance, m.graze, m.iterations) == (first.tolerance, first.graze, first.iterations))
@@ -855,7 +849,7 @@ class ObstacleTables:
         counts = np.array([m.obstacles.shape[0] for m in models], dtype=np.int64)
         cylinders = np.zeros((len(models), max(1, int(counts.max())), 5))
         for i, m in enumerate(models):
-            cylinders[i, : counts[i]] = m._kernel_constants()[4]
+            cylinders[i, : counts[i]] = m._kernel_constants()[4][0]
         radius = np.array([m.link_radius for m in models], dtype=np.float64)
         return cls(model=first, cylinders=cylinders, counts=counts, radius=radius)
 
@@ -954,7 +948,7 @@ def compiled_collisions(obstacles: ObstacleTables, joints: Tensor, sample_index:
             _MAX_CHORD_ROUNDS
         u_np = np.ascontiguousarray(u.detach().numpy())
         count_np = np.ascontiguousarray(count.numpy().astype(np.int64, copy=False))
-    rot, trans, links, reach, _ = model._kernel_constants()
+    rot, trans, links, reach, _, _ = model._kernel_constants()
     q = np.ascontiguousarray(joints.detach().numpy())
     index = np.ascontiguousarray(sample_index.numpy())
     points, segments = np.empty((B, m)), np.empty((B, m - 1))

@@ -297,6 +297,17 @@ class PathProblem:
         jp, poses = self.joint_path(w, control_points)
         timing = self.timing(jp)
         collisions, clearance = self.collisions(jp, w, control_points)
+        terms, total, fitness, feasible = self._costs(jp, timing, collisions)
+        out = dict(weights=w, fitness=fitness, cost=total, terms=terms,
+                   collisions=collisions, clearance=clearance, ik_converged=feasible)
+        if details:
+            out.update(self._details(jp, poses, timing, control_points))
+        return PathResult(**out)
+
+    def _costs(self, jp: JointPath, timing: Timing, collisions: Tensor) -> tuple[dict[str, Tensor], Tensor, Tensor,
+                                                                                Tensor]:
+        """(cost terms, cost f, fitness, IK-feasible) (B,) each, from the stages' outputs: one compiled pass on
+        the kernels' path, the torch terms summed in the order of Eq. 17 otherwise."""
         refined = jp.refined
         if _kernels.use_kernels(timing.duration, refined.joints):  # positions and verdicts: of the same path
             from .kernels.segment_costs import path_costs  # the torch path's values (f_q, f_dis to rounding), one pass
@@ -304,20 +315,14 @@ class PathProblem:
             values, feasible = path_costs(timing.duration, refined.joints, refined.positions, jp.converged,
                                           jp.within_limits, jp.max_jump, collisions, self._cost_tables())
             *values, total, fitness = values.unbind(0)  # (B,) each
-            terms = dict(zip(cost.TERMS, values, strict=True))
-        else:
-            feasible = self.ik_feasible(jp)
-            terms = self._cost_terms(jp, timing, collisions, feasible)
-            values = iter(terms.values())
-            total = next(values)
-            for value in values:  # f_t + f_q + f_dis + f_ob + f_s, in the order of Eq. 17
-                total = total + value
-            fitness = cost.fitness(total)
-        out = dict(weights=w, fitness=fitness, cost=total, terms=terms,
-                   collisions=collisions, clearance=clearance, ik_converged=feasible)
-        if details:
-            out.update(self._details(jp, poses, timing, control_points))
-        return PathResult(**out)
+            return dict(zip(cost.TERMS, values, strict=True)), total, fitness, feasible
+        feasible = self.ik_feasible(jp)
+        terms = self._cost_terms(jp, timing, collisions, feasible)
+        values = iter(terms.values())
+        total = next(values)
+        for value in values:  # f_t + f_q + f_dis + f_ob + f_s, in the order of Eq. 17
+            total = total + value
+        return terms, total, cost.fitness(total), feasible
 
     # ------------------------------------------------------------------ stages
 

@@ -28,17 +28,16 @@ tracking grids (singular via points add grid points), IK branch.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from . import cost
 from . import kernels as _kernels
-from .collision import ArmObstacleModel, MotionClearance, _centred, samples_in_collision
-from .joint_path import ScenarioTables, tabled_curve_solver, tabled_joint_path
+from .collision import CurveTables, ObstacleTables, compiled_collisions
+from .joint_path import ScenarioTables, tabled_joint_path
 from .nurbs import DEGREE
 from .problem import PathProblem, PathResult
 from .scenarios.scenario import Scenario
@@ -182,18 +181,11 @@ class ScenarioBatch:
                                       damping=ik.damping)
         timing = first.timing(jp)  # the time law is the batch's (checked shared)
         refined = jp.refined
-        model = _RowObstacles.of(first.collision_model, t["obstacles"], t["obstacle_count"], rows)
-        solve = tabled_curve_solver(first.robot, control_points, w, DEGREE, t["joint_path"], rows)
-        motion = model.curve_clearance(refined.joints, refined.u, solve, count=refined.count)
-        hit = samples_in_collision(motion.points, motion.segments, refined.sample_index)  # (B, n)
-        collisions, clearance = hit.sum(dim=1), motion.clearance
-        feasible = first.ik_feasible(jp)  # IK settings shared
-        terms = first._cost_terms(jp, timing, collisions, feasible)  # cost scales shared
-        values = iter(terms.values())
-        total = next(values)
-        for value in values:  # f_t + f_q + f_dis + f_ob + f_s, in the order of Eq. 17
-            total = total + value
-        out = dict(weights=w, fitness=cost.fitness(total), cost=total, terms=terms,
+        collisions, clearance, _ = compiled_collisions(
+            t["obstacles"], refined.joints, refined.sample_index, scenario=scen, u=refined.u, count=refined.count,
+            curves=t["curves"], control_points=control_points, weights=w)
+        terms, total, fitness, feasible = first._costs(jp, timing, collisions)  # cost scales shared
+        out = dict(weights=w, fitness=fitness, cost=total, terms=terms,
                    collisions=collisions, clearance=clearance, ik_converged=feasible)
         if details:
             out.update(first._details(jp, poses, timing, control_points))
@@ -230,18 +222,15 @@ class ScenarioBatch:
         """The kernels' tables of the S scenarios (built once)."""
         if self._tables is None:
             ps = self.problems
-            centred = [torch.stack(_centred(p.obstacles), dim=-1) for p in ps]  # (M_s, 5) x0, y0, zc, r, hz
-            count = np.array([c.shape[0] for c in centred], dtype=np.int64)
-            obstacles = np.zeros((len(ps), max(int(count.max()), 1), 5))
-            for s, c in enumerate(centred):  # S scenarios, once
-                obstacles[s, : c.shape[0]] = c.numpy()
             self._tables = dict(
                 maps=torch.stack([p._nurbs.control_map for p in ps]),  # (S, m, m D)
                 knots=torch.stack([p._nurbs.knots for p in ps]),  # (S, m + p + 1)
                 joint_path=ScenarioTables.stack([p._nurbs.knots for p in ps], [p._grid for p in ps],
                                                 [p.u_via for p in ps], [p.via_joints for p in ps],
                                                 [p._branch for p in ps]),
-                obstacles=obstacles, obstacle_count=count,
+                obstacles=ObstacleTables.build([p.collision_model for p in ps]),
+                curves=CurveTables.build(ps[0].robot, [p._nurbs.knots for p in ps], DEGREE, [p.u_via for p in ps],
+                                         [p.via_joints for p in ps], [p._branch for p in ps]),
             )
         return self._tables
 
@@ -277,29 +266,3 @@ class ScenarioBatch:
                     raise ValueError(f"problems[{i}] ({p.scenario.name!r}) differs from problems[0] "
                                      f"({first.scenario.name!r}) in its {key}: a ScenarioBatch's scenarios must "
                                      "share it (see nurbs_env.scenario_batch)")
-
-
-@dataclass(frozen=True, eq=False)
-class _RowObstacles(ArmObstacleModel):
-    """An arm model whose obstacles differ from path to path: path b among the obstacles of table row
-    ``row_scenario[b]`` (compiled kernel only: CPU float64)."""
-
-    table: np.ndarray | None = None  # (S, M, 5) centred cylinders (x0, y0, zc, r, hz), padded
-    table_count: np.ndarray | None = None  # (S,) int64 obstacles per scenario
-    row_scenario: np.ndarray | None = None  # (B,) int64
-
-    @classmethod
-    def of(cls, model: ArmObstacleModel, table: np.ndarray, count: np.ndarray, rows: np.ndarray) -> _RowObstacles:
-        shared = {f.name: getattr(model, f.name) for f in fields(ArmObstacleModel)}
-        # any non-empty obstacles tell curve_clearance to look (rows without obstacles come back +inf)
-        shared["obstacles"] = model.obstacles.new_zeros(int(count.max() > 0), 5)
-        out = cls(**shared, table=table, table_count=count, row_scenario=rows)
-        rot, trans, links, reach, _, _ = model._kernel_constants()
-        object.__setattr__(out, "_kernel_arrays", (rot, trans, links, reach, table, count))
-        return out
-
-    def _rows_clearance(self, joints: Tensor, rows: Tensor | None) -> MotionClearance:
-        scenario = self.row_scenario if rows is None else self.row_scenario[rows.numpy()]
-        if joints.shape[1] < 2:
-            raise ValueError(f"joints must have m >= 2 configurations per path; got shape {tuple(joints.shape)}")
-        return self._motion_clearance_kernel(joints, scenario)
