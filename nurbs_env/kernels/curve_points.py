@@ -15,7 +15,7 @@ from numba import njit
 __all__ = ["curve_pose", "knot_span"]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def knot_span(knots, u, degree, n_control):
     """The span s with knots[s] <= u < knots[s + 1], clamped to [degree, n_control - 1] (``searchsorted`` right)."""
     lo, hi = 0, knots.shape[0]
@@ -28,7 +28,7 @@ def knot_span(knots, u, degree, n_control):
     return min(max(lo - 1, degree), n_control - 1)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def curve_pose(control_points, weights, knots, degree, u, out, scratch):
     """out (D,): the curve C(u) of one path, its quaternion part (out[3:7]) normalised.
 

@@ -34,7 +34,7 @@ A, B5, C = 3, 4, 5  # the wrist joints (0-based)
 MAX_PIECES = 16  # new points per split at most (steps of 0.6 max_step, clamped as the torch work list)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _reference(u, u_via, via_joints, out):
     """out (dof,): the via joints interpolated linearly in u (:func:`nurbs_env.path.interpolate_joints`)."""
     K = u_via.shape[0]
@@ -52,7 +52,7 @@ def _reference(u, u_via, via_joints, out):
         out[j] = via_joints[k - 1, j] * (1.0 - t) + via_joints[k, j] * t
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, scratch, q):
     """The curve pose (7,) at u and its closed-form solution q (6,) (scratch: (4, max(6, degree + 1)))."""
     curve_pose(cp, w, knots, degree, u, pose, scratch[1:, : degree + 1])
@@ -61,7 +61,7 @@ def _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol
     solve_pose(pose, q_ref, g, branch, limits, tol, q)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _nearest_equivalent(q0, q1, out):
     """out (6,): the equivalent of q1 (wrist flip, 2 pi turns) nearest q0 in L1 (as the torch chaining)."""
     cost_same = 0.0
@@ -76,7 +76,7 @@ def _nearest_equivalent(q0, q1, out):
         out[j] = q0[j] + (df if flip else d)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _differences(a, b, j):
     """Joint j's change from a to b and to b's wrist flip, less their nearest whole turns (none on joint 5)."""
     d = b - a
@@ -87,7 +87,7 @@ def _differences(a, b, j):
     return d, df
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _split_singular(q, q4_neighbour, tol, out):
     """out (6,): q with a singular wrist (|sin q5| < tol) split by the neighbour's q4 (resplit_singular_wrists)."""
     for j in range(6):
@@ -98,7 +98,7 @@ def _split_singular(q, q4_neighbour, tol, out):
         out[C] = q[C] + keep
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _passes_pole(raw0, raw1):
     """The wrist pole lies beside the segment, nearer than its length (joint_path._passes_near_wrist_pole)."""
     s0, s1 = math.sin(raw0[B5]), math.sin(raw1[B5])
@@ -110,7 +110,7 @@ def _passes_pole(raw0, raw1):
     return t > 0 and t < 1 and ex * ex + ey * ey < length_sq
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _ambiguous(u0, u1, raw0, raw1, side0, side1, max_step, tol, min_du, p0, p1, eq):
     """(flag, step): the segment needs refining; its chained step [rad] (p0, p1, eq (6,) scratch)."""
     _split_singular(raw0, raw1[A], tol, p0)
@@ -123,7 +123,7 @@ def _ambiguous(u0, u1, raw0, raw1, side0, side1, max_step, tol, min_du, p0, p1, 
     return (step > max_step or pole) and (u1 - u0 > min_du), step
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _chain(raw, side, count, tol, out):
     """out (count, 6): the chained joints of a row of closed-form solutions (continuous_joint_path after
     resplit_singular_wrists)."""
@@ -169,7 +169,7 @@ def _chain(raw, side, count, tol, out):
             out[i, j] = cur - TWO_PI * shifts[j]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _remainder(a, b):
     """torch.remainder for floats (the sign of b)."""
     r = np.fmod(a, b)
@@ -178,7 +178,7 @@ def _remainder(a, b):
     return r
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, limits, tol, margin, iterations,
               lo, hi):
     """lo, hi (6,) out: each joint's extremes along the continuous path (joint_path.continuous_extremes)."""
@@ -239,7 +239,7 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
                 lo[j] = -top
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
                max_step, max_rounds, min_du, cap, U, Q, X, side_row, sample_row, sample_poses):
     """The refined row of one path (before the chain); returns its point count, or -1 past ``cap`` points."""
@@ -319,7 +319,7 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     return count
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
           max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
           rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed):
@@ -385,7 +385,7 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
         s += 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _outputs(Bn, grid_sample, cap):
     """The output arrays of :func:`track_paths`."""
     n = 0
@@ -397,7 +397,7 @@ def _outputs(Bn, grid_sample, cap):
             np.zeros((Bn, n), dtype=np.bool_))
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
                 max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange,
                 pos_tol, rot_tol, cap):
@@ -430,7 +430,7 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, v
     return U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pad_rows(U, Q, X, SM, count, width):
     """The rows cut to ``width`` points, each padded with its last point: U (B, width), Q (B, width, 6),
     X (B, width, 3), self_motion (B, width - 1)."""
@@ -451,7 +451,7 @@ def pad_rows(U, Q, X, SM, count, width):
     return u, q, x, sm
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def solve_on_curves(cps, ws, knots, degree, rows, u, near, u_via, via_joints, g, branch, limits, tol):
     """(K, 6) [rad]: the closed form at the curves' poses ``(rows[k], u[k])``, each the equivalent (wrist flip,
     2 pi turns) nearest ``near[k]``: :meth:`nurbs_env.problem.PathProblem.curve_solver` as one kernel.

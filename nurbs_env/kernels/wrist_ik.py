@@ -41,12 +41,12 @@ def geometry_constants(geo) -> np.ndarray:
     return np.array(values, dtype=np.float64)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _wrap(x):
     return x - TWO_PI * math.floor((x + math.pi) * INV_TWO_PI)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def quaternion_matrix(w, x, y, z, R):
     """R (3, 3) out: the rotation of the quaternion (w, x, y, z), as
     :func:`nurbs_env.rotations.quaternion_to_matrix`."""
@@ -59,7 +59,7 @@ def quaternion_matrix(w, x, y, z, R):
     R[2, 0], R[2, 1], R[2, 2] = xz - wy, yz + wx, 1.0 - xx - yy
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _column(r0, r1, r2, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
     """Column entries (M_0c, M_1c, M_2c) of M = RotX(alpha3)^T Rz(q23)^T RotX(pi/2)^T Rz(q1)^T RotX(alpha0)^T R
     from the rotation's column (r0, r1, r2)."""
@@ -75,7 +75,7 @@ def _column(r0, r1, r2, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
     return l0, ca3 * l1 + sa3 * k2, -sa3 * l1 + ca3 * k2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _wrist_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
     m00, m10, _ = _column(r00, r10, r20, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3)
     m01, m11, _ = _column(r01, r11, r21, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3)
@@ -83,7 +83,7 @@ def _wrist_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22, ca0, sa0, c1, s1,
     return m00, m01, m02, m10, m11, m12, m22
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
     """One branch of the closed form at one pose; returns whether the wrist centre is in reach.
 
@@ -147,7 +147,7 @@ def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
     return reach
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def nearest_solve(pose, q_ref, g, limits, tol, out):
     """The closed-form solution nearest ``q_ref`` (6,) within ``limits`` (2, 6) (unit weights), as
     :func:`~nurbs_env.robots.analytic_ik.nearest_solution`; ``q_ref`` where none fits. Returns whether one fits."""
@@ -192,7 +192,7 @@ def nearest_solve(pose, q_ref, g, limits, tol, out):
     return found
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def solve_pose(pose, q_ref, g, branch, limits, tol, out):
     """``branch`` (0..7) of the closed form at ``pose`` with the free angles from ``q_ref``, or (branch < 0) the
     solution nearest ``q_ref`` within ``limits``."""
@@ -203,7 +203,7 @@ def solve_pose(pose, q_ref, g, branch, limits, tol, out):
                      q_ref[0], q_ref[3], tol, out)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def closed_form_batch(poses, q_ref, g, branch, limits, tol):
     """(K, 6) [rad]: :func:`solve_pose` of poses (K, 7) with references q_ref (K, 6), in parallel."""
     K = poses.shape[0]
