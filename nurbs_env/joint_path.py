@@ -609,7 +609,7 @@ def compiled_joint_path(
     Returns:
         :class:`JointPath` and the sample poses (B, n, 7).
     """
-    from .kernels.joint_tracking import pad_rows, track_paths
+    from .kernels.joint_tracking import track_paths
 
     arm = _arm(robot)
     cps = np.ascontiguousarray(curves.control_points.detach().numpy())
@@ -620,7 +620,7 @@ def compiled_joint_path(
     kernels.match_torch_threads(cps.shape[0], min_items=2)  # ~0.1 ms per path: a second thread pays from 2 paths
     cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
-        U, Q, X, SM, count, sample_index, within, max_jump, poses, passed = track_paths(
+        u, q, x, sm, count, sample_index, within, max_jump, poses, passed, at_samples = track_paths(
             cps, ws, curves.knots.numpy(), int(curves.degree), grid_u, grid_side, grid_sample, u_via.numpy(),
             np.ascontiguousarray(via_joints.numpy()), arm["geometry"], -1 if branch is None else int(branch),
             arm["limits"], math.sqrt(eps), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL,
@@ -628,8 +628,6 @@ def compiled_joint_path(
         if count.min() >= 0:
             break
         cap *= 4  # some row needs more room: the whole batch again (rows are independent, results the same)
-    u, q, x, sm = pad_rows(U, Q, X, SM, count, int(count.max()))
-    at_samples = np.take_along_axis(q, sample_index[..., None], 1)  # (B, n, dof)
     converged, iterations = torch.from_numpy(passed), torch.zeros(passed.shape, dtype=torch.int64)
     at_samples, poses = torch.from_numpy(at_samples), torch.from_numpy(poses)
     if not passed.all():

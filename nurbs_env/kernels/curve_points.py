@@ -15,7 +15,7 @@ from numba import njit
 __all__ = ["curve_pose", "knot_span"]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def knot_span(knots, u, degree, n_control):
     """The span s with knots[s] <= u < knots[s + 1], clamped to [degree, n_control - 1] (``searchsorted`` right)."""
     lo, hi = 0, knots.shape[0]
@@ -28,7 +28,7 @@ def knot_span(knots, u, degree, n_control):
     return min(max(lo - 1, degree), n_control - 1)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def curve_pose(control_points, weights, knots, degree, u, out, scratch):
     """out (D,): the curve C(u) of one path, its quaternion part (out[3:7]) normalised.
 
@@ -39,26 +39,26 @@ def curve_pose(control_points, weights, knots, degree, u, out, scratch):
         degree: p.
         u: parameter in [knots[p], knots[m]].
         out: (D,) out.
-        scratch: (3, degree + 1) work space.
+        scratch: (3, degree + 1) work space (or larger).
     """
     m, D = control_points.shape
     span = knot_span(knots, u, degree, m)
-    basis, left, right = scratch[0], scratch[1], scratch[2]
-    basis[0] = 1.0
+    # rows of scratch: the basis functions, left and right (indexed in place: a view costs refcount atomics)
+    scratch[0, 0] = 1.0
     for j in range(1, degree + 1):
-        left[j] = u - knots[span + 1 - j]
-        right[j] = knots[span + j] - u
+        scratch[1, j] = u - knots[span + 1 - j]
+        scratch[2, j] = knots[span + j] - u
         saved = 0.0
         for r in range(j):
-            temp = basis[r] / (right[r + 1] + left[j - r])
-            basis[r] = saved + right[r + 1] * temp
-            saved = left[j - r] * temp
-        basis[j] = saved
+            temp = scratch[0, r] / (scratch[2, r + 1] + scratch[1, j - r])
+            scratch[0, r] = saved + scratch[2, r + 1] * temp
+            saved = scratch[1, j - r] * temp
+        scratch[0, j] = saved
     total = 0.0
     for d in range(D):
         out[d] = 0.0
     for j in range(degree + 1):
-        wb = basis[j] * weights[span - degree + j]
+        wb = scratch[0, j] * weights[span - degree + j]
         total += wb
         for d in range(D):
             out[d] += wb * control_points[span - degree + j, d]

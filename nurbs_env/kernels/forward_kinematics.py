@@ -35,7 +35,7 @@ def arm_constants(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return arr(robot.joint_rotations), arr(robot.joint_translations), arr(robot.flange)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def frames(rot, trans, q, R, p):
     """World rotation and origin of every joint frame, after its joint's rotation.
 
@@ -69,7 +69,7 @@ def frames(rot, trans, q, R, p):
             R[j + 1, a, 1] = -s * x + c * y
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def flange_pose(R, p, flange, out):
     """out (4, 4) = [R[-1], p[-1]; 0, 1] @ flange: the pose of ``Robot.fk`` from :func:`frames`' output."""
     d = R.shape[0] - 1
@@ -85,7 +85,7 @@ def flange_pose(R, p, flange, out):
     out[3, 3] = 1.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def jacobian(R, p, tip, J):
     """Geometric Jacobian at the point ``tip`` (3,) [m] (the flange origin for ``Robot.jacobian``).
 

@@ -9,8 +9,8 @@ turns), the continuous extremes (golden-section searches), the wrap into the joi
 largest step, and the iteration-0 test of the iterative IK at the samples. Paths run in parallel (``prange``).
 
 :func:`track_paths` writes rows of a fixed capacity; a path that needs more points reports -1 and the caller
-runs again with more room (:func:`nurbs_env.joint_path.compiled_joint_path`). :func:`pad_rows` then cuts the
-rows to the widest one and pads each with its last point.
+runs again with more room (:func:`nurbs_env.joint_path.compiled_joint_path`); else the rows are cut to the widest
+one, each padded with its last point.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from .curve_points import curve_pose
 from .forward_kinematics import flange_pose, frames
 from .wrist_ik import quaternion_matrix, solve_pose
 
-__all__ = ["pad_rows", "solve_on_curves", "track_paths"]
+__all__ = ["solve_on_curves", "track_paths"]
 
 TWO_PI = 2.0 * math.pi
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
@@ -34,7 +34,7 @@ A, B5, C = 3, 4, 5  # the wrist joints (0-based)
 MAX_PIECES = 16  # new points per split at most (steps of 0.6 max_step, clamped as the torch work list)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 def _reference(u, u_via, via_joints, out):
     """out (dof,): the via joints interpolated linearly in u (:func:`nurbs_env.path.interpolate_joints`)."""
     K = u_via.shape[0]
@@ -52,16 +52,16 @@ def _reference(u, u_via, via_joints, out):
         out[j] = via_joints[k - 1, j] * (1.0 - t) + via_joints[k, j] * t
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, scratch, q):
-    """The curve pose (7,) at u and its closed-form solution q (6,) (scratch: (4, max(6, degree + 1)))."""
-    curve_pose(cp, w, knots, degree, u, pose, scratch[1:, : degree + 1])
-    q_ref = scratch[0, :6]
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, q, work):
+    """The curve pose (7,) at u and its closed-form solution q (6,) (basis: (3, degree + 1) or larger, q_ref (6,),
+    work (5, 6): work space)."""
+    curve_pose(cp, w, knots, degree, u, pose, basis)
     _reference(u, u_via, via_joints, q_ref)
-    solve_pose(pose, q_ref, g, branch, limits, tol, q)
+    solve_pose(pose, q_ref, g, branch, limits, tol, q, work)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 def _nearest_equivalent(q0, q1, out):
     """out (6,): the equivalent of q1 (wrist flip, 2 pi turns) nearest q0 in L1 (as the torch chaining)."""
     cost_same = 0.0
@@ -76,7 +76,7 @@ def _nearest_equivalent(q0, q1, out):
         out[j] = q0[j] + (df if flip else d)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 def _differences(a, b, j):
     """Joint j's change from a to b and to b's wrist flip, less their nearest whole turns (none on joint 5)."""
     d = b - a
@@ -87,60 +87,81 @@ def _differences(a, b, j):
     return d, df
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _split_singular(q, q4_neighbour, tol, out):
-    """out (6,): q with a singular wrist (|sin q5| < tol) split by the neighbour's q4 (resplit_singular_wrists)."""
+# Per point of a row, its wrist's trigonometry (computed once, read by every segment the point bounds):
+S5, C5, VX, VY = 0, 1, 2, 3  # sin q5, cos q5, and the wrist axis' projection sin q5 (cos q4, sin q4)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _wrist_trig(raw, i, trig):
+    """trig[i] (4,): :data:`S5`, :data:`C5`, :data:`VX`, :data:`VY` of the solution raw[i]."""
+    s5 = math.sin(raw[i, B5])
+    trig[i, S5] = s5
+    trig[i, C5] = math.cos(raw[i, B5])
+    trig[i, VX] = s5 * math.cos(raw[i, A])
+    trig[i, VY] = s5 * math.sin(raw[i, A])
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _split_singular(raw, i, trig, q4_neighbour, tol, out):
+    """out (6,): raw[i] with a singular wrist (|sin q5| < tol) split by the neighbour's q4
+    (resplit_singular_wrists); trig: :func:`_wrist_trig` of the rows."""
     for j in range(6):
-        out[j] = q[j]
-    if abs(math.sin(q[B5])) < tol:
-        keep = q4_neighbour - q[A] if math.cos(q[B5]) < 0 else q[A] - q4_neighbour
+        out[j] = raw[i, j]
+    if abs(trig[i, S5]) < tol:
+        keep = q4_neighbour - raw[i, A] if trig[i, C5] < 0 else raw[i, A] - q4_neighbour
         out[A] = q4_neighbour
-        out[C] = q[C] + keep
+        out[C] = raw[i, C] + keep
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _passes_pole(raw0, raw1):
-    """The wrist pole lies beside the segment, nearer than its length (joint_path._passes_near_wrist_pole)."""
-    s0, s1 = math.sin(raw0[B5]), math.sin(raw1[B5])
-    v0x, v0y = s0 * math.cos(raw0[A]), s0 * math.sin(raw0[A])
-    dx, dy = s1 * math.cos(raw1[A]) - v0x, s1 * math.sin(raw1[A]) - v0y
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _passes_pole(trig, i0, i1):
+    """The wrist pole lies beside the segment (i0, i1), nearer than its length
+    (joint_path._passes_near_wrist_pole)."""
+    v0x, v0y = trig[i0, VX], trig[i0, VY]
+    dx, dy = trig[i1, VX] - v0x, trig[i1, VY] - v0y
     length_sq = dx * dx + dy * dy
     t = -(v0x * dx + v0y * dy) / max(length_sq, TINY)
     ex, ey = v0x + t * dx, v0y + t * dy
     return t > 0 and t < 1 and ex * ex + ey * ey < length_sq
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _ambiguous(u0, u1, raw0, raw1, side0, side1, max_step, tol, min_du, p0, p1, eq):
-    """(flag, step): the segment needs refining; its chained step [rad] (p0, p1, eq (6,) scratch)."""
-    _split_singular(raw0, raw1[A], tol, p0)
-    _split_singular(raw1, raw1[A] if side1 == DEPARTURE else raw0[A], tol, p1)
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _ambiguous(pu, praw, pside, trig, i0, i1, max_step, tol, min_du, p0, p1, eq):
+    """(flag, step): the segment between points i0 and i1 of a row needs refining; its chained step [rad]
+    (p0, p1, eq (6,) scratch)."""
+    _split_singular(praw, i0, trig, praw[i1, A], tol, p0)
+    _split_singular(praw, i1, trig, praw[i1, A] if pside[i1] == DEPARTURE else praw[i0, A], tol, p1)
     _nearest_equivalent(p0, p1, eq)
     step = 0.0
     for j in range(6):
         step = max(step, abs(eq[j] - p0[j]))
-    pole = side0 == AUTO and side1 == AUTO and _passes_pole(raw0, raw1)
-    return (step > max_step or pole) and (u1 - u0 > min_du), step
+    pole = pside[i0] == AUTO and pside[i1] == AUTO and _passes_pole(trig, i0, i1)
+    return (step > max_step or pole) and (pu[i1] - pu[i0] > min_du), step
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _chain(raw, side, count, tol, out):
-    """out (count, 6): the chained joints of a row of closed-form solutions (continuous_joint_path after
-    resplit_singular_wrists)."""
-    split = np.empty((count, 6))
-    for i in range(count):
-        if i == 0:
-            nb = raw[1, A] if count > 1 else raw[0, A]
-        elif side[i] == DEPARTURE:
-            nb = raw[i + 1, A] if i + 1 < count else raw[i, A]
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _chain(praw, trig, order, side, count, tol, split, vec, out):
+    """out (count, 6): the chained joints of the row's closed-form solutions ``praw[order[:count]]``
+    (continuous_joint_path after resplit_singular_wrists); split (>= count, 6), vec (3, 6): work space."""
+    for r in range(count):
+        if r == 0:
+            nb = praw[order[1], A] if count > 1 else praw[order[0], A]
+        elif side[r] == DEPARTURE:
+            nb = praw[order[r + 1], A] if r + 1 < count else praw[order[r], A]
         else:
-            nb = raw[i - 1, A]
-        _split_singular(raw[i], nb, tol, split[i])
+            nb = praw[order[r - 1], A]
+        i = order[r]
+        for j in range(6):
+            split[r, j] = praw[i, j]
+        if abs(trig[i, S5]) < tol:
+            keep = nb - praw[i, A] if trig[i, C5] < 0 else praw[i, A] - nb
+            split[r, A] = nb
+            split[r, C] = praw[i, C] + keep
     flips = 0
-    shifts = np.zeros(6)
-    k_same = np.empty(6)
-    k_flip = np.empty(6)
-    out[0, :] = split[0]
+    shifts, k_same, k_flip = vec[0], vec[1], vec[2]
+    for j in range(6):
+        shifts[j] = 0.0
+        out[0, j] = split[0, j]
     for i in range(1, count):
         cost_same = 0.0
         cost_flip = 0.0
@@ -169,7 +190,7 @@ def _chain(raw, side, count, tol, out):
             out[i, j] = cur - TWO_PI * shifts[j]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _remainder(a, b):
     """torch.remainder for floats (the sign of b)."""
     r = np.fmod(a, b)
@@ -178,14 +199,23 @@ def _remainder(a, b):
     return r
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _solve_near(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q, k, j, sign, pose, basis, q_ref,
+                sol, eq, solver):
+    """sign * joint j of the closed form at x, as the equivalent nearest q[k] (a golden-section search's value)."""
+    _solve_at(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, sol, solver)
+    for i in range(6):
+        q_ref[i] = q[k, i]
+    _nearest_equivalent(q_ref, sol, eq)
+    return sign * eq[j]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, limits, tol, margin, iterations,
-              lo, hi):
-    """lo, hi (6,) out: each joint's extremes along the continuous path (joint_path.continuous_extremes)."""
-    pose = np.empty(7)
-    scratch = np.empty((4, max(6, degree + 1)))
-    sol = np.empty(6)
-    eq = np.empty(6)
+              lo, hi, vec, basis, solver):
+    """lo, hi (6,) out: each joint's extremes along the continuous path (joint_path.continuous_extremes);
+    vec (>= 4, 7), basis (3, degree + 1), solver (5, 6): work space."""
+    pose, q_ref, sol, eq = vec[0], vec[1], vec[2], vec[3]
     for s in range(2):
         sign = 1.0 if s == 0 else -1.0
         for j in range(6):
@@ -203,12 +233,10 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
                         continue
                     a, b = u[k - 1], u[k + 1]
                     c, d = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
-                    _solve_at(cp, w, knots, degree, c, u_via, via_joints, g, branch, limits, tol, pose, scratch, sol)
-                    _nearest_equivalent(q[k], sol, eq)
-                    fc = sign * eq[j]
-                    _solve_at(cp, w, knots, degree, d, u_via, via_joints, g, branch, limits, tol, pose, scratch, sol)
-                    _nearest_equivalent(q[k], sol, eq)
-                    fd = sign * eq[j]
+                    fc = _solve_near(cp, w, knots, degree, c, u_via, via_joints, g, branch, limits, tol, q, k, j, sign,
+                                     pose, basis, q_ref, sol, eq, solver)
+                    fd = _solve_near(cp, w, knots, degree, d, u_via, via_joints, g, branch, limits, tol, q, k, j, sign,
+                                     pose, basis, q_ref, sol, eq, solver)
                     peak = max(fc, fd)
                     for _ in range(iterations):
                         right = fd > fc
@@ -222,10 +250,8 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
                             c_new = b - INV_PHI * (b - a)
                             d_new = c
                             x = c_new
-                        _solve_at(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, pose, scratch,
-                                  sol)
-                        _nearest_equivalent(q[k], sol, eq)
-                        fx = sign * eq[j]
+                        fx = _solve_near(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q, k, j,
+                                         sign, pose, basis, q_ref, sol, eq, solver)
                         if right:
                             fc, fd = fd, fx
                         else:
@@ -240,49 +266,64 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _workspace(cap, degree, max_rounds, dof):
+    """The work arrays of :func:`_path` for rows of ``cap`` points, allocated once for several paths: no function
+    of a path allocates (a function that can fail to allocate makes its callers keep reference counts on their
+    arrays: atomic operations, contended between threads on the shared inputs, that cost more than the maths)."""
+    depth_cap = (max_rounds + 1) * (MAX_PIECES + 1) + 1
+    return (np.empty(cap), np.empty((cap, 6)), np.empty((cap, 3)), np.empty(cap, dtype=np.int64),
+            np.empty(cap, dtype=np.bool_), np.empty((cap, 4)), np.empty(cap, dtype=np.int64), np.empty((cap, 6)),
+            np.empty((depth_cap, 3), dtype=np.int64), np.empty(depth_cap), np.empty(depth_cap, dtype=np.bool_),
+            np.empty((8, 7)), np.empty((3, degree + 1)), np.empty((5, 6)), np.empty((3, 6)),
+            np.empty((dof + 1, 3, 3)), np.empty((dof + 1, 3)), np.empty((4, 4)), np.empty((3, 3)), np.empty((4, 7)))
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _new_point(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i,
+               side, pose, basis, q_ref, q, solver):
+    """Point i of a row: the closed form at u, its position, side and wrist trigonometry (q_ref, q (6,), solver
+    (5, 6): work)."""
+    _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, q, solver)
+    for j in range(6):
+        praw[i, j] = q[j]
+    pu[i] = u
+    px[i, 0], px[i, 1], px[i, 2] = pose[0], pose[1], pose[2]
+    pside[i] = side
+    _wrist_trig(praw, i, trig)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
-               max_step, max_rounds, min_du, cap, U, Q, X, side_row, sample_row, sample_poses):
-    """The refined row of one path (before the chain); returns its point count, or -1 past ``cap`` points."""
+               max_step, max_rounds, min_du, cap, U, Q, X, side_row, sample_row, sample_poses, work):
+    """The refined row of one path (before the chain); returns its point count, or -1 past ``cap`` points
+    (work: :func:`_workspace`)."""
+    pu, praw, px, pside, psample, trig, order, split = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
+    st_int, st_step, st_flag, vec, basis, solver, chain_vec = work[8], work[9], work[10], work[11], work[12], work[13], work[14]
     n0 = grid_u.shape[0]
-    pu = np.empty(cap)
-    praw = np.empty((cap, 6))
-    px = np.empty((cap, 3))
-    pside = np.empty(cap, dtype=np.int64)
-    psample = np.zeros(cap, dtype=np.bool_)
-    pose = np.empty(7)
-    scratch = np.empty((4, max(6, degree + 1)))
+    pose = vec[7]
+    q_ref, q, p0, p1, eq = vec[0, :6], vec[1, :6], vec[2, :6], vec[3, :6], vec[4, :6]
     s = 0
     for i in range(n0):
-        _solve_at(cp, w, knots, degree, grid_u[i], u_via, via_joints, g, branch, limits, tol, pose, scratch, praw[i])
-        pu[i] = grid_u[i]
-        px[i, 0], px[i, 1], px[i, 2] = pose[0], pose[1], pose[2]
-        pside[i] = grid_side[i]
+        _new_point(cp, w, knots, degree, grid_u[i], u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
+                   trig, i, grid_side[i], pose, basis, q_ref, q, solver)
         psample[i] = grid_sample[i]
         if grid_sample[i]:
-            sample_poses[s, :] = pose
+            for j in range(7):
+                sample_poses[s, j] = pose[j]
             s += 1
     P = n0
-    order = np.empty(cap, dtype=np.int64)
     order[0] = 0
     count = 1
-    depth_cap = (max_rounds + 1) * (MAX_PIECES + 1) + 1
-    st_i0 = np.empty(depth_cap, dtype=np.int64)
-    st_i1 = np.empty(depth_cap, dtype=np.int64)
-    st_depth = np.empty(depth_cap, dtype=np.int64)
-    st_step = np.empty(depth_cap)
-    st_flag = np.empty(depth_cap, dtype=np.bool_)
-    p0, p1, eq = np.empty(6), np.empty(6), np.empty(6)
     for k in range(n0 - 1):
-        flag, _ = _ambiguous(pu[k], pu[k + 1], praw[k], praw[k + 1], pside[k], pside[k + 1], max_step, tol,
-                             min_du, p0, p1, eq)
+        flag, _ = _ambiguous(pu, praw, pside, trig, k, k + 1, max_step, tol, min_du, p0, p1, eq)
         step = 0.0  # a grid segment's pieces come from its unchained step (as the torch work list's)
         for j in range(6):
             step = max(step, abs(praw[k + 1, j] - praw[k, j]))
-        st_i0[0], st_i1[0], st_depth[0], st_step[0], st_flag[0] = k, k + 1, 0, step, flag
+        st_int[0, 0], st_int[0, 1], st_int[0, 2], st_step[0], st_flag[0] = k, k + 1, 0, step, flag
         top = 1
         while top > 0:  # depth first, left to right: the right ends come out in order of u
             top -= 1
-            i0, i1, depth, step, flag = st_i0[top], st_i1[top], st_depth[top], st_step[top], st_flag[top]
+            i0, i1, depth, step, flag = st_int[top, 0], st_int[top, 1], st_int[top, 2], st_step[top], st_flag[top]
             if not flag or depth >= max_rounds:
                 order[count] = i1
                 count += 1
@@ -293,55 +334,53 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
             u0, u1 = pu[i0], pu[i1]
             for j in range(pieces):
                 um = u0 + (u1 - u0) * ((j + 1.0) / (pieces + 1.0))
-                _solve_at(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, tol, pose, scratch,
-                          praw[P + j])
-                pu[P + j] = um
-                px[P + j, 0], px[P + j, 1], px[P + j, 2] = pose[0], pose[1], pose[2]
-                pside[P + j] = AUTO
+                _new_point(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
+                           trig, P + j, AUTO, pose, basis, q_ref, q, solver)
+                psample[P + j] = False
             first = P
             P += pieces
             for j in range(pieces, -1, -1):  # sub-intervals, pushed last first
                 a = i0 if j == 0 else first + j - 1
                 b = i1 if j == pieces else first + j
-                f, st = _ambiguous(pu[a], pu[b], praw[a], praw[b], pside[a], pside[b], max_step, tol, min_du,
-                                   p0, p1, eq)
-                st_i0[top], st_i1[top], st_depth[top], st_step[top], st_flag[top] = a, b, depth + 1, st, f
+                f, st = _ambiguous(pu, praw, pside, trig, a, b, max_step, tol, min_du, p0, p1, eq)
+                st_int[top, 0], st_int[top, 1], st_int[top, 2], st_step[top], st_flag[top] = a, b, depth + 1, st, f
                 top += 1
-    raw = np.empty((count, 6))
     for r in range(count):
         i = order[r]
         U[r] = pu[i]
-        raw[r] = praw[i]
-        X[r] = px[i]
+        X[r, 0], X[r, 1], X[r, 2] = px[i, 0], px[i, 1], px[i, 2]
         side_row[r] = pside[i]
         sample_row[r] = psample[i]
-    _chain(raw, side_row, count, tol, Q)
+    _chain(praw, trig, order, side_row, count, tol, split, chain_vec, Q)
     return count
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
           max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
-          rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed):
-    """Path b of :func:`track_paths` (arguments and outputs as there)."""
+          rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed, at_samples, work,
+          side_row, sample_row):
+    """Path b of :func:`track_paths` (arguments and outputs as there; work, side_row (cap,) int64, sample_row
+    (cap,) bool: work space, :func:`_workspace`)."""
     dof = rot.shape[0]
-    side_row = np.empty(cap, dtype=np.int64)
-    sample_row = np.empty(cap, dtype=np.bool_)
+    Ub, Qb = U[b], Q[b]
     c = _track_row(cps[b], ws[b], knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch,
-                   limits, tol, max_step, max_rounds, min_du, cap, U[b], Q[b], X[b], side_row, sample_row,
-                   sample_poses[b])
+                   limits, tol, max_step, max_rounds, min_du, cap, Ub, Qb, X[b], side_row, sample_row,
+                   sample_poses[b], work)
     count[b] = c
     if c < 0:
         return
-    q = Q[b]
+    q = Qb
+    SMb = SM[b]
     for k in range(c - 1):  # self-motions, on the chained joints
         wrist = 0.0
         for j in range(6):
             wrist = max(wrist, abs(q[k + 1, j] - q[k, j]))
-        SM[b, k] = U[b, k + 1] - U[b, k] == 0 and wrist > self_motion_tol
-    lo, hi = np.empty(6), np.empty(6)
-    _extremes(q, U[b], c, cps[b], ws[b], knots, degree, u_via, via_joints, g, branch, limits, tol, margin,
-              golden_iterations, lo, hi)
+        SMb[k] = Ub[k + 1] - Ub[k] == 0 and wrist > self_motion_tol
+    vec, basis, solver, R, p, T, Rt = work[11], work[12], work[13], work[15], work[16], work[17], work[18]
+    lo, hi = vec[5, :6], vec[6, :6]
+    _extremes(q, Ub, c, cps[b], ws[b], knots, degree, u_via, via_joints, g, branch, limits, tol, margin,
+              golden_iterations, lo, hi, work[19], basis, solver)
     ok = True
     for j in range(6):  # path.wrap_into_limits
         lowest = math.ceil((limits[0, j] - 1e-9 - lo[j]) / TWO_PI)
@@ -353,27 +392,27 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     within[b] = ok
     jump = 0.0
     for k in range(c - 1):
-        if SM[b, k]:
+        if SMb[k]:
             continue
         for j in range(6):
             jump = max(jump, abs(q[k + 1, j] - q[k, j]))
     max_jump[b] = jump
-    R = np.empty((dof + 1, 3, 3))
-    p = np.empty((dof + 1, 3))
-    T = np.empty((4, 4))
-    Rt = np.empty((3, 3))
+    qk = vec[0, :dof]
+    poses, ok_b, index, joints = sample_poses[b], passed[b], sample_index[b], at_samples[b]
     s = 0
     for k in range(c):
         if not sample_row[k]:
             continue
-        sample_index[b, s] = k
-        frames(rot, trans, q[k], R, p)
+        index[s] = k
+        for j in range(dof):
+            qk[j] = q[k, j]
+            joints[s, j] = q[k, j]
+        frames(rot, trans, qk, R, p)
         flange_pose(R, p, flange, T)
-        pose = sample_poses[b, s]
-        quaternion_matrix(pose[3], pose[4], pose[5], pose[6], Rt)
+        quaternion_matrix(poses[s, 3], poses[s, 4], poses[s, 5], poses[s, 6], Rt)
         pe = 0.0
         for a in range(3):
-            pe += (pose[a] - T[a, 3]) ** 2
+            pe += (poses[s, a] - T[a, 3]) ** 2
         fro = 0.0
         for a in range(3):
             for e in range(3):
@@ -381,27 +420,30 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
         # |R_t - R|_F = 2 sqrt(2) sin(theta / 2)
         angle = 2.0 * math.asin(min(math.sqrt(fro) / (2.0 * math.sqrt(2.0)), 1.0))
         # clear of the tolerances by far more than the two FKs' rounding
-        passed[b, s] = math.sqrt(pe) <= 0.5 * pos_tol - 1e-12 and angle <= 0.5 * rot_tol - 1e-12
+        ok_b[s] = math.sqrt(pe) <= 0.5 * pos_tol - 1e-12 and angle <= 0.5 * rot_tol - 1e-12
         s += 1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _outputs(Bn, grid_sample, cap):
-    """The output arrays of :func:`track_paths`."""
+def _outputs(Bn, grid_sample, cap, dof):
+    """The output arrays of :func:`track_paths` (the rows at full capacity, the per-sample ones)."""
     n = 0
     for i in range(grid_sample.shape[0]):
         n += 1 if grid_sample[i] else 0
-    return (np.empty((Bn, cap)), np.empty((Bn, cap, 6)), np.empty((Bn, cap, 3)),
+    return (np.empty((Bn, cap)), np.empty((Bn, cap, dof)), np.empty((Bn, cap, 3)),
             np.zeros((Bn, max(cap - 1, 0)), dtype=np.bool_), np.empty(Bn, dtype=np.int64),
             np.empty((Bn, n), dtype=np.int64), np.empty(Bn, dtype=np.bool_), np.empty(Bn), np.empty((Bn, n, 7)),
-            np.zeros((Bn, n), dtype=np.bool_))
+            np.zeros((Bn, n), dtype=np.bool_), np.empty((Bn, n, dof)))
+
+
+PATHS_PER_TASK = 4  # paths a thread takes at a time from the batch (dynamic: the threads finish together)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
                 max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange,
                 pos_tol, rot_tol, cap):
-    """The refined joint paths of B curves, rows of capacity ``cap``.
+    """The refined joint paths of B curves, rows cut to the longest (at most ``cap`` points).
 
     Args:
         cps: (B, m, 7) control points; ws: (B, m) weights; knots: (m + degree + 1,); degree: p.
@@ -416,36 +458,54 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, v
         cap: points per row at most.
 
     Returns:
-        U (B, cap), Q (B, cap, 6) wrapped into the ranges, X (B, cap, 3), self_motion (B, cap - 1) bool,
-        count (B,) (-1: the row needs more than ``cap``), sample_index (B, n), within (B,) bool, max_jump (B,),
+        U (B, W), Q (B, W, 6) wrapped into the ranges, X (B, W, 3), self_motion (B, W - 1) bool, each row padded
+        with its last point to the longest row's W points; count (B,) (-1: the row needs more than ``cap``; the
+        rows are then not cut, W = cap, and not padded), sample_index (B, n), within (B,) bool, max_jump (B,),
         sample_poses (B, n, 7), passed (B, n) bool: the samples' error at the tracked joints is within half the
-        IK's tolerances (less 1e-12), so the iterative IK stops at iteration 0 there whatever the rounding.
+        IK's tolerances (less 1e-12), so the iterative IK stops at iteration 0 there whatever the rounding;
+        at_samples (B, n, 6): the joints at the samples.
     """
     Bn = cps.shape[0]
-    U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed = _outputs(Bn, grid_sample, cap)
-    for b in prange(Bn):
-        _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
-              max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
-              rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed)
-    return U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed
-
-
-@njit(cache=True, error_model="numpy")
-def pad_rows(U, Q, X, SM, count, width):
-    """The rows cut to ``width`` points, each padded with its last point: U (B, width), Q (B, width, 6),
-    X (B, width, 3), self_motion (B, width - 1)."""
-    Bn = U.shape[0]
-    u = np.empty((Bn, width))
-    q = np.empty((Bn, width, Q.shape[2]))
-    x = np.empty((Bn, width, 3))
-    sm = np.zeros((Bn, width - 1), dtype=np.bool_)
+    dof = rot.shape[0]
+    U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed, at_samples = _outputs(
+        Bn, grid_sample, cap, dof)
+    tasks = (Bn + PATHS_PER_TASK - 1) // PATHS_PER_TASK
+    for t in prange(tasks):
+        work = _workspace(cap, degree, max_rounds, dof)
+        side_row = np.empty(cap, dtype=np.int64)
+        sample_row = np.empty(cap, dtype=np.bool_)
+        for b in range(t * PATHS_PER_TASK, min((t + 1) * PATHS_PER_TASK, Bn)):
+            _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits,
+                  tol, max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange,
+                  pos_tol, rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed,
+                  at_samples, work, side_row, sample_row)
+    width = 0
     for b in range(Bn):
+        if count[b] < 0:
+            return U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed, at_samples
+        width = max(width, count[b])
+    u, q, x, sm = _padded(U, Q, X, SM, count, width)
+    return u, q, x, sm, count, sample_index, within, max_jump, sample_poses, passed, at_samples
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _padded(U, Q, X, SM, count, width):
+    """The rows cut to ``width`` points, each padded with its last point: U (B, width), Q (B, width, dof),
+    X (B, width, 3), self_motion (B, width - 1)."""
+    Bn, dof = U.shape[0], Q.shape[2]
+    u = np.empty((Bn, width))
+    q = np.empty((Bn, width, dof))
+    x = np.empty((Bn, width, 3))
+    sm = np.zeros((Bn, max(width - 1, 0)), dtype=np.bool_)
+    for b in prange(Bn):
         c = count[b]
         for k in range(width):
             src = min(k, c - 1)
             u[b, k] = U[b, src]
-            q[b, k] = Q[b, src]
-            x[b, k] = X[b, src]
+            for j in range(dof):
+                q[b, k, j] = Q[b, src, j]
+            for j in range(3):
+                x[b, k, j] = X[b, src, j]
             if k < c - 1:
                 sm[b, k] = SM[b, k]
     return u, q, x, sm
@@ -464,9 +524,12 @@ def solve_on_curves(cps, ws, knots, degree, rows, u, near, u_via, via_joints, g,
     out = np.empty((K, 6))
     for k in prange(K):
         pose = np.empty(7)
-        scratch = np.empty((4, max(6, degree + 1)))
+        basis = np.empty((3, degree + 1))
+        q_ref = np.empty(6)
         q = np.empty(6)
+        solver = np.empty((5, 6))
         r = rows[k]
-        _solve_at(cps[r], ws[r], knots, degree, u[k], u_via, via_joints, g, branch, limits, tol, pose, scratch, q)
+        _solve_at(cps[r], ws[r], knots, degree, u[k], u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, q,
+                  solver)
         _nearest_equivalent(near[k], q, out[k])
     return out

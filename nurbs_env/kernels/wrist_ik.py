@@ -41,12 +41,12 @@ def geometry_constants(geo) -> np.ndarray:
     return np.array(values, dtype=np.float64)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _wrap(x):
     return x - TWO_PI * math.floor((x + math.pi) * INV_TWO_PI)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def quaternion_matrix(w, x, y, z, R):
     """R (3, 3) out: the rotation of the quaternion (w, x, y, z), as
     :func:`nurbs_env.rotations.quaternion_to_matrix`."""
@@ -59,7 +59,7 @@ def quaternion_matrix(w, x, y, z, R):
     R[2, 0], R[2, 1], R[2, 2] = xz - wy, yz + wx, 1.0 - xx - yy
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _column(r0, r1, r2, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
     """Column entries (M_0c, M_1c, M_2c) of M = RotX(alpha3)^T Rz(q23)^T RotX(pi/2)^T Rz(q1)^T RotX(alpha0)^T R
     from the rotation's column (r0, r1, r2)."""
@@ -75,7 +75,7 @@ def _column(r0, r1, r2, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
     return l0, ca3 * l1 + sa3 * k2, -sa3 * l1 + ca3 * k2
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _wrist_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
     m00, m10, _ = _column(r00, r10, r20, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3)
     m01, m11, _ = _column(r01, r11, r21, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3)
@@ -83,7 +83,7 @@ def _wrist_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22, ca0, sa0, c1, s1,
     return m00, m01, m02, m10, m11, m12, m22
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
     """One branch of the closed form at one pose; returns whether the wrist centre is in reach.
 
@@ -147,15 +147,15 @@ def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
     return reach
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def nearest_solve(pose, q_ref, g, limits, tol, out):
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def nearest_solve(pose, q_ref, g, limits, tol, out, work):
     """The closed-form solution nearest ``q_ref`` (6,) within ``limits`` (2, 6) (unit weights), as
-    :func:`~nurbs_env.robots.analytic_ik.nearest_solution`; ``q_ref`` where none fits. Returns whether one fits."""
-    cand = np.empty(6)
-    rem = np.empty(6)
-    best_rem = np.empty(6)
-    best_high = np.zeros(6, dtype=np.bool_)
-    high = np.zeros(6, dtype=np.bool_)
+    :func:`~nurbs_env.robots.analytic_ik.nearest_solution`; ``q_ref`` where none fits. Returns whether one fits.
+
+    work: (5, 6) work space. (No allocation here: a function that can fail to allocate makes its callers keep
+    reference counts on their arrays, atomic operations that cost more than the closed form.)
+    """
+    cand, rem, best_rem, best_high, high = work[0], work[1], work[2], work[3], work[4]  # high: 0.0 / 1.0
     best_total = math.inf
     found = False
     for k in range(8):
@@ -176,28 +176,29 @@ def nearest_solve(pose, q_ref, g, limits, tol, out):
             total += abs(TWO_PI - excess if use_high else excess)
             fits = fits and (low_ok or high_ok)
             rem[j] = r
-            high[j] = use_high
+            high[j] = 1.0 if use_high else 0.0
         if fits and total < best_total:
             best_total = total
             found = True
-            best_rem[:] = rem
-            best_high[:] = high
+            for j in range(6):
+                best_rem[j] = rem[j]
+                best_high[j] = high[j]
     for j in range(6):
         if found:
             target = min(max(q_ref[j], limits[0, j]), limits[1, j])
             low = target - best_rem[j]
-            out[j] = low + TWO_PI if best_high[j] else low
+            out[j] = low + TWO_PI if best_high[j] != 0.0 else low
         else:
             out[j] = q_ref[j]
     return found
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def solve_pose(pose, q_ref, g, branch, limits, tol, out):
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def solve_pose(pose, q_ref, g, branch, limits, tol, out, work):
     """``branch`` (0..7) of the closed form at ``pose`` with the free angles from ``q_ref``, or (branch < 0) the
-    solution nearest ``q_ref`` within ``limits``."""
+    solution nearest ``q_ref`` within ``limits`` (work: (5, 6), :func:`nearest_solve`'s)."""
     if branch < 0:
-        nearest_solve(pose, q_ref, g, limits, tol, out)
+        nearest_solve(pose, q_ref, g, limits, tol, out, work)
     else:
         branch_solve(pose, g, -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0, branch % 2,
                      q_ref[0], q_ref[3], tol, out)
@@ -209,6 +210,7 @@ def closed_form_batch(poses, q_ref, g, branch, limits, tol):
     K = poses.shape[0]
     out = np.empty((K, 6))
     for i in prange(K):
-        solve_pose(poses[i], q_ref[i], g, branch, limits, tol, out[i])
+        work = np.empty((5, 6))
+        solve_pose(poses[i], q_ref[i], g, branch, limits, tol, out[i], work)
     return out
 
