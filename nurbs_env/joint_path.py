@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -609,7 +610,7 @@ def compiled_joint_path(
     Returns:
         :class:`JointPath` and the sample poses (B, n, 7).
     """
-    from .kernels.joint_tracking import track_paths
+    from .kernels.joint_tracking import scratch_sizes, track_paths
 
     arm = _arm(robot)
     cps = np.ascontiguousarray(curves.control_points.detach().numpy())
@@ -617,14 +618,16 @@ def compiled_joint_path(
     n0 = grid.u.shape[0]
     grid_u, grid_side, grid_sample = grid.u.numpy(), grid.side.numpy().astype(np.int64), grid.is_sample.numpy()
     eps = torch.finfo(u_via.dtype).eps
-    kernels.match_torch_threads(cps.shape[0], min_items=2)  # ~0.1 ms per path: a second thread pays from 2 paths
+    B = cps.shape[0]
+    tasks = min(kernels.match_torch_threads(B, min_items=2), B)  # ~0.1 ms per path: a 2nd thread pays from 2 paths
     cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
+        fbuf, ibuf = _scratch(*scratch_sizes(B, cap, int(curves.degree), MAX_ROUNDS, arm["rot"].shape[0], tasks))
         u, q, x, sm, count, sample_index, within, max_jump, poses, passed, at_samples = track_paths(
             cps, ws, curves.knots.numpy(), int(curves.degree), grid_u, grid_side, grid_sample, u_via.numpy(),
             np.ascontiguousarray(via_joints.numpy()), arm["geometry"], -1 if branch is None else int(branch),
             arm["limits"], math.sqrt(eps), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL,
-            arm["rot"], arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap)
+            arm["rot"], arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap, tasks, fbuf, ibuf)
         if count.min() >= 0:
             break
         cap *= 4  # some row needs more room: the whole batch again (rows are independent, results the same)
@@ -639,6 +642,21 @@ def compiled_joint_path(
                           torch.from_numpy(sample_index), torch.from_numpy(sm))
     return JointPath(at_samples, converged, torch.from_numpy(within), torch.from_numpy(max_jump), iterations,
                      refined), poses
+
+
+_SCRATCH = threading.local()
+
+
+def _scratch(floats: int, ints: int) -> tuple[np.ndarray, np.ndarray]:
+    """The calling thread's scratch buffers for :func:`~nurbs_env.kernels.joint_tracking.track_paths`, at least
+    ``floats`` float64 and ``ints`` int64 long: kept from call to call (grown when short), since fresh memory for the
+    rows cost page faults worth a third of the kernel's time."""
+    f, i = getattr(_SCRATCH, "f", None), getattr(_SCRATCH, "i", None)
+    if f is None or f.shape[0] < floats:
+        f = _SCRATCH.f = np.empty(floats)
+    if i is None or i.shape[0] < ints:
+        i = _SCRATCH.i = np.empty(ints, dtype=np.int64)
+    return f, i
 
 
 _ARMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()

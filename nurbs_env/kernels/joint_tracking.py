@@ -24,7 +24,7 @@ from .curve_points import curve_pose
 from .forward_kinematics import flange_pose, frames
 from .wrist_ik import quaternion_matrix, solve_pose
 
-__all__ = ["solve_on_curves", "track_paths"]
+__all__ = ["scratch_sizes", "solve_on_curves", "track_paths"]
 
 TWO_PI = 2.0 * math.pi
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
@@ -266,16 +266,73 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _workspace(cap, degree, max_rounds, dof):
-    """The work arrays of :func:`_path` for rows of ``cap`` points, allocated once for several paths: no function
-    of a path allocates (a function that can fail to allocate makes its callers keep reference counts on their
-    arrays: atomic operations, contended between threads on the shared inputs, that cost more than the maths)."""
-    depth_cap = (max_rounds + 1) * (MAX_PIECES + 1) + 1
-    return (np.empty(cap), np.empty((cap, 6)), np.empty((cap, 3)), np.empty(cap, dtype=np.int64),
-            np.empty(cap, dtype=np.bool_), np.empty((cap, 4)), np.empty(cap, dtype=np.int64), np.empty((cap, 6)),
-            np.empty((depth_cap, 3), dtype=np.int64), np.empty(depth_cap), np.empty(depth_cap, dtype=np.bool_),
-            np.empty((8, 7)), np.empty((3, degree + 1)), np.empty((5, 6)), np.empty((3, 6)),
-            np.empty((dof + 1, 3, 3)), np.empty((dof + 1, 3)), np.empty((4, 4)), np.empty((3, 3)), np.empty((4, 7)))
+def scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks):
+    """(floats, ints): the lengths of the scratch buffers :func:`track_paths` takes for B = ``Bn`` rows of ``cap``
+    points on ``tasks`` threads (the rows before padding, and one :func:`_workspace` per task)."""
+    depth = (max_rounds + 1) * (MAX_PIECES + 1) + 1
+    floats = cap * 20 + depth + 56 + 3 * (degree + 1) + 30 + 18 + 12 * (dof + 1) + 16 + 9 + 28
+    ints = cap * 6 + depth * 4
+    return Bn * cap * (4 + dof) + tasks * floats, Bn * cap + tasks * ints
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
+    """The work arrays of :func:`_path` for rows of ``cap`` points, views of the scratch buffers from offsets
+    ``fat``, ``iat`` (:func:`scratch_sizes`). No function of a path allocates: a function that can fail to allocate
+    makes its callers keep reference counts on their arrays (atomic operations, contended between threads on the
+    shared inputs, that cost more than the maths), and fresh memory costs page faults on every call."""
+    depth = (max_rounds + 1) * (MAX_PIECES + 1) + 1
+    f = fbuf[fat:]
+    i = ibuf[iat:]
+    o = 0
+    pu = f[o:o + cap]
+    o += cap
+    praw = f[o:o + cap * 6].reshape((cap, 6))
+    o += cap * 6
+    px = f[o:o + cap * 3].reshape((cap, 3))
+    o += cap * 3
+    trig = f[o:o + cap * 4].reshape((cap, 4))
+    o += cap * 4
+    split = f[o:o + cap * 6].reshape((cap, 6))
+    o += cap * 6
+    st_step = f[o:o + depth]
+    o += depth
+    vec = f[o:o + 56].reshape((8, 7))
+    o += 56
+    basis = f[o:o + 3 * (degree + 1)].reshape((3, degree + 1))
+    o += 3 * (degree + 1)
+    solver = f[o:o + 30].reshape((5, 6))
+    o += 30
+    chain_vec = f[o:o + 18].reshape((3, 6))
+    o += 18
+    R = f[o:o + 9 * (dof + 1)].reshape((dof + 1, 3, 3))
+    o += 9 * (dof + 1)
+    p = f[o:o + 3 * (dof + 1)].reshape((dof + 1, 3))
+    o += 3 * (dof + 1)
+    T = f[o:o + 16].reshape((4, 4))
+    o += 16
+    Rt = f[o:o + 9].reshape((3, 3))
+    o += 9
+    vec2 = f[o:o + 28].reshape((4, 7))
+    o += 28
+    n = 0
+    pside = i[n:n + cap]
+    n += cap
+    psample = i[n:n + cap]
+    n += cap
+    order = i[n:n + cap]
+    n += cap
+    st_int = i[n:n + depth * 3].reshape((depth, 3))
+    n += depth * 3
+    st_flag = i[n:n + depth]
+    n += depth
+    side_row = i[n:n + cap]
+    n += cap
+    sample_row = i[n:n + cap]
+    n += cap
+    work = (pu, praw, px, pside, psample, trig, order, split, st_int, st_step, st_flag, vec, basis, solver, chain_vec,
+            R, p, T, Rt, vec2)
+    return work, side_row, sample_row, fat + o, iat + n
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
@@ -306,7 +363,7 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     for i in range(n0):
         _new_point(cp, w, knots, degree, grid_u[i], u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
                    trig, i, grid_side[i], pose, basis, q_ref, q, solver)
-        psample[i] = grid_sample[i]
+        psample[i] = 1 if grid_sample[i] else 0
         if grid_sample[i]:
             for j in range(7):
                 sample_poses[s, j] = pose[j]
@@ -336,7 +393,7 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
                 um = u0 + (u1 - u0) * ((j + 1.0) / (pieces + 1.0))
                 _new_point(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
                            trig, P + j, AUTO, pose, basis, q_ref, q, solver)
-                psample[P + j] = False
+                psample[P + j] = 0
             first = P
             P += pieces
             for j in range(pieces, -1, -1):  # sub-intervals, pushed last first
@@ -360,8 +417,8 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
           max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
           rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed, at_samples, work,
           side_row, sample_row):
-    """Path b of :func:`track_paths` (arguments and outputs as there; work, side_row (cap,) int64, sample_row
-    (cap,) bool: work space, :func:`_workspace`)."""
+    """Path b of :func:`track_paths` (arguments and outputs as there, SM (B, cap) int64 0 / 1; work, side_row,
+    sample_row (cap,) int64: work space, :func:`_workspace`)."""
     dof = rot.shape[0]
     Ub, Qb = U[b], Q[b]
     c = _track_row(cps[b], ws[b], knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch,
@@ -376,7 +433,7 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
         wrist = 0.0
         for j in range(6):
             wrist = max(wrist, abs(q[k + 1, j] - q[k, j]))
-        SMb[k] = Ub[k + 1] - Ub[k] == 0 and wrist > self_motion_tol
+        SMb[k] = 1 if (Ub[k + 1] - Ub[k] == 0 and wrist > self_motion_tol) else 0
     vec, basis, solver, R, p, T, Rt = work[11], work[12], work[13], work[15], work[16], work[17], work[18]
     lo, hi = vec[5, :6], vec[6, :6]
     _extremes(q, Ub, c, cps[b], ws[b], knots, degree, u_via, via_joints, g, branch, limits, tol, margin,
@@ -425,24 +482,19 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _outputs(Bn, grid_sample, cap, dof):
-    """The output arrays of :func:`track_paths` (the rows at full capacity, the per-sample ones)."""
+def _outputs(Bn, grid_sample, dof):
+    """The per-path and per-sample output arrays of :func:`track_paths`."""
     n = 0
     for i in range(grid_sample.shape[0]):
         n += 1 if grid_sample[i] else 0
-    return (np.empty((Bn, cap)), np.empty((Bn, cap, dof)), np.empty((Bn, cap, 3)),
-            np.zeros((Bn, max(cap - 1, 0)), dtype=np.bool_), np.empty(Bn, dtype=np.int64),
-            np.empty((Bn, n), dtype=np.int64), np.empty(Bn, dtype=np.bool_), np.empty(Bn), np.empty((Bn, n, 7)),
-            np.zeros((Bn, n), dtype=np.bool_), np.empty((Bn, n, dof)))
-
-
-PATHS_PER_TASK = 4  # paths a thread takes at a time from the batch (dynamic: the threads finish together)
+    return (np.empty(Bn, dtype=np.int64), np.empty((Bn, n), dtype=np.int64), np.empty(Bn, dtype=np.bool_),
+            np.empty(Bn), np.empty((Bn, n, 7)), np.zeros((Bn, n), dtype=np.bool_), np.empty((Bn, n, dof)))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
                 max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange,
-                pos_tol, rot_tol, cap):
+                pos_tol, rot_tol, cap, tasks, fbuf, ibuf):
     """The refined joint paths of B curves, rows cut to the longest (at most ``cap`` points).
 
     Args:
@@ -456,33 +508,39 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, v
         rot, trans, flange: the arm (:func:`~nurbs_env.kernels.forward_kinematics.arm_constants`).
         pos_tol [m], rot_tol [rad]: of the iterative IK's test at iteration 0.
         cap: points per row at most.
+        tasks: shares of the batch (one per thread); fbuf (float64), ibuf (int64): 1-D scratch buffers at least
+            :func:`scratch_sizes` long (kept by the caller from call to call: fresh memory costs page faults).
 
     Returns:
         U (B, W), Q (B, W, 6) wrapped into the ranges, X (B, W, 3), self_motion (B, W - 1) bool, each row padded
         with its last point to the longest row's W points; count (B,) (-1: the row needs more than ``cap``; the
-        rows are then not cut, W = cap, and not padded), sample_index (B, n), within (B,) bool, max_jump (B,),
+        batch is then to be run again with more room), sample_index (B, n), within (B,) bool, max_jump (B,),
         sample_poses (B, n, 7), passed (B, n) bool: the samples' error at the tracked joints is within half the
         IK's tolerances (less 1e-12), so the iterative IK stops at iteration 0 there whatever the rounding;
         at_samples (B, n, 6): the joints at the samples.
     """
     Bn = cps.shape[0]
     dof = rot.shape[0]
-    U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed, at_samples = _outputs(
-        Bn, grid_sample, cap, dof)
-    tasks = (Bn + PATHS_PER_TASK - 1) // PATHS_PER_TASK
-    for t in prange(tasks):
-        work = _workspace(cap, degree, max_rounds, dof)
-        side_row = np.empty(cap, dtype=np.int64)
-        sample_row = np.empty(cap, dtype=np.bool_)
-        for b in range(t * PATHS_PER_TASK, min((t + 1) * PATHS_PER_TASK, Bn)):
+    count, sample_index, within, max_jump, sample_poses, passed, at_samples = _outputs(Bn, grid_sample, dof)
+    f_rows, i_rows = scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks)
+    if fbuf.shape[0] < f_rows or ibuf.shape[0] < i_rows:
+        raise ValueError("track_paths: scratch buffers shorter than scratch_sizes()")
+    U = fbuf[:Bn * cap].reshape((Bn, cap))
+    Q = fbuf[Bn * cap:Bn * cap * (1 + dof)].reshape((Bn, cap, dof))
+    X = fbuf[Bn * cap * (1 + dof):Bn * cap * (4 + dof)].reshape((Bn, cap, 3))
+    SM = ibuf[:Bn * cap].reshape((Bn, cap))
+    f_task = (f_rows - Bn * cap * (4 + dof)) // tasks
+    i_task = (i_rows - Bn * cap) // tasks
+    for t in prange(tasks):  # one share of the batch per thread (static, as prange's own schedule)
+        work, side_row, sample_row, _, _ = _workspace(fbuf, ibuf, Bn * cap * (4 + dof) + t * f_task,
+                                                      Bn * cap + t * i_task, cap, degree, max_rounds, dof)
+        for b in range(t * Bn // tasks, (t + 1) * Bn // tasks):
             _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits,
                   tol, max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange,
                   pos_tol, rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed,
                   at_samples, work, side_row, sample_row)
-    width = 0
+    width = 1
     for b in range(Bn):
-        if count[b] < 0:
-            return U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed, at_samples
         width = max(width, count[b])
     u, q, x, sm = _padded(U, Q, X, SM, count, width)
     return u, q, x, sm, count, sample_index, within, max_jump, sample_poses, passed, at_samples
@@ -498,7 +556,7 @@ def _padded(U, Q, X, SM, count, width):
     x = np.empty((Bn, width, 3))
     sm = np.zeros((Bn, max(width - 1, 0)), dtype=np.bool_)
     for b in prange(Bn):
-        c = count[b]
+        c = max(count[b], 1)  # (a row past the capacity: any values, the caller runs again)
         for k in range(width):
             src = min(k, c - 1)
             u[b, k] = U[b, src]
@@ -507,7 +565,7 @@ def _padded(U, Q, X, SM, count, width):
             for j in range(3):
                 x[b, k, j] = X[b, src, j]
             if k < c - 1:
-                sm[b, k] = SM[b, k]
+                sm[b, k] = SM[b, k] != 0
     return u, q, x, sm
 
 
