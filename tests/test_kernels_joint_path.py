@@ -2,8 +2,10 @@
 
 Both paths give the same refined rows (u, counts, sample positions, self-motions) and verdicts. Joints agree to
 1e-12 rad, except joints 4 and 6 near the wrist pole, where the closed form itself determines them only to about
-eps / |sin q5| (their sum, the pose, to 1e-12): one-ulp differences between torch's and libm's sin/cos/atan2
-show there, and both sides are equally right.
+eps / |sin q5|: one-ulp differences between torch's and libm's sin/cos/atan2 show there, and both sides are
+equally right. That deviation is exactly the conditioning: the tests bound |dq4| and |dq6| by 1e-12 + 1e-14 /
+|sin q5| (i.e. |dq| |sin q5| <= 1e-14 + 1e-12 |sin q5|), while the wrist rotation they give agrees to 1e-11 (q4 + q6,
+or q4 - q6 past q5 = pi/2) and the flange pose from FK at the two paths' joints to 1e-12.
 """
 
 from __future__ import annotations
@@ -112,18 +114,26 @@ def _compare(problem: PathProblem, w: np.ndarray) -> dict:
     assert float((pa - pb).abs().max()) <= 1e-13
     worst = _assert_joints_equal(ra.joints, rb.joints)
     _assert_joints_equal(a.joints, b.joints)
+    # the joints' deviation is the conditioning: the flange pose at both paths' joints is the same
+    robot = problem.robot
+    fk_a, fk_b = robot.fk(ra.joints.reshape(-1, 6)), robot.fk(rb.joints.reshape(-1, 6))
+    fk = float((fk_a - fk_b).abs().max())
+    assert fk <= 1e-12, fk
+    conditioned = float(((ra.joints - rb.joints)[..., [3, 5]].abs() * torch.sin(rb.joints[..., 4:5]).abs()).max())
     assert torch.equal(a.converged, b.converged) and torch.equal(a.iterations, b.iterations)
     assert torch.equal(a.within_limits, b.within_limits)
     # the largest step: within the tolerance of the joints of the row
     jump_tol = 2 * _wrist_tolerance(rb.joints).amax(-1)
     assert bool(((a.max_jump - b.max_jump).abs() <= jump_tol).all())
     return dict(rows=len(w), arm=worst, wrist=float((ra.joints - rb.joints).abs().max()),
-                points=int(ra.count.sum()), self_motions=int(ra.self_motion.sum()))
+                points=int(ra.count.sum()), self_motions=int(ra.self_motion.sum()), conditioned=conditioned, fk=fk)
 
 
-def _report(label: str, stats: dict) -> None:
+def _report(label: str, stats: dict) -> dict:
     print(f"\n{label}: {stats['rows']} paths, {stats['points']} refined points, {stats['self_motions']} self-motions "
-          f"identical; joints 1-3, 5 worst {stats['arm']:.1e} rad, joints 4, 6 worst {stats['wrist']:.1e} rad")
+          f"identical; joints 1-3, 5 worst {stats['arm']:.1e} rad, joints 4, 6 worst {stats['wrist']:.1e} rad "
+          f"(|dq| |sin q5| {stats['conditioned']:.1e}), flange poses {stats['fk']:.1e}")
+    return stats
 
 
 def test_refined_joint_path_equals_torch_on_the_paper_scenarios():
@@ -160,6 +170,56 @@ def test_refined_joint_path_equals_torch_on_random_scenarios(robot):
         lo, hi = problem.bounds
         _report(label, _compare(problem, rng.uniform(lo, hi, (25, 16))))
     assert branches[-1] is None and all(b is not None for b in branches[:-1])
+
+
+def test_self_motions_at_the_wrist_pole_equal_torch():
+    """A constructed curve with a corner exactly at the wrist pole (q5 = 0): a knot of multiplicity p makes the
+    degree-p curve pass through one control point's pose, arriving tilted one way and leaving tilted another; a
+    singular via point there gives the grid its arrival and departure entries, whose q4 (from the two sides)
+    differ, so the row holds a self-motion segment: the kernel's branch that the scenarios never reach, against the
+    torch path on the same curve."""
+    from nurbs_env.joint_path import Curves, TrackingGrid, compiled_joint_path, refined_joint_path
+    from nurbs_env.nurbs import DEGREE, bspline_basis
+    from nurbs_env.problem import _unit_quaternions
+
+    problem = PathProblem("paper-free")
+    robot = problem.robot
+    knots = torch.tensor([0.0] * (DEGREE + 1) + [0.5] * DEGREE + [1.0] * (DEGREE + 1), dtype=torch.float64)
+    m = knots.shape[0] - DEGREE - 1  # control points; the curve at u = 0.5 is control point DEGREE's pose
+    wrist = torch.tensor([[0.0, 0.4, 0.0], [0.0, 0.0, 0.0], [1.5, 0.4, -1.5], [-1.0, 0.5, 1.0]],
+                         dtype=torch.float64)  # (q4, q5, q6): tilted along q4 = 0, the pole, along 1.5, along -1
+    q = problem.via_joints[2].expand(4, 6).clone()
+    q[:, 3:] = wrist
+    poses = _poses(robot, q)
+    poses[:, 3:] *= torch.sign((poses[:, 3:] * poses[1, 3:]).sum(-1, keepdim=True))  # one quaternion hemisphere
+    cp = torch.empty(2, m, 7, dtype=torch.float64)
+    for row, after in enumerate((2, 3)):
+        cp[row, :DEGREE], cp[row, DEGREE], cp[row, DEGREE + 1:] = poses[0], poses[1], poses[after]
+    w = torch.ones(2, m, dtype=torch.float64)
+    u_via = torch.tensor([0.0, 0.5, 1.0], dtype=torch.float64)
+    via = q[:3]
+    grid = TrackingGrid.build(problem._nurbs.u, u_via, torch.tensor([False, True, False]), 10.0 * math.sqrt(2.0**-52))
+    a, pa = compiled_joint_path(robot, Curves(cp, w, knots, DEGREE), grid, u_via, via, branch=problem._branch)
+
+    def pose_at(rows, u):
+        basis = bspline_basis(knots, u, DEGREE, 0)[0] * w[rows]  # (K, m)
+        return _unit_quaternions(torch.einsum("km,kmd->kd", basis, cp[rows]) / basis.sum(-1, keepdim=True))
+
+    with kernels.enabled(False):
+        n0 = grid.u.shape[0]
+        grid_poses = pose_at(torch.arange(2).repeat_interleave(n0), grid.u.repeat(2)).reshape(2, n0, 7)
+        b, pb = refined_joint_path(robot, pose_at, grid, grid_poses, u_via, via, branch=problem._branch)
+    ra, rb = a.refined, b.refined
+    assert torch.equal(ra.count, rb.count) and torch.equal(ra.sample_index, rb.sample_index)
+    assert torch.equal(ra.self_motion, rb.self_motion)
+    assert bool(ra.self_motion.any(-1).all())  # each row stops at the pole and turns its wrist there
+    assert float((ra.u - rb.u).abs().max()) <= 1e-15 and float((pa - pb).abs().max()) <= 1e-13
+    worst = _assert_joints_equal(ra.joints, rb.joints)
+    assert float((robot.fk(ra.joints.reshape(-1, 6)) - robot.fk(rb.joints.reshape(-1, 6))).abs().max()) <= 1e-12
+    assert torch.equal(a.within_limits, b.within_limits) and torch.equal(a.converged, b.converged)
+    assert bool(((a.max_jump - b.max_jump).abs() <= 1e-12).all())
+    print(f"\nconstructed corner at the pole: {int(ra.self_motion.sum())} self-motions identical, joints 1-3, 5 worst "
+          f"{worst:.1e} rad, joints 4, 6 worst {float((ra.joints - rb.joints).abs().max()):.1e} rad")
 
 
 def test_evaluate_details_equal_torch():
