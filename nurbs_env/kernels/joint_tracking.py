@@ -11,6 +11,20 @@ largest step, and the iteration-0 test of the iterative IK at the samples. Paths
 :func:`track_paths` writes rows of a fixed capacity; a path that needs more points reports -1 and the caller
 runs again with more room (:func:`nurbs_env.joint_path.compiled_joint_path`); else the rows are cut to the widest
 one, each padded with its last point.
+
+Results: the same operations in the same order as the torch path, so the rows' points, counts, self-motions and
+verdicts are identical and joints 1-3 and 5 equal to 1e-12 rad. Joints 4 and 6 differ by up to about
+eps / |sin q5| near the wrist pole (libm's against torch's sin/cos/atan2 ulps, amplified by the closed form's
+conditioning there: q4 and q6 are ill-determined one by one as |sin q5| -> 0, the wrist rotation they give is
+not): |dq4| |sin q5| and |dq6| |sin q5| stay at 1e-15, and the flange poses by FK at the two paths' joints agree to
+1e-14 (tests/test_kernels_joint_path.py).
+
+Speed: inside a path nothing allocates and no numba reference count is kept (the per-path functions are compiled
+with ``_nrt=False`` and take their work arrays from :func:`_workspace`): numba's reference counts are atomic
+operations on the arrays' shared headers, which cost a third of the time on one thread and made the threads
+contend on the shared inputs. The rows and work arrays live in scratch buffers the caller keeps between calls
+(fresh memory cost page faults on every call). Each point's wrist trigonometry is computed once
+(:func:`_wrist_trig`) for the segments' tests. No ``fastmath``: the results do not change.
 """
 
 from __future__ import annotations
