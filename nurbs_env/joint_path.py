@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -688,7 +689,7 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
     """:func:`compiled_joint_path` of B curves on several scenarios: curve b is tracked on the scenario
     ``scenario[b]`` ((B,) int64) of ``tables`` (:class:`ScenarioTables`); control_points (B, m, 7) and weights
     (B, m) CPU float64. Row b equals :func:`compiled_joint_path` of that scenario alone."""
-    from .kernels.joint_tracking import pad_rows, track_paths
+    from .kernels.joint_tracking import scratch_sizes, track_paths
 
     arm = _arm(robot)
     cps = np.ascontiguousarray(control_points.detach().numpy())
@@ -696,19 +697,19 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
     scenario = np.ascontiguousarray(scenario, dtype=np.int64)
     n0 = int(tables.grid_count.max())
     eps = float(np.finfo(np.float64).eps)
-    kernels.match_torch_threads(cps.shape[0], min_items=2)  # ~0.1 ms per path: a second thread pays from 2 paths
+    B = cps.shape[0]
+    tasks = min(kernels.match_torch_threads(B, min_items=2), B)  # ~0.1 ms per path: a 2nd thread pays from 2 paths
     cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
-        U, Q, X, SM, count, sample_index, within, max_jump, poses, passed = track_paths(
+        fbuf, ibuf = _scratch(*scratch_sizes(B, cap, int(degree), MAX_ROUNDS, arm["rot"].shape[0], tasks))
+        u, q, x, sm, count, sample_index, within, max_jump, poses, passed, at_samples = track_paths(
             cps, ws, tables.knots, int(degree), tables.grid_u, tables.grid_side, tables.grid_sample,
             tables.grid_count, tables.u_via, tables.via_joints, arm["geometry"], tables.branch, arm["limits"],
             math.sqrt(eps), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL, arm["rot"],
-            arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap, scenario)
+            arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap, scenario, tasks, fbuf, ibuf)
         if count.min() >= 0:
             break
         cap *= 4  # some row needs more room: the whole batch again (rows are independent, results the same)
-    u, q, x, sm = pad_rows(U, Q, X, SM, count, int(count.max()))
-    at_samples = np.take_along_axis(q, sample_index[..., None], 1)  # (B, n, dof)
     converged, iterations = torch.from_numpy(passed), torch.zeros(passed.shape, dtype=torch.int64)
     at_samples, poses = torch.from_numpy(at_samples), torch.from_numpy(poses)
     if not passed.all():
@@ -720,6 +721,21 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
                           torch.from_numpy(sample_index), torch.from_numpy(sm))
     return JointPath(at_samples, converged, torch.from_numpy(within), torch.from_numpy(max_jump), iterations,
                      refined), poses
+
+
+_SCRATCH = threading.local()
+
+
+def _scratch(floats: int, ints: int) -> tuple[np.ndarray, np.ndarray]:
+    """The calling thread's scratch buffers for :func:`~nurbs_env.kernels.joint_tracking.track_paths`, at least
+    ``floats`` float64 and ``ints`` int64 long: kept from call to call (grown when short), since fresh memory for the
+    rows cost page faults worth a third of the kernel's time."""
+    f, i = getattr(_SCRATCH, "f", None), getattr(_SCRATCH, "i", None)
+    if f is None or f.shape[0] < floats:
+        f = _SCRATCH.f = np.empty(floats)
+    if i is None or i.shape[0] < ints:
+        i = _SCRATCH.i = np.empty(ints, dtype=np.int64)
+    return f, i
 
 
 _ARMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
