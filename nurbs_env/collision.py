@@ -875,8 +875,9 @@ class CurveTables:
         int or None) of scenarios that share ``robot``."""
         from .joint_path import _arm
 
-        stack = lambda xs: np.ascontiguousarray(np.stack([np.asarray(torch.as_tensor(x).detach().cpu(), np.float64)  # noqa: E731
-                                                          for x in xs]))
+        def stack(xs) -> np.ndarray:  # (S, ...) float64
+            return np.ascontiguousarray(np.stack([np.asarray(torch.as_tensor(x).detach().cpu(), np.float64) for x in xs]))
+
         knots, u_via, via_joints = stack(knots), stack(u_via), stack(via_joints)
         S = knots.shape[0]
         branch = np.array([-1 if b is None else int(b) for b in branch], dtype=np.int64)

@@ -378,7 +378,9 @@ class PathProblem:
         motion is refined in u (the IK solved at inserted points, :meth:`curve_solver`) until its
         straight joint-space chord decides it (:meth:`~nurbs_env.collision.ArmObstacleModel.curve_clearance`);
         the inserted points serve the verdicts and the clearance only (f_q, f_t are summed over
-        ``jp.refined``). With ``"iterative"`` the motion is the straight chord between the samples.
+        ``jp.refined``). With ``"iterative"`` the motion is the straight chord between the samples. On the CPU
+        in float64 the stage is one compiled call (:func:`~nurbs_env.collision.compiled_collisions`, the same
+        results); without obstacles it does no work (counts 0, clearance +inf).
 
         Args:
             jp: :meth:`joint_path`'s result; weights (B, 16), control_points (B, 16, 7): its curves.
@@ -389,7 +391,8 @@ class PathProblem:
             return (torch.zeros(B, dtype=torch.int64, device=refined.joints.device),
                     torch.full((B,), math.inf, dtype=refined.joints.dtype, device=refined.joints.device))
         analytic = self.ik.method == "analytic"
-        if refined.joints.shape[1] >= 2 and _kernels.use_kernels(weights, control_points, refined.joints, self.via_joints):
+        if refined.joints.shape[1] >= 2 and _kernels.use_kernels(weights, control_points, refined.joints,
+                                                                 self.via_joints):
             collisions, clearance, _ = compiled_collisions(
                 self._obstacle_tables(), refined.joints, refined.sample_index, u=refined.u, count=refined.count,
                 curves=self._curve_tables() if analytic else None, control_points=control_points, weights=weights)

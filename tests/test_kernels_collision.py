@@ -211,7 +211,8 @@ def mixed(one_torch_thread):
 
     robot = kr15()
     problems = [PathProblem("paper-obstacle"), PathProblem("paper-free")]
-    problems += [PathProblem(random_scenario(seed, robot, n_obstacles=n)) for seed, n in ((3, 1), (6, 2), (8, 2), (9, 2))]
+    problems += [PathProblem(random_scenario(seed, robot, n_obstacles=n))
+                 for seed, n in ((3, 1), (6, 2), (8, 2), (9, 2))]
     g = torch.Generator().manual_seed(4)
     out = []
     for problem in problems:
