@@ -397,8 +397,11 @@ def samples_in_collision(points, segments, sample_index, hit):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _solve(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol, near, pose, scratch, q, out):
-    """out (6,): the curve's closed-form IK at u, the equivalent nearest ``near`` (PathProblem.curve_solver)."""
-    _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol, pose, scratch, q)
+    """out (6,): the curve's closed-form IK at u, the equivalent nearest ``near`` (PathProblem.curve_solver);
+    scratch (9, max(6, degree + 1)): the curve's basis (rows 0-2), the reference joints (row 3), the closed
+    form's work (rows 4-8)."""
+    _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol, pose, scratch[0:3],
+              scratch[3, :6], q, scratch[4:9, :6])
     _nearest_equivalent(near, q, out)
 
 
@@ -434,7 +437,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
     if S == 0:
         return 0
     pose = np.empty(7)
-    scratch = np.empty((4, max(6, degree + 1)))
+    scratch = np.empty((9, max(6, degree + 1)))
     qs = np.empty(dof)
     chord = np.empty(dof)
     own = np.empty(S, np.int64)
