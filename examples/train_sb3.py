@@ -71,32 +71,69 @@ def parse_args() -> argparse.Namespace:
                         help="random constant actions tried on the training scenarios for the best-constant baseline")
     parser.add_argument("--group-eps", type=float, default=1e-3,
                         help="eps of the per-step reward standardisation; a negative value turns it off")
+    parser.add_argument("--observation", choices=("sensitivity", "scenario"), default="sensitivity",
+                        help="the env's scenario observation with (default) or without sensitivity()'s 34 numbers")
+    parser.add_argument("--sensitivity-step", type=float, default=0.2, help="finite-difference step [action units]")
     parser.add_argument("--workers", type=int, default=2, help="processes generating the scenarios")
+    parser.add_argument("--cache", default=None,
+                        help="folder of generated scenarios (random-<seed>.toml), read and written")
+    parser.add_argument("--progress", action="store_true", help="print the training progress")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for these small batches)")
     return parser.parse_args()
 
 
-def _scenarios(seeds: list[int]):
+def _scenario(seed: int):
+    """``random_scenario(seed, kr15())`` (in a worker: one torch thread)."""
     torch.set_num_threads(1)
     from nurbs_env.robots import kr15
     from nurbs_env.scenarios import random_scenario
 
-    robot = kr15()
-    return [random_scenario(seed, robot) for seed in seeds]
+    return random_scenario(seed, kr15())
 
 
-def generate(seeds: list[int], workers: int) -> list:
-    """``random_scenario(seed, kr15())`` for every seed, in ``workers`` processes, in seed order."""
-    if workers <= 1:
-        return _scenarios(seeds)
-    chunks = [seeds[i::workers] for i in range(workers)]
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:  # no fork of torch
-        parts = list(pool.map(_scenarios, chunks))
-    out = [None] * len(seeds)
-    for i, part in enumerate(parts):
-        out[i::workers] = part
-    return out
+def generate(seeds: list[int], workers: int, cache: str | None = None, label: str = "scenarios") -> list:
+    """``random_scenario(seed, kr15())`` for every seed, in seed order.
+
+    Generated in ``workers`` spawned processes (no fork of an initialised torch), printing progress.
+    With ``cache`` (a folder), each scenario is read from ``<cache>/random-<seed>.toml`` when that
+    file exists (``nurbs_env.scenarios.load``; ``to_toml`` writes full precision, so the loaded
+    scenario equals the generated one) and written there as soon as it is generated, so an
+    interrupted run resumes and later runs generate nothing.
+    """
+    from pathlib import Path
+
+    from nurbs_env.scenarios import load, to_toml
+
+    folder = Path(cache) if cache else None
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+    out: dict[int, object] = {}
+    todo = []
+    for seed in seeds:
+        file = folder / f"random-{seed}.toml" if folder is not None else None
+        if file is not None and file.exists():
+            out[seed] = load(file)
+        else:
+            todo.append(seed)
+    if todo:
+        start = time.perf_counter()
+        print(f"generating {len(todo)} {label} ({len(seeds) - len(todo)} cached) in {workers} processes",
+              flush=True)
+        pool = (ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) if workers > 1
+                else None)
+        try:
+            results = pool.map(_scenario, todo) if pool is not None else map(_scenario, todo)
+            for done, (seed, scenario) in enumerate(zip(todo, results), 1):
+                out[seed] = scenario
+                if folder is not None:
+                    (folder / f"random-{seed}.toml").write_text(to_toml(scenario))
+                if done % 10 == 0 or done == len(todo):
+                    print(f"  {done}/{len(todo)} {label} in {time.perf_counter() - start:.0f} s", flush=True)
+        finally:
+            if pool is not None:
+                pool.shutdown()
+    return [out[seed] for seed in seeds]
 
 
 def group_relative(venv, eps: float):
@@ -113,6 +150,88 @@ def group_relative(venv, eps: float):
             return obs, ((r - r.mean()) / (r.std() + eps)).astype(np.float32), dones, infos
 
     return GroupRelative(venv)
+
+
+SENSITIVITY_SIZE = 34  # (16,) clearance slopes, (16,) log-fitness slopes, clearance, log fitness
+_CLEARANCE_CAP = 1.0  # [m]: the clearance feature of a scenario without obstacles (inf there)
+
+
+def sensitivity(problem, step: float) -> np.ndarray:
+    """What the weights do to this scenario near the all-equal weights: (34,) float32.
+
+    One ``evaluate`` of 2D + 1 actions (D = 16): the all-equal weights (action 0) and the action
+    moved by ``+-step`` along each axis. Returns the central-difference slopes of the clearance [m
+    per action unit] (zeros without obstacles, where it is inf) and of the log fitness, then the
+    clearance (capped at 1 m) and log fitness of the all-equal path. The raw observation says where
+    the via points and obstacles are; these say which weights bend the path away from the obstacles
+    and which shorten it, in the coordinates of the action, the same for every scenario.
+    """
+    d = problem.dim
+    axes = step * np.eye(d)
+    result = problem.evaluate(to_weights(problem, np.vstack([np.zeros(d), axes, -axes])))
+    clearance = np.minimum(result.clearance.numpy(), _CLEARANCE_CAP)  # (2D + 1,)
+    log_fitness = np.log(result.fitness.numpy())
+    free = len(problem.scenario.obstacles) == 0
+    slope_c = np.zeros(d) if free else (clearance[1:d + 1] - clearance[d + 1:]) / (2 * step)
+    slope_f = (log_fitness[1:d + 1] - log_fitness[d + 1:]) / (2 * step)
+    return np.concatenate([slope_c, slope_f, [clearance[0], log_fitness[0]]]).astype(np.float32)
+
+
+def with_sensitivity(venv, table: dict[bytes, np.ndarray]):
+    """A VecEnv wrapper appending each sub-env's :func:`sensitivity` (looked up by its raw observation)."""
+    from gymnasium import spaces
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    inner = venv.observation_space
+    space = spaces.Box(np.concatenate([inner.low, np.full(SENSITIVITY_SIZE, -np.inf, np.float32)]),
+                       np.concatenate([inner.high, np.full(SENSITIVITY_SIZE, np.inf, np.float32)]), dtype=np.float32)
+
+    class WithSensitivity(VecEnvWrapper):
+        def __init__(self, venv):
+            super().__init__(venv, observation_space=space)
+
+        def _extend(self, obs: np.ndarray) -> np.ndarray:  # (N, 122) -> (N, 156)
+            return np.hstack([obs, np.stack([table[row.tobytes()] for row in obs])])
+
+        def reset(self):
+            return self._extend(self.venv.reset())
+
+        def step_wait(self):
+            obs, rewards, dones, infos = self.venv.step_wait()
+            for info in infos:  # one-step episodes: every sub-env is done, its terminal observation in info
+                if "terminal_observation" in info:
+                    info["terminal_observation"] = self._extend(info["terminal_observation"][None])[0]
+            return self._extend(obs), rewards, dones, infos
+
+    return WithSensitivity(venv)
+
+
+def progress(total: int):
+    """An SB3 callback printing the steps done and the mean raw reward, ten times over the run."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Progress(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.start, self.next, self.rewards = time.perf_counter(), total // 10, []
+
+        def _on_step(self) -> bool:
+            self.rewards.extend(info["fitness"] for info in self.locals["infos"])
+            if self.num_timesteps >= self.next:
+                print(f"  {self.num_timesteps}/{total} steps in {time.perf_counter() - self.start:.0f} s, mean "
+                      f"log fitness {np.log(self.rewards).mean():.2f} since the last line", flush=True)
+                self.next, self.rewards = self.next + total // 10, []
+            return True
+
+    return Progress()
+
+
+def gradient_steps(features: np.ndarray, obstacles: np.ndarray, sizes) -> np.ndarray:
+    """The hand-made rule the sensitivity suggests: a step of each size (in the action's inf-norm)
+    up the clearance slope with obstacles, up the log-fitness slope without: (S, len(sizes), D)."""
+    d = (SENSITIVITY_SIZE - 2) // 2
+    slope = np.where(obstacles[:, None], features[:, :d], features[:, d:2 * d])  # (S, D)
+    unit = slope / np.maximum(np.abs(slope).max(axis=1, keepdims=True), 1e-12)
+    return np.asarray(sizes, dtype=np.float64)[None, :, None] * unit[:, None, :]
 
 
 def make_model(algo: str, env, seed: int):
@@ -144,91 +263,129 @@ def best_constant(problems, candidates: np.ndarray) -> np.ndarray:
     return candidates[int(np.argmax(log_fitness.mean(axis=0)))]
 
 
-def evaluate(policy, problem, constant: np.ndarray, rng: np.random.Generator, n_random: int) -> np.ndarray:
-    """On one problem: fitness of the policy's action, of all-equal weights, of the best constant
-    action, the mean over random actions, and whether the policy's path is feasible: (5,)."""
-    from nurbs_env.envs import core
+BASELINES = ("constant weights", "best constant action", "gradient step", "random actions")
 
-    action = policy(core.observe(problem))
+
+def evaluate(problem, action: np.ndarray, constant: np.ndarray, step: np.ndarray, rng: np.random.Generator,
+             n_random: int) -> np.ndarray:
+    """On one problem: fitness of the policy's ``action``, of the :data:`BASELINES` (all-equal weights,
+    the best constant action, the gradient ``step``, the mean over ``n_random`` uniform random actions)
+    and whether the policy's path is feasible: (6,)."""
     d = problem.dim
-    actions = np.vstack([action, np.zeros(d), constant, rng.uniform(-1, 1, (n_random, d))])
+    actions = np.vstack([action, np.zeros(d), constant, step, rng.uniform(-1, 1, (n_random, d))])
     result = problem.evaluate(to_weights(problem, actions))
     fitness = result.fitness.numpy()
     feasible = int(result.collisions[0]) == 0 and bool(result.ik_converged[0])
-    return np.array([fitness[0], fitness[1], fitness[2], fitness[3:].mean(), feasible])
+    return np.array([*fitness[:4], fitness[4:].mean(), feasible])
+
+
+def report(label: str, rows: np.ndarray, obstacles: np.ndarray) -> None:
+    """Print the policy against each baseline over scenarios: rows (S, 6) of :func:`evaluate`."""
+    from scipy.stats import wilcoxon
+
+    fit, ok = rows[:, 0], rows[:, 5] > 0
+    n, n_obs = len(rows), int(obstacles.sum())
+    print(f"\n{label} ({n}, {n_obs} with obstacles): mean fitness (median)")
+    print(f"  {'policy':<22}{fit.mean():.4f} ({np.median(fit):.4f}); feasible in {int(ok[obstacles].sum())}/{n_obs} "
+          f"with obstacles, {int(ok[~obstacles].sum())}/{n - n_obs} without")
+    for name, base in zip(BASELINES, rows[:, 1:5].T):
+        wins = fit > base
+        p_fit = wilcoxon(fit, base, alternative="greater").pvalue
+        p_log = wilcoxon(np.log(fit), np.log(base), alternative="greater").pvalue
+        print(f"  {name:<22}{base.mean():.4f} ({np.median(base):.4f}); policy better in {int(wins.sum())}/{n} "
+              f"({int(wins[obstacles].sum())}/{n_obs} with obstacles); one-sided paired Wilcoxon p = {p_fit:.2g} "
+              f"on fitness, {p_log:.2g} on log fitness")
 
 
 def main() -> None:
     wall = time.perf_counter()
     args = parse_args()
     torch.set_num_threads(args.threads)
-    from scipy.stats import wilcoxon
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from nurbs_env.envs import core
     from nurbs_env.envs.sb3_vec_env import make_sb3_vec_env
     from nurbs_env.problem import PathProblem
     from nurbs_env.robots import kr15
 
     robot = kr15()
     start = time.perf_counter()
-    scenarios = generate([10_000 + i for i in range(args.train_scenarios)] + list(range(args.test_scenarios)),
-                         args.workers)
-    train, test = scenarios[: args.train_scenarios], scenarios[args.train_scenarios:]
+    test = generate(list(range(args.test_scenarios)), args.workers, args.cache, "held-out scenarios")
+    train = generate([10_000 + i for i in range(args.train_scenarios)], args.workers, args.cache, "training scenarios")
     generate_seconds = time.perf_counter() - start
+
+    start = time.perf_counter()
+    sensed = args.observation == "sensitivity"
+    train_problems = [PathProblem(s, robot=robot) for s in train]
+    test_problems = [PathProblem(s, robot=robot) for s in test]
+
+    def features(problems) -> np.ndarray:  # (S, 34)
+        return np.stack([sensitivity(p, args.sensitivity_step) for p in problems])
+
+    train_features, test_features = features(train_problems), features(test_problems)
+    feature_seconds = time.perf_counter() - start
 
     env = make_sb3_vec_env("nurbs_env/KR15-v0", args.num_envs, seed=args.seed, scenario=train, reward="log",
                            robot=robot)
     venv = env if args.group_eps < 0 else group_relative(env, args.group_eps)
+    if sensed:
+        venv = with_sensitivity(venv, {core.observe(p).tobytes(): f for p, f in zip(train_problems, train_features)})
     venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=0.0)
     model = make_model(args.algo, venv, args.seed)
     start = time.perf_counter()
-    model.learn(total_timesteps=args.steps)
+    model.learn(total_timesteps=args.steps, callback=progress(args.steps) if args.progress else None)
     train_seconds = time.perf_counter() - start
     venv.training = False  # freeze the observation statistics
+    env.close()
 
-    def policy(obs: np.ndarray) -> np.ndarray:
+    def policy(problems, feats) -> np.ndarray:  # (S, D) deterministic actions
+        obs = np.stack([core.observe(p) for p in problems])
+        if sensed:
+            obs = np.hstack([obs, feats])
         action, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
         return np.clip(action, -1, 1)
 
+    def has_obstacles(problems) -> np.ndarray:
+        return np.array([len(p.scenario.obstacles) > 0 for p in problems])
+
     rng = np.random.default_rng(args.seed)
     start = time.perf_counter()
-    train_problems = [PathProblem(s, robot=robot) for s in train]
-    constant = best_constant(train_problems, rng.uniform(-1, 1, (args.constant_candidates, train_problems[0].dim)))
-    held_out = np.array([evaluate(policy, PathProblem(s, robot=robot), constant, rng, args.random_actions)
-                         for s in test])
-    seen = np.array([evaluate(policy, p, constant, rng, args.random_actions) for p in train_problems[: len(test)]])
-    paper = {name: evaluate(policy, PathProblem(name, robot=robot), constant, rng, args.random_actions)
-             for name in ("paper-free", "paper-obstacle")}
-    eval_seconds = time.perf_counter() - start
-    env.close()
+    d = train_problems[0].dim
+    constant = best_constant(train_problems, rng.uniform(-1, 1, (args.constant_candidates, d)))
+    sizes = (0.25, 0.5, 1.0)  # the gradient step's size: the best mean log fitness on the training scenarios,
+    obstacles = has_obstacles(train_problems)  # chosen apart for those with and without obstacles
+    steps = gradient_steps(train_features, obstacles, sizes)  # (S, 3, D)
+    step_log = np.array([np.log(p.evaluate(to_weights(p, a)).fitness.numpy()) for p, a in zip(train_problems, steps)])
+    size = {kind: sizes[int(np.argmax(step_log[obstacles == kind].mean(axis=0)))] if (obstacles == kind).any()
+            else sizes[0] for kind in (True, False)}
 
-    print(f"{args.algo.upper()}: {len(train)} training + {len(test)} held-out scenarios generated in "
-          f"{generate_seconds:.0f} s ({args.workers} processes); {args.steps} steps trained in {train_seconds:.0f} s "
+    def table(problems, feats) -> np.ndarray:  # (S, 6)
+        kind = has_obstacles(problems)
+        step = gradient_steps(feats, kind, (1.0,))[:, 0] * np.where(kind, size[True], size[False])[:, None]
+        return np.array([evaluate(p, a, constant, g, rng, args.random_actions)
+                         for p, a, g in zip(problems, policy(problems, feats), step)])
+
+    held_out = table(test_problems, test_features)
+    k = min(len(test), len(train))
+    seen = table(train_problems[:k], train_features[:k])
+    paper_problems = [PathProblem(name, robot=robot) for name in ("paper-free", "paper-obstacle")]
+    paper = table(paper_problems, features(paper_problems))
+    eval_seconds = time.perf_counter() - start
+
+    print(f"\n{args.algo.upper()} ({args.observation} observation): {len(train)} training + {len(test)} held-out "
+          f"scenarios ready in {generate_seconds:.0f} s ({args.workers} processes; cache {args.cache}), their "
+          f"sensitivities in {feature_seconds:.0f} s; {args.steps} steps trained in {train_seconds:.0f} s "
           f"({args.num_envs} envs); baselines and tests in {eval_seconds:.0f} s; {time.perf_counter() - wall:.0f} s "
-          f"in all")
-    obstacles = np.array([len(s.obstacles) > 0 for s in test])
-    policy_fit, ok = held_out[:, 0], held_out[:, 4] > 0
-    print(f"\nheld-out random scenarios ({len(test)}, {int(obstacles.sum())} with obstacles): mean fitness (median)")
-    print(f"  policy               {policy_fit.mean():.4f} ({np.median(policy_fit):.4f}); feasible in "
-          f"{int(ok[obstacles].sum())}/{int(obstacles.sum())} with obstacles, {int(ok[~obstacles].sum())}/"
-          f"{int((~obstacles).sum())} without")
-    labels = ("constant weights", "best constant action", "random actions")
-    for label, baseline in zip(labels, held_out[:, 1:4].T):
-        p_fit = wilcoxon(policy_fit, baseline, alternative="greater").pvalue
-        p_log = wilcoxon(np.log(policy_fit), np.log(baseline), alternative="greater").pvalue
-        wins = policy_fit > baseline
-        print(f"  {label:<20} {baseline.mean():.4f} ({np.median(baseline):.4f}); policy better in "
-              f"{int(wins.sum())}/{len(test)} ({int(wins[obstacles].sum())}/{int(obstacles.sum())} with obstacles); "
-              f"one-sided paired Wilcoxon p = {p_fit:.2g} on fitness, {p_log:.2g} on log fitness")
-    obstacles = np.array([len(s.obstacles) > 0 for s in train[: len(seen)]])
-    wins = seen[:, 0] > seen[:, 1]
-    print(f"\ntraining scenarios (the first {len(seen)}, {int(obstacles.sum())} with obstacles), to tell learning from "
-          f"generalising: policy {seen[:, 0].mean():.4f}, feasible in {int(seen[obstacles, 4].sum())}/"
-          f"{int(obstacles.sum())} with obstacles; better than constant weights in {int(wins.sum())}/{len(seen)}, "
-          f"p = {wilcoxon(seen[:, 0], seen[:, 1], alternative='greater').pvalue:.2g} on fitness")
-    print(f"\n{'scenario':<16}{'policy':>9}{'feasible':>10}{'constant':>10}{'best const':>12}{'random mean':>13}")
-    for name, (fit, const, best, rand, feasible) in paper.items():
-        print(f"{name:<16}{fit:>9.4f}{str(bool(feasible)):>10}{const:>10.4f}{best:>12.4f}{rand:>13.4f}")
+          f"in all. Gradient step size {size[True]} with obstacles, {size[False]} without (of {sizes}, "
+          f"on the training scenarios).")
+    report("held-out random scenarios", held_out, has_obstacles(test_problems))
+    report(f"training scenarios (the first {k}, to tell learning from generalising)", seen,
+           has_obstacles(train_problems[:k]))
+    print(f"\n{'scenario':<16}{'policy':>9}{'feasible':>10}{'constant':>10}{'best const':>12}{'grad step':>11}"
+          f"{'random mean':>13}")
+    for p, (fit, const, best, grad, rand, feasible) in zip(paper_problems, paper):
+        print(f"{p.scenario.name:<16}{fit:>9.4f}{str(bool(feasible)):>10}{const:>10.4f}{best:>12.4f}{grad:>11.4f}"
+              f"{rand:>13.4f}")
 
 
 if __name__ == "__main__":
