@@ -73,6 +73,8 @@ def parse_args() -> argparse.Namespace:
                         help="eps of the per-step reward standardisation; a negative value turns it off")
     parser.add_argument("--observation", choices=("sensitivity", "scenario"), default="sensitivity",
                         help="the env's scenario observation with (default) or without sensitivity()'s 34 numbers")
+    parser.add_argument("--prior", choices=("none", "gradient"), default="none",
+                        help="gradient: the policy's action is added to the gradient step (sensitivity observation)")
     parser.add_argument("--sensitivity-step", type=float, default=0.2, help="finite-difference step [action units]")
     parser.add_argument("--workers", type=int, default=2, help="processes generating the scenarios")
     parser.add_argument("--cache", default=None,
@@ -177,8 +179,9 @@ def sensitivity(problem, step: float) -> np.ndarray:
     return np.concatenate([slope_c, slope_f, [clearance[0], log_fitness[0]]]).astype(np.float32)
 
 
-def with_sensitivity(venv, table: dict[bytes, np.ndarray]):
-    """A VecEnv wrapper appending each sub-env's :func:`sensitivity` (looked up by its raw observation)."""
+def with_sensitivity(venv, table: dict[bytes, np.ndarray], prior: dict[bytes, np.ndarray] | None = None):
+    """A VecEnv wrapper appending each sub-env's :func:`sensitivity` (looked up by its raw observation);
+    with ``prior`` (raw observation -> (D,) action), the env evaluates ``clip(prior + action, -1, 1)``."""
     from gymnasium import spaces
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
@@ -191,10 +194,16 @@ def with_sensitivity(venv, table: dict[bytes, np.ndarray]):
             super().__init__(venv, observation_space=space)
 
         def _extend(self, obs: np.ndarray) -> np.ndarray:  # (N, 122) -> (N, 156)
+            self.raw = obs
             return np.hstack([obs, np.stack([table[row.tobytes()] for row in obs])])
 
         def reset(self):
             return self._extend(self.venv.reset())
+
+        def step_async(self, actions: np.ndarray) -> None:
+            if prior is not None:
+                actions = np.clip(actions + np.stack([prior[row.tobytes()] for row in self.raw]), -1.0, 1.0)
+            self.venv.step_async(actions)
 
         def step_wait(self):
             obs, rewards, dones, infos = self.venv.step_wait()
@@ -322,14 +331,32 @@ def main() -> None:
     def features(problems) -> np.ndarray:  # (S, 34)
         return np.stack([sensitivity(p, args.sensitivity_step) for p in problems])
 
+    print(f"sensitivities of {len(train) + len(test)} scenarios ({2 * train_problems[0].dim + 1} evaluations each)",
+          flush=True)
     train_features, test_features = features(train_problems), features(test_problems)
     feature_seconds = time.perf_counter() - start
+
+    def has_obstacles(problems) -> np.ndarray:
+        return np.array([len(p.scenario.obstacles) > 0 for p in problems])
+
+    sizes = (0.25, 0.5, 1.0)  # the gradient step's size: the best mean log fitness on the training scenarios,
+    obstacles = has_obstacles(train_problems)  # chosen apart for those with and without obstacles
+    steps = gradient_steps(train_features, obstacles, sizes)  # (S, 3, D)
+    step_log = np.array([np.log(p.evaluate(to_weights(p, a)).fitness.numpy()) for p, a in zip(train_problems, steps)])
+    size = {kind: sizes[int(np.argmax(step_log[obstacles == kind].mean(axis=0)))] if (obstacles == kind).any()
+            else sizes[0] for kind in (True, False)}
+
+    def rule(problems, feats) -> np.ndarray:  # (S, D) the gradient step
+        kind = has_obstacles(problems)
+        return gradient_steps(feats, kind, (1.0,))[:, 0] * np.where(kind, size[True], size[False])[:, None]
 
     env = make_sb3_vec_env("nurbs_env/KR15-v0", args.num_envs, seed=args.seed, scenario=train, reward="log",
                            robot=robot)
     venv = env if args.group_eps < 0 else group_relative(env, args.group_eps)
     if sensed:
-        venv = with_sensitivity(venv, {core.observe(p).tobytes(): f for p, f in zip(train_problems, train_features)})
+        keys = [core.observe(p).tobytes() for p in train_problems]
+        prior = dict(zip(keys, rule(train_problems, train_features))) if args.prior == "gradient" else None
+        venv = with_sensitivity(venv, dict(zip(keys, train_features)), prior)
     venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=0.0)
     model = make_model(args.algo, venv, args.seed)
     start = time.perf_counter()
@@ -343,25 +370,17 @@ def main() -> None:
         if sensed:
             obs = np.hstack([obs, feats])
         action, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
+        if sensed and args.prior == "gradient":
+            action = action + rule(problems, feats)
         return np.clip(action, -1, 1)
-
-    def has_obstacles(problems) -> np.ndarray:
-        return np.array([len(p.scenario.obstacles) > 0 for p in problems])
 
     rng = np.random.default_rng(args.seed)
     start = time.perf_counter()
     d = train_problems[0].dim
     constant = best_constant(train_problems, rng.uniform(-1, 1, (args.constant_candidates, d)))
-    sizes = (0.25, 0.5, 1.0)  # the gradient step's size: the best mean log fitness on the training scenarios,
-    obstacles = has_obstacles(train_problems)  # chosen apart for those with and without obstacles
-    steps = gradient_steps(train_features, obstacles, sizes)  # (S, 3, D)
-    step_log = np.array([np.log(p.evaluate(to_weights(p, a)).fitness.numpy()) for p, a in zip(train_problems, steps)])
-    size = {kind: sizes[int(np.argmax(step_log[obstacles == kind].mean(axis=0)))] if (obstacles == kind).any()
-            else sizes[0] for kind in (True, False)}
 
     def table(problems, feats) -> np.ndarray:  # (S, 6)
-        kind = has_obstacles(problems)
-        step = gradient_steps(feats, kind, (1.0,))[:, 0] * np.where(kind, size[True], size[False])[:, None]
+        step = rule(problems, feats)
         return np.array([evaluate(p, a, constant, g, rng, args.random_actions)
                          for p, a, g in zip(problems, policy(problems, feats), step)])
 
