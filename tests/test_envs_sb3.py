@@ -107,3 +107,56 @@ def test_optimizers_sb3_baseline_uses_the_batched_vec_env():
     assert result.evaluations == 64
     # the best value it reports is the objective's value at the best weights it reports
     assert result.f_best == pytest.approx(float(objective(result.x_best[None])[0]), rel=1e-10)
+
+
+def _train_example():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "train_sb3.py"
+    spec = importlib.util.spec_from_file_location("train_sb3_example", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_train_example_sensitivity_points_away_from_the_obstacle():
+    """The example's sensitivity observation: its clearance slope, followed, raises the clearance
+    (paper-obstacle, where the all-equal path collides), and its slopes are the central differences."""
+    example = _train_example()
+    problem = PathProblem("paper-obstacle")
+    step = 0.2
+    features = example.sensitivity(problem, step)
+    assert features.shape == (example.SENSITIVITY_SIZE,) and np.isfinite(features).all()
+    d = problem.dim
+    result = problem.evaluate(example.to_weights(problem, np.stack([step * np.eye(d)[3], -step * np.eye(d)[3]])))
+    clearance = result.clearance.numpy()
+    assert features[3] == pytest.approx((clearance[0] - clearance[1]) / (2 * step), rel=1e-5)
+    base = problem.evaluate(example.to_weights(problem, np.zeros((1, d)))).clearance.numpy()[0]
+    assert features[2 * d] == pytest.approx(base, rel=1e-5) and base < 0  # the all-equal path collides
+    moved = example.gradient_steps(features[None], np.array([True]), (0.25,))[0]  # (1, D)
+    assert float(problem.evaluate(example.to_weights(problem, moved)).clearance[0]) > base
+
+
+def test_train_example_wrapper_appends_the_sensitivity_and_adds_the_prior():
+    """with_sensitivity looks each sub-env's scenario up by its raw observation and evaluates
+    ``clip(prior + action)``."""
+    from nurbs_env.envs import core
+
+    example = _train_example()
+    problems = [PathProblem(name) for name in ("paper-free", "paper-obstacle")]
+    keys = [core.observe(p).tobytes() for p in problems]
+    features = [np.full(example.SENSITIVITY_SIZE, float(i), np.float32) for i in range(2)]
+    priors = [np.full(16, 0.5 * i) for i in range(2)]
+    env = make_sb3_vec_env("nurbs_env/KR15-v0", 4, seed=0, scenario=[p.scenario for p in problems])
+    venv = example.with_sensitivity(env, dict(zip(keys, features)), dict(zip(keys, priors)))
+    obs = venv.reset()
+    assert obs.shape == (4, 122 + example.SENSITIVITY_SIZE)
+    which = [keys.index(row[:122].tobytes()) for row in obs]
+    np.testing.assert_array_equal(obs[:, 122:], np.stack([features[i] for i in which]))
+    _, _, _, infos = venv.step(np.full((4, 16), 0.75, np.float32))
+    for i, info in zip(which, infos):
+        expected = example.to_weights(problems[i], np.clip(priors[i] + 0.75, -1, 1)[None])[0]
+        np.testing.assert_allclose(info["weights"], expected, rtol=1e-12)
+        assert info["terminal_observation"].shape == (122 + example.SENSITIVITY_SIZE,)
+    env.close()
