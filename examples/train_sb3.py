@@ -1,51 +1,81 @@
 """Train an SB3 agent on random scenarios, then test it on held-out random scenarios and the paper's two.
 
-The policy sees the scenario (via poses, tangents, obstacles: the env's observation, normalised
-by SB3's ``VecNormalize``) and answers with the 16 NURBS weights in one step. It trains on a pool
-of ``--train-scenarios`` random scenarios (``random_scenario``: solvable by construction, every
-obstacle blocking the all-equal path) through the batched SB3 VecEnv with ``reward="log"``, and is
-then evaluated (deterministic action) on ``--test-scenarios`` held-out random scenarios (other
-seeds) and on ``paper-free`` and ``paper-obstacle``, beside three baselines that do not look at
-the scenario:
+The policy answers with the 16 NURBS weights in one step. It trains on a pool of
+``--train-scenarios`` random scenarios (``random_scenario``: solvable by construction, every
+obstacle blocking the all-equal path; seeds 10000...) through the batched SB3 VecEnv with
+``reward="log"`` and is evaluated (deterministic action) on ``--test-scenarios`` held-out random
+scenarios (seeds 0...) and on ``paper-free`` and ``paper-obstacle``, beside four baselines:
 
 - constant weights: all-equal weights (action 0; with obstacles it collides by construction),
 - best constant action: of ``--constant-candidates`` uniform random actions, the one with the
-  best mean log reward over the training scenarios (what a policy that ignores its observation
-  could at best learn, up to the search),
+  best mean log reward over the training scenarios (the best a policy ignoring its observation
+  could learn, up to the search),
+- gradient step: the hand-made rule below, without learning,
 - random actions: the mean fitness of ``--random-actions`` uniform random actions per scenario.
 
-Training signal (``--group-eps``, on by default): the native vector env gives all N sub-envs of a
-step one scenario, so a step's N rewards are N actions on one scenario. :func:`group_relative`
-replaces each by ``(r - mean) / (std + eps)`` over the step: a per-scenario baseline (as in GRPO),
-which takes out the spread between scenarios (collisions score -11..-9, collision-free paths
--1..-0.5) that otherwise swamps the differences between actions on one scenario.
+Observation (``--observation``). The env's observation says where the via points and obstacles
+are (122 numbers); which weights bend the path away from an obstacle is a function of that
+geometry through the curve solve, the IK and the arm's capsules, which a policy trained on ~100
+scenarios does not learn to generalise. :func:`sensitivity` adds it in the action's coordinates,
+the same for every scenario: the central-difference slopes (step 0.2) of the clearance and of the
+log fitness along each action axis at the all-equal weights (one ``evaluate`` of 33 actions per
+scenario, done once), and the all-equal path's clearance and log fitness. The gradient step
+follows those slopes: ``s * slope / max|slope|``, up the clearance with obstacles, up the log
+fitness without, the size s of (0.25, 0.5, 1) chosen on the training scenarios. ``--prior
+gradient`` (default) makes the env evaluate ``clip(gradient step + action)``: the policy learns a
+correction to the rule, starting from it.
+
+Training signal (``--group-eps``): the native vector env gives all N sub-envs of a step one
+scenario, so :func:`group_relative` standardises each step's N rewards over the step (a
+per-scenario baseline, as in GRPO), which takes out the spread between scenarios.
 
 One-sided paired Wilcoxon signed-rank tests (``scipy.stats.wilcoxon``) over the held-out scenarios
-say whether the policy beats each baseline, on the fitness and on its log (the reward trained on:
-the fitness test ranks the differences of colliding paths, ~1e-6, below those of free ones).
+say whether the policy beats each baseline, on the fitness and on its log (the fitness test ranks
+the differences of colliding paths, ~1e-6, below those of free ones).
 
-    python examples/train_sb3.py                       # PPO, defaults (see the figures below)
-    python examples/train_sb3.py --steps 8000 --train-scenarios 24    # a quick look
+    python examples/train_sb3.py --cache ~/.cache/nurbs_env/random --progress   # the defaults
+    python examples/train_sb3.py --steps 8000 --train-scenarios 24 --test-scenarios 50  # a quick look
 
-What it reaches (defaults, seed 0; 860 s wall on 2 cores shared with ~6 other jobs, 34 % of a
-core: 291 s of CPU; scenario generation 601 s of that wall time): on the 50 held-out scenarios
-(35 with obstacles) the policy beats constant weights in 27/50, p = 0.089 on fitness, 0.057 on log
-fitness, collision-free in 3 of the 35 with obstacles (constant weights: 0); the best constant
-action and the random actions are not beaten (p = 0.12, 0.76). On its training scenarios the
-same policy beats constant weights in 47/50 (p = 4e-13), collision-free in 18 of 31 with
-obstacles. So it learns the scenarios it sees and generalises little: the target p < 0.01 is NOT
-met. Measured with the same settings (PPO, 24,000 steps): 40 training scenarios p = 0.43 / 0.14
-(fitness / log); 120: 0.089 / 0.057; 120 with 48,000 steps: 0.13 / 0.030 (training scenarios 49/50).
-The standardisation with eps 0.1 (weak for collision-free scenarios) at lr 3e-4: p = 0.58 / 0.41 at 8,000 steps, 0.58 / 0.21 at 24,000; at lr 1e-3: 0.26 /
-0.032; exploration std 0.14 or 0.22 instead of 0.37, or 32 envs of 8 steps per rollout: p
-0.22-0.35 (the example before these changes, raw rewards and observations: p = 0.65); observations
-rotated about the base axis to put the first via point at azimuth 0 (the cost is invariant to that
-rotation up to the joint-1 limits): 0.12 / 0.067, not adopted. More
-steps do not close the gap; more training scenarios narrow it, and each costs ~1.4 s (idle) to
-3 s (loaded) to generate. The paper's two scenarios are not drawn from the random generator: the
-policy's path is infeasible on both (all-equal weights are feasible on paper-free).
+``--cache`` keeps the generated scenarios as TOML files (written as they come, read back on the
+next run; without it nothing is written). Generating costs ~1.4 s (idle) to 3.7 s (loaded) of one
+core per scenario, so the 330 of the defaults take ~14 minutes once on 2 loaded cores; a run on
+cached scenarios takes 3-4 minutes.
 
-Prints the tables; writes nothing. Needs the extra ``sb3`` (and scipy).
+What it reaches (defaults: PPO, 24,000 steps, 130 training and 200 held-out scenarios, seed 0; 2
+cores shared with ~6 other jobs, load ~8; 218 s in all on cached scenarios: sensitivities 49 s,
+training 122 s, baselines and tests 39 s). On the 200 held-out scenarios (136 with obstacles):
+
+==========================  ==============  ================  =========================
+policy against              baseline mean   policy better in  p fitness / log fitness
+==========================  ==============  ================  =========================
+constant weights            0.0127          175/200           8e-24 / 1.9e-28
+best constant action        0.0159          157/200           2.7e-16 / 2.7e-19
+gradient step               0.0257          73/200            1 / 1
+random actions (mean)       0.0147          163/200           9.2e-20 / 6.4e-12
+==========================  ==============  ================  =========================
+
+policy mean 0.0258 (median 0.0366), collision-free in 69 of the 136 with obstacles, feasible in 63
+of the 64 without. So the target (better than constant weights, p < 0.01, 50+ held-out scenarios,
+<= 10 minutes once the scenarios exist) is met, and it comes from the sensitivity: the policy is
+no better than the gradient step alone on held-out scenarios, while on its training scenarios it
+beats it in 117/130 (p = 2.7e-19; collision-free in 63/79): what PPO learns on top of the rule
+fits the training scenarios and does not generalise at 130 of them. Paper scenarios (not drawn
+from the generator): paper-free 0.0270, feasible (constant weights 0.0257, the rule 0.0265);
+paper-obstacle infeasible, as are every baseline's paths there.
+
+The same runs with other settings (held-out p on fitness / log fitness against constant weights):
+``--prior none``: policy 0.0219, p = 8.5e-9 / 3.9e-19, collision-free in 48/136, beaten by the
+gradient step (better in 54/200), infeasible on paper-free; ``--observation scenario --prior
+none`` (the env's observation only; the example before the sensitivity): policy 0.0163, p =
+0.072 / 7.8e-4, collision-free in 19/136 (training scenarios: 124/130 better than constant, p =
+1.4e-21). On 50 held-out scenarios that version gave p = 0.089 / 0.057 (so the 200 add power; the
+effect without the sensitivity is small). Earlier measurements of that version: 40 training
+scenarios p = 0.43 / 0.14, 120 with 48,000 steps 0.13 / 0.030; eps 0.1 in the standardisation,
+lr 1e-3, exploration std 0.14 or 0.22, 32 envs of 8 steps per rollout: 0.22-0.58; raw rewards
+and observations: p = 0.65; observations rotated about the base axis to put the first via point at
+azimuth 0: 0.12 / 0.067.
+
+Prints the tables; writes only the ``--cache`` files. Needs the extra ``sb3`` (and scipy).
 """
 
 from __future__ import annotations
@@ -64,8 +94,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--algo", choices=("ppo", "sac", "td3"), default="ppo")
     parser.add_argument("--steps", type=int, default=24_000, help="environment steps (paths evaluated) to train for")
     parser.add_argument("--num-envs", type=int, default=16, help="sub-envs evaluated per batched step (one scenario)")
-    parser.add_argument("--train-scenarios", type=int, default=120, help="random training scenarios (seeds 10000...)")
-    parser.add_argument("--test-scenarios", type=int, default=50, help="held-out random scenarios (seeds 0...)")
+    parser.add_argument("--train-scenarios", type=int, default=130, help="random training scenarios (seeds 10000...)")
+    parser.add_argument("--test-scenarios", type=int, default=200, help="held-out random scenarios (seeds 0...)")
     parser.add_argument("--random-actions", type=int, default=32, help="random actions per scenario for the baseline")
     parser.add_argument("--constant-candidates", type=int, default=32,
                         help="random constant actions tried on the training scenarios for the best-constant baseline")
@@ -73,8 +103,8 @@ def parse_args() -> argparse.Namespace:
                         help="eps of the per-step reward standardisation; a negative value turns it off")
     parser.add_argument("--observation", choices=("sensitivity", "scenario"), default="sensitivity",
                         help="the env's scenario observation with (default) or without sensitivity()'s 34 numbers")
-    parser.add_argument("--prior", choices=("none", "gradient"), default="none",
-                        help="gradient: the policy's action is added to the gradient step (sensitivity observation)")
+    parser.add_argument("--prior", choices=("none", "gradient"), default="gradient",
+                        help="gradient: the env evaluates clip(gradient step + action) (with the sensitivity observation only)")
     parser.add_argument("--sensitivity-step", type=float, default=0.2, help="finite-difference step [action units]")
     parser.add_argument("--workers", type=int, default=2, help="processes generating the scenarios")
     parser.add_argument("--cache", default=None,
