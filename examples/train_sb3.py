@@ -104,7 +104,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--observation", choices=("sensitivity", "scenario"), default="sensitivity",
                         help="the env's scenario observation with (default) or without sensitivity()'s 34 numbers")
     parser.add_argument("--prior", choices=("none", "gradient"), default="gradient",
-                        help="gradient: the env evaluates clip(gradient step + action) (with the sensitivity observation only)")
+                        help="gradient: the env evaluates clip(gradient step + action) (sensitivity observation only)")
     parser.add_argument("--sensitivity-step", type=float, default=0.2, help="finite-difference step [action units]")
     parser.add_argument("--workers", type=int, default=2, help="processes generating the scenarios")
     parser.add_argument("--cache", default=None,
