@@ -32,8 +32,10 @@ On paper-obstacle the means are set by the seeds that found no collision-free pa
 400 random warm-up evaluations (see ``one_step_defaults``). At 20,000 evaluations only part of the
 grid ran (paper-obstacle, same machine, seeds 0-4 unless said): PPO 0.0261 (0.0261), policy 0.0052,
 feasible 1/5, 82 % of its components at +-1; SAC (seeds 0-1) 0.0255, 0.0254, policy feasible
-2/2; PSO-WC 0.0209 (0.0261; seed 3 found no feasible path); random 0.0254 (0.0254). TD3, CMA and
-paper-free at 20,000 were not run (``--budgets 20000``: 60 runs, 2-20 minutes each here).
+2/2; PSO-WC 0.0209 (0.0261; seed 3 found no feasible path); random 0.0254 (0.0254); TD3 (seed 0
+only, 245 s) 0.0255, policy infeasible, 75 % at +-1 (its best is a warm-up path: see
+``one_step_defaults``). CMA and paper-free at 20,000 were not run (``--budgets 20000``: 60 runs,
+2-20 minutes each here).
 """
 
 from __future__ import annotations

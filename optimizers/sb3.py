@@ -94,15 +94,15 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       uniform warm-up actions too, hence the spread with the noise); only ``gradient_steps=20``
       improved on it, in 2 of 5 seeds, by 1 %. So at 800 evaluations TD3 is random search with
       half the budget: no setting tried beats random search, and none is adopted over these.
-      Why, at 20,000: with one fixed observation the actor is a free point in the action box that
-      climbs the critic. At these defaults it takes ~500 updates at lr 1e-4 and stays near its
-      initial output, the all-equal weights, which collide on ``paper-obstacle``; noise 0.1 around
-      it collides too, so the best path is again a warm-up one. With enough updates to move
-      (``learning_starts=2000``, ``gradient_steps=20``: one per evaluation, lr 1e-3; seed 0,
-      1,295 s on 2 loaded cores) the actor runs to the corners of the box (all 16 components at
-      +-1), where the critic extrapolates, and the colliding region there scores a flat -11..-9 (log
-      reward) that gives it no slope back: best 0.0255 (random search's 5-seed mean 0.0254, so the
-      warm-up's again), policy infeasible. TD3's target (beat random search at 20,000) is not met.
+      Why, at 20,000 (``paper-obstacle``, seed 0, 2 loaded cores): with one fixed observation the
+      actor is a free point in the action box that climbs the critic, and it runs to the corners
+      of the box, where the critic extrapolates; the colliding region there scores a flat -11..-9
+      (log reward), which gives it no slope back. These defaults: best 0.0255, policy infeasible,
+      75 % of its components at +-1 (245 s); ``learning_starts=2000``, ``gradient_steps=20`` (one
+      per evaluation), lr 1e-3: best 0.0255 (the same value to 4 digits: a path of the random warm-up
+      both share), policy infeasible, 100 % at +-1 (1,295 s). Random search's
+      5-seed mean there is 0.0254: TD3 ties it with its warm-up and adds nothing after it, so
+      TD3's target (beat random search at 20,000) is not met.
     - SAC and TD3: ``buffer_size = budget``; SAC ``learning_starts = min(100, budget // 2)``.
     """
     if algorithm == "ppo":
