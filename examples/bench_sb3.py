@@ -34,14 +34,14 @@ grid ran (paper-obstacle, same machine, seeds 0-4 unless said): PPO 0.0261 (0.02
 feasible 1/5, 82 % of its components at +-1; SAC (seeds 0-1) 0.0255, 0.0254, policy feasible
 2/2; PSO-WC 0.0209 (0.0261; seed 3 found no feasible path); random 0.0254 (0.0254); TD3 (seed 0
 only, 245 s) 0.0255, policy infeasible, 75 % at +-1 (its best is a warm-up path: see
-``one_step_defaults``). paper-free at 20,000 (seeds 0-1 unless said): random 0.0296 (0.0297,
-0.0296; 15 s a run); PPO 0.0276 (0.0276), policy 0.0272, feasible 2/2, 88 % at +-1 (77 s). So on paper-free PPO does NOT beat random search at
-20,000: it settles in the 0.0275-0.0276 basin that PSO-WC and CMA reach at 800, while 20,000
-uniform draws find paths near 0.0296. Other PPO settings, seed 0: lr 3e-4 0.0276 (policy 0.0276,
-50 % at +-1); ``n_steps=16``, lr 1e-3 0.0276 (19 %); ``log_std_init=0`` 0.0276 (75 %); that with
-``n_steps=16``, lr 1e-3, ``ent_coef=0.01`` 0.0275 (88 %). SAC, TD3, PSO-WC and CMA on paper-free
-and CMA on paper-obstacle at 20,000 were not run (``--budgets 20000``: 60 runs, 15 s to 20
-minutes each here).
+``one_step_defaults``). paper-free at 20,000 (seeds 0-1 unless said): random 0.0296 (0.0297, 0.0296;
+15 s a run); PPO 0.0276 (0.0276), policy 0.0272, feasible 2/2, 88 % at +-1 (77 s). So on paper-free
+PPO does NOT beat random search at 20,000: it settles in the 0.0275-0.0276 basin that PSO-WC and CMA
+reach at 800, while 20,000 uniform draws find paths near 0.0296. Other PPO settings, seed 0: lr 3e-4
+0.0276 (policy 0.0276, 50 % at +-1); ``n_steps=16``, lr 1e-3 0.0276 (19 %); ``log_std_init=0``
+0.0276 (75 %); that with ``n_steps=16``, lr 1e-3, ``ent_coef=0.01`` 0.0275 (88 %). SAC, TD3, PSO-WC
+and CMA on paper-free and CMA on paper-obstacle at 20,000 were not run (``--budgets 20000``: 60
+runs, 15 s to 20 minutes each here).
 """
 
 from __future__ import annotations

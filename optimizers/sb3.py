@@ -73,10 +73,11 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       0.0364). The previous default, rollouts of 320 with std 1: 0.0345 / 0.0097, 1/3 (free 0.0395
       / 0.0309); ``log_std_init=-1`` alone: 0.0208 / 0.0, 0/3; with ``learning_rate=1e-3``: 0.0348 /
       0.0287, 3/3 (free 0.0396 / 0.0313). Mini-batches: a fifth (or quarter, half) of a rollout.
-      At 20,000 evaluations (seed 0, 2 loaded cores) PPO beats random search on ``paper-obstacle``
-      (5 seeds, ``examples/bench_sb3.py``) but not on ``paper-free`` (seeds 0-1): 0.0276 against 0.0296. Every
-      setting tried there ends in the same basin: lr 3e-4, ``n_steps=16`` with lr 1e-3,
-      ``log_std_init=0``, and that with ``ent_coef=0.01``: 0.0275-0.0276. So these defaults stay.
+      At 20,000 evaluations (2 loaded cores) PPO beats random search on ``paper-obstacle`` (5
+      seeds, ``examples/bench_sb3.py``) but not on ``paper-free`` (seeds 0-1): 0.0276 against
+      0.0296. Every setting tried there (seed 0) ends in the same basin: lr 3e-4, ``n_steps=16``
+      with lr 1e-3, ``log_std_init=0``, and that with ``ent_coef=0.01``: 0.0275-0.0276. So these
+      defaults stay.
     - SAC (seeds 0-1): ``gradient_steps = 5`` per vector step (SB3's 1 is 1/20 of a gradient step
       per evaluation at 20 envs), ``ent_coef = 0.01``: 0.0361 / 0.0158, 1/2. SB3's defaults
       (``gradient_steps=1``, ``ent_coef="auto"``, 3 seeds): 0.0315 / 0.0, 0/3 (its mean never left
