@@ -73,6 +73,11 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       0.0364). The previous default, rollouts of 320 with std 1: 0.0345 / 0.0097, 1/3 (free 0.0395
       / 0.0309); ``log_std_init=-1`` alone: 0.0208 / 0.0, 0/3; with ``learning_rate=1e-3``: 0.0348 /
       0.0287, 3/3 (free 0.0396 / 0.0313). Mini-batches: a fifth (or quarter, half) of a rollout.
+      At 20,000 evaluations (2 loaded cores) PPO beats random search on ``paper-obstacle`` (5
+      seeds, ``examples/bench_sb3.py``) but not on ``paper-free`` (seeds 0-1): 0.0276 against
+      0.0296. Every setting tried there (seed 0) ends in the same basin: lr 3e-4, ``n_steps=16``
+      with lr 1e-3, ``log_std_init=0``, and that with ``ent_coef=0.01``: 0.0275-0.0276. So these
+      defaults stay.
     - SAC (seeds 0-1): ``gradient_steps = 5`` per vector step (SB3's 1 is 1/20 of a gradient step
       per evaluation at 20 envs), ``ent_coef = 0.01``: 0.0361 / 0.0158, 1/2. SB3's defaults
       (``gradient_steps=1``, ``ent_coef="auto"``, 3 seeds): 0.0315 / 0.0, 0/3 (its mean never left
@@ -94,6 +99,15 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       uniform warm-up actions too, hence the spread with the noise); only ``gradient_steps=20``
       improved on it, in 2 of 5 seeds, by 1 %. So at 800 evaluations TD3 is random search with
       half the budget: no setting tried beats random search, and none is adopted over these.
+      Why, at 20,000 (``paper-obstacle``, seed 0, 2 loaded cores): with one fixed observation the
+      actor is a free point in the action box that climbs the critic, and it runs to the corners
+      of the box, where the critic extrapolates; the colliding region there scores a flat -11..-9
+      (log reward), which gives it no slope back. These defaults: best 0.0255, policy infeasible,
+      75 % of its components at +-1 (245 s); ``learning_starts=2000``, ``gradient_steps=20`` (one
+      per evaluation), lr 1e-3: best 0.0255 (the same value to 4 digits: a path of the random warm-up
+      both share), policy infeasible, 100 % at +-1 (1,295 s). Random search's
+      5-seed mean there is 0.0254: TD3 ties it with its warm-up and adds nothing after it, so
+      TD3's target (beat random search at 20,000) is not met.
     - SAC and TD3: ``buffer_size = budget``; SAC ``learning_starts = min(100, budget // 2)``.
     """
     if algorithm == "ppo":
