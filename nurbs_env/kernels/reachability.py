@@ -477,50 +477,71 @@ def _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MD
     R = L.shape[2]
     delta = s[i + 1] - s[i]
     two_d = 2 * delta
+    for kind in range(R // dof):  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
+        for j in range(dof):
+            if kind == 0:
+                a = D[i, 0, j]
+                b = DD[i, 0, j]
+            elif kind == 1:
+                a = D[i + 1, 1, j] + 2 * delta * DD[i + 1, 1, j]
+                b = DD[i + 1, 1, j]
+            elif kind == 2:
+                a = T[i, 0, j]
+                b = T[i, 1, j]
+            else:
+                a = T[i + 1, 3, j] + 2 * delta * T[i + 1, 4, j]
+                b = T[i + 1, 4, j]
+            if abs(a) < TINY_ROW:
+                a = -TINY_ROW if a < 0 else TINY_ROW
+            r = kind * dof + j
+            kk[r] = b / a
+            if kind < 2:  # centre 0: o = 0 / a and o +- rho are +-rho exactly
+                rho = amax[j] / abs(a)
+                hh[r] = rho
+                ll[r] = -rho
+            else:
+                o = (-(T[i, 2, j] if kind == 2 else T[i + 1, 5, j])) / a
+                rho = tmax[j] / abs(a)
+                hh[r] = o + rho
+                ll[r] = o - rho
     for r in range(R):
-        j = r % dof
-        kind = r // dof  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
-        if kind == 0:
-            a = D[i, 0, j]
-            b = DD[i, 0, j]
-        elif kind == 1:
-            a = D[i + 1, 1, j] + 2 * delta * DD[i + 1, 1, j]
-            b = DD[i + 1, 1, j]
-        elif kind == 2:
-            a = T[i, 0, j]
-            b = T[i, 1, j]
-        else:
-            a = T[i + 1, 3, j] + 2 * delta * T[i + 1, 4, j]
-            b = T[i + 1, 4, j]
-        if abs(a) < TINY_ROW:
-            a = -TINY_ROW if a < 0 else TINY_ROW
-        k = b / a
-        if kind < 2:  # centre 0: o = 0 / a and o +- rho are +-rho exactly
-            rho = amax[j] / abs(a)
-            hi = rho
-            lo = -rho
-        else:
-            o = (-(T[i, 2, j] if kind == 2 else T[i + 1, 5, j])) / a
-            rho = tmax[j] / abs(a)
-            hi = o + rho
-            lo = o - rho
-        kk[r] = k
-        hh[r] = hi
-        ll[r] = lo
+        k = kk[r]
         grow = 1.0 - two_d * k
         if grow > 0:
             g = 1.0 / grow
             L[i, 0, r] = g
-            L[i, 1, r] = -two_d * lo * g
+            L[i, 1, r] = -two_d * ll[r] * g
         else:
             L[i, 0, r] = 0.0
             L[i, 1, r] = np.inf
-        L[i, 2, r] = two_d * hi
+        L[i, 2, r] = two_d * hh[r]
         L[i, 3, r] = -two_d * k + 1.0
     pair, brake = _stage_bounds(kk, hh, ll, two_d)
     bound[i] = _minimum(pair, brake)
     if delta > 0:
         _evaluate(knots, coef, 0.5 * (s[i + 1] + s[i]), True, MQ, MD, MDD, i, 0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _line_min(L, i, slope, offset, v):
+    """min over rows r of fma(L[i, slope, r], v, L[i, offset, r]), NaN if any is NaN (torch's amin of addcmul), in
+    four independent running minima (the order of a min does not change its value)."""
+    R = L.shape[2]
+    b0 = np.inf
+    b1 = np.inf
+    b2 = np.inf
+    b3 = np.inf
+    r = 0
+    while r + 4 <= R:
+        b0 = _minimum(b0, _fma(L[i, slope, r], v, L[i, offset, r]))
+        b1 = _minimum(b1, _fma(L[i, slope, r + 1], v, L[i, offset, r + 1]))
+        b2 = _minimum(b2, _fma(L[i, slope, r + 2], v, L[i, offset, r + 2]))
+        b3 = _minimum(b3, _fma(L[i, slope, r + 3], v, L[i, offset, r + 3]))
+        r += 4
+    while r < R:
+        b0 = _minimum(b0, _fma(L[i, slope, r], v, L[i, offset, r]))
+        r += 1
+    return _minimum(_minimum(b0, b1), _minimum(b2, b3))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -533,18 +554,14 @@ def _passes(s, stop, vel, L, bound, feasible):
     xmax[G - 1] = 0.0 if stop[G - 1] else min(vel[G - 1], 0.0)
     for i in range(G - 2, -1, -1):
         nxt = xmax[i + 1]
-        best = np.inf
-        for r in range(R):
-            best = _minimum(best, _fma(L[i, 0, r], nxt, L[i, 1, r]))
+        best = _line_min(L, i, 0, 1, nxt)
         xh = 0.0 if stop[i] else _minimum(vel[i], bound[i])
         xmax[i] = _minimum(best, _fma(0.0, nxt, xh))
     x = np.empty(G)
     x[0] = 0.0
     for i in range(G - 1):
         cur = x[i]
-        best = np.inf
-        for r in range(R):
-            best = _minimum(best, _fma(L[i, 3, r], cur, L[i, 2, r]))
+        best = _line_min(L, i, 3, 2, cur)
         x[i + 1] = _minimum(best, _fma(0.0, cur, xmax[i + 1]))
     for i in range(G):
         if x[i] < 0:
@@ -607,6 +624,14 @@ def _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, exc
                 ratio = _maximum(ratio, _peak(t3[0, j], t3[1, j], t3[2, j]) / tmax[j])
             worst = _maximum(worst, ratio)
         excess[i] = worst - 1.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _copy_row(src, i, dst, g):
+    """dst[g] = src[i] for 3-D arrays, element by element (numba's sub-array assignment is a generic copy)."""
+    for a in range(src.shape[1]):
+        for c in range(src.shape[2]):
+            dst[g, a, c] = src[i, a, c]
 
 
 @njit(cache=True, nogil=True)
@@ -672,17 +697,17 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
             s2[g] = s[i]
             stop2[g] = stop[i]
             old[g] = i
-            Q2[g] = Q[i]
-            D2[g] = D[i]
-            DD2[g] = DD[i]
-            T2[g] = T[i]
+            _copy_row(Q, i, Q2, g)
+            _copy_row(D, i, D2, g)
+            _copy_row(DD, i, DD2, g)
+            _copy_row(T, i, T2, g)
             vel2[g] = vel[i]
             if i < G - 1 and split[i] == 1:
-                L2[g] = L[i]
+                _copy_row(L, i, L2, g)
                 bound2[g] = bound[i]
-                MQ2[g] = MQ[i]
-                MD2[g] = MD[i]
-                MDD2[g] = MDD[i]
+                _copy_row(MQ, i, MQ2, g)
+                _copy_row(MD, i, MD2, g)
+                _copy_row(MDD, i, MDD2, g)
             g += 1
             if i < G - 1:
                 n = split[i]
