@@ -378,14 +378,14 @@ def pair_bound(k, hi, lo):
             break
         x = xn
     scale = 0.0
-    for r in range(R):
-        scale = max(scale, max(hi[r], -lo[r]) + abs(k[r] * x))
-    eps = 1e-10 * scale
     un = np.inf
     ln = -np.inf
     for r in range(R):
-        un = min(un, hi[r] - k[r] * x)
-        ln = max(ln, lo[r] - k[r] * x)
+        kx = k[r] * x
+        scale = max(scale, max(hi[r], -lo[r]) + abs(kx))
+        un = min(un, hi[r] - kx)
+        ln = max(ln, lo[r] - kx)
+    eps = 1e-10 * scale
     pair = x
     for a in range(R):
         if hi[a] - k[a] * x <= un + eps:
