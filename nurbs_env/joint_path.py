@@ -646,7 +646,8 @@ def compiled_joint_path(
 
     The curve points are evaluated inside the kernel (``curves`` instead of ``pose_at``/``grid_poses``). The
     iterative IK's check at the samples is decided in the kernel where the tracked joints reproduce the pose
-    within half its tolerances (it then stops at iteration 0); the other samples go through ``robot.ik``.
+    within half its tolerances (it then stops at iteration 0); the other samples go through the same iteration as
+    ``robot.ik``, compiled (:data:`KERNEL_IK_FALLBACK`).
 
     Args:
         robot: the arm (KR15 MDH layout). curves: the B curves. grid, u_via, via_joints, branch, max_iterations,
@@ -689,6 +690,7 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
     """:func:`compiled_joint_path` of B curves on several scenarios: curve b is tracked on the scenario
     ``scenario[b]`` ((B,) int64) of ``tables`` (:class:`ScenarioTables`); control_points (B, m, 7) and weights
     (B, m) CPU float64. Row b equals :func:`compiled_joint_path` of that scenario alone."""
+    from .kernels.damped_ik import damped_ik
     from .kernels.joint_tracking import scratch_sizes, track_paths
 
     arm = _arm(robot)
@@ -714,14 +716,20 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
     at_samples, poses = torch.from_numpy(at_samples), torch.from_numpy(poses)
     if not passed.all():
         rest = torch.from_numpy(~passed)
-        ik = robot.ik(poses[rest], at_samples[rest], max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol,
-                      damping=damping)
+        solve = functools.partial(damped_ik, robot) if KERNEL_IK_FALLBACK else robot.ik
+        ik = solve(poses[rest], at_samples[rest], max_iterations=max_iterations, pos_tol=pos_tol, rot_tol=rot_tol,
+                   damping=damping)
         converged[rest], iterations[rest] = ik.converged, ik.iterations
     refined = RefinedPath(torch.from_numpy(u), torch.from_numpy(q), torch.from_numpy(x), torch.from_numpy(count),
                           torch.from_numpy(sample_index), torch.from_numpy(sm))
     return JointPath(at_samples, converged, torch.from_numpy(within), torch.from_numpy(max_jump), iterations,
                      refined), poses
 
+
+KERNEL_IK_FALLBACK = True
+"""Whether :func:`tabled_joint_path` runs the iterative IK of the samples its kernel does not pass through the
+compiled :func:`nurbs_env.kernels.damped_ik.damped_ik` (the same iteration as ``robot.ik``, without torch's per-op
+overhead: ~1 ms per iteration there); False takes ``robot.ik`` (the reference, for comparisons)."""
 
 _SCRATCH = threading.local()
 
