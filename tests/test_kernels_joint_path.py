@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import torch
 
-from nurbs_env import PathProblem, kernels
+from nurbs_env import PathProblem, joint_path, kernels
 from nurbs_env.joint_path import closed_form, robot_mdh
 from nurbs_env.robots import kr15
 from nurbs_env.robots.analytic_ik import branch_solution, ik_candidates
@@ -267,7 +267,7 @@ def test_float32_problems_track_in_float64_through_the_kernel():
     assert torch.equal(a.ik_converged, b.ik_converged)
 
 
-def test_rows_longer_than_the_first_capacity_and_samples_that_iterate():
+def test_rows_longer_than_the_first_capacity_and_samples_that_iterate(monkeypatch):
     """A batch run again with more room, and samples the kernel leaves to the iterative IK, give the same."""
     from nurbs_env.joint_path import Curves, compiled_joint_path
     from nurbs_env.nurbs import DEGREE
@@ -283,6 +283,9 @@ def test_rows_longer_than_the_first_capacity_and_samples_that_iterate():
         assert torch.equal(x, y)
     # a tolerance below rounding: the kernel decides no sample, all go through robot.ik from the tracked joints
     tight = dict(max_iterations=3, pos_tol=1e-18, rot_tol=1e-4)
+    # (robot.ik itself for them: against 1e-18 an error of 0 or 1e-16 decides, i.e. the order of the rounding, and
+    # the compiled fallback's differs; tests/test_kernels_damped_ik.py compares the two at real tolerances)
+    monkeypatch.setattr(joint_path, "KERNEL_IK_FALLBACK", False)
     b, poses = compiled_joint_path(*args, branch=problem._branch, **tight)
     ik = problem.robot.ik(poses, b.joints, **tight)
     assert torch.equal(b.converged, ik.converged) and torch.equal(b.iterations, ik.iterations)
