@@ -26,7 +26,8 @@ def _cases(robot):
     g = torch.Generator().manual_seed(0)
     lo, hi = robot.joint_limits
     q = lo + (hi - lo) * torch.rand(300, 6, generator=g, dtype=torch.float64)
-    yield "reachable, starts within 0.3 rad", _poses(robot, q), q + 0.3 * (2 * torch.rand(q.shape, generator=g, dtype=torch.float64) - 1)
+    near = q + 0.3 * (2 * torch.rand(q.shape, generator=g, dtype=torch.float64) - 1)
+    yield "reachable, starts within 0.3 rad", _poses(robot, q), near
     yield "reachable, starts 1 rad off", _poses(robot, q), q + torch.randn(q.shape, generator=g, dtype=torch.float64)
     far = _poses(robot, q[:60]).clone()
     far[:, :3] *= 3.0  # outside the workspace
@@ -48,14 +49,13 @@ def _compare(robot, targets, starts, name, **kw):
     assert torch.equal(got.iterations, ref.iterations), name
     gap = (got.q - ref.q).abs().amax(-1)
     c = ref.converged
-    assert gap[c].max().item() < 1e-9 if c.any() else True, (name, gap[c].max().item())
+    assert not c.any() or gap[c].max().item() < 1e-9, (name, gap[c].max().item())
     # the kernel's errors are those of its own joints (independent of the torch solver)
     T = robot.fk(got.q)
     assert torch.allclose(got.pos_error, (T[:, :3, 3] - targets[:, :3]).norm(dim=-1), rtol=0, atol=1e-12), name
     angle = quaternion_angle(targets[:, 3:], matrix_to_quaternion(T[:, :3, :3]))
     assert torch.allclose(got.rot_error, angle, rtol=0, atol=1e-7), name
-    close = got.pos_error[c] - ref.pos_error[c]
-    assert close.abs().max().item() < 1e-12 if c.any() else True, name
+    assert not c.any() or (got.pos_error[c] - ref.pos_error[c]).abs().max().item() < 1e-12, name
     return gap
 
 
