@@ -99,18 +99,23 @@ def test_the_kernel_path_runs(monkeypatch, cases):
     assert len(calls) == 1
 
 
+def _assert_same_motion(on, off, name):
+    """Two MotionClearances' points and segments equal to 1e-12 m, with the same infinities and signs."""
+    for field in ("points", "segments"):
+        x, y = getattr(on, field), getattr(off, field)
+        assert torch.equal(torch.isinf(x), torch.isinf(y)), (name, field)
+        fin = torch.isfinite(y)
+        assert (x[fin] - y[fin]).abs().max() <= 1e-12, (name, field)
+        assert torch.equal(x < 0, y < 0), (name, field)
+
+
 def test_motion_clearance_equals_torch(cases):
     """points, segments to 1e-12 m (inf where torch has inf), configurations checked identical."""
     total = grazing = 0
     for name, problem, w in cases:
         jp, _ = problem.joint_path(w, problem.curve(w))
         on, off = _both(lambda: problem.collision_model.motion_clearance(jp.refined.joints))
-        for field in ("points", "segments"):
-            x, y = getattr(on, field), getattr(off, field)
-            assert torch.equal(torch.isinf(x), torch.isinf(y)), (name, field)
-            fin = torch.isfinite(y)
-            assert (x[fin] - y[fin]).abs().max() <= 1e-12, (name, field)
-            assert torch.equal(x < 0, y < 0), (name, field)
+        _assert_same_motion(on, off, name)
         assert torch.equal(on.configurations, off.configurations), name
         assert (on.clearance - off.clearance).abs().max() <= 1e-12
         total += w.shape[0]
@@ -153,12 +158,7 @@ def test_fused_stage_equals_curve_clearance(cases):
             off = problem.collision_model.curve_clearance(r.joints, r.u, problem.curve_solver(w, cp), count=r.count)
             hit = samples_in_collision(off.points, off.segments, r.sample_index)
         assert torch.equal(on.configurations, off.configurations), name
-        for field in ("points", "segments"):
-            x, y = getattr(on, field), getattr(off, field)
-            assert torch.equal(torch.isinf(x), torch.isinf(y)), (name, field)
-            fin = torch.isfinite(y)
-            assert (x[fin] - y[fin]).abs().max() <= 1e-12, (name, field)
-            assert torch.equal(x < 0, y < 0), (name, field)
+        _assert_same_motion(on, off, name)
         assert torch.equal(k, hit.sum(1)) and (c - off.clearance).abs().max() <= 1e-12, name
         plain = problem.collision_model.motion_clearance(r.joints)
         inserted += int((off.configurations - plain.configurations).sum())
