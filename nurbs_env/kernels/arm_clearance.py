@@ -133,51 +133,18 @@ def _origins(rot, trans, q, R, p):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _closed_bounds(p, links, obst, radius, end_point):
-    """A configuration's clearance from the closed form alone, joint origins p (k+1, 3): (lower, upper) as
-    :func:`_bounds` gives them where it bisects no pair, and the least lower bound of a pair where the closed
-    form is not exact (+inf: none; :func:`_bounds` bisects such pairs below its threshold). ``upper`` is the
-    torch code's pruning threshold's term."""
+def _bounds(p, links, obst, radius, end_point, iterations, below):
+    """(lower, upper, open) of a configuration's clearance, exact where the lower bound is below ``below``
+    (ArmObstacleModel._bounds then the minimum over obstacles), joint origins p (k+1, 3); ``open`` is the least
+    lower bound of a pair the closed form does not decide and that was not bisected (+inf: none). With
+    ``below = -inf`` nothing is bisected: the closed form's bounds alone, ``upper`` being the torch code's
+    pruning threshold's term."""
     L = links.shape[0]
     M = obst.shape[0]
     k = p.shape[0] - 1
     lo_all = _INF
     up_all = _INF
     open_lo = _INF
-    for o in range(M):
-        x0, y0, zc, r, hz = obst[o, 0], obst[o, 1], obst[o, 2], obst[o, 3], obst[o, 4]
-        lo_o = _INF
-        up_o = _INF
-        if L > 0:
-            for li in range(L):
-                i = links[li]
-                ax, ay, az = p[i, 0] - x0, p[i, 1] - y0, p[i, 2] - zc
-                dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
-                exact, up, lo = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
-                if not exact:
-                    open_lo = min(open_lo, lo)
-                lo_o = min(lo_o, lo)
-                up_o = min(up_o, up)
-            lo_o -= radius
-            up_o -= radius
-        if end_point or L == 0:
-            e = _sdf(p[k, 0] - x0, p[k, 1] - y0, p[k, 2] - zc, r, hz)
-            lo_o = min(lo_o, e)
-            up_o = min(up_o, e)
-        lo_all = min(lo_all, lo_o)
-        up_all = min(up_all, up_o)
-    return lo_all, up_all, open_lo
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _bounds(p, links, obst, radius, end_point, iterations, below):
-    """(lower, upper) of a configuration's clearance, exact where the lower bound is below ``below``
-    (ArmObstacleModel._bounds then the minimum over obstacles), joint origins p (k+1, 3)."""
-    L = links.shape[0]
-    M = obst.shape[0]
-    k = p.shape[0] - 1
-    lo_all = _INF
-    up_all = _INF
     cut = below + radius
     for o in range(M):
         x0, y0, zc, r, hz = obst[o, 0], obst[o, 1], obst[o, 2], obst[o, 3], obst[o, 4]
@@ -195,6 +162,8 @@ def _bounds(p, links, obst, radius, end_point, iterations, below):
                              min(_sdf(ax, ay, az, r, hz), _sdf(ax + dx, ay + dy, az + dz, r, hz)))
                     lo = at
                     up = at
+                elif not exact:
+                    open_lo = min(open_lo, lo)
                 lo_o = min(lo_o, lo)
                 up_o = min(up_o, up)
             lo_o -= radius
@@ -205,7 +174,7 @@ def _bounds(p, links, obst, radius, end_point, iterations, below):
             up_o = min(up_o, e)
         lo_all = min(lo_all, lo_o)
         up_all = min(up_all, up_o)
-    return lo_all, up_all
+    return lo_all, up_all, open_lo
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -260,7 +229,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
         if j > 0 and _equal(q[j], q[j - 1]):
             continue
         _origins(rot, trans, q[j], R, origins[j])
-        lower[j], upper[j], found[j] = _closed_bounds(origins[j], links, obst, radius, end_point)
+        lower[j], upper[j], found[j] = _bounds(origins[j], links, obst, radius, end_point, iterations, -_INF)
         thr = min(thr, upper[j])
     thr = max(thr, 0.0)
     cut = thr + radius
@@ -268,7 +237,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
         if j > 0 and _equal(q[j], q[j - 1]):
             lower[j], upper[j] = lower[j - 1], upper[j - 1]
         elif found[j] < cut:  # a pair the closed form leaves open lies below the threshold: bisected
-            lower[j], upper[j] = _bounds(origins[j], links, obst, radius, end_point, iterations, thr)
+            lower[j], upper[j], _ = _bounds(origins[j], links, obst, radius, end_point, iterations, thr)
     count = m
     F = m - 1
     best = _INF
@@ -308,7 +277,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
             for j in range(k):
                 qm[j] = q[f, j] + tm * (q[f + 1, j] - q[f, j])
             _origins(rot, trans, qm, R, p)
-            fb[10, s], fb[11, s] = _bounds(p, links, obst, radius, end_point, iterations, below)
+            fb[10, s], fb[11, s], _ = _bounds(p, links, obst, radius, end_point, iterations, below)
         for s in range(S):
             f = ib[ic, s]
             found[f] = min(found[f], fb[11, s])
