@@ -542,7 +542,7 @@ class ArmObstacleModel:
 
     # ------------------------------------------------------------------ motions
 
-    def motion_clearance(self, joints: Tensor) -> MotionClearance:
+    def motion_clearance(self, joints: Tensor, *, known: Tensor | None = None) -> MotionClearance:
         """Clearance of B joint paths: exact at each configuration, certified over each straight motion.
 
         The motion from configuration k to k+1 is ``q(t) = q_k + t (q_{k+1} - q_k)``, t in [0, 1]. Along
@@ -572,6 +572,9 @@ class ArmObstacleModel:
 
         Args:
             joints: (B, m, dof) [rad], m >= 1, the model's dtype and device.
+            known: (B,) [m] a clearance already attained on a longer path each row is part of (default: none,
+                +inf): the path's minimum search starts from it, so a motion that cannot go below it (less
+                ``tolerance``) stops at a bound; the sign search does not depend on it.
 
         Returns:
             :class:`MotionClearance` with points (B, m), segments (B, m-1), configurations (B,).
@@ -581,8 +584,14 @@ class ArmObstacleModel:
             raise ValueError(f"joints must have shape (B, m, {self.dof}) with m >= 1 [rad]; got shape "
                              f"{tuple(joints.shape)}")
         B, m, _ = joints.shape
+        if known is None:
+            known = joints.new_full((B,), math.inf)
+        elif not isinstance(known, Tensor) or tuple(known.shape) != (B,) or known.dtype != joints.dtype:
+            raise ValueError(f"known must be a tensor of shape (B,) = ({B},) and dtype {joints.dtype} [m]; got "
+                             + (f"{known.dtype} of shape {tuple(known.shape)}" if isinstance(known, Tensor)
+                                else type(known).__name__))
         if m > 1 and self.obstacles.shape[0] > 0 and kernels.use_kernels(joints, self.reach, self.obstacles):
-            return self._motion_clearance_kernel(joints)
+            return self._motion_clearance_kernel(joints, known=known)
         q = joints[..., : len(self.reach)]  # (B, m, k)
         # exact wherever a configuration could be the path's minimum or in collision
         lower, upper = self._clearance(q, lambda up: up.amin(dim=1, keepdim=True).clamp(min=0.0).expand_as(up))
@@ -593,7 +602,7 @@ class ArmObstacleModel:
         q0 = q[:, :-1].reshape(B * (m - 1), -1)  # (F, k)
         dq = (q[:, 1:] - q[:, :-1]).reshape(B * (m - 1), -1)  # (F, k)
         lipschitz = (dq.abs() * self.reach).sum(dim=-1)  # (F,) [m]
-        segments = self._refine(q0, dq, lipschitz, lower, upper, counts)  # (F,)
+        segments = self._refine(q0, dq, lipschitz, lower, upper, counts, known)  # (F,)
         return MotionClearance(points=lower, segments=segments.reshape(B, m - 1), configurations=counts)
 
     def _kernel_constants(self) -> tuple:
@@ -610,9 +619,10 @@ class ArmObstacleModel:
             object.__setattr__(self, "_kernel_arrays", cached)
         return cached
 
-    def _motion_clearance_kernel(self, joints: Tensor, scenario: np.ndarray | None = None) -> MotionClearance:
+    def _motion_clearance_kernel(self, joints: Tensor, scenario: np.ndarray | None = None, *,
+                                 known: Tensor | None = None) -> MotionClearance:
         """:meth:`motion_clearance` by the compiled kernel (CPU float64, m >= 2); ``scenario`` (B,) int64 the
-        obstacle-table row of each path (default: all 0, this model's obstacles)."""
+        obstacle-table row of each path (default: all 0, this model's obstacles); ``known`` (B,) as there."""
         from .kernels import arm_clearance
 
         B, m, _ = joints.shape
@@ -625,16 +635,18 @@ class ArmObstacleModel:
         rot, trans, links, reach, obst, obst_count = self._kernel_constants()
         arm_clearance.motion_clearance(rot, trans, links, reach, obst, obst_count, self.link_radius, self.end_point,
                                        self.tolerance, self.graze, self.iterations, _MAX_DEPTH, q,
-                                       np.ascontiguousarray(scenario, dtype=np.int64), points, segments, counts)
+                                       np.ascontiguousarray(scenario, dtype=np.int64),
+                                       np.full(B, np.inf) if known is None else np.ascontiguousarray(known.numpy()),
+                                       points, segments, counts)
         return MotionClearance(points=torch.from_numpy(points), segments=torch.from_numpy(segments),
                                configurations=torch.from_numpy(counts))
 
     def _refine(self, q0: Tensor, dq: Tensor, lipschitz: Tensor, lower: Tensor, upper: Tensor,
-                counts: Tensor) -> Tensor:
+                counts: Tensor, known: Tensor) -> Tensor:
         """Certified minimum (F,) of the F = B (m-1) motions q0 + t dq, by batched bisection.
 
         ``lower``, ``upper``: (B, m) bounds of the clearance at the configurations; ``counts`` (B,) is
-        increased by the configurations inserted.
+        increased by the configurations inserted; ``known`` (B,) the clearance found before (+inf: none).
         """
         B, m = lower.shape
         tol = self.tolerance
@@ -642,7 +654,7 @@ class ArmObstacleModel:
         lo_a, lo_b = lower[:, :-1].reshape(-1), lower[:, 1:].reshape(-1)  # (F,) at the motions' ends
         hi_a, hi_b = upper[:, :-1].reshape(-1), upper[:, 1:].reshape(-1)
         found = torch.minimum(hi_a, hi_b)  # (F,) least clearance found on each motion (attained)
-        best = upper.amin(dim=1)  # (B,) least clearance found on each path (attained)
+        best = torch.minimum(upper.amin(dim=1), known)  # (B,) least clearance found on each path (attained)
 
         def bounds(lo_a, lo_b, hi_a, hi_b, width):  # of a stretch's minimum; min(...): bound <= both ends
             return torch.minimum((lo_a + lo_b - width) / 2, torch.minimum(lo_a, lo_b)), torch.minimum(hi_a, hi_b)
@@ -790,7 +802,7 @@ class ArmObstacleModel:
             qj[:, fresh] = solve(rows.repeat_interleave(fresh.numel()), uj[:, fresh].reshape(-1),
                                  chord[:, fresh].reshape(-1, chord.shape[-1])).reshape(-1, fresh.numel(), chord.shape[-1])
             ends = torch.cat([q0[:, None], qj[:, 1::2], q1[:, None]], 1)  # (S', P+1, dof)
-            pieces = self.motion_clearance(ends)  # (S', P+1) points, (S', P) segments
+            pieces = self.motion_clearance(ends, known=best[rows])  # (S', P+1) points, (S', P) segments
             counts.add_(torch.bincount(rows, weights=(pieces.configurations - 2).to(torch.float64),
                                        minlength=B).to(counts.dtype))
             best.scatter_reduce_(0, rows, pieces.points.amin(dim=1), "amin")  # the least is exact

@@ -215,9 +215,11 @@ def _grow(fb, ib, need):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth,
-              q, points, segments, work):
+              q, points, segments, work, known):
     """Certified clearance of one joint path q (m, k): points (m,) and segments (m-1,) written, returns the
-    configurations checked. ``work``: :func:`_workspace` for at least m configurations."""
+    configurations checked. ``work``: :func:`_workspace` for at least m configurations. ``known`` [m]: a
+    clearance already attained elsewhere on a longer path q is part of (+inf: none); the minimum search
+    starts from it, so motions that cannot go below it stop at a bound (the sign search is unchanged)."""
     m, k = q.shape
     origins, cfg, fb, ib, R, p, qm = work
     upper, lip, found = cfg[0], cfg[1], cfg[2]
@@ -240,7 +242,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
             lower[j], upper[j], _ = _bounds(origins[j], links, obst, radius, end_point, iterations, thr)
     count = m
     F = m - 1
-    best = _INF
+    best = known
     for j in range(m):
         best = min(best, upper[j])
     if fb.shape[1] < F:
@@ -308,7 +310,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_point, tol, graze, iterations, max_depth,
-                     joints, scenario, points, segments, counts):
+                     joints, scenario, known, points, segments, counts):
     """ArmObstacleModel.motion_clearance of B paths, in place, each among its own scenario's obstacles.
 
     Args:
@@ -316,6 +318,7 @@ def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_poi
         [m]; obst (S, M, 5) centred cylinders per scenario, row s valid up to ``obst_count[s]`` (S,) int64 (a
         scenario table: S = 1 for one scenario); radius [m]; end_point bool; tol, graze [m]; iterations, max_depth.
         joints: (B, m, k) [rad] (the chain's joints only), m >= 2. scenario: (B,) int64 each path's table row.
+        known: (B,) [m] a clearance already attained on each path's longer path (+inf: none), see _one_path.
         points (B, m), segments (B, m-1), counts (B,) int64: out.
     """
     B = joints.shape[0]
@@ -323,7 +326,8 @@ def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_poi
     for b in prange(B):
         s = scenario[b]
         counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, graze,
-                              iterations, max_depth, joints[b], points[b], segments[b], _workspace(m, k, 2 * m))
+                              iterations, max_depth, joints[b], points[b], segments[b], _workspace(m, k, 2 * m),
+                              known[b])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -382,7 +386,8 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
     ``pieces`` in u round by round, in place on segments (m-1,); returns the configurations inserted.
 
     The decisions of a round use the path's least clearance found before it, as the batched torch code does
-    (the pieces of a round are certified as their own short paths, then the least is taken)."""
+    (the pieces of a round are certified as their own short paths, their minimum search starting from that least,
+    then the least is taken)."""
     m, dof = q.shape
     k = reach.shape[0]
     P = pieces
@@ -482,7 +487,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
                 ends[p, :] = qj[2 * p - 1]
                 u_ends[p] = uj[2 * p - 1]
             inserted += _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations,
-                                  max_depth, ends[:, :k], p_pts, p_seg, work) - 2
+                                  max_depth, ends[:, :k], p_pts, p_seg, work, best) - 2
             for p in range(P + 1):
                 best_round = min(best_round, p_pts[p])
             for p in range(P):
@@ -573,7 +578,7 @@ def curve_collisions(rot, trans, links, reach, end_point, tol, graze, iterations
             continue
         ob = obst[sc, :M]
         configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze, iterations, max_depth,
-                               joints[b, :, :k], points[b], segments[b], _workspace(m, k, 2 * m))
+                               joints[b, :, :k], points[b], segments[b], _workspace(m, k, 2 * m), _INF)
         if max_rounds >= 0:
             configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze,
                                             iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
