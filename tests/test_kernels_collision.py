@@ -123,6 +123,27 @@ def test_motion_clearance_equals_torch(cases):
     assert total >= 200 and grazing >= 40
 
 
+def test_motion_clearance_from_a_known_clearance(cases):
+    """``known`` (a clearance attained on a longer path, the curve refinement's pieces): the two paths agree to
+    1e-12 m with the same configurations checked; against no ``known``, fewer configurations are checked, the
+    signs of points and segments are unchanged, and the clearance is min(known, the path's own) to ``tolerance``."""
+    name, problem, w = cases[1]
+    model = problem.collision_model
+    jp, _ = problem.joint_path(w, problem.curve(w))
+    joints = jp.refined.joints
+    plain = model.motion_clearance(joints)
+    known = plain.clearance + 0.05 * (torch.arange(w.shape[0], dtype=F64) % 3 - 1)  # below, at and above it
+    on, off = _both(lambda: model.motion_clearance(joints, known=known))
+    _assert_same_motion(on, off, name)
+    assert torch.equal(on.configurations, off.configurations), name
+    assert (off.configurations <= plain.configurations).all() and (off.configurations < plain.configurations).any()
+    assert torch.equal(off.segments < 0, plain.segments < 0) and torch.equal(off.points < 0, plain.points < 0)
+    lo = torch.minimum(known, plain.clearance)
+    assert (torch.minimum(known, off.clearance) - lo).abs().max() <= model.tolerance
+    with pytest.raises(ValueError, match="known must be a tensor of shape"):
+        model.motion_clearance(joints, known=known[:-1])
+
+
 def test_collision_stage_equals_torch(cases):
     """The problem's stage (curve refinement included): identical k and verdicts, clearance to 1e-12 m;
     every scenario has colliding paths, three of the five free ones too."""
