@@ -17,6 +17,7 @@ PSO-WC switch at fitness 0.1 can therefore never fire on its scenarios.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -313,7 +314,7 @@ class PathProblem:
             from .kernels.segment_costs import path_costs  # the torch path's values (f_q, f_dis to rounding), one pass
 
             values, feasible = path_costs(timing.duration, refined.joints, refined.positions, jp.converged,
-                                          jp.within_limits, jp.max_jump, collisions, self._cost_tables())
+                                          jp.within_limits, jp.max_jump, collisions, self._cost_tables)
             *values, total, fitness = values.unbind(0)  # (B,) each
             return dict(zip(cost.TERMS, values, strict=True)), total, fitness, feasible
         feasible = self.ik_feasible(jp)
@@ -411,24 +412,22 @@ class PathProblem:
         if refined.joints.shape[1] >= 2 and _kernels.use_kernels(weights, control_points, refined.joints,
                                                                  self.via_joints):
             collisions, clearance, _ = compiled_collisions(
-                self._obstacle_tables(), refined.joints, refined.sample_index, u=refined.u, count=refined.count,
-                curves=self._curve_tables() if analytic else None, control_points=control_points, weights=weights)
+                self._obstacle_tables, refined.joints, refined.sample_index, u=refined.u, count=refined.count,
+                curves=self._curve_tables if analytic else None, control_points=control_points, weights=weights)
             return collisions, clearance
         solve = self.curve_solver(weights, control_points) if analytic else None
         return self._collisions(refined.joints, refined.sample_index, u=refined.u, count=refined.count, solve=solve)
 
+    @functools.cached_property
     def _obstacle_tables(self) -> ObstacleTables:
-        """The scenario's obstacles as one-scenario tables of the compiled collision stage (built once)."""
-        if getattr(self, "_obstacles_s1", None) is None:
-            self._obstacles_s1 = ObstacleTables.build(self.collision_model)
-        return self._obstacles_s1
+        """The scenario's obstacles as one-scenario tables of the compiled collision stage."""
+        return ObstacleTables.build(self.collision_model)
 
+    @functools.cached_property
     def _curve_tables(self) -> CurveTables:
-        """The curves' closed-form IK as one-scenario tables of the compiled collision stage (built once)."""
-        if getattr(self, "_curves_s1", None) is None:
-            self._curves_s1 = CurveTables.build(self.robot, [self._nurbs.knots], DEGREE, [self._nurbs.u_via],
-                                                [self.via_joints], [self._branch])
-        return self._curves_s1
+        """The curves' closed-form IK as one-scenario tables of the compiled collision stage."""
+        return CurveTables.build(self.robot, [self._nurbs.knots], DEGREE, [self._nurbs.u_via], [self.via_joints],
+                                 [self._branch])
 
     def curve_solver(self, weights: Tensor, control_points: Tensor):
         """The IK of the curves at any u, ``(rows (K,), u (K,), near (K, 6)) -> (K, 6)`` [rad]: the closed
@@ -461,15 +460,13 @@ class PathProblem:
         return cost.terms(timing.duration, refined.joints, refined.positions, collisions, ~feasible,
                           self.ik.max_iterations, n_samples=self.n_samples)
 
+    @functools.cached_property
     def _cost_tables(self) -> dict[str, np.ndarray]:
         """The inputs of the compiled cost pass (:func:`nurbs_env.kernels.segment_costs.path_costs`) that depend on
-        the problem alone, one scenario row: ``jump_threshold`` (1,) [rad], ``penalties`` (1, 2). Built once."""
-        tables = self.__dict__.get("_tables")
-        if tables is None:
-            penalties = cost.penalty_weights(self.n_samples, self.ik.max_iterations)
-            tables = self._tables = {"jump_threshold": np.array([float(self.ik.jump_threshold)]),
-                                     "penalties": np.array([penalties], dtype=np.float64)}
-        return tables
+        the problem alone, one scenario row: ``jump_threshold`` (1,) [rad], ``penalties`` (1, 2)."""
+        penalties = cost.penalty_weights(self.n_samples, self.ik.max_iterations)
+        return {"jump_threshold": np.array([float(self.ik.jump_threshold)]),
+                "penalties": np.array([penalties], dtype=np.float64)}
 
     def _details(self, jp: JointPath, poses: Tensor, timing: Timing, control_points: Tensor) -> dict:
         """The trajectory at the samples and on the refined path (see :class:`PathResult`)."""

@@ -161,8 +161,8 @@ def test_collision_stage_equals_torch(cases):
 
 def _fused(problem, jp, w, cp):
     r = jp.refined
-    return compiled_collisions(problem._obstacle_tables(), r.joints, r.sample_index, u=r.u, count=r.count,
-                               curves=problem._curve_tables(), control_points=cp, weights=w)
+    return compiled_collisions(problem._obstacle_tables, r.joints, r.sample_index, u=r.u, count=r.count,
+                               curves=problem._curve_tables, control_points=cp, weights=w)
 
 
 def test_fused_stage_equals_curve_clearance(cases):
