@@ -151,3 +151,24 @@ def test_random_pool_is_cached_and_reproducible(tmp_path, monkeypatch):
     assert other == first[:1]
     with pytest.raises(ValueError, match="size must be an int >= 1"):
         random_pool(0)
+
+
+def test_pool_reset_reads_the_pool_tables_and_checks_every_bound(pool):
+    """The reset of a pool gathers observations, names and witnesses from tables built once (new arrays each
+    reset); a pool scenario whose weight bounds differ from the action bounds is refused at the first reset."""
+    venv = PathVectorEnv(6, pool)
+    obs, infos = venv.reset(seed=1)
+    scalar = gym.make("nurbs_env/KR15Random-v0", scenario=pool).unwrapped
+    for i in range(6):
+        obs_i, info_i = scalar.reset(seed=1 + i)
+        np.testing.assert_array_equal(obs[i], obs_i)
+        np.testing.assert_array_equal(infos["witness"][i], info_i["witness"])
+        assert infos["scenario"][i] == info_i["scenario"]
+    obs[:] = 0  # the returned arrays are the caller's
+    infos["witness"][:] = 0
+    again, again_infos = venv.reset(seed=1)
+    np.testing.assert_array_equal(again[0], scalar.reset(seed=1)[0])
+    assert not (again_infos["witness"] == 0).all()
+    wider = dataclasses.replace(load("paper-free"), name="wider", weight_bounds=(1.0, 20.0))
+    with pytest.raises(ValueError, match="weight bounds"):
+        PathVectorEnv(3, [*pool, wider]).reset(seed=0)

@@ -105,7 +105,9 @@ class PathVectorEnv(VectorEnv):
         self._problems: list | None = None if fixed is None else [fixed] * self.num_envs  # each sub-env's
         self._index: np.ndarray | None = None if fixed is None else np.zeros(self.num_envs, dtype=np.int64)
         self._batch = None  # the ScenarioBatch the rows are evaluated on (a pool's: built once)
+        self._fitness_bounds: np.ndarray | None = None  # (S,) those of the batch's problems
         self._observations: dict[int, np.ndarray] = {}  # id(problem) -> (122,)
+        self._pool: _PoolTables | None = None  # a pool's per-scenario observations and reset infos (built once)
         self._rngs: list[np.random.Generator] | None = None
         self._last: dict[str, Any] | None = None
         self._renderer = None
@@ -139,7 +141,25 @@ class PathVectorEnv(VectorEnv):
                 self._observations[id(problem)] = obs
         return obs
 
+    def _pool_tables(self) -> _PoolTables | None:
+        """The pool's tables when every sub-env draws its own scenario from a pool (None otherwise): built, and
+        every pool scenario's weight bounds checked against the action bounds, at the first reset."""
+        if self._pool is None and self._source.finite and self._source.random_scenarios and not self.shared_scenario:
+            problems = self._source.problems()
+            for problem in problems:
+                self._source.check_bounds(problem, self._bounds)
+            self._pool = _PoolTables.build(problems, self._observe)
+        return self._pool
+
     def _new_episodes(self) -> tuple[np.ndarray, dict[str, Any]]:
+        pool = self._pool_tables()
+        if pool is not None:  # a pool: N draws (one per stream, as ProblemSource.pick), the rest gathered
+            self._index = np.array([int(rng.integers(pool.size)) for rng in self._rngs], dtype=np.int64)
+            self._problems = [pool.problems[i] for i in self._index]
+            every = np.ones(self.num_envs, bool)
+            infos = {"scenario": pool.names[self._index], "_scenario": every,
+                     "witness": pool.witness[self._index], "_witness": every.copy()}
+            return pool.observations[self._index], infos  # (N, 122) a new array
         if self._source.random_scenarios:
             if self.shared_scenario:
                 picks = [self._source.pick(self.np_random)] * self.num_envs
@@ -187,14 +207,16 @@ class PathVectorEnv(VectorEnv):
         if self._source.finite:  # a pool: rows index its problems
             if self._batch is None:
                 self._batch = ScenarioBatch(self._source.problems())
+                self._fitness_bounds = self._batch.fitness_bounds()
             index = self._index
         else:  # newly generated scenarios: a batch of this step's distinct problems
             distinct = {id(p): p for p in self._problems}
             position = {key: i for i, key in enumerate(distinct)}
             self._batch = ScenarioBatch(list(distinct.values()))
+            self._fitness_bounds = self._batch.fitness_bounds()
             index = np.array([position[id(p)] for p in self._problems], dtype=np.int64)
         result = self._batch.evaluate(weights, index, details=details)
-        return result, self._batch.fitness_bounds()[index]
+        return result, self._fitness_bounds[index]
 
     def step(self, actions):
         if self._problems is None:
@@ -218,7 +240,8 @@ class PathVectorEnv(VectorEnv):
             if not self.return_details:
                 for key in ("path", "joints", "torques", "times"):
                     del step_infos[key]
-        ended = np.stack([self._observe(p) for p in self._problems])  # (N, 122) a new array
+        pool = self._pool
+        ended = pool.observations[self._index] if pool is not None else np.stack([self._observe(p) for p in self._problems])
         final_obs = np.empty(self.num_envs, dtype=object)  # Gymnasium's layout: one array per sub-env
         for i in range(self.num_envs):  # object-array fill (numpy would broadcast a list of rows)
             final_obs[i] = ended[i]
@@ -255,3 +278,20 @@ class PathVectorEnv(VectorEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+class _PoolTables:
+    """What a reset reads of a pool's P scenarios, as tables indexed by the pool index: problems (P,), their
+    observations (P, 122) float32, names (P,) object and witnesses (P, 16) float64 (``core.reset_info``)."""
+
+    def __init__(self, problems: list, observations: np.ndarray, names: np.ndarray, witness: np.ndarray) -> None:
+        self.problems, self.observations, self.names, self.witness = problems, observations, names, witness
+        self.size = len(problems)
+
+    @classmethod
+    def build(cls, problems: list, observe) -> _PoolTables:
+        infos = [core.reset_info(p) for p in problems]
+        names = np.empty(len(problems), dtype=object)
+        names[:] = [info["scenario"] for info in infos]
+        return cls(list(problems), np.stack([observe(p) for p in problems]), names,
+                   np.stack([info["witness"] for info in infos]))
