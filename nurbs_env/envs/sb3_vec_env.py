@@ -77,13 +77,11 @@ class PathSB3VecEnv(VecEnv):
         obs, rewards, terminated, truncated, infos = self.venv.step(actions)
         final_info = infos["final_info"]
         keys = [key for key in final_info if not key.startswith("_")]
-        step_infos = [
-            {key: _item(final_info[key][i]) for key in keys} for i in range(self.num_envs)
-        ]  # list of N dicts: SB3's info layout
-        for i, info in enumerate(step_infos):
-            info["x"] = info["weights"].copy()  # the design vector, as optimizers.sb3 reads it
-            info["terminal_observation"] = infos["final_obs"][i]
-            info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        columns = [_rows(final_info[key]) for key in keys]
+        keys += ["x", "terminal_observation", "TimeLimit.truncated"]
+        columns += [_rows(final_info["weights"]),  # the design vector, as optimizers.sb3 reads it
+                    list(infos["final_obs"]), (truncated & ~terminated).tolist()]
+        step_infos = [dict(zip(keys, values)) for values in zip(*columns)]  # list of N dicts: SB3's info layout
         self.reset_infos = _reset_infos(infos, self.num_envs)
         dones = terminated | truncated  # (N,) all True
         return obs, rewards.astype(np.float32), dones, step_infos
@@ -122,10 +120,11 @@ def _reset_infos(infos: dict, n: int) -> list[dict[str, Any]]:
     return [{"scenario": str(infos["scenario"][i]), "witness": infos["witness"][i].copy()} for i in range(n)]
 
 
-def _item(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.copy()
-    return value.item() if isinstance(value, np.generic) else value
+def _rows(column: np.ndarray) -> list:
+    """The N rows of a batched info value: Python scalars of a (N,) array, rows of a copy of a (N, ...) one."""
+    if column.ndim == 1 and column.dtype != object:
+        return column.tolist()
+    return list(column.copy())
 
 
 def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwargs: Any) -> PathSB3VecEnv:
