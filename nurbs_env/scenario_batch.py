@@ -27,6 +27,7 @@ tracking grids (singular via points add grid points), IK branch.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
@@ -42,7 +43,63 @@ from .nurbs import DEGREE
 from .problem import PathProblem, PathResult
 from .scenarios.scenario import Scenario
 
-__all__ = ["ScenarioBatch"]
+__all__ = ["ScenarioBatch", "StageTimes"]
+
+
+class StageTimes:
+    """Seconds per stage of the :meth:`ScenarioBatch.evaluate` calls it is passed to, summed over the calls.
+
+    Args:
+        clock: the clock read between the stages (default ``time.perf_counter``; ``time.process_time`` for
+            the CPU time of all threads).
+
+    Attributes:
+        seconds: dict stage -> seconds, in the order the stages first ran: ``"checks"`` (the weights and
+            the scenario indices), then on the kernels' path ``"curve"`` (the control points), ``"joint path"``
+            (the tracking kernel and the iterative IK of the samples it leaves, :func:`~nurbs_env.joint_path.
+            tabled_joint_path`), ``"time law"``, ``"collisions"``, ``"costs"`` and ``"result"`` (or
+            ``"details"``); on the grouped torch path ``"grouped torch path"``.
+        counts: dict name -> total: ``"IK fallback samples"``, the samples the tracking kernel left to the
+            iterative IK (those with iterations > 0).
+        calls: the calls timed.
+    """
+
+    def __init__(self, clock=time.perf_counter) -> None:
+        self.clock = clock
+        self.seconds: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+        self.calls = 0
+        self._last = 0.0
+
+    def start(self) -> None:
+        self.calls += 1
+        self._last = self.clock()
+
+    def mark(self, stage: str) -> None:
+        now = self.clock()
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + now - self._last
+        self._last = now
+
+    def count(self, name: str, values: Tensor) -> None:
+        """Add the number of non-zero ``values`` to ``counts[name]`` (not timed)."""
+        self.counts[name] = self.counts.get(name, 0) + int(torch.count_nonzero(values))
+        self._last = self.clock()
+
+
+class _NoStages(StageTimes):
+    """The default: nothing timed."""
+
+    def start(self) -> None:
+        pass
+
+    def mark(self, stage: str) -> None:
+        pass
+
+    def count(self, name: str, values: Tensor) -> None:
+        pass
+
+
+_NO_STAGES = _NoStages()
 
 
 class ScenarioBatch:
@@ -108,7 +165,7 @@ class ScenarioBatch:
 
     # ------------------------------------------------------------------ evaluation
 
-    def evaluate(self, weights, scenario, details: bool = False) -> PathResult:
+    def evaluate(self, weights, scenario, details: bool = False, *, stages: StageTimes | None = None) -> PathResult:
         """:meth:`PathProblem.evaluate` of each row on its own scenario, all rows in one call.
 
         Args:
@@ -117,6 +174,8 @@ class ScenarioBatch:
             scenario: (B,) integers in [0, S): the problem of each row (tensor, array or list).
             details: as in ``PathProblem.evaluate``; ``knots`` is then (B, 21), each row's own (the
                 sample parameters ``u`` (n,) are shared).
+            stages: a :class:`StageTimes` that the call adds its seconds to, stage by stage (what
+                ``nurbs-env bench env --stages`` prints); the results are the same with or without it.
 
         Returns:
             :class:`~nurbs_env.PathResult` of B rows; row i equals
@@ -126,12 +185,15 @@ class ScenarioBatch:
             ValueError: bad weights (:func:`nurbs_env.validation.check_weights`), or ``scenario`` not of
                 shape (B,), not integers, or outside [0, S).
         """
+        stages = _NO_STAGES if stages is None else stages
+        stages.start()
         w = self.problems[0].check_weights(weights)
         scen = self._check_scenario(scenario, w.shape[0])
+        stages.mark("checks")
         if self.kernels is not None:
             with _kernels.enabled(self.kernels):
-                return self._evaluate_chunks(w, scen, details)
-        return self._evaluate_chunks(w, scen, details)
+                return self._evaluate_chunks(w, scen, details, stages)
+        return self._evaluate_chunks(w, scen, details, stages)
 
     __call__ = evaluate
 
@@ -156,19 +218,22 @@ class ScenarioBatch:
                              f"{int(values.min())} to {int(values.max())}")
         return values
 
-    def _evaluate_chunks(self, w: Tensor, scen: Tensor, details: bool) -> PathResult:
+    def _evaluate_chunks(self, w: Tensor, scen: Tensor, details: bool, stages: StageTimes) -> PathResult:
         size = self.max_batch
         if w.shape[0] <= size:
-            return self._evaluate(w, scen, details)
-        return PathResult.concatenate([self._evaluate(a, b, details) for a, b in zip(w.split(size), scen.split(size))])
+            return self._evaluate(w, scen, details, stages)
+        return PathResult.concatenate([self._evaluate(a, b, details, stages)
+                                       for a, b in zip(w.split(size), scen.split(size))])
 
-    def _evaluate(self, w: Tensor, scen: Tensor, details: bool) -> PathResult:
+    def _evaluate(self, w: Tensor, scen: Tensor, details: bool, stages: StageTimes) -> PathResult:
         analytic = self.problems[0].ik.method == "analytic"
         if analytic and _kernels.use_kernels(w, self.problems[0].via_joints):
-            return self._evaluate_tables(w, scen, details)
-        return self._evaluate_groups(w, scen, details)
+            return self._evaluate_tables(w, scen, details, stages)
+        result = self._evaluate_groups(w, scen, details)
+        stages.mark("grouped torch path")
+        return result
 
-    def _evaluate_tables(self, w: Tensor, scen: Tensor, details: bool) -> PathResult:
+    def _evaluate_tables(self, w: Tensor, scen: Tensor, details: bool, stages: StageTimes) -> PathResult:
         """One pass of the stages over all rows, the kernels reading each row's scenario from the tables."""
         t = self._scenario_tables()
         first = self.problems[0]
@@ -176,21 +241,29 @@ class ScenarioBatch:
         B, m = w.shape
         rows = scen.numpy()
         control_points = torch.bmm(w[:, None, :], t["maps"][scen]).view(B, m, -1) / w[..., None]  # (B, 16, 7)
+        stages.mark("curve")
         jp, poses = tabled_joint_path(first.robot, control_points, w, DEGREE, t["joint_path"], rows,
                                       max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol,
                                       damping=ik.damping)
+        stages.mark("joint path")
+        stages.count("IK fallback samples", jp.iterations)
         timing = first.timing(jp)  # the time law is the batch's (checked shared)
+        stages.mark("time law")
         refined = jp.refined
         collisions, clearance, _ = compiled_collisions(
             t["obstacles"], refined.joints, refined.sample_index, scenario=scen, u=refined.u, count=refined.count,
             curves=t["curves"], control_points=control_points, weights=w)
+        stages.mark("collisions")
         terms, total, fitness, feasible = first._costs(jp, timing, collisions)  # cost scales shared
+        stages.mark("costs")
         out = dict(weights=w, fitness=fitness, cost=total, terms=terms,
                    collisions=collisions, clearance=clearance, ik_converged=feasible)
         if details:
             out.update(first._details(jp, poses, timing, control_points))
             out["knots"] = t["knots"][scen]
-        return PathResult(**out)
+        result = PathResult(**out)
+        stages.mark("details" if details else "result")
+        return result
 
     def _evaluate_groups(self, w: Tensor, scen: Tensor, details: bool) -> PathResult:
         """The torch path: the rows of each scenario present in one ``evaluate`` of its problem, put back

@@ -12,7 +12,7 @@ import torch
 from nurbs_env import PathProblem, kernels
 from nurbs_env.cost import TERMS
 from nurbs_env.robots import kr15
-from nurbs_env.scenario_batch import ScenarioBatch
+from nurbs_env.scenario_batch import ScenarioBatch, StageTimes
 from nurbs_env.scenarios import load, random_scenario
 from nurbs_env.scenarios.random import DIFFICULTIES
 
@@ -144,3 +144,24 @@ def test_bad_input_is_refused(batch):
         ScenarioBatch(["paper-free", dataclasses.replace(load("paper-obstacle"), n_samples=50)])
     with pytest.raises(ValueError, match="at least one"):
         ScenarioBatch([])
+
+
+def test_stage_times_time_each_stage_and_change_nothing(batch):
+    """A StageTimes passed to evaluate gets every stage's seconds (kernels: the stages in order; torch: the
+    grouped call) and the IK fallback's sample count; the results are bit for bit those without it."""
+    w, scenario = _weights(batch, 10, seed=4)
+    with kernels.enabled(True):
+        plain = batch.evaluate(w, scenario)
+        times = StageTimes()
+        timed = batch.evaluate(w, scenario, stages=times)
+        batch.evaluate(w, scenario, stages=times)
+    for name in ("fitness", "cost", "clearance", "collisions", "ik_converged"):
+        assert torch.equal(getattr(timed, name), getattr(plain, name)), name
+    assert list(times.seconds) == ["checks", "curve", "joint path", "time law", "collisions", "costs", "result"]
+    assert times.calls == 2 and all(t >= 0 for t in times.seconds.values())
+    assert times.seconds["collisions"] > times.seconds["checks"]  # obstacles in most rows: the big stage
+    assert set(times.counts) == {"IK fallback samples"} and times.counts["IK fallback samples"] % 2 == 0  # 2 calls
+    with kernels.enabled(False):
+        grouped = StageTimes()
+        batch.evaluate(w[:2], scenario[:2], stages=grouped)
+    assert list(grouped.seconds) == ["checks", "grouped torch path"] and grouped.counts == {}

@@ -6,13 +6,23 @@ One env step is one path evaluated (one one-step episode). Rows:
 * ``native``: :class:`~nurbs_env.envs.vector_env.PathVectorEnv` at N, one batched evaluation per step
   (for random scenarios or a pool: every sub-env on its own scenario, drawn from its own stream);
 * ``shared``: the same with ``shared_scenario=True`` (all N sub-envs on one scenario per step; only
-  for random scenarios or a pool);
+  for random scenarios or a pool). Other work than the sync row's (K scenarios instead of K N draws):
+  its ratio is not a like-for-like one;
 * ``sync``: Gymnasium's ``SyncVectorEnv`` of N scalar envs (``SAME_STEP`` autoreset, like the
   native one), N evaluations of one path per step.
+
+The native and sync rows evaluate the same work: each runs the same K steps (``--steps``, the same K
+actions (N, 16)) from ``reset(seed)``, whose seeding gives sub-env i the scenarios of a scalar env reset with
+``seed + i`` on both sides, repeated (the resets outside the timing) until the min time has passed.
 
 ``--pool P``: every env draws its scenarios from the same ``random_pool(P)`` (P seeded random scenarios,
 generated once and cached on disk), e.g. ``nurbs-env bench env --env-id nurbs_env/KR15Random-v0 --pool 32
 --sizes 256`` for issue 11's target: native >= 10x sync at N = 256.
+
+``--stages``: also the split of a native step by stage (:func:`stage_split`: the env's own part, then each
+stage of the batched evaluation) and the scalar path's cost per sub-env step, with the ratio's model
+``sync / native = (fixed + per-row) / (per-row / threads)``. With ``--threads 1`` on CPU time: figures that
+other processes on the cores do not inflate.
 
 The speed-up column is steps/s over the sync env's at the same N. The headline figures: the scalar env's
 steps/s against the 1,500/s target (issue 15) and the native env's speed-up over the sync env.
@@ -63,16 +73,35 @@ def _timed(step, steps_per_call: int, min_time: float, min_calls: int, warm_up: 
     return calls * steps_per_call, time.perf_counter() - start
 
 
+def _same_steps(venv, actions: np.ndarray, seed: int, min_time: float) -> tuple[int, float]:
+    """(sub-env steps, seconds) of the K steps ``actions`` (K, N, 16) from ``reset(seed=seed)``, repeated (the
+    resets outside the timing) until ``min_time`` has passed: every vector env measured this way evaluates the
+    same K N (scenario, action) rows. One untimed step first (lazy tables, first-call allocations)."""
+    venv.reset(seed=seed)
+    venv.step(actions[0])
+    rounds, seconds = 0, 0.0
+    while rounds < 1 or seconds < min_time:
+        venv.reset(seed=seed)
+        start = time.perf_counter()
+        for batch in actions:
+            venv.step(batch)
+        seconds += time.perf_counter() - start
+        rounds += 1
+    return rounds * actions.shape[0] * actions.shape[1], seconds
+
+
 def bench_env(
     env_id: str = "nurbs_env/KR15Obstacle-v0",
     sizes: tuple[int, ...] = (64, 1024),
     *,
     min_time: float = 2.0,
     sync_min_time: float = 2.0,
+    steps: int = 4,
     device: str = "cpu",
     dtype: torch.dtype = torch.float64,
     seed: int = 0,
     pool: int | None = None,
+    stages: bool = False,
     file: TextIO | None = None,
 ) -> list[BenchRow]:
     """Measure env steps/s and print a table to ``file`` (default stdout).
@@ -80,16 +109,21 @@ def bench_env(
     Args:
         env_id: the registered id to measure.
         sizes: the vector sizes N of the native and sync rows.
-        min_time: seconds (at least) each scalar/native measurement runs; at least 3 calls.
-        sync_min_time: the same for the sync rows (at least 1 call: N scalar steps).
+        min_time: seconds (at least) each scalar/native measurement runs; at least 3 calls (scalar).
+        sync_min_time: the same for the sync rows (at least one round of ``steps`` steps).
+        steps: K, the steps every vector env runs from ``reset(seed=seed)`` (the same K actions (N, 16) and, by
+            the seeding, the same scenarios on every side), repeated until the min time has passed.
         device, dtype: the problem's tensors.
         seed: of the actions and of the envs' resets.
         pool: draw every env's scenarios from ``random_pool(pool)`` (None: the id's own scenarios).
+        stages: also print the split of a native step by stage (:func:`stage_split`) at each N.
         file: where the table goes.
 
     Returns:
         The rows measured, in printed order.
     """
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"steps must be an int >= 1; got {steps!r}")
     out = sys.stdout if file is None else file
     robot = kr15(dtype=dtype, device=device)  # shared: the sync envs would each load it otherwise
     kwargs: dict[str, Any] = {"device": device, "dtype": dtype, "robot": robot}
@@ -103,6 +137,7 @@ def bench_env(
         kwargs["scenario"] = [PathProblem(s, robot=robot, dtype=dtype, device=device) for s in scenarios]
     rng = np.random.default_rng(seed)
     rows: list[BenchRow] = []
+    splits: list[str] = []
 
     env = gym.make(env_id, **kwargs).unwrapped
     env.reset(seed=seed)
@@ -117,37 +152,107 @@ def bench_env(
     env.close()
 
     for n in sizes:
+        batches = rng.uniform(-1, 1, (steps, n, *env.action_space.shape)).astype(np.float32)  # (K, N, 16)
         venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
-        venv.reset(seed=seed)
-        batch = rng.uniform(-1, 1, venv.action_space.shape).astype(np.float32)
-        rows.append(BenchRow("native", n, *_timed(lambda: venv.step(batch), n, min_time, 3)))
+        rows.append(BenchRow("native", n, *_same_steps(venv, batches, seed, min_time)))
         varied = venv.unwrapped._source.random_scenarios
-        venv.close()
         if varied:
             shared = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", shared_scenario=True,
                                   **kwargs)
-            shared.reset(seed=seed)
-            rows.append(BenchRow("shared", n, *_timed(lambda: shared.step(batch), n, min_time, 3)))
+            rows.append(BenchRow("shared", n, *_same_steps(shared, batches, seed, min_time)))
             shared.close()
 
         sync = gym.make_vec(
             env_id, num_envs=n, vectorization_mode="sync",
             vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs,
         )
-        sync.reset(seed=seed)
-        rows.append(BenchRow("sync", n, *_timed(lambda: sync.step(batch), n, sync_min_time, 1, warm_up=False)))
+        rows.append(BenchRow("sync", n, *_same_steps(sync, batches, seed, sync_min_time)))
+        if stages:
+            splits.append(stage_split(venv, sync, batches, seed))
         sync.close()
+        venv.close()
 
     sync_rate = {r.num_envs: r.steps_per_second for r in rows if r.mode == "sync"}
     source = f", scenarios from a pool of {pool}" if pool is not None else ""
     print(f"env steps/s on {env_id}{source} ({dtype}, {device}, torch threads {torch.get_num_threads()}); "
           f"target: scalar >= {SCALAR_TARGET:.0f}/s", file=out)
+    print(f"native, shared and sync: the same {steps} steps from reset(seed={seed}) (the same scenarios and actions), "
+          "repeated; sync = Gymnasium's SyncVectorEnv (SAME_STEP) of N scalar envs", file=out)
     print(f"{'mode':<8}{'N':>6}{'steps':>9}{'seconds':>10}{'steps/s':>12}{'vs sync':>10}", file=out)
     for r in rows:
         ratio = r.steps_per_second / sync_rate[r.num_envs] if r.num_envs in sync_rate else float("nan")
         ratio_text = "" if r.mode == "sync" or r.num_envs not in sync_rate else f"{ratio:9.1f}x"
+        ratio_text += "*" if r.mode == "shared" else ""
         print(f"{r.mode:<8}{r.num_envs:>6}{r.steps:>9}{r.seconds:>10.2f}{r.steps_per_second:>12.1f}{ratio_text:>10}", file=out)
+    if any(r.mode == "shared" for r in rows):
+        print("* other work than sync's: one scenario per step for all N sub-envs", file=out)
+    for text in splits:
+        print(text, file=out)
     return rows
+
+
+def stage_split(native, sync, actions: np.ndarray, seed: int) -> str:
+    """The split of a native step by stage, and the scalar path's cost per sub-env step, as a printed table.
+
+    The native env (``gym.make_vec(..., "vector_entry_point")``) runs the K steps ``actions`` (K, N, 16) from
+    ``reset(seed=seed)`` with a :class:`~nurbs_env.scenario_batch.StageTimes` (its ``stage_times``): the stages
+    of each step's evaluation; the env's own part (actions to weights, infos, observations, autoreset) is the
+    step less its evaluation. The rows of those steps (each sub-env's weights on its scenario) are then
+    evaluated one per call by their problems' ``PathProblem.evaluate`` (batch 1, what each scalar env of the
+    sync env calls), and the sync env runs the same K steps. Clock: CPU time with one torch thread (a figure
+    that other processes on the cores do not inflate), wall time otherwise.
+    """
+    from ..scenario_batch import StageTimes
+
+    threads = torch.get_num_threads()
+    clock = time.process_time if threads == 1 else time.perf_counter
+    v = native.unwrapped
+    K, N = actions.shape[:2]
+    native.reset(seed=seed)
+    native.step(actions[0])  # warm-up
+    native.reset(seed=seed)
+    times = v.stage_times = StageTimes(clock)
+    rows, step_seconds = [], 0.0
+    for batch in actions:
+        problems = v.problems
+        start = clock()
+        _, _, _, _, infos = native.step(batch)
+        step_seconds += clock() - start
+        rows.append((problems, infos["final_info"]["weights"]))
+    v.stage_times = None
+    start = clock()
+    for problems, weights in rows:
+        for i, problem in enumerate(problems):
+            problem.evaluate(weights[i : i + 1])
+    single = (clock() - start) / (K * N)  # PathProblem.evaluate at batch 1, per row
+    sync.reset(seed=seed)
+    start = clock()
+    for batch in actions:
+        sync.step(batch)
+    sync_step = (clock() - start) / (K * N)  # per sub-env step
+
+    lines = [f"native step split at N = {N} ({K} steps, {'CPU' if clock is time.process_time else 'wall'} time, "
+             f"torch threads {threads})", f"  {'stage':<58}{'ms/step':>9}{'us/row':>9}{'share':>8}"]
+
+    def line(name: str, seconds: float) -> None:
+        lines.append(f"  {name:<58}{seconds / K * 1e3:>9.2f}{seconds / (K * N) * 1e6:>9.1f}"
+                     f"{100 * seconds / step_seconds:>7.1f}%")
+
+    line("env: actions, infos, observations, autoreset", step_seconds - sum(times.seconds.values()))
+    fallback = times.counts.get("IK fallback samples", 0)
+    for stage, seconds in times.seconds.items():
+        name = f"joint path (incl. the IK of {fallback} fallback samples)" if stage == "joint path" else stage
+        line(f"evaluate: {name}", seconds)
+    line("native step", step_seconds)
+    per_row = step_seconds / (K * N)
+    lines += [
+        f"  scalar path per sub-env step: sync {sync_step * 1e6:.0f} us = PathProblem.evaluate at batch 1 "
+        f"{single * 1e6:.0f} us + scalar env and Gymnasium {(sync_step - single) * 1e6:.0f} us",
+        f"  sync / native = (fixed + per-row) / (per-row / threads) with per-row = native step / N = "
+        f"{per_row * 1e6:.0f} us, fixed = sync - per-row = {(sync_step - per_row) * 1e6:.0f} us: "
+        f"{sync_step / per_row:.1f}x on this clock",
+    ]
+    return "\n".join(lines)
 
 
 def add_arguments(parser) -> None:
@@ -160,6 +265,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     parser.add_argument("--pool", type=int, default=None,
                         help="every env draws from random_pool(POOL), P seeded random scenarios cached on disk")
+    parser.add_argument("--steps", type=int, default=4,
+                        help="the steps every vector env runs from one reset (the same scenarios and actions)")
+    parser.add_argument("--stages", action="store_true",
+                        help="also print the split of a native step by stage (CPU time with --threads 1)")
 
 
 def _target(args, n: int) -> float | None:
@@ -175,7 +284,7 @@ def run(args) -> list[Headline]:
     """``nurbs-env bench env``: :func:`bench_env` with the parsed options; the headline ratios."""
     rows = bench_env(
         args.env_id, tuple(args.sizes), min_time=args.min_time, sync_min_time=args.sync_min_time,
-        device=args.device, dtype=getattr(torch, args.dtype), pool=args.pool,
+        steps=args.steps, device=args.device, dtype=getattr(torch, args.dtype), pool=args.pool, stages=args.stages,
     )
     sync = {r.num_envs: r.steps_per_second for r in rows if r.mode == "sync"}
     scalar = [headline("env", f"scalar env steps/s ({args.env_id.split('/')[-1]})", r.steps_per_second, "1/s",

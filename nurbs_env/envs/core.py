@@ -7,6 +7,7 @@ Nothing here computes physics: every number comes from ``PathProblem.evaluate``.
 from __future__ import annotations
 
 import os
+import weakref
 from typing import Any
 
 import numpy as np
@@ -220,8 +221,16 @@ def _bounds(problem) -> tuple[np.ndarray, np.ndarray]:
 
 
 def observe(problem) -> np.ndarray:
-    """The (122,) float32 observation of ``problem``'s scenario (layout: :mod:`nurbs_env.envs.spaces`)."""
-    return _spaces.scenario_observation(problem.via_poses, _tangents(problem), problem.obstacles)
+    """The (122,) float32 observation of ``problem``'s scenario (layout: :mod:`nurbs_env.envs.spaces`), a new
+    array on every call (computed once per problem: a problem does not change)."""
+    obs = _OBSERVATIONS.get(problem)
+    if obs is None:
+        obs = _OBSERVATIONS[problem] = _spaces.scenario_observation(problem.via_poses, _tangents(problem),
+                                                                    problem.obstacles)
+    return obs.copy()
+
+
+_OBSERVATIONS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # problem -> its observation (122,)
 
 
 def _tangents(problem):

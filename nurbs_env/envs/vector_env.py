@@ -59,6 +59,9 @@ class PathVectorEnv(VectorEnv):
 
     Rendering: ``render()`` returns a tuple of N frames (rgb_array) of the last step's paths, each
     drawn over its sub-env's scenario.
+
+    ``stage_times``: None, or a :class:`~nurbs_env.scenario_batch.StageTimes` to which every step adds the
+    seconds of its evaluation's stages (``nurbs-env bench env --stages``); the results do not change.
     """
 
     metadata = {
@@ -106,11 +109,11 @@ class PathVectorEnv(VectorEnv):
         self._index: np.ndarray | None = None if fixed is None else np.zeros(self.num_envs, dtype=np.int64)
         self._batch = None  # the ScenarioBatch the rows are evaluated on (a pool's: built once)
         self._fitness_bounds: np.ndarray | None = None  # (S,) those of the batch's problems
-        self._observations: dict[int, np.ndarray] = {}  # id(problem) -> (122,)
         self._pool: _PoolTables | None = None  # a pool's per-scenario observations and reset infos (built once)
         self._rngs: list[np.random.Generator] | None = None
         self._last: dict[str, Any] | None = None
         self._renderer = None
+        self.stage_times = None
         if self._source.random_scenarios and not self._source.finite and not shared_scenario and self.num_envs > 4:
             gym.logger.warn(
                 f"{self.num_envs} sub-envs each draw a newly generated random scenario at every step (seconds "
@@ -133,14 +136,6 @@ class PathVectorEnv(VectorEnv):
         """The N sub-envs' PathProblems in the current episodes (None before the first reset of random ones)."""
         return None if self._problems is None else tuple(self._problems)
 
-    def _observe(self, problem) -> np.ndarray:
-        obs = self._observations.get(id(problem))
-        if obs is None:
-            obs = core.observe(problem)
-            if self._source.finite:  # a pool's problems live as long as the env: keep theirs
-                self._observations[id(problem)] = obs
-        return obs
-
     def _pool_tables(self) -> _PoolTables | None:
         """The pool's tables when every sub-env draws its own scenario from a pool (None otherwise): built, and
         every pool scenario's weight bounds checked against the action bounds, at the first reset."""
@@ -148,7 +143,7 @@ class PathVectorEnv(VectorEnv):
             problems = self._source.problems()
             for problem in problems:
                 self._source.check_bounds(problem, self._bounds)
-            self._pool = _PoolTables.build(problems, self._observe)
+            self._pool = _PoolTables.build(problems)
         return self._pool
 
     def _new_episodes(self) -> tuple[np.ndarray, dict[str, Any]]:
@@ -169,7 +164,7 @@ class PathVectorEnv(VectorEnv):
                 self._source.check_bounds(problem, self._bounds)
             self._index = np.array([i for i, _ in picks], dtype=np.int64)
             self._problems = [p for _, p in picks]
-        obs = np.stack([self._observe(p) for p in self._problems])  # (N, 122) a new array
+        obs = np.stack([core.observe(p) for p in self._problems])  # (N, 122) a new array
         infos_each = [core.reset_info(p) for p in self._problems]
         every = np.ones(self.num_envs, bool)
         scenario = np.empty(self.num_envs, dtype=object)
@@ -203,7 +198,12 @@ class PathVectorEnv(VectorEnv):
         """(PathResult, fitness bounds (N,)) of the N rows, each on its sub-env's problem, in one call."""
         first = self._problems[0]
         if all(p is first for p in self._problems):
-            return first.evaluate(weights, details=details), first.fitness_bound()
+            if self.stage_times is not None:
+                self.stage_times.start()
+            result = first.evaluate(weights, details=details)
+            if self.stage_times is not None:
+                self.stage_times.mark("PathProblem.evaluate")
+            return result, first.fitness_bound()
         if self._source.finite:  # a pool: rows index its problems
             if self._batch is None:
                 self._batch = ScenarioBatch(self._source.problems())
@@ -215,7 +215,7 @@ class PathVectorEnv(VectorEnv):
             self._batch = ScenarioBatch(list(distinct.values()))
             self._fitness_bounds = self._batch.fitness_bounds()
             index = np.array([position[id(p)] for p in self._problems], dtype=np.int64)
-        result = self._batch.evaluate(weights, index, details=details)
+        result = self._batch.evaluate(weights, index, details=details, stages=self.stage_times)
         return result, self._fitness_bounds[index]
 
     def step(self, actions):
@@ -241,7 +241,7 @@ class PathVectorEnv(VectorEnv):
                 for key in ("path", "joints", "torques", "times"):
                     del step_infos[key]
         pool = self._pool
-        ended = pool.observations[self._index] if pool is not None else np.stack([self._observe(p) for p in self._problems])
+        ended = pool.observations[self._index] if pool is not None else np.stack([core.observe(p) for p in self._problems])
         final_obs = np.empty(self.num_envs, dtype=object)  # Gymnasium's layout: one array per sub-env
         for i in range(self.num_envs):  # object-array fill (numpy would broadcast a list of rows)
             final_obs[i] = ended[i]
@@ -289,9 +289,9 @@ class _PoolTables:
         self.size = len(problems)
 
     @classmethod
-    def build(cls, problems: list, observe) -> _PoolTables:
+    def build(cls, problems: list) -> _PoolTables:
         infos = [core.reset_info(p) for p in problems]
         names = np.empty(len(problems), dtype=object)
         names[:] = [info["scenario"] for info in infos]
-        return cls(list(problems), np.stack([observe(p) for p in problems]), names,
+        return cls(list(problems), np.stack([core.observe(p) for p in problems]), names,
                    np.stack([info["witness"] for info in infos]))
