@@ -24,12 +24,13 @@ def pool():
 def test_bench_env_table_and_stage_split(one_torch_thread):
     out = io.StringIO()
     rows = bench_env("nurbs_env/KR15Obstacle-v0", (3,), min_time=0.0, sync_min_time=0.0, steps=2, stages=True,
-                     file=out)
+                     clock="cpu", file=out)
     assert [r.mode for r in rows] == ["scalar", "native", "sync"]
     assert rows[1].steps == rows[2].steps == 2 * 3  # one round of the same 2 steps of 3 sub-envs
     text = out.getvalue()
     assert "the same 2 steps from reset(seed=0)" in text and "SyncVectorEnv (SAME_STEP)" in text
-    split = text[text.index("native step split at N = 3"):].splitlines()
+    assert "cpu clock" in text
+    split = text[text.index("native step split at N = 3 (2 steps, CPU time"):].splitlines()
     shares = {line[:60].strip(): float(line.split()[-1].rstrip("%")) for line in split[2:-2]}
     assert list(shares)[0].startswith("env:") and "evaluate: PathProblem.evaluate" in shares
     assert shares["native step"] == 100.0
@@ -37,6 +38,8 @@ def test_bench_env_table_and_stage_split(one_torch_thread):
     assert "PathProblem.evaluate at batch 1" in split[-2] and "fixed = sync - per-row" in split[-1]
     with pytest.raises(ValueError, match="steps must be an int >= 1"):
         bench_env("nurbs_env/KR15Obstacle-v0", (2,), steps=0)
+    with pytest.raises(ValueError, match="clock must be one of"):
+        bench_env("nurbs_env/KR15Obstacle-v0", (2,), clock="gpu")
 
 
 def test_stage_times_of_a_native_step_change_nothing(pool, one_torch_thread):

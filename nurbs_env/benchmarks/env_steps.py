@@ -21,8 +21,8 @@ generated once and cached on disk), e.g. ``nurbs-env bench env --env-id nurbs_en
 
 ``--stages``: also the split of a native step by stage (:func:`stage_split`: the env's own part, then each
 stage of the batched evaluation) and the scalar path's cost per sub-env step, with the ratio's model
-``sync / native = (fixed + per-row) / (per-row / threads)``. With ``--threads 1`` on CPU time: figures that
-other processes on the cores do not inflate.
+``sync / native = (fixed + per-row) / (per-row / threads)``. ``--threads 1 --clock cpu``: figures that other
+processes on the cores do not inflate (a loaded machine's wall times are not).
 
 The speed-up column is steps/s over the sync env's at the same N. The headline figures: the scalar env's
 steps/s against the 1,500/s target (issue 15) and the native env's speed-up over the sync env.
@@ -41,7 +41,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 
 from ..robots import kr15  # importing nurbs_env (the parent package) registered the env ids
-from .harness import Headline, headline
+from .harness import CLOCKS, Headline, headline
 
 __all__ = ["BenchRow", "HELP", "add_arguments", "bench_env", "run"]
 
@@ -63,17 +63,18 @@ class BenchRow:
         return self.steps / self.seconds
 
 
-def _timed(step, steps_per_call: int, min_time: float, min_calls: int, warm_up: bool = True) -> tuple[int, float]:
+def _timed(step, steps_per_call: int, min_time: float, min_calls: int, warm_up: bool = True,
+           clock=time.perf_counter) -> tuple[int, float]:
     if warm_up:
         step()  # first-call allocations, lazy imports
-    calls, start = 0, time.perf_counter()
-    while calls < min_calls or time.perf_counter() - start < min_time:
+    calls, start = 0, clock()
+    while calls < min_calls or clock() - start < min_time:
         step()
         calls += 1
-    return calls * steps_per_call, time.perf_counter() - start
+    return calls * steps_per_call, clock() - start
 
 
-def _same_steps(venv, actions: np.ndarray, seed: int, min_time: float) -> tuple[int, float]:
+def _same_steps(venv, actions: np.ndarray, seed: int, min_time: float, clock=time.perf_counter) -> tuple[int, float]:
     """(sub-env steps, seconds) of the K steps ``actions`` (K, N, 16) from ``reset(seed=seed)``, repeated (the
     resets outside the timing) until ``min_time`` has passed: every vector env measured this way evaluates the
     same K N (scenario, action) rows. One untimed step first (lazy tables, first-call allocations)."""
@@ -82,10 +83,10 @@ def _same_steps(venv, actions: np.ndarray, seed: int, min_time: float) -> tuple[
     rounds, seconds = 0, 0.0
     while rounds < 1 or seconds < min_time:
         venv.reset(seed=seed)
-        start = time.perf_counter()
+        start = clock()
         for batch in actions:
             venv.step(batch)
-        seconds += time.perf_counter() - start
+        seconds += clock() - start
         rounds += 1
     return rounds * actions.shape[0] * actions.shape[1], seconds
 
@@ -102,6 +103,7 @@ def bench_env(
     seed: int = 0,
     pool: int | None = None,
     stages: bool = False,
+    clock: str = "wall",
     file: TextIO | None = None,
 ) -> list[BenchRow]:
     """Measure env steps/s and print a table to ``file`` (default stdout).
@@ -117,6 +119,8 @@ def bench_env(
         seed: of the actions and of the envs' resets.
         pool: draw every env's scenarios from ``random_pool(pool)`` (None: the id's own scenarios).
         stages: also print the split of a native step by stage (:func:`stage_split`) at each N.
+        clock: ``"wall"`` or ``"cpu"`` (the process's CPU time, all threads summed: with one torch thread a
+            figure that other processes on the cores do not inflate; with more, it counts every thread's time).
         file: where the table goes.
 
     Returns:
@@ -124,6 +128,9 @@ def bench_env(
     """
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ValueError(f"steps must be an int >= 1; got {steps!r}")
+    if clock not in CLOCKS:
+        raise ValueError(f"clock must be one of {tuple(CLOCKS)}; got {clock!r}")
+    now = CLOCKS[clock]
     out = sys.stdout if file is None else file
     robot = kr15(dtype=dtype, device=device)  # shared: the sync envs would each load it otherwise
     kwargs: dict[str, Any] = {"device": device, "dtype": dtype, "robot": robot}
@@ -148,33 +155,34 @@ def bench_env(
         env.reset()
         env.step(actions[next(counter) % len(actions)])
 
-    rows.append(BenchRow("scalar", 1, *_timed(scalar_step, 1, min_time, 3)))
+    rows.append(BenchRow("scalar", 1, *_timed(scalar_step, 1, min_time, 3, clock=now)))
     env.close()
 
     for n in sizes:
         batches = rng.uniform(-1, 1, (steps, n, *env.action_space.shape)).astype(np.float32)  # (K, N, 16)
         venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
-        rows.append(BenchRow("native", n, *_same_steps(venv, batches, seed, min_time)))
+        rows.append(BenchRow("native", n, *_same_steps(venv, batches, seed, min_time, now)))
         varied = venv.unwrapped._source.random_scenarios
         if varied:
             shared = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", shared_scenario=True,
                                   **kwargs)
-            rows.append(BenchRow("shared", n, *_same_steps(shared, batches, seed, min_time)))
+            rows.append(BenchRow("shared", n, *_same_steps(shared, batches, seed, min_time, now)))
             shared.close()
 
         sync = gym.make_vec(
             env_id, num_envs=n, vectorization_mode="sync",
             vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs,
         )
-        rows.append(BenchRow("sync", n, *_same_steps(sync, batches, seed, sync_min_time)))
+        rows.append(BenchRow("sync", n, *_same_steps(sync, batches, seed, sync_min_time, now)))
         if stages:
-            splits.append(stage_split(venv, sync, batches, seed))
+            splits.append(stage_split(venv, sync, batches, seed, now))
         sync.close()
         venv.close()
 
     sync_rate = {r.num_envs: r.steps_per_second for r in rows if r.mode == "sync"}
     source = f", scenarios from a pool of {pool}" if pool is not None else ""
-    print(f"env steps/s on {env_id}{source} ({dtype}, {device}, torch threads {torch.get_num_threads()}); "
+    print(f"env steps/s on {env_id}{source} ({dtype}, {device}, torch threads {torch.get_num_threads()}, {clock} "
+          "clock); "
           f"target: scalar >= {SCALAR_TARGET:.0f}/s", file=out)
     print(f"native, shared and sync: the same {steps} steps from reset(seed={seed}) (the same scenarios and actions), "
           "repeated; sync = Gymnasium's SyncVectorEnv (SAME_STEP) of N scalar envs", file=out)
@@ -191,7 +199,7 @@ def bench_env(
     return rows
 
 
-def stage_split(native, sync, actions: np.ndarray, seed: int) -> str:
+def stage_split(native, sync, actions: np.ndarray, seed: int, clock=time.perf_counter) -> str:
     """The split of a native step by stage, and the scalar path's cost per sub-env step, as a printed table.
 
     The native env (``gym.make_vec(..., "vector_entry_point")``) runs the K steps ``actions`` (K, N, 16) from
@@ -199,13 +207,12 @@ def stage_split(native, sync, actions: np.ndarray, seed: int) -> str:
     of each step's evaluation; the env's own part (actions to weights, infos, observations, autoreset) is the
     step less its evaluation. The rows of those steps (each sub-env's weights on its scenario) are then
     evaluated one per call by their problems' ``PathProblem.evaluate`` (batch 1, what each scalar env of the
-    sync env calls), and the sync env runs the same K steps. Clock: CPU time with one torch thread (a figure
-    that other processes on the cores do not inflate), wall time otherwise.
+    sync env calls), and the sync env runs the same K steps, all on ``clock`` (``time.process_time`` with one
+    torch thread: figures that other processes on the cores do not inflate).
     """
     from ..scenario_batch import StageTimes
 
     threads = torch.get_num_threads()
-    clock = time.process_time if threads == 1 else time.perf_counter
     v = native.unwrapped
     K, N = actions.shape[:2]
     native.reset(seed=seed)
@@ -267,8 +274,11 @@ def add_arguments(parser) -> None:
                         help="every env draws from random_pool(POOL), P seeded random scenarios cached on disk")
     parser.add_argument("--steps", type=int, default=4,
                         help="the steps every vector env runs from one reset (the same scenarios and actions)")
+    parser.add_argument("--clock", choices=tuple(CLOCKS), default="wall",
+                        help="wall time, or the CPU time of all threads (with --threads 1: not inflated by other load)")
     parser.add_argument("--stages", action="store_true",
-                        help="also print the split of a native step by stage (CPU time with --threads 1)")
+                        help="also print the split of a native step by stage (with --threads 1 --clock cpu: "
+                             "not inflated by other load)")
 
 
 def _target(args, n: int) -> float | None:
@@ -285,6 +295,7 @@ def run(args) -> list[Headline]:
     rows = bench_env(
         args.env_id, tuple(args.sizes), min_time=args.min_time, sync_min_time=args.sync_min_time,
         steps=args.steps, device=args.device, dtype=getattr(torch, args.dtype), pool=args.pool, stages=args.stages,
+        clock=args.clock,
     )
     sync = {r.num_envs: r.steps_per_second for r in rows if r.mode == "sync"}
     scalar = [headline("env", f"scalar env steps/s ({args.env_id.split('/')[-1]})", r.steps_per_second, "1/s",
