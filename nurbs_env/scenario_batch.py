@@ -46,6 +46,31 @@ from .scenarios.scenario import Scenario
 __all__ = ["ScenarioBatch", "StageTimes"]
 
 
+GROUPED_CURVES_MAX = 64
+"""Most scenarios present in a batch for which :func:`_control_points` takes one matrix product per scenario;
+with more, one batched product over each row's gathered control map."""
+
+
+def _control_points(w: Tensor, scen: Tensor, maps: Tensor) -> Tensor:
+    """(B, m, 7) control points of row b on its scenario's control map ``maps[scen[b]]`` ((S, m, 7 m)), bit for bit
+    ``PathProblem.curve`` of the row alone: ``(w @ map) / w``.
+
+    Rows grouped by scenario, one small product per scenario present: each below torch's parallel grain, so no
+    thread team is woken (on cores busy with other processes a wake costs a scheduler time slice: the gathered
+    (B, m, 7 m) maps and their batched product took 30 ms at B = 256 on 2 threads, the grouped products 0.4 ms; the
+    same 0.4 ms on one thread). Past :data:`GROUPED_CURVES_MAX` scenarios present, the batched product."""
+    B, m = w.shape
+    order = torch.argsort(scen, stable=True)
+    present, counts = torch.unique_consecutive(scen[order], return_counts=True)
+    if present.shape[0] > GROUPED_CURVES_MAX:
+        homogeneous = torch.bmm(w[:, None, :], maps[scen])  # (B, 1, 7 m)
+    else:
+        homogeneous = torch.empty(B, maps.shape[2], dtype=w.dtype)
+        for s, rows in zip(present.tolist(), order.split(counts.tolist())):  # one product per scenario present
+            homogeneous[rows] = w[rows] @ maps[s]
+    return homogeneous.view(B, m, -1) / w[..., None]
+
+
 class StageTimes:
     """Seconds per stage of the :meth:`ScenarioBatch.evaluate` calls it is passed to, summed over the calls.
 
@@ -240,7 +265,7 @@ class ScenarioBatch:
         ik = first.ik
         B, m = w.shape
         rows = scen.numpy()
-        control_points = torch.bmm(w[:, None, :], t["maps"][scen]).view(B, m, -1) / w[..., None]  # (B, 16, 7)
+        control_points = _control_points(w, scen, t["maps"])  # (B, 16, 7)
         stages.mark("curve")
         jp, poses = tabled_joint_path(first.robot, control_points, w, DEGREE, t["joint_path"], rows,
                                       max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol,

@@ -165,3 +165,16 @@ def test_stage_times_time_each_stage_and_change_nothing(batch):
         grouped = StageTimes()
         batch.evaluate(w[:2], scenario[:2], stages=grouped)
     assert list(grouped.seconds) == ["checks", "grouped torch path"] and grouped.counts == {}
+
+
+def test_control_points_grouped_or_batched_are_each_rows_own(batch, monkeypatch):
+    """The control points of each row (one product per scenario present, or past GROUPED_CURVES_MAX one batched
+    product) are bit for bit PathProblem.curve of the row alone on its scenario."""
+    from nurbs_env import scenario_batch
+
+    w, scenario = _weights(batch, 20, seed=5)
+    maps = batch._scenario_tables()["maps"]
+    expected = torch.cat([batch.problems[int(s)].curve(w[i : i + 1]) for i, s in enumerate(scenario)])
+    assert torch.equal(scenario_batch._control_points(w, scenario, maps), expected)
+    monkeypatch.setattr(scenario_batch, "GROUPED_CURVES_MAX", 0)
+    assert torch.equal(scenario_batch._control_points(w, scenario, maps), expected)
