@@ -52,7 +52,9 @@ class PathVectorEnv(VectorEnv):
     :class:`~nurbs_env.scenario_batch.ScenarioBatch` call (over the whole pool, or over the N problems
     drawn). Generating a random scenario takes seconds, so for more than a few sub-envs draw from a
     pool: ``scenario=nurbs_env.scenarios.random_pool(P)`` (P seeded random scenarios, generated once
-    and cached on disk).
+    and cached on disk). A pool's problems, observations and reset infos are built once, at the first
+    reset, which also checks every pool scenario's weight bounds against the action bounds
+    (``ValueError``); a reset then gathers them by the N draws.
 
     ``shared_scenario=True`` keeps the earlier behaviour: all N sub-envs share ONE scenario per reset,
     drawn from ``np_random`` (with ``reset(seed=s)``: the one a scalar env draws with ``reset(seed=s)``).
@@ -241,7 +243,10 @@ class PathVectorEnv(VectorEnv):
                 for key in ("path", "joints", "torques", "times"):
                     del step_infos[key]
         pool = self._pool
-        ended = pool.observations[self._index] if pool is not None else np.stack([core.observe(p) for p in self._problems])
+        if pool is not None:  # (N, 122) a new array
+            ended = pool.observations[self._index]
+        else:
+            ended = np.stack([core.observe(p) for p in self._problems])
         final_obs = np.empty(self.num_envs, dtype=object)  # Gymnasium's layout: one array per sub-env
         for i in range(self.num_envs):  # object-array fill (numpy would broadcast a list of rows)
             final_obs[i] = ended[i]
