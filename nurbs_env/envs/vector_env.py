@@ -139,20 +139,24 @@ class PathVectorEnv(VectorEnv):
         return None if self._problems is None else tuple(self._problems)
 
     def _pool_tables(self) -> _PoolTables | None:
-        """The pool's tables when every sub-env draws its own scenario from a pool (None otherwise): built, and
-        every pool scenario's weight bounds checked against the action bounds, at the first reset."""
-        if self._pool is None and self._source.finite and self._source.random_scenarios and not self.shared_scenario:
-            problems = self._source.problems()
+        """The tables of a fixed scenario (a pool of one) or of a pool every sub-env draws its own scenario from
+        (None otherwise: generated scenarios, one shared scenario per step): built, and every pool scenario's
+        weight bounds checked against the action bounds, at the first reset."""
+        source = self._source
+        tabled = source.finite and (not source.random_scenarios or not self.shared_scenario)
+        if self._pool is None and tabled:
+            problems = source.problems()
             for problem in problems:
-                self._source.check_bounds(problem, self._bounds)
+                source.check_bounds(problem, self._bounds)
             self._pool = _PoolTables.build(problems)
         return self._pool
 
     def _new_episodes(self) -> tuple[np.ndarray, dict[str, Any]]:
         pool = self._pool_tables()
-        if pool is not None:  # a pool: N draws (one per stream, as ProblemSource.pick), the rest gathered
-            self._index = np.array([int(rng.integers(pool.size)) for rng in self._rngs], dtype=np.int64)
-            self._problems = [pool.problems[i] for i in self._index]
+        if pool is not None:  # N draws from a pool (one per stream, as ProblemSource.pick), the rest gathered
+            if self._source.random_scenarios:
+                self._index = np.array([int(rng.integers(pool.size)) for rng in self._rngs], dtype=np.int64)
+                self._problems = [pool.problems[i] for i in self._index]
             every = np.ones(self.num_envs, bool)
             infos = {"scenario": pool.names[self._index], "_scenario": every,
                      "witness": pool.witness[self._index], "_witness": every.copy()}
