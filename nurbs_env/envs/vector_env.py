@@ -52,13 +52,18 @@ class PathVectorEnv(VectorEnv):
     :class:`~nurbs_env.scenario_batch.ScenarioBatch` call (over the whole pool, or over the N problems
     drawn). Generating a random scenario takes seconds, so for more than a few sub-envs draw from a
     pool: ``scenario=nurbs_env.scenarios.random_pool(P)`` (P seeded random scenarios, generated once
-    and cached on disk).
+    and cached on disk). A pool's problems, observations and reset infos are built once, at the first
+    reset, which also checks every pool scenario's weight bounds against the action bounds
+    (``ValueError``); a reset then gathers them by the N draws.
 
     ``shared_scenario=True`` keeps the earlier behaviour: all N sub-envs share ONE scenario per reset,
     drawn from ``np_random`` (with ``reset(seed=s)``: the one a scalar env draws with ``reset(seed=s)``).
 
     Rendering: ``render()`` returns a tuple of N frames (rgb_array) of the last step's paths, each
     drawn over its sub-env's scenario.
+
+    ``stage_times``: None, or a :class:`~nurbs_env.scenario_batch.StageTimes` to which every step adds the
+    seconds of its evaluation's stages (``nurbs-env bench env --stages``); the results do not change.
     """
 
     metadata = {
@@ -105,10 +110,12 @@ class PathVectorEnv(VectorEnv):
         self._problems: list | None = None if fixed is None else [fixed] * self.num_envs  # each sub-env's
         self._index: np.ndarray | None = None if fixed is None else np.zeros(self.num_envs, dtype=np.int64)
         self._batch = None  # the ScenarioBatch the rows are evaluated on (a pool's: built once)
-        self._observations: dict[int, np.ndarray] = {}  # id(problem) -> (122,)
+        self._fitness_bounds: np.ndarray | None = None  # (S,) those of the batch's problems
+        self._pool: _PoolTables | None = None  # a pool's per-scenario observations and reset infos (built once)
         self._rngs: list[np.random.Generator] | None = None
         self._last: dict[str, Any] | None = None
         self._renderer = None
+        self.stage_times = None
         if self._source.random_scenarios and not self._source.finite and not shared_scenario and self.num_envs > 4:
             gym.logger.warn(
                 f"{self.num_envs} sub-envs each draw a newly generated random scenario at every step (seconds "
@@ -131,15 +138,29 @@ class PathVectorEnv(VectorEnv):
         """The N sub-envs' PathProblems in the current episodes (None before the first reset of random ones)."""
         return None if self._problems is None else tuple(self._problems)
 
-    def _observe(self, problem) -> np.ndarray:
-        obs = self._observations.get(id(problem))
-        if obs is None:
-            obs = core.observe(problem)
-            if self._source.finite:  # a pool's problems live as long as the env: keep theirs
-                self._observations[id(problem)] = obs
-        return obs
+    def _pool_tables(self) -> _PoolTables | None:
+        """The tables of a fixed scenario (a pool of one) or of a pool every sub-env draws its own scenario from
+        (None otherwise: generated scenarios, one shared scenario per step): built, and every pool scenario's
+        weight bounds checked against the action bounds, at the first reset."""
+        source = self._source
+        tabled = source.finite and (not source.random_scenarios or not self.shared_scenario)
+        if self._pool is None and tabled:
+            problems = source.problems()
+            for problem in problems:
+                source.check_bounds(problem, self._bounds)
+            self._pool = _PoolTables.build(problems)
+        return self._pool
 
     def _new_episodes(self) -> tuple[np.ndarray, dict[str, Any]]:
+        pool = self._pool_tables()
+        if pool is not None:  # N draws from a pool (one per stream, as ProblemSource.pick), the rest gathered
+            if self._source.random_scenarios:
+                self._index = np.array([int(rng.integers(pool.size)) for rng in self._rngs], dtype=np.int64)
+                self._problems = [pool.problems[i] for i in self._index]
+            every = np.ones(self.num_envs, bool)
+            infos = {"scenario": pool.names[self._index], "_scenario": every,
+                     "witness": pool.witness[self._index], "_witness": every.copy()}
+            return pool.observations[self._index], infos  # (N, 122) a new array
         if self._source.random_scenarios:
             if self.shared_scenario:
                 picks = [self._source.pick(self.np_random)] * self.num_envs
@@ -149,7 +170,7 @@ class PathVectorEnv(VectorEnv):
                 self._source.check_bounds(problem, self._bounds)
             self._index = np.array([i for i, _ in picks], dtype=np.int64)
             self._problems = [p for _, p in picks]
-        obs = np.stack([self._observe(p) for p in self._problems])  # (N, 122) a new array
+        obs = np.stack([core.observe(p) for p in self._problems])  # (N, 122) a new array
         infos_each = [core.reset_info(p) for p in self._problems]
         every = np.ones(self.num_envs, bool)
         scenario = np.empty(self.num_envs, dtype=object)
@@ -183,18 +204,25 @@ class PathVectorEnv(VectorEnv):
         """(PathResult, fitness bounds (N,)) of the N rows, each on its sub-env's problem, in one call."""
         first = self._problems[0]
         if all(p is first for p in self._problems):
-            return first.evaluate(weights, details=details), first.fitness_bound()
+            if self.stage_times is not None:
+                self.stage_times.start()
+            result = first.evaluate(weights, details=details)
+            if self.stage_times is not None:
+                self.stage_times.mark("PathProblem.evaluate")
+            return result, first.fitness_bound()
         if self._source.finite:  # a pool: rows index its problems
             if self._batch is None:
                 self._batch = ScenarioBatch(self._source.problems())
+                self._fitness_bounds = self._batch.fitness_bounds()
             index = self._index
         else:  # newly generated scenarios: a batch of this step's distinct problems
             distinct = {id(p): p for p in self._problems}
             position = {key: i for i, key in enumerate(distinct)}
             self._batch = ScenarioBatch(list(distinct.values()))
+            self._fitness_bounds = self._batch.fitness_bounds()
             index = np.array([position[id(p)] for p in self._problems], dtype=np.int64)
-        result = self._batch.evaluate(weights, index, details=details)
-        return result, self._batch.fitness_bounds()[index]
+        result = self._batch.evaluate(weights, index, details=details, stages=self.stage_times)
+        return result, self._fitness_bounds[index]
 
     def step(self, actions):
         if self._problems is None:
@@ -218,7 +246,11 @@ class PathVectorEnv(VectorEnv):
             if not self.return_details:
                 for key in ("path", "joints", "torques", "times"):
                     del step_infos[key]
-        ended = np.stack([self._observe(p) for p in self._problems])  # (N, 122) a new array
+        pool = self._pool
+        if pool is not None:  # (N, 122) a new array
+            ended = pool.observations[self._index]
+        else:
+            ended = np.stack([core.observe(p) for p in self._problems])
         final_obs = np.empty(self.num_envs, dtype=object)  # Gymnasium's layout: one array per sub-env
         for i in range(self.num_envs):  # object-array fill (numpy would broadcast a list of rows)
             final_obs[i] = ended[i]
@@ -255,3 +287,20 @@ class PathVectorEnv(VectorEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+class _PoolTables:
+    """What a reset reads of a pool's P scenarios, as tables indexed by the pool index: problems (P,), their
+    observations (P, 122) float32, names (P,) object and witnesses (P, 16) float64 (``core.reset_info``)."""
+
+    def __init__(self, problems: list, observations: np.ndarray, names: np.ndarray, witness: np.ndarray) -> None:
+        self.problems, self.observations, self.names, self.witness = problems, observations, names, witness
+        self.size = len(problems)
+
+    @classmethod
+    def build(cls, problems: list) -> _PoolTables:
+        infos = [core.reset_info(p) for p in problems]
+        names = np.empty(len(problems), dtype=object)
+        names[:] = [info["scenario"] for info in infos]
+        return cls(list(problems), np.stack([core.observe(p) for p in problems]), names,
+                   np.stack([info["witness"] for info in infos]))
