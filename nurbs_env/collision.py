@@ -52,6 +52,7 @@ from . import kernels
 __all__ = [
     "CHORD_SAFETY",
     "DEFAULT_ITERATIONS",
+    "DEFAULT_RELATIVE_TOLERANCE",
     "DEFAULT_TOLERANCE",
     "ArmObstacleModel",
     "CurveSolver",
@@ -71,6 +72,10 @@ __all__ = [
 DEFAULT_ITERATIONS = 32
 #: Accuracy [m] of :meth:`ArmObstacleModel.motion_clearance` for each path's minimum clearance.
 DEFAULT_TOLERANCE = 1e-4
+#: Accuracy of a colliding path's minimum relative to its depth: a path whose least clearance found is ``c < 0``
+#: has its minimum searched to ``max(tolerance, DEFAULT_RELATIVE_TOLERANCE * |c|)`` (see
+#: :meth:`ArmObstacleModel.accuracy`); the verdicts do not depend on it.
+DEFAULT_RELATIVE_TOLERANCE = 0.01
 #: Width [m] of the band around 0 in which a motion's sign may stay unresolved (it then counts as colliding).
 DEFAULT_GRAZE = 1e-6
 _FLAT = 1e-12  # [m] a segment rising (or moving sideways) this little counts as horizontal (vertical)
@@ -371,7 +376,8 @@ class MotionClearance:
         segments: (B, m-1) certified minimum [m] over the straight joint-space motion from configuration
             k to k+1, both end points included (so ``segments[:, k] <= points[:, k], points[:, k+1]``).
             Never above the true minimum; of its sign (a graze within the model's ``graze`` of 0 counts
-            as < 0); within ``tolerance`` of it where it is the path's minimum.
+            as < 0); within the model's accuracy of it where it is the path's minimum
+            (:meth:`ArmObstacleModel.accuracy`).
         configurations: (B,) int64 configurations checked per path: the m given plus those inserted.
     """
 
@@ -406,8 +412,10 @@ class ArmObstacleModel:
             link lengths after joint j's origin), so a motion dq moves every point by <= sum_j |dq_j| R_j.
         link_radius: capsule radius [m]. end_point: whether the end-effector point is checked.
         tolerance: accuracy [m] of each path's minimum in :meth:`motion_clearance` (default
-            :data:`DEFAULT_TOLERANCE`). graze: how close [m] to an obstacle a motion may come and still
-            count as colliding because it was not proven free (default :data:`DEFAULT_GRAZE`).
+            :data:`DEFAULT_TOLERANCE`); relative_tolerance: for a colliding path, relative to its depth where that
+            is larger (default :data:`DEFAULT_RELATIVE_TOLERANCE`, see :meth:`accuracy`). graze: how close [m] to
+            an obstacle a motion may come and still count as colliding because it was not proven free (default
+            :data:`DEFAULT_GRAZE`).
         iterations: bisection steps where the closed-form segment distance is not exact.
     """
 
@@ -421,19 +429,23 @@ class ArmObstacleModel:
     tolerance: float = DEFAULT_TOLERANCE
     graze: float = DEFAULT_GRAZE
     iterations: int = DEFAULT_ITERATIONS
+    relative_tolerance: float = DEFAULT_RELATIVE_TOLERANCE
 
     @classmethod
     def build(cls, robot, obstacles, link_radius: float, *, tolerance: float = DEFAULT_TOLERANCE,
-              graze: float = DEFAULT_GRAZE) -> ArmObstacleModel:
+              graze: float = DEFAULT_GRAZE, relative_tolerance: float = DEFAULT_RELATIVE_TOLERANCE) -> ArmObstacleModel:
         """The model of ``robot`` (a :class:`~nurbs_env.robots.Robot`) among ``obstacles``.
 
         Args:
             robot: the arm; the model takes its dtype and device.
             obstacles: (M, 5) rows ``(x0, y0, r, z_min, z_max)`` [m], tensor or array-like; M may be 0.
             link_radius: capsule radius [m], >= 0.
-            tolerance, graze: [m] > 0, see :meth:`motion_clearance`.
+            tolerance, graze: [m] > 0, see :meth:`motion_clearance`. relative_tolerance: >= 0, see :meth:`accuracy`.
         """
         _check_radius("link_radius", link_radius)
+        if (isinstance(relative_tolerance, bool) or not isinstance(relative_tolerance, (int, float))
+                or not relative_tolerance >= 0 or not math.isfinite(relative_tolerance)):
+            raise ValueError(f"relative_tolerance must be a finite number >= 0; got {relative_tolerance!r}")
         for name, value in (("tolerance", tolerance), ("graze", graze)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0 or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number > 0 [m]; got {value!r}")
@@ -450,7 +462,7 @@ class ArmObstacleModel:
         return cls(chain=_first_joints(robot, k), dof=robot.dof, obstacles=cyl,
                    links=torch.tensor(links, dtype=torch.int64, device=like.device), reach=reach,
                    link_radius=float(link_radius), end_point=end_point, tolerance=float(tolerance),
-                   graze=float(graze))
+                   graze=float(graze), relative_tolerance=float(relative_tolerance))
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> ArmObstacleModel:
         """A copy with every tensor (and the chain) on ``device`` and floating tensors of ``dtype``."""
@@ -468,6 +480,14 @@ class ArmObstacleModel:
     @property
     def device(self) -> torch.device:
         return self.reach.device
+
+    def accuracy(self, best: Tensor) -> Tensor:
+        """The accuracy [m] to which a path's minimum is searched, given its least clearance found ``best``
+        (...,) [m]: ``tolerance``, or for a colliding path ``relative_tolerance * |best|`` where that is larger
+        (a path's depth matters to 1 %, not to 0.1 mm; the sign search, and so every verdict, does not use it).
+        As ``best`` only falls during the search, the reported minimum of a path is within the accuracy at its
+        final ``best`` of the true one."""
+        return (best * -self.relative_tolerance).clamp(min=self.tolerance)
 
     # ------------------------------------------------------------------ configurations
 
@@ -554,16 +574,17 @@ class ArmObstacleModel:
 
         - the sign: the lower bound is < 0, no configuration of the motion is known to collide, and the
           bounds are more than ``graze`` apart (``min(c0, c1) - lower > graze``);
-        - the path's minimum: the lower bound is below the least clearance found on the path less
-          ``tolerance``, and the bounds are more than ``tolerance`` apart.
+        - the path's minimum: the lower bound is below the least clearance found on the path less the
+          path's :meth:`accuracy` (``tolerance``; on a colliding path 1 % of its depth where that is larger),
+          and the bounds are more than that apart.
 
         So every motion ends proven free (lower bound >= 0), or with a configuration in collision found,
         or, where it only grazes an obstacle, with its minimum pinned to within ``graze`` of 0: such a
         motion reports a value in [-graze, 0) and counts as colliding (conservative: its true clearance
         is below ``graze``). Each segment reports the least lower bound of its stretches: never above the
-        true minimum, of the true sign (up to that grazing rule), within ``tolerance`` of the true minimum
-        where it is the path's minimum (so ``clearance`` is), and otherwise a bound: at least the path's
-        minimum less ``tolerance``, below 0 for a colliding motion. A zero-length motion (repeated
+        true minimum, of the true sign (up to that grazing rule), within the accuracy of the true minimum
+        where it is the path's minimum (so ``clearance`` is: to ``tolerance`` on a collision-free path), and
+        otherwise a bound: at least the path's minimum less the accuracy, below 0 for a colliding motion. A zero-length motion (repeated
         configuration) reports its configuration's clearance and costs nothing.
 
         ``points`` are exact wherever they could decide something: below max(0, the least upper bound of
@@ -634,7 +655,8 @@ class ArmObstacleModel:
         kernels.match_torch_threads(B, min_items=4)
         rot, trans, links, reach, obst, obst_count = self._kernel_constants()
         arm_clearance.motion_clearance(rot, trans, links, reach, obst, obst_count, self.link_radius, self.end_point,
-                                       self.tolerance, self.graze, self.iterations, _MAX_DEPTH, q,
+                                       self.tolerance, self.relative_tolerance, self.graze, self.iterations,
+                                       _MAX_DEPTH, q,
                                        np.ascontiguousarray(scenario, dtype=np.int64),
                                        np.full(B, np.inf) if known is None else np.ascontiguousarray(known.numpy()),
                                        points, segments, counts)
@@ -649,7 +671,6 @@ class ArmObstacleModel:
         increased by the configurations inserted; ``known`` (B,) the clearance found before (+inf: none).
         """
         B, m = lower.shape
-        tol = self.tolerance
         path = torch.arange(B, device=q0.device).repeat_interleave(m - 1)  # (F,) path of each motion
         lo_a, lo_b = lower[:, :-1].reshape(-1), lower[:, 1:].reshape(-1)  # (F,) at the motions' ends
         hi_a, hi_b = upper[:, :-1].reshape(-1), upper[:, 1:].reshape(-1)
@@ -662,6 +683,7 @@ class ArmObstacleModel:
         def flagged(seg: Tensor, low: Tensor, high: Tensor) -> Tensor:
             gap = high - low
             open_sign = (low < 0) & (found[seg] >= 0) & (gap > self.graze)  # may collide, none found yet
+            tol = self.accuracy(best)[path[seg]]
             open_min = (low < best[path[seg]] - tol) & (gap > tol)  # may hold the path's minimum
             return open_sign | open_min
 
@@ -717,11 +739,11 @@ class ArmObstacleModel:
 
         - its sign is open: ``|c| <= D``, neither end configuration collides, and ``D > graze``;
         - it may hold the path's minimum: ``c - D`` below the least clearance of a configuration of the
-          path (the points and those inserted: attained on the curve) less ``tolerance``, and
-          ``D > tolerance``.
+          path (the points and those inserted: attained on the curve) less the path's :meth:`accuracy`
+          (``tolerance``, on a colliding path up to 1 % of its depth), and ``D`` above that accuracy.
 
-        So the reported minimum is within about ``2 tolerance`` below and ``tolerance`` above the
-        curve's (the chord certificate's accuracy plus the deviation left).
+        So the reported minimum is within about twice the accuracy below and once above the curve's (the
+        chord certificate's accuracy plus the deviation left).
 
         Motions whose clearance stays beyond their length ``L_k = sum_j |dq_j| R_j`` of 0 (and of the
         path's minimum) are not looked at: the curve's deviation from the chord is taken to be below
@@ -763,7 +785,7 @@ class ArmObstacleModel:
         if count is not None:
             moving &= torch.arange(m - 1, device=u.device) < (count - 1)[:, None]
         near_zero = (seg_c.abs() <= length) & ~ends_hit
-        near_min = seg_c - length < best[:, None] - self.tolerance
+        near_min = seg_c - length < best[:, None] - self.accuracy(best)[:, None]
         rows, cols = (moving & (near_zero | near_min)).nonzero(as_tuple=True)  # (S,) each
         segments = seg_c.clone()
         counts = motion.configurations.clone()
@@ -784,7 +806,8 @@ class ArmObstacleModel:
         for depth in range(_MAX_CHORD_ROUNDS + 1):
             deviation = CHORD_SAFETY * ((qm[:, :k] - mid[:, :k]).abs() * self.reach).sum(-1)  # (S,) D [m]
             open_sign = (c.abs() <= deviation) & ~hit & (deviation > self.graze)
-            open_min = (c - deviation < best[rows] - self.tolerance) & (deviation > self.tolerance)
+            tol = self.accuracy(best)[rows]
+            open_min = (c - deviation < best[rows] - tol) & (deviation > tol)
             split = (open_sign | open_min) & (um > u0) & (um < u1)
             if depth == _MAX_CHORD_ROUNDS:
                 split = torch.zeros_like(split)
@@ -854,7 +877,8 @@ class ObstacleTables:
             r2, t2, l2, re2, _, _ = m._kernel_constants()
             same = (m.dof == first.dof and m.end_point == first.end_point and np.array_equal(l2, links)
                     and np.array_equal(re2, reach) and np.array_equal(r2, rot) and np.array_equal(t2, trans)
-                    and (m.tolerance, m.graze, m.iterations) == (first.tolerance, first.graze, first.iterations))
+                    and (m.tolerance, m.graze, m.iterations, m.relative_tolerance)
+                    == (first.tolerance, first.graze, first.iterations, first.relative_tolerance))
             if not same:
                 raise ValueError(f"models[{i}] must share models[0]'s arm (chain, links, reach, end point) and "
                                  f"tolerance, graze and iterations; it differs")
@@ -968,8 +992,9 @@ def compiled_collisions(obstacles: ObstacleTables, joints: Tensor, sample_index:
     configs, hits, clearance = np.empty(B, np.int64), np.empty(B, np.int64), np.empty(B)
     kernels.match_torch_threads(B, min_items=4)
     bad = arm_clearance.curve_collisions(
-        rot, trans, links, reach, model.end_point, model.tolerance, model.graze, model.iterations, _MAX_DEPTH,
-        CHORD_SAFETY, _CHORD_PIECES, rounds, obstacles.cylinders, obstacles.counts, obstacles.radius, scenario_np,
+        rot, trans, links, reach, model.end_point, model.tolerance, model.relative_tolerance, model.graze,
+        model.iterations, _MAX_DEPTH, CHORD_SAFETY, _CHORD_PIECES, rounds, obstacles.cylinders, obstacles.counts,
+        obstacles.radius, scenario_np,
         cps, ws, knots, degree, u_via, vj, geometry, branch, limits, tol, q, u_np, count_np, index, points, segments,
         configs, hits, clearance)
     points, segments = torch.from_numpy(points), torch.from_numpy(segments)

@@ -493,8 +493,11 @@ def test_swept_motion_between_free_configurations_is_caught(robot):
     q[0, 0, 0], q[0, 1, 0] = -0.5, 0.7
     m = arm.motion_clearance(q)
     assert (m.points > 0).all()
-    assert float(m.segments[0, 0]) == pytest.approx(-0.05 - R, abs=DEFAULT_TOLERANCE)  # the path's minimum
-    assert float(m.segments[0, 0]) <= -0.05 - R + 1e-12  # never above the true minimum
+    depth = -0.05 - R  # the path's minimum, to the accuracy of a colliding path (1 % of its depth)
+    assert float(m.segments[0, 0]) == pytest.approx(depth, abs=float(arm.accuracy(torch.tensor(depth))))
+    assert float(m.segments[0, 0]) <= depth + 1e-12  # never above the true minimum
+    fine = dataclasses.replace(arm, relative_tolerance=0.0).motion_clearance(q)  # every path to the tolerance
+    assert float(fine.segments[0, 0]) == pytest.approx(depth, abs=DEFAULT_TOLERANCE)
     assert float(m.clearance[0]) == float(m.segments[0, 0]) and int(m.configurations[0]) > 2
     hit = samples_in_collision(m.points, m.segments, torch.arange(2)[None])
     assert hit.tolist() == [[True, False]]
@@ -503,7 +506,7 @@ def test_swept_motion_between_free_configurations_is_caught(robot):
 def test_certified_motion_against_a_dense_scan(robot):
     """Random motions near the obstacle: the pruning bound never excludes a true collision, every
     reported value is a lower bound of the true minimum, grazes within the tolerance, the path's minimum
-    within the tolerance."""
+    within the tolerance (a colliding path's: 1 % of its depth where that is larger)."""
     rng = np.random.default_rng(14)
     arm = ArmObstacleModel.build(robot, PAPER_CYL, R)
     start = near_configurations(rng, 4000)
@@ -519,7 +522,9 @@ def test_certified_motion_against_a_dense_scan(robot):
     assert (m.segments <= dense + 1e-12).all()  # certified: never above the true minimum
     assert ((dense < 0) <= (m.segments < 0)).all()  # no collision excluded
     assert (dense[m.segments < 0] < DEFAULT_TOLERANCE).all()  # a reported collision is one, or a graze
-    assert ((m.clearance - dense.amin(1)).abs() <= DEFAULT_TOLERANCE + slack.amax(1)).all()
+    # the path's minimum to the tolerance, or where it collides to 1 % of its depth if that is larger
+    assert ((m.clearance - dense.amin(1)).abs() <= arm.accuracy(m.clearance) + slack.amax(1)).all()
+    assert ((m.clearance - dense.amin(1)).abs() <= DEFAULT_TOLERANCE + slack.amax(1))[m.clearance > 0].all()
     assert (m.segments <= torch.minimum(m.points[:, :-1], m.points[:, 1:])).all()  # end points included
     free, hit = (dense > 0.01).sum(), (dense < -0.01).sum()
     print(f"motions: {int(free)} free, {int(hit)} colliding, {int((dense.abs() <= 0.01).sum())} within 1 cm")
@@ -597,6 +602,7 @@ def test_model_on_cuda(robot):
         (lambda arm: arm.configuration_clearance(np.zeros((3, 6))), "floating-point torch tensor"),
         (lambda arm: ArmObstacleModel.build(kr15(), PAPER_CYL, -0.1), "link_radius"),
         (lambda arm: ArmObstacleModel.build(kr15(), PAPER_CYL, R, tolerance=0.0), "tolerance"),
+        (lambda arm: ArmObstacleModel.build(kr15(), PAPER_CYL, R, relative_tolerance=-0.01), "relative_tolerance"),
         (lambda arm: ArmObstacleModel.build(kr15(), torch.zeros(2, 4, dtype=F64), R), r"cylinders must have shape"),
     ],
 )

@@ -319,7 +319,8 @@ def test_samples_in_collision_equals_torch_and_checks_its_index():
 
 def test_two_obstacles_and_no_end_point_or_only_the_end_point():
     """Models the problem does not build: several obstacles, a link radius that makes the end point
-    matter, and the end point alone (no capsules)."""
+    matter, every path's minimum to the absolute tolerance (relative_tolerance 0), and the end point alone (no
+    capsules)."""
     from nurbs_env.robots import kr15
 
     robot = kr15()
@@ -328,6 +329,7 @@ def test_two_obstacles_and_no_end_point_or_only_the_end_point():
     start = torch.rand(30, 1, 6, generator=g, dtype=F64) * 2 - 1
     joints = start + torch.cumsum(0.05 * torch.randn(30, 25, 6, generator=g, dtype=F64), 1)
     for model in (ArmObstacleModel.build(robot, cyl, 0.08), ArmObstacleModel.build(robot, cyl, 0.0),
+                  ArmObstacleModel.build(robot, cyl, 0.08, relative_tolerance=0.0),
                   dataclasses.replace(ArmObstacleModel.build(robot, cyl, 0.08), links=torch.zeros(0, dtype=torch.int64),
                                       end_point=True)):
         on, off = _both(lambda: model.motion_clearance(joints))

@@ -186,6 +186,13 @@ def _equal(a, b):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _tol(best, tol, rtol):
+    """The accuracy [m] of a path's minimum whose least clearance found is ``best`` (ArmObstacleModel.accuracy):
+    ``tol``, or ``rtol`` times the depth where that is larger."""
+    return max(tol, best * -rtol)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _flag(low, high, found_k, best, tol, graze):
     gap = high - low
     open_sign = (low < 0.0) and (found_k >= 0.0) and (gap > graze)
@@ -214,7 +221,7 @@ def _grow(fb, ib, need):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth,
+def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations, max_depth,
               q, points, segments, work, known):
     """Certified clearance of one joint path q (m, k): points (m,) and segments (m-1,) written, returns the
     configurations checked. ``work``: :func:`_workspace` for at least m configurations. ``known`` [m]: a
@@ -258,7 +265,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
         found[f] = min(ha, hb)
         low = min((la + lb - acc) / 2, min(la, lb))
         high = min(ha, hb)
-        if _flag(low, high, found[f], best, tol, graze):
+        if _flag(low, high, found[f], best, _tol(best, tol, rtol), graze):
             segments[f] = _INF
             ib[ic, S] = f
             fb[cur, S], fb[cur + 1, S], fb[cur + 2, S], fb[cur + 3, S], fb[cur + 4, S] = 0.0, la, lb, ha, hb
@@ -285,6 +292,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
             found[f] = min(found[f], fb[11, s])
             best = min(best, fb[11, s])
         count += S
+        te = _tol(best, tol, rtol)
         nx, inx = 5 - cur, 1 - ic
         N = 0
         for s in range(S):
@@ -297,7 +305,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
                     t0, la, lb, ha, hb = fb[cur, s] + width, fb[10, s], fb[cur + 2, s], fb[11, s], fb[cur + 4, s]
                 low = min((la + lb - w) / 2, min(la, lb))
                 high = min(ha, hb)
-                if depth < max_depth and _flag(low, high, found[f], best, tol, graze):
+                if depth < max_depth and _flag(low, high, found[f], best, te, graze):
                     ib[inx, N] = f
                     fb[nx, N], fb[nx + 1, N], fb[nx + 2, N], fb[nx + 3, N], fb[nx + 4, N] = t0, la, lb, ha, hb
                     N += 1
@@ -309,14 +317,15 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_point, tol, graze, iterations, max_depth,
-                     joints, scenario, known, points, segments, counts):
+def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_point, tol, rtol, graze, iterations,
+                     max_depth, joints, scenario, known, points, segments, counts):
     """ArmObstacleModel.motion_clearance of B paths, in place, each among its own scenario's obstacles.
 
     Args:
         rot (k, 3, 3), trans (k, 3): the chain's fixed parts (``arm_constants``); links (L,) int64; reach (k,)
         [m]; obst (S, M, 5) centred cylinders per scenario, row s valid up to ``obst_count[s]`` (S,) int64 (a
-        scenario table: S = 1 for one scenario); radius [m]; end_point bool; tol, graze [m]; iterations, max_depth.
+        scenario table: S = 1 for one scenario); radius [m]; end_point bool; tol [m], rtol (the accuracy of a
+        path's minimum, :func:`_tol`), graze [m]; iterations, max_depth.
         joints: (B, m, k) [rad] (the chain's joints only), m >= 2. scenario: (B,) int64 each path's table row.
         known: (B,) [m] a clearance already attained on each path's longer path (+inf: none), see _one_path.
         points (B, m), segments (B, m-1), counts (B,) int64: out.
@@ -325,7 +334,7 @@ def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_poi
     m, k = joints.shape[1], joints.shape[2]
     for b in prange(B):
         s = scenario[b]
-        counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, graze,
+        counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, rtol, graze,
                               iterations, max_depth, joints[b], points[b], segments[b], _workspace(m, k, 2 * m),
                               known[b])
 
@@ -379,7 +388,7 @@ def _solve(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth, safety,
+def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations, max_depth, safety,
                       pieces, max_rounds, cp, w, knots, degree, u_via, via_joints, g, branch, limits, ik_tol, q, u,
                       count, points, segments):
     """ArmObstacleModel.curve_clearance of one path after its motion clearance: the flagged motions cut into
@@ -396,6 +405,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
     for j in range(m):
         best = min(best, points[j])
     flagged = np.zeros(m - 1, np.bool_)
+    te = _tol(best, tol, rtol)
     S = 0
     for f in range(min(count, m) - 1):
         if not u[f + 1] > u[f]:
@@ -405,7 +415,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
             length += abs(q[f + 1, j] - q[f, j]) * reach[j]
         c = segments[f]
         hit = points[f] < 0.0 or points[f + 1] < 0.0
-        if (abs(c) <= length and not hit) or (c - length < best - tol):
+        if (abs(c) <= length and not hit) or (c - length < best - te):
             flagged[f] = True
             S += 1
     if S == 0:
@@ -444,6 +454,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
     for depth in range(max_rounds + 1):
         split = np.zeros(S, np.bool_)
         n_split = 0
+        te = _tol(best, tol, rtol)
         for s in range(S):
             dev = 0.0
             for j in range(k):
@@ -451,7 +462,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
             dev = safety * dev
             c = val[s, 0]
             open_sign = abs(c) <= dev and not hits[s] and dev > graze
-            open_min = c - dev < best - tol and dev > tol
+            open_min = c - dev < best - te and dev > te
             if (open_sign or open_min) and val[s, 3] > val[s, 1] and val[s, 3] < val[s, 2] and depth < max_rounds:
                 split[s] = True
                 n_split += 1
@@ -486,7 +497,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
             for p in range(1, P):
                 ends[p, :] = qj[2 * p - 1]
                 u_ends[p] = uj[2 * p - 1]
-            inserted += _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations,
+            inserted += _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations,
                                   max_depth, ends[:, :k], p_pts, p_seg, work, best) - 2
             for p in range(P + 1):
                 best_round = min(best_round, p_pts[p])
@@ -539,7 +550,7 @@ def _samples_hit(points, segments, s):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def curve_collisions(rot, trans, links, reach, end_point, tol, graze, iterations, max_depth, safety, pieces,
+def curve_collisions(rot, trans, links, reach, end_point, tol, rtol, graze, iterations, max_depth, safety, pieces,
                      max_rounds, obst, n_obst, radius, scenario, cps, ws, knots, degree, u_via, via_joints, g, branch,
                      limits, ik_tol, joints, u, count, sample_index, points, segments, configs, hits, clearance):
     """The collision stage of B paths in one call: PathProblem.collisions (motion clearance, chord refinement along
@@ -547,7 +558,7 @@ def curve_collisions(rot, trans, links, reach, end_point, tol, graze, iterations
     (-1: none; see :func:`samples_in_collision`).
 
     Args:
-        rot (k, 3, 3), trans (k, 3), links (L,) int64, reach (k,), end_point, tol, graze, iterations, max_depth:
+        rot (k, 3, 3), trans (k, 3), links (L,) int64, reach (k,), end_point, tol, rtol, graze, iterations, max_depth:
             the arm model, as :func:`motion_clearance`; shared by every scenario.
         safety, pieces, max_rounds: the chord refinement (collision.CHORD_SAFETY, _CHORD_PIECES,
             _MAX_CHORD_ROUNDS); ``max_rounds < 0``: none (the motion is the straight chord).
@@ -577,10 +588,10 @@ def curve_collisions(rot, trans, links, reach, end_point, tol, graze, iterations
             clearance[b] = _INF
             continue
         ob = obst[sc, :M]
-        configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze, iterations, max_depth,
-                               joints[b, :, :k], points[b], segments[b], _workspace(m, k, 2 * m), _INF)
+        configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze, iterations,
+                               max_depth, joints[b, :, :k], points[b], segments[b], _workspace(m, k, 2 * m), _INF)
         if max_rounds >= 0:
-            configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze,
+            configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze,
                                             iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
                                             knots[sc], degree, u_via[sc], via_joints[sc], g, branch[sc], limits,
                                             ik_tol, joints[b], u[b], count[b], points[b], segments[b])
