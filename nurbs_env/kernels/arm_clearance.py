@@ -105,18 +105,22 @@ def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
 @njit(cache=True, nogil=True, error_model="numpy")
 def _origins(rot, trans, q, R, p):
     """The joint origins p (k+1, 3) of :func:`nurbs_env.kernels.forward_kinematics.frames` (the same operations
-    in the same order, so the same bits), with the rotations kept in registers (R unused)."""
+    in the same order, so the same bits), with the rotations kept in registers (R unused). Joint j's origin
+    does not depend on q[j], so the last joint's rotation is not computed (its angle moves no origin)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     px, py, pz = 0.0, 0.0, 0.0
     p[0, 0], p[0, 1], p[0, 2] = 0.0, 0.0, 0.0
-    for j in range(q.shape[0]):
-        c = np.cos(q[j])
-        s = np.sin(q[j])
+    n = q.shape[0]
+    for j in range(n):
         t0, t1, t2 = trans[j, 0], trans[j, 1], trans[j, 2]
         px = px + r00 * t0 + r01 * t1 + r02 * t2
         py = py + r10 * t0 + r11 * t1 + r12 * t2
         pz = pz + r20 * t0 + r21 * t1 + r22 * t2
         p[j + 1, 0], p[j + 1, 1], p[j + 1, 2] = px, py, pz
+        if j == n - 1:
+            break
+        c = np.cos(q[j])
+        s = np.sin(q[j])
         f = rot[j]
         m00 = 0.0 + r00 * f[0, 0] + r01 * f[1, 0] + r02 * f[2, 0]
         m01 = 0.0 + r00 * f[0, 1] + r01 * f[1, 1] + r02 * f[2, 1]
