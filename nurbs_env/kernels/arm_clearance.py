@@ -182,6 +182,109 @@ def _bounds(p, links, obst, radius, end_point, iterations, below):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _bisect_many(pair, n, iterations, t):
+    """:func:`_bisect` of n pairs at once, t (>= n,) out; pair (>= n, 10): ax, ay, az, dx, dy, dz, r, hz and
+    _bisect's k0 = ax dx + ay dy, k1 = dx^2 + dy^2. The same
+    operations per pair (the same bits); the pairs' independent steps interleave, where one bisection alone
+    waits on each step's square root."""
+    for i in range(n):
+        t[i] = 0.5
+    h = 0.5
+    for _ in range(iterations):
+        h *= 0.5
+        for i in range(n):
+            ax, ay, az, dx, dy, dz, r, hz = (pair[i, 0], pair[i, 1], pair[i, 2], pair[i, 3], pair[i, 4], pair[i, 5],
+                                             pair[i, 6], pair[i, 7])
+            ti = t[i]
+            qx = ax + ti * dx
+            qy = ay + ti * dy
+            z = az + ti * dz
+            rho = math.sqrt(qx * qx + qy * qy)
+            kk = pair[i, 8] + ti * pair[i, 9]
+            radial = rho - r
+            axial = abs(z) - hz
+            g = (max(radial - min(axial, 0.0), 0.0) + _DELTA) * kk
+            ca = max(axial - min(radial, 0.0), 0.0)
+            if rho == 0.0:
+                rho = 1.0
+            g = np.sign(g + np.sign(z) * dz * rho * ca)
+            t[i] = ti - h * g
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _bounds_work(n, L, M):
+    """Work arrays of :func:`_bounds_many` for n configurations: per configuration and obstacle (2, n, M), per pair
+    (n L M, 10) float and (n L M, 2) int64, the bisections' results (n L M,)."""
+    P = max(1, n * L * M)
+    return np.empty((2, n, M)), np.empty((P, 10)), np.empty((P, 2), np.int64), np.empty(P)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _bounds_many(pts, sel, n, links, obst, radius, end_point, iterations, below, lo_out, up_out, bw):
+    """:func:`_bounds` (lower, upper; exact below ``below``) of the n configurations ``pts[sel[i]]`` (joint origins
+    (k+1, 3) each) into lo_out[i], up_out[i], the bisections of all of them run together (:func:`_bisect_many`).
+    The same values as n calls of :func:`_bounds`. ``bw``: :func:`_bounds_work` for at least n configurations."""
+    L = links.shape[0]
+    M = obst.shape[0]
+    cm, pair, where, tb = bw
+    lo, up = cm[0], cm[1]
+    cut = below + radius
+    P = 0
+    for i in range(n):
+        p = pts[sel[i]]
+        for o in range(M):
+            x0, y0, zc, r, hz = obst[o, 0], obst[o, 1], obst[o, 2], obst[o, 3], obst[o, 4]
+            lo_o = _INF
+            up_o = _INF
+            for li in range(L):
+                j = links[li]
+                ax, ay, az = p[j, 0] - x0, p[j, 1] - y0, p[j, 2] - zc
+                dx, dy, dz = p[j + 1, 0] - p[j, 0], p[j + 1, 1] - p[j, 1], p[j + 1, 2] - p[j, 2]
+                exact, u, l = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
+                if not exact and l < cut:
+                    pair[P, 0], pair[P, 1], pair[P, 2], pair[P, 3] = ax, ay, az, dx
+                    pair[P, 4], pair[P, 5], pair[P, 6], pair[P, 7] = dy, dz, r, hz
+                    pair[P, 8], pair[P, 9] = ax * dx + ay * dy, dx * dx + dy * dy  # _bisect's k0, k1
+                    where[P, 0], where[P, 1] = i, o
+                    P += 1
+                else:
+                    lo_o = min(lo_o, l)
+                    up_o = min(up_o, u)
+            lo[i, o] = lo_o
+            up[i, o] = up_o
+    if P > 0:
+        _bisect_many(pair, P, iterations, tb)
+        for e in range(P):
+            ax, ay, az, dx, dy, dz, r, hz = (pair[e, 0], pair[e, 1], pair[e, 2], pair[e, 3], pair[e, 4], pair[e, 5],
+                                             pair[e, 6], pair[e, 7])
+            t = tb[e]
+            at = min(_sdf(ax + t * dx, ay + t * dy, az + t * dz, r, hz),
+                     min(_sdf(ax, ay, az, r, hz), _sdf(ax + dx, ay + dy, az + dz, r, hz)))
+            i, o = where[e, 0], where[e, 1]
+            lo[i, o] = min(lo[i, o], at)
+            up[i, o] = min(up[i, o], at)
+    for i in range(n):
+        p = pts[sel[i]]
+        k = p.shape[0] - 1
+        lo_all = _INF
+        up_all = _INF
+        for o in range(M):
+            lo_o = lo[i, o]
+            up_o = up[i, o]
+            if L > 0:
+                lo_o -= radius
+                up_o -= radius
+            if end_point or L == 0:
+                e = _sdf(p[k, 0] - obst[o, 0], p[k, 1] - obst[o, 1], p[k, 2] - obst[o, 2], obst[o, 3], obst[o, 4])
+                lo_o = min(lo_o, e)
+                up_o = min(up_o, e)
+            lo_all = min(lo_all, lo_o)
+            up_all = min(up_all, up_o)
+        lo_out[i] = lo_all
+        up_out[i] = up_all
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _equal(a, b):
     for j in range(a.shape[0]):
         if a[j] != b[j]:
@@ -205,13 +308,16 @@ def _flag(low, high, found_k, best, tol, graze):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _workspace(m, k, cap):
+def _workspace(m, k, cap, L, M):
     """Work arrays of :func:`_one_path` for paths of up to m configurations of k joints, ``cap`` open stretches
     (grown when more are needed): origins (m, k+1, 3); per configuration (3, m): upper bound, and per motion
     Lipschitz bound, least clearance found; the stretches (12, cap) float and (2, cap) int64 (two generations);
-    R (k+1, 3, 3), p (k+1, 3), q (k,) for one configuration."""
+    R (k+1, 3, 3), p (k+1, 3), q (k,) for one configuration; the stretches' midpoints' origins (cap, k+1, 3),
+    int64 (max(m, cap),) and :func:`_bounds_work` of max(m, cap) configurations among L links and M obstacles."""
+    c = max(m, cap)
     return (np.empty((m, k + 1, 3)), np.empty((3, m)), np.empty((12, cap)), np.empty((2, cap), np.int64),
-            np.empty((k + 1, 3, 3)), np.empty((k + 1, 3)), np.empty(k))
+            np.empty((k + 1, 3, 3)), np.empty((k + 1, 3)), np.empty(k), np.empty((cap, k + 1, 3)),
+            np.empty(c, np.int64), _bounds_work(c, L, M))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -232,7 +338,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graz
     clearance already attained elsewhere on a longer path q is part of (+inf: none); the minimum search
     starts from it, so motions that cannot go below it stop at a bound (the sign search is unchanged)."""
     m, k = q.shape
-    origins, cfg, fb, ib, R, p, qm = work
+    origins, cfg, fb, ib, R, p, qm, mids, sel, bw = work
     upper, lip, found = cfg[0], cfg[1], cfg[2]
     lower = points
     # the pruning threshold: the path's least closed-form upper bound, at least 0; a configuration equal to the
@@ -246,11 +352,18 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graz
         thr = min(thr, upper[j])
     thr = max(thr, 0.0)
     cut = thr + radius
+    n = 0
     for j in range(m):
-        if j > 0 and _equal(q[j], q[j - 1]):
+        if not (j > 0 and _equal(q[j], q[j - 1])) and found[j] < cut:  # a pair the closed form leaves open lies
+            sel[n] = j  # below the threshold: bisected
+            n += 1
+    if n > 0:
+        _bounds_many(origins, sel, n, links, obst, radius, end_point, iterations, thr, fb[10], fb[11], bw)
+        for i in range(n):
+            lower[sel[i]], upper[sel[i]] = fb[10, i], fb[11, i]
+    for j in range(1, m):
+        if _equal(q[j], q[j - 1]):
             lower[j], upper[j] = lower[j - 1], upper[j - 1]
-        elif found[j] < cut:  # a pair the closed form leaves open lies below the threshold: bisected
-            lower[j], upper[j], _ = _bounds(origins[j], links, obst, radius, end_point, iterations, thr)
     count = m
     F = m - 1
     best = known
@@ -258,6 +371,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graz
         best = min(best, upper[j])
     if fb.shape[1] < F:
         fb, ib = _grow(fb, ib, F)
+        mids = np.empty((fb.shape[1], k + 1, 3))
     cur, ic = 0, 0  # the stretches' generation: rows cur .. cur+4 (start, bounds at both ends), ib[ic] (motion)
     S = 0
     for f in range(F):
@@ -284,13 +398,19 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graz
         below = max(best, 0.0)  # the level's threshold: the least clearance found before it
         if fb.shape[1] < 2 * S:
             fb, ib = _grow(fb, ib, 2 * S)
+            mids = np.empty((fb.shape[1], k + 1, 3))
+        if sel.shape[0] < S:
+            sel = np.empty(fb.shape[1], np.int64)
+            bw = _bounds_work(fb.shape[1], links.shape[0], obst.shape[0])
         for s in range(S):
             f = ib[ic, s]
             tm = fb[cur, s] + width
             for j in range(k):
                 qm[j] = q[f, j] + tm * (q[f + 1, j] - q[f, j])
-            _origins(rot, trans, qm, R, p)
-            fb[10, s], fb[11, s], _ = _bounds(p, links, obst, radius, end_point, iterations, below)
+            _origins(rot, trans, qm, R, mids[s])
+        for s in range(S):
+            sel[s] = s
+        _bounds_many(mids, sel, S, links, obst, radius, end_point, iterations, below, fb[10], fb[11], bw)
         for s in range(S):
             f = ib[ic, s]
             found[f] = min(found[f], fb[11, s])
@@ -339,7 +459,7 @@ def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_poi
     for b in prange(B):
         s = scenario[b]
         counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, rtol, graze,
-                              iterations, max_depth, joints[b], points[b], segments[b], _workspace(m, k, 2 * m),
+                              iterations, max_depth, joints[b], points[b], segments[b], _workspace(m, k, 2 * m, links.shape[0], obst_count[s]),
                               known[b])
 
 
@@ -454,7 +574,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rt
     qj = np.empty((J, dof))
     p_pts = np.empty(P + 1)
     p_seg = np.empty(P)
-    work = _workspace(P + 1, k, 64)
+    work = _workspace(P + 1, k, 64, links.shape[0], obst.shape[0])
     for depth in range(max_rounds + 1):
         split = np.zeros(S, np.bool_)
         n_split = 0
@@ -593,7 +713,8 @@ def curve_collisions(rot, trans, links, reach, end_point, tol, rtol, graze, iter
             continue
         ob = obst[sc, :M]
         configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze, iterations,
-                               max_depth, joints[b, :, :k], points[b], segments[b], _workspace(m, k, 2 * m), _INF)
+                               max_depth, joints[b, :, :k], points[b], segments[b],
+                               _workspace(m, k, 2 * m, links.shape[0], M), _INF)
         if max_rounds >= 0:
             configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze,
                                             iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
