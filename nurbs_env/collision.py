@@ -849,7 +849,8 @@ class ObstacleTables:
     """The obstacles of S scenarios as the compiled collision stage takes them (:func:`compiled_collisions`).
 
     Build it with :meth:`build` from one :class:`ArmObstacleModel` per scenario; the models share the arm (its
-    chain, capsules, reach and end point) and the certificate's settings (tolerance, graze, iterations), and
+    chain, capsules, reach and end point) and the certificate's settings (tolerance, graze, iterations, relative
+    tolerance), and
     may differ in their obstacles and link radius.
 
     Fields:
@@ -881,7 +882,7 @@ class ObstacleTables:
                     == (first.tolerance, first.graze, first.iterations, first.relative_tolerance))
             if not same:
                 raise ValueError(f"models[{i}] must share models[0]'s arm (chain, links, reach, end point) and "
-                                 f"tolerance, graze and iterations; it differs")
+                                 f"tolerance, graze, iterations and relative_tolerance; it differs")
         counts = np.array([m.obstacles.shape[0] for m in models], dtype=np.int64)
         cylinders = np.zeros((len(models), max(1, int(counts.max())), 5))
         for i, m in enumerate(models):

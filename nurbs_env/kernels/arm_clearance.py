@@ -56,31 +56,6 @@ def _sdf(px, py, pz, r, hz):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations):
-    """Minimiser in [0, 1] of the signed distance along a + t d (collision._bisect, one pair)."""
-    k0 = ax * dx + ay * dy
-    k1 = dx * dx + dy * dy
-    t = 0.5
-    h = 0.5
-    for _ in range(iterations):
-        qx = ax + t * dx
-        qy = ay + t * dy
-        z = az + t * dz
-        rho = math.sqrt(qx * qx + qy * qy)
-        kk = k0 + t * k1
-        radial = rho - r
-        axial = abs(z) - hz
-        g = (max(radial - min(axial, 0.0), 0.0) + _DELTA) * kk
-        ca = max(axial - min(radial, 0.0), 0.0)
-        if rho == 0.0:
-            rho = 1.0
-        g = np.sign(g + np.sign(z) * dz * rho * ca)
-        h *= 0.5
-        t = t - h * g
-    return t
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
 def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
     """(exact, upper, lower) of one segment and cylinder (collision._closed_form)."""
     k1 = dx * dx + dy * dy
@@ -137,19 +112,17 @@ def _origins(rot, trans, q, R, p):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _bounds(p, links, obst, radius, end_point, iterations, below):
-    """(lower, upper, open) of a configuration's clearance, exact where the lower bound is below ``below``
-    (ArmObstacleModel._bounds then the minimum over obstacles), joint origins p (k+1, 3); ``open`` is the least
-    lower bound of a pair the closed form does not decide and that was not bisected (+inf: none). With
-    ``below = -inf`` nothing is bisected: the closed form's bounds alone, ``upper`` being the torch code's
-    pruning threshold's term."""
+def _bounds(p, links, obst, radius, end_point):
+    """(lower, upper, open) of a configuration's clearance by the closed form alone (ArmObstacleModel._bounds with
+    nothing bisected, then the minimum over obstacles), joint origins p (k+1, 3): ``upper`` is the torch code's
+    pruning threshold's term, ``open`` the least lower bound of a pair the closed form does not decide (+inf:
+    none). :func:`_bounds_many` gives the bounds exact below a threshold."""
     L = links.shape[0]
     M = obst.shape[0]
     k = p.shape[0] - 1
     lo_all = _INF
     up_all = _INF
     open_lo = _INF
-    cut = below + radius
     for o in range(M):
         x0, y0, zc, r, hz = obst[o, 0], obst[o, 1], obst[o, 2], obst[o, 3], obst[o, 4]
         lo_o = _INF
@@ -160,14 +133,7 @@ def _bounds(p, links, obst, radius, end_point, iterations, below):
                 ax, ay, az = p[i, 0] - x0, p[i, 1] - y0, p[i, 2] - zc
                 dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
                 exact, up, lo = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
-                if not exact and lo < cut:
-                    tb = _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations)
-                    at = min(_sdf(ax + tb * dx, ay + tb * dy, az + tb * dz, r, hz),
-                             min(_sdf(ax, ay, az, r, hz), _sdf(ax + dx, ay + dy, az + dz, r, hz)))
-                    lo = at
-                    up = at
-                elif not exact:
-                    open_lo = min(open_lo, lo)
+                open_lo = min(open_lo, _INF if exact else lo)
                 lo_o = min(lo_o, lo)
                 up_o = min(up_o, up)
             lo_o -= radius
@@ -183,10 +149,10 @@ def _bounds(p, links, obst, radius, end_point, iterations, below):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _bisect_many(pair, n, iterations, t):
-    """:func:`_bisect` of n pairs at once, t (>= n,) out; pair (>= n, 10): ax, ay, az, dx, dy, dz, r, hz and
-    _bisect's k0 = ax dx + ay dy, k1 = dx^2 + dy^2. The same
-    operations per pair (the same bits); the pairs' independent steps interleave, where one bisection alone
-    waits on each step's square root."""
+    """Minimisers in [0, 1] of the signed distance along a + t d of n pairs (collision._bisect), t (>= n,) out;
+    pair (>= n, 10): ax, ay, az, dx, dy, dz, r, hz, k0 = ax dx + ay dy, k1 = dx^2 + dy^2. Each pair takes the
+    torch code's steps; the pairs' independent steps interleave, where one bisection alone waits on each step's
+    square root."""
     for i in range(n):
         t[i] = 0.5
     h = 0.5
@@ -348,7 +314,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graz
         if j > 0 and _equal(q[j], q[j - 1]):
             continue
         _origins(rot, trans, q[j], R, origins[j])
-        lower[j], upper[j], found[j] = _bounds(origins[j], links, obst, radius, end_point, iterations, -_INF)
+        lower[j], upper[j], found[j] = _bounds(origins[j], links, obst, radius, end_point)
         thr = min(thr, upper[j])
     thr = max(thr, 0.0)
     cut = thr + radius
