@@ -15,7 +15,17 @@ call: per path the motion clearance above, then the chord refinement of
 takes them), the per-sample verdicts, the count k and the clearance. Per-scenario data come as tables with a leading
 scenario axis S (obstacles padded, with a count per scenario) and ``scenario (B,)``, so that a batch may mix
 scenarios. Pair distances use the closed form where it is exact and the bisection elsewhere
-(:func:`nurbs_env.collision.segment_cylinder_distance`), only where the pair could decide something.
+(:func:`nurbs_env.collision.segment_cylinder_distance`), only where the pair could decide something; the
+bisections a level (or the second pass) needs run together, their steps interleaved (:func:`_bisect_many`).
+
+Speed (batch 1,024, float64, 2 threads, CPU time per path on a loaded 2-core machine, against the kernels
+before the colliding paths' relative accuracy (:meth:`~nurbs_env.collision.ArmObstacleModel.accuracy`) and the
+interleaved bisections, same window): paper-obstacle 88-106 -> 58-71 us (1.35-1.55x; about 330 configurations
+checked per path, 196 of them the refined path's, where there were 451); random scenarios of
+``random_pool(32)`` (1.6 obstacles per path with obstacles, 93 % of those paths colliding) 390-460 -> 230-290 us
+(1.6-1.7x; 720 configurations, 115 pair bisections and 130 IK solves of the curve refinement per path). There
+the curve refinement is about 70 % of the work, on paper-obstacle about 35 % (the first pass over the refined
+path, FK about 63 ns and the three capsule-cylinder pairs about 74 ns per configuration, most of the rest).
 
 Obstacles are passed centred: rows ``(x0, y0, zc, r, hz)`` with ``zc = (z_min + z_max) / 2`` and
 ``hz = (z_max - z_min) / 2`` [m], computed as the torch code computes them.
