@@ -584,8 +584,8 @@ class ArmObstacleModel:
         is below ``graze``). Each segment reports the least lower bound of its stretches: never above the
         true minimum, of the true sign (up to that grazing rule), within the accuracy of the true minimum
         where it is the path's minimum (so ``clearance`` is: to ``tolerance`` on a collision-free path), and
-        otherwise a bound: at least the path's minimum less the accuracy, below 0 for a colliding motion. A zero-length motion (repeated
-        configuration) reports its configuration's clearance and costs nothing.
+        otherwise a bound: at least the path's minimum less the accuracy, below 0 for a colliding motion. A
+        zero-length motion (repeated configuration) reports its configuration's clearance and costs nothing.
 
         ``points`` are exact wherever they could decide something: below max(0, the least upper bound of
         the path's configurations); elsewhere (configurations far from every obstacle) they are lower

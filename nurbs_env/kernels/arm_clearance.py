@@ -435,8 +435,8 @@ def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_poi
     for b in prange(B):
         s = scenario[b]
         counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, rtol, graze,
-                              iterations, max_depth, joints[b], points[b], segments[b], _workspace(m, k, 2 * m, links.shape[0], obst_count[s]),
-                              known[b])
+                              iterations, max_depth, joints[b], points[b], segments[b],
+                              _workspace(m, k, 2 * m, links.shape[0], obst_count[s]), known[b])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -488,9 +488,9 @@ def _solve(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations, max_depth, safety,
-                      pieces, max_rounds, cp, w, knots, degree, u_via, via_joints, g, branch, limits, ik_tol, q, u,
-                      count, points, segments):
+def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations, max_depth,
+                      safety, pieces, max_rounds, cp, w, knots, degree, u_via, via_joints, g, branch, limits, ik_tol,
+                      q, u, count, points, segments):
     """ArmObstacleModel.curve_clearance of one path after its motion clearance: the flagged motions cut into
     ``pieces`` in u round by round, in place on segments (m-1,); returns the configurations inserted.
 
