@@ -15,7 +15,17 @@ call: per path the motion clearance above, then the chord refinement of
 takes them), the per-sample verdicts, the count k and the clearance. Per-scenario data come as tables with a leading
 scenario axis S (obstacles padded, with a count per scenario) and ``scenario (B,)``, so that a batch may mix
 scenarios. Pair distances use the closed form where it is exact and the bisection elsewhere
-(:func:`nurbs_env.collision.segment_cylinder_distance`), only where the pair could decide something.
+(:func:`nurbs_env.collision.segment_cylinder_distance`), only where the pair could decide something; the
+bisections a level (or the second pass) needs run together, their steps interleaved (:func:`_bisect_many`).
+
+Speed (batch 1,024, float64, 2 threads, CPU time per path on a loaded 2-core machine, against the kernels
+before the colliding paths' relative accuracy (:meth:`~nurbs_env.collision.ArmObstacleModel.accuracy`) and the
+interleaved bisections, same window): paper-obstacle 88-106 -> 58-71 us (1.35-1.55x; about 330 configurations
+checked per path, 196 of them the refined path's, where there were 451); random scenarios of
+``random_pool(32)`` (1.6 obstacles per path with obstacles, 93 % of those paths colliding) 390-460 -> 230-290 us
+(1.6-1.7x; 720 configurations, 115 pair bisections and 130 IK solves of the curve refinement per path). There
+the curve refinement is about 70 % of the work, on paper-obstacle about 35 % (the first pass over the refined
+path, FK about 63 ns and the three capsule-cylinder pairs about 74 ns per configuration, most of the rest).
 
 Obstacles are passed centred: rows ``(x0, y0, zc, r, hz)`` with ``zc = (z_min + z_max) / 2`` and
 ``hz = (z_max - z_min) / 2`` [m], computed as the torch code computes them.
@@ -56,31 +66,6 @@ def _sdf(px, py, pz, r, hz):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations):
-    """Minimiser in [0, 1] of the signed distance along a + t d (collision._bisect, one pair)."""
-    k0 = ax * dx + ay * dy
-    k1 = dx * dx + dy * dy
-    t = 0.5
-    h = 0.5
-    for _ in range(iterations):
-        qx = ax + t * dx
-        qy = ay + t * dy
-        z = az + t * dz
-        rho = math.sqrt(qx * qx + qy * qy)
-        kk = k0 + t * k1
-        radial = rho - r
-        axial = abs(z) - hz
-        g = (max(radial - min(axial, 0.0), 0.0) + _DELTA) * kk
-        ca = max(axial - min(radial, 0.0), 0.0)
-        if rho == 0.0:
-            rho = 1.0
-        g = np.sign(g + np.sign(z) * dz * rho * ca)
-        h *= 0.5
-        t = t - h * g
-    return t
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
 def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
     """(exact, upper, lower) of one segment and cylinder (collision._closed_form)."""
     k1 = dx * dx + dy * dy
@@ -105,18 +90,22 @@ def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
 @njit(cache=True, nogil=True, error_model="numpy")
 def _origins(rot, trans, q, R, p):
     """The joint origins p (k+1, 3) of :func:`nurbs_env.kernels.forward_kinematics.frames` (the same operations
-    in the same order, so the same bits), with the rotations kept in registers (R unused)."""
+    in the same order, so the same bits), with the rotations kept in registers (R unused). Joint j's origin
+    does not depend on q[j], so the last joint's rotation is not computed (its angle moves no origin)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     px, py, pz = 0.0, 0.0, 0.0
     p[0, 0], p[0, 1], p[0, 2] = 0.0, 0.0, 0.0
-    for j in range(q.shape[0]):
-        c = np.cos(q[j])
-        s = np.sin(q[j])
+    n = q.shape[0]
+    for j in range(n):
         t0, t1, t2 = trans[j, 0], trans[j, 1], trans[j, 2]
         px = px + r00 * t0 + r01 * t1 + r02 * t2
         py = py + r10 * t0 + r11 * t1 + r12 * t2
         pz = pz + r20 * t0 + r21 * t1 + r22 * t2
         p[j + 1, 0], p[j + 1, 1], p[j + 1, 2] = px, py, pz
+        if j == n - 1:
+            break
+        c = np.cos(q[j])
+        s = np.sin(q[j])
         f = rot[j]
         m00 = 0.0 + r00 * f[0, 0] + r01 * f[1, 0] + r02 * f[2, 0]
         m01 = 0.0 + r00 * f[0, 1] + r01 * f[1, 1] + r02 * f[2, 1]
@@ -133,19 +122,17 @@ def _origins(rot, trans, q, R, p):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _bounds(p, links, obst, radius, end_point, iterations, below):
-    """(lower, upper, open) of a configuration's clearance, exact where the lower bound is below ``below``
-    (ArmObstacleModel._bounds then the minimum over obstacles), joint origins p (k+1, 3); ``open`` is the least
-    lower bound of a pair the closed form does not decide and that was not bisected (+inf: none). With
-    ``below = -inf`` nothing is bisected: the closed form's bounds alone, ``upper`` being the torch code's
-    pruning threshold's term."""
+def _bounds(p, links, obst, radius, end_point):
+    """(lower, upper, open) of a configuration's clearance by the closed form alone (ArmObstacleModel._bounds with
+    nothing bisected, then the minimum over obstacles), joint origins p (k+1, 3): ``upper`` is the torch code's
+    pruning threshold's term, ``open`` the least lower bound of a pair the closed form does not decide (+inf:
+    none). :func:`_bounds_many` gives the bounds exact below a threshold."""
     L = links.shape[0]
     M = obst.shape[0]
     k = p.shape[0] - 1
     lo_all = _INF
     up_all = _INF
     open_lo = _INF
-    cut = below + radius
     for o in range(M):
         x0, y0, zc, r, hz = obst[o, 0], obst[o, 1], obst[o, 2], obst[o, 3], obst[o, 4]
         lo_o = _INF
@@ -156,14 +143,7 @@ def _bounds(p, links, obst, radius, end_point, iterations, below):
                 ax, ay, az = p[i, 0] - x0, p[i, 1] - y0, p[i, 2] - zc
                 dx, dy, dz = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
                 exact, up, lo = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
-                if not exact and lo < cut:
-                    tb = _bisect(ax, ay, az, dx, dy, dz, r, hz, iterations)
-                    at = min(_sdf(ax + tb * dx, ay + tb * dy, az + tb * dz, r, hz),
-                             min(_sdf(ax, ay, az, r, hz), _sdf(ax + dx, ay + dy, az + dz, r, hz)))
-                    lo = at
-                    up = at
-                elif not exact:
-                    open_lo = min(open_lo, lo)
+                open_lo = min(open_lo, _INF if exact else lo)
                 lo_o = min(lo_o, lo)
                 up_o = min(up_o, up)
             lo_o -= radius
@@ -178,11 +158,121 @@ def _bounds(p, links, obst, radius, end_point, iterations, below):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _bisect_many(pair, n, iterations, t):
+    """Minimisers in [0, 1] of the signed distance along a + t d of n pairs (collision._bisect), t (>= n,) out;
+    pair (>= n, 10): ax, ay, az, dx, dy, dz, r, hz, k0 = ax dx + ay dy, k1 = dx^2 + dy^2. Each pair takes the
+    torch code's steps; the pairs' independent steps interleave, where one bisection alone waits on each step's
+    square root."""
+    for i in range(n):
+        t[i] = 0.5
+    h = 0.5
+    for _ in range(iterations):
+        h *= 0.5
+        for i in range(n):
+            ax, ay, az, dx, dy, dz, r, hz = (pair[i, 0], pair[i, 1], pair[i, 2], pair[i, 3], pair[i, 4], pair[i, 5],
+                                             pair[i, 6], pair[i, 7])
+            ti = t[i]
+            qx = ax + ti * dx
+            qy = ay + ti * dy
+            z = az + ti * dz
+            rho = math.sqrt(qx * qx + qy * qy)
+            kk = pair[i, 8] + ti * pair[i, 9]
+            radial = rho - r
+            axial = abs(z) - hz
+            g = (max(radial - min(axial, 0.0), 0.0) + _DELTA) * kk
+            ca = max(axial - min(radial, 0.0), 0.0)
+            if rho == 0.0:
+                rho = 1.0
+            g = np.sign(g + np.sign(z) * dz * rho * ca)
+            t[i] = ti - h * g
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _bounds_work(n, L, M):
+    """Work arrays of :func:`_bounds_many` for n configurations: per configuration and obstacle (2, n, M), per pair
+    (n L M, 10) float and (n L M, 2) int64, the bisections' results (n L M,)."""
+    P = max(1, n * L * M)
+    return np.empty((2, n, M)), np.empty((P, 10)), np.empty((P, 2), np.int64), np.empty(P)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _bounds_many(pts, sel, n, links, obst, radius, end_point, iterations, below, lo_out, up_out, bw):
+    """:func:`_bounds` (lower, upper; exact below ``below``) of the n configurations ``pts[sel[i]]`` (joint origins
+    (k+1, 3) each) into lo_out[i], up_out[i], the bisections of all of them run together (:func:`_bisect_many`).
+    The same values as n calls of :func:`_bounds`. ``bw``: :func:`_bounds_work` for at least n configurations."""
+    L = links.shape[0]
+    M = obst.shape[0]
+    cm, pair, where, tb = bw
+    lo, up = cm[0], cm[1]
+    cut = below + radius
+    P = 0
+    for i in range(n):
+        p = pts[sel[i]]
+        for o in range(M):
+            x0, y0, zc, r, hz = obst[o, 0], obst[o, 1], obst[o, 2], obst[o, 3], obst[o, 4]
+            lo_o = _INF
+            up_o = _INF
+            for li in range(L):
+                j = links[li]
+                ax, ay, az = p[j, 0] - x0, p[j, 1] - y0, p[j, 2] - zc
+                dx, dy, dz = p[j + 1, 0] - p[j, 0], p[j + 1, 1] - p[j, 1], p[j + 1, 2] - p[j, 2]
+                exact, u, l = _closed_form(ax, ay, az, dx, dy, dz, r, hz)
+                if not exact and l < cut:
+                    pair[P, 0], pair[P, 1], pair[P, 2], pair[P, 3] = ax, ay, az, dx
+                    pair[P, 4], pair[P, 5], pair[P, 6], pair[P, 7] = dy, dz, r, hz
+                    pair[P, 8], pair[P, 9] = ax * dx + ay * dy, dx * dx + dy * dy  # _bisect's k0, k1
+                    where[P, 0], where[P, 1] = i, o
+                    P += 1
+                else:
+                    lo_o = min(lo_o, l)
+                    up_o = min(up_o, u)
+            lo[i, o] = lo_o
+            up[i, o] = up_o
+    if P > 0:
+        _bisect_many(pair, P, iterations, tb)
+        for e in range(P):
+            ax, ay, az, dx, dy, dz, r, hz = (pair[e, 0], pair[e, 1], pair[e, 2], pair[e, 3], pair[e, 4], pair[e, 5],
+                                             pair[e, 6], pair[e, 7])
+            t = tb[e]
+            at = min(_sdf(ax + t * dx, ay + t * dy, az + t * dz, r, hz),
+                     min(_sdf(ax, ay, az, r, hz), _sdf(ax + dx, ay + dy, az + dz, r, hz)))
+            i, o = where[e, 0], where[e, 1]
+            lo[i, o] = min(lo[i, o], at)
+            up[i, o] = min(up[i, o], at)
+    for i in range(n):
+        p = pts[sel[i]]
+        k = p.shape[0] - 1
+        lo_all = _INF
+        up_all = _INF
+        for o in range(M):
+            lo_o = lo[i, o]
+            up_o = up[i, o]
+            if L > 0:
+                lo_o -= radius
+                up_o -= radius
+            if end_point or L == 0:
+                e = _sdf(p[k, 0] - obst[o, 0], p[k, 1] - obst[o, 1], p[k, 2] - obst[o, 2], obst[o, 3], obst[o, 4])
+                lo_o = min(lo_o, e)
+                up_o = min(up_o, e)
+            lo_all = min(lo_all, lo_o)
+            up_all = min(up_all, up_o)
+        lo_out[i] = lo_all
+        up_out[i] = up_all
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _equal(a, b):
     for j in range(a.shape[0]):
         if a[j] != b[j]:
             return False
     return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _tol(best, tol, rtol):
+    """The accuracy [m] of a path's minimum whose least clearance found is ``best`` (ArmObstacleModel.accuracy):
+    ``tol``, or ``rtol`` times the depth where that is larger."""
+    return max(tol, best * -rtol)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -194,13 +284,16 @@ def _flag(low, high, found_k, best, tol, graze):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _workspace(m, k, cap):
+def _workspace(m, k, cap, L, M):
     """Work arrays of :func:`_one_path` for paths of up to m configurations of k joints, ``cap`` open stretches
     (grown when more are needed): origins (m, k+1, 3); per configuration (3, m): upper bound, and per motion
     Lipschitz bound, least clearance found; the stretches (12, cap) float and (2, cap) int64 (two generations);
-    R (k+1, 3, 3), p (k+1, 3), q (k,) for one configuration."""
+    R (k+1, 3, 3), p (k+1, 3), q (k,) for one configuration; the stretches' midpoints' origins (cap, k+1, 3),
+    int64 (max(m, cap),) and :func:`_bounds_work` of max(m, cap) configurations among L links and M obstacles."""
+    c = max(m, cap)
     return (np.empty((m, k + 1, 3)), np.empty((3, m)), np.empty((12, cap)), np.empty((2, cap), np.int64),
-            np.empty((k + 1, 3, 3)), np.empty((k + 1, 3)), np.empty(k))
+            np.empty((k + 1, 3, 3)), np.empty((k + 1, 3)), np.empty(k), np.empty((cap, k + 1, 3)),
+            np.empty(c, np.int64), _bounds_work(c, L, M))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -214,14 +307,14 @@ def _grow(fb, ib, need):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth,
+def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations, max_depth,
               q, points, segments, work, known):
     """Certified clearance of one joint path q (m, k): points (m,) and segments (m-1,) written, returns the
     configurations checked. ``work``: :func:`_workspace` for at least m configurations. ``known`` [m]: a
     clearance already attained elsewhere on a longer path q is part of (+inf: none); the minimum search
     starts from it, so motions that cannot go below it stop at a bound (the sign search is unchanged)."""
     m, k = q.shape
-    origins, cfg, fb, ib, R, p, qm = work
+    origins, cfg, fb, ib, R, p, qm, mids, sel, bw = work
     upper, lip, found = cfg[0], cfg[1], cfg[2]
     lower = points
     # the pruning threshold: the path's least closed-form upper bound, at least 0; a configuration equal to the
@@ -231,15 +324,22 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
         if j > 0 and _equal(q[j], q[j - 1]):
             continue
         _origins(rot, trans, q[j], R, origins[j])
-        lower[j], upper[j], found[j] = _bounds(origins[j], links, obst, radius, end_point, iterations, -_INF)
+        lower[j], upper[j], found[j] = _bounds(origins[j], links, obst, radius, end_point)
         thr = min(thr, upper[j])
     thr = max(thr, 0.0)
     cut = thr + radius
+    n = 0
     for j in range(m):
-        if j > 0 and _equal(q[j], q[j - 1]):
+        if not (j > 0 and _equal(q[j], q[j - 1])) and found[j] < cut:  # a pair the closed form leaves open lies
+            sel[n] = j  # below the threshold: bisected
+            n += 1
+    if n > 0:
+        _bounds_many(origins, sel, n, links, obst, radius, end_point, iterations, thr, fb[10], fb[11], bw)
+        for i in range(n):
+            lower[sel[i]], upper[sel[i]] = fb[10, i], fb[11, i]
+    for j in range(1, m):
+        if _equal(q[j], q[j - 1]):
             lower[j], upper[j] = lower[j - 1], upper[j - 1]
-        elif found[j] < cut:  # a pair the closed form leaves open lies below the threshold: bisected
-            lower[j], upper[j], _ = _bounds(origins[j], links, obst, radius, end_point, iterations, thr)
     count = m
     F = m - 1
     best = known
@@ -247,6 +347,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
         best = min(best, upper[j])
     if fb.shape[1] < F:
         fb, ib = _grow(fb, ib, F)
+        mids = np.empty((fb.shape[1], k + 1, 3))
     cur, ic = 0, 0  # the stretches' generation: rows cur .. cur+4 (start, bounds at both ends), ib[ic] (motion)
     S = 0
     for f in range(F):
@@ -258,7 +359,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
         found[f] = min(ha, hb)
         low = min((la + lb - acc) / 2, min(la, lb))
         high = min(ha, hb)
-        if _flag(low, high, found[f], best, tol, graze):
+        if _flag(low, high, found[f], best, _tol(best, tol, rtol), graze):
             segments[f] = _INF
             ib[ic, S] = f
             fb[cur, S], fb[cur + 1, S], fb[cur + 2, S], fb[cur + 3, S], fb[cur + 4, S] = 0.0, la, lb, ha, hb
@@ -273,18 +374,25 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
         below = max(best, 0.0)  # the level's threshold: the least clearance found before it
         if fb.shape[1] < 2 * S:
             fb, ib = _grow(fb, ib, 2 * S)
+            mids = np.empty((fb.shape[1], k + 1, 3))
+        if sel.shape[0] < S:
+            sel = np.empty(fb.shape[1], np.int64)
+            bw = _bounds_work(fb.shape[1], links.shape[0], obst.shape[0])
         for s in range(S):
             f = ib[ic, s]
             tm = fb[cur, s] + width
             for j in range(k):
                 qm[j] = q[f, j] + tm * (q[f + 1, j] - q[f, j])
-            _origins(rot, trans, qm, R, p)
-            fb[10, s], fb[11, s], _ = _bounds(p, links, obst, radius, end_point, iterations, below)
+            _origins(rot, trans, qm, R, mids[s])
+        for s in range(S):
+            sel[s] = s
+        _bounds_many(mids, sel, S, links, obst, radius, end_point, iterations, below, fb[10], fb[11], bw)
         for s in range(S):
             f = ib[ic, s]
             found[f] = min(found[f], fb[11, s])
             best = min(best, fb[11, s])
         count += S
+        te = _tol(best, tol, rtol)
         nx, inx = 5 - cur, 1 - ic
         N = 0
         for s in range(S):
@@ -297,7 +405,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
                     t0, la, lb, ha, hb = fb[cur, s] + width, fb[10, s], fb[cur + 2, s], fb[11, s], fb[cur + 4, s]
                 low = min((la + lb - w) / 2, min(la, lb))
                 high = min(ha, hb)
-                if depth < max_depth and _flag(low, high, found[f], best, tol, graze):
+                if depth < max_depth and _flag(low, high, found[f], best, te, graze):
                     ib[inx, N] = f
                     fb[nx, N], fb[nx + 1, N], fb[nx + 2, N], fb[nx + 3, N], fb[nx + 4, N] = t0, la, lb, ha, hb
                     N += 1
@@ -309,14 +417,15 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, ite
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_point, tol, graze, iterations, max_depth,
-                     joints, scenario, known, points, segments, counts):
+def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_point, tol, rtol, graze, iterations,
+                     max_depth, joints, scenario, known, points, segments, counts):
     """ArmObstacleModel.motion_clearance of B paths, in place, each among its own scenario's obstacles.
 
     Args:
         rot (k, 3, 3), trans (k, 3): the chain's fixed parts (``arm_constants``); links (L,) int64; reach (k,)
         [m]; obst (S, M, 5) centred cylinders per scenario, row s valid up to ``obst_count[s]`` (S,) int64 (a
-        scenario table: S = 1 for one scenario); radius [m]; end_point bool; tol, graze [m]; iterations, max_depth.
+        scenario table: S = 1 for one scenario); radius [m]; end_point bool; tol [m], rtol (the accuracy of a
+        path's minimum, :func:`_tol`), graze [m]; iterations, max_depth.
         joints: (B, m, k) [rad] (the chain's joints only), m >= 2. scenario: (B,) int64 each path's table row.
         known: (B,) [m] a clearance already attained on each path's longer path (+inf: none), see _one_path.
         points (B, m), segments (B, m-1), counts (B,) int64: out.
@@ -325,9 +434,9 @@ def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_poi
     m, k = joints.shape[1], joints.shape[2]
     for b in prange(B):
         s = scenario[b]
-        counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, graze,
-                              iterations, max_depth, joints[b], points[b], segments[b], _workspace(m, k, 2 * m),
-                              known[b])
+        counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, rtol, graze,
+                              iterations, max_depth, joints[b], points[b], segments[b],
+                              _workspace(m, k, 2 * m, links.shape[0], obst_count[s]), known[b])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -379,9 +488,9 @@ def _solve(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations, max_depth, safety,
-                      pieces, max_rounds, cp, w, knots, degree, u_via, via_joints, g, branch, limits, ik_tol, q, u,
-                      count, points, segments):
+def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations, max_depth,
+                      safety, pieces, max_rounds, cp, w, knots, degree, u_via, via_joints, g, branch, limits, ik_tol,
+                      q, u, count, points, segments):
     """ArmObstacleModel.curve_clearance of one path after its motion clearance: the flagged motions cut into
     ``pieces`` in u round by round, in place on segments (m-1,); returns the configurations inserted.
 
@@ -396,6 +505,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
     for j in range(m):
         best = min(best, points[j])
     flagged = np.zeros(m - 1, np.bool_)
+    te = _tol(best, tol, rtol)
     S = 0
     for f in range(min(count, m) - 1):
         if not u[f + 1] > u[f]:
@@ -405,7 +515,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
             length += abs(q[f + 1, j] - q[f, j]) * reach[j]
         c = segments[f]
         hit = points[f] < 0.0 or points[f + 1] < 0.0
-        if (abs(c) <= length and not hit) or (c - length < best - tol):
+        if (abs(c) <= length and not hit) or (c - length < best - te):
             flagged[f] = True
             S += 1
     if S == 0:
@@ -440,10 +550,11 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
     qj = np.empty((J, dof))
     p_pts = np.empty(P + 1)
     p_seg = np.empty(P)
-    work = _workspace(P + 1, k, 64)
+    work = _workspace(P + 1, k, 64, links.shape[0], obst.shape[0])
     for depth in range(max_rounds + 1):
         split = np.zeros(S, np.bool_)
         n_split = 0
+        te = _tol(best, tol, rtol)
         for s in range(S):
             dev = 0.0
             for j in range(k):
@@ -451,7 +562,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
             dev = safety * dev
             c = val[s, 0]
             open_sign = abs(c) <= dev and not hits[s] and dev > graze
-            open_min = c - dev < best - tol and dev > tol
+            open_min = c - dev < best - te and dev > te
             if (open_sign or open_min) and val[s, 3] > val[s, 1] and val[s, 3] < val[s, 2] and depth < max_rounds:
                 split[s] = True
                 n_split += 1
@@ -486,7 +597,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, gr
             for p in range(1, P):
                 ends[p, :] = qj[2 * p - 1]
                 u_ends[p] = uj[2 * p - 1]
-            inserted += _one_path(rot, trans, links, reach, obst, radius, end_point, tol, graze, iterations,
+            inserted += _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations,
                                   max_depth, ends[:, :k], p_pts, p_seg, work, best) - 2
             for p in range(P + 1):
                 best_round = min(best_round, p_pts[p])
@@ -539,7 +650,7 @@ def _samples_hit(points, segments, s):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def curve_collisions(rot, trans, links, reach, end_point, tol, graze, iterations, max_depth, safety, pieces,
+def curve_collisions(rot, trans, links, reach, end_point, tol, rtol, graze, iterations, max_depth, safety, pieces,
                      max_rounds, obst, n_obst, radius, scenario, cps, ws, knots, degree, u_via, via_joints, g, branch,
                      limits, ik_tol, joints, u, count, sample_index, points, segments, configs, hits, clearance):
     """The collision stage of B paths in one call: PathProblem.collisions (motion clearance, chord refinement along
@@ -547,7 +658,7 @@ def curve_collisions(rot, trans, links, reach, end_point, tol, graze, iterations
     (-1: none; see :func:`samples_in_collision`).
 
     Args:
-        rot (k, 3, 3), trans (k, 3), links (L,) int64, reach (k,), end_point, tol, graze, iterations, max_depth:
+        rot (k, 3, 3), trans (k, 3), links (L,) int64, reach (k,), end_point, tol, rtol, graze, iterations, max_depth:
             the arm model, as :func:`motion_clearance`; shared by every scenario.
         safety, pieces, max_rounds: the chord refinement (collision.CHORD_SAFETY, _CHORD_PIECES,
             _MAX_CHORD_ROUNDS); ``max_rounds < 0``: none (the motion is the straight chord).
@@ -577,10 +688,11 @@ def curve_collisions(rot, trans, links, reach, end_point, tol, graze, iterations
             clearance[b] = _INF
             continue
         ob = obst[sc, :M]
-        configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze, iterations, max_depth,
-                               joints[b, :, :k], points[b], segments[b], _workspace(m, k, 2 * m), _INF)
+        configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze, iterations,
+                               max_depth, joints[b, :, :k], points[b], segments[b],
+                               _workspace(m, k, 2 * m, links.shape[0], M), _INF)
         if max_rounds >= 0:
-            configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, graze,
+            configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze,
                                             iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
                                             knots[sc], degree, u_via[sc], via_joints[sc], g, branch[sc], limits,
                                             ik_tol, joints[b], u[b], count[b], points[b], segments[b])
