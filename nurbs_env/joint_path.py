@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 import threading
 import weakref
 from collections.abc import Callable
@@ -691,24 +692,27 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
     ``scenario[b]`` ((B,) int64) of ``tables`` (:class:`ScenarioTables`); control_points (B, m, 7) and weights
     (B, m) CPU float64. Row b equals :func:`compiled_joint_path` of that scenario alone."""
     from .kernels.damped_ik import damped_ik
-    from .kernels.joint_tracking import scratch_sizes, track_paths
+    from .kernels.joint_tracking import output_sizes, scratch_sizes, track_paths
 
     arm = _arm(robot)
     cps = np.ascontiguousarray(control_points.detach().numpy())
     ws = np.ascontiguousarray(weights.detach().numpy())
     scenario = np.ascontiguousarray(scenario, dtype=np.int64)
     n0 = int(tables.grid_count.max())
+    n = int(tables.grid_sample[0, : tables.grid_count[0]].sum())
     eps = float(np.finfo(np.float64).eps)
     B = cps.shape[0]
     tasks = min(kernels.match_torch_threads(B, min_items=2), B)  # ~0.1 ms per path: a 2nd thread pays from 2 paths
     cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
         fbuf, ibuf = _scratch(*scratch_sizes(B, cap, int(degree), MAX_ROUNDS, arm["rot"].shape[0], tasks))
+        out = _recycled_outputs(*output_sizes(B, n, cap, arm["rot"].shape[0]))
         u, q, x, sm, count, sample_index, within, max_jump, poses, passed, at_samples = track_paths(
             cps, ws, tables.knots, int(degree), tables.grid_u, tables.grid_side, tables.grid_sample,
             tables.grid_count, tables.u_via, tables.via_joints, arm["geometry"], tables.branch, arm["limits"],
             math.sqrt(eps), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL, arm["rot"],
-            arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap, scenario, tasks, fbuf, ibuf)
+            arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap, scenario, tasks, fbuf, ibuf, *out)
+        del out
         if count.min() >= 0:
             break
         cap *= 4  # some row needs more room: the whole batch again (rows are independent, results the same)
@@ -744,6 +748,23 @@ def _scratch(floats: int, ints: int) -> tuple[np.ndarray, np.ndarray]:
     if i is None or i.shape[0] < ints:
         i = _SCRATCH.i = np.empty(ints, dtype=np.int64)
     return f, i
+
+
+def _recycled_outputs(floats: int, ints: int, bools: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Output buffers for :func:`~nurbs_env.kernels.joint_tracking.track_paths` (float64, int64, bool; at least
+    ``floats``, ``ints``, ``bools`` long): the calling thread's from an earlier call where nothing holds a view of
+    them any more (their results are gone), else new ones, kept for the next call. Fresh memory for the outputs
+    cost page faults worth a tenth of the kernel's time."""
+    kept = getattr(_SCRATCH, "out", None)
+    if kept is not None:
+        f, i, b = kept
+        del kept
+        # 3 references each to a free buffer: the kept tuple, the name here and getrefcount's argument
+        if (sys.getrefcount(f) == sys.getrefcount(i) == sys.getrefcount(b) == 3
+                and f.shape[0] >= floats and i.shape[0] >= ints and b.shape[0] >= bools):
+            return f, i, b
+    out = _SCRATCH.out = (np.empty(floats), np.empty(ints, dtype=np.int64), np.empty(bools, dtype=np.bool_))
+    return out
 
 
 _ARMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()

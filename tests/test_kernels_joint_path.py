@@ -292,6 +292,30 @@ def test_rows_longer_than_the_first_capacity_and_samples_that_iterate(monkeypatc
     assert int((b.iterations == 3).sum()) > b.iterations.numel() // 2
 
 
+
+def test_output_buffers_are_recycled_only_once_no_result_holds_them():
+    """The kernel's outputs live in buffers kept for the next call: a result still held keeps its values (the next
+    call takes new buffers), a result let go gives its buffers to the next call."""
+    problem = PathProblem("paper-free")
+    rng = np.random.default_rng(8)
+    w1, w2 = (problem.check_weights(rng.uniform(1.0, 10.0, (7, 16))) for _ in range(2))
+    a, pa = _stage(problem, w1)
+    held = [t.clone() for t in (*a.refined, a.joints, a.converged, a.within_limits, a.max_jump, pa)]
+    b, pb = _stage(problem, w2)
+    for x, y in zip((*a.refined, a.joints, a.converged, a.within_limits, a.max_jump, pa), held):
+        assert torch.equal(x, y)
+    kept = joint_path._SCRATCH.out[0]  # (the address range only: a reference here would keep it busy)
+    start = kept.__array_interface__["data"][0]
+    end = start + kept.nbytes
+    del kept
+    within = lambda t: start <= t.data_ptr() < end  # noqa: E731
+    assert within(b.refined.joints) and not within(a.refined.joints)
+    del a, b, pa, pb
+    c, _ = _stage(problem, w1)
+    assert within(c.refined.joints)  # the buffers of b, let go
+    assert torch.equal(c.refined.joints, held[1]) and torch.equal(c.joints, held[6])
+
+
 def _use_compiled_in_child(queue) -> None:
     from nurbs_env.kernels import use_kernels
 

@@ -38,7 +38,7 @@ from .curve_points import curve_pose
 from .forward_kinematics import flange_pose, frames
 from .wrist_ik import quaternion_matrix, solve_pose
 
-__all__ = ["scratch_sizes", "solve_on_curves", "track_paths"]
+__all__ = ["output_sizes", "scratch_sizes", "solve_on_curves", "track_paths"]
 
 TWO_PI = 2.0 * math.pi
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
@@ -145,11 +145,18 @@ def _ambiguous(pu, praw, pside, trig, i0, i1, max_step, tol, min_du, p0, p1, eq)
     (p0, p1, eq (6,) scratch)."""
     _split_singular(praw, i0, trig, praw[i1, A], tol, p0)
     _split_singular(praw, i1, trig, praw[i1, A] if pside[i1] == DEPARTURE else praw[i0, A], tol, p1)
-    _nearest_equivalent(p0, p1, eq)
+    cost_same = 0.0  # _nearest_equivalent(p0, p1), each joint's differences computed once
+    cost_flip = 0.0
+    for j in range(6):
+        d, df = _differences(p0[j], p1[j], j)
+        eq[j], p1[j] = d, df
+        cost_same += abs(d)
+        cost_flip += abs(df)
+    flip = cost_flip < cost_same
     step = 0.0
     for j in range(6):
-        step = max(step, abs(eq[j] - p0[j]))
-    pole = pside[i0] == AUTO and pside[i1] == AUTO and _passes_pole(trig, i0, i1)
+        step = max(step, abs((p0[j] + (p1[j] if flip else eq[j])) - p0[j]))
+    pole = step <= max_step and pside[i0] == AUTO and pside[i1] == AUTO and _passes_pole(trig, i0, i1)
     return (step > max_step or pole) and (pu[i1] - pu[i0] > min_du), step
 
 
@@ -496,19 +503,45 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _outputs(Bn, grid_sample, dof):
-    """The per-path and per-sample output arrays of :func:`track_paths`."""
-    n = 0
-    for i in range(grid_sample.shape[0]):
-        n += 1 if grid_sample[i] else 0
-    return (np.empty(Bn, dtype=np.int64), np.empty((Bn, n), dtype=np.int64), np.empty(Bn, dtype=np.bool_),
-            np.empty(Bn), np.empty((Bn, n, 7)), np.zeros((Bn, n), dtype=np.bool_), np.empty((Bn, n, dof)))
+def output_sizes(Bn, n, cap, dof):
+    """(floats, ints, bools): the lengths of the output buffers :func:`track_paths` takes for B = ``Bn`` rows of at
+    most ``cap`` points and n samples."""
+    return Bn * (1 + n * (7 + dof) + cap * (4 + dof)), Bn * (1 + n), Bn * (1 + n + cap)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _outputs(out_f, out_i, out_b, Bn, n, dof):
+    """The per-path and per-sample outputs of :func:`track_paths`, views of the output buffers (the rows follow
+    them, :func:`_rows_out`)."""
+    max_jump = out_f[:Bn]
+    sample_poses = out_f[Bn:Bn * (1 + 7 * n)].reshape((Bn, n, 7))
+    at_samples = out_f[Bn * (1 + 7 * n):Bn * (1 + (7 + dof) * n)].reshape((Bn, n, dof))
+    count = out_i[:Bn]
+    sample_index = out_i[Bn:Bn * (1 + n)].reshape((Bn, n))
+    within = out_b[:Bn]
+    passed = out_b[Bn:Bn * (1 + n)].reshape((Bn, n))
+    return count, sample_index, within, max_jump, sample_poses, passed, at_samples
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_out(out_f, out_b, Bn, n, dof, width):
+    """The rows' outputs of :func:`track_paths` cut to ``width`` points, views of the output buffers after
+    :func:`_outputs`: u (B, width), q (B, width, dof), x (B, width, 3), self_motion (B, width - 1)."""
+    o = Bn * (1 + (7 + dof) * n)
+    u = out_f[o:o + Bn * width].reshape((Bn, width))
+    o += Bn * width
+    q = out_f[o:o + Bn * width * dof].reshape((Bn, width, dof))
+    o += Bn * width * dof
+    x = out_f[o:o + Bn * width * 3].reshape((Bn, width, 3))
+    o = Bn * (1 + n)
+    sm = out_b[o:o + Bn * max(width - 1, 0)].reshape((Bn, max(width - 1, 0)))
+    return u, q, x, sm
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_count, u_via, via_joints, g, branch,
                 limits, tol, max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans,
-                flange, pos_tol, rot_tol, cap, scenario, tasks, fbuf, ibuf):
+                flange, pos_tol, rot_tol, cap, scenario, tasks, fbuf, ibuf, out_f, out_i, out_b):
     """The refined joint paths of B curves, rows cut to the longest (at most ``cap`` points), each on its own
     scenario.
 
@@ -529,6 +562,8 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
         cap: points per row at most. scenario: (B,) int64 the table row of each path.
         tasks: shares of the batch (one per thread); fbuf (float64), ibuf (int64): 1-D scratch buffers at least
             :func:`scratch_sizes` long (kept by the caller from call to call: fresh memory costs page faults).
+        out_f (float64), out_i (int64), out_b (bool): 1-D output buffers at least :func:`output_sizes` long; the
+            outputs are views of them (a caller may recycle them once it holds no view of an earlier call's).
 
     Returns:
         U (B, W), Q (B, W, 6) wrapped into the ranges, X (B, W, 3), self_motion (B, W - 1) bool, each row padded
@@ -540,11 +575,17 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
     """
     Bn = cps.shape[0]
     dof = rot.shape[0]
-    count, sample_index, within, max_jump, sample_poses, passed, at_samples = _outputs(
-        Bn, grid_sample[0, : grid_count[0]], dof)
+    n = 0
+    for i in range(grid_count[0]):
+        n += 1 if grid_sample[0, i] else 0
     f_rows, i_rows = scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks)
     if fbuf.shape[0] < f_rows or ibuf.shape[0] < i_rows:
         raise ValueError("track_paths: scratch buffers shorter than scratch_sizes()")
+    f_out, i_out, b_out = output_sizes(Bn, n, cap, dof)
+    if out_f.shape[0] < f_out or out_i.shape[0] < i_out or out_b.shape[0] < b_out:
+        raise ValueError("track_paths: output buffers shorter than output_sizes()")
+    count, sample_index, within, max_jump, sample_poses, passed, at_samples = _outputs(out_f, out_i, out_b, Bn, n, dof)
+    passed[:] = False
     U = fbuf[:Bn * cap].reshape((Bn, cap))
     Q = fbuf[Bn * cap:Bn * cap * (1 + dof)].reshape((Bn, cap, dof))
     X = fbuf[Bn * cap * (1 + dof):Bn * cap * (4 + dof)].reshape((Bn, cap, 3))
@@ -564,19 +605,16 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
     width = 1
     for b in range(Bn):
         width = max(width, count[b])
-    u, q, x, sm = _padded(U, Q, X, SM, count, width)
+    u, q, x, sm = _rows_out(out_f, out_b, Bn, n, dof, width)
+    _padded(U, Q, X, SM, count, u, q, x, sm)
     return u, q, x, sm, count, sample_index, within, max_jump, sample_poses, passed, at_samples
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _padded(U, Q, X, SM, count, width):
-    """The rows cut to ``width`` points, each padded with its last point: U (B, width), Q (B, width, dof),
-    X (B, width, 3), self_motion (B, width - 1)."""
-    Bn, dof = U.shape[0], Q.shape[2]
-    u = np.empty((Bn, width))
-    q = np.empty((Bn, width, dof))
-    x = np.empty((Bn, width, 3))
-    sm = np.zeros((Bn, max(width - 1, 0)), dtype=np.bool_)
+def _padded(U, Q, X, SM, count, u, q, x, sm):
+    """u (B, width), q (B, width, dof), x (B, width, 3), sm (B, width - 1) out: the rows U, Q, X, SM cut to ``width``
+    points, each padded with its last point."""
+    Bn, dof, width = U.shape[0], Q.shape[2], u.shape[1]
     for b in prange(Bn):
         c = max(count[b], 1)  # (a row past the capacity: any values, the caller runs again)
         for k in range(width):
@@ -586,9 +624,8 @@ def _padded(U, Q, X, SM, count, width):
                 q[b, k, j] = Q[b, src, j]
             for j in range(3):
                 x[b, k, j] = X[b, src, j]
-            if k < c - 1:
-                sm[b, k] = SM[b, k] != 0
-    return u, q, x, sm
+            if k < width - 1:
+                sm[b, k] = k < c - 1 and SM[b, k] != 0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
