@@ -95,6 +95,52 @@ def test_closed_form_equals_torch_on_every_branch_and_singular_wrists(robot):
     print(f"\nclosed form kernel vs torch, 9 x 3,000 poses: arm joints and q5 worst {worst:.1e} rad")
 
 
+
+def test_closed_form_trigonometry_is_that_of_its_joints(robot):
+    """branch_solve_trig's (cos, sin) of each joint equal those of the joints it returns (bit for bit the same
+    joints as branch_solve) to a few ulps, on every branch, singular and near-singular wrists included;
+    the flange pose from them (frames_trig) equals FK at the joints."""
+    from numba import njit
+
+    from nurbs_env.joint_path import _arm
+    from nurbs_env.kernels.forward_kinematics import flange_pose, frames, frames_trig
+    from nurbs_env.kernels.wrist_ik import branch_solve, branch_solve_trig
+
+    @njit
+    def solve(poses, refs, g, branch, tol, rot, trans, flange):
+        K = poses.shape[0]
+        q, q2, trig = np.empty((K, 6)), np.empty((K, 6)), np.empty((K, 6, 2))
+        fk, fk_trig = np.empty((K, 4, 4)), np.empty((K, 4, 4))
+        R, p = np.empty((7, 3, 3)), np.empty((7, 3))
+        shoulder, elbow = -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0
+        for k in range(K):
+            branch_solve(poses[k], g, shoulder, elbow, branch % 2, refs[k, 0], refs[k, 3], tol, q2[k])
+            branch_solve_trig(poses[k], g, shoulder, elbow, branch % 2, refs[k, 0], refs[k, 3], tol, q[k], trig[k])
+            frames(rot, trans, q[k], R, p)
+            flange_pose(R, p, flange, fk[k])
+            frames_trig(rot, trans, trig[k], R, p)
+            flange_pose(R, p, flange, fk_trig[k])
+        return q, q2, trig, fk, fk_trig
+
+    gen = torch.Generator().manual_seed(11)
+    q = (torch.rand(2000, 6, generator=gen, dtype=torch.float64) * 2 - 1) * 3.0
+    q[:200, 4] = 0.0  # singular wrists
+    q[200:300, 4] = 1e-9 * torch.randn(100, generator=gen, dtype=torch.float64)
+    q[300:400, 4] = math.pi
+    q[400:500, 1], q[400:500, 2] = -math.pi / 2, 0.0  # an arm upright
+    poses = _poses(robot, q).numpy()
+    refs = (q + 0.3 * torch.randn(q.shape, generator=gen, dtype=torch.float64)).numpy()
+    arm = _arm(robot)
+    tol = math.sqrt(float(np.finfo(np.float64).eps))
+    for branch in range(8):
+        got, plain, trig, fk, fk_trig = solve(poses, refs, arm["geometry"], branch, tol, arm["rot"], arm["trans"],
+                                              arm["flange"])
+        assert np.array_equal(got, plain)
+        assert float(np.abs(trig[..., 0] - np.cos(got)).max()) <= 4e-15
+        assert float(np.abs(trig[..., 1] - np.sin(got)).max()) <= 4e-15
+        assert float(np.abs(fk_trig - fk).max()) <= 1e-14
+
+
 def _stage(problem: PathProblem, w: torch.Tensor):
     weights = problem.check_weights(w)
     return problem.joint_path(weights, problem.curve(weights))

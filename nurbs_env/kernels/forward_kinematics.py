@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from numba import njit
 
-__all__ = ["arm_constants", "flange_pose", "frames", "jacobian"]
+__all__ = ["arm_constants", "flange_pose", "frames", "frames_trig", "jacobian"]
 
 
 def arm_constants(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -45,28 +45,45 @@ def frames(rot, trans, q, R, p):
         R: (dof + 1, 3, 3) out; R[0] is the base (identity), R[j] the frame of joint j.
         p: (dof + 1, 3) out [m]; p[0] = 0, p[j] the origin of joint frame j (``Robot.joint_origins``).
     """
-    dof = q.shape[0]
+    _base(R, p)
+    for j in range(q.shape[0]):
+        _joint_frame(rot, trans, j, np.cos(q[j]), np.sin(q[j]), R, p)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def frames_trig(rot, trans, trig, R, p):
+    """:func:`frames` of the joints whose (cos, sin) are ``trig`` (dof, 2) (e.g. from
+    :func:`~nurbs_env.kernels.wrist_ik.branch_solve_trig`)."""
+    _base(R, p)
+    for j in range(trig.shape[0]):
+        _joint_frame(rot, trans, j, trig[j, 0], trig[j, 1], R, p)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _base(R, p):
     for a in range(3):
         p[0, a] = 0.0
         for b in range(3):
             R[0, a, b] = 1.0 if a == b else 0.0
-    for j in range(dof):
-        c = np.cos(q[j])
-        s = np.sin(q[j])
-        for a in range(3):
-            acc = p[j, a]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _joint_frame(rot, trans, j, c, s, R, p):
+    """R[j + 1], p[j + 1] from frame j and joint j's cos c and sin s."""
+    for a in range(3):
+        acc = p[j, a]
+        for l in range(3):
+            acc += R[j, a, l] * trans[j, l]
+        p[j + 1, a] = acc
+        for b in range(3):  # (R_prev F)[a, b]
+            m = 0.0
             for l in range(3):
-                acc += R[j, a, l] * trans[j, l]
-            p[j + 1, a] = acc
-            for b in range(3):  # (R_prev F)[a, b]
-                m = 0.0
-                for l in range(3):
-                    m += R[j, a, l] * rot[j, l, b]
-                R[j + 1, a, b] = m
-            x = R[j + 1, a, 0]
-            y = R[j + 1, a, 1]
-            R[j + 1, a, 0] = c * x + s * y  # (R_prev F RotZ(q))[a, 0]
-            R[j + 1, a, 1] = -s * x + c * y
+                m += R[j, a, l] * rot[j, l, b]
+            R[j + 1, a, b] = m
+        x = R[j + 1, a, 0]
+        y = R[j + 1, a, 1]
+        R[j + 1, a, 0] = c * x + s * y  # (R_prev F RotZ(q))[a, 0]
+        R[j + 1, a, 1] = -s * x + c * y
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)

@@ -35,8 +35,8 @@ import numpy as np
 from numba import njit, prange
 
 from .curve_points import curve_pose
-from .forward_kinematics import flange_pose, frames
-from .wrist_ik import quaternion_matrix, solve_pose
+from .forward_kinematics import flange_pose, frames, frames_trig
+from .wrist_ik import G_SIZE, branch_solve_trig, quaternion_matrix, solve_pose
 
 __all__ = ["output_sizes", "scratch_sizes", "solve_on_curves", "track_paths"]
 
@@ -291,7 +291,7 @@ def scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks):
     """(floats, ints): the lengths of the scratch buffers :func:`track_paths` takes for B = ``Bn`` rows of ``cap``
     points on ``tasks`` threads (the rows before padding, and one :func:`_workspace` per task)."""
     depth = (max_rounds + 1) * (MAX_PIECES + 1) + 1
-    floats = cap * 20 + depth + 56 + 3 * (degree + 1) + 30 + 18 + 12 * (dof + 1) + 16 + 9 + 28
+    floats = cap * 32 + depth + 56 + 3 * (degree + 1) + 30 + 18 + 12 * (dof + 1) + 16 + 9 + 28
     ints = cap * 6 + depth * 4
     return Bn * cap * (4 + dof) + tasks * floats, Bn * cap + tasks * ints
 
@@ -336,6 +336,8 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
     o += 9
     vec2 = f[o:o + 28].reshape((4, 7))
     o += 28
+    strig = f[o:o + cap * 12].reshape((cap, 6, 2))
+    o += cap * 12
     n = 0
     pside = i[n:n + cap]
     n += cap
@@ -352,16 +354,22 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
     sample_row = i[n:n + cap]
     n += cap
     work = (pu, praw, px, pside, psample, trig, order, split, st_int, st_step, st_flag, vec, basis, solver, chain_vec,
-            R, p, T, Rt, vec2)
+            R, p, T, Rt, vec2, strig)
     return work, side_row, sample_row, fat + o, iat + n
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 def _new_point(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i,
-               side, pose, basis, q_ref, q, solver):
+               side, pose, basis, q_ref, q, solver, strig, with_trig):
     """Point i of a row: the closed form at u, its position, side and wrist trigonometry (q_ref, q (6,), solver
-    (5, 6): work)."""
-    _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, q, solver)
+    (5, 6): work); with ``with_trig`` (a branch >= 0 only) also strig[i] (6, 2), each joint's (cos, sin)."""
+    if with_trig:
+        curve_pose(cp, w, knots, degree, u, pose, basis)
+        _reference(u, u_via, via_joints, q_ref)
+        branch_solve_trig(pose, g, -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0, branch % 2,
+                          q_ref[0], q_ref[3], tol, q, strig[i])
+    else:
+        _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, q, solver)
     for j in range(6):
         praw[i, j] = q[j]
     pu[i] = u
@@ -377,13 +385,14 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     (work: :func:`_workspace`)."""
     pu, praw, px, pside, psample, trig, order, split = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
     st_int, st_step, st_flag, vec, basis, solver, chain_vec = work[8], work[9], work[10], work[11], work[12], work[13], work[14]
+    strig = work[20]
     n0 = grid_u.shape[0]
     pose = vec[7]
     q_ref, q, p0, p1, eq = vec[0, :6], vec[1, :6], vec[2, :6], vec[3, :6], vec[4, :6]
     s = 0
     for i in range(n0):
         _new_point(cp, w, knots, degree, grid_u[i], u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
-                   trig, i, grid_side[i], pose, basis, q_ref, q, solver)
+                   trig, i, grid_side[i], pose, basis, q_ref, q, solver, strig, grid_sample[i] and branch >= 0)
         psample[i] = 1 if grid_sample[i] else 0
         if grid_sample[i]:
             for j in range(7):
@@ -413,7 +422,7 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
             for j in range(pieces):
                 um = u0 + (u1 - u0) * ((j + 1.0) / (pieces + 1.0))
                 _new_point(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
-                           trig, P + j, AUTO, pose, basis, q_ref, q, solver)
+                           trig, P + j, AUTO, pose, basis, q_ref, q, solver, strig, False)
                 psample[P + j] = 0
             first = P
             P += pieces
@@ -477,6 +486,7 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     max_jump[b] = jump
     qk = vec[0, :dof]
     poses, ok_b, index, joints = sample_poses[b], passed[b], sample_index[b], at_samples[b]
+    order, trig, strig = work[6], work[5], work[20]
     s = 0
     for k in range(c):
         if not sample_row[k]:
@@ -485,7 +495,12 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
         for j in range(dof):
             qk[j] = q[k, j]
             joints[s, j] = q[k, j]
-        frames(rot, trans, qk, R, p)
+        i = order[k]
+        if branch >= 0 and not abs(trig[i, S5]) < tol:
+            # the tracked joints are the closed form's (wrist flips and whole turns aside): its trigonometry
+            frames_trig(rot, trans, strig[i], R, p)
+        else:  # a singular wrist resplit by the chain, or the nearest solution
+            frames(rot, trans, qk, R, p)
         flange_pose(R, p, flange, T)
         quaternion_matrix(poses[s, 3], poses[s, 4], poses[s, 5], poses[s, 6], Rt)
         pe = 0.0
@@ -554,7 +569,7 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
             (:class:`~nurbs_env.joint_path.TrackingGrid`), row s valid up to ``grid_count[s]`` (S,) int64;
             every scenario has the same number n of samples.
         u_via: (S, K), via_joints: (S, K, 6) [rad]: the references of the closed form's free angles.
-        g: (15,) closed-form geometry; branch: (S,) int64 0..7 or -1 (nearest within ``limits`` (2, 6) [rad]).
+        g: (17,) closed-form geometry (:func:`~nurbs_env.kernels.wrist_ik.geometry_constants`); branch: (S,) int64 0..7 or -1 (nearest within ``limits`` (2, 6) [rad]).
         tol: the singular band; max_step [rad], max_rounds, min_du: the refinement's bounds.
         margin, golden_iterations: of the continuous extremes; self_motion_tol [rad].
         rot, trans, flange: the arm (:func:`~nurbs_env.kernels.forward_kinematics.arm_constants`).
@@ -581,6 +596,8 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
     f_rows, i_rows = scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks)
     if fbuf.shape[0] < f_rows or ibuf.shape[0] < i_rows:
         raise ValueError("track_paths: scratch buffers shorter than scratch_sizes()")
+    if g.shape[0] != G_SIZE:
+        raise ValueError("track_paths: g must be wrist_ik.geometry_constants()")
     f_out, i_out, b_out = output_sizes(Bn, n, cap, dof)
     if out_f.shape[0] < f_out or out_i.shape[0] < i_out or out_b.shape[0] < b_out:
         raise ValueError("track_paths: output buffers shorter than output_sizes()")

@@ -16,21 +16,23 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["branch_solve", "closed_form_batch", "geometry_constants", "nearest_solve", "quaternion_matrix", "solve_pose"]
+__all__ = ["branch_solve", "branch_solve_trig", "closed_form_batch", "geometry_constants", "nearest_solve", "quaternion_matrix", "solve_pose"]
 
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
 HALF_PI = math.pi / 2
 EPS = float(np.finfo(np.float64).eps)
 # indices into the geometry array
-G_CA0, G_SA0, G_A0, G_D1, G_A1, G_A2, G_L, G_PHI, G_CA3, G_SA3, G_A2SQ, G_LSQ, G_DEN, G_AXIS, G_REACH = range(15)
+G_CA0, G_SA0, G_A0, G_D1, G_A1, G_A2, G_L, G_PHI, G_CA3, G_SA3, G_A2SQ, G_LSQ, G_DEN, G_AXIS, G_REACH, G_CPHI, G_SPHI = \
+    range(17)
+G_SIZE = 17
 
 
 def geometry_constants(geo) -> np.ndarray:
-    """(15,) float64 constants of an :class:`~nurbs_env.robots.analytic_ik.MDHGeometry`, computed as the torch
+    """(:data:`G_SIZE`,) float64 constants of an :class:`~nurbs_env.robots.analytic_ik.MDHGeometry`, computed as the torch
     closed form computes them (Python floats)."""
     length, phi = geo.forearm
-    values = [0.0] * 15
+    values = [0.0] * G_SIZE
     values[G_CA0], values[G_SA0] = math.cos(geo.alpha0), math.sin(geo.alpha0)
     values[G_A0], values[G_D1], values[G_A1], values[G_A2] = geo.a0, geo.d1, geo.a1, geo.a2
     values[G_L], values[G_PHI] = length, phi
@@ -38,6 +40,7 @@ def geometry_constants(geo) -> np.ndarray:
     values[G_A2SQ], values[G_LSQ], values[G_DEN] = geo.a2**2, length**2, 2.0 * geo.a2 * length
     values[G_AXIS] = 16.0 * EPS * (abs(geo.a1) + abs(geo.a2) + length)
     values[G_REACH] = 1.0 + 64.0 * EPS
+    values[G_CPHI], values[G_SPHI] = math.cos(phi), math.sin(phi)
     return np.array(values, dtype=np.float64)
 
 
@@ -89,12 +92,26 @@ def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
 
     Args:
         pose: (7,) xyz [m] + quaternion (w, x, y, z) (normalised here as the rotation matrix does).
-        g: (15,) :func:`geometry_constants`.
+        g: (17,) :func:`geometry_constants`.
         shoulder, elbow: +1.0 or -1.0 (front / back; beta >= 0 / <= 0); wrist: 0 unflipped, 1 flipped.
         ref1, ref4: [rad] the free q1 (wrist centre on axis 1) and q4 (singular wrist).
         tol: |sin q5| band of the wrist singularity.
         out: (6,) [rad] out.
     """
+    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, out, False)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def branch_solve_trig(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig):
+    """:func:`branch_solve` and trig (6, 2) out: (cos, sin) of each joint of ``out``, from the closed form's own
+    quantities (no further sin or cos) to a few ulps, for a forward kinematics of the solution
+    (:func:`~nurbs_env.kernels.forward_kinematics.frames_trig`)."""
+    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, True)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_trig):
+    """:func:`branch_solve`, and with ``with_trig`` :func:`branch_solve_trig`'s trig."""
     w, x, y, z = pose[3], pose[4], pose[5], pose[6]
     s = 2.0 / (w * w + x * x + y * y + z * z)
     xx, yy, zz = s * x * x, s * y * y, s * z * z
@@ -119,7 +136,8 @@ def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
     reach = abs(cos_beta) <= g[G_REACH]
     beta = math.acos(min(max(cos_beta, -1.0), 1.0)) * elbow
     q3 = beta - g[G_PHI]
-    q2 = math.atan2(z, u) - math.atan2(length * math.sin(beta), g[G_A2] + length * math.cos(beta))
+    sb, cb = math.sin(beta), math.cos(beta)
+    q2 = math.atan2(z, u) - math.atan2(length * sb, g[G_A2] + length * cb)
     q23 = q2 + q3
     c23, s23 = math.cos(q23), math.sin(q23)
     m00, m01, m02, m10, m11, m12, m22 = _wrist_matrix(
@@ -127,16 +145,21 @@ def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
         ca0, sa0, c1, s1, shoulder, c23, s23, g[G_CA3], g[G_SA3])
     sin_q5 = math.hypot(m02, m12)
     r4 = _wrap(ref4)
-    if sin_q5 <= tol:
+    singular = sin_q5 <= tol
+    if singular:
         q4 = r4
-        sin_q5 = math.cos(r4) * m02 + math.sin(r4) * m12
+        c4, s4 = math.cos(r4), math.sin(r4)
+        sin_q5 = c4 * m02 + s4 * m12
     else:
         q4 = math.atan2(m12, m02)
+        c4, s4 = 0.0, 0.0
     q5 = math.atan2(sin_q5, m22)
     if m22 >= 0.0:
-        q6 = math.atan2(m10 - m01, m00 + m11) - q4
+        v0, v1 = m00 + m11, m10 - m01
+        q6 = math.atan2(v1, v0) - q4
     else:
-        q6 = q4 - math.atan2(-m10 - m01, m11 - m00)
+        v0, v1 = m11 - m00, -m10 - m01
+        q6 = q4 - math.atan2(v1, v0)
     out[0] = q1
     out[1] = _wrap(q2)
     out[2] = _wrap(q3)
@@ -144,6 +167,28 @@ def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
         out[3], out[4], out[5] = q4, q5, _wrap(q6)
     else:
         out[3], out[4], out[5] = _wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)
+    if with_trig:
+        # q1 = q1_front (+ pi behind); q3 = beta - phi; q2 = q23 - q3; q4: the angle of (m02, m12); q5: of
+        # (m22, sin q5); q6 = theta - q4 (m22 >= 0) or q4 - theta, theta the angle of (v0, v1); the wrist flip
+        # turns q4 and q6 by pi and negates q5
+        c3 = cb * g[G_CPHI] + sb * g[G_SPHI]
+        s3 = sb * g[G_CPHI] - cb * g[G_SPHI]
+        if not singular:
+            c4, s4 = m02 / sin_q5, m12 / sin_q5
+        h5 = math.sqrt(sin_q5 * sin_q5 + m22 * m22)
+        h6 = math.sqrt(v0 * v0 + v1 * v1)
+        ct, st = v0 / h6, v1 / h6
+        if m22 >= 0.0:
+            c6, s6 = ct * c4 + st * s4, st * c4 - ct * s4
+        else:
+            c6, s6 = c4 * ct + s4 * st, s4 * ct - c4 * st
+        flip = 1.0 if wrist == 0 else -1.0
+        trig[0, 0], trig[0, 1] = shoulder * c1, shoulder * s1
+        trig[1, 0], trig[1, 1] = c23 * c3 + s23 * s3, s23 * c3 - c23 * s3
+        trig[2, 0], trig[2, 1] = c3, s3
+        trig[3, 0], trig[3, 1] = flip * c4, flip * s4
+        trig[4, 0], trig[4, 1] = m22 / h5, flip * sin_q5 / h5
+        trig[5, 0], trig[5, 1] = flip * c6, flip * s6
     return reach
 
 
