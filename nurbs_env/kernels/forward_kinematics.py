@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from numba import njit
 
-__all__ = ["arm_constants", "flange_pose", "frames", "frames_trig", "jacobian"]
+__all__ = ["arm_constants", "flange_pose", "flange_pose_trig", "frames", "frames_trig", "jacobian"]
 
 
 def arm_constants(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -57,6 +57,34 @@ def frames_trig(rot, trans, trig, R, p):
     _base(R, p)
     for j in range(trig.shape[0]):
         _joint_frame(rot, trans, j, trig[j, 0], trig[j, 1], R, p)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def flange_pose_trig(rot, trans, flange, trig, out):
+    """out (4, 4): the flange pose (:func:`flange_pose` after :func:`frames_trig`, the same operations) of the joints
+    whose (cos, sin) are ``trig`` (dof, 2), the frames kept in registers (a third faster than through memory)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    p0, p1, p2 = 0.0, 0.0, 0.0
+    for j in range(trig.shape[0]):
+        t0, t1, t2 = trans[j, 0], trans[j, 1], trans[j, 2]
+        p0 = p0 + r00 * t0 + r01 * t1 + r02 * t2
+        p1 = p1 + r10 * t0 + r11 * t1 + r12 * t2
+        p2 = p2 + r20 * t0 + r21 * t1 + r22 * t2
+        f00, f01, f02 = rot[j, 0, 0], rot[j, 0, 1], rot[j, 0, 2]
+        f10, f11, f12 = rot[j, 1, 0], rot[j, 1, 1], rot[j, 1, 2]
+        f20, f21, f22 = rot[j, 2, 0], rot[j, 2, 1], rot[j, 2, 2]
+        a0, a1, a2 = r00 * f00 + r01 * f10 + r02 * f20, r00 * f01 + r01 * f11 + r02 * f21, r00 * f02 + r01 * f12 + r02 * f22
+        b0, b1, b2 = r10 * f00 + r11 * f10 + r12 * f20, r10 * f01 + r11 * f11 + r12 * f21, r10 * f02 + r11 * f12 + r12 * f22
+        e0, e1, e2 = r20 * f00 + r21 * f10 + r22 * f20, r20 * f01 + r21 * f11 + r22 * f21, r20 * f02 + r21 * f12 + r22 * f22
+        c, s = trig[j, 0], trig[j, 1]
+        r00, r01, r02 = c * a0 + s * a1, -s * a0 + c * a1, a2
+        r10, r11, r12 = c * b0 + s * b1, -s * b0 + c * b1, b2
+        r20, r21, r22 = c * e0 + s * e1, -s * e0 + c * e1, e2
+    for b in range(4):
+        out[0, b] = p0 * flange[3, b] + r00 * flange[0, b] + r01 * flange[1, b] + r02 * flange[2, b]
+        out[1, b] = p1 * flange[3, b] + r10 * flange[0, b] + r11 * flange[1, b] + r12 * flange[2, b]
+        out[2, b] = p2 * flange[3, b] + r20 * flange[0, b] + r21 * flange[1, b] + r22 * flange[2, b]
+    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)

@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit, prange
 
 from .curve_points import curve_pose
-from .forward_kinematics import flange_pose, frames, frames_trig
+from .forward_kinematics import flange_pose, flange_pose_trig, frames
 from .wrist_ik import G_SIZE, branch_solve_trig, quaternion_matrix, solve_pose
 
 __all__ = ["output_sizes", "scratch_sizes", "solve_on_curves", "track_paths"]
@@ -237,13 +237,17 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
     """lo, hi (6,) out: each joint's extremes along the continuous path (joint_path.continuous_extremes);
     vec (>= 4, 7), basis (3, degree + 1), solver (5, 6): work space."""
     pose, q_ref, sol, eq = vec[0], vec[1], vec[2], vec[3]
+    for j in range(6):  # the joints' highest and (negated) lowest values, in one pass
+        hi[j], lo[j] = -math.inf, -math.inf
+    for k in range(count):
+        for j in range(6):
+            hi[j] = max(hi[j], q[k, j])
+            lo[j] = max(lo[j], -q[k, j])
     for s in range(2):
         sign = 1.0 if s == 0 else -1.0
         for j in range(6):
             limit = limits[1, j] if s == 0 else -limits[0, j]
-            best = -math.inf
-            for k in range(count):
-                best = max(best, sign * q[k, j])
+            best = hi[j] if s == 0 else lo[j]
             gap = _remainder(limit - best, TWO_PI)
             top = best
             if min(gap, TWO_PI - gap) < margin:
@@ -487,6 +491,11 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     qk = vec[0, :dof]
     poses, ok_b, index, joints = sample_poses[b], passed[b], sample_index[b], at_samples[b]
     order, trig, strig = work[6], work[5], work[20]
+    # clear of the tolerances by far more than the two FKs' rounding: |p_t - p| <= pos_lim and, as
+    # |R_t - R|_F = 2 sqrt(2) sin(theta / 2), |R_t - R|_F <= rot_lim for theta <= 0.5 rot_tol - 1e-12
+    pos_lim = 0.5 * pos_tol - 1e-12
+    half = 0.5 * rot_tol - 1e-12
+    rot_lim = -1.0 if half < 0.0 else (math.inf if half >= math.pi else 2.0 * math.sqrt(2.0) * math.sin(0.5 * half))
     s = 0
     for k in range(c):
         if not sample_row[k]:
@@ -498,10 +507,10 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
         i = order[k]
         if branch >= 0 and not abs(trig[i, S5]) < tol:
             # the tracked joints are the closed form's (wrist flips and whole turns aside): its trigonometry
-            frames_trig(rot, trans, strig[i], R, p)
+            flange_pose_trig(rot, trans, flange, strig[i], T)
         else:  # a singular wrist resplit by the chain, or the nearest solution
             frames(rot, trans, qk, R, p)
-        flange_pose(R, p, flange, T)
+            flange_pose(R, p, flange, T)
         quaternion_matrix(poses[s, 3], poses[s, 4], poses[s, 5], poses[s, 6], Rt)
         pe = 0.0
         for a in range(3):
@@ -510,10 +519,7 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
         for a in range(3):
             for e in range(3):
                 fro += (Rt[a, e] - T[a, e]) ** 2
-        # |R_t - R|_F = 2 sqrt(2) sin(theta / 2)
-        angle = 2.0 * math.asin(min(math.sqrt(fro) / (2.0 * math.sqrt(2.0)), 1.0))
-        # clear of the tolerances by far more than the two FKs' rounding
-        ok_b[s] = math.sqrt(pe) <= 0.5 * pos_tol - 1e-12 and angle <= 0.5 * rot_tol - 1e-12
+        ok_b[s] = pos_lim >= 0.0 and pe <= pos_lim * pos_lim and rot_lim >= 0.0 and fro <= rot_lim * rot_lim
         s += 1
 
 

@@ -124,8 +124,8 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
     pz = -sa0 * pose[1] + ca0 * pose[2] - g[G_D1]
     rho = math.hypot(px, py)
     on_axis = rho <= g[G_AXIS]
-    r1 = _wrap(ref1)
     if on_axis:
+        r1 = _wrap(ref1)
         q1_front, c1, s1 = r1, math.cos(r1), math.sin(r1)
     else:
         q1_front, c1, s1 = math.atan2(py, px), px / rho, py / rho
@@ -144,9 +144,9 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
         1.0 - yy - zz, xy - wz, xz + wy, xy + wz, 1.0 - xx - zz, yz - wx, xz - wy, yz + wx, 1.0 - xx - yy,
         ca0, sa0, c1, s1, shoulder, c23, s23, g[G_CA3], g[G_SA3])
     sin_q5 = math.hypot(m02, m12)
-    r4 = _wrap(ref4)
     singular = sin_q5 <= tol
     if singular:
+        r4 = _wrap(ref4)
         q4 = r4
         c4, s4 = math.cos(r4), math.sin(r4)
         sin_q5 = c4 * m02 + s4 * m12
