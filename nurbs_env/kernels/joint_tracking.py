@@ -23,8 +23,21 @@ Speed: inside a path nothing allocates and no numba reference count is kept (the
 with ``_nrt=False`` and take their work arrays from :func:`_workspace`): numba's reference counts are atomic
 operations on the arrays' shared headers, which cost a third of the time on one thread and made the threads
 contend on the shared inputs. The rows and work arrays live in scratch buffers the caller keeps between calls
-(fresh memory cost page faults on every call). Each point's wrist trigonometry is computed once
-(:func:`_wrist_trig`) for the segments' tests. No ``fastmath``: the results do not change.
+(fresh memory cost page faults on every call), and so do the outputs, recycled once no result holds them
+(:func:`nurbs_env.joint_path.tabled_joint_path`): 8,400 page faults per call at B = 1,024 before. Each point's wrist
+trigonometry is computed once (:func:`_wrist_trig`) for the segments' tests. The FK test at the samples takes each
+joint's (cos, sin) from the closed form's own quantities (:func:`~nurbs_env.kernels.wrist_ik.branch_solve_trig`,
+a few ulps from libm's, which the test's 1e-12 margin covers) and keeps the frames in registers
+(:func:`~nurbs_env.kernels.forward_kinematics.flange_pose_trig`), except where the chain resplit a singular wrist
+or no branch is shared; it was a fifth of the time. No ``fastmath``: the results do not change (the rows, counts,
+joints and verdicts are bit for bit those of the kernel before these changes on the paper and random scenarios).
+
+Where the time goes (B = 1,024 paper-free, one thread, ~450 ns of CPU per refined point, 196 points per path):
+the closed form ~175 ns per point (11 libm calls: atan2 x 6, hypot x 2, acos, sin/cos x 2; the branch is shared on
+the paper and random scenarios, so :func:`~nurbs_env.kernels.wrist_ik.nearest_solve` does not run), the curve point
+~65 ns, the FK test ~60 ns (~120 ns per sample), the refinement's bookkeeping ~45 ns, the chain, the wrist
+trigonometry and the segments' tests ~20 ns each; the golden-section extremes run on 0 of 1,024 paper paths and on
+11 % of random-1's (one search of 42 solves each).
 """
 
 from __future__ import annotations
