@@ -23,8 +23,21 @@ Speed: inside a path nothing allocates and no numba reference count is kept (the
 with ``_nrt=False`` and take their work arrays from :func:`_workspace`): numba's reference counts are atomic
 operations on the arrays' shared headers, which cost a third of the time on one thread and made the threads
 contend on the shared inputs. The rows and work arrays live in scratch buffers the caller keeps between calls
-(fresh memory cost page faults on every call). Each point's wrist trigonometry is computed once
-(:func:`_wrist_trig`) for the segments' tests. No ``fastmath``: the results do not change.
+(fresh memory cost page faults on every call), and so do the outputs, recycled once no result holds them
+(:func:`nurbs_env.joint_path.tabled_joint_path`): 8,400 page faults per call at B = 1,024 before. Each point's wrist
+trigonometry is computed once (:func:`_wrist_trig`) for the segments' tests. The FK test at the samples takes each
+joint's (cos, sin) from the closed form's own quantities (:func:`~nurbs_env.kernels.wrist_ik.branch_solve_trig`,
+a few ulps from libm's, which the test's 1e-12 margin covers) and keeps the frames in registers
+(:func:`~nurbs_env.kernels.forward_kinematics.flange_pose_trig`), except where the chain resplit a singular wrist
+or no branch is shared; it was a fifth of the time. No ``fastmath``: the results do not change (the rows, counts,
+joints and verdicts are bit for bit those of the kernel before these changes on the paper and random scenarios).
+
+Where the time goes (B = 1,024 paper-free, one thread, ~450 ns of CPU per refined point, 196 points per path):
+the closed form ~175 ns per point (11 libm calls: atan2 x 6, hypot x 2, acos, sin/cos x 2; the branch is shared on
+the paper and random scenarios, so :func:`~nurbs_env.kernels.wrist_ik.nearest_solve` does not run), the curve point
+~65 ns, the FK test ~60 ns (~120 ns per sample), the refinement's bookkeeping ~45 ns, the chain, the wrist
+trigonometry and the segments' tests ~20 ns each; the golden-section extremes run on 0 of 1,024 paper paths and on
+11 % of random-1's (one search of 42 solves each).
 """
 
 from __future__ import annotations
@@ -35,10 +48,10 @@ import numpy as np
 from numba import njit, prange
 
 from .curve_points import curve_pose
-from .forward_kinematics import flange_pose, frames
-from .wrist_ik import quaternion_matrix, solve_pose
+from .forward_kinematics import flange_pose, flange_pose_trig, frames
+from .wrist_ik import G_SIZE, branch_solve_trig, quaternion_matrix, solve_pose
 
-__all__ = ["scratch_sizes", "solve_on_curves", "track_paths"]
+__all__ = ["output_sizes", "scratch_sizes", "solve_on_curves", "track_paths"]
 
 TWO_PI = 2.0 * math.pi
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
@@ -145,11 +158,18 @@ def _ambiguous(pu, praw, pside, trig, i0, i1, max_step, tol, min_du, p0, p1, eq)
     (p0, p1, eq (6,) scratch)."""
     _split_singular(praw, i0, trig, praw[i1, A], tol, p0)
     _split_singular(praw, i1, trig, praw[i1, A] if pside[i1] == DEPARTURE else praw[i0, A], tol, p1)
-    _nearest_equivalent(p0, p1, eq)
+    cost_same = 0.0  # _nearest_equivalent(p0, p1), each joint's differences computed once
+    cost_flip = 0.0
+    for j in range(6):
+        d, df = _differences(p0[j], p1[j], j)
+        eq[j], p1[j] = d, df
+        cost_same += abs(d)
+        cost_flip += abs(df)
+    flip = cost_flip < cost_same
     step = 0.0
     for j in range(6):
-        step = max(step, abs(eq[j] - p0[j]))
-    pole = pside[i0] == AUTO and pside[i1] == AUTO and _passes_pole(trig, i0, i1)
+        step = max(step, abs((p0[j] + (p1[j] if flip else eq[j])) - p0[j]))
+    pole = step <= max_step and pside[i0] == AUTO and pside[i1] == AUTO and _passes_pole(trig, i0, i1)
     return (step > max_step or pole) and (pu[i1] - pu[i0] > min_du), step
 
 
@@ -230,13 +250,17 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
     """lo, hi (6,) out: each joint's extremes along the continuous path (joint_path.continuous_extremes);
     vec (>= 4, 7), basis (3, degree + 1), solver (5, 6): work space."""
     pose, q_ref, sol, eq = vec[0], vec[1], vec[2], vec[3]
+    for j in range(6):  # the joints' highest and (negated) lowest values, in one pass
+        hi[j], lo[j] = -math.inf, -math.inf
+    for k in range(count):
+        for j in range(6):
+            hi[j] = max(hi[j], q[k, j])
+            lo[j] = max(lo[j], -q[k, j])
     for s in range(2):
         sign = 1.0 if s == 0 else -1.0
         for j in range(6):
             limit = limits[1, j] if s == 0 else -limits[0, j]
-            best = -math.inf
-            for k in range(count):
-                best = max(best, sign * q[k, j])
+            best = hi[j] if s == 0 else lo[j]
             gap = _remainder(limit - best, TWO_PI)
             top = best
             if min(gap, TWO_PI - gap) < margin:
@@ -284,7 +308,7 @@ def scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks):
     """(floats, ints): the lengths of the scratch buffers :func:`track_paths` takes for B = ``Bn`` rows of ``cap``
     points on ``tasks`` threads (the rows before padding, and one :func:`_workspace` per task)."""
     depth = (max_rounds + 1) * (MAX_PIECES + 1) + 1
-    floats = cap * 20 + depth + 56 + 3 * (degree + 1) + 30 + 18 + 12 * (dof + 1) + 16 + 9 + 28
+    floats = cap * 32 + depth + 56 + 3 * (degree + 1) + 30 + 18 + 12 * (dof + 1) + 16 + 9 + 28
     ints = cap * 6 + depth * 4
     return Bn * cap * (4 + dof) + tasks * floats, Bn * cap + tasks * ints
 
@@ -329,6 +353,8 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
     o += 9
     vec2 = f[o:o + 28].reshape((4, 7))
     o += 28
+    strig = f[o:o + cap * 12].reshape((cap, 6, 2))
+    o += cap * 12
     n = 0
     pside = i[n:n + cap]
     n += cap
@@ -345,16 +371,22 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
     sample_row = i[n:n + cap]
     n += cap
     work = (pu, praw, px, pside, psample, trig, order, split, st_int, st_step, st_flag, vec, basis, solver, chain_vec,
-            R, p, T, Rt, vec2)
+            R, p, T, Rt, vec2, strig)
     return work, side_row, sample_row, fat + o, iat + n
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 def _new_point(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i,
-               side, pose, basis, q_ref, q, solver):
+               side, pose, basis, q_ref, q, solver, strig, with_trig):
     """Point i of a row: the closed form at u, its position, side and wrist trigonometry (q_ref, q (6,), solver
-    (5, 6): work)."""
-    _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, q, solver)
+    (5, 6): work); with ``with_trig`` (a branch >= 0 only) also strig[i] (6, 2), each joint's (cos, sin)."""
+    if with_trig:
+        curve_pose(cp, w, knots, degree, u, pose, basis)
+        _reference(u, u_via, via_joints, q_ref)
+        branch_solve_trig(pose, g, -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0, branch % 2,
+                          q_ref[0], q_ref[3], tol, q, strig[i])
+    else:
+        _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, q, solver)
     for j in range(6):
         praw[i, j] = q[j]
     pu[i] = u
@@ -370,13 +402,14 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     (work: :func:`_workspace`)."""
     pu, praw, px, pside, psample, trig, order, split = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
     st_int, st_step, st_flag, vec, basis, solver, chain_vec = work[8], work[9], work[10], work[11], work[12], work[13], work[14]
+    strig = work[20]
     n0 = grid_u.shape[0]
     pose = vec[7]
     q_ref, q, p0, p1, eq = vec[0, :6], vec[1, :6], vec[2, :6], vec[3, :6], vec[4, :6]
     s = 0
     for i in range(n0):
         _new_point(cp, w, knots, degree, grid_u[i], u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
-                   trig, i, grid_side[i], pose, basis, q_ref, q, solver)
+                   trig, i, grid_side[i], pose, basis, q_ref, q, solver, strig, grid_sample[i] and branch >= 0)
         psample[i] = 1 if grid_sample[i] else 0
         if grid_sample[i]:
             for j in range(7):
@@ -406,7 +439,7 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
             for j in range(pieces):
                 um = u0 + (u1 - u0) * ((j + 1.0) / (pieces + 1.0))
                 _new_point(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
-                           trig, P + j, AUTO, pose, basis, q_ref, q, solver)
+                           trig, P + j, AUTO, pose, basis, q_ref, q, solver, strig, False)
                 psample[P + j] = 0
             first = P
             P += pieces
@@ -470,6 +503,12 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     max_jump[b] = jump
     qk = vec[0, :dof]
     poses, ok_b, index, joints = sample_poses[b], passed[b], sample_index[b], at_samples[b]
+    order, trig, strig = work[6], work[5], work[20]
+    # clear of the tolerances by far more than the two FKs' rounding: |p_t - p| <= pos_lim and, as
+    # |R_t - R|_F = 2 sqrt(2) sin(theta / 2), |R_t - R|_F <= rot_lim for theta <= 0.5 rot_tol - 1e-12
+    pos_lim = 0.5 * pos_tol - 1e-12
+    half = 0.5 * rot_tol - 1e-12
+    rot_lim = -1.0 if half < 0.0 else (math.inf if half >= math.pi else 2.0 * math.sqrt(2.0) * math.sin(0.5 * half))
     s = 0
     for k in range(c):
         if not sample_row[k]:
@@ -478,8 +517,13 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
         for j in range(dof):
             qk[j] = q[k, j]
             joints[s, j] = q[k, j]
-        frames(rot, trans, qk, R, p)
-        flange_pose(R, p, flange, T)
+        i = order[k]
+        if branch >= 0 and not abs(trig[i, S5]) < tol:
+            # the tracked joints are the closed form's (wrist flips and whole turns aside): its trigonometry
+            flange_pose_trig(rot, trans, flange, strig[i], T)
+        else:  # a singular wrist resplit by the chain, or the nearest solution
+            frames(rot, trans, qk, R, p)
+            flange_pose(R, p, flange, T)
         quaternion_matrix(poses[s, 3], poses[s, 4], poses[s, 5], poses[s, 6], Rt)
         pe = 0.0
         for a in range(3):
@@ -488,27 +532,50 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
         for a in range(3):
             for e in range(3):
                 fro += (Rt[a, e] - T[a, e]) ** 2
-        # |R_t - R|_F = 2 sqrt(2) sin(theta / 2)
-        angle = 2.0 * math.asin(min(math.sqrt(fro) / (2.0 * math.sqrt(2.0)), 1.0))
-        # clear of the tolerances by far more than the two FKs' rounding
-        ok_b[s] = math.sqrt(pe) <= 0.5 * pos_tol - 1e-12 and angle <= 0.5 * rot_tol - 1e-12
+        ok_b[s] = pos_lim >= 0.0 and pe <= pos_lim * pos_lim and rot_lim >= 0.0 and fro <= rot_lim * rot_lim
         s += 1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _outputs(Bn, grid_sample, dof):
-    """The per-path and per-sample output arrays of :func:`track_paths`."""
-    n = 0
-    for i in range(grid_sample.shape[0]):
-        n += 1 if grid_sample[i] else 0
-    return (np.empty(Bn, dtype=np.int64), np.empty((Bn, n), dtype=np.int64), np.empty(Bn, dtype=np.bool_),
-            np.empty(Bn), np.empty((Bn, n, 7)), np.zeros((Bn, n), dtype=np.bool_), np.empty((Bn, n, dof)))
+def output_sizes(Bn, n, cap, dof):
+    """(floats, ints, bools): the lengths of the output buffers :func:`track_paths` takes for B = ``Bn`` rows of at
+    most ``cap`` points and n samples."""
+    return Bn * (1 + n * (7 + dof) + cap * (4 + dof)), Bn * (1 + n), Bn * (1 + n + cap)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _outputs(out_f, out_i, out_b, Bn, n, dof):
+    """The per-path and per-sample outputs of :func:`track_paths`, views of the output buffers (the rows follow
+    them, :func:`_rows_out`)."""
+    max_jump = out_f[:Bn]
+    sample_poses = out_f[Bn:Bn * (1 + 7 * n)].reshape((Bn, n, 7))
+    at_samples = out_f[Bn * (1 + 7 * n):Bn * (1 + (7 + dof) * n)].reshape((Bn, n, dof))
+    count = out_i[:Bn]
+    sample_index = out_i[Bn:Bn * (1 + n)].reshape((Bn, n))
+    within = out_b[:Bn]
+    passed = out_b[Bn:Bn * (1 + n)].reshape((Bn, n))
+    return count, sample_index, within, max_jump, sample_poses, passed, at_samples
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_out(out_f, out_b, Bn, n, dof, width):
+    """The rows' outputs of :func:`track_paths` cut to ``width`` points, views of the output buffers after
+    :func:`_outputs`: u (B, width), q (B, width, dof), x (B, width, 3), self_motion (B, width - 1)."""
+    o = Bn * (1 + (7 + dof) * n)
+    u = out_f[o:o + Bn * width].reshape((Bn, width))
+    o += Bn * width
+    q = out_f[o:o + Bn * width * dof].reshape((Bn, width, dof))
+    o += Bn * width * dof
+    x = out_f[o:o + Bn * width * 3].reshape((Bn, width, 3))
+    o = Bn * (1 + n)
+    sm = out_b[o:o + Bn * max(width - 1, 0)].reshape((Bn, max(width - 1, 0)))
+    return u, q, x, sm
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_count, u_via, via_joints, g, branch,
                 limits, tol, max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans,
-                flange, pos_tol, rot_tol, cap, scenario, tasks, fbuf, ibuf):
+                flange, pos_tol, rot_tol, cap, scenario, tasks, fbuf, ibuf, out_f, out_i, out_b):
     """The refined joint paths of B curves, rows cut to the longest (at most ``cap`` points), each on its own
     scenario.
 
@@ -521,7 +588,7 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
             (:class:`~nurbs_env.joint_path.TrackingGrid`), row s valid up to ``grid_count[s]`` (S,) int64;
             every scenario has the same number n of samples.
         u_via: (S, K), via_joints: (S, K, 6) [rad]: the references of the closed form's free angles.
-        g: (15,) closed-form geometry; branch: (S,) int64 0..7 or -1 (nearest within ``limits`` (2, 6) [rad]).
+        g: (17,) closed-form geometry (:func:`~nurbs_env.kernels.wrist_ik.geometry_constants`); branch: (S,) int64 0..7 or -1 (nearest within ``limits`` (2, 6) [rad]).
         tol: the singular band; max_step [rad], max_rounds, min_du: the refinement's bounds.
         margin, golden_iterations: of the continuous extremes; self_motion_tol [rad].
         rot, trans, flange: the arm (:func:`~nurbs_env.kernels.forward_kinematics.arm_constants`).
@@ -529,6 +596,8 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
         cap: points per row at most. scenario: (B,) int64 the table row of each path.
         tasks: shares of the batch (one per thread); fbuf (float64), ibuf (int64): 1-D scratch buffers at least
             :func:`scratch_sizes` long (kept by the caller from call to call: fresh memory costs page faults).
+        out_f (float64), out_i (int64), out_b (bool): 1-D output buffers at least :func:`output_sizes` long; the
+            outputs are views of them (a caller may recycle them once it holds no view of an earlier call's).
 
     Returns:
         U (B, W), Q (B, W, 6) wrapped into the ranges, X (B, W, 3), self_motion (B, W - 1) bool, each row padded
@@ -540,11 +609,19 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
     """
     Bn = cps.shape[0]
     dof = rot.shape[0]
-    count, sample_index, within, max_jump, sample_poses, passed, at_samples = _outputs(
-        Bn, grid_sample[0, : grid_count[0]], dof)
+    n = 0
+    for i in range(grid_count[0]):
+        n += 1 if grid_sample[0, i] else 0
     f_rows, i_rows = scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks)
     if fbuf.shape[0] < f_rows or ibuf.shape[0] < i_rows:
         raise ValueError("track_paths: scratch buffers shorter than scratch_sizes()")
+    if g.shape[0] != G_SIZE:
+        raise ValueError("track_paths: g must be wrist_ik.geometry_constants()")
+    f_out, i_out, b_out = output_sizes(Bn, n, cap, dof)
+    if out_f.shape[0] < f_out or out_i.shape[0] < i_out or out_b.shape[0] < b_out:
+        raise ValueError("track_paths: output buffers shorter than output_sizes()")
+    count, sample_index, within, max_jump, sample_poses, passed, at_samples = _outputs(out_f, out_i, out_b, Bn, n, dof)
+    passed[:] = False
     U = fbuf[:Bn * cap].reshape((Bn, cap))
     Q = fbuf[Bn * cap:Bn * cap * (1 + dof)].reshape((Bn, cap, dof))
     X = fbuf[Bn * cap * (1 + dof):Bn * cap * (4 + dof)].reshape((Bn, cap, 3))
@@ -564,19 +641,16 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
     width = 1
     for b in range(Bn):
         width = max(width, count[b])
-    u, q, x, sm = _padded(U, Q, X, SM, count, width)
+    u, q, x, sm = _rows_out(out_f, out_b, Bn, n, dof, width)
+    _padded(U, Q, X, SM, count, u, q, x, sm)
     return u, q, x, sm, count, sample_index, within, max_jump, sample_poses, passed, at_samples
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _padded(U, Q, X, SM, count, width):
-    """The rows cut to ``width`` points, each padded with its last point: U (B, width), Q (B, width, dof),
-    X (B, width, 3), self_motion (B, width - 1)."""
-    Bn, dof = U.shape[0], Q.shape[2]
-    u = np.empty((Bn, width))
-    q = np.empty((Bn, width, dof))
-    x = np.empty((Bn, width, 3))
-    sm = np.zeros((Bn, max(width - 1, 0)), dtype=np.bool_)
+def _padded(U, Q, X, SM, count, u, q, x, sm):
+    """u (B, width), q (B, width, dof), x (B, width, 3), sm (B, width - 1) out: the rows U, Q, X, SM cut to ``width``
+    points, each padded with its last point."""
+    Bn, dof, width = U.shape[0], Q.shape[2], u.shape[1]
     for b in prange(Bn):
         c = max(count[b], 1)  # (a row past the capacity: any values, the caller runs again)
         for k in range(width):
@@ -586,9 +660,8 @@ def _padded(U, Q, X, SM, count, width):
                 q[b, k, j] = Q[b, src, j]
             for j in range(3):
                 x[b, k, j] = X[b, src, j]
-            if k < c - 1:
-                sm[b, k] = SM[b, k] != 0
-    return u, q, x, sm
+            if k < width - 1:
+                sm[b, k] = k < c - 1 and SM[b, k] != 0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
