@@ -25,7 +25,8 @@ import numpy as np
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
-__all__ = ["dynamics_constants", "inverse_dynamics", "pair_bound", "pair_enumeration", "spline_second", "topp_paths"]
+__all__ = ["dynamics_constants", "inverse_dynamics", "pair_at_least", "pair_bound", "pair_enumeration", "spline_second",
+           "topp_paths"]
 
 #: The smallest normal float64 (torch.finfo(float64).tiny: the torch code's floor on |q'|).
 TINY = 2.2250738585072014e-308
@@ -397,19 +398,42 @@ def pair_bound(k, hi, lo):
     return pair
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _stage_bounds(k, hi, lo, two_d):
-    """(pair, brake) of one stage from its rows u in [lo_r - k_r x, hi_r - k_r x]: :func:`pair_bound`, and the
-    largest x from which x' >= 0 is still reachable, min over rows with 2 delta k - 1 > 0 of max(2 delta hi, 0) /
-    (2 delta k - 1)."""
-    R = k.shape[0]
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _brake(k, hi, two_d):
+    """The largest x from which x' >= 0 is still reachable in a stage with rows u in [lo_r - k_r x, hi_r - k_r x]:
+    min over rows with 2 delta k - 1 > 0 of max(2 delta hi, 0) / (2 delta k - 1)."""
     brake = np.inf
-    for r in range(R):
+    for r in range(k.shape[0]):
         slow = two_d * k[r] - 1.0
         if slow > 0:
             top = two_d * hi[r]
             brake = _minimum(brake, (top if top > 0 else 0.0) / slow)
-    return pair_bound(k, hi, lo), brake
+    return brake
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def pair_at_least(k, hi, lo, c):
+    """Whether :func:`pair_bound` (k, hi, lo), as computed, is >= c (c not NaN); False where it cannot tell.
+
+    True when c <= 0 (the bound is >= 0 where no k is NaN), or when the rows' intervals at x = c still meet with a
+    margin above the round-off of the pairs' quotients: U(c) - L(c) > 1e-12 max_r (|hi_r|, |lo_r|) + |k_r c|
+    (every pair then has hi_p - lo_q - (k_p - k_q) c > 4 eps (|gap| + |dk c|), so each rounded quotient is >= c).
+    NaN or inf rows give False.
+    """
+    for r in range(k.shape[0]):
+        if k[r] != k[r]:
+            return False
+    if c <= 0:
+        return True
+    un = np.inf
+    ln = -np.inf
+    scale = 0.0
+    for r in range(k.shape[0]):
+        kc = k[r] * c
+        un = _minimum(un, hi[r] - kc)
+        ln = _maximum(ln, lo[r] - kc)
+        scale = _maximum(scale, _maximum(abs(hi[r]), abs(lo[r])) + abs(kc))
+    return un - ln > 1e-12 * scale
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -469,13 +493,17 @@ def _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MDD, kk, hh, ll):
-    """The data of stage i (grid points i, i + 1): per row r its backward line (gain, offset: L[i, 0:2, r]) and its
-    greedy line (top, slope: L[i, 2:4, r]), the bound min(pair, brake) on x at its start, and the spline at its
+def _stage(knots, coef, s, i, n, torque, amax, tmax, D, DD, T, L, K, brake, known, MQ, MD, MDD):
+    """The data of the stage from point i to point n (pool indices): per row r its backward line (gain, offset: L[i, 0:2, r]), its
+    greedy line (top, slope: L[i, 2:4, r]) and the row itself (k, hi, lo: K[i, 0:3, r]; its pair bound is found
+    when the backward pass needs it: ``known[i]`` False), the brake bound on x at its start, and the spline at its
     midpoint (for the excess)."""
     dof = coef.shape[2]
     R = L.shape[2]
-    delta = s[i + 1] - s[i]
+    kk = K[i, 0]
+    hh = K[i, 1]
+    ll = K[i, 2]
+    delta = s[n] - s[i]
     two_d = 2 * delta
     for kind in range(R // dof):  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
         for j in range(dof):
@@ -483,14 +511,14 @@ def _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MD
                 a = D[i, 0, j]
                 b = DD[i, 0, j]
             elif kind == 1:
-                a = D[i + 1, 1, j] + 2 * delta * DD[i + 1, 1, j]
-                b = DD[i + 1, 1, j]
+                a = D[n, 1, j] + 2 * delta * DD[n, 1, j]
+                b = DD[n, 1, j]
             elif kind == 2:
                 a = T[i, 0, j]
                 b = T[i, 1, j]
             else:
-                a = T[i + 1, 3, j] + 2 * delta * T[i + 1, 4, j]
-                b = T[i + 1, 4, j]
+                a = T[n, 3, j] + 2 * delta * T[n, 4, j]
+                b = T[n, 4, j]
             if abs(a) < TINY_ROW:
                 a = -TINY_ROW if a < 0 else TINY_ROW
             r = kind * dof + j
@@ -500,7 +528,7 @@ def _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MD
                 hh[r] = rho
                 ll[r] = -rho
             else:
-                o = (-(T[i, 2, j] if kind == 2 else T[i + 1, 5, j])) / a
+                o = (-(T[i, 2, j] if kind == 2 else T[n, 5, j])) / a
                 rho = tmax[j] / abs(a)
                 hh[r] = o + rho
                 ll[r] = o - rho
@@ -516,10 +544,10 @@ def _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MD
             L[i, 1, r] = np.inf
         L[i, 2, r] = two_d * hh[r]
         L[i, 3, r] = -two_d * k + 1.0
-    pair, brake = _stage_bounds(kk, hh, ll, two_d)
-    bound[i] = _minimum(pair, brake)
+    brake[i] = _brake(kk, hh, two_d)
+    known[i] = False
     if delta > 0:
-        _evaluate(knots, coef, 0.5 * (s[i + 1] + s[i]), True, MQ, MD, MDD, i, 0)
+        _evaluate(knots, coef, 0.5 * (s[n] + s[i]), True, MQ, MD, MDD, i, 0)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -545,32 +573,47 @@ def _line_min(L, i, slope, offset, v):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _passes(s, stop, vel, L, bound, feasible):
-    """Backward pass of controllable sets, forward greedy pass, s'' and times on the grid: x (G,), s'' (G-1,),
-    times (G,) (the torch ``_solve`` after its rows)."""
-    G = s.shape[0]
-    R = L.shape[2]
-    xmax = np.empty(G)
-    xmax[G - 1] = 0.0 if stop[G - 1] else min(vel[G - 1], 0.0)
+def _passes(s, stop, ids, G, vel, L, K, brake, pair, known, feasible, xmax, x, sdd, times):
+    """Backward pass of controllable sets, forward greedy pass, s'' and times on the grid of the G points ids[:G]
+    (point and stage data by pool index, the stage of a point the one leaving it): into x (G,), s'' (G-1,) and
+    times (G,) (the torch ``_solve`` after its rows).
+
+    A stage's pair bound (:func:`pair_bound`, into ``pair[p]``, ``known[p]``) is computed only where it could
+    change x: the backward step takes min(best, min(vel, min(pair, brake))), which is the same with the pair bound
+    replaced by inf wherever it is >= min(best, vel, brake) (:func:`pair_at_least`)."""
+    last = ids[G - 1]
+    xmax[G - 1] = 0.0 if stop[last] else min(vel[last], 0.0)
     for i in range(G - 2, -1, -1):
+        p = ids[i]
         nxt = xmax[i + 1]
-        best = _line_min(L, i, 0, 1, nxt)
-        xh = 0.0 if stop[i] else _minimum(vel[i], bound[i])
+        best = _line_min(L, p, 0, 1, nxt)
+        if stop[p]:
+            xh = 0.0
+        else:
+            if known[p]:
+                pb = pair[p]
+            else:
+                c = min(best, min(vel[p], brake[p]))
+                if best == best and vel[p] == vel[p] and brake[p] == brake[p] and pair_at_least(K[p, 0], K[p, 1],
+                                                                                                 K[p, 2], c):
+                    pb = np.inf
+                else:
+                    pb = pair_bound(K[p, 0], K[p, 1], K[p, 2])
+                    pair[p] = pb
+                    known[p] = True
+            xh = _minimum(vel[p], _minimum(pb, brake[p]))
         xmax[i] = _minimum(best, _fma(0.0, nxt, xh))
-    x = np.empty(G)
     x[0] = 0.0
     for i in range(G - 1):
         cur = x[i]
-        best = _line_min(L, i, 3, 2, cur)
+        best = _line_min(L, ids[i], 3, 2, cur)
         x[i + 1] = _minimum(best, _fma(0.0, cur, xmax[i + 1]))
     for i in range(G):
         if x[i] < 0:
             x[i] = 0.0
-    sdd = np.empty(G - 1)
-    times = np.empty(G)
     times[0] = 0.0
     for i in range(G - 1):
-        delta = s[i + 1] - s[i]
+        delta = s[ids[i + 1]] - s[ids[i]]
         if delta > 0:
             sdd[i] = (x[i + 1] - x[i]) / (2 * delta)
             dt = 2 * delta / (math.sqrt(x[i + 1]) + math.sqrt(x[i]))
@@ -581,22 +624,23 @@ def _passes(s, stop, vel, L, bound, feasible):
             dt = np.inf
         times[i + 1] = times[i] + dt
     if not feasible:
-        x[:] = 0.0
-        sdd[:] = 0.0
-    return x, sdd, times
+        x[:G] = 0.0
+        sdd[:G - 1] = 0.0
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, excess):
-    """The largest relative excess of a limit inside each stage (G-1,) (the torch ``_excess``), 0 on stages of
-    zero length."""
+def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, excess):
+    """The largest relative excess of a limit inside each stage of the grid ids[:G] (G-1,) (the torch ``_excess``),
+    0 on stages of zero length."""
     rot, trans, mass, com, inertia, gravity = dyn
     dof = D.shape[2]
     v3 = np.empty((3, dof))
     a3 = np.empty((3, dof))
     t3 = np.empty((3, dof))
-    for i in range(s.shape[0] - 1):
-        if not s[i + 1] > s[i]:
+    for i in range(G - 1):
+        p = ids[i]
+        n = ids[i + 1]
+        if not s[n] > s[p]:
             excess[i] = 0.0
             continue
         a = sdd[i]
@@ -607,16 +651,16 @@ def _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, exc
         rm = math.sqrt(xm)
         r1 = math.sqrt(x1)
         for j in range(dof):
-            v3[0, j] = D[i, 0, j] * r0
-            v3[1, j] = MD[i, 0, j] * rm
-            v3[2, j] = D[i + 1, 1, j] * r1
-            a3[0, j] = D[i, 0, j] * a + DD[i, 0, j] * x0
-            a3[1, j] = MD[i, 0, j] * a + MDD[i, 0, j] * xm
-            a3[2, j] = D[i + 1, 1, j] * a + DD[i + 1, 1, j] * x1
+            v3[0, j] = D[p, 0, j] * r0
+            v3[1, j] = MD[p, 0, j] * rm
+            v3[2, j] = D[n, 1, j] * r1
+            a3[0, j] = D[p, 0, j] * a + DD[p, 0, j] * x0
+            a3[1, j] = MD[p, 0, j] * a + MDD[p, 0, j] * xm
+            a3[2, j] = D[n, 1, j] * a + DD[n, 1, j] * x1
         if torque:
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[i, 0], v3[0], a3[0], True, t3[0])
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, MQ[i, 0], v3[1], a3[1], True, t3[1])
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[i + 1, 1], v3[2], a3[2], True, t3[2])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[p, 0], v3[0], a3[0], True, t3[0])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, MQ[p, 0], v3[1], a3[1], True, t3[1])
+            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[n, 1], v3[2], a3[2], True, t3[2])
         worst = -np.inf
         for j in range(dof):
             ratio = _maximum(_peak(v3[0, j], v3[1, j], v3[2, j]) / vmax[j], _peak(a3[0, j], a3[1, j], a3[2, j]) / amax[j])
@@ -626,114 +670,136 @@ def _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, exc
         excess[i] = worst - 1.0
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _copy_row(src, i, dst, g):
-    """dst[g] = src[i] for 3-D arrays, element by element (numba's sub-array assignment is a generic copy)."""
-    for a in range(src.shape[1]):
-        for c in range(src.shape[2]):
-            dst[g, a, c] = src[i, a, c]
+@njit(cache=True, nogil=True)
+def _work(C, nt, dof, R):
+    """The work arrays of one path's grid, for up to C points, reused by the paths of a chunk. Per point (pool
+    index p, in the order the points were made; the stage of a point is the one leaving it): s, stop (C,),
+    Q, D, DD (C, 2, dof), T (C, nt, dof), vel (C,), L (C, 4, R), K (C, 3, R), brake, pair (C,), known (C,) bool,
+    MQ, MD, MDD (C, 1, dof). Per grid index (the grid's points in s order): ids, ids2 (C,) int64, xmax, x, sdd,
+    times, excess (C,), split (C,) int64."""
+    return (np.empty(C), np.zeros(C, dtype=np.bool_), np.empty((C, 2, dof)), np.empty((C, 2, dof)),
+            np.empty((C, 2, dof)), np.empty((C, nt, dof)), np.empty(C), np.empty((C, 4, R)), np.empty((C, 3, R)),
+            np.empty(C), np.empty(C), np.zeros(C, dtype=np.bool_), np.empty((C, 1, dof)), np.empty((C, 1, dof)),
+            np.empty((C, 1, dof)), np.empty(C, dtype=np.int64), np.empty(C, dtype=np.int64), np.empty(C), np.empty(C),
+            np.empty(C), np.empty(C), np.empty(C), np.empty(C, dtype=np.int64))
 
 
 @njit(cache=True, nogil=True)
-def _grid_buffers(G, nt, dof, R):
-    """Per-point (G) and per-stage (G - 1) work arrays of a grid of G points: Q, D, DD (G, 2, dof), T (G, nt, dof),
-    vel (G,), L (G - 1, 4, R), bound (G - 1,), MQ, MD, MDD (G - 1, 1, dof)."""
-    return (np.empty((G, 2, dof)), np.empty((G, 2, dof)), np.empty((G, 2, dof)), np.empty((G, nt, dof)), np.empty(G),
-            np.empty((G - 1, 4, R)), np.empty(G - 1), np.empty((G - 1, 1, dof)), np.empty((G - 1, 1, dof)),
-            np.empty((G - 1, 1, dof)))
+def _grown(work, C, used):
+    """``work`` with room for C points, its first ``used`` points kept."""
+    new = _work(C, work[5].shape[1], work[2].shape[2], work[7].shape[2])
+    new[0][:used] = work[0][:used]
+    new[1][:used] = work[1][:used]
+    new[2][:used] = work[2][:used]
+    new[3][:used] = work[3][:used]
+    new[4][:used] = work[4][:used]
+    new[5][:used] = work[5][:used]
+    new[6][:used] = work[6][:used]
+    new[7][:used] = work[7][:used]
+    new[8][:used] = work[8][:used]
+    new[9][:used] = work[9][:used]
+    new[10][:used] = work[10][:used]
+    new[11][:used] = work[11][:used]
+    new[12][:used] = work[12][:used]
+    new[13][:used] = work[13][:used]
+    new[14][:used] = work[14][:used]
+    return new
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, tolerance, refinements, max_split,
-              second, new):
-    """TOPP-RA of one path: grid s, x, s'', times, feasible. Point and stage data are kept across the refinement
-    rounds (a stage that is not split has the same rows); ``new`` gets the points each round added."""
+              second, new, work):
+    """TOPP-RA of one path into ``work`` (:func:`_work`, grown when the grid outgrows it): returns (work, G,
+    feasible), the grid being s[ids[:G]] with x, s'', times in x[:G], sdd[:G - 1], times[:G]. Point and stage data
+    are kept across the refinement rounds (a stage that is not split has the same rows): each round computes the
+    inserted points and the stages next to them only; ``new`` gets the points each round added."""
     m, dof = joints.shape
     R = 4 * dof if torque else 2 * dof
     nt = 6 if torque else 1
     spline_second(knots, joints, stops, second)
     coef = _coefficients(knots, joints, second)
-    s, stop, nb = _initial_grid(knots, stops, fractions)
+    s0, stop0, nb = _initial_grid(knots, stops, fractions)
     new[0] = nb + 1
     for r in range(1, new.shape[0]):
         new[r] = 0
-    kk = np.empty(R)
-    hh = np.empty(R)
-    ll = np.empty(R)
-    G = s.shape[0]
-    Q, D, DD, T, vel, L, bound, MQ, MD, MDD = _grid_buffers(G, nt, dof, R)
+    G = s0.shape[0]
+    if G > work[0].shape[0]:
+        work = _grown(work, G + G // 2, 0)
+    s, stop, Q, D, DD, T, vel, L, K, brake, pair, known, MQ, MD, MDD, ids, ids2, xmax, x, sdd, times, excess, split = work
     feasible = True
     for g in range(G):
+        s[g] = s0[g]
+        stop[g] = stop0[g]
+        ids[g] = g
         if not _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
             feasible = False
     for i in range(G - 1):
-        _stage(knots, coef, s, i, torque, amax, tmax, D, DD, T, L, bound, MQ, MD, MDD, kk, hh, ll)
+        _stage(knots, coef, s, i, i + 1, torque, amax, tmax, D, DD, T, L, K, brake, known, MQ, MD, MDD)
     rnd = 0
+    flipped = False  # ids is work[16]
     while True:
-        x, sdd, times = _passes(s, stop, vel, L, bound, feasible)
+        _passes(s, stop, ids, G, vel, L, K, brake, pair, known, feasible, xmax, x, sdd, times)
         if rnd == refinements or not feasible:
             break
-        excess = np.empty(G - 1)
-        _excess(s, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, excess)
+        _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, excess)
         worst = -np.inf
         for i in range(G - 1):
             worst = _maximum(worst, excess[i])
         if not worst > tolerance:
             break
-        split = np.ones(G - 1, dtype=np.int64)
         extra = 0
         for i in range(G - 1):
+            split[i] = 1
             if excess[i] > tolerance / 2:
                 split[i] = min(math.ceil(math.sqrt(excess[i] / (tolerance / 4))), max_split)
                 extra += split[i] - 1
-        # the refined grid; old points and unsplit stages keep their data
         G2 = G + extra
-        s2 = np.empty(G2)
-        stop2 = np.zeros(G2, dtype=np.bool_)
-        Q2, D2, DD2, T2, vel2, L2, bound2, MQ2, MD2, MDD2 = _grid_buffers(G2, nt, dof, R)
-        old = np.empty(G2, dtype=np.int64)  # the old index of each new point, -1 for an inserted one
+        if G2 > s.shape[0]:
+            work = _grown(work, G2 + G2 // 2, G)
+            work[15][:G] = ids[:G]
+            work[22][:G - 1] = split[:G - 1]
+            s, stop, Q, D, DD, T, vel, L, K, brake, pair, known, MQ, MD, MDD, ids, ids2, xmax, x, sdd, times, excess, \
+                split = work
+            flipped = False
+        # the refined grid: the inserted points go to the end of the pools (indices G .. G2 - 1)
         g = 0
+        made = G
         for i in range(G):
-            s2[g] = s[i]
-            stop2[g] = stop[i]
-            old[g] = i
-            _copy_row(Q, i, Q2, g)
-            _copy_row(D, i, D2, g)
-            _copy_row(DD, i, DD2, g)
-            _copy_row(T, i, T2, g)
-            vel2[g] = vel[i]
-            if i < G - 1 and split[i] == 1:
-                _copy_row(L, i, L2, g)
-                bound2[g] = bound[i]
-                _copy_row(MQ, i, MQ2, g)
-                _copy_row(MD, i, MD2, g)
-                _copy_row(MDD, i, MDD2, g)
+            ids2[g] = ids[i]
             g += 1
-            if i < G - 1:
+            if i < G - 1 and split[i] > 1:
                 n = split[i]
+                a = s[ids[i]]
+                b = s[ids[i + 1]]
                 for rank in range(1, n):
-                    s2[g] = s[i] + (s[i + 1] - s[i]) * rank / n
-                    old[g] = -1
+                    s[made] = a + (b - a) * rank / n
+                    stop[made] = False
+                    ids2[g] = made
                     g += 1
-        for g in range(G2):
-            if old[g] < 0:
-                if not _point(knots, coef, s2, stop2, g, torque, dyn, tmax, vmax, Q2, D2, DD2, T2, vel2):
-                    feasible = False
-        for g in range(G2 - 1):
-            if old[g] < 0 or old[g + 1] < 0:
-                _stage(knots, coef, s2, g, torque, amax, tmax, D2, DD2, T2, L2, bound2, MQ2, MD2, MDD2, kk, hh, ll)
-        s, stop, Q, D, DD, T, vel, L, bound, MQ, MD, MDD = s2, stop2, Q2, D2, DD2, T2, vel2, L2, bound2, MQ2, MD2, MDD2
+                    made += 1
+        for p in range(G, G2):
+            if not _point(knots, coef, s, stop, p, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+                feasible = False
+        for i in range(G2 - 1):
+            if ids2[i] >= G or ids2[i + 1] >= G:
+                _stage(knots, coef, s, ids2[i], ids2[i + 1], torque, amax, tmax, D, DD, T, L, K, brake, known, MQ, MD,
+                       MDD)
+        ids, ids2 = ids2, ids
+        flipped = not flipped
         G = G2
         rnd += 1
         new[rnd] = extra
-    return s, x, sdd, times, feasible
+    if flipped:  # the grid order in work[15]
+        work[15][:G] = ids[:G]
+    return work, G, feasible
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def topp_paths(knots, joints, stops, fractions, vmax, amax, tmax, rot, trans, mass, com, inertia, gravity, torque,
                tolerance, refinements, max_split, out_s, out_x, out_sdd, out_times, out_second, out_feasible, out_len,
                out_new):
-    """TOPP-RA of B paths (:func:`nurbs_env.time_law.topp`), one path per ``prange`` iteration.
+    """TOPP-RA of B paths (:func:`nurbs_env.time_law.topp`), in chunks of paths per ``prange`` iteration that
+    share their work arrays.
 
     Args:
         knots: (B, m) s of the joint points [s]. joints: (B, m, dof) [rad]. stops: (B, m) bool.
@@ -745,25 +811,31 @@ def topp_paths(knots, joints, stops, fractions, vmax, amax, tmax, rot, trans, ma
             length of each path's grid (a row is left unwritten when it exceeds W). out_new: (B, refinements + 1)
             the points each round added (column 0: the initial grid's midpoints between stops, nb + 1).
     """
-    B = joints.shape[0]
+    B, m, dof = joints.shape
     W = out_s.shape[1]
+    R = 4 * dof if torque else 2 * dof
     dyn = (rot, trans, mass, com, inertia, gravity)
-    for b in prange(B):
-        s, x, sdd, times, feasible = _one_path(knots[b], joints[b], stops[b], fractions, vmax, amax, tmax, dyn, torque,
-                                               tolerance, refinements, max_split, out_second[b], out_new[b])
-        G = s.shape[0]
-        out_len[b] = G
-        out_feasible[b] = feasible
-        if G > W:
-            continue
-        for g in range(W):
-            if g < G:
-                out_s[b, g] = s[g]
-                out_x[b, g] = x[g]
-                out_times[b, g] = times[g]
-            else:
-                out_s[b, g] = s[G - 1]
-                out_x[b, g] = 0.0
-                out_times[b, g] = times[G - 1]
-            if g < W - 1:
-                out_sdd[b, g] = sdd[g] if g < G - 1 else 0.0
+    size = max(1, min(8, B // 16))  # paths per chunk
+    chunks = (B + size - 1) // size
+    for c in prange(chunks):
+        work = _work(W, 6 if torque else 1, dof, R)
+        for b in range(c * size, min(B, (c + 1) * size)):
+            work, G, feasible = _one_path(knots[b], joints[b], stops[b], fractions, vmax, amax, tmax, dyn, torque,
+                                          tolerance, refinements, max_split, out_second[b], out_new[b], work)
+            s, ids, x, sdd, times = work[0], work[15], work[18], work[19], work[20]
+            out_len[b] = G
+            out_feasible[b] = feasible
+            if G > W:
+                continue
+            last = s[ids[G - 1]]
+            for g in range(W):
+                if g < G:
+                    out_s[b, g] = s[ids[g]]
+                    out_x[b, g] = x[g]
+                    out_times[b, g] = times[g]
+                else:
+                    out_s[b, g] = last
+                    out_x[b, g] = 0.0
+                    out_times[b, g] = times[G - 1]
+                if g < W - 1:
+                    out_sdd[b, g] = sdd[g] if g < G - 1 else 0.0
