@@ -128,6 +128,29 @@ def test_pair_bound_is_the_pair_enumeration():
     assert pair_bound(np.ones(12), np.ones(12), -np.ones(12)) == np.inf  # parallel rows never close
 
 
+def test_pair_at_least_certifies_only_values_the_pair_bound_reaches():
+    from nurbs_env.kernels.reachability import pair_at_least, pair_bound
+
+    rng = np.random.default_rng(1)
+    said = 0
+    for it in range(3000):
+        R = 12 if it % 2 else 24
+        k = rng.normal(size=R) * 10 ** rng.uniform(-3, 3)
+        hi = np.abs(rng.normal(size=R)) * 10 ** rng.uniform(-2, 2, size=R)
+        lo = -hi if it % 3 == 0 else -np.abs(rng.normal(size=R))
+        if it % 11 == 0:
+            lo[2] = 0.5  # an interval without 0
+        pair = pair_bound(k, hi, lo)
+        for c in (pair * (1 - 1e-6), pair * (1 - 1e-15), pair, np.nextafter(pair, np.inf), 2 * pair, -1.0, 0.0):
+            if pair_at_least(k, hi, lo, c):
+                assert pair >= c, (it, c, pair)
+                said += c > 0
+    assert said > 2000  # it certifies values a little below the bound, not only c <= 0
+    k = np.ones(12)
+    k[4] = np.nan
+    assert not pair_at_least(k, np.ones(12), -np.ones(12), -1.0)  # a NaN row gives a NaN bound
+
+
 def test_inverse_dynamics_is_the_robots_rnea(robot):
     from nurbs_env.kernels.reachability import dynamics_constants, inverse_dynamics
 
@@ -148,3 +171,40 @@ def test_float32_and_autograd_stay_on_the_torch_path(paths):
     q32 = q[:1].float()
     out = topp(u[:1].float(), q32, law.velocity_limits.float(), law.acceleration_limits.float())
     assert out.s.dtype == torch.float32  # the kernel would have returned float64
+
+
+def test_rows_too_wide_for_the_output_grow_their_work_arrays_and_report_their_length(paths):
+    """topp_paths writes a row only where its grid fits the output width; a grid that outgrows the work arrays
+    (sized to that width) grows them, in the initial grid or in a refinement round, and reports the same length."""
+    from nurbs_env.kernels.reachability import topp_paths
+    from nurbs_env.time_law import MAX_SPLIT, _path_breaks, joint_arc_length
+
+    problem, u, q = paths
+    law = problem.time_law
+    B, m, dof = q.shape
+    knots = joint_arc_length(q, law.velocity_limits)
+    stops, _ = _path_breaks(u, q, knots)
+    fractions = torch.linspace(0.0, 1.0, 401, dtype=torch.float64)[1:-1].numpy()
+    arm = (np.zeros((dof, 3, 3)), np.zeros((dof, 3)), np.zeros(dof), np.zeros((dof, 3)), np.zeros((dof, 3, 3)),
+           np.zeros(3))
+
+    def call(width):
+        out = (np.zeros((B, width)), np.zeros((B, width)), np.zeros((B, width - 1)), np.zeros((B, width)),
+               np.empty((B, m, dof)), np.empty(B, dtype=bool), np.empty(B, dtype=np.int64),
+               np.empty((B, 4), dtype=np.int64))
+        topp_paths(knots.numpy(), q.numpy(), stops.numpy(), fractions, law.velocity_limits.numpy(),
+                   law.acceleration_limits.numpy(), np.ones(dof), *arm, False, 0.01, 3, MAX_SPLIT, *out)
+        return out
+
+    wide = call(4 * (m + 400))
+    length, new = wide[6], wide[7]
+    initial = m + 399 + new[:, 0]
+    assert (length >= initial).all()
+    for width in (int(initial.min()) // 2, int(initial.min()) + 1, int(length.max())):
+        small = call(width)
+        np.testing.assert_array_equal(small[6], length)
+        fit = length <= width
+        for k in range(4):
+            cols = width - 1 if k == 2 else width
+            np.testing.assert_array_equal(small[k][fit, :cols], wide[k][fit, :cols])
+    assert fit.all()

@@ -226,11 +226,16 @@ def _count(knots, v, inclusive):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _evaluate(knots, coef, v, right, q, dq, ddq, g, side):
+def _evaluate(knots, coef, v, right, hint, q, dq, ddq, g, side):
     """q, q', q'' at s = v on the piece leaving it (``right``) or arriving at it (``JointSpline.__call__``), into
-    q[g, side], dq[g, side], ddq[g, side] (each (dof,))."""
+    q[g, side], dq[g, side], ddq[g, side] (each (dof,)); returns the piece's index. ``hint``: a guess at the piece
+    leaving v (its own and the next one are tried before the search)."""
     m = knots.shape[0]
-    if right:
+    if right and 0 <= hint and hint + 1 < m and knots[hint] <= v and v < knots[hint + 1]:
+        k = hint  # the piece the search finds: knots[k] <= v < knots[k + 1]
+    elif right and 0 <= hint and hint + 2 < m and knots[hint + 1] <= v and v < knots[hint + 2]:
+        k = hint + 1
+    elif right:
         k = _count(knots, v, v < knots[m - 1]) - 1
     else:
         k = _count(knots, v, not (v > 0)) - 1
@@ -244,6 +249,7 @@ def _evaluate(knots, coef, v, right, q, dq, ddq, g, side):
         q[g, side, j] = c0 + t * (c1 + t * (c2 + t * c3))
         dq[g, side, j] = c1 + t * (2 * c2 + 3 * c3 * t)
         ddq[g, side, j] = 2 * c2 + 6 * c3 * t
+    return k
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -310,21 +316,39 @@ def _maximum(best, v):
     return best
 
 
+@njit(cache=True, nogil=True)
+def _stacked(k, hi, lo):
+    """(1, 3, R): the rows k, hi, lo (R,) as one stage's K[0] (:func:`_stage`)."""
+    K = np.empty((1, 3, k.shape[0]))
+    K[0, 0] = k
+    K[0, 1] = hi
+    K[0, 2] = lo
+    return K
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def pair_enumeration(k, hi, lo):
     """The largest x at which all rows' u-intervals [lo_r - k_r x, hi_r - k_r x] still meet: the minimum over row
     pairs with k_p > k_q of max(hi_p - lo_q, 0) / (k_p - k_q), every pair divided out (the torch ``_pair_bound``)."""
-    R = k.shape[0]
+    return _pair_enumeration(_stacked(k, hi, lo), 0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _pair_enumeration(K, i):
+    """:func:`pair_enumeration` of the rows K[i] = (k, hi, lo) (R,) each."""
+    R = K.shape[2]
     pair = np.inf
     for p in range(R):
         for r in range(R):
-            dk = k[p] - k[r]
+            dk = K[i, 0, p] - K[i, 0, r]
             if dk > 0:
-                gap = hi[p] - lo[r]
+                gap = K[i, 1, p] - K[i, 2, r]
                 pair = _minimum(pair, (gap if gap > 0 else 0.0) / dk)
             elif dk != dk:
                 pair = np.nan
     return pair
+
+
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -340,41 +364,47 @@ def pair_bound(k, hi, lo):
     of the quotients over the pairs of nearly active rows: the enumeration's, whose quotients are the same
     expressions. Elsewhere (or on NaN) the rows are enumerated.
     """
-    R = k.shape[0]
+    return _pair_bound(_stacked(k, hi, lo), 0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _pair_bound(K, i):
+    """:func:`pair_bound` of the rows K[i] = (k, hi, lo) (R,) each."""
+    R = K.shape[2]
     kmax = -np.inf
     kmin = np.inf
     for r in range(R):
-        if not (hi[r] >= 0 and lo[r] <= 0 and k[r] == k[r]):
-            return pair_enumeration(k, hi, lo)
-        kmax = max(kmax, k[r])
-        kmin = min(kmin, k[r])
+        if not (K[i, 1, r] >= 0 and K[i, 2, r] <= 0 and K[i, 0, r] == K[i, 0, r]):
+            return _pair_enumeration(K, i)
+        kmax = max(kmax, K[i, 0, r])
+        kmin = min(kmin, K[i, 0, r])
     if not kmax > kmin:
         return np.inf
     p = -1
     q = -1
     for r in range(R):  # U and L at x = inf
-        if k[r] == kmax and (p < 0 or hi[r] < hi[p]):
+        if K[i, 0, r] == kmax and (p < 0 or K[i, 1, r] < K[i, 1, p]):
             p = r
-        if k[r] == kmin and (q < 0 or lo[r] > lo[q]):
+        if K[i, 0, r] == kmin and (q < 0 or K[i, 2, r] > K[i, 2, q]):
             q = r
-    x = (hi[p] - lo[q]) / (k[p] - k[q])
+    x = (K[i, 1, p] - K[i, 2, q]) / (K[i, 0, p] - K[i, 0, q])
     for _ in range(2 * R):
         pn = 0
         qn = 0
-        un = hi[0] - k[0] * x
-        ln = lo[0] - k[0] * x
+        un = K[i, 1, 0] - K[i, 0, 0] * x
+        ln = K[i, 2, 0] - K[i, 0, 0] * x
         for r in range(1, R):
-            ur = hi[r] - k[r] * x
-            lr = lo[r] - k[r] * x
+            ur = K[i, 1, r] - K[i, 0, r] * x
+            lr = K[i, 2, r] - K[i, 0, r] * x
             if ur < un:
                 un = ur
                 pn = r
             if lr > ln:
                 ln = lr
                 qn = r
-        if un >= ln or not k[pn] > k[qn]:
+        if un >= ln or not K[i, 0, pn] > K[i, 0, qn]:
             break
-        xn = (hi[pn] - lo[qn]) / (k[pn] - k[qn])
+        xn = (K[i, 1, pn] - K[i, 2, qn]) / (K[i, 0, pn] - K[i, 0, qn])
         if not xn < x:
             break
         x = xn
@@ -382,31 +412,31 @@ def pair_bound(k, hi, lo):
     un = np.inf
     ln = -np.inf
     for r in range(R):
-        kx = k[r] * x
-        scale = max(scale, max(hi[r], -lo[r]) + abs(kx))
-        un = min(un, hi[r] - kx)
-        ln = max(ln, lo[r] - kx)
+        kx = K[i, 0, r] * x
+        scale = max(scale, max(K[i, 1, r], -K[i, 2, r]) + abs(kx))
+        un = min(un, K[i, 1, r] - kx)
+        ln = max(ln, K[i, 2, r] - kx)
     eps = 1e-10 * scale
     pair = x
     for a in range(R):
-        if hi[a] - k[a] * x <= un + eps:
+        if K[i, 1, a] - K[i, 0, a] * x <= un + eps:
             for b in range(R):
-                dk = k[a] - k[b]
-                if dk > 0 and lo[b] - k[b] * x >= ln - eps:
-                    gap = hi[a] - lo[b]
+                dk = K[i, 0, a] - K[i, 0, b]
+                if dk > 0 and K[i, 2, b] - K[i, 0, b] * x >= ln - eps:
+                    gap = K[i, 1, a] - K[i, 2, b]
                     pair = min(pair, (gap if gap > 0 else 0.0) / dk)
     return pair
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _brake(k, hi, two_d):
-    """The largest x from which x' >= 0 is still reachable in a stage with rows u in [lo_r - k_r x, hi_r - k_r x]:
+def _brake(K, i, two_d):
+    """The largest x from which x' >= 0 is still reachable in a stage with rows (K[i]) u in [lo_r - k_r x, hi_r - k_r x]:
     min over rows with 2 delta k - 1 > 0 of max(2 delta hi, 0) / (2 delta k - 1)."""
     brake = np.inf
-    for r in range(k.shape[0]):
-        slow = two_d * k[r] - 1.0
+    for r in range(K.shape[2]):
+        slow = two_d * K[i, 0, r] - 1.0
         if slow > 0:
-            top = two_d * hi[r]
+            top = two_d * K[i, 1, r]
             brake = _minimum(brake, (top if top > 0 else 0.0) / slow)
     return brake
 
@@ -420,19 +450,25 @@ def pair_at_least(k, hi, lo, c):
     (every pair then has hi_p - lo_q - (k_p - k_q) c > 4 eps (|gap| + |dk c|), so each rounded quotient is >= c).
     NaN or inf rows give False.
     """
-    for r in range(k.shape[0]):
-        if k[r] != k[r]:
+    return _pair_at_least(_stacked(k, hi, lo), 0, c)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _pair_at_least(K, i, c):
+    """:func:`pair_at_least` of the rows K[i] = (k, hi, lo) (R,) each."""
+    for r in range(K.shape[2]):
+        if K[i, 0, r] != K[i, 0, r]:
             return False
     if c <= 0:
         return True
     un = np.inf
     ln = -np.inf
     scale = 0.0
-    for r in range(k.shape[0]):
-        kc = k[r] * c
-        un = _minimum(un, hi[r] - kc)
-        ln = _maximum(ln, lo[r] - kc)
-        scale = _maximum(scale, _maximum(abs(hi[r]), abs(lo[r])) + abs(kc))
+    for r in range(K.shape[2]):
+        kc = K[i, 0, r] * c
+        un = _minimum(un, K[i, 1, r] - kc)
+        ln = _maximum(ln, K[i, 2, r] - kc)
+        scale = _maximum(scale, _maximum(abs(K[i, 1, r]), abs(K[i, 2, r])) + abs(kc))
     return un - ln > 1e-12 * scale
 
 
@@ -452,14 +488,14 @@ def _peak(f0, fm, f1):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+def _point(knots, coef, s, stop, g, hint, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
     """The data of grid point g: q, q', q'' leaving (side 0) and arriving (side 1; the same off the stops), the
-    torque terms m, c, g per side (T[g, 3 side + 0..2]) and the velocity bound on x; returns whether gravity alone
-    fits the torque limits there."""
+    torque terms m, c, g per side (T[g, 3 side + 0..2]), the velocity bound on x and the index of the spline piece
+    leaving it (piece[g]; ``hint``: a guess at it); returns whether gravity alone fits the torque limits there."""
     dof = coef.shape[2]
-    _evaluate(knots, coef, s[g], True, Q, D, DD, g, 0)
+    piece[g] = _evaluate(knots, coef, s[g], True, hint, Q, D, DD, g, 0)
     if stop[g]:
-        _evaluate(knots, coef, s[g], False, Q, D, DD, g, 1)
+        _evaluate(knots, coef, s[g], False, -1, Q, D, DD, g, 1)
     else:
         for j in range(dof):
             Q[g, 1, j] = Q[g, 0, j]
@@ -493,16 +529,13 @@ def _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _stage(knots, coef, s, i, n, torque, amax, tmax, D, DD, T, L, K, brake, known, MQ, MD, MDD):
+def _stage(knots, coef, s, i, n, piece, torque, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD, MDD):
     """The data of the stage from point i to point n (pool indices): per row r its backward line (gain, offset: L[i, 0:2, r]), its
     greedy line (top, slope: L[i, 2:4, r]) and the row itself (k, hi, lo: K[i, 0:3, r]; its pair bound is found
-    when the backward pass needs it: ``known[i]`` False), the brake bound on x at its start, and the spline at its
-    midpoint (for the excess)."""
+    when the backward pass needs it: ``known[i]`` False, ``pair[i]`` a lower bound), the brake bound on x at its
+    start, and the spline at its midpoint (for the excess); marks it ``fresh``."""
     dof = coef.shape[2]
     R = L.shape[2]
-    kk = K[i, 0]
-    hh = K[i, 1]
-    ll = K[i, 2]
     delta = s[n] - s[i]
     two_d = 2 * delta
     for kind in range(R // dof):  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
@@ -522,32 +555,34 @@ def _stage(knots, coef, s, i, n, torque, amax, tmax, D, DD, T, L, K, brake, know
             if abs(a) < TINY_ROW:
                 a = -TINY_ROW if a < 0 else TINY_ROW
             r = kind * dof + j
-            kk[r] = b / a
+            K[i, 0, r] = b / a
             if kind < 2:  # centre 0: o = 0 / a and o +- rho are +-rho exactly
                 rho = amax[j] / abs(a)
-                hh[r] = rho
-                ll[r] = -rho
+                K[i, 1, r] = rho
+                K[i, 2, r] = -rho
             else:
                 o = (-(T[i, 2, j] if kind == 2 else T[n, 5, j])) / a
                 rho = tmax[j] / abs(a)
-                hh[r] = o + rho
-                ll[r] = o - rho
+                K[i, 1, r] = o + rho
+                K[i, 2, r] = o - rho
     for r in range(R):
-        k = kk[r]
+        k = K[i, 0, r]
         grow = 1.0 - two_d * k
         if grow > 0:
             g = 1.0 / grow
             L[i, 0, r] = g
-            L[i, 1, r] = -two_d * ll[r] * g
+            L[i, 1, r] = -two_d * K[i, 2, r] * g
         else:
             L[i, 0, r] = 0.0
             L[i, 1, r] = np.inf
-        L[i, 2, r] = two_d * hh[r]
+        L[i, 2, r] = two_d * K[i, 1, r]
         L[i, 3, r] = -two_d * k + 1.0
-    brake[i] = _brake(kk, hh, two_d)
+    brake[i] = _brake(K, i, two_d)
     known[i] = False
+    pair[i] = -np.inf
+    fresh[i] = True
     if delta > 0:
-        _evaluate(knots, coef, 0.5 * (s[n] + s[i]), True, MQ, MD, MDD, i, 0)
+        _evaluate(knots, coef, 0.5 * (s[n] + s[i]), True, piece[i], MQ, MD, MDD, i, 0)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -572,54 +607,89 @@ def _line_min(L, i, slope, offset, v):
     return _minimum(_minimum(b0, b1), _minimum(b2, b3))
 
 
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _same(a, b):
+    """a and b are the same float64 (zeros of either sign told apart; NaN is never the same)."""
+    return a == b and (a != 0 or math.copysign(1.0, a) == math.copysign(1.0, b))
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
-def _passes(s, stop, ids, G, vel, L, K, brake, pair, known, feasible, xmax, x, sdd, times):
+def _passes(s, stop, ids, G, vel, L, K, brake, pair, known, fresh, XM, X, DT, SDD, same, feasible, xmax, x, sdd,
+            times):
     """Backward pass of controllable sets, forward greedy pass, s'' and times on the grid of the G points ids[:G]
     (point and stage data by pool index, the stage of a point the one leaving it): into x (G,), s'' (G-1,) and
     times (G,) (the torch ``_solve`` after its rows).
 
     A stage's pair bound (:func:`pair_bound`, into ``pair[p]``, ``known[p]``) is computed only where it could
     change x: the backward step takes min(best, min(vel, min(pair, brake))), which is the same with the pair bound
-    replaced by inf wherever it is >= min(best, vel, brake) (:func:`pair_at_least`)."""
+    replaced by inf wherever it is >= min(best, vel, brake) (:func:`pair_at_least`; ``pair[p]`` keeps the largest
+    such value seen while ``known[p]`` is False).
+
+    Warm start: XM, X, DT, SDD (by pool index) hold the previous pass's xmax, x (before the clamp at 0), time and
+    s'' of each point and stage; a stage not made since (``fresh`` False) whose inputs are the same floats
+    (:func:`_same`) has the same outputs, which are copied. ``same[i]`` (grid index) says that stage i's x at both
+    ends and data are the previous pass's (its excess too, :func:`_excess`). Clears ``fresh``.
+    """
     last = ids[G - 1]
     xmax[G - 1] = 0.0 if stop[last] else min(vel[last], 0.0)
     for i in range(G - 2, -1, -1):
         p = ids[i]
         nxt = xmax[i + 1]
+        if not fresh[p] and _same(nxt, XM[ids[i + 1]]):
+            xmax[i] = XM[p]
+            continue
         best = _line_min(L, p, 0, 1, nxt)
         if stop[p]:
             xh = 0.0
         else:
+            c = min(best, min(vel[p], brake[p]))
             if known[p]:
                 pb = pair[p]
+            elif best == best and vel[p] == vel[p] and brake[p] == brake[p] and (
+                    c <= pair[p] or _pair_at_least(K, p, c)):
+                pb = np.inf
+                pair[p] = max(pair[p], c)
             else:
-                c = min(best, min(vel[p], brake[p]))
-                if best == best and vel[p] == vel[p] and brake[p] == brake[p] and pair_at_least(K[p, 0], K[p, 1],
-                                                                                                 K[p, 2], c):
-                    pb = np.inf
-                else:
-                    pb = pair_bound(K[p, 0], K[p, 1], K[p, 2])
-                    pair[p] = pb
-                    known[p] = True
+                pb = _pair_bound(K, p)
+                pair[p] = pb
+                known[p] = True
             xh = _minimum(vel[p], _minimum(pb, brake[p]))
         xmax[i] = _minimum(best, _fma(0.0, nxt, xh))
     x[0] = 0.0
     for i in range(G - 1):
+        p = ids[i]
+        n = ids[i + 1]
         cur = x[i]
-        best = _line_min(L, ids[i], 3, 2, cur)
+        if not fresh[p] and _same(cur, X[p]) and _same(xmax[i + 1], XM[n]):
+            x[i + 1] = X[n]
+            same[i] = True
+            continue
+        same[i] = False
+        best = _line_min(L, p, 3, 2, cur)
         x[i + 1] = _minimum(best, _fma(0.0, cur, xmax[i + 1]))
     for i in range(G):
+        p = ids[i]
+        XM[p] = xmax[i]
+        X[p] = x[i]
         if x[i] < 0:
             x[i] = 0.0
     times[0] = 0.0
     for i in range(G - 1):
-        delta = s[ids[i + 1]] - s[ids[i]]
-        if delta > 0:
-            sdd[i] = (x[i + 1] - x[i]) / (2 * delta)
-            dt = 2 * delta / (math.sqrt(x[i + 1]) + math.sqrt(x[i]))
+        p = ids[i]
+        if same[i]:
+            sdd[i] = SDD[p]
+            dt = DT[p]
         else:
-            sdd[i] = 0.0
-            dt = 0.0
+            delta = s[ids[i + 1]] - s[p]
+            if delta > 0:
+                sdd[i] = (x[i + 1] - x[i]) / (2 * delta)
+                dt = 2 * delta / (math.sqrt(x[i + 1]) + math.sqrt(x[i]))
+            else:
+                sdd[i] = 0.0
+                dt = 0.0
+            SDD[p] = sdd[i]
+            DT[p] = dt
+        fresh[p] = False
         if not feasible:
             dt = np.inf
         times[i + 1] = times[i] + dt
@@ -629,9 +699,9 @@ def _passes(s, stop, ids, G, vel, L, K, brake, pair, known, feasible, xmax, x, s
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, excess):
+def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, same, EXC, excess):
     """The largest relative excess of a limit inside each stage of the grid ids[:G] (G-1,) (the torch ``_excess``),
-    0 on stages of zero length."""
+    0 on stages of zero length; EXC (by pool index) keeps each stage's, reused where ``same`` (:func:`_passes`)."""
     rot, trans, mass, com, inertia, gravity = dyn
     dof = D.shape[2]
     v3 = np.empty((3, dof))
@@ -640,8 +710,12 @@ def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, 
     for i in range(G - 1):
         p = ids[i]
         n = ids[i + 1]
+        if same[i]:
+            excess[i] = EXC[p]
+            continue
         if not s[n] > s[p]:
             excess[i] = 0.0
+            EXC[p] = 0.0
             continue
         a = sdd[i]
         x0 = max(x[i], 0.0)
@@ -668,6 +742,7 @@ def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, 
                 ratio = _maximum(ratio, _peak(t3[0, j], t3[1, j], t3[2, j]) / tmax[j])
             worst = _maximum(worst, ratio)
         excess[i] = worst - 1.0
+        EXC[p] = excess[i]
 
 
 @njit(cache=True, nogil=True)
@@ -675,13 +750,15 @@ def _work(C, nt, dof, R):
     """The work arrays of one path's grid, for up to C points, reused by the paths of a chunk. Per point (pool
     index p, in the order the points were made; the stage of a point is the one leaving it): s, stop (C,),
     Q, D, DD (C, 2, dof), T (C, nt, dof), vel (C,), L (C, 4, R), K (C, 3, R), brake, pair (C,), known (C,) bool,
-    MQ, MD, MDD (C, 1, dof). Per grid index (the grid's points in s order): ids, ids2 (C,) int64, xmax, x, sdd,
-    times, excess (C,), split (C,) int64."""
+    MQ, MD, MDD (C, 1, dof), piece (C,) int64, XM, X, EXC, DT, SDD (C,), fresh (C,) bool. Per grid index (the grid's
+    points in s order): ids, ids2 (C,) int64, xmax, x, sdd, times, excess (C,), split (C,) int64, same (C,) bool."""
     return (np.empty(C), np.zeros(C, dtype=np.bool_), np.empty((C, 2, dof)), np.empty((C, 2, dof)),
             np.empty((C, 2, dof)), np.empty((C, nt, dof)), np.empty(C), np.empty((C, 4, R)), np.empty((C, 3, R)),
             np.empty(C), np.empty(C), np.zeros(C, dtype=np.bool_), np.empty((C, 1, dof)), np.empty((C, 1, dof)),
             np.empty((C, 1, dof)), np.empty(C, dtype=np.int64), np.empty(C, dtype=np.int64), np.empty(C), np.empty(C),
-            np.empty(C), np.empty(C), np.empty(C), np.empty(C, dtype=np.int64))
+            np.empty(C), np.empty(C), np.empty(C), np.empty(C, dtype=np.int64), np.empty(C, dtype=np.int64),
+            np.empty(C), np.empty(C), np.empty(C), np.empty(C), np.empty(C), np.zeros(C, dtype=np.bool_),
+            np.zeros(C, dtype=np.bool_))
 
 
 @njit(cache=True, nogil=True)
@@ -703,6 +780,13 @@ def _grown(work, C, used):
     new[12][:used] = work[12][:used]
     new[13][:used] = work[13][:used]
     new[14][:used] = work[14][:used]
+    new[23][:used] = work[23][:used]
+    new[24][:used] = work[24][:used]
+    new[25][:used] = work[25][:used]
+    new[26][:used] = work[26][:used]
+    new[27][:used] = work[27][:used]
+    new[28][:used] = work[28][:used]
+    new[29][:used] = work[29][:used]
     return new
 
 
@@ -725,23 +809,26 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
     G = s0.shape[0]
     if G > work[0].shape[0]:
         work = _grown(work, G + G // 2, 0)
-    s, stop, Q, D, DD, T, vel, L, K, brake, pair, known, MQ, MD, MDD, ids, ids2, xmax, x, sdd, times, excess, split = work
+    s, stop, Q, D, DD, T, vel, L, K, brake, pair, known, MQ, MD, MDD, ids, ids2, xmax, x, sdd, times, excess, split, piece, XM, X, EXC, DT, \
+        SDD, fresh, same = work
     feasible = True
     for g in range(G):
         s[g] = s0[g]
         stop[g] = stop0[g]
         ids[g] = g
-        if not _point(knots, coef, s, stop, g, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+        if not _point(knots, coef, s, stop, g, piece[g - 1] if g > 0 else 0, piece, torque, dyn, tmax, vmax, Q, D,
+                      DD, T, vel):
             feasible = False
     for i in range(G - 1):
-        _stage(knots, coef, s, i, i + 1, torque, amax, tmax, D, DD, T, L, K, brake, known, MQ, MD, MDD)
+        _stage(knots, coef, s, i, i + 1, piece, torque, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD, MDD)
     rnd = 0
     flipped = False  # ids is work[16]
     while True:
-        _passes(s, stop, ids, G, vel, L, K, brake, pair, known, feasible, xmax, x, sdd, times)
+        _passes(s, stop, ids, G, vel, L, K, brake, pair, known, fresh, XM, X, DT, SDD, same, feasible, xmax, x, sdd,
+                times)
         if rnd == refinements or not feasible:
             break
-        _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, excess)
+        _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, same, EXC, excess)
         worst = -np.inf
         for i in range(G - 1):
             worst = _maximum(worst, excess[i])
@@ -759,7 +846,7 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
             work[15][:G] = ids[:G]
             work[22][:G - 1] = split[:G - 1]
             s, stop, Q, D, DD, T, vel, L, K, brake, pair, known, MQ, MD, MDD, ids, ids2, xmax, x, sdd, times, excess, \
-                split = work
+                split, piece, XM, X, EXC, DT, SDD, fresh, same = work
             flipped = False
         # the refined grid: the inserted points go to the end of the pools (indices G .. G2 - 1)
         g = 0
@@ -774,16 +861,16 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
                 for rank in range(1, n):
                     s[made] = a + (b - a) * rank / n
                     stop[made] = False
+                    if not _point(knots, coef, s, stop, made, piece[ids2[g - 1]], piece, torque, dyn, tmax, vmax, Q,
+                                  D, DD, T, vel):
+                        feasible = False
                     ids2[g] = made
                     g += 1
                     made += 1
-        for p in range(G, G2):
-            if not _point(knots, coef, s, stop, p, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
-                feasible = False
         for i in range(G2 - 1):
             if ids2[i] >= G or ids2[i + 1] >= G:
-                _stage(knots, coef, s, ids2[i], ids2[i + 1], torque, amax, tmax, D, DD, T, L, K, brake, known, MQ, MD,
-                       MDD)
+                _stage(knots, coef, s, ids2[i], ids2[i + 1], piece, torque, amax, tmax, D, DD, T, L, K, brake, pair, known,
+                       fresh, MQ, MD, MDD)
         ids, ids2 = ids2, ids
         flipped = not flipped
         G = G2
