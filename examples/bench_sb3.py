@@ -90,7 +90,7 @@ def main() -> None:
     parser.add_argument("--budgets", nargs="+", type=int, default=[800, 20_000])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--config", type=json.loads, default={}, help="JSON keyword arguments of the SB3 optimisers")
-    parser.add_argument("--reward", choices=("log", "fitness"), default="log", help="the SB3 env's reward")
+    parser.add_argument("--reward", choices=("log", "fitness", "shaped"), default="log", help="the SB3 env's reward")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--progress", action="store_true", help="print every run to stderr as it ends")
     args = parser.parse_args()

@@ -9,8 +9,9 @@ The ids (registered by :func:`register_envs`, which ``import nurbs_env`` calls):
 ``nurbs_env/KR15-v0``                   ``scenario=`` a built-in name, a TOML path or a Scenario
 ======================================  ==========================================================
 
-Every id takes ``reward="fitness"`` (the paper's, default) or ``reward="log"`` (``log(fitness /
-bound)``, see :func:`nurbs_env.envs.core.reward`); ``info`` always carries "fitness", "cost" and
+Every id takes ``reward="fitness"`` (the paper's, default), ``reward="log"`` (``log(fitness /
+bound)``) or ``reward="shaped"`` (``"log"`` with a slope inside the infeasible region: see
+:func:`nurbs_env.envs.core.reward`); ``info`` always carries "fitness", "cost" and
 "fitness_bound" (``PathProblem.fitness_bound()``, the largest fitness any path through the via
 points can reach; ``spec.reward_threshold`` stays None because the bound depends on the scenario).
 

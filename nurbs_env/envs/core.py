@@ -18,7 +18,13 @@ from nurbs_env.envs import spaces as _spaces
 __all__ = ["REWARDS", "ProblemSource", "observe", "result_infos", "reward"]
 
 #: The reward options of every env id (``reward=``), see :func:`reward`.
-REWARDS = ("fitness", "log")
+REWARDS = ("fitness", "log", "shaped")
+
+#: The cost terms that only penalise (the obstacle and singularity terms, 0 on a feasible path).
+PENALTY_TERMS = ("obstacle", "singularity")
+
+#: Penetration depth [m] that costs the ``"shaped"`` reward one unit (see :func:`reward`).
+SHAPED_DEPTH_SCALE = 0.1
 
 
 def check_reward(kind: str) -> str:
@@ -36,13 +42,37 @@ def reward(infos: dict[str, np.ndarray], kind: str) -> np.ndarray:
     score 1e-7..1e-5, collision-free paths of the paper's scenarios about 0.02-0.04.
 
     ``"log"``: ``log(fitness / b) = log(1 + f_min) - log(1 + f)``, in (-inf, 0], 0 only for a path
-    as good as the bound. The same order as the fitness, on a scale an agent can learn from: on
-    500 uniform random actions, collision-free paths of the paper's scenarios score -1.2..-0.5,
-    colliding (or IK-failing) ones -10.8..-8.8; the fitness puts them at 0.021-0.042 and ~1e-5.
+    as good as the bound. The same order as the fitness, on a scale an agent can learn from: on 500
+    uniform random actions (seed 0), the feasible ones (54 % of ``paper-free``'s, none of
+    ``paper-obstacle``'s) score -1.33..-0.94 (fitness 0.018-0.027), the infeasible ones -11.0..-8.8
+    (fitness ~1e-5). Inside the infeasible region it is flat: ``-log(k + s)`` plus ~1e-4, for k
+    samples in collision and s = 1 where the IK failed, since each costs the same 1e5 (n = 100).
+
+    ``"shaped"``: ``"log"`` on feasible paths (no sample in collision, IK converged); on an
+    infeasible one, ``"log"`` plus two slopes that tell a nearer-to-feasible path from a farther one:
+    ``min(0, log(1 + f_min) - log(1 + f_0))``, the log reward the path would have without its
+    penalties (f_0: its travel time + joint distance + Cartesian length, the terms outside
+    :data:`PENALTY_TERMS`), minus ``d / SHAPED_DEPTH_SCALE``, its penetration depth
+    ``d = max(0, -info["clearance"])`` [m] per 0.1 m. Range (-inf, 0]. Every infeasible path scores at
+    most ``log(1 + f_min) - log(1 + P)``, P = the smaller penalty (1000 n for one sample in collision,
+    10 n max_iterations for an IK failure; 1e5 on the paper's scenarios, so -8.85 there), below every
+    feasible path of cost below P (every one the paper's fitness ranks above all infeasible paths);
+    among infeasible paths with the same samples in collision, IK verdict and f_0 it increases with the
+    clearance. On the same 500 actions the infeasible ones score -13.7..-9.9 on ``paper-obstacle``
+    (``"log"``: -11.0..-8.8) and -10.1..-9.8 on ``paper-free``, where they all fail the IK (``"log"``:
+    -8.85 for all); the depth saturates near 0.14 m (half the colliding paths of ``paper-obstacle``
+    are deeper than 0.137 m), so there the count of samples and f_0 carry most of the slope.
     """
     if kind == "fitness":
         return infos["fitness"].copy()
-    return np.log(infos["fitness"]) - np.log(infos["fitness_bound"])
+    log_reward = np.log(infos["fitness"]) - np.log(infos["fitness_bound"])
+    if kind == "log":
+        return log_reward
+    base = sum(infos[term] for term in TERMS if term not in PENALTY_TERMS)  # (B,) f_0
+    infeasible = (infos["collisions"] > 0) | ~infos["ik_converged"]
+    unpenalised = np.minimum(0.0, -np.log(infos["fitness_bound"]) - np.log1p(base))
+    depth = np.maximum(0.0, -infos["clearance"])  # 0 without obstacles (clearance +inf)
+    return np.where(infeasible, log_reward + unpenalised - depth / SHAPED_DEPTH_SCALE, log_reward)
 
 
 class ProblemSource:

@@ -60,6 +60,10 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     ``reward="log"``: ``log(fitness / b)`` in (-inf, 0], the same order as the fitness on a scale an
     agent can learn from (see :func:`nurbs_env.envs.core.reward` for the measured ranges).
 
+    ``reward="shaped"``: ``"log"`` on feasible paths; on colliding or IK-failing ones below every
+    feasible path, and higher the shorter the path and the shallower its penetration of the obstacles
+    (:func:`nurbs_env.envs.core.reward`).
+
     ## Starting State
 
     The scenario: fixed (``KR15Free-v0``, ``KR15Obstacle-v0``, ``KR15-v0``), or, for
