@@ -29,19 +29,15 @@ random      0.0270 (0.0270)                       0.0245 (0.0246)
 
 On paper-obstacle the means are set by the seeds that found no collision-free path (fitness
 ~1e-5): PPO 1 of 5, SAC 1, PSO-WC 1, CMA 3, TD3 and random none; TD3's best is always one of its
-400 random warm-up evaluations (see ``one_step_defaults``). At 20,000 evaluations only part of the
-grid ran (paper-obstacle, same machine, seeds 0-4 unless said): PPO 0.0261 (0.0261), policy 0.0052,
-feasible 1/5, 82 % of its components at +-1; SAC (seeds 0-1) 0.0255, 0.0254, policy feasible
-2/2; PSO-WC 0.0209 (0.0261; seed 3 found no feasible path); random 0.0254 (0.0254); TD3 (seed 0
-only, 245 s) 0.0255, policy infeasible, 75 % at +-1 (its best is a warm-up path: see
-``one_step_defaults``). paper-free at 20,000 (seeds 0-1 unless said): random 0.0296 (0.0297, 0.0296;
-15 s a run); PPO 0.0276 (0.0276), policy 0.0272, feasible 2/2, 88 % at +-1 (77 s). So on paper-free
-PPO does NOT beat random search at 20,000: it settles in the 0.0275-0.0276 basin that PSO-WC and CMA
-reach at 800, while 20,000 uniform draws find paths near 0.0296. Other PPO settings, seed 0: lr 3e-4
-0.0276 (policy 0.0276, 50 % at +-1); ``n_steps=16``, lr 1e-3 0.0276 (19 %); ``log_std_init=0``
-0.0276 (75 %); that with ``n_steps=16``, lr 1e-3, ``ent_coef=0.01`` 0.0275 (88 %). SAC, TD3, PSO-WC
-and CMA on paper-free and CMA on paper-obstacle at 20,000 were not run (``--budgets 20000``: 60
-runs, 15 s to 20 minutes each here).
+400 random warm-up evaluations (see ``one_step_defaults``).
+
+At 20,000 evaluations, seeds 0-4, main at 924a042 (2 shared cores at ``nice 19``, loaded), the
+black-box baselines: random 0.0282 (0.0273) on paper-free, 0.0254 (0.0254) on paper-obstacle; CMA
+0.0276 (0.0276), 0.0105 (0.0000: seeds 0, 3, 4 found no feasible path); PSO-WC 0.0275 (0.0276),
+0.0209 (0.0261: seed 3 found none). Random search's paper-free mean is set by seeds 0 and 1, which
+drew a path of fitness 0.0297 / 0.0296 (joint distance 25.0 rad against 27.6 for the next best of
+20,000 draws: another joint-space solution class, about 1 draw in 40,000); seeds 2-4 reach 0.0273, and
+no other method found that class.
 """
 
 from __future__ import annotations
