@@ -36,7 +36,7 @@ black-box baselines: random 0.0282 (0.0273) on paper-free, 0.0254 (0.0254) on pa
 0.0276 (0.0276), 0.0105 (0.0000: seeds 0, 3, 4 found no feasible path); PSO-WC 0.0275 (0.0276),
 0.0209 (0.0261: seed 3 found none). Random search's paper-free mean is set by seeds 0 and 1, which
 drew a path of fitness 0.0297 / 0.0296 (joint distance 25.0 rad against 27.6 for the next best of
-20,000 draws: another joint-space solution class, about 1 draw in 40,000); seeds 2-4 reach 0.0273, and
+20,000 draws: another joint-space solution class, 2 of the 100,000 draws); seeds 2-4 reach 0.0273, and
 no other method found that class.
 """
 

@@ -50,9 +50,12 @@ import random
 from ._extras import require
 from .base import Recorder, Result, Status, check_budget, check_problem, make_rng
 
-__all__ = ["ALGORITHMS", "SB3Optimizer", "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
+__all__ = ["ACTOR_LEARNING_RATE", "ALGORITHMS", "SB3Optimizer", "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
 
 ALGORITHMS = ("ppo", "sac", "td3")
+#: ``algo_kwargs`` key of SAC and TD3 (not an SB3 argument): the actor's own constant learning rate,
+#: while ``learning_rate`` stays the critic's (SB3 gives both the same one).
+ACTOR_LEARNING_RATE = "actor_learning_rate"
 TD3_ACTION_NOISE_STD = 0.1  # std of TD3's Gaussian exploration noise on the [-1, 1] action
 
 
@@ -185,6 +188,11 @@ class SB3Optimizer:
 
         cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[self.algorithm]
         kw = one_step_defaults(self.algorithm, self.n_envs, budget, self.algo_kwargs)
+        actor_lr = kw.pop(ACTOR_LEARNING_RATE, None)
+        if actor_lr is not None:
+            if self.algorithm == "ppo":
+                raise ValueError(f"{ACTOR_LEARNING_RATE!r} applies to 'sac' and 'td3' only; got it for 'ppo'")
+            cls = _with_actor_learning_rate(cls, actor_lr)
         if self.algorithm == "td3" and "action_noise" not in kw:
             from stable_baselines3.common.noise import NormalActionNoise
 
@@ -343,6 +351,21 @@ def _factory(algorithm: str):
 sb3_ppo = _factory("ppo")
 sb3_sac = _factory("sac")
 sb3_td3 = _factory("td3")
+
+
+def _with_actor_learning_rate(cls, learning_rate: float):
+    """A subclass of the SB3 off-policy ``cls`` whose actor optimiser runs at ``learning_rate``."""
+    if isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float)) or not learning_rate > 0:
+        raise ValueError(f"{ACTOR_LEARNING_RATE} must be a number > 0; got {learning_rate!r}")
+
+    class WithActorLearningRate(cls):
+        def _update_learning_rate(self, optimizers) -> None:
+            super()._update_learning_rate(optimizers)  # sets every optimiser to the schedule's rate
+            for group in self.actor.optimizer.param_groups:
+                group["lr"] = float(learning_rate)
+
+    WithActorLearningRate.__name__ = cls.__name__
+    return WithActorLearningRate
 
 
 @contextlib.contextmanager

@@ -229,3 +229,22 @@ def test_one_step_defaults_no_discount_and_whole_minibatches():
         assert (kw["n_steps"] * n_envs) % kw["batch_size"] == 0
     assert one_step_defaults("td3", 20, 800)["learning_starts"] == 400
     assert one_step_defaults("sac", 20, 100)["buffer_size"] == 100
+
+
+@pytest.mark.parametrize("name", ["sb3-sac", "sb3-td3"])
+def test_actor_learning_rate_sets_the_actor_optimiser_only(name):
+    from optimizers.sb3 import ACTOR_LEARNING_RATE
+
+    kwargs = {ACTOR_LEARNING_RATE: 2e-5, "learning_rate": 7e-4, "learning_starts": 16}
+    opt = optimizers.make(name, dim=4, bounds=(LOWER, UPPER), popsize=8, seed=0, algo_kwargs=kwargs)
+    optimizers.minimize(shifted, opt, budget=48)
+    model = opt.model
+    assert model._n_updates > 0 and type(model).__name__ == name[4:].upper()
+    assert [g["lr"] for g in model.actor.optimizer.param_groups] == [2e-5]
+    assert [g["lr"] for g in model.critic.optimizer.param_groups] == [7e-4]
+    with pytest.raises(ValueError, match="actor_learning_rate must be a number > 0; got 0"):
+        optimizers.minimize(shifted, optimizers.make(name, dim=4, bounds=(LOWER, UPPER), popsize=8,
+                                                     algo_kwargs={ACTOR_LEARNING_RATE: 0}), budget=16)
+    with pytest.raises(ValueError, match="applies to 'sac' and 'td3' only"):
+        optimizers.minimize(shifted, optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=8,
+                                                     algo_kwargs={ACTOR_LEARNING_RATE: 1e-4}), budget=16)
