@@ -112,6 +112,30 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       5-seed mean there is 0.0254: TD3 ties it with its warm-up and adds nothing after it, so
       TD3's target (beat random search at 20,000) is not met.
     - SAC and TD3: ``buffer_size = budget``; SAC ``learning_starts = min(100, budget // 2)``.
+
+    The shaped reward (session 4, main at 924a042, env reward ``"shaped"`` of
+    :func:`nurbs_env.envs.core.reward`: ``"log"`` plus a slope inside the infeasible region; 5 seeds
+    unless said; 2 shared cores, loaded). It is what the SB3 agents should learn from:
+
+    - At 800 evaluations on ``paper-obstacle`` with the defaults above (log -> shaped): PPO best
+      0.0203 -> 0.0256 (median 0.0253 -> 0.0257), policy feasible 4/5 -> 5/5; SAC 0.0200 -> 0.0250,
+      1/5 -> 2/5; TD3 0.0244 -> 0.0244, 0/5 -> 0/5 (no longer saturated: 0.00). On ``paper-free``
+      (no obstacles, so only the IK failures get the slope) PPO 0.0274 -> 0.0274, 5/5.
+    - At 4,000 evaluations on ``paper-obstacle`` (seeds 0-1; random search 0.0250, 5 seeds): SAC
+      with the previous defaults 0.0252 (policy 0.0201, 2/2, 97 s a run); with ``net_arch=[64, 64]``
+      and ``learning_rate=1e-3`` (2x faster): ``ent_coef`` 0.001: 0.0245 (2/2, 66 % of the policy at
+      +-1), 0.01: 0.0253 (2/2), 0.1: 0.0255 (2/2), 0.3: 0.0257 (policy 0.0230, 2/2), 1.0 (seed 0):
+      0.0257, policy infeasible (the mean stays in the collisions, the samples find the paths). TD3
+      (best, policy, feasible, saturated): the previous defaults 0.0249, 0.0, 0/2, 0.00;
+      ``gradient_steps=5`` with ``learning_rate`` 1e-3: 0.0255 (seed 0), 0.0, saturated 1.00; 1e-4:
+      0.0253, 0.0, 0/2, 0.94; 3e-5: 0.0249, 0.0, 0/2, 0.00 (the critic too slow); critic 1e-3 with
+      the actor at ``actor_learning_rate=1e-5``: 0.0253, 0.0232, 2/2, 0.00. The actor's output is a
+      free point (its observation never changes), moved by Adam steps of the full rate on every
+      weight that feeds it, which is why a rate that suits the critic throws it to a corner.
+    - Adopted: SAC ``ent_coef=0.3``, ``learning_rate=1e-3``, ``net_arch=[64, 64]``; TD3
+      ``gradient_steps=5``, ``learning_rate=1e-3``, ``actor_learning_rate=1e-5``. At 20,000 (see
+      ``examples/bench_sb3.py``): PPO (unchanged defaults) best 0.0276 (0.0276) on ``paper-free``,
+      policy 5/5; 0.0261 (0.0261) on ``paper-obstacle``, policy 5/5.
     """
     if algorithm == "ppo":
         n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))
@@ -121,10 +145,11 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
               "policy_kwargs": {"log_std_init": -1.0}}
     elif algorithm == "sac":
         kw = {"buffer_size": max(budget, 1), "learning_starts": min(100, budget // 2), "gamma": 0.0,
-              "gradient_steps": 5, "ent_coef": 0.01}
+              "gradient_steps": 5, "ent_coef": 0.3, "learning_rate": 1e-3,
+              "policy_kwargs": {"net_arch": [64, 64]}}
     else:
         kw = {"buffer_size": max(budget, 1), "learning_starts": min(400, budget // 2), "gamma": 0.0,
-              "learning_rate": 1e-4}
+              "gradient_steps": 5, "learning_rate": 1e-3, ACTOR_LEARNING_RATE: 1e-5}
     return {**kw, **(given or {})}
 
 
