@@ -1,8 +1,10 @@
 """The SB3 baselines beside PSO-WC, CMA-ES and random search on the paper's two scenarios.
 
 For every budget, scenario, method and seed (in that order): one :func:`optimizers.minimize` run on
-``PathObjective(scenario)`` (popsize 20, the SB3 agents on 20 parallel envs of the objective's
-own batched VecEnv, whose reward is ``reward="log"`` by default). Prints, per method, scenario and
+``PathObjective(scenario, reward=...)`` (popsize 20, the SB3 agents on 20 parallel envs of the
+objective's own batched VecEnv, with ``--reward``, ``"shaped"`` by default: the reward the defaults
+of ``optimizers.sb3.one_step_defaults`` were chosen for; the best fitness is the paper's whatever
+the reward). Prints, per method, scenario and
 budget, the best fitness found (mean and median over the seeds), and for the SB3 agents the
 fitness of the trained policy's deterministic action, in how many seeds it is feasible
 (collision-free with the IK converged) and the share of its action components at +-1.
@@ -85,8 +87,9 @@ def main() -> None:
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
     parser.add_argument("--budgets", nargs="+", type=int, default=[800, 20_000])
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     parser.add_argument("--config", type=json.loads, default={}, help="JSON keyword arguments of the SB3 optimisers")
-    parser.add_argument("--reward", choices=("log", "fitness", "shaped"), default="log", help="the SB3 env's reward")
+    parser.add_argument("--reward", choices=("log", "fitness", "shaped"), default="shaped", help="the SB3 env's reward")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--progress", action="store_true", help="print every run to stderr as it ends")
     args = parser.parse_args()
@@ -98,7 +101,7 @@ def main() -> None:
         for scenario in args.scenarios:
             for method in args.methods:
                 rows = []
-                for seed in range(args.seeds):
+                for seed in range(args.first_seed, args.first_seed + args.seeds):
                     rows.append(run_one(method, scenario, budget, seed, args.config, args.reward))
                     if args.progress:
                         print(f"  {method} {scenario} {budget} seed {seed}: "
