@@ -21,8 +21,10 @@ class PathObjective:
     Args:
         problem: a PathProblem, or a scenario (Scenario, built-in name, TOML path) to build one on.
         dtype, device, robot: used only when ``problem`` is a scenario.
-        reward: the reward of :meth:`make_sb3_vec_env`'s env, "log" (default: ``log(fitness /
-            bound)``, which the SB3 baselines learn from; see ``optimizers.sb3``) or "fitness".
+        reward: the reward of :meth:`make_sb3_vec_env`'s env, one of ``nurbs_env.envs.core.REWARDS``:
+            "shaped" (default: ``log(fitness / bound)`` with a slope inside the infeasible region, which
+            the SB3 baselines' defaults were chosen for; see ``optimizers.sb3.one_step_defaults``), "log"
+            or "fitness".
 
     Attributes:
         problem: the PathProblem evaluated.
@@ -37,7 +39,7 @@ class PathObjective:
         dtype: torch.dtype = torch.float64,
         device: str | torch.device = "cpu",
         robot: Any = None,
-        reward: str = "log",
+        reward: str = "shaped",
     ) -> None:
         from nurbs_env.envs.core import check_reward
 
