@@ -63,8 +63,10 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
     """SB3 keyword arguments for one-step episodes (a contextual bandit), overridden by ``given``.
 
     Every episode is one step and ends ``terminated``, so no target or advantage ever bootstraps:
-    ``gamma`` cannot matter and is set to 0 to say so. The rest was chosen by a sweep at 800
-    evaluations (``examples/bench_sb3.py --budgets 800``, env reward ``"log"``; figures: best /
+    ``gamma`` cannot matter and is set to 0 to say so. The rest was chosen for the env reward
+    ``"shaped"`` (``PathObjective``'s default), by the screens of the last part below; the first
+    sweep, at 800 evaluations with the reward ``"log"``, chose PPO's settings and the starting point
+    of SAC's and TD3's (``examples/bench_sb3.py --budgets 800 --reward log``; figures: best /
     deterministic-policy fitness on ``paper-obstacle``, policy feasible in k of n seeds; PSO-WC,
     CMA and random search reach 0.0362, 0.0373 and 0.0304 there, 2 seeds; these PPO and SAC
     figures predate a change of the cost on main, which lowered every fitness: the current 5-seed
@@ -81,13 +83,14 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       0.0296. Every setting tried there (seed 0) ends in the same basin: lr 3e-4, ``n_steps=16``
       with lr 1e-3, ``log_std_init=0``, and that with ``ent_coef=0.01``: 0.0275-0.0276. So these
       defaults stay.
-    - SAC (seeds 0-1): ``gradient_steps = 5`` per vector step (SB3's 1 is 1/20 of a gradient step
+    - SAC (seeds 0-1; superseded below): ``gradient_steps = 5`` per vector step (SB3's 1 is 1/20 of a gradient step
       per evaluation at 20 envs), ``ent_coef = 0.01``: 0.0361 / 0.0158, 1/2. SB3's defaults
       (``gradient_steps=1``, ``ent_coef="auto"``, 3 seeds): 0.0315 / 0.0, 0/3 (its mean never left
       the all-equal weights); ``gradient_steps=5`` with "auto": 0.0329 / 0.0, 0/2; with 0.001:
       0.0324 / 0.0164, 1/2; ``gradient_steps=20``: 0.0341 / 0.0, 0/3 at 3x the time.
-    - TD3 (seeds 0-1): ``learning_starts = min(400, budget // 2)`` random evaluations,
-      ``learning_rate = 1e-4``, action noise std 0.1: 0.0326 / 0.0, 0/2, no saturated component.
+    - TD3 (seeds 0-1; superseded below but ``learning_starts`` and the noise):
+      ``learning_starts = min(400, budget // 2)`` random evaluations, ``learning_rate = 1e-4``,
+      action noise std 0.1: 0.0326 / 0.0, 0/2, no saturated component.
       SB3's defaults (``learning_starts=100``, lr 1e-3): 0.0000 (no feasible path found), 31 % of
       the policy's components at +-1; with ``gradient_steps=5``: 0.0000, 97 % saturated (noise 0.1
       or 0.3). Re-measured after the cost changes on main (5 seeds, paper-obstacle, 800
