@@ -31,7 +31,7 @@ cma         800  0.0275 (0.0275)                       0.0104 (0.0000)
 random      800  0.0270 (0.0270)                       0.0245 (0.0246)
 sb3-ppo   20000  0.0276 (0.0276); policy 0.0270, 5/5   0.0261 (0.0261); policy 0.0253, 5/5
 sb3-sac   20000  0.0273 (0.0273); policy 0.0264, 5/5   0.0257 (0.0257); policy 0.0245, 5/5
-sb3-td3   20000  TD3_FREE                              0.0254 (0.0252); policy 0.0246, 5/5
+sb3-td3   20000  0.0271 (seeds 0-1); 0.0252, 2/2        0.0254 (0.0252); policy 0.0246, 5/5
 pso-wc    20000  0.0275 (0.0276)                       0.0209 (0.0261)
 cma       20000  0.0276 (0.0276)                       0.0105 (0.0000)
 random    20000  0.0282 (0.0273)                       0.0254 (0.0254)
@@ -46,15 +46,15 @@ seeds 0 and 1, which drew a path of fitness 0.0297 / 0.0296 (joint distance 25.0
 the next best of 20,000 draws: another joint-space solution class, 2 of the 100,000 draws); seeds 2-4
 reach 0.0273, and no other method found that class.
 
-The targets of issue 11 item 4 at 20,000, from this table. *Every SB3 agent beats random search*:
-on paper-obstacle PPO (0.0261) and SAC (0.0257, every seed above every random seed's 0.0252-0.0255)
-do; TD3 ties it (0.02538 against 0.02535 mean, 0.02525 against 0.02535 median: it adds a little to
-its warm-up in 2 of 5 seeds). On paper-free none beats random search's mean (0.0282, the two lucky
-seeds); against its median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against 0.02730), TD3:
-TD3_FREE_VERDICT. *PPO and SAC reach CMA's median*: on paper-obstacle yes (CMA's median is a seed with
-no feasible path); on paper-free not quite: PPO 0.02760 against 0.02762, SAC 0.0273. *The
-deterministic policy after 20,000 steps is collision-free on paper-obstacle in >= 4 of 5 seeds*: all
-three agents, 5 of 5.
+The targets of issue 11 item 4 at 20,000, from this table. *Every SB3 agent beats random search*: on
+paper-obstacle PPO (0.0261) and SAC (0.0257, every seed above every random seed's 0.0252-0.0255) do;
+TD3 ties it (0.02538 against 0.02535 mean, 0.02525 against 0.02535 median: it adds a little to its
+warm-up in 2 of 5 seeds). On paper-free none beats random search's mean (0.0282, the two lucky
+seeds); against its median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against 0.02730), TD3
+is below (0.0272 and 0.0271 in seeds 0-1). *PPO and SAC reach CMA's median*: on paper-obstacle yes
+(CMA's median is a seed with no feasible path); on paper-free not quite: PPO 0.02760 against
+0.02762, SAC 0.0273. *The deterministic policy after 20,000 steps is collision-free on
+paper-obstacle in >= 4 of 5 seeds*: all three agents, 5 of 5.
 """
 
 from __future__ import annotations

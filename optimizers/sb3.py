@@ -136,19 +136,20 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       free point (its observation never changes), moved by Adam steps of the full rate on every
       weight that feeds it, which is why a rate that suits the critic throws it to a corner.
     - Adopted: SAC ``ent_coef=0.3``, ``learning_rate=1e-3``, ``net_arch=[64, 64]``; TD3
-      ``gradient_steps=5``, ``learning_rate=1e-3``, ``actor_learning_rate=1e-5``, measured at
-      20,000 straight away (no time was left for a 20,000 sweep of SAC and TD3: 3-10 minutes a run
-      here). At 20,000 on ``paper-obstacle`` (best mean (median); policy mean, feasible in k of 5;
-      random search 0.0254 (0.0254), CMA 0.0105 (0.0000), PSO-WC 0.0209 (0.0261)): PPO 0.0261
-      (0.0261), 0.0253, 5/5; SAC 0.0257 (0.0257), 0.0245, 5/5 (the SAC of the previous defaults,
-      seed 0: 0.0252, 494 s against 280 s); TD3 0.0254 (0.0252), 0.0246, 5/5 (previous defaults,
-      seed 0: 0.0255, policy infeasible, 75 % at +-1). On ``paper-free`` (random search 0.0282
-      (0.0273), CMA 0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264;
-      TD3 TD3_FREE_DOC. So PPO and SAC beat random search on ``paper-obstacle`` and TD3 ties it;
-      on ``paper-free`` none beats random search's mean, which two lucky seeds set (see
-      ``examples/bench_sb3.py``), and SAC stays below CMA there; every deterministic policy after
-      20,000 steps is collision-free on ``paper-obstacle``. At 800 the SAC default loses its policy
-      (0/5 feasible on ``paper-obstacle``, best 0.0201 (0.0251)): its entropy keeps the mean wide.
+      ``gradient_steps=5``, ``learning_rate=1e-3``, ``actor_learning_rate=1e-5``, measured at 20,000
+      straight away (no time was left for a 20,000 sweep of SAC and TD3: 3-10 minutes a run here).
+      At 20,000 on ``paper-obstacle`` (best mean (median); policy mean, feasible in k of 5; random
+      search 0.0254 (0.0254), CMA 0.0105 (0.0000), PSO-WC 0.0209 (0.0261)): PPO 0.0261 (0.0261),
+      0.0253, 5/5; SAC 0.0257 (0.0257), 0.0245, 5/5 (the SAC of the previous defaults, seed 0:
+      0.0252, 494 s against 280 s); TD3 0.0254 (0.0252), 0.0246, 5/5 (previous defaults, seed 0:
+      0.0255, policy infeasible, 75 % at +-1). On ``paper-free`` (random search 0.0282 (0.0273), CMA
+      0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264; TD3 (seeds
+      0-1) 0.0272, 0.0271, policy 0.0254, 0.0250. So PPO and SAC beat random search on
+      ``paper-obstacle`` and TD3 ties it; on ``paper-free`` none beats random search's mean, which
+      two lucky seeds set (see ``examples/bench_sb3.py``), and SAC stays below CMA there; every
+      deterministic policy after 20,000 steps is collision-free on ``paper-obstacle``. At 800 the
+      SAC default loses its policy (0/5 feasible on ``paper-obstacle``, best 0.0201 (0.0251)): its
+      entropy keeps the mean wide.
     """
     if algorithm == "ppo":
         n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))
