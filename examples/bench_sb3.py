@@ -16,8 +16,8 @@ fitness of the trained policy's deterministic action, in how many seeds it is fe
 Figures from this machine depend on its load only through the time column. Measured with the
 defaults of ``optimizers.sb3.one_step_defaults`` and ``--reward shaped`` (the defaults), main at
 924a042, seeds 0-4, 2 shared cores at ``nice 19`` (loaded: s/run 0.3-1 for the black-box methods at
-800, 5-15 for the SB3 agents at 800; at 20,000 random 5-24 s, CMA 12-47, PSO-WC 9-70, PPO 62-178,
-SAC 166-348, TD3 415-632). Best found: mean over the seeds (median); for the SB3 agents the
+800, 5-19 for the SB3 agents at 800; at 20,000 random 5-24 s, CMA 12-47, PSO-WC 9-70, PPO 62-178,
+SAC 166-348, TD3 160-632). Best found: mean over the seeds (median); for the SB3 agents the
 deterministic policy's mean and in how many seeds it is feasible:
 
 =======  ======  ====================================  ====================================
@@ -31,30 +31,31 @@ cma         800  0.0275 (0.0275)                       0.0104 (0.0000)
 random      800  0.0270 (0.0270)                       0.0245 (0.0246)
 sb3-ppo   20000  0.0276 (0.0276); policy 0.0270, 5/5   0.0261 (0.0261); policy 0.0253, 5/5
 sb3-sac   20000  0.0273 (0.0273); policy 0.0264, 5/5   0.0257 (0.0257); policy 0.0245, 5/5
-sb3-td3   20000  0.0271 (seeds 0-1); 0.0252, 2/2        0.0254 (0.0252); policy 0.0246, 5/5
+sb3-td3   20000  0.0272 (0.0272); policy 0.0258, 5/5   0.0254 (0.0252); policy 0.0246, 5/5
 pso-wc    20000  0.0275 (0.0276)                       0.0209 (0.0261)
 cma       20000  0.0276 (0.0276)                       0.0105 (0.0000)
 random    20000  0.0282 (0.0273)                       0.0254 (0.0254)
 =======  ======  ====================================  ====================================
 
-On paper-obstacle the means are set by the seeds that found no collision-free path (fitness
-~1e-5): at 800 SAC 1 of 5, PSO-WC 1, CMA 3; at 20,000 PSO-WC 1 (seed 3), CMA 3 (seeds 0, 3, 4).
-TD3's best at 800 is one of its 400 random warm-up evaluations, and so is SAC's policy mean at 800
-with ``ent_coef=0.3`` (it spreads the samples, which find the paths, and keeps the mean in the
-collisions): both defaults are chosen for 20,000. Random search's paper-free mean at 20,000 is set by
-seeds 0 and 1, which drew a path of fitness 0.0297 / 0.0296 (joint distance 25.0 rad against 27.6 for
-the next best of 20,000 draws: another joint-space solution class, 2 of the 100,000 draws); seeds 2-4
-reach 0.0273, and no other method found that class.
+On paper-obstacle the means are set by the seeds that found no collision-free path (fitness ~1e-5):
+at 800 SAC 1 of 5, PSO-WC 1, CMA 3; at 20,000 PSO-WC 1 (seed 3), CMA 3 (seeds 0, 3, 4). TD3's best
+at 800 is one of its 400 random warm-up evaluations, and SAC's policy mean at 800 stays in the
+collisions with ``ent_coef=0.3`` (it spreads the samples, which find the paths): both defaults are
+chosen for 20,000. Random search's paper-free mean at 20,000 is set by seeds 0 and 1, which drew a
+path of fitness 0.0297 / 0.0296 (joint distance 25.0 rad against 27.6 for the next best of 20,000
+draws: another joint-space solution class, 2 of the 100,000 draws); seeds 2-4 reach 0.0273, and no
+other method found that class.
 
 The targets of issue 11 item 4 at 20,000, from this table. *Every SB3 agent beats random search*: on
 paper-obstacle PPO (0.0261) and SAC (0.0257, every seed above every random seed's 0.0252-0.0255) do;
-TD3 ties it (0.02538 against 0.02535 mean, 0.02525 against 0.02535 median: it adds a little to its
-warm-up in 2 of 5 seeds). On paper-free none beats random search's mean (0.0282, the two lucky
-seeds); against its median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against 0.02730), TD3
-is below (0.0272 and 0.0271 in seeds 0-1). *PPO and SAC reach CMA's median*: on paper-obstacle yes
-(CMA's median is a seed with no feasible path); on paper-free not quite: PPO 0.02760 against
-0.02762, SAC 0.0273. *The deterministic policy after 20,000 steps is collision-free on
-paper-obstacle in >= 4 of 5 seeds*: all three agents, 5 of 5.
+TD3 ties it (0.02538 against 0.02535 mean, 0.02525 against 0.02535 median: the best of its first 800
+evaluations, 0.0232-0.0255, rises to 0.0252-0.0258 in every seed, no further than 20,000 uniform
+draws go). On paper-free none beats random search's mean (0.0282, the two lucky seeds); against its
+median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against 0.02730), TD3 is below (0.0272:
+0.0271-0.0273 in every seed). *PPO and SAC reach CMA's median*: on paper-obstacle yes (CMA's median
+is a seed with no feasible path); on paper-free not quite: PPO 0.02760 against 0.02762, SAC 0.0273.
+*The deterministic policy after 20,000 steps is collision-free on paper-obstacle in >= 4 of 5
+seeds*: all three agents, 5 of 5.
 """
 
 from __future__ import annotations

@@ -143,13 +143,12 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       0.0253, 5/5; SAC 0.0257 (0.0257), 0.0245, 5/5 (the SAC of the previous defaults, seed 0:
       0.0252, 494 s against 280 s); TD3 0.0254 (0.0252), 0.0246, 5/5 (previous defaults, seed 0:
       0.0255, policy infeasible, 75 % at +-1). On ``paper-free`` (random search 0.0282 (0.0273), CMA
-      0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264; TD3 (seeds
-      0-1) 0.0272, 0.0271, policy 0.0254, 0.0250. So PPO and SAC beat random search on
-      ``paper-obstacle`` and TD3 ties it; on ``paper-free`` none beats random search's mean, which
-      two lucky seeds set (see ``examples/bench_sb3.py``), and SAC stays below CMA there; every
-      deterministic policy after 20,000 steps is collision-free on ``paper-obstacle``. At 800 the
-      SAC default loses its policy (0/5 feasible on ``paper-obstacle``, best 0.0201 (0.0251)): its
-      entropy keeps the mean wide.
+      0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264; TD3 0.0272
+      (0.0272), 0.0258, 5/5. So PPO and SAC beat random search on ``paper-obstacle`` and TD3 ties
+      it; on ``paper-free`` none beats random search's mean, which two lucky seeds set (see
+      ``examples/bench_sb3.py``), and SAC stays below CMA there; every deterministic policy after
+      20,000 steps is collision-free on ``paper-obstacle``. At 800 the SAC default loses its policy
+      (0/5 feasible on ``paper-obstacle``, best 0.0201 (0.0251)): its entropy keeps the mean wide.
     """
     if algorithm == "ppo":
         n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))
