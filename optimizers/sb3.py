@@ -120,8 +120,8 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
     :func:`nurbs_env.envs.core.reward`: ``"log"`` plus a slope inside the infeasible region; 5 seeds
     unless said; 2 shared cores, loaded). It is what the SB3 agents should learn from:
 
-    - At 800 evaluations on ``paper-obstacle`` with the first sweep's defaults (log -> shaped): PPO best
-      0.0203 -> 0.0256 (median 0.0253 -> 0.0257), policy feasible 4/5 -> 5/5; SAC 0.0200 -> 0.0250,
+    - At 800 evaluations on ``paper-obstacle`` with the first sweep's defaults (log -> shaped): PPO
+      best 0.0203 -> 0.0256 (median 0.0253 -> 0.0257), policy feasible 4/5 -> 5/5; SAC 0.0200 -> 0.0250,
       1/5 -> 2/5; TD3 0.0244 -> 0.0244, 0/5 -> 0/5 (no longer saturated: 0.00). On ``paper-free``
       (no obstacles, so only the IK failures get the slope) PPO 0.0274 -> 0.0274, 5/5.
     - At 4,000 evaluations on ``paper-obstacle`` (seeds 0-1; random search 0.0250, 5 seeds): SAC
@@ -143,7 +143,7 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       0.0253, 5/5; SAC 0.0257 (0.0257), 0.0245, 5/5 (the SAC of the previous defaults, seed 0:
       0.0252, 494 s against 280 s); TD3 0.0254 (0.0252), 0.0246, 5/5 (previous defaults, seed 0:
       0.0255, policy infeasible, 75 % at +-1). On ``paper-free`` (random search 0.0282 (0.0273), CMA
-      0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264; TD3 0.0272
+      0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264, 5/5; TD3 0.0272
       (0.0272), 0.0258, 5/5. So PPO and SAC beat random search on ``paper-obstacle`` and TD3 ties
       it; on ``paper-free`` none beats random search's mean, which two lucky seeds set (see
       ``examples/bench_sb3.py``), and SAC stays below CMA there; every deterministic policy after
