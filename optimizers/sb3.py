@@ -50,9 +50,12 @@ import random
 from ._extras import require
 from .base import Recorder, Result, Status, check_budget, check_problem, make_rng
 
-__all__ = ["ALGORITHMS", "SB3Optimizer", "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
+__all__ = ["ACTOR_LEARNING_RATE", "ALGORITHMS", "SB3Optimizer", "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
 
 ALGORITHMS = ("ppo", "sac", "td3")
+#: ``algo_kwargs`` key of SAC and TD3 (not an SB3 argument): the actor's own constant learning rate,
+#: while ``learning_rate`` stays the critic's (SB3 gives both the same one).
+ACTOR_LEARNING_RATE = "actor_learning_rate"
 TD3_ACTION_NOISE_STD = 0.1  # std of TD3's Gaussian exploration noise on the [-1, 1] action
 
 
@@ -60,8 +63,10 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
     """SB3 keyword arguments for one-step episodes (a contextual bandit), overridden by ``given``.
 
     Every episode is one step and ends ``terminated``, so no target or advantage ever bootstraps:
-    ``gamma`` cannot matter and is set to 0 to say so. The rest was chosen by a sweep at 800
-    evaluations (``examples/bench_sb3.py --budgets 800``, env reward ``"log"``; figures: best /
+    ``gamma`` cannot matter and is set to 0 to say so. The rest was chosen for the env reward
+    ``"shaped"`` (``PathObjective``'s default), by the screens of the last part below; the first
+    sweep, at 800 evaluations with the reward ``"log"``, chose PPO's settings and the starting point
+    of SAC's and TD3's (``examples/bench_sb3.py --budgets 800 --reward log``; figures: best /
     deterministic-policy fitness on ``paper-obstacle``, policy feasible in k of n seeds; PSO-WC,
     CMA and random search reach 0.0362, 0.0373 and 0.0304 there, 2 seeds; these PPO and SAC
     figures predate a change of the cost on main, which lowered every fitness: the current 5-seed
@@ -78,13 +83,14 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       0.0296. Every setting tried there (seed 0) ends in the same basin: lr 3e-4, ``n_steps=16``
       with lr 1e-3, ``log_std_init=0``, and that with ``ent_coef=0.01``: 0.0275-0.0276. So these
       defaults stay.
-    - SAC (seeds 0-1): ``gradient_steps = 5`` per vector step (SB3's 1 is 1/20 of a gradient step
+    - SAC (seeds 0-1; superseded below): ``gradient_steps = 5`` per vector step (SB3's 1 is 1/20 of a gradient step
       per evaluation at 20 envs), ``ent_coef = 0.01``: 0.0361 / 0.0158, 1/2. SB3's defaults
       (``gradient_steps=1``, ``ent_coef="auto"``, 3 seeds): 0.0315 / 0.0, 0/3 (its mean never left
       the all-equal weights); ``gradient_steps=5`` with "auto": 0.0329 / 0.0, 0/2; with 0.001:
       0.0324 / 0.0164, 1/2; ``gradient_steps=20``: 0.0341 / 0.0, 0/3 at 3x the time.
-    - TD3 (seeds 0-1): ``learning_starts = min(400, budget // 2)`` random evaluations,
-      ``learning_rate = 1e-4``, action noise std 0.1: 0.0326 / 0.0, 0/2, no saturated component.
+    - TD3 (seeds 0-1; superseded below but ``learning_starts`` and the noise):
+      ``learning_starts = min(400, budget // 2)`` random evaluations, ``learning_rate = 1e-4``,
+      action noise std 0.1: 0.0326 / 0.0, 0/2, no saturated component.
       SB3's defaults (``learning_starts=100``, lr 1e-3): 0.0000 (no feasible path found), 31 % of
       the policy's components at +-1; with ``gradient_steps=5``: 0.0000, 97 % saturated (noise 0.1
       or 0.3). Re-measured after the cost changes on main (5 seeds, paper-obstacle, 800
@@ -109,6 +115,40 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       5-seed mean there is 0.0254: TD3 ties it with its warm-up and adds nothing after it, so
       TD3's target (beat random search at 20,000) is not met.
     - SAC and TD3: ``buffer_size = budget``; SAC ``learning_starts = min(100, budget // 2)``.
+
+    The shaped reward (session 4, main at 924a042, env reward ``"shaped"`` of
+    :func:`nurbs_env.envs.core.reward`: ``"log"`` plus a slope inside the infeasible region; 5 seeds
+    unless said; 2 shared cores, loaded). It is what the SB3 agents should learn from:
+
+    - At 800 evaluations on ``paper-obstacle`` with the first sweep's defaults (log -> shaped): PPO
+      best 0.0203 -> 0.0256 (median 0.0253 -> 0.0257), policy feasible 4/5 -> 5/5; SAC 0.0200 -> 0.0250,
+      1/5 -> 2/5; TD3 0.0244 -> 0.0244, 0/5 -> 0/5 (no longer saturated: 0.00). On ``paper-free``
+      (no obstacles, so only the IK failures get the slope) PPO 0.0274 -> 0.0274, 5/5.
+    - At 4,000 evaluations on ``paper-obstacle`` (seeds 0-1; random search 0.0250, 5 seeds): SAC
+      with the previous defaults 0.0252 (policy 0.0201, 2/2, 97 s a run); with ``net_arch=[64, 64]``
+      and ``learning_rate=1e-3`` (2x faster): ``ent_coef`` 0.001: 0.0245 (2/2, 66 % of the policy at
+      +-1), 0.01: 0.0253 (2/2), 0.1: 0.0255 (2/2), 0.3: 0.0257 (policy 0.0230, 2/2), 1.0 (seed 0):
+      0.0257, policy infeasible (the mean stays in the collisions, the samples find the paths). TD3
+      (best, policy, feasible, saturated): the previous defaults 0.0249, 0.0, 0/2, 0.00;
+      ``gradient_steps=5`` with ``learning_rate`` 1e-3: 0.0255 (seed 0), 0.0, saturated 1.00; 1e-4:
+      0.0253, 0.0, 0/2, 0.94; 3e-5: 0.0249, 0.0, 0/2, 0.00 (the critic too slow); critic 1e-3 with
+      the actor at ``actor_learning_rate=1e-5``: 0.0253, 0.0232, 2/2, 0.00. The actor's output is a
+      free point (its observation never changes), moved by Adam steps of the full rate on every
+      weight that feeds it, which is why a rate that suits the critic throws it to a corner.
+    - Adopted: SAC ``ent_coef=0.3``, ``learning_rate=1e-3``, ``net_arch=[64, 64]``; TD3
+      ``gradient_steps=5``, ``learning_rate=1e-3``, ``actor_learning_rate=1e-5``, measured at 20,000
+      straight away (no time was left for a 20,000 sweep of SAC and TD3: 3-10 minutes a run here).
+      At 20,000 on ``paper-obstacle`` (best mean (median); policy mean, feasible in k of 5; random
+      search 0.0254 (0.0254), CMA 0.0105 (0.0000), PSO-WC 0.0209 (0.0261)): PPO 0.0261 (0.0261),
+      0.0253, 5/5; SAC 0.0257 (0.0257), 0.0245, 5/5 (the SAC of the previous defaults, seed 0:
+      0.0252, 494 s against 280 s); TD3 0.0254 (0.0252), 0.0246, 5/5 (previous defaults, seed 0:
+      0.0255, policy infeasible, 75 % at +-1). On ``paper-free`` (random search 0.0282 (0.0273), CMA
+      0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264, 5/5; TD3 0.0272
+      (0.0272), 0.0258, 5/5. So PPO and SAC beat random search on ``paper-obstacle`` and TD3 ties
+      it; on ``paper-free`` none beats random search's mean, which two lucky seeds set (see
+      ``examples/bench_sb3.py``), and SAC stays below CMA there; every deterministic policy after
+      20,000 steps is collision-free on ``paper-obstacle``. At 800 the SAC default loses its policy
+      (0/5 feasible on ``paper-obstacle``, best 0.0201 (0.0251)): its entropy keeps the mean wide.
     """
     if algorithm == "ppo":
         n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))
@@ -118,10 +158,11 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
               "policy_kwargs": {"log_std_init": -1.0}}
     elif algorithm == "sac":
         kw = {"buffer_size": max(budget, 1), "learning_starts": min(100, budget // 2), "gamma": 0.0,
-              "gradient_steps": 5, "ent_coef": 0.01}
+              "gradient_steps": 5, "ent_coef": 0.3, "learning_rate": 1e-3,
+              "policy_kwargs": {"net_arch": [64, 64]}}
     else:
         kw = {"buffer_size": max(budget, 1), "learning_starts": min(400, budget // 2), "gamma": 0.0,
-              "learning_rate": 1e-4}
+              "gradient_steps": 5, "learning_rate": 1e-3, ACTOR_LEARNING_RATE: 1e-5}
     return {**kw, **(given or {})}
 
 
@@ -185,6 +226,11 @@ class SB3Optimizer:
 
         cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[self.algorithm]
         kw = one_step_defaults(self.algorithm, self.n_envs, budget, self.algo_kwargs)
+        actor_lr = kw.pop(ACTOR_LEARNING_RATE, None)
+        if actor_lr is not None:
+            if self.algorithm == "ppo":
+                raise ValueError(f"{ACTOR_LEARNING_RATE!r} applies to 'sac' and 'td3' only; got it for 'ppo'")
+            cls = _with_actor_learning_rate(cls, actor_lr)
         if self.algorithm == "td3" and "action_noise" not in kw:
             from stable_baselines3.common.noise import NormalActionNoise
 
@@ -343,6 +389,21 @@ def _factory(algorithm: str):
 sb3_ppo = _factory("ppo")
 sb3_sac = _factory("sac")
 sb3_td3 = _factory("td3")
+
+
+def _with_actor_learning_rate(cls, learning_rate: float):
+    """A subclass of the SB3 off-policy ``cls`` whose actor optimiser runs at ``learning_rate``."""
+    if isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float)) or not learning_rate > 0:
+        raise ValueError(f"{ACTOR_LEARNING_RATE} must be a number > 0; got {learning_rate!r}")
+
+    class WithActorLearningRate(cls):
+        def _update_learning_rate(self, optimizers) -> None:
+            super()._update_learning_rate(optimizers)  # sets every optimiser to the schedule's rate
+            for group in self.actor.optimizer.param_groups:
+                group["lr"] = float(learning_rate)
+
+    WithActorLearningRate.__name__ = cls.__name__
+    return WithActorLearningRate
 
 
 @contextlib.contextmanager
