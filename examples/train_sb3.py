@@ -81,9 +81,7 @@ Prints the tables; writes only the ``--cache`` files. Needs the extra ``sb3`` (a
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import torch
@@ -127,7 +125,8 @@ def _scenario(seed: int):
 def generate(seeds: list[int], workers: int, cache: str | None = None, label: str = "scenarios") -> list:
     """``random_scenario(seed, kr15())`` for every seed, in seed order.
 
-    Generated in ``workers`` spawned processes (no fork of an initialised torch), printing progress.
+    Generated in ``workers`` spawned processes (``nurbs_env.study.executors.LocalExecutor``: no fork of an
+    initialised torch, and the workers exit when this process dies), printing progress.
     With ``cache`` (a folder), each scenario is read from ``<cache>/random-<seed>.toml`` when that
     file exists (``nurbs_env.scenarios.load``; ``to_toml`` writes full precision, so the loaded
     scenario equals the generated one) and written there as soon as it is generated, so an
@@ -136,6 +135,7 @@ def generate(seeds: list[int], workers: int, cache: str | None = None, label: st
     from pathlib import Path
 
     from nurbs_env.scenarios import load, to_toml
+    from nurbs_env.study.executors import LocalExecutor
 
     folder = Path(cache) if cache else None
     if folder is not None:
@@ -152,19 +152,13 @@ def generate(seeds: list[int], workers: int, cache: str | None = None, label: st
         start = time.perf_counter()
         print(f"generating {len(todo)} {label} ({len(seeds) - len(todo)} cached) in {workers} processes",
               flush=True)
-        pool = (ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) if workers > 1
-                else None)
-        try:
-            results = pool.map(_scenario, todo) if pool is not None else map(_scenario, todo)
-            for done, (seed, scenario) in enumerate(zip(todo, results), 1):
+        with LocalExecutor(workers) as executor:  # its workers exit with this process, even on kill -9
+            for done, (seed, scenario) in enumerate(executor.map_unordered(_scenario, todo), 1):
                 out[seed] = scenario
                 if folder is not None:
                     (folder / f"random-{seed}.toml").write_text(to_toml(scenario))
                 if done % 10 == 0 or done == len(todo):
                     print(f"  {done}/{len(todo)} {label} in {time.perf_counter() - start:.0f} s", flush=True)
-        finally:
-            if pool is not None:
-                pool.shutdown()
     return [out[seed] for seed in seeds]
 
 
