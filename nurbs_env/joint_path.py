@@ -759,12 +759,21 @@ def _recycled_outputs(floats: int, ints: int, bools: int) -> tuple[np.ndarray, n
     if kept is not None:
         f, i, b = kept
         del kept
-        # 3 references each to a free buffer: the kept tuple, the name here and getrefcount's argument
-        if (sys.getrefcount(f) == sys.getrefcount(i) == sys.getrefcount(b) == 3
+        free = _unshared_count()  # a free buffer is held only by the kept tuple and the name here
+        if (sys.getrefcount(f) == sys.getrefcount(i) == sys.getrefcount(b) == free
                 and f.shape[0] >= floats and i.shape[0] >= ints and b.shape[0] >= bools):
             return f, i, b
     out = _SCRATCH.out = (np.empty(floats), np.empty(ints, dtype=np.int64), np.empty(bools, dtype=np.bool_))
     return out
+
+
+def _unshared_count() -> int:
+    """``sys.getrefcount`` of an object held, as :func:`_recycled_outputs` holds a kept buffer, by one tuple and one
+    local name: measured rather than assumed (3 on CPython 3.10-3.13), since interpreters differ in which
+    references the count includes."""
+    holder = (object(),)
+    x = holder[0]
+    return sys.getrefcount(x)
 
 
 _ARMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
