@@ -4,6 +4,9 @@
 more: it imports neither torch nor the physics. :class:`PathProblem`, :class:`PathResult`,
 :mod:`robots` and :mod:`scenarios` are loaded on first access (``nurbs_env.PathProblem`` or
 ``from nurbs_env import PathProblem``).
+
+It also sets ``OMP_WAIT_POLICY=PASSIVE`` unless the user set an OpenMP wait policy
+(:mod:`nurbs_env._openmp` says why: torch's and numba's OpenMP runtimes would spin against each other).
 """
 
 from __future__ import annotations
@@ -11,7 +14,11 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from .envs import register_envs as _register_envs
+from ._openmp import prefer_passive_wait as _prefer_passive_wait
+
+_prefer_passive_wait()  # before anything imports torch
+
+from .envs import register_envs as _register_envs  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import nurbs_env  # noqa: F401  (before torch: its OpenMP wait policy, see nurbs_env._openmp)
 import pytest
 import torch
 

@@ -407,7 +407,10 @@ def run(args: argparse.Namespace) -> list[Headline]:
     for name in args.scenarios:
         _scenario(name, overrides, args, rng, rows, topp)
     if kernels.available():
-        print(f"\nnumba threading layer: {kernels.threading_layer()}")
+        from .._openmp import torch_runtime_policy
+
+        print(f"\nnumba threading layer: {kernels.threading_layer()}; torch's OpenMP wait policy: "
+              f"{torch_runtime_policy()}")
     print("\n* dynamics (velocities, accelerations and RNEA torques) runs only with details=True.")
     return rows
 

@@ -102,9 +102,10 @@ def threading_layer() -> str:
 
         threads = torch.get_num_threads()
         _launch_threads()
-        # numba's omp layer shares torch's OpenMP runtime and sets its thread count to numba's pool size on
-        # launch: torch.set_num_threads(1) would silently become 2 (and every torch op past its grain size
-        # would wake a second thread). Put torch's back.
+        # Where numba's omp layer shares torch's OpenMP runtime (both link the same libgomp), the launch sets
+        # its thread count to numba's pool size: torch.set_num_threads(1) would silently become 2. Put torch's
+        # back. (Where they do not share one, as with torch's CPU wheels, which bundle their own, the two teams
+        # spin against each other unless OpenMP waits passively: nurbs_env._openmp.)
         torch.set_num_threads(threads)
         _layer.append(numba.threading_layer())
         _pool_pid.append(os.getpid())
