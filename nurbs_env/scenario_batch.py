@@ -86,6 +86,10 @@ class StageTimes:
             ``"details"``); on the grouped torch path ``"grouped torch path"``.
         counts: dict name -> total: ``"IK fallback samples"``, the samples the tracking kernel left to the
             iterative IK (those with iterations > 0).
+        totals: dict name -> sum over the calls of the collision stage's work (kernels' path): ``"rows"``,
+            ``"rows with obstacles"``, ``"colliding rows"``, ``"depth of colliding rows"`` [m] (the sum of their
+            -clearance), ``"refined points"`` (before the padding) and ``"configurations checked"`` (those points
+            plus the ones the certificates' bisection and the curve refinement inserted).
         calls: the calls timed.
     """
 
@@ -93,6 +97,7 @@ class StageTimes:
         self.clock = clock
         self.seconds: dict[str, float] = {}
         self.counts: dict[str, int] = {}
+        self.totals: dict[str, float] = {}
         self.calls = 0
         self._last = 0.0
 
@@ -110,6 +115,12 @@ class StageTimes:
         self.counts[name] = self.counts.get(name, 0) + int(torch.count_nonzero(values))
         self._last = self.clock()
 
+    def add(self, values: dict[str, float]) -> None:
+        """Add each of ``values`` (name -> number) to ``totals[name]`` (not timed)."""
+        for name, value in values.items():
+            self.totals[name] = self.totals.get(name, 0.0) + float(value)
+        self._last = self.clock()
+
 
 class _NoStages(StageTimes):
     """The default: nothing timed."""
@@ -121,6 +132,9 @@ class _NoStages(StageTimes):
         pass
 
     def count(self, name: str, values: Tensor) -> None:
+        pass
+
+    def add(self, values: dict[str, float]) -> None:
         pass
 
 
@@ -275,10 +289,16 @@ class ScenarioBatch:
         timing = first.timing(jp)  # the time law is the batch's (checked shared)
         stages.mark("time law")
         refined = jp.refined
-        collisions, clearance, _ = compiled_collisions(
+        collisions, clearance, motion = compiled_collisions(
             t["obstacles"], refined.joints, refined.sample_index, scenario=scen, u=refined.u, count=refined.count,
             curves=t["curves"], control_points=control_points, weights=w)
         stages.mark("collisions")
+        if stages is not _NO_STAGES:
+            hit = collisions > 0
+            stages.add({"rows": B, "rows with obstacles": int((t["obstacles"].counts[rows] > 0).sum()),
+                        "colliding rows": int(hit.sum()), "depth of colliding rows": float(-clearance[hit].sum()),
+                        "refined points": int(refined.count.sum()),
+                        "configurations checked": int(motion.configurations.sum())})
         terms, total, fitness, feasible = first._costs(jp, timing, collisions)  # cost scales shared
         stages.mark("costs")
         out = dict(weights=w, fitness=fitness, cost=total, terms=terms,

@@ -8,9 +8,10 @@ import io
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 
 import nurbs_env  # noqa: F401  (registers the ids)
-from nurbs_env.benchmarks.env_steps import _same_steps, bench_env
+from nurbs_env.benchmarks.env_steps import _same_steps, bench_env, stage_split
 from nurbs_env.scenario_batch import StageTimes
 from nurbs_env.scenarios import load, random_scenario
 from nurbs_env.robots import kr15
@@ -31,6 +32,7 @@ def test_bench_env_table_and_stage_split(one_torch_thread):
     assert "the same 2 steps from reset(seed=0)" in text and "SyncVectorEnv (SAME_STEP)" in text
     assert "cpu clock" in text
     split = text[text.index("native step split at N = 3 (2 steps, CPU time"):].splitlines()
+    assert not any("collisions' work" in line for line in split)  # one fixed scenario: not a ScenarioBatch's stages
     shares = {line[:60].strip(): float(line.split()[-1].rstrip("%")) for line in split[2:-2]}
     assert list(shares)[0].startswith("env:") and "evaluate: PathProblem.evaluate" in shares
     assert shares["native step"] == 100.0
@@ -54,5 +56,11 @@ def test_stage_times_of_a_native_step_change_nothing(pool, one_torch_thread):
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
     assert times.calls == 2 and "collisions" in times.seconds
+    assert times.totals["rows"] == 2 * 4 and times.totals["configurations checked"] >= times.totals["refined points"]
     steps, seconds = _same_steps(timed, actions, seed=5, min_time=0.0)
     assert steps == 2 * 4 and seconds > 0
+    sync = gym.make_vec("nurbs_env/KR15Random-v0", num_envs=4, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, scenario=pool)
+    work = stage_split(plain, sync, actions, seed=5).splitlines()[-1]  # the collision stage's work per row
+    assert work.startswith("  collisions' work per row:") and "% colliding" in work
+    assert int(work.split()[4]) >= int(work.split()[8][1:])  # configurations checked >= the refined points

@@ -161,10 +161,14 @@ def test_stage_times_time_each_stage_and_change_nothing(batch):
     assert times.calls == 2 and all(t >= 0 for t in times.seconds.values())
     assert times.seconds["collisions"] > times.seconds["checks"]  # obstacles in most rows: the big stage
     assert set(times.counts) == {"IK fallback samples"} and times.counts["IK fallback samples"] % 2 == 0  # 2 calls
+    work = times.totals  # the collision stage's work, summed over the 2 calls
+    assert work["rows"] == 2 * 10 and work["colliding rows"] == 2 * int((plain.collisions > 0).sum())
+    assert work["depth of colliding rows"] == pytest.approx(-2 * float(plain.clearance[plain.collisions > 0].sum()))
+    assert work["configurations checked"] >= work["refined points"] > 0
     with kernels.enabled(False):
         grouped = StageTimes()
         batch.evaluate(w[:2], scenario[:2], stages=grouped)
-    assert list(grouped.seconds) == ["checks", "grouped torch path"] and grouped.counts == {}
+    assert list(grouped.seconds) == ["checks", "grouped torch path"] and grouped.counts == grouped.totals == {}
 
 
 def test_control_points_grouped_or_batched_are_each_rows_own(batch, monkeypatch):

@@ -259,6 +259,16 @@ def stage_split(native, sync, actions: np.ndarray, seed: int, clock=time.perf_co
         f"{per_row * 1e6:.0f} us, fixed = sync - per-row = {(sync_step - per_row) * 1e6:.0f} us: "
         f"{sync_step / per_row:.1f}x on this clock",
     ]
+    work = times.totals
+    if work.get("rows"):
+        rows_n, hit = work["rows"], work["colliding rows"]
+        lines.append(
+            f"  collisions' work per row: {work['configurations checked'] / rows_n:.0f} arm configurations checked "
+            f"({work['refined points'] / rows_n:.0f} refined points, the rest inserted by the motion certificate's "
+            f"bisection and the curve refinement); {100 * work['rows with obstacles'] / rows_n:.0f} % of rows with "
+            f"obstacles, {100 * hit / rows_n:.0f} % colliding"
+            + (f", mean depth {1e3 * work['depth of colliding rows'] / hit:.1f} mm (their minimum is searched to "
+               f"max(tolerance, 1 % of the depth): shallow collisions cost the most)" if hit else ""))
     return "\n".join(lines)
 
 

@@ -46,6 +46,7 @@ _TINY = 2.2250738585072014e-308  # torch.finfo(float64).tiny: the clamp of the 2
 _DELTA = math.sqrt(_TINY)  # tie-break of the bisection's subgradient (collision._bisect)
 _INF = math.inf
 _FLAT = 1e-12  # collision._FLAT
+_CHUNKS = 64  # chunks of paths of the parallel loops (at most), each with its work arrays allocated once
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -432,11 +433,13 @@ def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_poi
     """
     B = joints.shape[0]
     m, k = joints.shape[1], joints.shape[2]
-    for b in prange(B):
-        s = scenario[b]
-        counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, rtol, graze,
-                              iterations, max_depth, joints[b], points[b], segments[b],
-                              _workspace(m, k, 2 * m, links.shape[0], obst_count[s]), known[b])
+    C = min(B, _CHUNKS)
+    for c in prange(C):
+        work = _workspace(m, k, 2 * m, links.shape[0], obst.shape[1])  # the largest obstacle count: any path's
+        for b in range(c * B // C, (c + 1) * B // C):
+            s = scenario[b]
+            counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, rtol,
+                                  graze, iterations, max_depth, joints[b], points[b], segments[b], work, known[b])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -490,9 +493,10 @@ def _solve(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol
 @njit(cache=True, nogil=True, error_model="numpy")
 def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations, max_depth,
                       safety, pieces, max_rounds, cp, w, knots, degree, u_via, via_joints, g, branch, limits, ik_tol,
-                      q, u, count, points, segments):
+                      q, u, count, points, segments, work):
     """ArmObstacleModel.curve_clearance of one path after its motion clearance: the flagged motions cut into
-    ``pieces`` in u round by round, in place on segments (m-1,); returns the configurations inserted.
+    ``pieces`` in u round by round, in place on segments (m-1,); returns the configurations inserted. ``work``:
+    :func:`_workspace` for ``pieces + 1`` configurations (the pieces' certificates).
 
     The decisions of a round use the path's least clearance found before it, as the batched torch code does
     (the pieces of a round are certified as their own short paths, their minimum search starting from that least,
@@ -550,7 +554,6 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rt
     qj = np.empty((J, dof))
     p_pts = np.empty(P + 1)
     p_seg = np.empty(P)
-    work = _workspace(P + 1, k, 64, links.shape[0], obst.shape[0])
     for depth in range(max_rounds + 1):
         split = np.zeros(S, np.bool_)
         n_split = 0
@@ -673,36 +676,40 @@ def curve_collisions(rot, trans, links, reach, end_point, tol, rtol, graze, iter
     """
     B, m = u.shape
     k = reach.shape[0]
+    L, Mx = links.shape[0], obst.shape[1]
     bad = np.full(B, -1, np.int64)
-    for b in prange(B):
-        if not _index_ok(sample_index[b], m):
-            bad[b] = b
-            continue
-        sc = scenario[b]
-        M = n_obst[sc]
-        if M == 0:
-            points[b, :] = _INF
-            segments[b, :] = _INF
-            configs[b] = m
-            hits[b] = 0
-            clearance[b] = _INF
-            continue
-        ob = obst[sc, :M]
-        configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze, iterations,
-                               max_depth, joints[b, :, :k], points[b], segments[b],
-                               _workspace(m, k, 2 * m, links.shape[0], M), _INF)
-        if max_rounds >= 0:
-            configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze,
-                                            iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
-                                            knots[sc], degree, u_via[sc], via_joints[sc], g, branch[sc], limits,
-                                            ik_tol, joints[b], u[b], count[b], points[b], segments[b])
-        hits[b] = _samples_hit(points[b], segments[b], sample_index[b])
-        c = _INF
-        for j in range(m):
-            c = min(c, points[b, j])
-        for j in range(m - 1):
-            c = min(c, segments[b, j])
-        clearance[b] = c
+    C = min(B, _CHUNKS)
+    for ch in prange(C):
+        work = _workspace(m, k, 2 * m, L, Mx)  # sized for the largest obstacle count: reused by the chunk's paths
+        piece_work = _workspace(pieces + 1, k, 64, L, Mx)
+        for b in range(ch * B // C, (ch + 1) * B // C):
+            if not _index_ok(sample_index[b], m):
+                bad[b] = b
+                continue
+            sc = scenario[b]
+            M = n_obst[sc]
+            if M == 0:
+                points[b, :] = _INF
+                segments[b, :] = _INF
+                configs[b] = m
+                hits[b] = 0
+                clearance[b] = _INF
+                continue
+            ob = obst[sc, :M]
+            configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze, iterations,
+                                   max_depth, joints[b, :, :k], points[b], segments[b], work, _INF)
+            if max_rounds >= 0:
+                configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze,
+                                                iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
+                                                knots[sc], degree, u_via[sc], via_joints[sc], g, branch[sc], limits,
+                                                ik_tol, joints[b], u[b], count[b], points[b], segments[b], piece_work)
+            hits[b] = _samples_hit(points[b], segments[b], sample_index[b])
+            c = _INF
+            for j in range(m):
+                c = min(c, points[b, j])
+            for j in range(m - 1):
+                c = min(c, segments[b, j])
+            clearance[b] = c
     for b in range(B):
         if bad[b] >= 0:
             return b
