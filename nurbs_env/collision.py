@@ -74,7 +74,10 @@ DEFAULT_ITERATIONS = 32
 DEFAULT_TOLERANCE = 1e-4
 #: Accuracy of a colliding path's minimum relative to its depth: a path whose least clearance found is ``c < 0``
 #: has its minimum searched to ``max(tolerance, DEFAULT_RELATIVE_TOLERANCE * |c|)`` (see
-#: :meth:`ArmObstacleModel.accuracy`); the verdicts do not depend on it.
+#: :meth:`ArmObstacleModel.accuracy`). The motion certificate's verdicts do not depend on it; the curve
+#: refinement's (:meth:`ArmObstacleModel.curve_clearance`, whose deviation bound is an estimate) can, where a
+#: coarser search splits a motion less: measured over 3,072 rows of ``random_pool(32)`` and 2,048 of
+#: paper-obstacle, the same counts for every value from 0 to 0.1, one row off at 1.0 and two unbounded.
 DEFAULT_RELATIVE_TOLERANCE = 0.01
 #: Width [m] of the band around 0 in which a motion's sign may stay unresolved (it then counts as colliding).
 DEFAULT_GRAZE = 1e-6
