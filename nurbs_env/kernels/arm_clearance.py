@@ -27,6 +27,22 @@ checked per path, 196 of them the refined path's, where there were 451); random 
 the curve refinement is about 70 % of the work, on paper-obstacle about 35 % (the first pass over the refined
 path, FK about 63 ns and the three capsule-cylinder pairs about 74 ns per configuration, most of the rest).
 
+Why a random scenario's path costs several times paper-obstacle's (one thread, CPU time, batch 1,024 of uniform
+weights, ``random_pool(32)`` against paper-obstacle, measured on a loaded machine): 150-250 against 60-70 us per
+path. A colliding random path checks about 690 configurations (334 in the motion certificate, of its 120
+refined points, and 354 inserted by the curve refinement, whose 131 IK solves and 16 split motions per path
+paper-obstacle's colliding path needs 27 and 3 of), paper-obstacle's 330 (304 + 28). About 88 % of the
+stretches that the two certificates halve on a colliding random path are halved for its minimum (the depth
+search to :meth:`~nurbs_env.collision.ArmObstacleModel.accuracy`), not for its sign (418 of 474; on
+paper-obstacle 33 of 34): the collisions are shallow (median depth 24 mm against 139 mm, so the accuracy,
+1 % of the depth, is about 6x finer) and the refined paths' motions long (median Lipschitz bound 0.096 m
+against 0.027 m), so each minimum takes about log2(0.096 / 2.4e-4) = 8.6 halvings where paper-obstacle's
+takes 4.3. With the relative accuracy at 0.03 / 0.1 / unbounded the stage took 126 / 104 / 72 us per random
+path and 53 / 47 / 44 on paper-obstacle (149 and 63 at 0.01, same run). Per configuration FK costs about 94
+ns (three sine-cosine pairs) and each obstacle about 45-70 ns; the IK solve of the curve refinement about
+0.5 us. ``nurbs-env bench env --stages`` prints the stage's work per row (configurations checked, colliding
+rows, their mean depth).
+
 Obstacles are passed centred: rows ``(x0, y0, zc, r, hz)`` with ``zc = (z_min + z_max) / 2`` and
 ``hz = (z_max - z_min) / 2`` [m], computed as the torch code computes them.
 """
@@ -46,6 +62,7 @@ _TINY = 2.2250738585072014e-308  # torch.finfo(float64).tiny: the clamp of the 2
 _DELTA = math.sqrt(_TINY)  # tie-break of the bisection's subgradient (collision._bisect)
 _INF = math.inf
 _FLAT = 1e-12  # collision._FLAT
+_CHUNKS = 64  # chunks of paths of the parallel loops (at most), each with its work arrays allocated once
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -432,11 +449,13 @@ def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_poi
     """
     B = joints.shape[0]
     m, k = joints.shape[1], joints.shape[2]
-    for b in prange(B):
-        s = scenario[b]
-        counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, rtol, graze,
-                              iterations, max_depth, joints[b], points[b], segments[b],
-                              _workspace(m, k, 2 * m, links.shape[0], obst_count[s]), known[b])
+    C = min(B, _CHUNKS)
+    for c in prange(C):
+        work = _workspace(m, k, 2 * m, links.shape[0], obst.shape[1])  # the largest obstacle count: any path's
+        for b in range(c * B // C, (c + 1) * B // C):
+            s = scenario[b]
+            counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, rtol,
+                                  graze, iterations, max_depth, joints[b], points[b], segments[b], work, known[b])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -490,9 +509,10 @@ def _solve(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol
 @njit(cache=True, nogil=True, error_model="numpy")
 def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations, max_depth,
                       safety, pieces, max_rounds, cp, w, knots, degree, u_via, via_joints, g, branch, limits, ik_tol,
-                      q, u, count, points, segments):
+                      q, u, count, points, segments, work):
     """ArmObstacleModel.curve_clearance of one path after its motion clearance: the flagged motions cut into
-    ``pieces`` in u round by round, in place on segments (m-1,); returns the configurations inserted.
+    ``pieces`` in u round by round, in place on segments (m-1,); returns the configurations inserted. ``work``:
+    :func:`_workspace` for ``pieces + 1`` configurations (the pieces' certificates).
 
     The decisions of a round use the path's least clearance found before it, as the batched torch code does
     (the pieces of a round are certified as their own short paths, their minimum search starting from that least,
@@ -550,7 +570,6 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rt
     qj = np.empty((J, dof))
     p_pts = np.empty(P + 1)
     p_seg = np.empty(P)
-    work = _workspace(P + 1, k, 64, links.shape[0], obst.shape[0])
     for depth in range(max_rounds + 1):
         split = np.zeros(S, np.bool_)
         n_split = 0
@@ -673,36 +692,40 @@ def curve_collisions(rot, trans, links, reach, end_point, tol, rtol, graze, iter
     """
     B, m = u.shape
     k = reach.shape[0]
+    L, Mx = links.shape[0], obst.shape[1]
     bad = np.full(B, -1, np.int64)
-    for b in prange(B):
-        if not _index_ok(sample_index[b], m):
-            bad[b] = b
-            continue
-        sc = scenario[b]
-        M = n_obst[sc]
-        if M == 0:
-            points[b, :] = _INF
-            segments[b, :] = _INF
-            configs[b] = m
-            hits[b] = 0
-            clearance[b] = _INF
-            continue
-        ob = obst[sc, :M]
-        configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze, iterations,
-                               max_depth, joints[b, :, :k], points[b], segments[b],
-                               _workspace(m, k, 2 * m, links.shape[0], M), _INF)
-        if max_rounds >= 0:
-            configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze,
-                                            iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
-                                            knots[sc], degree, u_via[sc], via_joints[sc], g, branch[sc], limits,
-                                            ik_tol, joints[b], u[b], count[b], points[b], segments[b])
-        hits[b] = _samples_hit(points[b], segments[b], sample_index[b])
-        c = _INF
-        for j in range(m):
-            c = min(c, points[b, j])
-        for j in range(m - 1):
-            c = min(c, segments[b, j])
-        clearance[b] = c
+    C = min(B, _CHUNKS)
+    for ch in prange(C):
+        work = _workspace(m, k, 2 * m, L, Mx)  # sized for the largest obstacle count: reused by the chunk's paths
+        piece_work = _workspace(pieces + 1, k, 64, L, Mx)
+        for b in range(ch * B // C, (ch + 1) * B // C):
+            if not _index_ok(sample_index[b], m):
+                bad[b] = b
+                continue
+            sc = scenario[b]
+            M = n_obst[sc]
+            if M == 0:
+                points[b, :] = _INF
+                segments[b, :] = _INF
+                configs[b] = m
+                hits[b] = 0
+                clearance[b] = _INF
+                continue
+            ob = obst[sc, :M]
+            configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze, iterations,
+                                   max_depth, joints[b, :, :k], points[b], segments[b], work, _INF)
+            if max_rounds >= 0:
+                configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze,
+                                                iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
+                                                knots[sc], degree, u_via[sc], via_joints[sc], g, branch[sc], limits,
+                                                ik_tol, joints[b], u[b], count[b], points[b], segments[b], piece_work)
+            hits[b] = _samples_hit(points[b], segments[b], sample_index[b])
+            c = _INF
+            for j in range(m):
+                c = min(c, points[b, j])
+            for j in range(m - 1):
+                c = min(c, segments[b, j])
+            clearance[b] = c
     for b in range(B):
         if bad[b] >= 0:
             return b
