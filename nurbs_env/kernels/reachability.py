@@ -334,7 +334,7 @@ def _maximum(best, v):
 
 @njit(cache=True, nogil=True)
 def _stacked(k, hi, lo):
-    """(1, 3, R): the rows k, hi, lo (R,) as one stage's K[0] (:func:`_stage`)."""
+    """(1, 3, R): the rows k, hi, lo (R,) as one stage's K[0] (:func:`_stages`)."""
     K = np.empty((1, 3, k.shape[0]))
     K[0, 0] = k
     K[0, 1] = hi
@@ -444,19 +444,6 @@ def _pair_bound(K, i):
     return pair
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _brake(K, i, two_d):
-    """The largest x from which x' >= 0 is still reachable in a stage with rows (K[i]) u in [lo_r - k_r x,
-    hi_r - k_r x]: min over rows with 2 delta k - 1 > 0 of max(2 delta hi, 0) / (2 delta k - 1)."""
-    brake = np.inf
-    for r in range(K.shape[2]):
-        slow = two_d * K[i, 0, r] - 1.0
-        if slow > 0:
-            top = two_d * K[i, 1, r]
-            brake = _minimum(brake, (top if top > 0 else 0.0) / slow)
-    return brake
-
-
 @njit(cache=True, nogil=True, error_model="numpy")
 def pair_at_least(k, hi, lo, c):
     """Whether :func:`pair_bound` (k, hi, lo), as computed, is >= c (c not NaN); False where it cannot tell.
@@ -503,102 +490,128 @@ def _peak(f0, fm, f1):
     return out
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _point(knots, coef, s, stop, g, hint, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
-    """The data of grid point g: q, q', q'' leaving (side 0) and arriving (side 1; the same off the stops), the
-    torque terms m, c, g per side (T[g, 3 side + 0..2]), the velocity bound on x and the index of the spline piece
-    leaving it (piece[g]; ``hint``: a guess at it); returns whether gravity alone fits the torque limits there."""
+@njit(cache=True, nogil=True, error_model="numpy")
+def _points(knots, coef, s, stop, first, last, chained, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+    """The data of the pool points first .. last - 1: q, q', q'' leaving (side 0) and arriving (side 1; the same
+    off the stops), the torque terms m, c, g per side (T[g, 3 side + 0..2]), the velocity bound on x and the index
+    of the spline piece leaving the point (piece[g]; a guess at it on entry, or the previous point's where
+    ``chained``); returns whether gravity alone fits the torque limits at all of them.
+
+    One loop over the points with the helpers it calls inlined one level deep: arrays handed through nested inlined
+    functions are reference-counted per call, which cost ~4x the work here."""
     dof = coef.shape[2]
-    piece[g] = _evaluate(knots, coef, s[g], True, hint, Q, D, DD, g, 0)
-    if stop[g]:
-        _evaluate(knots, coef, s[g], False, -1, Q, D, DD, g, 1)
-    else:
-        for j in range(dof):
-            Q[g, 1, j] = Q[g, 0, j]
-            D[g, 1, j] = D[g, 0, j]
-            DD[g, 1, j] = DD[g, 0, j]
+    zero = np.zeros(dof)
     ok = True
-    if torque:
-        rot, trans, mass, com, inertia, gravity = dyn
-        zero = np.zeros(dof)
-        for side in range(2 if stop[g] else 1):
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, D[g, side], False,
-                             T[g, 3 * side])
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], D[g, side], DD[g, side], False,
-                             T[g, 3 * side + 1])
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, zero, True,
-                             T[g, 3 * side + 2])
-        if not stop[g]:
-            for t in range(3):
-                for j in range(dof):
-                    T[g, 3 + t, j] = T[g, t, j]
-        for side in range(2):
+    for g in range(first, last):
+        hint = piece[g - 1] if chained and g > first else piece[g]
+        piece[g] = _evaluate(knots, coef, s[g], True, hint, Q, D, DD, g, 0)
+        if stop[g]:
+            _evaluate(knots, coef, s[g], False, -1, Q, D, DD, g, 1)
+        else:
             for j in range(dof):
-                if not abs(T[g, 3 * side + 2, j]) <= tmax[j]:
-                    ok = False
-    v = np.inf
-    for j in range(dof):
-        sp = max(max(abs(D[g, 0, j]), abs(D[g, 1, j])), TINY)
-        v = _minimum(v, (vmax[j] * vmax[j]) / (sp * sp))
-    vel[g] = v
+                Q[g, 1, j] = Q[g, 0, j]
+                D[g, 1, j] = D[g, 0, j]
+                DD[g, 1, j] = DD[g, 0, j]
+        if torque:
+            ok = _torque_terms(dyn, tmax, Q, D, DD, T, g, stop[g], zero) and ok
+        v = np.inf
+        for j in range(dof):
+            sp = max(max(abs(D[g, 0, j]), abs(D[g, 1, j])), TINY)
+            v = _minimum(v, (vmax[j] * vmax[j]) / (sp * sp))
+        vel[g] = v
     return ok
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _stage(knots, coef, s, i, n, piece, torque, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD, MDD):
-    """The data of the stage from point i to point n (pool indices): per row r its backward line (gain, offset:
+@njit(cache=True, nogil=True, error_model="numpy")
+def _torque_terms(dyn, tmax, Q, D, DD, T, g, at_stop, zero):
+    """The torque terms of point g (:func:`_points`); whether gravity alone fits the torque limits there."""
+    rot, trans, mass, com, inertia, gravity = dyn
+    dof = Q.shape[2]
+    for side in range(2 if at_stop else 1):
+        inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, D[g, side], False, T[g, 3 * side])
+        inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], D[g, side], DD[g, side], False,
+                         T[g, 3 * side + 1])
+        inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, zero, True, T[g, 3 * side + 2])
+    if not at_stop:
+        for t in range(3):
+            for j in range(dof):
+                T[g, 3 + t, j] = T[g, t, j]
+    ok = True
+    for side in range(2):
+        for j in range(dof):
+            if not abs(T[g, 3 * side + 2, j]) <= tmax[j]:
+                ok = False
+    return ok
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _stages(knots, coef, s, ids, G, made, piece, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD,
+            MDD):
+    """The data of the stages of the grid ids[:G] that start or end at a point made at or after pool index
+    ``made`` (the stage from point i to point n is stored at i): per row r its backward line (gain, offset:
     L[i, 0:2, r]), its greedy line (top, slope: L[i, 2:4, r]) and the row itself (k, hi, lo: K[i, 0:3, r]; its pair
     bound is found when the backward pass needs it: ``known[i]`` False, ``pair[i]`` a lower bound), the brake bound
-    on x at its start, and the spline at its midpoint (for the excess); marks it ``fresh``."""
+    on x at its start, and the spline at its midpoint (for the excess); marks it ``fresh``. The rows: the
+    acceleration at the stage's start, at its end, then (with K.shape[2] = 4 dof) the torque at both."""
     dof = coef.shape[2]
     R = L.shape[2]
-    delta = s[n] - s[i]
-    two_d = 2 * delta
-    for kind in range(R // dof):  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
-        for j in range(dof):
-            if kind == 0:
-                a = D[i, 0, j]
-                b = DD[i, 0, j]
-            elif kind == 1:
-                a = D[n, 1, j] + 2 * delta * DD[n, 1, j]
-                b = DD[n, 1, j]
-            elif kind == 2:
-                a = T[i, 0, j]
-                b = T[i, 1, j]
+    for g in range(G - 1):
+        i = ids[g]
+        n = ids[g + 1]
+        if i < made and n < made:
+            continue
+        delta = s[n] - s[i]
+        two_d = 2 * delta
+        for kind in range(R // dof):  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
+            for j in range(dof):
+                if kind == 0:
+                    a = D[i, 0, j]
+                    b = DD[i, 0, j]
+                elif kind == 1:
+                    a = D[n, 1, j] + 2 * delta * DD[n, 1, j]
+                    b = DD[n, 1, j]
+                elif kind == 2:
+                    a = T[i, 0, j]
+                    b = T[i, 1, j]
+                else:
+                    a = T[n, 3, j] + 2 * delta * T[n, 4, j]
+                    b = T[n, 4, j]
+                if abs(a) < TINY_ROW:
+                    a = -TINY_ROW if a < 0 else TINY_ROW
+                r = kind * dof + j
+                K[i, 0, r] = b / a
+                if kind < 2:  # centre 0: o = 0 / a and o +- rho are +-rho exactly
+                    rho = amax[j] / abs(a)
+                    K[i, 1, r] = rho
+                    K[i, 2, r] = -rho
+                else:
+                    o = (-(T[i, 2, j] if kind == 2 else T[n, 5, j])) / a
+                    rho = tmax[j] / abs(a)
+                    K[i, 1, r] = o + rho
+                    K[i, 2, r] = o - rho
+        bound = np.inf  # the brake bound: min over rows with 2 delta k - 1 > 0 of max(2 delta hi, 0) / (2 delta k - 1)
+        for r in range(R):
+            k = K[i, 0, r]
+            grow = 1.0 - two_d * k
+            if grow > 0:
+                gain = 1.0 / grow
+                L[i, 0, r] = gain
+                L[i, 1, r] = -two_d * K[i, 2, r] * gain
             else:
-                a = T[n, 3, j] + 2 * delta * T[n, 4, j]
-                b = T[n, 4, j]
-            if abs(a) < TINY_ROW:
-                a = -TINY_ROW if a < 0 else TINY_ROW
-            r = kind * dof + j
-            K[i, 0, r] = b / a
-            if kind < 2:  # centre 0: o = 0 / a and o +- rho are +-rho exactly
-                rho = amax[j] / abs(a)
-                K[i, 1, r] = rho
-                K[i, 2, r] = -rho
-            else:
-                o = (-(T[i, 2, j] if kind == 2 else T[n, 5, j])) / a
-                rho = tmax[j] / abs(a)
-                K[i, 1, r] = o + rho
-                K[i, 2, r] = o - rho
-    for r in range(R):
-        k = K[i, 0, r]
-        grow = 1.0 - two_d * k
-        if grow > 0:
-            g = 1.0 / grow
-            L[i, 0, r] = g
-            L[i, 1, r] = -two_d * K[i, 2, r] * g
-        else:
-            L[i, 0, r] = 0.0
-            L[i, 1, r] = np.inf
-        L[i, 2, r] = two_d * K[i, 1, r]
-        L[i, 3, r] = -two_d * k + 1.0
-    brake[i] = _brake(K, i, two_d)
-    known[i] = False
-    pair[i] = -np.inf
-    fresh[i] = True
-    if delta > 0:
-        _evaluate(knots, coef, 0.5 * (s[n] + s[i]), True, piece[i], MQ, MD, MDD, i, 0)
+                L[i, 0, r] = 0.0
+                L[i, 1, r] = np.inf
+            L[i, 2, r] = two_d * K[i, 1, r]
+            L[i, 3, r] = -two_d * k + 1.0
+            slow = two_d * k - 1.0
+            if slow > 0:
+                top = two_d * K[i, 1, r]
+                bound = _minimum(bound, (top if top > 0 else 0.0) / slow)
+        brake[i] = bound
+        known[i] = False
+        pair[i] = -np.inf
+        fresh[i] = True
+        if delta > 0:
+            _evaluate(knots, coef, 0.5 * (s[n] + s[i]), True, piece[i], MQ, MD, MDD, i, 0)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -829,12 +842,9 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
         s[g] = s0[g]
         stop[g] = stop0[g]
         ids[g] = g
-        if not _point(knots, coef, s, stop, g, piece[g - 1] if g > 0 else 0, piece, torque, dyn, tmax, vmax, Q, D,
-                      DD, T, vel):
-            feasible = False
-    for i in range(G - 1):
-        _stage(knots, coef, s, i, i + 1, piece, torque, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD,
-               MDD)
+    piece[0] = 0
+    feasible = _points(knots, coef, s, stop, 0, G, True, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel)
+    _stages(knots, coef, s, ids, G, 0, piece, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD, MDD)
     rnd = 0
     flipped = False  # ids is work[16]
     while True:
@@ -875,16 +885,14 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
                 for rank in range(1, n):
                     s[made] = a + (b - a) * rank / n
                     stop[made] = False
-                    if not _point(knots, coef, s, stop, made, piece[ids2[g - 1]], piece, torque, dyn, tmax, vmax, Q,
-                                  D, DD, T, vel):
-                        feasible = False
+                    piece[made] = piece[ids[i]]  # a stage lies in one spline piece
                     ids2[g] = made
                     g += 1
                     made += 1
-        for i in range(G2 - 1):
-            if ids2[i] >= G or ids2[i + 1] >= G:
-                _stage(knots, coef, s, ids2[i], ids2[i + 1], piece, torque, amax, tmax, D, DD, T, L, K, brake, pair,
-                       known, fresh, MQ, MD, MDD)
+        if not _points(knots, coef, s, stop, G, G2, False, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+            feasible = False
+        _stages(knots, coef, s, ids2, G2, G, piece, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD,
+                MDD)
         ids, ids2 = ids2, ids
         flipped = not flipped
         G = G2
