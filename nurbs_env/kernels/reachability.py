@@ -161,12 +161,21 @@ def inverse_dynamics(rot, trans, mass, com, inertia, gravity, q, qd, qdd, use_gr
 def spline_second(s, q, breaks, second):
     """q''(s) at the knots (m, dof) of the natural cubic spline through (s (m,), q (m, dof)) with ``breaks`` (m,)
     (the row ends always), into ``second``: :meth:`nurbs_env.time_law.JointSpline.through`, its parallel cyclic
-    reduction included (same operations, same order)."""
+    reduction included (same operations, same order).
+
+    A row whose off-diagonal entries are 0 (a break, the padding, or a row of a block between breaks that the
+    reduction has closed) keeps its diagonal and right-hand side through every later level: they gain only signed
+    zeros, which change neither a nonzero value nor a +0 (the right-hand sides start +0 or nonzero and no sum of
+    them makes a -0). Such a row is copied into both buffers once and then skipped, and the reduction ends when
+    every row is closed. That holds where every entry is finite and the diagonal positive with room against
+    overflow (the system is diagonally dominant, so the reduction keeps it so): checked first, else every row is
+    updated at every level."""
     m, dof = q.shape
     a = np.empty(m)
     b = np.empty(m)
     c = np.empty(m)
     d = np.empty((m, dof))
+    safe = True
     for k in range(m):
         brk = breaks[k] or k == 0 or k == m - 1
         h0 = s[k] - s[k - 1] if k > 0 else 0.0
@@ -182,13 +191,28 @@ def spline_second(s, q, breaks, second):
             if k > 0:
                 before = (q[k, j] - q[k - 1, j]) / (h0 if h0 > 0 else 1.0)
             d[k, j] = 0.0 if brk else 6.0 * (after - before)
-    na = np.empty(m)
-    nb = np.empty(m)
-    nc = np.empty(m)
-    nd = np.empty((m, dof))
+    big = 0.0  # NaN if any entry is
+    for k in range(m):
+        big = _maximum(big, _maximum(_maximum(abs(a[k]), abs(c[k])), abs(b[k])))
+        if not b[k] > 0:
+            safe = False
+        for j in range(dof):
+            big = _maximum(big, abs(d[k, j]))
+    safe = safe and big < 1e300
+    rows = np.empty(m, dtype=np.int64)  # the open rows
+    n_open = 0
+    for k in range(m):
+        if not (safe and a[k] == 0 and c[k] == 0):
+            rows[n_open] = k
+            n_open += 1
+    na = a.copy()  # the closed rows' entries in both buffers
+    nb = b.copy()
+    nc = c.copy()
+    nd = d.copy()
     stride = 1
-    while stride < m:
-        for k in range(m):
+    while stride < m and n_open > 0:
+        for t in range(n_open):
+            k = rows[t]
             lo = k - stride
             hi = k + stride
             alpha = -a[k] / (b[lo] if lo >= 0 else 1.0)
@@ -198,6 +222,19 @@ def spline_second(s, q, breaks, second):
                 nd[k, j] = d[k, j] + alpha * (d[lo, j] if lo >= 0 else 0.0) + gamma * (d[hi, j] if hi < m else 0.0)
             na[k] = alpha * (a[lo] if lo >= 0 else 0.0)
             nc[k] = gamma * (c[hi] if hi < m else 0.0)
+        kept = 0
+        for t in range(n_open):
+            k = rows[t]
+            if safe and na[k] == 0 and nc[k] == 0:  # closed: its entries into the other buffer too
+                a[k] = na[k]
+                b[k] = nb[k]
+                c[k] = nc[k]
+                for j in range(dof):
+                    d[k, j] = nd[k, j]
+            else:
+                rows[kept] = k
+                kept += 1
+        n_open = kept
         a, na = na, a
         b, nb = nb, b
         c, nc = nc, c
