@@ -208,3 +208,33 @@ def test_rows_too_wide_for_the_output_grow_their_work_arrays_and_report_their_le
             cols = width - 1 if k == 2 else width
             np.testing.assert_array_equal(small[k][fit, :cols], wide[k][fit, :cols])
     assert fit.all()
+
+
+def test_spline_second_is_the_torch_splines_reduction(paths):
+    """spline_second skips the rows its cyclic reduction has closed: the same values as JointSpline.through on
+    the scenario's paths, on rows without breaks (every level open), with many breaks, and where the shortcut is
+    off (a NaN or a huge entry)."""
+    from nurbs_env.kernels.reachability import spline_second
+    from nurbs_env.time_law import JointSpline, _path_breaks, joint_arc_length
+
+    problem, u, q = paths
+    knots = joint_arc_length(q, problem.time_law.velocity_limits)
+    stops, _ = _path_breaks(u, q, knots)
+    g = torch.Generator().manual_seed(3)
+    m = 150
+    s = torch.cumsum(torch.rand(4, m, generator=g, dtype=torch.float64), 1)
+    s[:, 0] = 0.0
+    joints = torch.randn(4, m, 6, generator=g, dtype=torch.float64)
+    few = torch.zeros(4, m, dtype=torch.bool)
+    many = torch.rand(4, m, generator=g) < 0.2
+    odd = joints.clone()
+    odd[0, 70, 2] = float("nan")
+    odd[1, 20, 0] = 1e305
+    cases = [(knots, q, stops), (s, joints, few), (s, joints, many), (s, odd, few)]
+    for k, (ss, qq, br) in enumerate(cases):
+        want = JointSpline.through(ss, qq, br).second.numpy()
+        got = np.empty_like(want)
+        for b in range(ss.shape[0]):
+            spline_second(ss[b].numpy(), qq[b].numpy(), br[b].numpy(), got[b])
+        np.testing.assert_array_equal(got, want, err_msg=str(k))  # NaN where torch's is NaN
+    assert np.isnan(got[0]).any() and np.isfinite(got[2:]).all()
