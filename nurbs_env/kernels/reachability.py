@@ -495,21 +495,28 @@ def pair_at_least(k, hi, lo, c):
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _pair_at_least(K, i, c):
-    """:func:`pair_at_least` of the rows K[i] = (k, hi, lo) (R,) each."""
-    for r in range(K.shape[2]):
-        if K[i, 0, r] != K[i, 0, r]:
-            return False
+    """:func:`pair_at_least` of the rows K[i] = (k, hi, lo) (R,) each (one pass: without NaN the plain minima and
+    maxima are the NaN-propagating ones, and a NaN anywhere gives False)."""
+    R = K.shape[2]
     if c <= 0:
+        for r in range(R):
+            if K[i, 0, r] != K[i, 0, r]:
+                return False
         return True
     un = np.inf
     ln = -np.inf
     scale = 0.0
-    for r in range(K.shape[2]):
+    bad = False
+    for r in range(R):
         kc = K[i, 0, r] * c
-        un = _minimum(un, K[i, 1, r] - kc)
-        ln = _maximum(ln, K[i, 2, r] - kc)
-        scale = _maximum(scale, _maximum(abs(K[i, 1, r]), abs(K[i, 2, r])) + abs(kc))
-    return un - ln > 1e-12 * scale
+        u = K[i, 1, r] - kc
+        lo = K[i, 2, r] - kc
+        bad |= (u != u) | (lo != lo)  # a NaN k, hi or lo makes one of them NaN
+        un = u if u < un else un
+        ln = lo if lo > ln else ln
+        sc = max(abs(K[i, 1, r]), abs(K[i, 2, r])) + abs(kc)
+        scale = sc if sc > scale else scale
+    return not bad and un - ln > 1e-12 * scale
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
