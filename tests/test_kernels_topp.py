@@ -238,3 +238,17 @@ def test_spline_second_is_the_torch_splines_reduction(paths):
             spline_second(ss[b].numpy(), qq[b].numpy(), br[b].numpy(), got[b])
         np.testing.assert_array_equal(got, want, err_msg=str(k))  # NaN where torch's is NaN
     assert np.isnan(got[0]).any() and np.isfinite(got[2:]).all()
+
+
+@pytest.mark.parametrize("tolerance", [0.002, 0.05])
+def test_other_tolerances_give_the_torch_refinement(paths, tolerance):
+    """The kernel screens out stages whose excess is surely below tolerance / 2 (no quotients): the same splits,
+    grid and times as the torch code at a finer and a coarser tolerance."""
+    problem, u, q = paths
+    law = problem.time_law
+    args = (u, q, law.velocity_limits, law.acceleration_limits)
+    with kernels.enabled(True):
+        compiled = topp(*args, tolerance=tolerance)
+    with kernels.enabled(False):
+        reference = topp(*args, tolerance=tolerance)
+    _assert_same(compiled, reference, rtol=1e-13)
