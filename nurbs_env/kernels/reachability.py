@@ -525,7 +525,7 @@ def _peak(f0, fm, f1):
     b = 4 * fm - 3 * f0 - f1
     c = 2 * (f0 + f1) - 4 * fm
     out = max(abs(f0), abs(f1))
-    if c != 0 and not ((b >= 0 and c > 0) or (b <= 0 and c < 0)):  # else the vertex clamps to 0: |f0| <= out
+    if c != 0:
         vertex = -b / (2 * c)
         vertex = min(max(vertex, 0.0), 1.0)
         inside = abs(f0 + b * vertex + c * (vertex * vertex))
@@ -772,27 +772,14 @@ def _passes(s, stop, ids, G, vel, L, K, brake, pair, known, fresh, XM, X, DT, SD
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, tolerance, same, EXC, excess):
+def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, same, EXC, excess):
     """The largest relative excess of a limit inside each stage of the grid ids[:G] (G-1,) (the torch ``_excess``),
-    0 on stages of zero length; EXC (by pool index) keeps each stage's, reused where ``same`` (:func:`_passes`).
-
-    The refinement reads an excess only where it exceeds tolerance / 2 (a split, and the round's largest excess
-    against the tolerance). Under velocity and acceleration limits (tolerance > 0), a stage whose peaks are all
-    below (1 + tolerance / 2) (1 - 1e-9) times their limits has an excess below tolerance / 2 with room over the
-    round-off of its quotients: it gets tolerance / 2 without them."""
+    0 on stages of zero length; EXC (by pool index) keeps each stage's, reused where ``same`` (:func:`_passes`)."""
     rot, trans, mass, com, inertia, gravity = dyn
     dof = D.shape[2]
     v3 = np.empty((3, dof))
     a3 = np.empty((3, dof))
     t3 = np.empty((3, dof))
-    pv = np.empty(dof)
-    pa = np.empty(dof)
-    screen = not torque and tolerance > 0
-    vcut = np.empty(dof)
-    acut = np.empty(dof)
-    for j in range(dof):
-        vcut[j] = vmax[j] * (1.0 + tolerance / 2) * (1.0 - 1e-9)
-        acut[j] = amax[j] * (1.0 + tolerance / 2) * (1.0 - 1e-9)
     for i in range(G - 1):
         p = ids[i]
         n = ids[i + 1]
@@ -821,18 +808,9 @@ def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, 
             inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[p, 0], v3[0], a3[0], True, t3[0])
             inverse_dynamics(rot, trans, mass, com, inertia, gravity, MQ[p, 0], v3[1], a3[1], True, t3[1])
             inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[n, 1], v3[2], a3[2], True, t3[2])
-        below = screen
-        for j in range(dof):
-            pv[j] = _peak(v3[0, j], v3[1, j], v3[2, j])
-            pa[j] = _peak(a3[0, j], a3[1, j], a3[2, j])
-            below = below and pv[j] <= vcut[j] and pa[j] <= acut[j]
-        if below:
-            excess[i] = tolerance / 2
-            EXC[p] = excess[i]
-            continue
         worst = -np.inf
         for j in range(dof):
-            ratio = _maximum(pv[j] / vmax[j], pa[j] / amax[j])
+            ratio = _maximum(_peak(v3[0, j], v3[1, j], v3[2, j]) / vmax[j], _peak(a3[0, j], a3[1, j], a3[2, j]) / amax[j])
             if torque:
                 ratio = _maximum(ratio, _peak(t3[0, j], t3[1, j], t3[2, j]) / tmax[j])
             worst = _maximum(worst, ratio)
@@ -918,8 +896,7 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
                 times)
         if rnd == refinements or not feasible:
             break
-        _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, tolerance, same, EXC,
-                excess)
+        _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, same, EXC, excess)
         worst = -np.inf
         for i in range(G - 1):
             worst = _maximum(worst, excess[i])
