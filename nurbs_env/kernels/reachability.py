@@ -23,11 +23,34 @@ What is not recomputed (each shortcut gives the same floats as the full computat
 - the passes and the excess of a round start warm: a stage that was not split, entered with the same floats as in
   the previous round, keeps its outputs (backward: xmax; forward: x, s'', its time; its excess);
 - the work arrays are allocated once per chunk of paths, and each point keeps its spline piece (the next point's
-  search starts there).
+  search starts there; an inserted point starts at its stage's, which lies in one piece);
+- the spline's cyclic reduction skips the rows it has closed (:func:`spline_second`).
 
-Speed (paper-free, the benchmark's joint paths, float64, one thread, the kernel before these shortcuts run
-alternately in the same process on a loaded machine): about 450 us per path against 780 us (1.7x), of which the
-refinement rounds take 120 us (330 us before).
+How it is written: the points and the stages of a round are each one loop (:func:`_points`, :func:`_stages`) with
+the helpers they call inlined one level deep. numba reference-counts the arrays handed through nested
+``inline="always"`` functions at every call (atomic increments, ~18 per point), which cost ~4x the arithmetic
+when a point and a stage were each such a function.
+
+Speed (paper-free, 256 of the benchmark's joint paths, float64, CPU time on one thread; this kernel and the one
+before the loops, the reduction's skip and the one-pass :func:`pair_at_least`, run alternately in one window on a
+machine shared with three other engineers, load ~4.5 on 2 cores; per part, best of 5):
+
+==========================  ======  =====
+part (us per path)          before  after
+==========================  ======  =====
+spline + grid               39      33
+points                      162     23
+stages                      108     55
+first passes                85      79
+refinement rounds (3)       125     119
+total                       520     309
+==========================  ======  =====
+
+The whole timing stage at B = 1,024 (one thread, the torch glue of ~30 us included): 549-738 -> 337-360 us per
+path. What is left: the passes (~75 us first, ~35 us after: mostly the exact pair bounds, ~125 ns each on ~150
+stages, and the certificates, ~22 ns on the rest), the excess (~40 us in the first round), the stages
+(division-bound: ~48 divisions each), and the padding at the end of each row (~13 % of the grid points, stops at
+the path's end computed like the others).
 
 Per path the grid has its own length; :func:`topp_paths` writes it into rows of a common width and fills each row
 past its end as the torch code's padding reads (s at the path's end, x = s'' = 0, times the duration).
@@ -161,12 +184,21 @@ def inverse_dynamics(rot, trans, mass, com, inertia, gravity, q, qd, qdd, use_gr
 def spline_second(s, q, breaks, second):
     """q''(s) at the knots (m, dof) of the natural cubic spline through (s (m,), q (m, dof)) with ``breaks`` (m,)
     (the row ends always), into ``second``: :meth:`nurbs_env.time_law.JointSpline.through`, its parallel cyclic
-    reduction included (same operations, same order)."""
+    reduction included (same operations, same order).
+
+    A row whose off-diagonal entries are 0 (a break, the padding, or a row of a block between breaks that the
+    reduction has closed) keeps its diagonal and right-hand side through every later level: they gain only signed
+    zeros, which change neither a nonzero value nor a +0 (the right-hand sides start +0 or nonzero and no sum of
+    them makes a -0). Such a row is copied into both buffers once and then skipped, and the reduction ends when
+    every row is closed. That holds where every entry is finite and the diagonal positive with room against
+    overflow (the system is diagonally dominant, so the reduction keeps it so): checked first, else every row is
+    updated at every level."""
     m, dof = q.shape
     a = np.empty(m)
     b = np.empty(m)
     c = np.empty(m)
     d = np.empty((m, dof))
+    safe = True
     for k in range(m):
         brk = breaks[k] or k == 0 or k == m - 1
         h0 = s[k] - s[k - 1] if k > 0 else 0.0
@@ -182,13 +214,28 @@ def spline_second(s, q, breaks, second):
             if k > 0:
                 before = (q[k, j] - q[k - 1, j]) / (h0 if h0 > 0 else 1.0)
             d[k, j] = 0.0 if brk else 6.0 * (after - before)
-    na = np.empty(m)
-    nb = np.empty(m)
-    nc = np.empty(m)
-    nd = np.empty((m, dof))
+    big = 0.0  # NaN if any entry is
+    for k in range(m):
+        big = _maximum(big, _maximum(_maximum(abs(a[k]), abs(c[k])), abs(b[k])))
+        if not b[k] > 0:
+            safe = False
+        for j in range(dof):
+            big = _maximum(big, abs(d[k, j]))
+    safe = safe and big < 1e300
+    rows = np.empty(m, dtype=np.int64)  # the open rows
+    n_open = 0
+    for k in range(m):
+        if not (safe and a[k] == 0 and c[k] == 0):
+            rows[n_open] = k
+            n_open += 1
+    na = a.copy()  # the closed rows' entries in both buffers
+    nb = b.copy()
+    nc = c.copy()
+    nd = d.copy()
     stride = 1
-    while stride < m:
-        for k in range(m):
+    while stride < m and n_open > 0:
+        for t in range(n_open):
+            k = rows[t]
             lo = k - stride
             hi = k + stride
             alpha = -a[k] / (b[lo] if lo >= 0 else 1.0)
@@ -198,6 +245,19 @@ def spline_second(s, q, breaks, second):
                 nd[k, j] = d[k, j] + alpha * (d[lo, j] if lo >= 0 else 0.0) + gamma * (d[hi, j] if hi < m else 0.0)
             na[k] = alpha * (a[lo] if lo >= 0 else 0.0)
             nc[k] = gamma * (c[hi] if hi < m else 0.0)
+        kept = 0
+        for t in range(n_open):
+            k = rows[t]
+            if safe and na[k] == 0 and nc[k] == 0:  # closed: its entries into the other buffer too
+                a[k] = na[k]
+                b[k] = nb[k]
+                c[k] = nc[k]
+                for j in range(dof):
+                    d[k, j] = nd[k, j]
+            else:
+                rows[kept] = k
+                kept += 1
+        n_open = kept
         a, na = na, a
         b, nb = nb, b
         c, nc = nc, c
@@ -334,7 +394,7 @@ def _maximum(best, v):
 
 @njit(cache=True, nogil=True)
 def _stacked(k, hi, lo):
-    """(1, 3, R): the rows k, hi, lo (R,) as one stage's K[0] (:func:`_stage`)."""
+    """(1, 3, R): the rows k, hi, lo (R,) as one stage's K[0] (:func:`_stages`)."""
     K = np.empty((1, 3, k.shape[0]))
     K[0, 0] = k
     K[0, 1] = hi
@@ -444,19 +504,6 @@ def _pair_bound(K, i):
     return pair
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _brake(K, i, two_d):
-    """The largest x from which x' >= 0 is still reachable in a stage with rows (K[i]) u in [lo_r - k_r x,
-    hi_r - k_r x]: min over rows with 2 delta k - 1 > 0 of max(2 delta hi, 0) / (2 delta k - 1)."""
-    brake = np.inf
-    for r in range(K.shape[2]):
-        slow = two_d * K[i, 0, r] - 1.0
-        if slow > 0:
-            top = two_d * K[i, 1, r]
-            brake = _minimum(brake, (top if top > 0 else 0.0) / slow)
-    return brake
-
-
 @njit(cache=True, nogil=True, error_model="numpy")
 def pair_at_least(k, hi, lo, c):
     """Whether :func:`pair_bound` (k, hi, lo), as computed, is >= c (c not NaN); False where it cannot tell.
@@ -471,21 +518,28 @@ def pair_at_least(k, hi, lo, c):
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _pair_at_least(K, i, c):
-    """:func:`pair_at_least` of the rows K[i] = (k, hi, lo) (R,) each."""
-    for r in range(K.shape[2]):
-        if K[i, 0, r] != K[i, 0, r]:
-            return False
+    """:func:`pair_at_least` of the rows K[i] = (k, hi, lo) (R,) each (one pass: without NaN the plain minima and
+    maxima are the NaN-propagating ones, and a NaN anywhere gives False)."""
+    R = K.shape[2]
     if c <= 0:
+        for r in range(R):
+            if K[i, 0, r] != K[i, 0, r]:
+                return False
         return True
     un = np.inf
     ln = -np.inf
     scale = 0.0
-    for r in range(K.shape[2]):
+    bad = False
+    for r in range(R):
         kc = K[i, 0, r] * c
-        un = _minimum(un, K[i, 1, r] - kc)
-        ln = _maximum(ln, K[i, 2, r] - kc)
-        scale = _maximum(scale, _maximum(abs(K[i, 1, r]), abs(K[i, 2, r])) + abs(kc))
-    return un - ln > 1e-12 * scale
+        u = K[i, 1, r] - kc
+        lo = K[i, 2, r] - kc
+        bad |= (u != u) | (lo != lo)  # a NaN k, hi or lo makes one of them NaN
+        un = u if u < un else un
+        ln = lo if lo > ln else ln
+        sc = max(abs(K[i, 1, r]), abs(K[i, 2, r])) + abs(kc)
+        scale = sc if sc > scale else scale
+    return not bad and un - ln > 1e-12 * scale
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -503,102 +557,128 @@ def _peak(f0, fm, f1):
     return out
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _point(knots, coef, s, stop, g, hint, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
-    """The data of grid point g: q, q', q'' leaving (side 0) and arriving (side 1; the same off the stops), the
-    torque terms m, c, g per side (T[g, 3 side + 0..2]), the velocity bound on x and the index of the spline piece
-    leaving it (piece[g]; ``hint``: a guess at it); returns whether gravity alone fits the torque limits there."""
+@njit(cache=True, nogil=True, error_model="numpy")
+def _points(knots, coef, s, stop, first, last, chained, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+    """The data of the pool points first .. last - 1: q, q', q'' leaving (side 0) and arriving (side 1; the same
+    off the stops), the torque terms m, c, g per side (T[g, 3 side + 0..2]), the velocity bound on x and the index
+    of the spline piece leaving the point (piece[g]; a guess at it on entry, or the previous point's where
+    ``chained``); returns whether gravity alone fits the torque limits at all of them.
+
+    One loop over the points with the helpers it calls inlined one level deep: arrays handed through nested inlined
+    functions are reference-counted per call, which cost ~4x the work here."""
     dof = coef.shape[2]
-    piece[g] = _evaluate(knots, coef, s[g], True, hint, Q, D, DD, g, 0)
-    if stop[g]:
-        _evaluate(knots, coef, s[g], False, -1, Q, D, DD, g, 1)
-    else:
-        for j in range(dof):
-            Q[g, 1, j] = Q[g, 0, j]
-            D[g, 1, j] = D[g, 0, j]
-            DD[g, 1, j] = DD[g, 0, j]
+    zero = np.zeros(dof)
     ok = True
-    if torque:
-        rot, trans, mass, com, inertia, gravity = dyn
-        zero = np.zeros(dof)
-        for side in range(2 if stop[g] else 1):
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, D[g, side], False,
-                             T[g, 3 * side])
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], D[g, side], DD[g, side], False,
-                             T[g, 3 * side + 1])
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, zero, True,
-                             T[g, 3 * side + 2])
-        if not stop[g]:
-            for t in range(3):
-                for j in range(dof):
-                    T[g, 3 + t, j] = T[g, t, j]
-        for side in range(2):
+    for g in range(first, last):
+        hint = piece[g - 1] if chained and g > first else piece[g]
+        piece[g] = _evaluate(knots, coef, s[g], True, hint, Q, D, DD, g, 0)
+        if stop[g]:
+            _evaluate(knots, coef, s[g], False, -1, Q, D, DD, g, 1)
+        else:
             for j in range(dof):
-                if not abs(T[g, 3 * side + 2, j]) <= tmax[j]:
-                    ok = False
-    v = np.inf
-    for j in range(dof):
-        sp = max(max(abs(D[g, 0, j]), abs(D[g, 1, j])), TINY)
-        v = _minimum(v, (vmax[j] * vmax[j]) / (sp * sp))
-    vel[g] = v
+                Q[g, 1, j] = Q[g, 0, j]
+                D[g, 1, j] = D[g, 0, j]
+                DD[g, 1, j] = DD[g, 0, j]
+        if torque:
+            ok = _torque_terms(dyn, tmax, Q, D, DD, T, g, stop[g], zero) and ok
+        v = np.inf
+        for j in range(dof):
+            sp = max(max(abs(D[g, 0, j]), abs(D[g, 1, j])), TINY)
+            v = _minimum(v, (vmax[j] * vmax[j]) / (sp * sp))
+        vel[g] = v
     return ok
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _stage(knots, coef, s, i, n, piece, torque, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD, MDD):
-    """The data of the stage from point i to point n (pool indices): per row r its backward line (gain, offset:
+@njit(cache=True, nogil=True, error_model="numpy")
+def _torque_terms(dyn, tmax, Q, D, DD, T, g, at_stop, zero):
+    """The torque terms of point g (:func:`_points`); whether gravity alone fits the torque limits there."""
+    rot, trans, mass, com, inertia, gravity = dyn
+    dof = Q.shape[2]
+    for side in range(2 if at_stop else 1):
+        inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, D[g, side], False, T[g, 3 * side])
+        inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], D[g, side], DD[g, side], False,
+                         T[g, 3 * side + 1])
+        inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, zero, True, T[g, 3 * side + 2])
+    if not at_stop:
+        for t in range(3):
+            for j in range(dof):
+                T[g, 3 + t, j] = T[g, t, j]
+    ok = True
+    for side in range(2):
+        for j in range(dof):
+            if not abs(T[g, 3 * side + 2, j]) <= tmax[j]:
+                ok = False
+    return ok
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _stages(knots, coef, s, ids, G, made, piece, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD,
+            MDD):
+    """The data of the stages of the grid ids[:G] that start or end at a point made at or after pool index
+    ``made`` (the stage from point i to point n is stored at i): per row r its backward line (gain, offset:
     L[i, 0:2, r]), its greedy line (top, slope: L[i, 2:4, r]) and the row itself (k, hi, lo: K[i, 0:3, r]; its pair
     bound is found when the backward pass needs it: ``known[i]`` False, ``pair[i]`` a lower bound), the brake bound
-    on x at its start, and the spline at its midpoint (for the excess); marks it ``fresh``."""
+    on x at its start, and the spline at its midpoint (for the excess); marks it ``fresh``. The rows: the
+    acceleration at the stage's start, at its end, then (with K.shape[2] = 4 dof) the torque at both."""
     dof = coef.shape[2]
     R = L.shape[2]
-    delta = s[n] - s[i]
-    two_d = 2 * delta
-    for kind in range(R // dof):  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
-        for j in range(dof):
-            if kind == 0:
-                a = D[i, 0, j]
-                b = DD[i, 0, j]
-            elif kind == 1:
-                a = D[n, 1, j] + 2 * delta * DD[n, 1, j]
-                b = DD[n, 1, j]
-            elif kind == 2:
-                a = T[i, 0, j]
-                b = T[i, 1, j]
+    for g in range(G - 1):
+        i = ids[g]
+        n = ids[g + 1]
+        if i < made and n < made:
+            continue
+        delta = s[n] - s[i]
+        two_d = 2 * delta
+        for kind in range(R // dof):  # 0, 1: acceleration at the stage's start, end; 2, 3: torque
+            for j in range(dof):
+                if kind == 0:
+                    a = D[i, 0, j]
+                    b = DD[i, 0, j]
+                elif kind == 1:
+                    a = D[n, 1, j] + 2 * delta * DD[n, 1, j]
+                    b = DD[n, 1, j]
+                elif kind == 2:
+                    a = T[i, 0, j]
+                    b = T[i, 1, j]
+                else:
+                    a = T[n, 3, j] + 2 * delta * T[n, 4, j]
+                    b = T[n, 4, j]
+                if abs(a) < TINY_ROW:
+                    a = -TINY_ROW if a < 0 else TINY_ROW
+                r = kind * dof + j
+                K[i, 0, r] = b / a
+                if kind < 2:  # centre 0: o = 0 / a and o +- rho are +-rho exactly
+                    rho = amax[j] / abs(a)
+                    K[i, 1, r] = rho
+                    K[i, 2, r] = -rho
+                else:
+                    o = (-(T[i, 2, j] if kind == 2 else T[n, 5, j])) / a
+                    rho = tmax[j] / abs(a)
+                    K[i, 1, r] = o + rho
+                    K[i, 2, r] = o - rho
+        bound = np.inf  # the brake bound: min over rows with 2 delta k - 1 > 0 of max(2 delta hi, 0) / (2 delta k - 1)
+        for r in range(R):
+            k = K[i, 0, r]
+            grow = 1.0 - two_d * k
+            if grow > 0:
+                gain = 1.0 / grow
+                L[i, 0, r] = gain
+                L[i, 1, r] = -two_d * K[i, 2, r] * gain
             else:
-                a = T[n, 3, j] + 2 * delta * T[n, 4, j]
-                b = T[n, 4, j]
-            if abs(a) < TINY_ROW:
-                a = -TINY_ROW if a < 0 else TINY_ROW
-            r = kind * dof + j
-            K[i, 0, r] = b / a
-            if kind < 2:  # centre 0: o = 0 / a and o +- rho are +-rho exactly
-                rho = amax[j] / abs(a)
-                K[i, 1, r] = rho
-                K[i, 2, r] = -rho
-            else:
-                o = (-(T[i, 2, j] if kind == 2 else T[n, 5, j])) / a
-                rho = tmax[j] / abs(a)
-                K[i, 1, r] = o + rho
-                K[i, 2, r] = o - rho
-    for r in range(R):
-        k = K[i, 0, r]
-        grow = 1.0 - two_d * k
-        if grow > 0:
-            g = 1.0 / grow
-            L[i, 0, r] = g
-            L[i, 1, r] = -two_d * K[i, 2, r] * g
-        else:
-            L[i, 0, r] = 0.0
-            L[i, 1, r] = np.inf
-        L[i, 2, r] = two_d * K[i, 1, r]
-        L[i, 3, r] = -two_d * k + 1.0
-    brake[i] = _brake(K, i, two_d)
-    known[i] = False
-    pair[i] = -np.inf
-    fresh[i] = True
-    if delta > 0:
-        _evaluate(knots, coef, 0.5 * (s[n] + s[i]), True, piece[i], MQ, MD, MDD, i, 0)
+                L[i, 0, r] = 0.0
+                L[i, 1, r] = np.inf
+            L[i, 2, r] = two_d * K[i, 1, r]
+            L[i, 3, r] = -two_d * k + 1.0
+            slow = two_d * k - 1.0
+            if slow > 0:
+                top = two_d * K[i, 1, r]
+                bound = _minimum(bound, (top if top > 0 else 0.0) / slow)
+        brake[i] = bound
+        known[i] = False
+        pair[i] = -np.inf
+        fresh[i] = True
+        if delta > 0:
+            _evaluate(knots, coef, 0.5 * (s[n] + s[i]), True, piece[i], MQ, MD, MDD, i, 0)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -829,12 +909,9 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
         s[g] = s0[g]
         stop[g] = stop0[g]
         ids[g] = g
-        if not _point(knots, coef, s, stop, g, piece[g - 1] if g > 0 else 0, piece, torque, dyn, tmax, vmax, Q, D,
-                      DD, T, vel):
-            feasible = False
-    for i in range(G - 1):
-        _stage(knots, coef, s, i, i + 1, piece, torque, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD,
-               MDD)
+    piece[0] = 0
+    feasible = _points(knots, coef, s, stop, 0, G, True, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel)
+    _stages(knots, coef, s, ids, G, 0, piece, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD, MDD)
     rnd = 0
     flipped = False  # ids is work[16]
     while True:
@@ -875,16 +952,14 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
                 for rank in range(1, n):
                     s[made] = a + (b - a) * rank / n
                     stop[made] = False
-                    if not _point(knots, coef, s, stop, made, piece[ids2[g - 1]], piece, torque, dyn, tmax, vmax, Q,
-                                  D, DD, T, vel):
-                        feasible = False
+                    piece[made] = piece[ids[i]]  # a stage lies in one spline piece
                     ids2[g] = made
                     g += 1
                     made += 1
-        for i in range(G2 - 1):
-            if ids2[i] >= G or ids2[i + 1] >= G:
-                _stage(knots, coef, s, ids2[i], ids2[i + 1], piece, torque, amax, tmax, D, DD, T, L, K, brake, pair,
-                       known, fresh, MQ, MD, MDD)
+        if not _points(knots, coef, s, stop, G, G2, False, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+            feasible = False
+        _stages(knots, coef, s, ids2, G2, G, piece, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD,
+                MDD)
         ids, ids2 = ids2, ids
         flipped = not flipped
         G = G2
