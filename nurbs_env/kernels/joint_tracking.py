@@ -49,7 +49,7 @@ from numba import njit, prange
 
 from .curve_points import curve_pose
 from .forward_kinematics import flange_pose, flange_pose_trig, frames
-from .wrist_ik import G_SIZE, branch_solve_trig, quaternion_matrix, solve_pose
+from .wrist_ik import G_SIZE, branch_solve_trig, nearest_solve, quaternion_matrix, solve_pose
 
 __all__ = ["output_sizes", "scratch_sizes", "solve_on_curves", "track_paths"]
 
@@ -377,22 +377,26 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 def _new_point(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i,
-               side, pose, basis, q_ref, q, solver, strig, with_trig):
+               side, pose, basis, q_ref, q, solver, strig):
     """Point i of a row: the closed form at u, its position, side and wrist trigonometry (q_ref, q (6,), solver
-    (5, 6): work); with ``with_trig`` (a branch >= 0 only) also strig[i] (6, 2), each joint's (cos, sin)."""
-    if with_trig:
-        curve_pose(cp, w, knots, degree, u, pose, basis)
-        _reference(u, u_via, via_joints, q_ref)
+    (5, 6): work); for a branch >= 0 also strig[i] (6, 2), each joint's (cos, sin), from which the wrist's comes."""
+    curve_pose(cp, w, knots, degree, u, pose, basis)
+    _reference(u, u_via, via_joints, q_ref)
+    if branch >= 0:
         branch_solve_trig(pose, g, -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0, branch % 2,
                           q_ref[0], q_ref[3], tol, q, strig[i])
+        s5 = strig[i, B5, 1]
+        trig[i, S5], trig[i, C5] = s5, strig[i, B5, 0]
+        trig[i, VX], trig[i, VY] = s5 * strig[i, A, 0], s5 * strig[i, A, 1]
     else:
-        _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, q, solver)
+        nearest_solve(pose, q_ref, g, limits, tol, q, solver)
     for j in range(6):
         praw[i, j] = q[j]
     pu[i] = u
     px[i, 0], px[i, 1], px[i, 2] = pose[0], pose[1], pose[2]
     pside[i] = side
-    _wrist_trig(praw, i, trig)
+    if branch < 0:
+        _wrist_trig(praw, i, trig)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -409,7 +413,7 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     s = 0
     for i in range(n0):
         _new_point(cp, w, knots, degree, grid_u[i], u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
-                   trig, i, grid_side[i], pose, basis, q_ref, q, solver, strig, grid_sample[i] and branch >= 0)
+                   trig, i, grid_side[i], pose, basis, q_ref, q, solver, strig)
         psample[i] = 1 if grid_sample[i] else 0
         if grid_sample[i]:
             for j in range(7):
@@ -439,7 +443,7 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
             for j in range(pieces):
                 um = u0 + (u1 - u0) * ((j + 1.0) / (pieces + 1.0))
                 _new_point(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
-                           trig, P + j, AUTO, pose, basis, q_ref, q, solver, strig, False)
+                           trig, P + j, AUTO, pose, basis, q_ref, q, solver, strig)
                 psample[P + j] = 0
             first = P
             P += pieces

@@ -122,7 +122,8 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
     px = pose[0] - g[G_A0]
     py = ca0 * pose[1] + sa0 * pose[2]
     pz = -sa0 * pose[1] + ca0 * pose[2] - g[G_D1]
-    rho = math.hypot(px, py)
+    # (no hypot: these squares neither overflow nor underflow at an arm's lengths and a rotation's entries)
+    rho = math.sqrt(px * px + py * py)
     on_axis = rho <= g[G_AXIS]
     if on_axis:
         r1 = _wrap(ref1)
@@ -134,16 +135,26 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
     z = pz
     cos_beta = (u * u + z * z - g[G_A2SQ] - g[G_LSQ]) / g[G_DEN]
     reach = abs(cos_beta) <= g[G_REACH]
-    beta = math.acos(min(max(cos_beta, -1.0), 1.0)) * elbow
+    cb = min(max(cos_beta, -1.0), 1.0)
+    beta = math.acos(cb) * elbow
+    sb = elbow * math.sqrt((1.0 - cb) * (1.0 + cb))  # sin beta
     q3 = beta - g[G_PHI]
-    sb, cb = math.sin(beta), math.cos(beta)
-    q2 = math.atan2(z, u) - math.atan2(length * sb, g[G_A2] + length * cb)
-    q23 = q2 + q3
-    c23, s23 = math.cos(q23), math.sin(q23)
+    c3 = cb * g[G_CPHI] + sb * g[G_SPHI]
+    s3 = sb * g[G_CPHI] - cb * g[G_SPHI]
+    # q2 = atan2(z, u) - atan2(L sin beta, a2 + L cos beta), as the angle of one product of the two vectors
+    xa, ya = g[G_A2] + length * cb, length * sb
+    x2, y2 = u * xa + z * ya, z * xa - u * ya
+    q2 = math.atan2(y2, x2)
+    h2 = math.sqrt(x2 * x2 + y2 * y2)
+    if h2 > 0.0:
+        c2, s2 = x2 / h2, y2 / h2
+    else:  # the wrist centre on the shoulder's axis with the forearm folded back on the upper arm
+        c2, s2 = math.cos(q2), math.sin(q2)
+    c23, s23 = c2 * c3 - s2 * s3, s2 * c3 + c2 * s3  # of q23 = q2 + q3
     m00, m01, m02, m10, m11, m12, m22 = _wrist_matrix(
         1.0 - yy - zz, xy - wz, xz + wy, xy + wz, 1.0 - xx - zz, yz - wx, xz - wy, yz + wx, 1.0 - xx - yy,
         ca0, sa0, c1, s1, shoulder, c23, s23, g[G_CA3], g[G_SA3])
-    sin_q5 = math.hypot(m02, m12)
+    sin_q5 = math.sqrt(m02 * m02 + m12 * m12)
     singular = sin_q5 <= tol
     if singular:
         r4 = _wrap(ref4)
@@ -168,11 +179,9 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
     else:
         out[3], out[4], out[5] = _wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)
     if with_trig:
-        # q1 = q1_front (+ pi behind); q3 = beta - phi; q2 = q23 - q3; q4: the angle of (m02, m12); q5: of
-        # (m22, sin q5); q6 = theta - q4 (m22 >= 0) or q4 - theta, theta the angle of (v0, v1); the wrist flip
-        # turns q4 and q6 by pi and negates q5
-        c3 = cb * g[G_CPHI] + sb * g[G_SPHI]
-        s3 = sb * g[G_CPHI] - cb * g[G_SPHI]
+        # q1 = q1_front (+ pi behind); q3 = beta - phi; q4: the angle of (m02, m12); q5: of (m22, sin q5);
+        # q6 = theta - q4 (m22 >= 0) or q4 - theta, theta the angle of (v0, v1); the wrist flip turns q4 and q6
+        # by pi and negates q5
         if not singular:
             c4, s4 = m02 / sin_q5, m12 / sin_q5
         h5 = math.sqrt(sin_q5 * sin_q5 + m22 * m22)
@@ -184,7 +193,7 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
             c6, s6 = c4 * ct + s4 * st, s4 * ct - c4 * st
         flip = 1.0 if wrist == 0 else -1.0
         trig[0, 0], trig[0, 1] = shoulder * c1, shoulder * s1
-        trig[1, 0], trig[1, 1] = c23 * c3 + s23 * s3, s23 * c3 - c23 * s3
+        trig[1, 0], trig[1, 1] = c2, s2
         trig[2, 0], trig[2, 1] = c3, s3
         trig[3, 0], trig[3, 1] = flip * c4, flip * s4
         trig[4, 0], trig[4, 1] = m22 / h5, flip * sin_q5 / h5
