@@ -705,7 +705,8 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
     tasks = min(kernels.match_torch_threads(B, min_items=2), B)  # ~0.1 ms per path: a 2nd thread pays from 2 paths
     cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
-        fbuf, ibuf = _scratch(*scratch_sizes(B, cap, int(degree), MAX_ROUNDS, arm["rot"].shape[0], tasks))
+        fbuf, ibuf = _scratch(*scratch_sizes(B, cap, int(degree), MAX_ROUNDS, arm["rot"].shape[0], tasks,
+                                                cps.shape[1]))
         out = _recycled_outputs(*output_sizes(B, n, cap, arm["rot"].shape[0]))
         u, q, x, sm, count, sample_index, within, max_jump, poses, passed, at_samples = track_paths(
             cps, ws, tables.knots, int(degree), tables.grid_u, tables.grid_side, tables.grid_sample,

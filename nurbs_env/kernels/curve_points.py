@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["curve_pose", "knot_span"]
+__all__ = ["basis_functions", "basis_pose", "curve_pose", "knot_span", "span_coefficients", "span_polynomials", "span_pose"]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -43,6 +43,14 @@ def curve_pose(control_points, weights, knots, degree, u, out, scratch):
     """
     m, D = control_points.shape
     span = knot_span(knots, u, degree, m)
+    basis_functions(knots, degree, span, u, scratch)
+    basis_pose(control_points, weights, degree, span, scratch[0], out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def basis_functions(knots, degree, span, u, scratch):
+    """scratch[0, :degree + 1] out: the basis functions N_{span-p..span} at u (Cox-de Boor on the knot span
+    :func:`knot_span`, The NURBS Book A2.2); scratch (3, degree + 1) or larger, rows 1, 2 work space."""
     # rows of scratch: the basis functions, left and right (indexed in place: a view costs refcount atomics)
     scratch[0, 0] = 1.0
     for j in range(1, degree + 1):
@@ -54,11 +62,18 @@ def curve_pose(control_points, weights, knots, degree, u, out, scratch):
             scratch[0, r] = saved + scratch[2, r + 1] * temp
             saved = scratch[1, j - r] * temp
         scratch[0, j] = saved
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def basis_pose(control_points, weights, degree, span, basis, out):
+    """out (D,): :func:`curve_pose` from the basis functions at u, ``basis`` (degree + 1,) on its knot span
+    (:func:`basis_functions`): for parameters shared by all paths, whose basis is computed once."""
+    D = control_points.shape[1]
     total = 0.0
     for d in range(D):
         out[d] = 0.0
     for j in range(degree + 1):
-        wb = scratch[0, j] * weights[span - degree + j]
+        wb = basis[j] * weights[span - degree + j]
         total += wb
         for d in range(D):
             out[d] += wb * control_points[span - degree + j, d]
@@ -70,3 +85,101 @@ def curve_pose(control_points, weights, knots, degree, u, out, scratch):
     norm = max(math.sqrt(norm), 1e-12)
     for d in range(3, D):
         out[d] /= norm
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def span_polynomials(knots, degree, basis, centres):
+    """The B-spline basis of each knot span as polynomials, once per knot vector (for :func:`span_coefficients`).
+
+    On span i (``knots[i] <= u < knots[i + 1]``, i = degree..m - 1) the p + 1 basis functions N_{i-p+j}
+    (j = 0..p) that are non-zero there are polynomials of degree p in the span's centred parameter
+    x = (u - c_i) * r_i in [-1, 1], c_i its midpoint and r_i = 2 / its length (the power basis of [-1, 1] is
+    well conditioned at low degree: the coefficients of (1 +- x)^p / 2^p sum to 1 in magnitude). Computed by the
+    Cox-de Boor recursion on polynomials (The NURBS Book, eq. 2.5).
+
+    Args:
+        knots: (m + degree + 1,) clamped knot vector.
+        basis: (m - degree, p + 1, p + 1) out: basis[i - p, k, j] the coefficient of x^k of N_{i-p+j} on span i
+            (zeros on an empty span, which :func:`knot_span` never returns).
+        centres: (m - degree, 2) out: (c_i, r_i) of span i (0, 0 where empty).
+    """
+    p = degree
+    n_spans = basis.shape[0]
+    for s in range(n_spans):
+        i = s + p
+        for k in range(p + 1):
+            for j in range(p + 1):
+                basis[s, k, j] = 0.0
+        lo, hi = knots[i], knots[i + 1]
+        if not hi > lo:
+            centres[s, 0], centres[s, 1] = 0.0, 0.0
+            continue
+        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        centres[s, 0], centres[s, 1] = mid, 1.0 / half
+        basis[s, 0, 0] = 1.0  # column j holds N_{i-r+j, r} at degree r (j = 0..r), starting from N_{i,0} = 1
+        for r in range(1, p + 1):
+            for j in range(r, -1, -1):  # in place: column j from the old columns j - 1 and j
+                a = i - r + j
+                # N_{a,r} = (u - t_a) / (t_{a+r} - t_a) N_{a,r-1} + (t_{a+r+1} - u) / (t_{a+r+1} - t_{a+1}) N_{a+1,r-1}
+                # with u = mid + half x: each factor alpha + beta x
+                if j > 0:
+                    den = knots[a + r] - knots[a]
+                    a0, a1 = (mid - knots[a]) / den, half / den
+                else:
+                    a0, a1 = 0.0, 0.0
+                if j < r:
+                    den = knots[a + r + 1] - knots[a + 1]
+                    b0, b1 = (knots[a + r + 1] - mid) / den, -half / den
+                else:
+                    b0, b1 = 0.0, 0.0
+                for k in range(r, -1, -1):
+                    v = b0 * basis[s, k, j] + (a0 * basis[s, k, j - 1] if j > 0 else 0.0)
+                    if k > 0:
+                        v += b1 * basis[s, k - 1, j] + (a1 * basis[s, k - 1, j - 1] if j > 0 else 0.0)
+                    basis[s, k, j] = v
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def span_coefficients(control_points, weights, basis, degree, coef):
+    """coef (m - degree, p + 1, D + 1) out: the homogeneous curve [w C, w](x) of one path on each knot span as
+    polynomial coefficients in the span's centred parameter (coef[s, k] that of x^k; :func:`span_polynomials`'
+    basis (m - degree, p + 1, p + 1)): sum_j basis[s, k, j] w_{s+j} [P_{s+j}, 1]. For :func:`span_pose`."""
+    m, D = control_points.shape
+    for s in range(basis.shape[0]):
+        for k in range(degree + 1):
+            for d in range(D + 1):
+                coef[s, k, d] = 0.0
+            for j in range(degree + 1):
+                b = basis[s, k, j] * weights[s + j]
+                for d in range(D):
+                    coef[s, k, d] += b * control_points[s + j, d]
+                coef[s, k, D] += b
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def span_pose(coef, centres, knots, degree, u, out):
+    """out (D,): :func:`curve_pose` at u from the path's :func:`span_coefficients` coef (m - degree, p + 1, D + 1)
+    and :func:`span_polynomials`' centres (m - degree, 2), by Horner's rule (equal to :func:`curve_pose` to a few
+    ulps; the same span at a knot)."""
+    n_spans, D = coef.shape[0], coef.shape[2] - 1
+    above = 0  # the interior knots <= u, counted without branches: span = degree + above (knot_span)
+    for i in range(degree + 1, degree + n_spans):
+        above += 1 if knots[i] <= u else 0
+    s = above
+    x = (u - centres[s, 0]) * centres[s, 1]
+    for d in range(D):
+        out[d] = coef[s, degree, d]
+    total = coef[s, degree, D]
+    for k in range(degree - 1, -1, -1):
+        for d in range(D):
+            out[d] = out[d] * x + coef[s, k, d]
+        total = total * x + coef[s, k, D]
+    inv = 1.0 / total
+    for d in range(D):
+        out[d] *= inv
+    norm = 0.0
+    for d in range(3, D):
+        norm += out[d] * out[d]
+    inv = 1.0 / max(math.sqrt(norm), 1e-12)
+    for d in range(3, D):
+        out[d] *= inv

@@ -47,7 +47,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .curve_points import curve_pose
+from .curve_points import basis_functions, basis_pose, curve_pose, knot_span, span_coefficients, span_polynomials, span_pose
 from .forward_kinematics import flange_pose, flange_pose_trig, frames
 from .wrist_ik import G_SIZE, branch_solve_trig, nearest_solve, quaternion_matrix, solve_pose
 
@@ -59,6 +59,7 @@ TINY = float(np.finfo(np.float64).tiny)
 AUTO, ARRIVAL, DEPARTURE = 0, 1, 2  # as nurbs_env.joint_path
 A, B5, C = 3, 4, 5  # the wrist joints (0-based)
 MAX_PIECES = 16  # new points per split at most (steps of 0.6 max_step, clamped as the torch work list)
+POSE = 7  # a curve point: xyz [m] and a unit quaternion
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
@@ -84,6 +85,15 @@ def _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol
     """The curve pose (7,) at u and its closed-form solution q (6,) (basis: (3, degree + 1) or larger, q_ref (6,),
     work (5, 6): work space)."""
     curve_pose(cp, w, knots, degree, u, pose, basis)
+    _reference(u, u_via, via_joints, q_ref)
+    solve_pose(pose, q_ref, g, branch, limits, tol, q, work)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _solve_span(coef, centres, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, q_ref, q, work):
+    """:func:`_solve_at` with the curve point from the path's span polynomials
+    (:func:`~nurbs_env.kernels.curve_points.span_pose`)."""
+    span_pose(coef, centres, knots, degree, u, pose)
     _reference(u, u_via, via_joints, q_ref)
     solve_pose(pose, q_ref, g, branch, limits, tol, q, work)
 
@@ -234,10 +244,10 @@ def _remainder(a, b):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _solve_near(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q, k, j, sign, pose, basis, q_ref,
-                sol, eq, solver):
+def _solve_near(coef, centres, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q, k, j, sign, pose,
+                q_ref, sol, eq, solver):
     """sign * joint j of the closed form at x, as the equivalent nearest q[k] (a golden-section search's value)."""
-    _solve_at(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, sol, solver)
+    _solve_span(coef, centres, knots, degree, x, u_via, via_joints, g, branch, limits, tol, pose, q_ref, sol, solver)
     for i in range(6):
         q_ref[i] = q[k, i]
     _nearest_equivalent(q_ref, sol, eq)
@@ -245,10 +255,11 @@ def _solve_near(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, t
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, limits, tol, margin, iterations,
-              lo, hi, vec, basis, solver):
-    """lo, hi (6,) out: each joint's extremes along the continuous path (joint_path.continuous_extremes);
-    vec (>= 4, 7), basis (3, degree + 1), solver (5, 6): work space."""
+def _extremes(q, u, count, coef, centres, knots, degree, u_via, via_joints, g, branch, limits, tol, margin, iterations,
+              lo, hi, vec, solver):
+    """lo, hi (6,) out: each joint's extremes along the continuous path (joint_path.continuous_extremes); coef,
+    centres: the path's span polynomials (:func:`~nurbs_env.kernels.curve_points.span_pose`); vec (>= 4, 7),
+    solver (5, 6): work space."""
     pose, q_ref, sol, eq = vec[0], vec[1], vec[2], vec[3]
     for j in range(6):  # the joints' highest and (negated) lowest values, in one pass
         hi[j], lo[j] = -math.inf, -math.inf
@@ -271,10 +282,10 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
                         continue
                     a, b = u[k - 1], u[k + 1]
                     c, d = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
-                    fc = _solve_near(cp, w, knots, degree, c, u_via, via_joints, g, branch, limits, tol, q, k, j, sign,
-                                     pose, basis, q_ref, sol, eq, solver)
-                    fd = _solve_near(cp, w, knots, degree, d, u_via, via_joints, g, branch, limits, tol, q, k, j, sign,
-                                     pose, basis, q_ref, sol, eq, solver)
+                    fc = _solve_near(coef, centres, knots, degree, c, u_via, via_joints, g, branch, limits, tol, q, k, j,
+                                     sign, pose, q_ref, sol, eq, solver)
+                    fd = _solve_near(coef, centres, knots, degree, d, u_via, via_joints, g, branch, limits, tol, q, k, j,
+                                     sign, pose, q_ref, sol, eq, solver)
                     peak = max(fc, fd)
                     for _ in range(iterations):
                         right = fd > fc
@@ -288,8 +299,8 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
                             c_new = b - INV_PHI * (b - a)
                             d_new = c
                             x = c_new
-                        fx = _solve_near(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q, k, j,
-                                         sign, pose, basis, q_ref, sol, eq, solver)
+                        fx = _solve_near(coef, centres, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q, k,
+                                         j, sign, pose, q_ref, sol, eq, solver)
                         if right:
                             fc, fd = fd, fx
                         else:
@@ -304,17 +315,19 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks):
+def scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks, n_control):
     """(floats, ints): the lengths of the scratch buffers :func:`track_paths` takes for B = ``Bn`` rows of ``cap``
-    points on ``tasks`` threads (the rows before padding, and one :func:`_workspace` per task)."""
+    points on ``tasks`` threads, curves of ``n_control`` control points (the rows before padding, and one
+    :func:`_workspace` per task)."""
     depth = (max_rounds + 1) * (MAX_PIECES + 1) + 1
     floats = cap * 32 + depth + 56 + 3 * (degree + 1) + 30 + 18 + 12 * (dof + 1) + 16 + 9 + 28
+    floats += (n_control - degree) * (degree + 1) * (POSE + 1)
     ints = cap * 6 + depth * 4
     return Bn * cap * (4 + dof) + tasks * floats, Bn * cap + tasks * ints
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
+def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof, n_control):
     """The work arrays of :func:`_path` for rows of ``cap`` points, views of the scratch buffers from offsets
     ``fat``, ``iat`` (:func:`scratch_sizes`). No function of a path allocates: a function that can fail to allocate
     makes its callers keep reference counts on their arrays (atomic operations, contended between threads on the
@@ -355,6 +368,9 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
     o += 28
     strig = f[o:o + cap * 12].reshape((cap, 6, 2))
     o += cap * 12
+    n_coef = (n_control - degree) * (degree + 1) * (POSE + 1)
+    coef = f[o:o + n_coef].reshape((n_control - degree, degree + 1, POSE + 1))
+    o += n_coef
     n = 0
     pside = i[n:n + cap]
     n += cap
@@ -371,16 +387,16 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
     sample_row = i[n:n + cap]
     n += cap
     work = (pu, praw, px, pside, psample, trig, order, split, st_int, st_step, st_flag, vec, basis, solver, chain_vec,
-            R, p, T, Rt, vec2, strig)
+            R, p, T, Rt, vec2, strig, coef)
     return work, side_row, sample_row, fat + o, iat + n
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _new_point(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i,
-               side, pose, basis, q_ref, q, solver, strig):
-    """Point i of a row: the closed form at u, its position, side and wrist trigonometry (q_ref, q (6,), solver
-    (5, 6): work); for a branch >= 0 also strig[i] (6, 2), each joint's (cos, sin), from which the wrist's comes."""
-    curve_pose(cp, w, knots, degree, u, pose, basis)
+def _new_point(pose, u, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i, side, q_ref, q, solver,
+               strig):
+    """Point i of a row: the closed form at the curve's pose (7,) at u, its position, side and wrist trigonometry
+    (q_ref, q (6,), solver (5, 6): work); for a branch >= 0 also strig[i] (6, 2), each joint's (cos, sin), from
+    which the wrist's comes."""
     _reference(u, u_via, via_joints, q_ref)
     if branch >= 0:
         branch_solve_trig(pose, g, -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0, branch % 2,
@@ -400,20 +416,25 @@ def _new_point(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, to
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
+def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
                max_step, max_rounds, min_du, cap, U, Q, X, side_row, sample_row, sample_poses, work):
     """The refined row of one path (before the chain); returns its point count, or -1 past ``cap`` points
-    (work: :func:`_workspace`)."""
+    (sbasis, centres: the knots' :func:`~nurbs_env.kernels.curve_points.span_polynomials`; gbasis (n0, degree + 1),
+    gspan (n0,): the grid's basis functions and knot spans; work: :func:`_workspace`, its coef the path's span
+    polynomials on return). The grid's curve points come from its basis (parameters shared by every path), the
+    refinement's from the span polynomials."""
     pu, praw, px, pside, psample, trig, order, split = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
     st_int, st_step, st_flag, vec, basis, solver, chain_vec = work[8], work[9], work[10], work[11], work[12], work[13], work[14]
-    strig = work[20]
+    strig, coef = work[20], work[21]
+    span_coefficients(cp, w, sbasis, degree, coef)
     n0 = grid_u.shape[0]
     pose = vec[7]
     q_ref, q, p0, p1, eq = vec[0, :6], vec[1, :6], vec[2, :6], vec[3, :6], vec[4, :6]
     s = 0
     for i in range(n0):
-        _new_point(cp, w, knots, degree, grid_u[i], u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
-                   trig, i, grid_side[i], pose, basis, q_ref, q, solver, strig)
+        basis_pose(cp, w, degree, gspan[i], gbasis[i], pose)
+        _new_point(pose, grid_u[i], u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i,
+                   grid_side[i], q_ref, q, solver, strig)
         psample[i] = 1 if grid_sample[i] else 0
         if grid_sample[i]:
             for j in range(7):
@@ -442,8 +463,9 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
             u0, u1 = pu[i0], pu[i1]
             for j in range(pieces):
                 um = u0 + (u1 - u0) * ((j + 1.0) / (pieces + 1.0))
-                _new_point(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
-                           trig, P + j, AUTO, pose, basis, q_ref, q, solver, strig)
+                span_pose(coef, centres, knots, degree, um, pose)
+                _new_point(pose, um, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, P + j, AUTO,
+                           q_ref, q, solver, strig)
                 psample[P + j] = 0
             first = P
             P += pieces
@@ -464,15 +486,16 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
+def _path(b, cps, ws, knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
           max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
           rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed, at_samples, work,
           side_row, sample_row):
-    """Path b of :func:`track_paths` (arguments and outputs as there, SM (B, cap) int64 0 / 1; work, side_row,
-    sample_row (cap,) int64: work space, :func:`_workspace`)."""
+    """Path b of :func:`track_paths` (arguments and outputs as there, SM (B, cap) int64 0 / 1; sbasis, centres: the
+    knots' :func:`~nurbs_env.kernels.curve_points.span_polynomials`; gbasis, gspan: the grid's basis; work, side_row, sample_row (cap,) int64: work
+    space, :func:`_workspace`)."""
     dof = rot.shape[0]
     Ub, Qb = U[b], Q[b]
-    c = _track_row(cps[b], ws[b], knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch,
+    c = _track_row(cps[b], ws[b], knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch,
                    limits, tol, max_step, max_rounds, min_du, cap, Ub, Qb, X[b], side_row, sample_row,
                    sample_poses[b], work)
     count[b] = c
@@ -487,8 +510,8 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
         SMb[k] = 1 if (Ub[k + 1] - Ub[k] == 0 and wrist > self_motion_tol) else 0
     vec, basis, solver, R, p, T, Rt = work[11], work[12], work[13], work[15], work[16], work[17], work[18]
     lo, hi = vec[5, :6], vec[6, :6]
-    _extremes(q, Ub, c, cps[b], ws[b], knots, degree, u_via, via_joints, g, branch, limits, tol, margin,
-              golden_iterations, lo, hi, work[19], basis, solver)
+    _extremes(q, Ub, c, work[21], centres, knots, degree, u_via, via_joints, g, branch, limits, tol, margin,
+              golden_iterations, lo, hi, work[19], solver)
     ok = True
     for j in range(6):  # path.wrap_into_limits
         lowest = math.ceil((limits[0, j] - 1e-9 - lo[j]) / TWO_PI)
@@ -616,7 +639,10 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
     n = 0
     for i in range(grid_count[0]):
         n += 1 if grid_sample[0, i] else 0
-    f_rows, i_rows = scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks)
+    m = cps.shape[1]
+    if cps.shape[2] != POSE:
+        raise ValueError("track_paths: cps must be (B, m, 7) poses")
+    f_rows, i_rows = scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks, m)
     if fbuf.shape[0] < f_rows or ibuf.shape[0] < i_rows:
         raise ValueError("track_paths: scratch buffers shorter than scratch_sizes()")
     if g.shape[0] != G_SIZE:
@@ -632,13 +658,27 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
     SM = ibuf[:Bn * cap].reshape((Bn, cap))
     f_task = (f_rows - Bn * cap * (4 + dof)) // tasks
     i_task = (i_rows - Bn * cap) // tasks
+    S = knots.shape[0]
+    sbasis = np.empty((S, m - degree, degree + 1, degree + 1))
+    centres = np.empty((S, m - degree, 2))
+    G = grid_u.shape[1]
+    gbasis = np.empty((S, G, degree + 1))  # the grids' basis functions (the same for every path of a scenario)
+    gspan = np.empty((S, G), dtype=np.int64)
+    scratch = np.empty((3, degree + 1))
+    for s in range(S):
+        span_polynomials(knots[s], degree, sbasis[s], centres[s])
+        for i in range(grid_count[s]):
+            gspan[s, i] = knot_span(knots[s], grid_u[s, i], degree, m)
+            basis_functions(knots[s], degree, gspan[s, i], grid_u[s, i], scratch)
+            for j in range(degree + 1):
+                gbasis[s, i, j] = scratch[0, j]
     for t in prange(tasks):  # one share of the batch per thread (static, as prange's own schedule)
         work, side_row, sample_row, _, _ = _workspace(fbuf, ibuf, Bn * cap * (4 + dof) + t * f_task,
-                                                      Bn * cap + t * i_task, cap, degree, max_rounds, dof)
+                                                      Bn * cap + t * i_task, cap, degree, max_rounds, dof, m)
         for b in range(t * Bn // tasks, (t + 1) * Bn // tasks):
             s = scenario[b]
             n0 = grid_count[s]
-            _path(b, cps, ws, knots[s], degree, grid_u[s, :n0], grid_side[s, :n0], grid_sample[s, :n0], u_via[s],
+            _path(b, cps, ws, knots[s], sbasis[s], centres[s], gbasis[s, :n0], gspan[s, :n0], degree, grid_u[s, :n0], grid_side[s, :n0], grid_sample[s, :n0], u_via[s],
                   via_joints[s], g, branch[s], limits, tol, max_step, max_rounds, min_du, margin, golden_iterations,
                   self_motion_tol, rot, trans, flange, pos_tol, rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed,
                   at_samples, work, side_row, sample_row)
