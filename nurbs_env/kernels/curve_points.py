@@ -158,28 +158,22 @@ def span_coefficients(control_points, weights, basis, degree, coef):
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def span_pose(coef, centres, knots, degree, u, out):
-    """out (D,): :func:`curve_pose` at u from the path's :func:`span_coefficients` coef (m - degree, p + 1, D + 1)
-    and :func:`span_polynomials`' centres (m - degree, 2), by Horner's rule (equal to :func:`curve_pose` to a few
-    ulps; the same span at a knot)."""
-    n_spans, D = coef.shape[0], coef.shape[2] - 1
-    above = 0  # the interior knots <= u, counted without branches: span = degree + above (knot_span)
+    """out (7,): :func:`curve_pose` at u of a pose curve (D = 7: xyz, quaternion) from the path's
+    :func:`span_coefficients` coef (m - degree, p + 1, 8) and :func:`span_polynomials`' centres (m - degree, 2), by
+    Horner's rule (equal to :func:`curve_pose` to a few ulps; the same span at a knot)."""
+    n_spans = coef.shape[0]
+    s = 0  # the interior knots <= u, counted without branches: the span is degree + s (knot_span)
     for i in range(degree + 1, degree + n_spans):
-        above += 1 if knots[i] <= u else 0
-    s = above
+        s += 1 if knots[i] <= u else 0
     x = (u - centres[s, 0]) * centres[s, 1]
-    for d in range(D):
-        out[d] = coef[s, degree, d]
-    total = coef[s, degree, D]
+    # the eight coordinates in registers (through ``out`` each step would wait on a store)
+    a0, a1, a2, a3 = coef[s, degree, 0], coef[s, degree, 1], coef[s, degree, 2], coef[s, degree, 3]
+    a4, a5, a6, a7 = coef[s, degree, 4], coef[s, degree, 5], coef[s, degree, 6], coef[s, degree, 7]
     for k in range(degree - 1, -1, -1):
-        for d in range(D):
-            out[d] = out[d] * x + coef[s, k, d]
-        total = total * x + coef[s, k, D]
-    inv = 1.0 / total
-    for d in range(D):
-        out[d] *= inv
-    norm = 0.0
-    for d in range(3, D):
-        norm += out[d] * out[d]
-    inv = 1.0 / max(math.sqrt(norm), 1e-12)
-    for d in range(3, D):
-        out[d] *= inv
+        a0, a1, a2, a3 = a0 * x + coef[s, k, 0], a1 * x + coef[s, k, 1], a2 * x + coef[s, k, 2], a3 * x + coef[s, k, 3]
+        a4, a5, a6, a7 = a4 * x + coef[s, k, 4], a5 * x + coef[s, k, 5], a6 * x + coef[s, k, 6], a7 * x + coef[s, k, 7]
+    inv = 1.0 / a7
+    a3, a4, a5, a6 = a3 * inv, a4 * inv, a5 * inv, a6 * inv
+    out[0], out[1], out[2] = a0 * inv, a1 * inv, a2 * inv
+    inv = 1.0 / max(math.sqrt(a3 * a3 + a4 * a4 + a5 * a5 + a6 * a6), 1e-12)
+    out[3], out[4], out[5], out[6] = a3 * inv, a4 * inv, a5 * inv, a6 * inv

@@ -119,9 +119,22 @@ def _differences(a, b, j):
     d = b - a
     df = (-b if j == B5 else (b + math.pi if (j == A or j == C) else b + 0.0)) - a
     if j != B5:
-        d = d - TWO_PI * np.rint(d / TWO_PI) * 1.0
-        df = df - TWO_PI * np.rint(df / TWO_PI) * 1.0
+        d = _less_turns(d)
+        df = _less_turns(df)
     return d, df
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _turns(d):
+    """np.rint(d / 2 pi): the whole turns nearest d, without the division where |d| <= pi (then exactly 0: |d / 2 pi|
+    rounds to at most 0.5, which rint takes to 0; the sign of that zero changes no sum or difference here)."""
+    return np.rint(d / TWO_PI) if abs(d) > math.pi else 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _less_turns(d):
+    """d less its nearest whole turns (the same as d - 2 pi rint(d / 2 pi))."""
+    return d - TWO_PI * np.rint(d / TWO_PI) * 1.0 if abs(d) > math.pi else d
 
 
 # Per point of a row, its wrist's trigonometry (computed once, read by every segment the point bounds):
@@ -139,15 +152,14 @@ def _wrist_trig(raw, i, trig):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _split_singular(raw, i, trig, q4_neighbour, tol, out):
-    """out (6,): raw[i] with a singular wrist (|sin q5| < tol) split by the neighbour's q4
-    (resplit_singular_wrists); trig: :func:`_wrist_trig` of the rows."""
-    for j in range(6):
-        out[j] = raw[i, j]
+def _split_singular(raw, i, trig, q4_neighbour, tol):
+    """(q4, q6) of raw[i] with a singular wrist (|sin q5| < tol) split by the neighbour's q4
+    (resplit_singular_wrists; the other joints stay); trig: :func:`_wrist_trig` of the rows."""
+    q4, q6 = raw[i, A], raw[i, C]
     if abs(trig[i, S5]) < tol:
-        keep = q4_neighbour - raw[i, A] if trig[i, C5] < 0 else raw[i, A] - q4_neighbour
-        out[A] = q4_neighbour
-        out[C] = raw[i, C] + keep
+        keep = q4_neighbour - q4 if trig[i, C5] < 0 else q4 - q4_neighbour
+        return q4_neighbour, q6 + keep
+    return q4, q6
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
@@ -163,22 +175,24 @@ def _passes_pole(trig, i0, i1):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _ambiguous(pu, praw, pside, trig, i0, i1, max_step, tol, min_du, p0, p1, eq):
-    """(flag, step): the segment between points i0 and i1 of a row needs refining; its chained step [rad]
-    (p0, p1, eq (6,) scratch)."""
-    _split_singular(praw, i0, trig, praw[i1, A], tol, p0)
-    _split_singular(praw, i1, trig, praw[i1, A] if pside[i1] == DEPARTURE else praw[i0, A], tol, p1)
-    cost_same = 0.0  # _nearest_equivalent(p0, p1), each joint's differences computed once
+def _ambiguous(pu, praw, pside, trig, i0, i1, max_step, tol, min_du):
+    """(flag, step): the segment between points i0 and i1 of a row needs refining; its chained step [rad] (the
+    step of the nearest equivalent after the singular splits; the joints in registers)."""
+    a4, a6 = _split_singular(praw, i0, trig, praw[i1, A], tol)
+    b4, b6 = _split_singular(praw, i1, trig, praw[i1, A] if pside[i1] == DEPARTURE else praw[i0, A], tol)
+    cost_same = 0.0  # _nearest_equivalent, each joint's differences computed once
     cost_flip = 0.0
+    step_same = 0.0
+    step_flip = 0.0
     for j in range(6):
-        d, df = _differences(p0[j], p1[j], j)
-        eq[j], p1[j] = d, df
+        a = a4 if j == A else (a6 if j == C else praw[i0, j])
+        b = b4 if j == A else (b6 if j == C else praw[i1, j])
+        d, df = _differences(a, b, j)
         cost_same += abs(d)
         cost_flip += abs(df)
-    flip = cost_flip < cost_same
-    step = 0.0
-    for j in range(6):
-        step = max(step, abs((p0[j] + (p1[j] if flip else eq[j])) - p0[j]))
+        step_same = max(step_same, abs((a + d) - a))
+        step_flip = max(step_flip, abs((a + df) - a))
+    step = step_flip if cost_flip < cost_same else step_same
     pole = step <= max_step and pside[i0] == AUTO and pside[i1] == AUTO and _passes_pole(trig, i0, i1)
     return (step > max_step or pole) and (pu[i1] - pu[i0] > min_du), step
 
@@ -214,8 +228,8 @@ def _chain(praw, trig, order, side, count, tol, split, vec, out):
             fcur = -cur if j == B5 else (cur + math.pi if (j == A or j == C) else cur)
             d = cur - split[i - 1, j]
             df = fcur - split[i - 1, j]
-            ks = 0.0 if j == B5 else np.rint(d / TWO_PI)
-            kf = 0.0 if j == B5 else np.rint(df / TWO_PI)
+            ks = 0.0 if j == B5 else _turns(d)
+            kf = 0.0 if j == B5 else _turns(df)
             k_same[j], k_flip[j] = ks, kf
             cost_same += abs(d - TWO_PI * ks)
             cost_flip += abs(df - TWO_PI * kf)
@@ -429,7 +443,7 @@ def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, gri
     span_coefficients(cp, w, sbasis, degree, coef)
     n0 = grid_u.shape[0]
     pose = vec[7]
-    q_ref, q, p0, p1, eq = vec[0, :6], vec[1, :6], vec[2, :6], vec[3, :6], vec[4, :6]
+    q_ref, q = vec[0, :6], vec[1, :6]
     s = 0
     for i in range(n0):
         basis_pose(cp, w, degree, gspan[i], gbasis[i], pose)
@@ -444,7 +458,7 @@ def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, gri
     order[0] = 0
     count = 1
     for k in range(n0 - 1):
-        flag, _ = _ambiguous(pu, praw, pside, trig, k, k + 1, max_step, tol, min_du, p0, p1, eq)
+        flag, _ = _ambiguous(pu, praw, pside, trig, k, k + 1, max_step, tol, min_du)
         step = 0.0  # a grid segment's pieces come from its unchained step (as the torch work list's)
         for j in range(6):
             step = max(step, abs(praw[k + 1, j] - praw[k, j]))
@@ -472,7 +486,7 @@ def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, gri
             for j in range(pieces, -1, -1):  # sub-intervals, pushed last first
                 a = i0 if j == 0 else first + j - 1
                 b = i1 if j == pieces else first + j
-                f, st = _ambiguous(pu, praw, pside, trig, a, b, max_step, tol, min_du, p0, p1, eq)
+                f, st = _ambiguous(pu, praw, pside, trig, a, b, max_step, tol, min_du)
                 st_int[top, 0], st_int[top, 1], st_int[top, 2], st_step[top], st_flag[top] = a, b, depth + 1, st, f
                 top += 1
     for r in range(count):
@@ -697,15 +711,29 @@ def _padded(U, Q, X, SM, count, u, q, x, sm):
     Bn, dof, width = U.shape[0], Q.shape[2], u.shape[1]
     for b in prange(Bn):
         c = max(count[b], 1)  # (a row past the capacity: any values, the caller runs again)
-        for k in range(width):
-            src = min(k, c - 1)
-            u[b, k] = U[b, src]
+        n = min(c, width)
+        # the rows' points as contiguous blocks, then the padding (a loop of plain copies: a third of the time of
+        # one that picks each point's source)
+        ub, Ub = u[b], U[b]
+        qb, Qb = q[b].reshape(width * dof), Q[b].reshape(Q.shape[1] * dof)
+        xb, Xb = x[b].reshape(width * 3), X[b].reshape(X.shape[1] * 3)
+        for k in range(n):
+            ub[k] = Ub[k]
+        for k in range(n * dof):
+            qb[k] = Qb[k]
+        for k in range(n * 3):
+            xb[k] = Xb[k]
+        for k in range(n, width):
+            ub[k] = Ub[c - 1]
             for j in range(dof):
-                q[b, k, j] = Q[b, src, j]
+                qb[k * dof + j] = Qb[(c - 1) * dof + j]
             for j in range(3):
-                x[b, k, j] = X[b, src, j]
-            if k < width - 1:
-                sm[b, k] = k < c - 1 and SM[b, k] != 0
+                xb[k * 3 + j] = Xb[(c - 1) * 3 + j]
+        smb, SMb = sm[b], SM[b]
+        for k in range(min(c - 1, width - 1)):
+            smb[k] = SMb[k] != 0
+        for k in range(max(c - 1, 0), width - 1):
+            smb[k] = False
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
