@@ -67,7 +67,33 @@ def basis_functions(knots, degree, span, u, scratch):
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def basis_pose(control_points, weights, degree, span, basis, out):
     """out (D,): :func:`curve_pose` from the basis functions at u, ``basis`` (degree + 1,) on its knot span
-    (:func:`basis_functions`): for parameters shared by all paths, whose basis is computed once."""
+    (:func:`basis_functions`): for parameters shared by all paths, whose basis is computed once. Pose curves
+    (D = 7) keep their sums in registers (the same operations in the same order)."""
+    D = control_points.shape[1]
+    if D != 7:
+        _basis_sum(control_points, weights, degree, span, basis, out)
+        return
+    o = span - degree
+    total, a0, a1, a2, a3, a4, a5, a6 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for j in range(degree + 1):
+        wb = basis[j] * weights[o + j]
+        total += wb
+        a0 += wb * control_points[o + j, 0]
+        a1 += wb * control_points[o + j, 1]
+        a2 += wb * control_points[o + j, 2]
+        a3 += wb * control_points[o + j, 3]
+        a4 += wb * control_points[o + j, 4]
+        a5 += wb * control_points[o + j, 5]
+        a6 += wb * control_points[o + j, 6]
+    a0, a1, a2, a3, a4, a5, a6 = a0 / total, a1 / total, a2 / total, a3 / total, a4 / total, a5 / total, a6 / total
+    norm = max(math.sqrt(a3 * a3 + a4 * a4 + a5 * a5 + a6 * a6), 1e-12)
+    out[0], out[1], out[2] = a0, a1, a2
+    out[3], out[4], out[5], out[6] = a3 / norm, a4 / norm, a5 / norm, a6 / norm
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def _basis_sum(control_points, weights, degree, span, basis, out):
+    """:func:`basis_pose` for any D (the sums through ``out``)."""
     D = control_points.shape[1]
     total = 0.0
     for d in range(D):
