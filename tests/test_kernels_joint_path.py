@@ -141,6 +141,108 @@ def test_closed_form_trigonometry_is_that_of_its_joints(robot):
         assert float(np.abs(fk_trig - fk).max()) <= 1e-14
 
 
+def _knot_vectors() -> list[np.ndarray]:
+    """The paper's knots, a random non-uniform clamped vector and one with an interior knot of multiplicity p
+    (empty spans, a corner)."""
+    from nurbs_env.nurbs import DEGREE
+
+    p = DEGREE
+    inner = np.sort(np.random.default_rng(6).uniform(0.0, 1.0, 9))
+    return [PathProblem("paper-free")._nurbs.knots.numpy(),
+            np.concatenate([np.zeros(p + 1), inner, np.ones(p + 1)]),
+            np.concatenate([np.zeros(p + 1), [0.3], np.full(p, 0.5), [0.8], np.ones(p + 1)])]
+
+
+def test_span_polynomials_equal_the_cox_de_boor_curve_and_scipy():
+    """span_pose (the per-path span polynomials, Horner) equals curve_pose (Cox-de Boor) and the rational curve by
+    scipy's BSpline (independent) to 4e-15 of the control net's scale (curve_pose itself: 1e-15), at random
+    parameters, at every knot and at the ends; basis_pose from a precomputed basis equals curve_pose bit for bit."""
+    from numba import njit
+    from scipy.interpolate import BSpline
+
+    from nurbs_env.kernels.curve_points import (basis_functions, basis_pose, curve_pose, knot_span, span_coefficients,
+                                                span_polynomials, span_pose)
+    from nurbs_env.nurbs import DEGREE
+
+    @njit
+    def evaluate(cps, ws, knots, p, us):
+        B, m, D = cps.shape
+        basis = np.empty((m - p, p + 1, p + 1))
+        centres = np.empty((m - p, 2))
+        coef = np.empty((m - p, p + 1, D + 1))
+        span_polynomials(knots, p, basis, centres)
+        scratch = np.empty((3, p + 1))
+        shape = (B, us.shape[0], D)
+        by_span, by_basis, by_cdb = np.empty(shape), np.empty(shape), np.empty(shape)
+        for b in range(B):
+            span_coefficients(cps[b], ws[b], basis, p, coef)
+            for k in range(us.shape[0]):
+                span_pose(coef, centres, knots, p, us[k], by_span[b, k])
+                curve_pose(cps[b], ws[b], knots, p, us[k], by_cdb[b, k], scratch)
+                span = knot_span(knots, us[k], p, m)
+                basis_functions(knots, p, span, us[k], scratch)
+                basis_pose(cps[b], ws[b], p, span, scratch[0], by_basis[b, k])
+        return by_span, by_basis, by_cdb
+
+    gen = np.random.default_rng(12)
+    for knots in _knot_vectors():
+        m = knots.shape[0] - DEGREE - 1
+        cps = gen.uniform(-1.5, 1.5, (6, m, 7))  # positions [m]; quaternions in one hemisphere (as poses)
+        cps[..., 3] = gen.uniform(0.5, 1.5, (6, m))
+        cps[..., 3:] /= np.linalg.norm(cps[..., 3:], axis=-1, keepdims=True)
+        ws = gen.uniform(1.0, 10.0, (6, m))
+        us = np.concatenate([gen.uniform(0.0, 1.0, 500), np.unique(knots)])
+        by_span, by_basis, by_cdb = evaluate(cps, ws, knots, DEGREE, us)
+        assert np.array_equal(by_basis, by_cdb)
+        scale = 1.5
+        assert float(np.abs(by_span - by_cdb).max()) <= 4e-15 * scale
+        for b in range(cps.shape[0]):  # the rational curve [w P](u) / w(u), its quaternion normalised
+            ref = BSpline(knots, cps[b] * ws[b][:, None], DEGREE)(us) / BSpline(knots, ws[b], DEGREE)(us)[:, None]
+            ref[:, 3:] /= np.linalg.norm(ref[:, 3:], axis=1, keepdims=True)
+            assert float(np.abs(by_span[b] - ref).max()) <= 4e-15 * scale
+            assert float(np.abs(by_cdb[b] - ref).max()) <= 1e-15 * scale
+
+
+def test_span_polynomials_are_the_basis_functions():
+    """On every non-empty span the polynomials reproduce each basis function (Cox-de Boor at the same u) to
+    1e-15 and sum to 1 (partition of unity); empty spans hold zeros."""
+    from numba import njit
+
+    from nurbs_env.kernels.curve_points import basis_functions, span_polynomials
+    from nurbs_env.nurbs import DEGREE
+
+    @njit
+    def check(knots, p, fractions):
+        m = knots.shape[0] - p - 1
+        basis = np.empty((m - p, p + 1, p + 1))
+        centres = np.empty((m - p, 2))
+        span_polynomials(knots, p, basis, centres)
+        scratch = np.empty((3, p + 1))
+        worst, unity = 0.0, 0.0
+        for s in range(m - p):
+            i = s + p
+            if not knots[i + 1] > knots[i]:
+                worst = max(worst, np.abs(basis[s]).max())
+                continue
+            for f in fractions:
+                u = knots[i] + f * (knots[i + 1] - knots[i])
+                basis_functions(knots, p, i, u, scratch)
+                x = (u - centres[s, 0]) * centres[s, 1]
+                total = 0.0
+                for j in range(p + 1):
+                    v = 0.0
+                    for k in range(p, -1, -1):
+                        v = v * x + basis[s, k, j]
+                    total += v
+                    worst = max(worst, abs(v - scratch[0, j]))
+                unity = max(unity, abs(total - 1.0))
+        return worst, unity
+
+    for knots in _knot_vectors():
+        worst, unity = check(knots, DEGREE, np.linspace(0.0, 1.0, 41))
+        assert worst <= 1e-15 and unity <= 1e-15, (worst, unity)
+
+
 def _stage(problem: PathProblem, w: torch.Tensor):
     weights = problem.check_weights(w)
     return problem.joint_path(weights, problem.curve(weights))
@@ -203,8 +305,10 @@ def _random_problems(robot):
     via[3] = cand[3, other]
     mixed = dataclasses.replace(free[0], name="mixed-branches", via_joints=tuple(map(tuple, via.tolist())),
                                 via_poses=None, witness=None)
+    n_obstacles, config = DIFFICULTIES["hard"]
+    hard = random_scenario(4, robot, n_obstacles=n_obstacles, config=config)
     return [("random-1 free", free[0]), ("random-2 free", free[1]), ("random-3 medium", medium),
-            ("random-1, mixed branches", mixed)]
+            ("random-4 hard", hard), ("random-1, mixed branches", mixed)]
 
 
 def test_refined_joint_path_equals_torch_on_random_scenarios(robot):
@@ -214,7 +318,14 @@ def test_refined_joint_path_equals_torch_on_random_scenarios(robot):
         problem = PathProblem(scenario)
         branches.append(problem._branch)
         lo, hi = problem.bounds
-        _report(label, _compare(problem, rng.uniform(lo, hi, (25, 16))))
+        w = rng.uniform(lo, hi, (25, 16))
+        _report(label, _compare(problem, w))
+        if scenario.obstacles:  # the verdicts downstream of the joint path: the same collision counts
+            a = problem.evaluate(w)
+            with kernels.enabled(False):
+                b = problem.evaluate(w)
+            assert torch.equal(a.collisions, b.collisions) and torch.equal(a.ik_converged, b.ik_converged)
+            assert torch.equal(a.within_limits, b.within_limits)
     assert branches[-1] is None and all(b is not None for b in branches[:-1])
 
 
