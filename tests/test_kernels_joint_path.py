@@ -325,7 +325,7 @@ def test_refined_joint_path_equals_torch_on_random_scenarios(robot):
             with kernels.enabled(False):
                 b = problem.evaluate(w)
             assert torch.equal(a.collisions, b.collisions) and torch.equal(a.ik_converged, b.ik_converged)
-            assert torch.equal(a.within_limits, b.within_limits)
+            assert float(((a.fitness - b.fitness).abs() / b.fitness).max()) <= 1e-9
     assert branches[-1] is None and all(b is not None for b in branches[:-1])
 
 

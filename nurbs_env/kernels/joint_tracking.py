@@ -12,12 +12,19 @@ largest step, and the iteration-0 test of the iterative IK at the samples. Paths
 runs again with more room (:func:`nurbs_env.joint_path.compiled_joint_path`); else the rows are cut to the widest
 one, each padded with its last point.
 
-Results: the same operations in the same order as the torch path, so the rows' points, counts, self-motions and
-verdicts are identical and joints 1-3 and 5 equal to 1e-12 rad. Joints 4 and 6 differ by up to about
-eps / |sin q5| near the wrist pole (libm's against torch's sin/cos/atan2 ulps, amplified by the closed form's
-conditioning there: q4 and q6 are ill-determined one by one as |sin q5| -> 0, the wrist rotation they give is
-not): |dq4| |sin q5| and |dq6| |sin q5| stay at 1e-15, and the flange poses by FK at the two paths' joints agree to
-1e-14 (tests/test_kernels_joint_path.py).
+Results: the torch path's refinement, chain and tests, operation for operation, on curve points and closed-form
+solutions that differ from torch's by a few ulps (the closed form's cheaper trigonometry,
+:mod:`nurbs_env.kernels.wrist_ik`; the refinement's curve points by span polynomials, equal to the Cox-de Boor
+sum to ~2e-15 of the control net's scale, the grid's by that sum bit for bit), so the rows' points, counts,
+self-motions and verdicts are identical and joints 1-3 and 5 equal to 1e-12 rad. Joints 4 and 6 differ by up to
+about eps / |sin q5| near the wrist pole (ulps of the pose and of libm's against torch's atan2, amplified by the
+closed form's conditioning there: q4 and q6 are ill-determined one by one as |sin q5| -> 0, the wrist rotation
+they give is not): |dq4| |sin q5| and |dq6| |sin q5| stay at 2e-15, and the flange poses by FK at the two paths'
+joints agree to 1e-14 (tests/test_kernels_joint_path.py). The exact thresholds (a chained step against
+``max_step``, the pole test, the singular band ``|sin q5| < tol``) see values a few ulps from torch's, so they can
+decide otherwise only where a value lies within ulps of its threshold: a set of measure zero, with the same
+conditioning on the torch path (whose own rounding is no closer to the exact value); the counts, rows and
+verdicts are identical on the paper scenarios and on random ones of every difficulty and several seeds.
 
 Speed: inside a path nothing allocates and no numba reference count is kept (the per-path functions are compiled
 with ``_nrt=False`` and take their work arrays from :func:`_workspace`): numba's reference counts are atomic

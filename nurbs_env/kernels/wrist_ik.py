@@ -1,9 +1,18 @@
 """The closed-form IK of the KR15 spherical wrist for one pose, as numba kernels.
 
 The scalar counterparts of :func:`nurbs_env.robots.analytic_ik.branch_solution` and
-:func:`~nurbs_env.robots.analytic_ik.nearest_solution` (same formulas, same operation order, equal to rounding),
-to be called inside the other kernels' loops, and :func:`closed_form_batch`, the batched call behind
+:func:`~nurbs_env.robots.analytic_ik.nearest_solution` (the same solution, equal to rounding), to be called inside
+the other kernels' loops, and :func:`closed_form_batch`, the batched call behind
 :func:`nurbs_env.joint_path.closed_form` on the CPU in float64.
+
+Fewer libm calls than the torch formulas (5 atan2 and 1 acos per solution instead of 6 atan2, 2 hypot, acos and
+2 sin/cos pairs; they were two thirds of the closed form's time): sqrt(x^2 + y^2) for hypot (no overflow or
+underflow at an arm's lengths and a rotation's entries), sin beta = +-sqrt((1 - c)(1 + c)) from the clamped
+cos beta = c, q2 as the angle of one product of the two vectors whose angles the torch formula subtracts, and
+(cos, sin) of q2 and q2 + q3 by angle addition from unit vectors already formed. Each differs from the torch
+formula by a few ulps; the singular band's test ``sin q5 <= tol`` sees the same few ulps, so it can decide
+otherwise only where sin q5 lies within ulps of ``tol`` (a set of measure zero, conditioned alike on both paths;
+the rows, counts and verdicts are identical on every scenario tested, tests/test_kernels_joint_path.py).
 
 :func:`geometry_constants` turns an :class:`~nurbs_env.robots.analytic_ik.MDHGeometry` into the float64 array
 these functions take (indices ``G_*``).
