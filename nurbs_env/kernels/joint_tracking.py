@@ -56,7 +56,7 @@ from numba import njit, prange
 
 from .curve_points import basis_functions, basis_pose, curve_pose, knot_span, span_coefficients, span_polynomials, span_pose
 from .forward_kinematics import flange_pose, flange_pose_trig, frames
-from .wrist_ik import G_SIZE, branch_solve_trig, nearest_solve, quaternion_matrix, solve_pose
+from .wrist_ik import G_SIZE, branch_solve_trig, branch_solve_wrist, nearest_solve, quaternion_matrix, solve_pose
 
 __all__ = ["output_sizes", "scratch_sizes", "solve_on_curves", "track_paths"]
 
@@ -70,8 +70,8 @@ POSE = 7  # a curve point: xyz [m] and a unit quaternion
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _reference(u, u_via, via_joints, out):
-    """out (dof,): the via joints interpolated linearly in u (:func:`nurbs_env.path.interpolate_joints`)."""
+def _via_segment(u, u_via):
+    """(k, t): u lies at fraction t (clamped to [0, 1]) of the via interval (u_via[k - 1], u_via[k])."""
     K = u_via.shape[0]
     lo, hi = 0, K
     while lo < hi:  # searchsorted right
@@ -82,9 +82,23 @@ def _reference(u, u_via, via_joints, out):
             hi = mid
     k = min(max(lo, 1), K - 1)
     u0, u1 = u_via[k - 1], u_via[k]
-    t = min(max((u - u0) / (u1 - u0), 0.0), 1.0)
+    return k, min(max((u - u0) / (u1 - u0), 0.0), 1.0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _reference(u, u_via, via_joints, out):
+    """out (dof,): the via joints interpolated linearly in u (:func:`nurbs_env.path.interpolate_joints`)."""
+    k, t = _via_segment(u, u_via)
     for j in range(out.shape[0]):
         out[j] = via_joints[k - 1, j] * (1.0 - t) + via_joints[k, j] * t
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _reference_free(u, u_via, via_joints):
+    """(q1, q4) of :func:`_reference` (the closed form's free angles on a branch), the same values."""
+    k, t = _via_segment(u, u_via)
+    return (via_joints[k - 1, 0] * (1.0 - t) + via_joints[k, 0] * t,
+            via_joints[k - 1, A] * (1.0 - t) + via_joints[k, A] * t)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
@@ -414,18 +428,22 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof, n_control):
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 def _new_point(pose, u, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i, side, q_ref, q, solver,
-               strig):
+               strig, sample):
     """Point i of a row: the closed form at the curve's pose (7,) at u, its position, side and wrist trigonometry
     (q_ref, q (6,), solver (5, 6): work); for a branch >= 0 also strig[i] (6, 2), each joint's (cos, sin), from
-    which the wrist's comes."""
-    _reference(u, u_via, via_joints, q_ref)
+    which the wrist's comes (only its rows 3 and 4 unless ``sample``: the FK test reads the rest)."""
     if branch >= 0:
-        branch_solve_trig(pose, g, -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0, branch % 2,
-                          q_ref[0], q_ref[3], tol, q, strig[i])
+        ref1, ref4 = _reference_free(u, u_via, via_joints)
+        shoulder, elbow = -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0
+        if sample:
+            branch_solve_trig(pose, g, shoulder, elbow, branch % 2, ref1, ref4, tol, q, strig[i])
+        else:
+            branch_solve_wrist(pose, g, shoulder, elbow, branch % 2, ref1, ref4, tol, q, strig[i])
         s5 = strig[i, B5, 1]
         trig[i, S5], trig[i, C5] = s5, strig[i, B5, 0]
         trig[i, VX], trig[i, VY] = s5 * strig[i, A, 0], s5 * strig[i, A, 1]
     else:
+        _reference(u, u_via, via_joints, q_ref)
         nearest_solve(pose, q_ref, g, limits, tol, q, solver)
     for j in range(6):
         praw[i, j] = q[j]
@@ -455,7 +473,7 @@ def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, gri
     for i in range(n0):
         basis_pose(cp, w, degree, gspan[i], gbasis[i], pose)
         _new_point(pose, grid_u[i], u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i,
-                   grid_side[i], q_ref, q, solver, strig)
+                   grid_side[i], q_ref, q, solver, strig, grid_sample[i])
         psample[i] = 1 if grid_sample[i] else 0
         if grid_sample[i]:
             for j in range(7):
@@ -486,7 +504,7 @@ def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, gri
                 um = u0 + (u1 - u0) * ((j + 1.0) / (pieces + 1.0))
                 span_pose(coef, centres, knots, degree, um, pose)
                 _new_point(pose, um, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, P + j, AUTO,
-                           q_ref, q, solver, strig)
+                           q_ref, q, solver, strig, False)
                 psample[P + j] = 0
             first = P
             P += pieces

@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["branch_solve", "branch_solve_trig", "closed_form_batch", "geometry_constants", "nearest_solve", "quaternion_matrix", "solve_pose"]
+__all__ = ["branch_solve", "branch_solve_trig", "branch_solve_wrist", "closed_form_batch", "geometry_constants", "nearest_solve", "quaternion_matrix", "solve_pose"]
 
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
@@ -107,7 +107,7 @@ def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
         tol: |sin q5| band of the wrist singularity.
         out: (6,) [rad] out.
     """
-    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, out, False)
+    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, out, 0)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -115,12 +115,19 @@ def branch_solve_trig(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, tri
     """:func:`branch_solve` and trig (6, 2) out: (cos, sin) of each joint of ``out``, from the closed form's own
     quantities (no further sin or cos) to a few ulps, for a forward kinematics of the solution
     (:func:`~nurbs_env.kernels.forward_kinematics.frames_trig`)."""
-    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, True)
+    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, 2)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def branch_solve_wrist(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig):
+    """:func:`branch_solve_trig` that writes only the wrist's rows trig[3] and trig[4], (cos, sin) of q4 and q5
+    (the same values), for the wrist pole's tests."""
+    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, 1)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_trig):
-    """:func:`branch_solve`, and with ``with_trig`` :func:`branch_solve_trig`'s trig."""
+    """:func:`branch_solve`; with ``with_trig`` 2 also :func:`branch_solve_trig`'s trig, with 1 its rows 3 and 4."""
     w, x, y, z = pose[3], pose[4], pose[5], pose[6]
     s = 2.0 / (w * w + x * x + y * y + z * z)
     xx, yy, zz = s * x * x, s * y * y, s * z * z
@@ -187,25 +194,26 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
         out[3], out[4], out[5] = q4, q5, _wrap(q6)
     else:
         out[3], out[4], out[5] = _wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)
-    if with_trig:
+    if with_trig > 0:
         # q1 = q1_front (+ pi behind); q3 = beta - phi; q4: the angle of (m02, m12); q5: of (m22, sin q5);
         # q6 = theta - q4 (m22 >= 0) or q4 - theta, theta the angle of (v0, v1); the wrist flip turns q4 and q6
         # by pi and negates q5
         if not singular:
             c4, s4 = m02 / sin_q5, m12 / sin_q5
         h5 = math.sqrt(sin_q5 * sin_q5 + m22 * m22)
+        flip = 1.0 if wrist == 0 else -1.0
+        trig[3, 0], trig[3, 1] = flip * c4, flip * s4
+        trig[4, 0], trig[4, 1] = m22 / h5, flip * sin_q5 / h5
+    if with_trig > 1:
         h6 = math.sqrt(v0 * v0 + v1 * v1)
         ct, st = v0 / h6, v1 / h6
         if m22 >= 0.0:
             c6, s6 = ct * c4 + st * s4, st * c4 - ct * s4
         else:
             c6, s6 = c4 * ct + s4 * st, s4 * ct - c4 * st
-        flip = 1.0 if wrist == 0 else -1.0
         trig[0, 0], trig[0, 1] = shoulder * c1, shoulder * s1
         trig[1, 0], trig[1, 1] = c2, s2
         trig[2, 0], trig[2, 1] = c3, s3
-        trig[3, 0], trig[3, 1] = flip * c4, flip * s4
-        trig[4, 0], trig[4, 1] = m22 / h5, flip * sin_q5 / h5
         trig[5, 0], trig[5, 1] = flip * c6, flip * s6
     return reach
 
