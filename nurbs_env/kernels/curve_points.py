@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
-__all__ = ["basis_functions", "basis_pose", "curve_pose", "knot_span", "span_coefficients", "span_polynomials", "span_pose"]
+__all__ = ["basis_functions", "basis_pose", "curve_pose", "knot_span", "span_coefficients", "span_polynomials",
+           "span_pose"]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)

@@ -32,19 +32,28 @@ operations on the arrays' shared headers, which cost a third of the time on one 
 contend on the shared inputs. The rows and work arrays live in scratch buffers the caller keeps between calls
 (fresh memory cost page faults on every call), and so do the outputs, recycled once no result holds them
 (:func:`nurbs_env.joint_path.tabled_joint_path`): 8,400 page faults per call at B = 1,024 before. Each point's wrist
-trigonometry is computed once (:func:`_wrist_trig`) for the segments' tests. The FK test at the samples takes each
+trigonometry is computed once, with its solution, for the segments' tests. The FK test at the samples takes each
 joint's (cos, sin) from the closed form's own quantities (:func:`~nurbs_env.kernels.wrist_ik.branch_solve_trig`,
 a few ulps from libm's, which the test's 1e-12 margin covers) and keeps the frames in registers
 (:func:`~nurbs_env.kernels.forward_kinematics.flange_pose_trig`), except where the chain resplit a singular wrist
-or no branch is shared; it was a fifth of the time. No ``fastmath``: the results do not change (the rows, counts,
-joints and verdicts are bit for bit those of the kernel before these changes on the paper and random scenarios).
+or no branch is shared; it was a fifth of the time. No ``fastmath``. Since then (1.4x on the stage, one thread,
+the same window: 490 -> 345 ns per refined point): the closed form's trigonometry from its own quantities (no
+libm sin/cos or hypot per point: :mod:`~nurbs_env.kernels.wrist_ik`; the wrist's trigonometry for the segments'
+tests comes with it, :func:`~nurbs_env.kernels.wrist_ik.branch_solve_wrist`, the full set only at the samples);
+the grid's basis functions once per scenario (they depend on the knots and u only,
+:func:`~nurbs_env.kernels.curve_points.basis_pose`) and the refinement's curve points from per-path span
+polynomials (:func:`~nurbs_env.kernels.curve_points.span_pose`, Horner in each span's centred parameter; 1.5 us
+per path to build); the segments' test on joints in registers and whole turns without a division where
+|d| <= pi (bit for bit the same).
 
-Where the time goes (B = 1,024 paper-free, one thread, ~450 ns of CPU per refined point, 196 points per path):
-the closed form ~175 ns per point (11 libm calls: atan2 x 6, hypot x 2, acos, sin/cos x 2; the branch is shared on
-the paper and random scenarios, so :func:`~nurbs_env.kernels.wrist_ik.nearest_solve` does not run), the curve point
-~65 ns, the FK test ~60 ns (~120 ns per sample), the refinement's bookkeeping ~45 ns, the chain, the wrist
-trigonometry and the segments' tests ~20 ns each; the golden-section extremes run on 0 of 1,024 paper paths and on
-11 % of random-1's (one search of 42 solves each).
+Where the time goes (B = 1,024 paper-free, one thread, ~345 ns of CPU per refined point, 198 points per path;
+each part timed alone on a loaded machine, so +-20 %): the closed form ~115 ns per point (was ~185; 5 atan2 and
+1 acos: atan2 is a fifth of the kernel's time by perf; the branch is shared on the paper and random scenarios, so
+:func:`~nurbs_env.kernels.wrist_ik.nearest_solve` does not run), the curve point ~40 ns from the span polynomials
+or the grid's basis (was ~90), the FK test ~60 ns per sample (half the points), the segments' tests ~50 ns per
+segment tested, the chain ~17 ns, the rows' copy into the padded outputs ~20 ns (4 ms per call: memory
+bound); the golden-section extremes run on 0 of 1,024 paper paths and on 11 % of random-1's (one search of 42
+solves each).
 """
 
 from __future__ import annotations
@@ -54,7 +63,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .curve_points import basis_functions, basis_pose, curve_pose, knot_span, span_coefficients, span_polynomials, span_pose
+from .curve_points import (basis_functions, basis_pose, curve_pose, knot_span, span_coefficients, span_polynomials,
+                           span_pose)
 from .forward_kinematics import flange_pose, flange_pose_trig, frames
 from .wrist_ik import G_SIZE, branch_solve_trig, branch_solve_wrist, nearest_solve, quaternion_matrix, solve_pose
 
@@ -317,10 +327,10 @@ def _extremes(q, u, count, coef, centres, knots, degree, u_via, via_joints, g, b
                         continue
                     a, b = u[k - 1], u[k + 1]
                     c, d = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
-                    fc = _solve_near(coef, centres, knots, degree, c, u_via, via_joints, g, branch, limits, tol, q, k, j,
-                                     sign, pose, q_ref, sol, eq, solver)
-                    fd = _solve_near(coef, centres, knots, degree, d, u_via, via_joints, g, branch, limits, tol, q, k, j,
-                                     sign, pose, q_ref, sol, eq, solver)
+                    fc = _solve_near(coef, centres, knots, degree, c, u_via, via_joints, g, branch, limits, tol, q, k,
+                                     j, sign, pose, q_ref, sol, eq, solver)
+                    fd = _solve_near(coef, centres, knots, degree, d, u_via, via_joints, g, branch, limits, tol, q, k,
+                                     j, sign, pose, q_ref, sol, eq, solver)
                     peak = max(fc, fd)
                     for _ in range(iterations):
                         right = fd > fc
@@ -334,8 +344,8 @@ def _extremes(q, u, count, coef, centres, knots, degree, u_via, via_joints, g, b
                             c_new = b - INV_PHI * (b - a)
                             d_new = c
                             x = c_new
-                        fx = _solve_near(coef, centres, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q, k,
-                                         j, sign, pose, q_ref, sol, eq, solver)
+                        fx = _solve_near(coef, centres, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q,
+                                         k, j, sign, pose, q_ref, sol, eq, solver)
                         if right:
                             fc, fd = fd, fx
                         else:
@@ -455,15 +465,16 @@ def _new_point(pose, u, u_via, via_joints, g, branch, limits, tol, pu, praw, px,
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
-               max_step, max_rounds, min_du, cap, U, Q, X, side_row, sample_row, sample_poses, work):
+def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample, u_via,
+               via_joints, g, branch, limits, tol, max_step, max_rounds, min_du, cap, U, Q, X, side_row, sample_row,
+               sample_poses, work):
     """The refined row of one path (before the chain); returns its point count, or -1 past ``cap`` points
     (sbasis, centres: the knots' :func:`~nurbs_env.kernels.curve_points.span_polynomials`; gbasis (n0, degree + 1),
     gspan (n0,): the grid's basis functions and knot spans; work: :func:`_workspace`, its coef the path's span
     polynomials on return). The grid's curve points come from its basis (parameters shared by every path), the
     refinement's from the span polynomials."""
     pu, praw, px, pside, psample, trig, order, split = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
-    st_int, st_step, st_flag, vec, basis, solver, chain_vec = work[8], work[9], work[10], work[11], work[12], work[13], work[14]
+    st_int, st_step, st_flag, vec, solver, chain_vec = work[8], work[9], work[10], work[11], work[13], work[14]
     strig, coef = work[20], work[21]
     span_coefficients(cp, w, sbasis, degree, coef)
     n0 = grid_u.shape[0]
@@ -525,18 +536,18 @@ def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, gri
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _path(b, cps, ws, knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
-          max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
-          rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed, at_samples, work,
-          side_row, sample_row):
+def _path(b, cps, ws, knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample, u_via,
+          via_joints, g, branch, limits, tol, max_step, max_rounds, min_du, margin, golden_iterations,
+          self_motion_tol, rot, trans, flange, pos_tol, rot_tol, cap, U, Q, X, SM, count, sample_index, within,
+          max_jump, sample_poses, passed, at_samples, work, side_row, sample_row):
     """Path b of :func:`track_paths` (arguments and outputs as there, SM (B, cap) int64 0 / 1; sbasis, centres: the
-    knots' :func:`~nurbs_env.kernels.curve_points.span_polynomials`; gbasis, gspan: the grid's basis; work, side_row, sample_row (cap,) int64: work
-    space, :func:`_workspace`)."""
+    knots' :func:`~nurbs_env.kernels.curve_points.span_polynomials`; gbasis, gspan: the grid's basis; work,
+    side_row, sample_row (cap,) int64: work space, :func:`_workspace`)."""
     dof = rot.shape[0]
     Ub, Qb = U[b], Q[b]
-    c = _track_row(cps[b], ws[b], knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch,
-                   limits, tol, max_step, max_rounds, min_du, cap, Ub, Qb, X[b], side_row, sample_row,
-                   sample_poses[b], work)
+    c = _track_row(cps[b], ws[b], knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample,
+                   u_via, via_joints, g, branch, limits, tol, max_step, max_rounds, min_du, cap, Ub, Qb, X[b],
+                   side_row, sample_row, sample_poses[b], work)
     count[b] = c
     if c < 0:
         return
@@ -547,7 +558,7 @@ def _path(b, cps, ws, knots, sbasis, centres, gbasis, gspan, degree, grid_u, gri
         for j in range(6):
             wrist = max(wrist, abs(q[k + 1, j] - q[k, j]))
         SMb[k] = 1 if (Ub[k + 1] - Ub[k] == 0 and wrist > self_motion_tol) else 0
-    vec, basis, solver, R, p, T, Rt = work[11], work[12], work[13], work[15], work[16], work[17], work[18]
+    vec, solver, R, p, T, Rt = work[11], work[13], work[15], work[16], work[17], work[18]
     lo, hi = vec[5, :6], vec[6, :6]
     _extremes(q, Ub, c, work[21], centres, knots, degree, u_via, via_joints, g, branch, limits, tol, margin,
               golden_iterations, lo, hi, work[19], solver)
@@ -717,9 +728,10 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
         for b in range(t * Bn // tasks, (t + 1) * Bn // tasks):
             s = scenario[b]
             n0 = grid_count[s]
-            _path(b, cps, ws, knots[s], sbasis[s], centres[s], gbasis[s, :n0], gspan[s, :n0], degree, grid_u[s, :n0], grid_side[s, :n0], grid_sample[s, :n0], u_via[s],
-                  via_joints[s], g, branch[s], limits, tol, max_step, max_rounds, min_du, margin, golden_iterations,
-                  self_motion_tol, rot, trans, flange, pos_tol, rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed,
+            _path(b, cps, ws, knots[s], sbasis[s], centres[s], gbasis[s, :n0], gspan[s, :n0], degree, grid_u[s, :n0],
+                  grid_side[s, :n0], grid_sample[s, :n0], u_via[s], via_joints[s], g, branch[s], limits, tol,
+                  max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange,
+                  pos_tol, rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed,
                   at_samples, work, side_row, sample_row)
     width = 1
     for b in range(Bn):

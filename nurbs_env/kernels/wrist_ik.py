@@ -25,7 +25,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["branch_solve", "branch_solve_trig", "branch_solve_wrist", "closed_form_batch", "geometry_constants", "nearest_solve", "quaternion_matrix", "solve_pose"]
+__all__ = ["branch_solve", "branch_solve_trig", "branch_solve_wrist", "closed_form_batch", "geometry_constants",
+           "nearest_solve", "quaternion_matrix", "solve_pose"]
 
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
