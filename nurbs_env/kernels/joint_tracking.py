@@ -12,12 +12,19 @@ largest step, and the iteration-0 test of the iterative IK at the samples. Paths
 runs again with more room (:func:`nurbs_env.joint_path.compiled_joint_path`); else the rows are cut to the widest
 one, each padded with its last point.
 
-Results: the same operations in the same order as the torch path, so the rows' points, counts, self-motions and
-verdicts are identical and joints 1-3 and 5 equal to 1e-12 rad. Joints 4 and 6 differ by up to about
-eps / |sin q5| near the wrist pole (libm's against torch's sin/cos/atan2 ulps, amplified by the closed form's
-conditioning there: q4 and q6 are ill-determined one by one as |sin q5| -> 0, the wrist rotation they give is
-not): |dq4| |sin q5| and |dq6| |sin q5| stay at 1e-15, and the flange poses by FK at the two paths' joints agree to
-1e-14 (tests/test_kernels_joint_path.py).
+Results: the torch path's refinement, chain and tests, operation for operation, on curve points and closed-form
+solutions that differ from torch's by a few ulps (the closed form's cheaper trigonometry,
+:mod:`nurbs_env.kernels.wrist_ik`; the refinement's curve points by span polynomials, equal to the Cox-de Boor
+sum to ~2e-15 of the control net's scale, the grid's by that sum bit for bit), so the rows' points, counts,
+self-motions and verdicts are identical and joints 1-3 and 5 equal to 1e-12 rad. Joints 4 and 6 differ by up to
+about eps / |sin q5| near the wrist pole (ulps of the pose and of libm's against torch's atan2, amplified by the
+closed form's conditioning there: q4 and q6 are ill-determined one by one as |sin q5| -> 0, the wrist rotation
+they give is not): |dq4| |sin q5| and |dq6| |sin q5| stay at 2e-15, and the flange poses by FK at the two paths'
+joints agree to 1e-14 (tests/test_kernels_joint_path.py). The exact thresholds (a chained step against
+``max_step``, the pole test, the singular band ``|sin q5| < tol``) see values a few ulps from torch's, so they can
+decide otherwise only where a value lies within ulps of its threshold: a set of measure zero, with the same
+conditioning on the torch path (whose own rounding is no closer to the exact value); the counts, rows and
+verdicts are identical on the paper scenarios and on random ones of every difficulty and several seeds.
 
 Speed: inside a path nothing allocates and no numba reference count is kept (the per-path functions are compiled
 with ``_nrt=False`` and take their work arrays from :func:`_workspace`): numba's reference counts are atomic
@@ -25,19 +32,28 @@ operations on the arrays' shared headers, which cost a third of the time on one 
 contend on the shared inputs. The rows and work arrays live in scratch buffers the caller keeps between calls
 (fresh memory cost page faults on every call), and so do the outputs, recycled once no result holds them
 (:func:`nurbs_env.joint_path.tabled_joint_path`): 8,400 page faults per call at B = 1,024 before. Each point's wrist
-trigonometry is computed once (:func:`_wrist_trig`) for the segments' tests. The FK test at the samples takes each
+trigonometry is computed once, with its solution, for the segments' tests. The FK test at the samples takes each
 joint's (cos, sin) from the closed form's own quantities (:func:`~nurbs_env.kernels.wrist_ik.branch_solve_trig`,
 a few ulps from libm's, which the test's 1e-12 margin covers) and keeps the frames in registers
 (:func:`~nurbs_env.kernels.forward_kinematics.flange_pose_trig`), except where the chain resplit a singular wrist
-or no branch is shared; it was a fifth of the time. No ``fastmath``: the results do not change (the rows, counts,
-joints and verdicts are bit for bit those of the kernel before these changes on the paper and random scenarios).
+or no branch is shared; it was a fifth of the time. No ``fastmath``. Since then (1.4x on the stage, one thread,
+the same window: 490 -> 345 ns per refined point): the closed form's trigonometry from its own quantities (no
+libm sin/cos or hypot per point: :mod:`~nurbs_env.kernels.wrist_ik`; the wrist's trigonometry for the segments'
+tests comes with it, :func:`~nurbs_env.kernels.wrist_ik.branch_solve_wrist`, the full set only at the samples);
+the grid's basis functions once per scenario (they depend on the knots and u only,
+:func:`~nurbs_env.kernels.curve_points.basis_pose`) and the refinement's curve points from per-path span
+polynomials (:func:`~nurbs_env.kernels.curve_points.span_pose`, Horner in each span's centred parameter; 1.5 us
+per path to build); the segments' test on joints in registers and whole turns without a division where
+|d| <= pi (bit for bit the same).
 
-Where the time goes (B = 1,024 paper-free, one thread, ~450 ns of CPU per refined point, 196 points per path):
-the closed form ~175 ns per point (11 libm calls: atan2 x 6, hypot x 2, acos, sin/cos x 2; the branch is shared on
-the paper and random scenarios, so :func:`~nurbs_env.kernels.wrist_ik.nearest_solve` does not run), the curve point
-~65 ns, the FK test ~60 ns (~120 ns per sample), the refinement's bookkeeping ~45 ns, the chain, the wrist
-trigonometry and the segments' tests ~20 ns each; the golden-section extremes run on 0 of 1,024 paper paths and on
-11 % of random-1's (one search of 42 solves each).
+Where the time goes (B = 1,024 paper-free, one thread, ~345 ns of CPU per refined point, 198 points per path;
+each part timed alone on a loaded machine, so +-20 %): the closed form ~115 ns per point (was ~185; 5 atan2 and
+1 acos: atan2 is a fifth of the kernel's time by perf; the branch is shared on the paper and random scenarios, so
+:func:`~nurbs_env.kernels.wrist_ik.nearest_solve` does not run), the curve point ~40 ns from the span polynomials
+or the grid's basis (was ~90), the FK test ~60 ns per sample (half the points), the segments' tests ~50 ns per
+segment tested, the chain ~17 ns, the rows' copy into the padded outputs ~20 ns (4 ms per call: memory
+bound); the golden-section extremes run on 0 of 1,024 paper paths and on 11 % of random-1's (one search of 42
+solves each).
 """
 
 from __future__ import annotations
@@ -47,9 +63,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .curve_points import curve_pose
+from .curve_points import (basis_functions, basis_pose, curve_pose, knot_span, span_coefficients, span_polynomials,
+                           span_pose)
 from .forward_kinematics import flange_pose, flange_pose_trig, frames
-from .wrist_ik import G_SIZE, branch_solve_trig, quaternion_matrix, solve_pose
+from .wrist_ik import G_SIZE, branch_solve_trig, branch_solve_wrist, nearest_solve, quaternion_matrix, solve_pose
 
 __all__ = ["output_sizes", "scratch_sizes", "solve_on_curves", "track_paths"]
 
@@ -59,11 +76,12 @@ TINY = float(np.finfo(np.float64).tiny)
 AUTO, ARRIVAL, DEPARTURE = 0, 1, 2  # as nurbs_env.joint_path
 A, B5, C = 3, 4, 5  # the wrist joints (0-based)
 MAX_PIECES = 16  # new points per split at most (steps of 0.6 max_step, clamped as the torch work list)
+POSE = 7  # a curve point: xyz [m] and a unit quaternion
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _reference(u, u_via, via_joints, out):
-    """out (dof,): the via joints interpolated linearly in u (:func:`nurbs_env.path.interpolate_joints`)."""
+def _via_segment(u, u_via):
+    """(k, t): u lies at fraction t (clamped to [0, 1]) of the via interval (u_via[k - 1], u_via[k])."""
     K = u_via.shape[0]
     lo, hi = 0, K
     while lo < hi:  # searchsorted right
@@ -74,9 +92,23 @@ def _reference(u, u_via, via_joints, out):
             hi = mid
     k = min(max(lo, 1), K - 1)
     u0, u1 = u_via[k - 1], u_via[k]
-    t = min(max((u - u0) / (u1 - u0), 0.0), 1.0)
+    return k, min(max((u - u0) / (u1 - u0), 0.0), 1.0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _reference(u, u_via, via_joints, out):
+    """out (dof,): the via joints interpolated linearly in u (:func:`nurbs_env.path.interpolate_joints`)."""
+    k, t = _via_segment(u, u_via)
     for j in range(out.shape[0]):
         out[j] = via_joints[k - 1, j] * (1.0 - t) + via_joints[k, j] * t
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _reference_free(u, u_via, via_joints):
+    """(q1, q4) of :func:`_reference` (the closed form's free angles on a branch), the same values."""
+    k, t = _via_segment(u, u_via)
+    return (via_joints[k - 1, 0] * (1.0 - t) + via_joints[k, 0] * t,
+            via_joints[k - 1, A] * (1.0 - t) + via_joints[k, A] * t)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
@@ -84,6 +116,15 @@ def _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol
     """The curve pose (7,) at u and its closed-form solution q (6,) (basis: (3, degree + 1) or larger, q_ref (6,),
     work (5, 6): work space)."""
     curve_pose(cp, w, knots, degree, u, pose, basis)
+    _reference(u, u_via, via_joints, q_ref)
+    solve_pose(pose, q_ref, g, branch, limits, tol, q, work)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _solve_span(coef, centres, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, q_ref, q, work):
+    """:func:`_solve_at` with the curve point from the path's span polynomials
+    (:func:`~nurbs_env.kernels.curve_points.span_pose`)."""
+    span_pose(coef, centres, knots, degree, u, pose)
     _reference(u, u_via, via_joints, q_ref)
     solve_pose(pose, q_ref, g, branch, limits, tol, q, work)
 
@@ -109,9 +150,22 @@ def _differences(a, b, j):
     d = b - a
     df = (-b if j == B5 else (b + math.pi if (j == A or j == C) else b + 0.0)) - a
     if j != B5:
-        d = d - TWO_PI * np.rint(d / TWO_PI) * 1.0
-        df = df - TWO_PI * np.rint(df / TWO_PI) * 1.0
+        d = _less_turns(d)
+        df = _less_turns(df)
     return d, df
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _turns(d):
+    """np.rint(d / 2 pi): the whole turns nearest d, without the division where |d| <= pi (then exactly 0: |d / 2 pi|
+    rounds to at most 0.5, which rint takes to 0; the sign of that zero changes no sum or difference here)."""
+    return np.rint(d / TWO_PI) if abs(d) > math.pi else 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _less_turns(d):
+    """d less its nearest whole turns (the same as d - 2 pi rint(d / 2 pi))."""
+    return d - TWO_PI * np.rint(d / TWO_PI) * 1.0 if abs(d) > math.pi else d
 
 
 # Per point of a row, its wrist's trigonometry (computed once, read by every segment the point bounds):
@@ -129,15 +183,14 @@ def _wrist_trig(raw, i, trig):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _split_singular(raw, i, trig, q4_neighbour, tol, out):
-    """out (6,): raw[i] with a singular wrist (|sin q5| < tol) split by the neighbour's q4
-    (resplit_singular_wrists); trig: :func:`_wrist_trig` of the rows."""
-    for j in range(6):
-        out[j] = raw[i, j]
+def _split_singular(raw, i, trig, q4_neighbour, tol):
+    """(q4, q6) of raw[i] with a singular wrist (|sin q5| < tol) split by the neighbour's q4
+    (resplit_singular_wrists; the other joints stay); trig: :func:`_wrist_trig` of the rows."""
+    q4, q6 = raw[i, A], raw[i, C]
     if abs(trig[i, S5]) < tol:
-        keep = q4_neighbour - raw[i, A] if trig[i, C5] < 0 else raw[i, A] - q4_neighbour
-        out[A] = q4_neighbour
-        out[C] = raw[i, C] + keep
+        keep = q4_neighbour - q4 if trig[i, C5] < 0 else q4 - q4_neighbour
+        return q4_neighbour, q6 + keep
+    return q4, q6
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
@@ -153,22 +206,24 @@ def _passes_pole(trig, i0, i1):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _ambiguous(pu, praw, pside, trig, i0, i1, max_step, tol, min_du, p0, p1, eq):
-    """(flag, step): the segment between points i0 and i1 of a row needs refining; its chained step [rad]
-    (p0, p1, eq (6,) scratch)."""
-    _split_singular(praw, i0, trig, praw[i1, A], tol, p0)
-    _split_singular(praw, i1, trig, praw[i1, A] if pside[i1] == DEPARTURE else praw[i0, A], tol, p1)
-    cost_same = 0.0  # _nearest_equivalent(p0, p1), each joint's differences computed once
+def _ambiguous(pu, praw, pside, trig, i0, i1, max_step, tol, min_du):
+    """(flag, step): the segment between points i0 and i1 of a row needs refining; its chained step [rad] (the
+    step of the nearest equivalent after the singular splits; the joints in registers)."""
+    a4, a6 = _split_singular(praw, i0, trig, praw[i1, A], tol)
+    b4, b6 = _split_singular(praw, i1, trig, praw[i1, A] if pside[i1] == DEPARTURE else praw[i0, A], tol)
+    cost_same = 0.0  # _nearest_equivalent, each joint's differences computed once
     cost_flip = 0.0
+    step_same = 0.0
+    step_flip = 0.0
     for j in range(6):
-        d, df = _differences(p0[j], p1[j], j)
-        eq[j], p1[j] = d, df
+        a = a4 if j == A else (a6 if j == C else praw[i0, j])
+        b = b4 if j == A else (b6 if j == C else praw[i1, j])
+        d, df = _differences(a, b, j)
         cost_same += abs(d)
         cost_flip += abs(df)
-    flip = cost_flip < cost_same
-    step = 0.0
-    for j in range(6):
-        step = max(step, abs((p0[j] + (p1[j] if flip else eq[j])) - p0[j]))
+        step_same = max(step_same, abs((a + d) - a))
+        step_flip = max(step_flip, abs((a + df) - a))
+    step = step_flip if cost_flip < cost_same else step_same
     pole = step <= max_step and pside[i0] == AUTO and pside[i1] == AUTO and _passes_pole(trig, i0, i1)
     return (step > max_step or pole) and (pu[i1] - pu[i0] > min_du), step
 
@@ -204,8 +259,8 @@ def _chain(praw, trig, order, side, count, tol, split, vec, out):
             fcur = -cur if j == B5 else (cur + math.pi if (j == A or j == C) else cur)
             d = cur - split[i - 1, j]
             df = fcur - split[i - 1, j]
-            ks = 0.0 if j == B5 else np.rint(d / TWO_PI)
-            kf = 0.0 if j == B5 else np.rint(df / TWO_PI)
+            ks = 0.0 if j == B5 else _turns(d)
+            kf = 0.0 if j == B5 else _turns(df)
             k_same[j], k_flip[j] = ks, kf
             cost_same += abs(d - TWO_PI * ks)
             cost_flip += abs(df - TWO_PI * kf)
@@ -234,10 +289,10 @@ def _remainder(a, b):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _solve_near(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q, k, j, sign, pose, basis, q_ref,
-                sol, eq, solver):
+def _solve_near(coef, centres, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q, k, j, sign, pose,
+                q_ref, sol, eq, solver):
     """sign * joint j of the closed form at x, as the equivalent nearest q[k] (a golden-section search's value)."""
-    _solve_at(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, sol, solver)
+    _solve_span(coef, centres, knots, degree, x, u_via, via_joints, g, branch, limits, tol, pose, q_ref, sol, solver)
     for i in range(6):
         q_ref[i] = q[k, i]
     _nearest_equivalent(q_ref, sol, eq)
@@ -245,10 +300,11 @@ def _solve_near(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, t
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, limits, tol, margin, iterations,
-              lo, hi, vec, basis, solver):
-    """lo, hi (6,) out: each joint's extremes along the continuous path (joint_path.continuous_extremes);
-    vec (>= 4, 7), basis (3, degree + 1), solver (5, 6): work space."""
+def _extremes(q, u, count, coef, centres, knots, degree, u_via, via_joints, g, branch, limits, tol, margin, iterations,
+              lo, hi, vec, solver):
+    """lo, hi (6,) out: each joint's extremes along the continuous path (joint_path.continuous_extremes); coef,
+    centres: the path's span polynomials (:func:`~nurbs_env.kernels.curve_points.span_pose`); vec (>= 4, 7),
+    solver (5, 6): work space."""
     pose, q_ref, sol, eq = vec[0], vec[1], vec[2], vec[3]
     for j in range(6):  # the joints' highest and (negated) lowest values, in one pass
         hi[j], lo[j] = -math.inf, -math.inf
@@ -271,10 +327,10 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
                         continue
                     a, b = u[k - 1], u[k + 1]
                     c, d = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
-                    fc = _solve_near(cp, w, knots, degree, c, u_via, via_joints, g, branch, limits, tol, q, k, j, sign,
-                                     pose, basis, q_ref, sol, eq, solver)
-                    fd = _solve_near(cp, w, knots, degree, d, u_via, via_joints, g, branch, limits, tol, q, k, j, sign,
-                                     pose, basis, q_ref, sol, eq, solver)
+                    fc = _solve_near(coef, centres, knots, degree, c, u_via, via_joints, g, branch, limits, tol, q, k,
+                                     j, sign, pose, q_ref, sol, eq, solver)
+                    fd = _solve_near(coef, centres, knots, degree, d, u_via, via_joints, g, branch, limits, tol, q, k,
+                                     j, sign, pose, q_ref, sol, eq, solver)
                     peak = max(fc, fd)
                     for _ in range(iterations):
                         right = fd > fc
@@ -288,8 +344,8 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
                             c_new = b - INV_PHI * (b - a)
                             d_new = c
                             x = c_new
-                        fx = _solve_near(cp, w, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q, k, j,
-                                         sign, pose, basis, q_ref, sol, eq, solver)
+                        fx = _solve_near(coef, centres, knots, degree, x, u_via, via_joints, g, branch, limits, tol, q,
+                                         k, j, sign, pose, q_ref, sol, eq, solver)
                         if right:
                             fc, fd = fd, fx
                         else:
@@ -304,17 +360,19 @@ def _extremes(q, u, count, cp, w, knots, degree, u_via, via_joints, g, branch, l
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks):
+def scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks, n_control):
     """(floats, ints): the lengths of the scratch buffers :func:`track_paths` takes for B = ``Bn`` rows of ``cap``
-    points on ``tasks`` threads (the rows before padding, and one :func:`_workspace` per task)."""
+    points on ``tasks`` threads, curves of ``n_control`` control points (the rows before padding, and one
+    :func:`_workspace` per task)."""
     depth = (max_rounds + 1) * (MAX_PIECES + 1) + 1
     floats = cap * 32 + depth + 56 + 3 * (degree + 1) + 30 + 18 + 12 * (dof + 1) + 16 + 9 + 28
+    floats += (n_control - degree) * (degree + 1) * (POSE + 1)
     ints = cap * 6 + depth * 4
     return Bn * cap * (4 + dof) + tasks * floats, Bn * cap + tasks * ints
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
+def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof, n_control):
     """The work arrays of :func:`_path` for rows of ``cap`` points, views of the scratch buffers from offsets
     ``fat``, ``iat`` (:func:`scratch_sizes`). No function of a path allocates: a function that can fail to allocate
     makes its callers keep reference counts on their arrays (atomic operations, contended between threads on the
@@ -355,6 +413,9 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
     o += 28
     strig = f[o:o + cap * 12].reshape((cap, 6, 2))
     o += cap * 12
+    n_coef = (n_control - degree) * (degree + 1) * (POSE + 1)
+    coef = f[o:o + n_coef].reshape((n_control - degree, degree + 1, POSE + 1))
+    o += n_coef
     n = 0
     pside = i[n:n + cap]
     n += cap
@@ -371,45 +432,59 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof):
     sample_row = i[n:n + cap]
     n += cap
     work = (pu, praw, px, pside, psample, trig, order, split, st_int, st_step, st_flag, vec, basis, solver, chain_vec,
-            R, p, T, Rt, vec2, strig)
+            R, p, T, Rt, vec2, strig, coef)
     return work, side_row, sample_row, fat + o, iat + n
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _new_point(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i,
-               side, pose, basis, q_ref, q, solver, strig, with_trig):
-    """Point i of a row: the closed form at u, its position, side and wrist trigonometry (q_ref, q (6,), solver
-    (5, 6): work); with ``with_trig`` (a branch >= 0 only) also strig[i] (6, 2), each joint's (cos, sin)."""
-    if with_trig:
-        curve_pose(cp, w, knots, degree, u, pose, basis)
-        _reference(u, u_via, via_joints, q_ref)
-        branch_solve_trig(pose, g, -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0, branch % 2,
-                          q_ref[0], q_ref[3], tol, q, strig[i])
+def _new_point(pose, u, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i, side, q_ref, q, solver,
+               strig, sample):
+    """Point i of a row: the closed form at the curve's pose (7,) at u, its position, side and wrist trigonometry
+    (q_ref, q (6,), solver (5, 6): work); for a branch >= 0 also strig[i] (6, 2), each joint's (cos, sin), from
+    which the wrist's comes (only its rows 3 and 4 unless ``sample``: the FK test reads the rest)."""
+    if branch >= 0:
+        ref1, ref4 = _reference_free(u, u_via, via_joints)
+        shoulder, elbow = -1.0 if branch // 4 else 1.0, -1.0 if (branch // 2) % 2 else 1.0
+        if sample:
+            branch_solve_trig(pose, g, shoulder, elbow, branch % 2, ref1, ref4, tol, q, strig[i])
+        else:
+            branch_solve_wrist(pose, g, shoulder, elbow, branch % 2, ref1, ref4, tol, q, strig[i])
+        s5 = strig[i, B5, 1]
+        trig[i, S5], trig[i, C5] = s5, strig[i, B5, 0]
+        trig[i, VX], trig[i, VY] = s5 * strig[i, A, 0], s5 * strig[i, A, 1]
     else:
-        _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, tol, pose, basis, q_ref, q, solver)
+        _reference(u, u_via, via_joints, q_ref)
+        nearest_solve(pose, q_ref, g, limits, tol, q, solver)
     for j in range(6):
         praw[i, j] = q[j]
     pu[i] = u
     px[i, 0], px[i, 1], px[i, 2] = pose[0], pose[1], pose[2]
     pside[i] = side
-    _wrist_trig(praw, i, trig)
+    if branch < 0:
+        _wrist_trig(praw, i, trig)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
-               max_step, max_rounds, min_du, cap, U, Q, X, side_row, sample_row, sample_poses, work):
+def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample, u_via,
+               via_joints, g, branch, limits, tol, max_step, max_rounds, min_du, cap, U, Q, X, side_row, sample_row,
+               sample_poses, work):
     """The refined row of one path (before the chain); returns its point count, or -1 past ``cap`` points
-    (work: :func:`_workspace`)."""
+    (sbasis, centres: the knots' :func:`~nurbs_env.kernels.curve_points.span_polynomials`; gbasis (n0, degree + 1),
+    gspan (n0,): the grid's basis functions and knot spans; work: :func:`_workspace`, its coef the path's span
+    polynomials on return). The grid's curve points come from its basis (parameters shared by every path), the
+    refinement's from the span polynomials."""
     pu, praw, px, pside, psample, trig, order, split = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
-    st_int, st_step, st_flag, vec, basis, solver, chain_vec = work[8], work[9], work[10], work[11], work[12], work[13], work[14]
-    strig = work[20]
+    st_int, st_step, st_flag, vec, solver, chain_vec = work[8], work[9], work[10], work[11], work[13], work[14]
+    strig, coef = work[20], work[21]
+    span_coefficients(cp, w, sbasis, degree, coef)
     n0 = grid_u.shape[0]
     pose = vec[7]
-    q_ref, q, p0, p1, eq = vec[0, :6], vec[1, :6], vec[2, :6], vec[3, :6], vec[4, :6]
+    q_ref, q = vec[0, :6], vec[1, :6]
     s = 0
     for i in range(n0):
-        _new_point(cp, w, knots, degree, grid_u[i], u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
-                   trig, i, grid_side[i], pose, basis, q_ref, q, solver, strig, grid_sample[i] and branch >= 0)
+        basis_pose(cp, w, degree, gspan[i], gbasis[i], pose)
+        _new_point(pose, grid_u[i], u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, i,
+                   grid_side[i], q_ref, q, solver, strig, grid_sample[i])
         psample[i] = 1 if grid_sample[i] else 0
         if grid_sample[i]:
             for j in range(7):
@@ -419,7 +494,7 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
     order[0] = 0
     count = 1
     for k in range(n0 - 1):
-        flag, _ = _ambiguous(pu, praw, pside, trig, k, k + 1, max_step, tol, min_du, p0, p1, eq)
+        flag, _ = _ambiguous(pu, praw, pside, trig, k, k + 1, max_step, tol, min_du)
         step = 0.0  # a grid segment's pieces come from its unchained step (as the torch work list's)
         for j in range(6):
             step = max(step, abs(praw[k + 1, j] - praw[k, j]))
@@ -438,15 +513,16 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
             u0, u1 = pu[i0], pu[i1]
             for j in range(pieces):
                 um = u0 + (u1 - u0) * ((j + 1.0) / (pieces + 1.0))
-                _new_point(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside,
-                           trig, P + j, AUTO, pose, basis, q_ref, q, solver, strig, False)
+                span_pose(coef, centres, knots, degree, um, pose)
+                _new_point(pose, um, u_via, via_joints, g, branch, limits, tol, pu, praw, px, pside, trig, P + j, AUTO,
+                           q_ref, q, solver, strig, False)
                 psample[P + j] = 0
             first = P
             P += pieces
             for j in range(pieces, -1, -1):  # sub-intervals, pushed last first
                 a = i0 if j == 0 else first + j - 1
                 b = i1 if j == pieces else first + j
-                f, st = _ambiguous(pu, praw, pside, trig, a, b, max_step, tol, min_du, p0, p1, eq)
+                f, st = _ambiguous(pu, praw, pside, trig, a, b, max_step, tol, min_du)
                 st_int[top, 0], st_int[top, 1], st_int[top, 2], st_step[top], st_flag[top] = a, b, depth + 1, st, f
                 top += 1
     for r in range(count):
@@ -460,17 +536,18 @@ def _track_row(cp, w, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch, limits, tol,
-          max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange, pos_tol,
-          rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed, at_samples, work,
-          side_row, sample_row):
-    """Path b of :func:`track_paths` (arguments and outputs as there, SM (B, cap) int64 0 / 1; work, side_row,
-    sample_row (cap,) int64: work space, :func:`_workspace`)."""
+def _path(b, cps, ws, knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample, u_via,
+          via_joints, g, branch, limits, tol, max_step, max_rounds, min_du, margin, golden_iterations,
+          self_motion_tol, rot, trans, flange, pos_tol, rot_tol, cap, U, Q, X, SM, count, sample_index, within,
+          max_jump, sample_poses, passed, at_samples, work, side_row, sample_row):
+    """Path b of :func:`track_paths` (arguments and outputs as there, SM (B, cap) int64 0 / 1; sbasis, centres: the
+    knots' :func:`~nurbs_env.kernels.curve_points.span_polynomials`; gbasis, gspan: the grid's basis; work,
+    side_row, sample_row (cap,) int64: work space, :func:`_workspace`)."""
     dof = rot.shape[0]
     Ub, Qb = U[b], Q[b]
-    c = _track_row(cps[b], ws[b], knots, degree, grid_u, grid_side, grid_sample, u_via, via_joints, g, branch,
-                   limits, tol, max_step, max_rounds, min_du, cap, Ub, Qb, X[b], side_row, sample_row,
-                   sample_poses[b], work)
+    c = _track_row(cps[b], ws[b], knots, sbasis, centres, gbasis, gspan, degree, grid_u, grid_side, grid_sample,
+                   u_via, via_joints, g, branch, limits, tol, max_step, max_rounds, min_du, cap, Ub, Qb, X[b],
+                   side_row, sample_row, sample_poses[b], work)
     count[b] = c
     if c < 0:
         return
@@ -481,10 +558,10 @@ def _path(b, cps, ws, knots, degree, grid_u, grid_side, grid_sample, u_via, via_
         for j in range(6):
             wrist = max(wrist, abs(q[k + 1, j] - q[k, j]))
         SMb[k] = 1 if (Ub[k + 1] - Ub[k] == 0 and wrist > self_motion_tol) else 0
-    vec, basis, solver, R, p, T, Rt = work[11], work[12], work[13], work[15], work[16], work[17], work[18]
+    vec, solver, R, p, T, Rt = work[11], work[13], work[15], work[16], work[17], work[18]
     lo, hi = vec[5, :6], vec[6, :6]
-    _extremes(q, Ub, c, cps[b], ws[b], knots, degree, u_via, via_joints, g, branch, limits, tol, margin,
-              golden_iterations, lo, hi, work[19], basis, solver)
+    _extremes(q, Ub, c, work[21], centres, knots, degree, u_via, via_joints, g, branch, limits, tol, margin,
+              golden_iterations, lo, hi, work[19], solver)
     ok = True
     for j in range(6):  # path.wrap_into_limits
         lowest = math.ceil((limits[0, j] - 1e-9 - lo[j]) / TWO_PI)
@@ -612,7 +689,10 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
     n = 0
     for i in range(grid_count[0]):
         n += 1 if grid_sample[0, i] else 0
-    f_rows, i_rows = scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks)
+    m = cps.shape[1]
+    if cps.shape[2] != POSE:
+        raise ValueError("track_paths: cps must be (B, m, 7) poses")
+    f_rows, i_rows = scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks, m)
     if fbuf.shape[0] < f_rows or ibuf.shape[0] < i_rows:
         raise ValueError("track_paths: scratch buffers shorter than scratch_sizes()")
     if g.shape[0] != G_SIZE:
@@ -628,15 +708,30 @@ def track_paths(cps, ws, knots, degree, grid_u, grid_side, grid_sample, grid_cou
     SM = ibuf[:Bn * cap].reshape((Bn, cap))
     f_task = (f_rows - Bn * cap * (4 + dof)) // tasks
     i_task = (i_rows - Bn * cap) // tasks
+    S = knots.shape[0]
+    sbasis = np.empty((S, m - degree, degree + 1, degree + 1))
+    centres = np.empty((S, m - degree, 2))
+    G = grid_u.shape[1]
+    gbasis = np.empty((S, G, degree + 1))  # the grids' basis functions (the same for every path of a scenario)
+    gspan = np.empty((S, G), dtype=np.int64)
+    scratch = np.empty((3, degree + 1))
+    for s in range(S):
+        span_polynomials(knots[s], degree, sbasis[s], centres[s])
+        for i in range(grid_count[s]):
+            gspan[s, i] = knot_span(knots[s], grid_u[s, i], degree, m)
+            basis_functions(knots[s], degree, gspan[s, i], grid_u[s, i], scratch)
+            for j in range(degree + 1):
+                gbasis[s, i, j] = scratch[0, j]
     for t in prange(tasks):  # one share of the batch per thread (static, as prange's own schedule)
         work, side_row, sample_row, _, _ = _workspace(fbuf, ibuf, Bn * cap * (4 + dof) + t * f_task,
-                                                      Bn * cap + t * i_task, cap, degree, max_rounds, dof)
+                                                      Bn * cap + t * i_task, cap, degree, max_rounds, dof, m)
         for b in range(t * Bn // tasks, (t + 1) * Bn // tasks):
             s = scenario[b]
             n0 = grid_count[s]
-            _path(b, cps, ws, knots[s], degree, grid_u[s, :n0], grid_side[s, :n0], grid_sample[s, :n0], u_via[s],
-                  via_joints[s], g, branch[s], limits, tol, max_step, max_rounds, min_du, margin, golden_iterations,
-                  self_motion_tol, rot, trans, flange, pos_tol, rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed,
+            _path(b, cps, ws, knots[s], sbasis[s], centres[s], gbasis[s, :n0], gspan[s, :n0], degree, grid_u[s, :n0],
+                  grid_side[s, :n0], grid_sample[s, :n0], u_via[s], via_joints[s], g, branch[s], limits, tol,
+                  max_step, max_rounds, min_du, margin, golden_iterations, self_motion_tol, rot, trans, flange,
+                  pos_tol, rot_tol, cap, U, Q, X, SM, count, sample_index, within, max_jump, sample_poses, passed,
                   at_samples, work, side_row, sample_row)
     width = 1
     for b in range(Bn):
@@ -653,15 +748,29 @@ def _padded(U, Q, X, SM, count, u, q, x, sm):
     Bn, dof, width = U.shape[0], Q.shape[2], u.shape[1]
     for b in prange(Bn):
         c = max(count[b], 1)  # (a row past the capacity: any values, the caller runs again)
-        for k in range(width):
-            src = min(k, c - 1)
-            u[b, k] = U[b, src]
+        n = min(c, width)
+        # the rows' points as contiguous blocks, then the padding (a loop of plain copies: a third of the time of
+        # one that picks each point's source)
+        ub, Ub = u[b], U[b]
+        qb, Qb = q[b].reshape(width * dof), Q[b].reshape(Q.shape[1] * dof)
+        xb, Xb = x[b].reshape(width * 3), X[b].reshape(X.shape[1] * 3)
+        for k in range(n):
+            ub[k] = Ub[k]
+        for k in range(n * dof):
+            qb[k] = Qb[k]
+        for k in range(n * 3):
+            xb[k] = Xb[k]
+        for k in range(n, width):
+            ub[k] = Ub[c - 1]
             for j in range(dof):
-                q[b, k, j] = Q[b, src, j]
+                qb[k * dof + j] = Qb[(c - 1) * dof + j]
             for j in range(3):
-                x[b, k, j] = X[b, src, j]
-            if k < width - 1:
-                sm[b, k] = k < c - 1 and SM[b, k] != 0
+                xb[k * 3 + j] = Xb[(c - 1) * 3 + j]
+        smb, SMb = sm[b], SM[b]
+        for k in range(min(c - 1, width - 1)):
+            smb[k] = SMb[k] != 0
+        for k in range(max(c - 1, 0), width - 1):
+            smb[k] = False
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

@@ -1,9 +1,18 @@
 """The closed-form IK of the KR15 spherical wrist for one pose, as numba kernels.
 
 The scalar counterparts of :func:`nurbs_env.robots.analytic_ik.branch_solution` and
-:func:`~nurbs_env.robots.analytic_ik.nearest_solution` (same formulas, same operation order, equal to rounding),
-to be called inside the other kernels' loops, and :func:`closed_form_batch`, the batched call behind
+:func:`~nurbs_env.robots.analytic_ik.nearest_solution` (the same solution, equal to rounding), to be called inside
+the other kernels' loops, and :func:`closed_form_batch`, the batched call behind
 :func:`nurbs_env.joint_path.closed_form` on the CPU in float64.
+
+Fewer libm calls than the torch formulas (5 atan2 and 1 acos per solution instead of 6 atan2, 2 hypot, acos and
+2 sin/cos pairs; they were two thirds of the closed form's time): sqrt(x^2 + y^2) for hypot (no overflow or
+underflow at an arm's lengths and a rotation's entries), sin beta = +-sqrt((1 - c)(1 + c)) from the clamped
+cos beta = c, q2 as the angle of one product of the two vectors whose angles the torch formula subtracts, and
+(cos, sin) of q2 and q2 + q3 by angle addition from unit vectors already formed. Each differs from the torch
+formula by a few ulps; the singular band's test ``sin q5 <= tol`` sees the same few ulps, so it can decide
+otherwise only where sin q5 lies within ulps of ``tol`` (a set of measure zero, conditioned alike on both paths;
+the rows, counts and verdicts are identical on every scenario tested, tests/test_kernels_joint_path.py).
 
 :func:`geometry_constants` turns an :class:`~nurbs_env.robots.analytic_ik.MDHGeometry` into the float64 array
 these functions take (indices ``G_*``).
@@ -16,7 +25,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["branch_solve", "branch_solve_trig", "closed_form_batch", "geometry_constants", "nearest_solve", "quaternion_matrix", "solve_pose"]
+__all__ = ["branch_solve", "branch_solve_trig", "branch_solve_wrist", "closed_form_batch", "geometry_constants",
+           "nearest_solve", "quaternion_matrix", "solve_pose"]
 
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
@@ -98,7 +108,7 @@ def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
         tol: |sin q5| band of the wrist singularity.
         out: (6,) [rad] out.
     """
-    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, out, False)
+    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, out, 0)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -106,12 +116,19 @@ def branch_solve_trig(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, tri
     """:func:`branch_solve` and trig (6, 2) out: (cos, sin) of each joint of ``out``, from the closed form's own
     quantities (no further sin or cos) to a few ulps, for a forward kinematics of the solution
     (:func:`~nurbs_env.kernels.forward_kinematics.frames_trig`)."""
-    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, True)
+    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, 2)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def branch_solve_wrist(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig):
+    """:func:`branch_solve_trig` that writes only the wrist's rows trig[3] and trig[4], (cos, sin) of q4 and q5
+    (the same values), for the wrist pole's tests."""
+    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, 1)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
 def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_trig):
-    """:func:`branch_solve`, and with ``with_trig`` :func:`branch_solve_trig`'s trig."""
+    """:func:`branch_solve`; with ``with_trig`` 2 also :func:`branch_solve_trig`'s trig, with 1 its rows 3 and 4."""
     w, x, y, z = pose[3], pose[4], pose[5], pose[6]
     s = 2.0 / (w * w + x * x + y * y + z * z)
     xx, yy, zz = s * x * x, s * y * y, s * z * z
@@ -122,7 +139,8 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
     px = pose[0] - g[G_A0]
     py = ca0 * pose[1] + sa0 * pose[2]
     pz = -sa0 * pose[1] + ca0 * pose[2] - g[G_D1]
-    rho = math.hypot(px, py)
+    # (no hypot: these squares neither overflow nor underflow at an arm's lengths and a rotation's entries)
+    rho = math.sqrt(px * px + py * py)
     on_axis = rho <= g[G_AXIS]
     if on_axis:
         r1 = _wrap(ref1)
@@ -134,16 +152,26 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
     z = pz
     cos_beta = (u * u + z * z - g[G_A2SQ] - g[G_LSQ]) / g[G_DEN]
     reach = abs(cos_beta) <= g[G_REACH]
-    beta = math.acos(min(max(cos_beta, -1.0), 1.0)) * elbow
+    cb = min(max(cos_beta, -1.0), 1.0)
+    beta = math.acos(cb) * elbow
+    sb = elbow * math.sqrt((1.0 - cb) * (1.0 + cb))  # sin beta
     q3 = beta - g[G_PHI]
-    sb, cb = math.sin(beta), math.cos(beta)
-    q2 = math.atan2(z, u) - math.atan2(length * sb, g[G_A2] + length * cb)
-    q23 = q2 + q3
-    c23, s23 = math.cos(q23), math.sin(q23)
+    c3 = cb * g[G_CPHI] + sb * g[G_SPHI]
+    s3 = sb * g[G_CPHI] - cb * g[G_SPHI]
+    # q2 = atan2(z, u) - atan2(L sin beta, a2 + L cos beta), as the angle of one product of the two vectors
+    xa, ya = g[G_A2] + length * cb, length * sb
+    x2, y2 = u * xa + z * ya, z * xa - u * ya
+    q2 = math.atan2(y2, x2)
+    h2 = math.sqrt(x2 * x2 + y2 * y2)
+    if h2 > 0.0:
+        c2, s2 = x2 / h2, y2 / h2
+    else:  # the wrist centre on the shoulder's axis with the forearm folded back on the upper arm
+        c2, s2 = math.cos(q2), math.sin(q2)
+    c23, s23 = c2 * c3 - s2 * s3, s2 * c3 + c2 * s3  # of q23 = q2 + q3
     m00, m01, m02, m10, m11, m12, m22 = _wrist_matrix(
         1.0 - yy - zz, xy - wz, xz + wy, xy + wz, 1.0 - xx - zz, yz - wx, xz - wy, yz + wx, 1.0 - xx - yy,
         ca0, sa0, c1, s1, shoulder, c23, s23, g[G_CA3], g[G_SA3])
-    sin_q5 = math.hypot(m02, m12)
+    sin_q5 = math.sqrt(m02 * m02 + m12 * m12)
     singular = sin_q5 <= tol
     if singular:
         r4 = _wrap(ref4)
@@ -167,27 +195,26 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
         out[3], out[4], out[5] = q4, q5, _wrap(q6)
     else:
         out[3], out[4], out[5] = _wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi)
-    if with_trig:
-        # q1 = q1_front (+ pi behind); q3 = beta - phi; q2 = q23 - q3; q4: the angle of (m02, m12); q5: of
-        # (m22, sin q5); q6 = theta - q4 (m22 >= 0) or q4 - theta, theta the angle of (v0, v1); the wrist flip
-        # turns q4 and q6 by pi and negates q5
-        c3 = cb * g[G_CPHI] + sb * g[G_SPHI]
-        s3 = sb * g[G_CPHI] - cb * g[G_SPHI]
+    if with_trig > 0:
+        # q1 = q1_front (+ pi behind); q3 = beta - phi; q4: the angle of (m02, m12); q5: of (m22, sin q5);
+        # q6 = theta - q4 (m22 >= 0) or q4 - theta, theta the angle of (v0, v1); the wrist flip turns q4 and q6
+        # by pi and negates q5
         if not singular:
             c4, s4 = m02 / sin_q5, m12 / sin_q5
         h5 = math.sqrt(sin_q5 * sin_q5 + m22 * m22)
+        flip = 1.0 if wrist == 0 else -1.0
+        trig[3, 0], trig[3, 1] = flip * c4, flip * s4
+        trig[4, 0], trig[4, 1] = m22 / h5, flip * sin_q5 / h5
+    if with_trig > 1:
         h6 = math.sqrt(v0 * v0 + v1 * v1)
         ct, st = v0 / h6, v1 / h6
         if m22 >= 0.0:
             c6, s6 = ct * c4 + st * s4, st * c4 - ct * s4
         else:
             c6, s6 = c4 * ct + s4 * st, s4 * ct - c4 * st
-        flip = 1.0 if wrist == 0 else -1.0
         trig[0, 0], trig[0, 1] = shoulder * c1, shoulder * s1
-        trig[1, 0], trig[1, 1] = c23 * c3 + s23 * s3, s23 * c3 - c23 * s3
+        trig[1, 0], trig[1, 1] = c2, s2
         trig[2, 0], trig[2, 1] = c3, s3
-        trig[3, 0], trig[3, 1] = flip * c4, flip * s4
-        trig[4, 0], trig[4, 1] = m22 / h5, flip * sin_q5 / h5
         trig[5, 0], trig[5, 1] = flip * c6, flip * s6
     return reach
 
