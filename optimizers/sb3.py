@@ -50,12 +50,16 @@ import random
 from ._extras import require
 from .base import Recorder, Result, Status, check_budget, check_problem, make_rng
 
-__all__ = ["ACTOR_LEARNING_RATE", "ALGORITHMS", "SB3Optimizer", "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
+__all__ = ["ACTOR_LEARNING_RATE", "ALGORITHMS", "ENT_COEF_FINAL", "SB3Optimizer", "one_step_defaults", "sb3_ppo",
+           "sb3_sac", "sb3_td3"]
 
 ALGORITHMS = ("ppo", "sac", "td3")
 #: ``algo_kwargs`` key of SAC and TD3 (not an SB3 argument): the actor's own constant learning rate,
 #: while ``learning_rate`` stays the critic's (SB3 gives both the same one).
 ACTOR_LEARNING_RATE = "actor_learning_rate"
+#: ``algo_kwargs`` key of SAC (not an SB3 argument): the float ``ent_coef`` decays geometrically from its
+#: value to this one over the budget (``ent_coef * (final / ent_coef) ** (evaluations / budget)``).
+ENT_COEF_FINAL = "ent_coef_final"
 TD3_ACTION_NOISE_STD = 0.1  # std of TD3's Gaussian exploration noise on the [-1, 1] action
 
 
@@ -178,6 +182,8 @@ class SB3Optimizer:
         algo_kwargs: keyword arguments of the SB3 algorithm, overriding :func:`one_step_defaults`.
         action_noise_std: std of TD3's Gaussian action noise (default
             :data:`TD3_ACTION_NOISE_STD`); ignored by PPO and SAC.
+        action_noise_final_std: TD3's noise std at the end of the budget, reached geometrically from
+            ``action_noise_std`` (default None: constant); ignored by PPO and SAC.
         device: torch device for the agent (default ``"cpu"``).
 
     After ``run``, ``model`` is the trained SB3 model.
@@ -186,7 +192,7 @@ class SB3Optimizer:
     def __init__(self, dim: int, bounds: Any, popsize: int = 20, seed: Any = None,
                  algorithm: str = "ppo", n_envs: int | None = None, policy: str = "MlpPolicy",
                  algo_kwargs: dict | None = None, device: str = "cpu",
-                 action_noise_std: float = TD3_ACTION_NOISE_STD) -> None:
+                 action_noise_std: float = TD3_ACTION_NOISE_STD, action_noise_final_std: float | None = None) -> None:
         require("stable_baselines3", "sb3", f"the 'sb3-{algorithm}' optimiser")
         self.dim, self.lower, self.upper, self.popsize = check_problem(dim, bounds, popsize)
         if algorithm not in ALGORITHMS:
@@ -203,6 +209,9 @@ class SB3Optimizer:
                 and action_noise_std >= 0):
             raise ValueError(f"action_noise_std must be a number >= 0; got {action_noise_std!r}")
         self.action_noise_std = float(action_noise_std)
+        if action_noise_final_std is not None:
+            _positive("action_noise_final_std", action_noise_final_std)
+        self.action_noise_final_std = action_noise_final_std
         self.rng = make_rng(seed)
         self.model = None
 
@@ -227,10 +236,16 @@ class SB3Optimizer:
         cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[self.algorithm]
         kw = one_step_defaults(self.algorithm, self.n_envs, budget, self.algo_kwargs)
         actor_lr = kw.pop(ACTOR_LEARNING_RATE, None)
-        if actor_lr is not None:
-            if self.algorithm == "ppo":
-                raise ValueError(f"{ACTOR_LEARNING_RATE!r} applies to 'sac' and 'td3' only; got it for 'ppo'")
-            cls = _with_actor_learning_rate(cls, actor_lr)
+        ent_coef_final = kw.pop(ENT_COEF_FINAL, None)
+        if actor_lr is not None and self.algorithm == "ppo":
+            raise ValueError(f"{ACTOR_LEARNING_RATE!r} applies to 'sac' and 'td3' only; got it for 'ppo'")
+        if ent_coef_final is not None and self.algorithm != "sac":
+            raise ValueError(f"{ENT_COEF_FINAL!r} applies to 'sac' only; got it for {self.algorithm!r}")
+        if ent_coef_final is not None and isinstance(kw.get("ent_coef"), str):
+            raise ValueError(f"{ENT_COEF_FINAL!r} needs a float 'ent_coef'; got ent_coef={kw['ent_coef']!r}")
+        noise_final = self.action_noise_final_std if self.algorithm == "td3" else None
+        if actor_lr is not None or ent_coef_final is not None or noise_final is not None:
+            cls = _scheduled(cls, actor_lr, ent_coef_final, noise_final)
         if self.algorithm == "td3" and "action_noise" not in kw:
             from stable_baselines3.common.noise import NormalActionNoise
 
@@ -391,19 +406,40 @@ sb3_sac = _factory("sac")
 sb3_td3 = _factory("td3")
 
 
-def _with_actor_learning_rate(cls, learning_rate: float):
-    """A subclass of the SB3 off-policy ``cls`` whose actor optimiser runs at ``learning_rate``."""
-    if isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float)) or not learning_rate > 0:
-        raise ValueError(f"{ACTOR_LEARNING_RATE} must be a number > 0; got {learning_rate!r}")
+def _positive(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise ValueError(f"{name} must be a number > 0; got {value!r}")
+    return float(value)
 
-    class WithActorLearningRate(cls):
+
+def _scheduled(cls, actor_lr: float | None, ent_coef_final: float | None, noise_final: float | None):
+    """A subclass of the SB3 off-policy ``cls`` with, at every ``train`` call (t = the share of the
+    budget spent): the actor's optimiser at the constant ``actor_lr``; SAC's fixed entropy coefficient
+    at ``c0 * (ent_coef_final / c0) ** t``; TD3's Gaussian action noise std at
+    ``s0 * (noise_final / s0) ** t`` (c0, s0: the values the model was built with; None: unchanged)."""
+    actor_lr = None if actor_lr is None else _positive(ACTOR_LEARNING_RATE, actor_lr)
+    ent_coef_final = None if ent_coef_final is None else _positive(ENT_COEF_FINAL, ent_coef_final)
+    noise_final = None if noise_final is None else _positive("action_noise_final_std", noise_final)
+
+    class Scheduled(cls):
         def _update_learning_rate(self, optimizers) -> None:
             super()._update_learning_rate(optimizers)  # sets every optimiser to the schedule's rate
-            for group in self.actor.optimizer.param_groups:
-                group["lr"] = float(learning_rate)
+            t = 1.0 - self._current_progress_remaining
+            if actor_lr is not None:
+                for group in self.actor.optimizer.param_groups:
+                    group["lr"] = actor_lr
+            if ent_coef_final is not None:
+                c0 = float(self.ent_coef)
+                self.ent_coef_tensor.fill_(c0 * (ent_coef_final / c0) ** t)
+            if noise_final is not None and self.action_noise is not None:
+                noises = getattr(self.action_noise, "noises", [self.action_noise])
+                for noise in noises:
+                    if not hasattr(noise, "_sigma0"):
+                        noise._sigma0 = np.array(noise._sigma, dtype=np.float64)
+                    noise._sigma = noise._sigma0 * (noise_final / noise._sigma0) ** t
 
-    WithActorLearningRate.__name__ = cls.__name__
-    return WithActorLearningRate
+    Scheduled.__name__ = cls.__name__
+    return Scheduled
 
 
 @contextlib.contextmanager

@@ -248,3 +248,29 @@ def test_actor_learning_rate_sets_the_actor_optimiser_only(name):
     with pytest.raises(ValueError, match="applies to 'sac' and 'td3' only"):
         optimizers.minimize(shifted, optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=8,
                                                      algo_kwargs={ACTOR_LEARNING_RATE: 1e-4}), budget=16)
+
+
+def test_entropy_and_noise_schedules_decay_geometrically_over_the_budget():
+    from optimizers.sb3 import ENT_COEF_FINAL
+
+    sac = optimizers.make("sb3-sac", dim=4, bounds=(LOWER, UPPER), popsize=8, seed=0,
+                          algo_kwargs={"ent_coef": 0.1, ENT_COEF_FINAL: 1e-3, "learning_starts": 16})
+    optimizers.minimize(shifted, sac, budget=64)
+    t = 1.0 - sac.model._current_progress_remaining  # the share spent at the last update
+    assert 0.5 < t < 1.0
+    assert sac.model.ent_coef_tensor.item() == pytest.approx(0.1 * (1e-3 / 0.1) ** t, rel=1e-6)
+    td3 = optimizers.make("sb3-td3", dim=4, bounds=(LOWER, UPPER), popsize=8, seed=0, action_noise_std=0.2,
+                          action_noise_final_std=0.02, algo_kwargs={"learning_starts": 16})
+    optimizers.minimize(shifted, td3, budget=64)
+    t = 1.0 - td3.model._current_progress_remaining
+    sigmas = np.array([noise._sigma for noise in td3.model.action_noise.noises])  # (n_envs, D)
+    np.testing.assert_allclose(sigmas, 0.2 * (0.02 / 0.2) ** t, rtol=1e-12)
+    with pytest.raises(ValueError, match="applies to 'sac' only"):
+        optimizers.minimize(shifted, optimizers.make("sb3-td3", dim=4, bounds=(LOWER, UPPER), popsize=8,
+                                                     algo_kwargs={ENT_COEF_FINAL: 1e-3}), budget=16)
+    with pytest.raises(ValueError, match="needs a float 'ent_coef'"):
+        optimizers.minimize(shifted, optimizers.make("sb3-sac", dim=4, bounds=(LOWER, UPPER), popsize=8,
+                                                     algo_kwargs={"ent_coef": "auto", ENT_COEF_FINAL: 1e-3}),
+                            budget=16)
+    with pytest.raises(ValueError, match="action_noise_final_std must be a number > 0; got -1"):
+        optimizers.make("sb3-td3", dim=4, bounds=(LOWER, UPPER), action_noise_final_std=-1)
