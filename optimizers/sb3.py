@@ -50,8 +50,8 @@ import random
 from ._extras import require
 from .base import Recorder, Result, Status, check_budget, check_problem, make_rng
 
-__all__ = ["ACTOR_LEARNING_RATE", "ALGORITHMS", "ENT_COEF_FINAL", "SB3Optimizer", "one_step_defaults", "sb3_ppo",
-           "sb3_sac", "sb3_td3"]
+__all__ = ["ACTOR_LEARNING_RATE", "ALGORITHMS", "ENT_COEF_FINAL", "LEARNING_RATE_FINAL", "SB3Optimizer",
+           "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
 
 ALGORITHMS = ("ppo", "sac", "td3")
 #: ``algo_kwargs`` key of SAC and TD3 (not an SB3 argument): the actor's own constant learning rate,
@@ -60,6 +60,9 @@ ACTOR_LEARNING_RATE = "actor_learning_rate"
 #: ``algo_kwargs`` key of SAC (not an SB3 argument): the float ``ent_coef`` decays geometrically from its
 #: value to this one over the budget (``ent_coef * (final / ent_coef) ** (evaluations / budget)``).
 ENT_COEF_FINAL = "ent_coef_final"
+#: ``algo_kwargs`` key of every agent (not an SB3 argument): the float ``learning_rate`` decays
+#: geometrically from its value to this one over the budget (SB3's schedule of the progress).
+LEARNING_RATE_FINAL = "learning_rate_final"
 TD3_ACTION_NOISE_STD = 0.1  # std of TD3's Gaussian exploration noise on the [-1, 1] action
 
 
@@ -237,6 +240,11 @@ class SB3Optimizer:
         kw = one_step_defaults(self.algorithm, self.n_envs, budget, self.algo_kwargs)
         actor_lr = kw.pop(ACTOR_LEARNING_RATE, None)
         ent_coef_final = kw.pop(ENT_COEF_FINAL, None)
+        lr_final = kw.pop(LEARNING_RATE_FINAL, None)
+        if lr_final is not None:
+            lr0 = _positive("learning_rate", kw.get("learning_rate"))
+            lr1 = _positive(LEARNING_RATE_FINAL, lr_final)
+            kw["learning_rate"] = lambda remaining: lr0 * (lr1 / lr0) ** (1.0 - remaining)
         if actor_lr is not None and self.algorithm == "ppo":
             raise ValueError(f"{ACTOR_LEARNING_RATE!r} applies to 'sac' and 'td3' only; got it for 'ppo'")
         if ent_coef_final is not None and self.algorithm != "sac":

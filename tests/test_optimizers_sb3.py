@@ -274,3 +274,17 @@ def test_entropy_and_noise_schedules_decay_geometrically_over_the_budget():
                             budget=16)
     with pytest.raises(ValueError, match="action_noise_final_std must be a number > 0; got -1"):
         optimizers.make("sb3-td3", dim=4, bounds=(LOWER, UPPER), action_noise_final_std=-1)
+
+
+def test_learning_rate_final_decays_the_rate_geometrically():
+    from optimizers.sb3 import LEARNING_RATE_FINAL
+
+    opt = optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=8, seed=0,
+                          algo_kwargs={"n_steps": 2, "learning_rate": 1e-3, LEARNING_RATE_FINAL: 1e-5})
+    optimizers.minimize(shifted, opt, budget=64)
+    t = 1.0 - opt.model._current_progress_remaining
+    assert 0.5 < t < 1.0
+    assert opt.model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(1e-3 * (1e-5 / 1e-3) ** t, rel=1e-9)
+    with pytest.raises(ValueError, match="learning_rate_final must be a number > 0; got 0"):
+        optimizers.minimize(shifted, optimizers.make("sb3-ppo", dim=4, bounds=(LOWER, UPPER), popsize=8,
+                                                     algo_kwargs={LEARNING_RATE_FINAL: 0}), budget=16)
