@@ -108,6 +108,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--cache", default=None,
                         help="folder of generated scenarios (random-<seed>.toml), read and written")
     parser.add_argument("--progress", action="store_true", help="print the training progress")
+    parser.add_argument("--reward", choices=("log", "shaped", "fitness"), default="log",
+                        help="the env's reward (nurbs_env.envs.core.reward)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for these small batches)")
     return parser.parse_args()
@@ -374,7 +376,7 @@ def main() -> None:
         kind = has_obstacles(problems)
         return gradient_steps(feats, kind, (1.0,))[:, 0] * np.where(kind, size[True], size[False])[:, None]
 
-    env = make_sb3_vec_env("nurbs_env/KR15-v0", args.num_envs, seed=args.seed, scenario=train, reward="log",
+    env = make_sb3_vec_env("nurbs_env/KR15-v0", args.num_envs, seed=args.seed, scenario=train, reward=args.reward,
                            robot=robot)
     venv = env if args.group_eps < 0 else group_relative(env, args.group_eps)
     if sensed:

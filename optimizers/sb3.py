@@ -156,6 +156,29 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       ``examples/bench_sb3.py``), and SAC stays below CMA there; every deterministic policy after
       20,000 steps is collision-free on ``paper-obstacle``. At 800 the SAC default loses its policy
       (0/5 feasible on ``paper-obstacle``, best 0.0201 (0.0251)): its entropy keeps the mean wide.
+
+    Session 5 (main at b628dbc; 20,000 evaluations, seeds 0-1 unless said; 2 shared cores, load 6-8;
+    a run: best, the best found after the first 10 % of the budget, the median fitness of the last
+    10 % of the evaluations, the deterministic policy). What the agents do late in training, and the
+    schedules tried on it (:data:`LEARNING_RATE_FINAL`, :data:`ENT_COEF_FINAL`,
+    ``action_noise_final_std``: geometric decays over the budget; none is a default):
+
+    - TD3 on ``paper-obstacle`` (seed 0; the default's 5-seed means 0.0254, policy 0.0246): noise 0.1 -> 0.01: best
+      0.02548, already after 10 % (a warm-up path), late 0.0243, policy 0.0244; that with
+      ``actor_learning_rate=3e-5``: 0.02548, late 0.0245, policy 0.0244; noise 0.3 -> 0.01: 0.02506,
+      late 0.0238, policy 0.0237. The actor climbs the critic from the all-equal action to the nearest
+      collision-free basin (0.0243-0.0245) and stays there, below the best of its own uniform warm-up;
+      less noise late only samples that basin more finely, a faster actor finds the same one. TD3 does
+      not beat random search there (its target is not met).
+    - SAC on ``paper-free`` (CMA's median 0.02762): ``ent_coef`` 0.3 -> 0.003: 0.02729 / 0.02733, late
+      0.0266 / 0.0265, policy 0.0269 / 0.0267; 0.3 -> 1e-4 (seed 0): 0.02727, late 0.0270, policy 0.0270.
+      Its best comes in the first 10 % (0.0272-0.0273) in every run: the policy settles in a basin below
+      PPO's and CMA's (0.0276), and the entropy is not what holds it there. At 800 on
+      ``paper-obstacle`` (5 seeds) the decay to 1e-4 gives best 0.0242 (median 0.0243; the default
+      0.0201 (0.0251)), policy feasible 1/5 (0/5) with 56-100 % of its components at +-1. Not adopted.
+    - PPO on ``paper-free``: learning rate 3e-3 -> 3e-5: 0.02760 / 0.02760, late 0.02759, policy 0.02760
+      (31 % of its components at +-1): converged to the point the default reaches, 0.07 % below CMA's
+      median. Not adopted; PPO's target there is missed by that margin.
     """
     if algorithm == "ppo":
         n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))
