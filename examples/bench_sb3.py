@@ -14,16 +14,20 @@ fitness of the trained policy's deterministic action, in how many seeds it is fe
         --config '{"algo_kwargs": {"ent_coef": 0.01}}'            # one sweep point
 
 Figures from this machine depend on its load only through the time column. Measured with the
-defaults of ``optimizers.sb3.one_step_defaults`` and ``--reward shaped`` (the defaults), main at
-924a042, seeds 0-4, 2 shared cores at ``nice 19`` (loaded: s/run 0.3-1 for the black-box methods at
-800, 5-19 for the SB3 agents at 800; at 20,000 random 5-24 s, CMA 12-47, PSO-WC 9-70, PPO 62-178,
-SAC 166-348, TD3 160-632). Best found: mean over the seeds (median); for the SB3 agents the
-deterministic policy's mean and in how many seeds it is feasible:
+defaults of ``optimizers.sb3.one_step_defaults`` and ``--reward shaped`` (the defaults), seeds 0-4, 2
+shared cores at ``nice 19`` (loaded: s/run 0.3-1 for the black-box methods at 800, 5-19 for the SB3
+agents at 800; at 20,000 random 5-24 s, CMA 8-56, PSO-WC 2-70, PPO 62-178, SAC 166-348, TD3 160-632).
+Every row was measured on main at 924a042 (session 4) and re-run on b628dbc (session 5) except SAC
+and TD3 at 20,000 (3-10 minutes a run); every re-run row came out the same to the digits shown except
+PPO on paper-obstacle at 800 (924a042: 0.0256 (0.0257); policy 0.0245, 5/5) and PPO at 20,000
+(924a042: paper-free 0.0276 (0.0276), policy 0.0270; paper-obstacle 0.0261 (0.0261), policy 0.0253,
+5/5). Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
+and in how many seeds it is feasible:
 
 =======  ======  ====================================  ====================================
 method   budget  paper-free                            paper-obstacle
 =======  ======  ====================================  ====================================
-sb3-ppo     800  0.0274 (0.0274); policy 0.0273, 5/5   0.0256 (0.0257); policy 0.0245, 5/5
+sb3-ppo     800  0.0274 (0.0274); policy 0.0273, 5/5   0.0255 (0.0256); policy 0.0195, 4/5
 sb3-sac     800  0.0272 (0.0272); policy 0.0262, 5/5   0.0201 (0.0251); policy 0.0000, 0/5
 sb3-td3     800  0.0271 (0.0271); policy 0.0260, 5/5   0.0244 (0.0244); policy 0.0000, 0/5
 pso-wc      800  0.0275 (0.0275)                       0.0208 (0.0259)
@@ -56,6 +60,23 @@ median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against 0.02730), TD3 i
 is a seed with no feasible path); on paper-free not quite: PPO 0.02760 against 0.02762, SAC 0.0273.
 *The deterministic policy after 20,000 steps is collision-free on paper-obstacle in >= 4 of 5
 seeds*: all three agents, 5 of 5.
+
+Why CMA finds no collision-free path on paper-obstacle in 3 of 5 seeds (session 5, main at b628dbc,
+20,000 evaluations, generation by generation): its initial mean is uniform in the bounds (not the
+all-equal weights) and ``sigma0`` is a quarter of the range, as pycma's documentation recommends
+(``cma.fmin``: "sigma0 should be about 1/4th of the search domain width"); every first population
+collides (3-5 samples in collision at best), and in seeds 0, 3 and 4 the mean converges onto a
+colliding path (3-4 samples in collision, sigma 0.24 -> 0.007 by generation 200 and 3e-5..3e-4 at
+the end) and never leaves it: each sample in collision costs the same 1e5, so among paths with the
+same count the ranking is by travel time, joint distance and length, which pull the path straight
+through the obstacle; the seeds that found a free path did so by generation 2 and 8, then reach
+0.02627 (above every other method). The wrapper switches pycma's termination off (it runs to the
+budget), so nothing restarts it. With a restart from a new uniform mean whenever sigma falls below
+1e-3 of the range (an IPOP-like restart without the population increase, pycma's documented remedy
+for multimodal problems, ``cma.fmin(..., restarts=...)``), 20,000 evaluations find a collision-free
+path in 4 of 5 seeds: 0.02627, 0.02627, 0.02627, 0.0 (seed 3, 2 restarts), 0.02624 (mean 0.0210,
+median 0.02627, against 0.0105 (0.0000)). The defaults follow pycma's documentation, so they stay;
+a restart option for ``optimizers.cma_es`` is proposed, and it would change the CMA rows above.
 """
 
 from __future__ import annotations
