@@ -75,6 +75,17 @@ lr 1e-3, exploration std 0.14 or 0.22, 32 envs of 8 steps per rollout: 0.22-0.58
 and observations: p = 0.65; observations rotated about the base axis to put the first via point at
 azimuth 0: 0.12 / 0.067.
 
+The reward (``--reward``, session 5, main at b628dbc, the defaults on the same cached scenarios, 2
+shared cores, load 6-8, 134-250 s a run; held-out: policy mean, better than constant weights in k of
+200, p on fitness / log fitness, collision-free in k of 136 with obstacles; paper-free policy):
+``"log"`` (the default) seed 0: 0.0248, 154/200, p = 3.3e-14 / 1.3e-23, 66/136, paper-free 0.0264
+(paper-obstacle feasible, 0.0244); seed 1: 0.0248, 157/200, 2.7e-12 / 3.8e-24, 65/136, 0.0271.
+``"shaped"`` (the SB3 baselines' default) seed 0: 0.0252, 168/200, 4e-18 / 1.3e-26, 67/136, 0.0265
+(paper-obstacle infeasible); seed 1: 0.0234, 161/200, 1.3e-15 / 6.2e-26, 58/136, 0.0264. Both meet
+the target; ``"shaped"`` is not at least as good (lower mean and fewer collision-free paths in seed
+1, loses paper-obstacle in seed 0), so ``"log"`` stays. On this main ``"log"`` seed 0 gives 0.0248
+where the table above (an earlier main) has 0.0258.
+
 Prints the tables; writes only the ``--cache`` files. Needs the extra ``sb3`` (and scipy).
 """
 
