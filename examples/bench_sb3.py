@@ -19,9 +19,8 @@ shared cores at ``nice 19`` (loaded: s/run 0.3-1 for the black-box methods at 80
 agents at 800; at 20,000 random 5-24 s, CMA 8-56, PSO-WC 2-70, PPO 62-178, SAC 166-348, TD3 160-632).
 Every row was measured on main at 924a042 (session 4) and re-run on b628dbc (session 5) except SAC
 and TD3 at 20,000 (3-10 minutes a run); every re-run row came out the same to the digits shown except
-PPO on paper-obstacle at 800 (924a042: 0.0256 (0.0257); policy 0.0245, 5/5) and PPO at 20,000
-(924a042: paper-free 0.0276 (0.0276), policy 0.0270; paper-obstacle 0.0261 (0.0261), policy 0.0253,
-5/5). Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
+PPO's policy on paper-obstacle (924a042: at 800 0.0256 (0.0257), policy 0.0245, 5/5; at 20,000 policy
+0.0253, 5/5; the seeds whose policy now collides end with 81 % of its components at +-1). Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
 and in how many seeds it is feasible:
 
 =======  ======  ====================================  ====================================
@@ -33,7 +32,7 @@ sb3-td3     800  0.0271 (0.0271); policy 0.0260, 5/5   0.0244 (0.0244); policy 0
 pso-wc      800  0.0275 (0.0275)                       0.0208 (0.0259)
 cma         800  0.0275 (0.0275)                       0.0104 (0.0000)
 random      800  0.0270 (0.0270)                       0.0245 (0.0246)
-sb3-ppo   20000  0.0276 (0.0276); policy 0.0270, 5/5   0.0261 (0.0261); policy 0.0253, 5/5
+sb3-ppo   20000  0.0276 (0.0276); policy 0.0270, 5/5   0.0261 (0.0261); policy 0.0153, 3/5
 sb3-sac   20000  0.0273 (0.0273); policy 0.0264, 5/5   0.0257 (0.0257); policy 0.0245, 5/5
 sb3-td3   20000  0.0272 (0.0272); policy 0.0258, 5/5   0.0254 (0.0252); policy 0.0246, 5/5
 pso-wc    20000  0.0275 (0.0276)                       0.0209 (0.0261)
@@ -54,12 +53,24 @@ The targets of issue 11 item 4 at 20,000, from this table. *Every SB3 agent beat
 paper-obstacle PPO (0.0261) and SAC (0.0257, every seed above every random seed's 0.0252-0.0255) do;
 TD3 ties it (0.02538 against 0.02535 mean, 0.02525 against 0.02535 median: the best of its first 800
 evaluations, 0.0232-0.0255, rises to 0.0252-0.0258 in every seed, no further than 20,000 uniform
-draws go). On paper-free none beats random search's mean (0.0282, the two lucky seeds); against its
-median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against 0.02730), TD3 is below (0.0272:
-0.0271-0.0273 in every seed). *PPO and SAC reach CMA's median*: on paper-obstacle yes (CMA's median
-is a seed with no feasible path); on paper-free not quite: PPO 0.02760 against 0.02762, SAC 0.0273.
-*The deterministic policy after 20,000 steps is collision-free on paper-obstacle in >= 4 of 5
-seeds*: all three agents, 5 of 5.
+draws go; the noise and learning-rate schedules of session 5 did not lift it, see
+``optimizers.sb3.one_step_defaults``). On paper-free none beats random search's mean (0.0282, the two
+lucky seeds, below); against its median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against
+0.02730), TD3 is below (0.0272: 0.0271-0.0273 in every seed). *PPO and SAC reach CMA's median*: on
+paper-obstacle yes (CMA's median is a seed with no feasible path); on paper-free no: CMA reaches
+0.02762 in every seed, PPO 0.02759-0.02761 (b628dbc), SAC 0.0273. *The deterministic policy after
+20,000 steps is collision-free on paper-obstacle in >= 4 of 5 seeds*: SAC and TD3 5 of 5 (924a042);
+PPO 5 of 5 at 924a042 but 3 of 5 on b628dbc (seeds 0 and 1 collide), so PPO misses it now.
+
+Can an agent reach random search's rare paper-free class (fitness 0.0296-0.0297)? A uniform draw hits
+it with probability ~2e-5 (2 of 100,000), so 20,000 draws find it in a seed with probability
+1 - exp(-0.4) = 0.33 (random search: 2 of 5 seeds). An agent samples near-uniformly only in its
+warm-up (TD3's 400: 0.8 %, SAC's 100: 0.2 %) or its first rollouts (PPO, a Gaussian about the
+all-equal weights), then about its policy. No SB3 run reached it: best 0.0271-0.0276 in the 15 runs
+of the table at 20,000, 0.0273 and 0.0276 in the session-5 sweeps of SAC and PPO, and PPO started with
+the spread of a uniform action (``policy_kwargs={"log_std_init": -0.55}``, std 0.58; seeds 0-1):
+0.02759 / 0.02761, the PPO basin again. So the agents cannot be expected to beat random search's
+paper-free mean without becoming random search; against the median PPO does.
 
 Why CMA finds no collision-free path on paper-obstacle in 3 of 5 seeds (session 5, main at b628dbc,
 20,000 evaluations, generation by generation): its initial mean is uniform in the bounds (not the
