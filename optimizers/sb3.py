@@ -178,7 +178,11 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       0.0201 (0.0251)), policy feasible 1/5 (0/5) with 56-100 % of its components at +-1. Not adopted.
     - PPO on ``paper-free``: learning rate 3e-3 -> 3e-5: 0.02760 / 0.02760, late 0.02759, policy 0.02760
       (31 % of its components at +-1): converged to the point the default reaches, 0.07 % below CMA's
-      median. Not adopted; PPO's target there is missed by that margin.
+      median. The spread of a uniform action from the start (``policy_kwargs={"log_std_init": -0.55}``,
+      std 0.58): 0.02759 / 0.02761, late 0.0274 / 0.0272. Not adopted; PPO's target there is missed by
+      that margin (5 seeds of the default on b628dbc: 0.02759-0.02761 against CMA's 0.02762 in every
+      seed). On b628dbc PPO's default policy at 20,000 on ``paper-obstacle`` is collision-free in 3 of 5
+      seeds (5/5 on 924a042; best unchanged, 0.0261), 81 % of the colliding ones' components at +-1.
     """
     if algorithm == "ppo":
         n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))
