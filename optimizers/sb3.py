@@ -209,7 +209,9 @@ class SB3Optimizer:
         algorithm: ``"ppo"``, ``"sac"`` or ``"td3"``.
         n_envs: parallel environments (default ``popsize``).
         policy: SB3 policy name (default ``"MlpPolicy"``).
-        algo_kwargs: keyword arguments of the SB3 algorithm, overriding :func:`one_step_defaults`.
+        algo_kwargs: keyword arguments of the SB3 algorithm, overriding :func:`one_step_defaults`,
+            plus three of this adapter: :data:`ACTOR_LEARNING_RATE` (SAC, TD3),
+            :data:`ENT_COEF_FINAL` (SAC), :data:`LEARNING_RATE_FINAL` (every agent).
         action_noise_std: std of TD3's Gaussian action noise (default
             :data:`TD3_ACTION_NOISE_STD`); ignored by PPO and SAC.
         action_noise_final_std: TD3's noise std at the end of the budget, reached geometrically from
