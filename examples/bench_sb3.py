@@ -19,20 +19,23 @@ shared cores at ``nice 19`` (loaded: s/run 0.3-1 for the black-box methods at 80
 agents at 800; at 20,000 random 5-24 s, CMA 8-56, PSO-WC 2-70, PPO 62-178, SAC 166-348, TD3 160-632).
 Every row was measured on main at 924a042 (session 4) and re-run on b628dbc (session 5) except SAC
 and TD3 at 20,000 (3-10 minutes a run); every re-run row came out the same to the digits shown except
-PPO's policy on paper-obstacle (924a042: at 800 0.0256 (0.0257), policy 0.0245, 5/5; at 20,000 policy
-0.0253, 5/5; the seeds whose policy now collides end with 81 % of its components at +-1). Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
+PPO's. The PPO rows are those of PPO's session-5 default (its learning rate decays 3e-3 -> 3e-4 over
+the budget, ``optimizers.sb3.one_step_defaults``), adopted because on b628dbc the constant rate's
+policy collided on paper-obstacle in 2 of 5 seeds at 20,000: constant rate on b628dbc, 800: 0.0274
+(0.0274), policy 0.0273, 5/5 | 0.0255 (0.0256), policy 0.0195, 4/5; 20,000: 0.0276 (0.0276), policy
+0.0270, 5/5 | 0.0261 (0.0261), policy 0.0153, 3/5 (924a042: policy 5/5 on paper-obstacle at both). Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
 and in how many seeds it is feasible:
 
 =======  ======  ====================================  ====================================
 method   budget  paper-free                            paper-obstacle
 =======  ======  ====================================  ====================================
-sb3-ppo     800  0.0274 (0.0274); policy 0.0273, 5/5   0.0255 (0.0256); policy 0.0195, 4/5
+sb3-ppo     800  0.0273 (0.0273); policy 0.0269, 5/5   0.0255 (0.0255); policy 0.0243, 5/5
 sb3-sac     800  0.0272 (0.0272); policy 0.0262, 5/5   0.0201 (0.0251); policy 0.0000, 0/5
 sb3-td3     800  0.0271 (0.0271); policy 0.0260, 5/5   0.0244 (0.0244); policy 0.0000, 0/5
 pso-wc      800  0.0275 (0.0275)                       0.0208 (0.0259)
 cma         800  0.0275 (0.0275)                       0.0104 (0.0000)
 random      800  0.0270 (0.0270)                       0.0245 (0.0246)
-sb3-ppo   20000  0.0276 (0.0276); policy 0.0270, 5/5   0.0261 (0.0261); policy 0.0153, 3/5
+sb3-ppo   20000  0.0276 (0.0276); policy 0.0276, 5/5   0.0261 (0.0260); policy 0.0260, 5/5
 sb3-sac   20000  0.0273 (0.0273); policy 0.0264, 5/5   0.0257 (0.0257); policy 0.0245, 5/5
 sb3-td3   20000  0.0272 (0.0272); policy 0.0258, 5/5   0.0254 (0.0252); policy 0.0246, 5/5
 pso-wc    20000  0.0275 (0.0276)                       0.0209 (0.0261)
@@ -58,9 +61,9 @@ draws go; the noise and learning-rate schedules of session 5 did not lift it, se
 lucky seeds, below); against its median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against
 0.02730), TD3 is below (0.0272: 0.0271-0.0273 in every seed). *PPO and SAC reach CMA's median*: on
 paper-obstacle yes (CMA's median is a seed with no feasible path); on paper-free no: CMA reaches
-0.02762 in every seed, PPO 0.02759-0.02761 (b628dbc), SAC 0.0273. *The deterministic policy after
-20,000 steps is collision-free on paper-obstacle in >= 4 of 5 seeds*: SAC and TD3 5 of 5 (924a042);
-PPO 5 of 5 at 924a042 but 3 of 5 on b628dbc (seeds 0 and 1 collide), so PPO misses it now.
+0.02762 in every seed, PPO 0.02760-0.02761, SAC 0.0273. *The deterministic policy after 20,000
+steps is collision-free on paper-obstacle in >= 4 of 5 seeds*: all three agents, 5 of 5 (PPO with the
+decaying rate; with the constant one 3 of 5 on b628dbc).
 
 Can an agent reach random search's rare paper-free class (fitness 0.0296-0.0297)? A uniform draw hits
 it with probability ~2e-5 (2 of 100,000), so 20,000 draws find it in a seed with probability

@@ -281,21 +281,16 @@ def gradient_steps(features: np.ndarray, obstacles: np.ndarray, sizes) -> np.nda
 
 
 def make_model(algo: str, env, seed: int):
-    """The agent with the one-step defaults of ``optimizers.sb3``, PPO with a rollout of 16 steps."""
-    import stable_baselines3 as sb3
-    from stable_baselines3.common.noise import NormalActionNoise
+    """The agent with the one-step defaults of ``optimizers.sb3``, PPO with a rollout of 16 steps at a
+    constant learning rate."""
+    from optimizers.sb3 import LEARNING_RATE_FINAL, build_model, one_step_defaults
 
-    from optimizers.sb3 import TD3_ACTION_NOISE_STD, one_step_defaults
-
-    given = {"n_steps": 16, "learning_rate": 1e-3, "policy_kwargs": {"log_std_init": -1.0, "net_arch": [64, 64]}}
+    given = {"n_steps": 16, "learning_rate": 1e-3, LEARNING_RATE_FINAL: None,
+             "policy_kwargs": {"log_std_init": -1.0, "net_arch": [64, 64]}}
     kwargs = one_step_defaults(algo, env.num_envs, budget=100_000, given=given if algo == "ppo" else None)
     if algo == "ppo":
         kwargs["batch_size"] = kwargs["n_steps"] * env.num_envs // 4
-    if algo == "td3":
-        d = env.action_space.shape[0]
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(d), np.full(d, TD3_ACTION_NOISE_STD))
-    cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
-    return cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
+    return build_model(algo, env, kwargs, seed=seed)
 
 
 def to_weights(problem, actions: np.ndarray) -> np.ndarray:

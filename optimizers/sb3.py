@@ -51,7 +51,7 @@ from ._extras import require
 from .base import Recorder, Result, Status, check_budget, check_problem, make_rng
 
 __all__ = ["ACTOR_LEARNING_RATE", "ALGORITHMS", "ENT_COEF_FINAL", "LEARNING_RATE_FINAL", "SB3Optimizer",
-           "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
+           "build_model", "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
 
 ALGORITHMS = ("ppo", "sac", "td3")
 #: ``algo_kwargs`` key of SAC and TD3 (not an SB3 argument): the actor's own constant learning rate,
@@ -183,13 +183,24 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       that margin (5 seeds of the default on b628dbc: 0.02759-0.02761 against CMA's 0.02762 in every
       seed). On b628dbc PPO's default policy at 20,000 on ``paper-obstacle`` is collision-free in 3 of 5
       seeds (5/5 on 924a042; best unchanged, 0.0261), 81 % of the colliding ones' components at +-1.
+    - PPO on ``paper-obstacle``, the colliding seeds 0-1 (default best 0.02607 / 0.02614): learning rate
+      3e-3 -> 3e-5: 0.02574 / 0.02609, policy feasible 0.0254 / 0.0259; 3e-3 -> 3e-4: 0.02624 / 0.02600,
+      policy feasible 0.0262 / 0.0260. Adopted: ``LEARNING_RATE_FINAL = 3e-4`` for PPO. 5 seeds at
+      20,000 (best mean (median); policy, feasible in k of 5; against the constant 3e-3 on b628dbc):
+      ``paper-free`` 0.0276 (0.0276), per seed 0.02760-0.02761; policy 0.0276, 5/5 (0.0276 (0.0276),
+      0.02759-0.02761; policy 0.0270, 5/5); ``paper-obstacle`` 0.0261 (0.0260), per seed 0.02600-0.02624;
+      policy 0.0260, 5/5 (0.0261 (0.0261), 0.02598-0.02623; policy 0.0153, 3/5). At 800: ``paper-free``
+      0.0273 (0.0273), policy 0.0269, 5/5 (0.0274 (0.0274), 0.0273, 5/5: a little worse); ``paper-obstacle``
+      0.0255 (0.0255), policy 0.0243, 5/5 (0.0255 (0.0256), 0.0195, 4/5). The rate's decay keeps the
+      policy mean inside the box (33-54 % of its components at +-1 instead of 70 %), where its
+      deterministic action is the point it sampled; CMA's paper-free median 0.02762 is still not reached.
     """
     if algorithm == "ppo":
         n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))
         rollout = n_steps * n_envs
         parts = next(k for k in (5, 4, 2, 1) if rollout % k == 0)
-        kw = {"n_steps": n_steps, "batch_size": rollout // parts, "learning_rate": 3e-3, "gamma": 0.0,
-              "policy_kwargs": {"log_std_init": -1.0}}
+        kw = {"n_steps": n_steps, "batch_size": rollout // parts, "learning_rate": 3e-3, LEARNING_RATE_FINAL: 3e-4,
+              "gamma": 0.0, "policy_kwargs": {"log_std_init": -1.0}}
     elif algorithm == "sac":
         kw = {"buffer_size": max(budget, 1), "learning_starts": min(100, budget // 2), "gamma": 0.0,
               "gradient_steps": 5, "ent_coef": 0.3, "learning_rate": 1e-3,
@@ -263,36 +274,10 @@ class SB3Optimizer:
         return ObjectiveVecEnv(objective, self.dim, (self.lower, self.upper), self.n_envs), "objective"
 
     def _model(self, venv, budget: int):
-        import stable_baselines3 as sb3
-
-        cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[self.algorithm]
         kw = one_step_defaults(self.algorithm, self.n_envs, budget, self.algo_kwargs)
-        actor_lr = kw.pop(ACTOR_LEARNING_RATE, None)
-        ent_coef_final = kw.pop(ENT_COEF_FINAL, None)
-        lr_final = kw.pop(LEARNING_RATE_FINAL, None)
-        if lr_final is not None:
-            lr0 = _positive("learning_rate", kw.get("learning_rate"))
-            lr1 = _positive(LEARNING_RATE_FINAL, lr_final)
-            kw["learning_rate"] = lambda remaining: lr0 * (lr1 / lr0) ** (1.0 - remaining)
-        if actor_lr is not None and self.algorithm == "ppo":
-            raise ValueError(f"{ACTOR_LEARNING_RATE!r} applies to 'sac' and 'td3' only; got it for 'ppo'")
-        if ent_coef_final is not None and self.algorithm != "sac":
-            raise ValueError(f"{ENT_COEF_FINAL!r} applies to 'sac' only; got it for {self.algorithm!r}")
-        if ent_coef_final is not None and isinstance(kw.get("ent_coef"), str):
-            raise ValueError(f"{ENT_COEF_FINAL!r} needs a float 'ent_coef'; got ent_coef={kw['ent_coef']!r}")
-        noise_final = self.action_noise_final_std if self.algorithm == "td3" else None
-        if actor_lr is not None or ent_coef_final is not None or noise_final is not None:
-            cls = _scheduled(cls, actor_lr, ent_coef_final, noise_final)
-        if self.algorithm == "td3" and "action_noise" not in kw:
-            from stable_baselines3.common.noise import NormalActionNoise
-
-            kw["action_noise"] = NormalActionNoise(np.zeros(self.dim), np.full(self.dim, self.action_noise_std))
-        from stable_baselines3.common.logger import Logger
-
-        seed = int(self.rng.integers(0, 2**31 - 1))
-        model = cls(self.policy, venv, seed=seed, device=self.device, verbose=0, **kw)
-        model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger makes a temp folder
-        return model
+        return build_model(self.algorithm, venv, kw, seed=int(self.rng.integers(0, 2**31 - 1)),
+                           policy=self.policy, device=self.device, action_noise_std=self.action_noise_std,
+                           action_noise_final_std=self.action_noise_final_std)
 
     def run(self, objective: Callable[[np.ndarray], Any], budget: int,
             callbacks: Sequence[Callable[[Status], Any]] = ()) -> Result:
@@ -441,6 +426,44 @@ def _factory(algorithm: str):
 sb3_ppo = _factory("ppo")
 sb3_sac = _factory("sac")
 sb3_td3 = _factory("td3")
+
+
+def build_model(algorithm: str, env, kwargs: dict, *, seed: int, policy: str = "MlpPolicy", device: str = "cpu",
+                action_noise_std: float = TD3_ACTION_NOISE_STD, action_noise_final_std: float | None = None):
+    """The SB3 model of ``algorithm`` on ``env`` from ``kwargs`` (e.g. :func:`one_step_defaults`' output),
+    with this module's own keys (:data:`ACTOR_LEARNING_RATE`, :data:`ENT_COEF_FINAL`,
+    :data:`LEARNING_RATE_FINAL`; a None value means unset) turned into schedules, TD3's Gaussian action
+    noise (std ``action_noise_std``, decaying to ``action_noise_final_std``) unless ``kwargs`` has one,
+    and a logger that writes nothing."""
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.logger import Logger
+
+    cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algorithm]
+    kw = dict(kwargs)
+    actor_lr = kw.pop(ACTOR_LEARNING_RATE, None)
+    ent_coef_final = kw.pop(ENT_COEF_FINAL, None)
+    lr_final = kw.pop(LEARNING_RATE_FINAL, None)
+    if lr_final is not None:
+        lr0 = _positive("learning_rate", kw.get("learning_rate"))
+        lr1 = _positive(LEARNING_RATE_FINAL, lr_final)
+        kw["learning_rate"] = lambda remaining: lr0 * (lr1 / lr0) ** (1.0 - remaining)
+    if actor_lr is not None and algorithm == "ppo":
+        raise ValueError(f"{ACTOR_LEARNING_RATE!r} applies to 'sac' and 'td3' only; got it for 'ppo'")
+    if ent_coef_final is not None and algorithm != "sac":
+        raise ValueError(f"{ENT_COEF_FINAL!r} applies to 'sac' only; got it for {algorithm!r}")
+    if ent_coef_final is not None and isinstance(kw.get("ent_coef"), str):
+        raise ValueError(f"{ENT_COEF_FINAL!r} needs a float 'ent_coef'; got ent_coef={kw['ent_coef']!r}")
+    noise_final = action_noise_final_std if algorithm == "td3" else None
+    if actor_lr is not None or ent_coef_final is not None or noise_final is not None:
+        cls = _scheduled(cls, actor_lr, ent_coef_final, noise_final)
+    if algorithm == "td3" and "action_noise" not in kw:
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        d = env.action_space.shape[0]
+        kw["action_noise"] = NormalActionNoise(np.zeros(d), np.full(d, action_noise_std))
+    model = cls(policy, env, seed=seed, device=device, verbose=0, **kw)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger makes a temp folder
+    return model
 
 
 def _positive(name: str, value: Any) -> float:

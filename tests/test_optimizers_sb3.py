@@ -228,6 +228,7 @@ def test_one_step_defaults_no_discount_and_whole_minibatches():
         kw = one_step_defaults("ppo", n_envs, 800)
         assert (kw["n_steps"] * n_envs) % kw["batch_size"] == 0
     assert one_step_defaults("td3", 20, 800)["learning_starts"] == 400
+    assert one_step_defaults("ppo", 20, 800)["learning_rate_final"] == 3e-4
     assert one_step_defaults("sac", 20, 100)["buffer_size"] == 100
 
 
