@@ -14,22 +14,28 @@ fitness of the trained policy's deterministic action, in how many seeds it is fe
         --config '{"algo_kwargs": {"ent_coef": 0.01}}'            # one sweep point
 
 Figures from this machine depend on its load only through the time column. Measured with the
-defaults of ``optimizers.sb3.one_step_defaults`` and ``--reward shaped`` (the defaults), main at
-924a042, seeds 0-4, 2 shared cores at ``nice 19`` (loaded: s/run 0.3-1 for the black-box methods at
-800, 5-19 for the SB3 agents at 800; at 20,000 random 5-24 s, CMA 12-47, PSO-WC 9-70, PPO 62-178,
-SAC 166-348, TD3 160-632). Best found: mean over the seeds (median); for the SB3 agents the
-deterministic policy's mean and in how many seeds it is feasible:
+defaults of ``optimizers.sb3.one_step_defaults`` and ``--reward shaped`` (the defaults), seeds 0-4, 2
+shared cores at ``nice 19`` (loaded: s/run 0.3-1 for the black-box methods at 800, 5-19 for the SB3
+agents at 800; at 20,000 random 5-24 s, CMA 8-56, PSO-WC 2-70, PPO 62-178, SAC 166-348, TD3 160-632).
+Every row was measured on main at 924a042 (session 4) and re-run on b628dbc (session 5) except SAC
+and TD3 at 20,000 (3-10 minutes a run); every re-run row came out the same to the digits shown except
+PPO's. The PPO rows are those of PPO's session-5 default (its learning rate decays 3e-3 -> 3e-4 over
+the budget, ``optimizers.sb3.one_step_defaults``), adopted because on b628dbc the constant rate's
+policy collided on paper-obstacle in 2 of 5 seeds at 20,000: constant rate on b628dbc, 800: 0.0274
+(0.0274), policy 0.0273, 5/5 | 0.0255 (0.0256), policy 0.0195, 4/5; 20,000: 0.0276 (0.0276), policy
+0.0270, 5/5 | 0.0261 (0.0261), policy 0.0153, 3/5 (924a042: policy 5/5 on paper-obstacle at both). Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
+and in how many seeds it is feasible:
 
 =======  ======  ====================================  ====================================
 method   budget  paper-free                            paper-obstacle
 =======  ======  ====================================  ====================================
-sb3-ppo     800  0.0274 (0.0274); policy 0.0273, 5/5   0.0256 (0.0257); policy 0.0245, 5/5
+sb3-ppo     800  0.0273 (0.0273); policy 0.0269, 5/5   0.0255 (0.0255); policy 0.0243, 5/5
 sb3-sac     800  0.0272 (0.0272); policy 0.0262, 5/5   0.0201 (0.0251); policy 0.0000, 0/5
 sb3-td3     800  0.0271 (0.0271); policy 0.0260, 5/5   0.0244 (0.0244); policy 0.0000, 0/5
 pso-wc      800  0.0275 (0.0275)                       0.0208 (0.0259)
 cma         800  0.0275 (0.0275)                       0.0104 (0.0000)
 random      800  0.0270 (0.0270)                       0.0245 (0.0246)
-sb3-ppo   20000  0.0276 (0.0276); policy 0.0270, 5/5   0.0261 (0.0261); policy 0.0253, 5/5
+sb3-ppo   20000  0.0276 (0.0276); policy 0.0276, 5/5   0.0261 (0.0260); policy 0.0260, 5/5
 sb3-sac   20000  0.0273 (0.0273); policy 0.0264, 5/5   0.0257 (0.0257); policy 0.0245, 5/5
 sb3-td3   20000  0.0272 (0.0272); policy 0.0258, 5/5   0.0254 (0.0252); policy 0.0246, 5/5
 pso-wc    20000  0.0275 (0.0276)                       0.0209 (0.0261)
@@ -50,12 +56,41 @@ The targets of issue 11 item 4 at 20,000, from this table. *Every SB3 agent beat
 paper-obstacle PPO (0.0261) and SAC (0.0257, every seed above every random seed's 0.0252-0.0255) do;
 TD3 ties it (0.02538 against 0.02535 mean, 0.02525 against 0.02535 median: the best of its first 800
 evaluations, 0.0232-0.0255, rises to 0.0252-0.0258 in every seed, no further than 20,000 uniform
-draws go). On paper-free none beats random search's mean (0.0282, the two lucky seeds); against its
-median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against 0.02730), TD3 is below (0.0272:
-0.0271-0.0273 in every seed). *PPO and SAC reach CMA's median*: on paper-obstacle yes (CMA's median
-is a seed with no feasible path); on paper-free not quite: PPO 0.02760 against 0.02762, SAC 0.0273.
-*The deterministic policy after 20,000 steps is collision-free on paper-obstacle in >= 4 of 5
-seeds*: all three agents, 5 of 5.
+draws go; the noise and learning-rate schedules of session 5 did not lift it, see
+``optimizers.sb3.one_step_defaults``). On paper-free none beats random search's mean (0.0282, the two
+lucky seeds, below); against its median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against
+0.02730), TD3 is below (0.0272: 0.0271-0.0273 in every seed). *PPO and SAC reach CMA's median*: on
+paper-obstacle yes (CMA's median is a seed with no feasible path); on paper-free no: CMA reaches
+0.02762 in every seed, PPO 0.02760-0.02761, SAC 0.0273. *The deterministic policy after 20,000
+steps is collision-free on paper-obstacle in >= 4 of 5 seeds*: all three agents, 5 of 5 (PPO with the
+decaying rate; with the constant one 3 of 5 on b628dbc).
+
+Can an agent reach random search's rare paper-free class (fitness 0.0296-0.0297)? A uniform draw hits
+it with probability ~2e-5 (2 of 100,000), so 20,000 draws find it in a seed with probability
+1 - exp(-0.4) = 0.33 (random search: 2 of 5 seeds). An agent samples near-uniformly only in its
+warm-up (TD3's 400: 0.8 %, SAC's 100: 0.2 %) or its first rollouts (PPO, a Gaussian about the
+all-equal weights), then about its policy. No SB3 run reached it: best 0.0271-0.0276 in the 15 runs
+of the table at 20,000, 0.0273 and 0.0276 in the session-5 sweeps of SAC and PPO, and PPO started with
+the spread of a uniform action (``policy_kwargs={"log_std_init": -0.55}``, std 0.58; seeds 0-1):
+0.02759 / 0.02761, the PPO basin again. So the agents cannot be expected to beat random search's
+paper-free mean without becoming random search; against the median PPO does.
+
+Why CMA finds no collision-free path on paper-obstacle in 3 of 5 seeds (session 5, main at b628dbc,
+20,000 evaluations, generation by generation): its initial mean is uniform in the bounds (not the
+all-equal weights) and ``sigma0`` is a quarter of the range, as pycma's documentation recommends
+(``cma.fmin``: "sigma0 should be about 1/4th of the search domain width"); every first population
+collides (3-5 samples in collision at best), and in seeds 0, 3 and 4 the mean converges onto a
+colliding path (3-4 samples in collision, sigma 0.24 -> 0.007 by generation 200 and 3e-5..3e-4 at
+the end) and never leaves it: each sample in collision costs the same 1e5, so among paths with the
+same count the ranking is by travel time, joint distance and length, which pull the path straight
+through the obstacle; the seeds that found a free path did so by generation 2 and 8, then reach
+0.02627 (above every other method). The wrapper switches pycma's termination off (it runs to the
+budget), so nothing restarts it. With a restart from a new uniform mean whenever sigma falls below
+1e-3 of the range (an IPOP-like restart without the population increase, pycma's documented remedy
+for multimodal problems, ``cma.fmin(..., restarts=...)``), 20,000 evaluations find a collision-free
+path in 4 of 5 seeds: 0.02627, 0.02627, 0.02627, 0.0 (seed 3, 2 restarts), 0.02624 (mean 0.0210,
+median 0.02627, against 0.0105 (0.0000)). The defaults follow pycma's documentation, so they stay;
+a restart option for ``optimizers.cma_es`` is proposed, and it would change the CMA rows above.
 """
 
 from __future__ import annotations

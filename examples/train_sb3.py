@@ -75,6 +75,17 @@ lr 1e-3, exploration std 0.14 or 0.22, 32 envs of 8 steps per rollout: 0.22-0.58
 and observations: p = 0.65; observations rotated about the base axis to put the first via point at
 azimuth 0: 0.12 / 0.067.
 
+The reward (``--reward``, session 5, main at b628dbc, the defaults on the same cached scenarios, 2
+shared cores, load 6-8, 134-250 s a run; held-out: policy mean, better than constant weights in k of
+200, p on fitness / log fitness, collision-free in k of 136 with obstacles; paper-free policy):
+``"log"`` (the default) seed 0: 0.0248, 154/200, p = 3.3e-14 / 1.3e-23, 66/136, paper-free 0.0264
+(paper-obstacle feasible, 0.0244); seed 1: 0.0248, 157/200, 2.7e-12 / 3.8e-24, 65/136, 0.0271.
+``"shaped"`` (the SB3 baselines' default) seed 0: 0.0252, 168/200, 4e-18 / 1.3e-26, 67/136, 0.0265
+(paper-obstacle infeasible); seed 1: 0.0234, 161/200, 1.3e-15 / 6.2e-26, 58/136, 0.0264. Both meet
+the target; ``"shaped"`` is not at least as good (lower mean and fewer collision-free paths in seed
+1, loses paper-obstacle in seed 0), so ``"log"`` stays. On this main ``"log"`` seed 0 gives 0.0248
+where the table above (an earlier main) has 0.0258.
+
 Prints the tables; writes only the ``--cache`` files. Needs the extra ``sb3`` (and scipy).
 """
 
@@ -108,6 +119,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--cache", default=None,
                         help="folder of generated scenarios (random-<seed>.toml), read and written")
     parser.add_argument("--progress", action="store_true", help="print the training progress")
+    parser.add_argument("--reward", choices=("log", "shaped", "fitness"), default="log",
+                        help="the env's reward (nurbs_env.envs.core.reward)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for these small batches)")
     return parser.parse_args()
@@ -268,21 +281,16 @@ def gradient_steps(features: np.ndarray, obstacles: np.ndarray, sizes) -> np.nda
 
 
 def make_model(algo: str, env, seed: int):
-    """The agent with the one-step defaults of ``optimizers.sb3``, PPO with a rollout of 16 steps."""
-    import stable_baselines3 as sb3
-    from stable_baselines3.common.noise import NormalActionNoise
+    """The agent with the one-step defaults of ``optimizers.sb3``, PPO with a rollout of 16 steps at a
+    constant learning rate."""
+    from optimizers.sb3 import LEARNING_RATE_FINAL, build_model, one_step_defaults
 
-    from optimizers.sb3 import TD3_ACTION_NOISE_STD, one_step_defaults
-
-    given = {"n_steps": 16, "learning_rate": 1e-3, "policy_kwargs": {"log_std_init": -1.0, "net_arch": [64, 64]}}
+    given = {"n_steps": 16, "learning_rate": 1e-3, LEARNING_RATE_FINAL: None,
+             "policy_kwargs": {"log_std_init": -1.0, "net_arch": [64, 64]}}
     kwargs = one_step_defaults(algo, env.num_envs, budget=100_000, given=given if algo == "ppo" else None)
     if algo == "ppo":
         kwargs["batch_size"] = kwargs["n_steps"] * env.num_envs // 4
-    if algo == "td3":
-        d = env.action_space.shape[0]
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(d), np.full(d, TD3_ACTION_NOISE_STD))
-    cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
-    return cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
+    return build_model(algo, env, kwargs, seed=seed)
 
 
 def to_weights(problem, actions: np.ndarray) -> np.ndarray:
@@ -374,7 +382,7 @@ def main() -> None:
         kind = has_obstacles(problems)
         return gradient_steps(feats, kind, (1.0,))[:, 0] * np.where(kind, size[True], size[False])[:, None]
 
-    env = make_sb3_vec_env("nurbs_env/KR15-v0", args.num_envs, seed=args.seed, scenario=train, reward="log",
+    env = make_sb3_vec_env("nurbs_env/KR15-v0", args.num_envs, seed=args.seed, scenario=train, reward=args.reward,
                            robot=robot)
     venv = env if args.group_eps < 0 else group_relative(env, args.group_eps)
     if sensed:

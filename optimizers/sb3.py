@@ -50,12 +50,19 @@ import random
 from ._extras import require
 from .base import Recorder, Result, Status, check_budget, check_problem, make_rng
 
-__all__ = ["ACTOR_LEARNING_RATE", "ALGORITHMS", "SB3Optimizer", "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
+__all__ = ["ACTOR_LEARNING_RATE", "ALGORITHMS", "ENT_COEF_FINAL", "LEARNING_RATE_FINAL", "SB3Optimizer",
+           "build_model", "one_step_defaults", "sb3_ppo", "sb3_sac", "sb3_td3"]
 
 ALGORITHMS = ("ppo", "sac", "td3")
 #: ``algo_kwargs`` key of SAC and TD3 (not an SB3 argument): the actor's own constant learning rate,
 #: while ``learning_rate`` stays the critic's (SB3 gives both the same one).
 ACTOR_LEARNING_RATE = "actor_learning_rate"
+#: ``algo_kwargs`` key of SAC (not an SB3 argument): the float ``ent_coef`` decays geometrically from its
+#: value to this one over the budget (``ent_coef * (final / ent_coef) ** (evaluations / budget)``).
+ENT_COEF_FINAL = "ent_coef_final"
+#: ``algo_kwargs`` key of every agent (not an SB3 argument): the float ``learning_rate`` decays
+#: geometrically from its value to this one over the budget (SB3's schedule of the progress).
+LEARNING_RATE_FINAL = "learning_rate_final"
 TD3_ACTION_NOISE_STD = 0.1  # std of TD3's Gaussian exploration noise on the [-1, 1] action
 
 
@@ -149,13 +156,51 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       ``examples/bench_sb3.py``), and SAC stays below CMA there; every deterministic policy after
       20,000 steps is collision-free on ``paper-obstacle``. At 800 the SAC default loses its policy
       (0/5 feasible on ``paper-obstacle``, best 0.0201 (0.0251)): its entropy keeps the mean wide.
+
+    Session 5 (main at b628dbc; 20,000 evaluations, seeds 0-1 unless said; 2 shared cores, load 6-8;
+    a run: best, the best found after the first 10 % of the budget, the median fitness of the last
+    10 % of the evaluations, the deterministic policy). What the agents do late in training, and the
+    schedules tried on it (:data:`LEARNING_RATE_FINAL`, :data:`ENT_COEF_FINAL`,
+    ``action_noise_final_std``: geometric decays over the budget; none is a default):
+
+    - TD3 on ``paper-obstacle`` (seed 0; the default's 5-seed means 0.0254, policy 0.0246): noise 0.1 -> 0.01: best
+      0.02548, already after 10 % (a warm-up path), late 0.0243, policy 0.0244; that with
+      ``actor_learning_rate=3e-5``: 0.02548, late 0.0245, policy 0.0244; noise 0.3 -> 0.01: 0.02506,
+      late 0.0238, policy 0.0237. The actor climbs the critic from the all-equal action to the nearest
+      collision-free basin (0.0243-0.0245) and stays there, below the best of its own uniform warm-up;
+      less noise late only samples that basin more finely, a faster actor finds the same one. TD3 does
+      not beat random search there (its target is not met).
+    - SAC on ``paper-free`` (CMA's median 0.02762): ``ent_coef`` 0.3 -> 0.003: 0.02729 / 0.02733, late
+      0.0266 / 0.0265, policy 0.0269 / 0.0267; 0.3 -> 1e-4 (seed 0): 0.02727, late 0.0270, policy 0.0270.
+      Its best comes in the first 10 % (0.0272-0.0273) in every run: the policy settles in a basin below
+      PPO's and CMA's (0.0276), and the entropy is not what holds it there. At 800 on
+      ``paper-obstacle`` (5 seeds) the decay to 1e-4 gives best 0.0242 (median 0.0243; the default
+      0.0201 (0.0251)), policy feasible 1/5 (0/5) with 56-100 % of its components at +-1. Not adopted.
+    - PPO on ``paper-free``: learning rate 3e-3 -> 3e-5: 0.02760 / 0.02760, late 0.02759, policy 0.02760
+      (31 % of its components at +-1): converged to the point the default reaches, 0.07 % below CMA's
+      median. The spread of a uniform action from the start (``policy_kwargs={"log_std_init": -0.55}``,
+      std 0.58): 0.02759 / 0.02761, late 0.0274 / 0.0272. Not adopted; PPO's target there is missed by
+      that margin (5 seeds of the default on b628dbc: 0.02759-0.02761 against CMA's 0.02762 in every
+      seed). On b628dbc PPO's default policy at 20,000 on ``paper-obstacle`` is collision-free in 3 of 5
+      seeds (5/5 on 924a042; best unchanged, 0.0261), 81 % of the colliding ones' components at +-1.
+    - PPO on ``paper-obstacle``, the colliding seeds 0-1 (default best 0.02607 / 0.02614): learning rate
+      3e-3 -> 3e-5: 0.02574 / 0.02609, policy feasible 0.0254 / 0.0259; 3e-3 -> 3e-4: 0.02624 / 0.02600,
+      policy feasible 0.0262 / 0.0260. Adopted: ``LEARNING_RATE_FINAL = 3e-4`` for PPO. 5 seeds at
+      20,000 (best mean (median); policy, feasible in k of 5; against the constant 3e-3 on b628dbc):
+      ``paper-free`` 0.0276 (0.0276), per seed 0.02760-0.02761; policy 0.0276, 5/5 (0.0276 (0.0276),
+      0.02759-0.02761; policy 0.0270, 5/5); ``paper-obstacle`` 0.0261 (0.0260), per seed 0.02600-0.02624;
+      policy 0.0260, 5/5 (0.0261 (0.0261), 0.02598-0.02623; policy 0.0153, 3/5). At 800: ``paper-free``
+      0.0273 (0.0273), policy 0.0269, 5/5 (0.0274 (0.0274), 0.0273, 5/5: a little worse); ``paper-obstacle``
+      0.0255 (0.0255), policy 0.0243, 5/5 (0.0255 (0.0256), 0.0195, 4/5). The rate's decay keeps the
+      policy mean inside the box (33-54 % of its components at +-1 instead of 70 %), where its
+      deterministic action is the point it sampled; CMA's paper-free median 0.02762 is still not reached.
     """
     if algorithm == "ppo":
         n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))
         rollout = n_steps * n_envs
         parts = next(k for k in (5, 4, 2, 1) if rollout % k == 0)
-        kw = {"n_steps": n_steps, "batch_size": rollout // parts, "learning_rate": 3e-3, "gamma": 0.0,
-              "policy_kwargs": {"log_std_init": -1.0}}
+        kw = {"n_steps": n_steps, "batch_size": rollout // parts, "learning_rate": 3e-3, LEARNING_RATE_FINAL: 3e-4,
+              "gamma": 0.0, "policy_kwargs": {"log_std_init": -1.0}}
     elif algorithm == "sac":
         kw = {"buffer_size": max(budget, 1), "learning_starts": min(100, budget // 2), "gamma": 0.0,
               "gradient_steps": 5, "ent_coef": 0.3, "learning_rate": 1e-3,
@@ -175,9 +220,13 @@ class SB3Optimizer:
         algorithm: ``"ppo"``, ``"sac"`` or ``"td3"``.
         n_envs: parallel environments (default ``popsize``).
         policy: SB3 policy name (default ``"MlpPolicy"``).
-        algo_kwargs: keyword arguments of the SB3 algorithm, overriding :func:`one_step_defaults`.
+        algo_kwargs: keyword arguments of the SB3 algorithm, overriding :func:`one_step_defaults`,
+            plus three of this adapter: :data:`ACTOR_LEARNING_RATE` (SAC, TD3),
+            :data:`ENT_COEF_FINAL` (SAC), :data:`LEARNING_RATE_FINAL` (every agent).
         action_noise_std: std of TD3's Gaussian action noise (default
             :data:`TD3_ACTION_NOISE_STD`); ignored by PPO and SAC.
+        action_noise_final_std: TD3's noise std at the end of the budget, reached geometrically from
+            ``action_noise_std`` (default None: constant); ignored by PPO and SAC.
         device: torch device for the agent (default ``"cpu"``).
 
     After ``run``, ``model`` is the trained SB3 model.
@@ -186,7 +235,7 @@ class SB3Optimizer:
     def __init__(self, dim: int, bounds: Any, popsize: int = 20, seed: Any = None,
                  algorithm: str = "ppo", n_envs: int | None = None, policy: str = "MlpPolicy",
                  algo_kwargs: dict | None = None, device: str = "cpu",
-                 action_noise_std: float = TD3_ACTION_NOISE_STD) -> None:
+                 action_noise_std: float = TD3_ACTION_NOISE_STD, action_noise_final_std: float | None = None) -> None:
         require("stable_baselines3", "sb3", f"the 'sb3-{algorithm}' optimiser")
         self.dim, self.lower, self.upper, self.popsize = check_problem(dim, bounds, popsize)
         if algorithm not in ALGORITHMS:
@@ -203,6 +252,9 @@ class SB3Optimizer:
                 and action_noise_std >= 0):
             raise ValueError(f"action_noise_std must be a number >= 0; got {action_noise_std!r}")
         self.action_noise_std = float(action_noise_std)
+        if action_noise_final_std is not None:
+            _positive("action_noise_final_std", action_noise_final_std)
+        self.action_noise_final_std = action_noise_final_std
         self.rng = make_rng(seed)
         self.model = None
 
@@ -222,25 +274,10 @@ class SB3Optimizer:
         return ObjectiveVecEnv(objective, self.dim, (self.lower, self.upper), self.n_envs), "objective"
 
     def _model(self, venv, budget: int):
-        import stable_baselines3 as sb3
-
-        cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[self.algorithm]
         kw = one_step_defaults(self.algorithm, self.n_envs, budget, self.algo_kwargs)
-        actor_lr = kw.pop(ACTOR_LEARNING_RATE, None)
-        if actor_lr is not None:
-            if self.algorithm == "ppo":
-                raise ValueError(f"{ACTOR_LEARNING_RATE!r} applies to 'sac' and 'td3' only; got it for 'ppo'")
-            cls = _with_actor_learning_rate(cls, actor_lr)
-        if self.algorithm == "td3" and "action_noise" not in kw:
-            from stable_baselines3.common.noise import NormalActionNoise
-
-            kw["action_noise"] = NormalActionNoise(np.zeros(self.dim), np.full(self.dim, self.action_noise_std))
-        from stable_baselines3.common.logger import Logger
-
-        seed = int(self.rng.integers(0, 2**31 - 1))
-        model = cls(self.policy, venv, seed=seed, device=self.device, verbose=0, **kw)
-        model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger makes a temp folder
-        return model
+        return build_model(self.algorithm, venv, kw, seed=int(self.rng.integers(0, 2**31 - 1)),
+                           policy=self.policy, device=self.device, action_noise_std=self.action_noise_std,
+                           action_noise_final_std=self.action_noise_final_std)
 
     def run(self, objective: Callable[[np.ndarray], Any], budget: int,
             callbacks: Sequence[Callable[[Status], Any]] = ()) -> Result:
@@ -391,19 +428,78 @@ sb3_sac = _factory("sac")
 sb3_td3 = _factory("td3")
 
 
-def _with_actor_learning_rate(cls, learning_rate: float):
-    """A subclass of the SB3 off-policy ``cls`` whose actor optimiser runs at ``learning_rate``."""
-    if isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float)) or not learning_rate > 0:
-        raise ValueError(f"{ACTOR_LEARNING_RATE} must be a number > 0; got {learning_rate!r}")
+def build_model(algorithm: str, env, kwargs: dict, *, seed: int, policy: str = "MlpPolicy", device: str = "cpu",
+                action_noise_std: float = TD3_ACTION_NOISE_STD, action_noise_final_std: float | None = None):
+    """The SB3 model of ``algorithm`` on ``env`` from ``kwargs`` (e.g. :func:`one_step_defaults`' output),
+    with this module's own keys (:data:`ACTOR_LEARNING_RATE`, :data:`ENT_COEF_FINAL`,
+    :data:`LEARNING_RATE_FINAL`; a None value means unset) turned into schedules, TD3's Gaussian action
+    noise (std ``action_noise_std``, decaying to ``action_noise_final_std``) unless ``kwargs`` has one,
+    and a logger that writes nothing."""
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.logger import Logger
 
-    class WithActorLearningRate(cls):
+    cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algorithm]
+    kw = dict(kwargs)
+    actor_lr = kw.pop(ACTOR_LEARNING_RATE, None)
+    ent_coef_final = kw.pop(ENT_COEF_FINAL, None)
+    lr_final = kw.pop(LEARNING_RATE_FINAL, None)
+    if lr_final is not None:
+        lr0 = _positive("learning_rate", kw.get("learning_rate"))
+        lr1 = _positive(LEARNING_RATE_FINAL, lr_final)
+        kw["learning_rate"] = lambda remaining: lr0 * (lr1 / lr0) ** (1.0 - remaining)
+    if actor_lr is not None and algorithm == "ppo":
+        raise ValueError(f"{ACTOR_LEARNING_RATE!r} applies to 'sac' and 'td3' only; got it for 'ppo'")
+    if ent_coef_final is not None and algorithm != "sac":
+        raise ValueError(f"{ENT_COEF_FINAL!r} applies to 'sac' only; got it for {algorithm!r}")
+    if ent_coef_final is not None and isinstance(kw.get("ent_coef"), str):
+        raise ValueError(f"{ENT_COEF_FINAL!r} needs a float 'ent_coef'; got ent_coef={kw['ent_coef']!r}")
+    noise_final = action_noise_final_std if algorithm == "td3" else None
+    if actor_lr is not None or ent_coef_final is not None or noise_final is not None:
+        cls = _scheduled(cls, actor_lr, ent_coef_final, noise_final)
+    if algorithm == "td3" and "action_noise" not in kw:
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        d = env.action_space.shape[0]
+        kw["action_noise"] = NormalActionNoise(np.zeros(d), np.full(d, action_noise_std))
+    model = cls(policy, env, seed=seed, device=device, verbose=0, **kw)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger makes a temp folder
+    return model
+
+
+def _positive(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise ValueError(f"{name} must be a number > 0; got {value!r}")
+    return float(value)
+
+
+def _scheduled(cls, actor_lr: float | None, ent_coef_final: float | None, noise_final: float | None):
+    """A subclass of the SB3 off-policy ``cls`` with, at every ``train`` call (t = the share of the
+    budget spent): the actor's optimiser at the constant ``actor_lr``; SAC's fixed entropy coefficient
+    at ``c0 * (ent_coef_final / c0) ** t``; TD3's Gaussian action noise std at
+    ``s0 * (noise_final / s0) ** t`` (c0, s0: the values the model was built with; None: unchanged)."""
+    actor_lr = None if actor_lr is None else _positive(ACTOR_LEARNING_RATE, actor_lr)
+    ent_coef_final = None if ent_coef_final is None else _positive(ENT_COEF_FINAL, ent_coef_final)
+    noise_final = None if noise_final is None else _positive("action_noise_final_std", noise_final)
+
+    class Scheduled(cls):
         def _update_learning_rate(self, optimizers) -> None:
             super()._update_learning_rate(optimizers)  # sets every optimiser to the schedule's rate
-            for group in self.actor.optimizer.param_groups:
-                group["lr"] = float(learning_rate)
+            t = 1.0 - self._current_progress_remaining
+            if actor_lr is not None:
+                for group in self.actor.optimizer.param_groups:
+                    group["lr"] = actor_lr
+            if ent_coef_final is not None:
+                c0 = float(self.ent_coef)
+                self.ent_coef_tensor.fill_(c0 * (ent_coef_final / c0) ** t)
+            if noise_final is not None and self.action_noise is not None:
+                noises = getattr(self.action_noise, "noises", [self.action_noise])
+                for noise in noises:
+                    if not hasattr(noise, "_sigma0"):
+                        noise._sigma0 = np.array(noise._sigma, dtype=np.float64)
+                    noise._sigma = noise._sigma0 * (noise_final / noise._sigma0) ** t
 
-    WithActorLearningRate.__name__ = cls.__name__
-    return WithActorLearningRate
+    Scheduled.__name__ = cls.__name__
+    return Scheduled
 
 
 @contextlib.contextmanager
