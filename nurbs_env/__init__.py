@@ -5,7 +5,7 @@ more: it imports neither torch nor the physics. :class:`PathProblem`, :class:`Pa
 :mod:`robots` and :mod:`scenarios` are loaded on first access (``nurbs_env.PathProblem`` or
 ``from nurbs_env import PathProblem``).
 
-It also sets ``OMP_WAIT_POLICY=PASSIVE`` unless the user set an OpenMP wait policy
+It also bounds OpenMP's spinning (``GOMP_SPINCOUNT``) unless the user set an OpenMP wait policy
 (:mod:`nurbs_env._openmp` says why: torch's and numba's OpenMP runtimes would spin against each other).
 """
 
@@ -14,9 +14,9 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from ._openmp import prefer_passive_wait as _prefer_passive_wait
+from ._openmp import bound_spinning as _bound_spinning
 
-_prefer_passive_wait()  # before anything imports torch
+_bound_spinning()  # before anything imports torch
 
 from .envs import register_envs as _register_envs  # noqa: E402
 

@@ -1,4 +1,4 @@
-"""nurbs_env._openmp: the passive OpenMP wait policy, read by torch's runtime when nurbs_env is imported first."""
+"""nurbs_env._openmp: the bounded OpenMP spin, read by torch's runtime when nurbs_env is imported first."""
 
 from __future__ import annotations
 
@@ -26,24 +26,28 @@ def _spin_count(stderr: str) -> int:
     return int(found[0])
 
 
-REPORT = "import os; from nurbs_env._openmp import torch_runtime_policy; print(os.environ.get('OMP_WAIT_POLICY'), '|', torch_runtime_policy())"
+REPORT = "import os; from nurbs_env._openmp import torch_runtime_policy; print(os.environ.get('OMP_WAIT_POLICY'), os.environ.get('GOMP_SPINCOUNT'), '|', torch_runtime_policy())"
 
 
-def test_nurbs_env_first_makes_torchs_runtime_passive():
+def test_nurbs_env_first_bounds_torchs_spinning():
+    from nurbs_env._openmp import SPIN_COUNT
+
     out, err = _run("import nurbs_env, torch; " + REPORT)
-    assert _spin_count(err) == 0  # passive: idle threads sleep at once
-    assert out.strip() == "PASSIVE | OMP_WAIT_POLICY=PASSIVE"
+    assert _spin_count(err) == SPIN_COUNT < 300_000  # GNU OpenMP's default
+    assert out.strip() == f"None {SPIN_COUNT} | GOMP_SPINCOUNT={SPIN_COUNT}"
 
 
 def test_torch_first_keeps_its_default_and_says_so():
     out, err = _run("import torch, nurbs_env; " + REPORT)
-    assert _spin_count(err) > 0
-    assert out.strip() == "PASSIVE | default (torch imported before nurbs_env)"  # numba's runtime still passive
+    from nurbs_env._openmp import SPIN_COUNT
+
+    assert _spin_count(err) == 300_000
+    assert out.strip() == f"None {SPIN_COUNT} | default (torch imported before nurbs_env)"  # numba's still bounded
 
 
 @pytest.mark.parametrize("name, value", [("OMP_WAIT_POLICY", "ACTIVE"), ("GOMP_SPINCOUNT", "12345")])
 def test_a_users_setting_wins(name, value):
     out, err = _run("import nurbs_env, torch; " + REPORT, **{name: value})
-    assert _spin_count(err) > 0
-    policy = value if name == "OMP_WAIT_POLICY" else "None"
-    assert out.strip() == f"{policy} | {name}={value}"
+    assert _spin_count(err) == (30_000_000_000 if name == "OMP_WAIT_POLICY" else 12345)  # ACTIVE: spin for good
+    policy, spin = (value, "None") if name == "OMP_WAIT_POLICY" else ("None", value)
+    assert out.strip() == f"{policy} {spin} | {name}={value}"
