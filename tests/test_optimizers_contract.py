@@ -220,6 +220,36 @@ def test_cma_is_quiet_and_bounded(tmp_path, monkeypatch, capsys):
         optimizers.make("cma", dim=2, bounds=(0, 1), sigma0=0.0)
 
 
+def _rastrigin(X):
+    X = np.asarray(X)
+    return 10.0 * X.shape[1] + (X**2 - 10.0 * np.cos(2 * np.pi * X)).sum(1)
+
+
+def test_cma_restarts_are_the_plain_run_until_the_first_and_find_better_basins():
+    bounds = (np.full(2, -5.12), np.full(2, 5.12))
+    restarting = optimizers.make("cma", dim=2, bounds=bounds, popsize=8, seed=3, restart_below=1e-3)
+    asked = []
+    while restarting.restarts == 0:
+        asked.append(restarting.ask())
+        restarting.tell(asked[-1], _rastrigin(asked[-1]))
+    assert restarting.es.sigma == restarting.sigma0 and restarting.info["restarts"] == 1
+    plain = optimizers.make("cma", dim=2, bounds=bounds, popsize=8, seed=3)  # (pycma seeds numpy's global generator:
+    for Y in asked:                                                          # one run at a time)
+        X = plain.ask()
+        np.testing.assert_array_equal(X, Y)  # identical asks until the first restart
+        plain.tell(X, _rastrigin(X))
+    best = {}
+    for restart_below in (None, 1e-3):
+        found = []
+        for seed in range(6):
+            opt = optimizers.make("cma", dim=2, bounds=bounds, popsize=8, seed=seed, restart_below=restart_below)
+            found.append(optimizers.minimize(_rastrigin, opt, budget=3000).f_best)
+        best[restart_below] = np.array(found)
+    assert np.all(best[1e-3] <= best[None] + 1e-12) and best[1e-3].mean() < best[None].mean()
+    with pytest.raises(ValueError, match="restart_below"):
+        optimizers.make("cma", dim=2, bounds=(0, 1), restart_below=0.5)
+
+
 @pytest.mark.parametrize("module", ["optimizers", "optimizers.base"])
 def test_docstring_examples(module):
     import doctest
