@@ -90,8 +90,8 @@ budget), so nothing restarts it. With a restart from a new uniform mean whenever
 for multimodal problems, ``cma.fmin(..., restarts=...)``), 20,000 evaluations find a collision-free
 path in 4 of 5 seeds: 0.02627, 0.02627, 0.02627, 0.0 (seed 3, 2 restarts), 0.02624 (mean 0.0210,
 median 0.02627, against 0.0105 (0.0000)). The defaults follow pycma's documentation, so they stay:
-the restart is opt-in, ``optimizers.make("cma", ..., restart_below=1e-3)``, and the CMA rows above
-are without it.
+the restart is opt-in, ``optimizers.make("cma", ..., restart_below=1e-3)`` (which gives seeds 0, 3
+and 4 a free path, 0.02626-0.02627, after one restart each), and the CMA rows above are without it.
 """
 
 from __future__ import annotations

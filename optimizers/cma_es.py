@@ -10,9 +10,9 @@ population size and a new seed from the generator, when the step size falls belo
 on ``paper-obstacle`` a run without restarts can converge onto a path with a few samples in collision (each
 costs the same flat penalty, so only time and length rank such paths) with its step size collapsed from 0.24 to
 3e-5-3e-4, and never leave it (3 of 5 seeds at 20,000 evaluations found no collision-free path). A restart
-below 1e-3 found one in 4 of 5 seeds (best mean 0.0210, median 0.02627, against 0.0105 and 0.0000;
-examples/bench_sb3.py's docstring). A run is identical to one without restarts up to its first restart, so a
-restart never lowers the best found.
+below 1e-3 (``restart_below=1e-3``) gave each of those three seeds (0, 3, 4) a collision-free path of fitness
+0.02626-0.02627 at 20,000 evaluations, after one restart each (``PathObjective("paper-obstacle")``, popsize 20).
+A run is identical to one without restarts up to its first restart, so a restart never lowers the best found.
 """
 
 from __future__ import annotations
