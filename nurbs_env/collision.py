@@ -48,6 +48,7 @@ import torch
 from torch import Tensor
 
 from . import kernels
+from .robots.analytic_ik import wrist_singular_tol
 
 __all__ = [
     "CHORD_SAFETY",
@@ -932,7 +933,7 @@ class CurveTables:
                              f"{knots.shape[0]}, {u_via.shape[0]}, {via_joints.shape} and {branch.shape[0]}")
         arm = _arm(robot)
         return cls(knots=knots, degree=int(degree), u_via=u_via, via_joints=via_joints, branch=branch,
-                   geometry=arm["geometry"], limits=arm["limits"], tol=math.sqrt(torch.finfo(torch.float64).eps))
+                   geometry=arm["geometry"], limits=arm["limits"], tol=wrist_singular_tol(torch.float64))
 
 
 def compiled_collisions(obstacles: ObstacleTables, joints: Tensor, sample_index: Tensor, *,

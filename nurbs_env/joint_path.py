@@ -52,7 +52,7 @@ from torch import Tensor
 
 from . import kernels
 from .path import WRIST, continuous_joint_path, interpolate_joints, resplit_singular_wrists, wrap_into_limits
-from .robots.analytic_ik import branch_solution, ik_candidates, mdh_geometry, nearest_solution
+from .robots.analytic_ik import branch_solution, ik_candidates, mdh_geometry, nearest_solution, wrist_singular_tol
 from .rotations import quaternion_to_matrix
 
 __all__ = [
@@ -523,7 +523,7 @@ def closed_form(mdh, joint_limits: Tensor, branch: int | None) -> Callable[[Tens
             q = closed_form_batch(np.ascontiguousarray(poses.reshape(-1, 7).numpy()),
                                   np.ascontiguousarray(q_ref.reshape(-1, 6).numpy()),
                                   _constants(mdh_geometry(mdh)), -1 if branch is None else branch,
-                                  np.ascontiguousarray(joint_limits.numpy()), math.sqrt(torch.finfo(poses.dtype).eps))
+                                  np.ascontiguousarray(joint_limits.numpy()), wrist_singular_tol(poses.dtype))
             return torch.from_numpy(q).reshape(*shape, 6)
         pose = torch.zeros(*poses.shape[:-1], 4, 4, dtype=poses.dtype, device=poses.device)
         pose[..., :3, :3] = quaternion_to_matrix(poses[..., 3:])
@@ -569,7 +569,7 @@ def refined_joint_path(
     mdh = robot_mdh(robot)
     solve_ref = closed_form(mdh, robot.joint_limits, branch)
     solve = lambda poses, u: solve_ref(poses, interpolate_joints(u, u_via, via_joints))  # noqa: E731
-    tol = math.sqrt(torch.finfo(u_via.dtype).eps)  # the closed form's singular band
+    tol = wrist_singular_tol(u_via.dtype)  # the closed form's singular band
     refined, poses = track_joint_path(solve, pose_at, grid, grid_poses, max_step=max_step, singular_tol=tol)
     solve_at = lambda rows, u: solve(pose_at(rows, u), u)  # noqa: E731
     extremes = continuous_extremes(refined, solve_at, robot.joint_limits)
@@ -711,7 +711,7 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
         u, q, x, sm, count, sample_index, within, max_jump, poses, passed, at_samples = track_paths(
             cps, ws, tables.knots, int(degree), tables.grid_u, tables.grid_side, tables.grid_sample,
             tables.grid_count, tables.u_via, tables.via_joints, arm["geometry"], tables.branch, arm["limits"],
-            math.sqrt(eps), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL, arm["rot"],
+            wrist_singular_tol(torch.float64), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL, arm["rot"],
             arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap, scenario, tasks, fbuf, ibuf, *out)
         del out
         if count.min() >= 0:
@@ -807,7 +807,7 @@ def tabled_curve_solver(robot, control_points: Tensor, weights: Tensor, degree: 
     cps = np.ascontiguousarray(control_points.detach().numpy())
     ws = np.ascontiguousarray(weights.detach().numpy())
     scenario = np.ascontiguousarray(scenario, dtype=np.int64)
-    tol = math.sqrt(float(np.finfo(np.float64).eps))
+    tol = wrist_singular_tol(torch.float64)
 
     def at(rows: Tensor, u: Tensor, near: Tensor) -> Tensor:
         kernels.match_torch_threads(rows.shape[0], min_items=256)
@@ -870,7 +870,7 @@ def via_branch(robot, via_joints: Tensor) -> int | None:
 
 def singular_via_points(via_joints: Tensor) -> Tensor:
     """(K,) bool: the wrist is singular at the via point (|sin q5| within the closed form's band)."""
-    tol = math.sqrt(torch.finfo(via_joints.dtype).eps)
+    tol = wrist_singular_tol(via_joints.dtype)
     return torch.sin(via_joints[:, WRIST[1]]).abs() <= tol
 
 

@@ -47,7 +47,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["BRANCHES", "MDHGeometry", "branch_solution", "ik_candidates", "mdh_geometry", "nearest_solution"]
+__all__ = ["BRANCHES", "MDHGeometry", "branch_solution", "ik_candidates", "mdh_geometry", "nearest_solution",
+           "wrist_singular_tol"]
 
 #: (shoulder, elbow, wrist) of candidate k = 4 * shoulder + 2 * elbow + wrist.
 BRANCHES: tuple[tuple[str, str, str], ...] = tuple(
@@ -142,8 +143,26 @@ def _wrap(x: Tensor) -> Tensor:
     return x - _TWO_PI * torch.floor((x + math.pi) * (1.0 / _TWO_PI))
 
 
-def _default_tol(dtype: torch.dtype) -> float:
-    return math.sqrt(torch.finfo(dtype).eps)
+def wrist_singular_tol(dtype: torch.dtype) -> float:
+    """The wrist singularity band of the closed form, ``|sin q5| <= eps ** (2/3)`` of ``dtype``
+    (3.7e-11 for float64, 2.4e-5 for float32).
+
+    Outside the band q4 carries a rounding error of about ``250 eps / |sin q5|`` (measured on random
+    poses), at most 1.5e-3 rad in float64 at the band's edge, far below the tracking's
+    :data:`~nurbs_env.joint_path.MAX_STEP`; so a curve that passes the pole at a distance above the band
+    is followed around it (q4 and q6 sweeping by about pi: the continuous solution), and one within
+    the band through it (the flip). The band must be narrow for that verdict to be the curve's and
+    not the threshold's: with ``sqrt(eps)`` (1.5e-8, the earlier default), paper-free curves that
+    pass the pole at 1e-9..1e-8 (a band about 1e-3 wide in the weights, 2 in 100,000 uniform draws)
+    were followed partly through and partly around it, their joint travel 25.8-36.9 rad against 31.6
+    on either side and changing with n (``tests/test_joint_path_pole.py``). Via points that are
+    singular by their joints (q5 = 0) are met by the curve to rounding (|sin q5| ~ 1e-15), well
+    inside the band.
+    """
+    return torch.finfo(dtype).eps ** (2.0 / 3.0)
+
+
+_default_tol = wrist_singular_tol
 
 
 def ik_candidates(
@@ -161,9 +180,10 @@ def ik_candidates(
             or an :class:`MDHGeometry`; structure as in the module docstring, else ``ValueError``.
         q_ref: optional (..., 6) [rad] reference joints (pose's dtype and device); only used to fix the
             free angle at singularities (q4 at the wrist one, q1 at the shoulder one). Default zeros.
-        singular_tol: threshold on ``|sin q5|`` of the wrist singularity band; default ``sqrt(eps)`` of
-            pose's dtype (1.5e-8 for float64, 3.5e-4 for float32), which also catches poses a little
-            off an exact singularity (e.g. path samples at the paper's via points, q5 = 0).
+        singular_tol: threshold on ``|sin q5|`` of the wrist singularity band; default
+            :func:`wrist_singular_tol` of pose's dtype (``eps ** (2/3)``: 3.7e-11 for float64), which
+            also catches poses a rounding error off an exact singularity (e.g. path samples at the
+            paper's via points, q5 = 0).
 
     Returns:
         q: (..., 8, 6) [rad], every angle in [-pi, pi] (q4 at a singularity: wrapped q_ref), order :data:`BRANCHES`; always finite.
