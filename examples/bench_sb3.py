@@ -23,7 +23,12 @@ PPO's. The PPO rows are those of PPO's session-5 default (its learning rate deca
 the budget, ``optimizers.sb3.one_step_defaults``), adopted because on b628dbc the constant rate's
 policy collided on paper-obstacle in 2 of 5 seeds at 20,000: constant rate on b628dbc, 800: 0.0274
 (0.0274), policy 0.0273, 5/5 | 0.0255 (0.0256), policy 0.0195, 4/5; 20,000: 0.0276 (0.0276), policy
-0.0270, 5/5 | 0.0261 (0.0261), policy 0.0153, 3/5 (924a042: policy 5/5 on paper-obstacle at both). Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
+0.0270, 5/5 | 0.0261 (0.0261), policy 0.0153, 3/5 (924a042: policy 5/5 on paper-obstacle at both).
+The paper-free rows were re-run on 2214e3c (session 6, after the wrist singular band fix, see below;
+idle machine: s/run at 20,000 random 1.8, CMA 3.3, PSO-WC 2.0, PPO 33, SAC 44, TD3 109; at 800 all under
+2 s): the rows at 800 came out the same, at 20,000 random search's and TD3's changed (TD3's previous
+row was of 924a042). The paper-obstacle rows were not re-run with the SB3 agents; random search, CMA
+and PSO-WC at 20,000 were, and came out the same. Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
 and in how many seeds it is feasible:
 
 =======  ======  ====================================  ====================================
@@ -37,43 +42,44 @@ cma         800  0.0275 (0.0275)                       0.0104 (0.0000)
 random      800  0.0270 (0.0270)                       0.0245 (0.0246)
 sb3-ppo   20000  0.0276 (0.0276); policy 0.0276, 5/5   0.0261 (0.0260); policy 0.0260, 5/5
 sb3-sac   20000  0.0273 (0.0273); policy 0.0264, 5/5   0.0257 (0.0257); policy 0.0245, 5/5
-sb3-td3   20000  0.0272 (0.0272); policy 0.0258, 5/5   0.0254 (0.0252); policy 0.0246, 5/5
+sb3-td3   20000  0.0271 (0.0272); policy 0.0263, 5/5   0.0254 (0.0252); policy 0.0246, 5/5
 pso-wc    20000  0.0275 (0.0276)                       0.0209 (0.0261)
 cma       20000  0.0276 (0.0276)                       0.0105 (0.0000)
-random    20000  0.0282 (0.0273)                       0.0254 (0.0254)
+random    20000  0.0273 (0.0273)                       0.0254 (0.0254)
 =======  ======  ====================================  ====================================
 
 On paper-obstacle the means are set by the seeds that found no collision-free path (fitness ~1e-5):
 at 800 SAC 1 of 5, PSO-WC 1, CMA 3; at 20,000 PSO-WC 1 (seed 3), CMA 3 (seeds 0, 3, 4). TD3's best
 at 800 is one of its 400 random warm-up evaluations, and SAC's policy mean at 800 stays in the
 collisions with ``ent_coef=0.3`` (it spreads the samples, which find the paths): both defaults are
-chosen for 20,000. Random search's paper-free mean at 20,000 is set by seeds 0 and 1, which drew a
-path of fitness 0.0297 / 0.0296 (joint distance 25.0 rad against 27.6 for the next best of 20,000
-draws: another joint-space solution class, 2 of the 100,000 draws); seeds 2-4 reach 0.0273, and no
-other method found that class.
+chosen for 20,000. Random search's paper-free mean at 20,000 was 0.0282 before 2214e3c: seeds 0 and
+1 drew paths of fitness 0.0297 / 0.0296 (joint distance 25.0 rad against 27.6 for the next best),
+about 2 in 100,000 uniform draws. Those were an artefact of the joint path, not a solution class: the
+curves pass the wrist pole at 1e-9..1e-8 in sin q5, inside the closed form's singular band of the
+time (sqrt(eps) = 1.5e-8), where the tracker followed them partly through the pole instead of around
+it; their joint travel was 25.8-36.9 rad and changed with n, against 31.6 on either side of the band
+(``tests/test_joint_path_pole.py``). With the band at eps^(2/3) they score 0.0245 like their
+neighbours; of 102,400 uniform draws per scenario one changed on each paper scenario. Random search's
+seeds now reach 0.02724-0.02735.
 
 The targets of issue 11 item 4 at 20,000, from this table. *Every SB3 agent beats random search*: on
 paper-obstacle PPO (0.0261) and SAC (0.0257, every seed above every random seed's 0.0252-0.0255) do;
 TD3 ties it (0.02538 against 0.02535 mean, 0.02525 against 0.02535 median: the best of its first 800
 evaluations, 0.0232-0.0255, rises to 0.0252-0.0258 in every seed, no further than 20,000 uniform
 draws go; the noise and learning-rate schedules of session 5 did not lift it, see
-``optimizers.sb3.one_step_defaults``). On paper-free none beats random search's mean (0.0282, the two
-lucky seeds, below); against its median (0.0273) PPO is above (0.0276), SAC ties (0.02734 against
-0.02730), TD3 is below (0.0272: 0.0271-0.0273 in every seed). *PPO and SAC reach CMA's median*: on
-paper-obstacle yes (CMA's median is a seed with no feasible path); on paper-free no: CMA reaches
-0.02762 in every seed, PPO 0.02760-0.02761, SAC 0.0273. *The deterministic policy after 20,000
-steps is collision-free on paper-obstacle in >= 4 of 5 seeds*: all three agents, 5 of 5 (PPO with the
-decaying rate; with the constant one 3 of 5 on b628dbc).
-
-Can an agent reach random search's rare paper-free class (fitness 0.0296-0.0297)? A uniform draw hits
-it with probability ~2e-5 (2 of 100,000), so 20,000 draws find it in a seed with probability
-1 - exp(-0.4) = 0.33 (random search: 2 of 5 seeds). An agent samples near-uniformly only in its
-warm-up (TD3's 400: 0.8 %, SAC's 100: 0.2 %) or its first rollouts (PPO, a Gaussian about the
-all-equal weights), then about its policy. No SB3 run reached it: best 0.0271-0.0276 in the 15 runs
-of the table at 20,000, 0.0273 and 0.0276 in the session-5 sweeps of SAC and PPO, and PPO started with
-the spread of a uniform action (``policy_kwargs={"log_std_init": -0.55}``, std 0.58; seeds 0-1):
-0.02759 / 0.02761, the PPO basin again. So the agents cannot be expected to beat random search's
-paper-free mean without becoming random search; against the median PPO does.
+``optimizers.sb3.one_step_defaults``). On paper-free (random search 0.02728 mean, 0.02726 median, per
+seed 0.02724-0.02735) PPO beats it (0.02760-0.02761 in every seed; one-sided Mann-Whitney p = 0.005)
+and SAC does narrowly (0.02733 mean, 0.02735 median, per seed 0.02727-0.02737; p = 0.04); TD3 does
+not (0.02714, per seed 0.02695-0.02729; p = 0.98). Session-6 screens on paper-free, 20,000, seeds
+0-1 (best per seed): SAC ``ent_coef`` 0.03: 0.02725 / 0.0273; 0.003: 0.0269 / 0.02743; 0.1 with
+``gradient_steps=10``: 0.02736 / 0.02731 (the default 0.02735 / 0.02737); TD3
+``actor_learning_rate=1e-4``: 0.0270 / 0.02706; ``action_noise_std=0.3``: 0.02715 / 0.02732, policy 0.0240 / 0.0259 (the default
+0.02721 / 0.02706). None is adopted. *PPO and SAC reach CMA's median*: on paper-obstacle yes (CMA's
+median is a seed with no feasible path; with ``restart_below=1e-3`` it would be 0.02627, above every
+agent); on paper-free no: CMA reaches 0.02762 in every seed, PPO 0.02760-0.02761 (0.04 % below),
+SAC 0.0273. *The deterministic policy after 20,000 steps is collision-free on paper-obstacle in >= 4
+of 5 seeds*: all three agents, 5 of 5 (PPO with the decaying rate; with the constant one 3 of 5 on
+b628dbc).
 
 Why CMA finds no collision-free path on paper-obstacle in 3 of 5 seeds (session 5, main at b628dbc,
 20,000 evaluations, generation by generation): its initial mean is uniform in the bounds (not the

@@ -87,7 +87,8 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       0.0287, 3/3 (free 0.0396 / 0.0313). Mini-batches: a fifth (or quarter, half) of a rollout.
       At 20,000 evaluations (2 loaded cores) PPO beats random search on ``paper-obstacle`` (5
       seeds, ``examples/bench_sb3.py``) but not on ``paper-free`` (seeds 0-1): 0.0276 against
-      0.0296. Every setting tried there (seed 0) ends in the same basin: lr 3e-4, ``n_steps=16``
+      0.0296 (random search's 0.0296 was an artefact of the wrist singular band, fixed in session 6:
+      it now reaches 0.0273, which PPO beats). Every setting tried there (seed 0) ends in the same basin: lr 3e-4, ``n_steps=16``
       with lr 1e-3, ``log_std_init=0``, and that with ``ent_coef=0.01``: 0.0275-0.0276. So these
       defaults stay.
     - SAC (seeds 0-1; superseded below): ``gradient_steps = 5`` per vector step (SB3's 1 is 1/20 of a gradient step
@@ -149,11 +150,11 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       search 0.0254 (0.0254), CMA 0.0105 (0.0000), PSO-WC 0.0209 (0.0261)): PPO 0.0261 (0.0261),
       0.0253, 5/5; SAC 0.0257 (0.0257), 0.0245, 5/5 (the SAC of the previous defaults, seed 0:
       0.0252, 494 s against 280 s); TD3 0.0254 (0.0252), 0.0246, 5/5 (previous defaults, seed 0:
-      0.0255, policy infeasible, 75 % at +-1). On ``paper-free`` (random search 0.0282 (0.0273), CMA
-      0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264, 5/5; TD3 0.0272
+      0.0255, policy infeasible, 75 % at +-1). On ``paper-free`` (random search 0.0282 (0.0273); 0.0273
+      (0.0273) since the band fix of session 6, see ``examples/bench_sb3.py``; CMA 0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264, 5/5; TD3 0.0272
       (0.0272), 0.0258, 5/5. So PPO and SAC beat random search on ``paper-obstacle`` and TD3 ties
-      it; on ``paper-free`` none beats random search's mean, which two lucky seeds set (see
-      ``examples/bench_sb3.py``), and SAC stays below CMA there; every deterministic policy after
+      it; on ``paper-free`` none beat random search's mean, which two seeds' artefact paths set (since
+      the fix PPO and SAC beat it and TD3 does not, ``examples/bench_sb3.py``), and SAC stays below CMA there; every deterministic policy after
       20,000 steps is collision-free on ``paper-obstacle``. At 800 the SAC default loses its policy
       (0/5 feasible on ``paper-obstacle``, best 0.0201 (0.0251)): its entropy keeps the mean wide.
 
