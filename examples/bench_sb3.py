@@ -27,8 +27,9 @@ policy collided on paper-obstacle in 2 of 5 seeds at 20,000: constant rate on b6
 The paper-free rows were re-run on 2214e3c (session 6, after the wrist singular band fix, see below;
 idle machine: s/run at 20,000 random 1.8, CMA 3.3, PSO-WC 2.0, PPO 33, SAC 44, TD3 109; at 800 all under
 2 s): the rows at 800 came out the same, at 20,000 random search's and TD3's changed (TD3's previous
-row was of 924a042). The paper-obstacle rows were not re-run with the SB3 agents; random search, CMA
-and PSO-WC at 20,000 were, and came out the same. Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
+row was of 924a042). The paper-obstacle rows were re-run too: the same except PPO's median at 20,000
+(per seed 0.02601-0.02623, was 0.02600-0.02624) and TD3's at 20,000 (per seed 0.02517-0.02555; its
+previous row was of 924a042). Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
 and in how many seeds it is feasible:
 
 =======  ======  ====================================  ====================================
@@ -40,9 +41,9 @@ sb3-td3     800  0.0271 (0.0271); policy 0.0260, 5/5   0.0244 (0.0244); policy 0
 pso-wc      800  0.0275 (0.0275)                       0.0208 (0.0259)
 cma         800  0.0275 (0.0275)                       0.0104 (0.0000)
 random      800  0.0270 (0.0270)                       0.0245 (0.0246)
-sb3-ppo   20000  0.0276 (0.0276); policy 0.0276, 5/5   0.0261 (0.0260); policy 0.0260, 5/5
+sb3-ppo   20000  0.0276 (0.0276); policy 0.0276, 5/5   0.0261 (0.0261); policy 0.0260, 5/5
 sb3-sac   20000  0.0273 (0.0273); policy 0.0264, 5/5   0.0257 (0.0257); policy 0.0245, 5/5
-sb3-td3   20000  0.0271 (0.0272); policy 0.0263, 5/5   0.0254 (0.0252); policy 0.0246, 5/5
+sb3-td3   20000  0.0271 (0.0272); policy 0.0263, 5/5   0.0253 (0.0253); policy 0.0244, 5/5
 pso-wc    20000  0.0275 (0.0276)                       0.0209 (0.0261)
 cma       20000  0.0276 (0.0276)                       0.0105 (0.0000)
 random    20000  0.0273 (0.0273)                       0.0254 (0.0254)
@@ -64,8 +65,8 @@ seeds now reach 0.02724-0.02735.
 
 The targets of issue 11 item 4 at 20,000, from this table. *Every SB3 agent beats random search*: on
 paper-obstacle PPO (0.0261) and SAC (0.0257, every seed above every random seed's 0.0252-0.0255) do;
-TD3 ties it (0.02538 against 0.02535 mean, 0.02525 against 0.02535 median: the best of its first 800
-evaluations, 0.0232-0.0255, rises to 0.0252-0.0258 in every seed, no further than 20,000 uniform
+TD3 does not (0.02534 against 0.02535 mean, 0.02528 against 0.02535 median: the best of its first
+800 evaluations, 0.0232-0.0255, rises to 0.0252-0.0256 in every seed, no further than 20,000 uniform
 draws go; the noise and learning-rate schedules of session 5 did not lift it, see
 ``optimizers.sb3.one_step_defaults``). On paper-free (random search 0.02728 mean, 0.02726 median, per
 seed 0.02724-0.02735) PPO beats it (0.02760-0.02761 in every seed; one-sided Mann-Whitney p = 0.005)

@@ -100,19 +100,20 @@ def test_kernels_equal_torch_beside_the_pole():
 
 #: Row 7,070 of 40,960 uniform paper-free draws (numpy seed 11): the worst of the rows whose joint travel at n = 100
 #: is off the n = 400 one (2 rows by more than 5 %, 31 by more than 1 %). Between the samples at u = 0.9192 and 0.9293
-#: the wrist axis loops around the pole (|v| ~ 3e-4..1e-3 in the q4 plane), so q4 and q6 turn by about 4 rad there;
-#: the samples' ends lie close together and the pole is farther from their chord than its length, so the pole test
-#: (``_passes_near_wrist_pole``) does not flag the segment and the chain takes the nearest equivalent: no turn.
-LOOP_ROW = [6.925819963374195, 4.0455783720197065, 6.465555544225033, 8.492614757724958, 9.317836287897803,
+#: the wrist axis comes within |v| = 3e-4 of the pole and recedes (v = sin q5 (cos q4, sin q4)), its direction swinging
+#: by about 2 rad and back: q4 goes 3.42 -> 5.47 -> 3.49 and q6 the opposite way (n = 1,600). The samples' ends differ
+#: by 0.08 rad and the pole is farther from their chord than its length, so neither the 0.2-rad step rule nor the pole
+#: test (``_passes_near_wrist_pole``) flags the segment, and the 4 rad of travel per wrist joint inside it are missed.
+SWING_ROW = [6.925819963374195, 4.0455783720197065, 6.465555544225033, 8.492614757724958, 9.317836287897803,
             4.359477855017381, 2.1040081066753884, 7.579374259415263, 9.283442234565305, 5.300559269308623,
             8.505902510204038, 8.225054453926603, 2.1185607301346416, 3.016218477519084, 1.6302369684705167,
             9.797753408647022]
 
 
-@pytest.mark.xfail(strict=True, reason="known: a loop of the wrist axis around the pole between two samples is not "
+@pytest.mark.xfail(strict=True, reason="known: a swing of the wrist axis near the pole between two samples is not "
                                        "detected (joint travel 33.07 rad at n = 100, 41.0 at n >= 200)")
-def test_loop_around_the_pole_between_samples():
-    w = torch.as_tensor([LOOP_ROW])
+def test_wrist_swing_near_the_pole_between_samples():
+    w = torch.as_tensor([SWING_ROW])
     coarse = _problem(100).evaluate(w).terms["joint_distance"]
     fine = _problem(400).evaluate(w).terms["joint_distance"]
     np.testing.assert_allclose(coarse.numpy(), fine.numpy(), rtol=5e-3)
