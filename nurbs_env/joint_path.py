@@ -56,7 +56,7 @@ from .robots.analytic_ik import branch_solution, ik_candidates, mdh_geometry, ne
 from .rotations import quaternion_to_matrix
 
 __all__ = [
-    "MAX_STEP", "SELF_MOTION_TOL", "Curves", "JointPath", "RefinedPath", "ScenarioTables", "TrackingGrid",
+    "MAX_STEP", "SELF_MOTION_TOL", "SWING_RATIO", "Curves", "JointPath", "RefinedPath", "ScenarioTables", "TrackingGrid",
     "compiled_curve_solver", "compiled_joint_path", "robot_mdh", "solve_joint_path", "tabled_curve_solver",
     "tabled_joint_path", "track_joint_path", "via_branch",
 ]
@@ -69,6 +69,9 @@ TWO_PI = 2.0 * math.pi
 MAX_STEP = 0.2
 #: Wrist change [rad] at a singular via point above which the arm stops and reorients there.
 SELF_MOTION_TOL = 1e-3
+#: A segment whose wrist axis v departs from the straight continuation of a neighbouring segment by more
+#: than this fraction of its distance to the pole is refined (:func:`_swings_near_wrist_pole`).
+SWING_RATIO = 0.5
 #: Most bisection rounds: 1/99 / 2^40 ~ 1e-14 in u, the resolution of float64 parameters.
 MAX_ROUNDS = 40
 
@@ -190,6 +193,40 @@ def _passes_near_wrist_pole(raw: Tensor, side: Tensor) -> Tensor:
     return ordinary & (t > 0) & (t < 1) & (miss_sq < length_sq)
 
 
+def _wrist_axis(raw: Tensor) -> Tensor:
+    """(..., 2) the wrist axis in the q4 plane, v = sin q5 (cos q4, sin q4), of solutions (..., dof)."""
+    a, b, _ = WRIST
+    s5 = torch.sin(raw[..., b])
+    return torch.stack([s5 * torch.cos(raw[..., a]), s5 * torch.sin(raw[..., a])], -1)
+
+
+def _swings_near_wrist_pole(u0, u1, raw0, raw1, up, rawp, un, rawn) -> Tensor:
+    """(F,) bool: the wrist axis may swing about the pole inside the segment (u0, u1).
+
+    Near the pole a wrist axis that passes by at a small distance turns its direction (q4) by up to pi
+    and back within a stretch shorter than the samples' spacing, while the ends differ little: neither
+    the step bound nor :func:`_passes_near_wrist_pole` sees it, and the travel inside is lost. Such a
+    swing bends v: the segment is refined where v at one end departs from the straight continuation of
+    the neighbouring segment on the other side (through (up, u0) forward, (u1, un) backward) by more
+    than :data:`SWING_RATIO` times the nearer end's distance to the pole. A straight approach to the
+    pole (a singular via point) does not bend v, and far from the pole the bend is small against |v|.
+    Neighbours at NaN (none) or at the same u as the end do not count.
+    """
+    v0, v1, vp, vn = _wrist_axis(raw0), _wrist_axis(raw1), _wrist_axis(rawp), _wrist_axis(rawn)  # (F, 2)
+    near = torch.minimum(torch.sqrt((v0 * v0).sum(-1)), torch.sqrt((v1 * v1).sum(-1)))  # (F,)
+    d = v1 - v0
+    chord = torch.sqrt((d * d).sum(-1))
+    lim_sq = (SWING_RATIO * near) ** 2
+    du = u1 - u0
+
+    def departs(end, start, before, h):  # |end - (start + (start - before) du / h)|^2 > lim^2, h > 0
+        e = end - (start + (start - before) * (du / h)[:, None])
+        return (h > 0) & ((e * e).sum(-1) > lim_sq)
+
+    away = near >= SWING_RATIO * chord  # else an end is at the pole: the pole test and the split rule's case
+    return away & (departs(v1, v0, vp, u0 - up) | departs(v0, v1, vn, un - u1))
+
+
 def _gather_rows(x: Tensor, index: Tensor) -> Tensor:
     """x (B, m, ...) reordered along dim 1 by index (B, m')."""
     shape = index.shape + x.shape[2:]
@@ -236,9 +273,11 @@ def track_joint_path(
     # is refined on its own: a work list of intervals (row, end points) bisected until every piece
     # passes, and the new points are sorted into the rows once at the end.
     fb, fk = _flagged(state.U, state.raw, state.side, max_step, singular_tol)  # (F,), (F,)
+    Up, rawp, Un, rawn = _neighbours(state.U, state.raw)
     work = _Interval(fb, state.U[fb, fk], state.U[fb, fk + 1], state.raw[fb, fk], state.raw[fb, fk + 1],
                      state.side[fb, fk], state.side[fb, fk + 1],
-                     ((state.raw[fb, fk + 1] - state.raw[fb, fk]).abs().amax(-1)))
+                     ((state.raw[fb, fk + 1] - state.raw[fb, fk]).abs().amax(-1)),
+                     Up[fb, fk], rawp[fb, fk], Un[fb, fk], rawn[fb, fk])
     new_rows, new_u, new_raw, new_x = [], [], [], []
     for _ in range(max_rounds):
         if work.row.numel() == 0:
@@ -269,13 +308,18 @@ def track_joint_path(
     return refined, _gather_rows(poses, _grid_sample_positions(grid).expand(B, -1))
 
 
-def _ambiguous(u0, u1, raw0, raw1, side0, side1, max_step: float, tol: float, min_du: float) -> tuple[Tensor, Tensor]:
-    """Which of F neighbour pairs need refining, and their chained step [rad]: (F,) bool, (F,)."""
+def _ambiguous(u0, u1, raw0, raw1, side0, side1, up, rawp, un, rawn, max_step: float, tol: float,
+               min_du: float) -> tuple[Tensor, Tensor]:
+    """Which of F neighbour pairs need refining, and their chained step [rad]: (F,) bool, (F,).
+    up, rawp / un, rawn: the points before u0 and after u1 (NaN: none), for :func:`_swings_near_wrist_pole`."""
     raw = torch.stack([raw0, raw1], 1)  # (F, 2, dof)
     side = torch.stack([side0, side1], 1)  # (F, 2)
     pair = resplit_singular_wrists(raw, tol, take_next=side == DEPARTURE)  # (F, 2, dof)
     step = _nearest_step(pair[:, 0], pair[:, 1])  # (F,)
-    flag = ((step > max_step) | _passes_near_wrist_pole(raw, side)[:, 0]) & (u1 - u0 > min_du)
+    ordinary = (side0 == AUTO) & (side1 == AUTO)
+    pole = _passes_near_wrist_pole(raw, side)[:, 0] | (ordinary & _swings_near_wrist_pole(u0, u1, raw0, raw1, up, rawp,
+                                                                                           un, rawn))
+    flag = ((step > max_step) | pole) & (u1 - u0 > min_du)
     return flag, step
 
 
@@ -373,9 +417,20 @@ def _flagged(U: Tensor, raw: Tensor, side: Tensor, max_step: float, tol: float) 
     m = U.shape[1]
     f = lambda x: x[:, :-1].reshape(-1, *x.shape[2:])  # noqa: E731
     g = lambda x: x[:, 1:].reshape(-1, *x.shape[2:])  # noqa: E731
-    flag, _ = _ambiguous(f(U), g(U), f(raw), g(raw), f(side), g(side), max_step, tol, 64.0 * torch.finfo(U.dtype).eps)
+    Up, rawp, Un, rawn = _neighbours(U, raw)
+    flag, _ = _ambiguous(f(U), g(U), f(raw), g(raw), f(side), g(side), Up.reshape(-1), rawp.reshape(-1, raw.shape[-1]),
+                         Un.reshape(-1), rawn.reshape(-1, raw.shape[-1]), max_step, tol,
+                         64.0 * torch.finfo(U.dtype).eps)
     index = flag.nonzero().flatten()  # (F,)
     return index // (m - 1), index % (m - 1)
+
+
+def _neighbours(U: Tensor, raw: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """The point before each segment's start and after its end, (B, m-1) and (B, m-1, dof) each (NaN: none)."""
+    nan_u = torch.full_like(U[:, :1], math.nan)
+    nan_q = torch.full_like(raw[:, :1], math.nan)
+    return (torch.cat([nan_u, U[:, :-2]], 1), torch.cat([nan_q, raw[:, :-2]], 1),
+            torch.cat([U[:, 2:], nan_u], 1), torch.cat([raw[:, 2:], nan_q], 1))
 
 
 class _Interval(NamedTuple):
@@ -389,6 +444,10 @@ class _Interval(NamedTuple):
     side0: Tensor  # (F,) int8
     side1: Tensor
     step: Tensor  # (F,) [rad] chained step between the end points
+    up: Tensor  # (F,) the point before u0 (NaN: none) and its solution (F, dof)
+    rawp: Tensor
+    un: Tensor  # (F,) the point after u1 (NaN: none) and its solution (F, dof)
+    rawn: Tensor
 
     def pieces(self, max_step: float) -> Tensor:
         """New points per interval: evenly spaced for steps of 0.6 max_step if the motion were even
@@ -418,9 +477,19 @@ class _Interval(NamedTuple):
         raw1 = pick(is_last, self.raw1[owner], raw[right_new])
         side0 = torch.where(is_first, self.side0[owner], AUTO)
         side1 = torch.where(is_last, self.side1[owner], AUTO)
-        flag, step = _ambiguous(u0, u1, raw0, raw1, side0, side1, max_step, tol, min_du)
+        # the neighbours: before u0 the interval's own neighbour, its start or the new point before; after u1
+        # the interval's own neighbour, its end or the new point after
+        second, second_last = pos == 1, pos == pieces[owner] - 1
+        before_new = (first_new[owner] + pos - 2).clamp(0, max(T - 1, 0))
+        after_new = (first_new[owner] + pos + 1).clamp(0, max(T - 1, 0))
+        up = pick(is_first, self.up[owner], pick(second, self.u0[owner], u[before_new]))
+        rawp = pick(is_first, self.rawp[owner], pick(second, self.raw0[owner], raw[before_new]))
+        un = pick(is_last, self.un[owner], pick(second_last, self.u1[owner], u[after_new]))
+        rawn = pick(is_last, self.rawn[owner], pick(second_last, self.raw1[owner], raw[after_new]))
+        flag, step = _ambiguous(u0, u1, raw0, raw1, side0, side1, up, rawp, un, rawn, max_step, tol, min_du)
         row = self.row[owner]
-        return _Interval(row[flag], u0[flag], u1[flag], raw0[flag], raw1[flag], side0[flag], side1[flag], step[flag])
+        return _Interval(row[flag], u0[flag], u1[flag], raw0[flag], raw1[flag], side0[flag], side1[flag], step[flag],
+                         up[flag], rawp[flag], un[flag], rawn[flag])
 
 
 class _Rows(NamedTuple):

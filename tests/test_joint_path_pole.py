@@ -99,21 +99,28 @@ def test_kernels_equal_torch_beside_the_pole():
 
 
 #: Row 7,070 of 40,960 uniform paper-free draws (numpy seed 11): the worst of the rows whose joint travel at n = 100
-#: is off the n = 400 one (2 rows by more than 5 %, 31 by more than 1 %). Between the samples at u = 0.9192 and 0.9293
-#: the wrist axis comes within |v| = 3e-4 of the pole and recedes (v = sin q5 (cos q4, sin q4)), its direction swinging
-#: by about 2 rad and back: q4 goes 3.42 -> 5.47 -> 3.49 and q6 the opposite way (n = 1,600). The samples' ends differ
-#: by 0.08 rad and the pole is farther from their chord than its length, so neither the 0.2-rad step rule nor the pole
-#: test (``_passes_near_wrist_pole``) flags the segment, and the 4 rad of travel per wrist joint inside it are missed.
+#: was off the n = 400 one before the swing test (2 rows by more than 5 %, 31 by more than 1 %; none by 1 % with it).
+#: Between the samples at u = 0.9192 and 0.9293 the wrist axis comes within |v| = 3e-4 of the pole and recedes
+#: (v = sin q5 (cos q4, sin q4)), its direction swinging by about 2 rad and back: q4 goes 3.42 -> 5.47 -> 3.49 and q6
+#: the opposite way (n = 1,600). The samples' ends differ by 0.08 rad and the pole is farther from their chord than
+#: its length, so neither the 0.2-rad step rule nor the pole test flags the segment; v at its end departs from the
+#: continuation of the neighbouring segment by 7x its distance to the pole, which the swing test
+#: (``joint_path._swings_near_wrist_pole``) flags. Without it: 33.07 rad at n = 100, 41.0 at n >= 200.
 SWING_ROW = [6.925819963374195, 4.0455783720197065, 6.465555544225033, 8.492614757724958, 9.317836287897803,
             4.359477855017381, 2.1040081066753884, 7.579374259415263, 9.283442234565305, 5.300559269308623,
             8.505902510204038, 8.225054453926603, 2.1185607301346416, 3.016218477519084, 1.6302369684705167,
             9.797753408647022]
 
 
-@pytest.mark.xfail(strict=True, reason="known: a swing of the wrist axis near the pole between two samples is not "
-                                       "detected (joint travel 33.07 rad at n = 100, 41.0 at n >= 200)")
-def test_wrist_swing_near_the_pole_between_samples():
+@pytest.mark.parametrize("kernels", [True, False])
+def test_wrist_swing_near_the_pole_between_samples(kernels):
     w = torch.as_tensor([SWING_ROW])
-    coarse = _problem(100).evaluate(w).terms["joint_distance"]
-    fine = _problem(400).evaluate(w).terms["joint_distance"]
-    np.testing.assert_allclose(coarse.numpy(), fine.numpy(), rtol=5e-3)
+    coarse = _problem(100, kernels=kernels).evaluate(w, details=True)
+    fine = _problem(1600, kernels=kernels).evaluate(w).terms["joint_distance"]
+    np.testing.assert_allclose(coarse.terms["joint_distance"].numpy(), fine.numpy(), rtol=5e-3)
+    assert float(coarse.terms["joint_distance"][0]) > 40.0  # the swing's 4 rad per wrist joint are counted
+    m = int(coarse.refined_count[0])
+    q4 = coarse.refined_joints[0, :m, 3].numpy()
+    u = coarse.refined_u[0, :m].numpy()
+    inside = (u > 0.9192) & (u < 0.9293)
+    assert q4[inside].max() - q4[inside].min() > 1.9  # the points inside follow q4 up to ~5.47 rad and back

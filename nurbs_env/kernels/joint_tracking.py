@@ -77,6 +77,7 @@ AUTO, ARRIVAL, DEPARTURE = 0, 1, 2  # as nurbs_env.joint_path
 A, B5, C = 3, 4, 5  # the wrist joints (0-based)
 MAX_PIECES = 16  # new points per split at most (steps of 0.6 max_step, clamped as the torch work list)
 POSE = 7  # a curve point: xyz [m] and a unit quaternion
+SWING_RATIO = 0.5  # nurbs_env.joint_path.SWING_RATIO
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
@@ -206,9 +207,38 @@ def _passes_pole(trig, i0, i1):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _ambiguous(pu, praw, pside, trig, i0, i1, max_step, tol, min_du):
+def _departs(trig, end, start, before, du, h, lim_sq):
+    """v at ``end`` departs from the straight continuation of (before, start), h apart, over du by more than
+    sqrt(lim_sq) (joint_path._swings_near_wrist_pole's ``departs``); before < 0: no neighbour."""
+    if before < 0 or not h > 0:
+        return False
+    r = du / h
+    ex = trig[end, VX] - (trig[start, VX] + (trig[start, VX] - trig[before, VX]) * r)
+    ey = trig[end, VY] - (trig[start, VY] + (trig[start, VY] - trig[before, VY]) * r)
+    return ex * ex + ey * ey > lim_sq
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _swings(pu, trig, ip, i0, i1, inx):
+    """The wrist axis may swing about the pole inside the segment (i0, i1) (joint_path._swings_near_wrist_pole);
+    ip, inx: the points before i0 and after i1 (-1: none)."""
+    v0x, v0y, v1x, v1y = trig[i0, VX], trig[i0, VY], trig[i1, VX], trig[i1, VY]
+    near = min(math.sqrt(v0x * v0x + v0y * v0y), math.sqrt(v1x * v1x + v1y * v1y))
+    dx, dy = v1x - v0x, v1y - v0y
+    if not near >= SWING_RATIO * math.sqrt(dx * dx + dy * dy):
+        return False
+    lim = SWING_RATIO * near
+    lim_sq = lim * lim
+    du = pu[i1] - pu[i0]
+    left = ip >= 0 and _departs(trig, i1, i0, ip, du, pu[i0] - pu[ip], lim_sq)
+    return left or (inx >= 0 and _departs(trig, i0, i1, inx, du, pu[inx] - pu[i1], lim_sq))
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+def _ambiguous(pu, praw, pside, trig, i0, i1, max_step, tol, min_du, ip, inx):
     """(flag, step): the segment between points i0 and i1 of a row needs refining; its chained step [rad] (the
-    step of the nearest equivalent after the singular splits; the joints in registers)."""
+    step of the nearest equivalent after the singular splits; the joints in registers). ip, inx: the points
+    before i0 and after i1 (-1: none), for the swing test (:func:`_swings`)."""
     a4, a6 = _split_singular(praw, i0, trig, praw[i1, A], tol)
     b4, b6 = _split_singular(praw, i1, trig, praw[i1, A] if pside[i1] == DEPARTURE else praw[i0, A], tol)
     cost_same = 0.0  # _nearest_equivalent, each joint's differences computed once
@@ -224,7 +254,8 @@ def _ambiguous(pu, praw, pside, trig, i0, i1, max_step, tol, min_du):
         step_same = max(step_same, abs((a + d) - a))
         step_flip = max(step_flip, abs((a + df) - a))
     step = step_flip if cost_flip < cost_same else step_same
-    pole = step <= max_step and pside[i0] == AUTO and pside[i1] == AUTO and _passes_pole(trig, i0, i1)
+    pole = step <= max_step and pside[i0] == AUTO and pside[i1] == AUTO and (
+        _passes_pole(trig, i0, i1) or _swings(pu, trig, ip, i0, i1, inx))
     return (step > max_step or pole) and (pu[i1] - pu[i0] > min_du), step
 
 
@@ -367,7 +398,7 @@ def scratch_sizes(Bn, cap, degree, max_rounds, dof, tasks, n_control):
     depth = (max_rounds + 1) * (MAX_PIECES + 1) + 1
     floats = cap * 32 + depth + 56 + 3 * (degree + 1) + 30 + 18 + 12 * (dof + 1) + 16 + 9 + 28
     floats += (n_control - degree) * (degree + 1) * (POSE + 1)
-    ints = cap * 6 + depth * 4
+    ints = cap * 6 + depth * 6
     return Bn * cap * (4 + dof) + tasks * floats, Bn * cap + tasks * ints
 
 
@@ -423,8 +454,8 @@ def _workspace(fbuf, ibuf, fat, iat, cap, degree, max_rounds, dof, n_control):
     n += cap
     order = i[n:n + cap]
     n += cap
-    st_int = i[n:n + depth * 3].reshape((depth, 3))
-    n += depth * 3
+    st_int = i[n:n + depth * 5].reshape((depth, 5))  # i0, i1, depth, the points before i0 and after i1
+    n += depth * 5
     st_flag = i[n:n + depth]
     n += depth
     side_row = i[n:n + cap]
@@ -494,15 +525,19 @@ def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, gri
     order[0] = 0
     count = 1
     for k in range(n0 - 1):
-        flag, _ = _ambiguous(pu, praw, pside, trig, k, k + 1, max_step, tol, min_du)
+        kp = k - 1 if k > 0 else -1
+        kn = k + 2 if k + 2 < n0 else -1
+        flag, _ = _ambiguous(pu, praw, pside, trig, k, k + 1, max_step, tol, min_du, kp, kn)
         step = 0.0  # a grid segment's pieces come from its unchained step (as the torch work list's)
         for j in range(6):
             step = max(step, abs(praw[k + 1, j] - praw[k, j]))
-        st_int[0, 0], st_int[0, 1], st_int[0, 2], st_step[0], st_flag[0] = k, k + 1, 0, step, flag
+        st_int[0, 0], st_int[0, 1], st_int[0, 2], st_int[0, 3], st_int[0, 4] = k, k + 1, 0, kp, kn
+        st_step[0], st_flag[0] = step, flag
         top = 1
         while top > 0:  # depth first, left to right: the right ends come out in order of u
             top -= 1
             i0, i1, depth, step, flag = st_int[top, 0], st_int[top, 1], st_int[top, 2], st_step[top], st_flag[top]
+            ip, inx = st_int[top, 3], st_int[top, 4]
             if not flag or depth >= max_rounds:
                 order[count] = i1
                 count += 1
@@ -522,8 +557,11 @@ def _track_row(cp, w, knots, sbasis, centres, gbasis, gspan, degree, grid_u, gri
             for j in range(pieces, -1, -1):  # sub-intervals, pushed last first
                 a = i0 if j == 0 else first + j - 1
                 b = i1 if j == pieces else first + j
-                f, st = _ambiguous(pu, praw, pside, trig, a, b, max_step, tol, min_du)
-                st_int[top, 0], st_int[top, 1], st_int[top, 2], st_step[top], st_flag[top] = a, b, depth + 1, st, f
+                ap = ip if j == 0 else (i0 if j == 1 else first + j - 2)  # the point before a
+                bn = inx if j == pieces else (i1 if j == pieces - 1 else first + j + 1)  # the point after b
+                f, st = _ambiguous(pu, praw, pside, trig, a, b, max_step, tol, min_du, ap, bn)
+                st_int[top, 0], st_int[top, 1], st_int[top, 2], st_int[top, 3], st_int[top, 4] = a, b, depth + 1, ap, bn
+                st_step[top], st_flag[top] = st, f
                 top += 1
     for r in range(count):
         i = order[r]
