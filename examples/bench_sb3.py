@@ -14,76 +14,79 @@ fitness of the trained policy's deterministic action, in how many seeds it is fe
         --config '{"algo_kwargs": {"ent_coef": 0.01}}'            # one sweep point
 
 Figures from this machine depend on its load only through the time column. Measured with the
-defaults of ``optimizers.sb3.one_step_defaults`` and ``--reward shaped`` (the defaults), seeds 0-4, 2
-shared cores at ``nice 19`` (loaded: s/run 0.3-1 for the black-box methods at 800, 5-19 for the SB3
-agents at 800; at 20,000 random 5-24 s, CMA 8-56, PSO-WC 2-70, PPO 62-178, SAC 166-348, TD3 160-632).
-Every row was measured on main at 924a042 (session 4) and re-run on b628dbc (session 5) except SAC
-and TD3 at 20,000 (3-10 minutes a run); every re-run row came out the same to the digits shown except
-PPO's. The PPO rows are those of PPO's session-5 default (its learning rate decays 3e-3 -> 3e-4 over
-the budget, ``optimizers.sb3.one_step_defaults``), adopted because on b628dbc the constant rate's
-policy collided on paper-obstacle in 2 of 5 seeds at 20,000: constant rate on b628dbc, 800: 0.0274
-(0.0274), policy 0.0273, 5/5 | 0.0255 (0.0256), policy 0.0195, 4/5; 20,000: 0.0276 (0.0276), policy
-0.0270, 5/5 | 0.0261 (0.0261), policy 0.0153, 3/5 (924a042: policy 5/5 on paper-obstacle at both).
-The paper-free rows were re-run on 2214e3c (session 6, after the wrist singular band fix, see below;
-idle machine: s/run at 20,000 random 1.8, CMA 3.3, PSO-WC 2.0, PPO 33, SAC 44, TD3 109; at 800 all under
-2 s): the rows at 800 came out the same, at 20,000 random search's and TD3's changed (TD3's previous
-row was of 924a042). The paper-obstacle rows were re-run too: the same except PPO's median at 20,000
-(per seed 0.02601-0.02623, was 0.02600-0.02624) and TD3's at 20,000 (per seed 0.02517-0.02555; its
-previous row was of 924a042). Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's mean
-and in how many seeds it is feasible:
+defaults of ``optimizers.sb3.one_step_defaults`` and ``--reward shaped`` (the defaults), seeds 0-4.
+Every row below is of main at 643561c (session 6, after the two joint-path fixes of that session, see
+below), on an idle machine with two runs at once (s/run at 800 under 8 s for every method; at 20,000
+random 2-3 s, CMA 3-16, PSO-WC 2-9, PPO 27-30, SAC 31-37, TD3 86). Earlier sessions' figures (loaded
+machine: PPO 62-178 s, SAC 166-348, TD3 160-632 a run at 20,000) are in ``optimizers.sb3.one_step_defaults``.
+The PPO rows are those of PPO's session-5 default (its learning rate decays 3e-3 -> 3e-4 over the
+budget), adopted because on b628dbc the constant rate's policy collided on paper-obstacle in 2 of 5
+seeds at 20,000 (constant rate on b628dbc, 800: 0.0274 (0.0274), policy 0.0273, 5/5 | 0.0255
+(0.0256), policy 0.0195, 4/5; 20,000: 0.0276 (0.0276), policy 0.0270, 5/5 | 0.0261 (0.0261), policy
+0.0153, 3/5). Best found: mean over the seeds (median); for the SB3 agents the deterministic policy's
+mean and in how many seeds it is feasible:
 
 =======  ======  ====================================  ====================================
 method   budget  paper-free                            paper-obstacle
 =======  ======  ====================================  ====================================
-sb3-ppo     800  0.0273 (0.0273); policy 0.0269, 5/5   0.0255 (0.0255); policy 0.0243, 5/5
+sb3-ppo     800  0.0272 (0.0272); policy 0.0268, 5/5   0.0255 (0.0255); policy 0.0243, 5/5
 sb3-sac     800  0.0272 (0.0272); policy 0.0262, 5/5   0.0201 (0.0251); policy 0.0000, 0/5
 sb3-td3     800  0.0271 (0.0271); policy 0.0260, 5/5   0.0244 (0.0244); policy 0.0000, 0/5
 pso-wc      800  0.0275 (0.0275)                       0.0208 (0.0259)
-cma         800  0.0275 (0.0275)                       0.0104 (0.0000)
+cma         800  0.0275 (0.0275)                       0.0206 (0.0257)
 random      800  0.0270 (0.0270)                       0.0245 (0.0246)
 sb3-ppo   20000  0.0276 (0.0276); policy 0.0276, 5/5   0.0261 (0.0261); policy 0.0260, 5/5
-sb3-sac   20000  0.0273 (0.0273); policy 0.0264, 5/5   0.0257 (0.0257); policy 0.0245, 5/5
-sb3-td3   20000  0.0271 (0.0272); policy 0.0263, 5/5   0.0253 (0.0253); policy 0.0244, 5/5
+sb3-sac   20000  0.0273 (0.0273); policy 0.0264, 5/5   0.0258 (0.0258); policy 0.0245, 5/5
+sb3-td3   20000  0.0271 (0.0271); policy 0.0259, 5/5   0.0254 (0.0253); policy 0.0240, 5/5
 pso-wc    20000  0.0275 (0.0276)                       0.0209 (0.0261)
-cma       20000  0.0276 (0.0276)                       0.0105 (0.0000)
-random    20000  0.0273 (0.0273)                       0.0254 (0.0254)
+cma       20000  0.0276 (0.0276)                       0.0210 (0.0263)
+random    20000  0.0273 (0.0273)                       0.0254 (0.0253)
 =======  ======  ====================================  ====================================
 
 On paper-obstacle the means are set by the seeds that found no collision-free path (fitness ~1e-5):
-at 800 SAC 1 of 5, PSO-WC 1, CMA 3; at 20,000 PSO-WC 1 (seed 3), CMA 3 (seeds 0, 3, 4). TD3's best
+at 800 SAC 1 of 5, PSO-WC 1, CMA 1 (seed 4); at 20,000 PSO-WC 1 (seed 3), CMA 1 (seed 4). TD3's best
 at 800 is one of its 400 random warm-up evaluations, and SAC's policy mean at 800 stays in the
 collisions with ``ent_coef=0.3`` (it spreads the samples, which find the paths): both defaults are
-chosen for 20,000. Random search's paper-free mean at 20,000 was 0.0282 before 2214e3c: seeds 0 and
-1 drew paths of fitness 0.0297 / 0.0296 (joint distance 25.0 rad against 27.6 for the next best),
-about 2 in 100,000 uniform draws. Those were an artefact of the joint path, not a solution class: the
-curves pass the wrist pole at 1e-9..1e-8 in sin q5, inside the closed form's singular band of the
-time (sqrt(eps) = 1.5e-8), where the tracker followed them partly through the pole instead of around
-it; their joint travel was 25.8-36.9 rad and changed with n, against 31.6 on either side of the band
-(``tests/test_joint_path_pole.py``). With the band at eps^(2/3) they score 0.0245 like their
-neighbours; of 102,400 uniform draws per scenario one changed on each paper scenario. Random search's
-seeds now reach 0.02724-0.02735.
+chosen for 20,000.
 
-The targets of issue 11 item 4 at 20,000, from this table. *Every SB3 agent beats random search*: on
-paper-obstacle PPO (0.0261) and SAC (0.0257, every seed above every random seed's 0.0252-0.0255) do;
-TD3 does not (0.02534 against 0.02535 mean, 0.02528 against 0.02535 median: the best of its first
-800 evaluations, 0.0232-0.0255, rises to 0.0252-0.0256 in every seed, no further than 20,000 uniform
-draws go; the noise and learning-rate schedules of session 5 did not lift it, see
-``optimizers.sb3.one_step_defaults``). On paper-free (random search 0.02728 mean, 0.02726 median, per
-seed 0.02724-0.02735) PPO beats it (0.02760-0.02761 in every seed; one-sided Mann-Whitney p = 0.005)
-and SAC does narrowly (0.02733 mean, 0.02735 median, per seed 0.02727-0.02737; p = 0.04); TD3 does
-not (0.02714, per seed 0.02695-0.02729; p = 0.98). Session-6 screens on paper-free, 20,000, seeds
-0-1 (best per seed): SAC ``ent_coef`` 0.03: 0.02725 / 0.0273; 0.003: 0.0269 / 0.02743; 0.1 with
-``gradient_steps=10``: 0.02736 / 0.02731 (the default 0.02735 / 0.02737); TD3
-``actor_learning_rate=1e-4``: 0.0270 / 0.02706; ``action_noise_std=0.3``: 0.02715 / 0.02732, policy 0.0240 / 0.0259 (the default
-0.02721 / 0.02706). None is adopted. *PPO and SAC reach CMA's median*: on paper-obstacle yes (CMA's
-median is a seed with no feasible path; with ``restart_below=1e-3`` it would be 0.02627, above every
-agent); on paper-free no: CMA reaches 0.02762 in every seed, PPO 0.02760-0.02761 (0.04 % below),
-SAC 0.0273. *The deterministic policy after 20,000 steps is collision-free on paper-obstacle in >= 4
-of 5 seeds*: all three agents, 5 of 5 (PPO with the decaying rate; with the constant one 3 of 5 on
-b628dbc).
+Two joint-path fixes of session 6 changed the objective under this table. (1) Random search's
+paper-free mean at 20,000 was 0.0282 before 2214e3c: seeds 0 and 1 drew paths of fitness 0.0297 /
+0.0296 (joint distance 25.0 rad against 27.6 for the next best), about 2 in 100,000 uniform draws.
+Those were an artefact, not a solution class: the curves pass the wrist pole at 1e-9..1e-8 in
+sin q5, inside the closed form's singular band of the time (sqrt(eps) = 1.5e-8), where the tracker
+followed them partly through the pole instead of around it; their joint travel was 25.8-36.9 rad
+and changed with n, against 31.6 on either side of the band (``tests/test_joint_path_pole.py``).
+With the band at eps^(2/3) they score 0.0245 like their neighbours (of 102,400 uniform draws per
+paper scenario one changed on each). (2) 643561c refines segments where the wrist axis swings near
+the pole between two samples (2 in 40,960 paper-free draws had lost 2-8 rad of joint travel at
+n = 100); it moves most paths' cost by a little (CMA's paper-free optimum 0.02762 -> 0.02760), and so
+every optimiser's trajectory after its first generations: CMA on paper-obstacle now finds a free path
+in 4 of 5 seeds at both budgets (before: 2 of 5), TD3's rows moved by +-0.0001.
 
-Why CMA finds no collision-free path on paper-obstacle in 3 of 5 seeds (session 5, main at b628dbc,
-20,000 evaluations, generation by generation): its initial mean is uniform in the bounds (not the
+The targets of issue 11 item 4 at 20,000, from this table (one-sided Mann-Whitney of the agent's 5
+seeds against random search's 5):
+
+- *Every SB3 agent beats random search.* Not met, for TD3. On paper-obstacle (random search per seed
+  0.02524-0.02550, mean 0.02535, median 0.02535) PPO beats it (0.02597-0.02616), SAC too
+  (0.02564-0.02594, p = 0.004); TD3 ties it (0.02515-0.02568, mean 0.02539, median 0.02529, p = 0.58:
+  the best of its first 800 evaluations, 0.0232-0.0255, rises in every seed no further than 20,000
+  uniform draws go; the noise and learning-rate schedules of session 5 did not lift it, see
+  ``optimizers.sb3.one_step_defaults``). On paper-free (random search 0.02724-0.02735, mean 0.02728,
+  median 0.02726) PPO beats it (0.027594-0.027601, p = 0.006), SAC only in the mean and median
+  (0.02726-0.02737, mean 0.02733, median 0.02733, p = 0.07), TD3 does not (0.02685-0.02728, mean
+  0.02706, p = 0.98). Session-6 screens on paper-free (2214e3c, seeds 0-1, best per seed): SAC
+  ``ent_coef`` 0.03: 0.02725 / 0.0273; 0.003: 0.0269 / 0.02743; 0.1 with ``gradient_steps=10``: 0.02736
+  / 0.02731 (the default 0.02735 / 0.02737); TD3 ``actor_learning_rate=1e-4``: 0.0270 / 0.02706;
+  ``action_noise_std=0.3``: 0.02715 / 0.02732, policy 0.0240 / 0.0259; ``--reward fitness``: 0.02722
+  / 0.02721 (the default 0.02721 / 0.02706). None is adopted.
+- *PPO and SAC reach CMA's median.* Not met. On paper-free CMA reaches 0.027603 in every seed, PPO
+  0.027594-0.027601 (0.01-0.03 % below), SAC 0.0273. On paper-obstacle CMA's median is 0.0263 (4 seeds
+  at 0.02625-0.02627), PPO's 0.0261, SAC's 0.0258.
+- *The deterministic policy after 20,000 steps is collision-free on paper-obstacle in >= 4 of 5
+  seeds.* Met: all three agents, 5 of 5.
+
+Why CMA found no collision-free path on paper-obstacle in 3 of 5 seeds (session 5, main at b628dbc,
+20,000 evaluations, generation by generation; on 643561c it is seed 4 alone, the same mechanism): its initial mean is uniform in the bounds (not the
 all-equal weights) and ``sigma0`` is a quarter of the range, as pycma's documentation recommends
 (``cma.fmin``: "sigma0 should be about 1/4th of the search domain width"); every first population
 collides (3-5 samples in collision at best), and in seeds 0, 3 and 4 the mean converges onto a
