@@ -63,6 +63,14 @@ fits the training scenarios and does not generalise at 130 of them. Paper scenar
 from the generator): paper-free 0.0270, feasible (constant weights 0.0257, the rule 0.0265);
 paper-obstacle infeasible, as are every baseline's paths there.
 
+Re-run on 643561c (session 6, after the two joint-path fixes; idle machine, the 330 scenarios
+generated afresh in 98 s on 2 processes, 125 s in all): policy 0.0262 (median 0.0363) on the 200
+held-out scenarios, better than constant weights in 164/200, p = 9.2e-17 / 4.8e-26; than the best
+constant action in 154/200 (p = 7.9e-13 / 2.8e-19); than random actions in 170/200 (p = 1.3e-19 /
+1.6e-16); not than the gradient step (59/200, p = 1); collision-free in 73/136, feasible in 63/64.
+Paper-free 0.0264 (constant 0.0257, the rule 0.0265), paper-obstacle 0.0245, feasible (every
+baseline infeasible there). The target is met as before.
+
 The same runs with other settings (held-out p on fitness / log fitness against constant weights):
 ``--prior none``: policy 0.0219, p = 8.5e-9 / 3.9e-19, collision-free in 48/136, beaten by the
 gradient step (better in 54/200), infeasible on paper-free; ``--observation scenario --prior
