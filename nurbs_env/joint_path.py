@@ -182,9 +182,7 @@ def _passes_near_wrist_pole(raw: Tensor, side: Tensor) -> Tensor:
     segment is refined until the pole is either clearly beside it or behind an end point. Segments
     touching a singular via point's entries (exactly at the pole) are handled by the split rule.
     """
-    a, b, c = WRIST
-    s5 = torch.sin(raw[..., b])  # (B, m)
-    v = torch.stack([s5 * torch.cos(raw[..., a]), s5 * torch.sin(raw[..., a])], -1)  # (B, m, 2)
+    v = _wrist_axis(raw)  # (B, m, 2)
     start, d = v[:, :-1], v[:, 1:] - v[:, :-1]  # (B, m-1, 2)
     length_sq = (d * d).sum(-1)  # (B, m-1)
     t = -(start * d).sum(-1) / length_sq.clamp_min(torch.finfo(v.dtype).tiny)  # closest point to the pole

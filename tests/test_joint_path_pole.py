@@ -44,6 +44,13 @@ def _problem(n: int, **kwargs) -> PathProblem:
     return PathProblem(scenarios.apply_overrides(scenarios.load("paper-free"), {"n_samples": n}), **kwargs)
 
 
+def test_swing_ratio_is_one_constant():
+    from nurbs_env import joint_path
+    from nurbs_env.kernels import joint_tracking
+
+    assert joint_tracking.SWING_RATIO == joint_path.SWING_RATIO
+
+
 def test_band_values():
     assert wrist_singular_tol(torch.float64) == pytest.approx(np.finfo(np.float64).eps ** (2 / 3))
     assert 1e-11 < wrist_singular_tol(torch.float64) < 1e-10
