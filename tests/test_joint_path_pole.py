@@ -131,3 +131,28 @@ def test_wrist_swing_near_the_pole_between_samples(kernels):
     u = coarse.refined_u[0, :m].numpy()
     inside = (u > 0.9192) & (u < 0.9293)
     assert q4[inside].max() - q4[inside].min() > 1.9  # the points inside follow q4 up to ~5.47 rad and back
+
+
+def _audit_example():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "convergence_audit.py"
+    spec = importlib.util.spec_from_file_location("convergence_audit_example", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_convergence_audit_example(capsys, tmp_path):
+    """The audit command: a small run passes and names its figures; the swing row, evaluated alone, is
+    converged (it was 20 % off before the swing test); a threshold below its error fails the run."""
+    audit = _audit_example()
+    assert audit.main(["--rows", "128", "--seed", "11", "--save", str(tmp_path / "worst.npy")]) == 0
+    out = capsys.readouterr().out
+    assert "IK verdict changed in" in out and "joint_distance" in out and "worst rows" in out
+    assert np.load(tmp_path / "worst.npy").shape == (5, 16)
+    assert audit.main(["--rows", "128", "--seed", "11", "--fail-above", "0"]) == 1  # every row differs a little
+    coarse = audit.evaluate(_problem(100), np.asarray([SWING_ROW]))
+    fine = audit.evaluate(_problem(400), np.asarray([SWING_ROW]))
+    np.testing.assert_allclose(coarse["joint_distance"], fine["joint_distance"], rtol=5e-3)
