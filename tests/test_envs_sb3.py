@@ -18,6 +18,7 @@ from nurbs_env.envs.objective import PathObjective  # noqa: E402
 from nurbs_env.envs.sb3_vec_env import PathSB3VecEnv, make_sb3_vec_env  # noqa: E402
 from nurbs_env import cost
 from nurbs_env.problem import PathProblem  # noqa: E402
+from example_scripts import load_example  # noqa: E402
 
 TERMS = cost.TERMS
 
@@ -109,21 +110,10 @@ def test_optimizers_sb3_baseline_uses_the_batched_vec_env():
     assert result.f_best == pytest.approx(float(objective(result.x_best[None])[0]), rel=1e-10)
 
 
-def _train_example():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "examples" / "train_sb3.py"
-    spec = importlib.util.spec_from_file_location("train_sb3_example", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_train_example_sensitivity_points_away_from_the_obstacle():
     """The example's sensitivity observation: its clearance slope, followed, raises the clearance
     (paper-obstacle, where the all-equal path collides), and its slopes are the central differences."""
-    example = _train_example()
+    example = load_example("train_sb3")
     problem = PathProblem("paper-obstacle")
     step = 0.2
     features = example.sensitivity(problem, step)
@@ -143,7 +133,7 @@ def test_train_example_wrapper_appends_the_sensitivity_and_adds_the_prior():
     ``clip(prior + action)``."""
     from nurbs_env.envs import core
 
-    example = _train_example()
+    example = load_example("train_sb3")
     problems = [PathProblem(name) for name in ("paper-free", "paper-obstacle")]
     keys = [core.observe(p).tobytes() for p in problems]
     features = [np.full(example.SENSITIVITY_SIZE, float(i), np.float32) for i in range(2)]

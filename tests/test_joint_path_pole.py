@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import torch
 
+from example_scripts import load_example
 from nurbs_env import scenarios
 from nurbs_env.problem import PathProblem
 from nurbs_env.robots.analytic_ik import ik_candidates, wrist_singular_tol
@@ -133,21 +134,10 @@ def test_wrist_swing_near_the_pole_between_samples(kernels):
     assert q4[inside].max() - q4[inside].min() > 1.9  # the points inside follow q4 up to ~5.47 rad and back
 
 
-def _audit_example():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "examples" / "convergence_audit.py"
-    spec = importlib.util.spec_from_file_location("convergence_audit_example", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_convergence_audit_example(capsys, tmp_path):
     """The audit command: a small run passes and names its figures; the swing row, evaluated alone, is
     converged (it was 20 % off before the swing test); a threshold below its error fails the run."""
-    audit = _audit_example()
+    audit = load_example("convergence_audit")
     assert audit.main(["--rows", "128", "--seed", "11", "--save", str(tmp_path / "worst.npy")]) == 0
     out = capsys.readouterr().out
     assert "IK verdict changed in" in out and "joint_distance" in out and "worst rows" in out
