@@ -64,3 +64,16 @@ def test_stage_times_of_a_native_step_change_nothing(pool, one_torch_thread):
     work = stage_split(plain, sync, actions, seed=5).splitlines()[-1]  # the collision stage's work per row
     assert work.startswith("  collisions' work per row:") and "% colliding" in work
     assert int(work.split()[4]) >= int(work.split()[8][1:])  # configurations checked >= the refined points
+
+
+def test_without_obstacles_measures_the_same_pool_with_no_collision_work(one_torch_thread):
+    out = io.StringIO()
+    rows = bench_env("nurbs_env/KR15Random-v0", (2,), min_time=0.0, sync_min_time=0.0, steps=2, pool=2,
+                     without_obstacles=True, stages=True, clock="cpu", file=out)
+    assert [r.mode for r in rows] == ["scalar", "native", "shared", "sync"]
+    text = out.getvalue()
+    assert "scenarios from a pool of 2 with their obstacles removed" in text
+    work = text.splitlines()[-1]
+    assert work.startswith("  collisions' work per row:") and "0 % of rows with obstacles, 0 % colliding" in work
+    with pytest.raises(ValueError, match="without_obstacles needs a pool"):
+        bench_env("nurbs_env/KR15Random-v0", (2,), without_obstacles=True)

@@ -17,7 +17,10 @@ actions (N, 16)) from ``reset(seed)``, whose seeding gives sub-env i the scenari
 
 ``--pool P``: every env draws its scenarios from the same ``random_pool(P)`` (P seeded random scenarios,
 generated once and cached on disk), e.g. ``nurbs-env bench env --env-id nurbs_env/KR15Random-v0 --pool 32
---sizes 256`` for issue 11's target: native >= 10x sync at N = 256.
+--sizes 256`` for issue 11's target: native >= 10x sync at N = 256. ``--without-obstacles`` (with ``--pool``): the
+same scenarios with their obstacles removed, so the collision stage does no work on either side: the ratio's
+ceiling on this machine for any collision check. Measured at 50ba1e0 on 2 cores, random_pool(32), N = 256, five
+alternating pairs of runs: 6.9-13.9x without obstacles (median 11.7x) against 3.5-5.6x with them (median 5.3x).
 
 ``--stages``: also the split of a native step by stage (:func:`stage_split`: the env's own part, then each
 stage of the batched evaluation) and the scalar path's cost per sub-env step, with the ratio's model
@@ -30,6 +33,7 @@ steps/s against the 1,500/s target (issue 15) and the native env's speed-up over
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
@@ -102,6 +106,7 @@ def bench_env(
     dtype: torch.dtype = torch.float64,
     seed: int = 0,
     pool: int | None = None,
+    without_obstacles: bool = False,
     stages: bool = False,
     clock: str = "wall",
     file: TextIO | None = None,
@@ -118,6 +123,7 @@ def bench_env(
         device, dtype: the problem's tensors.
         seed: of the actions and of the envs' resets.
         pool: draw every env's scenarios from ``random_pool(pool)`` (None: the id's own scenarios).
+        without_obstacles: remove the pool's obstacles (the same via points, tangents and settings); needs ``pool``.
         stages: also print the split of a native step by stage (:func:`stage_split`) at each N.
         clock: ``"wall"`` or ``"cpu"`` (the process's CPU time, all threads summed: with one torch thread a
             figure that other processes on the cores do not inflate; with more, it counts every thread's time).
@@ -130,6 +136,8 @@ def bench_env(
         raise ValueError(f"steps must be an int >= 1; got {steps!r}")
     if clock not in CLOCKS:
         raise ValueError(f"clock must be one of {tuple(CLOCKS)}; got {clock!r}")
+    if without_obstacles and pool is None:
+        raise ValueError("without_obstacles needs a pool (--pool P): it removes the obstacles of the pool's scenarios")
     now = CLOCKS[clock]
     out = sys.stdout if file is None else file
     robot = kr15(dtype=dtype, device=device)  # shared: the sync envs would each load it otherwise
@@ -141,6 +149,8 @@ def bench_env(
 
         # built once and shared by every env (a problem is a pure function): no env builds one inside the timing
         scenarios = random_pool(pool, robot=robot.to(device="cpu", dtype=torch.float64))
+        if without_obstacles:
+            scenarios = [dataclasses.replace(s, obstacles=np.zeros((0, 5))) for s in scenarios]
         kwargs["scenario"] = [PathProblem(s, robot=robot, dtype=dtype, device=device) for s in scenarios]
     rng = np.random.default_rng(seed)
     rows: list[BenchRow] = []
@@ -181,6 +191,7 @@ def bench_env(
 
     sync_rate = {r.num_envs: r.steps_per_second for r in rows if r.mode == "sync"}
     source = f", scenarios from a pool of {pool}" if pool is not None else ""
+    source += " with their obstacles removed" if without_obstacles else ""
     print(f"env steps/s on {env_id}{source} ({dtype}, {device}, torch threads {torch.get_num_threads()}, {clock} "
           "clock); "
           f"target: scalar >= {SCALAR_TARGET:.0f}/s", file=out)
@@ -282,6 +293,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     parser.add_argument("--pool", type=int, default=None,
                         help="every env draws from random_pool(POOL), P seeded random scenarios cached on disk")
+    parser.add_argument("--without-obstacles", action="store_true",
+                        help="with --pool: the pool's scenarios without their obstacles (the ratio's ceiling for any "
+                             "collision check)")
     parser.add_argument("--steps", type=int, default=4,
                         help="the steps every vector env runs from one reset (the same scenarios and actions)")
     parser.add_argument("--clock", choices=tuple(CLOCKS), default="wall",
@@ -292,7 +306,10 @@ def add_arguments(parser) -> None:
 
 
 def _target(args, n: int) -> float | None:
-    """The speed-up targets: 20x at N = 1,024 (issue 15); 10x at N = 256 on random scenarios (issue 11)."""
+    """The speed-up targets: 20x at N = 1,024 (issue 15); 10x at N = 256 on random scenarios (issue 11). None
+    without obstacles (a diagnostic, not the targets' work)."""
+    if args.without_obstacles:
+        return None
     if n == 1024:
         return 20.0
     if n == 256 and args.env_id.endswith("Random-v0"):
@@ -304,14 +321,15 @@ def run(args) -> list[Headline]:
     """``nurbs-env bench env``: :func:`bench_env` with the parsed options; the headline ratios."""
     rows = bench_env(
         args.env_id, tuple(args.sizes), min_time=args.min_time, sync_min_time=args.sync_min_time,
-        steps=args.steps, device=args.device, dtype=getattr(torch, args.dtype), pool=args.pool, stages=args.stages,
-        clock=args.clock,
+        steps=args.steps, device=args.device, dtype=getattr(torch, args.dtype), pool=args.pool,
+        without_obstacles=args.without_obstacles, stages=args.stages, clock=args.clock,
     )
     sync = {r.num_envs: r.steps_per_second for r in rows if r.mode == "sync"}
     scalar = [headline("env", f"scalar env steps/s ({args.env_id.split('/')[-1]})", r.steps_per_second, "1/s",
                        at_least=SCALAR_TARGET)
               for r in rows if r.mode == "scalar"]
-    return scalar + [headline("env", f"native vector env N={r.num_envs} / SyncVectorEnv",
+    removed = " (obstacles removed)" if args.without_obstacles else ""
+    return scalar + [headline("env", f"native vector env N={r.num_envs} / SyncVectorEnv{removed}",
                               r.steps_per_second / sync[r.num_envs], "x", at_least=_target(args, r.num_envs))
                      for r in rows if r.mode == "native" and r.num_envs in sync]
 
