@@ -131,11 +131,11 @@ def run_one(method: str, scenario: str, budget: int, seed: int, config: dict, re
     row = {"best": 1.0 / (1.0 + result.f_best), "seconds": time.perf_counter() - start}
     if method.startswith("sb3-"):
         from nurbs_env.envs import core
+        from nurbs_env.envs.spaces import action_to_weights
 
         obs = core.observe(objective.problem)
         action, _ = opt.model.predict(obs, deterministic=True)
-        lower, upper = objective.bounds
-        weights = lower + (np.clip(action, -1, 1) + 1.0) / 2.0 * (upper - lower)
+        weights = action_to_weights(action, "normalized", *objective.bounds)[0]  # the env's own map
         evaluated = objective.problem.evaluate(weights)
         feasible = int(evaluated.collisions[0]) == 0 and bool(evaluated.ik_converged[0])
         row.update(policy=float(evaluated.fitness[0]), collision_free=feasible,

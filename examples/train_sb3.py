@@ -302,8 +302,11 @@ def make_model(algo: str, env, seed: int):
 
 
 def to_weights(problem, actions: np.ndarray) -> np.ndarray:
+    """Weights (..., D) of actions (..., D) in [-1, 1] by the envs' own map (clipped into the box)."""
+    from nurbs_env.envs.spaces import action_to_weights
+
     lower, upper = (np.asarray(b, dtype=np.float64) for b in problem.bounds)
-    return lower + (np.clip(actions, -1, 1) + 1.0) / 2.0 * (upper - lower)
+    return action_to_weights(actions, "normalized", lower, upper)[0]
 
 
 def best_constant(problems, candidates: np.ndarray) -> np.ndarray:
