@@ -83,9 +83,9 @@ seeds against random search's 5):
   0.027594-0.027601 (0.01-0.03 % below), SAC 0.0273. On paper-obstacle CMA's median is 0.0263 (4 seeds
   at 0.02625-0.02627), PPO's 0.0261, SAC's 0.0258. PPO's best paths there lie on the ridge that leads to
   CMA's (session 7, seed 0 of each): along the straight line in log-weight space from CMA's optimum
-  (0.02625) to PPO's best (0.02615), 1.7 apart, the fitness falls monotonically by 0.4 %, so PPO's
-  diagonal Gaussian stops on a slope its sampled gradient does not resolve, where CMA's adapted
-  covariance climbs it.
+  (0.02625) to PPO's best (0.02615), 1.7 apart, the fitness falls steadily to 0.02613 by the middle and
+  stays within 0.02613-0.02615 from there to PPO's point: PPO stops on a plateau beside a slope of
+  0.5 % that its sampled gradient does not resolve, which CMA's adapted covariance climbs.
 - *The deterministic policy after 20,000 steps is collision-free on paper-obstacle in >= 4 of 5
   seeds.* Met: all three agents, 5 of 5.
 
