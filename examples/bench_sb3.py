@@ -7,7 +7,9 @@ of ``optimizers.sb3.one_step_defaults`` were chosen for; the best fitness is the
 the reward). Prints, per method, scenario and
 budget, the best fitness found (mean and median over the seeds), and for the SB3 agents the
 fitness of the trained policy's deterministic action, in how many seeds it is feasible
-(collision-free with the IK converged) and the share of its action components at +-1.
+(collision-free with the IK converged) and the share of its action components at +-1. Then, per
+budget, scenario and SB3 agent, issue 11's item-4 targets (:func:`target_lines`): beats random search
+(one-sided Mann-Whitney, p < 0.05), reaches CMA's median, policy collision-free on paper-obstacle in 4 of 5.
 
     python examples/bench_sb3.py                                  # 5 seeds, budgets 800 and 20000
     python examples/bench_sb3.py --budgets 800 --seeds 2 --methods sb3-sac \\
@@ -147,6 +149,41 @@ def run_one(method: str, scenario: str, budget: int, seed: int, config: dict, re
     return row
 
 
+def target_lines(results: dict, alpha: float = 0.05) -> list[str]:
+    """Issue 11's targets for the SB3 agents, from ``results[(budget, scenario, method)]`` (the runs' rows).
+
+    Per budget, scenario and SB3 agent: the one-sided Mann-Whitney p of its best values against random
+    search's (it beats random search when p < ``alpha``), its median best against CMA's (it reaches CMA's
+    median when it is at least as high, 6 digits printed), and on ``paper-obstacle`` the seeds whose
+    deterministic policy is collision-free (the target: 4 of 5, i.e. at least 80 %). A comparison whose other
+    method was not run is left out.
+    """
+    from scipy.stats import mannwhitneyu
+
+    lines = []
+    for (budget, scenario, method), rows in results.items():
+        if not method.startswith("sb3-"):
+            continue
+        best = np.array([r["best"] for r in rows])
+        parts = []
+        random_rows = results.get((budget, scenario, "random"))
+        if random_rows:
+            other = np.array([r["best"] for r in random_rows])
+            p = float(mannwhitneyu(best, other, alternative="greater").pvalue)
+            parts.append(f"beats random search: {'yes' if p < alpha else 'NO'} (p = {p:.3g})")
+        cma_rows = results.get((budget, scenario, "cma"))
+        if cma_rows:
+            ours, theirs = float(np.median(best)), float(np.median([r["best"] for r in cma_rows]))
+            parts.append(f"reaches CMA's median: {'yes' if ours >= theirs else 'NO'} ({ours:.6f} against "
+                         f"{theirs:.6f}, {100 * (ours / theirs - 1):+.3f} %)")
+        if scenario == "paper-obstacle":
+            ok = sum(r["collision_free"] for r in rows)
+            parts.append(f"policy collision-free: {'yes' if ok >= 0.8 * len(rows) else 'NO'} ({ok}/{len(rows)})")
+        if parts:
+            lines.append(f"{method:<9}{scenario:<16}{budget:>7}  " + "; ".join(parts))
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
@@ -163,10 +200,11 @@ def main() -> None:
 
     print(f"{'method':<9}{'scenario':<16}{'budget':>7}{'best mean':>11}{'best med':>10}"
           f"{'policy mean':>13}{'policy med':>12}{'policy ok':>10}{'saturated':>10}{'s/run':>8}")
+    results: dict[tuple[int, str, str], list[dict]] = {}
     for budget in args.budgets:
         for scenario in args.scenarios:
             for method in args.methods:
-                rows = []
+                rows = results[(budget, scenario, method)] = []
                 for seed in range(args.first_seed, args.first_seed + args.seeds):
                     rows.append(run_one(method, scenario, budget, seed, args.config, args.reward))
                     if args.progress:
@@ -183,6 +221,10 @@ def main() -> None:
                     line += f"{'':>13}{'':>12}{'':>10}{'':>10}"
                 seconds = np.mean([r["seconds"] for r in rows])
                 print(line + f"{seconds:>8.1f}", flush=True)
+    lines = target_lines(results)
+    if lines:
+        print("\nissue 11's targets (one-sided Mann-Whitney against random search, p < 0.05; medians of the best):")
+        print("\n".join(lines))
 
 
 if __name__ == "__main__":

@@ -150,3 +150,20 @@ def test_train_example_wrapper_appends_the_sensitivity_and_adds_the_prior():
         np.testing.assert_allclose(info["weights"], expected, rtol=1e-12)
         assert info["terminal_observation"].shape == (122 + example.SENSITIVITY_SIZE,)
     env.close()
+
+
+def test_bench_example_states_the_item_4_targets_from_the_runs():
+    example = load_example("bench_sb3")
+    rows = lambda values, free=True: [{"best": v, "collision_free": free} for v in values]  # noqa: E731
+    results = {
+        (20000, "paper-obstacle", "sb3-ppo"): rows([0.30, 0.31, 0.32, 0.33, 0.34]),
+        (20000, "paper-obstacle", "sb3-td3"): rows([0.10, 0.12, 0.20, 0.21, 0.22], free=False),
+        (20000, "paper-obstacle", "random"): rows([0.10, 0.11, 0.12, 0.13, 0.14]),
+        (20000, "paper-obstacle", "cma"): rows([0.00, 0.32, 0.32, 0.32, 0.33]),
+        (20000, "paper-free", "sb3-sac"): rows([0.5] * 5),
+    }
+    ppo, td3 = example.target_lines(results)  # paper-free's SAC has neither random search nor CMA to compare with
+    assert "beats random search: yes (p = 0.00397)" in ppo and "reaches CMA's median: yes (0.320000 against 0.320000" in ppo
+    assert "policy collision-free: yes (5/5)" in ppo
+    assert "beats random search: NO" in td3 and "reaches CMA's median: NO (0.200000" in td3
+    assert "policy collision-free: NO (0/5)" in td3
