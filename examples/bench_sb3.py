@@ -66,7 +66,8 @@ every optimiser's trajectory after its first generations: CMA on paper-obstacle 
 in 4 of 5 seeds at both budgets (before: 2 of 5), TD3's rows moved by +-0.0001.
 
 The targets of issue 11 item 4 at 20,000, from this table (one-sided Mann-Whitney of the agent's 5
-seeds against random search's 5):
+seeds against random search's 5, scipy's exact test, as the script's own verdict lines print it; session 7
+re-ran the whole command on 81246f3 and got every seed's figure above again, to the digits printed):
 
 - *Every SB3 agent beats random search.* Not met, for TD3. On paper-obstacle (random search per seed
   0.02524-0.02550, mean 0.02535, median 0.02535) PPO beats it (0.02597-0.02616), SAC too
@@ -74,8 +75,9 @@ seeds against random search's 5):
   the best of its first 800 evaluations, 0.0232-0.0255, rises in every seed no further than 20,000
   uniform draws go; the noise and learning-rate schedules of session 5 did not lift it, see
   ``optimizers.sb3.one_step_defaults``). On paper-free (random search 0.02724-0.02735, mean 0.02728,
-  median 0.02726) PPO beats it (0.027594-0.027601, p = 0.006), SAC only in the mean and median
-  (0.02726-0.02737, mean 0.02733, median 0.02733, p = 0.07), TD3 does not (0.02685-0.02728, mean
+  median 0.02726) PPO beats it (0.027594-0.027601, p = 0.004), SAC narrowly
+  (0.02726-0.02737, mean 0.02733, median 0.02733, p = 0.048; session 6 quoted 0.07, the normal
+  approximation's), TD3 does not (0.02685-0.02728, mean
   0.02706, p = 0.98). Session-6 screens on paper-free (2214e3c, seeds 0-1, best per seed): SAC
   ``ent_coef`` 0.03: 0.02725 / 0.0273; 0.003: 0.0269 / 0.02743; 0.1 with ``gradient_steps=10``: 0.02736
   / 0.02731 (the default 0.02735 / 0.02737); TD3 ``actor_learning_rate=1e-4``: 0.0270 / 0.02706;

@@ -154,7 +154,7 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       (0.0273) since the band fix of session 6, see ``examples/bench_sb3.py``; CMA 0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264, 5/5; TD3 0.0272
       (0.0272), 0.0258, 5/5. So PPO and SAC beat random search on ``paper-obstacle`` and TD3 ties
       it; on ``paper-free`` none beat random search's mean, which two seeds' artefact paths set (since
-      session 6's fixes PPO beats it, SAC in the mean and median only (p = 0.07) and TD3 does not,
+      session 6's fixes PPO beats it, SAC narrowly (exact Mann-Whitney p = 0.048) and TD3 does not,
       ``examples/bench_sb3.py``), and SAC stays below CMA there; every deterministic policy after
       20,000 steps is collision-free on ``paper-obstacle``. At 800 the SAC default loses its policy
       (0/5 feasible on ``paper-obstacle``, best 0.0201 (0.0251)): its entropy keeps the mean wide.
