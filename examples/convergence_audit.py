@@ -4,8 +4,11 @@ Travel time, joint travel and Cartesian length are integrals over the refined jo
 depend on the number of samples n (the obstacle penalty does by definition: k of n samples). This evaluates
 ``--rows`` uniform weight vectors at n and at ``--factor`` x n and prints, per term, the median, 99.9 %
 quantile and largest relative difference over the rows feasible at both, how many rows differ by more than
-1 % and 5 %, how many change their IK or collision verdict, and the worst rows (their weights go to
-``--save`` as a .npy for a closer look). Exits non-zero when a row differs by more than ``--fail-above``.
+1 % and 5 %, how many change their IK or collision verdict, with obstacles the clearance's differences [mm]
+and how many exceed both sides' stated accuracy (``2 max(tolerance, relative_tolerance |depth|)``,
+:meth:`nurbs_env.collision.ArmObstacleModel.accuracy`), and the worst rows (their weights go to
+``--save`` as a .npy for a closer look). Exits non-zero when a row differs by more than ``--fail-above`` or a
+clearance by more than that accuracy.
 
     python examples/convergence_audit.py                                  # paper-free, 40,960 rows, seed 11
     python examples/convergence_audit.py --scenario paper-obstacle --rows 4096
@@ -13,6 +16,10 @@ quantile and largest relative difference over the rows feasible at both, how man
 On 643561c (session 6): paper-free, 40,960 rows, seed 11: no row off by 1 % (largest 0.97 % travel time,
 0.88 % joint travel), no verdict changed. Before the wrist swing test (2214e3c) 31 rows were off by more than
 1 % and 2 by more than 5 % (up to 19 %); before the singular band fix the best random draws were artefacts.
+Session 7 (81246f3, 4,096 rows, seed 3): paper-obstacle, 2,294 rows IK-feasible at both: no term off by 1 %,
+no verdict changed, clearance within 1.0 mm (median 0.07 mm), none beyond the stated accuracy; three random
+scenarios with obstacles of ``random_pool(32)`` (random-0, -1, -4, written with ``scenarios.to_toml``):
+the same, clearance within 0.32 mm.
 """
 
 from __future__ import annotations
@@ -27,14 +34,15 @@ TERMS = ("time", "joint_distance", "cartesian_distance")
 
 
 def evaluate(problem, weights: np.ndarray, chunk: int = 4096) -> dict[str, np.ndarray]:
-    """The converged terms, IK verdict and collision verdict of ``weights`` (N, 16), chunk by chunk."""
-    parts: dict[str, list] = {k: [] for k in (*TERMS, "ik_failed", "collides")}
+    """The converged terms, IK verdict, collision verdict and clearance [m] of ``weights`` (N, 16), chunk by chunk."""
+    parts: dict[str, list] = {k: [] for k in (*TERMS, "ik_failed", "collides", "clearance")}
     for start in range(0, len(weights), chunk):
         r = problem.evaluate(torch.as_tensor(weights[start:start + chunk]))
         for k in TERMS:
             parts[k].append(r.terms[k].numpy())
         parts["ik_failed"].append(r.terms["singularity"].numpy() > 0)
         parts["collides"].append(r.collisions.numpy() > 0)
+        parts["clearance"].append(r.clearance.numpy())
     return {k: np.concatenate(v) for k, v in parts.items()}
 
 
@@ -73,6 +81,15 @@ def main(argv: list[str] | None = None) -> int:
         worst_all = max(worst_all, float(rel.max()))
         print(f"  {k:<20} median {np.median(rel):.2e}  99.9 % {np.quantile(rel, 0.999):.2e}  max {rel.max():.2e}  "
               f"> 1 %: {int((rel > 0.01).sum())}  > 5 %: {int((rel > 0.05).sum())}")
+    beyond = 0
+    clear = feasible & np.isfinite(coarse["clearance"]) & np.isfinite(fine["clearance"])  # rows with obstacles
+    if clear.any():
+        diff = np.abs(coarse["clearance"] - fine["clearance"])[clear]  # [m]
+        # each side is within ArmObstacleModel.accuracy of the true minimum
+        bound = 2 * coarse_problem.collision_model.accuracy(torch.as_tensor(fine["clearance"][clear])).numpy()
+        beyond = int((diff > bound).sum())
+        print(f"  {'clearance [mm]':<20} median {1e3 * np.median(diff):.2e}  99.9 % {1e3 * np.quantile(diff, 0.999):.2e}  "
+              f"max {1e3 * diff.max():.2e}  beyond both sides' accuracy: {beyond} of {diff.size}")
     rel_jd = np.where(feasible, np.abs(coarse["joint_distance"] - fine["joint_distance"]) / fine["joint_distance"], 0.0)
     worst = np.argsort(-rel_jd)[:5]
     print("  worst rows (joint travel, n / finer):",
@@ -81,6 +98,9 @@ def main(argv: list[str] | None = None) -> int:
         np.save(args.save, weights[worst])
     if worst_all > args.fail_above:
         print(f"a row differs by {worst_all:.1%}, above --fail-above {args.fail_above:.1%}", file=sys.stderr)
+        return 1
+    if beyond:
+        print(f"{beyond} rows' clearance differs by more than both sides' stated accuracy", file=sys.stderr)
         return 1
     return 0
 

@@ -146,3 +146,7 @@ def test_convergence_audit_example(capsys, tmp_path):
     coarse = audit.evaluate(_problem(100), np.asarray([SWING_ROW]))
     fine = audit.evaluate(_problem(400), np.asarray([SWING_ROW]))
     np.testing.assert_allclose(coarse["joint_distance"], fine["joint_distance"], rtol=5e-3)
+    assert "clearance" not in out  # paper-free: no obstacles, nothing to compare
+    assert audit.main(["--scenario", "paper-obstacle", "--rows", "64", "--seed", "3"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.strip().startswith("clearance [mm]"))
+    assert line.endswith(f"beyond both sides' accuracy: 0 of {line.split()[-1]}") and int(line.split()[-1]) > 0
