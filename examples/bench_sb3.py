@@ -67,7 +67,10 @@ in 4 of 5 seeds at both budgets (before: 2 of 5), TD3's rows moved by +-0.0001.
 
 The targets of issue 11 item 4 at 20,000, from this table (one-sided Mann-Whitney of the agent's 5
 seeds against random search's 5, scipy's exact test, as the script's own verdict lines print it; session 7
-re-ran the whole command on 81246f3 and got every seed's figure above again, to the digits printed):
+re-ran the whole command on 81246f3 and got every seed's figure above again, to the digits printed). The
+SB3 agents' figures depend on torch's thread count (the networks' float reductions run in another order,
+and the runs diverge from there): ``--threads 1``, the default, gives these; with 2 threads PPO's
+paper-free bests are 0.027594-0.027601 instead of 0.027583-0.027602, seed by seed a different run:
 
 - *Every SB3 agent beats random search.* Not met, for TD3. On paper-obstacle (random search per seed
   0.02524-0.02550, mean 0.02535, median 0.02535) PPO beats it (0.02597-0.02616), SAC too
@@ -75,7 +78,7 @@ re-ran the whole command on 81246f3 and got every seed's figure above again, to 
   the best of its first 800 evaluations, 0.0232-0.0255, rises in every seed no further than 20,000
   uniform draws go; the noise and learning-rate schedules of session 5 did not lift it, see
   ``optimizers.sb3.one_step_defaults``). On paper-free (random search 0.02724-0.02735, mean 0.02728,
-  median 0.02726) PPO beats it (0.027594-0.027601, p = 0.004), SAC narrowly
+  median 0.02726) PPO beats it (0.027583-0.027602, p = 0.004), SAC narrowly
   (0.02726-0.02737, mean 0.02733, median 0.02733, p = 0.048; session 6 quoted 0.07, the normal
   approximation's), TD3 does not (0.02685-0.02728, mean
   0.02706, p = 0.98). Session-6 screens on paper-free (2214e3c, seeds 0-1, best per seed): SAC
@@ -84,7 +87,7 @@ re-ran the whole command on 81246f3 and got every seed's figure above again, to 
   ``action_noise_std=0.3``: 0.02715 / 0.02732, policy 0.0240 / 0.0259; ``--reward fitness``: 0.02722
   / 0.02721 (the default 0.02721 / 0.02706). None is adopted.
 - *PPO and SAC reach CMA's median.* Not met. On paper-free CMA reaches 0.027603 in every seed, PPO
-  0.027594-0.027601 (0.01-0.03 % below), SAC 0.0273. On paper-obstacle CMA's median is 0.0263 (4 seeds
+  0.027583-0.027602 (median 0.027599, 0.015 % below), SAC 0.0273. On paper-obstacle CMA's median is 0.0263 (4 seeds
   at 0.02625-0.02627), PPO's 0.0261, SAC's 0.0258. PPO's best paths there lie on the ridge that leads to
   CMA's (session 7, seed 0 of each): along the straight line in log-weight space from CMA's optimum
   (0.02625) to PPO's best (0.02615), 1.7 apart, the fitness falls steadily to 0.02613 by the middle and
@@ -211,7 +214,7 @@ def main() -> None:
                     rows.append(run_one(method, scenario, budget, seed, args.config, args.reward))
                     if args.progress:
                         print(f"  {method} {scenario} {budget} seed {seed}: "
-                              + ", ".join(f"{k} {v:.4g}" for k, v in rows[-1].items()), file=sys.stderr, flush=True)
+                              + ", ".join(f"{k} {v:.6g}" for k, v in rows[-1].items()), file=sys.stderr, flush=True)
                 best = np.array([r["best"] for r in rows])
                 line = f"{method:<9}{scenario:<16}{budget:>7}{best.mean():>11.4f}{np.median(best):>10.4f}"
                 if "policy" in rows[0]:

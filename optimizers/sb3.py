@@ -197,12 +197,14 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       policy mean inside the box (33-54 % of its components at +-1 instead of 70 %), where its
       deterministic action is the point it sampled; CMA's paper-free median 0.02762 is still not reached.
 
-    Session 7 (main at c50a175, 20,000 evaluations, best per seed; none adopted):
+    Session 7 (main at c50a175, 20,000 evaluations, best per seed; none adopted; torch threads: 2 for PPO and
+    the warm start, 1 for SAC and TD3 with the geometric map, as ``examples/bench_sb3.py`` runs them, whose
+    figures depend on the thread count):
 
     - A geometric action map ``w = lower (upper / lower) ** ((a + 1) / 2)`` (the cost depends only on the
       weights' ratios, ``tests/test_problem.py``, so it turns that invariance into a translation along
       (1, ..., 1)). PPO, 5 seeds: ``paper-free`` 0.027580-0.027614 (median 0.027591; seeds 0-1 above CMA's
-      0.027603, the others below; the affine map's 0.027594-0.027601), policy 5/5; ``paper-obstacle``
+      0.027603, the others below; the affine map's 0.027594-0.027601 on 2 threads), policy 5/5; ``paper-obstacle``
       0.02599-0.02620 (median 0.02616; affine 0.02597-0.02616), policy 5/5. SAC and TD3, seeds 0-1:
       paper-free 0.02728 / 0.02731 and 0.02732 / 0.02722, paper-obstacle 0.0256 / 0.0258 and 0.02507 /
       0.02548: as with the affine map.
@@ -211,6 +213,10 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       0.02741 (its policy drifts off that point: 0.0267 / 0.0254), paper-obstacle 0.02563 / 0.02464; SAC
       paper-free 0.02734 / 0.02737, paper-obstacle 0.02571 / 0.02567. The critic's local slope at the
       best point is not accurate enough to climb from it.
+    - PPO on ``paper-free``, 5 seeds, 2 torch threads (the default there: 0.027594-0.027601, median 0.027598;
+      CMA's 0.027603):
+      ``learning_rate_final=3e-5``: 0.027577-0.027597 (median 0.027589); ``n_epochs=20``: 0.027584-0.027602
+      (0.027596, 2x the time); ``log_std_init=-1.5``: 0.027586-0.027602 (0.027594).
     """
     if algorithm == "ppo":
         n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))
