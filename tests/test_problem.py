@@ -134,6 +134,24 @@ def test_batch_equals_per_item_loop_and_is_deterministic(obstacle):
         assert torch.allclose(one.clearance, batch.clearance[i : i + 1], atol=1e-7)
 
 
+def test_evaluation_does_not_depend_on_the_thread_count(obstacle):
+    """A seed fixes a study's results on any machine: the evaluation is the same to the bit on 1 and 2
+    threads (the kernels work row by row; SB3's networks are another matter, see examples/bench_sb3.py)."""
+    w = _random_weights(512, seed=12)
+    threads = torch.get_num_threads()
+    try:
+        results = []
+        for t in (1, 2):
+            torch.set_num_threads(t)
+            results.append(obstacle.evaluate(w))
+    finally:
+        torch.set_num_threads(threads)
+    one, two = results
+    for key in ("cost", "fitness", "clearance", "collisions", "ik_converged"):
+        assert torch.equal(getattr(one, key), getattr(two, key)), key
+    assert bool((one.collisions > 0).any()) and bool((one.collisions == 0).any())  # both kinds of rows
+
+
 def test_no_nan_over_many_random_weights_and_corners(obstacle, obstacle_sweep):
     _, r = obstacle_sweep
     for name, value in [("cost", r.cost), ("fitness", r.fitness), *r.terms.items()]:
