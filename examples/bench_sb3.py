@@ -68,9 +68,10 @@ in 4 of 5 seeds at both budgets (before: 2 of 5), TD3's rows moved by +-0.0001.
 The targets of issue 11 item 4 at 20,000, from this table (one-sided Mann-Whitney of the agent's 5
 seeds against random search's 5, scipy's exact test, as the script's own verdict lines print it; session 7
 re-ran the whole command on 81246f3 and got every seed's figure above again, to the digits printed). The
-SB3 agents' figures depend on torch's thread count (the networks' float reductions run in another order,
-and the runs diverge from there): ``--threads 1``, the default, gives these; with 2 threads PPO's
-paper-free bests are 0.027594-0.027601 instead of 0.027583-0.027602, seed by seed a different run:
+SB3 agents' runs depend on torch's thread count (the networks' float reductions run in another order, and
+the runs diverge from there), so the adapter trains on one thread since session 7 (``torch_threads=1``),
+which gives these figures; before it, PPO on 2 threads gave paper-free bests of 0.027594-0.027601 instead
+of 0.027583-0.027602, seed by seed a different run:
 
 - *Every SB3 agent beats random search.* Not met, for TD3. On paper-obstacle (random search per seed
   0.02524-0.02550, mean 0.02535, median 0.02535) PPO beats it (0.02597-0.02616), SAC too

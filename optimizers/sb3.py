@@ -251,6 +251,11 @@ class SB3Optimizer:
         action_noise_final_std: TD3's noise std at the end of the budget, reached geometrically from
             ``action_noise_std`` (default None: constant); ignored by PPO and SAC.
         device: torch device for the agent (default ``"cpu"``).
+        torch_threads: torch's thread count while it trains (restored after), default 1: the networks'
+            float reductions change order with the thread count, so only a fixed count makes a seed fix
+            the run on every machine (PPO at 800 evaluations differs between 1 and 2 threads otherwise);
+            at 20 envs a step's evaluation is too small to use a second thread, and training is as fast
+            (PPO, SAC at 20,000 on paper-free: 26-32 s on 1 or 2 threads). None: the caller's setting.
 
     After ``run``, ``model`` is the trained SB3 model.
     """
@@ -258,7 +263,8 @@ class SB3Optimizer:
     def __init__(self, dim: int, bounds: Any, popsize: int = 20, seed: Any = None,
                  algorithm: str = "ppo", n_envs: int | None = None, policy: str = "MlpPolicy",
                  algo_kwargs: dict | None = None, device: str = "cpu",
-                 action_noise_std: float = TD3_ACTION_NOISE_STD, action_noise_final_std: float | None = None) -> None:
+                 action_noise_std: float = TD3_ACTION_NOISE_STD, action_noise_final_std: float | None = None,
+                 torch_threads: int | None = 1) -> None:
         require("stable_baselines3", "sb3", f"the 'sb3-{algorithm}' optimiser")
         self.dim, self.lower, self.upper, self.popsize = check_problem(dim, bounds, popsize)
         if algorithm not in ALGORITHMS:
@@ -278,6 +284,10 @@ class SB3Optimizer:
         if action_noise_final_std is not None:
             _positive("action_noise_final_std", action_noise_final_std)
         self.action_noise_final_std = action_noise_final_std
+        if torch_threads is not None and (isinstance(torch_threads, bool) or not isinstance(torch_threads, int)
+                                          or torch_threads < 1):
+            raise ValueError(f"torch_threads must be None or an int >= 1; got {torch_threads!r}")
+        self.torch_threads = torch_threads
         self.rng = make_rng(seed)
         self.model = None
 
@@ -324,7 +334,7 @@ class SB3Optimizer:
                 return not tracker.done
 
         try:
-            with _caller_rng_states_kept():
+            with _caller_rng_states_kept(), _torch_threads(self.torch_threads):
                 self.model = self._model(venv, budget)
                 self.model.learn(total_timesteps=budget, callback=_Step())
         finally:
@@ -523,6 +533,20 @@ def _scheduled(cls, actor_lr: float | None, ent_coef_final: float | None, noise_
 
     Scheduled.__name__ = cls.__name__
     return Scheduled
+
+
+@contextlib.contextmanager
+def _torch_threads(threads: int | None):
+    """torch's thread count set to ``threads`` inside (None: unchanged), the caller's restored after."""
+    import torch
+
+    before = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 @contextlib.contextmanager

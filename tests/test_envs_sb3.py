@@ -167,3 +167,26 @@ def test_bench_example_states_the_item_4_targets_from_the_runs():
     assert "policy collision-free: yes (5/5)" in ppo
     assert "beats random search: NO" in td3 and "reaches CMA's median: NO (0.200000" in td3
     assert "policy collision-free: NO (0/5)" in td3
+
+
+def test_an_sb3_run_is_the_same_on_any_caller_thread_count():
+    """The adapter trains on one torch thread by default (the networks' reductions change order with the count,
+    which made PPO's 400-evaluation run on paper-free differ between 1 and 2 threads) and gives the caller's
+    count back."""
+    import optimizers
+
+    objective = PathObjective("paper-free")
+    threads = torch.get_num_threads()
+    results = []
+    try:
+        for t in (1, 2):
+            torch.set_num_threads(t)
+            opt = optimizers.make("sb3-ppo", dim=objective.dim, bounds=objective.bounds, popsize=20, seed=0)
+            results.append(optimizers.minimize(objective, opt, budget=400))
+            assert torch.get_num_threads() == t
+    finally:
+        torch.set_num_threads(threads)
+    assert results[0].f_best == results[1].f_best
+    np.testing.assert_array_equal(results[0].x_best, results[1].x_best)
+    with pytest.raises(ValueError, match="torch_threads must be None or an int >= 1; got 0"):
+        optimizers.make("sb3-ppo", dim=16, bounds=objective.bounds, torch_threads=0)
