@@ -88,8 +88,9 @@ def main(argv: list[str] | None = None) -> int:
         # each side is within ArmObstacleModel.accuracy of the true minimum
         bound = 2 * coarse_problem.collision_model.accuracy(torch.as_tensor(fine["clearance"][clear])).numpy()
         beyond = int((diff > bound).sum())
-        print(f"  {'clearance [mm]':<20} median {1e3 * np.median(diff):.2e}  99.9 % {1e3 * np.quantile(diff, 0.999):.2e}  "
-              f"max {1e3 * diff.max():.2e}  beyond both sides' accuracy: {beyond} of {diff.size}")
+        print(f"  {'clearance [mm]':<20} median {1e3 * np.median(diff):.2e}  "
+              f"99.9 % {1e3 * np.quantile(diff, 0.999):.2e}  max {1e3 * diff.max():.2e}  "
+              f"beyond both sides' accuracy: {beyond} of {diff.size}")
     rel_jd = np.where(feasible, np.abs(coarse["joint_distance"] - fine["joint_distance"]) / fine["joint_distance"], 0.0)
     worst = np.argsort(-rel_jd)[:5]
     print("  worst rows (joint travel, n / finer):",

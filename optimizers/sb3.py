@@ -197,9 +197,9 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
       policy mean inside the box (33-54 % of its components at +-1 instead of 70 %), where its
       deterministic action is the point it sampled; CMA's paper-free median 0.02762 is still not reached.
 
-    Session 7 (main at c50a175, 20,000 evaluations, best per seed; none adopted; torch threads: 2 for PPO and
-    the warm start, 1 for SAC and TD3 with the geometric map, as ``examples/bench_sb3.py`` runs them, whose
-    figures depend on the thread count):
+    Session 7 (main at c50a175, 20,000 evaluations, best per seed; none adopted; run before the adapter's
+    ``torch_threads=1`` default, when an SB3 run depended on the thread count: 2 torch threads for PPO and
+    the warm start, 1 for SAC and TD3 with the geometric map):
 
     - A geometric action map ``w = lower (upper / lower) ** ((a + 1) / 2)`` (the cost depends only on the
       weights' ratios, ``tests/test_problem.py``, so it turns that invariance into a translation along

@@ -163,7 +163,8 @@ def test_bench_example_states_the_item_4_targets_from_the_runs():
         (20000, "paper-free", "sb3-sac"): rows([0.5] * 5),
     }
     ppo, td3 = example.target_lines(results)  # paper-free's SAC has neither random search nor CMA to compare with
-    assert "beats random search: yes (p = 0.00397)" in ppo and "reaches CMA's median: yes (0.320000 against 0.320000" in ppo
+    assert "beats random search: yes (p = 0.00397)" in ppo
+    assert "reaches CMA's median: yes (0.320000 against 0.320000" in ppo
     assert "policy collision-free: yes (5/5)" in ppo
     assert "beats random search: NO" in td3 and "reaches CMA's median: NO (0.200000" in td3
     assert "policy collision-free: NO (0/5)" in td3

@@ -136,7 +136,7 @@ def test_batch_equals_per_item_loop_and_is_deterministic(obstacle):
 
 def test_evaluation_does_not_depend_on_the_thread_count(obstacle):
     """A seed fixes a study's results on any machine: the evaluation is the same to the bit on 1 and 2
-    threads (the kernels work row by row; SB3's networks are another matter, see examples/bench_sb3.py)."""
+    threads (the kernels work row by row; the SB3 networks are not, hence SB3Optimizer's torch_threads=1)."""
     w = _random_weights(512, seed=12)
     threads = torch.get_num_threads()
     try:

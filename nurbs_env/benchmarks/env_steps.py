@@ -20,7 +20,8 @@ generated once and cached on disk), e.g. ``nurbs-env bench env --env-id nurbs_en
 --sizes 256`` for issue 11's target: native >= 10x sync at N = 256. ``--without-obstacles`` (with ``--pool``): the
 same scenarios with their obstacles removed, so the collision stage does no work on either side: the ratio's
 ceiling on this machine for any collision check. Measured on c50a175 (plus this option) on 2 cores,
-random_pool(32), N = 256, five alternating pairs of runs: 6.9-13.9x without obstacles (median 11.7x) against 3.5-5.6x with them (median 5.3x).
+random_pool(32), N = 256, five alternating pairs of runs: 6.9-13.9x without obstacles (median 11.7x) against
+3.5-5.6x with them (median 5.3x).
 
 ``--stages``: also the split of a native step by stage (:func:`stage_split`: the env's own part, then each
 stage of the batched evaluation) and the scalar path's cost per sub-env step, with the ratio's model
