@@ -30,6 +30,8 @@ from typing import NamedTuple
 
 import torch
 
+from . import fixed_order
+
 __all__ = [
     "DEGREE",
     "CurveDerivatives",
@@ -136,11 +138,11 @@ def chord_length_parameters(points: torch.Tensor) -> torch.Tensor:
     _tensor("points", points, ndim=2)
     if points.shape[0] < 2 or points.shape[1] < 3:
         raise ValueError(f"points must have shape (K >= 2, D >= 3); got shape {tuple(points.shape)}")
-    chords = torch.linalg.vector_norm(points[1:, :3] - points[:-1, :3], dim=-1)  # (K-1,)
+    chords = fixed_order.norm(points[1:, :3] - points[:-1, :3])  # (K-1,)
     if not bool((chords > 0).all()):
         bad = torch.nonzero(chords <= 0).flatten().tolist()
         raise ValueError(f"points must have distinct consecutive xyz; segments {bad} have zero length")
-    cum = torch.cat([chords.new_zeros(1), torch.cumsum(chords, 0)])  # (K,)
+    cum = torch.cat([chords.new_zeros(1), fixed_order.cumsum(chords, 0)])  # (K,)
     return cum / cum[-1]  # (K,), exactly 0 and 1 at the ends
 
 
@@ -455,7 +457,10 @@ def homogeneous_control_map(basis_via: torch.Tensor, points: torch.Tensor, tange
     rhs = torch.cat([X * b0[:, None], t * b0[:, None] + X * b1[:, None],
                      c * b0[ends, None] + 2.0 * t[ends] * b1[ends, None] + X[ends] * b2[ends, None]])  # (m, D, m) S
     m, D = rhs.shape[0], rhs.shape[1]
-    G = torch.linalg.solve(collocation, rhs.reshape(m, D * m)).reshape(m, D, m)  # (m, D, m)  [i, d, j]
+    if collocation.device.type == "cpu" and wide == torch.float64:  # the same bits on every CPU
+        G = fixed_order.solve(collocation, rhs.reshape(m, D * m)).reshape(m, D, m)  # (m, D, m)  [i, d, j]
+    else:
+        G = torch.linalg.solve(collocation, rhs.reshape(m, D * m)).reshape(m, D, m)
     return G.permute(2, 0, 1).reshape(m, m * D).to(dtype).contiguous()  # (m, m D)  [j, (i, d)]
 
 
@@ -551,7 +556,7 @@ class NurbsPath:
         """Precompute parameters, knots and basis for via points ``points`` (K, D), K >= 2, D >= 3.
 
         ``tangents`` (K, D) default to :func:`default_tangents`; ``end_curvatures`` (2, D)
-        default to zero; ``n_samples`` >= 2 sample parameters are ``linspace(0, 1, n_samples)``.
+        default to zero; ``n_samples`` >= 2 sample parameters are u_i = i / (n_samples - 1).
         """
         if not isinstance(n_samples, int) or n_samples < 2:
             raise ValueError(f"n_samples must be an int >= 2; got {n_samples!r}")
@@ -562,7 +567,7 @@ class NurbsPath:
             end_curvatures = points.new_zeros(2, points.shape[1])  # (2, D)
         _check_conditions(points, tangents, end_curvatures)
         knots = knot_vector(u_via, DEGREE)  # (2K+7,)
-        u = torch.linspace(0.0, 1.0, n_samples, dtype=points.dtype, device=points.device)  # (n,)
+        u = fixed_order.linspace(n_samples, dtype=points.dtype, device=points.device)  # (n,) i / (n - 1)
         basis_via = bspline_basis(knots, u_via, DEGREE, 2)  # (3, K, m)
         return cls(
             points=points,
@@ -611,7 +616,9 @@ class NurbsPath:
     def control_points(self, weights: torch.Tensor, *, check: bool = True) -> torch.Tensor:
         """Control points (B, m, D) for weights (B, m) (Eq. 16), ``P_j = (w @ control_map)_j / w_j``.
 
-        One matrix product and one division whatever B (:func:`homogeneous_control_map`); equal to
+        The product with the control map (:func:`homogeneous_control_map`) summed over the m weights in
+        index order (:func:`nurbs_env.fixed_order.matmul`), so a row's control points are the same bits in
+        any batch (as :func:`nurbs_env.kernels.curve_points.control_points`'s), then one division; equal to
         :func:`solve_control_points` to rounding (both within ~1e-14 of an exact solve, this one
         closer). ``check=False`` skips the checks of ``weights`` (positive, finite, shape) for
         callers that made them already.
@@ -619,7 +626,7 @@ class NurbsPath:
         m = self.n_control_points
         if check:
             _check_weights(weights, m, "the path", self.basis)
-        homogeneous = (weights @ self.control_map).view(weights.shape[0], m, -1)  # (B, m, D)  w_j P_j
+        homogeneous = fixed_order.matmul(weights[:, None, :], self.control_map).view(weights.shape[0], m, -1)
         return homogeneous / weights[..., None]  # (B, m, D)
 
     def sample(self, weights: torch.Tensor) -> NurbsSamples:
@@ -658,16 +665,17 @@ class NurbsPath:
         index = span[:, None] - p + torch.arange(p + 1, device=u.device)  # (K, p+1) active control points
         wb = torch.stack(basis, -1) * weights[rows[:, None], index]  # (K, p+1)  w_j N_j(u)
         cp = control_points[rows[:, None], index]  # (K, p+1, D)
-        return torch.einsum("kj,kjd->kd", wb, cp) / wb.sum(-1, keepdim=True)  # (K, D)
+        return fixed_order.sum(wb[..., None] * cp, 1) / fixed_order.sum(wb, -1)[:, None]  # (K, D)
 
     def points_on(self, control_points: torch.Tensor, weights: torch.Tensor, basis: torch.Tensor) -> torch.Tensor:
         """C(u) (B, n, D) at parameters shared by all paths whose basis (n, m) is precomputed
         (``bspline_basis(knots, u, derivatives=0)[0]``).
 
-        In homogeneous form, [A, W] = sum_j B_j w_j [P_j, 1] as one batched product (one product per
-        path, so a path's result does not depend on the batch it is in), then C = A / W.
+        In homogeneous form, [A, W] = sum_j B_j w_j [P_j, 1], summed over j in index order
+        (:func:`nurbs_env.fixed_order.matmul`: a path's result does not depend on the batch it is in), then
+        C = A / W.
         """
         B, m, D = control_points.shape
         homogeneous = torch.cat([control_points * weights[..., None], weights[..., None]], -1)  # (B, m, D+1)
-        h = torch.matmul(basis.expand(B, -1, -1), homogeneous)  # (B, n, D+1)  [A, W] at the n parameters
+        h = fixed_order.matmul(basis, homogeneous)  # (B, n, D+1)  [A, W] at the n parameters
         return h[..., :D] / h[..., D:]  # (B, n, D)

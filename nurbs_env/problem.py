@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from . import cost
+from . import cost, fixed_order
 from . import kernels as _kernels
 from .collision import ArmObstacleModel, CurveTables, ObstacleTables, compiled_collisions, samples_in_collision
 from .nurbs import DEGREE, NurbsPath, bspline_basis
@@ -329,8 +329,16 @@ class PathProblem:
 
     def curve(self, weights: Tensor) -> Tensor:
         """Control points (B, 16, 7) of the NURBS through the via points (Eq. 16), weights (B, 16) checked
-        (:meth:`check_weights`: not checked again here)."""
+        (:meth:`check_weights`: not checked again here). Summed in a fixed order on both paths (the same bits):
+        a row's control points do not depend on its batch."""
+        if _kernels.use_kernels(weights):
+            return compiled_control_points(weights, self._control_maps, np.zeros(weights.shape[0], dtype=np.int64))
         return self._nurbs.control_points(weights, check=False)
+
+    @functools.cached_property
+    def _control_maps(self) -> np.ndarray:
+        """(1, 16, 16 x 7) the control map of :meth:`curve` as the compiled stage's one-scenario table."""
+        return np.ascontiguousarray(self._nurbs.control_map.numpy()[None])
 
     def poses_at(self, weights: Tensor, control_points: Tensor, rows: Tensor, u: Tensor) -> Tensor:
         """Poses (K, 7) of the curves ``rows`` (K,) at ``u`` (K,): xyz [m] + unit quaternion (w, x, y, z)."""
@@ -489,11 +497,11 @@ class PathProblem:
         """Via joints (K, 6) and sign-continuous via poses (K, 7) from the scenario's joints or poses."""
         if scenario.via_joints is not None:
             via_joints = as_tensor(scenario.via_joints)  # (K, 6)
-            T = self.robot.fk(via_joints)  # (K, 4, 4)
+            T = self.robot.fk_fixed_order(via_joints)  # (K, 4, 4), the same bits on every CPU
             poses = torch.cat([T[..., :3, 3], matrix_to_quaternion(T[..., :3, :3])], -1)  # (K, 7)
         else:
             poses = as_tensor(scenario.via_poses)  # (K, 7)
-            poses = torch.cat([poses[:, :3], poses[:, 3:] / poses[:, 3:].norm(dim=-1, keepdim=True)], -1)
+            poses = torch.cat([poses[:, :3], poses[:, 3:] / fixed_order.norm(poses[:, 3:])[:, None]], -1)
             via_joints = self._via_joints_from_poses(poses)
         poses = torch.cat([poses[:, :3], make_continuous(poses[None, :, 3:], dim=-2)[0]], -1)
         return via_joints, poses
@@ -559,6 +567,18 @@ class PathProblem:
             sample_index = torch.arange(joints.shape[1], device=joints.device).expand(joints.shape[0], -1)  # (B, n)
         hit = samples_in_collision(motion.points, motion.segments, sample_index)  # (B, n)
         return hit.sum(dim=1), motion.clearance
+
+def compiled_control_points(weights: Tensor, maps: np.ndarray, scenario: np.ndarray) -> Tensor:
+    """(B, m, 7) control points of rows ``weights`` (B, m) (CPU float64) on the control maps ``maps`` (S, m, 7 m)
+    of their scenarios ``scenario`` (B,) int64, by :func:`nurbs_env.kernels.curve_points.control_points` (the
+    same bits as :meth:`nurbs_env.nurbs.NurbsPath.control_points`)."""
+    from .kernels.curve_points import control_points
+
+    B, m = weights.shape
+    out = np.empty((B, m, maps.shape[2] // m))
+    control_points(np.ascontiguousarray(weights.detach().numpy()), maps, np.ascontiguousarray(scenario), out)
+    return torch.from_numpy(out)
+
 
 def _unit_quaternions(points: Tensor) -> Tensor:
     """Curve points (..., 7) as poses: xyz [m] and the quaternion part normalised."""

@@ -10,6 +10,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from . import fixed_order
+
 __all__ = [
     "check_quaternion",
     "normalize_quaternion",
@@ -123,7 +125,7 @@ def matrix_to_quaternion(matrix: Tensor) -> Tensor:
     )  # (..., 4, 4)
     best = pivots.argmax(dim=-1, keepdim=True)  # (..., 1)
     quat = torch.gather(candidates, -2, best.unsqueeze(-1).expand(*best.shape[:-1], 1, 4)).squeeze(-2)  # (..., 4)
-    quat = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True)
+    quat = quat / fixed_order.norm(quat)[..., None]  # summed in a fixed order: the same bits on every CPU
     return torch.where(quat[..., :1] < 0.0, -quat, quat)
 
 
@@ -212,7 +214,7 @@ def make_continuous(quat: Tensor, dim: int = -2) -> Tensor:
     n = quat.shape[d]
     if n < 2:
         return quat
-    dots = (quat.narrow(d, 1, n - 1) * quat.narrow(d, 0, n - 1)).sum(-1, keepdim=True)  # (..., n-1, ..., 1)
+    dots = fixed_order.sum(quat.narrow(d, 1, n - 1) * quat.narrow(d, 0, n - 1))[..., None]  # (..., n-1, ..., 1)
     step = torch.where(dots < 0.0, -1.0, 1.0).to(quat.dtype)
     first = torch.ones_like(step.narrow(d, 0, 1))
     signs = torch.cumprod(torch.cat((first, step), dim=d), dim=d)  # (..., n, ..., 1)

@@ -40,35 +40,10 @@ from . import kernels as _kernels
 from .collision import CurveTables, ObstacleTables, compiled_collisions
 from .joint_path import ScenarioTables, tabled_joint_path
 from .nurbs import DEGREE
-from .problem import PathProblem, PathResult
+from .problem import PathProblem, PathResult, compiled_control_points
 from .scenarios.scenario import Scenario
 
 __all__ = ["ScenarioBatch", "StageTimes"]
-
-
-GROUPED_CURVES_MAX = 64
-"""Most scenarios present in a batch for which :func:`_control_points` takes one matrix product per scenario;
-with more, one batched product over each row's gathered control map."""
-
-
-def _control_points(w: Tensor, scen: Tensor, maps: Tensor) -> Tensor:
-    """(B, m, 7) control points of row b on its scenario's control map ``maps[scen[b]]`` ((S, m, 7 m)), bit for bit
-    ``PathProblem.curve`` of the row alone: ``(w @ map) / w``.
-
-    Rows grouped by scenario, one small product per scenario present: each below torch's parallel grain, so no
-    thread team is woken (on cores busy with other processes a wake costs a scheduler time slice: the gathered
-    (B, m, 7 m) maps and their batched product took 30 ms at B = 256 on 2 threads, the grouped products 0.4 ms; the
-    same 0.4 ms on one thread). Past :data:`GROUPED_CURVES_MAX` scenarios present, the batched product."""
-    B, m = w.shape
-    order = torch.argsort(scen, stable=True)
-    present, counts = torch.unique_consecutive(scen[order], return_counts=True)
-    if present.shape[0] > GROUPED_CURVES_MAX:
-        homogeneous = torch.bmm(w[:, None, :], maps[scen])  # (B, 1, 7 m)
-    else:
-        homogeneous = torch.empty(B, maps.shape[2], dtype=w.dtype)
-        for s, rows in zip(present.tolist(), order.split(counts.tolist())):  # one product per scenario present
-            homogeneous[rows] = w[rows] @ maps[s]
-    return homogeneous.view(B, m, -1) / w[..., None]
 
 
 class StageTimes:
@@ -279,7 +254,7 @@ class ScenarioBatch:
         ik = first.ik
         B, m = w.shape
         rows = scen.numpy()
-        control_points = _control_points(w, scen, t["maps"])  # (B, 16, 7)
+        control_points = compiled_control_points(w, t["maps"], rows)  # (B, 16, 7), each row as PathProblem.curve
         stages.mark("curve")
         jp, poses = tabled_joint_path(first.robot, control_points, w, DEGREE, t["joint_path"], rows,
                                       max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol,
@@ -341,7 +316,7 @@ class ScenarioBatch:
         if self._tables is None:
             ps = self.problems
             self._tables = dict(
-                maps=torch.stack([p._nurbs.control_map for p in ps]),  # (S, m, m D)
+                maps=np.ascontiguousarray(torch.stack([p._nurbs.control_map for p in ps]).numpy()),  # (S, m, m D)
                 knots=torch.stack([p._nurbs.knots for p in ps]),  # (S, m + p + 1)
                 joint_path=ScenarioTables.stack([p._nurbs.knots for p in ps], [p._grid for p in ps],
                                                 [p.u_via for p in ps], [p.via_joints for p in ps],

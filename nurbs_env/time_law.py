@@ -66,7 +66,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from . import kernels
+from . import fixed_order, kernels
 from .path import segment_durations, time_derivatives, time_stamps
 from .scenarios.scenario import TIME_LAWS
 
@@ -95,7 +95,7 @@ def joint_arc_length(joints: Tensor, velocity_limits: Tensor) -> Tensor:
     Args:
         joints: (B, m, dof) [rad]. velocity_limits: (dof,) [rad/s] > 0.
     """
-    h = ((joints[:, 1:] - joints[:, :-1]) / velocity_limits).norm(dim=-1)  # (B, m-1)
+    h = fixed_order.norm((joints[:, 1:] - joints[:, :-1]) / velocity_limits)  # (B, m-1), the same bits on any CPU
     return torch.cat([torch.zeros_like(h[:, :1]), torch.cumsum(h, 1)], 1)
 
 
@@ -251,7 +251,13 @@ class Trajectory:
         return self.times[:, -1]
 
     def _stage(self, key: Tensor, where: Tensor) -> Tensor:
-        return (torch.searchsorted(key, where.contiguous(), right=True) - 1).clamp(0, key.shape[1] - 2)
+        """(B, Q) the stage that starts at or before each value of ``where`` on the grid ``key`` (B, G); at
+        or past the end, the stage that arrives there. A row padded with repeats of its last point (a batch
+        of rows of different lengths) thus gets the same stage as the row alone."""
+        i = torch.searchsorted(key, where.contiguous(), right=True) - 1
+        end = key[:, -1:].contiguous()
+        arrival = torch.searchsorted(key, end, right=False) - 1  # (B, 1) the stage into the first end point
+        return torch.where(where >= end, arrival, i).clamp(0, key.shape[1] - 2)
 
     def at_s(self, s: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Times (B, Q) [s], joints, velocities and accelerations (B, Q, dof) at path positions s (B, Q).
@@ -439,7 +445,7 @@ def topp(
     at_stop = torch.sort(torch.where(inner, knots, total.expand_as(knots)), 1).values[:, :n_inner]  # (B, nb)
     bounds = torch.cat([torch.zeros_like(total), at_stop, total], 1)  # (B, nb+2) stop positions, ends included
     mids = 0.5 * (bounds[:, 1:] + bounds[:, :-1])  # (B, nb+1)
-    uniform = total * torch.linspace(0.0, 1.0, stages + 1, dtype=joints.dtype, device=joints.device)[1:-1]  # (B, N-1)
+    uniform = total * fixed_order.linspace(stages + 1, dtype=joints.dtype, device=joints.device)[1:-1]  # (B, N-1)
     flags = torch.cat([stops, torch.zeros_like(uniform, dtype=torch.bool), torch.zeros_like(mids, dtype=torch.bool)], 1)
     s, order = torch.sort(torch.cat([knots, uniform, mids], 1), dim=1, stable=True)  # (B, G)
     is_stop = flags.gather(1, order)  # (B, G)
@@ -476,7 +482,7 @@ def _topp_compiled(u: Tensor, joints: Tensor, knots: Tensor, stops: Tensor, velo
         arm = (np.zeros((dof, 3, 3)), np.zeros((dof, 3)), np.zeros(dof), np.zeros((dof, 3)), np.zeros((dof, 3, 3)),
                np.zeros(3))
     tau = as_np(torque_limits) if torque else np.ones(dof)
-    fractions = torch.linspace(0.0, 1.0, stages + 1, dtype=joints.dtype)[1:-1]  # as the torch grid's
+    fractions = fixed_order.linspace(stages + 1, dtype=joints.dtype)[1:-1]  # as the torch grid's
     total = knots[:, -1:]
     n_inner = int((stops & (knots > 0) & (knots < total)).sum(1).max())
     width = m + stages + n_inner  # the initial grid; grown below if a refined one does not fit
@@ -668,15 +674,29 @@ class Timing:
             times = time_stamps(self.durations)
             qd, qdd = time_derivatives(self.joints, times)
             return dict(times=times, joint_velocities=qd, joint_accelerations=qdd,
-                        torques=robot.rnea(self.joints, qd, qdd, check=False))
+                        torques=_torques(robot, self.joints, qd, qdd))
         traj = self.trajectory
         times, _, qd, qdd = traj.at_s(traj.spline.s)  # at every path point (both ends of a self-motion)
         out = dict(times=times, joint_velocities=qd, joint_accelerations=qdd,
-                   torques=robot.rnea(self.joints, qd, qdd, check=False))
+                   torques=_torques(robot, self.joints, qd, qdd))
         t, q, qd, qdd = traj.at_s(traj.s)
         out.update(trajectory_times=t, trajectory_joints=q, trajectory_velocities=qd, trajectory_accelerations=qdd,
-                   trajectory_torques=robot.rnea(q, qd, qdd, check=False))
+                   trajectory_torques=_torques(robot, q, qd, qdd))
         return out
+
+
+def _torques(robot, q: Tensor, qd: Tensor, qdd: Tensor) -> Tensor:
+    """Joint torques (..., dof) [N m] of ``robot.rnea``; on the compiled path by the RNEA kernel
+    (:func:`nurbs_env.kernels.reachability.inverse_dynamics_many`), whose fixed-order recursion gives a
+    configuration the same bits in any batch and on any CPU (torch's vectorised trigonometry does not)."""
+    if not kernels.use_kernels(q, qd, qdd):
+        return robot.rnea(q, qd, qdd, check=False)
+    from .kernels.reachability import dynamics_constants, inverse_dynamics_many
+
+    flat = [np.ascontiguousarray(x.detach().reshape(-1, x.shape[-1]).numpy()) for x in (q, qd, qdd)]
+    tau = np.empty_like(flat[0])
+    inverse_dynamics_many(*dynamics_constants(robot), *flat, tau)
+    return torch.from_numpy(tau).reshape(q.shape)
 
 
 @dataclass(frozen=True)

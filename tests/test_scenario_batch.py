@@ -171,14 +171,15 @@ def test_stage_times_time_each_stage_and_change_nothing(batch):
     assert list(grouped.seconds) == ["checks", "grouped torch path"] and grouped.counts == grouped.totals == {}
 
 
-def test_control_points_grouped_or_batched_are_each_rows_own(batch, monkeypatch):
-    """The control points of each row (one product per scenario present, or past GROUPED_CURVES_MAX one batched
-    product) are bit for bit PathProblem.curve of the row alone on its scenario."""
-    from nurbs_env import scenario_batch
+def test_control_points_of_each_row_are_its_own_on_both_paths(batch):
+    """The compiled control points of a mixed batch are bit for bit PathProblem.curve of each row alone on its
+    scenario, and the torch path's fixed-order sum gives the same bits."""
+    from nurbs_env.problem import compiled_control_points
 
     w, scenario = _weights(batch, 20, seed=5)
     maps = batch._scenario_tables()["maps"]
+    mixed = compiled_control_points(w, maps, scenario.numpy())
     expected = torch.cat([batch.problems[int(s)].curve(w[i : i + 1]) for i, s in enumerate(scenario)])
-    assert torch.equal(scenario_batch._control_points(w, scenario, maps), expected)
-    monkeypatch.setattr(scenario_batch, "GROUPED_CURVES_MAX", 0)
-    assert torch.equal(scenario_batch._control_points(w, scenario, maps), expected)
+    assert torch.equal(mixed, expected)
+    torch_path = torch.cat([batch.problems[int(s)]._nurbs.control_points(w[i : i + 1]) for i, s in enumerate(scenario)])
+    assert torch.equal(torch_path, expected)

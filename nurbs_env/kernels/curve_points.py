@@ -11,8 +11,8 @@ import math
 
 from numba import njit
 
-__all__ = ["basis_functions", "basis_pose", "curve_pose", "knot_span", "span_coefficients", "span_polynomials",
-           "span_pose"]
+__all__ = ["basis_functions", "basis_pose", "control_points", "curve_pose", "knot_span", "span_coefficients",
+           "span_polynomials", "span_pose"]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
@@ -203,3 +203,26 @@ def span_pose(coef, centres, knots, degree, u, out):
     out[0], out[1], out[2] = a0 * inv, a1 * inv, a2 * inv
     inv = 1.0 / max(math.sqrt(a3 * a3 + a4 * a4 + a5 * a5 + a6 * a6), 1e-12)
     out[3], out[4], out[5], out[6] = a3 * inv, a4 * inv, a5 * inv, a6 * inv
+
+
+@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+def control_points(weights, maps, scenario, out):
+    """out (B, m, D): the control points P_j = (w @ G)_j / w_j of each row on its scenario's control map
+    (:func:`nurbs_env.nurbs.homogeneous_control_map`), the m products summed in index order, so that a row's
+    bits depend on nothing but the row (a matrix product's rounding changes with the batch and the CPU).
+
+    Args:
+        weights: (B, m) positive. maps: (S, m, m D) the control maps G of S scenarios. scenario: (B,) int64 row
+            b's scenario in ``maps``. out: (B, m, D) out, D = 7.
+    """
+    B, m = weights.shape
+    D = out.shape[2]
+    for b in range(B):
+        g = maps[scenario[b]]
+        for i in range(m):
+            for d in range(D):
+                k = i * D + d
+                acc = weights[b, 0] * g[0, k]
+                for j in range(1, m):
+                    acc += weights[b, j] * g[j, k]
+                out[b, i, d] = acc / weights[b, i]

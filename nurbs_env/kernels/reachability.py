@@ -181,6 +181,14 @@ def inverse_dynamics(rot, trans, mass, com, inertia, gravity, q, qd, qdd, use_gr
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def inverse_dynamics_many(rot, trans, mass, com, inertia, gravity, q, qd, qdd, tau):
+    """:func:`inverse_dynamics` (gravity included) of every configuration: q, qd, qdd (C, dof) -> tau (C, dof)
+    [N m] out, each row by the same fixed-order recursion (``PathResult.torques`` on the compiled path)."""
+    for c in range(q.shape[0]):
+        inverse_dynamics(rot, trans, mass, com, inertia, gravity, q[c], qd[c], qdd[c], True, tau[c])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def spline_second(s, q, breaks, second):
     """q''(s) at the knots (m, dof) of the natural cubic spline through (s (m,), q (m, dof)) with ``breaks`` (m,)
     (the row ends always), into ``second``: :meth:`nurbs_env.time_law.JointSpline.through`, its parallel cyclic

@@ -27,6 +27,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from .. import fixed_order
 from ..rotations import check_quaternion
 from ._ik import IKResult, solve_ik
 from ._kinematics import ChainKernel, build_kernel, chain, jacobian_t, pose
@@ -179,6 +180,36 @@ class Robot:
         q2, batch = self._flatten(q, check)
         cols, pos, _, _ = self._chain(q2, False)
         return pose(cols, pos).reshape(*batch, 4, 4)
+
+    def fk_fixed_order(self, q: Tensor) -> Tensor:
+        """:meth:`fk` of a few configurations q (K, dof) [rad] -> (K, 4, 4), computed so that its bits are the
+        same on every CPU: libm's cos and sin (:func:`nurbs_env.fixed_order.cos_sin`) and the 4 x 4 products
+        summed in a fixed order. For the poses that set up a problem (its via points), not for batches.
+
+        Raises:
+            ValueError: a joint axis is not +z (the layout this product covers).
+        """
+        if not bool((self.joint_axes == self.joint_axes.new_tensor([0.0, 0.0, 1.0])).all()):
+            raise ValueError(f"fk_fixed_order needs every joint axis to be +z; got {self.joint_axes.tolist()}")
+        q = q.to(torch.float64)
+        K = q.shape[0]
+        cos, sin = fixed_order.cos_sin(q)  # (K, dof) each
+
+        def frame(rot: Tensor, trans: Tensor) -> Tensor:  # (..., 3, 3), (..., 3) -> (..., 4, 4)
+            T = torch.zeros(*rot.shape[:-2], 4, 4, dtype=torch.float64)
+            T[..., :3, :3], T[..., :3, 3], T[..., 3, 3] = rot, trans, 1.0
+            return T
+
+        rot = self.joint_rotations.detach().to("cpu", torch.float64)
+        trans = self.joint_translations.detach().to("cpu", torch.float64)
+        T = torch.eye(4, dtype=torch.float64).expand(K, 4, 4)
+        for j in range(self.dof):
+            turn = torch.zeros(K, 4, 4, dtype=torch.float64)
+            turn[:, 0, 0], turn[:, 0, 1], turn[:, 1, 0], turn[:, 1, 1] = cos[:, j], -sin[:, j], sin[:, j], cos[:, j]
+            turn[:, 2, 2] = turn[:, 3, 3] = 1.0
+            T = fixed_order.matmul(fixed_order.matmul(T, frame(rot[j], trans[j])), turn)
+        T = fixed_order.matmul(T, self.flange.detach().to("cpu", torch.float64))
+        return T.to(device=self.joint_rotations.device, dtype=self.joint_rotations.dtype)
 
     def joint_origins(self, q: Tensor, *, check: bool = True) -> Tensor:
         """Base origin, then the origin of joint frame 1..dof (for link segments and drawing).
