@@ -112,7 +112,7 @@ class Probe:
                 self.failures.append(f"{case}: {arrangement}: row {i} differs in {field}")
                 return
 
-    def run_case(self, case: str, scenario, w: np.ndarray, quick: bool) -> None:
+    def run_case(self, case: str, scenario, w: np.ndarray) -> None:
         problem = PathProblem(scenario)
         n = w.shape[0]
         torch.set_num_threads(2)
@@ -122,7 +122,7 @@ class Probe:
         arrangements = {"batch 1": [[i] for i in range(min(n, 12))],
                         "batch 7": [list(range(s, min(s + 7, n))) for s in range(0, min(n, 21), 7)],
                         "batch 23": [list(range(23))]}
-        if not quick:
+        if n >= 516:
             arrangements["batch 516"] = [list(range(516))]
         for arrangement, batches in arrangements.items():
             for rows in batches:
@@ -147,9 +147,9 @@ class Probe:
         got = batch.evaluate(w, which)
         for s, name in enumerate(names):
             mine = np.flatnonzero(which == s)
-            alone = problems[name].evaluate(w[mine])
-            self.compare(f"ScenarioBatch/{name}", "rows among other scenarios", alone,
-                         _rows(got, mine), range(len(mine)))
+            alone, among = problems[name].evaluate(w[mine]), _rows(got, mine)
+            self.compare(f"ScenarioBatch/{name}", "rows among other scenarios", alone, among, range(len(mine)))
+            self.digests[f"ScenarioBatch/{name}"] = row_digests(among)
 
     def run_study_record(self, scenario_name: str) -> None:
         """A short study run on its own problem, its stored best weights re-evaluated alone."""
@@ -183,20 +183,16 @@ def _rows(result: PathResult, rows) -> PathResult:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", help="JSON file for the digests")
-    parser.add_argument("--quick", action="store_true", help="smaller batches (no batch 516 or 1,100)")
+    parser.add_argument("--quick", action="store_true", help="60 rows per case (no batch 516 or 1,100)")
     args = parser.parse_args(argv)
     torch.set_default_dtype(torch.float64)
 
     probe = Probe()
     cases = scenarios()
-    big = 300 if args.quick else 1100
+    sizes = {"paper-obstacle": 1100, "paper-free": 520, "random-3": 520}
     for case, scenario in cases.items():
-        n = big if case == "paper-obstacle" else (60 if args.quick else 120)
-        if case == "paper-obstacle" and not args.quick:
-            n = max(n, 1100)
-        elif not args.quick and case in ("paper-free", "random-3"):
-            n = 520
-        probe.run_case(case, scenario, weights(n, seed=len(case)), args.quick)
+        n = 60 if args.quick else sizes.get(case, 120)
+        probe.run_case(case, scenario, weights(n, seed=len(case)))
     problems = {k: PathProblem(v) for k, v in cases.items() if not k.endswith("-topp")}
     probe.run_scenario_batch(problems, weights(90, seed=5))
     probe.run_study_record("paper-obstacle")
