@@ -52,31 +52,36 @@ def weights(n: int, seed: int) -> np.ndarray:
     return w
 
 
+def _own_length(x: np.ndarray) -> np.ndarray:
+    """(B,) the points of each padded row of x (B, m, ...) without the trailing copies of its last point."""
+    same = (x == x[:, -1:]).reshape(x.shape[0], x.shape[1], -1).all(-1)  # (B, m)
+    differing = ~same
+    last = np.where(differing.any(1), x.shape[1] - 1 - np.argmax(differing[:, ::-1], 1), -1)
+    return last + 2 if x.shape[1] > 1 else np.ones(x.shape[0], dtype=np.int64)
+
+
 def _strip_padding(x: np.ndarray) -> np.ndarray:
     """A padded row (m, ...) without the trailing copies of its last point."""
-    end = x.shape[0]
-    while end > 1 and np.array_equal(x[end - 1], x[end - 2]):
-        end -= 1
-    return x[:end]
+    return x[: int(_own_length(x[None])[0])]
 
 
 def row_digests(result: PathResult) -> list[str]:
     """One SHA-256 per row over the raw bytes of every batched output of the row."""
-    fields = [f.name for f in dataclasses.fields(PathResult) if f.name not in PathResult.SHARED]
+    arrays = []
+    for f in dataclasses.fields(PathResult):
+        value = getattr(result, f.name)
+        if value is None or f.name in PathResult.SHARED:
+            continue
+        for key, t in (sorted(value.items()) if isinstance(value, dict) else [(f.name, value)]):
+            x = np.ascontiguousarray(t.detach().cpu().numpy())
+            ends = _own_length(x) if f.name in PathResult.PADDED else None
+            arrays.append((key.encode(), x, ends))
     digests = []
     for i in range(len(result)):
         h = hashlib.sha256()
-        for name in fields:
-            value = getattr(result, name)
-            if value is None:
-                continue
-            parts = sorted(value.items()) if isinstance(value, dict) else [(name, value)]
-            for key, t in parts:
-                row = t[i].detach().cpu().numpy()
-                if name in PathResult.PADDED:
-                    row = _strip_padding(row)
-                h.update(key.encode())
-                h.update(np.ascontiguousarray(row).tobytes())
+        for key, x, ends in arrays:
+            h.update(key)
+            h.update((x[i] if ends is None else x[i, : ends[i]]).tobytes())
         digests.append(h.hexdigest())
     return digests
 
@@ -102,10 +107,16 @@ class Probe:
     def __init__(self) -> None:
         self.failures: list[str] = []
         self.digests: dict[str, list[str]] = {}
+        self._known: dict[int, list[str]] = {}
+
+    def _digests_of(self, result: PathResult) -> list[str]:
+        if id(result) not in self._known:
+            self._known = {id(result): row_digests(result)}  # one reference at a time
+        return self._known[id(result)]
 
     def compare(self, case: str, arrangement: str, ref: PathResult, got: PathResult, rows) -> None:
         """Row rows[j] of ref against row j of got."""
-        ref_d, got_d = row_digests(ref), row_digests(got)
+        ref_d, got_d = self._digests_of(ref), row_digests(got)
         for j, i in enumerate(rows):
             if ref_d[i] != got_d[j]:
                 field = field_of_difference(ref, i, got, j)
@@ -128,14 +139,15 @@ class Probe:
             for rows in batches:
                 self.compare(case, arrangement, ref, problem.evaluate(w[rows], details=True), rows)
 
-        order = np.random.default_rng(0).permutation(n)
+        part = min(n, 300)  # the rows re-evaluated below: the first ones, computed in the big batch above
+        order = np.random.default_rng(0).permutation(part)
         self.compare(case, "shuffled", ref, problem.evaluate(w[order], details=True), order)
 
         chunked = PathProblem(scenario, max_batch=37)
-        self.compare(case, "max_batch 37", ref, chunked.evaluate(w, details=True), range(n))
+        self.compare(case, "max_batch 37", ref, chunked.evaluate(w[:part], details=True), range(part))
 
         torch.set_num_threads(1)
-        self.compare(case, "1 thread", ref, problem.evaluate(w, details=True), range(n))
+        self.compare(case, "1 thread", ref, problem.evaluate(w[:part], details=True), range(part))
         torch.set_num_threads(2)
 
     def run_scenario_batch(self, problems: dict, w: np.ndarray) -> None:

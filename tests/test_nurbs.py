@@ -301,7 +301,9 @@ def test_function_api_equals_path_object(paper_path):
     cp = nb.solve_control_points(w, p.u_via, p.knots, p.points, p.tangents, p.end_curvatures)
     assert _rel(p.control_points(w) - cp, cp) <= 1e-13  # the object uses the homogeneous map, the function LU
     assert torch.equal(p.control_points(w, check=False), p.control_points(w))
-    assert torch.equal(p.u, torch.linspace(0, 1, 100, dtype=F64))
+    # the samples i / (n - 1), each a correctly rounded quotient (torch.linspace rounds by its code path)
+    assert torch.equal(p.u, torch.from_numpy(np.array([i / 99 for i in range(100)])))
+    assert (p.u - torch.linspace(0, 1, 100, dtype=F64)).abs().max() <= 2 ** -52
 
 
 # ---------------------------------------------------------------- invariances, batching, determinism
