@@ -20,7 +20,7 @@ _bound_spinning()  # before anything imports torch
 
 from .envs import register_envs as _register_envs  # noqa: E402
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = ["PathProblem", "PathResult", "robots", "scenarios", "__version__"]
 
