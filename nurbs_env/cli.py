@@ -7,6 +7,7 @@
     nurbs-env plot DIR
     nurbs-env bench [NAME [options]]
     nurbs-env scenarios
+    nurbs-env --version
 
 Studies are resumable: rerunning the same command skips the runs already stored in DIR (after
 Ctrl-C or a crash); a different configuration in an existing DIR is refused. Processes started on one
@@ -44,6 +45,30 @@ def _input(flag: str):
         yield
     except ValueError as exc:
         raise CLIError(f"{flag}: {exc}") from exc
+
+
+def package_version() -> str:
+    """The version of this copy of the package: its distribution's metadata, else ``nurbs_env.__version__``.
+
+    The metadata counts only when it belongs to the files imported (a regular install from a wheel);
+    an editable install or a source tree on ``sys.path`` may sit beside the metadata of another copy,
+    so they report ``__version__``, which is where the metadata's version is read from at build time.
+    """
+    import importlib.metadata
+
+    from . import __file__ as init, __version__
+
+    try:
+        dist = importlib.metadata.distribution("nurbs-env")
+    except importlib.metadata.PackageNotFoundError:
+        return __version__
+    here = Path(init).resolve()
+    for file in dist.files or ():
+        if file.name == "__init__.py" and file.parent.name == "nurbs_env":
+            with contextlib.suppress(OSError):
+                if Path(dist.locate_file(file)).resolve() == here:
+                    return dist.version
+    return __version__
 
 
 # -- shared options ------------------------------------------------------------------------------
@@ -247,11 +272,22 @@ def cmd_evaluate(args) -> int:
 
 def cmd_scenarios(args) -> int:
     from . import scenarios
+    from .scenarios import suite
 
     descriptions = scenarios.describe()
     width = max((len(n) for n in descriptions), default=0)
     for name, text in descriptions.items():
         print(f"{name:<{width}}  {text}")
+    import textwrap
+
+    print(f"\nsuites ({PROG} compare --suite NAME), each with its members:")
+    width = max((len(n) for n in suite.names()), default=0)
+    for name in suite.names():
+        s = suite.get(name)
+        indent = " " * (width + 2)
+        print(f"{name:<{width}}  {s.description}")
+        print(textwrap.fill(", ".join(s.members), width=100, initial_indent=indent, subsequent_indent=indent,
+                            break_on_hyphens=False))
     return 0
 
 
@@ -269,6 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog=PROG, description="NURBS path planning for the KUKA KR15: "
                                      "reproduce the paper, compare optimisers, evaluate weights.")
+    parser.add_argument("--version", action="version", version=f"{PROG} {package_version()}",
+                        help="print the version and exit")
     parser.add_argument("--debug", action="store_true",
                         help="show the traceback of an input, file or study error too (not only the one line)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -321,7 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     benchmarks.add_arguments(p)
     p.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("scenarios", help="list the built-in scenarios")
+    p = sub.add_parser("scenarios", help="list the built-in scenarios and the named suites with their members")
     p.set_defaults(func=cmd_scenarios)
     return parser
 

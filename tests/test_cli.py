@@ -79,11 +79,67 @@ def test_evaluate_rejects_bad_weights(capsys):
 
 def test_scenarios_lists_every_builtin_with_its_description(capsys):
     assert main(["scenarios"]) == 0
-    lines = capsys.readouterr().out.splitlines()
+    lines = capsys.readouterr().out.split("\n\n")[0].splitlines()
     described = scenarios.describe()
     assert len(lines) == len(scenarios.names()) == len(described)
     for name, line in zip(sorted(described), lines):
         assert line.split()[0] == name and described[name] in line
+
+
+def test_scenarios_lists_every_suite_with_its_members(capsys):
+    from nurbs_env.scenarios import suite
+
+    assert main(["scenarios"]) == 0
+    text = capsys.readouterr().out.split("\n\n", 1)[1]
+    assert text.startswith("suites (nurbs-env compare --suite NAME)")
+    blocks = {}  # suite name -> (description, members), read back from the listing
+    for line in text.splitlines()[1:]:
+        if not line.startswith(" "):
+            name, description = line.split(maxsplit=1)
+            blocks[name] = (description, [])
+        else:
+            blocks[name][1].extend(m.strip() for m in line.split(",") if m.strip())
+    assert sorted(blocks) == suite.names() and {"small-v1", "standard-v1"} <= set(blocks)
+    for name, (description, members) in blocks.items():
+        assert description == suite.get(name).description
+        assert tuple(members) == suite.get(name).members
+
+
+def test_version_prints_the_package_version_and_exits_0(capsys):
+    import nurbs_env
+    from nurbs_env.cli import package_version
+
+    assert package_version() == nurbs_env.__version__ == "0.2.0"
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out == "nurbs-env 0.2.0\n"
+    done = subprocess.run([sys.executable, "-m", "nurbs_env.cli", "--version"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert (done.returncode, done.stdout) == (0, "nurbs-env 0.2.0\n")
+
+
+def test_version_reads_the_metadata_only_of_the_copy_imported(monkeypatch):
+    """A distribution whose files are this package gives its version; one of another copy does not."""
+    import importlib.metadata
+
+    import nurbs_env
+    from nurbs_env.cli import package_version
+
+    here = Path(nurbs_env.__file__)
+
+    class Dist:
+        def __init__(self, root, version):
+            self.root, self.version = root, version
+            self.files = [importlib.metadata.PackagePath("nurbs_env/__init__.py")]
+
+        def locate_file(self, file):
+            return self.root / file
+
+    monkeypatch.setattr(importlib.metadata, "distribution", lambda name: Dist(here.parents[1], "7.0"))
+    assert package_version() == "7.0"
+    monkeypatch.setattr(importlib.metadata, "distribution", lambda name: Dist(Path("/elsewhere"), "7.0"))
+    assert package_version() == nurbs_env.__version__
 
 
 def test_compare_unknown_optimizer_says_did_you_mean(tmp_path, capsys):
