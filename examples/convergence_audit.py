@@ -13,13 +13,8 @@ clearance by more than that accuracy.
     python examples/convergence_audit.py                                  # paper-free, 40,960 rows, seed 11
     python examples/convergence_audit.py --scenario paper-obstacle --rows 4096
 
-On 643561c (session 6): paper-free, 40,960 rows, seed 11: no row off by 1 % (largest 0.97 % travel time,
-0.88 % joint travel), no verdict changed. Before the wrist swing test (2214e3c) 31 rows were off by more than
-1 % and 2 by more than 5 % (up to 19 %); before the singular band fix the best random draws were artefacts.
-Session 7 (81246f3, 4,096 rows, seed 3): paper-obstacle, 2,294 rows IK-feasible at both: no term off by 1 %,
-no verdict changed, clearance within 1.0 mm (median 0.07 mm), none beyond the stated accuracy; three random
-scenarios with obstacles of ``random_pool(32)`` (random-0, -1, -4, written with ``scenarios.to_toml``):
-the same, clearance within 0.32 mm.
+Recorded results (paper-free, 40,960 rows; paper-obstacle and random scenarios with obstacles, 4,096
+rows): the documentation's page ``docs/modelling.md``, section "Convergence in n".
 """
 
 from __future__ import annotations

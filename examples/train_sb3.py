@@ -41,58 +41,8 @@ next run; without it nothing is written). Generating costs ~1.4 s (idle) to 3.7 
 core per scenario, so the 330 of the defaults take ~14 minutes once on 2 loaded cores; a run on
 cached scenarios takes 3-4 minutes.
 
-What it reaches (defaults: PPO, 24,000 steps, 130 training and 200 held-out scenarios, seed 0; 2
-cores shared with ~6 other jobs, load ~8; 218 s in all on cached scenarios: sensitivities 49 s,
-training 122 s, baselines and tests 39 s). On the 200 held-out scenarios (136 with obstacles):
-
-==========================  ==============  ================  =========================
-policy against              baseline mean   policy better in  p fitness / log fitness
-==========================  ==============  ================  =========================
-constant weights            0.0127          175/200           8e-24 / 1.9e-28
-best constant action        0.0159          157/200           2.7e-16 / 2.7e-19
-gradient step               0.0257          73/200            1 / 1
-random actions (mean)       0.0147          163/200           9.2e-20 / 6.4e-12
-==========================  ==============  ================  =========================
-
-policy mean 0.0258 (median 0.0366), collision-free in 69 of the 136 with obstacles, feasible in 63
-of the 64 without. So the target (better than constant weights, p < 0.01, 50+ held-out scenarios,
-<= 10 minutes once the scenarios exist) is met, and it comes from the sensitivity: the policy is
-no better than the gradient step alone on held-out scenarios, while on its training scenarios it
-beats it in 117/130 (p = 2.7e-19; collision-free in 63/79): what PPO learns on top of the rule
-fits the training scenarios and does not generalise at 130 of them. Paper scenarios (not drawn
-from the generator): paper-free 0.0270, feasible (constant weights 0.0257, the rule 0.0265);
-paper-obstacle infeasible, as are every baseline's paths there.
-
-Re-run on 643561c (session 6, after the two joint-path fixes; idle machine, the 330 scenarios
-generated afresh in 98 s on 2 processes, 125 s in all): policy 0.0262 (median 0.0363) on the 200
-held-out scenarios, better than constant weights in 164/200, p = 9.2e-17 / 4.8e-26; than the best
-constant action in 154/200 (p = 7.9e-13 / 2.8e-19); than random actions in 170/200 (p = 1.3e-19 /
-1.6e-16); not than the gradient step (59/200, p = 1); collision-free in 73/136, feasible in 63/64.
-Paper-free 0.0264 (constant 0.0257, the rule 0.0265), paper-obstacle 0.0245, feasible (every
-baseline infeasible there). The target is met as before.
-
-The same runs with other settings (held-out p on fitness / log fitness against constant weights):
-``--prior none``: policy 0.0219, p = 8.5e-9 / 3.9e-19, collision-free in 48/136, beaten by the
-gradient step (better in 54/200), infeasible on paper-free; ``--observation scenario --prior
-none`` (the env's observation only; the example before the sensitivity): policy 0.0163, p =
-0.072 / 7.8e-4, collision-free in 19/136 (training scenarios: 124/130 better than constant, p =
-1.4e-21). On 50 held-out scenarios that version gave p = 0.089 / 0.057 (so the 200 add power; the
-effect without the sensitivity is small). Earlier measurements of that version: 40 training
-scenarios p = 0.43 / 0.14, 120 with 48,000 steps 0.13 / 0.030; eps 0.1 in the standardisation,
-lr 1e-3, exploration std 0.14 or 0.22, 32 envs of 8 steps per rollout: 0.22-0.58; raw rewards
-and observations: p = 0.65; observations rotated about the base axis to put the first via point at
-azimuth 0: 0.12 / 0.067.
-
-The reward (``--reward``, session 5, main at b628dbc, the defaults on the same cached scenarios, 2
-shared cores, load 6-8, 134-250 s a run; held-out: policy mean, better than constant weights in k of
-200, p on fitness / log fitness, collision-free in k of 136 with obstacles; paper-free policy):
-``"log"`` (the default) seed 0: 0.0248, 154/200, p = 3.3e-14 / 1.3e-23, 66/136, paper-free 0.0264
-(paper-obstacle feasible, 0.0244); seed 1: 0.0248, 157/200, 2.7e-12 / 3.8e-24, 65/136, 0.0271.
-``"shaped"`` (the SB3 baselines' default) seed 0: 0.0252, 168/200, 4e-18 / 1.3e-26, 67/136, 0.0265
-(paper-obstacle infeasible); seed 1: 0.0234, 161/200, 1.3e-15 / 6.2e-26, 58/136, 0.0264. Both meet
-the target; ``"shaped"`` is not at least as good (lower mean and fewer collision-free paths in seed
-1, loses paper-obstacle in seed 0), so ``"log"`` stays. On this main ``"log"`` seed 0 gives 0.0248
-where the table above (an earlier main) has 0.0258.
+What it reaches, with the defaults and other settings, is recorded in the documentation's page
+``docs/rl-baselines.md``.
 
 Prints the tables; writes only the ``--cache`` files. Needs the extra ``sb3`` (and scipy).
 """

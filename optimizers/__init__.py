@@ -1,11 +1,11 @@
 """Pluggable ask/tell optimisers for batched objectives ``f(X: (B, D)) -> (B,)`` (minimised).
 
->>> import optimizers
->>> from optimizers.functions import sphere
->>> opt = optimizers.make("pso-c", dim=16, bounds=(-5.12, 5.12), popsize=20, seed=0)
->>> res = optimizers.minimize(sphere, opt, budget=8000)
->>> bool(res.f_best < 1e-8)
-True
+    >>> import optimizers
+    >>> from optimizers.functions import sphere
+    >>> opt = optimizers.make("pso-c", dim=16, bounds=(-5.12, 5.12), popsize=20, seed=0)
+    >>> res = optimizers.minimize(sphere, opt, budget=8000)
+    >>> bool(res.f_best < 1e-8)
+    True
 
 Names: ``pso`` (Eq. 8), ``pso-w`` (Eq. 10), ``pso-c`` (Eqs. 11-12), ``pso-wc`` (Section
 2.3.4), ``cma`` (extra ``[cma]``), ``random``, ``sb3-ppo`` / ``sb3-sac`` / ``sb3-td3`` (extra

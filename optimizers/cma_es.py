@@ -9,11 +9,8 @@ this is the same as passing the real bounds and ``sigma0 = 0.25 (upper - lower)`
 population size and a new seed from the generator, when the step size falls below that fraction of the range:
 on ``paper-obstacle`` a run without restarts can converge onto a path with a few samples in collision (each
 costs the same flat penalty, so only time and length rank such paths) with its step size collapsed from 0.24 to
-3e-5-3e-4, and never leave it (3 of 5 seeds at 20,000 evaluations found no collision-free path on b628dbc). A
-restart below 1e-3 (``restart_below=1e-3``) gave each of those three seeds (0, 3, 4) a collision-free path of
-fitness 0.02626-0.02627 at 20,000 evaluations, after one restart each (``PathObjective("paper-obstacle")``,
-popsize 20). After session 6's joint-path fixes (643561c), which move every run's trajectory a little, only seed 4
-finds none, with or without the restart (one restart, best 3.3e-6).
+3e-5-3e-4, and never leave it. ``restart_below=1e-3`` lets such a run start again elsewhere (the measured
+effect on ``paper-obstacle`` is in the documentation's page ``docs/rl-baselines.md``).
 A run is identical to one without restarts up to its first restart, so a restart never lowers the best found.
 """
 

@@ -70,153 +70,30 @@ def one_step_defaults(algorithm: str, n_envs: int, budget: int, given: dict | No
     """SB3 keyword arguments for one-step episodes (a contextual bandit), overridden by ``given``.
 
     Every episode is one step and ends ``terminated``, so no target or advantage ever bootstraps:
-    ``gamma`` cannot matter and is set to 0 to say so. The rest was chosen for the env reward
-    ``"shaped"`` (``PathObjective``'s default), by the screens of the last part below; the first
-    sweep, at 800 evaluations with the reward ``"log"``, chose PPO's settings and the starting point
-    of SAC's and TD3's (``examples/bench_sb3.py --budgets 800 --reward log``; figures: best /
-    deterministic-policy fitness on ``paper-obstacle``, policy feasible in k of n seeds; PSO-WC,
-    CMA and random search reach 0.0362, 0.0373 and 0.0304 there, 2 seeds; these PPO and SAC
-    figures predate a change of the cost on main, which lowered every fitness: the current 5-seed
-    table is in ``examples/bench_sb3.py``):
+    ``gamma`` cannot matter and is set to 0 to say so. The rest was chosen by sweeps for the env reward
+    ``"shaped"`` (``PathObjective``'s default) at 800 and 20,000 evaluations on the paper's scenarios;
+    the record of every setting tried is the documentation's page ``docs/rl-baselines.md``, and
+    ``examples/bench_sb3.py`` measures these defaults beside PSO-WC, CMA-ES and random search.
 
-    - PPO (seeds 0-2): ``n_steps = max(1, 80 // n_envs)`` (a rollout of ~80 evaluations: 10
-      updates per 800), ``learning_rate = 3e-3``, ``policy_kwargs = {"log_std_init": -1}`` (action
-      std 0.37; SB3's 1 clips most of a [-1, 1] action): 0.0336 / 0.0293, 3/3 (paper-free 0.0398 /
-      0.0364). The previous default, rollouts of 320 with std 1: 0.0345 / 0.0097, 1/3 (free 0.0395
-      / 0.0309); ``log_std_init=-1`` alone: 0.0208 / 0.0, 0/3; with ``learning_rate=1e-3``: 0.0348 /
-      0.0287, 3/3 (free 0.0396 / 0.0313). Mini-batches: a fifth (or quarter, half) of a rollout.
-      At 20,000 evaluations (2 loaded cores) PPO beats random search on ``paper-obstacle`` (5
-      seeds, ``examples/bench_sb3.py``) but not on ``paper-free`` (seeds 0-1): 0.0276 against
-      0.0296 (random search's 0.0296 was an artefact of the wrist singular band, fixed in session 6:
-      it now reaches 0.0273, which PPO beats). Every setting tried there (seed 0) ends in the same basin: lr 3e-4, ``n_steps=16``
-      with lr 1e-3, ``log_std_init=0``, and that with ``ent_coef=0.01``: 0.0275-0.0276. So these
-      defaults stay.
-    - SAC (seeds 0-1; superseded below): ``gradient_steps = 5`` per vector step (SB3's 1 is 1/20 of a gradient step
-      per evaluation at 20 envs), ``ent_coef = 0.01``: 0.0361 / 0.0158, 1/2. SB3's defaults
-      (``gradient_steps=1``, ``ent_coef="auto"``, 3 seeds): 0.0315 / 0.0, 0/3 (its mean never left
-      the all-equal weights); ``gradient_steps=5`` with "auto": 0.0329 / 0.0, 0/2; with 0.001:
-      0.0324 / 0.0164, 1/2; ``gradient_steps=20``: 0.0341 / 0.0, 0/3 at 3x the time.
-    - TD3 (seeds 0-1; superseded below but ``learning_starts`` and the noise):
-      ``learning_starts = min(400, budget // 2)`` random evaluations, ``learning_rate = 1e-4``,
-      action noise std 0.1: 0.0326 / 0.0, 0/2, no saturated component.
-      SB3's defaults (``learning_starts=100``, lr 1e-3): 0.0000 (no feasible path found), 31 % of
-      the policy's components at +-1; with ``gradient_steps=5``: 0.0000, 97 % saturated (noise 0.1
-      or 0.3). Re-measured after the cost changes on main (5 seeds, paper-obstacle, 800
-      evaluations; best mean, policy feasible in k of 5, share of saturated components; random
-      search 0.0247 over 2 seeds): these defaults 0.0244, 0/5, 0.00; noise 0.05: 0.0243 (with
-      ``learning_starts=600``: 0.0247), noise 0.3: 0.0144, noise 0.5: 0.0147 (2 seeds found no
-      feasible path), ``learning_starts=200`` with noise 0.3: 0.0095; ``gradient_steps`` 5 or 10
-      (noise 0.3): 0.0144, 0/5; ``gradient_steps=5``, lr 1e-3: 0.0147, saturated 1.00;
-      ``net_arch=[64, 64]``, ``gradient_steps=10``, lr 1e-3: 0.0244, 1/5, saturated 0.72;
-      ``gradient_steps=20``, lr 3e-4, ``batch_size=128``: 0.0245, 1/5, saturated 0.99, 3x the time.
-      In every setting the best path is one of the warm-up's (SB3 adds the action noise to the
-      uniform warm-up actions too, hence the spread with the noise); only ``gradient_steps=20``
-      improved on it, in 2 of 5 seeds, by 1 %. So at 800 evaluations TD3 is random search with
-      half the budget: no setting tried beats random search, and none is adopted over these.
-      Why, at 20,000 (``paper-obstacle``, seed 0, 2 loaded cores): with one fixed observation the
-      actor is a free point in the action box that climbs the critic, and it runs to the corners
-      of the box, where the critic extrapolates; the colliding region there scores a flat -11..-9
-      (log reward), which gives it no slope back. These defaults: best 0.0255, policy infeasible,
-      75 % of its components at +-1 (245 s); ``learning_starts=2000``, ``gradient_steps=20`` (one
-      per evaluation), lr 1e-3: best 0.0255 (the same value to 4 digits: a path of the random warm-up
-      both share), policy infeasible, 100 % at +-1 (1,295 s). Random search's
-      5-seed mean there is 0.0254: TD3 ties it with its warm-up and adds nothing after it, so
-      TD3's target (beat random search at 20,000) is not met.
-    - SAC and TD3: ``buffer_size = budget``; SAC ``learning_starts = min(100, budget // 2)``.
+    - PPO: ``n_steps = max(1, 80 // n_envs)`` (rollouts of about 80 evaluations), mini-batches of a
+      fifth (else a quarter, a half) of a rollout, ``learning_rate`` 3e-3 decaying geometrically to
+      3e-4 over the budget (:data:`LEARNING_RATE_FINAL`: keeps the policy mean inside the action box,
+      so the deterministic policy stays collision-free on ``paper-obstacle``), ``log_std_init = -1``
+      (action std 0.37; SB3's std of 1 clips most of a [-1, 1] action).
+    - SAC: ``gradient_steps = 5`` per vector step (SB3's 1 is 1/20 of a gradient step per evaluation
+      at 20 envs), ``ent_coef = 0.3``, ``learning_rate = 1e-3``, ``net_arch = [64, 64]``,
+      ``learning_starts = min(100, budget // 2)``.
+    - TD3: ``learning_starts = min(400, budget // 2)`` random evaluations, ``gradient_steps = 5``, the
+      critic's ``learning_rate = 1e-3`` with the actor's at 1e-5 (:data:`ACTOR_LEARNING_RATE`: with one
+      fixed observation the actor is a free point that a critic-sized rate throws to a corner of the
+      box), action noise std :data:`TD3_ACTION_NOISE_STD`.
+    - SAC and TD3: ``buffer_size = budget``.
 
-    The shaped reward (session 4, main at 924a042, env reward ``"shaped"`` of
-    :func:`nurbs_env.envs.core.reward`: ``"log"`` plus a slope inside the infeasible region; 5 seeds
-    unless said; 2 shared cores, loaded). It is what the SB3 agents should learn from:
-
-    - At 800 evaluations on ``paper-obstacle`` with the first sweep's defaults (log -> shaped): PPO
-      best 0.0203 -> 0.0256 (median 0.0253 -> 0.0257), policy feasible 4/5 -> 5/5; SAC 0.0200 -> 0.0250,
-      1/5 -> 2/5; TD3 0.0244 -> 0.0244, 0/5 -> 0/5 (no longer saturated: 0.00). On ``paper-free``
-      (no obstacles, so only the IK failures get the slope) PPO 0.0274 -> 0.0274, 5/5.
-    - At 4,000 evaluations on ``paper-obstacle`` (seeds 0-1; random search 0.0250, 5 seeds): SAC
-      with the previous defaults 0.0252 (policy 0.0201, 2/2, 97 s a run); with ``net_arch=[64, 64]``
-      and ``learning_rate=1e-3`` (2x faster): ``ent_coef`` 0.001: 0.0245 (2/2, 66 % of the policy at
-      +-1), 0.01: 0.0253 (2/2), 0.1: 0.0255 (2/2), 0.3: 0.0257 (policy 0.0230, 2/2), 1.0 (seed 0):
-      0.0257, policy infeasible (the mean stays in the collisions, the samples find the paths). TD3
-      (best, policy, feasible, saturated): the previous defaults 0.0249, 0.0, 0/2, 0.00;
-      ``gradient_steps=5`` with ``learning_rate`` 1e-3: 0.0255 (seed 0), 0.0, saturated 1.00; 1e-4:
-      0.0253, 0.0, 0/2, 0.94; 3e-5: 0.0249, 0.0, 0/2, 0.00 (the critic too slow); critic 1e-3 with
-      the actor at ``actor_learning_rate=1e-5``: 0.0253, 0.0232, 2/2, 0.00. The actor's output is a
-      free point (its observation never changes), moved by Adam steps of the full rate on every
-      weight that feeds it, which is why a rate that suits the critic throws it to a corner.
-    - Adopted: SAC ``ent_coef=0.3``, ``learning_rate=1e-3``, ``net_arch=[64, 64]``; TD3
-      ``gradient_steps=5``, ``learning_rate=1e-3``, ``actor_learning_rate=1e-5``, measured at 20,000
-      straight away (no time was left for a 20,000 sweep of SAC and TD3: 3-10 minutes a run here).
-      At 20,000 on ``paper-obstacle`` (best mean (median); policy mean, feasible in k of 5; random
-      search 0.0254 (0.0254), CMA 0.0105 (0.0000), PSO-WC 0.0209 (0.0261)): PPO 0.0261 (0.0261),
-      0.0253, 5/5; SAC 0.0257 (0.0257), 0.0245, 5/5 (the SAC of the previous defaults, seed 0:
-      0.0252, 494 s against 280 s); TD3 0.0254 (0.0252), 0.0246, 5/5 (previous defaults, seed 0:
-      0.0255, policy infeasible, 75 % at +-1). On ``paper-free`` (random search 0.0282 (0.0273); 0.0273
-      (0.0273) since the band fix of session 6, see ``examples/bench_sb3.py``; CMA 0.0276 (0.0276)): PPO 0.0276 (0.0276), 0.0270, 5/5; SAC 0.0273 (0.0273), 0.0264, 5/5; TD3 0.0272
-      (0.0272), 0.0258, 5/5. So PPO and SAC beat random search on ``paper-obstacle`` and TD3 ties
-      it; on ``paper-free`` none beat random search's mean, which two seeds' artefact paths set (since
-      session 6's fixes PPO beats it, SAC narrowly (exact Mann-Whitney p = 0.048) and TD3 does not,
-      ``examples/bench_sb3.py``), and SAC stays below CMA there; every deterministic policy after
-      20,000 steps is collision-free on ``paper-obstacle``. At 800 the SAC default loses its policy
-      (0/5 feasible on ``paper-obstacle``, best 0.0201 (0.0251)): its entropy keeps the mean wide.
-
-    Session 5 (main at b628dbc; 20,000 evaluations, seeds 0-1 unless said; 2 shared cores, load 6-8;
-    a run: best, the best found after the first 10 % of the budget, the median fitness of the last
-    10 % of the evaluations, the deterministic policy). What the agents do late in training, and the
-    schedules tried on it (:data:`LEARNING_RATE_FINAL`, :data:`ENT_COEF_FINAL`,
-    ``action_noise_final_std``: geometric decays over the budget; none is a default):
-
-    - TD3 on ``paper-obstacle`` (seed 0; the default's 5-seed means 0.0254, policy 0.0246): noise 0.1 -> 0.01: best
-      0.02548, already after 10 % (a warm-up path), late 0.0243, policy 0.0244; that with
-      ``actor_learning_rate=3e-5``: 0.02548, late 0.0245, policy 0.0244; noise 0.3 -> 0.01: 0.02506,
-      late 0.0238, policy 0.0237. The actor climbs the critic from the all-equal action to the nearest
-      collision-free basin (0.0243-0.0245) and stays there, below the best of its own uniform warm-up;
-      less noise late only samples that basin more finely, a faster actor finds the same one. TD3 does
-      not beat random search there (its target is not met).
-    - SAC on ``paper-free`` (CMA's median 0.02762): ``ent_coef`` 0.3 -> 0.003: 0.02729 / 0.02733, late
-      0.0266 / 0.0265, policy 0.0269 / 0.0267; 0.3 -> 1e-4 (seed 0): 0.02727, late 0.0270, policy 0.0270.
-      Its best comes in the first 10 % (0.0272-0.0273) in every run: the policy settles in a basin below
-      PPO's and CMA's (0.0276), and the entropy is not what holds it there. At 800 on
-      ``paper-obstacle`` (5 seeds) the decay to 1e-4 gives best 0.0242 (median 0.0243; the default
-      0.0201 (0.0251)), policy feasible 1/5 (0/5) with 56-100 % of its components at +-1. Not adopted.
-    - PPO on ``paper-free``: learning rate 3e-3 -> 3e-5: 0.02760 / 0.02760, late 0.02759, policy 0.02760
-      (31 % of its components at +-1): converged to the point the default reaches, 0.07 % below CMA's
-      median. The spread of a uniform action from the start (``policy_kwargs={"log_std_init": -0.55}``,
-      std 0.58): 0.02759 / 0.02761, late 0.0274 / 0.0272. Not adopted; PPO's target there is missed by
-      that margin (5 seeds of the default on b628dbc: 0.02759-0.02761 against CMA's 0.02762 in every
-      seed). On b628dbc PPO's default policy at 20,000 on ``paper-obstacle`` is collision-free in 3 of 5
-      seeds (5/5 on 924a042; best unchanged, 0.0261), 81 % of the colliding ones' components at +-1.
-    - PPO on ``paper-obstacle``, the colliding seeds 0-1 (default best 0.02607 / 0.02614): learning rate
-      3e-3 -> 3e-5: 0.02574 / 0.02609, policy feasible 0.0254 / 0.0259; 3e-3 -> 3e-4: 0.02624 / 0.02600,
-      policy feasible 0.0262 / 0.0260. Adopted: ``LEARNING_RATE_FINAL = 3e-4`` for PPO. 5 seeds at
-      20,000 (best mean (median); policy, feasible in k of 5; against the constant 3e-3 on b628dbc):
-      ``paper-free`` 0.0276 (0.0276), per seed 0.02760-0.02761; policy 0.0276, 5/5 (0.0276 (0.0276),
-      0.02759-0.02761; policy 0.0270, 5/5); ``paper-obstacle`` 0.0261 (0.0260), per seed 0.02600-0.02624;
-      policy 0.0260, 5/5 (0.0261 (0.0261), 0.02598-0.02623; policy 0.0153, 3/5). At 800: ``paper-free``
-      0.0273 (0.0273), policy 0.0269, 5/5 (0.0274 (0.0274), 0.0273, 5/5: a little worse); ``paper-obstacle``
-      0.0255 (0.0255), policy 0.0243, 5/5 (0.0255 (0.0256), 0.0195, 4/5). The rate's decay keeps the
-      policy mean inside the box (33-54 % of its components at +-1 instead of 70 %), where its
-      deterministic action is the point it sampled; CMA's paper-free median 0.02762 is still not reached.
-
-    Session 7 (main at c50a175, 20,000 evaluations, best per seed; none adopted; run before the adapter's
-    ``torch_threads=1`` default, when an SB3 run depended on the thread count: 2 torch threads for PPO and
-    the warm start, 1 for SAC and TD3 with the geometric map):
-
-    - A geometric action map ``w = lower (upper / lower) ** ((a + 1) / 2)`` (the cost depends only on the
-      weights' ratios, ``tests/test_problem.py``, so it turns that invariance into a translation along
-      (1, ..., 1)). PPO, 5 seeds: ``paper-free`` 0.027580-0.027614 (median 0.027591; seeds 0-1 above CMA's
-      0.027603, the others below; the affine map's 0.027594-0.027601 on 2 threads), policy 5/5; ``paper-obstacle``
-      0.02599-0.02620 (median 0.02616; affine 0.02597-0.02616), policy 5/5. SAC and TD3, seeds 0-1:
-      paper-free 0.02728 / 0.02731 and 0.02732 / 0.02722, paper-obstacle 0.0256 / 0.0258 and 0.02507 /
-      0.02548: as with the affine map.
-    - The actor warm-started at the best action of the warm-up (its output regressed onto that action,
-      the observation being constant) at the first ``train`` call, seeds 0-1: TD3 paper-free 0.02707 /
-      0.02741 (its policy drifts off that point: 0.0267 / 0.0254), paper-obstacle 0.02563 / 0.02464; SAC
-      paper-free 0.02734 / 0.02737, paper-obstacle 0.02571 / 0.02567. The critic's local slope at the
-      best point is not accurate enough to climb from it.
-    - PPO on ``paper-free``, 5 seeds, 2 torch threads (the default there: 0.027594-0.027601, median 0.027598;
-      CMA's 0.027603):
-      ``learning_rate_final=3e-5``: 0.027577-0.027597 (median 0.027589); ``n_epochs=20``: 0.027584-0.027602
-      (0.027596, 2x the time); ``log_std_init=-1.5``: 0.027586-0.027602 (0.027594).
+    Args:
+        algorithm: ``"ppo"``, ``"sac"`` or ``"td3"``.
+        n_envs: parallel environments (PPO's rollout length depends on it).
+        budget: evaluations of the run.
+        given: keyword arguments that override the defaults (``None``: none).
     """
     if algorithm == "ppo":
         n_steps = (given or {}).get("n_steps", max(1, 80 // n_envs))

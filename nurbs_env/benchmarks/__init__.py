@@ -14,7 +14,8 @@ import time
 from typing import Sequence
 
 from . import env_steps, kinematics_rates, optimizer_overhead, problem_evaluations
-from .harness import Benchmark, Headline, add_common_arguments, apply_common_arguments, headline, print_headlines
+from .harness import (Benchmark, Headline, add_common_arguments, apply_common_arguments, headline, machine_lines,
+                      print_headlines)
 
 __all__ = ["BENCHMARKS", "Benchmark", "Headline", "add_arguments", "headline", "main", "run"]
 
@@ -60,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         try:
             apply_common_arguments(options)
+            print("\n".join(machine_lines()), flush=True)  # after --threads, so it shows the count used
             headlines.extend(bench.run(options) or [])
             status = "ok"
         except Exception as exc:  # noqa: BLE001 - one broken benchmark must not hide the others

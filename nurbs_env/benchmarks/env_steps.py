@@ -17,11 +17,10 @@ actions (N, 16)) from ``reset(seed)``, whose seeding gives sub-env i the scenari
 
 ``--pool P``: every env draws its scenarios from the same ``random_pool(P)`` (P seeded random scenarios,
 generated once and cached on disk), e.g. ``nurbs-env bench env --env-id nurbs_env/KR15Random-v0 --pool 32
---sizes 256`` for issue 11's target: native >= 10x sync at N = 256. ``--without-obstacles`` (with ``--pool``): the
+--sizes 256`` for the target: native >= 10x sync at N = 256. ``--without-obstacles`` (with ``--pool``): the
 same scenarios with their obstacles removed, so the collision stage does no work on either side: the ratio's
-ceiling on this machine for any collision check. Measured on c50a175 (plus this option) on 2 cores,
-random_pool(32), N = 256, five alternating pairs of runs: 6.9-13.9x without obstacles (median 11.7x) against
-3.5-5.6x with them (median 5.3x).
+ceiling on this machine for any collision check (measured figures: the documentation's page
+``docs/benchmarks.md``).
 
 ``--stages``: also the split of a native step by stage (:func:`stage_split`: the env's own part, then each
 stage of the batched evaluation) and the scalar path's cost per sub-env step, with the ratio's model
@@ -29,7 +28,7 @@ stage of the batched evaluation) and the scalar path's cost per sub-env step, wi
 processes on the cores do not inflate (a loaded machine's wall times are not).
 
 The speed-up column is steps/s over the sync env's at the same N. The headline figures: the scalar env's
-steps/s against the 1,500/s target (issue 15) and the native env's speed-up over the sync env.
+steps/s against the 1,500/s target and the native env's speed-up over the sync env.
 """
 
 from __future__ import annotations
@@ -51,7 +50,7 @@ from .harness import CLOCKS, Headline, headline
 __all__ = ["BenchRow", "HELP", "add_arguments", "bench_env", "run"]
 
 HELP = "env steps/s: scalar env, native vector env at N, Gymnasium SyncVectorEnv"
-SCALAR_TARGET = 1500.0  # scalar env steps/s (issue 15: one evaluate <= 0.5 ms plus the step's own work)
+SCALAR_TARGET = 1500.0  # scalar env steps/s: one evaluate <= 0.5 ms plus the step's own work
 
 
 @dataclass(frozen=True)
@@ -307,7 +306,7 @@ def add_arguments(parser) -> None:
 
 
 def _target(args, n: int) -> float | None:
-    """The speed-up targets: 20x at N = 1,024 (issue 15); 10x at N = 256 on random scenarios (issue 11). None
+    """The speed-up targets: 20x at N = 1,024; 10x at N = 256 on random scenarios. None
     without obstacles (a diagnostic, not the targets' work)."""
     if args.without_obstacles:
         return None

@@ -1,6 +1,9 @@
 """The timing harness every benchmark shares: a timer, headline figures beside their targets, and the
 registry entry a benchmark is listed with.
 
+Every run starts with :func:`machine_lines` (machine, CPU model, threads, date, versions), so a
+figure copied from its output says where it was measured.
+
 A benchmark is a :class:`Benchmark`: ``run(args) -> list[Headline] | None`` prints its own table and
 returns its headline figures (the ones with targets); ``add_arguments(parser)`` adds its options.
 Speed targets are shown by benchmarks, never asserted by timed tests.
@@ -9,9 +12,53 @@ Speed targets are shown by benchmarks, never asserted by timed tests.
 from __future__ import annotations
 
 import argparse
+import datetime
 import math
+import os
+import platform
 import time
 from typing import Callable, NamedTuple
+
+
+def _cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo`` on Linux, else :func:`platform.processor`)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def machine_lines() -> list[str]:
+    """What a benchmark's figures depend on, one ``key: value`` per line: the machine (OS, architecture,
+    cores the process may use), the CPU model, torch's and numba's thread counts, the date (UTC, to the
+    day) and the versions of Python, nurbs-env, torch, numpy and numba."""
+    import numpy
+    import torch
+
+    from .. import __version__
+
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 0
+    try:
+        import numba
+
+        numba_version, numba_threads = numba.__version__, str(numba.get_num_threads())
+    except ImportError:
+        numba_version = numba_threads = "not installed"
+    return [
+        f"machine: {platform.system()} {platform.release()} {platform.machine()}, {cores} cores usable",
+        f"cpu: {_cpu_model()}",
+        f"threads: torch {torch.get_num_threads()}, numba {numba_threads}",
+        f"date: {datetime.datetime.now(datetime.timezone.utc).date().isoformat()}",
+        f"versions: python {platform.python_version()}, nurbs-env {__version__}, torch {torch.__version__}, "
+        f"numpy {numpy.__version__}, numba {numba_version}",
+    ]
 
 
 class Headline(NamedTuple):

@@ -1,7 +1,7 @@
 """``nurbs-env bench kinematics``: configurations/s of fk, fk+jacobian, one IK iteration and RNEA,
 ours (batched torch) beside pinocchio in a Python loop, by batch size.
 
-Headline: fk+jacobian and rnea at batch 10,000 against their targets (issue 2), and ours / pinocchio.
+Headline: fk+jacobian and rnea at batch 10,000 against their targets, and ours / pinocchio.
 """
 
 from __future__ import annotations
@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> list[Headline]:
         print(f"rnea: unavailable ({rnea_error})")
     timing = dict(min_time=args.min_time, clock=args.clock)
     print(f"{'task':<14}{'batch':>9}{'ours':>14}{'pinocchio':>14}{'ours/pin':>10}")
-    targets = {"fk+jacobian": 2e6, "rnea": 1.5e6}  # configurations/s at batch 10,000 (issue 2)
+    targets = {"fk+jacobian": 2e6, "rnea": 1.5e6}  # configurations/s at batch 10,000
     rows: list[Headline] = []
     for task in ("fk", "fk+jacobian", "ik iteration", "rnea"):
         for b in args.batches:

@@ -18,7 +18,7 @@ dispatch; ``torch``: inside ``kernels.enabled(False)``) it prints:
   the compiled one evaluates its curve inside its kernel), the speed time law, the cost terms, the
   PathResult and the chunking (target: <= 0.15 ms at batch 1);
 * the paper's protocol: 40 batches of 20 (800 evaluations per PSO run);
-* per scenario, the headline figures of both paths side by side with issue 15's targets.
+* per scenario, the headline figures of both paths side by side with their targets.
 
 Before the tables, the first-call cost of the kernels: the first ``evaluate`` of each scenario in a
 fresh process with an empty numba cache (everything compiled) and again with that cache written
@@ -27,7 +27,7 @@ a warm-up, so no compilation is timed. ``--set FIELD=VALUE`` overrides a scenari
 ``--set time_law=topp``. A last row evaluates a batch of 20,000 (``--large``) to show that chunking
 (``PathProblem.max_batch``) bounds the memory.
 
-Targets (issue 15, float64, 2 threads, the kernels' path): the protocol <= 0.1 s on both paper
+Targets (float64, 2 threads, the kernels' path): the protocol <= 0.1 s on both paper
 scenarios; >= 25,000 evaluations/s at batch 1,024 on ``paper-free``, >= 12,000 on ``paper-obstacle``
 (``"topp"``: >= 5,000 on ``paper-free``); batch 1 <= 0.5 ms (so the scalar env steps >= 1,500/s).
 """
@@ -58,7 +58,7 @@ HELP = "PathProblem.evaluate: evaluations/s by batch, stages, fixed overhead, op
 BATCHES = (1, 20, 256, 1024)
 FIT_BATCHES = (1, 2, 5, 20, 100, 1024)
 STAGES = ("nurbs", "ik", "timing", "collision", "cost", "dynamics*")
-OVERHEAD_TARGET_MS = 0.15  # the pipeline outside the hot stages at batch 1 (issue 15)
+OVERHEAD_TARGET_MS = 0.15  # [ms] the pipeline outside the hot stages at batch 1
 BATCH1_TARGET_MS = 0.5
 
 
@@ -347,7 +347,7 @@ def _scenario(name: str, overrides: dict, args: argparse.Namespace, rng: np.rand
                              at_most=512))
 
     specs = _headline_specs(name, topp, figures[paths[0]])
-    print(f"\n{name}: headline figures, {' beside '.join(paths)} (targets: issue 15, on the {paths[0]} path)")
+    print(f"\n{name}: headline figures, {' beside '.join(paths)} (targets on the {paths[0]} path)")
     print(f"  {'figure':<38}" + "".join(f"{path:>12}" for path in paths) + f"{'target':>12}  met")
     for label, unit, value, bound, goal in specs:
         values = [value(figures[path]) for path in paths]
@@ -362,7 +362,7 @@ def _scenario(name: str, overrides: dict, args: argparse.Namespace, rng: np.rand
 
 def _headline_specs(name: str, topp: bool, fig: _Figures) -> list[tuple]:
     """The headline figures of one scenario: (label, unit, value of a path's :class:`_Figures`, "at_least" or
-    "at_most", issue 15's goal or None)."""
+    "at_most", the goal or None)."""
     rate_goal = (5000 if name == "paper-free" else None) if topp else \
         25000 if name == "paper-free" else 12000 if name == "paper-obstacle" else None
     specs = []
@@ -383,7 +383,7 @@ def _headline_specs(name: str, topp: bool, fig: _Figures) -> list[tuple]:
 
 
 def run(args: argparse.Namespace) -> list[Headline]:
-    """``nurbs-env bench problem``: print the tables; the headline figures beside issue 15's targets."""
+    """``nurbs-env bench problem``: print the tables; the headline figures beside their targets."""
     rows: list[Headline] = []
     rng = np.random.default_rng(0)
     layer = ""

@@ -18,33 +18,12 @@ scenarios. Pair distances use the closed form where it is exact and the bisectio
 (:func:`nurbs_env.collision.segment_cylinder_distance`), only where the pair could decide something; the
 bisections a level (or the second pass) needs run together, their steps interleaved (:func:`_bisect_many`).
 
-Speed (batch 1,024, float64, 2 threads, CPU time per path on a loaded 2-core machine, against the kernels
-before the colliding paths' relative accuracy (:meth:`~nurbs_env.collision.ArmObstacleModel.accuracy`) and the
-interleaved bisections, same window): paper-obstacle 88-106 -> 58-71 us (1.35-1.55x; about 330 configurations
-checked per path, 196 of them the refined path's, where there were 451); random scenarios of
-``random_pool(32)`` (1.6 obstacles per path with obstacles, 93 % of those paths colliding) 390-460 -> 230-290 us
-(1.6-1.7x; 720 configurations, 115 pair bisections and 130 IK solves of the curve refinement per path). There
-the curve refinement is about 70 % of the work, on paper-obstacle about 35 % (the first pass over the refined
-path, FK about 63 ns and the three capsule-cylinder pairs about 74 ns per configuration, most of the rest).
-
-Why a random scenario's path costs several times paper-obstacle's (one thread, CPU time, batch 1,024 of uniform
-weights, ``random_pool(32)`` against paper-obstacle, measured on a loaded machine): 150-250 against 60-70 us per
-path. A colliding random path checks about 690 configurations (334 in the motion certificate, of its 120
-refined points, and 354 inserted by the curve refinement, whose 131 IK solves and 16 split motions per path
-paper-obstacle's colliding path needs 27 and 3 of), paper-obstacle's 330 (304 + 28). About 88 % of the
-stretches that the two certificates halve on a colliding random path are halved for its minimum (the depth
-search to :meth:`~nurbs_env.collision.ArmObstacleModel.accuracy`), not for its sign (418 of 474; on
-paper-obstacle 33 of 34): the collisions are shallow (median depth 24 mm against 139 mm, so the accuracy,
-1 % of the depth, is about 6x finer) and the refined paths' motions long (median Lipschitz bound 0.096 m
-against 0.027 m), so each minimum takes about log2(0.096 / 2.4e-4) = 8.6 halvings where paper-obstacle's
-takes 4.3. With the relative accuracy at 0.03 / 0.1 / unbounded the stage took 126 / 104 / 72 us per random
-path and 53 / 47 / 44 on paper-obstacle (149 and 63 at 0.01, same run). Per configuration FK costs about 94
-ns (three sine-cosine pairs) and each obstacle about 45-70 ns; the IK solve of the curve refinement about
-0.5 us. ``nurbs-env bench env --stages`` prints the stage's work per row (configurations checked, colliding
-rows, their mean depth).
-
-Obstacles are passed centred: rows ``(x0, y0, zc, r, hz)`` with ``zc = (z_min + z_max) / 2`` and
-``hz = (z_max - z_min) / 2`` [m], computed as the torch code computes them.
+A random scenario's colliding path costs several times paper-obstacle's: its collisions are shallow and its
+refined motions long, so most of the stretches the two certificates halve are halved for the path's minimum (the
+depth search to :meth:`~nurbs_env.collision.ArmObstacleModel.accuracy`), not for its sign, and the curve
+refinement inserts more IK solves. ``nurbs-env bench env --stages`` prints the stage's work per row
+(configurations checked, colliding rows, their mean depth); per-part figures are in the documentation's page
+``docs/benchmarks.md``, section "Kernel profiles".
 """
 
 from __future__ import annotations

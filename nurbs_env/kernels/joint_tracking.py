@@ -28,32 +28,22 @@ verdicts are identical on the paper scenarios and on random ones of every diffic
 
 Speed: inside a path nothing allocates and no numba reference count is kept (the per-path functions are compiled
 with ``_nrt=False`` and take their work arrays from :func:`_workspace`): numba's reference counts are atomic
-operations on the arrays' shared headers, which cost a third of the time on one thread and made the threads
+operations on the arrays' shared headers, which would cost a third of the time on one thread and make the threads
 contend on the shared inputs. The rows and work arrays live in scratch buffers the caller keeps between calls
-(fresh memory cost page faults on every call), and so do the outputs, recycled once no result holds them
-(:func:`nurbs_env.joint_path.tabled_joint_path`): 8,400 page faults per call at B = 1,024 before. Each point's wrist
-trigonometry is computed once, with its solution, for the segments' tests. The FK test at the samples takes each
-joint's (cos, sin) from the closed form's own quantities (:func:`~nurbs_env.kernels.wrist_ik.branch_solve_trig`,
-a few ulps from libm's, which the test's 1e-12 margin covers) and keeps the frames in registers
-(:func:`~nurbs_env.kernels.forward_kinematics.flange_pose_trig`), except where the chain resplit a singular wrist
-or no branch is shared; it was a fifth of the time. No ``fastmath``. Since then (1.4x on the stage, one thread,
-the same window: 490 -> 345 ns per refined point): the closed form's trigonometry from its own quantities (no
-libm sin/cos or hypot per point: :mod:`~nurbs_env.kernels.wrist_ik`; the wrist's trigonometry for the segments'
-tests comes with it, :func:`~nurbs_env.kernels.wrist_ik.branch_solve_wrist`, the full set only at the samples);
-the grid's basis functions once per scenario (they depend on the knots and u only,
-:func:`~nurbs_env.kernels.curve_points.basis_pose`) and the refinement's curve points from per-path span
-polynomials (:func:`~nurbs_env.kernels.curve_points.span_pose`, Horner in each span's centred parameter; 1.5 us
-per path to build); the segments' test on joints in registers and whole turns without a division where
-|d| <= pi (bit for bit the same).
-
-Where the time goes (B = 1,024 paper-free, one thread, ~345 ns of CPU per refined point, 198 points per path;
-each part timed alone on a loaded machine, so +-20 %): the closed form ~115 ns per point (was ~185; 5 atan2 and
-1 acos: atan2 is a fifth of the kernel's time by perf; the branch is shared on the paper and random scenarios, so
-:func:`~nurbs_env.kernels.wrist_ik.nearest_solve` does not run), the curve point ~40 ns from the span polynomials
-or the grid's basis (was ~90), the FK test ~60 ns per sample (half the points), the segments' tests ~50 ns per
-segment tested, the chain ~17 ns, the rows' copy into the padded outputs ~20 ns (4 ms per call: memory
-bound); the golden-section extremes run on 0 of 1,024 paper paths and on 11 % of random-1's (one search of 42
-solves each).
+(fresh memory costs page faults on every call), and so do the outputs, recycled once no result holds them
+(:func:`nurbs_env.joint_path.tabled_joint_path`). Each point's wrist trigonometry is computed once, with its
+solution, for the segments' tests, from the closed form's own quantities (no libm sin/cos or hypot per point:
+:mod:`~nurbs_env.kernels.wrist_ik`; :func:`~nurbs_env.kernels.wrist_ik.branch_solve_wrist`, the full set only at
+the samples). The FK test at the samples takes each joint's (cos, sin) from the closed form
+(:func:`~nurbs_env.kernels.wrist_ik.branch_solve_trig`, a few ulps from libm's, which the test's 1e-12 margin
+covers) and keeps the frames in registers (:func:`~nurbs_env.kernels.forward_kinematics.flange_pose_trig`),
+except where the chain resplit a singular wrist or no branch is shared. The grid's basis functions are computed
+once per scenario (they depend on the knots and u only, :func:`~nurbs_env.kernels.curve_points.basis_pose`) and
+the refinement's curve points come from per-path span polynomials
+(:func:`~nurbs_env.kernels.curve_points.span_pose`, Horner in each span's centred parameter); the segments' test
+runs on joints in registers and takes whole turns without a division where |d| <= pi (bit for bit the same). No
+``fastmath``. Where the time goes per refined point: the documentation's page ``docs/benchmarks.md``, section
+"Kernel profiles".
 """
 
 from __future__ import annotations

@@ -31,26 +31,9 @@ the helpers they call inlined one level deep. numba reference-counts the arrays 
 ``inline="always"`` functions at every call (atomic increments, ~18 per point), which cost ~4x the arithmetic
 when a point and a stage were each such a function.
 
-Speed (paper-free, 256 of the benchmark's joint paths, float64, CPU time on one thread; this kernel and the one
-before the loops, the reduction's skip and the one-pass :func:`pair_at_least`, run alternately in one window on a
-machine shared with three other engineers, load ~4.5 on 2 cores; per part, best of 5):
-
-==========================  ======  =====
-part (us per path)          before  after
-==========================  ======  =====
-spline + grid               39      33
-points                      162     23
-stages                      108     55
-first passes                85      79
-refinement rounds (3)       125     119
-total                       520     309
-==========================  ======  =====
-
-The whole timing stage at B = 1,024 (one thread, the torch glue of ~30 us included): 549-738 -> 337-360 us per
-path. What is left: the passes (~75 us first, ~35 us after: mostly the exact pair bounds, ~125 ns each on ~150
-stages, and the certificates, ~22 ns on the rest), the excess (~40 us in the first round), the stages
-(division-bound: ~48 divisions each), and the padding at the end of each row (~13 % of the grid points, stops at
-the path's end computed like the others).
+Where the time goes (per part of a path, CPU time on one thread): the documentation's page
+``docs/benchmarks.md``, section "Kernel profiles"; ``nurbs-env bench problem --set time_law=topp`` measures the
+whole stage.
 
 Per path the grid has its own length; :func:`topp_paths` writes it into rows of a common width and fills each row
 past its end as the torch code's padding reads (s at the path's end, x = s'' = 0, times the duration).

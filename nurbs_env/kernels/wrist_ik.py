@@ -6,7 +6,7 @@ the other kernels' loops, and :func:`closed_form_batch`, the batched call behind
 :func:`nurbs_env.joint_path.closed_form` on the CPU in float64.
 
 Fewer libm calls than the torch formulas (5 atan2 and 1 acos per solution instead of 6 atan2, 2 hypot, acos and
-2 sin/cos pairs; they were two thirds of the closed form's time): sqrt(x^2 + y^2) for hypot (no overflow or
+2 sin/cos pairs; libm calls dominate the closed form's time): sqrt(x^2 + y^2) for hypot (no overflow or
 underflow at an arm's lengths and a rotation's entries), sin beta = +-sqrt((1 - c)(1 + c)) from the clamped
 cos beta = c, q2 as the angle of one product of the two vectors whose angles the torch formula subtracts, and
 (cos, sin) of q2 and q2 + q3 by angle addition from unit vectors already formed. Each differs from the torch

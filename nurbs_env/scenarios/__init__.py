@@ -1,11 +1,11 @@
 """Scenarios of the path problem: the :class:`Scenario` data, TOML files, built-ins, a random generator.
 
->>> from nurbs_env import scenarios
->>> scenarios.names()
-['paper-free', 'paper-obstacle']
->>> s = scenarios.load("paper-obstacle")
->>> s.n_via, s.obstacles
-(7, ((1.15, 0.0, 0.06, -0.6, 0.25),))
+    >>> from nurbs_env import scenarios
+    >>> scenarios.names()
+    ['paper-free', 'paper-obstacle']
+    >>> s = scenarios.load("paper-obstacle")
+    >>> s.n_via, s.obstacles
+    (7, ((1.15, 0.0, 0.06, -0.6, 0.25),))
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """Named, versioned scenario suites: the paper's two scenarios and seeded random ones by difficulty.
 
->>> from nurbs_env.scenarios import suite
->>> suite.names()
-['small-v1', 'standard-v1']
->>> [s.name for s in suite.scenarios("small-v1")]                               # doctest: +SKIP
-['paper-free', 'paper-obstacle', 'random-easy-1', 'random-medium-1', 'random-hard-1']
+    >>> from nurbs_env.scenarios import suite
+    >>> suite.names()
+    ['small-v1', 'standard-v1']
+    >>> [s.name for s in suite.scenarios("small-v1")]                               # doctest: +SKIP
+    ['paper-free', 'paper-obstacle', 'random-easy-1', 'random-medium-1', 'random-hard-1']
 
 A suite is a pure function of its name: the same name gives the same scenarios (the random ones are
 drawn by :func:`nurbs_env.scenarios.random_scenario` from fixed integer seeds on the KR15), and
