@@ -203,7 +203,7 @@ def test_bench_gathers_every_benchmarks_headlines_into_one_table(monkeypatch, ca
     assert any(line.split()[0] == "slow" and line.split()[-1] == "NO" for line in table[2:])
 
 
-# ---------------------------------------------------------------------------- issue 13: errors and exit status
+# ---------------------------------------------------------------------------- errors and exit status
 
 FAST = ["--runs", "1", "--iterations", "2", "--popsize", "6", "--workers", "1", "--no-progress"]
 FAST_COMPARE = ["--seeds", "1", "--budget", "12", "--popsize", "6", "--workers", "1", "--no-progress",

@@ -362,7 +362,7 @@ def test_acceleration_limits_lengthen_the_travel_time(free):
     assert speed.max() <= 1.0 + 1e-9
 
 
-# ---------------------------------------------------------------------------- bounded memory (issue 13)
+# ---------------------------------------------------------------------------- bounded memory
 
 
 def test_a_batch_above_max_batch_is_evaluated_in_chunks_with_the_same_result(obstacle):
@@ -428,7 +428,7 @@ print("ok", len(r), bool(torch.isfinite(r.cost).all()))
 
 @pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs /proc to size the address-space cap")
 def test_chunked_evaluation_fits_an_address_space_cap_that_one_call_exceeds():
-    """Issue 13: B = 2,000 in one call needs about 1 GB; in chunks of 100, about 50 MB."""
+    """B = 2,000 in one call needs about 1 GB; in chunks of 100, about 50 MB."""
     import subprocess
     import sys
 

@@ -177,7 +177,7 @@ BAD_FILES = [  # (TOML text, field named in the error, extra text expected)
     (GOOD + "tangents = [[0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0]]\n", "tangents[1]", "7 numbers"),
     (GOOD + "end_curvatures = [[0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0]]\n", "end_curvatures", "2 rows"),
     (GOOD + "n_samples = 1\n", "n_samples", "in [3, 100,000]"),
-    # issue 13: two samples skip the via points (fitness above its bound); 1e7 allocated 7.9 GB
+    # two samples would skip the via points (fitness above its bound); 1e7 would allocate 7.9 GB
     (GOOD + "n_samples = 2\n", "n_samples", "in [3, 100,000]; got 2"),
     (GOOD + "n_samples = 10000000\n", "n_samples", "in [3, 100,000]; got 10000000"),
     (GOOD + "n_samples = 100000000000000000\n", "n_samples", "in [3, 100,000]"),

@@ -1,4 +1,4 @@
-"""A study store that cannot be fooled (issue 13): a run counts only when its JSON and NPZ verify,
+"""A study store that cannot be fooled: a run counts only when its JSON and NPZ verify,
 the tables read exactly the configured runs, an edited scenario or another package version is refused,
 and every corrupt file is named with how to recover."""
 

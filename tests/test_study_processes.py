@@ -1,4 +1,4 @@
-"""Real processes on one study folder (issue 13): concurrent writers share the work and never double
+"""Real processes on one study folder: concurrent writers share the work and never double
 it, three starting at once are all accepted, and local workers die with a parent killed by SIGKILL."""
 
 from __future__ import annotations

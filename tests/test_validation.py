@@ -1,6 +1,6 @@
 """The one weights/action check: ``PathProblem.evaluate`` and the envs' ``step`` refuse the same
-non-real input with the same message (issue 13: the envs used to accept objects, strings, bools and
-complex numbers, the imaginary part dropped with a warning)."""
+non-real input with the same message (objects, strings, bools and complex numbers are refused, not
+converted with the imaginary part dropped)."""
 
 from __future__ import annotations
 

@@ -34,8 +34,9 @@ def _cpu_model() -> str:
 
 def machine_lines() -> list[str]:
     """What a benchmark's figures depend on, one ``key: value`` per line: the machine (OS, architecture,
-    cores the process may use), the CPU model, torch's and numba's thread counts, the date (UTC, to the
-    day) and the versions of Python, nurbs-env, torch, numpy and numba."""
+    cores the process may use, the load average of the last minute where the OS reports it: other work
+    on the cores slows every figure), the CPU model, torch's and numba's thread counts, the date (UTC,
+    to the day) and the versions of Python, nurbs-env, torch, numpy and numba."""
     import numpy
     import torch
 
@@ -46,13 +47,17 @@ def machine_lines() -> list[str]:
     except AttributeError:  # not on Linux
         cores = os.cpu_count() or 0
     try:
+        load = f", load {os.getloadavg()[0]:.2f}"
+    except (AttributeError, OSError):  # not reported on this OS
+        load = ""
+    try:
         import numba
 
         numba_version, numba_threads = numba.__version__, str(numba.get_num_threads())
     except ImportError:
         numba_version = numba_threads = "not installed"
     return [
-        f"machine: {platform.system()} {platform.release()} {platform.machine()}, {cores} cores usable",
+        f"machine: {platform.system()} {platform.release()} {platform.machine()}, {cores} cores usable{load}",
         f"cpu: {_cpu_model()}",
         f"threads: torch {torch.get_num_threads()}, numba {numba_threads}",
         f"date: {datetime.datetime.now(datetime.timezone.utc).date().isoformat()}",

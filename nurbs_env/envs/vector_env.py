@@ -56,7 +56,7 @@ class PathVectorEnv(VectorEnv):
     reset, which also checks every pool scenario's weight bounds against the action bounds
     (``ValueError``); a reset then gathers them by the N draws.
 
-    ``shared_scenario=True`` keeps the earlier behaviour: all N sub-envs share ONE scenario per reset,
+    ``shared_scenario=True``: all N sub-envs share ONE scenario per reset,
     drawn from ``np_random`` (with ``reset(seed=s)``: the one a scalar env draws with ``reset(seed=s)``).
 
     Rendering: ``render()`` returns a tuple of N frames (rgb_array) of the last step's paths, each

@@ -152,10 +152,10 @@ def wrist_singular_tol(dtype: torch.dtype) -> float:
     :data:`~nurbs_env.joint_path.MAX_STEP`; so a curve that passes the pole at a distance above the band
     is followed around it (q4 and q6 sweeping by about pi: the continuous solution), and one within
     the band through it (the flip). The band must be narrow for that verdict to be the curve's and
-    not the threshold's: with ``sqrt(eps)`` (1.5e-8, the earlier default), paper-free curves that
-    pass the pole at 1e-9..1e-8 (a band about 1e-3 wide in the weights, 2 in 100,000 uniform draws)
-    were followed partly through and partly around it, their joint travel 25.8-36.9 rad against 31.6
-    on either side and changing with n (``tests/test_joint_path_pole.py``). Via points that are
+    not the threshold's: with a band of ``sqrt(eps)`` (1.5e-8), paper-free curves that pass the
+    pole at 1e-9..1e-8 (a band about 1e-3 wide in the weights, 2 in 100,000 uniform draws) would be
+    followed partly through and partly around it, their joint travel 25.8-36.9 rad against 31.6 on
+    either side and changing with n (``tests/test_joint_path_pole.py``). Via points that are
     singular by their joints (q5 = 0) are met by the curve to rounding (|sin q5| ~ 1e-15), well
     inside the band.
     """
