@@ -198,6 +198,8 @@ def test_bench_gathers_every_benchmarks_headlines_into_one_table(monkeypatch, ca
     monkeypatch.setattr(benchmarks, "BENCHMARKS", fake)
     assert main(["bench"]) == 0
     out = capsys.readouterr().out
+    for key in ("machine", "cpu", "threads", "date", "versions"):  # what the figures depend on, per benchmark
+        assert sum(line.startswith(f"{key}: ") for line in out.splitlines()) == len(fake), key
     table = out[out.index("headline figures"):].splitlines()
     assert any(line.split()[0] == "fast" and line.split()[-1] == "yes" for line in table[2:])
     assert any(line.split()[0] == "slow" and line.split()[-1] == "NO" for line in table[2:])
