@@ -44,6 +44,7 @@ plugins:
               # words; griffe's per-parameter checks would fail the strict build on those
               warn_unknown_params: false
               warn_missing_types: false
+              warnings: false
 validation:
   links:
     not_found: warn
