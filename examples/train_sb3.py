@@ -343,7 +343,7 @@ def main() -> None:
         kind = has_obstacles(problems)
         return gradient_steps(feats, kind, (1.0,))[:, 0] * np.where(kind, size[True], size[False])[:, None]
 
-    env = make_sb3_vec_env("nurbs_env/KR15-v0", args.num_envs, seed=args.seed, scenario=train, reward=args.reward,
+    env = make_sb3_vec_env("nurbs_env/KR15-v1", args.num_envs, seed=args.seed, scenario=train, reward=args.reward,
                            robot=robot)
     venv = env if args.group_eps < 0 else group_relative(env, args.group_eps)
     if sensed:

@@ -24,7 +24,7 @@ def pool():
 
 def test_bench_env_table_and_stage_split(one_torch_thread):
     out = io.StringIO()
-    rows = bench_env("nurbs_env/KR15Obstacle-v0", (3,), min_time=0.0, sync_min_time=0.0, steps=2, stages=True,
+    rows = bench_env("nurbs_env/KR15Obstacle-v1", (3,), min_time=0.0, sync_min_time=0.0, steps=2, stages=True,
                      clock="cpu", file=out)
     assert [r.mode for r in rows] == ["scalar", "native", "sync"]
     assert rows[1].steps == rows[2].steps == 2 * 3  # one round of the same 2 steps of 3 sub-envs
@@ -39,15 +39,15 @@ def test_bench_env_table_and_stage_split(one_torch_thread):
     assert sum(v for k, v in shares.items() if k != "native step") == pytest.approx(100.0, abs=0.5)
     assert "PathProblem.evaluate at batch 1" in split[-2] and "fixed = sync - per-row" in split[-1]
     with pytest.raises(ValueError, match="steps must be an int >= 1"):
-        bench_env("nurbs_env/KR15Obstacle-v0", (2,), steps=0)
+        bench_env("nurbs_env/KR15Obstacle-v1", (2,), steps=0)
     with pytest.raises(ValueError, match="clock must be one of"):
-        bench_env("nurbs_env/KR15Obstacle-v0", (2,), clock="gpu")
+        bench_env("nurbs_env/KR15Obstacle-v1", (2,), clock="gpu")
 
 
 def test_stage_times_of_a_native_step_change_nothing(pool, one_torch_thread):
     actions = np.random.default_rng(0).uniform(-1, 1, (2, 4, 16)).astype(np.float32)
-    plain = gym.make_vec("nurbs_env/KR15Random-v0", num_envs=4, scenario=pool)
-    timed = gym.make_vec("nurbs_env/KR15Random-v0", num_envs=4, scenario=pool)
+    plain = gym.make_vec("nurbs_env/KR15Random-v1", num_envs=4, scenario=pool)
+    timed = gym.make_vec("nurbs_env/KR15Random-v1", num_envs=4, scenario=pool)
     timed.unwrapped.stage_times = times = StageTimes()
     for env in (plain, timed):
         env.reset(seed=5)
@@ -59,7 +59,7 @@ def test_stage_times_of_a_native_step_change_nothing(pool, one_torch_thread):
     assert times.totals["rows"] == 2 * 4 and times.totals["configurations checked"] >= times.totals["refined points"]
     steps, seconds = _same_steps(timed, actions, seed=5, min_time=0.0)
     assert steps == 2 * 4 and seconds > 0
-    sync = gym.make_vec("nurbs_env/KR15Random-v0", num_envs=4, vectorization_mode="sync",
+    sync = gym.make_vec("nurbs_env/KR15Random-v1", num_envs=4, vectorization_mode="sync",
                         vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, scenario=pool)
     work = stage_split(plain, sync, actions, seed=5).splitlines()[-1]  # the collision stage's work per row
     assert work.startswith("  collisions' work per row:") and "% colliding" in work
@@ -68,7 +68,7 @@ def test_stage_times_of_a_native_step_change_nothing(pool, one_torch_thread):
 
 def test_without_obstacles_measures_the_same_pool_with_no_collision_work(one_torch_thread):
     out = io.StringIO()
-    rows = bench_env("nurbs_env/KR15Random-v0", (2,), min_time=0.0, sync_min_time=0.0, steps=2, pool=2,
+    rows = bench_env("nurbs_env/KR15Random-v1", (2,), min_time=0.0, sync_min_time=0.0, steps=2, pool=2,
                      without_obstacles=True, stages=True, clock="cpu", file=out)
     assert [r.mode for r in rows] == ["scalar", "native", "shared", "sync"]
     text = out.getvalue()
@@ -76,4 +76,4 @@ def test_without_obstacles_measures_the_same_pool_with_no_collision_work(one_tor
     work = text.splitlines()[-1]
     assert work.startswith("  collisions' work per row:") and "0 % of rows with obstacles, 0 % colliding" in work
     with pytest.raises(ValueError, match="without_obstacles needs a pool"):
-        bench_env("nurbs_env/KR15Random-v0", (2,), without_obstacles=True)
+        bench_env("nurbs_env/KR15Random-v1", (2,), without_obstacles=True)

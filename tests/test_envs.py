@@ -4,6 +4,7 @@ vector env against N scalar envs, action mapping and clipping, details, renderin
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import warnings
@@ -15,7 +16,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 
 import nurbs_env
-from nurbs_env.envs import ENV_IDS, register_envs
+from nurbs_env.envs import ENV_IDS, RetiredEnvError, register_envs
 from nurbs_env.envs.path_env import PathEnv
 from nurbs_env.envs.vector_env import PathVectorEnv
 from nurbs_env import cost
@@ -28,7 +29,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def kwargs_for(env_id: str) -> dict:
-    return {"scenario": "paper-obstacle"} if env_id.endswith("/KR15-v0") else {}
+    return {"scenario": "paper-obstacle"} if env_id.endswith("/KR15-v1") else {}
 
 
 def mapped(action: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
@@ -43,16 +44,28 @@ def test_ids_are_registered_with_both_entry_points():
         assert spec.entry_point == "nurbs_env.envs.path_env:PathEnv"
         assert spec.vector_entry_point == "nurbs_env.envs.vector_env:PathVectorEnv"
     assert set(ENV_IDS) == {
-        "nurbs_env/KR15Free-v0", "nurbs_env/KR15Obstacle-v0", "nurbs_env/KR15Random-v0", "nurbs_env/KR15-v0",
+        "nurbs_env/KR15Free-v1", "nurbs_env/KR15Obstacle-v1", "nurbs_env/KR15Random-v1", "nurbs_env/KR15-v1",
     }
-    assert gym.spec("nurbs_env/KR15Free-v0").kwargs == {"scenario": "paper-free"}
-    assert gym.spec("nurbs_env/KR15Obstacle-v0").kwargs == {"scenario": "paper-obstacle"}
+    assert gym.spec("nurbs_env/KR15Free-v1").kwargs == {"scenario": "paper-free"}
+    assert gym.spec("nurbs_env/KR15Obstacle-v1").kwargs == {"scenario": "paper-obstacle"}
+
+
+@pytest.mark.parametrize("old", ["nurbs_env/KR15Free-v0", "nurbs_env/KR15Obstacle-v0", "nurbs_env/KR15Random-v0",
+                                 "nurbs_env/KR15-v0"])
+def test_retired_v0_ids_raise_an_error_naming_v1(old):
+    new = old.replace("-v0", "-v1")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # gymnasium's own "out of date" notice
+        with pytest.raises(RetiredEnvError, match=re.escape(new)):
+            gym.make(old)
+        with pytest.raises(RetiredEnvError, match="objective version 1"):
+            gym.make_vec(old, 2)
 
 
 def test_make_from_a_fresh_interpreter_with_module_prefix():
     code = (
         "import gymnasium as gym\n"
-        "env = gym.make('nurbs_env:nurbs_env/KR15Obstacle-v0')\n"
+        "env = gym.make('nurbs_env:nurbs_env/KR15Obstacle-v1')\n"
         "obs, _ = env.reset(seed=0)\n"
         "print(obs.shape, env.unwrapped.problem.scenario.name)\n"
     )
@@ -87,9 +100,9 @@ def test_sb3_check_env_without_warnings(env_id):
 
 def test_unknown_scenario_and_missing_scenario_are_refused():
     with pytest.raises(ValueError, match="scenario is required"):
-        gym.make("nurbs_env/KR15-v0")
+        gym.make("nurbs_env/KR15-v1")
     with pytest.raises(ValueError, match="action_space"):
-        gym.make("nurbs_env/KR15Free-v0", action_space="raw")
+        gym.make("nurbs_env/KR15Free-v1", action_space="raw")
     with pytest.raises(ValueError, match="render_mode"):
         PathEnv("paper-free", render_mode="ascii")  # (gym.make would warn about the mode first)
 
@@ -102,17 +115,17 @@ def test_scenario_that_the_observation_cannot_hold_is_refused():
     base = scenarios.load("paper-obstacle")
     five = dataclasses.replace(base, obstacles=tuple((3.0 + 0.3 * i, 3.0, 0.05, -0.5, 0.5) for i in range(5)))
     with pytest.raises(ValueError, match=r"M <= 4"):
-        gym.make("nurbs_env/KR15-v0", scenario=five)
+        gym.make("nurbs_env/KR15-v1", scenario=five)
     far = dataclasses.replace(base, obstacles=((9.0, 0.0, 0.05, -0.5, 0.5),))
     with pytest.raises(ValueError, match=r"obstacle 0, field x0\) is 9, outside \[-5, 5\]"):
-        gym.make("nurbs_env/KR15-v0", scenario=far)
-    ok = gym.make("nurbs_env/KR15-v0", scenario=base).unwrapped  # a Scenario object is accepted
+        gym.make("nurbs_env/KR15-v1", scenario=far)
+    ok = gym.make("nurbs_env/KR15-v1", scenario=base).unwrapped  # a Scenario object is accepted
     assert ok.problem.scenario is base
 
 
 @pytest.fixture(scope="module")
 def obstacle_env():
-    env = gym.make("nurbs_env/KR15Obstacle-v0").unwrapped
+    env = gym.make("nurbs_env/KR15Obstacle-v1").unwrapped
     yield env
     env.close()
 
@@ -162,7 +175,7 @@ def test_observation_layout_is_the_scenario(obstacle_env):
     # constant for a fixed scenario
     obs2, *_ = env.step(env.action_space.sample())
     np.testing.assert_array_equal(obs, obs2)
-    free = gym.make("nurbs_env/KR15Free-v0").unwrapped
+    free = gym.make("nurbs_env/KR15Free-v1").unwrapped
     obs_free, _ = free.reset(seed=0)
     np.testing.assert_array_equal(obs_free[98:], 0.0)  # no obstacles: zero rows, zero mask
 
@@ -191,7 +204,7 @@ def test_clipping_non_finite_and_shape(obstacle_env):
 
 
 def test_raw_weights_action_space():
-    env = gym.make("nurbs_env/KR15Obstacle-v0", action_space="weights").unwrapped
+    env = gym.make("nurbs_env/KR15Obstacle-v1", action_space="weights").unwrapped
     lower, upper = env.problem.bounds
     np.testing.assert_array_equal(env.action_space.low, lower.astype(np.float32))
     np.testing.assert_array_equal(env.action_space.high, upper.astype(np.float32))
@@ -207,7 +220,7 @@ def test_raw_weights_action_space():
 
 
 def test_an_episode_is_one_step_then_reset_is_needed():
-    env = gym.make("nurbs_env/KR15Free-v0").unwrapped
+    env = gym.make("nurbs_env/KR15Free-v1").unwrapped
     with pytest.raises(gym.error.ResetNeeded):
         env.step(np.zeros(16, np.float32))
     env.reset(seed=0)
@@ -219,7 +232,7 @@ def test_an_episode_is_one_step_then_reset_is_needed():
 
 
 def test_return_details_adds_path_joints_torques():
-    env = gym.make("nurbs_env/KR15Free-v0", return_details=True).unwrapped
+    env = gym.make("nurbs_env/KR15Free-v1", return_details=True).unwrapped
     env.reset(seed=0)
     action = np.full(16, 0.25, np.float32)
     _, _, _, _, info = env.step(action)
@@ -232,8 +245,8 @@ def test_return_details_adds_path_joints_torques():
 
 
 def test_same_seed_same_observations_and_rewards():
-    a = gym.make("nurbs_env/KR15Random-v0").unwrapped
-    b = gym.make("nurbs_env/KR15Random-v0").unwrapped
+    a = gym.make("nurbs_env/KR15Random-v1").unwrapped
+    b = gym.make("nurbs_env/KR15Random-v1").unwrapped
     action = np.linspace(-0.9, 0.9, 16, dtype=np.float32)
     results = []
     for env in (a, b):
@@ -251,9 +264,9 @@ def test_same_seed_same_observations_and_rewards():
     assert not np.array_equal(o0a, obs_other)
 
 
-@pytest.mark.parametrize("env_id", ["nurbs_env/KR15Obstacle-v0", "nurbs_env/KR15Random-v0"])
+@pytest.mark.parametrize("env_id", ["nurbs_env/KR15Obstacle-v1", "nurbs_env/KR15Random-v1"])
 def test_vector_env_equals_n_scalar_envs(env_id):
-    random = env_id.endswith("Random-v0")
+    random = env_id.endswith("Random-v1")
     n = 3 if random else 5  # random: every sub-env generates its own scenario (seconds each)
     venv = gym.make_vec(env_id, num_envs=n)
     assert isinstance(venv.unwrapped, PathVectorEnv)
@@ -279,7 +292,7 @@ def test_vector_env_equals_n_scalar_envs(env_id):
         for term in TERMS:
             np.testing.assert_allclose(final[term][i], info[term], rtol=1e-9, atol=1e-12)
     assert final["_fitness"].all()
-    if env_id.endswith("Random-v0"):  # SAME_STEP autoreset drew the next scenario
+    if env_id.endswith("Random-v1"):  # SAME_STEP autoreset drew the next scenario
         assert not np.array_equal(next_obs[0], obs[0])
     else:
         np.testing.assert_array_equal(next_obs, obs)
@@ -290,8 +303,8 @@ def test_vector_env_equals_n_scalar_envs(env_id):
 
 
 def test_float32_env_matches_float64():
-    a = gym.make("nurbs_env/KR15Free-v0", dtype=torch.float32).unwrapped
-    b = gym.make("nurbs_env/KR15Free-v0").unwrapped
+    a = gym.make("nurbs_env/KR15Free-v1", dtype=torch.float32).unwrapped
+    b = gym.make("nurbs_env/KR15Free-v1").unwrapped
     action = np.full(16, -0.3, np.float32)
     a.reset(seed=0)
     b.reset(seed=0)
@@ -313,7 +326,7 @@ def _near_path_colour(frame: np.ndarray) -> np.ndarray:
 
 
 def test_rgb_array_frame_shows_the_path():
-    env = gym.make("nurbs_env/KR15Obstacle-v0", render_mode="rgb_array").unwrapped
+    env = gym.make("nurbs_env/KR15Obstacle-v1", render_mode="rgb_array").unwrapped
     env.reset(seed=0)
     before = env.render()
     assert before.shape == (480, 640, 3) and before.dtype == np.uint8
@@ -343,7 +356,7 @@ def test_rgb_array_frame_shows_the_path():
 
 
 def test_vector_env_renders_n_frames():
-    venv = gym.make_vec("nurbs_env/KR15Free-v0", num_envs=2, render_mode="rgb_array")
+    venv = gym.make_vec("nurbs_env/KR15Free-v1", num_envs=2, render_mode="rgb_array")
     venv.reset(seed=0)
     venv.step(np.stack([np.full(16, -0.5, np.float32), np.full(16, 0.5, np.float32)]))
     frames = venv.render()
@@ -356,7 +369,7 @@ def test_human_mode_without_display_warns_once_and_returns_none():
 
     if os.environ.get("DISPLAY") and matplotlib.get_backend().lower() != "agg":
         pytest.skip("a display exists: human mode would open a window")
-    env = gym.make("nurbs_env/KR15Free-v0", render_mode="human").unwrapped
+    env = gym.make("nurbs_env/KR15Free-v1", render_mode="human").unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         env.reset(seed=0)  # nothing to show yet: silent (so check_env is)
@@ -407,11 +420,11 @@ def test_docstring_example_runs():
 
 
 def test_nurbs_env_import_registers():
-    assert "nurbs_env/KR15Obstacle-v0" in gym.registry
+    assert "nurbs_env/KR15Obstacle-v1" in gym.registry
     assert nurbs_env is not None
 
 
-@pytest.mark.parametrize("env_id", ["nurbs_env/KR15Free-v0", "nurbs_env/KR15Obstacle-v0"])
+@pytest.mark.parametrize("env_id", ["nurbs_env/KR15Free-v1", "nurbs_env/KR15Obstacle-v1"])
 def test_reward_options_values_range_and_order_follow_the_cost(env_id):
     actions = np.random.default_rng(7).uniform(-1, 1, (48, 16)).astype(np.float32)
     rewards, infos = {}, {}
@@ -448,8 +461,8 @@ def bound_cost(bound: float) -> float:
 
 def test_reward_option_is_checked_and_scalar_env_agrees():
     with pytest.raises(ValueError, match="reward must be one of"):
-        gym.make("nurbs_env/KR15Free-v0", reward="fitnes")
-    env = gym.make("nurbs_env/KR15Free-v0", reward="log").unwrapped
+        gym.make("nurbs_env/KR15Free-v1", reward="fitnes")
+    env = gym.make("nurbs_env/KR15Free-v1", reward="log").unwrapped
     env.reset(seed=0)
     _, reward, _, _, info = env.step(np.full(16, 0.25, np.float32))
     assert reward == pytest.approx(np.log(info["fitness"] / info["fitness_bound"]), rel=1e-12)
@@ -463,7 +476,7 @@ def test_make_vec_gives_same_step_and_one_info_layout_in_every_mode():
     out = {}
     PathProblem("paper-free").evaluate(np.full((2, 16), 3.0))  # this process's thread pools run: async must not fork
     for mode in ("vector_entry_point", "sync", "async"):
-        venv = make_vec("nurbs_env/KR15Free-v0", 3, vectorization_mode=mode)
+        venv = make_vec("nurbs_env/KR15Free-v1", 3, vectorization_mode=mode)
         assert venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
         _, reset_infos = venv.reset(seed=0)
         out[mode] = (reset_infos, *venv.step(actions))
@@ -485,7 +498,7 @@ def test_a_scenario_pool_draws_one_per_reset_and_reset_info_has_the_witness():
     from nurbs_env.robots import kr15
 
     pool = [scenarios.random_scenario(seed, kr15(), n_obstacles=0) for seed in (1, 2)]
-    env = gym.make("nurbs_env/KR15-v0", scenario=pool).unwrapped
+    env = gym.make("nurbs_env/KR15-v1", scenario=pool).unwrapped
     seen = set()
     for seed in range(8):
         obs, info = env.reset(seed=seed)
@@ -494,5 +507,5 @@ def test_a_scenario_pool_draws_one_per_reset_and_reset_info_has_the_witness():
         np.testing.assert_array_equal(obs, nurbs_env.envs.core.observe(PathProblem(chosen)))
         seen.add(info["scenario"])
     assert seen == {"random-1", "random-2"}
-    _, info = gym.make("nurbs_env/KR15Free-v0").reset(seed=0)
+    _, info = gym.make("nurbs_env/KR15Free-v1").reset(seed=0)
     assert info["scenario"] == "paper-free" and np.isnan(info["witness"]).all()  # none known

@@ -24,7 +24,7 @@ def step(env_id: str, actions: np.ndarray, kind: str):
     return rewards, infos["final_info"], problem
 
 
-@pytest.mark.parametrize("env_id", ["nurbs_env/KR15Free-v0", "nurbs_env/KR15Obstacle-v0"])
+@pytest.mark.parametrize("env_id", ["nurbs_env/KR15Free-v1", "nurbs_env/KR15Obstacle-v1"])
 def test_shaped_reward_values_range_and_order_follow_the_cost(env_id):
     actions = np.random.default_rng(3).uniform(-1, 1, (40, 16))
     actions[0] = FEASIBLE_OBSTACLE_ACTION
@@ -57,7 +57,7 @@ def test_shaped_reward_values_range_and_order_follow_the_cost(env_id):
     assert shaped[~feasible].max() <= ceiling < shaped[feasible].min()
     assert (shaped[~feasible] <= log[~feasible]).all()
     assert np.isfinite(shaped).all() and (shaped <= 0).all()
-    if env_id.endswith("Obstacle-v0"):  # the slope "log" lacks: a deeper path scores lower
+    if env_id.endswith("Obstacle-v1"):  # the slope "log" lacks: a deeper path scores lower
         assert (shaped[~feasible] < log[~feasible] - 1.0).all()
         assert np.ptp(depth[~feasible]) > 0.01
 
@@ -82,4 +82,4 @@ def test_shaped_reward_increases_with_clearance_and_falls_with_each_penalty():
 def test_reward_option_names_the_choices():
     assert core.REWARDS == ("fitness", "log", "shaped")
     with pytest.raises(ValueError, match=r"reward must be one of \('fitness', 'log', 'shaped'\); got 'shape'"):
-        gym.make("nurbs_env/KR15Free-v0", reward="shape")
+        gym.make("nurbs_env/KR15Free-v1", reward="shape")

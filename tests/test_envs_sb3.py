@@ -28,7 +28,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 def test_sb3_vec_env_steps_one_batched_episode_per_env():
     n = 4
-    env = make_sb3_vec_env("nurbs_env/KR15Obstacle-v0", n, seed=3)
+    env = make_sb3_vec_env("nurbs_env/KR15Obstacle-v1", n, seed=3)
     assert isinstance(env, VecEnv) and env.num_envs == n
     assert env.action_space.shape == (16,) and env.observation_space.shape == (122,)
     obs = env.reset()
@@ -59,7 +59,7 @@ def test_sb3_vec_env_steps_one_batched_episode_per_env():
 
 def test_sb3_vec_env_seeding_is_reproducible():
     def first_obs(seed):
-        env = make_sb3_vec_env("nurbs_env/KR15Random-v0", 2, seed=seed)
+        env = make_sb3_vec_env("nurbs_env/KR15Random-v1", 2, seed=seed)
         obs = env.reset()
         env.close()
         return obs
@@ -87,7 +87,7 @@ def test_objective_hook_for_the_optimizers():
 def test_ppo_smoke_on_obstacle_env():
     from stable_baselines3 import PPO
 
-    env = make_sb3_vec_env("nurbs_env/KR15Obstacle-v0", 16, seed=0)
+    env = make_sb3_vec_env("nurbs_env/KR15Obstacle-v1", 16, seed=0)
     model = PPO("MlpPolicy", env, n_steps=25, batch_size=100, n_epochs=2, seed=0, device="cpu", verbose=0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no warning from our side of the VecEnv
@@ -138,7 +138,7 @@ def test_train_example_wrapper_appends_the_sensitivity_and_adds_the_prior():
     keys = [core.observe(p).tobytes() for p in problems]
     features = [np.full(example.SENSITIVITY_SIZE, float(i), np.float32) for i in range(2)]
     priors = [np.full(16, 0.5 * i) for i in range(2)]
-    env = make_sb3_vec_env("nurbs_env/KR15-v0", 4, seed=0, scenario=[p.scenario for p in problems])
+    env = make_sb3_vec_env("nurbs_env/KR15-v1", 4, seed=0, scenario=[p.scenario for p in problems])
     venv = example.with_sensitivity(env, dict(zip(keys, features)), dict(zip(keys, priors)))
     obs = venv.reset()
     assert obs.shape == (4, 122 + example.SENSITIVITY_SIZE)

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV_ID = "nurbs_env:nurbs_env/KR15Obstacle-v0"  # the environment the smoke test makes and steps
+ENV_ID = "nurbs_env:nurbs_env/KR15Obstacle-v1"  # the environment the smoke test makes and steps
 VERSION = "0.2.0"
 SOURCES = ("pyproject.toml", "README.md", "LICENSE", "nurbs_env", "optimizers")
 # files the wheel must carry besides the modules

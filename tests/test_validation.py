@@ -41,7 +41,7 @@ def test_evaluate_and_both_envs_refuse_non_real_input_alike(problem, kind):
     with pytest.raises(ValueError) as from_problem:
         problem.evaluate(value)
     assert str(from_problem.value).startswith(f"weights {MESSAGE}")
-    env = gym.make("nurbs_env/KR15Free-v0").unwrapped
+    env = gym.make("nurbs_env/KR15Free-v1").unwrapped
     env.reset(seed=0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no ComplexWarning: refused, not cast

@@ -36,7 +36,7 @@ def test_native_step_equals_n_scalar_envs_on_their_scenarios(pool):
     """Sub-env i after reset(seed=s) is a scalar env after reset(seed=s + i): the same scenarios (also after the
     autoreset), observations, rewards and step infos; the N rows went through one ScenarioBatch call."""
     n = 7
-    venv = gym.make_vec("nurbs_env/KR15Random-v0", num_envs=n, scenario=pool)
+    venv = gym.make_vec("nurbs_env/KR15Random-v1", num_envs=n, scenario=pool)
     assert isinstance(venv.unwrapped, PathVectorEnv)
     actions = np.random.default_rng(4).uniform(-1.1, 1.1, (n, 16)).astype(np.float32)
     obs, infos = venv.reset(seed=10)
@@ -45,7 +45,7 @@ def test_native_step_equals_n_scalar_envs_on_their_scenarios(pool):
     batch = venv.unwrapped._batch  # the pool's ScenarioBatch
     assert batch is not None and len(batch) == len(pool)
     final = step["final_info"]
-    scalars = [gym.make("nurbs_env/KR15Random-v0", scenario=pool).unwrapped for _ in range(n)]
+    scalars = [gym.make("nurbs_env/KR15Random-v1", scenario=pool).unwrapped for _ in range(n)]
     for i, env in enumerate(scalars):
         obs_i, info_i = env.reset(seed=10 + i)
         assert infos["scenario"][i] == info_i["scenario"]
@@ -71,8 +71,8 @@ def test_sync_vector_env_draws_the_same_scenarios(pool):
     """Gymnasium's SyncVectorEnv (SAME_STEP) of scalar envs on the pool gives the native env's rows."""
     n = 4
     actions = np.random.default_rng(5).uniform(-1, 1, (n, 16)).astype(np.float32)
-    native = gym.make_vec("nurbs_env/KR15Random-v0", num_envs=n, scenario=pool)
-    sync = gym.make_vec("nurbs_env/KR15Random-v0", num_envs=n, vectorization_mode="sync", scenario=pool,
+    native = gym.make_vec("nurbs_env/KR15Random-v1", num_envs=n, scenario=pool)
+    sync = gym.make_vec("nurbs_env/KR15Random-v1", num_envs=n, vectorization_mode="sync", scenario=pool,
                         vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP})
     for env in (native, sync):
         env.reset(seed=3)
@@ -85,7 +85,7 @@ def test_shared_scenario_keeps_one_scenario_per_step(pool):
     venv = PathVectorEnv(5, pool, shared_scenario=True)
     obs, infos = venv.reset(seed=2)
     assert len(set(infos["scenario"])) == 1 and (obs == obs[0]).all()
-    scalar = gym.make("nurbs_env/KR15-v0", scenario=pool).unwrapped
+    scalar = gym.make("nurbs_env/KR15-v1", scenario=pool).unwrapped
     first, _ = scalar.reset(seed=2)
     np.testing.assert_array_equal(obs[0], first)
     assert venv.problem is venv.problems[0]
@@ -103,7 +103,7 @@ def test_newly_generated_random_scenarios_per_sub_env():
     """Without a pool each sub-env generates its own random scenario: sub-env i that of reset(seed=s + i)."""
     venv = PathVectorEnv(2, random_scenarios=True)
     obs, infos = venv.reset(seed=2)  # seeds 2 and 3 generate in about a second each (seed 1 takes a minute)
-    scalar = gym.make("nurbs_env/KR15Random-v0").unwrapped
+    scalar = gym.make("nurbs_env/KR15Random-v1").unwrapped
     for i in range(2):
         obs_i, info_i = scalar.reset(seed=2 + i)
         np.testing.assert_array_equal(obs[i], obs_i)
@@ -115,11 +115,11 @@ def test_sb3_vec_env_sub_envs_have_their_own_scenarios(pool):
     pytest.importorskip("stable_baselines3")
     from nurbs_env.envs.sb3_vec_env import make_sb3_vec_env
 
-    env = make_sb3_vec_env("nurbs_env/KR15Random-v0", 6, seed=20, scenario=pool)
+    env = make_sb3_vec_env("nurbs_env/KR15Random-v1", 6, seed=20, scenario=pool)
     obs = env.reset()
     names = [info["scenario"] for info in env.reset_infos]
     assert len(set(names)) > 1
-    scalar = gym.make("nurbs_env/KR15Random-v0", scenario=pool).unwrapped
+    scalar = gym.make("nurbs_env/KR15Random-v1", scenario=pool).unwrapped
     for i in range(6):  # SB3 hands sub-env i the seed 20 + i
         np.testing.assert_array_equal(obs[i], scalar.reset(seed=20 + i)[0])
     actions = np.random.default_rng(0).uniform(-1, 1, (6, 16)).astype(np.float32)
@@ -158,7 +158,7 @@ def test_pool_reset_reads_the_pool_tables_and_checks_every_bound(pool):
     reset); a pool scenario whose weight bounds differ from the action bounds is refused at the first reset."""
     venv = PathVectorEnv(6, pool)
     obs, infos = venv.reset(seed=1)
-    scalar = gym.make("nurbs_env/KR15Random-v0", scenario=pool).unwrapped
+    scalar = gym.make("nurbs_env/KR15Random-v1", scenario=pool).unwrapped
     for i in range(6):
         obs_i, info_i = scalar.reset(seed=1 + i)
         np.testing.assert_array_equal(obs[i], obs_i)

@@ -16,7 +16,7 @@ actions (N, 16)) from ``reset(seed)``, whose seeding gives sub-env i the scenari
 ``seed + i`` on both sides, repeated (the resets outside the timing) until the min time has passed.
 
 ``--pool P``: every env draws its scenarios from the same ``random_pool(P)`` (P seeded random scenarios,
-generated once and cached on disk), e.g. ``nurbs-env bench env --env-id nurbs_env/KR15Random-v0 --pool 32
+generated once and cached on disk), e.g. ``nurbs-env bench env --env-id nurbs_env/KR15Random-v1 --pool 32
 --sizes 256`` for the target: native >= 10x sync at N = 256. ``--without-obstacles`` (with ``--pool``): the
 same scenarios with their obstacles removed, so the collision stage does no work on either side: the ratio's
 ceiling on this machine for any collision check (measured figures: the documentation's page
@@ -96,7 +96,7 @@ def _same_steps(venv, actions: np.ndarray, seed: int, min_time: float, clock=tim
 
 
 def bench_env(
-    env_id: str = "nurbs_env/KR15Obstacle-v0",
+    env_id: str = "nurbs_env/KR15Obstacle-v1",
     sizes: tuple[int, ...] = (64, 1024),
     *,
     min_time: float = 2.0,
@@ -285,7 +285,7 @@ def stage_split(native, sync, actions: np.ndarray, seed: int, clock=time.perf_co
 
 def add_arguments(parser) -> None:
     """The options of ``nurbs-env bench env``."""
-    parser.add_argument("--env-id", default="nurbs_env/KR15Obstacle-v0")
+    parser.add_argument("--env-id", default="nurbs_env/KR15Obstacle-v1")
     parser.add_argument("--sizes", type=int, nargs="+", default=[64, 1024], help="vector sizes N")
     parser.add_argument("--min-time", type=float, default=2.0, help="seconds per scalar/native measurement")
     parser.add_argument("--sync-min-time", type=float, default=2.0, help="seconds per sync measurement (>= 1 step)")
@@ -312,7 +312,7 @@ def _target(args, n: int) -> float | None:
         return None
     if n == 1024:
         return 20.0
-    if n == 256 and args.env_id.endswith("Random-v0"):
+    if n == 256 and args.env_id.endswith("Random-v1"):
         return 10.0
     return None
 

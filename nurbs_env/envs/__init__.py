@@ -3,11 +3,14 @@
 The ids (registered by :func:`register_envs`, which ``import nurbs_env`` calls):
 
 ======================================  ==========================================================
-``nurbs_env/KR15Free-v0``               built-in scenario ``paper-free`` (Section 4.1 of the paper)
-``nurbs_env/KR15Obstacle-v0``           built-in scenario ``paper-obstacle`` (Section 4.2)
-``nurbs_env/KR15Random-v0``             a new random scenario at every reset, from ``np_random``
-``nurbs_env/KR15-v0``                   ``scenario=`` a built-in name, a TOML path or a Scenario
+``nurbs_env/KR15Free-v1``               built-in scenario ``paper-free`` (Section 4.1 of the paper)
+``nurbs_env/KR15Obstacle-v1``           built-in scenario ``paper-obstacle`` (Section 4.2)
+``nurbs_env/KR15Random-v1``             a new random scenario at every reset, from ``np_random``
+``nurbs_env/KR15-v1``                   ``scenario=`` a built-in name, a TOML path or a Scenario
 ======================================  ==========================================================
+
+The ``-v1`` ids compute objective version 1 (:mod:`nurbs_env.objective`). The ``-v0`` ids of package
+version 0.1.0 are retired: ``gymnasium.make`` of one raises :class:`RetiredEnvError` naming its successor.
 
 Every id takes ``reward="fitness"`` (the paper's, default), ``reward="log"`` (``log(fitness /
 bound)``) or ``reward="shaped"`` (``"log"`` with a slope inside the infeasible region: see
@@ -40,6 +43,8 @@ from typing import Any
 
 __all__ = [
     "ENV_IDS",
+    "RETIRED_IDS",
+    "RetiredEnvError",
     "PathEnv",
     "PathObjective",
     "PathSB3VecEnv",
@@ -54,14 +59,30 @@ _VECTOR_ENTRY_POINT = "nurbs_env.envs.vector_env:PathVectorEnv"
 
 #: id -> the keyword arguments its entry points receive.
 _IDS: dict[str, dict[str, Any]] = {
-    f"{_NAMESPACE}/KR15Free-v0": {"scenario": "paper-free"},
-    f"{_NAMESPACE}/KR15Obstacle-v0": {"scenario": "paper-obstacle"},
-    f"{_NAMESPACE}/KR15Random-v0": {"random_scenarios": True},
-    f"{_NAMESPACE}/KR15-v0": {},
+    f"{_NAMESPACE}/KR15Free-v1": {"scenario": "paper-free"},
+    f"{_NAMESPACE}/KR15Obstacle-v1": {"scenario": "paper-obstacle"},
+    f"{_NAMESPACE}/KR15Random-v1": {"random_scenarios": True},
+    f"{_NAMESPACE}/KR15-v1": {},
 }
 
 #: The registered ids, in the order above.
 ENV_IDS: tuple[str, ...] = tuple(_IDS)
+
+#: Retired ids -> their successors: registered so that making one raises :class:`RetiredEnvError`.
+RETIRED_IDS: dict[str, str] = {env_id.replace("-v1", "-v0"): env_id for env_id in ENV_IDS}
+_RETIRED_ENTRY_POINT = "nurbs_env.envs:retired_env"
+
+
+class RetiredEnvError(RuntimeError):
+    """Raised by ``gymnasium.make`` of a retired id: its objective is no longer computed."""
+
+
+def retired_env(**kwargs: Any):
+    """Entry point of the retired ``-v0`` ids: raises :class:`RetiredEnvError` naming the ``-v1`` id."""
+    raise RetiredEnvError(
+        "the nurbs_env -v0 environments are retired: that id stood for every objective of nurbs-env 0.1.0, "
+        f"which changed several times; use the -v1 ids ({', '.join(ENV_IDS)}), objective version 1: the "
+        "latest 0.1.0 problem with rewards that are the same bits in any batch and on any CPU (see the CHANGELOG)")
 
 # lazily imported public names -> "module:attribute"
 _LAZY = {
@@ -76,7 +97,7 @@ def register_envs() -> None:
     """Register the ids above with Gymnasium's registry; calling it again does nothing.
 
     Gymnasium 1.x has no plug-in autoloading: ``import nurbs_env`` calls this, and
-    ``gymnasium.make("nurbs_env:nurbs_env/KR15Obstacle-v0")`` imports ``nurbs_env`` first.
+    ``gymnasium.make("nurbs_env:nurbs_env/KR15Obstacle-v1")`` imports ``nurbs_env`` first.
     """
     from gymnasium.envs.registration import register, registry
 
@@ -89,6 +110,9 @@ def register_envs() -> None:
             vector_entry_point=_VECTOR_ENTRY_POINT,
             kwargs=dict(kwargs),
         )
+    for env_id in RETIRED_IDS:
+        if env_id not in registry:
+            register(id=env_id, entry_point=_RETIRED_ENTRY_POINT, vector_entry_point=_RETIRED_ENTRY_POINT)
 
 
 def make_vec(env_id: str, num_envs: int = 1, vectorization_mode: str = "vector_entry_point", **kwargs: Any):

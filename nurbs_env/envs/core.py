@@ -111,7 +111,7 @@ class ProblemSource:
         if not random_scenarios and scenario is None and not isinstance(scenario, (list, tuple)):
             raise ValueError(
                 "scenario is required: a Scenario, a built-in name (see nurbs_env.scenarios.names()) "
-                "or the path of a TOML file; got None (or make nurbs_env/KR15Random-v0 for random scenarios)"
+                "or the path of a TOML file; got None (or make nurbs_env/KR15Random-v1 for random scenarios)"
             )
         if dtype not in (torch.float32, torch.float64):
             raise ValueError(f"dtype must be torch.float32 or torch.float64; got {dtype!r}")

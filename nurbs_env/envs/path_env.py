@@ -66,8 +66,8 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Starting State
 
-    The scenario: fixed (``KR15Free-v0``, ``KR15Obstacle-v0``, ``KR15-v0``), or, for
-    ``KR15Random-v0``, a new ``random_scenario(self.np_random, robot)`` with 7 via points at every
+    The scenario: fixed (``KR15Free-v1``, ``KR15Obstacle-v1``, ``KR15-v1``), or, for
+    ``KR15Random-v1``, a new ``random_scenario(self.np_random, robot)`` with 7 via points at every
     reset, so ``reset(seed=s)`` always draws the same scenario. Random scenarios are solvable by
     construction (a witness path, verified by ``PathProblem.evaluate``) and their obstacles block
     the all-equal-weights path; drawing one takes about 0.3-6 s (2 loaded cores). ``scenario=[s0, s1, ...]`` (any id)
@@ -105,7 +105,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     ```python
     >>> import gymnasium as gym
     >>> import nurbs_env
-    >>> env = gym.make("nurbs_env/KR15Obstacle-v0")
+    >>> env = gym.make("nurbs_env/KR15Obstacle-v1")
     >>> env.action_space
     Box(-1.0, 1.0, (16,), float32)
     >>> env.observation_space.shape
@@ -124,14 +124,17 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
     ``gymnasium.make_vec(id, num_envs=N)`` builds :class:`~nurbs_env.envs.vector_env.PathVectorEnv`,
     which evaluates all N actions in one batched call, each sub-env on its own scenario (drawn from its
     own stream: sub-env i as this env reset with ``seed=s + i``); :class:`~nurbs_env.envs.sb3_vec_env.PathSB3VecEnv`
-    offers the same to stable-baselines3. For many sub-envs of ``KR15Random-v0`` pass
+    offers the same to stable-baselines3. For many sub-envs of ``KR15Random-v1`` pass
     ``scenario=nurbs_env.scenarios.random_pool(P)``: P seeded random scenarios, generated once (seconds
     each, progress on stderr) and cached on disk, drawn from uniformly.
 
     ## Version History
 
-    * v0: initial version; ``reward=`` and ``info["fitness_bound"]`` added without a version bump
-      (the default reward is unchanged).
+    * v1: objective version 1 (:mod:`nurbs_env.objective`): a weight vector's reward is the same bits in
+      any batch, vector env size and CPU; rewards moved from v0 by rounding only.
+    * v0: the objective of package version 0.1.0 (its values varied with the batch and the CPU in the
+      last digits, and it moved several times without a new id); retired: making it raises an error
+      that names v1.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}

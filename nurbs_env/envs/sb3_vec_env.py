@@ -129,10 +129,10 @@ def _rows(column: np.ndarray) -> list:
 
 def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwargs: Any) -> PathSB3VecEnv:
     """An SB3 VecEnv of ``num_envs`` sub-envs of a registered id (keyword arguments as ``make_vec``; for
-    ``KR15Random-v0`` pass ``scenario=nurbs_env.scenarios.random_pool(P)`` to draw from P cached scenarios).
+    ``KR15Random-v1`` pass ``scenario=nurbs_env.scenarios.random_pool(P)`` to draw from P cached scenarios).
 
     Args:
-        env_id: a registered id, e.g. "nurbs_env/KR15Obstacle-v0".
+        env_id: a registered id, e.g. "nurbs_env/KR15Obstacle-v1".
         num_envs: N >= 1.
         seed: passed to ``seed()``, so it applies at the first ``reset()``; None leaves it unseeded.
         **kwargs: the env's arguments (scenario, action_space, return_details, device, dtype, ...).

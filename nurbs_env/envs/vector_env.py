@@ -41,7 +41,7 @@ class PathVectorEnv(VectorEnv):
     batched (each key an array with the batch first, plus its ``_key`` mask), with the keys of
     the scalar env's step info.
 
-    Scenarios (random ones, ``KR15Random-v0``, or a pool, ``scenario=[...]``): every sub-env draws its
+    Scenarios (random ones, ``KR15Random-v1``, or a pool, ``scenario=[...]``): every sub-env draws its
     own scenario at each reset and autoreset, from its own random stream, as N scalar envs would:
     ``reset(seed=s)`` seeds sub-env i's stream with ``s + i`` (a list of N seeds sets them one by one),
     so sub-env i sees the scenarios of a scalar env reset with ``seed=s + i`` and then autoreset, the
