@@ -194,23 +194,91 @@ def test_parallel_kernels_run_from_two_threads_at_once():
 
 
 @needs_numba
-def test_cache_folder_falls_back_to_a_writable_one(monkeypatch, tmp_path):
+def test_cache_folder_falls_back_to_a_private_one(monkeypatch, tmp_path):
     import numba
 
     monkeypatch.setattr(numba.config, "CACHE_DIR", "")
     assert kernels.cache_dir() == kernels._IN_TREE  # this checkout is writable
     fallback = str(tmp_path / "tmp")
     monkeypatch.setattr(kernels.tempfile, "gettempdir", lambda: fallback)
-    read_only = lambda folder: folder.startswith(fallback)  # noqa: E731 - the package and ~/.cache not writable
+    writable = kernels._writable
+    read_only = lambda folder: folder.startswith(fallback) and writable(folder)  # noqa: E731 - not the package, ~/.cache
     monkeypatch.setattr(kernels, "_writable", read_only)
-    assert kernels.cache_dir().startswith(fallback)
-    assert kernels.available.__wrapped__() and numba.config.CACHE_DIR.startswith(fallback)
-    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
-    monkeypatch.setattr(kernels, "_writable", lambda folder: False)
-    assert kernels.cache_dir() is None
-    assert not kernels.available.__wrapped__()  # nowhere to cache: the torch path, quietly
+    folder = kernels.cache_dir()
+    assert folder.startswith(fallback) and os.stat(folder).st_mode & 0o777 == 0o700  # made private
     monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path / "mine"))
     assert kernels.cache_dir() == str(tmp_path / "mine")  # NUMBA_CACHE_DIR wins
+
+
+@needs_numba
+@pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners and modes")
+def test_a_cache_folder_others_can_write_is_refused_and_what_was_planted_never_loads(tmp_path):
+    """Another user pre-creates the temporary-directory fallback world-writable and plants a numba index there
+    whose unpickling would create a marker file: the folder is refused with a warning, the kernel compiles
+    elsewhere and the marker never appears."""
+    not_a_dir = tmp_path / "a-file"
+    not_a_dir.write_text("")  # the package's __pycache__ and ~/.cache/numba under it: neither can be made
+    tmp = tmp_path / "tmp"
+    fallback = tmp / f"nurbs-env-numba-{os.getuid()}"
+    fallback.mkdir(parents=True)
+    fallback.chmod(0o777)
+    marker = tmp_path / "planted-code-ran"
+    code = r"""
+import os, pickle, sys, warnings
+warnings.simplefilter("always")
+from nurbs_env import kernels
+kernels._IN_TREE = os.path.join(sys.argv[1], "__pycache__")
+assert kernels.available()  # what the package asks before it imports a kernel module
+from numba.core.caching import _CacheLocator
+from nurbs_env.kernels import curve_points
+fn = curve_points.knot_span
+sub = os.path.join(sys.argv[2], _CacheLocator.get_suitable_cache_subpath(curve_points.__file__))
+os.makedirs(sub, exist_ok=True)
+name = "curve_points.knot_span-%d.py%d%d%s.nbi" % (fn.py_func.__code__.co_firstlineno, sys.version_info[0],
+                                                  sys.version_info[1], getattr(sys, "abiflags", ""))
+class Plant:
+    def __reduce__(self):
+        return (open, (sys.argv[3], "w"))
+with open(os.path.join(sub, name), "wb") as f:
+    pickle.dump(Plant(), f)
+import numpy as np
+print("SPAN", fn(np.array([0., 0., 0., 0., 1., 1., 1., 1.]), 0.5, 3, 4))
+print("CACHE", kernels.cache_dir(), oct(os.stat(kernels.cache_dir()).st_mode & 0o777))
+"""
+    env = {**os.environ, "TMPDIR": str(tmp), "XDG_CACHE_HOME": str(not_a_dir), "NUMBA_CACHE_DIR": ""}
+    done = subprocess.run([sys.executable, "-c", code, str(not_a_dir), str(fallback), str(marker)],
+                          capture_output=True, text=True, env=env, timeout=300, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert not marker.exists()  # the planted index was never unpickled
+    assert "SPAN 3" in done.stdout
+    assert "is writable by group or others (mode 0o777); not used" in done.stderr
+    cache, mode = done.stdout.split("CACHE ")[1].split()
+    assert os.path.isabs(cache) and not cache.startswith(str(fallback)) and mode == "0o700"
+    assert not os.path.exists(cache)  # this process's own folder, removed at its exit
+
+
+@needs_numba
+def test_an_empty_or_relative_xdg_cache_home_gives_no_relative_cache_folder(monkeypatch):
+    home = os.path.expanduser("~")
+    for value in ("", "relative/cache"):
+        monkeypatch.setenv("XDG_CACHE_HOME", value)
+        folder = kernels._user_wide()
+        assert folder is not None and os.path.isabs(folder)
+        if os.name == "posix" and sys.platform != "darwin":
+            assert folder == os.path.join(home, ".cache", "numba")
+
+
+@needs_numba
+@pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners and modes")
+def test_a_shared_numba_cache_dir_is_kept_with_a_warning(monkeypatch, tmp_path):
+    import numba
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(shared))
+    with pytest.warns(RuntimeWarning, match=r"is writable by group or others .*used anyway"):
+        assert kernels.cache_dir() == str(shared)
 
 
 # ------------------------------------------------------------------ without numba

@@ -338,3 +338,65 @@ def test_random_counts_settings_and_errors(robot):
         RandomScenarioConfig(joint_step=(1.0, 1.0))
     with pytest.raises(ValueError, match="no via point 1"):
         random_scenario(0, robot, config=RandomScenarioConfig(step=(5.0, 6.0), max_rounds=2))
+
+
+# ---------------------------------------------------------------- the random pool's disk cache
+
+
+def _pool_files(root):
+    return sorted(root.rglob("seed-*.toml"))
+
+
+def test_a_pool_cache_file_that_was_altered_is_refused_and_generated_again(tmp_path, monkeypatch):
+    from nurbs_env.robots import kr15
+
+    monkeypatch.setenv("NURBS_ENV_CACHE_DIR", str(tmp_path / "cache"))
+    robot = kr15()
+    first = scenarios.random_pool(1, seed=1, robot=robot, n_obstacles=0, progress=False)
+    (path,) = _pool_files(tmp_path)
+    text = path.read_text()
+    assert text.startswith("# sha256 ") and scenarios.loads(text.partition("\n")[2]) == first[0]
+    assert path.parent.stat().st_mode & 0o777 == 0o700  # made private
+    tampered = text.replace("link_radius = ", "link_radius = 1", 1)  # the checksum line left as it was
+    path.write_text(tampered)
+    with pytest.warns(RuntimeWarning, match=r"does not match its checksum.*generated again"):
+        again = scenarios.random_pool(1, seed=1, robot=robot, n_obstacles=0, progress=False)
+    assert again == first and path.read_text() == text  # the generated scenario, stored anew
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "getuid"), reason="POSIX owners and modes")
+def test_a_pool_cache_folder_others_can_write_is_refused(tmp_path, monkeypatch):
+    """Another user pre-creates the cache folder world-writable and plants a scenario file with a valid checksum:
+    the folder is refused with a warning, the planted scenario is not returned and nothing is written there."""
+    import hashlib
+
+    from nurbs_env.robots import kr15
+    from nurbs_env.scenarios import pool
+
+    shared = tmp_path / "shared"
+    monkeypatch.setenv("NURBS_ENV_CACHE_DIR", str(shared))
+    robot = kr15()
+    key = pool._key(robot, {"n_obstacles": 0})
+    planted_folder = shared / "scenario-pools" / key
+    planted_folder.mkdir(parents=True)
+    for folder in (shared, shared / "scenario-pools", planted_folder):
+        folder.chmod(0o777)
+    payload = GOOD.replace('"case"', '"random-1"')
+    (planted_folder / "seed-1.toml").write_text(f"# sha256 {hashlib.sha256(payload.encode()).hexdigest()}\n{payload}")
+    with pytest.warns(RuntimeWarning, match=r"is writable by group or others \(mode 0o777\); the pool is not cached"):
+        got = scenarios.random_pool(1, seed=1, robot=robot, n_obstacles=0, progress=False)
+    assert got[0] != scenarios.loads(payload) and got[0] == random_scenario(1, robot, n_obstacles=0)
+    assert [p.name for p in planted_folder.iterdir()] == ["seed-1.toml"]
+
+
+def test_the_pool_cache_folder_is_never_relative(monkeypatch):
+    from pathlib import Path
+
+    from nurbs_env.scenarios import pool
+
+    monkeypatch.delenv("NURBS_ENV_CACHE_DIR", raising=False)
+    for value in ("", "relative/cache"):
+        monkeypatch.setenv("XDG_CACHE_HOME", value)
+        assert pool.cache_dir() == Path.home().absolute() / ".cache" / "nurbs-env"
+    monkeypatch.setenv("NURBS_ENV_CACHE_DIR", "rel")
+    assert pool.cache_dir().is_absolute()

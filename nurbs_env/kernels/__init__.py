@@ -15,8 +15,10 @@ with the environment variable ``NURBS_ENV_KERNELS=0``, or for a block of code (t
 The package imports without numba; the kernels' modules are imported only when first used. Compilation is cached
 on disk (numba's ``cache=True``), so only the first process after an install pays for it: in the kernels'
 ``__pycache__`` where that is writable, else numba's user-wide cache (``~/.cache/numba``), else a folder in the
-temporary directory; ``NUMBA_CACHE_DIR`` overrides all three. Where nothing is writable the kernels are
-unavailable and the torch path runs.
+temporary directory; ``NUMBA_CACHE_DIR`` overrides all three. A folder is used only when it is private to this
+user (owned by them, not writable by group or others; made with mode 0700): numba unpickles its cache's index, so
+a folder another user can write would run their code here. Where none is, the code is cached in a folder of this
+process's own (:func:`cache_dir`).
 
 Threads: the switch is per thread (a new thread starts with the process-wide default). Several Python threads may
 call ``evaluate`` at once with the kernels on where numba's threading layer is thread-safe (``omp`` or ``tbb``,
@@ -26,14 +28,20 @@ run in the main thread only and other threads take the torch path (:func:`thread
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import contextvars
 import functools
 import os
+import shutil
+import sys
 import tempfile
 import threading
+import warnings
 
 import torch
+
+from .._private_dirs import private_dir, unsafe_reason
 
 __all__ = ["PARALLEL_MIN_ITEMS", "available", "cache_dir", "enabled", "is_enabled", "match_torch_threads",
            "threading_layer", "use_kernels"]
@@ -45,48 +53,113 @@ _enabled: contextvars.ContextVar[bool] = contextvars.ContextVar(
 
 @functools.cache
 def available() -> bool:
-    """Whether the kernels can run: numba imports and a writable folder can hold their compiled code."""
+    """Whether the kernels can run: numba imports and :func:`cache_dir` found or made a folder for their code."""
     try:
-        import numba
+        import numba  # noqa: F401
     except ImportError:
         return False
-    if not numba.config.CACHE_DIR:
-        folder = cache_dir()
-        if folder is None:
-            return False
-        if folder != _IN_TREE:  # numba's own locators would not find a writable place
-            numba.config.CACHE_DIR = folder
+    return _use_cache_dir()
+
+
+@functools.cache
+def _chosen_cache_dir() -> str | None:
+    return cache_dir()  # once per process: the checks and any warning happen once
+
+
+def _use_cache_dir() -> bool:
+    """Point numba's cache at :func:`cache_dir`; False when there is none. Every kernel module calls this
+    (through :func:`_require_cache_dir`) just before its first ``njit(cache=True)``, where numba picks each
+    function's cache folder: numba tries ``NUMBA_CACHE_DIR`` first and the source's ``__pycache__`` second,
+    both vetted by :func:`cache_dir`, and reaches its other folders only where those cannot be written."""
+    import numba
+
+    folder = _chosen_cache_dir()
+    if folder is None:
+        return False
+    if folder != _IN_TREE:  # numba's in-tree locator would not find a private, writable place
+        numba.config.CACHE_DIR = folder
     return True
 
 
+def _require_cache_dir() -> None:
+    """For the kernel modules, before their decorators run: refuse the import where no cache folder is safe."""
+    if not _use_cache_dir():
+        raise ImportError("nurbs_env.kernels: no folder to cache the compiled kernels in (see kernels.cache_dir)")
+
+
 _IN_TREE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__")
+_private_tmp: list[str] = []  # this process's last-resort cache folder, made once
 
 
 def _writable(folder: str) -> bool:
-    """Whether ``folder`` exists or can be made, and a file can be written in it (numba's own test)."""
+    """Whether ``folder`` exists or can be made (mode 0700), and a file can be written in it (numba's own test)."""
     try:
-        os.makedirs(folder, exist_ok=True)
+        private_dir(folder)
         tempfile.TemporaryFile(dir=folder).close()
     except OSError:
         return False
     return True
 
 
+def _user_wide() -> str | None:
+    """numba's user-wide cache folder (``$XDG_CACHE_HOME/numba``, ``~/.cache/numba``; the platform's folder on
+    macOS and Windows), None where it would not be an absolute path. An empty or relative ``XDG_CACHE_HOME``
+    counts as unset (the XDG specification's rule), where numba's own lookup would give ``./numba``."""
+    if os.name == "posix" and sys.platform != "darwin":
+        xdg = os.environ.get("XDG_CACHE_HOME", "")
+        root = xdg if os.path.isabs(xdg) else os.path.join(os.path.expanduser("~"), ".cache")
+        folder = os.path.join(root, "numba")
+    else:
+        from numba.misc.appdirs import AppDirs
+
+        folder = AppDirs(appname="numba", appauthor=False).user_cache_dir
+    return folder if os.path.isabs(folder) else None
+
+
+def _refuse(folder: str, reason: str, then: str) -> None:
+    warnings.warn(f"nurbs_env.kernels: the numba cache folder {folder!r} {reason}; {then}", RuntimeWarning,
+                  stacklevel=3)
+
+
 def cache_dir() -> str | None:
-    """Where the kernels' compiled code is cached: ``NUMBA_CACHE_DIR`` if set, else the first writable of the
-    kernels' ``__pycache__`` (an install the user can write), numba's user-wide cache and
-    ``<tempdir>/nurbs-env-numba-<uid>``; None when none is writable (the kernels are then unavailable)."""
+    """Where the kernels' compiled code is cached.
+
+    ``NUMBA_CACHE_DIR`` when set (the user's choice, kept; a warning when it is not a private folder, see
+    below). Else the first of the kernels' ``__pycache__`` (an install this user can write), numba's user-wide
+    cache (:func:`_user_wide`) and ``<tempdir>/nurbs-env-numba-<uid>`` that is writable and private: a
+    directory owned by this user and not writable by group or others (made with mode 0700 where missing;
+    :func:`nurbs_env._private_dirs.private_dir`). A writable folder that is not private is refused with a
+    warning (another user could plant compiled code there, whose index numba unpickles). When none qualifies,
+    a folder made for this process alone (``tempfile.mkdtemp``, removed at exit), so nothing is compiled into
+    or loaded from a shared place; None only when not even that can be made (the kernels are then
+    unavailable and the torch path runs). The path returned is absolute.
+    """
     import numba
-    from numba.misc.appdirs import AppDirs
 
     if numba.config.CACHE_DIR:
-        return numba.config.CACHE_DIR
+        folder = os.path.abspath(numba.config.CACHE_DIR)
+        try:
+            reason = private_dir(folder)
+        except OSError as err:
+            reason = f"cannot be made ({err.strerror or err})"
+        if reason:
+            _refuse(folder, reason, "used anyway, as NUMBA_CACHE_DIR asks")
+        return folder
     user = os.getuid() if hasattr(os, "getuid") else os.getpid()
-    for folder in (_IN_TREE, AppDirs(appname="numba", appauthor=False).user_cache_dir,
-                   os.path.join(tempfile.gettempdir(), f"nurbs-env-numba-{user}")):
-        if _writable(folder):
+    for folder in (_IN_TREE, _user_wide(), os.path.join(tempfile.gettempdir(), f"nurbs-env-numba-{user}")):
+        if folder is None or not _writable(folder):
+            continue
+        reason = unsafe_reason(folder)
+        if reason is None:
             return folder
-    return None
+        _refuse(folder, reason, "not used (another user could plant compiled code in it)")
+    if not _private_tmp:
+        try:
+            _private_tmp.append(tempfile.mkdtemp(prefix="nurbs-env-numba-"))
+        except OSError:
+            return None
+        atexit.register(shutil.rmtree, _private_tmp[0], True)
+    return _private_tmp[0]
 
 
 _layer: list[str] = []  # the threading layer, once numba's thread pool is up

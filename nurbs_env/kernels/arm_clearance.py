@@ -56,6 +56,10 @@ from numba import njit, prange
 
 from .joint_tracking import _nearest_equivalent, _solve_at
 
+from . import _require_cache_dir
+
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+
 __all__ = ["curve_collisions", "motion_clearance", "samples_in_collision"]
 
 _TINY = 2.2250738585072014e-308  # torch.finfo(float64).tiny: the clamp of the 2-norm

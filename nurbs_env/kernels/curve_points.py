@@ -11,6 +11,10 @@ import math
 
 from numba import njit
 
+from . import _require_cache_dir
+
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+
 __all__ = ["basis_functions", "basis_pose", "curve_pose", "knot_span", "span_coefficients", "span_polynomials",
            "span_pose"]
 

@@ -23,6 +23,10 @@ from numba import njit, prange
 from .forward_kinematics import arm_constants, flange_pose, frames, jacobian
 from .wrist_ik import quaternion_matrix
 
+from . import _require_cache_dir
+
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+
 __all__ = ["damped_ik", "solve_items"]
 
 

@@ -68,6 +68,10 @@ from .curve_points import (basis_functions, basis_pose, curve_pose, knot_span, s
 from .forward_kinematics import flange_pose, flange_pose_trig, frames
 from .wrist_ik import G_SIZE, branch_solve_trig, branch_solve_wrist, nearest_solve, quaternion_matrix, solve_pose
 
+from . import _require_cache_dir
+
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+
 __all__ = ["output_sizes", "scratch_sizes", "solve_on_curves", "track_paths"]
 
 TWO_PI = 2.0 * math.pi

@@ -12,7 +12,11 @@ scenario uniformly from it (each sub-env of a vector env from its own random str
 
 The scenarios are stored as TOML files under :func:`cache_dir` in a folder named by a hash of everything
 that decides them (seeds, generator arguments, robot, package version); delete it to regenerate. A
-scenario read back equals the one generated (the TOML numbers round-trip exactly).
+scenario read back equals the one generated (the TOML numbers round-trip exactly). The cache is data, never
+code: TOML text, nothing unpickled. Each file starts with a line holding the SHA-256 of the rest, checked on
+every read (a file that fails is ignored, with a warning, and written anew), and every folder of the cache is
+private to this user (made with mode 0700; one that others can write, or that another user owns, is refused
+with a warning and the pool is then not cached).
 """
 
 from __future__ import annotations
@@ -20,28 +24,53 @@ from __future__ import annotations
 import hashlib
 import importlib.metadata
 import os
+import stat
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import TextIO
 
-from .files import load, to_toml
+from .._private_dirs import private_dir
+from .files import loads, to_toml
 from .random import random_scenario
 from .scenario import Scenario
 
 __all__ = ["cache_dir", "random_pool"]
 
 _ENV_VAR = "NURBS_ENV_CACHE_DIR"
+_CHECKSUM = "# sha256 "  # the first line of every cache file: the SHA-256 of the rest
 
 
 def cache_dir() -> Path:
-    """The folder of nurbs-env's on-disk caches: ``$NURBS_ENV_CACHE_DIR`` if set, else
-    ``$XDG_CACHE_HOME/nurbs-env`` (``~/.cache/nurbs-env``; ``%LOCALAPPDATA%\\nurbs-env`` on Windows)."""
+    """The folder of nurbs-env's on-disk caches, an absolute path: ``$NURBS_ENV_CACHE_DIR`` if set, else
+    ``$XDG_CACHE_HOME/nurbs-env`` (``~/.cache/nurbs-env``; ``%LOCALAPPDATA%\\nurbs-env`` on Windows). An empty
+    variable counts as unset, and so does a relative ``XDG_CACHE_HOME`` (the XDG specification's rule); a
+    relative ``NURBS_ENV_CACHE_DIR`` is taken from the current folder."""
     if os.environ.get(_ENV_VAR):
-        return Path(os.environ[_ENV_VAR])
+        return Path(os.path.abspath(os.environ[_ENV_VAR]))
     if os.name == "nt" and os.environ.get("LOCALAPPDATA"):
-        return Path(os.environ["LOCALAPPDATA"]) / "nurbs-env"
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "nurbs-env"
+        return Path(os.path.abspath(os.environ["LOCALAPPDATA"])) / "nurbs-env"
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    return (Path(xdg) if os.path.isabs(xdg) else Path(os.path.abspath(Path.home() / ".cache"))) / "nurbs-env"
+
+
+def _pool_folder(key: str) -> Path | None:
+    """``cache_dir() / "scenario-pools" / key``, each level made with mode 0700 where missing; None, with a
+    warning, when one of them is not private to this user (:func:`nurbs_env._private_dirs.private_dir`) or
+    cannot be made: the pool is then generated without a disk cache."""
+    folder = cache_dir()
+    for part in ("", "scenario-pools", key):
+        folder = folder / part if part else folder
+        try:
+            reason = private_dir(folder)
+        except OSError as err:
+            reason = f"cannot be made ({err.strerror or err})"
+        if reason:
+            warnings.warn(f"random_pool: the cache folder {os.fspath(folder)!r} {reason}; the pool is not cached "
+                          "(another user could plant scenarios there)", RuntimeWarning, stacklevel=3)
+            return None
+    return folder
 
 
 def random_pool(size: int, seed: int = 0, *, robot=None, cache: bool = True, progress: bool | TextIO = True,
@@ -69,18 +98,19 @@ def random_pool(size: int, seed: int = 0, *, robot=None, cache: bool = True, pro
 
         robot = kr15()
     out = sys.stderr if progress is True else (progress or None)
-    folder = cache_dir() / "scenario-pools" / _key(robot, settings) if cache else None
+    folder = _pool_folder(_key(robot, settings)) if cache else None
     pool: list[Scenario] = []
     s = seed
     start = time.perf_counter()
     while len(pool) < size:
         path = None if folder is None else folder / f"seed-{s}.toml"
         skipped = None if folder is None else folder / f"seed-{s}.skipped"
-        if skipped is not None and skipped.exists():
+        if skipped is not None and _read(skipped) is not None:
             s += 1
             continue
-        if path is not None and path.exists():
-            pool.append(load(path))
+        text = None if path is None else _read(path)
+        if text is not None:
+            pool.append(loads(text, source=os.fspath(path), default_name=path.stem))
             s += 1
             continue
         t0 = time.perf_counter()
@@ -119,9 +149,34 @@ def _key(robot, settings: dict) -> str:
     return f"random-{digest.hexdigest()[:16]}"
 
 
+def _checksum(payload: str) -> str:
+    return hashlib.sha256(payload.encode("utf-8")).hexdigest()
+
+
 def _write(path: Path, text: str) -> None:
-    """``text`` to ``path`` atomically (a partial file is never read back)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """``text`` to ``path`` atomically (a partial file is never read back), after a first line holding the
+    SHA-256 of ``text`` (:func:`_read` checks it)."""
     tmp = path.with_suffix(f"{path.suffix}.{os.getpid()}.tmp")
-    tmp.write_text(text)
+    tmp.write_text(f"{_CHECKSUM}{_checksum(text)}\n{text}", encoding="utf-8")
     os.replace(tmp, path)
+
+
+def _read(path: Path) -> str | None:
+    """The text that :func:`_write` stored in ``path``; None when there is no such file, and None with a warning
+    when it is not a regular file or its checksum line does not match (the file is then written anew)."""
+    try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            raise OSError("not a regular file")
+        data = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError) as err:
+        problem = f"does not read back ({err})"
+    else:
+        head, _, text = data.partition("\n")
+        if head == f"{_CHECKSUM}{_checksum(text)}":
+            return text
+        problem = "does not match its checksum (altered or truncated)"
+    warnings.warn(f"random_pool: the cache file {os.fspath(path)!r} {problem}; ignored and generated again",
+                  RuntimeWarning, stacklevel=3)
+    return None
