@@ -218,12 +218,23 @@ def cmd_evaluate(args) -> int:
     from .study import figures, tables
     from .study.runs import path_arrays, scalar
 
+    from ._safe_files import UnsafeOutputError, check_regular
+
     weights = parse_weights(args.weights)
     figure = Path(args.figure or f"evaluate_{Path(args.scenario).stem}.png")
     if figure.is_dir():
         raise CLIError(f"--figure: {figure} is a directory; give the path of a .png file")
     if not figure.parent.is_dir():
         raise CLIError(f"--figure: the folder {figure.parent} does not exist")
+    if args.fps < 1:
+        raise CLIError(f"--fps must be >= 1; got {args.fps!r}")
+    for flag, path in (("--figure", figure), ("--animate", args.animate)):
+        if path is None:
+            continue
+        try:
+            check_regular(path)
+        except UnsafeOutputError as exc:
+            raise CLIError(f"{flag}: {exc.filename} {exc.strerror}") from None
     with _input("--scenario"):
         problem = PathProblem(args.scenario)
     if weights.shape != (problem.dim,):

@@ -270,15 +270,21 @@ def test_an_empty_or_relative_xdg_cache_home_gives_no_relative_cache_folder(monk
 
 @needs_numba
 @pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners and modes")
-def test_a_shared_numba_cache_dir_is_kept_with_a_warning(monkeypatch, tmp_path):
+def test_a_shared_numba_cache_dir_is_refused_with_a_warning(monkeypatch, tmp_path):
     import numba
 
     shared = tmp_path / "shared"
     shared.mkdir()
     shared.chmod(0o777)
+    monkeypatch.setattr(kernels, "_private_tmp", [])
     monkeypatch.setattr(numba.config, "CACHE_DIR", str(shared))
-    with pytest.warns(RuntimeWarning, match=r"is writable by group or others .*used anyway"):
-        assert kernels.cache_dir() == str(shared)
+    with pytest.warns(RuntimeWarning, match=r"is writable by group or others \(mode 0o777\); not used"):
+        folder = kernels.cache_dir()
+    assert folder == kernels._private_tmp[0] and os.stat(folder).st_mode & 0o777 == 0o700
+    assert not folder.startswith(str(shared)) and not any(shared.iterdir())
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path / "mine"))
+    assert kernels.cache_dir() == str(tmp_path / "mine")  # a private NUMBA_CACHE_DIR is used (made 0700)
+    assert os.stat(tmp_path / "mine").st_mode & 0o777 == 0o700
 
 
 # ------------------------------------------------------------------ without numba

@@ -16,9 +16,9 @@ The package imports without numba; the kernels' modules are imported only when f
 on disk (numba's ``cache=True``), so only the first process after an install pays for it: in the kernels'
 ``__pycache__`` where that is writable, else numba's user-wide cache (``~/.cache/numba``), else a folder in the
 temporary directory; ``NUMBA_CACHE_DIR`` overrides all three. A folder is used only when it is private to this
-user (owned by them, not writable by group or others; made with mode 0700): numba unpickles its cache's index, so
-a folder another user can write would run their code here. Where none is, the code is cached in a folder of this
-process's own (:func:`cache_dir`).
+user (owned by them, not writable by group or others; made with mode 0700), ``NUMBA_CACHE_DIR`` included: numba
+unpickles its cache's index, so a folder another user can write would run their code here. Where none is, the
+code is cached in a folder of this process's own, removed at exit (:func:`cache_dir`).
 
 Threads: the switch is per thread (a new thread starts with the process-wide default). Several Python threads may
 call ``evaluate`` at once with the kernels on where numba's threading layer is thread-safe (``omp`` or ``tbb``,
@@ -124,12 +124,12 @@ def _refuse(folder: str, reason: str, then: str) -> None:
 def cache_dir() -> str | None:
     """Where the kernels' compiled code is cached.
 
-    ``NUMBA_CACHE_DIR`` when set (the user's choice, kept; a warning when it is not a private folder, see
-    below). Else the first of the kernels' ``__pycache__`` (an install this user can write), numba's user-wide
-    cache (:func:`_user_wide`) and ``<tempdir>/nurbs-env-numba-<uid>`` that is writable and private: a
-    directory owned by this user and not writable by group or others (made with mode 0700 where missing;
-    :func:`nurbs_env._private_dirs.private_dir`). A writable folder that is not private is refused with a
-    warning (another user could plant compiled code there, whose index numba unpickles). When none qualifies,
+    ``NUMBA_CACHE_DIR`` when set, else the first of the kernels' ``__pycache__`` (an install this user can
+    write), numba's user-wide cache (:func:`_user_wide`) and ``<tempdir>/nurbs-env-numba-<uid>`` that is
+    writable and private: a directory owned by this user and not writable by group or others (made with mode
+    0700 where missing; :func:`nurbs_env._private_dirs.private_dir`). A folder that is not private is refused
+    with a one-line warning (another user could plant compiled code there, whose index numba unpickles); a
+    refused ``NUMBA_CACHE_DIR`` is not replaced by the shared folders, only by the last resort. When none qualifies,
     a folder made for this process alone (``tempfile.mkdtemp``, removed at exit), so nothing is compiled into
     or loaded from a shared place; None only when not even that can be made (the kernels are then
     unavailable and the torch path runs). The path returned is absolute.
@@ -138,15 +138,21 @@ def cache_dir() -> str | None:
 
     if numba.config.CACHE_DIR:
         folder = os.path.abspath(numba.config.CACHE_DIR)
+        if folder in _private_tmp:
+            return folder
         try:
             reason = private_dir(folder)
         except OSError as err:
             reason = f"cannot be made ({err.strerror or err})"
-        if reason:
-            _refuse(folder, reason, "used anyway, as NUMBA_CACHE_DIR asks")
-        return folder
-    user = os.getuid() if hasattr(os, "getuid") else os.getpid()
-    for folder in (_IN_TREE, _user_wide(), os.path.join(tempfile.gettempdir(), f"nurbs-env-numba-{user}")):
+        if reason is None:
+            return folder
+        _refuse(folder, reason, "not used (another user could plant compiled code in it); "
+                "compiling into a folder of this process only")
+        candidates = ()
+    else:
+        user = os.getuid() if hasattr(os, "getuid") else os.getpid()
+        candidates = (_IN_TREE, _user_wide(), os.path.join(tempfile.gettempdir(), f"nurbs-env-numba-{user}"))
+    for folder in candidates:
         if folder is None or not _writable(folder):
             continue
         reason = unsafe_reason(folder)

@@ -11,8 +11,9 @@ scenario uniformly from it (each sub-env of a vector env from its own random str
 >>> venv = gymnasium.make_vec("nurbs_env/KR15Random-v0", 256, scenario=pool)
 
 The scenarios are stored as TOML files under :func:`cache_dir` in a folder named by a hash of everything
-that decides them (seeds, generator arguments, robot, package version); delete it to regenerate. A
-scenario read back equals the one generated (the TOML numbers round-trip exactly). The cache is data, never
+that decides them (generator arguments, robot, package version -- so the objective's version -- and the
+cache's file format); delete it to regenerate. A scenario read back equals the one generated (the TOML numbers
+round-trip exactly) and is validated like any scenario file. The cache is data, never
 code: TOML text, nothing unpickled. Each file starts with a line holding the SHA-256 of the rest, checked on
 every read (a file that fails is ignored, with a warning, and written anew), and every folder of the cache is
 private to this user (made with mode 0700; one that others can write, or that another user owns, is refused
@@ -32,6 +33,7 @@ from pathlib import Path
 from typing import TextIO
 
 from .._private_dirs import private_dir
+from .._safe_files import atomic_write_bytes
 from .files import loads, to_toml
 from .random import random_scenario
 from .scenario import Scenario
@@ -40,6 +42,7 @@ __all__ = ["cache_dir", "random_pool"]
 
 _ENV_VAR = "NURBS_ENV_CACHE_DIR"
 _CHECKSUM = "# sha256 "  # the first line of every cache file: the SHA-256 of the rest
+_FORMAT = 2  # of the cache files, in the folder's key: 2 adds the checksum line (older folders are not read)
 
 
 def cache_dir() -> Path:
@@ -143,7 +146,7 @@ def _key(robot, settings: dict) -> str:
     tables = (robot.joint_rotations, robot.joint_translations, robot.joint_limits, robot.flange)
     digest = hashlib.sha256()
     digest.update(repr(sorted((k, repr(v)) for k, v in settings.items())).encode())
-    digest.update(repr((getattr(robot, "name", ""), version)).encode())
+    digest.update(repr((getattr(robot, "name", ""), version, _FORMAT)).encode())
     for t in tables:
         digest.update(t.detach().cpu().double().numpy().tobytes())
     return f"random-{digest.hexdigest()[:16]}"
@@ -156,9 +159,7 @@ def _checksum(payload: str) -> str:
 def _write(path: Path, text: str) -> None:
     """``text`` to ``path`` atomically (a partial file is never read back), after a first line holding the
     SHA-256 of ``text`` (:func:`_read` checks it)."""
-    tmp = path.with_suffix(f"{path.suffix}.{os.getpid()}.tmp")
-    tmp.write_text(f"{_CHECKSUM}{_checksum(text)}\n{text}", encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write_bytes(path, f"{_CHECKSUM}{_checksum(text)}\n{text}".encode("utf-8"), sync=False)
 
 
 def _read(path: Path) -> str | None:

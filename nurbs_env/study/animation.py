@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .._safe_files import check_regular, replace_with
+
 __all__ = ["animate_path"]
 
 
@@ -25,7 +27,8 @@ def animate_path(problem, weights, path: str | os.PathLike, *, fps: int = 15, ti
         problem: a :class:`~nurbs_env.PathProblem`; its scenario is timed with ``time_law = "topp"``
             (its limits kept) whatever its own time law.
         weights: (16,) NURBS weights inside ``problem.bounds``.
-        path: the GIF to write (its folder is created).
+        path: the GIF to write (its folder is created), atomically; only a missing path or a regular file is
+            replaced.
         fps: frames per second of motion (>= 1).
         title: the first title line (default: the scenario's name).
 
@@ -34,9 +37,11 @@ def animate_path(problem, weights, path: str | os.PathLike, *, fps: int = 15, ti
 
     Raises:
         ValueError: ``fps`` < 1, or a path whose time is not finite (a torque limit below gravity).
+        nurbs_env._safe_files.UnsafeOutputError: ``path`` is a link, a device, a folder... (before any work).
     """
     if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or fps < 1:
         raise ValueError(f"fps must be an int >= 1; got {fps!r}")
+    check_regular(path)
     try:
         from matplotlib.animation import FuncAnimation, PillowWriter
         from matplotlib.figure import Figure
@@ -77,7 +82,13 @@ def animate_path(problem, weights, path: str | os.PathLike, *, fps: int = 15, ti
         ax.set_title(f"{head}\nt = {float(t[0, i]):.2f} s of {duration:.2f} s (time-optimal, TOPP-RA)", fontsize=9)
         return []
 
-    path = Path(path)
+    path = check_regular(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    FuncAnimation(fig, frame, frames=n_frames, blit=False).save(str(path), writer=PillowWriter(fps=fps))
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.gif")  # Pillow picks the format by the suffix
+    try:
+        FuncAnimation(fig, frame, frames=n_frames, blit=False).save(str(tmp), writer=PillowWriter(fps=fps))
+        replace_with(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return path

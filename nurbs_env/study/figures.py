@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._safe_files import check_regular, replace_with
 from . import stats
 from .results import StudyData, curves, finals, on_evaluation_grid
 
@@ -48,12 +49,14 @@ def color(label: str, labels: Sequence[str] = ()) -> str:
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
-    path = Path(path)
+    """``fig`` as a PNG at ``path``, atomically; only a missing path or a regular file is replaced
+    (:func:`nurbs_env._safe_files.check_regular`)."""
+    path = check_regular(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
     try:
         fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
+        replace_with(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()

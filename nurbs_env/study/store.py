@@ -11,7 +11,9 @@ Layout of a study folder::
 
 Every file is written atomically (a temporary file in the same folder, flushed, fsynced, then
 ``os.replace``), so a crash or Ctrl-C leaves either the old state or the complete new file, never a
-half-written one. A run counts as done only when it *verifies*: its JSON parses, names this key and
+half-written one; only a missing path or a regular file is replaced (a link, a device or a FIFO in the
+way is refused: :class:`~nurbs_env._safe_files.UnsafeOutputError`), and a sub-folder of the study folder
+that is a symbolic link out of it (``runs/``, ``figures/``, ...) is refused when the study is opened. A run counts as done only when it *verifies*: its JSON parses, names this key and
 the very spec the study configures, and (for a successful run) its ``.npz`` exists with the checksum
 the record holds. Anything else is not done: a resumed study runs it again, a reader
 (:meth:`StudyStore.read_record`, :meth:`StudyStore.read_arrays`) raises :class:`CorruptStoreError`
@@ -38,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from .._safe_files import UnsafeOutputError, atomic_write_bytes  # noqa: F401 - re-exported for the study modules
+
 MANIFEST = "study.json"
 RUNS = "runs"
 LOCK = ".study.lock"
@@ -58,21 +62,6 @@ class InvalidStudyError(StudyError):
 
 class CorruptStoreError(StudyError):
     """A file of a study folder that does not read back or does not verify; the message names it."""
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (tmp file in the same folder + fsync + rename)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{time.monotonic_ns()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
@@ -169,12 +158,14 @@ class StudyStore:
             ConfigMismatchError: the folder holds a study of another kind or configuration; the
                 message names every differing key with both values.
             CorruptStoreError: the manifest does not read back.
+            StudyError: an entry of the folder (``runs/``, ``figures/``, ...) is a symbolic link out of it.
             OSError: ``root`` cannot be created (a file in the way, no permission).
         """
         root = Path(root)
         config = to_jsonable(config)
         manifest_path = root / MANIFEST
         root.mkdir(parents=True, exist_ok=True)
+        _check_links(root)
         with _lock(root / LOCK):
             if manifest_path.exists():
                 store = cls.load(root)
@@ -220,13 +211,14 @@ class StudyStore:
         """Open an existing study folder for reading.
 
         Raises:
-            StudyError: ``root`` holds no study.
+            StudyError: ``root`` holds no study, or an entry of it is a symbolic link out of it.
             CorruptStoreError: its manifest does not read back (the file named).
         """
         root = Path(root)
         manifest_path = root / MANIFEST
         if not manifest_path.is_file():
             raise StudyError(f"{os.fspath(root)!r} is not a study folder: {MANIFEST} is missing")
+        _check_links(root)
         recover = "the study's configuration is lost: delete the folder and run the study again"
         try:
             manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
@@ -380,6 +372,20 @@ class StudyStore:
         except filelock.Timeout:
             return None
         return lock
+
+
+def _check_links(root: Path) -> None:
+    """Refuse a study folder with an entry (``runs/``, ``figures/``, a file) that is a symbolic link leading out
+    of it, a dangling one included: the study's files would be written into, or read from, another folder."""
+    real = os.path.realpath(root)
+    with os.scandir(root) as entries:
+        for entry in entries:
+            if not entry.is_symlink():
+                continue
+            target = os.path.realpath(entry.path)
+            if os.path.commonpath([real, target]) != real:
+                raise StudyError(f"{entry.path!r} is a symbolic link out of the study folder (to {target!r}); "
+                                 "refused: replace it by a folder of its own, or choose another output folder")
 
 
 def _file_lock(path: Path):
