@@ -67,6 +67,7 @@ def _add_execution(p: argparse.ArgumentParser) -> None:
 
 def _overrides(items: Sequence[str]) -> dict:
     """``--set`` items -> nested scenario overrides (checked: unknown fields are refused here)."""
+    from ._untrusted import check_nesting
     from .scenarios.overrides import nest
 
     out = {}
@@ -77,6 +78,8 @@ def _overrides(items: Sequence[str]) -> dict:
         key = key.strip()
         if key in out:
             raise CLIError(f"--set: {key} is given twice")
+        with _input(f"--set {key}"):
+            check_nesting(value, "the value")
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -95,6 +98,7 @@ def _executor(args):
 
 def _finish(outcome, out: Path, what: str) -> int:
     """Print what the study did; 1 when a run of it is stored as failed (the first error printed)."""
+    from ._untrusted import escape_controls
     from .study.store import StudyStore
 
     for key, problem in outcome.invalid.items():
@@ -113,8 +117,9 @@ def _finish(outcome, out: Path, what: str) -> int:
     if not failed:
         return 0
     first = failed[0]
-    print(f"{PROG} {what}: {len(failed)} of {done} stored runs failed; first error ({first['key']}): "
-          f"{first.get('error', '?')}\n(traceback in {store.run_path(first['key'])}; fix the cause and rerun "
+    print(f"{PROG} {what}: {len(failed)} of {done} stored runs failed; first error "
+          f"({escape_controls(first['key'])}): {escape_controls(first.get('error', '?'))}\n"
+          f"(traceback in {store.run_path(first['key'])}; fix the cause and rerun "
           "with --retry-failed)", file=sys.stderr)
     return 1
 
@@ -125,12 +130,13 @@ def cmd_reproduce(args) -> int:
 
     scenarios = list(reproduce.PAPER_SCENARIOS) if args.scenario == "both" else [args.scenario]
     out = Path(args.out)
+    overrides = _overrides(args.overrides)
     executor = _executor(args)
     print(f"reproduce: {', '.join(scenarios)}, {args.runs} runs x {len(reproduce.VARIANTS)} variants, "
           f"{args.popsize} particles x {args.iterations} iterations, {executor.describe()} -> {out}", flush=True)
     with executor:
         outcome = reproduce.reproduce(out, scenarios=scenarios, runs=args.runs, seed=args.seed, popsize=args.popsize,
-                              iterations=args.iterations, scenario_overrides=_overrides(args.overrides),
+                              iterations=args.iterations, scenario_overrides=overrides,
                               executor=executor, progress=not args.no_progress, max_runs=args.max_runs,
                               retry_failed=args.retry_failed)
     code = _finish(outcome, out, "reproduce")
@@ -141,17 +147,19 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    from ._untrusted import json_loads
     from .study import compare
 
     names = [n.strip() for n in args.optimizers.split(",") if n.strip()]
     example = '\'{"cma": {"sigma0": 0.3}}\''
     try:
-        options = json.loads(args.options) if args.options else {}
-    except json.JSONDecodeError as exc:
+        options = json_loads(args.options, "the JSON") if args.options else {}
+    except ValueError as exc:
         raise CLIError(f"--options must be a JSON object like {example}: {exc}") from None
     if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
         raise CLIError(f"--options must be a JSON object of objects like {example}; got {args.options}")
     out = Path(args.out)
+    overrides = _overrides(args.overrides)
     executor = _executor(args)
     where = f"suite {args.suite}" if args.suite else args.scenario
     print(f"compare: {', '.join(names)} on {where}, {args.seeds} seeds, budget {args.budget}, "
@@ -159,7 +167,7 @@ def cmd_compare(args) -> int:
     with executor:
         outcome = compare.compare(out, optimizers=names, scenario=args.scenario, seeds=args.seeds, budget=args.budget,
                             seed=args.seed, popsize=args.popsize, options=options, target=args.target,
-                            scenario_overrides=_overrides(args.overrides), executor=executor,
+                            scenario_overrides=overrides, executor=executor,
                             progress=not args.no_progress, max_runs=args.max_runs, retry_failed=args.retry_failed,
                             suite=args.suite)
     code = _finish(outcome, out, "compare")
@@ -185,20 +193,25 @@ def parse_weights(text: str) -> np.ndarray:
 
     A file must hold one flat list of numbers (a 2-D array is refused, not flattened).
     """
+    from ._untrusted import json_loads
+    from .validation import real_array
+
     path = Path(text)
     if path.is_dir():
         raise CLIError(f"--weights: {text} is a directory, not a weights file")
     if path.is_file():
         try:
             if path.suffix == ".npy":
-                values = np.load(path, allow_pickle=False)
+                values = real_array(np.load(path, allow_pickle=False), "the array")  # no complex, bool, str
             elif path.suffix == ".json":
-                data = json.loads(path.read_text())
+                data = json_loads(path.read_text(), "the file")
                 if isinstance(data, dict):
                     if "weights" not in data:
                         raise CLIError(f"{text}: a JSON object must have a 'weights' entry; keys: {sorted(data)}")
                     data = data["weights"]
-                values = np.asarray(data, dtype=np.float64)
+                if isinstance(data, list) and any(isinstance(v, bool) for v in data):
+                    raise ValueError("true and false are not weights")
+                values = real_array(data, "the list")
             else:
                 values = np.asarray(path.read_text().replace(",", " ").split(), dtype=np.float64)
         except (ValueError, TypeError, UnicodeDecodeError) as exc:
@@ -362,7 +375,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = _one_line(exc)
         if message is None or args.debug:
             raise
-        print(f"{PROG} {args.command}: error: {message}", file=sys.stderr)
+        from ._untrusted import escape_controls
+
+        print(f"{PROG} {args.command}: error: {escape_controls(message, keep=chr(10))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"\n{PROG} {args.command}: interrupted; finished runs are stored, rerun the same command to resume",

@@ -89,8 +89,8 @@ def _diagnose(w: Tensor, name: str, lo: float, hi: float) -> None:
     finite = torch.isfinite(w)
     if not bool(finite.all()):
         bad = (~finite).nonzero()[0].tolist()
-        raise ValueError(f"{name} must be finite; got {w[bad[0], bad[1]].item()} at index {tuple(bad)}")
+        raise ValueError(f"{name} must be finite; got {w[bad[0], bad[1]].item()!r} at index {tuple(bad)}")
     bad = ((w < lo) | (w > hi)).nonzero()[0].tolist()
     raise ValueError(
-        f"{name} must lie in the bounds [{lo:g}, {hi:g}]; got {w[bad[0], bad[1]].item():g} at index {tuple(bad)}"
+        f"{name} must lie in the bounds [{lo:g}, {hi:g}]; got {w[bad[0], bad[1]].item()!r} at index {tuple(bad)}"
     )

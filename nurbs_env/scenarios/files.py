@@ -2,8 +2,9 @@
 
 Schema (every key but one of ``via_joints`` / ``via_poses`` is optional; defaults as in :class:`Scenario`)::
 
-    name = "my-scenario"            # default: the file name without .toml
-    description = "One line for listings.\\nMore text."
+    name = "my-scenario"            # default: the file name without .toml; <= 200 characters,
+                                    # no / or \\, no control characters
+    description = "One line for listings.\\nMore text."   # control characters: only newline and tab
     angle_unit = "rad"              # "rad" (default) or "deg": the unit of via_joints, velocity_limits
                                     # [unit/s] and acceleration_limits [unit/s^2]; [ik] is always rad
     via_joints = [[0, -90, 0, 0, 0, 0], [60, -60, -15, 0, 0, 0]]   # K rows of 6 joint angles
@@ -35,8 +36,9 @@ Schema (every key but one of ``via_joints`` / ``via_poses`` is optional; default
     damping = 1e-4
     jump_threshold = 2.0            # [rad]
 
-Errors (malformed TOML, an unknown key — with a "did you mean" —, a wrong type, length or range) raise
-:class:`ScenarioError` naming the field and the file. :func:`to_toml` writes radians with full
+Errors (malformed TOML, an unknown key — with a "did you mean" —, a wrong type, length or range, arrays and
+tables nested more than :data:`nurbs_env._untrusted.MAX_NESTING` = 32 deep) raise :class:`ScenarioError` naming
+the field and the file. :func:`to_toml` writes radians with full
 ``repr`` precision, so ``loads(to_toml(s)) == s``.
 """
 
@@ -49,6 +51,7 @@ import sys
 from importlib import resources
 from pathlib import Path
 
+from .._untrusted import MAX_NESTING, nesting_depth
 from .scenario import OBSTACLE_COLUMNS, IKSettings, Scenario, ScenarioError
 
 if sys.version_info >= (3, 11):
@@ -122,11 +125,18 @@ def load(name_or_path) -> Scenario:
 
 
 def loads(text: str, *, source: str = "<string>", default_name: str | None = None) -> Scenario:
-    """A scenario from TOML text; ``source`` names it in error messages; ``default_name`` if no ``name``."""
+    """A scenario from TOML text; ``source`` names it in error messages; ``default_name`` if no ``name``.
+    Arrays and tables may nest at most :data:`nurbs_env._untrusted.MAX_NESTING` deep."""
+    depth = nesting_depth(text, "toml")
+    if depth > MAX_NESTING:
+        raise ScenarioError("(file)", f"nests arrays/tables {depth} deep; at most {MAX_NESTING} are allowed", source)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError("(file)", f"is not valid TOML: {err}", source) from None
+    except RecursionError:
+        raise ScenarioError("(file)", f"nests arrays/tables too deep to parse (at most {MAX_NESTING} are allowed)",
+                            source) from None
     try:
         return _from_mapping(data, default_name)
     except ScenarioError as err:

@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import math
 import numbers
+import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 __all__ = [
-    "DOF", "IK_METHODS", "LENGTH_LIMIT", "MAX_SAMPLES", "MAX_WEIGHT_RATIO", "MIN_SAMPLES", "OBSTACLE_COLUMNS",
+    "DOF", "IK_METHODS", "LENGTH_LIMIT", "MAX_DESCRIPTION_LENGTH", "MAX_NAME_LENGTH", "MAX_SAMPLES", "MAX_WEIGHT_RATIO",
+    "MIN_SAMPLES", "OBSTACLE_COLUMNS",
     "POSE_DIM", "WEIGHT_RANGE", "IKSettings", "Scenario", "ScenarioError",
 ]
 
@@ -50,6 +52,11 @@ LENGTH_LIMIT = 100.0
 """Largest absolute obstacle coordinate and largest obstacle or link radius [m]. The KR15 reaches 1.6 m;
 anything beyond 100 m is a unit mistake (mm for m), and values near the float64 range turn the
 clearance into inf and break the figures."""
+MAX_NAME_LENGTH = 200
+"""Longest scenario name, in characters. The name becomes part of file names in a study folder
+(``figures/<name>_...png``), whose length a file system bounds (255 bytes on most)."""
+MAX_DESCRIPTION_LENGTH = 100_000
+"""Longest description, in characters."""
 
 Matrix = tuple[tuple[float, ...], ...]
 
@@ -214,8 +221,12 @@ class Scenario:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         if not isinstance(self.name, str) or not self.name.strip():
             raise ScenarioError("name", f"must be a non-empty string; got {self.name!r}")
+        _check_text(self.name, "name", MAX_NAME_LENGTH, allowed="")
+        if any(c in self.name for c in "/\\"):
+            raise ScenarioError("name", f"must not hold / or \\ (it becomes part of file names); got {self.name!r}")
         if not isinstance(self.description, str):
             raise ScenarioError("description", f"must be a string; got {self.description!r}")
+        _check_text(self.description, "description", MAX_DESCRIPTION_LENGTH, allowed="\n\t")
         if (self.via_joints is None) == (self.via_poses is None):
             both = "both are given" if self.via_joints is not None else "neither is given"
             raise ScenarioError("via_joints", f"or via_poses must be given, exactly one of them; {both}")
@@ -269,6 +280,18 @@ class Scenario:
     def obstacle_array(self) -> np.ndarray:
         """(M, 5) float64 copy of ``obstacles`` (shape (0, 5) without obstacles)."""
         return np.asarray(self.obstacles, dtype=np.float64).reshape(-1, 5)
+
+
+def _check_text(text: str, name: str, limit: int, allowed: str) -> None:
+    """Refuse text longer than ``limit`` characters or holding a control character (Unicode categories Cc and
+    Cf: ESC would drive the terminal it is printed on, a right-to-left override disguise it) other than those
+    in ``allowed``."""
+    if len(text) > limit:
+        raise ScenarioError(name, f"must have at most {limit} characters; got {len(text)}: {_short(text)}")
+    if not text.isprintable():
+        bad = next((c for c in text if c not in allowed and unicodedata.category(c) in ("Cc", "Cf")), None)
+        if bad is not None:
+            raise ScenarioError(name, f"must not hold control characters; got {bad!r} in {_short(text)}")
 
 
 def _rows(value, name: str):

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._untrusted import json_loads
 from .store import atomic_write_text
 
 VERSION = "0.4.2"  # the ioh version whose writer this follows
@@ -93,7 +94,7 @@ def read_ioh(out: str | os.PathLike) -> dict[tuple[str, str], list[dict]]:
     out = Path(out)
     result: dict[tuple[str, str], list[dict]] = {}
     for meta_path in sorted(out.rglob("IOHprofiler_f*.json")):
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        meta = json_loads(meta_path.read_text(encoding="utf-8"), os.fspath(meta_path))
         runs = []
         for sc in meta["scenarios"]:
             blocks = _blocks((meta_path.parent / sc["path"]).read_text(encoding="utf-8"), meta["attributes"])

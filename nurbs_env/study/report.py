@@ -6,6 +6,7 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 
+from .._untrusted import escape_controls
 from . import stats
 from .findings import Finding, compromise_label
 from .results import StudyData, finals
@@ -24,7 +25,7 @@ def _failed_section(data: StudyData) -> list[str]:
     lines = ["## Failed runs", "",
              f"{len(data.failed)} run(s) raised; their records (error and traceback) are in `runs/`. "
              "The tables and figures use the successful runs only. Rerun with `--retry-failed` after a fix.", ""]
-    lines += [f"- `{r['key']}`: {r.get('error', '?')}" for r in data.failed]
+    lines += [f"- `{escape_controls(r['key'])}`: {escape_controls(r.get('error', '?'))}" for r in data.failed]
     return lines + [""]
 
 

@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from .._untrusted import escape_controls
 from .executors import Executor, LocalExecutor
 from .runs import RunSpec, build_problem, run_safely
 from .store import InvalidStudyError, StudyError, StudyStore
@@ -142,7 +143,7 @@ def _execute(store, specs, executor, run_fn, outcome, budget, done, bar, on_reco
 
 def _short(record: dict) -> str:
     if record.get("status") != "ok":
-        return f"FAILED ({record.get('error', '?')[:60]})"
+        return f"FAILED ({escape_controls(record.get('error', '?'))[:60]})"
     return f"fitness {record['best_fitness']:.4f}"
 
 

@@ -13,7 +13,8 @@ Every file is written atomically (a temporary file in the same folder, flushed, 
 ``os.replace``), so a crash or Ctrl-C leaves either the old state or the complete new file, never a
 half-written one; only a missing path or a regular file is replaced (a link, a device or a FIFO in the
 way is refused: :class:`~nurbs_env._safe_files.UnsafeOutputError`), and a sub-folder of the study folder
-that is a symbolic link out of it (``runs/``, ``figures/``, ...) is refused when the study is opened. A run counts as done only when it *verifies*: its JSON parses, names this key and
+that is a symbolic link out of it (``runs/``, ``figures/``, ...) is refused when the study is opened.
+A run counts as done only when it *verifies*: its JSON parses, names this key and
 the very spec the study configures, and (for a successful run) its ``.npz`` exists with the checksum
 the record holds. Anything else is not done: a resumed study runs it again, a reader
 (:meth:`StudyStore.read_record`, :meth:`StudyStore.read_arrays`) raises :class:`CorruptStoreError`
@@ -41,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from .._safe_files import UnsafeOutputError, atomic_write_bytes  # noqa: F401 - re-exported for the study modules
+from .._untrusted import json_loads
 
 MANIFEST = "study.json"
 RUNS = "runs"
@@ -221,8 +223,8 @@ class StudyStore:
         _check_links(root)
         recover = "the study's configuration is lost: delete the folder and run the study again"
         try:
-            manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            manifest = json_loads(manifest_path.read_text(encoding="utf-8"), "the file")
+        except (UnicodeDecodeError, ValueError) as err:
             raise CorruptStoreError(f"{manifest_path}: not a valid study manifest ({err}); {recover}") from None
         if not (isinstance(manifest, dict) and isinstance(manifest.get("kind"), str)
                 and isinstance(manifest.get("config"), dict)):
@@ -271,8 +273,8 @@ class StudyStore:
         if not path.is_file():
             return None, None
         try:
-            record = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            record = json_loads(path.read_text(encoding="utf-8"), "the file")
+        except (OSError, UnicodeDecodeError, ValueError) as err:
             return None, f"{path} does not read back ({err})"
         if not isinstance(record, dict) or record.get("key") != key or record.get("status") not in ("ok", "failed"):
             return None, f"{path} is not the record of run {key!r} (no 'key' {key!r} with a status)"
