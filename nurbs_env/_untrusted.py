@@ -4,7 +4,7 @@
   (scenario files, ``study.json`` and run records, ``--set``, ``--options``, ``--weights`` files). Python's parsers
   recurse per level, so a small file of many ``[`` would end in a ``RecursionError`` traceback (or exhaust the
   stack); :func:`check_nesting` refuses it first, in time linear in the text, naming the depth and the limit.
-  The package's own files nest at most 4 deep (a study manifest).
+  A compare study's manifest and records nest 4 deep, a built-in scenario file 2.
 * :func:`escape_controls`: control characters (ASCII and Unicode categories Cc and Cf, e.g. ESC, which starts a
   terminal escape sequence, or a right-to-left override) written as ``\\x1b`` / ``\\u202e``, so text read from a
   file (a failed run's error) cannot drive the terminal or disguise a report when printed.

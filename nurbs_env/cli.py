@@ -280,9 +280,12 @@ def cmd_scenarios(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .benchmarks import run
+    from .benchmarks import InputError, run
 
-    return run(args)
+    try:
+        return run(args)
+    except InputError as exc:
+        raise CLIError(str(exc)) from None
 
 
 # -- parser --------------------------------------------------------------------------------------

@@ -106,11 +106,22 @@ def is_outside(name: str) -> bool:
     return ":" in name or name == "pyswarms"
 
 
+def _count(text: str) -> int:
+    """An ``argparse`` type: an int >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an int >= 1; got {text!r}")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``python -m optimizers.bench`` (and ``nurbs-env bench optimizers``)."""
-    parser.add_argument("--dim", type=int, default=16)
-    parser.add_argument("--popsize", type=int, default=20)
-    parser.add_argument("--iterations", type=int, default=2000)
+    parser.add_argument("--dim", type=_count, default=16)
+    parser.add_argument("--popsize", type=_count, default=20)
+    parser.add_argument("--iterations", type=_count, default=2000)
 
 
 def run(args: argparse.Namespace) -> list[tuple[str, float]]:

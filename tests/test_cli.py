@@ -99,6 +99,30 @@ def test_bench_unknown_name(capsys):
     assert "invalid choice" in err and "kinematics" in err
 
 
+@pytest.mark.parametrize("argv, flag", [
+    (["bench", "kinematics", "--batches", "0"], "--batches"),
+    (["bench", "problem", "--repeats", "-1"], "--repeats"),
+    (["bench", "env", "--min-time", "nan"], "--min-time"),
+    (["bench", "optimizers", "--popsize", "0"], "--popsize"),
+    (["bench", "kinematics", "--threads", "0"], "--threads"),
+])
+def test_bench_refuses_counts_below_one_as_it_parses(capsys, argv, flag):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {flag}: must be" in err and "got '" in err
+
+
+def test_bench_input_errors_exit_2_not_as_a_failed_benchmark(capsys):
+    argv = ["bench", "problem", "--no-first-call", "--large", "0", "--batches", "1", "--fit-batches", "1"]
+    assert main([*argv, "--scenarios", "paper-free", "no-such-scenario"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "error: --scenarios 'no-such-scenario'" in err and "unknown scenario" in err
+    assert main([*argv, "--set", "n_samples=2"]) == 2
+    assert "n_samples must be" in capsys.readouterr().err
+
+
 def _subcommands(parser):
     """name -> sub-parser of ``parser``'s sub-commands."""
     import argparse

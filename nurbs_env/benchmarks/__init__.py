@@ -10,13 +10,15 @@ by timed tests. One module per benchmark (``run``, ``HELP``, ``add_arguments``),
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from typing import Sequence
 
 from . import env_steps, kinematics_rates, optimizer_overhead, problem_evaluations
-from .harness import Benchmark, Headline, add_common_arguments, apply_common_arguments, headline, print_headlines
+from .harness import (Benchmark, Headline, InputError, add_common_arguments, apply_common_arguments, headline,
+                      print_headlines)
 
-__all__ = ["BENCHMARKS", "Benchmark", "Headline", "add_arguments", "headline", "main", "run"]
+__all__ = ["BENCHMARKS", "Benchmark", "Headline", "InputError", "add_arguments", "headline", "main", "run"]
 
 #: name -> Benchmark, in the order ``nurbs-env bench`` runs them.
 BENCHMARKS: dict[str, Benchmark] = {
@@ -50,7 +52,12 @@ def _default_arguments(name: str) -> argparse.Namespace:
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark ``args.benchmark`` with ``args`` (all of them when it is None); print a
-    summary and the headline table. Returns the exit status: 0 when every one ran, 1 otherwise."""
+    summary and the headline table. Returns the exit status: 0 when every one ran, 1 otherwise.
+
+    Raises:
+        InputError: an option the user can fix (exit status 2 from the command line), raised before that
+            benchmark measures anything; it is not reported as a failed benchmark.
+    """
     chosen = [args.benchmark] if getattr(args, "benchmark", None) else list(BENCHMARKS)
     summary, headlines = [], []
     for name in chosen:
@@ -62,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
             apply_common_arguments(options)
             headlines.extend(bench.run(options) or [])
             status = "ok"
+        except InputError:
+            raise
         except Exception as exc:  # noqa: BLE001 - one broken benchmark must not hide the others
             status = f"failed: {type(exc).__name__}: {exc}"
             print(status, flush=True)
@@ -81,4 +90,9 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m nurbs_env.ben
     """``python -m nurbs_env.benchmarks [NAME [options]]``; returns the exit status."""
     parser = argparse.ArgumentParser(prog=prog, description="Benchmarks that print figures beside their targets.")
     add_arguments(parser)
-    return run(parser.parse_args(argv))
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except InputError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2

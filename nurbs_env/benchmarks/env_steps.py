@@ -46,7 +46,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 
 from ..robots import kr15  # importing nurbs_env (the parent package) registered the env ids
-from .harness import CLOCKS, Headline, headline
+from .harness import CLOCKS, Headline, count, headline, seconds
 
 __all__ = ["BenchRow", "HELP", "add_arguments", "bench_env", "run"]
 
@@ -287,17 +287,17 @@ def stage_split(native, sync, actions: np.ndarray, seed: int, clock=time.perf_co
 def add_arguments(parser) -> None:
     """The options of ``nurbs-env bench env``."""
     parser.add_argument("--env-id", default="nurbs_env/KR15Obstacle-v0")
-    parser.add_argument("--sizes", type=int, nargs="+", default=[64, 1024], help="vector sizes N")
-    parser.add_argument("--min-time", type=float, default=2.0, help="seconds per scalar/native measurement")
-    parser.add_argument("--sync-min-time", type=float, default=2.0, help="seconds per sync measurement (>= 1 step)")
+    parser.add_argument("--sizes", type=count, nargs="+", default=[64, 1024], help="vector sizes N")
+    parser.add_argument("--min-time", type=seconds, default=2.0, help="seconds per scalar/native measurement")
+    parser.add_argument("--sync-min-time", type=seconds, default=2.0, help="seconds per sync measurement (>= 1 step)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
-    parser.add_argument("--pool", type=int, default=None,
+    parser.add_argument("--pool", type=count, default=None,
                         help="every env draws from random_pool(POOL), P seeded random scenarios cached on disk")
     parser.add_argument("--without-obstacles", action="store_true",
                         help="with --pool: the pool's scenarios without their obstacles (the ratio's ceiling for any "
                              "collision check)")
-    parser.add_argument("--steps", type=int, default=4,
+    parser.add_argument("--steps", type=count, default=4,
                         help="the steps every vector env runs from one reset (the same scenarios and actions)")
     parser.add_argument("--clock", choices=tuple(CLOCKS), default="wall",
                         help="wall time, or the CPU time of all threads (with --threads 1: not inflated by other load)")

@@ -3,7 +3,10 @@ registry entry a benchmark is listed with.
 
 A benchmark is a :class:`Benchmark`: ``run(args) -> list[Headline] | None`` prints its own table and
 returns its headline figures (the ones with targets); ``add_arguments(parser)`` adds its options.
-Speed targets are shown by benchmarks, never asserted by timed tests.
+Speed targets are shown by benchmarks, never asserted by timed tests. Options are checked as they are
+parsed (:func:`count`, :func:`seconds`) or, where that needs the package, by the benchmark before it measures
+anything, raising :class:`InputError`: ``nurbs-env bench`` then exits 2 with one line, not as a failed
+benchmark.
 """
 
 from __future__ import annotations
@@ -12,6 +15,37 @@ import argparse
 import math
 import time
 from typing import Callable, NamedTuple
+
+
+class InputError(ValueError):
+    """A benchmark option the user can fix (an unknown scenario, a bad ``--set``); the message names it."""
+
+
+def count(text: str) -> int:
+    """An ``argparse`` type: an int >= 1 (batch sizes, repeats, threads...)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an int >= 1; got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an int >= 1; got {text!r}")
+    return value
+
+
+def count_or_zero(text: str) -> int:
+    """An ``argparse`` type: an int >= 0 (0 switches a measurement off)."""
+    return 0 if text.strip() == "0" else count(text)
+
+
+def seconds(text: str) -> float:
+    """An ``argparse`` type: a finite float >= 0 (a time [s])."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds >= 0; got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds >= 0; got {text!r}")
+    return value
 
 
 class Headline(NamedTuple):
@@ -53,7 +87,7 @@ class Benchmark(NamedTuple):
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     """The options every benchmark takes (applied by :func:`apply_common_arguments`)."""
-    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument("--threads", type=count, default=None, help="torch threads (default: torch's)")
 
 
 def apply_common_arguments(args: argparse.Namespace) -> None:

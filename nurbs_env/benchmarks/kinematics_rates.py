@@ -13,17 +13,17 @@ import torch
 
 from ..robots import kr15
 from ..rotations import matrix_to_quaternion
-from .harness import CLOCKS, Headline, headline, timeit
+from .harness import CLOCKS, Headline, count, headline, seconds, timeit
 
 HELP = "configurations/s of fk, fk+jacobian, one IK iteration and rnea"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``nurbs-env bench kinematics``."""
-    parser.add_argument("--batches", type=int, nargs="+", default=[1, 100, 10_000, 100_000])
+    parser.add_argument("--batches", type=count, nargs="+", default=[1, 100, 10_000, 100_000])
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
-    parser.add_argument("--pin-items", type=int, default=2000, help="configurations per pinocchio loop")
-    parser.add_argument("--min-time", type=float, default=0.2, help="seconds per timing round")
+    parser.add_argument("--pin-items", type=count, default=2000, help="configurations per pinocchio loop")
+    parser.add_argument("--min-time", type=seconds, default=0.2, help="seconds per timing round")
     parser.add_argument("--clock", choices=tuple(CLOCKS), default="wall",
                         help="wall time (default) or process CPU time (robust to a busy machine with --threads 1)")
 

@@ -50,9 +50,10 @@ import numpy as np
 import torch
 
 from .. import kernels
+from .._untrusted import check_nesting
 from ..problem import PathProblem, _unit_quaternions
 from ..scenarios import load
-from .harness import Headline, headline, timeit
+from .harness import Headline, InputError, count, count_or_zero, headline, seconds, timeit
 
 HELP = "PathProblem.evaluate: evaluations/s by batch, stages, fixed overhead, ops, kernels vs torch"
 BATCHES = (1, 20, 256, 1024)
@@ -396,11 +397,22 @@ def run(args: argparse.Namespace) -> list[Headline]:
           f"{'on' if kernels.is_enabled() else 'off (NURBS_ENV_KERNELS=0)'}")
     overrides = {}
     for item in args.overrides:
-        key, _, value = item.partition("=")
+        key, sep, value = item.partition("=")
+        if not key.strip() or not sep:
+            raise InputError(f"--set expects FIELD=VALUE; got {item!r}")
+        try:
+            check_nesting(value, f"--set {key.strip()}: the value")
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
         try:
             overrides[key.strip()] = json.loads(value)
         except json.JSONDecodeError:
             overrides[key.strip()] = value
+    for name in args.scenarios:  # every input checked before anything is measured
+        try:
+            dataclasses.replace(load(name), **overrides)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"--scenarios {name!r} with --set {overrides}: {exc}") from None
     topp = overrides.get("time_law") == "topp"
     if args.first_call and kernels.available():
         _print_first_calls(args.scenarios, overrides)
@@ -418,14 +430,14 @@ def run(args: argparse.Namespace) -> list[Headline]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``nurbs-env bench problem``."""
     parser.add_argument("--scenarios", nargs="+", default=["paper-free", "paper-obstacle"])
-    parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
-    parser.add_argument("--fit-batches", nargs="+", type=int, default=list(FIT_BATCHES),
+    parser.add_argument("--batches", nargs="+", type=count, default=list(BATCHES))
+    parser.add_argument("--fit-batches", nargs="+", type=count, default=list(FIT_BATCHES),
                         help="batches of the fit of time against batch size (fixed overhead, cost per vector)")
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--min-time", type=float, default=0.1, help="seconds (at least) of each timed round")
+    parser.add_argument("--repeats", type=count, default=3)
+    parser.add_argument("--min-time", type=seconds, default=0.1, help="seconds (at least) of each timed round")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a scenario field, e.g. --set time_law=topp (value as JSON)")
-    parser.add_argument("--large", type=int, default=20_000,
+    parser.add_argument("--large", type=count_or_zero, default=20_000,
                         help="batch of the last row, evaluated in chunks (0: skip; default 20,000)")
     parser.add_argument("--first-call", action=argparse.BooleanOptionalAction, default=True,
                         help="time the kernels' first call in fresh processes (empty and written numba cache)")
