@@ -29,9 +29,14 @@ def real_array(value, name: str) -> np.ndarray | Tensor:
 
     Raises:
         ValueError: an object, string, bool or complex array (or anything numpy cannot read as an
-            array), naming ``name`` and the dtype given.
+            array), naming ``name`` and the dtype given; a sparse (or other non-strided) tensor, naming
+            its layout.
     """
     if isinstance(value, Tensor):
+        if value.layout != torch.strided:
+            layout = str(value.layout).removeprefix("torch.")
+            raise ValueError(f"{name} must be a dense array (a strided tensor); got a tensor of layout {layout} "
+                             "(convert it with .to_dense())")
         if value.dtype not in _REAL_TORCH:
             dtype = str(value.dtype).removeprefix("torch.")  # spelt as numpy spells it: one message
             raise ValueError(f"{name} must be an array of real numbers (int or float); got dtype {dtype}")

@@ -149,3 +149,15 @@ def test_out_of_bounds_weights_are_reported_exactly():
     w[3] = np.nextafter(10.0, np.inf)
     with pytest.raises(ValueError, match=r"got 10\.000000000000002 at index \(0, 3\)"):
         problem.check_weights(w)
+
+
+def test_a_sparse_tensor_is_refused_by_name():
+    import torch
+
+    from nurbs_env import PathProblem
+
+    problem = PathProblem("paper-free")
+    w = torch.full((1, problem.dim), 5.0, dtype=torch.float64)
+    for sparse in (w.to_sparse(), w.to_sparse_csr()):
+        with pytest.raises(ValueError, match="weights must be a dense array .*got a tensor of layout sparse_c"):
+            problem.evaluate(sparse)
