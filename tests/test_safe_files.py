@@ -103,3 +103,32 @@ def test_a_study_sub_folder_linked_out_of_the_study_is_refused(tmp_path):
     with pytest.raises(StudyError, match=r"runs' is a symbolic link out"):
         StudyStore.load(root)
     assert not any(elsewhere.iterdir())
+
+
+def test_a_compression_bomb_npz_is_refused_before_decompressing(tmp_path, monkeypatch):
+    import numpy as np
+
+    from nurbs_env.study import store as store_module
+    from nurbs_env.study.store import CorruptStoreError
+
+    store = StudyStore.create_or_open(tmp_path / "study", "compare", {"a": 1})
+    store.write_run({"key": "k", "status": "ok"}, {"small": np.zeros(3), "big": np.zeros(1000)})
+    assert set(store.read_arrays("k")) == {"small", "big"}
+    assert list(store.read_arrays("k", ["small", "absent"])) == ["small"]
+    monkeypatch.setattr(store_module, "MAX_ARRAY_BYTES", 4000)  # 'big' states 8,128 bytes decompressed
+    assert list(store.read_arrays("k", ["small"])) == ["small"]  # only the named arrays count
+    with pytest.raises(CorruptStoreError, match=r"k.npz holds 8,\d+ bytes of arrays once decompressed, more than "
+                       r"the 4,000 a run may store; not read"):
+        store.read_arrays("k")
+
+
+def test_a_suite_study_with_its_scenarios_folder_linked_out_writes_nothing_there(tmp_path):
+    from nurbs_env.study import compare
+
+    root, elsewhere = tmp_path / "study", tmp_path / "elsewhere"
+    root.mkdir()
+    elsewhere.mkdir()
+    (root / "scenarios").symlink_to(elsewhere, target_is_directory=True)
+    with pytest.raises(StudyError, match=r"scenarios' is a symbolic link out of the study folder"):
+        compare.scenario_files({"suite": {"name": "small-v1"}}, root)
+    assert not any(elsewhere.iterdir())

@@ -201,9 +201,12 @@ def kr15_urdf() -> str:
 
 
 def write_kr15_urdf(path: str | Path = URDF_PATH) -> Path:
-    """Write :func:`kr15_urdf` to ``path`` (default: the shipped ``data/kr15.urdf``) and return it."""
+    """Write :func:`kr15_urdf` to ``path`` (default: the shipped ``data/kr15.urdf``), atomically, and return it;
+    only a missing path or a regular file is replaced (:func:`nurbs_env._safe_files.atomic_write_bytes`)."""
+    from .._safe_files import atomic_write_bytes
+
     path = Path(path)
-    path.write_text(kr15_urdf(), encoding="utf-8")
+    atomic_write_bytes(path, kr15_urdf().encode("utf-8"))
     return path
 
 

@@ -111,8 +111,10 @@ def scenario_files(config: Mapping[str, Any], root: str | os.PathLike) -> list[P
     Raises ``ValueError`` when an existing file differs from the member it should hold."""
     from nurbs_env.scenarios import to_toml
 
-    from .store import atomic_write_text
+    from .store import _check_links, atomic_write_text
 
+    if Path(root).is_dir():
+        _check_links(Path(root))  # before the suite's files, which are written ahead of the manifest
     folder = Path(root) / "scenarios"
     folder.mkdir(parents=True, exist_ok=True)
     paths = []

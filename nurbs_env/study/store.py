@@ -35,7 +35,7 @@ import math
 import os
 import time
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +48,11 @@ MANIFEST = "study.json"
 RUNS = "runs"
 LOCK = ".study.lock"
 FORMAT_VERSION = 2  # 2: records hold arrays_sha256
+MAX_ARRAY_BYTES = 1 << 30
+"""Most bytes of a run's arrays, decompressed, that :meth:`StudyStore.read_arrays` reads: 1 GiB. A run stores its
+best path (33 float64 per sample, 26 MB at the 100,000 samples of :data:`nurbs_env.scenarios.scenario.MAX_SAMPLES`),
+its ``topp`` trajectory (19 per grid point) and a few per optimiser iteration; a small ``.npz`` that claims more
+is a compression bomb, refused before anything is decompressed."""
 
 
 class StudyError(ValueError):
@@ -336,20 +341,33 @@ class StudyStore:
             return None
         return json.loads(self.run_path(key).read_text(encoding="utf-8"))
 
-    def read_arrays(self, key: str) -> dict[str, np.ndarray]:
-        """The arrays stored with run ``key`` (empty when none were stored).
+    def read_arrays(self, key: str, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+        """The arrays stored with run ``key`` (empty when none were stored): those of ``names`` that it holds, or
+        all of them when None. Nothing is decompressed beyond :data:`MAX_ARRAY_BYTES` (the sizes the file states
+        are checked first, and no member is read past its stated size); no pickled object is loaded.
 
         Raises:
-            CorruptStoreError: the ``.npz`` is missing, truncated or does not match its record.
+            CorruptStoreError: the ``.npz`` is missing, truncated, larger than :data:`MAX_ARRAY_BYTES` once
+                decompressed, or does not match its record.
         """
         record = self.read_record(key)
         if record is None or record.get("arrays_sha256") is None:
             return {}
         path = self.run_path(key, ".npz")
         try:
-            with np.load(path) as data:
-                return {k: data[k] for k in data.files}
+            with zipfile.ZipFile(path) as archive:
+                members = {i.filename.removesuffix(".npy"): i for i in archive.infolist()}
+                chosen = list(members) if names is None else [n for n in names if n in members]
+                size = sum(members[n].file_size for n in chosen)
+                if size > MAX_ARRAY_BYTES:
+                    raise CorruptStoreError(
+                        f"{path} holds {size:,} bytes of arrays once decompressed, more than the "
+                        f"{MAX_ARRAY_BYTES:,} a run may store; not read ({self.recovery_hint(key)})")
+            with np.load(path, allow_pickle=False) as data:
+                return {k: data[k] for k in chosen}
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:  # changed since read_record
+            if isinstance(err, CorruptStoreError):
+                raise
             raise CorruptStoreError(f"{path} does not read back ({err}); {self.recovery_hint(key)}") from None
 
     def records(self, keys: list[str] | None = None) -> list[dict]:
