@@ -98,8 +98,6 @@ GOOD_TOML = 'name = "n"\nvia_joints = [[0, 0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0, 0]]
     ("a\x1b[2Jb", "name must not hold control characters; got '\\\\x1b'"),
     ("a\u202eb", "name must not hold control characters; got '\\\\u202e'"),
     ("a\nb", "name must not hold control characters; got '\\\\n'"),
-    ("../../x", "name must not hold / or \\\\ \\(it becomes part of file names\\)"),
-    ("a\\b", "name must not hold / or"),
     ("x" * 201, "name must have at most 200 characters; got 201"),
 ])
 def test_scenario_names_are_bounded_plain_text(name, match):

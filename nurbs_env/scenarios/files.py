@@ -3,7 +3,7 @@
 Schema (every key but one of ``via_joints`` / ``via_poses`` is optional; defaults as in :class:`Scenario`)::
 
     name = "my-scenario"            # default: the file name without .toml; <= 200 characters,
-                                    # no / or \\, no control characters
+                                    # no control characters
     description = "One line for listings.\\nMore text."   # control characters: only newline and tab
     angle_unit = "rad"              # "rad" (default) or "deg": the unit of via_joints, velocity_limits
                                     # [unit/s] and acceleration_limits [unit/s^2]; [ik] is always rad

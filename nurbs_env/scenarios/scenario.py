@@ -53,8 +53,7 @@ LENGTH_LIMIT = 100.0
 anything beyond 100 m is a unit mistake (mm for m), and values near the float64 range turn the
 clearance into inf and break the figures."""
 MAX_NAME_LENGTH = 200
-"""Longest scenario name, in characters. The name becomes part of file names in a study folder
-(``figures/<name>_...png``), whose length a file system bounds (255 bytes on most)."""
+"""Longest scenario name, in characters (a name is printed in listings, tables and figure titles)."""
 MAX_DESCRIPTION_LENGTH = 100_000
 """Longest description, in characters."""
 
@@ -222,8 +221,6 @@ class Scenario:
         if not isinstance(self.name, str) or not self.name.strip():
             raise ScenarioError("name", f"must be a non-empty string; got {self.name!r}")
         _check_text(self.name, "name", MAX_NAME_LENGTH, allowed="")
-        if any(c in self.name for c in "/\\"):
-            raise ScenarioError("name", f"must not hold / or \\ (it becomes part of file names); got {self.name!r}")
         if not isinstance(self.description, str):
             raise ScenarioError("description", f"must be a string; got {self.description!r}")
         _check_text(self.description, "description", MAX_DESCRIPTION_LENGTH, allowed="\n\t")
