@@ -91,6 +91,13 @@ def test_compare_unknown_optimizer_says_did_you_mean(tmp_path, capsys):
     assert "Did you mean 'random'" in capsys.readouterr().err
 
 
+def test_compare_an_optimizer_name_that_cannot_name_a_file_is_one_line(tmp_path, capsys):
+    assert main(["compare", "--optimizers", "ng:../../x", "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "label must be letters, digits and _.+-:" in err and "'ng:../../x'" in err
+    assert not (tmp_path / "c").exists()
+
+
 def test_bench_unknown_name(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["bench", "no-such-benchmark"])

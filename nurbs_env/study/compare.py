@@ -158,5 +158,7 @@ def compare(out: str | os.PathLike, *, executor: Executor | None = None, progres
     if cfg.get("suite"):
         with study_input():
             scenario_files(cfg, out)  # the members as files: the runs name them, the manifest hashes them
-    return run_and_render(out, KIND, cfg, compare_specs(cfg, out), render=render, executor=executor,
+    with study_input():
+        specs = compare_specs(cfg, out)  # e.g. an optimiser name that cannot be a run's label: an input error
+    return run_and_render(out, KIND, cfg, specs, render=render, executor=executor,
                           progress=progress, max_runs=max_runs, retry_failed=retry_failed)
