@@ -179,10 +179,14 @@ def cmd_compare(args) -> int:
 
 
 def cmd_plot(args) -> int:
+    from ._untrusted import escape_controls
     from .study.render import render_study
+    from .study.results import StudyData
 
     t0 = time.perf_counter()
     written = render_study(args.dir)
+    for flag in StudyData.load(args.dir).flags:
+        print(f"{PROG} plot: warning: a stored value cannot be right: {escape_controls(flag)}", file=sys.stderr)
     print(f"plot: wrote {len(written)} files in {time.perf_counter() - t0:.1f} s; report: "
           f"{Path(args.dir) / 'report.md'}")
     return 0

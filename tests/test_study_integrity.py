@@ -169,3 +169,16 @@ def test_a_record_missing_a_schema_field_is_named(study, capsys):
     assert main(["plot", str(study)]) == 2
     err = capsys.readouterr().err
     assert f"{KEYS[0]}.json" in err and "best_cost" in err and "delete" in err
+
+
+def test_a_hand_edited_fitness_above_the_bound_is_flagged_by_plot_and_the_report(study, capsys):
+    path = study / "runs" / f"{KEYS[0]}.json"
+    record = json.loads(path.read_text())
+    record["best_fitness"] = 0.99
+    path.write_text(json.dumps(record))
+    assert main(["plot", str(study)]) == 0
+    err = capsys.readouterr().err
+    assert f"plot: warning: a stored value cannot be right: {KEYS[0]}: best_fitness 0.99 is above the scenario's " \
+           "fitness bound" in err
+    report = (study / "report.md").read_text()
+    assert "## Values flagged on reading" in report and f"- {KEYS[0]}: best_fitness 0.99" in report

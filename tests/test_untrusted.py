@@ -78,6 +78,7 @@ def test_failed_run_errors_are_escaped_in_the_report_and_on_the_terminal():
     from nurbs_env.study import report
 
     class Data:
+        flags = []
         failed = [{"key": "k\x1b", "error": "ValueError: \x1b[31mred\x1b[0m\nsecond line"}]
 
     lines = report._failed_section(Data())
@@ -159,3 +160,24 @@ def test_a_sparse_tensor_is_refused_by_name():
     for sparse in (w.to_sparse(), w.to_sparse_csr()):
         with pytest.raises(ValueError, match="weights must be a dense array .*got a tensor of layout sparse_c"):
             problem.evaluate(sparse)
+
+
+def test_impossible_stored_values_are_flagged_on_reading():
+    from nurbs_env.study import report
+    from nurbs_env.study.results import implausible
+
+    good = {"best_fitness": 0.05, "fitness_bound": 0.0695, "evaluations": 12, "iterations": 2, "collisions": 0}
+    assert implausible(good) == []
+    assert implausible({**good, "best_fitness": 0.99}) == ["best_fitness 0.99 is above the scenario's fitness "
+                                                           "bound 0.0695"]
+    assert implausible({**good, "best_fitness": float("nan")}) == ["best_fitness nan is outside (0, 1]"]
+    assert implausible({**good, "evaluations": -3, "collisions": 1.5}) == [
+        "evaluations -3 is not a count (an int >= 0)", "collisions 1.5 is not a count (an int >= 0)"]
+
+    class Data:
+        failed = []
+        flags = ["k\x1b: best_fitness 0.99 is above the scenario's fitness bound 0.0695"]
+
+    lines = report._failed_section(Data())
+    assert lines[0] == "## Values flagged on reading"
+    assert "- k\\x1b: best_fitness 0.99 is above the scenario's fitness bound 0.0695" in lines

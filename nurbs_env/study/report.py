@@ -20,9 +20,15 @@ def _img(path: str, alt: str) -> str:
 
 
 def _failed_section(data: StudyData) -> list[str]:
+    """The failed runs and the values flagged on reading (:attr:`StudyData.flags`), escaped for markdown."""
+    flags = data.flags
+    lines = [] if not flags else [
+        "## Values flagged on reading", "",
+        f"{len(flags)} value(s) of the stored records cannot be right (a record edited by hand, or a bug); the tables "
+        "show them as stored.", ""] + [f"- {escape_controls(f)}" for f in flags] + [""]
     if not data.failed:
-        return []
-    lines = ["## Failed runs", "",
+        return lines
+    lines += ["## Failed runs", "",
              f"{len(data.failed)} run(s) raised; their records (error and traceback) are in `runs/`. "
              "The tables and figures use the successful runs only. Rerun with `--retry-failed` after a fix.", ""]
     lines += [f"- `{escape_controls(r['key'])}`: {escape_controls(r.get('error', '?'))}" for r in data.failed]

@@ -70,6 +70,13 @@ class StudyData:
         failed = [r for r in records if r.get("status") != "ok"]
         return cls(Path(root), store.kind, cfg, ok, failed, slugs, labels, store)
 
+    @property
+    def flags(self) -> list[str]:
+        """Values of the successful records outside their possible range (:func:`implausible`), one line each,
+        ``"<key>: <why>"``: shown by the report and ``nurbs-env plot``, not corrected (a JSON record carries no
+        checksum, so a hand-edited value reads back)."""
+        return [f"{r['key']}: {why}" for r in self.records for why in implausible(r)]
+
     # -- selection -----------------------------------------------------------------------------
     def runs(self, scenario: str, label: str) -> list[dict]:
         """Successful records of one (scenario, label), sorted by seed."""
@@ -87,6 +94,24 @@ class StudyData:
 
     def arrays(self, record: dict) -> dict[str, np.ndarray]:
         return self.store.read_arrays(record["key"])
+
+
+def implausible(record: dict) -> list[str]:
+    """Why the values of a successful run record cannot be (empty when none): a fitness outside (0, 1] or
+    above the record's ``fitness_bound`` (the most any path of the scenario can reach), a negative or
+    non-integer count (``evaluations``, ``iterations``, ``collisions``)."""
+    out = []
+    fitness, bound = record.get("best_fitness"), record.get("fitness_bound")
+    real = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)  # noqa: E731
+    if not real(fitness) or not 0.0 < fitness <= 1.0:
+        out.append(f"best_fitness {fitness!r} is outside (0, 1]")
+    elif real(bound) and fitness > bound * (1.0 + 1e-9):
+        out.append(f"best_fitness {fitness!r} is above the scenario's fitness bound {bound!r}")
+    for name in ("evaluations", "iterations", "collisions"):
+        value = record.get(name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            out.append(f"{name} {value!r} is not a count (an int >= 0)")
+    return out
 
 
 def _slug(record: dict) -> str:
