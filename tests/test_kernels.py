@@ -212,14 +212,15 @@ def test_cache_folder_falls_back_to_a_private_one(monkeypatch, tmp_path):
 
 @needs_numba
 @pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners and modes")
-def test_a_cache_folder_others_can_write_is_refused_and_what_was_planted_never_loads(tmp_path):
-    """Another user pre-creates the temporary-directory fallback world-writable and plants a numba index there
-    whose unpickling would create a marker file: the folder is refused with a warning, the kernel compiles
-    elsewhere and the marker never appears."""
+@pytest.mark.parametrize("shared_by", ["tmpdir", "NUMBA_CACHE_DIR"])
+def test_a_cache_folder_others_can_write_is_refused_and_what_was_planted_never_loads(tmp_path, shared_by):
+    """Another user pre-creates the temporary-directory fallback (or the folder NUMBA_CACHE_DIR names)
+    world-writable and plants a numba index there whose unpickling would create a marker file: the folder is
+    refused with a warning, the kernel compiles elsewhere and the marker never appears."""
     not_a_dir = tmp_path / "a-file"
     not_a_dir.write_text("")  # the package's __pycache__ and ~/.cache/numba under it: neither can be made
     tmp = tmp_path / "tmp"
-    fallback = tmp / f"nurbs-env-numba-{os.getuid()}"
+    fallback = tmp / f"nurbs-env-numba-{os.getuid()}" if shared_by == "tmpdir" else tmp_path / "shared-cache"
     fallback.mkdir(parents=True)
     fallback.chmod(0o777)
     marker = tmp_path / "planted-code-ran"
@@ -245,7 +246,8 @@ import numpy as np
 print("SPAN", fn(np.array([0., 0., 0., 0., 1., 1., 1., 1.]), 0.5, 3, 4))
 print("CACHE", kernels.cache_dir(), oct(os.stat(kernels.cache_dir()).st_mode & 0o777))
 """
-    env = {**os.environ, "TMPDIR": str(tmp), "XDG_CACHE_HOME": str(not_a_dir), "NUMBA_CACHE_DIR": ""}
+    env = {**os.environ, "TMPDIR": str(tmp), "XDG_CACHE_HOME": str(not_a_dir),
+           "NUMBA_CACHE_DIR": str(fallback) if shared_by == "NUMBA_CACHE_DIR" else ""}
     done = subprocess.run([sys.executable, "-c", code, str(not_a_dir), str(fallback), str(marker)],
                           capture_output=True, text=True, env=env, timeout=300, cwd=ROOT)
     assert done.returncode == 0, done.stderr

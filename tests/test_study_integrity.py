@@ -182,3 +182,26 @@ def test_a_hand_edited_fitness_above_the_bound_is_flagged_by_plot_and_the_report
            "fitness bound" in err
     report = (study / "report.md").read_text()
     assert "## Values flagged on reading" in report and f"- {KEYS[0]}: best_fitness 0.99" in report
+
+
+def test_an_npz_of_wrong_shapes_is_named(study):
+    import hashlib
+    import io
+
+    import numpy as np
+
+    store = StudyStore.load(study)
+    arrays = store.read_arrays(KEYS[0])
+    arrays["poses"] = arrays["poses"][:-1]  # one sample short of u's
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    (study / "runs" / f"{KEYS[0]}.npz").write_bytes(buffer.getvalue())
+    path = study / "runs" / f"{KEYS[0]}.json"
+    record = json.loads(path.read_text())
+    record["arrays_sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()  # a consistent, crafted pair
+    path.write_text(json.dumps(record))
+    data = StudyData.load(study)  # the figures of a path read its arrays through StudyData.arrays
+    n = len(arrays["u"])
+    with pytest.raises(CorruptStoreError, match=rf"{KEYS[0]}.npz: array 'poses' must have shape \({n}, 7\); "
+                       rf"got \({n - 1}, 7\); rerun"):
+        data.arrays(data.records[0])

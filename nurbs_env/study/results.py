@@ -93,7 +93,51 @@ class StudyData:
         return max(runs, key=lambda r: (r["best_fitness"], -r["spec"]["seed"])) if runs else None
 
     def arrays(self, record: dict) -> dict[str, np.ndarray]:
-        return self.store.read_arrays(record["key"])
+        """The best path's arrays of ``record`` (:data:`ARRAY_SHAPES` checked).
+
+        Raises:
+            CorruptStoreError: the ``.npz`` does not read back, or an array has another shape or a dtype
+                that is not real numbers (the array, the shape expected and the one found named).
+        """
+        key = record["key"]
+        arrays = self.store.read_arrays(key, list(ARRAY_SHAPES))
+        problem = shape_problem(arrays)
+        if problem:
+            raise CorruptStoreError(f"{self.store.run_path(key, '.npz')}: {problem}; {self.store.recovery_hint(key)}")
+        return arrays
+
+
+#: The arrays a run stores and the figures read, by name: their shapes, ``"n"`` the samples of the path, ``"G"`` the
+#: points of the ``topp`` grid, other letters any length.
+ARRAY_SHAPES: dict[str, tuple[str | int, ...]] = {
+    "u": ("n",), "times": ("n",), "poses": ("n", 7), "joints": ("n", 6), "joint_velocities": ("n", 6),
+    "joint_accelerations": ("n", 6), "torques": ("n", 6), "control_points": ("C", 7), "via_poses": ("K", 7),
+    "obstacles": ("M", 5), "topp_times": ("G",), "topp_velocities": ("G", 6), "topp_accelerations": ("G", 6),
+    "topp_torques": ("G", 6),
+}
+
+
+def shape_problem(arrays: dict[str, np.ndarray]) -> str | None:
+    """Why ``arrays`` do not fit :data:`ARRAY_SHAPES` (one line), or None: a path array missing (every name but
+    the ``topp_`` ones, where any array is stored), a dtype that is not real numbers, a shape of another rank or
+    size, or one letter given two lengths (``u`` of 100 samples, ``poses`` of 99)."""
+    missing = [n for n in ARRAY_SHAPES if arrays and not n.startswith("topp_") and n not in arrays]
+    if missing:
+        return f"arrays {', '.join(map(repr, missing))} are missing"
+    sizes: dict[str, int] = {}
+    for name, array in arrays.items():
+        expected = ARRAY_SHAPES.get(name)
+        if expected is None:
+            continue
+        if array.dtype.kind not in "fiu":
+            return f"array {name!r} must hold real numbers; got dtype {array.dtype}"
+        ok = array.ndim == len(expected)
+        for dim, want in zip(array.shape, expected):
+            ok = ok and (dim == want if isinstance(want, int) else sizes.setdefault(want, dim) == dim)
+        if not ok:
+            shape = "(" + ", ".join(f"{d if isinstance(d, int) else sizes.get(d, d)}" for d in expected) + ")"
+            return f"array {name!r} must have shape {shape}; got {array.shape}"
+    return None
 
 
 def implausible(record: dict) -> list[str]:
