@@ -384,7 +384,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         from ._untrusted import escape_controls
 
-        print(f"{PROG} {args.command}: error: {escape_controls(message, keep=chr(10))}", file=sys.stderr)
+        message = escape_controls(message, keep="\n")  # a message quotes values from files and flags
+        print(f"{PROG} {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"\n{PROG} {args.command}: interrupted; finished runs are stored, rerun the same command to resume",
