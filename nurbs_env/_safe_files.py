@@ -43,8 +43,8 @@ def check_regular(path: str | os.PathLike) -> Path:
     if stat.S_ISREG(mode):
         return path
     kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
-    raise UnsafeOutputError(errno.EEXIST, f"is {kind}, not a regular file; refused to replace it (remove it or "
-                            "choose another path)", os.fspath(path))
+    raise UnsafeOutputError(errno.EEXIST, f"is {kind}, not a regular file; refused to replace it (choose another "
+                            "path)", os.fspath(path))
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, sync: bool = True) -> None:
