@@ -92,7 +92,7 @@ def _executor(args):
     from .study.executors import make_executor
 
     if args.workers is not None and args.workers < 1:
-        raise CLIError(f"--workers must be >= 1; got {args.workers}")
+        raise CLIError(f"--workers must be >= 1; got {args.workers!r}")
     return make_executor(args.executor, workers=args.workers, address=args.address)
 
 
@@ -157,7 +157,7 @@ def cmd_compare(args) -> int:
     except ValueError as exc:
         raise CLIError(f"--options must be a JSON object like {example}: {exc}") from None
     if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
-        raise CLIError(f"--options must be a JSON object of objects like {example}; got {args.options}")
+        raise CLIError(f"--options must be a JSON object of objects like {example}; got {args.options!r}")
     out = Path(args.out)
     overrides = _overrides(args.overrides)
     executor = _executor(args)
