@@ -61,7 +61,8 @@ def check_weights(weights, dim: int, bounds: tuple[np.ndarray, np.ndarray], dtyp
         dtype, device: of the tensor returned.
 
     Returns:
-        (B, dim) tensor (B = 1 for a (dim,) input).
+        (B, dim) tensor (B = 1 for a (dim,) input), never sharing memory with ``weights`` (a result that holds
+        it stays as computed when the caller's array changes; gradients still flow through the copy).
 
     Raises:
         ValueError: not real numbers, a wrong shape, a non-finite or an out-of-bounds value; the
@@ -80,8 +81,9 @@ def check_weights(weights, dim: int, bounds: tuple[np.ndarray, np.ndarray], dtyp
     if isinstance(weights, np.ndarray) and dtype == torch.float64:
         inside = lo <= weights.min() and weights.max() <= hi
         w = torch.from_numpy(weights).to(device=device)
-    else:
-        w = (torch.from_numpy(weights) if isinstance(weights, np.ndarray) else weights).to(device=device, dtype=dtype)
+    else:  # numpy input was copied by real_array; a tensor is copied here
+        w = (torch.from_numpy(weights) if isinstance(weights, np.ndarray) else weights).to(
+            device=device, dtype=dtype, copy=isinstance(weights, Tensor))
         smallest, largest = torch.aminmax(w)
         inside = lo <= smallest.item() and largest.item() <= hi
     if not inside:

@@ -64,3 +64,16 @@ def test_real_input_passes_unchanged_in_value():
     assert w.shape == (2, 16) and w.dtype == torch.float64 and bool((w == 3).all())
     with pytest.raises(ValueError, match=r"weights must have shape \(B, 16\)"):
         check_weights(np.ones((2, 8)), 16, (np.ones(16), np.full(16, 10.0)), torch.float64, "cpu")
+
+
+def test_a_result_holds_a_copy_of_the_callers_weights():
+    from nurbs_env import PathProblem
+
+    problem = PathProblem("paper-free")
+    for given in (torch.full((1, problem.dim), 5.0, dtype=torch.float64), np.full((1, problem.dim), 5.0),
+                  torch.full((problem.dim,), 5.0, dtype=torch.float64)):
+        result = problem.evaluate(given)
+        given[..., 0] = 7.0  # the caller reuses its buffer
+        assert float(result.weights[0, 0]) == 5.0
+    w = torch.full((1, problem.dim), 5.0, dtype=torch.float64, requires_grad=True)
+    assert problem.check_weights(w).requires_grad  # the copy keeps the graph
