@@ -92,6 +92,7 @@ def _add_execution(p: argparse.ArgumentParser) -> None:
 
 def _overrides(items: Sequence[str]) -> dict:
     """``--set`` items -> nested scenario overrides (checked: unknown fields are refused here)."""
+    from ._untrusted import check_nesting
     from .scenarios.overrides import nest
 
     out = {}
@@ -102,6 +103,8 @@ def _overrides(items: Sequence[str]) -> dict:
         key = key.strip()
         if key in out:
             raise CLIError(f"--set: {key} is given twice")
+        with _input(f"--set {key}"):
+            check_nesting(value, "the value")
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -114,12 +117,13 @@ def _executor(args):
     from .study.executors import make_executor
 
     if args.workers is not None and args.workers < 1:
-        raise CLIError(f"--workers must be >= 1; got {args.workers}")
+        raise CLIError(f"--workers must be >= 1; got {args.workers!r}")
     return make_executor(args.executor, workers=args.workers, address=args.address)
 
 
 def _finish(outcome, out: Path, what: str) -> int:
     """Print what the study did; 1 when a run of it is stored as failed (the first error printed)."""
+    from ._untrusted import escape_controls
     from .study.store import StudyStore
 
     for key, problem in outcome.invalid.items():
@@ -138,8 +142,9 @@ def _finish(outcome, out: Path, what: str) -> int:
     if not failed:
         return 0
     first = failed[0]
-    print(f"{PROG} {what}: {len(failed)} of {done} stored runs failed; first error ({first['key']}): "
-          f"{first.get('error', '?')}\n(traceback in {store.run_path(first['key'])}; fix the cause and rerun "
+    print(f"{PROG} {what}: {len(failed)} of {done} stored runs failed; first error "
+          f"({escape_controls(first['key'])}): {escape_controls(first.get('error', '?'))}\n"
+          f"(traceback in {store.run_path(first['key'])}; fix the cause and rerun "
           "with --retry-failed)", file=sys.stderr)
     return 1
 
@@ -150,12 +155,13 @@ def cmd_reproduce(args) -> int:
 
     scenarios = list(reproduce.PAPER_SCENARIOS) if args.scenario == "both" else [args.scenario]
     out = Path(args.out)
+    overrides = _overrides(args.overrides)
     executor = _executor(args)
     print(f"reproduce: {', '.join(scenarios)}, {args.runs} runs x {len(reproduce.VARIANTS)} variants, "
           f"{args.popsize} particles x {args.iterations} iterations, {executor.describe()} -> {out}", flush=True)
     with executor:
         outcome = reproduce.reproduce(out, scenarios=scenarios, runs=args.runs, seed=args.seed, popsize=args.popsize,
-                              iterations=args.iterations, scenario_overrides=_overrides(args.overrides),
+                              iterations=args.iterations, scenario_overrides=overrides,
                               executor=executor, progress=not args.no_progress, max_runs=args.max_runs,
                               retry_failed=args.retry_failed)
     code = _finish(outcome, out, "reproduce")
@@ -166,17 +172,19 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    from ._untrusted import json_loads
     from .study import compare
 
     names = [n.strip() for n in args.optimizers.split(",") if n.strip()]
     example = '\'{"cma": {"sigma0": 0.3}}\''
     try:
-        options = json.loads(args.options) if args.options else {}
-    except json.JSONDecodeError as exc:
+        options = json_loads(args.options, "the JSON") if args.options else {}
+    except ValueError as exc:
         raise CLIError(f"--options must be a JSON object like {example}: {exc}") from None
     if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
-        raise CLIError(f"--options must be a JSON object of objects like {example}; got {args.options}")
+        raise CLIError(f"--options must be a JSON object of objects like {example}; got {args.options!r}")
     out = Path(args.out)
+    overrides = _overrides(args.overrides)
     executor = _executor(args)
     where = f"suite {args.suite}" if args.suite else args.scenario
     print(f"compare: {', '.join(names)} on {where}, {args.seeds} seeds, budget {args.budget}, "
@@ -184,7 +192,7 @@ def cmd_compare(args) -> int:
     with executor:
         outcome = compare.compare(out, optimizers=names, scenario=args.scenario, seeds=args.seeds, budget=args.budget,
                             seed=args.seed, popsize=args.popsize, options=options, target=args.target,
-                            scenario_overrides=_overrides(args.overrides), executor=executor,
+                            scenario_overrides=overrides, executor=executor,
                             progress=not args.no_progress, max_runs=args.max_runs, retry_failed=args.retry_failed,
                             suite=args.suite)
     code = _finish(outcome, out, "compare")
@@ -196,10 +204,14 @@ def cmd_compare(args) -> int:
 
 
 def cmd_plot(args) -> int:
+    from ._untrusted import escape_controls
     from .study.render import render_study
+    from .study.results import StudyData
 
     t0 = time.perf_counter()
     written = render_study(args.dir)
+    for flag in StudyData.load(args.dir).flags:
+        print(f"{PROG} plot: warning: a stored value cannot be right: {escape_controls(flag)}", file=sys.stderr)
     print(f"plot: wrote {len(written)} files in {time.perf_counter() - t0:.1f} s; report: "
           f"{Path(args.dir) / 'report.md'}")
     return 0
@@ -210,20 +222,25 @@ def parse_weights(text: str) -> np.ndarray:
 
     A file must hold one flat list of numbers (a 2-D array is refused, not flattened).
     """
+    from ._untrusted import json_loads
+    from .validation import real_array
+
     path = Path(text)
     if path.is_dir():
         raise CLIError(f"--weights: {text} is a directory, not a weights file")
     if path.is_file():
         try:
             if path.suffix == ".npy":
-                values = np.load(path, allow_pickle=False)
+                values = real_array(np.load(path, allow_pickle=False), "the array")  # no complex, bool, str
             elif path.suffix == ".json":
-                data = json.loads(path.read_text())
+                data = json_loads(path.read_text(), "the file")
                 if isinstance(data, dict):
                     if "weights" not in data:
                         raise CLIError(f"{text}: a JSON object must have a 'weights' entry; keys: {sorted(data)}")
                     data = data["weights"]
-                values = np.asarray(data, dtype=np.float64)
+                if isinstance(data, list) and any(isinstance(v, bool) for v in data):
+                    raise ValueError("true and false are not weights")
+                values = real_array(data, "the list")
             else:
                 values = np.asarray(path.read_text().replace(",", " ").split(), dtype=np.float64)
         except (ValueError, TypeError, UnicodeDecodeError) as exc:
@@ -243,12 +260,23 @@ def cmd_evaluate(args) -> int:
     from .study import figures, tables
     from .study.runs import path_arrays, scalar
 
+    from ._safe_files import UnsafeOutputError, check_regular
+
     weights = parse_weights(args.weights)
     figure = Path(args.figure or f"evaluate_{Path(args.scenario).stem}.png")
     if figure.is_dir():
         raise CLIError(f"--figure: {figure} is a directory; give the path of a .png file")
     if not figure.parent.is_dir():
         raise CLIError(f"--figure: the folder {figure.parent} does not exist")
+    if args.fps < 1:
+        raise CLIError(f"--fps must be >= 1; got {args.fps!r}")
+    for flag, path in (("--figure", figure), ("--animate", args.animate)):
+        if path is None:
+            continue
+        try:
+            check_regular(path)
+        except UnsafeOutputError as exc:
+            raise CLIError(f"{flag}: {exc.filename} {exc.strerror}") from None
     with _input("--scenario"):
         problem = PathProblem(args.scenario)
     if weights.shape != (problem.dim,):
@@ -292,9 +320,12 @@ def cmd_scenarios(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .benchmarks import run
+    from .benchmarks import InputError, run
 
-    return run(args)
+    try:
+        return run(args)
+    except InputError as exc:
+        raise CLIError(str(exc)) from None
 
 
 # -- parser --------------------------------------------------------------------------------------
@@ -389,6 +420,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = _one_line(exc)
         if message is None or args.debug:
             raise
+        from ._untrusted import escape_controls
+
+        message = escape_controls(message, keep="\n")  # a message quotes values from files and flags
         print(f"{PROG} {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

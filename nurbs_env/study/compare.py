@@ -111,8 +111,10 @@ def scenario_files(config: Mapping[str, Any], root: str | os.PathLike) -> list[P
     Raises ``ValueError`` when an existing file differs from the member it should hold."""
     from nurbs_env.scenarios import to_toml
 
-    from .store import atomic_write_text
+    from .store import _check_links, atomic_write_text
 
+    if Path(root).is_dir():
+        _check_links(Path(root))  # before the suite's files, which are written ahead of the manifest
     folder = Path(root) / "scenarios"
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -156,5 +158,7 @@ def compare(out: str | os.PathLike, *, executor: Executor | None = None, progres
     if cfg.get("suite"):
         with study_input():
             scenario_files(cfg, out)  # the members as files: the runs name them, the manifest hashes them
-    return run_and_render(out, KIND, cfg, compare_specs(cfg, out), render=render, executor=executor,
+    with study_input():
+        specs = compare_specs(cfg, out)  # e.g. an optimiser name that cannot be a run's label: an input error
+    return run_and_render(out, KIND, cfg, specs, render=render, executor=executor,
                           progress=progress, max_runs=max_runs, retry_failed=retry_failed)
