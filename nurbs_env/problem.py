@@ -269,7 +269,7 @@ class PathProblem:
         (the products, solves and sums are in a fixed order, :mod:`nurbs_env.fixed_order`, or compiled
         without fast-math). The torch path (kernels off, float32, CUDA) uses torch's matrix products and
         vectorised kernels: its rows may differ in the last digits by batch shape and CPU (up to about
-        1e-9 relative in the cost). :mod:`nurbs_env.objective` versions the function.
+        1e-9 relative in the cost). :mod:`nurbs_env.objective_version` versions the function.
 
         Args:
             weights: (B, 16) or (16,) NURBS weights inside ``bounds``, torch tensor or numpy array.

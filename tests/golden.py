@@ -1,8 +1,8 @@
 """The golden results: fixed weight vectors and what the objective gives them, stored as exact values.
 
 ``python tests/golden.py --write`` regenerates ``tests/golden/objective.json`` (do it only when the objective is
-meant to change: then move :data:`nurbs_env.objective.OBJECTIVE_VERSION` and register the new digest,
-printed by the command, in :data:`nurbs_env.objective.GOLDEN_DIGESTS`). ``python tests/golden.py`` compares the
+meant to change: then move :data:`nurbs_env.objective_version.OBJECTIVE_VERSION` and register the new digest,
+printed by the command, in :data:`nurbs_env.objective_version.GOLDEN_DIGESTS`). ``python tests/golden.py`` compares the
 current code with the file and prints the first differences.
 
 Cases: both paper scenarios, two seeded random scenarios with obstacles (one of them timed by TOPP-RA under
@@ -125,7 +125,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", action="store_true", help="regenerate the golden file from the current code")
     args = parser.parse_args(argv)
-    from nurbs_env.objective import OBJECTIVE_VERSION
+    from nurbs_env.objective_version import OBJECTIVE_VERSION
 
     current = compute()
     if args.write:

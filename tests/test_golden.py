@@ -10,7 +10,7 @@ import torch
 
 import golden
 from nurbs_env import PathProblem, kernels
-from nurbs_env.objective import GOLDEN_DIGESTS, OBJECTIVE_VERSION
+from nurbs_env.objective_version import GOLDEN_DIGESTS, OBJECTIVE_VERSION
 
 #: the torch path (no compiled kernels) against the golden values: max relative difference of a cost
 TORCH_RTOL = 1e-8
@@ -28,7 +28,7 @@ def test_the_file_is_the_current_versions(stored):
     assert stored["objective_version"] == OBJECTIVE_VERSION
     assert golden.digest(stored["cases"]) == stored["digest"], "the file was edited by hand"
     assert GOLDEN_DIGESTS.get(OBJECTIVE_VERSION) == stored["digest"], (
-        "the golden results changed without a new objective version: move nurbs_env.objective.OBJECTIVE_VERSION, "
+        "the golden results changed without a new objective version: move nurbs_env.objective_version.OBJECTIVE_VERSION, "
         "register the digest that `python tests/golden.py --write` prints and say what moved in the CHANGELOG")
     assert sorted(GOLDEN_DIGESTS) == list(range(1, OBJECTIVE_VERSION + 1))
     assert len(set(GOLDEN_DIGESTS.values())) == len(GOLDEN_DIGESTS)

@@ -9,7 +9,7 @@ The ids (registered by :func:`register_envs`, which ``import nurbs_env`` calls):
 ``nurbs_env/KR15-v1``                   ``scenario=`` a built-in name, a TOML path or a Scenario
 ======================================  ==========================================================
 
-The ``-v1`` ids compute objective version 1 (:mod:`nurbs_env.objective`). The ``-v0`` ids of package
+The ``-v1`` ids compute objective version 1 (:mod:`nurbs_env.objective_version`). The ``-v0`` ids of package
 version 0.1.0 are retired: ``gymnasium.make`` of one raises :class:`RetiredEnvError` naming its successor.
 
 Every id takes ``reward="fitness"`` (the paper's, default), ``reward="log"`` (``log(fitness /

@@ -130,7 +130,7 @@ class PathEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    * v1: objective version 1 (:mod:`nurbs_env.objective`): a weight vector's reward is the same bits in
+    * v1: objective version 1 (:mod:`nurbs_env.objective_version`): a weight vector's reward is the same bits in
       any batch, vector env size and CPU; rewards moved from v0 by rounding only.
     * v0: the objective of package version 0.1.0 (its values varied with the batch and the CPU in the
       last digits, and it moved several times without a new id); retired: making it raises an error
