@@ -400,3 +400,14 @@ def test_the_pool_cache_folder_is_never_relative(monkeypatch):
         assert pool.cache_dir() == Path.home().absolute() / ".cache" / "nurbs-env"
     monkeypatch.setenv("NURBS_ENV_CACHE_DIR", "rel")
     assert pool.cache_dir().is_absolute()
+
+
+def test_a_pool_cached_by_another_objective_version_is_not_read(monkeypatch):
+    from nurbs_env import objective_version
+    from nurbs_env.robots import kr15
+    from nurbs_env.scenarios import pool
+
+    robot = kr15()
+    now = pool._key(robot, {"n_obstacles": 0})
+    monkeypatch.setattr(objective_version, "OBJECTIVE_VERSION", objective_version.OBJECTIVE_VERSION + 1)
+    assert pool._key(robot, {"n_obstacles": 0}) != now

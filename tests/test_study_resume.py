@@ -122,3 +122,30 @@ def test_another_configuration_in_an_existing_folder_is_refused(tmp_path):
         open_study(tmp_path / "study", seeds=3, budget=30)
     assert "existing 2, requested 3" in str(info.value)
     assert len(StudyStore.load(tmp_path / "study").records()) == 1  # nothing was touched
+
+
+def _stamped(out, version, monkeypatch):
+    from nurbs_env import objective_version
+    from nurbs_env.study import runner
+
+    monkeypatch.setattr(objective_version, "OBJECTIVE_VERSION", version)
+    cfg = compare.compare_config(**CONFIG)
+    specs = compare.compare_specs(cfg)
+    cfg, specs = runner.stamp(cfg, specs, runner.scenario_hashes(specs))
+    return StudyStore.create_or_open(out, compare.KIND, cfg, runs=[s.to_dict() for s in specs]), specs
+
+
+def test_a_study_of_another_objective_version_is_refused_in_one_line(tmp_path, monkeypatch):
+    from nurbs_env.objective_version import OBJECTIVE_VERSION
+
+    store, specs = _stamped(tmp_path / "study", OBJECTIVE_VERSION, monkeypatch)
+    run_study(store, specs, max_runs=1)
+    (record,) = store.records()
+    assert record["objective_version"] == OBJECTIVE_VERSION
+    _stamped(tmp_path / "study", OBJECTIVE_VERSION, monkeypatch)  # the same version resumes
+    with pytest.raises(ConfigMismatchError) as info:
+        _stamped(tmp_path / "study", OBJECTIVE_VERSION + 1, monkeypatch)
+    message = str(info.value)
+    assert "\n" not in message
+    assert f"objective version {OBJECTIVE_VERSION}" in message and f"version {OBJECTIVE_VERSION + 1}" in message
+    assert len(StudyStore.load(tmp_path / "study").records()) == 1  # nothing was touched

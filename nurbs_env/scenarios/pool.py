@@ -8,7 +8,7 @@ scenario uniformly from it (each sub-env of a vector env from its own random str
 
 >>> from nurbs_env.scenarios import random_pool                        # doctest: +SKIP
 >>> pool = random_pool(64)             # the first call generates (progress on stderr), later ones load
->>> venv = gymnasium.make_vec("nurbs_env/KR15Random-v0", 256, scenario=pool)
+>>> venv = gymnasium.make_vec("nurbs_env/KR15Random-v1", 256, scenario=pool)
 
 The scenarios are stored as TOML files under :func:`cache_dir` in a folder named by a hash of everything
 that decides them (generator arguments, robot, package version -- so the objective's version -- and the
@@ -138,7 +138,11 @@ def random_pool(size: int, seed: int = 0, *, robot=None, cache: bool = True, pro
 
 
 def _key(robot, settings: dict) -> str:
-    """A folder name for everything that decides the pool's scenarios (not the count or the first seed)."""
+    """A folder name for everything that decides the pool's scenarios (not the count or the first seed): the
+    generator's settings, the robot, the package and objective versions (a pool cached by another version is
+    never read: its folder has another name)."""
+    from ..objective_version import OBJECTIVE_VERSION
+
     try:
         version = importlib.metadata.version("nurbs-env")
     except importlib.metadata.PackageNotFoundError:  # a source tree that was not installed
@@ -146,7 +150,7 @@ def _key(robot, settings: dict) -> str:
     tables = (robot.joint_rotations, robot.joint_translations, robot.joint_limits, robot.flange)
     digest = hashlib.sha256()
     digest.update(repr(sorted((k, repr(v)) for k, v in settings.items())).encode())
-    digest.update(repr((getattr(robot, "name", ""), version, _FORMAT)).encode())
+    digest.update(repr((getattr(robot, "name", ""), version, _FORMAT, OBJECTIVE_VERSION)).encode())
     for t in tables:
         digest.update(t.detach().cpu().double().numpy().tobytes())
     return f"random-{digest.hexdigest()[:16]}"

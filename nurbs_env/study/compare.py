@@ -92,8 +92,10 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
 
         members = suite_members(suite)
         cfg["scenario"] = None
+        from nurbs_env.objective_version import OBJECTIVE_VERSION
+
         cfg["suite"] = {"name": suite, "scenarios": [m.name for m in members],
-                        "fingerprints": S.fingerprints(members)}
+                        "fingerprints": S.fingerprints(members), "objective_version": OBJECTIVE_VERSION}
     return cfg
 
 

@@ -43,6 +43,8 @@ class RunRecord:
             written before it was recorded).
         time_laws: the best path's f_t and largest torque per joint under each time law
             (:func:`nurbs_env.study.runs.time_laws`; None in older studies).
+        objective_version: :data:`nurbs_env.objective_version.OBJECTIVE_VERSION` of the code that ran it
+            (None in studies written before versions were recorded).
     """
 
     key: str
@@ -70,6 +72,7 @@ class RunRecord:
     history: Mapping[str, Any]
     baseline_cost: float | None = None
     time_laws: Mapping[str, Any] | None = None
+    objective_version: int | None = None
 
     def __post_init__(self) -> None:
         if self.status != "ok":

@@ -177,11 +177,14 @@ def scenario_hashes(specs: Sequence[RunSpec]) -> dict[str, str]:
 
 def stamp(config: Mapping[str, Any], specs: Sequence[RunSpec],
           hashes: Mapping[str, str]) -> tuple[dict[str, Any], list[RunSpec]]:
-    """The configuration with the scenarios' content hashes and the package version added, and the
-    specs carrying their scenario's hash: what the manifest stores and the runs check."""
+    """The configuration with the scenarios' content hashes, the package version and the objective version
+    (:data:`nurbs_env.objective_version.OBJECTIVE_VERSION`) added, and the specs carrying their scenario's
+    hash: what the manifest stores and the runs check."""
     import nurbs_env
+    from nurbs_env.objective_version import OBJECTIVE_VERSION
 
-    config = {**config, "scenario_hashes": dict(hashes), "package_version": nurbs_env.__version__}
+    config = {**config, "scenario_hashes": dict(hashes), "package_version": nurbs_env.__version__,
+              "objective_version": OBJECTIVE_VERSION}
     return config, [dataclasses.replace(s, scenario_hash=hashes[s.scenario]) for s in specs]
 
 

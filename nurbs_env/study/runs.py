@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from ..objective_version import OBJECTIVE_VERSION
 from .population_log import PopulationLog
 from .record import RunRecord
 
@@ -153,6 +154,7 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         via_position_error=pos_err,
         via_orientation_error=rot_err,
         time_laws=laws,
+        objective_version=OBJECTIVE_VERSION,
         fitness_bound=float(problem.fitness_bound()),
         baseline_cost=baseline_cost(problem),
         evaluations=int(result.evaluations),

@@ -191,6 +191,13 @@ class StudyStore:
 
     def _check_same(self, kind: str, config: Mapping) -> None:
         old_cfg = self.manifest.get("config", {})
+        if "objective_version" in config and old_cfg.get("objective_version") != config["objective_version"]:
+            found = old_cfg.get("objective_version")
+            held = f"objective version {found!r}" if found is not None else "an unversioned objective"
+            raise ConfigMismatchError(
+                f"output folder {os.fspath(self.root)!r} holds a study of {held}; this nurbs-env computes objective "
+                f"version {config['objective_version']!r}, and results of two objectives are not comparable: "
+                "choose another output folder")
         lines = []
         diffs = config_differences(old_cfg, config)
         if self.manifest.get("kind") != kind:
@@ -208,6 +215,7 @@ class StudyStore:
                 hint = "\na scenario's content changed since the study started (a TOML file edited?)"
             if any(k.startswith("package_version") for k in diffs):
                 hint += "\nthe study was started by another nurbs-env version"
+
             raise ConfigMismatchError(
                 f"output folder {os.fspath(self.root)!r} already holds a study with a different "
                 f"configuration (differing keys: {', '.join(diffs)}):\n" + "\n".join(lines) + hint
