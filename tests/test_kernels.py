@@ -397,3 +397,35 @@ def test_segment_kernels_equal_the_torch_functions_on_several_threads():
             torch.testing.assert_close(f_dis, cost.cartesian_distance(positions), rtol=1e-14, atol=0)
     finally:
         torch.set_num_threads(threads)
+
+
+def test_the_compiled_code_is_keyed_on_every_kernel_source(tmp_path):
+    """A change to any kernel module (not only the one a function is in) moves the cache folder."""
+    import shutil
+
+    here = Path(kernels.__file__).parent
+    copy = tmp_path / "kernels"
+    copy.mkdir()
+    for source in here.glob("*.py"):
+        shutil.copy(source, copy / source.name)
+    assert kernels.sources_hash(str(copy)) == kernels.sources_hash()
+    with open(copy / "curve_points.py", "a") as f:
+        f.write("\n# a changed helper\n")
+    assert kernels.sources_hash(str(copy)) != kernels.sources_hash()
+    if kernels.available():
+        assert Path(kernels.compiled_code_dir()).name == f"kernels-{kernels.sources_hash()}"
+
+
+def test_a_first_compilation_is_announced_in_one_line(tmp_path):
+    """An empty cache: one line on stderr says that the kernels compile; a second process says nothing."""
+    pytest.importorskip("numba")
+    code = ("import numpy as np; from nurbs_env import PathProblem; from nurbs_env.kernels import curve_points; "
+            "curve_points.knot_span(np.linspace(0, 1, 9), 0.5, 2, 6)")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    (tmp_path / "cache").mkdir(mode=0o700)
+    first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr[-2000:]
+    notices = [line for line in first.stderr.splitlines() if "compiling the CPU kernels" in line]
+    assert len(notices) == 1 and "once per install" in notices[0]
+    again = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and "compiling" not in again.stderr

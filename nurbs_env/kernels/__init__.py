@@ -43,8 +43,8 @@ import torch
 
 from .._private_dirs import private_dir, unsafe_reason
 
-__all__ = ["PARALLEL_MIN_ITEMS", "available", "cache_dir", "enabled", "is_enabled", "match_torch_threads",
-           "threading_layer", "use_kernels"]
+__all__ = ["COMPILE_TIME", "PARALLEL_MIN_ITEMS", "available", "cache_dir", "compiled_code_dir", "enabled",
+           "is_enabled", "match_torch_threads", "sources_hash", "threading_layer", "use_kernels"]
 
 _ENV_VAR = "NURBS_ENV_KERNELS"
 _enabled: contextvars.ContextVar[bool] = contextvars.ContextVar(
@@ -66,25 +66,80 @@ def _chosen_cache_dir() -> str | None:
     return cache_dir()  # once per process: the checks and any warning happen once
 
 
-def _use_cache_dir() -> bool:
-    """Point numba's cache at :func:`cache_dir`; False when there is none. Every kernel module calls this
-    (through :func:`_require_cache_dir`) just before its first ``njit(cache=True)``, where numba picks each
-    function's cache folder: numba tries ``NUMBA_CACHE_DIR`` first and the source's ``__pycache__`` second,
-    both vetted by :func:`cache_dir`, and reaches its other folders only where those cannot be written."""
+@functools.cache
+def sources_hash(folder: str | None = None) -> str:
+    """SHA-256 (16 hex digits) of every kernel module's source (the ``.py`` files of ``folder``, by default this
+    package's) and numba's version: the compiled code's key.
+
+    numba invalidates a function's cache when its own file changes, not when a function it calls from another
+    module does; a folder per hash (:func:`compiled_code_dir`) recompiles everything after any change."""
+    import hashlib
+
     import numba
 
-    folder = _chosen_cache_dir()
+    digest = hashlib.sha256(numba.__version__.encode())
+    here = folder or os.path.dirname(os.path.abspath(__file__))
+    for name in sorted(os.listdir(here)):
+        if name.endswith(".py"):
+            digest.update(name.encode())
+            with open(os.path.join(here, name), "rb") as f:
+                digest.update(f.read())
+    return digest.hexdigest()[:16]
+
+
+@functools.cache
+def compiled_code_dir() -> str | None:
+    """The folder numba caches the kernels in: ``<cache_dir()>/kernels-<sources_hash()>`` (mode 0700), or
+    None where :func:`cache_dir` found none."""
+    base = _chosen_cache_dir()
+    if base is None:
+        return None
+    folder = os.path.join(base, f"kernels-{sources_hash()}")
+    try:
+        if private_dir(folder) is None:
+            return folder
+    except OSError:
+        pass
+    return base if base in _private_tmp else None
+
+
+def _use_cache_dir() -> bool:
+    """Point numba's cache at :func:`compiled_code_dir`; False when there is none. Every kernel module calls this
+    (through :func:`_require_cache_dir`) just before its first ``njit(cache=True)``, where numba picks each
+    function's cache folder (``NUMBA_CACHE_DIR``'s value, which this sets, vetted by :func:`cache_dir`)."""
+    import numba
+
+    folder = compiled_code_dir()
     if folder is None:
         return False
-    if folder != _IN_TREE:  # numba's in-tree locator would not find a private, writable place
-        numba.config.CACHE_DIR = folder
+    numba.config.CACHE_DIR = folder
     return True
 
 
-def _require_cache_dir() -> None:
-    """For the kernel modules, before their decorators run: refuse the import where no cache folder is safe."""
+_announced: list[bool] = []  # whether this process said that it compiles
+
+
+def _require_cache_dir(module: str = "") -> None:
+    """For the kernel modules, before their decorators run: refuse the import where no cache folder is safe,
+    and say so on stderr, in one line per process, when a module's code is not cached yet (its first calls
+    compile it)."""
     if not _use_cache_dir():
         raise ImportError("nurbs_env.kernels: no folder to cache the compiled kernels in (see kernels.cache_dir)")
+    leaf = module.rpartition(".")[2]
+    if not leaf or _announced:
+        return
+    folder = compiled_code_dir()
+    cached = any(name.startswith(f"{leaf}.") and name.endswith(".nbi")
+                 for _, _, files in os.walk(folder) for name in files)
+    if not cached:
+        _announced.append(True)
+        print(f"nurbs-env: compiling the CPU kernels with numba, once per install and kernel version ({COMPILE_TIME}); "
+              f"cached in {folder}", file=sys.stderr, flush=True)
+
+
+#: what the first compilation costs, as the notice says it (measured on 2 cores, empty cache: the speed law's
+#: kernels at the first evaluate, TOPP-RA's at the first evaluate under that law)
+COMPILE_TIME = "about 1-2 minutes on 2 cores, TOPP-RA's kernels 1 minute more"
 
 
 _IN_TREE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__")

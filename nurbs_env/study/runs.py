@@ -91,10 +91,13 @@ class RunSpec:
 
 @functools.lru_cache(maxsize=8)
 def _problem(scenario):
-    # Built once per process and scenario content: construction only (evaluate is pure, nothing cached).
+    # Built once per process and scenario content (evaluate is pure, nothing cached), and evaluated once: the
+    # compiled kernels load (or, in a fresh install, compile) here, not inside the first run's timed loop.
     from nurbs_env.problem import PathProblem
 
-    return PathProblem(scenario)
+    problem = PathProblem(scenario)
+    problem.evaluate(np.ones((1, problem.dim)))
+    return problem
 
 
 def build_problem(scenario: str, overrides: Mapping[str, Any] | None = None, scenario_hash: str | None = None):
