@@ -35,12 +35,14 @@ class FrontEstimate:
         nadir: (3,) largest value of each objective on the front found.
         reference_point: (3,) a hypervolume reference point, beyond the nadir in every objective.
         method: how the front was found.
+        hypervolume: of the front found, with ``reference_point`` [s rad m] (None where not measured).
     """
 
     ideal: tuple[float, float, float]
     nadir: tuple[float, float, float]
     reference_point: tuple[float, float, float]
     method: str
+    hypervolume: float | None = None
 
 
 def reference_point(ideal, nadir, margin: float = 0.1) -> np.ndarray:
@@ -49,5 +51,16 @@ def reference_point(ideal, nadir, margin: float = 0.1) -> np.ndarray:
     return nadir + margin * (nadir - ideal)
 
 
-#: scenario name -> its front's estimates (see the module docstring)
-FRONT_ESTIMATES: dict[str, FrontEstimate] = {}
+def _estimate(ideal, nadir, method: str, hypervolume: float) -> FrontEstimate:
+    return FrontEstimate(tuple(ideal), tuple(nadir), tuple(map(float, reference_point(ideal, nadir))), method,
+                         hypervolume)
+
+
+_METHOD = ("NSGA-II (pymoo 0.6.2 defaults), pop_size 200, n_gen 250, seeds 0, 1, 2 (150,000 evaluations); "
+           "the non-dominated feasible points of the three final fronts together ({} points); rounded to 1e-4")
+
+#: scenario name -> its front's estimates (see the module docstring), the built-in scenarios (n = 100)
+FRONT_ESTIMATES: dict[str, FrontEstimate] = {
+    "paper-free": _estimate((2.6751, 27.2883, 5.0310), (3.6363, 38.1575, 5.1497), _METHOD.format(351), 1.4826),
+    "paper-obstacle": _estimate((2.9532, 29.0316, 5.0807), (3.2683, 32.7028, 5.1986), _METHOD.format(377), 0.1433),
+}

@@ -103,8 +103,16 @@ def path_planning_experiments(seed: int | None = None, *, scenarios: Sequence[st
 
     Yields:
         ``nevergrad.benchmark.Experiment``, each with one worker.
+
+    Raises:
+        ImportError: ``nevergrad.benchmark`` does not import (it imports every experiment of Nevergrad's, some
+            of which need its ``benchmark`` extra, e.g. OpenCV).
     """
-    from nevergrad.benchmark.xpbase import Experiment, create_seed_generator
+    try:
+        from nevergrad.benchmark.xpbase import Experiment, create_seed_generator
+    except ModuleNotFoundError as err:  # nevergrad.benchmark imports all its experiments, some needing OpenCV
+        raise ImportError(f"nevergrad.benchmark does not import ({err}); it needs nevergrad's benchmark "
+                          f"dependencies: pip install 'nevergrad[benchmark]'") from err
 
     seeds = create_seed_generator(seed)
     functions = [PathExperimentFunction(s, overrides=overrides) for s in scenarios]
@@ -112,4 +120,10 @@ def path_planning_experiments(seed: int | None = None, *, scenarios: Sequence[st
         for optimizer in optimizers:
             for budget in budgets:
                 for _ in range(repetitions):
-                    yield Experiment(function, optimizer, budget=int(budget), num_workers=1, seed=next(seeds))
+                    yield Experiment(function, optimizer, budget=int(budget), num_workers=1, seed=_int(next(seeds)))
+
+
+def _int(seed) -> int | None:
+    """A seed of ``create_seed_generator`` (a numpy integer) as a Python int: ``Experiment.run`` passes it to
+    ``torch.manual_seed``, which refuses numpy integers."""
+    return None if seed is None else int(seed)
