@@ -325,3 +325,17 @@ def test_pymoo_problem_refuses_what_evaluate_refuses(obstacle_problem):
         assert refusal(problem.evaluate, x) == refusal(obstacle_problem.evaluate, x), name
     with pytest.raises(ValueError, match="a PathProblem was given"):
         MultiObjectivePathProblem(obstacle_problem, kernels=False)
+
+
+def test_the_nsga2_example_writes_its_figure(tmp_path):
+    pytest.importorskip("pymoo")
+    pytest.importorskip("matplotlib")
+    from example_scripts import load_example
+
+    example = load_example("multiobjective_nsga2")
+    problem, F, X = example.run(small("paper-free"), pop_size=12, n_gen=3, seed=0)
+    assert len(F) >= 1 and np.all(np.diff(F[:, 0]) >= 0)
+    assert len(example.picks(F)) == 3
+    out = tmp_path / "front.png"
+    example.figure(problem.path_problem, F, X, str(out))
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
