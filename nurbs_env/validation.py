@@ -29,9 +29,14 @@ def real_array(value, name: str) -> np.ndarray | Tensor:
 
     Raises:
         ValueError: an object, string, bool or complex array (or anything numpy cannot read as an
-            array), naming ``name`` and the dtype given.
+            array), naming ``name`` and the dtype given; a sparse (or other non-strided) tensor, naming
+            its layout.
     """
     if isinstance(value, Tensor):
+        if value.layout != torch.strided:
+            layout = str(value.layout).removeprefix("torch.")
+            raise ValueError(f"{name} must be a dense array (a strided tensor); got a tensor of layout {layout} "
+                             "(convert it with .to_dense())")
         if value.dtype not in _REAL_TORCH:
             dtype = str(value.dtype).removeprefix("torch.")  # spelt as numpy spells it: one message
             raise ValueError(f"{name} must be an array of real numbers (int or float); got dtype {dtype}")
@@ -56,7 +61,8 @@ def check_weights(weights, dim: int, bounds: tuple[np.ndarray, np.ndarray], dtyp
         dtype, device: of the tensor returned.
 
     Returns:
-        (B, dim) tensor (B = 1 for a (dim,) input).
+        (B, dim) tensor (B = 1 for a (dim,) input), never sharing memory with ``weights`` (a result that holds
+        it stays as computed when the caller's array changes; gradients still flow through the copy).
 
     Raises:
         ValueError: not real numbers, a wrong shape, a non-finite or an out-of-bounds value; the
@@ -75,8 +81,9 @@ def check_weights(weights, dim: int, bounds: tuple[np.ndarray, np.ndarray], dtyp
     if isinstance(weights, np.ndarray) and dtype == torch.float64:
         inside = lo <= weights.min() and weights.max() <= hi
         w = torch.from_numpy(weights).to(device=device)
-    else:
-        w = (torch.from_numpy(weights) if isinstance(weights, np.ndarray) else weights).to(device=device, dtype=dtype)
+    else:  # numpy input was copied by real_array; a tensor is copied here
+        w = (torch.from_numpy(weights) if isinstance(weights, np.ndarray) else weights).to(
+            device=device, dtype=dtype, copy=isinstance(weights, Tensor))
         smallest, largest = torch.aminmax(w)
         inside = lo <= smallest.item() and largest.item() <= hi
     if not inside:
@@ -89,8 +96,8 @@ def _diagnose(w: Tensor, name: str, lo: float, hi: float) -> None:
     finite = torch.isfinite(w)
     if not bool(finite.all()):
         bad = (~finite).nonzero()[0].tolist()
-        raise ValueError(f"{name} must be finite; got {w[bad[0], bad[1]].item()} at index {tuple(bad)}")
+        raise ValueError(f"{name} must be finite; got {w[bad[0], bad[1]].item()!r} at index {tuple(bad)}")
     bad = ((w < lo) | (w > hi)).nonzero()[0].tolist()
     raise ValueError(
-        f"{name} must lie in the bounds [{lo:g}, {hi:g}]; got {w[bad[0], bad[1]].item():g} at index {tuple(bad)}"
+        f"{name} must lie in the bounds [{lo:g}, {hi:g}]; got {w[bad[0], bad[1]].item()!r} at index {tuple(bad)}"
     )

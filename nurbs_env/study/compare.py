@@ -92,8 +92,10 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
 
         members = suite_members(suite)
         cfg["scenario"] = None
+        from nurbs_env.objective_version import OBJECTIVE_VERSION
+
         cfg["suite"] = {"name": suite, "scenarios": [m.name for m in members],
-                        "fingerprints": S.fingerprints(members)}
+                        "fingerprints": S.fingerprints(members), "objective_version": OBJECTIVE_VERSION}
     return cfg
 
 
@@ -111,8 +113,10 @@ def scenario_files(config: Mapping[str, Any], root: str | os.PathLike) -> list[P
     Raises ``ValueError`` when an existing file differs from the member it should hold."""
     from nurbs_env.scenarios import to_toml
 
-    from .store import atomic_write_text
+    from .store import _check_links, atomic_write_text
 
+    if Path(root).is_dir():
+        _check_links(Path(root))  # before the suite's files, which are written ahead of the manifest
     folder = Path(root) / "scenarios"
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -156,5 +160,7 @@ def compare(out: str | os.PathLike, *, executor: Executor | None = None, progres
     if cfg.get("suite"):
         with study_input():
             scenario_files(cfg, out)  # the members as files: the runs name them, the manifest hashes them
-    return run_and_render(out, KIND, cfg, compare_specs(cfg, out), render=render, executor=executor,
+    with study_input():
+        specs = compare_specs(cfg, out)  # e.g. an optimiser name that cannot be a run's label: an input error
+    return run_and_render(out, KIND, cfg, specs, render=render, executor=executor,
                           progress=progress, max_runs=max_runs, retry_failed=retry_failed)

@@ -11,7 +11,10 @@ Layout of a study folder::
 
 Every file is written atomically (a temporary file in the same folder, flushed, fsynced, then
 ``os.replace``), so a crash or Ctrl-C leaves either the old state or the complete new file, never a
-half-written one. A run counts as done only when it *verifies*: its JSON parses, names this key and
+half-written one; only a missing path or a regular file is replaced (a link, a device or a FIFO in the
+way is refused: :class:`~nurbs_env._safe_files.UnsafeOutputError`), and a sub-folder of the study folder
+that is a symbolic link out of it (``runs/``, ``figures/``, ...) is refused when the study is opened.
+A run counts as done only when it *verifies*: its JSON parses, names this key and
 the very spec the study configures, and (for a successful run) its ``.npz`` exists with the checksum
 the record holds. Anything else is not done: a resumed study runs it again, a reader
 (:meth:`StudyStore.read_record`, :meth:`StudyStore.read_arrays`) raises :class:`CorruptStoreError`
@@ -32,16 +35,24 @@ import math
 import os
 import time
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._safe_files import UnsafeOutputError, atomic_write_bytes  # noqa: F401 - re-exported for the study modules
+from .._untrusted import json_loads
+
 MANIFEST = "study.json"
 RUNS = "runs"
 LOCK = ".study.lock"
 FORMAT_VERSION = 2  # 2: records hold arrays_sha256
+MAX_ARRAY_BYTES = 1 << 30
+"""Most bytes of a run's arrays, decompressed, that :meth:`StudyStore.read_arrays` reads: 1 GiB. A run stores its
+best path (33 float64 per sample, 26 MB at the 100,000 samples of :data:`nurbs_env.scenarios.scenario.MAX_SAMPLES`),
+its ``topp`` trajectory (19 per grid point) and a few per optimiser iteration; a small ``.npz`` that claims more
+is a compression bomb, refused before anything is decompressed."""
 
 
 class StudyError(ValueError):
@@ -58,21 +69,6 @@ class InvalidStudyError(StudyError):
 
 class CorruptStoreError(StudyError):
     """A file of a study folder that does not read back or does not verify; the message names it."""
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (tmp file in the same folder + fsync + rename)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{time.monotonic_ns()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
@@ -169,12 +165,14 @@ class StudyStore:
             ConfigMismatchError: the folder holds a study of another kind or configuration; the
                 message names every differing key with both values.
             CorruptStoreError: the manifest does not read back.
+            StudyError: an entry of the folder (``runs/``, ``figures/``, ...) is a symbolic link out of it.
             OSError: ``root`` cannot be created (a file in the way, no permission).
         """
         root = Path(root)
         config = to_jsonable(config)
         manifest_path = root / MANIFEST
         root.mkdir(parents=True, exist_ok=True)
+        _check_links(root)
         with _lock(root / LOCK):
             if manifest_path.exists():
                 store = cls.load(root)
@@ -193,6 +191,13 @@ class StudyStore:
 
     def _check_same(self, kind: str, config: Mapping) -> None:
         old_cfg = self.manifest.get("config", {})
+        if "objective_version" in config and old_cfg.get("objective_version") != config["objective_version"]:
+            found = old_cfg.get("objective_version")
+            held = f"objective version {found!r}" if found is not None else "an unversioned objective"
+            raise ConfigMismatchError(
+                f"output folder {os.fspath(self.root)!r} holds a study of {held}; this nurbs-env computes objective "
+                f"version {config['objective_version']!r}, and results of two objectives are not comparable: "
+                "choose another output folder")
         lines = []
         diffs = config_differences(old_cfg, config)
         if self.manifest.get("kind") != kind:
@@ -210,6 +215,7 @@ class StudyStore:
                 hint = "\na scenario's content changed since the study started (a TOML file edited?)"
             if any(k.startswith("package_version") for k in diffs):
                 hint += "\nthe study was started by another nurbs-env version"
+
             raise ConfigMismatchError(
                 f"output folder {os.fspath(self.root)!r} already holds a study with a different "
                 f"configuration (differing keys: {', '.join(diffs)}):\n" + "\n".join(lines) + hint
@@ -220,17 +226,18 @@ class StudyStore:
         """Open an existing study folder for reading.
 
         Raises:
-            StudyError: ``root`` holds no study.
+            StudyError: ``root`` holds no study, or an entry of it is a symbolic link out of it.
             CorruptStoreError: its manifest does not read back (the file named).
         """
         root = Path(root)
         manifest_path = root / MANIFEST
         if not manifest_path.is_file():
             raise StudyError(f"{os.fspath(root)!r} is not a study folder: {MANIFEST} is missing")
+        _check_links(root)
         recover = "the study's configuration is lost: delete the folder and run the study again"
         try:
-            manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            manifest = json_loads(manifest_path.read_text(encoding="utf-8"), "the file")
+        except (UnicodeDecodeError, ValueError) as err:
             raise CorruptStoreError(f"{manifest_path}: not a valid study manifest ({err}); {recover}") from None
         if not (isinstance(manifest, dict) and isinstance(manifest.get("kind"), str)
                 and isinstance(manifest.get("config"), dict)):
@@ -279,8 +286,8 @@ class StudyStore:
         if not path.is_file():
             return None, None
         try:
-            record = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            record = json_loads(path.read_text(encoding="utf-8"), "the file")
+        except (OSError, UnicodeDecodeError, ValueError) as err:
             return None, f"{path} does not read back ({err})"
         if not isinstance(record, dict) or record.get("key") != key or record.get("status") not in ("ok", "failed"):
             return None, f"{path} is not the record of run {key!r} (no 'key' {key!r} with a status)"
@@ -342,20 +349,33 @@ class StudyStore:
             return None
         return json.loads(self.run_path(key).read_text(encoding="utf-8"))
 
-    def read_arrays(self, key: str) -> dict[str, np.ndarray]:
-        """The arrays stored with run ``key`` (empty when none were stored).
+    def read_arrays(self, key: str, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+        """The arrays stored with run ``key`` (empty when none were stored): those of ``names`` that it holds, or
+        all of them when None. Nothing is decompressed beyond :data:`MAX_ARRAY_BYTES` (the sizes the file states
+        are checked first, and no member is read past its stated size); no pickled object is loaded.
 
         Raises:
-            CorruptStoreError: the ``.npz`` is missing, truncated or does not match its record.
+            CorruptStoreError: the ``.npz`` is missing, truncated, larger than :data:`MAX_ARRAY_BYTES` once
+                decompressed, or does not match its record.
         """
         record = self.read_record(key)
         if record is None or record.get("arrays_sha256") is None:
             return {}
         path = self.run_path(key, ".npz")
         try:
-            with np.load(path) as data:
-                return {k: data[k] for k in data.files}
+            with zipfile.ZipFile(path) as archive:
+                members = {i.filename.removesuffix(".npy"): i for i in archive.infolist()}
+                chosen = list(members) if names is None else [n for n in names if n in members]
+                size = sum(members[n].file_size for n in chosen)
+                if size > MAX_ARRAY_BYTES:
+                    raise CorruptStoreError(
+                        f"{path} holds {size:,} bytes of arrays once decompressed, more than the "
+                        f"{MAX_ARRAY_BYTES:,} a run may store; not read ({self.recovery_hint(key)})")
+            with np.load(path, allow_pickle=False) as data:
+                return {k: data[k] for k in chosen}
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:  # changed since read_record
+            if isinstance(err, CorruptStoreError):
+                raise
             raise CorruptStoreError(f"{path} does not read back ({err}); {self.recovery_hint(key)}") from None
 
     def records(self, keys: list[str] | None = None) -> list[dict]:
@@ -380,6 +400,20 @@ class StudyStore:
         except filelock.Timeout:
             return None
         return lock
+
+
+def _check_links(root: Path) -> None:
+    """Refuse a study folder with an entry (``runs/``, ``figures/``, a file) that is a symbolic link leading out
+    of it, a dangling one included: the study's files would be written into, or read from, another folder."""
+    real = os.path.realpath(root)
+    with os.scandir(root) as entries:
+        for entry in entries:
+            if not entry.is_symlink():
+                continue
+            target = os.path.realpath(entry.path)
+            if os.path.commonpath([real, target]) != real:
+                raise StudyError(f"{entry.path!r} is a symbolic link out of the study folder (to {target!r}); "
+                                 "refused: replace it by a folder of its own, or choose another output folder")
 
 
 def _file_lock(path: Path):
