@@ -66,7 +66,7 @@ def figure(problem: PathProblem, F: np.ndarray, X: np.ndarray, out: str) -> None
     fig, axes = plt.subplots(2, 3, figsize=(15, 9.5))
     for ax, (i, j) in zip(axes[0], ((0, 1), (0, 2), (1, 2))):
         ax.scatter(F[:, i], F[:, j], s=10, color="0.55", label=f"front ({len(F)} points)")
-        for k, (row, name, color) in enumerate(zip(chosen, PICKS, COLORS)):
+        for row, name, color in zip(chosen, PICKS, COLORS):
             ax.scatter(F[row, i], F[row, j], s=70, color=color, edgecolor="k", zorder=3, label=name)
         ax.set_xlabel(LABELS[OBJECTIVES[i]])
         ax.set_ylabel(LABELS[OBJECTIVES[j]])
