@@ -66,7 +66,6 @@ def _chosen_cache_dir() -> str | None:
     return cache_dir()  # once per process: the checks and any warning happen once
 
 
-@functools.cache
 def sources_hash(folder: str | None = None) -> str:
     """SHA-256 (16 hex digits) of every kernel module's source (the ``.py`` files of ``folder``, by default this
     package's) and numba's version: the compiled code's key.
@@ -117,24 +116,38 @@ def _use_cache_dir() -> bool:
 
 
 _announced: list[bool] = []  # whether this process said that it compiles
+_listening: list[bool] = []
 
 
-def _require_cache_dir(module: str = "") -> None:
+def _announce_compilation() -> None:
+    """Say on stderr, once per process, when numba starts compiling a kernel (a cache miss: loading cached code
+    raises no such event)."""
+    if _listening:
+        return
+    from numba.core import event
+
+    class CompileNotice(event.Listener):
+        def on_start(self, ev) -> None:
+            function = getattr((ev.data or {}).get("dispatcher"), "py_func", None)
+            if _announced or not getattr(function, "__module__", "").startswith(__name__ + "."):
+                return
+            _announced.append(True)
+            print(f"nurbs-env: compiling the CPU kernels with numba, once per install and kernel version "
+                  f"({COMPILE_TIME}); cached in {compiled_code_dir()}", file=sys.stderr, flush=True)
+
+        def on_end(self, ev) -> None:
+            pass
+
+    event.register("numba:compile", CompileNotice())
+    _listening.append(True)
+
+
+def _require_cache_dir() -> None:
     """For the kernel modules, before their decorators run: refuse the import where no cache folder is safe,
-    and say so on stderr, in one line per process, when a module's code is not cached yet (its first calls
-    compile it)."""
+    and have the first compilation in this process say so on stderr, in one line."""
     if not _use_cache_dir():
         raise ImportError("nurbs_env.kernels: no folder to cache the compiled kernels in (see kernels.cache_dir)")
-    leaf = module.rpartition(".")[2]
-    if not leaf or _announced:
-        return
-    folder = compiled_code_dir()
-    cached = any(name.startswith(f"{leaf}.") and name.endswith(".nbi")
-                 for _, _, files in os.walk(folder) for name in files)
-    if not cached:
-        _announced.append(True)
-        print(f"nurbs-env: compiling the CPU kernels with numba, once per install and kernel version ({COMPILE_TIME}); "
-              f"cached in {folder}", file=sys.stderr, flush=True)
+    _announce_compilation()
 
 
 #: what the first compilation costs, as the notice says it (measured on 2 cores, empty cache: the speed law's

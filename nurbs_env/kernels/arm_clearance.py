@@ -37,7 +37,7 @@ from .joint_tracking import _nearest_equivalent, _solve_at
 
 from . import _require_cache_dir
 
-_require_cache_dir(__name__)  # numba picks each function's cache folder as its decorator runs: a vetted one
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
 
 __all__ = ["curve_collisions", "motion_clearance", "samples_in_collision"]
 

@@ -13,7 +13,7 @@ from numba import njit
 
 from . import _require_cache_dir
 
-_require_cache_dir(__name__)  # numba picks each function's cache folder as its decorator runs: a vetted one
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
 
 __all__ = ["basis_functions", "basis_pose", "control_points", "curve_pose", "knot_span", "span_coefficients",
            "span_polynomials", "span_pose"]

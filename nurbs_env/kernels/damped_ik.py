@@ -25,7 +25,7 @@ from .wrist_ik import quaternion_matrix
 
 from . import _require_cache_dir
 
-_require_cache_dir(__name__)  # numba picks each function's cache folder as its decorator runs: a vetted one
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
 
 __all__ = ["damped_ik", "solve_items"]
 

@@ -17,7 +17,7 @@ from numba import njit
 
 from . import _require_cache_dir
 
-_require_cache_dir(__name__)  # numba picks each function's cache folder as its decorator runs: a vetted one
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
 
 __all__ = ["arm_constants", "flange_pose", "flange_pose_trig", "frames", "frames_trig", "jacobian"]
 

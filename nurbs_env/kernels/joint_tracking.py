@@ -60,7 +60,7 @@ from .wrist_ik import G_SIZE, branch_solve_trig, branch_solve_wrist, nearest_sol
 
 from . import _require_cache_dir
 
-_require_cache_dir(__name__)  # numba picks each function's cache folder as its decorator runs: a vetted one
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
 
 __all__ = ["output_sizes", "scratch_sizes", "solve_on_curves", "track_paths"]
 

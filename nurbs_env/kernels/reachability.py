@@ -49,7 +49,7 @@ from numba.extending import intrinsic
 
 from . import _require_cache_dir
 
-_require_cache_dir(__name__)  # numba picks each function's cache folder as its decorator runs: a vetted one
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
 
 __all__ = ["dynamics_constants", "inverse_dynamics", "pair_at_least", "pair_bound", "pair_enumeration", "spline_second",
            "topp_paths"]

@@ -17,7 +17,7 @@ from numba import njit, prange
 
 from . import PARALLEL_MIN_ITEMS, _require_cache_dir, match_torch_threads
 
-_require_cache_dir(__name__)  # numba picks each function's cache folder as its decorator runs: a vetted one
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
 
 __all__ = ["path_costs", "path_lengths", "speed_timing"]
 

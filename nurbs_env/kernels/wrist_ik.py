@@ -27,7 +27,7 @@ from numba import njit, prange
 
 from . import _require_cache_dir
 
-_require_cache_dir(__name__)  # numba picks each function's cache folder as its decorator runs: a vetted one
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
 
 __all__ = ["branch_solve", "branch_solve_trig", "branch_solve_wrist", "closed_form_batch", "geometry_constants",
            "nearest_solve", "quaternion_matrix", "solve_pose"]
