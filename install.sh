@@ -11,4 +11,4 @@ PY=${PYTHON:-python3}
 .venv/bin/python -c "import torch" 2>/dev/null || .venv/bin/python -m pip install -q "${TORCH_SPEC:-torch==2.13.0}"
 .venv/bin/python -m pip install -q -e ".[dev]"
 # compile the CPU kernels now (once per install), not inside the first timed run
-.venv/bin/python -m nurbs_env.warm_up
+.venv/bin/python -m nurbs_env.precompile

@@ -1,4 +1,4 @@
-"""``python -m nurbs_env.warm_up``: compile (or load) the CPU kernels once, so that later processes start fast.
+"""``python -m nurbs_env.precompile``: compile (or load) the CPU kernels once, so that later processes start fast.
 
 One evaluation of ``paper-obstacle`` under each time law (``speed`` and ``topp``) reaches every kernel group;
 the compiled code lands in the kernels' disk cache (:func:`nurbs_env.kernels.compiled_code_dir`). ``install.sh``
@@ -11,10 +11,10 @@ import dataclasses
 import sys
 import time
 
-__all__ = ["main", "warm_up"]
+__all__ = ["main", "precompile"]
 
 
-def warm_up() -> dict[str, float]:
+def precompile() -> dict[str, float]:
     """Evaluate ``paper-obstacle`` once per time law; returns the seconds each took (compilation included)."""
     import numpy as np
 
@@ -40,7 +40,7 @@ def main(argv=None) -> int:
         print("nurbs-env: the compiled kernels are not available here (numba missing or no cache folder); "
               "the torch path runs", file=sys.stderr)
         return 0
-    seconds = warm_up()
+    seconds = precompile()
     print("nurbs-env: kernels ready in " + ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items())
           + f" (cache {kernels.compiled_code_dir()})", file=sys.stderr)
     return 0
