@@ -77,9 +77,9 @@ def export_ioh(data, out: str | os.PathLike) -> list[Path]:
                 scenarios_meta.append({"dimension": dim, "path": rel, "runs": meta_runs})
             suite = data.config.get("suite") or {}
             meta = {"version": VERSION, "suite": suite.get("name", "nurbs-env"),
-                    "objective_version": data.config.get("objective_version"),
                     "function_id": fid, "function_name": scenario, "maximization": False,
-                    "algorithm": {"name": label, "info": f"nurbs-env {data.kind} study, seeds "
+                    "algorithm": {"name": label, "info": f"nurbs-env {data.kind} study, objective version "
+                                                         f"{data.config.get('objective_version')}, seeds "
                                                          f"{[r['spec']['seed'] for r in runs]}"},
                     "attributes": ["evaluations", "raw_y"], "scenarios": scenarios_meta}
             path = folder / f"{fname}.json"
