@@ -8,8 +8,8 @@
     True
 
 Names: ``pso`` (Eq. 8), ``pso-w`` (Eq. 10), ``pso-c`` (Eqs. 11-12), ``pso-wc`` (Section
-2.3.4), ``cma`` (extra ``[cma]``), ``random``, ``sb3-ppo`` / ``sb3-sac`` / ``sb3-td3`` (extra
-``[sb3]``), the outside baselines ``ng:<name>`` (any Nevergrad optimiser, extra ``[nevergrad]``),
+2.3.4), ``cma``, ``cma-ipop`` and ``cma-bipop`` (IPOP- / BIPOP-CMA-ES; extra ``[cma]``),
+``random``, ``sb3-ppo`` / ``sb3-sac`` / ``sb3-td3`` (extra ``[sb3]``), the outside baselines ``ng:<name>`` (any Nevergrad optimiser, extra ``[nevergrad]``),
 ``optuna:tpe`` / ``optuna:cmaes`` (extra ``[optuna]``) and ``pyswarms`` (extra ``[pyswarms]``;
 see :mod:`optimizers.external`), plus plug-ins of the ``nurbs_env.optimizers`` entry-point group.
 This package imports nothing from ``nurbs_env`` and loads cma, stable-baselines3, torch and the

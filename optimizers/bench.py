@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> list[tuple[str, float]]:
     measured: list[tuple[str, float]] = []
     for name in names:
         outside = is_outside(name)
-        its = min(args.iterations, 30 if outside else 300) if outside or name == "cma" else args.iterations
+        its = min(args.iterations, 30 if outside else 300) if outside or name.startswith("cma") else args.iterations
         try:
             wall, cpu, loop = time_ask_tell(name, args.dim, args.popsize, its)
         except ImportError as e:

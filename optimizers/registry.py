@@ -41,6 +41,8 @@ _REGISTRY: dict[str, Factory | str] = {
     "pso-c": "optimizers.pso:pso_c",
     "pso-wc": "optimizers.pso:pso_wc",
     "cma": "optimizers.cma_es:CMAES",
+    "cma-ipop": "optimizers.cma_restarts:ipop",
+    "cma-bipop": "optimizers.cma_restarts:bipop",
     "random": "optimizers.random_search:RandomSearch",
     "sb3-ppo": "optimizers.sb3:sb3_ppo",
     "sb3-sac": "optimizers.sb3:sb3_sac",

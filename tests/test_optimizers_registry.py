@@ -119,7 +119,7 @@ def test_import_is_light_and_independent_of_nurbs_env():
 
 
 @pytest.mark.parametrize("name, module, extra", [
-    ("cma", "cma", "cma"), ("sb3-ppo", "stable_baselines3", "sb3"), ("sb3-td3", "stable_baselines3", "sb3"),
+    ("cma", "cma", "cma"), ("cma-ipop", "cma", "cma"), ("cma-bipop", "cma", "cma"), ("sb3-ppo", "stable_baselines3", "sb3"), ("sb3-td3", "stable_baselines3", "sb3"),
 ])
 def test_missing_extra_names_what_to_install(monkeypatch, name, module, extra):
     monkeypatch.setitem(sys.modules, module, None)  # makes `import module` raise ImportError

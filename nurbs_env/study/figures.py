@@ -19,7 +19,7 @@ from .results import StudyData, curves, finals, on_evaluation_grid
 
 COLORS = {"pso-w": "#1f77b4", "pso-c": "#d62728", "pso-wc": "#2ca02c", "pso-wc-alt": "#9467bd",
           "cma": "#ff7f0e", "random": "#7f7f7f", "sb3-ppo": "#8c564b", "sb3-sac": "#e377c2",
-          "sb3-td3": "#17becf", "pso": "#bcbd22",
+          "sb3-td3": "#17becf", "pso": "#bcbd22", "cma-ipop": "#fdae6b", "cma-bipop": "#e6550d",
           # the outside plug-ins: darker shades, none shared with the above
           "pyswarms": "#393b79", "ng:NGOpt": "#000000", "ng:TwoPointsDE": "#637939", "ng:PSO": "#8c6d31",
           "ng:TBPSA": "#843c39", "ng:CMA": "#7b4173", "optuna:tpe": "#e7ba52", "optuna:cmaes": "#ce6dbd"}
