@@ -1,4 +1,4 @@
-"""The ``nurbs-env`` command line: reproduce, compare, evaluate, plot, bench, scenarios.
+"""The ``nurbs-env`` command line: reproduce, compare, evaluate, plot, bench, reference, scenarios.
 
     nurbs-env reproduce [--scenario paper-free|paper-obstacle|both] [--runs R] [--out DIR] [--seed S]
     nurbs-env compare --optimizers pso-w,pso-c,pso-wc,cma,random,sb3-ppo --scenario S --seeds K --budget N --out DIR
@@ -6,6 +6,7 @@
     nurbs-env evaluate --scenario S --weights FILE|LIST [--figure PNG] [--animate GIF]
     nurbs-env plot DIR
     nurbs-env bench [NAME [options]]
+    nurbs-env reference SUITE [--members A,B] [--out FILE]
     nurbs-env scenarios
     nurbs-env --version
 
@@ -291,6 +292,28 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
+def cmd_reference(args) -> int:
+    from .scenarios import reference_values, suite
+
+    t0 = time.perf_counter()
+    with _input("SUITE"):
+        spec = suite.get(args.suite)
+    members = None if args.members is None else [m.strip() for m in args.members.split(",") if m.strip()]
+    unknown = sorted(set(members or ()) - set(spec.members))
+    if unknown:
+        raise CLIError(f"--members: {unknown} are not members of {spec.name} ({', '.join(spec.members)})")
+    out = args.out or reference_values.REFERENCES_FILE
+    refs = reference_values.compute_references(spec.name, out, members=members, progress=_flushed_print)
+    for name, ref in refs.items():
+        print(f"{name}: {ref.cost!r} ({ref.found_by})")
+    print(f"time: {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _flushed_print(line: str) -> None:
+    print(line, flush=True)
+
+
 def cmd_bench(args) -> int:
     from .benchmarks import run
 
@@ -358,6 +381,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="run the benchmarks (all, or the one named, with its options)")
     benchmarks.add_arguments(p)
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("reference", help="recompute the reference values (best-known costs) of a suite's members",
+                       description="Run the documented reference search (nurbs_env.scenarios.reference_values) on "
+                                   "every member of SUITE and write the best-known costs and weights; prints "
+                                   "progress and the time taken.")
+    p.add_argument("suite", metavar="SUITE", help="a suite name (small-v1, standard-v1)")
+    p.add_argument("--members", default=None, help="comma-separated members only (default: all)")
+    p.add_argument("--out", default=None,
+                   help="the JSON file to write (default: the package's nurbs_env/scenarios/data/references.json)")
+    p.set_defaults(func=cmd_reference)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios and the named suites with their members")
     p.set_defaults(func=cmd_scenarios)

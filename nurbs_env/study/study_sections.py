@@ -52,6 +52,15 @@ def compare_target(data: StudyData, scenario: str | None = None) -> float:
     return float(np.median(finals(pool))) if pool else float("nan")
 
 
+def _fixed_budget_label(kinds: set, pooled: bool) -> str:
+    """The y label of a fixed-budget figure whose scenarios have targets of ``kinds``."""
+    if kinds == {"reference"}:
+        return "relative precision (f - f_ref) / f_ref"
+    if kinds == {"bound"}:
+        return "relative gap to the bound (f - f*) / f*" if pooled else "best cost f so far"
+    return "(f - f_ref) / f_ref, or (f - f*) / f* without a reference"
+
+
 def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
     """Anytime CSVs (``anytime/``), figures and the IOHprofiler export (``ioh/``); the paths written
     and the report's section."""
@@ -65,43 +74,70 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
         return [], ["## Anytime performance", "", "Not drawn: runs stored before the runs recorded their "
                     "`baseline_cost` (rerun them into a new folder).", ""]
     result = A.study_anytime(data)
-    targets = [{"scenario": t.scenario, "target": k, "target_cost": float(c), "target_gap": float(c - t.bound),
-                "baseline_cost": t.baseline, "bound_cost": t.bound} for t in result.targets.values()
-               for k, c in enumerate(t.costs)]
+    targets = [{"scenario": t.scenario, "target": k, "target_cost": float(c), "target_gap": float(c - t.basis),
+                "targets": t.kind, "reference_cost": t.reference, "baseline_cost": t.baseline,
+                "bound_cost": t.bound} for t in result.targets.values() for k, c in enumerate(t.costs)]
     (root / "anytime").mkdir(exist_ok=True)
     written = [tables.write_csv(rows, root / "anytime" / f"{name}.csv") for name, rows in
                (("targets", targets), ("ecdf", result.ecdf), ("ert", result.ert),
-                ("fixed_budget", result.fixed_budget))]
+                ("fixed_budget", result.fixed_budget), ("ecdf_area", result.areas))]
     figdir = root / "figures"
     scenarios = list(result.targets) + ([A.ALL] if len(result.targets) > 1 else [])
+    n_targets = len(targets) // max(len(result.targets), 1)
     for s in scenarios:
         where = "all scenarios, pooled" if s == A.ALL else s
+        kind = result.targets[s].kind if s in result.targets else None
+        infeasible = {r["optimizer"]: r["infeasible"] for r in result.areas if r["scenario"] == s}
+        apart = ", ".join(f"{lab} {n}" for lab, n in infeasible.items() if n)
         figs[f"ecdf_{s}"] = figures.ecdf_figure(result.ecdf, s, data.labels, figdir / f"ecdf_{s}.png",
-                                          f"{where}: fixed-target ECDF ({len(targets) // max(len(result.targets), 1)} "
-                                          "targets per scenario)")
+                                          f"{where}: fixed-target ECDF ({n_targets} targets per scenario)\n"
+                                          f"infeasible runs (reach no target): {apart or 'none'}")
+        ylabel = _fixed_budget_label({t.kind for t in result.targets.values()} if s == A.ALL else {kind}, s == A.ALL)
         figs[f"fixed_budget_{s}"] = figures.fixed_budget_figure(
             result.fixed_budget, s, data.labels, figdir / f"fixed_budget_{s}.png",
-            f"{where}: best so far, median and IQR over runs",
-            "relative gap to the bound (f - f*) / f*" if s == A.ALL else "best cost f so far")
+            f"{where}: best so far, median and IQR over runs", ylabel)
     written += [figs[k] for k in figs if k.startswith(("ecdf_", "fixed_budget_"))]
     written += export_ioh(data, root / "ioh")
-    lines = ["## Anytime performance", "",
-             f"Targets: {len(targets) // len(result.targets)} costs per scenario, log-spaced in their gap to the bound "
-             f"f* = 1 / fitness_bound - 1 from the baseline f_base (the cost of equal weights, the plain B-spline) "
-             f"down to 1 % above the bound (`anytime/targets.csv`). Runtimes are counted at the end of the population "
-             f"that reached a target. ECDF: fraction of (run, target) pairs reached; ERT: (evaluations of the "
-             f"successful runs to the target + evaluations of the others) / successes.", ""]
+    kinds = {t.kind for t in result.targets.values()}
+    lines = ["## Anytime performance", ""]
+    if "reference" in kinds:
+        with_ref = [s for s, t in result.targets.items() if t.kind == "reference"]
+        lines.append(f"Targets relative to the reference (on {', '.join(f'`{s}`' for s in with_ref)}): "
+                     f"{n_targets} costs f_ref (1 + p), p log-spaced from 1e0 down to 1e-4, where f_ref is the "
+                     f"scenario's best-known cost (`nurbs_env/scenarios/data/references.json`, from a documented long "
+                     f"search); a run reaching f_ref reaches every target; fixed-budget curves show the relative "
+                     f"precision (f - f_ref) / f_ref (pooled over the scenarios in `all`).")
+    if "bound" in kinds:
+        without = [s for s, t in result.targets.items() if t.kind == "bound"]
+        lines.append(f"Targets relative to the bound (on {', '.join(f'`{s}`' for s in without)}, which have no "
+                     f"reference: not a suite member, or run with scenario overrides): {n_targets} costs log-spaced in "
+                     f"their gap to the bound f* = 1 / fitness_bound - 1 from the baseline f_base (the cost of equal "
+                     f"weights, the plain B-spline) down to 1 % above the bound.")
+    lines += [f"Infeasible runs (best path in collision or IK failed) reach no target and are counted apart. "
+              f"Runtimes are counted at the end of the population that reached a target (`anytime/targets.csv`). "
+              f"ECDF: fraction of (run, target) pairs reached; ECDF area: the area under it over log10 evaluations "
+              f"from 1 to the budget, over log10 budget (1 = every target at the first evaluation); ERT: (evaluations "
+              f"of the successful runs to the target + evaluations of the others) / successes.", ""]
+    header = ["scenario"] + [f"{lab}" for lab in data.labels]
+    body = []
+    for s in scenarios:
+        row = {r["optimizer"]: r for r in result.areas if r["scenario"] == s}
+        body.append([s] + [f"{row[lab]['area']:.4f} ({row[lab]['infeasible']}/{row[lab]['runs']} infeasible)"
+                           if lab in row else "-" for lab in data.labels])
+    lines += ["ECDF area per optimiser and scenario (`anytime/ecdf_area.csv`; larger is better; infeasible "
+              "runs / runs):", "", tables.markdown_table(header, body)]
     for s in scenarios:
         for key, alt in (("ecdf", "fixed-target ECDF"), ("fixed_budget", "fixed-budget curves")):
             lines.append(f"![{s} {alt}]({relpath(figs[f'{key}_{s}'], root)})\n")
     for s, t in result.targets.items():
         ks = sorted({0, len(t.costs) // 2, len(t.costs) - 1})
-        header = ["optimizer"] + [f"ERT to f <= {t.costs[k]:.4g} (successes)" for k in ks]
+        header = ["optimizer"] + [f"ERT to f <= {t.costs[k]:.6g} (successes)" for k in ks]
         body = []
         for lab in data.labels:
             row = {r["target"]: r for r in result.ert if r["scenario"] == s and r["optimizer"] == lab}
             if row:
                 body.append([lab] + [f"{tables._cell(row[k]['ert'])} ({row[k]['successes']}/{row[k]['runs']})" for k in ks])
-        lines += [f"ERT on `{s}` (baseline {t.baseline:.4g}, bound {t.bound:.4g}):", "", tables.markdown_table(header, body)]
+        basis = f"reference {t.reference:.6g}" if t.reference is not None else f"baseline {t.baseline:.4g}, bound {t.bound:.4g}"
+        lines += [f"ERT on `{s}` ({basis}):", "", tables.markdown_table(header, body)]
     lines += ["IOHprofiler export of every run (IOHanalyzer loads the folder): `ioh/`.", ""]
     return written, lines
