@@ -34,7 +34,7 @@ def test_stored_weights_evaluate_to_the_stored_cost_bit_for_bit():
         assert scenarios.content_hash(scn) == ref.content_hash, name
         res = PathProblem(scn).evaluate(ref.weights[None, :])
         assert float(res.cost[0]) == ref.cost, name  # exact
-        assert int(res.collisions[0]) == 0 and bool(res.ik_converged[0]), name
+        assert ref.feasible == (int(res.collisions[0]) == 0 and bool(res.ik_converged[0])), name
         assert res.cost.dtype.is_floating_point and ref.weights.shape == (16,)
 
 

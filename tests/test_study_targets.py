@@ -88,3 +88,11 @@ def test_ecdf_area_has_the_known_values():
     assert A.ecdf_area(np.array([10.0]), 100) == pytest.approx(0.5)  # halfway in log10
     assert A.ecdf_area(np.array([100.0, 200.0]), 100) == 0.0         # at or after the budget
     assert math.isnan(A.ecdf_area(np.zeros((0, 3)), 100))
+
+
+def test_where_no_feasible_path_is_known_every_run_counts():
+    refs = {"s": Reference("s", 400020.0, np.ones(16), "h" * 64, "", "test", feasible=False)}
+    runs = [record("a", 0, [900000.0, 500000.0, 400020.0, 400020.0], feasible=False)]
+    res = A.study_anytime(Data(runs), references=refs)
+    assert not res.targets["s"].reference_feasible and res.areas[0]["infeasible"] == 0
+    assert all(r["successes"] == 1 for r in res.ert)  # it reached the (infeasible) reference

@@ -6,7 +6,10 @@ package data (``nurbs_env/scenarios/data/references.json``), one entry per scena
 
 - ``cost``: the best cost found, ``weights``: the (16,)-shaped (generally ``(dim,)``) weight vector that
   evaluates to it (``PathProblem(scenario).evaluate(weights[None]).cost``, CPU float64, bit for bit),
-  both stored as exact JSON floats, with the path's ``collisions`` (0) and ``ik_converged`` (true);
+  both stored as exact JSON floats;
+- ``feasible``: whether that path is collision-free with the IK converged. A member on which the search
+  found no such path (a collision-free path need not exist, see ``random_scenario``) stores the least
+  penalised cost it found (obstacle penalty included) with ``feasible`` false;
 - ``content_hash``: :func:`~nurbs_env.scenarios.content_hash` of the scenario it was computed on (a run
   uses a reference only for that exact scenario, with no overrides), and ``toml``, the scenario's text;
 - ``found_by``: which search found it, and ``search``: the search (below) that produced it.
@@ -17,7 +20,8 @@ objective :func:`load_references` refuses it with a one-line message (recompute 
 
 The search (:func:`search_reference`, :data:`SEARCH`): per member, fixed-seed runs of BIPOP-CMA-ES,
 IPOP-CMA-ES and PSO-WC (population 20), then a local CMA-ES run started at the best point found with a
-small step; the best feasible (collision-free, IK converged) point of all is the reference. A reference
+small step; the best feasible (collision-free, IK converged) point of all is the reference (else the least
+penalised one, refined by the local run). A reference
 is a best-known value, not a proven optimum: a run may beat it (and then reaches every target).
 """
 
@@ -60,10 +64,11 @@ class Reference:
     content_hash: str
     toml: str
     found_by: str
+    feasible: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return {"cost": self.cost, "weights": [float(w) for w in self.weights], "content_hash": self.content_hash,
-                "toml": self.toml, "found_by": self.found_by, "collisions": 0, "ik_converged": True}
+                "toml": self.toml, "found_by": self.found_by, "feasible": self.feasible}
 
 
 def load_references(path: str | Path = REFERENCES_FILE) -> dict[str, Reference]:
@@ -80,7 +85,8 @@ def load_references(path: str | Path = REFERENCES_FILE) -> dict[str, Reference]:
     except ValueError as e:
         raise ValueError(f"{e}; recompute them with `nurbs-env reference SUITE`") from None
     return {name: Reference(name, float(m["cost"]), np.array(m["weights"], dtype=np.float64), m["content_hash"],
-                            m["toml"], m["found_by"]) for name, m in data["members"].items()}
+                            m["toml"], m["found_by"], bool(m.get("feasible", True)))
+            for name, m in data["members"].items()}
 
 
 def reference_for(spec: Mapping[str, Any], references: Mapping[str, Reference] | None = None) -> Reference | None:
@@ -117,10 +123,15 @@ def search_reference(scenario, search: Mapping[str, Any] | None = None,
     problem = PathProblem(scenario)
     lower, upper = (np.asarray(b, dtype=np.float64) for b in problem.bounds)
 
+    least: list = [math.inf, None, ""]  # the least penalised cost seen, its point, by which run
+
     def cost(X):  # (B, D) -> (B,); infeasible points lose against every feasible one
         r = _evaluate(problem, X)
         c = r.cost.detach().cpu().numpy().astype(np.float64)
         ok = (r.collisions.cpu().numpy() == 0) & r.ik_converged.cpu().numpy().astype(bool)
+        i = int(np.argmin(c))
+        if c[i] < least[0]:
+            least[:] = [float(c[i]), np.array(X[i], dtype=np.float64), running]
         return np.where(ok, c, c + 1e12)
 
     best_x, best_f, found_by = None, math.inf, ""
@@ -128,6 +139,7 @@ def search_reference(scenario, search: Mapping[str, Any] | None = None,
     for name, seeds, budget in search["runs"]:
         for seed in seeds:
             t0 = time.perf_counter()
+            running = f"{name} seed {seed}"
             opt = optimizers.make(name, dim=problem.dim, bounds=(lower, upper), popsize=popsize, seed=int(seed))
             res = optimizers.minimize(cost, opt, budget=int(budget))
             if res.f_best < best_f:
@@ -137,18 +149,23 @@ def search_reference(scenario, search: Mapping[str, Any] | None = None,
                          f"(best {best_f:.6g}, {time.perf_counter() - t0:.1f} s)")
     loc = search["local"]
     t0 = time.perf_counter()
+    feasible = best_f < 1e12
+    if not feasible:  # no feasible path found: the local run refines the least penalised point
+        best_x, best_f, found_by = least[1], least[0], least[2]
+    running = f"local {loc['optimizer']}"
     opt = optimizers.make(loc["optimizer"], dim=problem.dim, bounds=(lower, upper), popsize=popsize,
                           seed=int(loc["seed"]), x0=best_x, sigma0=float(loc["sigma0"]))
     res = optimizers.minimize(cost, opt, budget=int(loc["evaluations"]))
-    if res.f_best < best_f:
-        best_x, best_f, found_by = np.array(res.x_best), float(res.f_best), f"local {loc['optimizer']}"
+    if res.f_best < (best_f if feasible else 1e12):
+        best_x, best_f, found_by, feasible = np.array(res.x_best), float(res.f_best), running, True
+    elif not feasible:
+        best_x, best_f, found_by = least[1], least[0], least[2]
     if progress:
         progress(f"  {scenario.name}: local {loc['optimizer']} from the best, {loc['evaluations']} evaluations: "
                  f"{res.f_best:.6g} (best {best_f:.6g}, {time.perf_counter() - t0:.1f} s)")
-    if not best_f < 1e12:
-        raise ValueError(f"the reference search found no collision-free, IK-converged path on {scenario.name!r}")
     final = _evaluate(problem, best_x[None, :])  # the stored cost is the cost of the stored weights
-    return Reference(scenario.name, float(final.cost[0]), best_x, content_hash(scenario), to_toml(scenario), found_by)
+    return Reference(scenario.name, float(final.cost[0]), best_x, content_hash(scenario), to_toml(scenario), found_by,
+                     feasible)
 
 
 def compute_references(suite_name: str, path: str | Path = REFERENCES_FILE, search: Mapping[str, Any] | None = None,
@@ -188,8 +205,9 @@ def compute_references(suite_name: str, path: str | Path = REFERENCES_FILE, sear
         out[scn.name] = ref = search_reference(scn, search, progress)
         kept[scn.name] = ref.to_dict()
         if progress:
+            verdict = "" if ref.feasible else ", no feasible path found: the least penalised cost"
             progress(f"[{i}/{len(built)}] {scn.name}: reference cost {ref.cost!r} ({ref.found_by}, "
-                     f"{time.perf_counter() - t0:.1f} s)")
+                     f"{time.perf_counter() - t0:.1f} s{verdict})")
         data = {"objective_version": OBJECTIVE_VERSION, "search": dict(search),
                 "members": dict(sorted(kept.items()))}
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,9 @@ The cost f is minimised. A scenario's *targets* are costs; which ones depends on
 *Infeasible runs*, whose best path collides with an obstacle or where the IK failed
 (``collision_free`` / ``ik_success`` false in the record), reach no target, whatever their cost; they
 are counted apart (:attr:`Anytime.areas`). (A best-so-far cost at or below ``2 f_ref`` is feasible
-anyway: one sample in collision costs 1000 n.)
+anyway: one sample in collision costs 1000 n.) The exception is a scenario whose reference is itself
+infeasible (no feasible path known): there the targets are relative to the least penalised cost known
+and every run counts (fewer samples in collision is progress).
 
 - *Runtime* of a run for a target: the evaluations after which its best-so-far cost first is
   <= the target (``inf`` if never); at the resolution of the history, one row per population,
@@ -151,13 +153,15 @@ def best_on_grid(evaluations: Sequence[float], best_cost: Sequence[float], grid:
 @dataclass(frozen=True)
 class ScenarioTargets:
     """The targets of one scenario: ``baseline`` and ``bound`` costs, the (K,) ``costs``, and the
-    ``reference`` cost they are relative to (None: relative to the bound; see the module docstring)."""
+    ``reference`` cost they are relative to (None: relative to the bound; see the module docstring);
+    ``reference_feasible`` false where no feasible path is known (then infeasible runs are not set apart)."""
 
     scenario: str
     baseline: float
     bound: float
     costs: np.ndarray
     reference: float | None = None
+    reference_feasible: bool = True
 
     @property
     def kind(self) -> str:
@@ -205,7 +209,7 @@ def scenario_targets(records: Sequence[Mapping], scenario: str, n: int = DEFAULT
     refs = {reference_for(r["spec"], references) for r in plain} | ({None} if len(plain) < len(records) else set())
     ref = refs.pop() if len(refs) == 1 else None
     if ref is not None:
-        return ScenarioTargets(scenario, baseline, bound, reference_targets(ref.cost, n), ref.cost)
+        return ScenarioTargets(scenario, baseline, bound, reference_targets(ref.cost, n), ref.cost, ref.feasible)
     return ScenarioTargets(scenario, baseline, bound, cost_targets(baseline, bound, n, precision))
 
 
@@ -256,7 +260,7 @@ def study_anytime(data, n_targets: int = DEFAULT_TARGETS, precision: float = DEF
             if not runs:
                 continue
             hist = [_history(r) for r in runs]
-            ok = np.array([feasible(r) for r in runs])  # (R,)
+            ok = np.array([feasible(r) or not t.reference_feasible for r in runs])  # (R,)
             rt = np.stack([runtimes(ev, best, t.costs) for ev, best in hist])  # (R, K)
             rt[~ok] = math.inf  # infeasible runs reach no target
             used = np.array([float(r["evaluations"]) for r in runs])  # (R,)

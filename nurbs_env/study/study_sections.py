@@ -107,6 +107,10 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
                      f"scenario's best-known cost (`nurbs_env/scenarios/data/references.json`, from a documented long "
                      f"search); a run reaching f_ref reaches every target; fixed-budget curves show the relative "
                      f"precision (f - f_ref) / f_ref (pooled over the scenarios in `all`).")
+        unknown = [s for s in with_ref if not result.targets[s].reference_feasible]
+        if unknown:
+            lines.append(f"No feasible path is known on {', '.join(f'`{s}`' for s in unknown)}: the reference there "
+                         f"is the least penalised cost found (obstacle penalty included) and every run counts.")
     if "bound" in kinds:
         without = [s for s, t in result.targets.items() if t.kind == "bound"]
         lines.append(f"Targets relative to the bound (on {', '.join(f'`{s}`' for s in without)}, which have no "
