@@ -19,8 +19,9 @@ objective :func:`load_references` refuses it with a one-line message (recompute 
 ``nurbs-env reference SUITE``).
 
 The search (:func:`search_reference`, :data:`SEARCH`): per member, fixed-seed runs of BIPOP-CMA-ES,
-IPOP-CMA-ES and PSO-WC (population 20), then a local CMA-ES run started at the best point found with a
-small step; the best feasible (collision-free, IK converged) point of all is the reference (else the least
+IPOP-CMA-ES and PSO-WC (population 20), where none of them found a feasible path two runs of PySwarms'
+global-best PSO (extra ``[pyswarms]``; it finds the narrow feasible region of ``random-medium-1``), then a
+local CMA-ES run started at the best point found with a small step; the best feasible (collision-free, IK converged) point of all is the reference (else the least
 penalised one, refined by the local run). A reference
 is a best-known value, not a proven optimum: a run may beat it (and then reaches every target).
 """
@@ -44,11 +45,13 @@ __all__ = ["REFERENCES_FILE", "SEARCH", "Reference", "compute_references", "load
 
 REFERENCES_FILE = Path(__file__).parent / "data" / "references.json"
 
-#: The reference search per member: (registry name, seeds, evaluations per run) of the global runs, then
-#: the local run (CMA-ES from the best point, ``sigma0`` as a fraction of the range). 75 000 evaluations.
+#: The reference search per member: (registry name, seeds, evaluations per run) of the global runs; the
+#: fallback runs, made only where those found no feasible path; then the local run (CMA-ES from the best
+#: point, ``sigma0`` as a fraction of the range). 75 000 evaluations (85 000 with the fallback).
 SEARCH: dict[str, Any] = {
     "popsize": 20,
     "runs": [["cma-bipop", [0, 1], 20000], ["cma-ipop", [0], 15000], ["pso-wc", [0], 15000]],
+    "fallback": [["pyswarms", [0, 1], 5000]],
     "local": {"optimizer": "cma", "sigma0": 0.02, "seed": 0, "evaluations": 5000},
 }
 
@@ -136,17 +139,20 @@ def search_reference(scenario, search: Mapping[str, Any] | None = None,
 
     best_x, best_f, found_by = None, math.inf, ""
     popsize = int(search["popsize"])
-    for name, seeds, budget in search["runs"]:
-        for seed in seeds:
-            t0 = time.perf_counter()
-            running = f"{name} seed {seed}"
-            opt = optimizers.make(name, dim=problem.dim, bounds=(lower, upper), popsize=popsize, seed=int(seed))
-            res = optimizers.minimize(cost, opt, budget=int(budget))
-            if res.f_best < best_f:
-                best_x, best_f, found_by = np.array(res.x_best), float(res.f_best), f"{name} seed {seed}"
-            if progress:
-                progress(f"  {scenario.name}: {name} seed {seed}, {budget} evaluations: {res.f_best:.6g} "
-                         f"(best {best_f:.6g}, {time.perf_counter() - t0:.1f} s)")
+    for stage in ("runs", "fallback"):
+        if stage == "fallback" and best_f < 1e12:
+            break  # the fallback runs only where no feasible path was found
+        for name, seeds, budget in search.get(stage, ()):
+            for seed in seeds:
+                t0 = time.perf_counter()
+                running = f"{name} seed {seed}"
+                opt = optimizers.make(name, dim=problem.dim, bounds=(lower, upper), popsize=popsize, seed=int(seed))
+                res = optimizers.minimize(cost, opt, budget=int(budget))
+                if res.f_best < best_f:
+                    best_x, best_f, found_by = np.array(res.x_best), float(res.f_best), running
+                if progress:
+                    progress(f"  {scenario.name}: {name} seed {seed}, {budget} evaluations: {res.f_best:.6g} "
+                             f"(best {best_f:.6g}, {time.perf_counter() - t0:.1f} s)")
     loc = search["local"]
     t0 = time.perf_counter()
     feasible = best_f < 1e12
@@ -220,4 +226,5 @@ def compute_references(suite_name: str, path: str | Path = REFERENCES_FILE, sear
 
 
 def _evaluations(search: Mapping[str, Any]) -> int:
+    """Evaluations per member without the fallback runs."""
     return sum(len(seeds) * int(b) for _, seeds, b in search["runs"]) + int(search["local"]["evaluations"])
