@@ -219,16 +219,19 @@ def best_vs_evaluations(data: StudyData, path, target: float | None = None) -> P
 
 
 # -- anytime (fixed target, fixed budget) -----------------------------------------------------------
-def ecdf_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence[str], path, title: str) -> Path:
+def ecdf_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence[str], path, title: str,
+                notes: Mapping[str, str] | None = None) -> Path:
     """Fixed-target ECDF: fraction of (run, target) pairs reached against evaluations (log x);
-    ``rows`` are :attr:`nurbs_env.study.anytime.Anytime.ecdf` rows."""
+    ``rows`` are :attr:`nurbs_env.study.anytime.Anytime.ecdf` rows; ``notes``: label -> text shown
+    after it in the legend (e.g. its infeasible runs)."""
     fig = _figure(6.4, 4.0)
     ax = fig.add_subplot()
     for label in labels:
         sel = [r for r in rows if r["scenario"] == scenario and r["optimizer"] == label]
         if sel:
             ax.step([r["evaluations"] for r in sel], [r["fraction"] for r in sel], where="post",
-                    color=color(label, labels), linewidth=1.8, label=label)
+                    color=color(label, labels), linewidth=1.8,
+                    label=f"{label} ({notes[label]})" if notes and notes.get(label) else label)
     ax.set_xscale("log")
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel("objective evaluations")

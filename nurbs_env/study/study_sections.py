@@ -86,13 +86,14 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
     n_targets = len(targets) // max(len(result.targets), 1)
     for s in scenarios:
         where = "all scenarios, pooled" if s == A.ALL else s
-        kind = result.targets[s].kind if s in result.targets else None
-        infeasible = {r["optimizer"]: r["infeasible"] for r in result.areas if r["scenario"] == s}
-        apart = ", ".join(f"{lab} {n}" for lab, n in infeasible.items() if n)
+        kinds_s = {result.targets[s].kind} if s in result.targets else {t.kind for t in result.targets.values()}
+        notes = {r["optimizer"]: f"{r['infeasible']}/{r['runs']} runs infeasible" for r in result.areas
+                 if r["scenario"] == s and r["infeasible"]}
         figs[f"ecdf_{s}"] = figures.ecdf_figure(result.ecdf, s, data.labels, figdir / f"ecdf_{s}.png",
-                                          f"{where}: fixed-target ECDF ({n_targets} targets per scenario)\n"
-                                          f"infeasible runs (reach no target): {apart or 'none'}")
-        ylabel = _fixed_budget_label({t.kind for t in result.targets.values()} if s == A.ALL else {kind}, s == A.ALL)
+                                          f"{where}: fixed-target ECDF, {n_targets} targets per scenario\n"
+                                          f"(relative to the {' or '.join(sorted(kinds_s, reverse=True))}; infeasible runs "
+                                          f"reach none)", notes)
+        ylabel = _fixed_budget_label(kinds_s, s == A.ALL)
         figs[f"fixed_budget_{s}"] = figures.fixed_budget_figure(
             result.fixed_budget, s, data.labels, figdir / f"fixed_budget_{s}.png",
             f"{where}: best so far, median and IQR over runs", ylabel)
