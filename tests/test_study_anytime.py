@@ -111,6 +111,10 @@ def test_anytime_figures_and_report(study):
         check_png(out / "figures" / name)
     report = (out / "report.md").read_text()
     assert "## Anytime performance" in report and "figures/ecdf_paper-free.png" in report and "ERT on" in report
+    # overridden scenario fields: no reference, the bound targets, said so; the ECDF areas printed
+    assert "Targets relative to the bound (on `paper-free`" in report and "ECDF area per optimiser" in report
+    areas = read_csv(out / "anytime" / "ecdf_area.csv")
+    assert {r["optimizer"] for r in areas} == set(OPTIMIZERS) and all(r["targets"] == "bound" for r in areas)
 
 
 def test_ioh_export_reads_back_with_the_same_numbers(study):

@@ -103,21 +103,21 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
     lines = ["## Anytime performance", ""]
     if "reference" in kinds:
         with_ref = [s for s, t in result.targets.items() if t.kind == "reference"]
-        lines.append(f"Targets relative to the reference (on {', '.join(f'`{s}`' for s in with_ref)}): "
-                     f"{n_targets} costs f_ref (1 + p), p log-spaced from 1e0 down to 1e-4, where f_ref is the "
-                     f"scenario's best-known cost (`nurbs_env/scenarios/data/references.json`, from a documented long "
-                     f"search); a run reaching f_ref reaches every target; fixed-budget curves show the relative "
-                     f"precision (f - f_ref) / f_ref (pooled over the scenarios in `all`).")
+        lines += [f"Targets relative to the reference (on {', '.join(f'`{s}`' for s in with_ref)}): "
+                  f"{n_targets} costs f_ref (1 + p), p log-spaced from 1e0 down to 1e-4, where f_ref is the "
+                  f"scenario's best-known cost (`nurbs_env/scenarios/data/references.json`, from a documented long "
+                  f"search); a run reaching f_ref reaches every target; fixed-budget curves show the relative "
+                  f"precision (f - f_ref) / f_ref (pooled over the scenarios in `all`).", ""]
         unknown = [s for s in with_ref if not result.targets[s].reference_feasible]
         if unknown:
-            lines.append(f"No feasible path is known on {', '.join(f'`{s}`' for s in unknown)}: the reference there "
-                         f"is the least penalised cost found (obstacle penalty included) and every run counts.")
+            lines += [f"No feasible path is known on {', '.join(f'`{s}`' for s in unknown)}: the reference there "
+                      f"is the least penalised cost found (obstacle penalty included) and every run counts.", ""]
     if "bound" in kinds:
         without = [s for s, t in result.targets.items() if t.kind == "bound"]
-        lines.append(f"Targets relative to the bound (on {', '.join(f'`{s}`' for s in without)}, which have no "
-                     f"reference: not a suite member, or run with scenario overrides): {n_targets} costs log-spaced in "
-                     f"their gap to the bound f* = 1 / fitness_bound - 1 from the baseline f_base (the cost of equal "
-                     f"weights, the plain B-spline) down to 1 % above the bound.")
+        lines += [f"Targets relative to the bound (on {', '.join(f'`{s}`' for s in without)}, which have no "
+                  f"reference: not a suite member, or run with scenario overrides): {n_targets} costs log-spaced in "
+                  f"their gap to the bound f* = 1 / fitness_bound - 1 from the baseline f_base (the cost of equal "
+                  f"weights, the plain B-spline) down to 1 % above the bound.", ""]
     lines += [f"Infeasible runs (best path in collision or IK failed) reach no target and are counted apart. "
               f"Runtimes are counted at the end of the population that reached a target (`anytime/targets.csv`). "
               f"ECDF: fraction of (run, target) pairs reached; ECDF area: the area under it over log10 evaluations "
