@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from nurbs_env import scenarios
-from nurbs_env.objective import OBJECTIVE_VERSION
+from nurbs_env.objective_version import OBJECTIVE_VERSION
 from nurbs_env.problem import PathProblem
 from nurbs_env.scenarios import reference_values as R
 from nurbs_env.scenarios import suite

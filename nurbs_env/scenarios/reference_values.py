@@ -14,7 +14,7 @@ package data (``nurbs_env/scenarios/data/references.json``), one entry per scena
   uses a reference only for that exact scenario, with no overrides), and ``toml``, the scenario's text;
 - ``found_by``: which search found it, and ``search``: the search (below) that produced it.
 
-The file records the :data:`~nurbs_env.objective.OBJECTIVE_VERSION` it was computed with; under another
+The file records the :data:`~nurbs_env.objective_version.OBJECTIVE_VERSION` it was computed with; under another
 objective :func:`load_references` refuses it with a one-line message (recompute with
 ``nurbs-env reference SUITE``).
 
@@ -77,7 +77,7 @@ class Reference:
 def load_references(path: str | Path = REFERENCES_FILE) -> dict[str, Reference]:
     """Scenario name -> :class:`Reference` from ``path`` (default the package's file; ``{}`` if it does not
     exist); ``ValueError`` if it was computed under another objective version."""
-    from ..objective import check_objective_version
+    from ..objective_version import check_objective_version
 
     path = Path(path)
     if not path.exists():
@@ -181,7 +181,7 @@ def compute_references(suite_name: str, path: str | Path = REFERENCES_FILE, sear
     (default :data:`SEARCH`) and write them into ``path``, keeping the other scenarios' entries of that
     file where it holds the current objective version. Returns the recomputed references; ``progress``
     gets one line per run and member."""
-    from ..objective import OBJECTIVE_VERSION
+    from ..objective_version import OBJECTIVE_VERSION
     from . import suite
     from .files import load
 
