@@ -150,9 +150,9 @@ def _require_cache_dir() -> None:
     _announce_compilation()
 
 
-#: what the first compilation costs, as the notice says it (measured on 2 cores, empty cache: the speed law's
-#: kernels at the first evaluate, TOPP-RA's at the first evaluate under that law)
-COMPILE_TIME = "about 1-2 minutes on 2 cores, TOPP-RA's kernels 1 minute more"
+#: what the first compilation costs, as the notice says it (measured on 2 shared cores of an AMD EPYC, empty
+#: cache: 2-3 minutes for the speed law's kernels at the first evaluate, 1-2 more for TOPP-RA's)
+COMPILE_TIME = "2-3 minutes on 2 cores, TOPP-RA's kernels 1-2 more"
 
 
 _IN_TREE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__")
