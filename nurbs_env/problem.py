@@ -45,6 +45,11 @@ from .validation import check_weights
 
 __all__ = ["MEMORY_BUDGET", "PathProblem", "PathResult"]
 
+#: The floating dtypes a PathProblem computes in: float64 (the default) and float32 (GPU throughput).
+#: float16 and bfloat16 cannot resolve the IK's tolerances (1e-5 m on a 1.6 m arm needs 1e-5 relative
+#: precision; float16 has 1e-3), and complex dtypes have no order for the cost.
+SUPPORTED_DTYPES = (torch.float32, torch.float64)
+
 MEMORY_BUDGET = 256 * 2**20
 """Bytes one ``evaluate`` chunk may take (default): a batch larger than :attr:`PathProblem.max_batch`
 is evaluated in chunks of that size, so memory stays bounded whatever B is."""
@@ -179,6 +184,9 @@ class PathProblem:
         if kernels is not None and not isinstance(kernels, bool):
             raise ValueError(f"kernels must be None, True or False; got {kernels!r}")
         self.kernels = kernels
+        if dtype not in SUPPORTED_DTYPES:
+            raise ValueError(f"dtype must be one of torch.float32, torch.float64 (the precisions the kernels and "
+                             f"tolerances are made for); got {dtype!r}")
         source = None if isinstance(scenario, Scenario) else str(scenario)
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario)

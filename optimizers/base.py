@@ -30,6 +30,8 @@ import numpy as np
 __all__ = [
     "Callback",
     "History",
+    "MAX_BUDGET",
+    "MAX_POPSIZE",
     "NONFINITE_POLICIES",
     "Optimizer",
     "Result",
@@ -136,12 +138,30 @@ class Callback(Protocol):
 # --------------------------------------------------------------------------------------------
 # Input validation shared by every optimiser
 # --------------------------------------------------------------------------------------------
-def _check_int(name: str, value: Any, minimum: int) -> int:
+MAX_POPSIZE = 10_000
+"""Most points per iteration. The population arrays are popsize x dim float64 (PSO and CMA-ES hold a few
+of them; 10,000 x 202, the path problem's largest dimension, is 16 MB each); the paper uses 20 and
+CMA-ES's own default is 4 + 3 ln(dim), 19 at dim 202."""
+MAX_BUDGET = 100_000_000
+"""Most objective evaluations of one run. The path problem evaluates about 4,000 weight vectors/s on one
+core (paper scenarios, n = 100), so 1e8 is about 7 core-hours; a run's record keeps one row per
+iteration (budget / popsize rows)."""
+
+
+def _check_int(name: str, value: Any, minimum: int, maximum: int | None = None, why: str = "") -> int:
+    expect = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum:,}]"
+    if why:
+        expect += f" ({why})"
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
-    if value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}; got {value}")
+        raise ValueError(f"{name} must be an integer {expect}; got {value!r}")
+    if value < minimum or (maximum is not None and value > maximum):
+        raise ValueError(f"{name} must be an integer {expect}; got {int(value)!r}")
     return int(value)
+
+
+def check_popsize(popsize: Any, minimum: int = 2) -> int:
+    """``popsize`` as an int in [minimum, :data:`MAX_POPSIZE`], checked before anything is allocated."""
+    return _check_int("popsize", popsize, minimum, MAX_POPSIZE, "popsize x dim arrays per iteration")
 
 
 def check_bounds(bounds: Any, dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -189,7 +209,7 @@ def check_problem(dim: Any, bounds: Any, popsize: Any) -> tuple[int, np.ndarray,
     """Validate the arguments every factory shares; see :func:`check_bounds`."""
     dim = _check_int("dim", dim, 1)
     lower, upper = check_bounds(bounds, dim)
-    popsize = _check_int("popsize", popsize, 2)
+    popsize = check_popsize(popsize)
     return dim, lower, upper, popsize
 
 
@@ -397,7 +417,7 @@ class Recorder:
 
 
 def check_budget(budget: Any, popsize: int) -> int:
-    budget = _check_int("budget", budget, 1)
+    budget = _check_int("budget", budget, 1, MAX_BUDGET, "about 7 core-hours of path evaluations at the most")
     if budget < popsize:
         raise ValueError(f"budget must be >= popsize ({popsize}) evaluations; got {budget}")
     return budget

@@ -29,6 +29,8 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
+from .base import check_popsize
+
 __all__ = ["ENTRY_POINT_GROUP", "PATTERNS", "is_known", "make", "names", "register"]
 
 ENTRY_POINT_GROUP = "nurbs_env.optimizers"
@@ -164,6 +166,7 @@ def make(name: str, dim: int, bounds: Any, popsize: int = 20, seed: Any = None,
         with ``run(objective, budget, callbacks)`` that :func:`optimizers.minimize` calls.
     """
     factory = _lookup(name)
+    check_popsize(popsize)  # before the factory allocates a population
     try:
         opt = factory(dim=dim, bounds=bounds, popsize=popsize, seed=seed, **config)
     except TypeError as e:

@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = [
-    "DOF", "IK_METHODS", "LENGTH_LIMIT", "MAX_DESCRIPTION_LENGTH", "MAX_NAME_LENGTH", "MAX_SAMPLES", "MAX_WEIGHT_RATIO",
+    "DOF", "IK_METHODS", "IK_POS_TOL_RANGE", "IK_ROT_TOL_RANGE", "LENGTH_LIMIT", "MAX_IK_ITERATIONS",
+    "MAX_OBSTACLES", "MAX_VIA_POINTS", "MAX_DESCRIPTION_LENGTH", "MAX_NAME_LENGTH", "MAX_SAMPLES", "MAX_WEIGHT_RATIO",
     "MIN_SAMPLES", "OBSTACLE_COLUMNS",
     "POSE_DIM", "WEIGHT_RANGE", "IKSettings", "Scenario", "ScenarioError",
 ]
@@ -52,12 +53,33 @@ LENGTH_LIMIT = 100.0
 """Largest absolute obstacle coordinate and largest obstacle or link radius [m]. The KR15 reaches 1.6 m;
 anything beyond 100 m is a unit mistake (mm for m), and values near the float64 range turn the
 clearance into inf and break the figures."""
+MAX_VIA_POINTS = 100
+"""Most via points K. Building a PathProblem grows about quadratically in K (measured, one core,
+n = 100: 0.46 s at K = 50, 1.4 s and 19 MB at K = 100, 6.6 s and 107 MB at K = 200; about 14 ms per via
+point at K = 100) and each weight vector then costs about 6 ms at K = 100. The paper's scenarios and
+the suites use 7."""
+MAX_OBSTACLES = 1_000
+"""Most obstacles M. Each obstacle costs about 18 us and 19 kB per weight vector at n = 100 samples
+(measured, one core: 8 weight vectors in 0.14 s and 150 MB at M = 1,000, 0.47 s and 450 MB at M = 3,000;
+both grow in proportion to n). The paper uses 1 obstacle, the suites at most 2."""
+MAX_IK_ITERATIONS = 1_000
+"""Most iterations of the iterative IK per sample. A sample that never converges costs about 0.8 us
+per iteration (measured, one core), so 1,000 iterations bound it to 0.8 ms: 80 ms per weight vector at
+n = 100. The default is 100; the damped least squares converges in a few iterations near a solution."""
+IK_POS_TOL_RANGE = (1e-10, 1e-2)
+"""Allowed ``ik.pos_tol`` [m]. Below 1e-10 m the test is lost in rounding (float64 forward kinematics
+of a 1.6 m arm is accurate to about 1e-15 m, and the joint tracking's test allows 1e-12 m of rounding);
+above 1 cm the tracked arm may leave the planned curve by more than an eighth of the link radius."""
+IK_ROT_TOL_RANGE = (1e-10, 1e-1)
+"""Allowed ``ik.rot_tol`` [rad]: the same rounding floor as the position; above 0.1 rad (5.7 degrees)
+the IK's orientation no longer follows the planned curve's."""
 MAX_NAME_LENGTH = 200
 """Longest scenario name, in characters (a name is printed in listings, tables and figure titles)."""
 MAX_DESCRIPTION_LENGTH = 100_000
 """Longest description, in characters."""
 
 Matrix = tuple[tuple[float, ...], ...]
+_VIA_WHY = "building the problem grows about quadratically in K: 1.4 s at 100, 6.6 s at 200"
 
 
 class ScenarioError(ValueError):
@@ -79,9 +101,12 @@ def _is_number(x) -> bool:
 
 
 def real(value, name: str, *, low: float | None = None, high: float | None = None, strict: bool = False,
-         unit: str = "") -> float:
-    """A finite float, optionally bounded below (``> low`` if strict else ``>= low``) and above."""
+         unit: str = "", why: str = "") -> float:
+    """A finite float, optionally bounded below (``> low`` if strict else ``>= low``) and above; ``why``
+    (the reason for the bounds) is appended to the message."""
     u = f" [{unit}]" if unit else ""
+    if why:
+        u += f" ({why})"
     if not _is_number(value) or not math.isfinite(float(value)):
         raise ScenarioError(name, f"must be a finite number{u}; got {value!r}")
     v = float(value)
@@ -92,9 +117,11 @@ def real(value, name: str, *, low: float | None = None, high: float | None = Non
     return v
 
 
-def integer(value, name: str, *, low: int, high: int | None = None) -> int:
-    """An integer >= ``low`` (and <= ``high`` when given)."""
+def integer(value, name: str, *, low: int, high: int | None = None, why: str = "") -> int:
+    """An integer >= ``low`` (and <= ``high`` when given); ``why`` is appended to the message."""
     expect = f">= {low}" if high is None else f"in [{low}, {high:,}]"
+    if why:
+        expect += f" ({why})"
     if not isinstance(value, (numbers.Integral,)) or isinstance(value, (bool, np.bool_)):
         raise ScenarioError(name, f"must be an integer {expect}; got {value!r}")
     if int(value) < low or (high is not None and int(value) > high):
@@ -111,9 +138,12 @@ def vector(value, name: str, length: int, *, positive: bool = False, unit: str =
                  for j, v in enumerate(value))
 
 
-def matrix(value, name: str, cols: int, *, rows: int | None = None, min_rows: int = 0, unit: str = "") -> Matrix:
+def matrix(value, name: str, cols: int, *, rows: int | None = None, min_rows: int = 0, unit: str = "",
+           max_rows: int | None = None, why: str = "") -> Matrix:
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
         raise ScenarioError(name, f"must be a list of rows of {cols} numbers; got {value!r}")
+    if max_rows is not None and len(value) > max_rows:
+        raise ScenarioError(name, f"must have at most {max_rows:,} rows ({why}); got {len(value)!r} rows")
     if rows is not None and len(value) != rows:
         raise ScenarioError(name, f"must have {rows} rows of {cols} numbers; got {len(value)} rows")
     if len(value) < min_rows:
@@ -159,9 +189,12 @@ class IKSettings:
         if self.method not in IK_METHODS:
             raise ScenarioError("ik.method", f"must be one of {', '.join(map(repr, IK_METHODS))}; got {self.method!r}")
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        set_("max_iterations", integer(self.max_iterations, "ik.max_iterations", low=1))
-        set_("pos_tol", real(self.pos_tol, "ik.pos_tol", low=0.0, strict=True, unit="m"))
-        set_("rot_tol", real(self.rot_tol, "ik.rot_tol", low=0.0, strict=True, unit="rad"))
+        set_("max_iterations", integer(self.max_iterations, "ik.max_iterations", low=1, high=MAX_IK_ITERATIONS,
+                                       why="about 0.8 us per sample and iteration where the IK fails"))
+        set_("pos_tol", real(self.pos_tol, "ik.pos_tol", low=IK_POS_TOL_RANGE[0], high=IK_POS_TOL_RANGE[1], unit="m",
+                             why="below, float64 rounding; above, the arm leaves the planned curve"))
+        set_("rot_tol", real(self.rot_tol, "ik.rot_tol", low=IK_ROT_TOL_RANGE[0], high=IK_ROT_TOL_RANGE[1],
+                             unit="rad", why="below, float64 rounding; above, the arm leaves the planned curve"))
         set_("damping", real(self.damping, "ik.damping", low=0.0, strict=True))
         set_("jump_threshold", real(self.jump_threshold, "ik.jump_threshold", low=0.0, strict=True, unit="rad"))
 
@@ -228,13 +261,13 @@ class Scenario:
             both = "both are given" if self.via_joints is not None else "neither is given"
             raise ScenarioError("via_joints", f"or via_poses must be given, exactly one of them; {both}")
         if self.via_joints is not None:
-            q = matrix(self.via_joints, "via_joints", DOF, min_rows=2, unit="rad")
+            q = matrix(self.via_joints, "via_joints", DOF, min_rows=2, unit="rad", max_rows=MAX_VIA_POINTS, why=_VIA_WHY)
             _distinct_rows(q, "via_joints")
             set_("via_joints", q)
             k = len(q)
         else:
             poses = tuple(_unit_pose(row, i) for i, row in enumerate(
-                matrix(self.via_poses, "via_poses", POSE_DIM, min_rows=2)))
+                matrix(self.via_poses, "via_poses", POSE_DIM, min_rows=2, max_rows=MAX_VIA_POINTS, why=_VIA_WHY)))
             _distinct_rows(tuple(p[:3] for p in poses), "via_poses", what="position")
             set_("via_poses", poses)
             k = len(poses)
@@ -242,7 +275,11 @@ class Scenario:
             set_("tangents", matrix(self.tangents, "tangents", POSE_DIM, rows=k))
         if self.end_curvatures is not None:
             set_("end_curvatures", matrix(self.end_curvatures, "end_curvatures", POSE_DIM, rows=2))
-        set_("obstacles", tuple(_obstacle(row, i) for i, row in enumerate(_rows(self.obstacles, "obstacles"))))
+        obstacles = _rows(self.obstacles, "obstacles")
+        if len(obstacles) > MAX_OBSTACLES:
+            raise ScenarioError("obstacles", f"must have at most {MAX_OBSTACLES:,} rows (about 18 us and 19 kB per "
+                                f"obstacle and weight vector at n = 100); got {len(obstacles)!r} rows")
+        set_("obstacles", tuple(_obstacle(row, i) for i, row in enumerate(obstacles)))
         set_("n_samples", integer(self.n_samples, "n_samples", low=MIN_SAMPLES, high=MAX_SAMPLES))
         set_("weight_bounds", _weight_bounds(self.weight_bounds))
         set_("link_radius", real(self.link_radius, "link_radius", low=0.0, high=LENGTH_LIMIT, unit="m"))

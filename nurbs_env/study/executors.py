@@ -26,6 +26,7 @@ import itertools
 import multiprocessing
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -167,6 +168,8 @@ class RayExecutor(_Closing):
         ray = self._ray
         if ray.is_initialized():
             return
+        if self.address is not None:
+            check_address_answers(self.address)
         kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
         if self.address is not None:
             kwargs["address"] = self.address
@@ -228,6 +231,29 @@ def _windowed(pending: dict, items: Iterator, window: int, submit: Callable, wai
 def _join_path(first: str) -> str:
     current = os.environ.get("PYTHONPATH", "")
     return first if not current else first + os.pathsep + current
+
+
+RAY_CONNECT_TIMEOUT = 10.0
+"""Seconds a Ray address of the form ``host:port`` or ``ray://host:port`` has to accept a TCP connection
+before the study fails. ``ray.init`` itself retries an address where nothing listens for minutes; a head
+node that is up answers a connection at once, so 10 s leaves room for a slow network only."""
+
+
+def check_address_answers(address: str, timeout: float = RAY_CONNECT_TIMEOUT) -> None:
+    """Raise ``ConnectionError`` unless something accepts a TCP connection at ``address`` within ``timeout``
+    seconds. ``"auto"``, ``"local"`` and addresses without a port are left to Ray (it finds or starts the
+    cluster itself and fails at once where there is none)."""
+    target = address[len("ray://"):] if address.startswith("ray://") else address
+    host, sep, port = target.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return
+    host = host.strip("[]")  # an IPv6 literal, [::1]:6379
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise ConnectionError(f"address {address!r}: no Ray cluster answers at {host}:{port} within "
+                              f"{timeout:g} s ({exc.strerror or exc}); start it (ray start --head) or "
+                              f"check the address") from None
 
 
 def make_executor(kind: str = "local", *, workers: int | None = None, address: str | None = None) -> Executor:
