@@ -21,7 +21,8 @@ from typing import Any
 
 from .executors import Executor
 from .runner import StudyProgress, run_and_render, study_input
-from .runs import RunSpec
+from .runs import (BUDGET_WHY, MAX_BUDGET, MAX_POPSIZE, MAX_RUNS, MAX_SEED, MAX_SEEDS, POPSIZE_WHY, SEEDS_WHY,
+                   RunSpec, check_study_int)
 
 KIND = "compare"
 DEFAULT_OPTIMIZERS = ("pso-w", "pso-c", "pso-wc", "cma", "random", "sb3-ppo")
@@ -69,11 +70,10 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
             ``scenario``, each run on every member.
     """
     names = check_optimizer_names([optimizers] if isinstance(optimizers, str) else list(optimizers))
-    for name, value, low in (("seeds", seeds, 1), ("popsize", popsize, 2), ("budget", budget, popsize)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
+    check_study_int("seeds", seeds, 1, MAX_SEEDS, SEEDS_WHY)
+    check_study_int("popsize", popsize, 2, MAX_POPSIZE, POPSIZE_WHY)
+    check_study_int("budget", budget, popsize, MAX_BUDGET, f">= popsize; {BUDGET_WHY}")
+    check_study_int("seed", seed, 0, MAX_SEED - seeds + 1, f"the last seed, seed + seeds - 1, at most {MAX_SEED:,}")
     if not isinstance(options or {}, Mapping) or not all(isinstance(v, Mapping) for v in (options or {}).values()):
         raise ValueError(f"options must map optimizer names to mappings of options, e.g. "
                          f"{{'cma': {{'sigma0': 0.3}}}}; got {options!r}")
@@ -83,6 +83,15 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
         raise ValueError(f"options given for optimizers that are not compared: {stray}; compared: {names}")
     if target is not None and not 0 < float(target) <= 1:
         raise ValueError(f"target must be a fitness in (0, 1]; got {target!r}")
+    n_scenarios = 1
+    if suite is not None:
+        from nurbs_env.scenarios import suite as S
+
+        n_scenarios = len(S.SUITES[suite].members) if suite in S.SUITES else 1  # an unknown name fails below
+    n_runs = seeds * len(names) * n_scenarios
+    if n_runs > MAX_RUNS:
+        raise ValueError(f"seeds x optimizers x scenarios must be at most {MAX_RUNS:,} runs (the run list and "
+                         f"records are held in memory); got {seeds!r} x {len(names)} x {n_scenarios} = {n_runs:,}")
     cfg = {"optimizers": names, "scenario": scenario, "seeds": seeds, "seed": seed, "budget": budget,
            "popsize": popsize, "options": {n: options.get(n, {}) for n in names},
            "target": None if target is None else float(target), "reference": reference,

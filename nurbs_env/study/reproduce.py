@@ -24,7 +24,8 @@ from optimizers.paper import (  # noqa: F401  re-exported: the protocol's names,
 
 from .executors import Executor
 from .runner import StudyProgress, run_and_render, study_input
-from .runs import RunSpec
+from .runs import (BUDGET_WHY, MAX_BUDGET, MAX_POPSIZE, MAX_SEED, MAX_SEEDS, POPSIZE_WHY, SEEDS_WHY, RunSpec,
+                   check_study_int)
 
 KIND = "reproduce"
 DEFAULT_RUNS = 10
@@ -45,11 +46,11 @@ def reproduce_config(scenarios: Sequence[str] = PAPER_SCENARIOS, runs: int = DEF
         scenario_overrides: scenario fields replaced for every run (e.g. ``{"n_samples": 40}``).
     """
     scenarios = [scenarios] if isinstance(scenarios, str) else list(scenarios)
-    for name, value, low in (("runs", runs, 1), ("popsize", popsize, 2), ("iterations", iterations, 1)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
+    check_study_int("runs", runs, 1, MAX_SEEDS, SEEDS_WHY)
+    check_study_int("popsize", popsize, 2, MAX_POPSIZE, POPSIZE_WHY)
+    check_study_int("iterations", iterations, 1, MAX_BUDGET // popsize,
+                    f"popsize x iterations is the budget, at most {MAX_BUDGET:,}: {BUDGET_WHY}")
+    check_study_int("seed", seed, 0, MAX_SEED - runs + 1, f"the last seed, seed + runs - 1, at most {MAX_SEED:,}")
     if not scenarios:
         raise ValueError("scenarios must name at least one scenario; got none")
     return {

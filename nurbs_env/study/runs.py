@@ -18,12 +18,37 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from optimizers.base import MAX_BUDGET, MAX_POPSIZE
 
 from ..objective_version import OBJECTIVE_VERSION
 from .population_log import PopulationLog
 from .record import RunRecord
 
 # Arrays of the best path kept with each run (the figures are drawn from these alone).
+MAX_SEED = 2**32 - 1
+"""Largest seed of a run: the range of a uint32, which every seed consumer (numpy, torch, SB3's
+``set_random_seed``) takes as is; the seed is also part of each run's file name."""
+MAX_SEEDS = 1_000
+"""Most seeds (runs per optimiser and scenario) of one study: each is a full run of the budget, and
+1,000 samples already resolve differences of a few per cent of a standard deviation in the rank tests."""
+MAX_RUNS = 100_000
+"""Most runs of one study (seeds x optimisers x scenarios): the run list, the records and the report's
+tables are built in memory and on disk before or after any run (a few kB each)."""
+
+
+def check_study_int(name: str, value: Any, low: int, high: int, why: str) -> int:
+    """``value`` as an int in [low, high], or ``ValueError`` naming ``name``, the range, ``why`` and the value."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
+        raise ValueError(f"{name} must be an integer in [{low:,}, {high:,}] ({why}); got {value!r}")
+    return int(value)
+
+
+SEED_WHY = "the uint32 range every seed consumer takes"
+SEEDS_WHY = "each is a full run; 1,000 already resolve tiny differences"
+POPSIZE_WHY = "popsize x dim arrays per iteration"
+BUDGET_WHY = "about 7 core-hours of path evaluations at the most"
+
+
 PATH_ARRAYS = ("u", "times", "poses", "joints", "joint_velocities", "joint_accelerations", "torques",
                "control_points")
 
@@ -63,10 +88,9 @@ class RunSpec:
         if not isinstance(self.label, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+:-]*", self.label):
             raise ValueError(f"label must be letters, digits and _.+-: (a file name, ':' written '_'); "
                              f"got {self.label!r}")
-        for name, low in (("seed", 0), ("budget", 1), ("popsize", 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
+        for name, low, high, why in (("seed", 0, MAX_SEED, SEED_WHY), ("budget", 1, MAX_BUDGET, BUDGET_WHY),
+                                     ("popsize", 1, MAX_POPSIZE, POPSIZE_WHY)):
+            check_study_int(name, getattr(self, name), low, high, why)
 
     @property
     def scenario_slug(self) -> str:
