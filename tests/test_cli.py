@@ -255,7 +255,7 @@ n_samples = 30
     (["reproduce", "--scenario", "paper-free", *FAST, "--set", "n_samples=2"], "n_samples must be an integer in [3"),
     (["reproduce", "--scenario", "paper-free", *FAST, "--set", "weight_bounds=[10,1]"], "weight_bounds must satisfy"),
     (["reproduce", "--scenario", "paper-free", *FAST, "--set", "ik.metod=iterative"], "ik.metod is not a known setting"),
-    (["reproduce", "--scenario", "paper-free", *FAST, "--seed", "-5"], "seed must be an integer >= 0; got -5"),
+    (["reproduce", "--scenario", "paper-free", *FAST, "--seed", "-5"], "seed must be an integer in [0, 4,294,967,295]"),
     (["reproduce", "--scenario", "paper-free", *FAST, "--max-runs", "-1"], "max_runs must be an integer >= 0"),
     (["reproduce", "--scenario", ".", *FAST], "'.' is a directory, not a TOML file"),
     (["compare", "--optimizers", "pso-w", *FAST_COMPARE, "--options", '{"pso-w": {"nonsense": 1}}'],

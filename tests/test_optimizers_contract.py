@@ -185,7 +185,7 @@ def test_bad_bounds(name, bounds, match):
 
 @pytest.mark.parametrize("name", ASK_TELL)
 def test_bad_dim_popsize_seed(name):
-    with pytest.raises(ValueError, match="popsize must be an integer >= 2; got 1"):
+    with pytest.raises(ValueError, match=r"popsize must be an integer in \[2, 10,000\] \(.*\); got 1$"):
         optimizers.make(name, dim=3, bounds=(0, 1), popsize=1)
     with pytest.raises(ValueError, match="popsize must be an integer"):
         optimizers.make(name, dim=3, bounds=(0, 1), popsize=2.5)
@@ -267,3 +267,25 @@ def test_bench_prints_every_ask_tell_optimiser(capsys):
     rows = {line.split()[0]: line.split()[1:] for line in lines[2:]}
     assert set(ASK_TELL) | {"GlobalBestPSO.optimize"} <= set(rows)
     assert all(float(rows[n][0]) > 0 for n in ASK_TELL)
+
+
+@pytest.mark.parametrize("name", ["pso-c", "cma", "random"])
+def test_popsize_is_bounded_before_any_allocation(name):
+    from optimizers.base import MAX_POPSIZE
+
+    assert optimizers.make(name, dim=2, bounds=(0, 1), popsize=MAX_POPSIZE, seed=0).popsize == MAX_POPSIZE == 10_000
+    for popsize in (MAX_POPSIZE + 1, 10**9):  # 10**9 x dim would not fit in memory: refused before it is tried
+        with pytest.raises(ValueError, match=rf"^popsize must be an integer in \[2, 10,000\] \(popsize x dim arrays "
+                                             rf"per iteration\); got {popsize}$"):
+            optimizers.make(name, dim=2, bounds=(0, 1), popsize=popsize)
+
+
+def test_budget_is_bounded():
+    from optimizers.base import MAX_BUDGET, check_budget
+
+    assert check_budget(MAX_BUDGET, 20) == MAX_BUDGET == 100_000_000
+    opt = optimizers.make("random", dim=2, bounds=(0, 1), popsize=4, seed=0)
+    with pytest.raises(ValueError, match=r"^budget must be an integer in \[1, 100,000,000\] \(about 7 core-hours .*\); "
+                                         r"got 100000001$"):
+        optimizers.minimize(sphere, opt, budget=MAX_BUDGET + 1)
+    assert opt.evaluations == 0

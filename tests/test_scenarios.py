@@ -203,9 +203,11 @@ BAD_FILES = [  # (TOML text, field named in the error, extra text expected)
     (GOOD + "angle_unit = ['deg']\n", "angle_unit", "must be"),
     ("angle_unit = 'deg'\nvia_joints = [[0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0]]\n", "via_joints[1]", "6 numbers"),
     (GOOD + "ik = 3\n", "ik", "table"),
-    (GOOD + "[ik]\nmax_iterations = 0\n", "ik.max_iterations", ">= 1"),
-    (GOOD + "[ik]\npos_tol = -1e-5\n", "ik.pos_tol", "> 0"),
-    (GOOD + "[ik]\nrot_tol = 0\n", "ik.rot_tol", "> 0"),
+    (GOOD + "[ik]\nmax_iterations = 0\n", "ik.max_iterations", "in [1, 1,000]"),
+    (GOOD + "[ik]\nmax_iterations = 1_000_000_000\n", "ik.max_iterations", "got 1000000000"),
+    (GOOD + "[ik]\npos_tol = -1e-5\n", "ik.pos_tol", ">= 1e-10"),
+    (GOOD + "[ik]\npos_tol = 1e-300\n", "ik.pos_tol", "got 1e-300"),
+    (GOOD + "[ik]\nrot_tol = 0\n", "ik.rot_tol", ">= 1e-10"),
     (GOOD + "[ik]\ndamping = nan\n", "ik.damping", "finite"),
     (GOOD + "[ik]\ndamping = 0.0\n", "ik.damping", "> 0"),
     (GOOD + "[ik]\njump_threshold = 0\n", "ik.jump_threshold", "> 0"),
@@ -411,3 +413,60 @@ def test_a_pool_cached_by_another_objective_version_is_not_read(monkeypatch):
     now = pool._key(robot, {"n_obstacles": 0})
     monkeypatch.setattr(objective_version, "OBJECTIVE_VERSION", objective_version.OBJECTIVE_VERSION + 1)
     assert pool._key(robot, {"n_obstacles": 0}) != now
+
+
+# ---------------------------------------------------------------- bounds on the work a scenario asks for
+
+def _via_rows(k: int) -> list[list[float]]:
+    """k distinct joint vectors [rad]."""
+    return [[0.01 * i, 0.1, 0.2, 0.0, 0.5, 0.0] for i in range(k)]
+
+
+def _refused(make, field: str, *parts: str) -> None:
+    with pytest.raises(ScenarioError) as info:
+        make()
+    assert info.value.field == field and str(info.value).startswith(field), str(info.value)
+    for part in parts:
+        assert part in str(info.value), str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_ik_iterations_and_tolerances_are_bounded():
+    from nurbs_env.scenarios.scenario import IK_POS_TOL_RANGE, IK_ROT_TOL_RANGE, MAX_IK_ITERATIONS
+
+    assert IKSettings(max_iterations=MAX_IK_ITERATIONS).max_iterations == 1_000
+    _refused(lambda: IKSettings(max_iterations=MAX_IK_ITERATIONS + 1), "ik.max_iterations", "in [1, 1,000]",
+             "0.8 us per sample", "got 1001")
+    for key, (low, high), unit in (("pos_tol", IK_POS_TOL_RANGE, "[m]"), ("rot_tol", IK_ROT_TOL_RANGE, "[rad]")):
+        assert getattr(IKSettings(**{key: low}), key) == low and getattr(IKSettings(**{key: high}), key) == high
+        below, above = np.nextafter(low, 0.0), np.nextafter(high, 1.0)
+        _refused(lambda: IKSettings(**{key: below}), f"ik.{key}", f">= {low:g} {unit}", "rounding",
+                 f"got {float(below)!r}")
+        _refused(lambda: IKSettings(**{key: above}), f"ik.{key}", f"<= {high:g} {unit}", f"got {float(above)!r}")
+
+
+def test_via_point_and_obstacle_counts_are_bounded():
+    from nurbs_env.scenarios.scenario import MAX_OBSTACLES, MAX_VIA_POINTS
+
+    assert Scenario(name="k", via_joints=_via_rows(MAX_VIA_POINTS)).n_via == MAX_VIA_POINTS == 100
+    _refused(lambda: Scenario(name="k", via_joints=_via_rows(MAX_VIA_POINTS + 1)), "via_joints",
+             "at most 100 rows", "quadratically", "got 101 rows")
+    poses = [[0.5 + 0.01 * i, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0] for i in range(MAX_VIA_POINTS + 1)]
+    assert Scenario(name="k", via_poses=poses[:-1]).n_via == MAX_VIA_POINTS
+    _refused(lambda: Scenario(name="k", via_poses=poses), "via_poses", "at most 100 rows", "got 101 rows")
+    rows = [(3.0, 3.0, 0.05, 0.0, 1.0)] * (MAX_OBSTACLES + 1)
+    assert len(Scenario(name="m", via_joints=_via_rows(2), obstacles=rows[:-1]).obstacles) == MAX_OBSTACLES == 1_000
+    _refused(lambda: Scenario(name="m", via_joints=_via_rows(2), obstacles=rows), "obstacles",
+             "at most 1,000 rows", "18 us and 19 kB per obstacle", "got 1001 rows")
+
+
+def test_builtin_scenarios_lie_inside_the_bounds():
+    from nurbs_env.scenarios.scenario import (IK_POS_TOL_RANGE, IK_ROT_TOL_RANGE, MAX_IK_ITERATIONS, MAX_OBSTACLES,
+                                              MAX_VIA_POINTS)
+
+    for name in scenarios.names():
+        s = scenarios.load(name)
+        assert s.n_via <= MAX_VIA_POINTS and len(s.obstacles) <= MAX_OBSTACLES
+        assert s.ik.max_iterations <= MAX_IK_ITERATIONS
+        assert IK_POS_TOL_RANGE[0] <= s.ik.pos_tol <= IK_POS_TOL_RANGE[1]
+        assert IK_ROT_TOL_RANGE[0] <= s.ik.rot_tol <= IK_ROT_TOL_RANGE[1]

@@ -85,7 +85,45 @@ def test_summary_equals_the_raw_data(study):
 def test_compare_validates_its_configuration(tmp_path):
     with pytest.raises(ValueError, match="Did you mean 'pso-wc'"):
         compare.compare_config(optimizers=["pso-wcc"])
-    with pytest.raises(ValueError, match="budget must be an integer >= 20"):
+    with pytest.raises(ValueError, match=r"budget must be an integer in \[20, 100,000,000\]"):
         compare.compare_config(optimizers=["random"], budget=10)
     with pytest.raises(ValueError, match="not compared"):
         compare.compare_config(optimizers=["random"], options={"cma": {"sigma0": 0.3}})
+
+
+def test_seeds_seed_popsize_and_budget_are_bounded_before_any_run_is_listed(monkeypatch):
+    from nurbs_env.study import reproduce
+    from nurbs_env.study.runs import MAX_SEED, MAX_SEEDS, RunSpec
+
+    assert compare.compare_config(optimizers=["random"], seeds=MAX_SEEDS)["seeds"] == 1_000
+    with pytest.raises(ValueError, match=r"^seeds must be an integer in \[1, 1,000\] \(each is a full run.*\); "
+                                         r"got 100000000$"):
+        compare.compare_config(optimizers=["random"], seeds=100_000_000)
+    assert compare.compare_config(optimizers=["random"], seeds=5, seed=MAX_SEED - 4)["seed"] == 2**32 - 5
+    with pytest.raises(ValueError, match=r"^seed must be an integer in \[0, 4,294,967,291\] \(the last seed, "
+                                         r"seed \+ seeds - 1, at most 4,294,967,295\); got 4294967292$"):
+        compare.compare_config(optimizers=["random"], seeds=5, seed=MAX_SEED - 3)
+    with pytest.raises(ValueError, match=r"^popsize must be an integer in \[2, 10,000\] .*; got 1000000000$"):
+        compare.compare_config(optimizers=["random"], popsize=10**9, budget=2 * 10**9)
+    assert compare.compare_config(optimizers=["random"], budget=10**8)["budget"] == 10**8
+    with pytest.raises(ValueError, match=r"^budget must be an integer in \[20, 100,000,000\] .*; got 100000001$"):
+        compare.compare_config(optimizers=["random"], budget=10**8 + 1)
+    # the run count is checked before a suite's random members are generated
+    many = ["pso", "pso-w", "pso-c", "pso-wc", "cma", "cma-ipop", "cma-bipop", "random"]
+    with pytest.raises(ValueError, match=r"^seeds x optimizers x scenarios must be at most 100,000 runs .*; "
+                                         r"got 1000 x 8 x 14 = 112,000$"):
+        compare.compare_config(optimizers=many, seeds=1000, suite="standard-v1")
+    monkeypatch.setattr(compare, "MAX_RUNS", 4)
+    assert compare.compare_config(optimizers=["random", "cma"], seeds=2)["seeds"] == 2
+    with pytest.raises(ValueError, match=r"at most 4 runs .*; got 3 x 2 x 1 = 6$"):
+        compare.compare_config(optimizers=["random", "cma"], seeds=3)
+    # a run of a study, and the paper protocol's configuration
+    spec = dict(label="random", optimizer="random", scenario="paper-free", budget=20, popsize=10)
+    assert RunSpec(seed=MAX_SEED, **spec).seed == MAX_SEED
+    with pytest.raises(ValueError, match=r"^seed must be an integer in \[0, 4,294,967,295\] .*; got 4294967296$"):
+        RunSpec(seed=MAX_SEED + 1, **spec)
+    assert reproduce.reproduce_config(runs=MAX_SEEDS, popsize=20, iterations=5_000_000)["runs"] == 1_000
+    with pytest.raises(ValueError, match=r"^iterations must be an integer in \[1, 5,000,000\] .*; got 5000001$"):
+        reproduce.reproduce_config(popsize=20, iterations=5_000_001)
+    with pytest.raises(ValueError, match=r"^runs must be an integer in \[1, 1,000\] .*; got 1001$"):
+        reproduce.reproduce_config(runs=1001)

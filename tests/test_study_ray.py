@@ -48,3 +48,39 @@ def test_make_executor_names():
     assert make_executor("local", workers=3).workers == 3
     with pytest.raises(ValueError, match="'local' or 'ray'"):
         make_executor("dask")
+
+
+def test_an_address_where_nothing_listens_fails_within_the_timeout():
+    import socket
+    import time
+
+    from nurbs_env.study.executors import RAY_CONNECT_TIMEOUT, check_address_answers
+
+    assert RAY_CONNECT_TIMEOUT == 10.0
+    with socket.socket() as server:  # a port that was free a moment ago: nothing listens on it once closed
+        server.bind(("127.0.0.1", 0))
+        port = server.getsockname()[1]
+    for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+        t0 = time.monotonic()
+        with pytest.raises(ConnectionError, match=rf"^address '{address}': no Ray cluster answers at "
+                                                  rf"127\.0\.0\.1:{port} within 10 s \("):
+            check_address_answers(address)
+        assert time.monotonic() - t0 < RAY_CONNECT_TIMEOUT
+    with socket.socket() as server:  # something listening answers at once
+        server.bind(("127.0.0.1", 0))
+        server.listen(1)
+        check_address_answers(f"127.0.0.1:{server.getsockname()[1]}", timeout=1.0)
+    check_address_answers("auto")  # left to Ray: it finds the cluster itself
+
+
+def test_the_ray_executor_checks_its_address_before_ray_init(monkeypatch):
+    import socket
+
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        port = server.getsockname()[1]
+    executor = RayExecutor(address=f"127.0.0.1:{port}")
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", lambda **kw: pytest.fail("ray.init must not be reached"))
+    with pytest.raises(ConnectionError, match="no Ray cluster answers"):
+        executor._ensure_initialised()

@@ -77,3 +77,20 @@ def test_a_result_holds_a_copy_of_the_callers_weights():
         assert float(result.weights[0, 0]) == 5.0
     w = torch.full((1, problem.dim), 5.0, dtype=torch.float64, requires_grad=True)
     assert problem.check_weights(w).requires_grad  # the copy keeps the graph
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16, torch.complex64, torch.complex128, torch.int64,
+                                   "float64"])
+def test_path_problem_refuses_unsupported_dtypes(dtype):
+    with pytest.raises(ValueError) as info:
+        PathProblem("paper-free", dtype=dtype)
+    message = str(info.value)
+    assert message.startswith("dtype must be one of torch.float32, torch.float64") and "\n" not in message
+    assert message.endswith(f"got {dtype!r}")
+
+
+def test_path_problem_supported_dtypes_are_the_two_floats():
+    from nurbs_env.problem import SUPPORTED_DTYPES
+
+    assert SUPPORTED_DTYPES == (torch.float32, torch.float64)
+    assert PathProblem("paper-free", dtype=torch.float64).dtype == torch.float64
