@@ -470,3 +470,13 @@ def test_builtin_scenarios_lie_inside_the_bounds():
         assert s.ik.max_iterations <= MAX_IK_ITERATIONS
         assert IK_POS_TOL_RANGE[0] <= s.ik.pos_tol <= IK_POS_TOL_RANGE[1]
         assert IK_ROT_TOL_RANGE[0] <= s.ik.rot_tol <= IK_ROT_TOL_RANGE[1]
+
+
+def test_random_scenario_counts_are_bounded_before_any_draw():
+    from nurbs_env.robots import kr15
+
+    robot = kr15()
+    with pytest.raises(ValueError, match=r"^n_via must be an int in \[2, 100\] \(.*\); got 101$"):
+        random_scenario(0, robot, n_via=101)
+    with pytest.raises(ValueError, match=r"^n_obstacles must lie in \[0, 1,000\] \(.*\); got \(0, 1001\)$"):
+        random_scenario(0, robot, n_obstacles=(0, 1001))

@@ -23,7 +23,7 @@ import torch
 from torch import Tensor
 
 from ..collision import ArmObstacleModel, segment_cylinder_distance
-from .scenario import Scenario
+from .scenario import MAX_OBSTACLES, MAX_VIA_POINTS, Scenario
 
 __all__ = ["DIFFICULTIES", "RandomScenarioConfig", "random_scenario"]
 
@@ -174,14 +174,16 @@ def random_scenario(
         rng = np.random.default_rng(seed)
     elif not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator or an int seed; got {rng!r}")
-    if isinstance(n_via, bool) or not isinstance(n_via, int) or n_via < 2:
-        raise ValueError(f"n_via must be an int >= 2; got {n_via!r}")
+    if isinstance(n_via, bool) or not isinstance(n_via, int) or not 2 <= n_via <= MAX_VIA_POINTS:
+        raise ValueError(f"n_via must be an int in [2, {MAX_VIA_POINTS}] (the scenario's bound on via points); "
+                         f"got {n_via!r}")
     if isinstance(n_obstacles, (int, np.integer)) and not isinstance(n_obstacles, bool):
         count_range = (int(n_obstacles), int(n_obstacles))
     else:
         count_range = tuple(int(v) for v in _pair(n_obstacles, "n_obstacles", low=0.0))
-    if count_range[0] < 0:
-        raise ValueError(f"n_obstacles must be >= 0; got {n_obstacles!r}")
+    if count_range[0] < 0 or count_range[1] > MAX_OBSTACLES:
+        raise ValueError(f"n_obstacles must lie in [0, {MAX_OBSTACLES:,}] (the scenario's bound on obstacles); "
+                         f"got {n_obstacles!r}")
     cfg = config if config is not None else RandomScenarioConfig()
     if not isinstance(cfg, RandomScenarioConfig):
         raise ValueError(f"config must be a RandomScenarioConfig; got {type(cfg).__name__}")
