@@ -261,7 +261,8 @@ class Scenario:
             both = "both are given" if self.via_joints is not None else "neither is given"
             raise ScenarioError("via_joints", f"or via_poses must be given, exactly one of them; {both}")
         if self.via_joints is not None:
-            q = matrix(self.via_joints, "via_joints", DOF, min_rows=2, unit="rad", max_rows=MAX_VIA_POINTS, why=_VIA_WHY)
+            q = matrix(self.via_joints, "via_joints", DOF, min_rows=2, unit="rad", max_rows=MAX_VIA_POINTS,
+                       why=_VIA_WHY)
             _distinct_rows(q, "via_joints")
             set_("via_joints", q)
             k = len(q)
