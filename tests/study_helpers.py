@@ -34,3 +34,51 @@ def read_csv(path: Path) -> list[dict[str, str]]:
 
 def num(text: str) -> float:
     return float(text) if text not in ("", "None") else float("nan")
+
+
+def drawn_texts(fig) -> list:
+    """The texts a draw of ``fig`` shows (non-empty, visible): the tick labels of the ticks inside
+    each axis' view, axis labels, titles, legend entries, annotations. Draws ``fig`` (Agg)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.text import Text
+
+    if not isinstance(fig.canvas, FigureCanvasAgg):
+        FigureCanvasAgg(fig)
+    fig.draw(fig.canvas.get_renderer())  # runs the layout engine, places the ticks
+
+    def showing(t):
+        return t.get_visible() and bool(t.get_text().strip())
+
+    tick_labels, shown = set(), []
+    for ax in fig.axes:
+        for axis in ax._axis_map.values():
+            lo, hi = sorted(axis.get_view_interval())
+            eps = 1e-9 * max(abs(lo), abs(hi), 1e-300)
+            for tick in axis.get_major_ticks() + axis.get_minor_ticks():
+                tick_labels.update(map(id, (tick.label1, tick.label2)))
+                if ax.axison and axis.get_visible() and lo - eps <= tick.get_loc() <= hi + eps:
+                    shown += [t for t in (tick.label1, tick.label2) if showing(t)]
+    shown += [t for t in fig.findobj(Text) if id(t) not in tick_labels and showing(t)
+              and (t.axes is None or t.axes.get_visible())]
+    return list(dict.fromkeys(shown))
+
+
+def layout_problems(fig, tolerance: float = 0.5) -> list[str]:
+    """What makes ``fig`` hard to read: a text (tick label, axis label, title, legend entry) that
+    sticks out of the figure, or two texts that overlap. Empty when the figure is readable."""
+    texts = drawn_texts(fig)
+    renderer = fig.canvas.get_renderer()
+    box = fig.bbox
+    problems = []
+    boxes = [(t, t.get_window_extent(renderer)) for t in texts]
+    for t, b in boxes:
+        if (b.x0 < box.x0 - tolerance or b.y0 < box.y0 - tolerance or b.x1 > box.x1 + tolerance
+                or b.y1 > box.y1 + tolerance):
+            problems.append(f"{t.get_text()!r} at {b.bounds} outside the figure {box.bounds}")
+    for i, (t, b) in enumerate(boxes):
+        for u, c in boxes[i + 1:]:
+            w = min(b.x1, c.x1) - max(b.x0, c.x0)
+            h = min(b.y1, c.y1) - max(b.y0, c.y0)
+            if w > tolerance and h > tolerance:
+                problems.append(f"{t.get_text()!r} overlaps {u.get_text()!r}")
+    return problems

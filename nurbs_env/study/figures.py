@@ -30,15 +30,33 @@ DASHED = {"pso-wc"}  # drawn dashed: with the paper's rule it coincides with PSO
 DPI = 110
 
 
-def _figure(width: float, height: float, **adjust: float):
-    """A figure with fixed margins (``subplots_adjust``): a layout engine doubles the drawing time."""
+def _figure(width: float, height: float, **pads: float):
+    """A figure whose layout engine (constrained layout) keeps every label, tick label and title
+    inside it, whatever the width of the tick labels; ``pads``: the engine's ``w_pad``, ``h_pad``,
+    ``wspace``, ``hspace``."""
     try:
         from matplotlib.figure import Figure
     except ImportError as exc:  # pragma: no cover - matplotlib is in the dev venv
         raise ImportError("the study's figures need matplotlib: pip install 'nurbs-env[plot]'") from exc
-    fig = Figure(figsize=(width, height), dpi=DPI)
-    fig.subplots_adjust(**{"left": 0.11, "right": 0.97, "bottom": 0.12, "top": 0.91, **adjust})
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    fig.get_layout_engine().set(**{"w_pad": 0.06, "h_pad": 0.06, **pads})
     return fig
+
+
+def _short_log_labels(axis) -> None:
+    """Plain, short tick labels on a log ``axis`` (20, 300, 0.05 rather than 2 x 10^1): labels
+    between the decades, drawn when the axis spans about a decade or less, then stay apart."""
+    from matplotlib.ticker import LogFormatter
+
+    class Short(LogFormatter):
+        def _num_to_string(self, x, vmin, vmax):
+            if 1e-3 <= x < 1e5:
+                return f"{x:.4g}"
+            k = np.log10(x)
+            return f"$10^{{{int(round(k))}}}$" if abs(k - round(k)) < 1e-9 else f"{x:.1g}"
+
+    axis.set_major_formatter(Short())
+    axis.set_minor_formatter(Short(labelOnlyBase=False, minor_thresholds=(1, 0.4)))
 
 
 def color(label: str, labels: Sequence[str] = ()) -> str:
@@ -99,7 +117,7 @@ def final_distribution(data: StudyData, scenario: str, path, field: str = "best_
                        bound: float | None = None, titles: Mapping[str, str] = {}) -> Path:
     """Box plot with every run as a point (strip) of the final best fitness per optimiser."""
     labels = [lab for lab in data.labels if data.runs(scenario, lab)]
-    fig = _figure(max(4.8, 1.3 * len(labels) + 1.5), 4.0, left=0.14)
+    fig = _figure(max(4.8, 1.3 * len(labels) + 1.5), 4.0)
     ax = fig.add_subplot()
     values = [finals(data.runs(scenario, lab), field) for lab in labels]
     if labels:
@@ -127,7 +145,7 @@ def path_figure(arrays: Mapping[str, np.ndarray], path, title: str, robot=None) 
         from nurbs_env.robots import kr15
 
         robot = kr15()
-    fig = _figure(12.0, 4.2, left=0.02, right=0.99, wspace=0.25, bottom=0.1, top=0.88)
+    fig = _figure(12.0, 4.2, wspace=0.06, h_pad=0.12)
     scene = dict(path=arrays["poses"], via_points=arrays["via_poses"], robot=robot, joints=arrays["joints"],
                  obstacles=arrays["obstacles"] if arrays["obstacles"].size else None)
     ax3 = fig.add_subplot(1, 3, 1, projection="3d")
@@ -145,7 +163,7 @@ def path_figure(arrays: Mapping[str, np.ndarray], path, title: str, robot=None) 
 def dynamics_figure(arrays: Mapping[str, np.ndarray], path, title: str) -> Path:
     """Joint torques [N m] and the end-effector quaternion (w, x, y, z) against time [s] along the
     best path, one panel each (paper Figs. 11-16 and 25-30)."""
-    fig = _figure(11.0, 3.8, left=0.085, right=0.985, wspace=0.25, bottom=0.14, top=0.86)
+    fig = _figure(11.0, 3.8, wspace=0.04)
     t, tau, quat = arrays["times"], arrays["torques"], arrays["poses"][:, 3:]  # (n,), (n, 6), (n, 4)
     ax = fig.add_subplot(1, 2, 1)
     for j in range(tau.shape[1]):
@@ -170,7 +188,7 @@ def dynamics_figure(arrays: Mapping[str, np.ndarray], path, title: str) -> Path:
 def trajectory_figure(arrays: Mapping[str, np.ndarray], path, title: str, caption: str) -> Path:
     """The best path's time-optimal (``topp``) trajectory against time [s]: joint velocities [rad/s],
     accelerations [rad/s^2] and torques [N m], one panel each; ``caption`` (the limits) below."""
-    fig = _figure(13.0, 4.0, left=0.06, right=0.99, wspace=0.28, bottom=0.2, top=0.86)
+    fig = _figure(13.0, 4.0, wspace=0.04)
     t = arrays["topp_times"]
     for i, (key, name, unit) in enumerate((("topp_velocities", "joint velocities", "rad/s"),
                                            ("topp_accelerations", "joint accelerations", "rad/s^2"),
@@ -185,7 +203,7 @@ def trajectory_figure(arrays: Mapping[str, np.ndarray], path, title: str, captio
         if i == 2:
             ax.legend(fontsize=7, ncols=3)
     fig.suptitle(title, fontsize=10)
-    fig.text(0.5, 0.02, caption, ha="center", fontsize=8)
+    fig.supxlabel(caption, fontsize=8)  # below the panels, in the layout
     return _save(fig, path)
 
 
@@ -236,6 +254,7 @@ def ecdf_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence[str], p
                     color=color(label, labels), linewidth=1.8,
                     label=f"{label} ({notes[label]})" if notes and notes.get(label) else label)
     ax.set_xscale("log")
+    _short_log_labels(ax.xaxis)
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel("objective evaluations")
     ax.set_ylabel("fraction of (run, target) pairs reached")
@@ -261,6 +280,8 @@ def fixed_budget_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence
         ax.fill_between(x, [r["q1"] for r in sel], [r["q3"] for r in sel], color=col, alpha=0.15, linewidth=0)
     ax.set_xscale("log")
     ax.set_yscale("log")
+    _short_log_labels(ax.xaxis)
+    _short_log_labels(ax.yaxis)
     ax.set_xlabel("objective evaluations")
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
@@ -275,7 +296,7 @@ def critical_difference_figure(mean_ranks: Mapping[str, float], cd: float, path,
     whose mean ranks lie within one CD of each other (not significantly different)."""
     labels = sorted(mean_ranks, key=mean_ranks.get)
     k = len(labels)
-    fig = _figure(7.0, 1.6 + 0.28 * k, left=0.05, right=0.95, bottom=0.04, top=0.84)
+    fig = _figure(7.0, 1.6 + 0.28 * k)
     ax = fig.add_subplot()
     ax.set_xlim(-1.2, k + 2.2)  # room for the names on both sides
     ax.set_ylim(-(k + 1) * 0.5, 1.2)
