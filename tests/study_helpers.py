@@ -82,3 +82,24 @@ def layout_problems(fig, tolerance: float = 0.5) -> list[str]:
             if w > tolerance and h > tolerance:
                 problems.append(f"{t.get_text()!r} overlaps {u.get_text()!r}")
     return problems
+
+
+def capture_figures(monkeypatch) -> dict:
+    """Record every figure the study's figure functions save: path name -> Figure (then saved as usual)."""
+    from nurbs_env.study import figures
+
+    made, save = {}, figures._save
+
+    def recording(fig, path):
+        made[Path(path).name] = fig
+        return save(fig, path)
+
+    monkeypatch.setattr(figures, "_save", recording)
+    return made
+
+
+def assert_readable(made: dict) -> None:
+    """No figure in ``made`` (name -> Figure) has a text outside it or two texts that overlap."""
+    assert made, "no figure was drawn"
+    problems = {name: p for name, fig in made.items() if (p := layout_problems(fig))}
+    assert not problems, problems
