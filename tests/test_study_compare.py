@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -12,8 +13,9 @@ from scipy.stats import mannwhitneyu
 
 from nurbs_env.study import compare
 from nurbs_env.study.executors import LocalExecutor
+from nurbs_env.study.render import render_study
 
-from study_helpers import SMALL, check_png, num, read_csv
+from study_helpers import SMALL, assert_readable, capture_figures, check_png, num, read_csv
 
 OPTIMIZERS = ("pso-wc", "random")
 SEEDS, BUDGET, POPSIZE = 2, 30, 10
@@ -89,3 +91,14 @@ def test_compare_validates_its_configuration(tmp_path):
         compare.compare_config(optimizers=["random"], budget=10)
     with pytest.raises(ValueError, match="not compared"):
         compare.compare_config(optimizers=["random"], options={"cma": {"sigma0": 0.3}})
+
+
+def test_every_figure_is_readable(study, tmp_path, monkeypatch):
+    """Redrawn from the stored runs, no figure has a text outside it or two texts overlapping."""
+    out = study[0]
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("figures"))
+    made = capture_figures(monkeypatch)
+    render_study(copy)
+    assert sorted(made) == sorted(p.name for p in (copy / "figures").iterdir())
+    assert_readable(made)

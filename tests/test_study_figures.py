@@ -70,7 +70,7 @@ def test_anytime_figures_are_readable(tmp_path, monkeypatch, first, budget, low,
         assert ylabel in [t.get_text() for t in drawn_texts(made[f"fb{i}.png"])]
 
 
-@pytest.mark.parametrize("scale", [0.03, 2.5e-6, 1234.5])
+@pytest.mark.parametrize("scale", [0.018, 0.03, 2.5e-6, 1234.5])
 def test_study_data_figures_are_readable(tmp_path, monkeypatch, scale):
     made = capture_figures(monkeypatch)
     data = FakeData(scale)

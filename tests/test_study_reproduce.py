@@ -15,7 +15,7 @@ from nurbs_env.study import reproduce
 from nurbs_env.study.render import render_study
 from nurbs_env.study.runs import build_problem
 
-from study_helpers import SMALL, check_png, num, read_csv
+from study_helpers import SMALL, assert_readable, capture_figures, check_png, num, read_csv
 
 ITERATIONS, POPSIZE = 3, 10
 LABELS = ("pso-w", "pso-c", "pso-wc", "pso-wc-alt")
@@ -145,13 +145,16 @@ def test_report_checks_the_findings_point_by_point(study):
     assert "## Why R runs" in report and "Mann-Whitney" in report
 
 
-def test_plot_redraws_everything_from_the_raw_data(study, tmp_path):
+def test_plot_redraws_everything_from_the_raw_data(study, tmp_path, monkeypatch):
     out, _ = study
     copy = tmp_path / "copy"
     shutil.copytree(out / "runs", copy / "runs")
     shutil.copy(out / "study.json", copy / "study.json")
+    made = capture_figures(monkeypatch)
     written = render_study(copy)
     assert (copy / "report.md").is_file() and len(written) > 10
     assert (copy / "table.csv").read_text() == (out / "table.csv").read_text()
     assert (copy / "history.csv").read_text() == (out / "history.csv").read_text()
     assert sorted(p.name for p in (copy / "figures").iterdir()) == sorted(p.name for p in (out / "figures").iterdir())
+    assert sorted(made) == sorted(p.name for p in (copy / "figures").iterdir())
+    assert_readable(made)  # every figure: no text clipped, no two texts overlapping
