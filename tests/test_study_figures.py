@@ -21,9 +21,10 @@ YLABELS = sorted({_fixed_budget_label(k, pooled) for k in ({"reference"}, {"boun
 class FakeData:
     """What the figure functions read of a StudyData: labels, scenarios, config, records, runs()."""
 
-    def __init__(self, scale: float, labels=LABELS[:4], iterations: int = 40, popsize: int = 20):
+    def __init__(self, scale: float, labels=LABELS[:4], iterations: int = 40, popsize: int = 20,
+                 scenario: str = "paper-obstacle"):
         rng = np.random.default_rng(0)
-        self.labels, self.scenarios = list(labels), ["paper-obstacle"]
+        self.labels, self.scenarios = list(labels), [scenario]
         self.config = {"budget": iterations * popsize}
         self._runs = {}
         for lab in self.labels:
@@ -79,8 +80,11 @@ def test_study_data_figures_are_readable(tmp_path, monkeypatch, scale):
     figures.convergence(data, "paper-obstacle", "mean_fitness", tmp_path / "conv_mean.png", titles)
     figures.final_distribution(data, "paper-obstacle", tmp_path / "final.png", bound=0.0695 * scale / 0.03)
     figures.best_vs_evaluations(data, tmp_path / "best.png", target=0.7 * scale)
-    wide = FakeData(scale, labels=LABELS)
-    figures.final_distribution(wide, "paper-obstacle", tmp_path / "final_wide.png", titles=titles)
+    wide = FakeData(scale, labels=LABELS, scenario="a-scenario-of-the-user-with-a-long-name-7")
+    for field in ("best_fitness", "mean_fitness"):
+        figures.convergence(wide, wide.scenarios[0], field, tmp_path / f"conv_wide_{field}.png", titles)
+    figures.final_distribution(wide, wide.scenarios[0], tmp_path / "final_wide.png", titles=titles)
+    figures.best_vs_evaluations(wide, tmp_path / "best_wide.png")
     assert_readable(made)
 
 
@@ -104,7 +108,8 @@ def test_path_and_trajectory_figures_are_readable(tmp_path, monkeypatch):
               "torques": 1e4 * rng.standard_normal((n, 6)), "topp_times": t,
               "topp_velocities": rng.standard_normal((n, 6)), "topp_accelerations": 10 * rng.standard_normal((n, 6)),
               "topp_torques": -1000 * rng.uniform(size=(n, 6))}
-    title = "paper-obstacle: best path of PSO-WC-alt (switch after 3 stagnant iterations) (seed 12, fitness 0.0246)"
+    title = ("a-scenario-of-the-user-with-a-long-name-7: best path of PSO-WC-alt (switch after 3 stagnant "
+             "iterations) (seed 12, fitness 0.0246)")
     figures.path_figure(arrays, tmp_path / "path.png", title)
     figures.dynamics_figure(arrays, tmp_path / "dyn.png", title)
     figures.trajectory_figure(arrays, tmp_path / "topp.png", title + ", time-optimal (topp) trajectory, f_t = 8.60 s",

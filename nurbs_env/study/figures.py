@@ -105,7 +105,7 @@ def convergence(data: StudyData, scenario: str, field: str, path, titles: Mappin
         _band(ax, x, c, f"{titles.get(label, label)} (R={len(runs)})", color(label, data.labels),
               label in DASHED)
     what = "best particle (best so far)" if field == "best_fitness" else "population mean"
-    ax.set_title(f"{scenario}: fitness of the {what}, median and IQR over runs", fontsize=10)
+    ax.set_title(f"{scenario}: fitness of the {what}, median and IQR over runs", fontsize=10, wrap=True)
     ax.set_xlabel("iteration")
     ax.set_ylabel("fitness 1 / (1 + f)")
     ax.grid(alpha=0.3)
@@ -131,7 +131,7 @@ def final_distribution(data: StudyData, scenario: str, path, field: str = "best_
         ax.axhline(bound, color="k", linestyle=":", linewidth=1, label=f"fitness bound {bound:.4f}")
         ax.legend(fontsize=7, loc="lower right")
     ax.set_ylabel("final best fitness")
-    ax.set_title(f"{scenario}: final best fitness of every run", fontsize=10)
+    ax.set_title(f"{scenario}: final best fitness of every run", fontsize=10, wrap=True)
     ax.grid(alpha=0.3, axis="y")
     return _save(fig, path)
 
@@ -156,7 +156,7 @@ def path_figure(arrays: Mapping[str, np.ndarray], path, title: str, robot=None) 
         draw_scene(ax, plane=plane, **scene)
         ax.set_title(f"{plane} projection", fontsize=9)
         ax.grid(alpha=0.3)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(title, fontsize=10, wrap=True)
     return _save(fig, path)
 
 
@@ -181,7 +181,7 @@ def dynamics_figure(arrays: Mapping[str, np.ndarray], path, title: str) -> Path:
     ax.set_title("end-effector orientation", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncols=4)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(title, fontsize=10, wrap=True)
     return _save(fig, path)
 
 
@@ -202,8 +202,8 @@ def trajectory_figure(arrays: Mapping[str, np.ndarray], path, title: str, captio
         ax.grid(alpha=0.3)
         if i == 2:
             ax.legend(fontsize=7, ncols=3)
-    fig.suptitle(title, fontsize=10)
-    fig.supxlabel(caption, fontsize=8)  # below the panels, in the layout
+    fig.suptitle(title, fontsize=10, wrap=True)
+    fig.supxlabel(caption, fontsize=8, wrap=True)  # below the panels, in the layout
     return _save(fig, path)
 
 
@@ -233,7 +233,7 @@ def best_vs_evaluations(data: StudyData, path, target: float | None = None) -> P
         ax.axhline(target, color="k", linestyle=":", linewidth=1, label=f"target {target:.4f}")
     ax.set_xlabel("objective evaluations")
     ax.set_ylabel("best fitness so far")
-    ax.set_title(f"{scenario}: best so far, median and IQR over seeds", fontsize=10)
+    ax.set_title(f"{scenario}: best so far, median and IQR over seeds", fontsize=10, wrap=True)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     return _save(fig, path)
@@ -258,7 +258,7 @@ def ecdf_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence[str], p
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel("objective evaluations")
     ax.set_ylabel("fraction of (run, target) pairs reached")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=10, wrap=True)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     return _save(fig, path)
@@ -284,7 +284,7 @@ def fixed_budget_figure(rows: Sequence[Mapping], scenario: str, labels: Sequence
     _short_log_labels(ax.yaxis)
     ax.set_xlabel("objective evaluations")
     ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=10, wrap=True)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="upper right")
     return _save(fig, path)
@@ -320,5 +320,5 @@ def critical_difference_figure(mean_ranks: Mapping[str, float], cd: float, path,
             ax.hlines(-0.12 - 0.12 * level, mean_ranks[labels[i]] - 0.03, mean_ranks[labels[j]] + 0.03,
                       color="k", linewidth=3)
             level += 1
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=10, wrap=True)
     return _save(fig, path)
