@@ -92,7 +92,8 @@ def test_study_data_figures_are_readable(tmp_path, monkeypatch, scale):
 def test_critical_difference_figure_is_readable(tmp_path, monkeypatch, k):
     made = capture_figures(monkeypatch)
     ranks = {lab: 1 + (k - 1) * i / max(k - 1, 1) for i, lab in enumerate(LABELS[:k])}
-    figures.critical_difference_figure(ranks, 1.48, tmp_path / "cd.png", "mean rank over 5 scenarios (Nemenyi CD at 0.05)")
+    figures.critical_difference_figure(ranks, 1.48, tmp_path / "cd.png",
+                                       "mean rank over 5 scenarios (Nemenyi CD at 0.05)")
     ties = dict.fromkeys(LABELS[:k], (k + 1) / 2)
     figures.critical_difference_figure(ties, 3.1, tmp_path / "cd_ties.png", "mean rank over 2 scenarios")
     assert_readable(made)

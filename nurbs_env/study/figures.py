@@ -44,8 +44,10 @@ def _figure(width: float, height: float, **pads: float):
 
 
 def _short_log_labels(axis) -> None:
-    """Plain, short tick labels on a log ``axis`` (20, 300, 0.05 rather than 2 x 10^1): labels
-    between the decades, drawn when the axis spans about a decade or less, then stay apart."""
+    """Short tick labels on a log ``axis``: plain numbers from 1e-3 to 1e5 (20, 300, 0.05 rather
+    than 2 x 10^1, whose width made neighbours overlap), 10^k outside. Ticks between the decades
+    are labelled only where the axis spans two decades or less (all of them below 0.4 decade,
+    1, 2, 3, 4, 6 x 10^k up to two), as matplotlib's own log labels."""
     from matplotlib.ticker import LogFormatter
 
     class Short(LogFormatter):
