@@ -46,8 +46,8 @@ def _figure(width: float, height: float, **pads: float):
 def _short_log_labels(axis) -> None:
     """Short tick labels on a log ``axis``: plain numbers from 1e-3 to 1e5 (20, 300, 0.05 rather
     than 2 x 10^1, whose width made neighbours overlap), 10^k outside. Ticks between the decades
-    are labelled only where the axis spans two decades or less (all of them below 0.4 decade,
-    1, 2, 3, 4, 6 x 10^k up to two), as matplotlib's own log labels."""
+    are labelled only where at most one power of 10 lies inside the axis (all of them where the axis
+    spans under 0.4 decade, else those at 1, 2, 3, 4, 6 x 10^k), as matplotlib's own log labels."""
     from matplotlib.ticker import LogFormatter
 
     class Short(LogFormatter):
