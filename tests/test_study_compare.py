@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -12,8 +13,9 @@ from scipy.stats import mannwhitneyu
 
 from nurbs_env.study import compare
 from nurbs_env.study.executors import LocalExecutor
+from nurbs_env.study.render import render_study
 
-from study_helpers import SMALL, check_png, num, read_csv
+from study_helpers import SMALL, assert_readable, capture_figures, check_png, num, read_csv
 
 OPTIMIZERS = ("pso-wc", "random")
 SEEDS, BUDGET, POPSIZE = 2, 30, 10
@@ -127,3 +129,14 @@ def test_seeds_seed_popsize_and_budget_are_bounded_before_any_run_is_listed(monk
         reproduce.reproduce_config(popsize=20, iterations=5_000_001)
     with pytest.raises(ValueError, match=r"^runs must be an integer in \[1, 1,000\] .*; got 1001$"):
         reproduce.reproduce_config(runs=1001)
+
+
+def test_every_figure_is_readable(study, tmp_path, monkeypatch):
+    """Redrawn from the stored runs, no figure has a text outside it or two texts overlapping."""
+    out = study[0]
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("figures"))
+    made = capture_figures(monkeypatch)
+    render_study(copy)
+    assert sorted(made) == sorted(p.name for p in (copy / "figures").iterdir())
+    assert_readable(made)
