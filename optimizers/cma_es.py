@@ -35,6 +35,16 @@ _NO_TERMINATION = {
 _QUIET = {"verbose": -9, "verb_log": 0, "verb_disp": 0, "verb_plot": 0, "verb_time": False}
 
 
+def finite_values(values: np.ndarray) -> np.ndarray:
+    """values (P,) with every non-finite one replaced by one worse than the worst finite value (pycma ranks
+    what it is told and refuses NaN): an infeasible point ranks last."""
+    finite = np.isfinite(values)
+    if finite.all():
+        return values
+    worst = values[finite].max() if finite.any() else 0.0
+    return np.where(finite, values, worst + 1.0 + abs(worst))
+
+
 class CMAES(Optimizer):
     """CMA-ES (Hansen) via pycma, quiet (no prints, no files) and seeded from ``seed``.
 
@@ -94,10 +104,7 @@ class CMAES(Optimizer):
         return self._X.copy()
 
     def _tell(self, X: np.ndarray, values: np.ndarray) -> None:
-        finite = np.isfinite(values)
-        if not finite.all():
-            worst = values[finite].max() if finite.any() else 0.0
-            values = np.where(finite, values, worst + 1.0 + abs(worst))
+        values = finite_values(values)
         # pycma needs the genotypes it asked for; told X that differ are re-mapped into the box
         Z = self._Z if np.array_equal(X, self._X) else self._to_box(X)
         self.es.tell(list(Z), values.tolist())

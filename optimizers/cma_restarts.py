@@ -38,7 +38,7 @@ import numpy as np
 
 from ._extras import require
 from .base import Optimizer
-from .cma_es import _QUIET
+from .cma_es import _QUIET, finite_values
 
 __all__ = ["CMARestarts", "bipop", "ipop"]
 
@@ -144,10 +144,7 @@ class CMARestarts(Optimizer):
         return self._X.copy()
 
     def _tell(self, X: np.ndarray, values: np.ndarray) -> None:
-        finite = np.isfinite(values)
-        if not finite.all():
-            worst = values[finite].max() if finite.any() else 0.0
-            values = np.where(finite, values, worst + 1.0 + abs(worst))
+        values = finite_values(values)
         # pycma needs the genotypes it asked for; told X that differ are re-mapped into the box
         Z = self._Z if np.array_equal(X, self._X) else (X - self.lower) / (self.upper - self.lower)
         self._gen_told_Z.append(Z)

@@ -103,3 +103,18 @@ def assert_readable(made: dict) -> None:
     assert made, "no figure was drawn"
     problems = {name: p for name, fig in made.items() if (p := layout_problems(fig))}
     assert not problems, problems
+
+
+def assert_redrawn_figures_readable(out: Path, tmp_path: Path, monkeypatch) -> None:
+    """Redraw the study in ``out`` from its stored runs (into a copy) and assert that every figure it writes
+    is captured and readable (:func:`assert_readable`)."""
+    import shutil
+
+    from nurbs_env.study.render import render_study
+
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("figures"))
+    made = capture_figures(monkeypatch)
+    render_study(copy)
+    assert sorted(made) == sorted(p.name for p in (copy / "figures").iterdir())
+    assert_readable(made)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 
 import numpy as np
 import pytest
@@ -13,9 +12,8 @@ from scipy.stats import mannwhitneyu
 
 from nurbs_env.study import compare
 from nurbs_env.study.executors import LocalExecutor
-from nurbs_env.study.render import render_study
 
-from study_helpers import SMALL, assert_readable, capture_figures, check_png, num, read_csv
+from study_helpers import SMALL, assert_redrawn_figures_readable, check_png, num, read_csv
 
 OPTIMIZERS = ("pso-wc", "random")
 SEEDS, BUDGET, POPSIZE = 2, 30, 10
@@ -133,10 +131,4 @@ def test_seeds_seed_popsize_and_budget_are_bounded_before_any_run_is_listed(monk
 
 def test_every_figure_is_readable(study, tmp_path, monkeypatch):
     """Redrawn from the stored runs, no figure has a text outside it or two texts overlapping."""
-    out = study[0]
-    copy = tmp_path / "copy"
-    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("figures"))
-    made = capture_figures(monkeypatch)
-    render_study(copy)
-    assert sorted(made) == sorted(p.name for p in (copy / "figures").iterdir())
-    assert_readable(made)
+    assert_redrawn_figures_readable(study[0], tmp_path, monkeypatch)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 from collections import Counter
 
 import numpy as np
@@ -17,12 +16,11 @@ from nurbs_env.scenarios import suite as S
 from nurbs_env.scenarios import to_toml
 from nurbs_env.study import compare, ranking
 from nurbs_env.study.executors import LocalExecutor
-from nurbs_env.study.render import render_study
 from nurbs_env.study.runner import run_study
 from nurbs_env.study.runs import run_safely
 from nurbs_env.study.store import StudyStore
 
-from study_helpers import SMALL, assert_readable, capture_figures, check_png, num, read_csv
+from study_helpers import SMALL, assert_redrawn_figures_readable, check_png, num, read_csv
 
 TINY = S.Suite("tiny-test-v1", "a paper scenario and one random scenario", ("paper-free",), (("medium", 1),))
 CONFIG = dict(optimizers=["pso-c", "random", "ng:TBPSA"], suite=TINY.name, seeds=2, budget=25, popsize=10,
@@ -163,10 +161,4 @@ def test_cli_compare_suite(tmp_path, capsys):
 
 def test_every_figure_is_readable(uninterrupted, tmp_path, monkeypatch):
     """Redrawn from the stored runs, no figure has a text outside it or two texts overlapping."""
-    out = uninterrupted
-    copy = tmp_path / "copy"
-    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("figures"))
-    made = capture_figures(monkeypatch)
-    render_study(copy)
-    assert sorted(made) == sorted(p.name for p in (copy / "figures").iterdir())
-    assert_readable(made)
+    assert_redrawn_figures_readable(uninterrupted, tmp_path, monkeypatch)
