@@ -6,7 +6,8 @@ vector width the CPU selects (``ATEN_CPU_CAPABILITY``), and both may fuse a mult
 functions here use only operations that IEEE 754 rounds exactly once per element (``+ - * /`` and sqrt, each
 its own torch op, so nothing is fused) in an order fixed by the code, and ``math``'s libm for the
 trigonometry of the few values that set up a problem. On the CPU in float64 their results are the same bits
-for a row whatever rows surround it and whatever x86-64 CPU computes them.
+for a row whatever rows surround it and whatever x86-64 CPU computes them (libm's results: the same libm
+build, which glibc chooses by the CPU's FMA support).
 
 They serve the problem's constants (via poses, parameters, the control map) and the small per-row products
 of the torch path; the compiled kernels (:mod:`nurbs_env.kernels`) follow the same rules by construction

@@ -272,8 +272,8 @@ class PathProblem:
 
         Invariance: on the CPU in float64 with the compiled kernels (the default) every output of a row is
         the same bits whatever batch, chunk, row order, thread count or :class:`ScenarioBatch` evaluates it,
-        and on every x86-64 CPU, for the same versions of this package, torch, numpy and numba and the same
-        libm: no BLAS or LAPACK call and no vectorised reduction or transcendental runs on the problem's data
+        and on every x86-64 CPU with FMA, for the same versions of this package, torch, numpy and numba and
+        the same libm (glibc picks its FMA builds of the trigonometry on such CPUs): no BLAS or LAPACK call and no vectorised reduction or transcendental runs on the problem's data
         (the products, solves and sums are in a fixed order, :mod:`nurbs_env.fixed_order`, or compiled
         without fast-math). The torch path (kernels off, float32, CUDA) uses torch's matrix products and
         vectorised kernels: its rows may differ in the last digits by batch shape and CPU (up to about
