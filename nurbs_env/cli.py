@@ -450,6 +450,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except Exception as exc:
+        from ._interrupts import interrupt_in
+
+        if interrupt_in(exc) is not None:  # Ctrl-C inside a compiled kernel, wrapped in another error
+            return _interrupted(args)
         message = _one_line(exc)
         if message is None or args.debug:
             raise
@@ -459,9 +463,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG} {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"\n{PROG} {args.command}: interrupted; finished runs are stored, rerun the same command to resume",
-              file=sys.stderr)
-        return 130
+        return _interrupted(args)
+
+
+def _interrupted(args) -> int:
+    print(f"\n{PROG} {args.command}: interrupted; finished runs are stored, rerun the same command to resume",
+          file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ from torch import Tensor
 
 from . import cost, fixed_order
 from . import kernels as _kernels
+from ._interrupts import keeps_interrupts
 from .collision import ArmObstacleModel, CurveTables, ObstacleTables, compiled_collisions, samples_in_collision
 from .nurbs import DEGREE, NurbsPath, bspline_basis
 from .joint_path import (
@@ -171,6 +172,7 @@ class PathProblem:
         collision_model (:class:`~nurbs_env.collision.ArmObstacleModel`: link capsules, end effector).
     """
 
+    @keeps_interrupts  # the via points' IK may run in the kernels
     def __init__(
         self,
         scenario: Scenario | str | Path,
@@ -260,6 +262,7 @@ class PathProblem:
 
     # ------------------------------------------------------------------ evaluation
 
+    @keeps_interrupts
     def evaluate(self, weights, details: bool = False) -> PathResult:
         """The paper's cost and fitness for a batch of weight vectors.
 

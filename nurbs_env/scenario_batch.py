@@ -37,6 +37,7 @@ import torch
 from torch import Tensor
 
 from . import kernels as _kernels
+from ._interrupts import keeps_interrupts
 from .collision import CurveTables, ObstacleTables, compiled_collisions
 from .joint_path import ScenarioTables, tabled_joint_path
 from .nurbs import DEGREE
@@ -179,6 +180,7 @@ class ScenarioBatch:
 
     # ------------------------------------------------------------------ evaluation
 
+    @keeps_interrupts
     def evaluate(self, weights, scenario, details: bool = False, *, stages: StageTimes | None = None) -> PathResult:
         """:meth:`PathProblem.evaluate` of each row on its own scenario, all rows in one call.
 

@@ -7,7 +7,8 @@ cluster's CPUs), so the study claims a run just before it starts and processes s
 split its runs between them.
 
 - :class:`LocalExecutor` (``--workers N``): ``N = 1`` runs in this process (no pickling, Ctrl-C
-  stops at once); ``N > 1`` uses a ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn``
+  stops at once); ``N > 1`` (workers ignore Ctrl-C; the parent stops and ends them, so an interrupt is never
+  a failed run) uses a ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn``
   start method (forking a process that already ran torch's thread pool can hang the child), each
   worker limited to ``cpu_count // N`` torch threads so the workers do not oversubscribe the cores.
   A worker exits when its parent dies, even by ``kill -9`` (Linux: ``PR_SET_PDEATHSIG``; everywhere:
@@ -22,6 +23,7 @@ Executors are context managers: ``with make_executor(...) as ex:`` closes them.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import itertools
 import multiprocessing
 import os
@@ -66,6 +68,7 @@ class _Closing:
 def _init_worker(threads: int, parent: int) -> None:
     import torch
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops the study and ends the workers
     exit_with_parent(parent)
     torch.set_num_threads(threads)
 
@@ -126,13 +129,41 @@ class LocalExecutor(_Closing):
         context = multiprocessing.get_context("spawn")
         pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=context,
                                       initializer=_init_worker, initargs=(self.threads_per_worker, os.getpid()))
+        def submit(item):
+            with _sigint_blocked():  # a worker spawned now inherits the mask: only the parent sees Ctrl-C
+                return pool.submit(fn, item)
+
         try:
-            futures = {pool.submit(fn, item): item for item in first}
-            yield from _windowed(futures, items, self.workers, lambda item: pool.submit(fn, item), _wait_futures)
+            futures = {submit(item): item for item in first}
+            yield from _windowed(futures, items, self.workers, submit, _wait_futures)
+        except BaseException:
+            # Ctrl-C, an error, or the consumer stopped early: what runs now will not be stored, end it.
+            _terminate_workers(pool)
+            raise
         finally:
-            # Reached on completion, on an error and when the consumer stops early (Ctrl-C):
-            # queued items are dropped, running ones are left to finish in the background.
-            pool.shutdown(wait=False, cancel_futures=True)
+            pool.shutdown(wait=False, cancel_futures=True)  # queued items are dropped
+
+
+@contextlib.contextmanager
+def _sigint_blocked():
+    """Within the block, SIGINT is blocked in this thread (a Ctrl-C stays pending and is delivered at its
+    end); processes started in the block inherit the blocked mask, so Ctrl-C at the terminal reaches only
+    the study's own process."""
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - Windows: no signal masks
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _terminate_workers(pool: cf.ProcessPoolExecutor) -> None:
+    """End the pool's worker processes now (SIGTERM): their runs' results would not be stored."""
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        with contextlib.suppress(Exception):
+            process.terminate()
 
 
 def import_ray():

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from optimizers.base import MAX_BUDGET, MAX_POPSIZE
 
+from .._interrupts import reraise_interrupt
 from ..objective_version import OBJECTIVE_VERSION
 from .population_log import PopulationLog
 from .record import RunRecord
@@ -284,12 +285,15 @@ def run_safely(spec: RunSpec, run: Callable[[RunSpec], tuple[dict, dict]] = exec
     """:func:`execute_run`, with an exception recorded as a failed run instead of raised.
 
     The failed record has ``status="failed"``, ``error`` (type and message) and ``traceback``.
-    ``KeyboardInterrupt`` and ``SystemExit`` propagate (a stopped study is not a failed run).
+    ``KeyboardInterrupt`` and ``SystemExit`` propagate (a stopped study is not a failed run), also a
+    ``KeyboardInterrupt`` that reached here wrapped in another error (Ctrl-C inside a compiled kernel,
+    :mod:`nurbs_env._interrupts`).
     """
     t0 = time.perf_counter()
     try:
         return run(spec)
     except Exception as exc:  # noqa: BLE001 - every failure of a run is recorded, the study goes on
+        reraise_interrupt(exc)
         record = {"key": spec.key, "status": "failed", "spec": spec.to_dict(),
                   "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
                   "total_time": time.perf_counter() - t0}

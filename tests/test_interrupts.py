@@ -1,0 +1,187 @@
+"""Ctrl-C stays an interrupt: SIGINT sent at many moments (inside the compiled kernels included) raises
+``KeyboardInterrupt`` from ``evaluate``, stops a study (exit 130 from the CLI, in-process and with worker
+processes) without storing a run as failed, and resuming gives the uninterrupted study's records bit for bit."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from nurbs_env import PathProblem, scenarios
+from nurbs_env._interrupts import interrupt_in, keeps_interrupts
+from nurbs_env.study import compare
+from nurbs_env.study.runner import run_study
+from nurbs_env.study.store import StudyStore
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(not hasattr(signal, "pthread_kill"), reason="needs POSIX signals")
+
+
+def _sigint_after(delay: float) -> threading.Timer:
+    timer = threading.Timer(delay, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    return timer
+
+
+def test_an_error_that_carries_an_interrupt_is_raised_as_the_interrupt():
+    def kernel_like():  # what numba gives: a SystemError whose chain ends in the KeyboardInterrupt
+        try:
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as ki:
+                raise SystemError("<function _numba_unpickle> returned a result with an exception set") from ki
+        except SystemError:
+            raise SystemError("CPUDispatcher(<function track_paths>) returned a result with an exception set")
+
+    with pytest.raises(SystemError) as plain:
+        kernel_like()
+    assert interrupt_in(plain.value) is not None and interrupt_in(ValueError("x")) is None
+    with pytest.raises(KeyboardInterrupt):
+        keeps_interrupts(kernel_like)()
+    with pytest.raises(ValueError, match="untouched"):  # other errors pass unchanged
+        keeps_interrupts(lambda: (_ for _ in ()).throw(ValueError("untouched")))()
+
+
+def test_sigint_at_24_moments_of_evaluate_raises_keyboard_interrupt_every_time():
+    problem = PathProblem(scenarios.load("paper-obstacle"))
+    w = torch.linspace(1.0, 10.0, 8 * 16, dtype=torch.float64).reshape(8, 16)
+    problem.evaluate(w)  # compiled and warm
+    t0 = time.perf_counter()
+    problem.evaluate(w)
+    one = time.perf_counter() - t0
+    rng = random.Random(0)
+    outcomes = []
+    for _ in range(24):
+        timer = _sigint_after(rng.uniform(0.0, 3.0 * one))  # spread over the stages of a few calls
+        try:
+            for _ in range(10_000):
+                problem.evaluate(w)
+            outcomes.append("not interrupted")
+        except KeyboardInterrupt:
+            outcomes.append("KeyboardInterrupt")
+        except Exception as exc:  # noqa: BLE001 - what the test looks for
+            outcomes.append(f"{type(exc).__name__}: {exc}")
+        timer.join()
+    assert outcomes == ["KeyboardInterrupt"] * 24, outcomes
+    assert torch.equal(problem.evaluate(w).cost, problem.evaluate(w).cost)  # still usable afterwards
+
+
+# ---------------------------------------------------------------------------------------------- studies
+
+CONFIG = dict(optimizers=["random", "pso-w"], scenario="paper-free", seeds=3, budget=160, popsize=10,
+              scenario_overrides={"n_samples": 30})
+CLI_STUDY = ["compare", "--optimizers", "random,pso-w", "--scenario", "paper-free", "--seeds", "3", "--budget", "160",
+             "--popsize", "10", "--set", "n_samples=30", "--no-progress"]
+TIMES = ("wall_time", "total_time")
+
+
+def _records(out: Path) -> dict[str, tuple[dict, dict]]:
+    """key -> (record without wall times, arrays) of every stored run."""
+    found = {}
+    for path in sorted((out / "runs").glob("*.json")):
+        record = json.loads(path.read_text())
+        for key in TIMES:
+            record.pop(key, None)
+        record.get("history", {}).pop("wall_time", None)
+        with np.load(path.with_suffix(".npz")) as z:
+            arrays = {k: z[k] for k in z.files}
+        found[record["key"]] = (record, arrays)
+    return found
+
+
+def _same(a: dict, b: dict) -> None:
+    assert sorted(a) == sorted(b)
+    for key in a:
+        assert a[key][0] == b[key][0], key  # every float of the record, exactly
+        assert sorted(a[key][1]) == sorted(b[key][1])
+        for name, x in a[key][1].items():
+            assert np.array_equal(x, b[key][1][name]), (key, name)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory) -> dict:
+    out = tmp_path_factory.mktemp("full") / "study"
+    assert compare.compare(out, render=False, **CONFIG).complete
+    return _records(out)
+
+
+def _open(out: Path):
+    cfg = compare.compare_config(**CONFIG)
+    cfg_specs = compare.compare_specs(cfg)
+    from nurbs_env.study.runner import scenario_hashes, stamp
+
+    cfg, specs = stamp(cfg, cfg_specs, scenario_hashes(cfg_specs))
+    return StudyStore.create_or_open(out, compare.KIND, cfg, runs=[s.to_dict() for s in specs]), specs
+
+
+def test_sigint_at_20_moments_of_an_in_process_study_stores_no_failed_run(tmp_path, uninterrupted):
+    out = tmp_path / "study"
+    rng = random.Random(1)
+    signals = interrupted = 0
+    while signals < 20:
+        store, specs = _open(out)
+        timer = _sigint_after(rng.uniform(0.0, 0.6))
+        signals += 1
+        try:
+            try:
+                outcome = run_study(store, specs)
+            finally:
+                timer.join()  # the signal may land after the study ended: then here
+        except KeyboardInterrupt:
+            interrupted += 1
+            continue
+        except Exception as exc:  # noqa: BLE001
+            pytest.fail(f"an interrupt became {type(exc).__name__}: {exc}")
+        assert not outcome.failed
+        if outcome.complete:
+            break
+    statuses = [r["status"] for r in store.records()]
+    assert "failed" not in statuses and interrupted >= 5, (statuses, interrupted)
+    store, specs = _open(out)
+    assert run_study(store, specs).complete
+    _same(_records(out), uninterrupted)
+
+
+def _env() -> dict:
+    return dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_stops_a_cli_study_with_130_and_a_rerun_gives_the_uninterrupted_runs(tmp_path, uninterrupted,
+                                                                                   workers):
+    out = tmp_path / "study"
+    command = [sys.executable, "-m", "nurbs_env.cli", *CLI_STUDY, "--workers", str(workers), "--out", str(out)]
+    for moment in (0.0, 0.4):  # the moment after the first stored run: at once (a run in flight), later
+        proc = subprocess.Popen(command, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, start_new_session=True)  # its own process group, as a terminal's
+        stored = len(list((out / "runs").glob("*.json"))) if (out / "runs").is_dir() else 0
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            if (out / "runs").is_dir() and len(list((out / "runs").glob("*.json"))) > stored:
+                break
+            time.sleep(0.02)
+        time.sleep(moment)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole group, workers included
+        _, stderr = proc.communicate(timeout=60)
+        assert proc.returncode in (130, 0), stderr
+        if proc.returncode == 130:
+            assert "interrupted" in stderr and "Traceback" not in stderr, stderr
+        statuses = [json.loads(p.read_text())["status"] for p in (out / "runs").glob("*.json")]
+        assert "failed" not in statuses, statuses
+    resumed = subprocess.run(command, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=180)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "0 failed now" in resumed.stdout, resumed.stdout
+    _same(_records(out), uninterrupted)
