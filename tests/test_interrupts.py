@@ -28,10 +28,22 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(not hasattr(signal, "pthread_kill"), reason="needs POSIX signals")
 
 
-def _sigint_after(delay: float) -> threading.Timer:
+def _interrupted(fn, delay: float):
+    """``fn()`` with SIGINT sent to this process ``delay`` s after the start: ``("KeyboardInterrupt", None)``,
+    ``("returned", value)`` (the signal then landed after it, and was absorbed here), or the error's text."""
     timer = threading.Timer(delay, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
-    return timer
+    value = None
+    try:
+        try:
+            timer.start()  # inside the try: a short delay may interrupt start() itself
+            value = fn()
+        finally:
+            timer.join()
+    except KeyboardInterrupt:
+        return "KeyboardInterrupt", None
+    except Exception as exc:  # noqa: BLE001 - what the tests look for
+        return f"{type(exc).__name__}: {exc}", None
+    return "returned", value
 
 
 def test_an_error_that_carries_an_interrupt_is_raised_as_the_interrupt():
@@ -61,18 +73,11 @@ def test_sigint_at_24_moments_of_evaluate_raises_keyboard_interrupt_every_time()
     problem.evaluate(w)
     one = time.perf_counter() - t0
     rng = random.Random(0)
-    outcomes = []
-    for _ in range(24):
-        timer = _sigint_after(rng.uniform(0.0, 3.0 * one))  # spread over the stages of a few calls
-        try:
-            for _ in range(10_000):
-                problem.evaluate(w)
-            outcomes.append("not interrupted")
-        except KeyboardInterrupt:
-            outcomes.append("KeyboardInterrupt")
-        except Exception as exc:  # noqa: BLE001 - what the test looks for
-            outcomes.append(f"{type(exc).__name__}: {exc}")
-        timer.join()
+    def loop():
+        for _ in range(10_000):
+            problem.evaluate(w)
+
+    outcomes = [_interrupted(loop, rng.uniform(0.0, 3.0 * one))[0] for _ in range(24)]  # over a few calls' stages
     assert outcomes == ["KeyboardInterrupt"] * 24, outcomes
     assert torch.equal(problem.evaluate(w).cost, problem.evaluate(w).cost)  # still usable afterwards
 
@@ -131,21 +136,14 @@ def test_sigint_at_20_moments_of_an_in_process_study_stores_no_failed_run(tmp_pa
     signals = interrupted = 0
     while signals < 20:
         store, specs = _open(out)
-        timer = _sigint_after(rng.uniform(0.0, 0.6))
+        what, outcome = _interrupted(lambda: run_study(store, specs), rng.uniform(0.0, 0.6))
         signals += 1
-        try:
-            try:
-                outcome = run_study(store, specs)
-            finally:
-                timer.join()  # the signal may land after the study ended: then here
-        except KeyboardInterrupt:
-            interrupted += 1
-            continue
-        except Exception as exc:  # noqa: BLE001
-            pytest.fail(f"an interrupt became {type(exc).__name__}: {exc}")
-        assert not outcome.failed
-        if outcome.complete:
-            break
+        assert what in ("KeyboardInterrupt", "returned"), f"an interrupt became {what}"
+        interrupted += what == "KeyboardInterrupt"
+        if outcome is not None:
+            assert not outcome.failed
+            if outcome.complete:
+                break
     statuses = [r["status"] for r in store.records()]
     assert "failed" not in statuses and interrupted >= 5, (statuses, interrupted)
     store, specs = _open(out)
@@ -159,29 +157,28 @@ def _env() -> dict:
 
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_ctrl_c_stops_a_cli_study_with_130_and_a_rerun_gives_the_uninterrupted_runs(tmp_path, uninterrupted,
+def test_ctrl_c_stops_a_cli_study_with_130_and_resuming_gives_the_uninterrupted_runs(tmp_path, uninterrupted,
                                                                                    workers):
     out = tmp_path / "study"
     command = [sys.executable, "-m", "nurbs_env.cli", *CLI_STUDY, "--workers", str(workers), "--out", str(out)]
-    for moment in (0.0, 0.4):  # the moment after the first stored run: at once (a run in flight), later
-        proc = subprocess.Popen(command, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True, start_new_session=True)  # its own process group, as a terminal's
-        stored = len(list((out / "runs").glob("*.json"))) if (out / "runs").is_dir() else 0
-        deadline = time.monotonic() + 120
-        while proc.poll() is None and time.monotonic() < deadline:
-            if (out / "runs").is_dir() and len(list((out / "runs").glob("*.json"))) > stored:
-                break
-            time.sleep(0.02)
-        time.sleep(moment)
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole group, workers included
-        _, stderr = proc.communicate(timeout=60)
-        assert proc.returncode in (130, 0), stderr
-        if proc.returncode == 130:
-            assert "interrupted" in stderr and "Traceback" not in stderr, stderr
-        statuses = [json.loads(p.read_text())["status"] for p in (out / "runs").glob("*.json")]
-        assert "failed" not in statuses, statuses
-    resumed = subprocess.run(command, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=180)
-    assert resumed.returncode == 0, resumed.stderr
-    assert "0 failed now" in resumed.stdout, resumed.stdout
+    proc = subprocess.Popen(command, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)  # its own process group, as a terminal's
+    deadline = time.monotonic() + 180
+    while proc.poll() is None and time.monotonic() < deadline and not list(out.glob("runs/*.json")):
+        time.sleep(0.01)
+    time.sleep(0.1)  # a run in flight (each takes ~0.3 s)
+    assert proc.poll() is None, "the study ended before the interrupt"
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole group, workers included
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr, stderr
+    statuses = [json.loads(p.read_text())["status"] for p in out.glob("runs/*.json")]
+    assert statuses and "failed" not in statuses and len(statuses) < 6, statuses
+    if workers == 1:  # rerun the same command (it draws the figures too)
+        resumed = subprocess.run(command, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=240)
+        assert resumed.returncode == 0, resumed.stderr
+        assert f"{6 - len(statuses)} runs executed now, {len(statuses)} already stored, 0 failed now" in resumed.stdout
+    else:  # the same study resumed in this process (results do not depend on the executor)
+        outcome = compare.compare(out, render=False, **CONFIG)
+        assert outcome.complete and len(outcome.skipped) == len(statuses) and not outcome.failed
     _same(_records(out), uninterrupted)
