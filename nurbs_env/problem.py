@@ -292,14 +292,29 @@ class PathProblem:
         Raises:
             ValueError: not real numbers, wrong shape, non-finite or out-of-bounds weights
                 (:func:`nurbs_env.validation.check_weights`).
+            ScenarioError: a cost came out NaN or infinite (:meth:`check_costs`), which the scenario's
+                validation should have prevented.
+            KeyboardInterrupt: Ctrl-C, also inside a compiled kernel (:mod:`nurbs_env._interrupts`).
         """
         w = self.check_weights(weights)
         if self.kernels is not None:
             with _kernels.enabled(self.kernels):
-                return self._evaluate_chunks(w, details)
-        return self._evaluate_chunks(w, details)
+                result = self._evaluate_chunks(w, details)
+        else:
+            result = self._evaluate_chunks(w, details)
+        self.check_costs(result)
+        return result
 
     __call__ = evaluate
+
+    def check_costs(self, result: PathResult) -> None:
+        """Raise :class:`ScenarioError` (one line: how many rows, the first one's cost and terms) unless every
+        cost of ``result`` is finite, or +inf with an infinite time under ``time_law = "topp"`` with torque
+        limits (a path on which gravity alone exceeds a limit between the via points cannot be followed: its
+        time is inf, its fitness 0, by design). A NaN cost, or another infinite one, means a scenario value the
+        validation let through: it is never returned."""
+        refuse_nonfinite_costs(result, self.scenario.name,
+                               self.scenario.time_law == "topp" and self.scenario.torque_limits is not None)
 
     def check_weights(self, weights) -> Tensor:
         """Weights (B, 16) checked as ``evaluate`` checks them (the envs' actions go through the same
@@ -527,7 +542,8 @@ class PathProblem:
         return via_joints, poses
 
     def _check_via_points(self, source: str | None) -> None:
-        """Via joints inside the robot's ranges, consecutive via positions distinct: else ScenarioError."""
+        """Via joints inside the robot's ranges, consecutive via positions distinct, torque limits (of
+        ``time_law = "topp"``) that hold the arm against gravity at every via point: else ScenarioError."""
         where = source or f"scenario {self.scenario.name!r}"
         field = "via_joints" if self.scenario.via_joints is not None else "via_poses"
         lower, upper = self.robot.joint_limits
@@ -545,6 +561,17 @@ class PathProblem:
             k = int((gaps < 1e-9).nonzero()[0]) + 1
             raise ScenarioError(f"{field}[{k}]", f"puts the flange where {field}[{k - 1}] does: "
                                 "consecutive via positions must differ (chord-length parameters)", where)
+        if self.scenario.torque_limits is not None and self.scenario.time_law == "topp":
+            hold = self.robot.gravity_torques(self.via_joints).abs()  # (K, dof) [N m] to hold each via point still
+            limits = torch.as_tensor(self.scenario.torque_limits, dtype=hold.dtype, device=hold.device)  # (dof,)
+            short = hold > limits  # (K, dof)
+            if bool(short.any()):
+                k, j = short.nonzero()[0].tolist()
+                raise ScenarioError(
+                    f"torque_limits[{j}]", f"is {self.scenario.torque_limits[j]!r} N m, below the "
+                    f"{float(hold[k, j]):.6g} N m gravity alone needs at via point {k} ({field}[{k}]): no path "
+                    f"through it can be followed (time and cost inf); every via point needs at least "
+                    f"{float(hold[:, j].max()):.6g} N m on joint {j + 1}", where)
 
     def _via_joints_from_poses(self, poses: Tensor) -> Tensor:
         """Closed-form IK of via poses, each nearest the previous solution (the first nearest zero)."""
@@ -587,6 +614,22 @@ class PathProblem:
             sample_index = torch.arange(joints.shape[1], device=joints.device).expand(joints.shape[0], -1)  # (B, n)
         hit = samples_in_collision(motion.points, motion.segments, sample_index)  # (B, n)
         return hit.sum(dim=1), motion.clearance
+
+def refuse_nonfinite_costs(result: PathResult, name: str, torque_limited: bool) -> None:
+    """:meth:`PathProblem.check_costs` of ``result`` (B rows) on scenario ``name``; ``torque_limited``: whether
+    the time law is TOPP with torque limits (then +inf cost with +inf time is allowed)."""
+    cost = result.cost  # (B,)
+    bad = ~torch.isfinite(cost) | torch.isnan(result.fitness)  # (B,)
+    if torque_limited:
+        bad &= ~(torch.isposinf(cost) & torch.isposinf(result.terms["time"]))
+    if not bool(bad.any()):
+        return
+    i = int(bad.nonzero()[0])
+    terms = ", ".join(f"{k} {float(v[i])!r}" for k, v in result.terms.items())
+    raise ScenarioError(f"scenario {name!r}", f"gives a non-finite cost for {int(bad.sum())} of {cost.shape[0]} "
+                        f"weight vectors (row {i}: cost {float(cost[i])!r}; {terms}): a scenario value outside what "
+                        "its validation checks; please report it with the scenario file")
+
 
 def compiled_control_points(weights: Tensor, maps: np.ndarray, scenario: np.ndarray) -> Tensor:
     """(B, m, 7) control points of rows ``weights`` (B, m) (CPU float64) on the control maps ``maps`` (S, m, 7 m)

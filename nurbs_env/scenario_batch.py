@@ -208,8 +208,11 @@ class ScenarioBatch:
         stages.mark("checks")
         if self.kernels is not None:
             with _kernels.enabled(self.kernels):
-                return self._evaluate_chunks(w, scen, details, stages)
-        return self._evaluate_chunks(w, scen, details, stages)
+                result = self._evaluate_chunks(w, scen, details, stages)
+        else:
+            result = self._evaluate_chunks(w, scen, details, stages)
+        self.problems[0].check_costs(result)  # the time law (and so what may be inf) is the batch's, shared
+        return result
 
     __call__ = evaluate
 

@@ -35,6 +35,10 @@ def check_reward(kind: str) -> str:
     return kind
 
 
+_TINY = float(np.finfo(np.float64).tiny)  # the smallest fitness "log" and "shaped" take the log of
+_HUGE = float(np.finfo(np.float64).max)  # the largest f_0 "shaped" takes the log of
+
+
 def reward(infos: dict[str, np.ndarray], kind: str) -> np.ndarray:
     """The (B,) float64 rewards of batched step infos.
 
@@ -42,7 +46,11 @@ def reward(infos: dict[str, np.ndarray], kind: str) -> np.ndarray:
     (``PathProblem.fitness_bound()``, no path through the via points does better). Collisions
     score 1e-7..1e-5, collision-free paths of the paper's scenarios about 0.02-0.04.
 
-    ``"log"``: ``log(fitness / b) = log(1 + f_min) - log(1 + f)``, in (-inf, 0], 0 only for a path
+    Every reward is finite: a path that cannot be followed (``time_law = "topp"``, gravity above a torque
+    limit: time and cost inf, fitness 0) scores fitness 0 and, in ``"log"`` and ``"shaped"``, the log of the
+    smallest positive float64 (2.2e-308, about -708 - log b) in place of log 0.
+
+    ``"log"``: ``log(fitness / b) = log(1 + f_min) - log(1 + f)``, in [-708 - log b, 0], 0 only for a path
     as good as the bound. The same order as the fitness, on a scale an agent can learn from: on 500
     uniform random actions (seed 0), the feasible ones (54 % of ``paper-free``'s, none of
     ``paper-obstacle``'s) score -1.33..-0.94 (fitness 0.018-0.027), the infeasible ones -11.0..-8.8
@@ -54,7 +62,7 @@ def reward(infos: dict[str, np.ndarray], kind: str) -> np.ndarray:
     ``min(0, log(1 + f_min) - log(1 + f_0))``, the log reward the path would have without its
     penalties (f_0: its travel time + joint distance + Cartesian length, the terms outside
     :data:`PENALTY_TERMS`), minus ``d / SHAPED_DEPTH_SCALE``, its penetration depth
-    ``d = max(0, -info["clearance"])`` [m] per 0.1 m. Range (-inf, 0]. Every infeasible path scores at
+    ``d = max(0, -info["clearance"])`` [m] per 0.1 m. Range: finite, at most 0. Every infeasible path scores at
     most ``log(1 + f_min) - log(1 + P)``, P = the smaller penalty (1000 n for one sample in collision,
     10 n max_iterations for an IK failure; 1e5 on the paper's scenarios, so -8.85 there), below every
     feasible path of cost below P (every one the paper's fitness ranks above all infeasible paths);
@@ -66,10 +74,11 @@ def reward(infos: dict[str, np.ndarray], kind: str) -> np.ndarray:
     """
     if kind == "fitness":
         return infos["fitness"].copy()
-    log_reward = np.log(infos["fitness"]) - np.log(infos["fitness_bound"])
+    fitness = np.maximum(infos["fitness"], _TINY)  # fitness 0 (a path that cannot be followed): log stays finite
+    log_reward = np.log(fitness) - np.log(infos["fitness_bound"])
     if kind == "log":
         return log_reward
-    base = sum(infos[term] for term in TERMS if term not in PENALTY_TERMS)  # (B,) f_0
+    base = np.minimum(sum(infos[term] for term in TERMS if term not in PENALTY_TERMS), _HUGE)  # (B,) f_0, finite
     infeasible = (infos["collisions"] > 0) | ~infos["ik_converged"]
     unpenalised = np.minimum(0.0, -np.log(infos["fitness_bound"]) - np.log1p(base))
     depth = np.maximum(0.0, -infos["clearance"])  # 0 without obstacles (clearance +inf)

@@ -19,7 +19,8 @@ import numpy as np
 
 __all__ = [
     "DOF", "IK_METHODS", "IK_POS_TOL_RANGE", "IK_ROT_TOL_RANGE", "LENGTH_LIMIT", "MAX_IK_ITERATIONS",
-    "MAX_OBSTACLES", "MAX_VIA_POINTS", "MAX_DESCRIPTION_LENGTH", "MAX_NAME_LENGTH", "MAX_SAMPLES", "MAX_WEIGHT_RATIO",
+    "MAX_OBSTACLES", "MAX_VIA_POINTS", "VELOCITY_LIMIT_RANGE", "ACCELERATION_LIMIT_RANGE", "TORQUE_LIMIT_RANGE",
+    "CURVE_DERIVATIVE_LIMIT", "MAX_DESCRIPTION_LENGTH", "MAX_NAME_LENGTH", "MAX_SAMPLES", "MAX_WEIGHT_RATIO",
     "MIN_SAMPLES", "OBSTACLE_COLUMNS",
     "POSE_DIM", "WEIGHT_RANGE", "IKSettings", "Scenario", "ScenarioError",
 ]
@@ -73,6 +74,24 @@ above 1 cm the tracked arm may leave the planned curve by more than an eighth of
 IK_ROT_TOL_RANGE = (1e-10, 1e-1)
 """Allowed ``ik.rot_tol`` [rad]: the same rounding floor as the position; above 0.1 rad (5.7 degrees)
 the IK's orientation no longer follows the planned curve's."""
+VELOCITY_LIMIT_RANGE = (1e-3, 1e3)
+"""Allowed ``velocity_limits`` [rad/s]. The KR15's rated speeds are 2.7-10.7 rad/s; 1e-3..1e3 covers every
+arm (a limit given in deg/s for rad/s is still inside) and keeps the time law finite: at 1e-300 rad/s the
+TOPP time law's s'^2 overflows and the cost is NaN."""
+ACCELERATION_LIMIT_RANGE = (1e-3, 1e5)
+"""Allowed ``acceleration_limits`` [rad/s^2]. The KR15's defaults are 5.4-21.5 rad/s^2
+(:data:`nurbs_env.robots.kr15.ACCELERATION_LIMITS`); outside 1e-3..1e5 a path of one radian takes more than
+an hour or less than 10 ms, a unit mistake rather than an arm."""
+TORQUE_LIMIT_RANGE = (1e-3, 1e6)
+"""Allowed ``torque_limits`` [N m]. The KR15 holds at most about 1,300 N m of gravity torque on a joint;
+1e6 N m is beyond any industrial arm. Torque limits must also hold the arm against gravity at every via point
+(:class:`nurbs_env.PathProblem` checks it with the robot's dynamics): a path through a via point where gravity
+alone exceeds a limit cannot be followed, its time and cost are inf."""
+CURVE_DERIVATIVE_LIMIT = 1e4
+"""Largest absolute component of ``tangents`` (per unit of u) and ``end_curvatures`` (per unit of u^2). The
+default tangents are at most the total chord length of the via points per unit of u (chord-length
+parameters): a few units for the paper's, at most about 300 for 100 via points the KR15 reaches (1.6 m);
+beyond 1e4 the curve leaves every arm's reach by orders of magnitude, and at 1e300 it overflows to NaN."""
 MAX_NAME_LENGTH = 200
 """Longest scenario name, in characters (a name is printed in listings, tables and figure titles)."""
 MAX_DESCRIPTION_LENGTH = 100_000
@@ -129,17 +148,28 @@ def integer(value, name: str, *, low: int, high: int | None = None, why: str = "
     return int(value)
 
 
-def vector(value, name: str, length: int, *, positive: bool = False, unit: str = "") -> tuple[float, ...]:
+def vector(value, name: str, length: int, *, positive: bool = False, unit: str = "",
+           within: tuple[float, float] | None = None, why: str = "") -> tuple[float, ...]:
+    """``length`` finite floats (> 0 if ``positive``; inside the closed range ``within`` when given, ``why``
+    its reason)."""
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
         raise ScenarioError(name, f"must be a list of {length} numbers; got {value!r}")
     if len(value) != length:
         raise ScenarioError(name, f"must have {length} numbers; got {len(value)}: {_short(value)}")
-    return tuple(real(v, f"{name}[{j}]", low=0.0 if positive else None, strict=positive, unit=unit)
-                 for j, v in enumerate(value))
+    out = tuple(real(v, f"{name}[{j}]", low=0.0 if positive else None, strict=positive, unit=unit)
+                for j, v in enumerate(value))
+    if within is not None:
+        lo, hi = within
+        for j, v in enumerate(out):
+            if not lo <= v <= hi:
+                u = f" [{unit}]" if unit else ""
+                raise ScenarioError(f"{name}[{j}]", f"must lie in [{lo:g}, {hi:g}]{u} ({why}); got {v!r}")
+    return out
 
 
 def matrix(value, name: str, cols: int, *, rows: int | None = None, min_rows: int = 0, unit: str = "",
-           max_rows: int | None = None, why: str = "") -> Matrix:
+           max_rows: int | None = None, why: str = "", within: tuple[float, float] | None = None,
+           within_why: str = "") -> Matrix:
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
         raise ScenarioError(name, f"must be a list of rows of {cols} numbers; got {value!r}")
     if max_rows is not None and len(value) > max_rows:
@@ -148,7 +178,8 @@ def matrix(value, name: str, cols: int, *, rows: int | None = None, min_rows: in
         raise ScenarioError(name, f"must have {rows} rows of {cols} numbers; got {len(value)} rows")
     if len(value) < min_rows:
         raise ScenarioError(name, f"must have at least {min_rows} rows; got {len(value)}")
-    return tuple(vector(row, f"{name}[{i}]", cols, unit=unit) for i, row in enumerate(value))
+    return tuple(vector(row, f"{name}[{i}]", cols, unit=unit, within=within, why=within_why)
+                 for i, row in enumerate(value))
 
 
 def _short(value, limit: int = 80) -> str:
@@ -207,10 +238,13 @@ class Scenario:
         name: identifier (a built-in's file stem). description: free text; its first line is the summary.
         via_joints: (K, 6) joint vectors [rad] of the via points, or None. Exactly one of via_joints /
             via_poses is given; the problem maps joints to poses by forward kinematics.
-        via_poses: (K, 7) via poses (x, y, z [m], qw, qx, qy, qz), or None; quaternions are normalised.
-        tangents: (K, 7) assigned curve derivatives d X / d u at the via points, or None for the default
+        via_poses: (K, 7) via poses (x, y, z [m] within +-:data:`LENGTH_LIMIT`, qw, qx, qy, qz), or None;
+            quaternions are normalised.
+        tangents: (K, 7) assigned curve derivatives d X / d u at the via points (components within
+            +-:data:`CURVE_DERIVATIVE_LIMIT`), or None for the default
             (X_{k+1} - X_{k-1}) / (u_{k+1} - u_{k-1}), one-sided at the ends.
-        end_curvatures: (2, 7) second derivatives at u_0 and u_{K-1}, or None for zeros.
+        end_curvatures: (2, 7) second derivatives at u_0 and u_{K-1} (components within
+            +-:data:`CURVE_DERIVATIVE_LIMIT`), or None for zeros.
         obstacles: (M, 5) vertical solid cylinders (x0, y0, r, z_min, z_max) [m], M >= 0.
         n_samples: samples along the curve, in [:data:`MIN_SAMPLES`, :data:`MAX_SAMPLES`] = [3, 100,000].
         weight_bounds: (lower, upper), 0 < lower < upper, upper / lower <= :data:`MAX_WEIGHT_RATIO`, both
@@ -219,12 +253,13 @@ class Scenario:
             samples is certified collision-free or not by :class:`nurbs_env.collision.ArmObstacleModel`
             (no sub-step count).
         ik: :class:`IKSettings`.
-        velocity_limits: (6,) joint speed limits [rad/s] > 0, or None for the robot's.
-        acceleration_limits: (6,) joint acceleration limits [rad/s^2] > 0, or None (``time_law = "speed"``:
+        velocity_limits: (6,) joint speed limits [rad/s] in :data:`VELOCITY_LIMIT_RANGE`, or None for the robot's.
+        acceleration_limits: (6,) joint acceleration limits [rad/s^2] in :data:`ACCELERATION_LIMIT_RANGE`, or None (``time_law = "speed"``:
             speed limits only; ``"topp"``: the robot's defaults, :data:`nurbs_env.robots.kr15.ACCELERATION_LIMITS`).
         time_law: ``"speed"`` (the paper's f_t, Eq. 18) or ``"topp"`` (time-optimal under velocity,
             acceleration and torque limits, :mod:`nurbs_env.time_law`).
-        torque_limits: (6,) joint torque limits [N m] > 0 for ``time_law = "topp"``, or None (none).
+        torque_limits: (6,) joint torque limits [N m] in :data:`TORQUE_LIMIT_RANGE` for ``time_law = "topp"``, or
+            None (none); they must hold the arm against gravity at the via points (checked by the problem).
         witness: (2K + 2,) NURBS weights inside ``weight_bounds`` of a path known to be collision-free
             and IK-feasible (``PathProblem.evaluate`` verified it when the scenario was made, as
             :func:`~nurbs_env.scenarios.random_scenario` does), or None where none is known.
@@ -269,13 +304,21 @@ class Scenario:
         else:
             poses = tuple(_unit_pose(row, i) for i, row in enumerate(
                 matrix(self.via_poses, "via_poses", POSE_DIM, min_rows=2, max_rows=MAX_VIA_POINTS, why=_VIA_WHY)))
+            for i, row in enumerate(poses):
+                for c, v in zip("xyz", row[:3]):
+                    if abs(v) > LENGTH_LIMIT:
+                        raise ScenarioError(f"via_poses[{i}].{c}", f"must lie in [{-LENGTH_LIMIT:g}, {LENGTH_LIMIT:g}]"
+                                            f" [m] (beyond every arm's reach: a unit mistake); got {v!r}")
             _distinct_rows(tuple(p[:3] for p in poses), "via_poses", what="position")
             set_("via_poses", poses)
             k = len(poses)
+        bound = (-CURVE_DERIVATIVE_LIMIT, CURVE_DERIVATIVE_LIMIT)
         if self.tangents is not None:
-            set_("tangents", matrix(self.tangents, "tangents", POSE_DIM, rows=k))
+            set_("tangents", matrix(self.tangents, "tangents", POSE_DIM, rows=k, within=bound,
+                                    within_why="per unit of u; beyond, the curve leaves every arm's reach"))
         if self.end_curvatures is not None:
-            set_("end_curvatures", matrix(self.end_curvatures, "end_curvatures", POSE_DIM, rows=2))
+            set_("end_curvatures", matrix(self.end_curvatures, "end_curvatures", POSE_DIM, rows=2, within=bound,
+                                          within_why="per unit of u^2; beyond, the curve leaves every arm's reach"))
         obstacles = _rows(self.obstacles, "obstacles")
         if len(obstacles) > MAX_OBSTACLES:
             raise ScenarioError("obstacles", f"must have at most {MAX_OBSTACLES:,} rows (about 18 us and 19 kB per "
@@ -287,14 +330,18 @@ class Scenario:
         if not isinstance(self.ik, IKSettings):
             raise ScenarioError("ik", f"must be an IKSettings; got {type(self.ik).__name__}")
         if self.velocity_limits is not None:
-            set_("velocity_limits", vector(self.velocity_limits, "velocity_limits", DOF, positive=True, unit="rad/s"))
+            set_("velocity_limits", vector(self.velocity_limits, "velocity_limits", DOF, positive=True, unit="rad/s",
+                                           within=VELOCITY_LIMIT_RANGE,
+                                           why="an arm's joint speeds; near 0 the time law overflows"))
         if self.acceleration_limits is not None:
             set_("acceleration_limits",
-                 vector(self.acceleration_limits, "acceleration_limits", DOF, positive=True, unit="rad/s^2"))
+                 vector(self.acceleration_limits, "acceleration_limits", DOF, positive=True, unit="rad/s^2",
+                        within=ACCELERATION_LIMIT_RANGE, why="an arm's joint accelerations"))
         if self.time_law not in TIME_LAWS:
             raise ScenarioError("time_law", f"must be one of {', '.join(map(repr, TIME_LAWS))}; got {self.time_law!r}")
         if self.torque_limits is not None:
-            set_("torque_limits", vector(self.torque_limits, "torque_limits", DOF, positive=True, unit="N m"))
+            set_("torque_limits", vector(self.torque_limits, "torque_limits", DOF, positive=True, unit="N m",
+                                         within=TORQUE_LIMIT_RANGE, why="an arm's joint torques"))
         if self.witness is not None:
             w = vector(self.witness, "witness", 2 * k + 2)
             lo, hi = self.weight_bounds
