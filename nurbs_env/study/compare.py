@@ -142,14 +142,17 @@ def scenario_files(config: Mapping[str, Any], root: str | os.PathLike) -> list[P
 
 def compare_specs(config: Mapping[str, Any], root: str | os.PathLike | None = None) -> list[RunSpec]:
     """Every run of a comparison, seed-major (so a partial study has every optimiser); a suite's
-    runs load their scenario from ``root/scenarios/`` (see :func:`scenario_files`)."""
+    runs load their scenario from ``root/scenarios/`` (see :func:`scenario_files`), named by the path relative
+    to ``root`` (``scenarios/<name>.toml``), so the folder can be moved and resumed."""
+    folder = None
     if config.get("suite"):
         if root is None:
             raise ValueError("a suite comparison needs the study folder (root) for its scenario files")
-        scenarios = [os.fspath(Path(root).resolve() / "scenarios" / f"{n}.toml") for n in config["suite"]["scenarios"]]
+        scenarios = [f"scenarios/{n}.toml" for n in config["suite"]["scenarios"]]
+        folder = os.fspath(Path(root).resolve())
     else:
         scenarios = [config["scenario"]]
-    return [RunSpec(label=name, optimizer=name, scenario=scn, seed=config["seed"] + s,
+    return [RunSpec(label=name, optimizer=name, scenario=scn, seed=config["seed"] + s, root=folder,
                     budget=config["budget"], popsize=config["popsize"], iterations=None,
                     config=config["options"].get(name, {}),
                     scenario_overrides=config["scenario_overrides"])

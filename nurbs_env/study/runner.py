@@ -165,13 +165,15 @@ def study_input(what: str = "") -> Iterator[None]:
 
 
 def scenario_hashes(specs: Sequence[RunSpec]) -> dict[str, str]:
-    """scenario -> :func:`~nurbs_env.scenarios.content_hash` of every scenario the specs name."""
+    """scenario -> :func:`~nurbs_env.scenarios.content_hash` of every scenario the specs name (keyed by the
+    spec's ``scenario``: a built-in name, or a suite member's path relative to the study folder)."""
     from nurbs_env import scenarios
 
     out = {}
-    for name in dict.fromkeys(s.scenario for s in specs):
-        with study_input(f"scenario {name!r}: "):
-            out[name] = scenarios.content_hash(scenarios.load(name))
+    for spec in specs:
+        if spec.scenario not in out:
+            with study_input(f"scenario {spec.scenario!r}: "):
+                out[spec.scenario] = scenarios.content_hash(scenarios.load(spec.scenario_source))
     return out
 
 
@@ -206,11 +208,11 @@ def check_specs(specs: Sequence[RunSpec]) -> None:
         if key in problems:
             continue
         with study_input(f"scenario {spec.scenario!r}: "):
-            base = scenarios.load(spec.scenario)
+            base = scenarios.load(spec.scenario_source)
         with study_input(f"scenario_overrides (--set) of {spec.scenario!r}: "):
             scenarios.apply_overrides(base, spec.scenario_overrides)
         with study_input(f"scenario {spec.scenario!r}: "):
-            problems[key] = build_problem(spec.scenario, spec.scenario_overrides)
+            problems[key] = build_problem(spec.scenario_source, spec.scenario_overrides)
     checked = set()
     for spec in sorted(specs, key=lambda s: s.seed):
         key = (spec.optimizer, json.dumps(dict(spec.config), sort_keys=True, default=repr), spec.popsize,

@@ -72,6 +72,9 @@ class RunSpec:
             :func:`nurbs_env.scenarios.apply_overrides`).
         scenario_hash: :func:`nurbs_env.scenarios.content_hash` of the scenario (before the
             overrides) the study was started on, or None; a run refuses a scenario that differs.
+        root: the study folder that a relative TOML path ``scenario`` (a suite member,
+            ``scenarios/<name>.toml``) is read from, or None. Not part of the spec (:meth:`to_dict`, equality):
+            a study folder moved elsewhere holds the same runs.
     """
 
     label: str
@@ -84,6 +87,7 @@ class RunSpec:
     config: Mapping[str, Any] = field(default_factory=dict)
     scenario_overrides: Mapping[str, Any] = field(default_factory=dict)
     scenario_hash: str | None = None
+    root: str | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.label, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+:-]*", self.label):
@@ -105,9 +109,16 @@ class RunSpec:
         as in ``ng:NGOpt``, written ``_``)."""
         return f"{self.scenario_slug}__{self.label.replace(':', '_')}__seed{self.seed}"
 
+    @property
+    def scenario_source(self) -> str:
+        """What loads the scenario: ``scenario``, or for a relative TOML path with a ``root``, that path in it."""
+        if self.root is not None and self.scenario.endswith(".toml") and not Path(self.scenario).is_absolute():
+            return str(Path(self.root) / self.scenario)
+        return self.scenario
+
     def to_dict(self) -> dict[str, Any]:
         return {f.name: (dict(v) if isinstance(v := getattr(self, f.name), Mapping) else v)
-                for f in dataclasses.fields(self)}
+                for f in dataclasses.fields(self) if f.name != "root"}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
@@ -149,7 +160,7 @@ def execute_run(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     from nurbs_env.envs.objective import PathObjective
 
     t0 = time.perf_counter()
-    problem = build_problem(spec.scenario, spec.scenario_overrides, spec.scenario_hash)
+    problem = build_problem(spec.scenario_source, spec.scenario_overrides, spec.scenario_hash)
     objective = PopulationLog(PathObjective(problem))
     config = dict(spec.config)
     if spec.iterations is not None:

@@ -176,7 +176,7 @@ class StudyStore:
         with _lock(root / LOCK):
             if manifest_path.exists():
                 store = cls.load(root)
-                store._check_same(kind, config)
+                store._check_same(kind, config, runs)
                 return store
             # a suite study writes its inputs (scenarios/) before its manifest, which hashes them
             if any(p for p in root.iterdir() if not p.name.startswith(".") and p.name != "scenarios"):
@@ -189,7 +189,7 @@ class StudyStore:
             (root / RUNS).mkdir(exist_ok=True)
             return cls(root, manifest)
 
-    def _check_same(self, kind: str, config: Mapping) -> None:
+    def _check_same(self, kind: str, config: Mapping, runs: list[Mapping] | None = None) -> None:
         old_cfg = self.manifest.get("config", {})
         if "objective_version" in config and old_cfg.get("objective_version") != config["objective_version"]:
             found = old_cfg.get("objective_version")
@@ -206,6 +206,20 @@ class StudyStore:
         if self.manifest.get("format") != FORMAT_VERSION:
             diffs.insert(0, "format")
             lines.append(f"  format: existing {self.manifest.get('format')!r}, requested {FORMAT_VERSION!r}")
+        stored = self.manifest.get("runs")
+        same_runs = runs is not None and isinstance(stored, list) and to_jsonable(runs) == stored
+        if diffs and same_runs and not {"kind", "format"} & set(diffs) and not any(
+                k.startswith("package_version") for k in diffs):
+            # this command asks for exactly the runs the study holds: the manifest's configuration was edited
+            fa, fb = _flatten(to_jsonable(old_cfg)), _flatten(config)
+            now = ", ".join(f"{k} {fa.get(k, '<absent>')!r}" for k in diffs)
+            back = ", ".join(f'"{k}": {json.dumps(fb.get(k))}' for k in diffs if k in fb)
+            raise ConfigMismatchError(
+                f"{self.root / MANIFEST}: its configuration was edited after the study started (it now gives "
+                f"{now}; its runs were made as this command asks); restore {back} in its \"config\" and rerun, "
+                "or start the edited study in another folder")
+        if not diffs and runs is not None:
+            self.check_runs(runs)
         if diffs:
             fa, fb = _flatten(to_jsonable(old_cfg)), _flatten(config)
             lines += [f"  {k}: existing {fa.get(k, '<absent>')!r}, requested {fb.get(k, '<absent>')!r}"
@@ -220,6 +234,34 @@ class StudyStore:
                 f"output folder {os.fspath(self.root)!r} already holds a study with a different "
                 f"configuration (differing keys: {', '.join(diffs)}):\n" + "\n".join(lines) + hint
                 + "\nchoose another output folder, or delete this one to start over")
+
+    def check_runs(self, runs: list[Mapping]) -> None:
+        """Refuse (``ConfigMismatchError``, one line with the fix) a manifest whose run list is not the one its
+        configuration gives (``runs``, the specs built from :attr:`config`): its configuration was edited after
+        the study started (a budget changed by hand), so its records, made with the old values, no longer
+        match it. A manifest without a run list is left alone."""
+        stored = self.runs
+        if not isinstance(stored, list) or to_jsonable(runs) == stored:
+            return
+        mine = {_spec_key(d): d for d in stored if isinstance(d, Mapping)}
+        given = {_spec_key(d): d for d in to_jsonable(runs)}
+        common = [k for k in given if k in mine]
+        changed = {}
+        for k in common:
+            a, b = _flatten(mine[k]), _flatten(given[k])
+            for name in sorted(set(a) | set(b)):
+                if a.get(name, "<absent>") != b.get(name, "<absent>"):
+                    changed.setdefault(name, (a.get(name, "<absent>"), b.get(name, "<absent>")))
+        if changed:
+            what = ", ".join(f"{n} {old!r} (the configuration now gives {new!r})" for n, (old, new) in changed.items())
+            back = ", ".join(f"{n} {old!r}" for n, (old, new) in changed.items())
+        else:
+            what = f"{len(stored)} runs (the configuration now gives {len(given)})"
+            back = "the values it was started with"
+        raise ConfigMismatchError(
+            f"{self.root / MANIFEST}: its configuration was edited after the study started: its runs were made "
+            f"with {what}; restore {back} in its \"config\" (and rerun the study's own command), or start the "
+            "edited study in another folder")
 
     @classmethod
     def load(cls, root: str | os.PathLike) -> StudyStore:
@@ -400,6 +442,16 @@ class StudyStore:
         except filelock.Timeout:
             return None
         return lock
+
+
+def _spec_key(spec: Mapping) -> str:
+    """A run's key from its spec dict (``RunSpec.key``), or its repr where the spec does not build."""
+    from .runs import RunSpec
+
+    try:
+        return RunSpec.from_dict(spec).key
+    except (TypeError, ValueError, KeyError):
+        return repr(sorted(spec.items(), key=lambda kv: kv[0]))
 
 
 def _check_links(root: Path) -> None:
