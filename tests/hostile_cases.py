@@ -68,6 +68,37 @@ def deep(depth: int = 100_000) -> str:
     return "[" * depth + "]" * depth
 
 
+def forge(npz: Path) -> None:
+    """Make the record of ``npz`` vouch for its current bytes (a JSON record carries no checksum of its own)."""
+    import hashlib
+
+    record = npz.with_suffix(".json")
+    data = json.loads(record.read_text())
+    data["arrays_sha256"] = hashlib.sha256(npz.read_bytes()).hexdigest()
+    record.write_text(json.dumps(data))
+
+
+def best_npz(out: Path) -> Path:
+    """The arrays of the study's best run: the ones ``plot`` draws the path figures from."""
+    records = [json.loads(p.read_text()) for p in (out / "runs").glob("*.json")]
+    best = max(records, key=lambda r: r["best_fitness"])
+    return out / "runs" / f"{best['key']}.npz"
+
+
+def plot_and_read(out: Path) -> str:
+    """``plot`` (a comparison draws no path figure) and the arrays read of the best run, as a reproduction's
+    path figures read them (``StudyData.arrays``)."""
+    from nurbs_env.study.results import StudyData
+
+    shown = cli("plot", str(out))
+
+    def read():
+        data = StudyData.load(out)
+        best = data.best_run(data.scenarios[0], data.labels[0])
+        return sorted(data.arrays(best))
+    return f"plot {shown[:7]}; arrays of the best run: {api(read)}"
+
+
 def study(name: str) -> Path:
     out = TMP / name
     assert cli("compare", *STUDY, "--out", str(out)).startswith("exit 0"), name
@@ -389,11 +420,11 @@ def _():
 
 @case("unbounded", "10,000 obstacles")
 def _():
-    path = TMP / "obst.toml"
-    rows = ",\n".join("[2.0, 2.0, 0.1, 0.0, 1.0]" for _ in range(10_000))
-    path.write_text("via_joints = [[0, -1.5, 1.5, 0, 0.5, 0], [0.5, -1.2, 1.2, 0, 0.5, 0]]\n"
-                    f"obstacles = [\n{rows}\n]\n")
-    return cli("evaluate", "--scenario", str(path), "--weights", "5,5,5,5,5,5")
+    import dataclasses
+
+    from nurbs_env import scenarios
+    base = scenarios.load("paper-free")
+    return api(lambda: dataclasses.replace(base, obstacles=[[2.0, 2.0, 0.1, 0.0, 1.0]] * 10_000))
 
 
 @case("unbounded", "compare --seeds 100000000")
@@ -462,9 +493,10 @@ def _():
 @case("tracebacks", "a crafted .npz of wrong shapes, then plot")
 def _():
     out = study("npz-shapes")
-    npz = next((out / "runs").glob("*.npz"))
+    npz = best_npz(out)
     np.savez_compressed(npz, times=np.zeros((2, 2)), joints=np.zeros(3))
-    return cli("plot", str(out))
+    forge(npz)
+    return plot_and_read(out)
 
 
 @case("tracebacks", "a torch sparse tensor to evaluate")
@@ -480,7 +512,7 @@ def _():
 @case("foreign study", "a 3 MB .npz that decompresses to 3.4 GB, then plot")
 def _():
     out = study("zip-bomb")
-    npz = next((out / "runs").glob("*.npz"))
+    npz = best_npz(out)
     with zipfile.ZipFile(npz, "a", compression=zipfile.ZIP_DEFLATED) as z:
         with z.open("bomb.npy", "w", force_zip64=True) as fh:
             header = io.BytesIO()
@@ -490,7 +522,8 @@ def _():
             chunk = bytes(1 << 24)
             for _ in range(200):
                 fh.write(chunk)
-    return cli("plot", str(out))
+    forge(npz)
+    return f"{npz.stat().st_size / 1e6:.1f} MB file: " + plot_and_read(out)
 
 
 @case("foreign study", "escape sequences in a failed record's error (terminal, report.md)")
@@ -523,9 +556,10 @@ def _():
 @case("foreign study", "a pickle inside a run's .npz")
 def _():
     out = study("pickle")
-    npz = next((out / "runs").glob("*.npz"))
+    npz = best_npz(out)
     np.savez(npz, times=np.array([object()], dtype=object))
-    return cli("plot", str(out))
+    forge(npz)
+    return plot_and_read(out)
 
 
 # ---------------------------------------------------------------- consistency
