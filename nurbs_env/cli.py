@@ -206,10 +206,12 @@ def cmd_compare(args) -> int:
 
 def cmd_plot(args) -> int:
     from ._untrusted import escape_controls
+    from .study.consistency import check_configuration
     from .study.render import render_study
     from .study.results import StudyData
 
     t0 = time.perf_counter()
+    check_configuration(args.dir)  # an edited study.json: refused with the values to restore, before any table
     written = render_study(args.dir)
     for flag in StudyData.load(args.dir).flags:
         print(f"{PROG} plot: warning: a stored value cannot be right: {escape_controls(flag)}", file=sys.stderr)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,9 +57,6 @@ class StudyData:
         except (KeyError, TypeError, ValueError) as err:
             raise CorruptStoreError(f"{store.root / MANIFEST}: its configuration is incomplete or malformed "
                                     f"({type(err).__name__}: {err}); delete the folder and run the study again") from None
-        configured = _configured_runs(store)
-        if configured is not None:
-            store.check_runs(configured)  # an edited configuration: refused with the fix, before any table
         slugs = [RunSpec("x", "x", s, 0, 1).scenario_slug for s in scenario_names]
         # exactly the configured runs, each verified against its spec: a stray or copied file in
         # runs/ is not read, a corrupt one raises CorruptStoreError naming it
@@ -141,25 +138,6 @@ def shape_problem(arrays: dict[str, np.ndarray]) -> str | None:
             shape = "(" + ", ".join(f"{d if isinstance(d, int) else sizes.get(d, d)}" for d in expected) + ")"
             return f"array {name!r} must have shape {shape}; got {array.shape}"
     return None
-
-
-def _configured_runs(store: StudyStore) -> list[dict] | None:
-    """The run specs (dicts) that the manifest's configuration gives, stamped with its scenario hashes as the
-    study stamped them; None where they cannot be built (the manifest's other checks then speak)."""
-    import dataclasses
-
-    from .compare import compare_specs
-    from .reproduce import reproduce_specs
-
-    cfg = store.config
-    try:
-        specs = compare_specs(cfg, store.root) if store.kind == "compare" else reproduce_specs(cfg)
-        hashes = cfg.get("scenario_hashes")
-        if isinstance(hashes, Mapping):
-            specs = [dataclasses.replace(s, scenario_hash=hashes.get(s.scenario)) for s in specs]
-        return [s.to_dict() for s in specs]
-    except (KeyError, TypeError, ValueError, AttributeError):
-        return None
 
 
 def implausible(record: dict) -> list[str]:
