@@ -132,7 +132,12 @@ class TrackingGrid:
 
     @classmethod
     def build(cls, u_samples: Tensor, u_via: Tensor, singular_via: Tensor, delta: float) -> "TrackingGrid":
-        """Samples plus arrival/departure entries and -+ ``delta`` points at the singular via points.
+        """Samples, every via point, and arrival/departure entries with -+ ``delta`` points at the singular ones.
+
+        Every via parameter is a point of the grid (an ordinary entry where no sample sits on it), so the
+        refined path that the cost terms are summed over passes through every via point: its length,
+        joint travel and time are then at least the via-to-via chords' (the fitness bound,
+        :func:`nurbs_env.cost.lower_bound`), whatever the number of samples.
 
         Args:
             u_samples: (n,) sample parameters, increasing, from 0 to 1.
@@ -143,9 +148,11 @@ class TrackingGrid:
         entries = [(float(x), AUTO, True) for x in u_samples.tolist()]  # (u, side, is_sample)
         last = len(u_via) - 1
         for k, (uv, singular) in enumerate(zip(u_via.tolist(), singular_via.tolist())):
-            if not singular:
-                continue
             hit = [i for i, e in enumerate(entries) if e[2] and e[0] == uv]
+            if not singular:
+                if not hit:
+                    entries.append((uv, AUTO, False))
+                continue
             if k > 0:  # arrival: the sample at u_v if there is one
                 if hit:
                     entries[hit[0]] = (uv, ARRIVAL, True)
@@ -909,15 +916,30 @@ def _constants(mdh) -> np.ndarray:
 
 
 def sampled_joint_path(joints: Tensor, u: Tensor, positions: Tensor, converged: Tensor, iterations: Tensor,
-                       joint_limits: Tensor) -> JointPath:
-    """A :class:`JointPath` whose refined path is the samples themselves (the ``iterative`` IK method)."""
+                       joint_limits: Tensor, is_sample: Tensor | None = None) -> JointPath:
+    """A :class:`JointPath` whose refined path is the IK's own points (the ``iterative`` IK method).
+
+    Args:
+        joints: (B, m, dof) [rad] chained IK solutions at the m points; positions (B, m, 3) [m] there.
+        u: (m,) their parameters, increasing. converged, iterations: (B, m) the IK's verdicts.
+        joint_limits: (2, dof) [rad] lower and upper.
+        is_sample: (m,) bool, which points are the n samples (default: all). A point between samples
+            (a via point) counts for the next sample's verdict: ``converged`` (B, n) is False at a sample
+            where the IK failed at it or at a point after the previous sample.
+    """
     joints, within = wrap_into_limits(joints, joint_limits)
-    B, n = joints.shape[:2]
-    index = torch.arange(n, device=joints.device).expand(B, n)
-    refined = RefinedPath(u.expand(B, n), joints, positions, torch.full((B,), n, device=joints.device),
-                          index, torch.zeros(B, n - 1, dtype=torch.bool, device=joints.device))
+    B, m = joints.shape[:2]
+    if is_sample is None:
+        is_sample = torch.ones(m, dtype=torch.bool, device=joints.device)
+    index = is_sample.nonzero().flatten()  # (n,)
+    owner = torch.cumsum(is_sample.flip(0).to(torch.int64), 0).flip(0)  # samples at or after each point
+    owner = index.shape[0] - owner  # (m,) the sample each point's verdict goes to
+    failed = torch.zeros(B, index.shape[0], dtype=torch.int64, device=joints.device)
+    failed = failed.index_add(1, owner, (~converged).to(torch.int64))
+    refined = RefinedPath(u.expand(B, m), joints, positions, torch.full((B,), m, device=joints.device),
+                          index.expand(B, -1), torch.zeros(B, m - 1, dtype=torch.bool, device=joints.device))
     jump = (joints[:, 1:] - joints[:, :-1]).abs().amax(dim=(1, 2))  # (B,)
-    return JointPath(joints, converged, within, jump, iterations, refined)
+    return JointPath(joints[:, index], failed == 0, within, jump, iterations[:, index], refined)
 
 
 def via_branch(robot, via_joints: Tensor) -> int | None:

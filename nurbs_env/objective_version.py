@@ -19,6 +19,11 @@ Versions:
     1: the same model with arithmetic in a fixed order: a row's outputs are the same bits in any batch,
        chunk, thread count and x86-64 CPU (CPU, float64, compiled kernels). Costs moved from version 0 by
        rounding only (relative differences of order 1e-10 and below).
+    2: every via point is a point of the path the cost terms are summed over (the refined joint path, and
+       the iterative IK's points), so the fitness bound holds for every scenario and every number of
+       samples. Unchanged where every via point was already on that path (both paper scenarios, whose via
+       points are all wrist-singular); elsewhere the lengths, joint travel and time grow slightly (on the
+       golden random scenarios costs moved by at most 1.4e-4 relative; no verdict changed).
 """
 
 from __future__ import annotations
@@ -26,11 +31,12 @@ from __future__ import annotations
 __all__ = ["GOLDEN_DIGESTS", "OBJECTIVE_VERSION", "check_objective_version"]
 
 #: the version of the objective this code computes
-OBJECTIVE_VERSION: int = 1
+OBJECTIVE_VERSION: int = 2
 
 #: version -> SHA-256 of its golden content (``tests/golden.py``'s ``digest``); append-only
 GOLDEN_DIGESTS: dict[int, str] = {
     1: "e43cd6a21c50d0423dd34d6d7083371bc07b73a269fdb8ef3247442992e11ce0",
+    2: "c6efc8b9b5f003c0fb1a84969b13b2fea28880ac8fef5ba0e0b734716b8f2f13",
 }
 
 

@@ -203,7 +203,6 @@ class PathProblem:
         tangents = None if scenario.tangents is None else as_tensor(scenario.tangents)
         curvatures = None if scenario.end_curvatures is None else as_tensor(scenario.end_curvatures)
         self._nurbs = NurbsPath.build(self.via_poses, tangents, curvatures, n_samples=int(scenario.n_samples))
-        self._q_ref = interpolate_joints(self._nurbs.u, self._nurbs.u_via, self.via_joints)  # (n, 6)
         self._branch = via_branch(self.robot, self.via_joints)  # closed-form branch of the via points
         delta = 10.0 * math.sqrt(torch.finfo(dtype).eps)  # one-sided points beside singular via points (u)
         self._grid = TrackingGrid.build(self._nurbs.u, self._nurbs.u_via, singular_via_points(self.via_joints), delta)
@@ -392,15 +391,28 @@ class PathProblem:
                 self.robot, pose_at, self._grid, grid, self._nurbs.u_via, self.via_joints, branch=self._branch,
                 max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping,
             )
-        u = self._nurbs.u
-        poses = pose_at(torch.arange(B, device=self.device).repeat_interleave(u.shape[0]), u.repeat(B))
-        poses = poses.reshape(B, u.shape[0], 7)
+        u, is_sample = self._sampled_grid  # the samples and every via point
+        points = pose_at(torch.arange(B, device=self.device).repeat_interleave(u.shape[0]), u.repeat(B))
+        points = points.reshape(B, u.shape[0], 7)
         joints, result = solve_joint_path(
-            self.robot, poses, self._q_ref, method=ik.method, max_iterations=ik.max_iterations,
-            pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping, branch=self._branch,
+            self.robot, points, interpolate_joints(u, self._nurbs.u_via, self.via_joints), method=ik.method,
+            max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping,
+            branch=self._branch,
         )
-        jp = sampled_joint_path(joints, u, poses[..., :3], result.converged, result.iterations, self.robot.joint_limits)
-        return jp, poses
+        jp = sampled_joint_path(joints, u, points[..., :3], result.converged, result.iterations,
+                                self.robot.joint_limits, is_sample)
+        return jp, points[:, is_sample]
+
+    @functools.cached_property
+    def _sampled_grid(self) -> tuple[Tensor, Tensor]:
+        """The points of the ``iterative`` IK's path: the samples and the via parameters, (m,) u and (m,) bool
+        is-a-sample; a via point that is a sample appears once. Summed over them, the path's length, joint
+        travel and time are at least the via chords' (the fitness bound)."""
+        u, u_via = self._nurbs.u, self._nurbs.u_via
+        extra = u_via[~torch.isin(u_via, u)]
+        grid, order = torch.sort(torch.cat([u, extra]), stable=True)
+        is_sample = torch.cat([torch.ones_like(u, dtype=torch.bool), torch.zeros_like(extra, dtype=torch.bool)])
+        return grid, is_sample[order]
 
     def _float64_twin(self) -> PathProblem:
         """This problem in float64 on the same device (built once), for the joint-path stage."""
