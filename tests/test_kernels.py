@@ -429,3 +429,33 @@ def test_a_first_compilation_is_announced_in_one_line(tmp_path):
     assert len(notices) == 1 and "once per install" in notices[0]
     again = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and "compiling" not in again.stderr
+
+
+def test_precompile_prunes_earlier_kernel_versions(tmp_path):
+    """In the package's own cache every other kernel version goes; in a shared one only those unused for
+    STALE_DAYS days; the current folder, links and other names stay."""
+    import os
+
+    from nurbs_env.precompile import STALE_DAYS, prune
+
+    now = 1.0e9
+    base = tmp_path / "cache"
+    current, fresh, stale = (base / f"kernels-{name}" for name in ("cur", "fresh", "stale"))
+    for folder in (current, fresh, stale):
+        folder.mkdir(parents=True)
+        (folder / "index.nbi").write_bytes(b"x")
+    old = now - (STALE_DAYS + 1) * 86400.0
+    for path in (stale, stale / "index.nbi"):
+        os.utime(path, (old, old))
+    for path in (fresh, fresh / "index.nbi", current, current / "index.nbi"):
+        os.utime(path, (now - 86400.0, now - 86400.0))
+    (base / "other").mkdir()
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (base / "kernels-link").symlink_to(outside, target_is_directory=True)
+
+    assert prune(str(base), str(current), own=False, now=now) == [str(stale)]
+    assert fresh.is_dir() and current.is_dir() and not stale.exists()
+    assert prune(str(base), str(current), own=True, now=now) == [str(fresh)]
+    assert sorted(p.name for p in base.iterdir()) == ["kernels-cur", "kernels-link", "other"]
+    assert outside.is_dir()
