@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -83,6 +84,14 @@ def _add_execution(p: argparse.ArgumentParser) -> None:
                    help=f"local worker processes (default min(2, cpus) = {default_workers()}); "
                         "with --executor ray, the CPUs of a local Ray instance")
     g.add_argument("--address", default=None, help="Ray cluster address (e.g. auto, ray://host:10001)")
+    g.add_argument("--cpus-per-run", type=float, default=None,
+                   help="with --executor ray, the CPUs Ray reserves for each run (> 0, default 1)")
+    g.add_argument("--gpus-per-run", type=float, default=None,
+                   help="with --executor ray, the GPUs Ray reserves for each run (>= 0, default 0)")
+    g.add_argument("--runtime-env", default=None, metavar="JSON",
+                   help="with --executor ray, a Ray runtime environment as a JSON object, e.g. "
+                        "'{\"env_vars\": {\"OMP_NUM_THREADS\": \"1\"}}' (this package is added to its py_modules "
+                        "unless it is installed)")
     g.add_argument("--max-runs", type=int, default=None, help="execute at most this many runs now, then stop")
     g.add_argument("--retry-failed", action="store_true", help="run again the runs stored as failed")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -117,9 +126,36 @@ def _overrides(items: Sequence[str]) -> dict:
 def _executor(args):
     from .study.executors import make_executor
 
+    from ._untrusted import json_loads
+
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1; got {args.workers!r}")
-    return make_executor(args.executor, workers=args.workers, address=args.address)
+    ray_only = {"--cpus-per-run": args.cpus_per_run, "--gpus-per-run": args.gpus_per_run,
+                "--runtime-env": args.runtime_env}
+    for flag, value in ray_only.items():
+        if value is not None and args.executor != "ray":
+            raise CLIError(f"{flag} needs --executor ray; got --executor {args.executor} with {flag} {value}")
+    for flag, value, bound in (("--cpus-per-run", args.cpus_per_run, "> 0"),
+                               ("--gpus-per-run", args.gpus_per_run, ">= 0")):
+        if value is not None and not (math.isfinite(value) and (value > 0 if bound == "> 0" else value >= 0)):
+            raise CLIError(f"{flag} must be a finite number {bound}; got {value!r}")
+    runtime_env = None
+    if args.runtime_env is not None:
+        try:
+            runtime_env = json_loads(args.runtime_env, "the JSON")
+        except ValueError as exc:
+            raise CLIError(f"--runtime-env must be a JSON object (a Ray runtime environment): {exc}") from None
+        if not isinstance(runtime_env, dict):
+            raise CLIError(f"--runtime-env must be a JSON object (a Ray runtime environment); got {args.runtime_env!r}")
+    return make_executor(args.executor, workers=args.workers, address=args.address, cpus_per_run=args.cpus_per_run,
+                         gpus_per_run=args.gpus_per_run, runtime_env=runtime_env)
+
+
+def _print_placements(executor) -> None:
+    """With Ray, one line saying how many runs each node ran."""
+    describe = getattr(executor, "describe_placements", None)
+    if describe is not None and executor.placements:
+        print(describe(), flush=True)
 
 
 def _finish(outcome, out: Path, what: str) -> int:
@@ -165,6 +201,7 @@ def cmd_reproduce(args) -> int:
                               iterations=args.iterations, scenario_overrides=overrides,
                               executor=executor, progress=not args.no_progress, max_runs=args.max_runs,
                               retry_failed=args.retry_failed)
+    _print_placements(executor)
     code = _finish(outcome, out, "reproduce")
     if outcome.complete:
         for md in sorted(out.glob("table_*.md")):
@@ -196,6 +233,7 @@ def cmd_compare(args) -> int:
                             scenario_overrides=overrides, executor=executor,
                             progress=not args.no_progress, max_runs=args.max_runs, retry_failed=args.retry_failed,
                             suite=args.suite)
+    _print_placements(executor)
     code = _finish(outcome, out, "compare")
     if outcome.complete:
         summary = out / ("ranks.csv" if args.suite else "summary.md")

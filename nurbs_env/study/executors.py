@@ -12,9 +12,11 @@ split its runs between them.
   worker limited to ``cpu_count // N`` torch threads so the workers do not oversubscribe the cores.
   A worker exits when its parent dies, even by ``kill -9`` (Linux: ``PR_SET_PDEATHSIG``; everywhere:
   a thread that watches the parent's pid), so no orphan keeps its memory.
-- :class:`RayExecutor` (``--executor ray [--address ADDR]``): one Ray task per item. Ray is
-  imported lazily; without it the error names the extra to install, ``nurbs-env[ray]``. A local
-  instance it started is shut down by :meth:`RayExecutor.close`.
+- :class:`RayExecutor` (``--executor ray [--address ADDR] [--cpus-per-run C] [--gpus-per-run G]``):
+  one Ray task per item, reserving C CPUs and G GPUs. Ray is imported lazily; without it the error
+  names the extra to install, ``nurbs-env[ray]``. The tasks run in the job's runtime environment with
+  this package's folders added to ``py_modules`` unless it is installed (:func:`package_runtime_env`).
+  A local instance it started is shut down by :meth:`RayExecutor.close`.
 
 Executors are context managers: ``with make_executor(...) as ex:`` closes them.
 """
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import itertools
+import math
 import multiprocessing
 import os
 import signal
@@ -147,22 +150,54 @@ def import_ray():
 class RayExecutor(_Closing):
     """One Ray task per item, on a running cluster (``address``) or a local instance.
 
+    The Ray job it starts (``ray.init``) runs in :func:`package_runtime_env` of ``runtime_env``: the
+    user's keys, with this package's folders added to ``py_modules`` where the nodes may not have it;
+    Ray uploads them to the cluster, so nodes without a shared filesystem import the same code as the
+    driver. A Ray the caller initialised keeps its own runtime environment (give ``ray.init``
+    ``runtime_env=package_runtime_env(...)`` there). After a map, :attr:`placements` lists ``(item,
+    node id)`` for each finished item, in completion order.
+
     Args:
-        address: a Ray cluster address (``"auto"``, ``"ray://host:10001"``); ``None`` starts a local
-            instance unless Ray is already initialised in this process (then that one is used).
+        address: a Ray cluster address (``"auto"``, ``"host:6379"``, ``"ray://host:10001"``); ``None``
+            starts a local instance unless Ray is already initialised in this process (then that one
+            is used).
         num_cpus: CPUs of a local instance started here (default: all).
-        cpus_per_task: CPUs Ray reserves for each run (default 1).
+        cpus_per_task: CPUs Ray reserves for each run, > 0 (default 1).
+        gpus_per_task: GPUs Ray reserves for each run, >= 0 (default 0).
+        runtime_env: the user's Ray runtime environment for ``ray.init`` (a dict; its keys are kept),
+            ignored when Ray is already initialised.
+        ship_package: add this package to the job's ``py_modules``: True, False or None (default:
+            unless the package is installed, i.e. not run from a source tree).
     """
 
-    def __init__(self, address: str | None = None, num_cpus: int | None = None, cpus_per_task: float = 1):
+    def __init__(self, address: str | None = None, num_cpus: int | None = None, cpus_per_task: float = 1,
+                 gpus_per_task: float = 0, runtime_env: dict | None = None, ship_package: bool | None = None):
         self.address = address
         self.num_cpus = num_cpus
-        self.cpus_per_task = cpus_per_task
+        self.cpus_per_task = check_resource(cpus_per_task, "cpus_per_task", positive=True)
+        self.gpus_per_task = check_resource(gpus_per_task, "gpus_per_task", positive=False)
+        if runtime_env is not None and not isinstance(runtime_env, dict):
+            raise ValueError(f"runtime_env must be a dict (a Ray runtime environment) or None; got {runtime_env!r}")
+        self.runtime_env = runtime_env
+        if ship_package not in (None, True, False):
+            raise ValueError(f"ship_package must be True, False or None; got {ship_package!r}")
+        self.ship_package = ship_package
+        self.placements: list[tuple[Any, str]] = []
         self._ray = import_ray()
         self._started = False  # whether this executor started the Ray instance (close() stops it)
 
     def describe(self) -> str:
-        return f"ray ({self.address or 'local instance'})"
+        where = self.address or "local instance"
+        per_run = f"{self.cpus_per_task:g} CPU" + (f" + {self.gpus_per_task:g} GPU" if self.gpus_per_task else "")
+        return f"ray ({where}, {per_run} per run)"
+
+    def describe_placements(self) -> str:
+        """One line: how many of the finished items each node ran (node ids shortened to 12 digits)."""
+        counts: dict[str, int] = {}
+        for _, node in self.placements:
+            counts[node] = counts.get(node, 0) + 1
+        parts = ", ".join(f"{node[:12]} {n}" for node, n in sorted(counts.items()))
+        return f"ray: {len(self.placements)} runs on {len(counts)} nodes ({parts})"
 
     def _ensure_initialised(self) -> None:
         ray = self._ray
@@ -175,11 +210,15 @@ class RayExecutor(_Closing):
             kwargs["address"] = self.address
         elif self.num_cpus is not None:
             kwargs["num_cpus"] = self.num_cpus
-        # Workers must import this package even when it runs from a source tree, not an install.
-        package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-        kwargs["runtime_env"] = {"env_vars": {"PYTHONPATH": _join_path(package_root)}}
+        runtime_env = self.job_runtime_env()
+        if runtime_env:
+            kwargs["runtime_env"] = runtime_env
         ray.init(**kwargs)
         self._started = True
+
+    def job_runtime_env(self) -> dict:
+        """The runtime environment of the Ray job this executor starts (see :func:`package_runtime_env`)."""
+        return package_runtime_env(self.runtime_env, ship=self.ship_package)
 
     def close(self) -> None:
         """Shut Ray down if this executor started it (a local instance's processes end with it)."""
@@ -194,19 +233,102 @@ class RayExecutor(_Closing):
         if not first:
             return
         self._ensure_initialised()
-        remote = ray.remote(num_cpus=self.cpus_per_task, max_retries=0)(fn)
-        window = max(1, int(ray.cluster_resources().get("CPU", 1) // self.cpus_per_task))
-        pending = {remote.remote(item): item for item in first}
+        options: dict[str, Any] = {"num_cpus": self.cpus_per_task, "max_retries": 0}
+        if self.gpus_per_task:
+            options["num_gpus"] = self.gpus_per_task
+        remote = ray.remote(**options)(_run_on_node)
+        resources = ray.cluster_resources()
+        window = int(resources.get("CPU", 1) // self.cpus_per_task)
+        if self.gpus_per_task:
+            window = min(window, int(resources.get("GPU", 0) // self.gpus_per_task))
+        if window < 1:
+            raise RuntimeError(f"no node of the Ray cluster can run a task of {self.describe()}: it has "
+                               f"{resources.get('CPU', 0):g} CPUs and {resources.get('GPU', 0):g} GPUs")
+
+        def submit(item):
+            return remote.remote(fn, item)
+
+        pending = {submit(item): item for item in first}
 
         def wait(refs):
             done, _ = ray.wait(list(refs), num_returns=1)
             return [(ref, lambda ref=ref: ray.get(ref)) for ref in done]
 
         try:
-            yield from _windowed(pending, items, window, remote.remote, wait)
+            for item, (node, result) in _windowed(pending, items, window, submit, wait):
+                self.placements.append((item, node))
+                yield item, result
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
+
+
+def _run_on_node(fn: Callable[[Any], Any], item: Any) -> tuple[str, Any]:
+    """A Ray task's body: ``(id of the node it ran on, fn(item))``."""
+    import ray
+
+    return ray.get_runtime_context().get_node_id(), fn(item)
+
+
+def check_resource(value: Any, name: str, positive: bool) -> float:
+    """``value`` as a float, refused unless a finite number > 0 (``positive``) or >= 0."""
+    bound = "> 0" if positive else ">= 0"
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or (value <= 0 if positive else value < 0):
+        raise ValueError(f"{name} must be a finite number {bound}; got {value!r}")
+    return float(value)
+
+
+#: The top-level packages a run imports: this one and the optimisers beside it.
+PACKAGES = ("nurbs_env", "optimizers")
+
+
+def package_installed() -> bool:
+    """Whether ``nurbs_env`` is imported from an installed distribution (not a source tree)."""
+    import importlib.metadata
+
+    here = os.path.realpath(os.path.join(_package_root(), "nurbs_env", "__init__.py"))
+    try:
+        dist = importlib.metadata.distribution("nurbs-env")
+    except importlib.metadata.PackageNotFoundError:
+        return False
+    return any(os.path.realpath(str(dist.locate_file(file))) == here for file in dist.files or ()
+               if file.name == "__init__.py" and file.parent.name == "nurbs_env")
+
+
+def _package_root() -> str:
+    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def package_runtime_env(user: dict | None = None, ship: bool | None = None) -> dict:
+    """A Ray runtime environment: ``user``'s (every key kept) with this package's folders in ``py_modules``.
+
+    Ray uploads a local folder in ``py_modules`` to the cluster and puts it on each worker's path, so
+    nodes import the driver's code without a shared filesystem or an install; nothing is set in
+    ``env_vars`` (no ``PYTHONPATH`` naming a driver folder, which need not exist on a node).
+
+    Args:
+        user: the user's runtime environment (None: none); not modified.
+        ship: add the package folders (:data:`PACKAGES`): True, False, or None (default: unless
+            :func:`package_installed`, for a cluster whose nodes install the same release).
+
+    Returns:
+        a new dict; ``py_modules`` is ``user``'s list followed by the package folders not yet in it.
+    """
+    if user is not None and not isinstance(user, dict):
+        raise ValueError(f"runtime_env must be a dict (a Ray runtime environment) or None; got {user!r}")
+    merged = dict(user or {})
+    if ship is None:
+        ship = not package_installed()
+    if ship:
+        root = _package_root()
+        modules = list(merged.get("py_modules") or [])
+        for name in PACKAGES:
+            folder = os.path.join(root, name)
+            if os.path.isdir(folder) and folder not in modules:
+                modules.append(folder)
+        merged["py_modules"] = modules
+    return merged
 
 
 def _wait_futures(futures):
@@ -226,11 +348,6 @@ def _windowed(pending: dict, items: Iterator, window: int, submit: Callable, wai
             yield item, result()
         for item in itertools.islice(items, max(0, window - len(pending))):
             pending[submit(item)] = item
-
-
-def _join_path(first: str) -> str:
-    current = os.environ.get("PYTHONPATH", "")
-    return first if not current else first + os.pathsep + current
 
 
 RAY_CONNECT_TIMEOUT = 10.0
@@ -256,10 +373,23 @@ def check_address_answers(address: str, timeout: float = RAY_CONNECT_TIMEOUT) ->
                               f"check the address") from None
 
 
-def make_executor(kind: str = "local", *, workers: int | None = None, address: str | None = None) -> Executor:
-    """Build an executor by name: ``"local"`` (``workers`` processes) or ``"ray"`` (``address``)."""
+def make_executor(kind: str = "local", *, workers: int | None = None, address: str | None = None,
+                  cpus_per_run: float | None = None, gpus_per_run: float | None = None,
+                  runtime_env: dict | None = None) -> Executor:
+    """Build an executor by name: ``"local"`` (``workers`` processes) or ``"ray"`` (``address``).
+
+    ``cpus_per_run`` (> 0, default 1), ``gpus_per_run`` (>= 0, default 0) and ``runtime_env`` (the
+    user's Ray runtime environment) are Ray's; the local executor refuses them.
+    """
     if kind == "local":
+        for name, value in (("cpus_per_run", cpus_per_run), ("gpus_per_run", gpus_per_run),
+                            ("runtime_env", runtime_env)):
+            if value is not None:
+                raise ValueError(f"{name} is a Ray setting: it needs executor 'ray'; got executor 'local' "
+                                 f"with {name}={value!r}")
         return LocalExecutor(default_workers() if workers is None else workers)
     if kind == "ray":
-        return RayExecutor(address=address, num_cpus=workers)
+        return RayExecutor(address=address, num_cpus=workers, runtime_env=runtime_env,
+                           cpus_per_task=1 if cpus_per_run is None else cpus_per_run,
+                           gpus_per_task=0 if gpus_per_run is None else gpus_per_run)
     raise ValueError(f"executor must be 'local' or 'ray'; got {kind!r}")
