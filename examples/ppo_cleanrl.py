@@ -39,7 +39,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -50,8 +50,7 @@ SB3_TABLE = {("paper-obstacle", 800): 0.0255, ("paper-obstacle", 20_000): 0.0261
              ("paper-free", 800): 0.0272, ("paper-free", 20_000): 0.0276}
 
 
-@dataclass(frozen=True)
-class Config:
+class Config(NamedTuple):
     """The PPO settings (the defaults are sb3-ppo's at 20 envs; see the module docstring)."""
 
     num_envs: int = 20

@@ -111,7 +111,7 @@ def test_the_extra_all_holds_no_test_tools_and_dev_holds_them(wheel):
         return set(lines[f'extra == "{extra}"'].split("[")[1].rstrip("]").split(","))
 
     assert included("all") == {"sb3", "cma", "plot", "ray", "nevergrad", "optuna", "pyswarms", "ioh", "pymoo"}
-    assert included("dev") == {"all", "test", "docs"}
+    assert included("dev") == {"all", "rllib", "test", "docs"}
     assert {"pytest", "pin", "geomdl", "toppra"} <= extras["test"]
     assert {"mkdocs", "mkdocstrings"} <= extras["docs"]
 

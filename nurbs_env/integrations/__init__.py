@@ -13,6 +13,8 @@ nurbs_env.integrations`` needs none of them:
   objectives (f_t, f_q, f_dis) and the IK and collision verdicts as constraints
   (:mod:`nurbs_env.integrations.pymoo_problem`); :data:`FRONT_ESTIMATES` holds ideal and nadir estimates
   and hypervolume reference points of the paper scenarios (:mod:`nurbs_env.integrations.fronts`).
+- :mod:`nurbs_env.integrations.rllib` (extra ``[rllib]``, imported as a module): RLlib's env runners on
+  the native SAME_STEP vector env, with no sampled step spent on a reset (``configure(PPOConfig(), ...)``).
 
 Every wrapper checks its input with :meth:`nurbs_env.PathProblem.check_weights` before anything else, so
 it refuses exactly what ``PathProblem.evaluate`` refuses, with the same one-line ``ValueError``.
