@@ -16,6 +16,7 @@ nav:
   - Benchmarks: benchmarks.md
   - RL baselines: rl-baselines.md
   - Comparison studies: comparison-studies.md
+  - Studies on a cluster: clusters.md
   - Other frameworks: integrations.md
   - API reference: api.md
   - Changelog: changelog.md
