@@ -65,9 +65,12 @@ def fitness_callback(episode, metrics_logger, **kwargs) -> None:
 def main() -> None:
     args = parse_args()
     import ray
+    import torch
     from ray.rllib.algorithms.ppo import PPOConfig
 
     import nurbs_env  # noqa: F401
+    from nurbs_env.envs import core
+    from nurbs_env.envs.spaces import action_to_weights
     from nurbs_env.integrations import rllib as nr
     from nurbs_env.problem import PathProblem
     from nurbs_env.scenarios import random_pool
@@ -96,19 +99,15 @@ def main() -> None:
         for i in range(args.iterations):
             result = algo.train()
             er = result["env_runners"]
+            mean, best = (er.get(key, float("nan")) for key in ("path_fitness_mean", "path_fitness_max"))
             print(f"iteration {i + 1:>3}: return {er['episode_return_mean']:9.4f}, path fitness mean "
-                  f"{er.get('path_fitness_mean', float('nan')):.4g} best {er.get('path_fitness_max', float('nan')):.4g}, "
+                  f"{mean:.4g} best {best:.4g}, "
                   f"{int(er['num_env_steps_sampled_lifetime'])} steps sampled, "
                   f"{100 * nr.action_share(result):.0f} % of them carry an action, "
                   f"{time.perf_counter() - start:.0f} s", flush=True)
 
         module = algo.get_module()
-        import torch
-
         problems = [PathProblem(s) for s in pool]
-        from nurbs_env.envs import core
-        from nurbs_env.envs.spaces import action_to_weights
-
         obs = torch.as_tensor(np.stack([core.observe(p) for p in problems]))        # (P, 122)
         with torch.no_grad():
             out = module.forward_inference({"obs": obs})
