@@ -108,6 +108,8 @@ def _wait_for_nodes(address: str, count: int, nodes: list[subprocess.Popen], log
 
 
 def test_a_compare_study_on_a_two_node_cluster_matches_the_local_executor(tmp_path, monkeypatch):
+    if not RAY.is_file():  # pragma: no cover - ray installed without its console script
+        pytest.skip(f"no `ray` command beside the interpreter ({RAY})")
     if ray.is_initialized():  # pragma: no cover - another module left one running
         ray.shutdown()
     temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
