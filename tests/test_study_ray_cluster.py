@@ -226,3 +226,15 @@ def test_the_cli_refuses_ray_settings_without_the_ray_executor(tmp_path, capsys)
     err = capsys.readouterr().err
     assert code == 2 and err == ("nurbs-env compare: error: --gpus-per-run needs --executor ray; got --executor "
                                  "local with --gpus-per-run 1.0\n"), err
+
+
+def test_make_executor_passes_the_ray_settings_and_the_local_executor_refuses_them():
+    from nurbs_env.study.executors import make_executor
+
+    executor = make_executor("ray", address="auto", cpus_per_run=2, gpus_per_run=0.5, runtime_env=USER_ENV)
+    assert (executor.cpus_per_task, executor.gpus_per_task, executor.runtime_env) == (2.0, 0.5, USER_ENV)
+    assert executor.describe() == "ray (auto, 2 CPU + 0.5 GPU per run)"
+    assert make_executor("ray").describe() == "ray (local instance, 1 CPU per run)"
+    with pytest.raises(ValueError, match=r"^gpus_per_run is a Ray setting: it needs executor 'ray'; got executor "
+                                         r"'local' with gpus_per_run=1$"):
+        make_executor("local", gpus_per_run=1)

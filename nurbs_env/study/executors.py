@@ -237,13 +237,13 @@ class RayExecutor(_Closing):
         if self.gpus_per_task:
             options["num_gpus"] = self.gpus_per_task
         remote = ray.remote(**options)(_run_on_node)
+        # runs in flight: as many as the cluster's CPUs (and GPUs) hold now, at least one (an autoscaling
+        # cluster adds nodes for a pending task; Ray warns of a task no node can ever run)
         resources = ray.cluster_resources()
         window = int(resources.get("CPU", 1) // self.cpus_per_task)
         if self.gpus_per_task:
             window = min(window, int(resources.get("GPU", 0) // self.gpus_per_task))
-        if window < 1:
-            raise RuntimeError(f"no node of the Ray cluster can run a task of {self.describe()}: it has "
-                               f"{resources.get('CPU', 0):g} CPUs and {resources.get('GPU', 0):g} GPUs")
+        window = max(1, window)
 
         def submit(item):
             return remote.remote(fn, item)
