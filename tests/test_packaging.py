@@ -111,7 +111,9 @@ def test_the_extra_all_holds_no_test_tools_and_dev_holds_them(wheel):
         return set(lines[f'extra == "{extra}"'].split("[")[1].rstrip("]").split(","))
 
     assert included("all") == {"sb3", "cma", "plot", "ray", "nevergrad", "optuna", "pyswarms", "ioh", "pymoo"}
-    assert included("dev") == {"all", "rllib", "test", "docs"}
+    assert included("dev") == {"all", "rllib-deps", "test", "docs"}
+    assert {"ray", "dm-tree", "pyarrow"} <= {name.replace("_", "-").lower() for name in extras["rllib-deps"]}
+    assert "gymnasium" not in extras["rllib-deps"]  # RLlib's pin of gymnasium==1.2.2 stays out of dev
     assert {"pytest", "pin", "geomdl", "toppra"} <= extras["test"]
     assert {"mkdocs", "mkdocstrings"} <= extras["docs"]
 
