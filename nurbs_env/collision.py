@@ -26,14 +26,13 @@ consecutive configurations by adaptive bisection under a Lipschitz bound (see th
 :func:`samples_in_collision` turns the result into the per-sample collision verdicts of the paper's
 obstacle term.
 
-Compiled stage. On the CPU in float64 :func:`compiled_collisions` runs the whole check of a batch as one call of
-:func:`nurbs_env.kernels.arm_clearance.curve_collisions` (the motion clearance, the curve refinement with the
-curve's IK solved inside the kernel, the verdicts and the clearance; paths in parallel), with the same results as
-the torch functions here, which stay the reference and the path for CUDA, float32 and autograd. Its obstacles come
-as scenario tables (:class:`ObstacleTables`, :class:`CurveTables`) so that one batch may mix scenarios.
+Compiled stage. This module is torch code only (any device and dtype, autograd), the reference. On the CPU in
+float64 the compiled backend runs the whole check of a batch as one call of
+:func:`nurbs_env.kernels.arm_clearance.curve_collisions` (:mod:`nurbs_env.backend.collision_tables`: the same
+results as the torch functions here, its obstacles as scenario tables so that one batch may mix scenarios).
 
 Dtype and device follow the points (or the model); ``cylinders`` may be a tensor or any array-like and
-is converted. The kernels do not check for NaN (a NaN gives NaN in its own entries only); shapes and
+is converted. The compiled kernels do not check for NaN (a NaN gives NaN in its own entries only); shapes and
 the obstacle table are validated at the public functions.
 """
 
@@ -43,12 +42,9 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 
-import numpy as np
 import torch
 from torch import Tensor
 
-from . import kernels
-from .robots.analytic_ik import wrist_singular_tol
 
 __all__ = [
     "CHORD_SAFETY",
@@ -57,12 +53,9 @@ __all__ = [
     "DEFAULT_TOLERANCE",
     "ArmObstacleModel",
     "CurveSolver",
-    "CurveTables",
     "MotionClearance",
-    "ObstacleTables",
     "as_cylinders",
     "capsule_clearance",
-    "compiled_collisions",
     "moving_links",
     "point_cylinder_distance",
     "samples_in_collision",
@@ -615,8 +608,6 @@ class ArmObstacleModel:
             raise ValueError(f"known must be a tensor of shape (B,) = ({B},) and dtype {joints.dtype} [m]; got "
                              + (f"{known.dtype} of shape {tuple(known.shape)}" if isinstance(known, Tensor)
                                 else type(known).__name__))
-        if m > 1 and self.obstacles.shape[0] > 0 and kernels.use_kernels(joints, self.reach, self.obstacles):
-            return self._motion_clearance_kernel(joints, known=known)
         q = joints[..., : len(self.reach)]  # (B, m, k)
         # exact wherever a configuration could be the path's minimum or in collision
         lower, upper = self._clearance(q, lambda up: up.amin(dim=1, keepdim=True).clamp(min=0.0).expand_as(up))
@@ -629,43 +620,6 @@ class ArmObstacleModel:
         lipschitz = (dq.abs() * self.reach).sum(dim=-1)  # (F,) [m]
         segments = self._refine(q0, dq, lipschitz, lower, upper, counts, known)  # (F,)
         return MotionClearance(points=lower, segments=segments.reshape(B, m - 1), configurations=counts)
-
-    def _kernel_constants(self) -> tuple:
-        """The model as the plain arrays of :mod:`nurbs_env.kernels.arm_clearance` (built once per model): the
-        chain, and the obstacles as a one-scenario table (1, M, 5) with its count (1,)."""
-        cached = self.__dict__.get("_kernel_arrays")
-        if cached is None:
-            from .kernels.forward_kinematics import arm_constants
-
-            rot, trans, _ = arm_constants(self.chain)
-            centred = torch.stack(_centred(self.obstacles), dim=-1)  # (M, 5): x0, y0, zc, r, hz
-            cached = (rot, trans, self.links.numpy().astype(np.int64), self.reach.numpy().copy(),
-                      np.ascontiguousarray(centred.numpy()[None]), np.array([centred.shape[0]], dtype=np.int64))
-            object.__setattr__(self, "_kernel_arrays", cached)
-        return cached
-
-    def _motion_clearance_kernel(self, joints: Tensor, scenario: np.ndarray | None = None, *,
-                                 known: Tensor | None = None) -> MotionClearance:
-        """:meth:`motion_clearance` by the compiled kernel (CPU float64, m >= 2); ``scenario`` (B,) int64 the
-        obstacle-table row of each path (default: all 0, this model's obstacles); ``known`` (B,) as there."""
-        from .kernels import arm_clearance
-
-        B, m, _ = joints.shape
-        q = np.ascontiguousarray(joints[..., : len(self.reach)].detach().numpy())  # (B, m, k)
-        points, segments = np.empty((B, m)), np.empty((B, m - 1))
-        counts = np.empty(B, dtype=np.int64)
-        if scenario is None:
-            scenario = np.zeros(B, dtype=np.int64)
-        kernels.match_torch_threads(B, min_items=4)
-        rot, trans, links, reach, obst, obst_count = self._kernel_constants()
-        arm_clearance.motion_clearance(rot, trans, links, reach, obst, obst_count, self.link_radius, self.end_point,
-                                       self.tolerance, self.relative_tolerance, self.graze, self.iterations,
-                                       _MAX_DEPTH, q,
-                                       np.ascontiguousarray(scenario, dtype=np.int64),
-                                       np.full(B, np.inf) if known is None else np.ascontiguousarray(known.numpy()),
-                                       points, segments, counts)
-        return MotionClearance(points=torch.from_numpy(points), segments=torch.from_numpy(segments),
-                               configurations=torch.from_numpy(counts))
 
     def _refine(self, q0: Tensor, dq: Tensor, lipschitz: Tensor, lower: Tensor, upper: Tensor,
                 counts: Tensor, known: Tensor) -> Tensor:
@@ -754,7 +708,7 @@ class ArmObstacleModel:
         the chord's own length (a curve that leaves the chord by more than the chord's length between
         two points of a path refined to joint steps of 0.2 rad is not a case the refined path allows).
         Zero-length motions in u (a self-motion at a via point, which is the straight joint motion,
-        and the rows' padding) are left as chords. :func:`compiled_collisions` is the compiled counterpart
+        and the rows' padding) are left as chords. :func:`nurbs_env.backend.collision_tables.compiled_collisions` is the compiled counterpart
         (the same rounds, the same points inserted).
 
         Args:
@@ -845,170 +799,6 @@ class ArmObstacleModel:
         return MotionClearance(points=motion.points, segments=segments, configurations=counts)
 
 
-# ---------------------------------------------------------------- the compiled collision stage
-
-
-@dataclass(frozen=True, eq=False)
-class ObstacleTables:
-    """The obstacles of S scenarios as the compiled collision stage takes them (:func:`compiled_collisions`).
-
-    Build it with :meth:`build` from one :class:`ArmObstacleModel` per scenario; the models share the arm (its
-    chain, capsules, reach and end point) and the certificate's settings (tolerance, graze, iterations, relative
-    tolerance), and
-    may differ in their obstacles and link radius.
-
-    Fields:
-        model: the first model (the arm and the settings).
-        cylinders: (S, M, 5) float64 rows ``(x0, y0, zc, r, hz)`` [m] (centre height, half height), each
-            scenario's first ``counts[s]``, zero-padded to the largest M (at least 1).
-        counts: (S,) int64 obstacles per scenario.
-        radius: (S,) float64 link radius [m] per scenario.
-    """
-
-    model: ArmObstacleModel
-    cylinders: np.ndarray
-    counts: np.ndarray
-    radius: np.ndarray
-
-    @classmethod
-    def build(cls, models) -> ObstacleTables:
-        """The tables of ``models`` (an :class:`ArmObstacleModel` or a sequence of S >= 1 of them, CPU)."""
-        models = [models] if isinstance(models, ArmObstacleModel) else list(models)
-        if not models or not all(isinstance(m, ArmObstacleModel) for m in models):
-            raise ValueError(f"models must be an ArmObstacleModel or a non-empty sequence of them; got {models!r}")
-        first = models[0]
-        rot, trans, links, reach, _, _ = first._kernel_constants()
-        for i, m in enumerate(models[1:], 1):
-            r2, t2, l2, re2, _, _ = m._kernel_constants()
-            same = (m.dof == first.dof and m.end_point == first.end_point and np.array_equal(l2, links)
-                    and np.array_equal(re2, reach) and np.array_equal(r2, rot) and np.array_equal(t2, trans)
-                    and (m.tolerance, m.graze, m.iterations, m.relative_tolerance)
-                    == (first.tolerance, first.graze, first.iterations, first.relative_tolerance))
-            if not same:
-                raise ValueError(f"models[{i}] must share models[0]'s arm (chain, links, reach, end point) and "
-                                 f"tolerance, graze, iterations and relative_tolerance; it differs")
-        counts = np.array([m.obstacles.shape[0] for m in models], dtype=np.int64)
-        cylinders = np.zeros((len(models), max(1, int(counts.max())), 5))
-        for i, m in enumerate(models):
-            cylinders[i, : counts[i]] = m._kernel_constants()[4][0]
-        radius = np.array([m.link_radius for m in models], dtype=np.float64)
-        return cls(model=first, cylinders=cylinders, counts=counts, radius=radius)
-
-
-@dataclass(frozen=True, eq=False)
-class CurveTables:
-    """The curves' closed-form IK of S scenarios for :func:`compiled_collisions` (float64 numpy tables).
-
-    Fields:
-        knots: (S, nk) each scenario's knot vector; degree: the curves' degree.
-        u_via: (S, K) the via points' parameters; via_joints: (S, K, 6) [rad] (the IK's reference joints are
-            interpolated between them); branch: (S,) int64 the closed form's branch (-1: the nearest solution).
-        geometry, limits, tol: the closed form's constants (``kernels.wrist_ik.geometry_constants``), the joint
-            ranges (2, 6) [rad] and its tolerance, of the robot all scenarios share.
-    """
-
-    knots: np.ndarray
-    degree: int
-    u_via: np.ndarray
-    via_joints: np.ndarray
-    branch: np.ndarray
-    geometry: np.ndarray
-    limits: np.ndarray
-    tol: float
-
-    @classmethod
-    def build(cls, robot, knots, degree: int, u_via, via_joints, branch) -> CurveTables:
-        """From per-scenario sequences (each of S entries: knots (nk,), u_via (K,), via_joints (K, 6), branch
-        int or None) of scenarios that share ``robot``."""
-        from .joint_path import _arm
-
-        def stack(xs) -> np.ndarray:  # (S, ...) float64
-            return np.ascontiguousarray(np.stack([np.asarray(torch.as_tensor(x).detach().cpu(), np.float64) for x in xs]))
-
-        knots, u_via, via_joints = stack(knots), stack(u_via), stack(via_joints)
-        S = knots.shape[0]
-        branch = np.array([-1 if b is None else int(b) for b in branch], dtype=np.int64)
-        if not (u_via.shape[0] == via_joints.shape[0] == branch.shape[0] == S) or via_joints.shape[-1] != 6:
-            raise ValueError(f"knots, u_via, via_joints (K, 6) and branch need one entry per scenario; got "
-                             f"{knots.shape[0]}, {u_via.shape[0]}, {via_joints.shape} and {branch.shape[0]}")
-        arm = _arm(robot)
-        return cls(knots=knots, degree=int(degree), u_via=u_via, via_joints=via_joints, branch=branch,
-                   geometry=arm["geometry"], limits=arm["limits"], tol=wrist_singular_tol(torch.float64))
-
-
-def compiled_collisions(obstacles: ObstacleTables, joints: Tensor, sample_index: Tensor, *,
-                        scenario: Tensor | None = None, u: Tensor | None = None, count: Tensor | None = None,
-                        curves: CurveTables | None = None, control_points: Tensor | None = None,
-                        weights: Tensor | None = None) -> tuple[Tensor, Tensor, MotionClearance]:
-    """The collision stage of B joint paths as one compiled call (CPU float64; the caller checks
-    :func:`nurbs_env.kernels.use_kernels`): :meth:`ArmObstacleModel.motion_clearance`, with ``curves`` also
-    :meth:`ArmObstacleModel.curve_clearance` (the curve's IK solved inside the kernel), then
-    :func:`samples_in_collision` and the clearance; the same results as those torch functions.
-
-    Args:
-        obstacles: the scenarios' obstacles (:meth:`ObstacleTables.build`).
-        joints: (B, m, 6) [rad], m >= 2, the (refined) joint paths, rows padded with their last point.
-        sample_index: (B, n) int64 the samples' positions in the rows.
-        scenario: (B,) int64 each row's scenario (default: all 0).
-        u: (B, m) the curve parameter, count: (B,) int64 points before the padding, curves, control_points
-            (B, nc, 7) and weights (B, nc): the curves (all or none of them); without them the motion is the
-            straight joint-space chord.
-
-    Returns:
-        collisions (B,) int64 samples in collision, clearance (B,) [m], and the :class:`MotionClearance`.
-    """
-    from .kernels import arm_clearance
-
-    model = obstacles.model
-    model._check_joints(joints, min_ndim=3, shape="(B, m, dof)")
-    B, m = joints.shape[:2]
-    if joints.ndim != 3 or m < 2:
-        raise ValueError(f"joints must have shape (B, m, {model.dof}) with m >= 2 [rad]; got {tuple(joints.shape)}")
-    S = obstacles.counts.shape[0]
-    if scenario is None:
-        scenario_np = np.zeros(B, dtype=np.int64)
-    else:
-        scenario_np = np.ascontiguousarray(scenario.numpy().astype(np.int64, copy=False))
-        if scenario_np.shape != (B,) or (B and (scenario_np.min() < 0 or scenario_np.max() >= S)):
-            raise ValueError(f"scenario must be int64 of shape (B,) = ({B},) with entries in [0, {S}); got "
-                             f"shape {scenario_np.shape}")
-    if curves is None:
-        cps, ws, knots, u_via, vj = np.zeros((B, 1, 7)), np.ones((B, 1)), np.zeros((S, 1)), np.zeros((S, 1)), \
-            np.zeros((S, 1, 6))
-        branch, geometry, limits, degree, tol, rounds = np.full(S, -1, np.int64), np.zeros(15), np.zeros((2, 6)), 0, \
-            0.0, -1
-        u_np, count_np = np.zeros((B, m)), np.full(B, m, dtype=np.int64)
-    else:
-        if u is None or count is None or control_points is None or weights is None:
-            raise ValueError("with curves, u (B, m), count (B,), control_points and weights are needed")
-        if curves.knots.shape[0] != S:
-            raise ValueError(f"curves must have one row per scenario ({S}); got {curves.knots.shape[0]}")
-        cps = np.ascontiguousarray(control_points.detach().numpy())
-        ws = np.ascontiguousarray(weights.detach().numpy())
-        knots, u_via, vj, branch = curves.knots, curves.u_via, curves.via_joints, curves.branch
-        geometry, limits, degree, tol, rounds = curves.geometry, curves.limits, curves.degree, curves.tol, \
-            _MAX_CHORD_ROUNDS
-        u_np = np.ascontiguousarray(u.detach().numpy())
-        count_np = np.ascontiguousarray(count.numpy().astype(np.int64, copy=False))
-    rot, trans, links, reach, _, _ = model._kernel_constants()
-    q = np.ascontiguousarray(joints.detach().numpy())
-    index = np.ascontiguousarray(sample_index.numpy())
-    points, segments = np.empty((B, m)), np.empty((B, m - 1))
-    configs, hits, clearance = np.empty(B, np.int64), np.empty(B, np.int64), np.empty(B)
-    kernels.match_torch_threads(B, min_items=4)
-    bad = arm_clearance.curve_collisions(
-        rot, trans, links, reach, model.end_point, model.tolerance, model.relative_tolerance, model.graze,
-        model.iterations, _MAX_DEPTH, CHORD_SAFETY, _CHORD_PIECES, rounds, obstacles.cylinders, obstacles.counts,
-        obstacles.radius, scenario_np,
-        cps, ws, knots, degree, u_via, vj, geometry, branch, limits, tol, q, u_np, count_np, index, points, segments,
-        configs, hits, clearance)
-    points, segments = torch.from_numpy(points), torch.from_numpy(segments)
-    if bad >= 0:
-        samples_in_collision(points, segments, sample_index)  # raises, naming the index
-    motion = MotionClearance(points=points, segments=segments, configurations=torch.from_numpy(configs))
-    return torch.from_numpy(hits), torch.from_numpy(clearance), motion
-
-
 def _min_over_links(x: Tensor) -> Tensor:
     """(L, N, M) -> (N, M), L >= 1 (a chain of minimums over contiguous slices beats amin over dim 0)."""
     out = x[0]
@@ -1061,16 +851,6 @@ def samples_in_collision(points: Tensor, segments: Tensor, sample_index: Tensor)
                          + (f"{sample_index.dtype} of shape {tuple(sample_index.shape)}"
                             if isinstance(sample_index, Tensor) else type(sample_index).__name__))
     s = sample_index
-    if kernels.use_kernels(points, segments, s):
-        from .kernels import arm_clearance
-
-        hit = np.empty(tuple(s.shape), dtype=np.bool_)
-        kernels.match_torch_threads(s.shape[0])
-        bad = arm_clearance.samples_in_collision(np.ascontiguousarray(points.detach().numpy()),
-                                                 np.ascontiguousarray(segments.detach().numpy()),
-                                                 np.ascontiguousarray(s.numpy()), hit)
-        if bad < 0:
-            return torch.from_numpy(hit)
     if not (bool((s[:, 0] == 0).all()) and bool((s[:, -1] <= m - 1).all()) and bool((s[:, 1:] > s[:, :-1]).all())):
         raise ValueError(f"sample_index must increase strictly along each row from 0 to at most m - 1 = {m - 1}; "
                          f"got rows from {s[:, 0].tolist()[:3]} to {s[:, -1].tolist()[:3]} ...")

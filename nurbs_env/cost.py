@@ -11,7 +11,6 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from . import kernels
 
 
 class Term(NamedTuple):
@@ -89,12 +88,7 @@ def terms(travel_time: Tensor, joints: Tensor, positions: Tensor, collisions: Te
         dict name -> (B,) tensor, in the order of :data:`TERMS`.
     """
     n, dtype = joints.shape[-2] if n_samples is None else n_samples, travel_time.dtype
-    if kernels.use_kernels(joints, positions):  # f_q and f_dis in one pass (equal to rounding)
-        from .kernels.segment_costs import path_lengths
-
-        f_q, f_dis = path_lengths(joints, positions)
-    else:
-        f_q, f_dis = joint_distance(joints), cartesian_distance(positions)
+    f_q, f_dis = joint_distance(joints), cartesian_distance(positions)
     values = (travel_time, f_q, f_dis,
               obstacle_penalty(collisions, n, dtype), singularity_penalty(ik_failed, n, max_iterations, dtype))
     return dict(zip(TERMS, values, strict=True))

@@ -49,12 +49,12 @@ Pure batched functions and frozen dataclasses; the only Python loops are the bac
 passes over the grid stages (all paths at once), the log2(m) levels of the tridiagonal solve, the
 refinement rounds and the chunks of the pair enumeration.
 
-On the CPU in float64 without gradients (:func:`nurbs_env.kernels.use_kernels`) :func:`topp` runs as
-the compiled kernel :mod:`nurbs_env.kernels.reachability`, one loop per path (its per-stage bound by
-Newton's method on the rows' envelopes instead of the enumeration, the same value): the same grid,
-padding, x, s'' and times as this torch code, bit for bit under velocity and acceleration limits, to
-round-off (1e-11 relative) with torque limits, whose RNEA it evaluates itself. The torch code is the
-reference and the path for CUDA, float32 and autograd.
+This module is torch code only (any device and dtype, autograd): the reference. On the CPU in float64 the
+compiled backend (:mod:`nurbs_env.backend.compiled_timing`) runs :func:`topp` as the kernel
+:mod:`nurbs_env.kernels.reachability`, one loop per path (its per-stage bound by Newton's method on the rows'
+envelopes instead of the enumeration, the same value): the same grid, padding, x, s'' and times as this torch
+code, bit for bit under velocity and acceleration limits, to round-off (1e-11 relative) with torque limits, whose
+RNEA it evaluates itself.
 """
 
 from __future__ import annotations
@@ -62,18 +62,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from torch import Tensor
 
-from . import fixed_order, kernels
+from . import fixed_order
 from .path import segment_durations, time_derivatives, time_stamps
-from .scenarios.scenario import TIME_LAWS
 
 __all__ = [
     "TIME_LAWS", "GRID_STAGES", "JointSpline", "Trajectory", "TimeLaw", "Timing",
-    "joint_arc_length", "topp", "rest_to_rest_time",
+    "joint_arc_length", "spline_knots", "topp", "rest_to_rest_time",
 ]
+
+#: The time laws a scenario may name (``Scenario.time_law``; :mod:`nurbs_env.scenarios` keeps the same tuple,
+#: checked equal by the tests, since the scenarios sit below the time law and do not import it).
+TIME_LAWS = ("speed", "topp")
 
 #: Uniform stages of the TOPP-RA grid per path (the knots and the midpoints between stops come on top).
 GRID_STAGES = 400
@@ -398,6 +400,22 @@ def _greedy(xmax: Tensor, top: Tensor, slope: Tensor) -> Tensor:
     return x.clamp_min_(0.0)  # round-off below 0
 
 
+def spline_knots(u: Tensor, joints: Tensor, velocity_limits: Tensor, torque_limits: Tensor | None = None,
+                 robot=None) -> tuple[Tensor, Tensor, Tensor]:
+    """What :func:`topp` builds its spline on, its input checked: u (B, m) (expanded from (m,)), the knots s
+    (B, m) [s] (:func:`joint_arc_length`) and the stops (B, m) bool (the spline's breaks: ends, self-motions,
+    zero-length segments)."""
+    B, m, dof = joints.shape
+    u = (u.expand(B, m) if u.ndim == 1 else u).contiguous()
+    if u.shape != (B, m):
+        raise ValueError(f"u must have shape ({m},) or ({B}, {m}) to match joints {tuple(joints.shape)}; got {tuple(u.shape)}")
+    if torque_limits is not None and robot is None:
+        raise ValueError("torque_limits need the robot (its RNEA); got robot=None")
+    knots = joint_arc_length(joints, velocity_limits)  # (B, m)
+    stops, _ = _path_breaks(u, joints, knots)
+    return u, knots, stops
+
+
 def topp(
     u: Tensor,
     joints: Tensor,
@@ -424,18 +442,7 @@ def topp(
     Returns:
         :class:`Trajectory`.
     """
-    B, m, dof = joints.shape
-    u = (u.expand(B, m) if u.ndim == 1 else u).contiguous()
-    if u.shape != (B, m):
-        raise ValueError(f"u must have shape ({m},) or ({B}, {m}) to match joints {tuple(joints.shape)}; got {tuple(u.shape)}")
-    if torque_limits is not None and robot is None:
-        raise ValueError("torque_limits need the robot (its RNEA); got robot=None")
-    knots = joint_arc_length(joints, velocity_limits)  # (B, m)
-    stops, _ = _path_breaks(u, joints, knots)
-    limits = [x for x in (velocity_limits, acceleration_limits, torque_limits) if x is not None]
-    if kernels.use_kernels(u, joints, *limits):
-        return _topp_compiled(u, joints, knots, stops, velocity_limits, acceleration_limits, torque_limits, robot,
-                              stages, tolerance, refinements)
+    u, knots, stops = spline_knots(u, joints, velocity_limits, torque_limits, robot)
     spline = JointSpline.through(knots, joints, stops)
     total = knots[:, -1:]  # (B, 1)
 
@@ -464,57 +471,6 @@ def topp(
                             torch.ones_like(excess)).clamp_max(MAX_SPLIT)  # per path: batch-independent
         s, is_stop = _subdivide(s, is_stop, split.to(torch.int64))
     return Trajectory(spline, u, s, x, sdd, times, feasible)
-
-
-def _topp_compiled(u: Tensor, joints: Tensor, knots: Tensor, stops: Tensor, velocity_limits: Tensor,
-                   acceleration_limits: Tensor, torque_limits: Tensor | None, robot, stages: int, tolerance: float,
-                   refinements: int) -> Trajectory:
-    """:func:`topp` by the compiled kernel (:mod:`nurbs_env.kernels.reachability`), one loop per path: the same
-    grid, x, s'' and times as the torch code (its padding included)."""
-    from .kernels.reachability import dynamics_constants, topp_paths
-
-    B, m, dof = joints.shape
-    as_np = lambda x: x.detach().contiguous().numpy()  # noqa: E731
-    torque = torque_limits is not None
-    if torque:
-        arm = dynamics_constants(robot)
-    else:  # never read
-        arm = (np.zeros((dof, 3, 3)), np.zeros((dof, 3)), np.zeros(dof), np.zeros((dof, 3)), np.zeros((dof, 3, 3)),
-               np.zeros(3))
-    tau = as_np(torque_limits) if torque else np.ones(dof)
-    fractions = fixed_order.linspace(stages + 1, dtype=joints.dtype)[1:-1]  # as the torch grid's
-    total = knots[:, -1:]
-    n_inner = int((stops & (knots > 0) & (knots < total)).sum(1).max())
-    width = m + stages + n_inner  # the initial grid; grown below if a refined one does not fit
-    width += width // 2
-    kn, jo, st = as_np(knots), as_np(joints), as_np(stops)
-    vmax, amax = as_np(velocity_limits), as_np(acceleration_limits)
-    second = np.empty((B, m, dof))
-    feasible = np.empty(B, dtype=np.bool_)
-    length = np.empty(B, dtype=np.int64)
-    new = np.empty((B, refinements + 1), dtype=np.int64)
-    kernels.match_torch_threads(B, min_items=2)  # ~1 ms per path
-    while True:
-        s, x, times = np.empty((B, width)), np.empty((B, width)), np.empty((B, width))
-        sdd = np.empty((B, width - 1))
-        topp_paths(kn, jo, st, as_np(fractions), vmax, amax, tau, *arm, torque, float(tolerance), int(refinements),
-                   MAX_SPLIT, s, x, sdd, times, second, feasible, length, new)
-        if int(length.max()) <= width:
-            break
-        width = int(length.max())
-    # the torch grid's width: its initial grid (the widest row's midpoints) plus, per round, the most points added
-    full = m + stages - 1 + int(new[:, 0].max()) + int(new[:, 1:].max(0).sum())
-    s, x, sdd, times = (torch.from_numpy(a) for a in (s, x, sdd, times))
-    if full <= width:
-        s, x, sdd, times = (a.contiguous() for a in (s[:, :full], x[:, :full], sdd[:, :full - 1], times[:, :full]))
-    else:  # padding as the torch code's: the end point, at rest, at the path's duration
-        more = full - width
-        s = torch.cat([s, s[:, -1:].expand(B, more)], 1)
-        x = torch.cat([x, x.new_zeros(B, more)], 1)
-        sdd = torch.cat([sdd, sdd.new_zeros(B, more)], 1)
-        times = torch.cat([times, times[:, -1:].expand(B, more)], 1)
-    spline = JointSpline(knots, joints, torch.from_numpy(second))
-    return Trajectory(spline, u, s, x, sdd, times, torch.from_numpy(feasible))
 
 
 def _both_sides(spline: JointSpline, s: Tensor, is_stop: Tensor) -> tuple[Tensor, ...]:
@@ -667,36 +623,27 @@ class Timing:
     durations: Tensor | None = None
     trajectory: Trajectory | None = None
 
-    def details(self, robot) -> dict[str, Tensor | None]:
+    def details(self, robot, rnea=None) -> dict[str, Tensor | None]:
         """PathResult fields: times, joint_velocities, joint_accelerations, torques at the m path points,
-        and (``"topp"``) trajectory_times/_joints/_velocities/_accelerations/_torques on the TOPP grid."""
+        and (``"topp"``) trajectory_times/_joints/_velocities/_accelerations/_torques on the TOPP grid.
+
+        ``rnea``: the inverse dynamics ``(q, qd, qdd) (..., dof) -> torques (..., dof)`` [N m]; default the
+        robot's own (``robot.rnea``, unchecked)."""
+        if rnea is None:
+            rnea = lambda q, qd, qdd: robot.rnea(q, qd, qdd, check=False)  # noqa: E731
         if self.trajectory is None:
             times = time_stamps(self.durations)
             qd, qdd = time_derivatives(self.joints, times)
             return dict(times=times, joint_velocities=qd, joint_accelerations=qdd,
-                        torques=_torques(robot, self.joints, qd, qdd))
+                        torques=rnea(self.joints, qd, qdd))
         traj = self.trajectory
         times, _, qd, qdd = traj.at_s(traj.spline.s)  # at every path point (both ends of a self-motion)
         out = dict(times=times, joint_velocities=qd, joint_accelerations=qdd,
-                   torques=_torques(robot, self.joints, qd, qdd))
+                   torques=rnea(self.joints, qd, qdd))
         t, q, qd, qdd = traj.at_s(traj.s)
         out.update(trajectory_times=t, trajectory_joints=q, trajectory_velocities=qd, trajectory_accelerations=qdd,
-                   trajectory_torques=_torques(robot, q, qd, qdd))
+                   trajectory_torques=rnea(q, qd, qdd))
         return out
-
-
-def _torques(robot, q: Tensor, qd: Tensor, qdd: Tensor) -> Tensor:
-    """Joint torques (..., dof) [N m] of ``robot.rnea``; on the compiled path by the RNEA kernel
-    (:func:`nurbs_env.kernels.reachability.inverse_dynamics_many`), whose fixed-order recursion gives a
-    configuration the same bits in any batch and on any CPU (torch's vectorised trigonometry does not)."""
-    if not kernels.use_kernels(q, qd, qdd):
-        return robot.rnea(q, qd, qdd, check=False)
-    from .kernels.reachability import dynamics_constants, inverse_dynamics_many
-
-    flat = [np.ascontiguousarray(x.detach().reshape(-1, x.shape[-1]).numpy()) for x in (q, qd, qdd)]
-    tau = np.empty_like(flat[0])
-    inverse_dynamics_many(*dynamics_constants(robot), *flat, tau)
-    return torch.from_numpy(tau).reshape(q.shape)
 
 
 @dataclass(frozen=True)
@@ -737,11 +684,6 @@ class TimeLaw:
     def __call__(self, u: Tensor, joints: Tensor) -> Timing:
         """Time B joint paths: u (m,) or (B, m), joints (B, m, dof) [rad] -> :class:`Timing`."""
         if self.name == "speed":
-            if self.acceleration_limits is None and kernels.use_kernels(joints, self.velocity_limits):
-                from .kernels.segment_costs import speed_timing
-
-                durations, duration = speed_timing(joints, self.velocity_limits)  # (B, m-1), (B,)
-                return Timing(duration, joints, durations=durations)
             durations = segment_durations(joints, self.velocity_limits, self.acceleration_limits)  # (B, m-1)
             return Timing(durations.sum(1), joints, durations=durations)
         traj = topp(u, joints, self.velocity_limits, self.acceleration_limits, self.torque_limits, self.robot,

@@ -200,12 +200,12 @@ def damped_ik(robot, target, q0, *, max_iterations: int = 100, pos_tol: float = 
               damping: float = 1e-4, max_step: float | None = None):
     """:meth:`Robot.ik` (unchecked) of CPU float64 tensors target (N, 7), q0 (N, dof) through :func:`solve_items`.
 
-    ``max_step`` None takes ``Robot.ik``'s default. Returns :class:`~nurbs_env.robots._ik.IKResult`.
+    ``max_step`` None takes ``Robot.ik``'s default. Returns :class:`~nurbs_env.robots.IKResult`.
     """
     import torch
 
     from . import match_torch_threads
-    from ..robots._ik import IKResult
+    from ..robots import IKResult
 
     if max_step is None:
         max_step = inspect.signature(type(robot).ik).parameters["max_step"].default
