@@ -18,6 +18,7 @@ from ._openmp import bound_spinning as _bound_spinning
 
 _bound_spinning()  # before anything imports torch
 
+from . import _defaults  # noqa: E402
 from .envs import register_envs as _register_envs  # noqa: E402
 
 __version__ = "0.2.0"
@@ -33,6 +34,9 @@ _LAZY = {
 }
 
 _register_envs()
+# what the random scenario generator checks its witness with, unless given an evaluator (the scenarios sit below
+# the problem and do not import it)
+_defaults.register("scenario evaluator", "nurbs_env.problem:PathProblem")
 
 
 def __getattr__(name: str) -> Any:

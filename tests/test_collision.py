@@ -653,6 +653,16 @@ def test_samples_in_collision_bad_index(index, match):
 # ---------------------------------------------------------------- the problem's counts on grazing paths
 
 
+def _motion_clearance(model, joints):
+    """The model's motion clearance along joints (B, m, dof): by the compiled backend's kernel where numba is
+    there (the same results as the torch method's, tests/test_kernels_collision.py; much faster at n = 4,951)."""
+    if kernels.available():
+        from nurbs_env.backend.collision_tables import motion_clearance
+
+        return motion_clearance(model, joints)
+    return model.motion_clearance(joints)
+
+
 @pytest.fixture(scope="module")
 def grazing(one_torch_thread):
     """>= 300 paths of paper-obstacle with |clearance| < 2 cm: random weight vectors in [1, 10]^16 (fixed
@@ -696,9 +706,11 @@ def test_collision_counts_on_grazing_paths_equal_a_check_at_4951_samples(grazing
     fine = PathProblem(dataclasses.replace(problem.scenario, n_samples=4951))
     jp_fine, _ = fine.joint_path(weights, fine.curve(weights))
     assert torch.allclose(fine._nurbs.u[::50], problem._nurbs.u, atol=1e-15, rtol=0)
-    m = fine.collision_model.motion_clearance(jp_fine.refined.joints)
+    m = _motion_clearance(fine.collision_model, jp_fine.refined.joints)
     k_dense = samples_in_collision(m.points, m.segments, jp_fine.refined.sample_index[:, ::50]).sum(1)  # (B,)
-    chord_k, chord_clearance = problem._collisions(jp.refined.joints, jp.refined.sample_index)  # chords only
+    chord = _motion_clearance(problem.collision_model, jp.refined.joints)  # chords only
+    chord_k = samples_in_collision(chord.points, chord.segments, jp.refined.sample_index).sum(1)
+    chord_clearance = chord.clearance
     B = weights.shape[0]
     print(f"{B} grazing paths ({int((clearance < 0).sum())} colliding): k mismatches {int((k != k_dense).sum())} "
           f"(chords alone: {int((chord_k != k_dense).sum())}), max clearance error "

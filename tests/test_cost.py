@@ -16,15 +16,15 @@ def test_terms_are_the_named_functions_in_the_order_of_eq_17():
     durations = torch.rand(3, 8, generator=g, dtype=torch.float64)
     collisions = torch.tensor([0, 2, 5])
     failed = torch.tensor([False, True, False])
-    with kernels.enabled(False):  # the torch path: exactly the named functions
-        out = cost.terms(durations.sum(1), joints, positions, collisions, failed, max_iterations=50)
+    out = cost.terms(durations.sum(1), joints, positions, collisions, failed, max_iterations=50)
     assert tuple(out) == cost.TERMS == ("time", "joint_distance", "cartesian_distance", "obstacle", "singularity")
     torch.testing.assert_close(out["time"], durations.sum(1), rtol=0, atol=0)
     torch.testing.assert_close(out["joint_distance"], cost.joint_distance(joints), rtol=0, atol=0)
     torch.testing.assert_close(out["cartesian_distance"], cost.cartesian_distance(positions), rtol=0, atol=0)
-    compiled = cost.terms(durations.sum(1), joints, positions, collisions, failed, max_iterations=50)
-    for key in cost.TERMS:  # the kernels (where numba is): f_q and f_dis summed in path order, equal to rounding
-        torch.testing.assert_close(compiled[key], out[key], rtol=1e-14, atol=0)
+    with kernels.enabled(True):  # a torch function: the same torch code whatever the switch (no kernel behind it)
+        again = cost.terms(durations.sum(1), joints, positions, collisions, failed, max_iterations=50)
+    for key in cost.TERMS:
+        assert torch.equal(again[key], out[key]), key
     torch.testing.assert_close(out["obstacle"], torch.tensor([0.0, 18000.0, 45000.0], dtype=torch.float64))
     torch.testing.assert_close(out["singularity"], torch.tensor([0.0, 4500.0, 0.0], dtype=torch.float64))
     # n of the penalties is the samples', not the refined path's points

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import golden
-from nurbs_env import PathProblem, kernels
+from nurbs_env import PathProblem
 from nurbs_env.objective_version import GOLDEN_DIGESTS, OBJECTIVE_VERSION
 
 #: the torch path (no compiled kernels) against the golden values: max relative difference of a cost
@@ -43,34 +43,37 @@ def test_the_cases_exercise_every_verdict(stored):
     assert 0 < sum(converged) < len(converged)
 
 
-def test_the_cpu_float64_path_reproduces_the_file_bit_for_bit(stored):
-    with kernels.enabled(True):
-        current = golden.compute(golden.stored_cases(stored["cases"]))
-    found = golden.differences(stored["cases"], current)
-    assert not found, "\n".join(found)
-
-
 def _rows(case: dict, n: int):
     w = np.array([[float.fromhex(x) for x in row] for row in case["weights"][:n]])
     cost = np.array([float.fromhex(x) for x in case["cost"][:n]])
     return w, cost, np.array(case["collisions"][:n]), np.array(case["ik_converged"][:n])
 
 
-@pytest.mark.parametrize("path", ["torch", "float32"])
-def test_other_paths_agree_within_their_stated_tolerance(stored, path):
+def test_each_backend_reproduces_the_file(stored, backend):
+    """Bit for bit on the compiled backend (every row of every case); on the torch backend each case's first 20
+    rows within :data:`TORCH_RTOL` with identical verdicts."""
+    if backend.name == "compiled":
+        current = golden.compute(golden.stored_cases(stored["cases"]))
+        found = golden.differences(stored["cases"], current)
+        assert not found, "\n".join(found)
+        return
     for name, (scenario, _) in golden.stored_cases(stored["cases"]).items():
-        if path == "float32" and name == "paper-obstacle-topp":
+        w, cost, collisions, converged = _rows(stored["cases"][name], 20)
+        r = PathProblem(scenario).evaluate(w)
+        got = r.cost.double().numpy()
+        assert np.all(np.abs(got - cost) <= TORCH_RTOL * np.abs(cost)), (name, np.abs(got / cost - 1).max())
+        assert np.array_equal(r.collisions.numpy(), collisions), name
+        assert np.array_equal(r.ik_converged.numpy(), converged), name
+
+
+def test_float32_agrees_within_its_stated_tolerance(stored):
+    for name, (scenario, _) in golden.stored_cases(stored["cases"]).items():
+        if name == "paper-obstacle-topp":
             continue  # see test_float32_topp_on_paper_obstacle
         w, cost, collisions, converged = _rows(stored["cases"][name], 20)
-        if path == "torch":
-            with kernels.enabled(False):
-                r = PathProblem(scenario).evaluate(w)
-            rtol = TORCH_RTOL
-        else:
-            r = PathProblem(scenario, dtype=torch.float32).evaluate(w.astype(np.float32))
-            rtol = FLOAT32_RTOL
+        r = PathProblem(scenario, dtype=torch.float32).evaluate(w.astype(np.float32))
         got = r.cost.double().numpy()
-        assert np.all(np.abs(got - cost) <= rtol * np.abs(cost)), (name, np.abs(got / cost - 1).max())
+        assert np.all(np.abs(got - cost) <= FLOAT32_RTOL * np.abs(cost)), (name, np.abs(got / cost - 1).max())
         assert np.array_equal(r.collisions.numpy(), collisions), name
         assert np.array_equal(r.ik_converged.numpy(), converged), name
 

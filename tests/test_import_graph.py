@@ -149,3 +149,105 @@ print("ok")
 """
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
+
+
+#: The package-level layers of ARCHITECTURE.md, lowest first: a module imports only from its own layer and the
+#: layers below. Where the code argues otherwise the order follows it: the kernels sit just above the robots (the
+#: compiled IK returns the robots' IKResult); the scenarios sit above cost and collision (the random generator
+#: checks its obstacles against the arm's capsules) and below the backend (nothing of the physics reads them: the
+#: time law takes its settings as arguments).
+LAYERS = (
+    ("base", ("_openmp", "_private_dirs", "_safe_files", "_untrusted", "_defaults", "fixed_order", "validation",
+              "objective_version", "plotting")),
+    ("robots", ("robots", "rotations")),
+    ("kernels", ("kernels",)),
+    ("nurbs", ("nurbs",)),
+    ("path", ("path", "joint_path", "time_law")),
+    ("cost, collision", ("cost", "collision")),
+    ("scenarios", ("scenarios",)),
+    ("backend", ("backend",)),
+    ("problem", ("problem", "scenario_batch", "precompile")),
+    ("envs", ("envs",)),
+    ("integrations", ("integrations",)),
+    ("study / cli / bench", ("study", "cli", "benchmarks", "bench", "")),  # "": the root package
+)
+#: the layers that may import the ``optimizers`` package (the study is where the two packages meet; the
+#: integrations use its optional-dependency helper)
+MEET_OPTIMIZERS = ("integrations", "study / cli / bench")
+#: known edges against the order, each with its reason (to be moved, not to grow)
+EXCEPTIONS = {
+    ("nurbs_env.scenarios.reference_values", "optimizers"):
+        "the reference search runs the optimizers: it belongs with the study",
+}
+
+
+def _layer(module: str) -> int:
+    """The index in LAYERS of a nurbs_env module (by its first component below nurbs_env)."""
+    top = module.split(".")[1] if "." in module else ""
+    for i, (_, packages) in enumerate(LAYERS):
+        if top in packages:
+            return i
+    raise AssertionError(f"{module} is in no layer of LAYERS: place it")
+
+
+def test_every_module_has_a_layer():
+    for name in import_graph():
+        if name.startswith("nurbs_env"):
+            _layer(name)
+
+
+def test_the_layers_point_one_way():
+    """Every import of a nurbs_env module goes to its own layer or a lower one (ARCHITECTURE.md's order, here
+    LAYERS); the optimizers are imported only where the two packages meet."""
+    bad = []
+    for name, imports in import_graph().items():
+        if not name.startswith("nurbs_env"):
+            continue
+        for target in imports:
+            if (name, target.split(".")[0] if target.startswith("optimizers") else target) in EXCEPTIONS:
+                continue
+            if target.startswith("optimizers"):
+                if LAYERS[_layer(name)][0] not in MEET_OPTIMIZERS:
+                    bad.append(f"{name} -> {target} (optimizers outside {MEET_OPTIMIZERS})")
+            elif target.startswith("nurbs_env") and _layer(target) > _layer(name):
+                bad.append(f"{name} ({LAYERS[_layer(name)][0]}) -> {target} ({LAYERS[_layer(target)][0]})")
+    assert bad == []
+
+
+def test_the_order_test_can_fail():
+    """The rule itself: a scenario module importing the problem, or the time law importing the scenarios, breaks it."""
+    assert _layer("nurbs_env.scenarios.random") < _layer("nurbs_env.problem")
+    assert _layer("nurbs_env.time_law") < _layer("nurbs_env.scenarios.scenario")
+    assert _layer("nurbs_env.kernels.damped_ik") < _layer("nurbs_env.backend.compiled")
+    assert _layer("nurbs_env.envs.spaces") < _layer("nurbs_env.study.runs")
+
+
+def test_no_private_imports_across_packages():
+    """No module imports a private module (``_name``) of another subpackage: the kernels take what they need of the
+    robots from their public modules."""
+    bad = [f"{name} -> {target}" for name, imports in import_graph().items() for target in imports
+           if target.rpartition(".")[2].startswith("_") and target.count(".") >= 2
+           and target.rpartition(".")[0] != name.rpartition(".")[0] and not name.startswith(target.rpartition(".")[0])]
+    assert bad == []
+
+
+def test_the_envs_action_map_is_the_optimizers_one():
+    """The envs keep their own copy of ``from_unit_box`` (they do not import the optimizers): the same bits."""
+    import numpy as np
+
+    from nurbs_env.envs.spaces import from_unit_box
+    from optimizers.base import from_unit_box as reference
+
+    rng = np.random.default_rng(0)
+    a = rng.uniform(-1.5, 1.5, (50, 16))
+    lower, upper = np.full(16, 1.0), np.full(16, 10.0)
+    assert np.array_equal(from_unit_box(a, lower, upper), reference(a, lower, upper))
+    assert np.array_equal(from_unit_box(a[0].astype(np.float32), lower, upper), reference(a[0].astype(np.float32),
+                                                                                       lower, upper))
+
+
+def test_the_time_law_names_are_the_scenarios():
+    from nurbs_env.scenarios.scenario import TIME_LAWS as scenario_laws
+    from nurbs_env.time_law import TIME_LAWS
+
+    assert TIME_LAWS == scenario_laws

@@ -88,15 +88,16 @@ def test_the_switch_is_local_to_each_thread():
 
 
 def _recording_switch(problem: PathProblem) -> list[bool]:
-    """Record ``kernels.is_enabled()`` inside every call of the problem's time-law stage."""
+    """Record, at every selection of the problem's backend, whether it is the compiled one."""
     seen: list[bool] = []
-    timing = problem.timing
+    select = problem.backend
 
-    def recorded(jp):
-        seen.append(kernels.is_enabled())
-        return timing(jp)
+    def recorded(*tensors):
+        backend = select(*tensors)
+        seen.append(backend.name == "compiled")
+        return backend
 
-    problem.timing = recorded
+    problem.backend = recorded  # an instance attribute shadows the method
     return seen
 
 

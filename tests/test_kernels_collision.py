@@ -12,8 +12,9 @@ import pytest
 import torch
 
 from nurbs_env import PathProblem, kernels
-from nurbs_env.collision import (ArmObstacleModel, CurveTables, ObstacleTables, compiled_collisions,
-                                 samples_in_collision)
+from nurbs_env.backend import collision_tables as compiled
+from nurbs_env.backend.collision_tables import CurveTables, ObstacleTables, compiled_collisions
+from nurbs_env.collision import ArmObstacleModel, samples_in_collision
 from nurbs_env.nurbs import DEGREE
 from nurbs_env.scenarios import random_scenario
 from nurbs_env.scenarios.files import load
@@ -82,9 +83,14 @@ def _both(f):
     return on, off
 
 
+def _motion(model, joints, **kwargs):
+    """(the compiled backend's motion clearance, the torch method's) of ``model`` along ``joints``."""
+    return compiled.motion_clearance(model, joints, **kwargs), model.motion_clearance(joints, **kwargs)
+
+
 def test_the_kernel_path_runs(monkeypatch, cases):
-    """With the kernels on, motion_clearance goes through the compiled kernel (so the tests below compare
-    two implementations), and not with them off, nor for float32."""
+    """The compiled backend's motion_clearance goes through the compiled kernel (so the tests below compare
+    two implementations); the torch method never does, whatever the switch, nor for float32."""
     from nurbs_env.kernels import arm_clearance
 
     calls = []
@@ -93,6 +99,8 @@ def test_the_kernel_path_runs(monkeypatch, cases):
     _, problem, w = cases[0]
     jp, _ = problem.joint_path(w[:2], problem.curve(w[:2]))
     _both(lambda: problem.collision_model.motion_clearance(jp.refined.joints))
+    assert len(calls) == 0
+    _motion(problem.collision_model, jp.refined.joints)
     assert len(calls) == 1
     model32 = problem.collision_model.to(dtype=torch.float32)
     model32.motion_clearance(jp.refined.joints.float())
@@ -114,7 +122,7 @@ def test_motion_clearance_equals_torch(cases):
     total = grazing = 0
     for name, problem, w in cases:
         jp, _ = problem.joint_path(w, problem.curve(w))
-        on, off = _both(lambda: problem.collision_model.motion_clearance(jp.refined.joints))
+        on, off = _motion(problem.collision_model, jp.refined.joints)
         _assert_same_motion(on, off, name)
         assert torch.equal(on.configurations, off.configurations), name
         assert (on.clearance - off.clearance).abs().max() <= 1e-12
@@ -133,7 +141,7 @@ def test_motion_clearance_from_a_known_clearance(cases):
     joints = jp.refined.joints
     plain = model.motion_clearance(joints)
     known = plain.clearance + 0.05 * (torch.arange(w.shape[0], dtype=F64) % 3 - 1)  # below, at and above it
-    on, off = _both(lambda: model.motion_clearance(joints, known=known))
+    on, off = _motion(model, joints, known=known)
     _assert_same_motion(on, off, name)
     assert torch.equal(on.configurations, off.configurations), name
     assert (off.configurations <= plain.configurations).all() and (off.configurations < plain.configurations).any()
@@ -161,8 +169,10 @@ def test_collision_stage_equals_torch(cases):
 
 def _fused(problem, jp, w, cp):
     r = jp.refined
-    return compiled_collisions(problem._obstacle_tables, r.joints, r.sample_index, u=r.u, count=r.count,
-                               curves=problem._curve_tables, control_points=cp, weights=w)
+    curves = CurveTables.build(problem.robot, [problem.nurbs.knots], DEGREE, [problem.u_via], [problem.via_joints],
+                               [problem.branch])
+    return compiled_collisions(ObstacleTables.build(problem.collision_model), r.joints, r.sample_index, u=r.u,
+                               count=r.count, curves=curves, control_points=cp, weights=w)
 
 
 def test_fused_stage_equals_curve_clearance(cases):
@@ -189,7 +199,7 @@ def test_fused_stage_equals_curve_clearance(cases):
 def test_the_stage_is_one_kernel_call(monkeypatch, cases):
     """PathProblem.collisions on the CPU in float64 is one call of the fused kernel: no solver callback, no
     separate motion or verdict kernel."""
-    import nurbs_env.problem as problem_module
+    import nurbs_env.backend.compiled as compiled_backend
     from nurbs_env.kernels import arm_clearance
 
     calls = []
@@ -197,7 +207,8 @@ def test_the_stage_is_one_kernel_call(monkeypatch, cases):
     monkeypatch.setattr(arm_clearance, "curve_collisions", lambda *a: calls.append(1) or real(*a))
     for name in ("motion_clearance", "samples_in_collision"):
         monkeypatch.setattr(arm_clearance, name, None)
-    monkeypatch.setattr(problem_module, "compiled_curve_solver", None)
+    for name in ("compiled_curve_solver", "tabled_curve_solver"):
+        monkeypatch.setattr(compiled_backend, name, None)
     _, problem, w = cases[0]
     cp = problem.curve(w[:8])
     jp, _ = problem.joint_path(w[:8], cp)
@@ -213,8 +224,9 @@ def test_no_obstacles_no_work(monkeypatch):
     w = 1.0 + 9.0 * torch.rand(5, 16, generator=torch.Generator().manual_seed(2), dtype=F64)
     cp = problem.curve(w)
     jp, _ = problem.joint_path(w, cp)
-    with kernels.enabled(False):
-        k_ref, c_ref = problem._collisions(jp.refined.joints, jp.refined.sample_index)
+    from nurbs_env.backend.reference import collisions_along
+
+    k_ref, c_ref = collisions_along(problem, jp.refined.joints, jp.refined.sample_index)
     monkeypatch.setattr(arm_clearance, "curve_collisions", None)
     for flag in (True, False):
         with kernels.enabled(flag):
@@ -258,9 +270,9 @@ def test_mixed_scenario_batch_equals_each_problem(mixed):
     problems = [p for p, *_ in mixed]
     obstacles = ObstacleTables.build([p.collision_model for p in problems])
     assert obstacles.cylinders.shape == (6, 2, 5) and obstacles.counts.tolist()[:2] == [1, 0]
-    curves = CurveTables.build(problems[0].robot, [p._nurbs.knots for p in problems], DEGREE,
+    curves = CurveTables.build(problems[0].robot, [p.nurbs.knots for p in problems], DEGREE,
                                [p.u_via for p in problems], [p.via_joints for p in problems],
-                               [p._branch for p in problems])
+                               [p.branch for p in problems])
     m = max(jp.refined.joints.shape[1] for _, _, _, jp, _, _ in mixed)
     cat = lambda f: torch.cat([f(row) for row in mixed])  # noqa: E731
     joints = cat(lambda r: _pad(r[3].refined.joints, m))
@@ -309,12 +321,13 @@ def test_samples_in_collision_equals_torch_and_checks_its_index():
     segments = torch.minimum(points[:, 1:], points[:, :-1]) - 0.5 * torch.rand(B, m - 1, generator=g, dtype=F64)
     gaps = 1 + torch.randint(0, 3, (B, n - 1), generator=g)
     index = torch.cat([torch.zeros(B, 1, dtype=torch.int64), gaps.cumsum(1)], 1)
-    on, off = _both(lambda: samples_in_collision(points, segments, index))
+    on, off = compiled.samples_in_collision(points, segments, index), samples_in_collision(points, segments, index)
     assert torch.equal(on, off) and 0 < int(on.sum()) < on.numel()
     bad = index.clone()
     bad[5, 3] = bad[5, 2]
-    with pytest.raises(ValueError, match="increase strictly"):
-        samples_in_collision(points, segments, bad)
+    for check in (compiled.samples_in_collision, samples_in_collision):
+        with pytest.raises(ValueError, match="increase strictly"):
+            check(points, segments, bad)
 
 
 def test_two_obstacles_and_no_end_point_or_only_the_end_point():
@@ -332,7 +345,7 @@ def test_two_obstacles_and_no_end_point_or_only_the_end_point():
                   ArmObstacleModel.build(robot, cyl, 0.08, relative_tolerance=0.0),
                   dataclasses.replace(ArmObstacleModel.build(robot, cyl, 0.08), links=torch.zeros(0, dtype=torch.int64),
                                       end_point=True)):
-        on, off = _both(lambda: model.motion_clearance(joints))
+        on, off = _motion(model, joints)
         assert torch.equal(on.configurations, off.configurations)
         assert (on.points - off.points).abs().max() <= 1e-12 and (on.segments - off.segments).abs().max() <= 1e-12
         assert torch.equal(on.segments < 0, off.segments < 0) and 0 < int((off.segments < 0).sum()) < off.segments.numel()

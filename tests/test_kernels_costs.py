@@ -3,6 +3,7 @@ terms, and the benchmark's isolation of the pipeline outside the hot stages
 (nurbs_env.benchmarks.problem_evaluations)."""
 
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -88,23 +89,20 @@ def test_path_costs_equal_the_torch_terms_on_mixed_scenario_tables(batch):
 def test_evaluate_outside_the_hot_stages_equals_the_torch_path(name, problem):
     """One joint path, time law and collision check for both sides (the hot stages are tested apart): the kernels'
     cost pass gives the torch path's terms (f_q, f_dis to 1e-13), verdicts, collisions, sum and fitness."""
+    from nurbs_env.backend import get
+
     w = torch.as_tensor(np.random.default_rng(2).uniform(1.0, 10.0, (3, 16)))
-    with kernels.enabled(False):
-        control_points = problem.curve(w)
-        jp, poses = problem.joint_path(w, control_points)
-        timing = problem.timing(jp)
-        hits = problem.collisions(jp, w, control_points)
-    stubs = {"joint_path": lambda *_: (jp, poses), "timing": lambda _: timing, "collisions": lambda *_: hits}
-    for key, fn in stubs.items():
-        setattr(problem, key, fn)
-    try:
-        with kernels.enabled(True):
-            ours = problem.evaluate(w)
-        with kernels.enabled(False):
-            ref = problem.evaluate(w)
-    finally:
-        for key in stubs:
-            delattr(problem, key)
+    scenes, reference = problem._scenes, get("torch")
+    control_points = reference.curve(scenes, w)
+    jp, poses = reference.joint_path(scenes, w, control_points)
+    timing = reference.timing(scenes, jp)
+    hits, clearance, _ = reference.collisions(scenes, jp, w, control_points)
+    passes = {}
+    for backend in (get("compiled"), reference):
+        terms, total, fitness, feasible = backend.cost_terms(scenes, jp, timing, hits)
+        passes[backend.name] = SimpleNamespace(terms=terms, cost=total, fitness=fitness, ik_converged=feasible,
+                                               collisions=hits, clearance=clearance)
+    ours, ref = passes["compiled"], passes["torch"]
     for key in cost.TERMS:
         exact = key in ("time", "obstacle", "singularity")
         torch.testing.assert_close(ours.terms[key], ref.terms[key], rtol=0 if exact else 1e-13, atol=0,
@@ -134,7 +132,8 @@ def test_rest_stub_runs_no_hot_stage_and_returns_the_evaluation(monkeypatch, pat
     """Under ``hot_stages_stubbed`` evaluate returns what it returns without it and calls none of the joint path's
     or the collision check's functions (so "rest" times the glue alone); the grid poses run where the torch path
     takes them, and only there."""
-    import nurbs_env.problem as problem_module
+    import nurbs_env.backend.compiled as compiled_module
+    import nurbs_env.backend.reference as reference_module
     from nurbs_env.benchmarks import problem_evaluations as bench
 
     if path == "kernels" and not kernels.available():
@@ -148,8 +147,11 @@ def test_rest_stub_runs_no_hot_stage_and_returns_the_evaluation(monkeypatch, pat
             def forbidden(*args, **kwargs):
                 raise AssertionError("a hot stage ran under the stub")
 
-            for fn in ("compiled_joint_path", "refined_joint_path", "compiled_curve_solver", "solve_joint_path"):
-                monkeypatch.setattr(problem_module, fn, forbidden)
+            for module, fns in ((compiled_module, ("tabled_joint_path", "compiled_curve_solver", "tabled_curve_solver",
+                                                   "compiled_collisions")),
+                                (reference_module, ("refined_joint_path", "solve_joint_path", "collisions_along"))):
+                for fn in fns:
+                    monkeypatch.setattr(module, fn, forbidden)
             monkeypatch.setattr(problem, "collision_model", None)  # any use of it fails
             monkeypatch.setattr(problem, "_nurbs", _Recorder(problem._nurbs, grid))
             out = problem.evaluate(w)

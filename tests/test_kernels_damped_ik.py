@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from nurbs_env import joint_path, kernels
+from nurbs_env import kernels
+from nurbs_env.backend import joint_tables
 from nurbs_env.problem import PathProblem
 from nurbs_env.robots import kr15
 from nurbs_env.rotations import matrix_to_quaternion, quaternion_angle
@@ -127,10 +128,10 @@ def test_evaluate_is_the_same_with_and_without_the_fallback_kernel(monkeypatch):
     for seed in (3, 4, 9):
         problem = PathProblem(random_scenario(seed, robot), robot=robot)
         w = torch.as_tensor(np.random.default_rng(0).uniform(1, 10, (64, problem.dim)))
-        monkeypatch.setattr(joint_path, "KERNEL_IK_FALLBACK", False)
+        monkeypatch.setattr(joint_tables, "KERNEL_IK_FALLBACK", False)
         ref_jp, _ = problem.joint_path(w, problem.curve(w))
         ref = problem.evaluate(w, details=True)
-        monkeypatch.setattr(joint_path, "KERNEL_IK_FALLBACK", True)
+        monkeypatch.setattr(joint_tables, "KERNEL_IK_FALLBACK", True)
         got_jp, _ = problem.joint_path(w, problem.curve(w))
         got = problem.evaluate(w, details=True)
         assert torch.equal(got_jp.converged, ref_jp.converged) and torch.equal(got_jp.iterations, ref_jp.iterations)

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 import torch
 
-from nurbs_env import PathProblem, joint_path, kernels
+from nurbs_env import PathProblem, kernels
+from nurbs_env.backend import joint_tables
 from nurbs_env.joint_path import closed_form, robot_mdh
 from nurbs_env.robots import kr15
 from nurbs_env.robots.analytic_ik import branch_solution, ik_candidates
@@ -76,10 +77,8 @@ def test_closed_form_equals_torch_on_every_branch_and_singular_wrists(robot):
     mdh = robot_mdh(robot)
     worst = 0.0
     for branch in [*range(8), None]:
-        solve = closed_form(mdh, robot.joint_limits, branch)
-        got = solve(poses, q_ref)  # the kernel (CPU float64)
-        with kernels.enabled(False):
-            want = solve(poses, q_ref)
+        got = joint_tables.closed_form(mdh, robot.joint_limits, branch)(poses, q_ref)  # the kernel (CPU float64)
+        want = closed_form(mdh, robot.joint_limits, branch)(poses, q_ref)  # torch, whatever the switch
         assert got.shape == want.shape == (3000, 6)
         # angles wrapped to [-pi, pi] may land on the other end at +-pi
         gap = _angle_gap(got, want)
@@ -102,7 +101,7 @@ def test_closed_form_trigonometry_is_that_of_its_joints(robot):
     the flange pose from them (frames_trig) equals FK at the joints."""
     from numba import njit
 
-    from nurbs_env.joint_path import _arm
+    from nurbs_env.backend.joint_tables import arm_tables as _arm
     from nurbs_env.kernels.forward_kinematics import flange_pose, frames, frames_trig
     from nurbs_env.kernels.wrist_ik import branch_solve, branch_solve_trig
 
@@ -335,9 +334,10 @@ def test_self_motions_at_the_wrist_pole_equal_torch():
     singular via point there gives the grid its arrival and departure entries, whose q4 (from the two sides)
     differ, so the row holds a self-motion segment: the kernel's branch that the scenarios never reach, against the
     torch path on the same curve."""
-    from nurbs_env.joint_path import Curves, TrackingGrid, compiled_joint_path, refined_joint_path
+    from nurbs_env.backend.joint_tables import compiled_joint_path
+    from nurbs_env.backend.reference import unit_quaternions as _unit_quaternions
+    from nurbs_env.joint_path import Curves, TrackingGrid, refined_joint_path
     from nurbs_env.nurbs import DEGREE, bspline_basis
-    from nurbs_env.problem import _unit_quaternions
 
     problem = PathProblem("paper-free")
     robot = problem.robot
@@ -426,7 +426,8 @@ def test_float32_problems_track_in_float64_through_the_kernel():
 
 def test_rows_longer_than_the_first_capacity_and_samples_that_iterate(monkeypatch):
     """A batch run again with more room, and samples the kernel leaves to the iterative IK, give the same."""
-    from nurbs_env.joint_path import Curves, compiled_joint_path
+    from nurbs_env.backend.joint_tables import compiled_joint_path
+    from nurbs_env.joint_path import Curves
     from nurbs_env.nurbs import DEGREE
 
     problem = PathProblem("paper-free")
@@ -442,7 +443,7 @@ def test_rows_longer_than_the_first_capacity_and_samples_that_iterate(monkeypatc
     tight = dict(max_iterations=3, pos_tol=1e-18, rot_tol=1e-4)
     # (robot.ik itself for them: against 1e-18 an error of 0 or 1e-16 decides, i.e. the order of the rounding, and
     # the compiled fallback's differs; tests/test_kernels_damped_ik.py compares the two at real tolerances)
-    monkeypatch.setattr(joint_path, "KERNEL_IK_FALLBACK", False)
+    monkeypatch.setattr(joint_tables, "KERNEL_IK_FALLBACK", False)
     b, poses = compiled_joint_path(*args, branch=problem._branch, **tight)
     ik = problem.robot.ik(poses, b.joints, **tight)
     assert torch.equal(b.converged, ik.converged) and torch.equal(b.iterations, ik.iterations)
@@ -461,7 +462,7 @@ def test_output_buffers_are_recycled_only_once_no_result_holds_them():
     b, pb = _stage(problem, w2)
     for x, y in zip((*a.refined, a.joints, a.converged, a.within_limits, a.max_jump, pa), held):
         assert torch.equal(x, y)
-    kept = joint_path._SCRATCH.out[0]  # (the address range only: a reference here would keep it busy)
+    kept = joint_tables._SCRATCH.out[0]  # (the address range only: a reference here would keep it busy)
     start = kept.__array_interface__["data"][0]
     end = start + kept.nbytes
     del kept

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -11,6 +12,8 @@ import torch
 from nurbs_env import PathProblem, kernels
 from nurbs_env.robots import kr15
 from nurbs_env.scenarios.random import random_scenario
+from nurbs_env.backend import get as backend
+from nurbs_env.backend.compiled_timing import topp as compiled_topp
 from nurbs_env.time_law import topp
 
 pytestmark = pytest.mark.skipif(not kernels.available(), reason="numba is not installed")
@@ -47,10 +50,8 @@ def _both(u, q, problem, torque_limits=None):
     law = problem.time_law
     tau = None if torque_limits is None else q.new_tensor(torque_limits)
     args = (u, q, law.velocity_limits, law.acceleration_limits, tau, problem.robot)
-    with kernels.enabled(True):
-        compiled = topp(*args)
-    with kernels.enabled(False):
-        reference = topp(*args)
+    compiled = compiled_topp(*args)
+    reference = topp(*args)
     return compiled, reference
 
 
@@ -94,13 +95,13 @@ def test_evaluate_details_are_the_same_on_both_paths():
     free = PathProblem("paper-free")
     problem = PathProblem(dataclasses.replace(free.scenario, time_law="topp", torque_limits=TAU))
     w = torch.as_tensor(np.random.default_rng(8).uniform(1.0, 10.0, (2, 16)))
-    with kernels.enabled(False):  # one joint path for both (the compiled joint path is tested on its own)
-        fixed = problem.joint_path(w, problem.curve(w))
-    problem.joint_path = lambda weights, control_points: fixed
-    with kernels.enabled(True):
-        compiled = problem.evaluate(w, details=True)
-    with kernels.enabled(False):
-        reference = problem.evaluate(w, details=True)
+    scenes, torch_stages, compiled_stages = problem._scenes, backend("torch"), backend("compiled")
+    cp = torch_stages.curve(scenes, w)
+    jp, poses = torch_stages.joint_path(scenes, w, cp)  # one joint path for both (tested on its own)
+    timing = {b.name: b.timing(scenes, jp) for b in (torch_stages, compiled_stages)}
+    compiled, reference = (SimpleNamespace(terms={"time": timing[b.name].duration},
+                                           **b.details(scenes, jp, poses, timing[b.name], cp))
+                           for b in (compiled_stages, torch_stages))
     np.testing.assert_allclose(compiled.terms["time"].numpy(), reference.terms["time"].numpy(), rtol=1e-11)
     for name in ("times", "torques", "trajectory_times", "trajectory_joints", "trajectory_velocities",
                  "trajectory_accelerations", "trajectory_torques"):
@@ -170,20 +171,19 @@ def test_float32_and_autograd_stay_on_the_torch_path(paths):
     law = problem.time_law
     q32 = q[:1].float()
     out = topp(u[:1].float(), q32, law.velocity_limits.float(), law.acceleration_limits.float())
-    assert out.s.dtype == torch.float32  # the kernel would have returned float64
+    assert out.s.dtype == torch.float32  # the torch code, whatever the switch
 
 
 def test_rows_too_wide_for_the_output_grow_their_work_arrays_and_report_their_length(paths):
     """topp_paths writes a row only where its grid fits the output width; a grid that outgrows the work arrays
     (sized to that width) grows them, in the initial grid or in a refinement round, and reports the same length."""
     from nurbs_env.kernels.reachability import topp_paths
-    from nurbs_env.time_law import MAX_SPLIT, _path_breaks, joint_arc_length
+    from nurbs_env.time_law import MAX_SPLIT, spline_knots
 
     problem, u, q = paths
     law = problem.time_law
     B, m, dof = q.shape
-    knots = joint_arc_length(q, law.velocity_limits)
-    stops, _ = _path_breaks(u, q, knots)
+    _, knots, stops = spline_knots(u, q, law.velocity_limits)
     fractions = torch.linspace(0.0, 1.0, 401, dtype=torch.float64)[1:-1].numpy()
     arm = (np.zeros((dof, 3, 3)), np.zeros((dof, 3)), np.zeros(dof), np.zeros((dof, 3)), np.zeros((dof, 3, 3)),
            np.zeros(3))
@@ -215,11 +215,10 @@ def test_spline_second_is_the_torch_splines_reduction(paths):
     the scenario's paths, on rows without breaks (every level open), with many breaks, and where the shortcut is
     off (a NaN or a huge entry)."""
     from nurbs_env.kernels.reachability import spline_second
-    from nurbs_env.time_law import JointSpline, _path_breaks, joint_arc_length
+    from nurbs_env.time_law import JointSpline, spline_knots
 
     problem, u, q = paths
-    knots = joint_arc_length(q, problem.time_law.velocity_limits)
-    stops, _ = _path_breaks(u, q, knots)
+    _, knots, stops = spline_knots(u, q, problem.time_law.velocity_limits)
     g = torch.Generator().manual_seed(3)
     m = 150
     s = torch.cumsum(torch.rand(4, m, generator=g, dtype=torch.float64), 1)
@@ -247,8 +246,6 @@ def test_other_tolerances_give_the_torch_refinement(paths, tolerance):
     problem, u, q = paths
     law = problem.time_law
     args = (u, q, law.velocity_limits, law.acceleration_limits)
-    with kernels.enabled(True):
-        compiled = topp(*args, tolerance=tolerance)
-    with kernels.enabled(False):
-        reference = topp(*args, tolerance=tolerance)
+    compiled = compiled_topp(*args, tolerance=tolerance)
+    reference = topp(*args, tolerance=tolerance)
     _assert_same(compiled, reference, rtol=1e-13)

@@ -111,7 +111,7 @@ def test_sampled_path_equals_geomdl_rational_curve(free):
         assert np.abs(ours.second[0].numpy() - derivs[:, 2]).max() < 1e-8 * scale[2]
 
 
-def test_path_depends_only_on_weight_ratios(free):
+def test_path_depends_only_on_weight_ratios(free, backend):
     w = _random_weights(5, seed=4) / 10.0 * 3.0 + 0.7  # in [1, 3.7]
     a, b = free.evaluate(w), free.evaluate(w * 2.7)
     assert torch.allclose(a.cost, b.cost, rtol=1e-9)
@@ -121,7 +121,7 @@ def test_path_depends_only_on_weight_ratios(free):
 # ---------------------------------------------------------------------------- batch, purity, robustness
 
 
-def test_batch_equals_per_item_loop_and_is_deterministic(obstacle):
+def test_batch_equals_per_item_loop_and_is_deterministic(obstacle, backend):
     w = np.concatenate([_random_weights(6, seed=5), _corners()[:2]])
     batch = obstacle.evaluate(w)
     again = obstacle.evaluate(w)
@@ -159,7 +159,7 @@ def test_no_nan_over_many_random_weights_and_corners(obstacle, obstacle_sweep):
     assert bool(((r.fitness > 0) & (r.fitness <= obstacle.fitness_bound())).all())
 
 
-def test_cost_is_the_sum_of_the_paper_terms(obstacle):
+def test_cost_is_the_sum_of_the_paper_terms(obstacle, backend):
     r = obstacle.evaluate(_random_weights(50, seed=7))
     n = obstacle.n_samples
     assert torch.allclose(r.cost, sum(r.terms.values()))
@@ -169,7 +169,7 @@ def test_cost_is_the_sum_of_the_paper_terms(obstacle):
     assert torch.equal(r.terms["singularity"], expected_fs)
 
 
-def test_details_are_consistent(free):
+def test_details_are_consistent(free, backend):
     r = free.evaluate(_random_weights(4, seed=8), details=True)
     B, n = 4, free.n_samples
     assert r.poses.shape == (B, n, 7) and r.joints.shape == (B, n, 6) and r.torques.shape == (B, n, 6)
@@ -273,7 +273,7 @@ def test_swept_check_agrees_with_a_dense_recheck(obstacle, obstacle_sweep):
     assert (coarse.clearance[free] - fine.clearance[free]).abs().max() < 5e-3
 
 
-def test_no_obstacles_gives_infinite_clearance(free):
+def test_no_obstacles_gives_infinite_clearance(free, backend):
     r = free.evaluate(_random_weights(3))
     assert bool(torch.isinf(r.clearance).all()) and int(r.collisions.sum()) == 0
 
@@ -365,7 +365,7 @@ def test_acceleration_limits_lengthen_the_travel_time(free):
 # ---------------------------------------------------------------------------- bounded memory
 
 
-def test_a_batch_above_max_batch_is_evaluated_in_chunks_with_the_same_result(obstacle):
+def test_a_batch_above_max_batch_is_evaluated_in_chunks_with_the_same_result(obstacle, backend):
     """Chunks of 7 give the one-call result: bit-equal where no batched matrix product is involved,
     else equal to rounding (BLAS blocks a product by batch size; the same happens between any two B)."""
     w = np.random.default_rng(3).uniform(1.0, 10.0, (23, 16))

@@ -97,7 +97,7 @@ def test_torch_path_equals_each_scenarios_evaluate(batch):
     assert torch.allclose(compiled.cost, result.cost, rtol=1e-9)
 
 
-def test_details_per_row_and_chunks(batch):
+def test_details_per_row_and_chunks(batch, backend):
     """details=True: each row's joints, times, knots are its scenario's; a batch split into chunks by
     max_batch gives the same rows."""
     w, scenario = _weights(batch, 12, seed=2)
@@ -112,8 +112,24 @@ def test_details_per_row_and_chunks(batch):
         assert torch.allclose(result.poses[i], ref.poses[0], rtol=0, atol=1e-12)
     small = ScenarioBatch([PathProblem(p.scenario, robot=p.robot, max_batch=5) for p in batch.problems])
     assert small.max_batch == 5
-    chunked = small.evaluate(w, scenario)
-    assert torch.equal(chunked.cost, batch.evaluate(w, scenario).cost)
+    chunked, whole = small.evaluate(w, scenario).cost, batch.evaluate(w, scenario).cost
+    if backend.name == "compiled":  # a row's bits do not depend on its chunk
+        assert torch.equal(chunked, whole)
+    else:  # torch's reductions may round by batch shape (PathProblem.evaluate's docstring)
+        torch.testing.assert_close(chunked, whole, rtol=1e-12, atol=0)
+
+
+def test_every_backend_gives_each_row_its_scenarios_evaluate(batch, backend):
+    """The contract of a backend: the rows of scenario s in a mixed batch are bit for bit its problem's evaluate of
+    those rows (one pass over per-row tables, or one pass per scenario), and the details' knots each row's own."""
+    w, scenario = _weights(batch, 14, seed=6)
+    result = batch.evaluate(w, scenario, details=True)
+    for s, problem in enumerate(batch.problems):
+        rows = (scenario == s).nonzero().squeeze(1)
+        expected = problem.evaluate(w[rows], details=True)
+        _assert_rows_equal(result, expected, rows, exact=True)
+        assert torch.equal(result.knots[rows], expected.knots.expand(rows.shape[0], -1))
+        assert torch.equal(result.refined_count[rows], expected.refined_count)
 
 
 def test_float32_rows_equal_their_problems():
@@ -174,12 +190,11 @@ def test_stage_times_time_each_stage_and_change_nothing(batch):
 def test_control_points_of_each_row_are_its_own_on_both_paths(batch):
     """The compiled control points of a mixed batch are bit for bit PathProblem.curve of each row alone on its
     scenario, and the torch path's fixed-order sum gives the same bits."""
-    from nurbs_env.problem import compiled_control_points
+    from nurbs_env.backend import get
 
     w, scenario = _weights(batch, 20, seed=5)
-    maps = batch._scenario_tables()["maps"]
-    mixed = compiled_control_points(w, maps, scenario.numpy())
+    mixed = get("compiled").curve(batch._scenes, w, scenario.numpy())
     expected = torch.cat([batch.problems[int(s)].curve(w[i : i + 1]) for i, s in enumerate(scenario)])
     assert torch.equal(mixed, expected)
-    torch_path = torch.cat([batch.problems[int(s)]._nurbs.control_points(w[i : i + 1]) for i, s in enumerate(scenario)])
+    torch_path = torch.cat([batch.problems[int(s)].nurbs.control_points(w[i : i + 1]) for i, s in enumerate(scenario)])
     assert torch.equal(torch_path, expected)

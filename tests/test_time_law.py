@@ -35,15 +35,6 @@ def robot():
     return kr15()
 
 
-@pytest.fixture(params=["kernels", "torch"])
-def law_path(request):
-    """Run the test on the compiled CPU path (where numba is there) and on the torch reference."""
-    if request.param == "kernels" and not kernels.available():
-        pytest.skip("numba is not installed")
-    with kernels.enabled(request.param == "kernels"):
-        yield request.param
-
-
 @pytest.fixture(scope="module")
 def smooth_paths(robot):
     """Joint paths (4, 100, 6) of random scenarios (|q5| >= 0.2 at the via points: no singular stop)."""
@@ -84,21 +75,21 @@ def test_spline_is_scipys_natural_cubic_spline_piecewise_at_breaks():
             np.testing.assert_allclose(got[0].numpy(), ref(x[0].numpy(), order), atol=1e-9)
 
 
-def test_topp_matches_toppra_on_smooth_paths(smooth_paths, law_path):
+def test_topp_matches_toppra_on_smooth_paths(smooth_paths, backend):
     u, q = smooth_paths
-    ours = topp(u, q, V, A).duration
+    ours = backend.topp(u, q, V, A).duration
     s = joint_arc_length(q, V)
     for b in range(q.shape[0]):
         ref = _toppra_duration(s[b].numpy(), q[b].numpy(), _box(V, A), np.linspace(0, float(s[b, -1]), 2001))
         assert abs(float(ours[b]) / ref - 1) < 0.03, (b, float(ours[b]), ref)
 
 
-def test_topp_with_torque_limits_matches_toppra(smooth_paths, robot, law_path):
+def test_topp_with_torque_limits_matches_toppra(smooth_paths, robot, backend):
     u, q = smooth_paths
     q = q[:2]
-    ours = topp(u, q, V, A, TAU, robot)
+    ours = backend.topp(u, q, V, A, TAU, robot)
     assert bool(ours.feasible.all())
-    free = topp(u, q, V, A).duration
+    free = backend.topp(u, q, V, A).duration
     assert bool((ours.duration > free * 1.01).all())  # the torque limits bind
 
     def inverse_dynamics(qq, qd, qdd):
@@ -113,9 +104,9 @@ def test_topp_with_torque_limits_matches_toppra(smooth_paths, robot, law_path):
         assert abs(float(ours.duration[b]) / ref - 1) < 0.03, (b, float(ours.duration[b]), ref)
 
 
-def test_refined_grid_changes_the_time_little(smooth_paths, law_path):
+def test_refined_grid_changes_the_time_little(smooth_paths, backend):
     u, q = smooth_paths
-    coarse, fine = topp(u, q, V, A).duration, topp(u, q, V, A, stages=1600).duration
+    coarse, fine = backend.topp(u, q, V, A).duration, backend.topp(u, q, V, A, stages=1600).duration
     assert bool((coarse >= fine * (1 - 1e-9)).all())  # the interpolation discretisation is conservative
     assert float((coarse / fine - 1).max()) < 0.03
 
@@ -128,10 +119,10 @@ def _dense(traj, per_stage: int = 8):
 
 
 @pytest.mark.parametrize("torques", [False, True])
-def test_every_limit_holds_to_one_percent_on_a_dense_grid(smooth_paths, robot, torques, law_path):
+def test_every_limit_holds_to_one_percent_on_a_dense_grid(smooth_paths, robot, torques, backend):
     u, q = smooth_paths
     tau = TAU if torques else None
-    traj = topp(u, q[:2], V, A, tau, robot if torques else None)
+    traj = backend.topp(u, q[:2], V, A, tau, robot if torques else None)
     _, qq, qd, qdd = traj.at_s(_dense(traj))
     assert float((qd.abs() / V).max()) <= 1.01
     assert float((qdd.abs() / A).max()) <= 1.01
@@ -141,9 +132,9 @@ def test_every_limit_holds_to_one_percent_on_a_dense_grid(smooth_paths, robot, t
         assert 0.9 < float((tau_t.abs() / TAU).max()) <= 1.01
 
 
-def test_velocities_and_accelerations_are_the_derivatives_of_the_returned_motion(smooth_paths, law_path):
+def test_velocities_and_accelerations_are_the_derivatives_of_the_returned_motion(smooth_paths, backend):
     u, q = smooth_paths
-    traj = topp(u, q[:1], V, A)
+    traj = backend.topp(u, q[:1], V, A)
     dt = traj.times[:, 1:] - traj.times[:, :-1]
     h = 1e-5
     keep = dt[0] > 20 * h
@@ -159,7 +150,7 @@ def test_velocities_and_accelerations_are_the_derivatives_of_the_returned_motion
     assert bool((times[:, 1:] >= times[:, :-1]).all())
 
 
-def test_problem_details_torques_are_the_rnea_of_the_returned_trajectory(robot, law_path):
+def test_problem_details_torques_are_the_rnea_of_the_returned_trajectory(robot, backend):
     import pinocchio as pin
 
     free = PathProblem("paper-free")
@@ -178,7 +169,7 @@ def test_problem_details_torques_are_the_rnea_of_the_returned_trajectory(robot, 
 
 
 @pytest.mark.parametrize("turn_by, tol", [(1.2, 1e-9), (4.0, 1e-5)])  # bang-bang (exact on the grid), trapezoid
-def test_a_self_motion_at_a_singular_via_point_is_a_stop_and_a_rest_to_rest_move(turn_by, tol, law_path):
+def test_a_self_motion_at_a_singular_via_point_is_a_stop_and_a_rest_to_rest_move(turn_by, tol, backend):
     u = torch.linspace(0.0, 1.0, 41, dtype=torch.float64)
     a = torch.tensor([0.3, -1.2, 0.2, 0.4, 0.0, -0.3], dtype=torch.float64)  # q5 = 0: the wrist is singular
     b = torch.tensor([-0.5, -1.0, 0.5, 0.1, 0.6, 0.2], dtype=torch.float64)
@@ -188,7 +179,7 @@ def test_a_self_motion_at_a_singular_via_point_is_a_stop_and_a_rest_to_rest_move
     q = torch.cat([first, second])[None]  # (1, 42, 6): points 20 and 21 share u = 0.5
     uu = torch.cat([u[:21], u[20:]])
     pad = torch.cat([q, q[:, -1:].expand(1, 5, 6)], 1)  # padding: repeats of the last point
-    traj = topp(torch.cat([uu, torch.ones(5, dtype=torch.float64)]), pad, V, A)
+    traj = backend.topp(torch.cat([uu, torch.ones(5, dtype=torch.float64)]), pad, V, A)
     t_a, q_a, qd_a, _ = traj.at_s(traj.spline.s[:, 20:21])
     t_b, q_b, qd_b, _ = traj.at_s(traj.spline.s[:, 21:22])
     assert float(qd_a.abs().max()) == 0.0 and float(qd_b.abs().max()) == 0.0  # stopped at both ends
@@ -204,7 +195,7 @@ def test_a_self_motion_at_a_singular_via_point_is_a_stop_and_a_rest_to_rest_move
     assert torch.equal(traj.s_at_u(uu[:5]), traj.spline.s[:, :5])
     assert torch.equal(traj.s_at_u(torch.tensor([0.5], dtype=torch.float64)), traj.spline.s[:, 20:21])
     # padding costs nothing
-    same = topp(uu, q, V, A)
+    same = backend.topp(uu, q, V, A)
     assert abs(float(same.duration) - float(traj.duration)) < 1e-9
 
 
@@ -214,10 +205,10 @@ def test_rest_to_rest_time_is_bang_bang_or_trapezoidal():
     assert float(rest_to_rest_time(torch.tensor([3.0]), v, a)) == pytest.approx(3.0 / 2 + 2 / 4)  # trapezoid
 
 
-def test_batched_equals_one_path_at_a_time(smooth_paths, law_path):
+def test_batched_equals_one_path_at_a_time(smooth_paths, backend):
     u, q = smooth_paths
-    together = topp(u, q, V, A).duration
-    alone = torch.cat([topp(u, q[b : b + 1], V, A).duration for b in range(q.shape[0])])
+    together = backend.topp(u, q, V, A).duration
+    alone = torch.cat([backend.topp(u, q[b : b + 1], V, A).duration for b in range(q.shape[0])])
     np.testing.assert_allclose(together.numpy(), alone.numpy(), rtol=1e-12)
 
 
@@ -229,16 +220,19 @@ def test_speed_law_reproduces_todays_time_exactly():
     # Eq. 18 over the continuous (refined) joint path, as before the time law existed
     expected = segment_durations(r.refined_joints, problem.velocity_limits)  # (B, m-1)
     assert torch.equal(r.terms["time"], expected.sum(1))
-    compiled = problem.time_law(r.refined_u, r.refined_joints)  # the kernels, where numba is: sums in path order
-    torch.testing.assert_close(compiled.duration, r.terms["time"], rtol=1e-14, atol=0)
-    assert torch.equal(compiled.details(problem.robot)["times"], r.refined_times)
+    if kernels.available():  # the compiled backend's speed law: the sums in path order
+        from nurbs_env.backend.compiled_timing import time_law
+
+        compiled = time_law(problem.time_law, r.refined_u, r.refined_joints)
+        torch.testing.assert_close(compiled.duration, r.terms["time"], rtol=1e-14, atol=0)
+        assert torch.equal(compiled.details(problem.robot)["times"], r.refined_times)
     assert r.trajectory_times is None
     assert problem.time_law.name == "speed"
 
 
-def test_gravity_beyond_a_torque_limit_is_an_infinite_time(smooth_paths, robot, law_path):
+def test_gravity_beyond_a_torque_limit_is_an_infinite_time(smooth_paths, robot, backend):
     u, q = smooth_paths
-    traj = topp(u, q[:1], V, A, torch.full((6,), 1.0, dtype=torch.float64), robot)
+    traj = backend.topp(u, q[:1], V, A, torch.full((6,), 1.0, dtype=torch.float64), robot)
     assert not bool(traj.feasible[0]) and float(traj.duration[0]) == float("inf")
 
 

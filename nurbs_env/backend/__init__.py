@@ -44,9 +44,12 @@ class Backend(Protocol):
 
     Attributes:
         name: ``"torch"`` or ``"compiled"`` (one of :data:`BACKENDS`).
+        topp: TOPP-RA of joint paths, :func:`nurbs_env.time_law.topp`'s signature and result (the solver of the
+            ``"topp"`` time law, exposed for tests and tools).
     """
 
     name: str
+    topp: Callable
 
     def per_row_scenarios(self, scenes: Scenes) -> bool:
         """Whether one pass of the stages can take rows of different scenarios of ``scenes``."""

@@ -24,7 +24,7 @@ from ..nurbs import DEGREE
 from ..time_law import Timing
 from . import reference
 from .collision_tables import CurveTables, ObstacleTables, compiled_collisions
-from .compiled_timing import inverse_dynamics, time_law
+from .compiled_timing import inverse_dynamics, time_law, topp
 from .joint_tables import ScenarioTables, compiled_curve_solver, tabled_curve_solver, tabled_joint_path
 
 __all__ = ["COMPILED", "CompiledBackend", "control_points"]
@@ -82,6 +82,7 @@ class CompiledBackend:
     """The stages as compiled kernels (see the module docstring); ``rows`` (B,) int64 numpy or None (all 0)."""
 
     name = "compiled"
+    topp = staticmethod(topp)  # TOPP-RA of joint paths (the time law's solver), for tests and tools
 
     def per_row_scenarios(self, scenes) -> bool:
         return len(scenes) == 1 or scenes.first.ik.method == "analytic"

@@ -24,7 +24,7 @@ from ..joint_path import (
     JointPath, _nearest_equivalent, closed_form, refined_joint_path, robot_mdh, sampled_joint_path, solve_joint_path,
 )
 from ..path import interpolate_joints
-from ..time_law import Timing
+from ..time_law import Timing, topp
 
 __all__ = ["TORCH", "TorchBackend", "unit_quaternions"]
 
@@ -119,6 +119,7 @@ class TorchBackend:
     """The stages as torch code (see the module docstring); ``rows`` are ignored (one scenario)."""
 
     name = "torch"
+    topp = staticmethod(topp)  # TOPP-RA of joint paths (the time law's solver), for tests and tools
 
     def per_row_scenarios(self, scenes) -> bool:
         return False  # one scenario per pass: the pipeline groups a batch's rows by scenario

@@ -51,7 +51,8 @@ import torch
 
 from .. import kernels
 from .._untrusted import check_nesting
-from ..problem import PathProblem, _unit_quaternions
+from ..backend.reference import unit_quaternions
+from ..problem import PathProblem
 from ..scenarios import load
 from .harness import Headline, InputError, count, count_or_zero, headline, seconds, timeit
 
@@ -128,15 +129,15 @@ def stage_times(problem: PathProblem, weights: torch.Tensor, min_time: float = 0
         "timing": best(lambda: problem.timing(jp)),
         "collision": best(lambda: problem.collisions(jp, w, control_points)),
         "cost": best(lambda: problem.cost_terms(jp, durations, collisions)),
-        "dynamics*": best(lambda: problem._details(jp, poses, durations, control_points)),
+        "dynamics*": best(lambda: problem.details(jp, poses, durations, control_points)),
         "points": (float(count.median()), float(count.max())),
     }
 
 
 @contextlib.contextmanager
 def hot_stages_stubbed(problem: PathProblem, weights: torch.Tensor):
-    """``problem`` with its hot stages replaced by their outputs for ``weights`` (instance attributes
-    shadow the methods): the joint path, the collision check and a ``"topp"`` time law, for each chunk
+    """``problem`` with its hot stages replaced by their outputs for ``weights`` (its backend wrapped): the
+    joint path, the collision check and a ``"topp"`` time law, for each chunk
     of ``max_batch`` rows. What ``evaluate(weights)`` then spends is the rest of the pipeline: the
     weights check, the curve solve, the grid poses where the joint path takes them from torch (the
     torch path's analytic IK; the compiled joint path evaluates its curve points inside its kernel),
@@ -149,24 +150,36 @@ def hot_stages_stubbed(problem: PathProblem, weights: torch.Tensor):
         timing = problem.timing(jp) if problem.time_law.name != "speed" else None
         outputs.append(((jp, poses), problem.collisions(jp, chunk, control_points), timing))
     current, calls = [None], itertools.count()
-    grid_basis = problem._grid_basis
 
-    def joint_path(chunk, control_points):
-        if problem.ik.method == "analytic" and not kernels.use_kernels(chunk, control_points, problem.via_joints):
-            _unit_quaternions(problem._nurbs.points_on(control_points, chunk, grid_basis))  # (B, n0, 7) grid poses
-        current[0] = outputs[next(calls) % len(outputs)]
-        return current[0][0]
+    class Stubbed:
+        """The backend ``problem`` selects, its hot stages returning the outputs above."""
 
-    stubs = {"joint_path": joint_path, "collisions": lambda jp, *curve: current[0][1]}
-    if problem.time_law.name != "speed":
-        stubs["timing"] = lambda jp: current[0][2]
-    for name, fn in stubs.items():
-        setattr(problem, name, fn)
+        def __init__(self, backend) -> None:
+            self._backend = backend
+
+        def __getattr__(self, name):
+            return getattr(self._backend, name)
+
+        def joint_path(self, scenes, chunk, control_points, rows=None):
+            if problem.ik.method == "analytic" and self._backend.name == "torch":
+                unit_quaternions(problem.nurbs.points_on(control_points, chunk, problem.grid_basis))  # grid poses
+            current[0] = outputs[next(calls) % len(outputs)]
+            return current[0][0]
+
+        def collisions(self, scenes, jp, *curve):
+            return (*current[0][1], None)
+
+        def timing(self, scenes, jp):
+            if problem.time_law.name == "speed":
+                return self._backend.timing(scenes, jp)
+            return current[0][2]
+
+    chosen = problem.backend
+    problem.backend = lambda *tensors: Stubbed(chosen(*tensors))  # an instance attribute shadows the method
     try:
         yield problem
     finally:
-        for name in stubs:
-            delattr(problem, name)
+        del problem.backend
 
 
 class _FunctionCounter(torch.overrides.TorchFunctionMode):

@@ -5,8 +5,9 @@ onto the weight bounds [lower, upper] by :func:`action_to_weights` (a = -1 -> lo
 upper); ``action_space="weights"`` is the raw ``Box(lower, upper, (16,), float32)``, mapped by the
 identity. Either way an action outside its box is clipped into it (and reported), and a non-finite
 action is a ``ValueError``. The scalar env, the vector env and the SB3 VecEnv all call
-:func:`action_to_weights`; its affine map is :func:`optimizers.base.from_unit_box`, the one the
-optimisers' SB3 adapter uses for any objective.
+:func:`action_to_weights`; its affine map :func:`from_unit_box` is the same formula as
+:func:`optimizers.base.from_unit_box`, the one the optimisers' SB3 adapter uses for any objective (the envs do not
+import the optimizers: the tests check that the two give the same bits).
 
 Observation: one float32 vector of :data:`OBS_SIZE` = 122 values describing the scenario,
 
@@ -30,7 +31,6 @@ import numpy as np
 from gymnasium import spaces
 
 from nurbs_env.validation import real_array
-from optimizers.base import from_unit_box
 
 __all__ = [
     "ACTION_KINDS",
@@ -40,6 +40,7 @@ __all__ = [
     "POSE_DIM",
     "action_space",
     "action_to_weights",
+    "from_unit_box",
     "observation_space",
     "scenario_observation",
 ]
@@ -136,7 +137,7 @@ def action_space(kind: str, lower: np.ndarray, upper: np.ndarray) -> spaces.Box:
 def action_to_weights(
     action, kind: str, lower: np.ndarray, upper: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Map actions to NURBS weights (checked, clipped, then :func:`optimizers.base.from_unit_box`).
+    """Map actions to NURBS weights (checked, clipped, then :func:`from_unit_box`).
 
     Args:
         action: (..., D) actions (D = 16), any real dtype; in [-1, 1] for "normalized", in
@@ -177,6 +178,12 @@ def action_to_weights(
 
 
 _FLOAT32_ROUNDING = 4 * float(np.finfo(np.float32).eps)  # relative rounding of a float32 action
+
+
+def from_unit_box(a: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """The affine map of ``[-1, 1]^D`` onto ``[lower, upper]``: ``lower + (a + 1) / 2 (upper - lower)``, ``a``
+    (..., D) not clipped here; returns (..., D) float64 (the formula of :func:`optimizers.base.from_unit_box`)."""
+    return lower + (np.asarray(a, dtype=np.float64) + 1.0) * 0.5 * (upper - lower)
 
 
 def _as_numpy(name: str, x, shape: tuple[int, ...] | None) -> np.ndarray:

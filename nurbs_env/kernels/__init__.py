@@ -3,14 +3,16 @@
 The torch code in :mod:`nurbs_env.joint_path`, :mod:`nurbs_env.collision` and :mod:`nurbs_env.time_law` is the
 reference implementation and the path for CUDA, float32 and autograd. On the CPU in float64 the same stages run as
 numba kernels (one compiled loop per path, parallel over the batch), which give the same results (joints to 1e-12
-rad, identical verdicts and collision counts) without torch's per-op overhead.
+rad, identical verdicts and collision counts) without torch's per-op overhead: the compiled backend
+(:mod:`nurbs_env.backend.compiled`), whose glue turns tensors into the kernels' arrays.
 
-Which path runs is decided per call by :func:`use_kernels`: the kernels are used when numba imports, the tensors
-are float64 on the CPU and need no gradient, and they have not been switched off. Switch them off for a process
-with the environment variable ``NURBS_ENV_KERNELS=0``, or for a block of code (thread- and task-local)::
+Which backend runs is decided once per evaluation by :func:`nurbs_env.backend.select`, from :func:`use_kernels`: the
+kernels are used when numba imports, the tensors are float64 on the CPU and need no gradient, and they have not
+been switched off. Switch them off for a process with the environment variable ``NURBS_ENV_KERNELS=0``, or for a
+block of code (thread- and task-local)::
 
     with nurbs_env.kernels.enabled(False):
-        problem.evaluate(w)          # the torch path
+        problem.evaluate(w)          # the torch backend
 
 The package imports without numba; the kernels' modules are imported only when first used. Compilation is cached
 on disk (numba's ``cache=True``), so only the first process after an install pays for it: in the kernels'
@@ -23,7 +25,7 @@ code is cached in a folder of this process's own, removed at exit (:func:`cache_
 Threads: the switch is per thread (a new thread starts with the process-wide default). Several Python threads may
 call ``evaluate`` at once with the kernels on where numba's threading layer is thread-safe (``omp`` or ``tbb``,
 numba's first choices); where it has only ``workqueue``, which aborts the process on concurrent use, the kernels
-run in the main thread only and other threads take the torch path (:func:`threading_layer` says which).
+run in the main thread only and other threads take the torch backend (:func:`threading_layer` says which).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ turns), the continuous extremes (golden-section searches), the wrap into the joi
 largest step, and the iteration-0 test of the iterative IK at the samples. Paths run in parallel (``prange``).
 
 :func:`track_paths` writes rows of a fixed capacity; a path that needs more points reports -1 and the caller
-runs again with more room (:func:`nurbs_env.joint_path.compiled_joint_path`); else the rows are cut to the widest
+runs again with more room (:func:`nurbs_env.backend.joint_tables.compiled_joint_path`); else the rows are cut to the widest
 one, each padded with its last point.
 
 Results: the torch path's refinement, chain and tests, operation for operation, on curve points and closed-form
@@ -31,7 +31,7 @@ with ``_nrt=False`` and take their work arrays from :func:`_workspace`): numba's
 operations on the arrays' shared headers, which would cost a third of the time on one thread and make the threads
 contend on the shared inputs. The rows and work arrays live in scratch buffers the caller keeps between calls
 (fresh memory costs page faults on every call), and so do the outputs, recycled once no result holds them
-(:func:`nurbs_env.joint_path.tabled_joint_path`). Each point's wrist trigonometry is computed once, with its
+(:func:`nurbs_env.backend.joint_tables.tabled_joint_path`). Each point's wrist trigonometry is computed once, with its
 solution, for the segments' tests, from the closed form's own quantities (no libm sin/cos or hypot per point:
 :mod:`~nurbs_env.kernels.wrist_ik`; :func:`~nurbs_env.kernels.wrist_ik.branch_solve_wrist`, the full set only at
 the samples). The FK test at the samples takes each joint's (cos, sin) from the closed form

@@ -4,7 +4,7 @@
     python -m nurbs_env.scenarios.measure --count 1000 --difficulty medium
 
 For each difficulty of :data:`~nurbs_env.scenarios.random.DIFFICULTIES` it generates ``--count``
-scenarios (seeds ``--first-seed ...``), re-evaluates each stored witness with ``PathProblem.evaluate``
+scenarios (seeds ``--first-seed ...``), re-evaluates each stored witness with ``PathProblem.evaluate`` (or another evaluator)
 and ``--weights`` uniform random weight vectors, and prints the share of scenarios whose witness is
 verified (collision-free and IK-feasible, the all-equal path in collision when there are obstacles)
 and the share of random weight vectors that are feasible (mean and quartiles over the scenarios).
@@ -20,10 +20,12 @@ import time
 import numpy as np
 
 
-def measure(difficulty: str, count: int, first_seed: int, n_weights: int, robot) -> dict:
-    """Generate ``count`` scenarios of ``difficulty`` and return the shares described in the module."""
-    from nurbs_env.problem import PathProblem
-    from nurbs_env.scenarios.random import DIFFICULTIES, random_scenario
+def measure(difficulty: str, count: int, first_seed: int, n_weights: int, robot, evaluator=None) -> dict:
+    """Generate ``count`` scenarios of ``difficulty`` and return the shares described in the module; ``evaluator``
+    as :func:`~nurbs_env.scenarios.random.random_scenario` takes it (default ``nurbs_env.PathProblem``)."""
+    from nurbs_env.scenarios.random import DIFFICULTIES, default_evaluator, random_scenario
+
+    evaluator = default_evaluator() if evaluator is None else evaluator
 
     n_obstacles, config = DIFFICULTIES[difficulty]
     rng = np.random.default_rng(first_seed)
@@ -31,11 +33,11 @@ def measure(difficulty: str, count: int, first_seed: int, n_weights: int, robot)
     start = time.perf_counter()
     for seed in range(first_seed, first_seed + count):
         try:
-            scenario = random_scenario(seed, robot, n_obstacles=n_obstacles, config=config)
+            scenario = random_scenario(seed, robot, n_obstacles=n_obstacles, config=config, evaluator=evaluator)
         except ValueError:
             failed.append(seed)
             continue
-        problem = PathProblem(scenario, robot=robot)
+        problem = evaluator(scenario, robot=robot)
         lower, upper = problem.bounds
         weights = np.vstack([np.asarray(scenario.witness), np.full(problem.dim, lower[0]),
                              rng.uniform(lower, upper, (n_weights, problem.dim))])

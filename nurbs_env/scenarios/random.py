@@ -3,7 +3,9 @@ space, cylinders across the all-equal-weights path beside a verified witness pat
 
 Everything random comes from one ``numpy.random.Generator`` (or an int seed): the same seed, robot and
 settings give the identical scenario. The geometry is computed in float64 on the CPU whatever the
-robot's device. The checks use :mod:`nurbs_env.collision` and, for the witness, ``PathProblem.evaluate``.
+robot's device. The checks use :mod:`nurbs_env.collision` and, for the witness, an evaluator: a callable
+``(scenario, robot=robot) -> problem`` (``nurbs_env.PathProblem`` is one, the default that the root package
+binds: the scenarios sit below the problem and do not import it).
 
 Difficulty: ``n_obstacles`` and :attr:`RandomScenarioConfig.depth` (how deep [m] the all-equal arm
 cuts into each obstacle, so how far a path must bend away from it: the deeper, the narrower the free
@@ -25,7 +27,7 @@ from torch import Tensor
 from ..collision import ArmObstacleModel, segment_cylinder_distance
 from .scenario import MAX_OBSTACLES, MAX_VIA_POINTS, Scenario
 
-__all__ = ["DIFFICULTIES", "RandomScenarioConfig", "random_scenario"]
+__all__ = ["DIFFICULTIES", "RandomScenarioConfig", "default_evaluator", "random_scenario"]
 
 _BATCH = 256  # joint vectors drawn per round
 _PROPOSALS = 8  # obstacle proposals per round
@@ -127,6 +129,14 @@ DIFFICULTIES: dict[str, tuple[tuple[int, int], RandomScenarioConfig]] = {
 }
 
 
+def default_evaluator():
+    """The evaluator :func:`random_scenario` uses when given none: ``nurbs_env.PathProblem``, bound by the root
+    package (:mod:`nurbs_env._defaults`), so that this module does not import the problem."""
+    from .._defaults import resolve
+
+    return resolve("scenario evaluator")
+
+
 def random_scenario(
     rng: np.random.Generator | int,
     robot,
@@ -135,6 +145,7 @@ def random_scenario(
     n_obstacles: int | Sequence[int] = (0, 2),
     name: str | None = None,
     config: RandomScenarioConfig | None = None,
+    evaluator=None,
     **fields,
 ) -> Scenario:
     """A random, reachable scenario, solvable by construction, whose obstacles block the all-equal path.
@@ -162,6 +173,9 @@ def random_scenario(
         n_via: number of via points (>= 2).
         name: the scenario name; default ``random-<seed>`` (``random`` for a Generator).
         config: geometry settings (default :class:`RandomScenarioConfig`).
+        evaluator: what checks the candidate paths and the witness, ``(scenario, robot=robot) -> problem`` with
+            the problem's ``dim``, ``u_via`` (K,) and ``evaluate(weights (B, 16), details=False)`` returning a
+            :class:`~nurbs_env.PathResult`; default :func:`default_evaluator` (``nurbs_env.PathProblem``).
         **fields: other :class:`Scenario` fields (``n_samples``, ``ik``, ...).
 
     Raises:
@@ -189,6 +203,10 @@ def random_scenario(
         raise ValueError(f"config must be a RandomScenarioConfig; got {type(cfg).__name__}")
     if getattr(robot, "dof", None) != 6:
         raise ValueError(f"robot must have 6 joints; got dof={getattr(robot, 'dof', None)!r}")
+    evaluator = default_evaluator() if evaluator is None else evaluator
+    if not callable(evaluator):
+        raise ValueError(f"evaluator must be a callable (scenario, robot=robot) -> problem, e.g. nurbs_env.PathProblem; "
+                         f"got {evaluator!r}")
     robot = robot.to(device="cpu", dtype=_F64)
     lo, hi = _joint_box(rng, robot.joint_limits.numpy(), cfg)
 
@@ -210,11 +228,11 @@ def random_scenario(
             link_radius=cfg.link_radius,
             **fields,
         )
-        placed = _solvable_obstacles(rng, robot, scenario, count, cfg)
+        placed = _solvable_obstacles(rng, robot, scenario, count, cfg, evaluator)
         if placed is None:
             continue
         scenario = replace(scenario, obstacles=tuple(placed[0]))
-        witness = _verified_witness(robot, scenario, placed[1])
+        witness = _verified_witness(robot, scenario, placed[1], evaluator)
         if witness is not None:
             return replace(scenario, witness=witness)
     raise ValueError(f"could not place {count} obstacle(s) beside a verified witness path in {cfg.max_attempts} "
@@ -302,7 +320,7 @@ def _clearance(robot, joints: Tensor, cylinders: Tensor, link_radius: float) -> 
     return ArmObstacleModel.build(robot, cylinders, link_radius).obstacle_clearance(joints)
 
 
-def _solvable_obstacles(rng, robot, scenario: Scenario, count: int, cfg: RandomScenarioConfig):
+def _solvable_obstacles(rng, robot, scenario: Scenario, count: int, cfg: RandomScenarioConfig, evaluator):
     """Obstacles across the all-equal-weights path that candidate witness paths pass.
 
     The paths of ``cfg.n_candidates`` random weight vectors (and of all-equal weights, the first row)
@@ -317,9 +335,7 @@ def _solvable_obstacles(rng, robot, scenario: Scenario, count: int, cfg: RandomS
         (obstacles list of (x0, y0, r, z_min, z_max), alive candidate weights (A, 16)), or None when an
         obstacle does not fit in ``cfg.max_rounds`` rounds.
     """
-    from nurbs_env.problem import PathProblem  # lazy: the generator checks its paths with the problem
-
-    problem = PathProblem(scenario, robot=robot)
+    problem = evaluator(scenario, robot=robot)
     weights = _candidates(rng, cfg.n_candidates, problem.dim, scenario.weight_bounds)  # (C+1, 16)
     result = problem.evaluate(weights, details=True)
     feasible = result.ik_converged.numpy()  # (C+1,)
@@ -366,15 +382,13 @@ def _solvable_obstacles(rng, robot, scenario: Scenario, count: int, cfg: RandomS
     return out, weights[alive]
 
 
-def _verified_witness(robot, scenario: Scenario, candidates: np.ndarray) -> tuple[float, ...] | None:
-    """The fittest of ``candidates`` (A, 16) that ``PathProblem.evaluate`` finds collision-free and
+def _verified_witness(robot, scenario: Scenario, candidates: np.ndarray, evaluator) -> tuple[float, ...] | None:
+    """The fittest of ``candidates`` (A, 16) that the evaluator's problem finds collision-free and
     IK-feasible on ``scenario``, provided the all-equal-weights path collides there (when it has
     obstacles); None otherwise."""
-    from nurbs_env.problem import PathProblem
-
     if not len(candidates):
         return None
-    problem = PathProblem(scenario, robot=robot)
+    problem = evaluator(scenario, robot=robot)
     lo = scenario.weight_bounds[0]
     result = problem.evaluate(np.vstack([np.full((1, problem.dim), lo), candidates]))
     if scenario.obstacles and int(result.collisions[0]) == 0:

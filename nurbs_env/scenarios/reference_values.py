@@ -115,15 +115,16 @@ def _evaluate(problem, X: np.ndarray):
 
 
 def search_reference(scenario, search: Mapping[str, Any] | None = None,
-                     progress: Callable[[str], Any] | None = None) -> Reference:
-    """Run the reference search (``search``, default :data:`SEARCH`) on one :class:`~nurbs_env.scenarios.Scenario`."""
+                     progress: Callable[[str], Any] | None = None, *, evaluator=None) -> Reference:
+    """Run the reference search (``search``, default :data:`SEARCH`) on one :class:`~nurbs_env.scenarios.Scenario`;
+    ``evaluator`` (``scenario -> problem``, default ``nurbs_env.PathProblem``) builds the problem it searches."""
     import optimizers
 
-    from ..problem import PathProblem
     from .files import to_toml
+    from .random import default_evaluator
 
     search = SEARCH if search is None else search
-    problem = PathProblem(scenario)
+    problem = (default_evaluator() if evaluator is None else evaluator)(scenario)
     lower, upper = (np.asarray(b, dtype=np.float64) for b in problem.bounds)
 
     least: list = [math.inf, None, ""]  # the least penalised cost seen, its point, by which run
