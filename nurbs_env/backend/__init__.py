@@ -77,18 +77,23 @@ class Backend(Protocol):
         """The IK of the rows' curves at any u, ``(rows (K,), u (K,), near (K, 6)) -> (K, 6)`` [rad]."""
 
 
+_LOADED: dict[str, Backend] = {}  # name -> backend, once its module is imported
+
+
 def get(name: str) -> Backend:
     """The backend called ``name`` (one of :data:`BACKENDS`); ``ValueError`` for another name. The compiled
     one is importable without numba; its stages need it."""
+    backend = _LOADED.get(name)
+    if backend is not None:
+        return backend
     if name == "torch":
-        from .reference import TORCH
-
-        return TORCH
-    if name == "compiled":
-        from .compiled import COMPILED
-
-        return COMPILED
-    raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}; got {name!r}")
+        from .reference import TORCH as backend
+    elif name == "compiled":
+        from .compiled import COMPILED as backend
+    else:
+        raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}; got {name!r}")
+    _LOADED[name] = backend
+    return backend
 
 
 def select(kernels: bool | None, *tensors: Tensor) -> Backend:
