@@ -17,6 +17,7 @@ PSO-WC switch at fitness 0.1 can therefore never fire on its scenarios.
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -32,7 +33,6 @@ from .backend.reference import ik_feasible, poses_at
 from .collision import ArmObstacleModel
 from .joint_path import JointPath, TrackingGrid, robot_mdh, singular_via_points, via_branch
 from .nurbs import DEGREE, NurbsPath, bspline_basis
-from .path import interpolate_joints
 from .robots import Robot, kr15
 from .robots.analytic_ik import nearest_solution
 from .rotations import make_continuous, matrix_to_quaternion, quaternion_to_matrix
@@ -114,7 +114,6 @@ class PathProblem:
         tangents = None if scenario.tangents is None else as_tensor(scenario.tangents)
         curvatures = None if scenario.end_curvatures is None else as_tensor(scenario.end_curvatures)
         self._nurbs = NurbsPath.build(self.via_poses, tangents, curvatures, n_samples=int(scenario.n_samples))
-        self._q_ref = interpolate_joints(self._nurbs.u, self._nurbs.u_via, self.via_joints)  # (n, 6)
         self._branch = via_branch(self.robot, self.via_joints)  # closed-form branch of the via points
         delta = 10.0 * math.sqrt(torch.finfo(dtype).eps)  # one-sided points beside singular via points (u)
         self._grid = TrackingGrid.build(self._nurbs.u, self._nurbs.u_via, singular_via_points(self.via_joints), delta)
@@ -240,10 +239,16 @@ class PathProblem:
         """The closed-form IK branch of the via points (:func:`~nurbs_env.joint_path.via_branch`), or None."""
         return self._branch
 
-    @property
-    def reference_joints(self) -> Tensor:
-        """(n, 6) [rad] the via joints interpolated at the samples (the iterative IK's start)."""
-        return self._q_ref
+    @functools.cached_property
+    def sampled_grid(self) -> tuple[Tensor, Tensor]:
+        """The points of the ``iterative`` IK's path: the samples and the via parameters, (m,) u and (m,) bool
+        is-a-sample; a via point that is a sample appears once. Summed over them, the path's length, joint
+        travel and time are at least the via chords' (the fitness bound)."""
+        u, u_via = self._nurbs.u, self._nurbs.u_via
+        extra = u_via[~torch.isin(u_via, u)]
+        grid, order = torch.sort(torch.cat([u, extra]), stable=True)
+        is_sample = torch.cat([torch.ones_like(u, dtype=torch.bool), torch.zeros_like(extra, dtype=torch.bool)])
+        return grid, is_sample[order]
 
     def float64_twin(self) -> PathProblem:
         """This problem in float64 on the same device (built once; itself when float64), for the joint path of a
@@ -274,8 +279,8 @@ class PathProblem:
         more than :data:`~nurbs_env.joint_path.MAX_STEP` (:func:`~nurbs_env.joint_path.refined_joint_path`);
         the paper's iterative IK runs at the n samples from it and decides f_s; on the compiled backend as
         kernels (:func:`~nurbs_env.backend.joint_tables.compiled_joint_path`, the same results). ``"iterative"``:
-        the paper's damped pseudo-inverse IK alone at the n samples, chained sample to sample (not refined).
-        A float32 problem tracks in float64 (:meth:`float64_twin`: the wrist's branch decisions need it).
+        the paper's damped pseudo-inverse IK alone at the n samples and the via points between them
+        (:attr:`sampled_grid`), chained point to point (not refined). A float32 problem tracks in float64 (:meth:`float64_twin`: the wrist's branch decisions need it).
         """
         return self.backend(weights, control_points).joint_path(self._scenes, weights, control_points)
 

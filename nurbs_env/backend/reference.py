@@ -145,15 +145,17 @@ class TorchBackend:
                 p.robot, pose_at, p.grid, grid, p.nurbs.u_via, p.via_joints, branch=p.branch,
                 max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping,
             )
-        u = p.nurbs.u
-        poses = pose_at(torch.arange(B, device=p.device).repeat_interleave(u.shape[0]), u.repeat(B))
-        poses = poses.reshape(B, u.shape[0], 7)
+        u, is_sample = p.sampled_grid  # the samples and every via point
+        points = pose_at(torch.arange(B, device=p.device).repeat_interleave(u.shape[0]), u.repeat(B))
+        points = points.reshape(B, u.shape[0], 7)
         joints, result = solve_joint_path(
-            p.robot, poses, p.reference_joints, method=ik.method, max_iterations=ik.max_iterations,
-            pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping, branch=p.branch,
+            p.robot, points, interpolate_joints(u, p.nurbs.u_via, p.via_joints), method=ik.method,
+            max_iterations=ik.max_iterations, pos_tol=ik.pos_tol, rot_tol=ik.rot_tol, damping=ik.damping,
+            branch=p.branch,
         )
-        jp = sampled_joint_path(joints, u, poses[..., :3], result.converged, result.iterations, p.robot.joint_limits)
-        return jp, poses
+        jp = sampled_joint_path(joints, u, points[..., :3], result.converged, result.iterations,
+                                p.robot.joint_limits, is_sample)
+        return jp, points[:, is_sample]
 
     def timing(self, scenes, jp: JointPath) -> Timing:
         return scenes.first.time_law(jp.refined.u, jp.refined.joints)
