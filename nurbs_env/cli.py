@@ -206,10 +206,12 @@ def cmd_compare(args) -> int:
 
 def cmd_plot(args) -> int:
     from ._untrusted import escape_controls
+    from .study.consistency import check_configuration
     from .study.render import render_study
     from .study.results import StudyData
 
     t0 = time.perf_counter()
+    check_configuration(args.dir)  # an edited study.json: refused with the values to restore, before any table
     written = render_study(args.dir)
     for flag in StudyData.load(args.dir).flags:
         print(f"{PROG} plot: warning: a stored value cannot be right: {escape_controls(flag)}", file=sys.stderr)
@@ -450,6 +452,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except Exception as exc:
+        from ._interrupts import interrupt_in
+
+        if interrupt_in(exc) is not None:  # Ctrl-C inside a compiled kernel, wrapped in another error
+            return _interrupted(args)
         message = _one_line(exc)
         if message is None or args.debug:
             raise
@@ -459,9 +465,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG} {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"\n{PROG} {args.command}: interrupted; finished runs are stored, rerun the same command to resume",
-              file=sys.stderr)
-        return 130
+        return _interrupted(args)
+
+
+def _interrupted(args) -> int:
+    print(f"\n{PROG} {args.command}: interrupted; finished runs are stored, rerun the same command to resume",
+          file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":

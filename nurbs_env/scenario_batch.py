@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ._interrupts import keeps_interrupts
 from .backend import Scenes, pipeline
 from .backend.pipeline import NO_STAGES, StageTimes
 from .problem import PathProblem, PathResult
@@ -108,6 +109,7 @@ class ScenarioBatch:
 
     # ------------------------------------------------------------------ evaluation
 
+    @keeps_interrupts
     def evaluate(self, weights, scenario, details: bool = False, *, stages: StageTimes | None = None) -> PathResult:
         """:meth:`PathProblem.evaluate` of each row on its own scenario, all rows in one call.
 
@@ -134,7 +136,9 @@ class ScenarioBatch:
         scen = self._check_scenario(scenario, w.shape[0])
         stages.mark("checks")
         backend = self._scenes.backend(self.kernels, w)
-        return pipeline.evaluate(backend, self._scenes, w, scen, details, max_batch=self.max_batch, stages=stages)
+        result = pipeline.evaluate(backend, self._scenes, w, scen, details, max_batch=self.max_batch, stages=stages)
+        self.problems[0].check_costs(result)  # the time law (and so what may be inf) is the batch's, shared
+        return result
 
     __call__ = evaluate
 

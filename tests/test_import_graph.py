@@ -157,8 +157,8 @@ print("ok")
 #: checks its obstacles against the arm's capsules) and below the backend (nothing of the physics reads them: the
 #: time law takes its settings as arguments).
 LAYERS = (
-    ("base", ("_openmp", "_private_dirs", "_safe_files", "_untrusted", "_defaults", "fixed_order", "validation",
-              "objective_version", "plotting")),
+    ("base", ("_openmp", "_private_dirs", "_safe_files", "_untrusted", "_defaults", "_interrupts", "fixed_order",
+              "validation", "objective_version", "plotting")),
     ("robots", ("robots", "rotations")),
     ("kernels", ("kernels",)),
     ("nurbs", ("nurbs",)),
