@@ -1,6 +1,7 @@
 """``python -m nurbs_env.precompile``: compile (or load) the CPU kernels once, so that later processes start fast.
 
-One evaluation of ``paper-obstacle`` under each time law (``speed`` and ``topp``) reaches every kernel group;
+One evaluation of ``paper-obstacle`` under each time law (``speed`` and ``topp``) and of a random scenario with
+obstacles (whose generator checks the arm against them) reaches every kernel group;
 the compiled code lands in the kernels' disk cache (:func:`nurbs_env.kernels.compiled_code_dir`). ``install.sh``
 runs it, so that the README's first command does not compile inside its timed runs.
 
@@ -25,20 +26,28 @@ STALE_DAYS = 30
 
 
 def precompile() -> dict[str, float]:
-    """Evaluate ``paper-obstacle`` once per time law; returns the seconds each took (compilation included)."""
+    """Evaluate ``paper-obstacle`` once per time law and a random scenario once; returns the seconds each step
+    took (compilation included)."""
     import numpy as np
 
     from .problem import PathProblem
-    from .scenarios import load
+    from .kernels import PARALLEL_MIN_ITEMS
+    from .robots import kr15
+    from .scenarios import load, random_scenario
 
     base = load("paper-obstacle")
     laws = {"speed": base, "topp": dataclasses.replace(base, time_law="topp",
                                                        acceleration_limits=(5.0, 5.0, 5.0, 10.0, 10.0, 10.0))}
     seconds = {}
+    start = time.perf_counter()
+    laws["random"] = random_scenario(0, kr15(), n_obstacles=2)  # the generator's own checks of the arm
+    seconds["random scenario"] = time.perf_counter() - start
     for name, scenario in laws.items():
         start = time.perf_counter()
         problem = PathProblem(scenario)
         problem.evaluate(np.ones((2, problem.dim)), details=True)
+        # a batch large enough for the parallel variants (kernels.PARALLEL_MIN_ITEMS paths and more)
+        problem.evaluate(np.random.default_rng(0).uniform(1.0, 10.0, (2 * PARALLEL_MIN_ITEMS, problem.dim)))
         seconds[name] = time.perf_counter() - start
     return seconds
 
