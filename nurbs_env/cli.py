@@ -7,6 +7,8 @@
     nurbs-env plot DIR
     nurbs-env bench [NAME [options]]
     nurbs-env reference SUITE [--members A,B] [--out FILE]
+    nurbs-env difficulty [SCENARIO ...] [--suite SUITE [--write]] [--select SUITE]
+    nurbs-env archive SUITE [--budgets 200,800] [--seeds 15] [--work DIR] [--out FILE]
     nurbs-env scenarios
     nurbs-env --version
 
@@ -188,19 +190,22 @@ def cmd_compare(args) -> int:
     overrides = _overrides(args.overrides)
     executor = _executor(args)
     where = f"suite {args.suite}" if args.suite else args.scenario
-    print(f"compare: {', '.join(names)} on {where}, {args.seeds} seeds, budget {args.budget}, "
+    against = " against the archived baselines" if args.against_reference else ""
+    print(f"compare: {', '.join(names)} on {where}{against}, {args.seeds} seeds, budget {args.budget}, "
           f"{executor.describe()} -> {out}", flush=True)
+    t0 = time.perf_counter()
     with executor:
         outcome = compare.compare(out, optimizers=names, scenario=args.scenario, seeds=args.seeds, budget=args.budget,
                             seed=args.seed, popsize=args.popsize, options=options, target=args.target,
                             scenario_overrides=overrides, executor=executor,
                             progress=not args.no_progress, max_runs=args.max_runs, retry_failed=args.retry_failed,
-                            suite=args.suite)
+                            suite=args.suite, against_reference=args.against_reference)
     code = _finish(outcome, out, "compare")
     if outcome.complete:
         summary = out / ("ranks.csv" if args.suite else "summary.md")
         if summary.is_file():
             print("\n" + summary.read_text())
+    print(f"time: {time.perf_counter() - t0:.1f} s")
     return code
 
 
@@ -338,6 +343,62 @@ def cmd_reference(args) -> int:
     return 0
 
 
+def cmd_difficulty(args) -> int:
+    from .scenarios import difficulty as D, suite
+
+    t0 = time.perf_counter()
+    if not (args.scenarios or args.suite or args.select):
+        raise CLIError("name scenarios, --suite SUITE or --select SUITE")
+    if args.write and not args.suite:
+        raise CLIError("--write stores the measures of a suite's members: give --suite SUITE")
+    out = args.out or D.DIFFICULTY_FILE
+    if args.select:
+        with _input("--select"):
+            members = D.select_suite(args.select, out, progress=_flushed_print)
+        print(f"{args.select} members, easy to hard (setting, via points, seed): {tuple(members)!r}")
+        current = suite.get(args.select).generated if args.select in suite.SUITES else ()
+        print("nurbs_env/scenarios/suite.py holds this choice" if tuple(current) == tuple(members) else
+              "nurbs_env/scenarios/suite.py holds another choice: replace its members by the tuple above")
+    for name in args.scenarios:
+        with _input("SCENARIO"):
+            print(D._line(D.measure(name)), flush=True)
+    if args.suite:
+        with _input("--suite"):
+            suite.get(args.suite)
+        if args.write:
+            D.write_members(args.suite, out, progress=_flushed_print)
+            print(f"wrote the measures of {args.suite} to {out}")
+        else:
+            for scn in suite.scenarios(args.suite):
+                print(D._line(D.measure(scn)), flush=True)
+    print(f"time: {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_archive(args) -> int:
+    from .scenarios import suite
+    from .study import archive
+
+    t0 = time.perf_counter()
+    with _input("SUITE"):
+        suite.get(args.suite)
+    try:
+        budgets = [int(b) for b in args.budgets.split(",") if b.strip()]
+    except ValueError:
+        raise CLIError(f"--budgets must be comma-separated integers like 200,800; got {args.budgets!r}") from None
+    optimizers = [n.strip() for n in args.optimizers.split(",") if n.strip()]
+    if args.overrides:
+        raise CLIError("--set: the reference archive is run on the suite's members as they are; drop --set")
+    executor = _executor(args)
+    with executor, _input("archive"):
+        archive.compute_archive(args.suite, work=args.work, out=args.out or archive.ARCHIVE_FILE, budgets=budgets,
+                                seeds=args.seeds, optimizers=optimizers, popsize=args.popsize, executor=executor,
+                                progress=_flushed_print, bar=not args.no_progress, max_runs=args.max_runs,
+                                retry_failed=args.retry_failed)
+    print(f"time: {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def _flushed_print(line: str) -> None:
     print(line, flush=True)
 
@@ -392,6 +453,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", type=float, default=None,
                    help="fitness target for 'evaluations to target' (default: median final fitness of pso-wc)")
     p.add_argument("--options", default=None, help="per-optimiser options as JSON, e.g. '{\"cma\": {\"sigma0\": 0.3}}'")
+    p.add_argument("--against-reference", nargs="?", const=True, default=False, metavar="ARCHIVE",
+                   help="with --suite: run only the optimisers named and rank them against the archived baselines "
+                        "(random, pso-wc, cma-bipop, ng:TwoPointsDE) of the package's reference archive, or of the "
+                        "ARCHIVE file given (nurbs_env.study.archive)")
     _add_execution(p)
     p.set_defaults(func=cmd_compare)
 
@@ -422,6 +487,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None,
                    help="the JSON file to write (default: the package's nurbs_env/scenarios/data/references.json)")
     p.set_defaults(func=cmd_reference)
+
+    p = sub.add_parser("archive", help="recompute the reference archive: the baselines' runs on a suite's members",
+                       description="Run the baseline optimisers on every member of SUITE at each budget (one resumable "
+                                   "suite comparison per budget in --work) and pack their runs into the reference "
+                                   "archive that `compare --against-reference` ranks new optimisers against; prints "
+                                   "progress and the time taken.")
+    p.add_argument("suite", metavar="SUITE", help="a suite name (small-v2)")
+    p.add_argument("--budgets", default="200,800", help="comma-separated budgets (default 200,800)")
+    p.add_argument("--seeds", type=int, default=15, help="seeds per optimiser (default 15: seeds 0-14)")
+    p.add_argument("--optimizers", default="random,pso-wc,cma-bipop,ng:TwoPointsDE",
+                   help="the baselines (default random,pso-wc,cma-bipop,ng:TwoPointsDE)")
+    p.add_argument("--popsize", type=int, default=20, help="population (default 20)")
+    p.add_argument("--work", default="nurbs-env-archive", help="folder of the studies (default ./nurbs-env-archive)")
+    p.add_argument("--out", default=None, help="the archive file to write (default: the package's "
+                                               "nurbs_env/study/data/archive.json.gz)")
+    _add_execution(p)
+    p.set_defaults(func=cmd_archive)
+
+    p = sub.add_parser("difficulty", help="the measured difficulty of scenarios; the selection of the calibrated suites",
+                       description="Measure the difficulty of scenarios (nurbs_env.scenarios.difficulty): the share of "
+                                   "uniform weight vectors that are feasible, random search's chance of a feasible "
+                                   "path and its median gap to the reference within a budget.")
+    p.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="scenario names or TOML paths to measure")
+    p.add_argument("--suite", default=None, help="measure every member of this suite")
+    p.add_argument("--write", action="store_true", help="with --suite: store the measures (default: the package's "
+                                                        "nurbs_env/scenarios/data/difficulty.json)")
+    p.add_argument("--select", default=None, metavar="SUITE",
+                   help="rebuild the candidate pool, measure it and choose the members of a calibrated suite (small-v2)")
+    p.add_argument("--out", default=None, help="the JSON file to write (default: the package's difficulty.json)")
+    p.set_defaults(func=cmd_difficulty)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios and the named suites with their members")
     p.set_defaults(func=cmd_scenarios)

@@ -8,6 +8,11 @@ suite (:mod:`nurbs_env.scenarios.suite`), at one evaluation budget.
 A suite study writes its members as TOML files into ``DIR/scenarios/`` (the runs load them from
 there, in any worker) and stores the suite's name, members and fingerprints in its manifest, so a
 suite whose scenarios changed is refused like any other configuration change.
+
+``against_reference`` (``--against-reference``) runs only the optimisers named on a suite and ranks
+them against the baselines of the reference archive (:mod:`nurbs_env.study.archive`), written into the
+folder as ``baselines/runs.json``: the tables, tests and figures are those of a full study of the
+baselines and the new optimisers.
 """
 
 from __future__ import annotations
@@ -53,7 +58,7 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
                    options: Mapping[str, Mapping[str, Any]] | None = None, target: float | None = None,
                    reference: str = REFERENCE,
                    scenario_overrides: Mapping[str, Any] | None = None,
-                   suite: str | None = None) -> dict[str, Any]:
+                   suite: str | None = None, against_reference: bool | str | os.PathLike = False) -> dict[str, Any]:
     """The configuration of a comparison (what the manifest stores).
 
     Args:
@@ -68,6 +73,9 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
         scenario_overrides: scenario fields replaced for every run.
         suite: a suite name (:func:`nurbs_env.scenarios.suite.names`); its members replace
             ``scenario``, each run on every member.
+        against_reference: rank ``optimizers`` against the archived baselines of ``suite`` (True: the
+            package's archive, or the path of another archive file) instead of running them; see
+            :mod:`nurbs_env.study.archive`. The archive's details are added by :func:`compare`.
     """
     names = check_optimizer_names([optimizers] if isinstance(optimizers, str) else list(optimizers))
     check_study_int("seeds", seeds, 1, MAX_SEEDS, SEEDS_WHY)
@@ -105,7 +113,27 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
 
         cfg["suite"] = {"name": suite, "scenarios": [m.name for m in members],
                         "fingerprints": S.fingerprints(members), "objective_version": OBJECTIVE_VERSION}
+    if against_reference is not False and against_reference is not None:
+        if suite is None:
+            raise ValueError("against_reference (--against-reference) ranks against a suite's archived baselines: "
+                             "give a suite (--suite)")
+        if not (against_reference is True or isinstance(against_reference, (str, os.PathLike))):
+            raise ValueError(f"against_reference must be True or the path of an archive file; got {against_reference!r}")
+        cfg["against_reference"] = {"archive": "package" if against_reference is True else os.fspath(against_reference)}
     return cfg
+
+
+def attach_baselines(cfg: dict[str, Any], root: str | os.PathLike) -> None:
+    """For a comparison against the reference archive: check that ``cfg`` can use it, write its baselines
+    into ``root`` (:func:`~nurbs_env.study.archive.write_baselines`) and record them in ``cfg``."""
+    from . import archive as A
+
+    where = cfg["against_reference"]["archive"]
+    data = A.load_archive(A.ARCHIVE_FILE if where == "package" else where)
+    A.check_against(data, cfg, suite_members(cfg["suite"]["name"]))
+    digest = A.write_baselines(root, A.baseline_records(data, cfg, root))
+    cfg["against_reference"].update(baselines=list(data["optimizers"]), sha256=digest,
+                                    archive_package_version=data["package_version"])
 
 
 @functools.lru_cache(maxsize=4)
@@ -169,6 +197,9 @@ def compare(out: str | os.PathLike, *, executor: Executor | None = None, progres
     if cfg.get("suite"):
         with study_input():
             scenario_files(cfg, out)  # the members as files: the runs name them, the manifest hashes them
+    if cfg.get("against_reference"):
+        with study_input("--against-reference: "):
+            attach_baselines(cfg, out)
     with study_input():
         specs = compare_specs(cfg, out)  # e.g. an optimiser name that cannot be a run's label: an input error
     return run_and_render(out, KIND, cfg, specs, render=render, executor=executor,

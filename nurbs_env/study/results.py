@@ -23,7 +23,8 @@ class StudyData:
         kind: ``"reproduce"`` or ``"compare"``.
         config: the manifest's configuration.
         records: the successful run records of the configured runs (no other file of ``runs/``), in
-            the configuration's order.
+            the configuration's order; in a comparison against the reference archive, the archived
+            baselines' records (``baselines/runs.json``, checked against the manifest) first.
         failed: the failed run records.
         scenarios: scenario slugs in configuration order.
         labels: optimiser labels in configuration order.
@@ -51,6 +52,8 @@ class StudyData:
             else:
                 labels = list(cfg["optimizers"])
                 scenario_names = list(cfg["suite"]["scenarios"]) if cfg.get("suite") else [cfg["scenario"]]
+                if cfg.get("against_reference"):  # archived baselines first, as in a full study of all of them
+                    labels = list(cfg["against_reference"]["baselines"]) + labels
             if not isinstance(store.runs, list):
                 raise KeyError("runs (the list of the study's runs)")
             specs = [RunSpec.from_dict(d) for d in store.runs]
@@ -61,6 +64,10 @@ class StudyData:
         # exactly the configured runs, each verified against its spec: a stray or copied file in
         # runs/ is not read, a corrupt one raises CorruptStoreError naming it
         records = [r for r in (store.read_record(s.key, s.to_dict()) for s in specs) if r is not None]
+        if store.kind == "compare" and cfg.get("against_reference"):
+            from .archive import read_baselines
+
+            records = read_baselines(root, cfg["against_reference"]["sha256"]) + records
         ok = [r for r in records if r.get("status") == "ok"]
         for r in ok:
             try:

@@ -178,8 +178,8 @@ class StudyStore:
                 store = cls.load(root)
                 store._check_same(kind, config)
                 return store
-            # a suite study writes its inputs (scenarios/) before its manifest, which hashes them
-            if any(p for p in root.iterdir() if not p.name.startswith(".") and p.name != "scenarios"):
+            # a suite study writes its inputs (scenarios/, baselines/) before its manifest, which hashes them
+            if any(p for p in root.iterdir() if not p.name.startswith(".") and p.name not in ("scenarios", "baselines")):
                 raise ConfigMismatchError(
                     f"output folder {os.fspath(root)!r} exists, is not empty and holds no study "
                     f"({MANIFEST} missing); choose an empty or new folder")

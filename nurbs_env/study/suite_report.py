@@ -103,14 +103,20 @@ def render_suite(data: StudyData) -> list[Path]:
     anytime_paths, anytime_lines = render_anytime(data, {})
     written += anytime_paths
     suite = cfg["suite"]
+    against = cfg.get("against_reference")
+    archived = ([f"Against the reference archive: the runs of {', '.join(against['baselines'])} are the archived ones "
+                 f"(`baselines/runs.json`, from the archive of nurbs-env {against['archive_package_version']}; not run "
+                 f"here), those of {', '.join(cfg['optimizers'])} were run here; every table, test and figure below is "
+                 "that of a full study of all of them. Archived runs carry no per-iteration population statistics "
+                 "(NaN in `history.csv`).", ""] if against else [])
     lines = [
         f"# Optimiser comparison on suite `{suite['name']}`", "",
-        f"{len(cfg['optimizers'])} optimisers x {len(data.scenarios)} scenarios x {cfg['seeds']} seeds (from "
+        f"{len(data.labels)} optimisers x {len(data.scenarios)} scenarios x {cfg['seeds']} seeds (from "
         f"{cfg['seed']}), {cfg['budget']} evaluations per run, population {cfg['popsize']}. {len(data.records)} runs "
         f"stored, {len(data.failed)} failed. Scenarios: {', '.join(f'`{s}`' for s in data.scenarios)} "
         "(their TOML files in `scenarios/`).", "",
         _budget_line(rows, cfg), "",
-    ]
+    ] + archived
     lines += lines_ranks + anytime_lines
     lines += ["## Per scenario", ""]
     for s in data.scenarios:
