@@ -67,15 +67,16 @@ SELECTIONS: dict[str, dict[str, list]] = {
 
 @dataclass(frozen=True)
 class Difficulty:
-    """The measure of one scenario (see the module docstring); shares and chances in [0, 1], gaps
-    relative (``inf``: the median block found no feasible path), ``dim`` the number of weights."""
+    """The measure of one scenario (see the module docstring): ``samples`` uniform weight vectors drawn
+    with seed ``sample_seed``, ``feasible`` of them feasible; shares and chances in [0, 1], gaps relative
+    (``inf``: the median block found no feasible path), ``dim`` the number of weights."""
 
     scenario: str
     content_hash: str
     n_via: int
     dim: int
     samples: int
-    seed: int
+    sample_seed: int
     block: int
     feasible: int
     feasible_share: float
@@ -107,11 +108,13 @@ def _check_count(name: str, value, low: int) -> int:
 
 
 def measure(scenario, *, samples: int = MEASURE["samples"], seed: int = MEASURE["seed"],
-            block: int = MEASURE["block"], reference: float | None = None, robot=None) -> Difficulty:
+            block: int = MEASURE["block"], reference: float | None = None, lookup: bool = True,
+            robot=None) -> Difficulty:
     """The difficulty of ``scenario`` (a :class:`~nurbs_env.scenarios.Scenario`, built-in name or TOML
-    path): see the module docstring. ``reference``: the reference cost of ``random_gap`` (default the
-    stored reference of this exact scenario, if any). Evaluates ``samples`` weight vectors (about one
-    second per 4000 on one core)."""
+    path): see the module docstring. ``reference``: the reference cost of ``random_gap``; None: the
+    stored feasible reference of this exact scenario where ``lookup`` and there is one (a stored file of
+    another objective version is refused, ``ValueError``). Evaluates ``samples`` weight vectors (about
+    one second per 4000 on one core)."""
     from ..problem import PathProblem
     from .files import load
     from .overrides import content_hash
@@ -123,7 +126,7 @@ def measure(scenario, *, samples: int = MEASURE["samples"], seed: int = MEASURE[
         raise ValueError(f"samples must be a multiple of block ({block}); got {samples!r}")
     scn = load(scenario)
     digest = content_hash(scn)
-    if reference is None:
+    if reference is None and lookup:
         ref = next((r for r in load_references().values() if r.content_hash == digest), None)
         reference = None if ref is None or not ref.feasible else ref.cost
     problem = PathProblem(scn) if robot is None else PathProblem(scn, robot=robot)
@@ -164,7 +167,7 @@ def measure_pool(pool: Mapping[str, Any] = POOL, progress: Callable[[str], Any] 
         except ValueError as err:
             row["error"] = str(err)
         else:
-            row.update(measure(scn, robot=robot, **settings).to_dict())
+            row.update(measure(scn, robot=robot, lookup=False, **settings).to_dict())
         out.append(row)
         if progress:
             what = f"share {row['feasible_share']:.4f}" if "error" not in row else "not generated"

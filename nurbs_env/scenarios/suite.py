@@ -43,7 +43,9 @@ LEVELS: dict[str, int] = {"easy": 0, "medium": 1, "hard": 2}  # level -> obstacl
 
 #: The members of ``small-v2``, (generator setting, via points, seed), easy to hard: the output of
 #: ``nurbs-env difficulty --select small-v2`` (a test checks them against ``data/difficulty.json``).
-SMALL_V2_MEMBERS: tuple[tuple[str, int, int], ...] = ()
+SMALL_V2_MEMBERS: tuple[tuple[str, int, int], ...] = (
+    ("free", 5, 1), ("easy", 7, 3), ("medium", 10, 3), ("hard", 14, 1),
+    ("hard", 14, 2), ("medium", 5, 2), ("hard", 10, 3), ("medium", 7, 3))
 
 
 @dataclass(frozen=True)
