@@ -28,7 +28,8 @@ VERSION = "0.2.0"
 SOURCES = ("pyproject.toml", "README.md", "LICENSE", "nurbs_env", "optimizers")
 # files the wheel must carry besides the modules
 DATA = ("nurbs_env/py.typed", "nurbs_env/robots/data/kr15.urdf", "nurbs_env/scenarios/data/paper-free.toml",
-        "nurbs_env/scenarios/data/paper-obstacle.toml", "nurbs_env/scenarios/data/references.json")
+        "nurbs_env/scenarios/data/paper-obstacle.toml", "nurbs_env/scenarios/data/references.json",
+        "nurbs_env/scenarios/data/difficulty.json", "nurbs_env/study/data/archive.json.gz")
 
 SMOKE = f"""
 import json, pathlib, sys

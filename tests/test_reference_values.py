@@ -35,7 +35,7 @@ def test_stored_weights_evaluate_to_the_stored_cost_bit_for_bit():
         res = PathProblem(scn).evaluate(ref.weights[None, :])
         assert float(res.cost[0]) == ref.cost, name  # exact
         assert ref.feasible == (int(res.collisions[0]) == 0 and bool(res.ik_converged[0])), name
-        assert res.cost.dtype.is_floating_point and ref.weights.shape == (16,)
+        assert res.cost.dtype.is_floating_point and ref.weights.shape == (PathProblem(scn).dim,)
 
 
 def test_a_stale_objective_version_is_refused_in_one_line(tmp_path):

@@ -46,8 +46,8 @@ def test_same_name_same_scenarios():
     assert [to_toml(s) for s in a] == [to_toml(s) for s in b] and S.fingerprints(a) == S.fingerprints(b)
     assert [len(s.obstacles) for s in a[2:]] == [0, 1, 2]  # the difficulty levels
     assert len(S.SUITES["standard-v1"].members) == 14 and set(S.names()) >= {"small-v1", "standard-v1"}
-    with pytest.raises(ValueError, match="unknown suite 'small-v2'. Did you mean 'small-v1'"):
-        S.get("small-v2")
+    with pytest.raises(ValueError, match="unknown suite 'small-v3'. Did you mean 'small-v2'"):
+        S.get("small-v3")
 
 
 # -- rank statistics ------------------------------------------------------------------------------

@@ -183,7 +183,6 @@ def compute_references(suite_name: str, path: str | Path = REFERENCES_FILE, sear
     gets one line per run and member."""
     from ..objective_version import OBJECTIVE_VERSION
     from . import suite
-    from .files import load
 
     search = SEARCH if search is None else search
 
@@ -196,8 +195,7 @@ def compute_references(suite_name: str, path: str | Path = REFERENCES_FILE, sear
     if progress:
         progress(f"reference search on {suite_name}: {len(wanted)} member(s), "
                  f"{_evaluations(search)} evaluations each; building the members")
-    built = [load(n) for n in spec.builtin if n in wanted] + [
-        suite.random_member(lv, sd) for lv, sd in spec.random if f"random-{lv}-{sd}" in wanted]
+    built = suite.scenarios(suite_name, members=wanted)
     path = Path(path)
     try:
         kept = {n: r.to_dict() for n, r in load_references(path).items()}
