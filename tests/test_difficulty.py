@@ -92,7 +92,7 @@ def test_small_v2_is_ordered_easy_to_hard_and_spans_the_dimensions():
         assert measured[S.generated_name(*g)]["feasible"] == pool[g]["feasible"]
 
 
-@pytest.mark.parametrize("index", [0, 3])
+@pytest.mark.parametrize("index", [0, 5])  # cheap to generate: an easy and a hard member
 def test_a_member_measures_again_what_is_stored(index):
     setting, n_via, seed = S.SMALL_V2_MEMBERS[index]
     scn = S.generated_member(setting, n_via, seed)

@@ -112,11 +112,13 @@ def test_uses_the_archive_cannot_serve_are_refused(studies, tmp_path, change, me
         compare.compare(tmp_path / "s", against_reference=path, **kwargs)
 
 
-def test_another_suite_content_and_no_suite_are_refused(studies, tmp_path, monkeypatch):
+def test_another_suite_content_and_no_suite_are_refused(studies, tmp_path):
     _, path = studies
-    monkeypatch.setitem(S.SUITES, TINY.name, S.Suite(TINY.name, "other", ("paper-free",), ()))
+    data = A.load_archive(path)
+    data["suite"]["fingerprints"]["paper-free"] = "0" * 64  # an archive of other members under the same name
+    other = A.write_archive(data, tmp_path / "other.json.gz")
     with pytest.raises(InvalidStudyError, match="differ from the archived ones"):
-        compare.compare(tmp_path / "s", optimizers=["cma"], against_reference=path, **RUN)
+        compare.compare(tmp_path / "s", optimizers=["cma"], against_reference=other, **RUN)
     with pytest.raises(InvalidStudyError, match="give a suite"):
         compare.compare(tmp_path / "t", optimizers=["cma"], scenario="paper-free", seeds=1, budget=40, popsize=10,
                         against_reference=path)
@@ -161,3 +163,22 @@ def test_the_shipped_archive_covers_every_v2_member():
     assert len(keys) == len(data["runs"]) == len(spec.members) * len(A.BASELINES) * A.SEEDS * len(A.BUDGETS)
     assert all(r["evaluations"] == r["budget"] for r in data["runs"])
     assert A.ARCHIVE_FILE.stat().st_size < 3_000_000
+
+
+def test_the_archive_command_runs_resumes_and_packs_with_progress_and_time(tmp_path, capsys):
+    argv = ["archive", TINY.name, "--budgets", "20,30", "--seeds", "1", "--optimizers", "random", "--popsize", "10",
+            "--work", str(tmp_path / "work"), "--out", str(tmp_path / "a.json.gz"), "--no-progress", "--workers", "1"]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "at budget 20 ->" in out and "budget 30: 2 runs executed now" in out and "\ntime: " in out
+    first = (tmp_path / "a.json.gz").read_bytes()
+    data = A.load_archive(tmp_path / "a.json.gz")
+    assert data["budgets"] == [20, 30] and data["optimizers"] == ["random"] and len(data["runs"]) == 4
+    assert cli.main(argv) == 0  # resumed: nothing run again
+    assert "budget 20: 0 runs executed now, 2 stored" in capsys.readouterr().out
+    again = A.load_archive(tmp_path / "a.json.gz")
+    assert [{k: v for k, v in r.items() if "time" not in k} for r in again["runs"]] == [
+        {k: v for k, v in r.items() if "time" not in k} for r in data["runs"]]
+    assert first[:10] == (tmp_path / "a.json.gz").read_bytes()[:10]  # no time stamp in the gzip header
+    assert cli.main(argv[:2] + ["--set", "n_samples=30"]) == 2
+    assert "--set: the reference archive is run on the suite's members as they are" in capsys.readouterr().err
