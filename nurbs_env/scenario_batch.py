@@ -37,6 +37,7 @@ import torch
 from torch import Tensor
 
 from . import kernels as _kernels
+from ._interrupts import keeps_interrupts
 from .collision import CurveTables, ObstacleTables, compiled_collisions
 from .joint_path import ScenarioTables, tabled_joint_path
 from .nurbs import DEGREE
@@ -179,6 +180,7 @@ class ScenarioBatch:
 
     # ------------------------------------------------------------------ evaluation
 
+    @keeps_interrupts
     def evaluate(self, weights, scenario, details: bool = False, *, stages: StageTimes | None = None) -> PathResult:
         """:meth:`PathProblem.evaluate` of each row on its own scenario, all rows in one call.
 
@@ -206,8 +208,11 @@ class ScenarioBatch:
         stages.mark("checks")
         if self.kernels is not None:
             with _kernels.enabled(self.kernels):
-                return self._evaluate_chunks(w, scen, details, stages)
-        return self._evaluate_chunks(w, scen, details, stages)
+                result = self._evaluate_chunks(w, scen, details, stages)
+        else:
+            result = self._evaluate_chunks(w, scen, details, stages)
+        self.problems[0].check_costs(result)  # the time law (and so what may be inf) is the batch's, shared
+        return result
 
     __call__ = evaluate
 
