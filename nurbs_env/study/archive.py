@@ -226,22 +226,23 @@ def check_against(archive: Mapping[str, Any], config: Mapping[str, Any], members
 def baseline_records(archive: Mapping[str, Any], config: Mapping[str, Any], root: str | os.PathLike) -> list[dict]:
     """The archived runs of ``config`` (suite, budget, seeds) as the run records a full comparison in
     folder ``root`` would hold (spec, key and history rebuilt; population statistics NaN)."""
+    import dataclasses
+
     from nurbs_env.objective_version import OBJECTIVE_VERSION
 
-    from .runs import RunSpec
+    from .compare import compare_specs
 
-    seeds = set(range(config["seed"], config["seed"] + config["seeds"]))
-    folder = Path(root).resolve() / "scenarios"
+    # the specs a full study of the baselines would give its runs, by (scenario, optimiser, seed)
+    full = {**config, "optimizers": list(archive["optimizers"]), "options": dict(archive["options"]),
+            "scenario_overrides": {}}
+    specs = {(Path(s.scenario).stem, s.label, s.seed): s for s in compare_specs(full, root)}
     out = []
     for run in archive["runs"]:
-        if run["budget"] != config["budget"] or run["seed"] not in seeds:
+        spec = specs.get((run["scenario"], run["optimizer"], run["seed"]))
+        if run["budget"] != config["budget"] or spec is None:
             continue
         member = archive["scenarios"][run["scenario"]]
-        spec = RunSpec(label=run["optimizer"], optimizer=run["optimizer"],
-                       scenario=os.fspath(folder / f"{run['scenario']}.toml"), seed=run["seed"],
-                       budget=run["budget"], popsize=archive["popsize"], iterations=None,
-                       config=archive["options"].get(run["optimizer"], {}), scenario_overrides={},
-                       scenario_hash=member["scenario_hash"])
+        spec = dataclasses.replace(spec, scenario_hash=member["scenario_hash"])
         ev = [int(v) for v in run["history"]["evaluations"]]
         best = np.asarray([float(v) for v in run["history"]["best_cost"]], dtype=np.float64)  # (T,)
         nan = [float("nan")] * len(ev)
