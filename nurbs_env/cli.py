@@ -427,8 +427,6 @@ def cmd_archive(args) -> int:
     except ValueError:
         raise CLIError(f"--budgets must be comma-separated integers like 200,800; got {args.budgets!r}") from None
     optimizers = [n.strip() for n in args.optimizers.split(",") if n.strip()]
-    if args.overrides:
-        raise CLIError("--set: the reference archive is run on the suite's members as they are; drop --set")
     executor = _executor(args)
     with executor, _input("archive"):
         archive.compute_archive(args.suite, work=args.work, out=args.out or archive.ARCHIVE_FILE, budgets=budgets,
@@ -538,12 +536,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=15, help="seeds per optimiser (default 15: seeds 0-14)")
     p.add_argument("--optimizers", default="random,pso-wc,cma-bipop,ng:TwoPointsDE",
                    help="the baselines (default random,pso-wc,cma-bipop,ng:TwoPointsDE)")
-    p.add_argument("--popsize", type=int, default=20, help="population (default 20)")
     p.add_argument("--work", default="nurbs-env-archive", help="folder of the studies (default ./nurbs-env-archive)")
     p.add_argument("--out", default=None, help="the archive file to write (default: the package's "
                                                "nurbs_env/study/data/archive.json.gz)")
-    _add_execution(p)
-    p.set_defaults(func=cmd_archive)
+    from .study.executors import default_workers
+
+    p.add_argument("--workers", type=int, default=None,
+                   help=f"local worker processes (default min(2, cpus) = {default_workers()})")
+    p.add_argument("--max-runs", type=int, default=None, help="execute at most this many runs now, then stop")
+    p.add_argument("--retry-failed", action="store_true", help="run again the runs stored as failed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_archive, popsize=20, executor="local", address=None, cpus_per_run=None,
+                   gpus_per_run=None, runtime_env=None)
 
     p = sub.add_parser("difficulty", help="the measured difficulty of scenarios; the selection of the calibrated suites",
                        description="Measure the difficulty of scenarios (nurbs_env.scenarios.difficulty): the share of "

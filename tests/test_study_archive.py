@@ -166,7 +166,7 @@ def test_the_shipped_archive_covers_every_v2_member():
 
 
 def test_the_archive_command_runs_resumes_and_packs_with_progress_and_time(tmp_path, capsys):
-    argv = ["archive", TINY.name, "--budgets", "20,30", "--seeds", "1", "--optimizers", "random", "--popsize", "10",
+    argv = ["archive", TINY.name, "--budgets", "20,30", "--seeds", "1", "--optimizers", "random",
             "--work", str(tmp_path / "work"), "--out", str(tmp_path / "a.json.gz"), "--no-progress", "--workers", "1"]
     assert cli.main(argv) == 0
     out = capsys.readouterr().out
@@ -180,5 +180,5 @@ def test_the_archive_command_runs_resumes_and_packs_with_progress_and_time(tmp_p
     assert [{k: v for k, v in r.items() if "time" not in k} for r in again["runs"]] == [
         {k: v for k, v in r.items() if "time" not in k} for r in data["runs"]]
     assert first[:10] == (tmp_path / "a.json.gz").read_bytes()[:10]  # no time stamp in the gzip header
-    assert cli.main(argv[:2] + ["--set", "n_samples=30"]) == 2
-    assert "--set: the reference archive is run on the suite's members as they are" in capsys.readouterr().err
+    assert cli.main(argv[:2] + ["--budgets", "20,x"]) == 2
+    assert "--budgets must be comma-separated integers like 200,800; got '20,x'" in capsys.readouterr().err
