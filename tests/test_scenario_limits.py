@@ -56,16 +56,18 @@ def test_torque_limits_that_cannot_hold_gravity_at_a_via_point_are_refused():
 
 
 def test_evaluate_refuses_a_nan_cost_in_one_line(monkeypatch):
-    problem = PathProblem(FREE)
-    real = problem._evaluate_chunks
+    from nurbs_env.backend import pipeline
 
-    def with_nan(w, details):
-        result = real(w, details)
+    problem = PathProblem(FREE)
+    real = pipeline.evaluate
+
+    def with_nan(*args, **kwargs):
+        result = real(*args, **kwargs)
         cost = result.cost.clone()
         cost[1] = float("nan")
         return dataclasses.replace(result, cost=cost)
 
-    monkeypatch.setattr(problem, "_evaluate_chunks", with_nan)
+    monkeypatch.setattr(pipeline, "evaluate", with_nan)
     with pytest.raises(ScenarioError, match=r"scenario 'paper-free' gives a non-finite cost for 1 of 3 weight "
                                             r"vectors \(row 1: cost nan; time "):
         problem.evaluate(np.full((3, 16), 5.0))
