@@ -417,7 +417,7 @@ def cmd_difficulty(args) -> int:
 
 def cmd_archive(args) -> int:
     from .scenarios import suite
-    from .study import archive
+    from .study import compare
 
     t0 = time.perf_counter()
     with _input("SUITE"):
@@ -429,7 +429,7 @@ def cmd_archive(args) -> int:
     optimizers = [n.strip() for n in args.optimizers.split(",") if n.strip()]
     executor = _executor(args)
     with executor, _input("archive"):
-        archive.compute_archive(args.suite, work=args.work, out=args.out or archive.ARCHIVE_FILE, budgets=budgets,
+        compare.compute_archive(args.suite, work=args.work, out=args.out, budgets=budgets,
                                 seeds=args.seeds, optimizers=optimizers, popsize=args.popsize, executor=executor,
                                 progress=_flushed_print, bar=not args.no_progress, max_runs=args.max_runs,
                                 retry_failed=args.retry_failed)

@@ -71,7 +71,8 @@ def test_the_archive_round_trips_and_holds_what_the_tables_need(studies):
     assert data["objective_version"] == OBJECTIVE_VERSION and data["optimizers"] == BASE
     assert data["budgets"] == [40] and data["seeds"] == [0, 1, 2] and len(data["runs"]) == 2 * 2 * 3
     full = {r["key"]: r for r in StudyData.load(root / "full").records}
-    for rec in A.baseline_records(data, compare.compare_config(optimizers=["cma"], **RUN), root / "full"):
+    specs = compare.compare_specs(compare.compare_config(optimizers=BASE, **RUN), root / "full")
+    for rec in A.baseline_records(data, specs):
         orig = full[rec["key"]]
         for k in A.RUN_FIELDS + A.SCENARIO_FIELDS + ("spec",):
             assert rec[k] == orig[k], k

@@ -109,15 +109,16 @@ def _check_count(name: str, value, low: int) -> int:
 
 def measure(scenario, *, samples: int = MEASURE["samples"], seed: int = MEASURE["seed"],
             block: int = MEASURE["block"], reference: float | None = None, lookup: bool = True,
-            robot=None) -> Difficulty:
+            robot=None, evaluator=None) -> Difficulty:
     """The difficulty of ``scenario`` (a :class:`~nurbs_env.scenarios.Scenario`, built-in name or TOML
     path): see the module docstring. ``reference``: the reference cost of ``random_gap``; None: the
     stored feasible reference of this exact scenario where ``lookup`` and there is one (a stored file of
-    another objective version is refused, ``ValueError``). Evaluates ``samples`` weight vectors (about
-    one second per 4000 on one core)."""
-    from ..problem import PathProblem
+    another objective version is refused, ``ValueError``). ``evaluator``: ``(scenario, robot=...) ->
+    problem``, default ``nurbs_env.PathProblem`` (``random.default_evaluator``). Evaluates ``samples``
+    weight vectors (about one second per 4000 on one core)."""
     from .files import load
     from .overrides import content_hash
+    from .random import default_evaluator
     from .reference_values import load_references
 
     samples, block = _check_count("samples", samples, 1), _check_count("block", block, 1)
@@ -129,7 +130,8 @@ def measure(scenario, *, samples: int = MEASURE["samples"], seed: int = MEASURE[
     if reference is None and lookup:
         ref = next((r for r in load_references().values() if r.content_hash == digest), None)
         reference = None if ref is None or not ref.feasible else ref.cost
-    problem = PathProblem(scn) if robot is None else PathProblem(scn, robot=robot)
+    evaluator = default_evaluator() if evaluator is None else evaluator  # scenario -> problem (PathProblem)
+    problem = evaluator(scn) if robot is None else evaluator(scn, robot=robot)
     lower, upper = (np.asarray(b, dtype=np.float64) for b in problem.bounds)
     weights = np.random.default_rng(seed).uniform(lower, upper, (samples, problem.dim))  # (N, D)
     result = problem.evaluate(weights)

@@ -1,7 +1,7 @@
 """The reference archive: the baselines' runs on every member of a calibrated suite, as package data,
 so that a new optimiser is ranked against them without running them again.
 
-    nurbs-env archive small-v2                        # recompute it (resumable, with progress and time)
+    nurbs-env archive small-v2                        # recompute it (compare.compute_archive: resumable)
     nurbs-env compare --suite small-v2 --optimizers my-opt --seeds 15 --budget 800 --against-reference
 
 **What it holds** (``nurbs_env/study/data/archive.json.gz``, gzip-compressed JSON). For each run of
@@ -29,21 +29,18 @@ and a new optimiser that is one of the baselines.
 from __future__ import annotations
 
 import gzip
-import hashlib
 import json
 import os
-import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["ARCHIVE_FILE", "BASELINES", "BUDGETS", "FORMAT", "POPSIZE", "SEEDS", "BASELINE_FILE", "baseline_records",
-           "compute_archive", "load_archive", "pack", "read_baselines", "write_archive", "write_baselines"]
+__all__ = ["ARCHIVE_FILE", "BASELINES", "BUDGETS", "FORMAT", "POPSIZE", "SEEDS", "baseline_records", "check_against",
+           "load_archive", "pack", "write_archive"]
 
 ARCHIVE_FILE = Path(__file__).parent / "data" / "archive.json.gz"
-BASELINE_FILE = Path("baselines") / "runs.json"  # in a study folder, relative to it
 FORMAT = 1
 BASELINES = ("random", "pso-wc", "cma-bipop", "ng:TwoPointsDE")
 BUDGETS = (200, 800)
@@ -158,39 +155,6 @@ def load_archive(path: str | os.PathLike = ARCHIVE_FILE) -> dict[str, Any]:
     return data
 
 
-def compute_archive(suite: str, *, work: str | os.PathLike, out: str | os.PathLike = ARCHIVE_FILE,
-                    budgets: Sequence[int] = BUDGETS, seeds: int = SEEDS, optimizers: Sequence[str] = BASELINES,
-                    popsize: int = POPSIZE, executor=None, progress: Callable[[str], Any] | None = print,
-                    bar: bool = True, max_runs: int | None = None, retry_failed: bool = False) -> dict[str, Any]:
-    """Run (or resume) one suite comparison of ``optimizers`` per budget in ``work/<suite>-<budget>``
-    and pack them into the archive ``out``; returns it. ``progress`` gets a line per study and the times."""
-    from . import compare
-
-    t_start = time.perf_counter()
-    dirs = []
-    for budget in budgets:
-        folder = Path(work) / f"{suite}-{budget}"
-        t0 = time.perf_counter()
-        if progress:
-            progress(f"archive {suite}: {', '.join(optimizers)} x {seeds} seeds at budget {budget} -> {folder}")
-        outcome = compare.compare(folder, optimizers=list(optimizers), suite=suite, seeds=seeds, budget=budget,
-                                  popsize=popsize, executor=executor, progress=bar, render=False,
-                                  max_runs=max_runs, retry_failed=retry_failed)
-        if not outcome.complete or outcome.failed:
-            raise ValueError(f"the study in {folder} stopped with {len(outcome.remaining)} runs remaining and "
-                             f"{len(outcome.failed)} failed; rerun the same command (with --retry-failed)")
-        if progress:
-            progress(f"  budget {budget}: {len(outcome.executed)} runs executed now, {len(outcome.skipped)} stored "
-                     f"({time.perf_counter() - t0:.1f} s)")
-        dirs.append(folder)
-    archive = pack(dirs)
-    path = write_archive(archive, out)
-    if progress:
-        progress(f"wrote {len(archive['runs'])} runs to {path} ({path.stat().st_size / 1e6:.2f} MB) in "
-                 f"{time.perf_counter() - t_start:.1f} s")
-    return archive
-
-
 # -- ranking against it ----------------------------------------------------------------------------
 def check_against(archive: Mapping[str, Any], config: Mapping[str, Any], members: Sequence) -> None:
     """``ValueError`` (one line) unless a comparison of ``config`` can use ``archive``: the same suite
@@ -223,69 +187,30 @@ def check_against(archive: Mapping[str, Any], config: Mapping[str, Any], members
                          f"--against-reference (the baselines {archive['optimizers']} are added)")
 
 
-def baseline_records(archive: Mapping[str, Any], config: Mapping[str, Any], root: str | os.PathLike) -> list[dict]:
-    """The archived runs of ``config`` (suite, budget, seeds) as the run records a full comparison in
-    folder ``root`` would hold (spec, key and history rebuilt; population statistics NaN)."""
+def baseline_records(archive: Mapping[str, Any], specs: Sequence) -> list[dict]:
+    """The archived runs of ``specs`` (the :class:`~nurbs_env.study.runs.RunSpec` of every run a full
+    comparison of the baselines would hold: label, member, seed, budget) as that study's run records
+    (spec, key and history rebuilt; population statistics NaN); specs without an archived run are left out."""
     import dataclasses
 
     from nurbs_env.objective_version import OBJECTIVE_VERSION
 
-    from .compare import compare_specs
-
-    # the specs a full study of the baselines would give its runs, by (scenario, optimiser, seed)
-    full = {**config, "optimizers": list(archive["optimizers"]), "options": dict(archive["options"]),
-            "scenario_overrides": {}}
-    specs = {(Path(s.scenario).stem, s.label, s.seed): s for s in compare_specs(full, root)}
+    runs = {(r["scenario"], r["optimizer"], r["seed"], r["budget"]): r for r in archive["runs"]}
     out = []
-    for run in archive["runs"]:
-        spec = specs.get((run["scenario"], run["optimizer"], run["seed"]))
-        if run["budget"] != config["budget"] or spec is None:
+    for spec in specs:
+        run = runs.get((Path(spec.scenario).stem, spec.label, spec.seed, spec.budget))
+        if run is None:
             continue
         member = archive["scenarios"][run["scenario"]]
         spec = dataclasses.replace(spec, scenario_hash=member["scenario_hash"])
         ev = [int(v) for v in run["history"]["evaluations"]]
         best = np.asarray([float(v) for v in run["history"]["best_cost"]], dtype=np.float64)  # (T,)
         nan = [float("nan")] * len(ev)
-        record = {"key": spec.key, "status": "ok", "spec": spec.to_dict(),
-                  **{k: run[k] for k in RUN_FIELDS}, **{k: member[k] for k in SCENARIO_FIELDS},
-                  "objective_version": OBJECTIVE_VERSION, "time_laws": None, "archived": True,
-                  "history": {"iteration": list(range(1, len(ev) + 1)), "evaluations": ev,
-                              "best_cost": best.tolist(), "best_fitness": (1.0 / (1.0 + best)).tolist(),
-                              "mean_cost": nan, "median_cost": nan, "mean_fitness": nan, "median_fitness": nan,
-                              "wall_time": nan}}
-        out.append(record)
+        out.append({"key": spec.key, "status": "ok", "spec": spec.to_dict(),
+                    **{k: run[k] for k in RUN_FIELDS}, **{k: member[k] for k in SCENARIO_FIELDS},
+                    "objective_version": OBJECTIVE_VERSION, "time_laws": None, "archived": True,
+                    "history": {"iteration": list(range(1, len(ev) + 1)), "evaluations": ev,
+                                "best_cost": best.tolist(), "best_fitness": (1.0 / (1.0 + best)).tolist(),
+                                "mean_cost": nan, "median_cost": nan, "mean_fitness": nan, "median_fitness": nan,
+                                "wall_time": nan}})
     return out
-
-
-def write_baselines(root: str | os.PathLike, records: Sequence[Mapping]) -> str:
-    """Write the baseline records into ``root/baselines/runs.json`` (or check the file there holds them);
-    their SHA-256 (what the manifest stores)."""
-    from .store import atomic_write_text, to_jsonable
-
-    text = json.dumps(to_jsonable(list(records)), sort_keys=True, indent=None) + "\n"
-    path = Path(root) / BASELINE_FILE
-    if path.is_file() and path.read_text(encoding="utf-8") != text:
-        raise ValueError(f"{path} differs from the archived baselines of this comparison; the folder was edited or "
-                         "the archive recomputed: choose another output folder")
-    if not path.is_file():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, text)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
-
-
-def read_baselines(root: str | os.PathLike, sha256: str) -> list[dict]:
-    """The baseline records of the study in ``root``; ``CorruptStoreError`` when the file is missing or
-    differs from the one the manifest names."""
-    from .._untrusted import json_loads
-    from .store import CorruptStoreError
-
-    path = Path(root) / BASELINE_FILE
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise CorruptStoreError(f"{path}: the archived baselines cannot be read ({err}); run the comparison again "
-                                "into a new folder") from None
-    if hashlib.sha256(text.encode("utf-8")).hexdigest() != sha256:
-        raise CorruptStoreError(f"{path}: the archived baselines differ from those the manifest names (edited?); "
-                                "run the comparison again into a new folder")
-    return json_loads(text, "the file")

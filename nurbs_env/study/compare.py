@@ -20,7 +20,7 @@ from __future__ import annotations
 import difflib
 import functools
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -131,7 +131,8 @@ def attach_baselines(cfg: dict[str, Any], root: str | os.PathLike) -> None:
     where = cfg["against_reference"]["archive"]
     data = A.load_archive(A.ARCHIVE_FILE if where == "package" else where)
     A.check_against(data, cfg, suite_members(cfg["suite"]["name"]))
-    digest = A.write_baselines(root, A.baseline_records(data, cfg, root))
+    full = {**cfg, "optimizers": list(data["optimizers"]), "options": dict(data["options"]), "scenario_overrides": {}}
+    digest = write_baselines(root, A.baseline_records(data, compare_specs(full, root)))  # a full study's specs
     cfg["against_reference"].update(baselines=list(data["optimizers"]), sha256=digest,
                                     archive_package_version=data["package_version"])
 
@@ -207,3 +208,61 @@ def compare(out: str | os.PathLike, *, executor: Executor | None = None, progres
         specs = compare_specs(cfg, out)  # e.g. an optimiser name that cannot be a run's label: an input error
     return run_and_render(out, KIND, cfg, specs, render=render, executor=executor,
                           progress=progress, max_runs=max_runs, retry_failed=retry_failed)
+
+
+def write_baselines(root: str | os.PathLike, records: Sequence[Mapping]) -> str:
+    """Write the baseline records into ``root/baselines/runs.json`` (or check the file there holds them);
+    their SHA-256 (what the manifest stores)."""
+    import hashlib
+    import json
+
+    from .results import BASELINE_FILE
+    from .store import atomic_write_text, to_jsonable
+
+    text = json.dumps(to_jsonable(list(records)), sort_keys=True, indent=None) + "\n"
+    path = Path(root) / BASELINE_FILE
+    if path.is_file() and path.read_text(encoding="utf-8") != text:
+        raise ValueError(f"{path} differs from the archived baselines of this comparison; the folder was edited or "
+                         "the archive recomputed: choose another output folder")
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, text)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def compute_archive(suite: str, *, work: str | os.PathLike, out: str | os.PathLike | None = None,
+                    budgets: Sequence[int] = (200, 800), seeds: int = 15,
+                    optimizers: Sequence[str] = ("random", "pso-wc", "cma-bipop", "ng:TwoPointsDE"),
+                    popsize: int = 20, executor: Executor | None = None, progress: Callable[[str], Any] | None = print,
+                    bar: bool = True, max_runs: int | None = None, retry_failed: bool = False) -> dict[str, Any]:
+    """Run (or resume) one suite comparison of ``optimizers`` per budget in ``work/<suite>-<budget>``
+    and pack them into the reference archive ``out`` (default the package's,
+    :data:`nurbs_env.study.archive.ARCHIVE_FILE`; :mod:`nurbs_env.study.archive`); returns it. ``progress`` gets a line per study and the times."""
+    import time
+
+    from . import archive as A
+
+    t_start = time.perf_counter()
+    dirs = []
+    for budget in budgets:
+        folder = Path(work) / f"{suite}-{budget}"
+        t0 = time.perf_counter()
+        if progress:
+            progress(f"archive {suite}: {', '.join(optimizers)} x {seeds} seeds at budget {budget} -> {folder}")
+        outcome = compare(folder, optimizers=list(optimizers), suite=suite, seeds=seeds, budget=budget,
+                                  popsize=popsize, executor=executor, progress=bar, render=False,
+                                  max_runs=max_runs, retry_failed=retry_failed)
+        if not outcome.complete or outcome.failed:
+            raise ValueError(f"the study in {folder} stopped with {len(outcome.remaining)} runs remaining and "
+                             f"{len(outcome.failed)} failed; rerun the same command (with --retry-failed)")
+        if progress:
+            progress(f"  budget {budget}: {len(outcome.executed)} runs executed now, {len(outcome.skipped)} stored "
+                     f"({time.perf_counter() - t0:.1f} s)")
+        dirs.append(folder)
+    out = A.ARCHIVE_FILE if out is None else out
+    archive = A.pack(dirs)
+    path = A.write_archive(archive, out)
+    if progress:
+        progress(f"wrote {len(archive['runs'])} runs to {path} ({path.stat().st_size / 1e6:.2f} MB) in "
+                 f"{time.perf_counter() - t_start:.1f} s")
+    return archive

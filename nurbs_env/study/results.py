@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -12,6 +13,10 @@ import numpy as np
 from .record import RunRecord
 from .runs import RunSpec
 from .store import MANIFEST, CorruptStoreError, StudyError, StudyStore
+
+
+BASELINE_FILE = Path("baselines") / "runs.json"
+"""Where a comparison against the reference archive keeps the archived baselines' records, in its folder."""
 
 
 @dataclass
@@ -65,8 +70,6 @@ class StudyData:
         # runs/ is not read, a corrupt one raises CorruptStoreError naming it
         records = [r for r in (store.read_record(s.key, s.to_dict()) for s in specs) if r is not None]
         if store.kind == "compare" and cfg.get("against_reference"):
-            from .archive import read_baselines
-
             records = read_baselines(root, cfg["against_reference"]["sha256"]) + records
         ok = [r for r in records if r.get("status") == "ok"]
         for r in ok:
@@ -215,3 +218,20 @@ def first_reach_iteration(record: dict, target: float, field: str = "best_fitnes
 
     h = record["history"]
     return first_reach(h["iteration"], [float(v) for v in h[field]], target)
+
+
+def read_baselines(root: str | os.PathLike, sha256: str) -> list[dict]:
+    """The baseline records of the study in ``root``; ``CorruptStoreError`` when the file is missing or
+    differs from the one the manifest names."""
+    from .._untrusted import json_loads
+
+    path = Path(root) / BASELINE_FILE
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise CorruptStoreError(f"{path}: the archived baselines cannot be read ({err}); run the comparison again "
+                                "into a new folder") from None
+    if hashlib.sha256(text.encode("utf-8")).hexdigest() != sha256:
+        raise CorruptStoreError(f"{path}: the archived baselines differ from those the manifest names (edited?); "
+                                "run the comparison again into a new folder")
+    return json_loads(text, "the file")
