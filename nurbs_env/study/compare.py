@@ -8,6 +8,11 @@ suite (:mod:`nurbs_env.scenarios.suite`), at one evaluation budget.
 A suite study writes its members as TOML files into ``DIR/scenarios/`` (the runs load them from
 there, in any worker) and stores the suite's name, members and fingerprints in its manifest, so a
 suite whose scenarios changed is refused like any other configuration change.
+
+``against_reference`` (``--against-reference``) runs only the optimisers named on a suite and ranks
+them against the baselines of the reference archive (:mod:`nurbs_env.study.archive`), written into the
+folder as ``baselines/runs.json``: the tables, tests and figures are those of a full study of the
+baselines and the new optimisers.
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ from __future__ import annotations
 import difflib
 import functools
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +58,7 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
                    options: Mapping[str, Mapping[str, Any]] | None = None, target: float | None = None,
                    reference: str = REFERENCE,
                    scenario_overrides: Mapping[str, Any] | None = None,
-                   suite: str | None = None) -> dict[str, Any]:
+                   suite: str | None = None, against_reference: bool | str | os.PathLike = False) -> dict[str, Any]:
     """The configuration of a comparison (what the manifest stores).
 
     Args:
@@ -68,6 +73,9 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
         scenario_overrides: scenario fields replaced for every run.
         suite: a suite name (:func:`nurbs_env.scenarios.suite.names`); its members replace
             ``scenario``, each run on every member.
+        against_reference: rank ``optimizers`` against the archived baselines of ``suite`` (True: the
+            package's archive, or the path of another archive file) instead of running them; see
+            :mod:`nurbs_env.study.archive`. The archive's details are added by :func:`compare`.
     """
     names = check_optimizer_names([optimizers] if isinstance(optimizers, str) else list(optimizers))
     check_study_int("seeds", seeds, 1, MAX_SEEDS, SEEDS_WHY)
@@ -105,7 +113,28 @@ def compare_config(optimizers: Sequence[str] = DEFAULT_OPTIMIZERS, scenario: str
 
         cfg["suite"] = {"name": suite, "scenarios": [m.name for m in members],
                         "fingerprints": S.fingerprints(members), "objective_version": OBJECTIVE_VERSION}
+    if against_reference is not False and against_reference is not None:
+        if suite is None:
+            raise ValueError("against_reference (--against-reference) ranks against a suite's archived baselines: "
+                             "give a suite (--suite)")
+        if not (against_reference is True or isinstance(against_reference, (str, os.PathLike))):
+            raise ValueError(f"against_reference must be True or the path of an archive file; got {against_reference!r}")
+        cfg["against_reference"] = {"archive": "package" if against_reference is True else os.fspath(against_reference)}
     return cfg
+
+
+def attach_baselines(cfg: dict[str, Any], root: str | os.PathLike) -> None:
+    """For a comparison against the reference archive: check that ``cfg`` can use it, write its baselines
+    into ``root`` (:func:`~nurbs_env.study.archive.write_baselines`) and record them in ``cfg``."""
+    from . import archive as A
+
+    where = cfg["against_reference"]["archive"]
+    data = A.load_archive(A.ARCHIVE_FILE if where == "package" else where)
+    A.check_against(data, cfg, suite_members(cfg["suite"]["name"]))
+    full = {**cfg, "optimizers": list(data["optimizers"]), "options": dict(data["options"]), "scenario_overrides": {}}
+    digest = write_baselines(root, A.baseline_records(data, compare_specs(full, root)))  # a full study's specs
+    cfg["against_reference"].update(baselines=list(data["optimizers"]), sha256=digest,
+                                    archive_package_version=data["package_version"])
 
 
 @functools.lru_cache(maxsize=4)
@@ -172,7 +201,68 @@ def compare(out: str | os.PathLike, *, executor: Executor | None = None, progres
     if cfg.get("suite"):
         with study_input():
             scenario_files(cfg, out)  # the members as files: the runs name them, the manifest hashes them
+    if cfg.get("against_reference"):
+        with study_input("--against-reference: "):
+            attach_baselines(cfg, out)
     with study_input():
         specs = compare_specs(cfg, out)  # e.g. an optimiser name that cannot be a run's label: an input error
     return run_and_render(out, KIND, cfg, specs, render=render, executor=executor,
                           progress=progress, max_runs=max_runs, retry_failed=retry_failed)
+
+
+def write_baselines(root: str | os.PathLike, records: Sequence[Mapping]) -> str:
+    """Write the baseline records into ``root/baselines/runs.json`` (or check the file there holds them);
+    their SHA-256 (what the manifest stores)."""
+    import hashlib
+    import json
+
+    from .results import BASELINE_FILE
+    from .store import atomic_write_text, to_jsonable
+
+    text = json.dumps(to_jsonable(list(records)), sort_keys=True, indent=None) + "\n"
+    path = Path(root) / BASELINE_FILE
+    if path.is_file() and path.read_text(encoding="utf-8") != text:
+        raise ValueError(f"{path} differs from the archived baselines of this comparison; the folder was edited or "
+                         "the archive recomputed: choose another output folder")
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, text)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def compute_archive(suite: str, *, work: str | os.PathLike, out: str | os.PathLike | None = None,
+                    budgets: Sequence[int] = (200, 800), seeds: int = 15,
+                    optimizers: Sequence[str] = ("random", "pso-wc", "cma-bipop", "ng:TwoPointsDE"),
+                    popsize: int = 20, executor: Executor | None = None, progress: Callable[[str], Any] | None = print,
+                    bar: bool = True, max_runs: int | None = None, retry_failed: bool = False) -> dict[str, Any]:
+    """Run (or resume) one suite comparison of ``optimizers`` per budget in ``work/<suite>-<budget>``
+    and pack them into the reference archive ``out`` (default the package's,
+    :data:`nurbs_env.study.archive.ARCHIVE_FILE`; :mod:`nurbs_env.study.archive`); returns it. ``progress`` gets a line per study and the times."""
+    import time
+
+    from . import archive as A
+
+    t_start = time.perf_counter()
+    dirs = []
+    for budget in budgets:
+        folder = Path(work) / f"{suite}-{budget}"
+        t0 = time.perf_counter()
+        if progress:
+            progress(f"archive {suite}: {', '.join(optimizers)} x {seeds} seeds at budget {budget} -> {folder}")
+        outcome = compare(folder, optimizers=list(optimizers), suite=suite, seeds=seeds, budget=budget,
+                                  popsize=popsize, executor=executor, progress=bar, render=False,
+                                  max_runs=max_runs, retry_failed=retry_failed)
+        if not outcome.complete or outcome.failed:
+            raise ValueError(f"the study in {folder} stopped with {len(outcome.remaining)} runs remaining and "
+                             f"{len(outcome.failed)} failed; rerun the same command (with --retry-failed)")
+        if progress:
+            progress(f"  budget {budget}: {len(outcome.executed)} runs executed now, {len(outcome.skipped)} stored "
+                     f"({time.perf_counter() - t0:.1f} s)")
+        dirs.append(folder)
+    out = A.ARCHIVE_FILE if out is None else out
+    archive = A.pack(dirs)
+    path = A.write_archive(archive, out)
+    if progress:
+        progress(f"wrote {len(archive['runs'])} runs to {path} ({path.stat().st_size / 1e6:.2f} MB) in "
+                 f"{time.perf_counter() - t_start:.1f} s")
+    return archive

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -14,6 +15,10 @@ from .runs import RunSpec
 from .store import MANIFEST, CorruptStoreError, StudyError, StudyStore
 
 
+BASELINE_FILE = Path("baselines") / "runs.json"
+"""Where a comparison against the reference archive keeps the archived baselines' records, in its folder."""
+
+
 @dataclass
 class StudyData:
     """The runs of a study folder, grouped by scenario and label.
@@ -23,7 +28,8 @@ class StudyData:
         kind: ``"reproduce"`` or ``"compare"``.
         config: the manifest's configuration.
         records: the successful run records of the configured runs (no other file of ``runs/``), in
-            the configuration's order.
+            the configuration's order; in a comparison against the reference archive, the archived
+            baselines' records (``baselines/runs.json``, checked against the manifest) first.
         failed: the failed run records.
         scenarios: scenario slugs in configuration order.
         labels: optimiser labels in configuration order.
@@ -51,6 +57,8 @@ class StudyData:
             else:
                 labels = list(cfg["optimizers"])
                 scenario_names = list(cfg["suite"]["scenarios"]) if cfg.get("suite") else [cfg["scenario"]]
+                if cfg.get("against_reference"):  # archived baselines first, as in a full study of all of them
+                    labels = list(cfg["against_reference"]["baselines"]) + labels
             if not isinstance(store.runs, list):
                 raise KeyError("runs (the list of the study's runs)")
             specs = [RunSpec.from_dict(d) for d in store.runs]
@@ -61,6 +69,8 @@ class StudyData:
         # exactly the configured runs, each verified against its spec: a stray or copied file in
         # runs/ is not read, a corrupt one raises CorruptStoreError naming it
         records = [r for r in (store.read_record(s.key, s.to_dict()) for s in specs) if r is not None]
+        if store.kind == "compare" and cfg.get("against_reference"):
+            records = read_baselines(root, cfg["against_reference"]["sha256"]) + records
         ok = [r for r in records if r.get("status") == "ok"]
         for r in ok:
             try:
@@ -208,3 +218,20 @@ def first_reach_iteration(record: dict, target: float, field: str = "best_fitnes
 
     h = record["history"]
     return first_reach(h["iteration"], [float(v) for v in h[field]], target)
+
+
+def read_baselines(root: str | os.PathLike, sha256: str) -> list[dict]:
+    """The baseline records of the study in ``root``; ``CorruptStoreError`` when the file is missing or
+    differs from the one the manifest names."""
+    from .._untrusted import json_loads
+
+    path = Path(root) / BASELINE_FILE
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise CorruptStoreError(f"{path}: the archived baselines cannot be read ({err}); run the comparison again "
+                                "into a new folder") from None
+    if hashlib.sha256(text.encode("utf-8")).hexdigest() != sha256:
+        raise CorruptStoreError(f"{path}: the archived baselines differ from those the manifest names (edited?); "
+                                "run the comparison again into a new folder")
+    return json_loads(text, "the file")
