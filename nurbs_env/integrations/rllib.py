@@ -57,8 +57,7 @@ def make_env(config: dict) -> Any:
         ``gymnasium.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point", **kwargs)`` (the native
         SAME_STEP vector env) when ``num_envs`` is given, else ``gymnasium.make(env_id, **kwargs)``.
     """
-    import nurbs_env  # noqa: F401  (registers the ids, also in a fresh Ray worker)
-
+    # the ids are registered: importing this module imported the package (also in a fresh Ray worker)
     kwargs = {k: v for k, v in dict(config).items() if k not in ("env_id", "num_envs")}
     env_id = dict(config).get("env_id", "nurbs_env/KR15Random-v1")
     if "num_envs" not in config:
