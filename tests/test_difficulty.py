@@ -57,11 +57,11 @@ def test_the_selection_rule_on_a_made_up_pool():
                                      ("easy", 7, 1, 0.2), ("medium", 7, 1, 0.05), ("medium", 7, 2, 0.05)]]
     pool.append({"setting": "hard", "n_via": 7, "seed": 3, "feasible": 0, "feasible_share": 0.0})
     pool.append({"setting": "hard", "n_via": 7, "seed": 4, "error": "could not place"})
-    chosen = D.select(pool, targets=[0.9, 0.25, 0.04, 0.001], n_via=[5, 7, 7, 5])
+    chosen = D.select_members(pool, targets=[0.9, 0.25, 0.04, 0.001], n_via=[5, 7, 7, 5])
     # 0.9 -> free-5; 0.25 -> easy-7; 0.04 -> medium-7 seed 1 (tie: lower seed); 0.001 -> hard-5; by share
     assert chosen == [("free", 5, 1), ("easy", 7, 1), ("medium", 7, 1), ("hard", 5, 2)]
     with pytest.raises(ValueError, match="no measured candidate with 14 via points"):
-        D.select(pool, targets=[0.5], n_via=[14])
+        D.select_members(pool, targets=[0.5], n_via=[14])
 
 
 def test_the_stored_selection_is_the_rule_applied_to_the_stored_pool_and_the_suite_holds_it():
@@ -72,7 +72,7 @@ def test_the_stored_selection_is_the_rule_applied_to_the_stored_pool_and_the_sui
     assert len(candidates) == len(D.POOL["settings"]) * len(D.POOL["n_via"]) * len(D.POOL["seeds"])
     sel = data["selections"]["small-v2"]
     assert sel["targets"] == pytest.approx(D.SELECTIONS["small-v2"]["targets"], rel=1e-15)
-    members = D.select(candidates, **D.SELECTIONS["small-v2"])
+    members = D.select_members(candidates, **D.SELECTIONS["small-v2"])
     assert [tuple(m) for m in sel["members"]] == members == list(S.SMALL_V2_MEMBERS)
     assert S.get("small-v2").generated == S.SMALL_V2_MEMBERS
 

@@ -20,7 +20,7 @@ uniformly in the scenario's weight bounds (``numpy.random.default_rng(seed)``, s
   :mod:`~nurbs_env.scenarios.reference_values`; None without one) and of ``(f - f*) / f*`` (the bound
   ``f* = 1 / fitness_bound - 1``, known for every scenario).
 
-**The pool and the selection** (:data:`POOL`, :data:`SELECTIONS`, :func:`select`). The candidates are
+**The pool and the selection** (:data:`POOL`, :data:`SELECTIONS`, :func:`select_members`). The candidates are
 every generator setting of :data:`~nurbs_env.scenarios.random.DIFFICULTIES` (free, easy, medium,
 hard) with 5, 7, 10 and 14 via points and seeds 1-3 (48 draws; a draw the generator refuses is
 left out and recorded), each measured as above. A suite has slots, each a target share and a number
@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["DIFFICULTY_FILE", "MEASURE", "POOL", "SELECTIONS", "Difficulty", "load_difficulty", "measure",
-           "measure_pool", "select", "select_suite", "write_members"]
+           "measure_pool", "select_members", "select_suite", "write_members"]
 
 DIFFICULTY_FILE = Path(__file__).parent / "data" / "difficulty.json"
 
@@ -178,7 +178,7 @@ def measure_pool(pool: Mapping[str, Any] = POOL, progress: Callable[[str], Any] 
     return out
 
 
-def select(candidates: Sequence[Mapping[str, Any]], targets: Sequence[float],
+def select_members(candidates: Sequence[Mapping[str, Any]], targets: Sequence[float],
            n_via: Sequence[int]) -> list[tuple[str, int, int]]:
     """The members ``(setting, n_via, seed)`` chosen from measured ``candidates`` for the slots
     ``zip(targets, n_via)`` (rule in the module docstring), listed by decreasing share."""
@@ -243,7 +243,7 @@ def select_suite(name: str, path: str | Path = DIFFICULTY_FILE,
         progress(f"difficulty pool: {len(POOL['settings']) * len(POOL['n_via']) * len(POOL['seeds'])} candidates, "
                  f"{MEASURE['samples']} uniform weight vectors each")
     candidates = measure_pool(POOL, progress)
-    members = select(candidates, **SELECTIONS[name])
+    members = select_members(candidates, **SELECTIONS[name])
     data = _kept(path)
     data.update(measure=MEASURE, pool={"spec": POOL, "candidates": candidates})
     data.setdefault("selections", {})[name] = {**SELECTIONS[name], "members": [list(m) for m in members]}
