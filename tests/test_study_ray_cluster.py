@@ -184,7 +184,7 @@ def test_the_runtime_environment_keeps_the_users_keys_and_adds_the_package(tmp_p
     assert package_runtime_env(merged, ship=True) == merged  # the package is not added twice
     assert package_runtime_env(user, ship=False) == user
     assert package_runtime_env(None, ship=False) == {}
-    # this tree is not an installed distribution: the default ships it
+    # this tree is a source tree or an editable install, not a regular install: the default ships it
     assert package_runtime_env(None)["py_modules"] == [str(ROOT / name) for name in PACKAGES]
     with pytest.raises(ValueError, match=r"^runtime_env must be a dict \(a Ray runtime environment\) or None; "
                                          r"got \['pip'\]$"):

@@ -315,14 +315,24 @@ PACKAGES = ("nurbs_env", "optimizers")
 
 
 def package_installed() -> bool:
-    """Whether ``nurbs_env`` is imported from an installed distribution (not a source tree)."""
+    """Whether ``nurbs_env`` is imported from a regular installed distribution: not from a source tree, nor
+    from an editable install (``pip install -e``, PEP 610's ``dir_info.editable``), whose code lives in a
+    checkout that other nodes need not have."""
     import importlib.metadata
+    import json
 
     here = os.path.realpath(os.path.join(_package_root(), "nurbs_env", "__init__.py"))
     try:
         dist = importlib.metadata.distribution("nurbs-env")
     except importlib.metadata.PackageNotFoundError:
         return False
+    if os.path.isfile(os.path.join(_package_root(), "pyproject.toml")):
+        return False  # a checkout (run in place, or installed editable, or beside its build's egg-info)
+    try:
+        if json.loads(dist.read_text("direct_url.json") or "{}").get("dir_info", {}).get("editable"):
+            return False
+    except (ValueError, AttributeError):
+        pass
     return any(os.path.realpath(str(dist.locate_file(file))) == here for file in dist.files or ()
                if file.name == "__init__.py" and file.parent.name == "nurbs_env")
 
