@@ -28,7 +28,7 @@ Versions:
 
 from __future__ import annotations
 
-__all__ = ["GOLDEN_DIGESTS", "OBJECTIVE_VERSION", "check_objective_version"]
+__all__ = ["GOLDEN_DIGESTS", "OBJECTIVE_VERSION", "check_objective_version", "load_versioned_json"]
 
 #: the version of the objective this code computes
 OBJECTIVE_VERSION: int = 2
@@ -49,3 +49,21 @@ def check_objective_version(found, what: str) -> None:
             else f"objective version {found!r}"
         raise ValueError(f"{what} holds {stored}; this nurbs-env computes objective version {OBJECTIVE_VERSION}: "
                          f"results of different objectives are not comparable")
+
+
+def load_versioned_json(path, what: str, remedy: str) -> dict:
+    """The JSON object in ``path`` (``{}`` where the file does not exist), refused with ``ValueError`` in one
+    line unless its ``objective_version`` is :data:`OBJECTIVE_VERSION`; ``what`` names the data in the message
+    and ``remedy`` says how to redo it (e.g. ``"recompute them with `nurbs-env reference SUITE`"``)."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.exists():
+        return {}
+    data = json.loads(path.read_text(encoding="utf-8"))
+    try:
+        check_objective_version(data.get("objective_version"), f"{what} in {path}")
+    except ValueError as e:
+        raise ValueError(f"{e}; {remedy}") from None
+    return data

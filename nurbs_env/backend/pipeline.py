@@ -176,25 +176,6 @@ class _NoStages(StageTimes):
         pass
 
 
-_NO_STAGES = _NoStages()
-
-
-class _NoStages(StageTimes):
-    """The default: nothing timed."""
-
-    def start(self) -> None:
-        pass
-
-    def mark(self, stage: str) -> None:
-        pass
-
-    def count(self, name: str, values: Tensor) -> None:
-        pass
-
-    def add(self, values: dict[str, float]) -> None:
-        pass
-
-
 NO_STAGES = _NoStages()
 
 

@@ -202,17 +202,10 @@ def select_members(candidates: Sequence[Mapping[str, Any]], targets: Sequence[fl
 def load_difficulty(path: str | Path = DIFFICULTY_FILE) -> dict[str, Any]:
     """The stored measurements (``{}`` when the file does not exist); ``ValueError`` in one line when they
     were made under another objective version."""
-    from ..objective_version import check_objective_version
+    from ..objective_version import load_versioned_json
 
-    path = Path(path)
-    if not path.exists():
-        return {}
-    data = json.loads(path.read_text(encoding="utf-8"))
-    try:
-        check_objective_version(data.get("objective_version"), f"the difficulty measurements in {path}")
-    except ValueError as e:
-        raise ValueError(f"{e}; remeasure them with `nurbs-env difficulty --select SUITE`") from None
-    return data
+    return load_versioned_json(path, "the difficulty measurements",
+                               "remeasure them with `nurbs-env difficulty --select SUITE`")
 
 
 def _write(path: Path, data: Mapping[str, Any]) -> None:

@@ -77,16 +77,11 @@ class Reference:
 def load_references(path: str | Path = REFERENCES_FILE) -> dict[str, Reference]:
     """Scenario name -> :class:`Reference` from ``path`` (default the package's file; ``{}`` if it does not
     exist); ``ValueError`` if it was computed under another objective version."""
-    from ..objective_version import check_objective_version
+    from ..objective_version import load_versioned_json
 
-    path = Path(path)
-    if not path.exists():
+    data = load_versioned_json(path, "the reference values", "recompute them with `nurbs-env reference SUITE`")
+    if not data:
         return {}
-    data = json.loads(path.read_text(encoding="utf-8"))
-    try:
-        check_objective_version(data.get("objective_version"), f"the reference values in {path}")
-    except ValueError as e:
-        raise ValueError(f"{e}; recompute them with `nurbs-env reference SUITE`") from None
     return {name: Reference(name, float(m["cost"]), np.array(m["weights"], dtype=np.float64), m["content_hash"],
                             m["toml"], m["found_by"], bool(m.get("feasible", True)))
             for name, m in data["members"].items()}
