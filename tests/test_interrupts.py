@@ -28,6 +28,20 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(not hasattr(signal, "pthread_kill"), reason="needs POSIX signals")
 
 
+@pytest.fixture(autouse=True)
+def ctrl_c_raises():
+    """Python's own SIGINT handler for the test: a test runner started in the background (``cmd &`` in a
+    non-interactive shell, nohup) inherits SIGINT ignored, and Python then keeps it ignored."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def _default_sigint() -> None:
+    """For a child process: SIGINT back to its default disposition, so that Python installs its handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupted(fn, delay: float):
     """``fn()`` with SIGINT sent to this process ``delay`` s after the start: ``("KeyboardInterrupt", None)``,
     ``("returned", value)`` (the signal then landed after it, and was absorbed here), or the error's text."""
@@ -73,8 +87,9 @@ def test_sigint_at_24_moments_of_evaluate_raises_keyboard_interrupt_every_time()
     problem.evaluate(w)
     one = time.perf_counter() - t0
     rng = random.Random(0)
-    def loop():
-        for _ in range(10_000):
+    def loop():  # until the signal arrives (or, where it never does, for a few seconds)
+        deadline = time.perf_counter() + max(2.0, 50.0 * one)
+        while time.perf_counter() < deadline:
             problem.evaluate(w)
 
     outcomes = [_interrupted(loop, rng.uniform(0.0, 3.0 * one))[0] for _ in range(24)]  # over a few calls' stages
@@ -162,7 +177,8 @@ def test_ctrl_c_stops_a_cli_study_with_130_and_resuming_gives_the_uninterrupted_
     out = tmp_path / "study"
     command = [sys.executable, "-m", "nurbs_env.cli", *CLI_STUDY, "--workers", str(workers), "--out", str(out)]
     proc = subprocess.Popen(command, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)  # its own process group, as a terminal's
+                            text=True, start_new_session=True,  # its own process group, as a terminal's
+                            preexec_fn=_default_sigint)
     deadline = time.monotonic() + 180
     while proc.poll() is None and time.monotonic() < deadline and not list(out.glob("runs/*.json")):
         time.sleep(0.01)

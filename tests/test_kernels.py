@@ -256,7 +256,7 @@ print("CACHE", kernels.cache_dir(), oct(os.stat(kernels.cache_dir()).st_mode & 0
     assert "SPAN 3" in done.stdout
     assert "is writable by group or others (mode 0o777); not used" in done.stderr
     cache, mode = done.stdout.split("CACHE ")[1].split()
-    assert os.path.isabs(cache) and not cache.startswith(str(fallback)) and mode == "0o700"
+    assert os.path.isabs(cache) and not Path(cache).is_relative_to(fallback) and mode == "0o700"
     assert not os.path.exists(cache)  # this process's own folder, removed at its exit
 
 
