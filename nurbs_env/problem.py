@@ -421,6 +421,8 @@ def refuse_nonfinite_costs(result: PathResult, name: str, torque_limited: bool) 
     """:meth:`PathProblem.check_costs` of ``result`` (B rows) on scenario ``name``; ``torque_limited``: whether
     the time law is TOPP with torque limits (then +inf cost with +inf time is allowed)."""
     cost = result.cost  # (B,)
+    if math.isfinite(float(cost.sum()) + float(result.fitness.sum())):
+        return  # a sum is finite only where every term is: the common case in two reductions, not five ops
     bad = ~torch.isfinite(cost) | torch.isnan(result.fitness)  # (B,)
     if torque_limited:
         bad &= ~(torch.isposinf(cost) & torch.isposinf(result.terms["time"]))
