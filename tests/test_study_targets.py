@@ -39,8 +39,10 @@ def record(label, seed, best_cost, *, feasible=True, overrides=None, evaluations
 def test_targets_are_relative_precisions_of_the_reference():
     t = A.reference_targets(F_REF)
     assert t.shape == (A.DEFAULT_TARGETS,) and np.all(np.diff(t) < 0)
-    np.testing.assert_allclose((t - F_REF) / F_REF, 10.0 ** -np.linspace(0, 4, 21), rtol=1e-12)
-    np.testing.assert_allclose(A.reference_targets(10.0, n=5), 10.0 * (1 + np.array([1, 0.1, 0.01, 1e-3, 1e-4])))
+    np.testing.assert_allclose((t - F_REF) / F_REF, 10.0 ** -np.linspace(1, 3, 21), rtol=1e-12)
+    np.testing.assert_allclose(A.reference_targets(10.0, n=3), 10.0 * (1 + np.array([0.1, 0.01, 1e-3])))
+    np.testing.assert_allclose(A.reference_targets(10.0, n=5, precisions=(1.0, 1e-4)),
+                               10.0 * (1 + np.array([1, 0.1, 0.01, 1e-3, 1e-4])))
     with pytest.raises(ValueError, match="reference cost > 0"):
         A.reference_targets(0.0)
     st = A.scenario_targets([record("a", 0, [30, 25, 21, 20.5])], "s", references=REFS)
@@ -60,7 +62,7 @@ def test_a_run_reaching_the_reference_counts_at_every_target_and_infeasible_runs
     reach = record("good", 0, [35.0, 30.0, 21.0, F_REF])         # the reference at 100 evaluations
     beyond = record("good", 1, [35.0, F_REF - 1.0, F_REF - 1, F_REF - 1])  # beats it at 20
     blocked = record("bad", 0, [35.0, 30.0, 21.0, F_REF], feasible=False)  # same costs, but infeasible
-    half = record("bad", 1, [50.0, 45.0, 39.0, 39.0])          # only the first target (2 f_ref = 40)
+    half = record("bad", 1, [50.0, 45.0, 21.9, 21.9])          # only the first target (1.1 f_ref = 22)
     res = A.study_anytime(Data([reach, beyond, blocked, half]), references=REFS)
     assert res.targets["s"].kind == "reference"
     ert = {(r["optimizer"], r["target"]): r for r in res.ert}

@@ -4,10 +4,18 @@ The cost f is minimised. A scenario's *targets* are costs; which ones depends on
 
 - **Relative to the reference** (where the scenario has one: a built-in suite member, run without
   scenario overrides; :mod:`nurbs_env.scenarios.reference_values`). As COCO measures ``f - f_opt``, the
-  targets are the reference cost ``f_ref`` plus log-spaced relative precisions of it, from 1e0 down to
-  1e-4 (K = 21, five per decade):
+  targets are the reference cost ``f_ref`` plus log-spaced relative precisions of it, from 1e-1 down to
+  1e-3 (K = 21, ten per decade):
 
-      target_k = f_ref (1 + p_k),   p_k = 10 ** (-4 k / (K - 1)),   k = 0 .. K-1
+      target_k = f_ref (1 + p_k),   p_k = 10 ** (-1 - 2 k / (K - 1)),   k = 0 .. K-1
+
+  The range is where the runs of a study are. The first feasible path a run finds is already within 1e-1 of
+  the reference (measured on ``small-v1``: median 0.02-0.07 per member, equal weights 0.08 on ``paper-free``),
+  so a coarser target is reached the moment a run becomes feasible and counts only that moment, which the
+  infeasible runs already show apart; six such targets (1e0 .. 1e-1 at five per decade) outweighed the
+  precisions that separate optimisers, and random search could score above an optimiser whose final costs
+  were better. At 800 evaluations the best runs reach about 1e-2; 1e-3 leaves room for longer budgets (the
+  reference searches take 75 000).
 
   A run whose best cost reaches ``f_ref`` (or beats it: a reference is a best-known value) reaches
   every target. The fixed-budget curves show the relative precision ``(f - f_ref) / f_ref``.
@@ -56,7 +64,7 @@ import numpy as np
 
 DEFAULT_TARGETS = 21  # K
 DEFAULT_PRECISION = 0.01  # the last bound target is 1 % above the bound
-REFERENCE_PRECISIONS = (1e0, 1e-4)  # the first and last relative precision of the reference targets
+REFERENCE_PRECISIONS = (1e-1, 1e-3)  # the first and last relative precision of the reference targets
 ALL = "all"  # the scenario label of the suite-wide aggregate
 
 

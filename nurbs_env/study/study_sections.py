@@ -104,7 +104,8 @@ def render_anytime(data: StudyData, figs: dict) -> tuple[list[Path], list[str]]:
     if "reference" in kinds:
         with_ref = [s for s, t in result.targets.items() if t.kind == "reference"]
         lines += [f"Targets relative to the reference (on {', '.join(f'`{s}`' for s in with_ref)}): "
-                  f"{n_targets} costs f_ref (1 + p), p log-spaced from 1e0 down to 1e-4, where f_ref is the "
+                  f"{n_targets} costs f_ref (1 + p), p log-spaced from {A.REFERENCE_PRECISIONS[0]:g} down to "
+                  f"{A.REFERENCE_PRECISIONS[1]:g}, where f_ref is the "
                   f"scenario's best-known cost (`nurbs_env/scenarios/data/references.json`, from a documented long "
                   f"search); a run reaching f_ref reaches every target; fixed-budget curves show the relative "
                   f"precision (f - f_ref) / f_ref (pooled over the scenarios in `all`).", ""]
