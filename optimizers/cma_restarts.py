@@ -25,6 +25,11 @@ drives its own loop and calls the objective itself. Where it differs from ``fmin
 - no final mean is evaluated at the end of a run (``fmin2``'s ``eval_final_mean``), and the number
   of restarts is not limited (the evaluation budget ends the run; ``max_restarts`` limits it).
 
+Both schedules begin with the same first run (population ``P``, step ``sigma0``, the same seed), so they
+give the same points until pycma's criteria end that run. In 16 to 30 dimensions that takes more than
+the 40 iterations of an 800-evaluation budget at ``P = 20`` (the runs of the suites stop on the budget):
+there IPOP and BIPOP coincide, and the restarts tell them apart only at longer budgets.
+
 With IPOP and those settings on both sides, the points asked are the points ``fmin2`` evaluates
 (checked by the tests). Like :class:`optimizers.cma_es.CMAES`, pycma works in the box ``[0, 1]^D``
 (``bounds=[0, 1]``) and seeds numpy's global generator: run one pycma optimiser at a time per process.
