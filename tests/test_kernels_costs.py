@@ -45,6 +45,7 @@ def test_path_costs_equal_the_torch_terms_on_mixed_scenario_tables(batch):
     """Random padded joint paths in two scenarios (S = 2, rows mixed): f_t, f_ob, f_s, the verdict bit-equal,
     f_q and f_dis to 1e-14, the sum and the fitness to 1e-14; every way to fail f_s and collisions present."""
     from nurbs_env.kernels.segment_costs import path_costs
+    from nurbs_env.kernels.structures import CostTables
 
     g = torch.Generator().manual_seed(3)
     joints = torch.cumsum(0.1 * torch.randn(batch, 150, 6, generator=g, dtype=torch.float64), 1)
@@ -59,8 +60,8 @@ def test_path_costs_equal_the_torch_terms_on_mixed_scenario_tables(batch):
     collisions = torch.arange(batch) % 3
     scenario = np.arange(batch, dtype=np.int64) % 2
     settings = [(100, 100, 2.0), (37, 20, 1.5)]  # (n, max_iterations, jump_threshold) of each scenario
-    tables = {"jump_threshold": np.array([s[2] for s in settings]),
-              "penalties": np.array([cost.penalty_weights(n, it) for n, it, _ in settings])}
+    tables = CostTables(jump_threshold=np.array([s[2] for s in settings]),
+                        penalties=np.array([cost.penalty_weights(n, it) for n, it, _ in settings]))
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
     try:

@@ -162,7 +162,7 @@ def test_inverse_dynamics_is_the_robots_rnea(robot):
         want = robot.rnea(q, qd, qdd, gravity=gravity).numpy()
         got = np.empty((20, 6))
         for i in range(20):
-            inverse_dynamics(*arm, q[i].numpy(), qd[i].numpy(), qdd[i].numpy(), gravity, got[i])
+            inverse_dynamics(arm, q[i].numpy(), qd[i].numpy(), qdd[i].numpy(), gravity, got[i])
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-10)
 
 
@@ -178,6 +178,7 @@ def test_rows_too_wide_for_the_output_grow_their_work_arrays_and_report_their_le
     """topp_paths writes a row only where its grid fits the output width; a grid that outgrows the work arrays
     (sized to that width) grows them, in the initial grid or in a refinement round, and reports the same length."""
     from nurbs_env.kernels.reachability import topp_paths
+    from nurbs_env.kernels.structures import Dynamics, ToppLimits, ToppOutputs, ToppPaths, ToppSettings
     from nurbs_env.time_law import MAX_SPLIT, spline_knots
 
     problem, u, q = paths
@@ -185,15 +186,16 @@ def test_rows_too_wide_for_the_output_grow_their_work_arrays_and_report_their_le
     B, m, dof = q.shape
     _, knots, stops = spline_knots(u, q, law.velocity_limits)
     fractions = torch.linspace(0.0, 1.0, 401, dtype=torch.float64)[1:-1].numpy()
-    arm = (np.zeros((dof, 3, 3)), np.zeros((dof, 3)), np.zeros(dof), np.zeros((dof, 3)), np.zeros((dof, 3, 3)),
-           np.zeros(3))
+    arm = Dynamics(np.zeros((dof, 3, 3)), np.zeros((dof, 3)), np.zeros(dof), np.zeros((dof, 3)),
+                   np.zeros((dof, 3, 3)), np.zeros(3))
 
     def call(width):
         out = (np.zeros((B, width)), np.zeros((B, width)), np.zeros((B, width - 1)), np.zeros((B, width)),
                np.empty((B, m, dof)), np.empty(B, dtype=bool), np.empty(B, dtype=np.int64),
                np.empty((B, 4), dtype=np.int64))
-        topp_paths(knots.numpy(), q.numpy(), stops.numpy(), fractions, law.velocity_limits.numpy(),
-                   law.acceleration_limits.numpy(), np.ones(dof), *arm, False, 0.01, 3, MAX_SPLIT, *out)
+        topp_paths(ToppPaths(knots.numpy(), q.numpy(), stops.numpy()),
+                   ToppLimits(law.velocity_limits.numpy(), law.acceleration_limits.numpy(), np.ones(dof), False), arm,
+                   ToppSettings(fractions, 0.01, 3, MAX_SPLIT), ToppOutputs(*out))
         return out
 
     wide = call(4 * (m + 400))

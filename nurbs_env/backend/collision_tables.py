@@ -20,8 +20,11 @@ from ..collision import (
     _CHORD_PIECES, _MAX_CHORD_ROUNDS, _MAX_DEPTH, CHORD_SAFETY, ArmObstacleModel, MotionClearance, _centred,
 )
 from ..collision import samples_in_collision as torch_samples_in_collision
-from ..kernels import PARALLEL_MIN_ITEMS, match_torch_threads
-from ..robots.analytic_ik import wrist_singular_tol
+from ..kernels import MIN_ITEMS_COLLISIONS, PARALLEL_MIN_ITEMS, match_torch_threads
+from ..kernels.structures import (
+    ArmModel, Chord, ClosedForm, CollisionOutputs, CollisionPaths, Curves, CylinderTables, MotionOutputs,
+    ReferenceTables,
+)
 from .joint_tables import arm_tables
 
 __all__ = ["CurveTables", "ObstacleTables", "compiled_collisions", "model_arrays", "motion_clearance",
@@ -43,6 +46,21 @@ def model_arrays(model: ArmObstacleModel) -> tuple:
     return cached
 
 
+def model_tables(model: ArmObstacleModel) -> tuple[ArmModel, CylinderTables]:
+    """The model as the structures of :mod:`nurbs_env.kernels.arm_clearance` (built once per model): the arm
+    and the certificate's settings (:class:`~nurbs_env.kernels.structures.ArmModel`), and its obstacles as a
+    one-scenario table (:class:`~nurbs_env.kernels.structures.CylinderTables`)."""
+    cached = model.__dict__.get("_kernel_tables")
+    if cached is None:
+        rot, trans, links, reach, obst, obst_count = model_arrays(model)
+        arm = ArmModel(rot=rot, trans=trans, links=links, reach=reach, end_point=bool(model.end_point),
+                       tol=float(model.tolerance), rtol=float(model.relative_tolerance), graze=float(model.graze),
+                       iterations=int(model.iterations), max_depth=_MAX_DEPTH)
+        cached = (arm, CylinderTables(obst, obst_count, np.array([model.link_radius], dtype=np.float64)))
+        object.__setattr__(model, "_kernel_tables", cached)  # a cache on the frozen model: no result depends on it
+    return cached
+
+
 def motion_clearance(model: ArmObstacleModel, joints: Tensor, *, known: Tensor | None = None,
                      scenario: np.ndarray | None = None) -> MotionClearance:
     """:meth:`nurbs_env.collision.ArmObstacleModel.motion_clearance` by the compiled kernel (CPU float64, m >= 2):
@@ -61,14 +79,11 @@ def motion_clearance(model: ArmObstacleModel, joints: Tensor, *, known: Tensor |
     counts = np.empty(B, dtype=np.int64)
     if scenario is None:
         scenario = np.zeros(B, dtype=np.int64)
-    match_torch_threads(B, min_items=4)
-    rot, trans, links, reach, obst, obst_count = model_arrays(model)
-    arm_clearance.motion_clearance(rot, trans, links, reach, obst, obst_count, model.link_radius, model.end_point,
-                                   model.tolerance, model.relative_tolerance, model.graze, model.iterations,
-                                   _MAX_DEPTH, q,
-                                   np.ascontiguousarray(scenario, dtype=np.int64),
+    match_torch_threads(B, MIN_ITEMS_COLLISIONS)
+    arm, own = model_tables(model)
+    arm_clearance.motion_clearance(arm, own, q, np.ascontiguousarray(scenario, dtype=np.int64),
                                    np.full(B, np.inf) if known is None else np.ascontiguousarray(known.numpy()),
-                                   points, segments, counts)
+                                   MotionOutputs(points, segments, counts))
     return MotionClearance(points=torch.from_numpy(points), segments=torch.from_numpy(segments),
                            configurations=torch.from_numpy(counts))
 
@@ -88,12 +103,17 @@ class ObstacleTables:
             scenario's first ``counts[s]``, zero-padded to the largest M (at least 1).
         counts: (S,) int64 obstacles per scenario.
         radius: (S,) float64 link radius [m] per scenario.
+        arm: the first model's :class:`~nurbs_env.kernels.structures.ArmModel` (:func:`model_tables`).
+        tables: ``cylinders``, ``counts`` and ``radius`` as the kernels'
+            :class:`~nurbs_env.kernels.structures.CylinderTables`.
     """
 
     model: ArmObstacleModel
     cylinders: np.ndarray
     counts: np.ndarray
     radius: np.ndarray
+    arm: ArmModel
+    tables: CylinderTables
 
     @classmethod
     def build(cls, models) -> ObstacleTables:
@@ -117,7 +137,8 @@ class ObstacleTables:
         for i, m in enumerate(models):
             cylinders[i, : counts[i]] = model_arrays(m)[4][0]
         radius = np.array([m.link_radius for m in models], dtype=np.float64)
-        return cls(model=first, cylinders=cylinders, counts=counts, radius=radius)
+        return cls(model=first, cylinders=cylinders, counts=counts, radius=radius, arm=model_tables(first)[0],
+                   tables=CylinderTables(cylinders, counts, radius))
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,6 +151,8 @@ class CurveTables:
             interpolated between them); branch: (S,) int64 the closed form's branch (-1: the nearest solution).
         geometry, limits, tol: the closed form's constants (``kernels.wrist_ik.geometry_constants``), the joint
             ranges (2, 6) [rad] and its tolerance, of the robot all scenarios share.
+        references, closed_form: the same as the kernels' structures
+            (:class:`~nurbs_env.kernels.structures.ReferenceTables`, :class:`~nurbs_env.kernels.structures.ClosedForm`).
     """
 
     knots: np.ndarray
@@ -140,6 +163,8 @@ class CurveTables:
     geometry: np.ndarray
     limits: np.ndarray
     tol: float
+    references: ReferenceTables
+    closed_form: ClosedForm
 
     @classmethod
     def build(cls, robot, knots, degree: int, u_via, via_joints, branch) -> CurveTables:
@@ -156,8 +181,10 @@ class CurveTables:
             raise ValueError(f"knots, u_via, via_joints (K, 6) and branch need one entry per scenario; got "
                              f"{knots.shape[0]}, {u_via.shape[0]}, {via_joints.shape} and {branch.shape[0]}")
         arm = arm_tables(robot)
+        ik = arm["closed_form"]
         return cls(knots=knots, degree=int(degree), u_via=u_via, via_joints=via_joints, branch=branch,
-                   geometry=arm["geometry"], limits=arm["limits"], tol=wrist_singular_tol(torch.float64))
+                   geometry=ik.g, limits=ik.limits, tol=ik.tol,
+                   references=ReferenceTables(knots, u_via, via_joints, branch), closed_form=ik)
 
 
 def compiled_collisions(obstacles: ObstacleTables, joints: Tensor, sample_index: Tensor, *,
@@ -195,41 +222,38 @@ def compiled_collisions(obstacles: ObstacleTables, joints: Tensor, sample_index:
         if scenario_np.shape != (B,) or (B and (scenario_np.min() < 0 or scenario_np.max() >= S)):
             raise ValueError(f"scenario must be int64 of shape (B,) = ({B},) with entries in [0, {S}); got "
                              f"shape {scenario_np.shape}")
-    if curves is None:
-        cps, ws, knots, u_via, vj = np.zeros((B, 1, 7)), np.ones((B, 1)), np.zeros((S, 1)), np.zeros((S, 1)), \
-            np.zeros((S, 1, 6))
-        branch, geometry, limits, degree, tol, rounds = np.full(S, -1, np.int64), np.zeros(15), np.zeros((2, 6)), 0, \
-            0.0, -1
+    if curves is None:  # never read: no chord refinement
+        kernel_curves = Curves(np.zeros((B, 1, 7)), np.ones((B, 1)), 0)
+        references = ReferenceTables(np.zeros((S, 1)), np.zeros((S, 1)), np.zeros((S, 1, 6)), np.full(S, -1, np.int64))
+        closed_form, chord = ClosedForm(np.zeros(15), np.zeros((2, 6)), 0.0), _NO_CHORDS
         u_np, count_np = np.zeros((B, m)), np.full(B, m, dtype=np.int64)
     else:
         if u is None or count is None or control_points is None or weights is None:
             raise ValueError("with curves, u (B, m), count (B,), control_points and weights are needed")
         if curves.knots.shape[0] != S:
             raise ValueError(f"curves must have one row per scenario ({S}); got {curves.knots.shape[0]}")
-        cps = np.ascontiguousarray(control_points.detach().numpy())
-        ws = np.ascontiguousarray(weights.detach().numpy())
-        knots, u_via, vj, branch = curves.knots, curves.u_via, curves.via_joints, curves.branch
-        geometry, limits, degree, tol, rounds = curves.geometry, curves.limits, curves.degree, curves.tol, \
-            _MAX_CHORD_ROUNDS
+        kernel_curves = Curves(np.ascontiguousarray(control_points.detach().numpy()),
+                               np.ascontiguousarray(weights.detach().numpy()), curves.degree)
+        references, closed_form, chord = curves.references, curves.closed_form, _CHORDS
         u_np = np.ascontiguousarray(u.detach().numpy())
         count_np = np.ascontiguousarray(count.numpy().astype(np.int64, copy=False))
-    rot, trans, links, reach, _, _ = model_arrays(model)
-    q = np.ascontiguousarray(joints.detach().numpy())
-    index = np.ascontiguousarray(sample_index.numpy())
-    points, segments = np.empty((B, m)), np.empty((B, m - 1))
-    configs, hits, clearance = np.empty(B, np.int64), np.empty(B, np.int64), np.empty(B)
-    match_torch_threads(B, min_items=4)
-    bad = arm_clearance.curve_collisions(
-        rot, trans, links, reach, model.end_point, model.tolerance, model.relative_tolerance, model.graze,
-        model.iterations, _MAX_DEPTH, CHORD_SAFETY, _CHORD_PIECES, rounds, obstacles.cylinders, obstacles.counts,
-        obstacles.radius, scenario_np,
-        cps, ws, knots, degree, u_via, vj, geometry, branch, limits, tol, q, u_np, count_np, index, points, segments,
-        configs, hits, clearance)
+    paths = CollisionPaths(np.ascontiguousarray(joints.detach().numpy()), u_np, count_np,
+                           np.ascontiguousarray(sample_index.numpy()))
+    out = CollisionOutputs(np.empty((B, m)), np.empty((B, m - 1)), np.empty(B, np.int64), np.empty(B, np.int64),
+                           np.empty(B))
+    match_torch_threads(B, MIN_ITEMS_COLLISIONS)
+    bad = arm_clearance.curve_collisions(obstacles.arm, chord, obstacles.tables, scenario_np, kernel_curves, references,
+                                         closed_form, paths, out)
+    points, segments, configs, hits, clearance = out
     points, segments = torch.from_numpy(points), torch.from_numpy(segments)
     if bad >= 0:
         torch_samples_in_collision(points, segments, sample_index)  # raises, naming the index
     motion = MotionClearance(points=points, segments=segments, configurations=torch.from_numpy(configs))
     return torch.from_numpy(hits), torch.from_numpy(clearance), motion
+
+
+_CHORDS = Chord(safety=float(CHORD_SAFETY), pieces=_CHORD_PIECES, max_rounds=_MAX_CHORD_ROUNDS)  # along the curve
+_NO_CHORDS = Chord(safety=float(CHORD_SAFETY), pieces=_CHORD_PIECES, max_rounds=-1)  # the straight chord
 
 
 def samples_in_collision(points: Tensor, segments: Tensor, sample_index: Tensor) -> Tensor:

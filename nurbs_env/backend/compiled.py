@@ -20,6 +20,7 @@ from torch import Tensor
 
 from .. import cost
 from ..joint_path import Curves, JointPath
+from ..kernels.structures import CostTables
 from ..nurbs import DEGREE
 from ..time_law import Timing
 from . import reference
@@ -65,13 +66,13 @@ def _curves(problems) -> CurveTables:
                              [p.branch for p in problems])
 
 
-def _costs(problems) -> dict[str, np.ndarray]:
+def _costs(problems) -> CostTables:
     """The compiled cost pass's inputs that depend on the (shared) settings alone, one row: ``jump_threshold``
     (1,) [rad], ``penalties`` (1, 2)."""
     first = problems[0]
     penalties = cost.penalty_weights(first.n_samples, first.ik.max_iterations)
-    return {"jump_threshold": np.array([float(first.ik.jump_threshold)]),
-            "penalties": np.array([penalties], dtype=np.float64)}
+    return CostTables(jump_threshold=np.array([float(first.ik.jump_threshold)]),
+                      penalties=np.array([penalties], dtype=np.float64))
 
 
 def _rows(rows, B: int) -> np.ndarray:

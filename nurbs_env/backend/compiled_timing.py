@@ -15,7 +15,8 @@ import torch
 from torch import Tensor
 
 from .. import fixed_order
-from ..kernels import match_torch_threads
+from ..kernels import MIN_ITEMS_TOPP, match_torch_threads
+from ..kernels.structures import Dynamics, ToppLimits, ToppOutputs, ToppPaths, ToppSettings
 from ..time_law import GRID_STAGES, MAX_SPLIT, TOLERANCE, JointSpline, TimeLaw, Timing, Trajectory, spline_knots
 
 __all__ = ["inverse_dynamics", "time_law", "topp"]
@@ -53,7 +54,7 @@ def inverse_dynamics(robot):
     def rnea(q: Tensor, qd: Tensor, qdd: Tensor) -> Tensor:
         flat = [np.ascontiguousarray(x.detach().reshape(-1, x.shape[-1]).numpy()) for x in (q, qd, qdd)]
         tau = np.empty_like(flat[0])
-        inverse_dynamics_many(*dynamics_constants(robot), *flat, tau)
+        inverse_dynamics_many(dynamics_constants(robot), *flat, tau)
         return torch.from_numpy(tau).reshape(q.shape)
 
     return rnea
@@ -72,26 +73,26 @@ def _topp_paths(u: Tensor, joints: Tensor, knots: Tensor, stops: Tensor, velocit
     if torque:
         arm = dynamics_constants(robot)
     else:  # never read
-        arm = (np.zeros((dof, 3, 3)), np.zeros((dof, 3)), np.zeros(dof), np.zeros((dof, 3)), np.zeros((dof, 3, 3)),
-               np.zeros(3))
+        arm = Dynamics(np.zeros((dof, 3, 3)), np.zeros((dof, 3)), np.zeros(dof), np.zeros((dof, 3)),
+                       np.zeros((dof, 3, 3)), np.zeros(3))
     tau = as_np(torque_limits) if torque else np.ones(dof)
     fractions = fixed_order.linspace(stages + 1, dtype=joints.dtype)[1:-1]  # as the torch grid's
     total = knots[:, -1:]
     n_inner = int((stops & (knots > 0) & (knots < total)).sum(1).max())
     width = m + stages + n_inner  # the initial grid; grown below if a refined one does not fit
     width += width // 2
-    kn, jo, st = as_np(knots), as_np(joints), as_np(stops)
-    vmax, amax = as_np(velocity_limits), as_np(acceleration_limits)
+    paths = ToppPaths(as_np(knots), as_np(joints), as_np(stops))
+    limits = ToppLimits(as_np(velocity_limits), as_np(acceleration_limits), tau, torque)
+    settings = ToppSettings(as_np(fractions), float(tolerance), int(refinements), MAX_SPLIT)
     second = np.empty((B, m, dof))
     feasible = np.empty(B, dtype=np.bool_)
     length = np.empty(B, dtype=np.int64)
     new = np.empty((B, refinements + 1), dtype=np.int64)
-    match_torch_threads(B, min_items=2)  # ~1 ms per path
+    match_torch_threads(B, MIN_ITEMS_TOPP)
     while True:
         s, x, times = np.empty((B, width)), np.empty((B, width)), np.empty((B, width))
         sdd = np.empty((B, width - 1))
-        topp_paths(kn, jo, st, as_np(fractions), vmax, amax, tau, *arm, torque, float(tolerance), int(refinements),
-                   MAX_SPLIT, s, x, sdd, times, second, feasible, length, new)
+        topp_paths(paths, limits, arm, settings, ToppOutputs(s, x, sdd, times, second, feasible, length, new))
         if int(length.max()) <= width:
             break
         width = int(length.max())

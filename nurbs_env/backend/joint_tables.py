@@ -25,7 +25,9 @@ from torch import Tensor
 from ..joint_path import (
     MAX_ROUNDS, MAX_STEP, SELF_MOTION_TOL, Curves, JointPath, RefinedPath, TrackingGrid, robot_mdh,
 )
-from ..kernels import match_torch_threads
+from ..kernels import MIN_ITEMS_CLOSED_FORM, MIN_ITEMS_JOINT_PATH, match_torch_threads
+from ..kernels.structures import ClosedForm, Curves as KernelCurves, GridTables, ReferenceTables, TrackBuffers, \
+    TrackSettings
 from ..robots.analytic_ik import mdh_geometry, wrist_singular_tol
 
 __all__ = ["KERNEL_IK_FALLBACK", "ScenarioTables", "arm_tables", "closed_form", "compiled_curve_solver",
@@ -45,7 +47,7 @@ def closed_form(mdh, joint_limits: Tensor, branch: int | None) -> Callable[[Tens
             raise ValueError(f"poses must have shape (..., 7) and q_ref (..., 6) with the same leading shape; got "
                              f"{tuple(poses.shape)} and {tuple(q_ref.shape)}")
         shape = poses.shape[:-1]
-        match_torch_threads(shape.numel(), min_items=256)
+        match_torch_threads(shape.numel(), MIN_ITEMS_CLOSED_FORM)
         q = closed_form_batch(np.ascontiguousarray(poses.detach().reshape(-1, 7).numpy()),
                               np.ascontiguousarray(q_ref.detach().reshape(-1, 6).numpy()), constants,
                               -1 if branch is None else branch, limits, wrist_singular_tol(torch.float64))
@@ -59,19 +61,14 @@ class ScenarioTables(NamedTuple):
     the "scenario tables" of :mod:`nurbs_env.kernels`: a batch row b reads row ``scenario[b]``.
 
     Attributes:
-        knots: (S, m + p + 1). grid_u, grid_side (int64), grid_sample (bool): (S, G) the tracking grids
-            (:class:`TrackingGrid`), row s padded after ``grid_count[s]`` points; grid_count: (S,) int64.
-        u_via: (S, K). via_joints: (S, K, dof) [rad]. branch: (S,) int64 closed-form branch, -1 for none.
+        references: the :class:`~nurbs_env.kernels.structures.ReferenceTables`: knots (S, m + p + 1), u_via
+            (S, K), via_joints (S, K, dof) [rad], branch (S,) int64 closed-form branch, -1 for none.
+        grids: the :class:`~nurbs_env.kernels.structures.GridTables`: u, side (int64), sample (bool) (S, G) the
+            tracking grids (:class:`TrackingGrid`), row s padded after ``count[s]`` points; count (S,) int64.
     """
 
-    knots: np.ndarray
-    grid_u: np.ndarray
-    grid_side: np.ndarray
-    grid_sample: np.ndarray
-    grid_count: np.ndarray
-    u_via: np.ndarray
-    via_joints: np.ndarray
-    branch: np.ndarray
+    references: ReferenceTables
+    grids: GridTables
 
     @classmethod
     def stack(cls, knots: list[Tensor], grids: list[TrackingGrid], u_via: list[Tensor], via_joints: list[Tensor],
@@ -97,7 +94,8 @@ class ScenarioTables(NamedTuple):
             grid_u[i, :n0], grid_side[i, :n0], grid_sample[i, :n0] = g.u.numpy(), g.side.numpy(), g.is_sample.numpy()
         as64 = lambda xs: np.ascontiguousarray(torch.stack([x.detach().cpu() for x in xs]).to(torch.float64).numpy())  # noqa: E731
         branch = np.array([-1 if b is None else int(b) for b in branches], dtype=np.int64)
-        return cls(as64(knots), grid_u, grid_side, grid_sample, count, as64(u_via), as64(via_joints), branch)
+        return cls(ReferenceTables(as64(knots), as64(u_via), as64(via_joints), branch),
+                   GridTables(grid_u, grid_side, grid_sample, count))
 
 
 def compiled_joint_path(
@@ -168,25 +166,24 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
     from ..kernels.joint_tracking import output_sizes, scratch_sizes, track_paths
 
     arm = arm_tables(robot)
-    cps = np.ascontiguousarray(control_points.detach().numpy())
-    ws = np.ascontiguousarray(weights.detach().numpy())
+    curves = KernelCurves(np.ascontiguousarray(control_points.detach().numpy()),
+                          np.ascontiguousarray(weights.detach().numpy()), int(degree))
     scenario = np.ascontiguousarray(scenario, dtype=np.int64)
-    n0 = int(tables.grid_count.max())
-    n = int(tables.grid_sample[0, : tables.grid_count[0]].sum())
-    eps = float(np.finfo(np.float64).eps)
-    B = cps.shape[0]
-    tasks = min(match_torch_threads(B, min_items=2), B)  # ~0.1 ms per path: a 2nd thread pays from 2 paths
+    grids = tables.grids
+    n0 = int(grids.count.max())
+    n = int(grids.sample[0, : grids.count[0]].sum())
+    settings = _settings(float(max_step), float(pos_tol), float(rot_tol))
+    B, dof = curves.weights.shape[0], arm["arm"].rot.shape[0]
+    tasks = min(match_torch_threads(B, MIN_ITEMS_JOINT_PATH), B)
     cap = 4 * n0 + 64 if capacity is None else max(int(capacity), n0)
     while True:
-        fbuf, ibuf = _scratch(*scratch_sizes(B, cap, int(degree), MAX_ROUNDS, arm["rot"].shape[0], tasks,
-                                                cps.shape[1]))
-        out = _recycled_outputs(*output_sizes(B, n, cap, arm["rot"].shape[0]))
+        fbuf, ibuf = _scratch(*scratch_sizes(B, cap, curves.degree, MAX_ROUNDS, dof, tasks,
+                                             curves.weights.shape[1]))
+        buffers = TrackBuffers(fbuf, ibuf, *_recycled_outputs(*output_sizes(B, n, cap, dof)))
         u, q, x, sm, count, sample_index, within, max_jump, poses, passed, at_samples = track_paths(
-            cps, ws, tables.knots, int(degree), tables.grid_u, tables.grid_side, tables.grid_sample,
-            tables.grid_count, tables.u_via, tables.via_joints, arm["geometry"], tables.branch, arm["limits"],
-            wrist_singular_tol(torch.float64), float(max_step), MAX_ROUNDS, 64.0 * eps, 0.05, 40, SELF_MOTION_TOL, arm["rot"],
-            arm["trans"], arm["flange"], float(pos_tol), float(rot_tol), cap, scenario, tasks, fbuf, ibuf, *out)
-        del out
+            curves, tables.references, grids, arm["closed_form"], settings, arm["arm"], cap, scenario, tasks,
+            buffers)
+        del buffers  # the output buffers are recycled once no view of them is held (_recycled_outputs)
         if count.min() >= 0:
             break
         cap *= 4  # some row needs more room: the whole batch again (rows are independent, results the same)
@@ -202,6 +199,17 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
                           torch.from_numpy(sample_index), torch.from_numpy(sm))
     return JointPath(at_samples, converged, torch.from_numpy(within), torch.from_numpy(max_jump), iterations,
                      refined), poses
+
+
+@functools.lru_cache(maxsize=64)
+def _settings(max_step: float, pos_tol: float, rot_tol: float) -> TrackSettings:
+    """The tracking kernel's :class:`~nurbs_env.kernels.structures.TrackSettings` (the refinement's bounds as
+    :func:`~nurbs_env.joint_path.refined_joint_path`'s, the continuous extremes' search, the tolerances), built
+    once per set of arguments."""
+    eps = float(np.finfo(np.float64).eps)
+    return TrackSettings(max_step=max_step, max_rounds=MAX_ROUNDS, min_du=64.0 * eps, margin=0.05,
+                         golden_iterations=40, self_motion_tol=float(SELF_MOTION_TOL), pos_tol=pos_tol,
+                         rot_tol=rot_tol)
 
 
 KERNEL_IK_FALLBACK = True
@@ -268,8 +276,10 @@ def _solver_tables(knots: Tensor, u_via: Tensor, via_joints: Tensor, branch: int
     """S = 1 tables of what the curve solver reads (no grid)."""
     none = np.zeros((1, 0))
     as64 = lambda x: np.ascontiguousarray(x.detach().numpy()[None])  # noqa: E731
-    return ScenarioTables(as64(knots), none, none.astype(np.int64), none.astype(np.bool_), np.zeros(1, np.int64),
-                          as64(u_via), as64(via_joints), np.array([-1 if branch is None else int(branch)], np.int64))
+    references = ReferenceTables(as64(knots), as64(u_via), as64(via_joints),
+                                 np.array([-1 if branch is None else int(branch)], np.int64))
+    return ScenarioTables(references, GridTables(none, none.astype(np.int64), none.astype(np.bool_),
+                                                 np.zeros(1, np.int64)))
 
 
 def tabled_curve_solver(robot, control_points: Tensor, weights: Tensor, degree: int, tables: ScenarioTables,
@@ -278,32 +288,35 @@ def tabled_curve_solver(robot, control_points: Tensor, weights: Tensor, degree: 
     ((B,) int64) of ``tables`` (its knots, u_via, via_joints, branch; the grids are not read)."""
     from ..kernels.joint_tracking import solve_on_curves
 
-    arm = arm_tables(robot)
-    cps = np.ascontiguousarray(control_points.detach().numpy())
-    ws = np.ascontiguousarray(weights.detach().numpy())
+    ik = arm_tables(robot)["closed_form"]
+    curves = KernelCurves(np.ascontiguousarray(control_points.detach().numpy()),
+                          np.ascontiguousarray(weights.detach().numpy()), int(degree))
     scenario = np.ascontiguousarray(scenario, dtype=np.int64)
-    tol = wrist_singular_tol(torch.float64)
 
     def at(rows: Tensor, u: Tensor, near: Tensor) -> Tensor:
-        match_torch_threads(rows.shape[0], min_items=256)
-        q = solve_on_curves(cps, ws, tables.knots, int(degree), np.ascontiguousarray(rows.numpy().astype(np.int64)),
-                            np.ascontiguousarray(u.numpy()), np.ascontiguousarray(near.detach().numpy()),
-                            tables.u_via, tables.via_joints, arm["geometry"], tables.branch, arm["limits"], tol,
-                            scenario)
+        match_torch_threads(rows.shape[0], MIN_ITEMS_CLOSED_FORM)
+        q = solve_on_curves(curves, tables.references, ik, scenario,
+                            np.ascontiguousarray(rows.numpy().astype(np.int64)), np.ascontiguousarray(u.numpy()),
+                            np.ascontiguousarray(near.detach().numpy()))
         return torch.from_numpy(q)
 
     return at
 
 
 def arm_tables(robot) -> dict:
-    """The kernels' float64 constants of a robot (closed form, joint ranges, FK), computed once per robot."""
+    """The kernels' float64 constants of a robot, computed once per robot: ``geometry`` (the closed form's
+    constants), ``limits`` (2, 6) [rad], ``rot``, ``trans``, ``flange`` (FK), and the same as the kernels'
+    structures: ``arm`` (:class:`~nurbs_env.kernels.structures.Arm`) and ``closed_form``
+    (:class:`~nurbs_env.kernels.structures.ClosedForm`, with the float64 singular band)."""
     arm = _ARMS.get(robot)
     if arm is None:
         from ..kernels.forward_kinematics import arm_constants
 
-        rot, trans, flange = arm_constants(robot)
+        chain = arm_constants(robot)
         limits = np.ascontiguousarray(robot.joint_limits.detach().to("cpu", torch.float64).numpy())
-        arm = dict(geometry=_constants(robot_mdh(robot)), limits=limits, rot=rot, trans=trans, flange=flange)
+        geometry = _constants(robot_mdh(robot))
+        arm = dict(geometry=geometry, limits=limits, rot=chain.rot, trans=chain.trans, flange=chain.flange,
+                   arm=chain, closed_form=ClosedForm(geometry, limits, float(wrist_singular_tol(torch.float64))))
         _ARMS[robot] = arm
     return arm
 

@@ -45,8 +45,10 @@ import torch
 
 from .._private_dirs import private_dir, unsafe_reason
 
-__all__ = ["COMPILE_TIME", "PARALLEL_MIN_ITEMS", "available", "cache_dir", "compiled_code_dir", "enabled",
-           "is_enabled", "match_torch_threads", "sources_hash", "threading_layer", "use_kernels"]
+__all__ = ["COMPILE_TIME", "MIN_ITEMS_CLOSED_FORM", "MIN_ITEMS_COLLISIONS", "MIN_ITEMS_DAMPED_IK",
+           "MIN_ITEMS_JOINT_PATH", "MIN_ITEMS_TOPP", "PARALLEL_MIN_ITEMS", "available", "cache_dir",
+           "compiled_code_dir", "enabled", "is_enabled", "match_torch_threads", "sources_hash", "threading_layer",
+           "use_kernels"]
 
 _ENV_VAR = "NURBS_ENV_KERNELS"
 _enabled: contextvars.ContextVar[bool] = contextvars.ContextVar(
@@ -293,10 +295,34 @@ def use_kernels(*tensors: torch.Tensor) -> bool:
     return True
 
 
+# The fewest independent items for which :func:`match_torch_threads` lets each kind of kernel run on several
+# threads, one per kind of work, with the CPU time of one item it assumes (one thread; the documentation's page
+# ``docs/benchmarks.md``, section "Kernel profiles"). Each parallel launch wakes numba's thread team: about 10 us on
+# idle cores, but a scheduler time slice (measured 16 ms) when the cores are busy with other processes; the costlier
+# the item, the fewer items pay for it. The thresholds change thread counts, never results.
+
 PARALLEL_MIN_ITEMS = 64
-"""Fewest independent items (paths) for which :func:`match_torch_threads` lets a kernel run on several threads.
-Each parallel launch wakes numba's thread team: about 10 us on idle cores, but a scheduler time slice (measured
-16 ms) when the cores are busy with other processes, while one path of the cheapest kernel takes a few us."""
+"""Per-path passes of a few us (the speed law, the cost pass, the samples' verdicts): the default of
+:func:`match_torch_threads`."""
+
+MIN_ITEMS_JOINT_PATH = 2
+"""The refined joint path (:func:`nurbs_env.kernels.joint_tracking.track_paths`): about 0.1 ms per path (about
+200 refined points of 0.35 us each)."""
+
+MIN_ITEMS_TOPP = 2
+"""TOPP-RA (:func:`nurbs_env.kernels.reachability.topp_paths`): about 0.3 ms per path under velocity and
+acceleration limits, more with torque limits."""
+
+MIN_ITEMS_COLLISIONS = 4
+"""The collision stage (:mod:`nurbs_env.kernels.arm_clearance`): 50-250 us per path."""
+
+MIN_ITEMS_DAMPED_IK = 8
+"""The iterative IK of the samples the closed form leaves open (:mod:`nurbs_env.kernels.damped_ik`): a few us
+per iteration of an item, up to its ``max_iterations``."""
+
+MIN_ITEMS_CLOSED_FORM = 256
+"""One closed-form solve (:func:`nurbs_env.kernels.wrist_ik.closed_form_batch`, the curve solver
+:func:`nurbs_env.kernels.joint_tracking.solve_on_curves`): 0.1-0.5 us per pose."""
 
 
 def match_torch_threads(items: int | None = None, min_items: int = PARALLEL_MIN_ITEMS) -> int:
@@ -304,7 +330,8 @@ def match_torch_threads(items: int | None = None, min_items: int = PARALLEL_MIN_
 
     Call before a ``prange`` kernel so that ``torch.set_num_threads`` (and the benchmarks' ``--threads``) govern
     both paths alike. With ``items`` (the kernel's independent items, e.g. paths) below ``min_items``
-    (default :data:`PARALLEL_MIN_ITEMS`, lower for kernels whose item is expensive) the kernel runs on one thread (the launch would cost more than it saves). numba's
+    (default :data:`PARALLEL_MIN_ITEMS`; one ``MIN_ITEMS_*`` constant of this module per kind of kernel, lower
+    where an item is expensive) the kernel runs on one thread (the launch would cost more than it saves). numba's
     count is per calling thread, so concurrent callers do not disturb each other.
     """
     import numba

@@ -29,15 +29,15 @@ refinement inserts more IK solves. ``nurbs-env bench env --stages`` prints the s
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
-from .joint_tracking import _nearest_equivalent, _solve_at
+from ._presets import batch_kernel, row_kernel
 
-from . import _require_cache_dir
-
-_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+from .joint_tracking import Curve, CurveIK, _nearest_equivalent, _solve_at
+from .wrist_ik import nearest_work
 
 __all__ = ["curve_collisions", "motion_clearance", "samples_in_collision"]
 
@@ -48,13 +48,56 @@ _FLAT = 1e-12  # collision._FLAT
 _CHUNKS = 64  # chunks of paths of the parallel loops (at most), each with its work arrays allocated once
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+class Obstacles(NamedTuple):
+    """One scenario's obstacles (a row of :class:`~nurbs_env.kernels.structures.CylinderTables`)."""
+
+    cylinders: np.ndarray  #: (M, 5) [m] centred cylinders (x0, y0, zc, r, hz)
+    radius: float  #: [m] the links' radius
+
+
+class PathRow(NamedTuple):
+    """One path of :func:`curve_collisions` (its clearances written in place)."""
+
+    joints: np.ndarray  #: (m, 6) [rad] the refined joint path
+    u: np.ndarray  #: (m,) its curve parameters
+    count: int  #: points before the padding
+    points: np.ndarray  #: (m,) [m] each configuration's clearance (the motion clearance's, read)
+    segments: np.ndarray  #: (m - 1,) [m] each motion's lower bound (refined in place)
+
+
+class BoundsWork(NamedTuple):
+    """The work arrays of :func:`_bounds_many` for n configurations among L links and M obstacles
+    (:func:`_bounds_work`)."""
+
+    cm: np.ndarray  #: (2, n, M) [m] per configuration and obstacle: the lower, the upper bound
+    pair: np.ndarray  #: (P, 10) per bisected pair: ax, ay, az, dx, dy, dz, r, hz, k0, k1 (P = max(1, n L M))
+    where: np.ndarray  #: (P, 2) int64 its configuration and obstacle
+    t: np.ndarray  #: (P,) the bisections' minimisers
+
+
+class PathWork(NamedTuple):
+    """The work arrays of :func:`_one_path` for paths of up to m configurations of k joints and ``cap`` open
+    stretches (:func:`_workspace`; the stretches' arrays are grown locally when more are needed)."""
+
+    origins: np.ndarray  #: (m, k + 1, 3) [m] each configuration's joint origins
+    cfg: np.ndarray  #: (3, m) per configuration the upper bound, per motion the Lipschitz bound and least found
+    fb: np.ndarray  #: (12, cap) the stretches (two generations of start and bounds at both ends; 10, 11: results)
+    ib: np.ndarray  #: (2, cap) int64 each stretch's motion (two generations)
+    R: np.ndarray  #: (k + 1, 3, 3) one configuration's frames
+    p: np.ndarray  #: (k + 1, 3) [m] its origins
+    qm: np.ndarray  #: (k,) [rad] a stretch's midpoint
+    mids: np.ndarray  #: (cap, k + 1, 3) [m] the stretches' midpoints' origins
+    sel: np.ndarray  #: (max(m, cap),) int64 the configurations to bisect
+    bw: BoundsWork  #: for max(m, cap) configurations
+
+
+@row_kernel
 def _norm2(x, y):
     v = x * x + y * y
     return math.sqrt(v if v > _TINY else _TINY)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _sdf(px, py, pz, r, hz):
     """Signed distance of a point relative to a cylinder's centre (collision._sdf)."""
     radial = _norm2(px, py) - r
@@ -65,7 +108,7 @@ def _sdf(px, py, pz, r, hz):
     return inside + _norm2(max(radial, 0.0), max(axial, 0.0))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
     """(exact, upper, lower) of one segment and cylinder (collision._closed_form)."""
     k1 = dx * dx + dy * dy
@@ -87,7 +130,7 @@ def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
     return exact, upper, lower
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _origins(rot, trans, q, R, p):
     """The joint origins p (k+1, 3) of :func:`nurbs_env.kernels.forward_kinematics.frames` (the same operations
     in the same order, so the same bits), with the rotations kept in registers (R unused). Joint j's origin
@@ -121,12 +164,14 @@ def _origins(rot, trans, q, R, p):
         r20, r21, r22 = c * m20 + s * m21, -s * m20 + c * m21, m22
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _bounds(p, links, obst, radius, end_point):
+@row_kernel
+def _bounds(p, model, obstacles):
     """(lower, upper, open) of a configuration's clearance by the closed form alone (ArmObstacleModel._bounds with
     nothing bisected, then the minimum over obstacles), joint origins p (k+1, 3): ``upper`` is the torch code's
     pruning threshold's term, ``open`` the least lower bound of a pair the closed form does not decide (+inf:
-    none). :func:`_bounds_many` gives the bounds exact below a threshold."""
+    none); model: :class:`~nurbs_env.kernels.structures.ArmModel`, obstacles: :class:`Obstacles`.
+    :func:`_bounds_many` gives the bounds exact below a threshold."""
+    links, end_point, obst, radius = model.links, model.end_point, obstacles.cylinders, obstacles.radius
     L = links.shape[0]
     M = obst.shape[0]
     k = p.shape[0] - 1
@@ -157,7 +202,7 @@ def _bounds(p, links, obst, radius, end_point):
     return lo_all, up_all, open_lo
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _bisect_many(pair, n, iterations, t):
     """Minimisers in [0, 1] of the signed distance along a + t d of n pairs (collision._bisect), t (>= n,) out;
     pair (>= n, 10): ax, ay, az, dx, dy, dz, r, hz, k0 = ax dx + ay dy, k1 = dx^2 + dy^2. Each pair takes the
@@ -187,22 +232,23 @@ def _bisect_many(pair, n, iterations, t):
             t[i] = ti - h * g
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _bounds_work(n, L, M):
-    """Work arrays of :func:`_bounds_many` for n configurations: per configuration and obstacle (2, n, M), per pair
-    (n L M, 10) float and (n L M, 2) int64, the bisections' results (n L M,)."""
+    """The :class:`BoundsWork` of :func:`_bounds_many` for n configurations among L links and M obstacles."""
     P = max(1, n * L * M)
-    return np.empty((2, n, M)), np.empty((P, 10)), np.empty((P, 2), np.int64), np.empty(P)
+    return BoundsWork(np.empty((2, n, M)), np.empty((P, 10)), np.empty((P, 2), np.int64), np.empty(P))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _bounds_many(pts, sel, n, links, obst, radius, end_point, iterations, below, lo_out, up_out, bw):
+@row_kernel
+def _bounds_many(pts, sel, n, model, obstacles, below, lo_out, up_out, bw):
     """:func:`_bounds` (lower, upper; exact below ``below``) of the n configurations ``pts[sel[i]]`` (joint origins
     (k+1, 3) each) into lo_out[i], up_out[i], the bisections of all of them run together (:func:`_bisect_many`).
     The same values as n calls of :func:`_bounds`. ``bw``: :func:`_bounds_work` for at least n configurations."""
+    links, end_point, iterations = model.links, model.end_point, model.iterations
+    obst, radius = obstacles.cylinders, obstacles.radius
     L = links.shape[0]
     M = obst.shape[0]
-    cm, pair, where, tb = bw
+    cm, pair, where, tb = bw.cm, bw.pair, bw.where, bw.t
     lo, up = cm[0], cm[1]
     cut = below + radius
     P = 0
@@ -260,7 +306,7 @@ def _bounds_many(pts, sel, n, links, obst, radius, end_point, iterations, below,
         up_out[i] = up_all
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _equal(a, b):
     for j in range(a.shape[0]):
         if a[j] != b[j]:
@@ -268,14 +314,14 @@ def _equal(a, b):
     return True
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _tol(best, tol, rtol):
     """The accuracy [m] of a path's minimum whose least clearance found is ``best`` (ArmObstacleModel.accuracy):
     ``tol``, or ``rtol`` times the depth where that is larger."""
     return max(tol, best * -rtol)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _flag(low, high, found_k, best, tol, graze):
     gap = high - low
     open_sign = (low < 0.0) and (found_k >= 0.0) and (gap > graze)
@@ -283,20 +329,18 @@ def _flag(low, high, found_k, best, tol, graze):
     return open_sign or open_min
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _workspace(m, k, cap, L, M):
-    """Work arrays of :func:`_one_path` for paths of up to m configurations of k joints, ``cap`` open stretches
-    (grown when more are needed): origins (m, k+1, 3); per configuration (3, m): upper bound, and per motion
-    Lipschitz bound, least clearance found; the stretches (12, cap) float and (2, cap) int64 (two generations);
-    R (k+1, 3, 3), p (k+1, 3), q (k,) for one configuration; the stretches' midpoints' origins (cap, k+1, 3),
-    int64 (max(m, cap),) and :func:`_bounds_work` of max(m, cap) configurations among L links and M obstacles."""
+    """The :class:`PathWork` of :func:`_one_path` for paths of up to m configurations of k joints, ``cap`` open
+    stretches, L links and M obstacles."""
     c = max(m, cap)
-    return (np.empty((m, k + 1, 3)), np.empty((3, m)), np.empty((12, cap)), np.empty((2, cap), np.int64),
-            np.empty((k + 1, 3, 3)), np.empty((k + 1, 3)), np.empty(k), np.empty((cap, k + 1, 3)),
-            np.empty(c, np.int64), _bounds_work(c, L, M))
+    return PathWork(origins=np.empty((m, k + 1, 3)), cfg=np.empty((3, m)), fb=np.empty((12, cap)),
+                    ib=np.empty((2, cap), np.int64), R=np.empty((k + 1, 3, 3)), p=np.empty((k + 1, 3)),
+                    qm=np.empty(k), mids=np.empty((cap, k + 1, 3)), sel=np.empty(c, np.int64),
+                    bw=_bounds_work(c, L, M))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _grow(fb, ib, need):
     cap = max(need, 2 * fb.shape[1])
     nf = np.empty((fb.shape[0], cap))
@@ -306,15 +350,18 @@ def _grow(fb, ib, need):
     return nf, ni
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations, max_depth,
-              q, points, segments, work, known):
-    """Certified clearance of one joint path q (m, k): points (m,) and segments (m-1,) written, returns the
-    configurations checked. ``work``: :func:`_workspace` for at least m configurations. ``known`` [m]: a
+@row_kernel
+def _one_path(model, obstacles, q, known, points, segments, work):
+    """Certified clearance of one joint path q (m, k) among ``obstacles`` (:class:`Obstacles`) for the arm
+    ``model`` (:class:`~nurbs_env.kernels.structures.ArmModel`): points (m,) and segments (m-1,) written, returns
+    the configurations checked. ``work``: :func:`_workspace` for at least m configurations. ``known`` [m]: a
     clearance already attained elsewhere on a longer path q is part of (+inf: none); the minimum search
     starts from it, so motions that cannot go below it stop at a bound (the sign search is unchanged)."""
+    rot, trans, links, reach, radius = model.rot, model.trans, model.links, model.reach, obstacles.radius
+    tol, rtol, graze, max_depth = model.tol, model.rtol, model.graze, model.max_depth
     m, k = q.shape
-    origins, cfg, fb, ib, R, p, qm, mids, sel, bw = work
+    origins, cfg, fb, ib, R, p, qm, mids, sel, bw = work.origins, work.cfg, work.fb, work.ib, work.R, work.p, \
+        work.qm, work.mids, work.sel, work.bw
     upper, lip, found = cfg[0], cfg[1], cfg[2]
     lower = points
     # the pruning threshold: the path's least closed-form upper bound, at least 0; a configuration equal to the
@@ -324,7 +371,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graz
         if j > 0 and _equal(q[j], q[j - 1]):
             continue
         _origins(rot, trans, q[j], R, origins[j])
-        lower[j], upper[j], found[j] = _bounds(origins[j], links, obst, radius, end_point)
+        lower[j], upper[j], found[j] = _bounds(origins[j], model, obstacles)
         thr = min(thr, upper[j])
     thr = max(thr, 0.0)
     cut = thr + radius
@@ -334,7 +381,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graz
             sel[n] = j  # below the threshold: bisected
             n += 1
     if n > 0:
-        _bounds_many(origins, sel, n, links, obst, radius, end_point, iterations, thr, fb[10], fb[11], bw)
+        _bounds_many(origins, sel, n, model, obstacles, thr, fb[10], fb[11], bw)
         for i in range(n):
             lower[sel[i]], upper[sel[i]] = fb[10, i], fb[11, i]
     for j in range(1, m):
@@ -377,7 +424,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graz
             mids = np.empty((fb.shape[1], k + 1, 3))
         if sel.shape[0] < S:
             sel = np.empty(fb.shape[1], np.int64)
-            bw = _bounds_work(fb.shape[1], links.shape[0], obst.shape[0])
+            bw = _bounds_work(fb.shape[1], links.shape[0], obstacles.cylinders.shape[0])
         for s in range(S):
             f = ib[ic, s]
             tm = fb[cur, s] + width
@@ -386,7 +433,7 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graz
             _origins(rot, trans, qm, R, mids[s])
         for s in range(S):
             sel[s] = s
-        _bounds_many(mids, sel, S, links, obst, radius, end_point, iterations, below, fb[10], fb[11], bw)
+        _bounds_many(mids, sel, S, model, obstacles, below, fb[10], fb[11], bw)
         for s in range(S):
             f = ib[ic, s]
             found[f] = min(found[f], fb[11, s])
@@ -416,32 +463,34 @@ def _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graz
     return count
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def motion_clearance(rot, trans, links, reach, obst, obst_count, radius, end_point, tol, rtol, graze, iterations,
-                     max_depth, joints, scenario, known, points, segments, counts):
+@batch_kernel
+def motion_clearance(model, obstacles, joints, scenario, known, out):
     """ArmObstacleModel.motion_clearance of B paths, in place, each among its own scenario's obstacles.
 
     Args:
-        rot (k, 3, 3), trans (k, 3): the chain's fixed parts (``arm_constants``); links (L,) int64; reach (k,)
-        [m]; obst (S, M, 5) centred cylinders per scenario, row s valid up to ``obst_count[s]`` (S,) int64 (a
-        scenario table: S = 1 for one scenario); radius [m]; end_point bool; tol [m], rtol (the accuracy of a
-        path's minimum, :func:`_tol`), graze [m]; iterations, max_depth.
+        model: the :class:`~nurbs_env.kernels.structures.ArmModel` (the chain, its capsules, the certificate's
+            settings: tol [m] and rtol the accuracy of a path's minimum, :func:`_tol`).
+        obstacles: the :class:`~nurbs_env.kernels.structures.CylinderTables` (a scenario table: S = 1 for one
+            scenario).
         joints: (B, m, k) [rad] (the chain's joints only), m >= 2. scenario: (B,) int64 each path's table row.
         known: (B,) [m] a clearance already attained on each path's longer path (+inf: none), see _one_path.
-        points (B, m), segments (B, m-1), counts (B,) int64: out.
+        out: the :class:`~nurbs_env.kernels.structures.MotionOutputs` points (B, m), segments (B, m-1), counts
+            (B,) int64.
     """
     B = joints.shape[0]
     m, k = joints.shape[1], joints.shape[2]
+    obst, n_obst = obstacles.cylinders, obstacles.counts
+    counts = out.counts  # a local array: numba's parallel loop drops a store into a field of a named tuple it captures
     C = min(B, _CHUNKS)
     for c in prange(C):
-        work = _workspace(m, k, 2 * m, links.shape[0], obst.shape[1])  # the largest obstacle count: any path's
+        work = _workspace(m, k, 2 * m, model.links.shape[0], obst.shape[1])  # the largest obstacle count: any path's
         for b in range(c * B // C, (c + 1) * B // C):
             s = scenario[b]
-            counts[b] = _one_path(rot, trans, links, reach, obst[s, : obst_count[s]], radius, end_point, tol, rtol,
-                                  graze, iterations, max_depth, joints[b], points[b], segments[b], work, known[b])
+            ob = Obstacles(obst[s, : n_obst[s]], obstacles.radius[s])
+            counts[b] = _one_path(model, ob, joints[b], known[b], out.points[b], out.segments[b], work)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@batch_kernel
 def samples_in_collision(points, segments, sample_index, hit):
     """collision.samples_in_collision in place on hit (B, n) bool; returns the first bad row (-1: none).
 
@@ -479,27 +528,31 @@ def samples_in_collision(points, segments, sample_index, hit):
     return -1
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _solve(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol, near, pose, scratch, q, out):
-    """out (6,): the curve's closed-form IK at u, the equivalent nearest ``near`` (PathProblem.curve_solver);
-    scratch (9, max(6, degree + 1)): the curve's basis (rows 0-2), the reference joints (row 3), the closed
-    form's work (rows 4-8)."""
-    _solve_at(cp, w, knots, degree, u, u_via, via_joints, g, branch, limits, ik_tol, pose, scratch[0:3],
-              scratch[3, :6], q, scratch[4:9, :6])
+@row_kernel
+def _solve(curve, ik, u, near, pose, scratch, q, out):
+    """out (6,): the curve's (:class:`~nurbs_env.kernels.joint_tracking.Curve`) closed-form IK
+    (:class:`~nurbs_env.kernels.joint_tracking.CurveIK`) at u, the equivalent nearest ``near``
+    (PathProblem.curve_solver); scratch (9, max(6, degree + 1)): the curve's basis (rows 0-2), the reference joints
+    (row 3), the closed form's work (rows 4-8)."""
+    _solve_at(curve, u, ik, pose, scratch[0:3], scratch[3, :6], q, nearest_work(scratch[4:9]))
     _nearest_equivalent(near, q, out)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations, max_depth,
-                      safety, pieces, max_rounds, cp, w, knots, degree, u_via, via_joints, g, branch, limits, ik_tol,
-                      q, u, count, points, segments, work):
-    """ArmObstacleModel.curve_clearance of one path after its motion clearance: the flagged motions cut into
-    ``pieces`` in u round by round, in place on segments (m-1,); returns the configurations inserted. ``work``:
-    :func:`_workspace` for ``pieces + 1`` configurations (the pieces' certificates).
+@row_kernel
+def _chord_refinement(model, chord, obstacles, curve, ik, row, work):
+    """ArmObstacleModel.curve_clearance of one path (``row``: :class:`PathRow`) after its motion clearance: the
+    flagged motions cut into ``chord.pieces`` in u round by round (:class:`~nurbs_env.kernels.structures.Chord`),
+    in place on row.segments (m-1,); returns the configurations inserted. model: the
+    :class:`~nurbs_env.kernels.structures.ArmModel`; obstacles: :class:`Obstacles`; curve, ik: the path's
+    :class:`~nurbs_env.kernels.joint_tracking.Curve` and :class:`~nurbs_env.kernels.joint_tracking.CurveIK`;
+    ``work``: :func:`_workspace` for ``pieces + 1`` configurations (the pieces' certificates).
 
     The decisions of a round use the path's least clearance found before it, as the batched torch code does
     (the pieces of a round are certified as their own short paths, their minimum search starting from that least,
     then the least is taken)."""
+    q, u, count, points, segments = row.joints, row.u, row.count, row.points, row.segments
+    reach, tol, rtol, graze = model.reach, model.tol, model.rtol, model.graze
+    safety, pieces, max_rounds = chord.safety, chord.pieces, chord.max_rounds
     m, dof = q.shape
     k = reach.shape[0]
     P = pieces
@@ -524,9 +577,9 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rt
     if S == 0:
         return 0
     pose = np.empty(7)
-    scratch = np.empty((9, max(6, degree + 1)))
+    scratch = np.empty((9, max(6, curve.degree + 1)))
     qs = np.empty(dof)
-    chord = np.empty(dof)
+    middle = np.empty(dof)  # a point of the joint-space chord
     own = np.empty(S, np.int64)
     val = np.empty((S, 4))  # c, u0, u1, um of each open motion (or piece)
     hits = np.empty(S, np.bool_)
@@ -541,9 +594,8 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rt
             for j in range(dof):
                 Q[s, 0, j] = q[f, j]
                 Q[s, 1, j] = q[f + 1, j]
-                chord[j] = 0.5 * (q[f, j] + q[f + 1, j])
-            _solve(cp, w, knots, degree, um, u_via, via_joints, g, branch, limits, ik_tol, chord, pose, scratch, qs,
-                   Q[s, 2])
+                middle[j] = 0.5 * (q[f, j] + q[f + 1, j])
+            _solve(curve, ik, um, middle, pose, scratch, qs, Q[s, 2])
             segments[f] = _INF  # rebuilt from the pieces
             s += 1
     inserted = 0
@@ -590,17 +642,15 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rt
                     qj[i, :] = Q[s, 2]
                 else:
                     for j in range(dof):
-                        chord[j] = Q[s, 0, j] + fr * (Q[s, 1, j] - Q[s, 0, j])
-                    _solve(cp, w, knots, degree, uj[i], u_via, via_joints, g, branch, limits, ik_tol, chord, pose,
-                           scratch, qs, qj[i])
+                        middle[j] = Q[s, 0, j] + fr * (Q[s, 1, j] - Q[s, 0, j])
+                    _solve(curve, ik, uj[i], middle, pose, scratch, qs, qj[i])
             ends[0, :] = Q[s, 0]
             ends[P, :] = Q[s, 1]
             u_ends[0], u_ends[P] = u0, u1
             for p in range(1, P):
                 ends[p, :] = qj[2 * p - 1]
                 u_ends[p] = uj[2 * p - 1]
-            inserted += _one_path(rot, trans, links, reach, obst, radius, end_point, tol, rtol, graze, iterations,
-                                  max_depth, ends[:, :k], p_pts, p_seg, work, best) - 2
+            inserted += _one_path(model, obstacles, ends[:, :k], best, p_pts, p_seg, work) - 2
             for p in range(P + 1):
                 best_round = min(best_round, p_pts[p])
             for p in range(P):
@@ -616,7 +666,7 @@ def _chord_refinement(rot, trans, links, reach, obst, radius, end_point, tol, rt
     return inserted
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _index_ok(s, m):
     n = s.shape[0]
     if s[0] != 0 or s[n - 1] > m - 1:
@@ -627,7 +677,7 @@ def _index_ok(s, m):
     return True
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _samples_hit(points, segments, s):
     """Samples in collision of one path (collision.samples_in_collision's rule), index s checked."""
     m = points.shape[0]
@@ -651,36 +701,39 @@ def _samples_hit(points, segments, s):
     return total
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def curve_collisions(rot, trans, links, reach, end_point, tol, rtol, graze, iterations, max_depth, safety, pieces,
-                     max_rounds, obst, n_obst, radius, scenario, cps, ws, knots, degree, u_via, via_joints, g, branch,
-                     limits, ik_tol, joints, u, count, sample_index, points, segments, configs, hits, clearance):
+@batch_kernel
+def curve_collisions(model, chord, obstacles, scenario, curves, refs, ik, paths, out):
     """The collision stage of B paths in one call: PathProblem.collisions (motion clearance, chord refinement along
     the curves' IK, per-sample verdicts, clearance), in place; returns the first row whose sample_index is bad
     (-1: none; see :func:`samples_in_collision`).
 
     Args:
-        rot (k, 3, 3), trans (k, 3), links (L,) int64, reach (k,), end_point, tol, rtol, graze, iterations, max_depth:
-            the arm model, as :func:`motion_clearance`; shared by every scenario.
-        safety, pieces, max_rounds: the chord refinement (collision.CHORD_SAFETY, _CHORD_PIECES,
-            _MAX_CHORD_ROUNDS); ``max_rounds < 0``: none (the motion is the straight chord).
-        obst: (S, M, 5) centred cylinders of each scenario, the first n_obst[s] (S,) int64 of row s used;
-            radius: (S,) link radius [m]; scenario: (B,) int64 the scenario of each path.
-        cps (B, nc, 7), ws (B, nc): each path's curve; knots (S, nk), degree; u_via (S, K), via_joints (S, K, 6),
-            branch (S,) int64 (-1: the nearest solution): each scenario's; g, limits, ik_tol: the closed form's
-            (as :func:`nurbs_env.kernels.joint_tracking.solve_on_curves`).
-        joints: (B, m, 6) [rad] the refined joint paths, u (B, m), count (B,) int64 points before the padding,
-            sample_index (B, n) int64.
-        points (B, m), segments (B, m-1), configs (B,) int64, hits (B,) int64, clearance (B,): out.
+        model: the :class:`~nurbs_env.kernels.structures.ArmModel`, as :func:`motion_clearance`'s; shared by every
+            scenario.
+        chord: the :class:`~nurbs_env.kernels.structures.Chord` refinement (collision.CHORD_SAFETY,
+            _CHORD_PIECES, _MAX_CHORD_ROUNDS); ``max_rounds < 0``: none (the motion is the straight chord).
+        obstacles: the :class:`~nurbs_env.kernels.structures.CylinderTables` (S rows); scenario: (B,) int64 the
+            scenario of each path.
+        curves: the :class:`~nurbs_env.kernels.structures.Curves` (B, nc); refs: the
+            :class:`~nurbs_env.kernels.structures.ReferenceTables` (S rows); ik: the
+            :class:`~nurbs_env.kernels.structures.ClosedForm` (as
+            :func:`nurbs_env.kernels.joint_tracking.solve_on_curves`).
+        paths: the :class:`~nurbs_env.kernels.structures.CollisionPaths`: joints (B, m, 6) [rad] the refined joint
+            paths, u (B, m), count (B,) int64 points before the padding, sample_index (B, n) int64.
+        out: the :class:`~nurbs_env.kernels.structures.CollisionOutputs` points (B, m), segments (B, m-1), configs
+            (B,) int64, hits (B,) int64, clearance (B,).
     """
+    joints, u, count, sample_index = paths.joints, paths.u, paths.count, paths.sample_index
+    points, segments, configs, hits, clearance = out.points, out.segments, out.configs, out.hits, out.clearance
+    obst, n_obst = obstacles.cylinders, obstacles.counts
     B, m = u.shape
-    k = reach.shape[0]
-    L, Mx = links.shape[0], obst.shape[1]
+    k = model.reach.shape[0]
+    L, Mx = model.links.shape[0], obst.shape[1]
     bad = np.full(B, -1, np.int64)
     C = min(B, _CHUNKS)
     for ch in prange(C):
         work = _workspace(m, k, 2 * m, L, Mx)  # sized for the largest obstacle count: reused by the chunk's paths
-        piece_work = _workspace(pieces + 1, k, 64, L, Mx)
+        piece_work = _workspace(chord.pieces + 1, k, 64, L, Mx)
         for b in range(ch * B // C, (ch + 1) * B // C):
             if not _index_ok(sample_index[b], m):
                 bad[b] = b
@@ -694,14 +747,13 @@ def curve_collisions(rot, trans, links, reach, end_point, tol, rtol, graze, iter
                 hits[b] = 0
                 clearance[b] = _INF
                 continue
-            ob = obst[sc, :M]
-            configs[b] = _one_path(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze, iterations,
-                                   max_depth, joints[b, :, :k], points[b], segments[b], work, _INF)
-            if max_rounds >= 0:
-                configs[b] += _chord_refinement(rot, trans, links, reach, ob, radius[sc], end_point, tol, rtol, graze,
-                                                iterations, max_depth, safety, pieces, max_rounds, cps[b], ws[b],
-                                                knots[sc], degree, u_via[sc], via_joints[sc], g, branch[sc], limits,
-                                                ik_tol, joints[b], u[b], count[b], points[b], segments[b], piece_work)
+            ob = Obstacles(obst[sc, :M], obstacles.radius[sc])
+            configs[b] = _one_path(model, ob, joints[b, :, :k], _INF, points[b], segments[b], work)
+            if chord.max_rounds >= 0:
+                curve = Curve(curves.control_points[b], curves.weights[b], refs.knots[sc], curves.degree)
+                path_ik = CurveIK(refs.u_via[sc], refs.via_joints[sc], ik.g, refs.branch[sc], ik.limits, ik.tol)
+                row = PathRow(joints[b], u[b], count[b], points[b], segments[b])
+                configs[b] += _chord_refinement(model, chord, ob, curve, path_ik, row, piece_work)
             hits[b] = _samples_hit(points[b], segments[b], sample_index[b])
             c = _INF
             for j in range(m):

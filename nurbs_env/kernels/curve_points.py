@@ -9,17 +9,13 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
-from . import _require_cache_dir
-
-_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+from ._presets import scratch_kernel
 
 __all__ = ["basis_functions", "basis_pose", "control_points", "curve_pose", "knot_span", "span_coefficients",
            "span_polynomials", "span_pose"]
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def knot_span(knots, u, degree, n_control):
     """The span s with knots[s] <= u < knots[s + 1], clamped to [degree, n_control - 1] (``searchsorted`` right)."""
     lo, hi = 0, knots.shape[0]
@@ -32,7 +28,7 @@ def knot_span(knots, u, degree, n_control):
     return min(max(lo - 1, degree), n_control - 1)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def curve_pose(control_points, weights, knots, degree, u, out, scratch):
     """out (D,): the curve C(u) of one path, its quaternion part (out[3:7]) normalised.
 
@@ -51,7 +47,7 @@ def curve_pose(control_points, weights, knots, degree, u, out, scratch):
     basis_pose(control_points, weights, degree, span, scratch[0], out)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def basis_functions(knots, degree, span, u, scratch):
     """scratch[0, :degree + 1] out: the basis functions N_{span-p..span} at u (Cox-de Boor on the knot span
     :func:`knot_span`, The NURBS Book A2.2); scratch (3, degree + 1) or larger, rows 1, 2 work space."""
@@ -68,7 +64,7 @@ def basis_functions(knots, degree, span, u, scratch):
         scratch[0, j] = saved
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def basis_pose(control_points, weights, degree, span, basis, out):
     """out (D,): :func:`curve_pose` from the basis functions at u, ``basis`` (degree + 1,) on its knot span
     (:func:`basis_functions`): for parameters shared by all paths, whose basis is computed once. Pose curves
@@ -95,7 +91,7 @@ def basis_pose(control_points, weights, degree, span, basis, out):
     out[3], out[4], out[5], out[6] = a3 / norm, a4 / norm, a5 / norm, a6 / norm
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def _basis_sum(control_points, weights, degree, span, basis, out):
     """:func:`basis_pose` for any D (the sums through ``out``)."""
     D = control_points.shape[1]
@@ -117,7 +113,7 @@ def _basis_sum(control_points, weights, degree, span, basis, out):
         out[d] /= norm
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def span_polynomials(knots, degree, basis, centres):
     """The B-spline basis of each knot span as polynomials, once per knot vector (for :func:`span_coefficients`).
 
@@ -169,7 +165,7 @@ def span_polynomials(knots, degree, basis, centres):
                     basis[s, k, j] = v
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def span_coefficients(control_points, weights, basis, degree, coef):
     """coef (m - degree, p + 1, D + 1) out: the homogeneous curve [w C, w](x) of one path on each knot span as
     polynomial coefficients in the span's centred parameter (coef[s, k] that of x^k; :func:`span_polynomials`'
@@ -186,7 +182,7 @@ def span_coefficients(control_points, weights, basis, degree, coef):
                 coef[s, k, D] += b
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def span_pose(coef, centres, knots, degree, u, out):
     """out (7,): :func:`curve_pose` at u of a pose curve (D = 7: xyz, quaternion) from the path's
     :func:`span_coefficients` coef (m - degree, p + 1, 8) and :func:`span_polynomials`' centres (m - degree, 2), by
@@ -209,7 +205,7 @@ def span_pose(coef, centres, knots, degree, u, out):
     out[3], out[4], out[5], out[6] = a3 * inv, a4 * inv, a5 * inv, a6 * inv
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def control_points(weights, maps, scenario, out):
     """out (B, m, D): the control points P_j = (w @ G)_j / w_j of each row on its scenario's control map
     (:func:`nurbs_env.nurbs.homogeneous_control_map`), the m products summed in index order, so that a row's

@@ -16,21 +16,21 @@ from __future__ import annotations
 
 import inspect
 import weakref
+from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from ._presets import batch_kernel, helper, scratch_kernel
+from .structures import IKSettings
 
 from .forward_kinematics import arm_constants, flange_pose, frames, jacobian
 from .wrist_ik import quaternion_matrix
 
-from . import _require_cache_dir
-
-_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
-
 __all__ = ["damped_ik", "solve_items"]
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+@helper
 def _rotation_error(Rt, T, e):
     """e[3:6] = the rotation vector of R_t R^T for R = T[:3, :3], as ``rotation_vector(matrix_to_quaternion(.))``."""
     m00 = Rt[0, 0] * T[0, 0] + Rt[0, 1] * T[0, 1] + Rt[0, 2] * T[0, 2]
@@ -75,7 +75,7 @@ def _rotation_error(Rt, T, e):
     e[5] = z * scale
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+@helper
 def _dls_step(J, e, mu, A, y, x, dq):
     """dq (dof,) = J^T (J J^T + mu I)^-1 e for J (6, dof), by Cholesky with pivots clamped at mu (as
     :func:`nurbs_env.robots._ik.dls_step`); A (6, 6), y (6,), x (6,) scratch."""
@@ -114,14 +114,35 @@ def _dls_step(J, e, mu, A, y, x, dq):
         dq[j] = acc
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _solve_one(rot, trans, flange, target, q, max_iterations, pos_tol, rot_tol, damping, max_step, R, p, T, Rt, J,
-               e, A, y, x, dq):
-    """One item's iteration from q (dof,) (updated in place) to the pose target (7,) [m; w, x, y, z].
+class IKWork(NamedTuple):
+    """The work arrays of one item's iteration (:func:`_solve_one`), for an arm of dof joints."""
+
+    R: np.ndarray  #: (dof + 1, 3, 3) the joint frames' rotations (:func:`frames`)
+    p: np.ndarray  #: (dof + 1, 3) [m] their origins
+    T: np.ndarray  #: (4, 4) the flange pose
+    Rt: np.ndarray  #: (3, 3) the target's rotation
+    J: np.ndarray  #: (6, dof) the Jacobian
+    e: np.ndarray  #: (6,) the error [m; rad]
+    A: np.ndarray  #: (6, 6) the damped system and its Cholesky factor
+    y: np.ndarray  #: (6,) the forward substitution (and the Jacobian's tip before it)
+    x: np.ndarray  #: (6,) the back substitution
+    dq: np.ndarray  #: (dof,) [rad] the step
+
+
+@scratch_kernel
+def _solve_one(arm, target, q, settings, work):
+    """One item's iteration from q (dof,) (updated in place) to the pose target (7,) [m; w, x, y, z]; arm: the
+    :class:`~nurbs_env.kernels.structures.Arm`, settings: :class:`~nurbs_env.kernels.structures.IKSettings`,
+    work: :class:`IKWork`.
 
     Returns:
         (converged, iterations, position error [m], rotation error [rad]) at the final q.
     """
+    rot, trans, flange = arm.rot, arm.trans, arm.flange
+    max_iterations, pos_tol, rot_tol = settings.max_iterations, settings.pos_tol, settings.rot_tol
+    damping, max_step = settings.damping, settings.max_step
+    R, p, T, Rt, J, e, A, y, x, dq = work.R, work.p, work.T, work.Rt, work.J, work.e, work.A, work.y, work.x, \
+        work.dq
     dof = q.shape[0]
     quaternion_matrix(target[3], target[4], target[5], target[6], Rt)
     lam2 = damping * damping
@@ -153,14 +174,15 @@ def _solve_one(rot, trans, flange, target, q, max_iterations, pos_tol, rot_tol, 
         it += 1
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def solve_items(rot, trans, flange, targets, q0, max_iterations, pos_tol, rot_tol, damping, max_step, tasks):
+@batch_kernel
+def solve_items(arm, targets, q0, settings, tasks):
     """The DLS IK of N items.
 
     Args:
-        rot, trans, flange: the arm (:func:`~nurbs_env.kernels.forward_kinematics.arm_constants`).
+        arm: the :class:`~nurbs_env.kernels.structures.Arm`
+            (:func:`~nurbs_env.kernels.forward_kinematics.arm_constants`).
         targets: (N, 7) flange poses [m; unit quaternion w, x, y, z]; q0: (N, dof) starts [rad].
-        max_iterations (>= 0), pos_tol [m], rot_tol [rad], damping, max_step [rad]: as :meth:`Robot.ik`.
+        settings: the :class:`~nurbs_env.kernels.structures.IKSettings` (as :meth:`Robot.ik`'s).
         tasks: shares of the batch (one per thread).
 
     Returns:
@@ -173,19 +195,10 @@ def solve_items(rot, trans, flange, targets, q0, max_iterations, pos_tol, rot_to
     pos_error = np.zeros(N)
     rot_error = np.zeros(N)
     for t in prange(tasks):
-        R = np.empty((dof + 1, 3, 3))
-        p = np.empty((dof + 1, 3))
-        T = np.empty((4, 4))
-        Rt = np.empty((3, 3))
-        J = np.empty((6, dof))
-        e = np.empty(6)
-        A = np.empty((6, 6))
-        y = np.empty(6)
-        x = np.empty(6)
-        dq = np.empty(dof)
+        work = IKWork(np.empty((dof + 1, 3, 3)), np.empty((dof + 1, 3)), np.empty((4, 4)), np.empty((3, 3)),
+                      np.empty((6, dof)), np.empty(6), np.empty((6, 6)), np.empty(6), np.empty(6), np.empty(dof))
         for b in range(t * N // tasks, (t + 1) * N // tasks):
-            done, it, pe, re = _solve_one(rot, trans, flange, targets[b], q[b], max_iterations, pos_tol, rot_tol,
-                                          damping, max_step, R, p, T, Rt, J, e, A, y, x, dq)
+            done, it, pe, re = _solve_one(arm, targets[b], q[b], settings, work)
             converged[b] = done
             iterations[b] = it
             pos_error[b] = pe
@@ -204,7 +217,7 @@ def damped_ik(robot, target, q0, *, max_iterations: int = 100, pos_tol: float = 
     """
     import torch
 
-    from . import match_torch_threads
+    from . import MIN_ITEMS_DAMPED_IK, match_torch_threads
     from ..robots import IKResult
 
     if max_step is None:
@@ -214,7 +227,7 @@ def damped_ik(robot, target, q0, *, max_iterations: int = 100, pos_tol: float = 
         arm = _ARMS[robot] = arm_constants(robot)
     tg = np.ascontiguousarray(target.detach().numpy(), dtype=np.float64).reshape(-1, 7)
     q = np.ascontiguousarray(q0.detach().numpy(), dtype=np.float64).reshape(tg.shape[0], -1)
-    tasks = max(1, min(match_torch_threads(q.shape[0], min_items=8), q.shape[0]))
-    out = solve_items(*arm, tg, q, int(max_iterations), float(pos_tol),
-                      float(rot_tol), float(damping), float(max_step), tasks)
+    tasks = max(1, min(match_torch_threads(q.shape[0], MIN_ITEMS_DAMPED_IK), q.shape[0]))
+    settings = IKSettings(int(max_iterations), float(pos_tol), float(rot_tol), float(damping), float(max_step))
+    out = solve_items(arm, tg, q, settings, tasks)
     return IKResult(*(torch.from_numpy(a) for a in out))

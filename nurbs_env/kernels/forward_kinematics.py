@@ -6,24 +6,24 @@ arm, the KR15 included), to be called from the other kernels inside their loop o
 ``T_{j-1} [F_j, t_j; 0, 1] RotZ(q_j)`` with the fixed parts of :class:`~nurbs_env.robots.Robot`, and the flange is
 ``T_dof @ flange``.
 
-:func:`arm_constants` turns a Robot into the plain float64 arrays these functions take.
+:func:`arm_constants` turns a Robot into the plain float64 arrays these functions take (an
+:class:`~nurbs_env.kernels.structures.Arm`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
-from numba import njit
 
-from . import _require_cache_dir
-
-_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+from ._presets import helper, scratch_kernel
+from .structures import Arm
 
 __all__ = ["arm_constants", "flange_pose", "flange_pose_trig", "frames", "frames_trig", "jacobian"]
 
 
-def arm_constants(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(rotations (dof, 3, 3), translations (dof, 3) [m], flange (4, 4)) as contiguous float64 arrays.
+def arm_constants(robot) -> Arm:
+    """The :class:`~nurbs_env.kernels.structures.Arm` of a robot: rotations (dof, 3, 3), translations (dof, 3)
+    [m], flange (4, 4), as contiguous float64 arrays.
 
     Raises:
         ValueError: some joint axis is not +z (the kernels cover only that layout).
@@ -36,10 +36,10 @@ def arm_constants(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     def arr(t):
         return np.ascontiguousarray(t.detach().to("cpu", torch.float64).numpy())
 
-    return arr(robot.joint_rotations), arr(robot.joint_translations), arr(robot.flange)
+    return Arm(arr(robot.joint_rotations), arr(robot.joint_translations), arr(robot.flange))
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def frames(rot, trans, q, R, p):
     """World rotation and origin of every joint frame, after its joint's rotation.
 
@@ -54,7 +54,7 @@ def frames(rot, trans, q, R, p):
         _joint_frame(rot, trans, j, np.cos(q[j]), np.sin(q[j]), R, p)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def frames_trig(rot, trans, trig, R, p):
     """:func:`frames` of the joints whose (cos, sin) are ``trig`` (dof, 2) (e.g. from
     :func:`~nurbs_env.kernels.wrist_ik.branch_solve_trig`)."""
@@ -63,7 +63,7 @@ def frames_trig(rot, trans, trig, R, p):
         _joint_frame(rot, trans, j, trig[j, 0], trig[j, 1], R, p)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def flange_pose_trig(rot, trans, flange, trig, out):
     """out (4, 4): the flange pose (:func:`flange_pose` after :func:`frames_trig`, the same operations) of the joints
     whose (cos, sin) are ``trig`` (dof, 2), the frames kept in registers (a third faster than through memory)."""
@@ -91,7 +91,7 @@ def flange_pose_trig(rot, trans, flange, trig, out):
     out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+@helper
 def _base(R, p):
     for a in range(3):
         p[0, a] = 0.0
@@ -99,7 +99,7 @@ def _base(R, p):
             R[0, a, b] = 1.0 if a == b else 0.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+@helper
 def _joint_frame(rot, trans, j, c, s, R, p):
     """R[j + 1], p[j + 1] from frame j and joint j's cos c and sin s."""
     for a in range(3):
@@ -118,7 +118,7 @@ def _joint_frame(rot, trans, j, c, s, R, p):
         R[j + 1, a, 1] = -s * x + c * y
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def flange_pose(R, p, flange, out):
     """out (4, 4) = [R[-1], p[-1]; 0, 1] @ flange: the pose of ``Robot.fk`` from :func:`frames`' output."""
     d = R.shape[0] - 1
@@ -134,7 +134,7 @@ def flange_pose(R, p, flange, out):
     out[3, 3] = 1.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def jacobian(R, p, tip, J):
     """Geometric Jacobian at the point ``tip`` (3,) [m] (the flange origin for ``Robot.jacobian``).
 

@@ -42,14 +42,14 @@ past its end as the torch code's padding reads (s at the path's end, x = s'' = 0
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange, types
+from numba import prange, types
 from numba.extending import intrinsic
 
-from . import _require_cache_dir
-
-_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+from ._presets import batch_kernel, helper, row_kernel
+from .structures import Dynamics, ToppLimits, ToppOutputs, ToppPaths, ToppSettings  # noqa: F401 (documented)
 
 __all__ = ["dynamics_constants", "inverse_dynamics", "pair_at_least", "pair_bound", "pair_enumeration", "spline_second",
            "topp_paths"]
@@ -71,9 +71,10 @@ def _fma(typingctx, a, b, c):
     return sig, codegen
 
 
-def dynamics_constants(robot) -> tuple[np.ndarray, ...]:
-    """(rotations (dof, 3, 3), translations (dof, 3), masses (dof,), coms (dof, 3), inertias (dof, 3, 3),
-    gravity (3,)) as contiguous float64 arrays, for :func:`inverse_dynamics` (joint axes +z, as the FK kernels)."""
+def dynamics_constants(robot) -> Dynamics:
+    """The :class:`~nurbs_env.kernels.structures.Dynamics` of a robot (rotations (dof, 3, 3), translations (dof, 3),
+    masses (dof,), coms (dof, 3), inertias (dof, 3, 3), gravity (3,)) as contiguous float64 arrays, for
+    :func:`inverse_dynamics` (joint axes +z, as the FK kernels)."""
     from .forward_kinematics import arm_constants
 
     rot, trans, _ = arm_constants(robot)  # checks the axes
@@ -81,13 +82,15 @@ def dynamics_constants(robot) -> tuple[np.ndarray, ...]:
     def arr(t):
         return np.ascontiguousarray(t.detach().to("cpu").double().numpy())
 
-    return rot, trans, arr(robot.masses), arr(robot.coms), arr(robot.inertias), arr(robot.gravity)
+    return Dynamics(rot, trans, arr(robot.masses), arr(robot.coms), arr(robot.inertias), arr(robot.gravity))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def inverse_dynamics(rot, trans, mass, com, inertia, gravity, q, qd, qdd, use_gravity, tau):
-    """Joint torques (dof,) [N m] by the recursive Newton-Euler algorithm (``Robot.rnea``'s recursion, in link
-    frames; :mod:`nurbs_env.robots.dynamics`) into ``tau``; gravity is included when ``use_gravity``."""
+@row_kernel
+def inverse_dynamics(dyn, q, qd, qdd, use_gravity, tau):
+    """Joint torques (dof,) [N m] of the arm ``dyn`` (:class:`~nurbs_env.kernels.structures.Dynamics`) at q, qd, qdd
+    (dof,) each, by the recursive Newton-Euler algorithm (``Robot.rnea``'s recursion, in link frames;
+    :mod:`nurbs_env.robots.dynamics`) into ``tau``; gravity is included when ``use_gravity``."""
+    rot, trans, mass, com, inertia, gravity = dyn.rot, dyn.trans, dyn.mass, dyn.com, dyn.inertia, dyn.gravity
     dof = q.shape[0]
     R = np.empty((dof, 3, 3))
     F = np.empty((dof, 3))
@@ -167,15 +170,15 @@ def inverse_dynamics(rot, trans, mass, com, inertia, gravity, q, qd, qdd, use_gr
         tau[j] = n[2]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def inverse_dynamics_many(rot, trans, mass, com, inertia, gravity, q, qd, qdd, tau):
+@row_kernel
+def inverse_dynamics_many(dyn, q, qd, qdd, tau):
     """:func:`inverse_dynamics` (gravity included) of every configuration: q, qd, qdd (C, dof) -> tau (C, dof)
     [N m] out, each row by the same fixed-order recursion (``PathResult.torques`` on the compiled path)."""
     for c in range(q.shape[0]):
-        inverse_dynamics(rot, trans, mass, com, inertia, gravity, q[c], qd[c], qdd[c], True, tau[c])
+        inverse_dynamics(dyn, q[c], qd[c], qdd[c], True, tau[c])
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def spline_second(s, q, breaks, second):
     """q''(s) at the knots (m, dof) of the natural cubic spline through (s (m,), q (m, dof)) with ``breaks`` (m,)
     (the row ends always), into ``second``: :meth:`nurbs_env.time_law.JointSpline.through`, its parallel cyclic
@@ -263,7 +266,7 @@ def spline_second(s, q, breaks, second):
             second[k, j] = d[k, j] / b[k]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _coefficients(s, q, second):
     """(m-1, 4, dof): q, q', q''/2, q'''/6 at each interval's start (``JointSpline.coefficients``)."""
     m, dof = q.shape
@@ -282,7 +285,7 @@ def _coefficients(s, q, second):
     return coef
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@helper
 def _count(knots, v, inclusive):
     """Number of knots < v (or <= v when ``inclusive``): torch.searchsorted on one row."""
     lo = 0
@@ -296,7 +299,7 @@ def _count(knots, v, inclusive):
     return lo
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@helper
 def _evaluate(knots, coef, v, right, hint, q, dq, ddq, g, side):
     """q, q', q'' at s = v on the piece leaving it (``right``) or arriving at it (``JointSpline.__call__``), into
     q[g, side], dq[g, side], ddq[g, side] (each (dof,)); returns the piece's index. ``hint``: a guess at the piece
@@ -323,7 +326,7 @@ def _evaluate(knots, coef, v, right, hint, q, dq, ddq, g, side):
     return k
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _initial_grid(knots, stops, fractions):
     """The grid (G,) and its stop flags: knots, uniform points ``total * fractions``, midpoints between stops,
     in torch's stable-sort order."""
@@ -371,7 +374,7 @@ def _initial_grid(knots, stops, fractions):
     return s, flag, nb
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@helper
 def _minimum(best, v):
     """min that propagates NaN, as torch's amin."""
     if v < best or v != v:
@@ -379,7 +382,7 @@ def _minimum(best, v):
     return best
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@helper
 def _maximum(best, v):
     """max that propagates NaN, as torch's amax."""
     if v > best or v != v:
@@ -387,7 +390,7 @@ def _maximum(best, v):
     return best
 
 
-@njit(cache=True, nogil=True)
+@row_kernel
 def _stacked(k, hi, lo):
     """(1, 3, R): the rows k, hi, lo (R,) as one stage's K[0] (:func:`_stages`)."""
     K = np.empty((1, 3, k.shape[0]))
@@ -397,14 +400,14 @@ def _stacked(k, hi, lo):
     return K
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def pair_enumeration(k, hi, lo):
     """The largest x at which all rows' u-intervals [lo_r - k_r x, hi_r - k_r x] still meet: the minimum over row
     pairs with k_p > k_q of max(hi_p - lo_q, 0) / (k_p - k_q), every pair divided out (the torch ``_pair_bound``)."""
     return _pair_enumeration(_stacked(k, hi, lo), 0)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _pair_enumeration(K, i):
     """:func:`pair_enumeration` of the rows K[i] = (k, hi, lo) (R,) each."""
     R = K.shape[2]
@@ -422,7 +425,7 @@ def _pair_enumeration(K, i):
 
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def pair_bound(k, hi, lo):
     """:func:`pair_enumeration`'s value, found by Newton's method on the concave f(x) = U(x) - L(x), U = min_r
     (hi_r - k_r x), L = max_r (lo_r - k_r x).
@@ -438,7 +441,7 @@ def pair_bound(k, hi, lo):
     return _pair_bound(_stacked(k, hi, lo), 0)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _pair_bound(K, i):
     """:func:`pair_bound` of the rows K[i] = (k, hi, lo) (R,) each."""
     R = K.shape[2]
@@ -499,7 +502,7 @@ def _pair_bound(K, i):
     return pair
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def pair_at_least(k, hi, lo, c):
     """Whether :func:`pair_bound` (k, hi, lo), as computed, is >= c (c not NaN); False where it cannot tell.
 
@@ -511,7 +514,7 @@ def pair_at_least(k, hi, lo, c):
     return _pair_at_least(_stacked(k, hi, lo), 0, c)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@helper
 def _pair_at_least(K, i, c):
     """:func:`pair_at_least` of the rows K[i] = (k, hi, lo) (R,) each (one pass: without NaN the plain minima and
     maxima are the NaN-propagating ones, and a NaN anywhere gives False)."""
@@ -537,7 +540,7 @@ def _pair_at_least(K, i, c):
     return not bad and un - ln > 1e-12 * scale
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@helper
 def _peak(f0, fm, f1):
     """max |p| on [0, 1] of the quadratic through (0, f0), (1/2, fm), (1, f1) (``time_law._peak``)."""
     b = 4 * fm - 3 * f0 - f1
@@ -552,15 +555,19 @@ def _peak(f0, fm, f1):
     return out
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _points(knots, coef, s, stop, first, last, chained, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
-    """The data of the pool points first .. last - 1: q, q', q'' leaving (side 0) and arriving (side 1; the same
-    off the stops), the torque terms m, c, g per side (T[g, 3 side + 0..2]), the velocity bound on x and the index
-    of the spline piece leaving the point (piece[g]; a guess at it on entry, or the previous point's where
-    ``chained``); returns whether gravity alone fits the torque limits at all of them.
+@row_kernel
+def _points(spline, work, first, last, chained, limits, dyn):
+    """The data of the pool points first .. last - 1 (into ``work``, :class:`ToppWork`): q, q', q'' leaving (side 0)
+    and arriving (side 1; the same off the stops) of the :class:`Spline`, the torque terms m, c, g per side
+    (T[g, 3 side + 0..2]), the velocity bound on x and the index of the spline piece leaving the point (piece[g]; a
+    guess at it on entry, or the previous point's where ``chained``); returns whether gravity alone fits the torque
+    limits (:class:`~nurbs_env.kernels.structures.ToppLimits`) at all of them.
 
     One loop over the points with the helpers it calls inlined one level deep: arrays handed through nested inlined
     functions are reference-counted per call, which cost ~4x the work here."""
+    knots, coef = spline.knots, spline.coef
+    s, stop, piece, Q, D, DD, T, vel = work.s, work.stop, work.piece, work.Q, work.D, work.DD, work.T, work.vel
+    torque, tmax, vmax = limits.torque, limits.tmax, limits.vmax
     dof = coef.shape[2]
     zero = np.zeros(dof)
     ok = True
@@ -584,16 +591,14 @@ def _points(knots, coef, s, stop, first, last, chained, piece, torque, dyn, tmax
     return ok
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@row_kernel
 def _torque_terms(dyn, tmax, Q, D, DD, T, g, at_stop, zero):
     """The torque terms of point g (:func:`_points`); whether gravity alone fits the torque limits there."""
-    rot, trans, mass, com, inertia, gravity = dyn
     dof = Q.shape[2]
     for side in range(2 if at_stop else 1):
-        inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, D[g, side], False, T[g, 3 * side])
-        inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], D[g, side], DD[g, side], False,
-                         T[g, 3 * side + 1])
-        inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[g, side], zero, zero, True, T[g, 3 * side + 2])
+        inverse_dynamics(dyn, Q[g, side], zero, D[g, side], False, T[g, 3 * side])
+        inverse_dynamics(dyn, Q[g, side], D[g, side], DD[g, side], False, T[g, 3 * side + 1])
+        inverse_dynamics(dyn, Q[g, side], zero, zero, True, T[g, 3 * side + 2])
     if not at_stop:
         for t in range(3):
             for j in range(dof):
@@ -606,15 +611,19 @@ def _torque_terms(dyn, tmax, Q, D, DD, T, g, at_stop, zero):
     return ok
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _stages(knots, coef, s, ids, G, made, piece, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD,
-            MDD):
+@row_kernel
+def _stages(spline, work, ids, G, made, limits):
     """The data of the stages of the grid ids[:G] that start or end at a point made at or after pool index
-    ``made`` (the stage from point i to point n is stored at i): per row r its backward line (gain, offset:
+    ``made`` (the stage from point i to point n is stored at i; into ``work``, :class:`ToppWork`): per row r its
+    backward line (gain, offset:
     L[i, 0:2, r]), its greedy line (top, slope: L[i, 2:4, r]) and the row itself (k, hi, lo: K[i, 0:3, r]; its pair
     bound is found when the backward pass needs it: ``known[i]`` False, ``pair[i]`` a lower bound), the brake bound
     on x at its start, and the spline at its midpoint (for the excess); marks it ``fresh``. The rows: the
     acceleration at the stage's start, at its end, then (with K.shape[2] = 4 dof) the torque at both."""
+    knots, coef = spline.knots, spline.coef
+    s, piece, D, DD, T, L, K = work.s, work.piece, work.D, work.DD, work.T, work.L, work.K
+    brake, pair, known, fresh, MQ, MD, MDD = work.brake, work.pair, work.known, work.fresh, work.MQ, work.MD, work.MDD
+    amax, tmax = limits.amax, limits.tmax
     dof = coef.shape[2]
     R = L.shape[2]
     for g in range(G - 1):
@@ -676,7 +685,7 @@ def _stages(knots, coef, s, ids, G, made, piece, amax, tmax, D, DD, T, L, K, bra
             _evaluate(knots, coef, 0.5 * (s[n] + s[i]), True, piece[i], MQ, MD, MDD, i, 0)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@helper
 def _line_min(L, i, slope, offset, v):
     """min over rows r of fma(L[i, slope, r], v, L[i, offset, r]), NaN if any is NaN (torch's amin of addcmul), in
     four independent running minima (the order of a min does not change its value)."""
@@ -698,18 +707,17 @@ def _line_min(L, i, slope, offset, v):
     return _minimum(_minimum(b0, b1), _minimum(b2, b3))
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@helper
 def _same(a, b):
     """a and b are the same float64 (zeros of either sign told apart; NaN is never the same)."""
     return a == b and (a != 0 or math.copysign(1.0, a) == math.copysign(1.0, b))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _passes(s, stop, ids, G, vel, L, K, brake, pair, known, fresh, XM, X, DT, SDD, same, feasible, xmax, x, sdd,
-            times):
+@row_kernel
+def _passes(work, ids, G, feasible):
     """Backward pass of controllable sets, forward greedy pass, s'' and times on the grid of the G points ids[:G]
-    (point and stage data by pool index, the stage of a point the one leaving it): into x (G,), s'' (G-1,) and
-    times (G,) (the torch ``_solve`` after its rows).
+    (point and stage data by pool index in ``work``, :class:`ToppWork`; the stage of a point the one leaving it):
+    into x (G,), s'' (G-1,) and times (G,) (the torch ``_solve`` after its rows).
 
     A stage's pair bound (:func:`pair_bound`, into ``pair[p]``, ``known[p]``) is computed only where it could
     change x: the backward step takes min(best, min(vel, min(pair, brake))), which is the same with the pair bound
@@ -721,6 +729,10 @@ def _passes(s, stop, ids, G, vel, L, K, brake, pair, known, fresh, XM, X, DT, SD
     (:func:`_same`) has the same outputs, which are copied. ``same[i]`` (grid index) says that stage i's x at both
     ends and data are the previous pass's (its excess too, :func:`_excess`). Clears ``fresh``.
     """
+    s, stop, vel, L, K, brake, pair, known, fresh = work.s, work.stop, work.vel, work.L, work.K, work.brake, \
+        work.pair, work.known, work.fresh
+    XM, X, DT, SDD, same = work.XM, work.X, work.DT, work.SDD, work.same
+    xmax, x, sdd, times = work.xmax, work.x, work.sdd, work.times
     last = ids[G - 1]
     xmax[G - 1] = 0.0 if stop[last] else min(vel[last], 0.0)
     for i in range(G - 2, -1, -1):
@@ -789,11 +801,14 @@ def _passes(s, stop, ids, G, vel, L, K, brake, pair, known, fresh, XM, X, DT, SD
         sdd[:G - 1] = 0.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, same, EXC, excess):
+@row_kernel
+def _excess(work, ids, G, limits, dyn):
     """The largest relative excess of a limit inside each stage of the grid ids[:G] (G-1,) (the torch ``_excess``),
-    0 on stages of zero length; EXC (by pool index) keeps each stage's, reused where ``same`` (:func:`_passes`)."""
-    rot, trans, mass, com, inertia, gravity = dyn
+    0 on stages of zero length, into work.excess; work.EXC (by pool index) keeps each stage's, reused where
+    work.same (:func:`_passes`)."""
+    s, x, sdd, Q, D, DD = work.s, work.x, work.sdd, work.Q, work.D, work.DD
+    MQ, MD, MDD, same, EXC, excess = work.MQ, work.MD, work.MDD, work.same, work.EXC, work.excess
+    vmax, amax, tmax, torque = limits.vmax, limits.amax, limits.tmax, limits.torque
     dof = D.shape[2]
     v3 = np.empty((3, dof))
     a3 = np.empty((3, dof))
@@ -823,9 +838,9 @@ def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, 
             a3[1, j] = MD[p, 0, j] * a + MDD[p, 0, j] * xm
             a3[2, j] = D[n, 1, j] * a + DD[n, 1, j] * x1
         if torque:
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[p, 0], v3[0], a3[0], True, t3[0])
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, MQ[p, 0], v3[1], a3[1], True, t3[1])
-            inverse_dynamics(rot, trans, mass, com, inertia, gravity, Q[n, 1], v3[2], a3[2], True, t3[2])
+            inverse_dynamics(dyn, Q[p, 0], v3[0], a3[0], True, t3[0])
+            inverse_dynamics(dyn, MQ[p, 0], v3[1], a3[1], True, t3[1])
+            inverse_dynamics(dyn, Q[n, 1], v3[2], a3[2], True, t3[2])
         worst = -np.inf
         for j in range(dof):
             ratio = _maximum(_peak(v3[0, j], v3[1, j], v3[2, j]) / vmax[j], _peak(a3[0, j], a3[1, j], a3[2, j]) / amax[j])
@@ -836,85 +851,134 @@ def _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, 
         EXC[p] = excess[i]
 
 
-@njit(cache=True, nogil=True)
+class Spline(NamedTuple):
+    """One path's natural cubic spline q(s) (``JointSpline``)."""
+
+    knots: np.ndarray  #: (m,) s of the joint points [s]
+    coef: np.ndarray  #: (m - 1, 4, dof) q, q', q''/2, q'''/6 at each interval's start (:func:`_coefficients`)
+
+
+class ToppWork(NamedTuple):
+    """The work arrays of one path's grid for up to C points (:func:`_work`), reused by the paths of a chunk.
+
+    Per point (pool index p, in the order the points were made; the stage of a point is the one leaving it):
+    ``s``, ``stop``, ``Q``, ``D``, ``DD``, ``T``, ``vel``, ``L``, ``K``, ``brake``, ``pair``, ``known``, ``MQ``,
+    ``MD``, ``MDD``, ``piece``, ``XM``, ``X``, ``EXC``, ``DT``, ``SDD``, ``fresh``. Per grid index (the grid's
+    points in s order): ``ids``, ``ids2``, ``xmax``, ``x``, ``sdd``, ``times``, ``excess``, ``split``, ``same``.
+    """
+
+    s: np.ndarray  #: (C,) [s] the point's s
+    stop: np.ndarray  #: (C,) bool the path stops there
+    Q: np.ndarray  #: (C, 2, dof) [rad] q leaving (0) and arriving (1)
+    D: np.ndarray  #: (C, 2, dof) q'
+    DD: np.ndarray  #: (C, 2, dof) q''
+    T: np.ndarray  #: (C, nt, dof) [N m] the torque terms m, c, g per side (nt = 6 with torque limits, else 1)
+    vel: np.ndarray  #: (C,) the velocity bound on x
+    L: np.ndarray  #: (C, 4, R) per row: the stage's backward gain and offset, greedy top and slope
+    K: np.ndarray  #: (C, 3, R) per row: the stage's k, hi, lo
+    brake: np.ndarray  #: (C,) the brake bound on x at the stage's start
+    pair: np.ndarray  #: (C,) the stage's pair bound (a lower bound of it while not ``known``)
+    known: np.ndarray  #: (C,) bool
+    MQ: np.ndarray  #: (C, 1, dof) [rad] q at the stage's midpoint
+    MD: np.ndarray  #: (C, 1, dof) q' there
+    MDD: np.ndarray  #: (C, 1, dof) q'' there
+    ids: np.ndarray  #: (C,) int64 the grid: pool indices in s order
+    ids2: np.ndarray  #: (C,) int64 the refined grid being built
+    xmax: np.ndarray  #: (C,) the backward pass's bound on x
+    x: np.ndarray  #: (C,) [1/s^2] s'^2
+    sdd: np.ndarray  #: (C,) [1/s^2] s''
+    times: np.ndarray  #: (C,) [s]
+    excess: np.ndarray  #: (C,) each stage's largest relative excess of a limit
+    split: np.ndarray  #: (C,) int64 the pieces each stage is split into
+    piece: np.ndarray  #: (C,) int64 the spline piece leaving the point
+    XM: np.ndarray  #: (C,) the previous pass's xmax (warm start)
+    X: np.ndarray  #: (C,) the previous pass's x before the clamp at 0
+    EXC: np.ndarray  #: (C,) the previous excess of the stage
+    DT: np.ndarray  #: (C,) [s] the previous time of the stage
+    SDD: np.ndarray  #: (C,) the previous s'' of the stage
+    fresh: np.ndarray  #: (C,) bool the stage was made since the previous pass
+    same: np.ndarray  #: (C,) bool (by grid index) the stage's inputs are the previous pass's
+
+
+@row_kernel
 def _work(C, nt, dof, R):
-    """The work arrays of one path's grid, for up to C points, reused by the paths of a chunk. Per point (pool
-    index p, in the order the points were made; the stage of a point is the one leaving it): s, stop (C,),
-    Q, D, DD (C, 2, dof), T (C, nt, dof), vel (C,), L (C, 4, R), K (C, 3, R), brake, pair (C,), known (C,) bool,
-    MQ, MD, MDD (C, 1, dof), piece (C,) int64, XM, X, EXC, DT, SDD (C,), fresh (C,) bool. Per grid index (the grid's
-    points in s order): ids, ids2 (C,) int64, xmax, x, sdd, times, excess (C,), split (C,) int64, same (C,) bool."""
-    return (np.empty(C), np.zeros(C, dtype=np.bool_), np.empty((C, 2, dof)), np.empty((C, 2, dof)),
-            np.empty((C, 2, dof)), np.empty((C, nt, dof)), np.empty(C), np.empty((C, 4, R)), np.empty((C, 3, R)),
-            np.empty(C), np.empty(C), np.zeros(C, dtype=np.bool_), np.empty((C, 1, dof)), np.empty((C, 1, dof)),
-            np.empty((C, 1, dof)), np.empty(C, dtype=np.int64), np.empty(C, dtype=np.int64), np.empty(C), np.empty(C),
-            np.empty(C), np.empty(C), np.empty(C), np.empty(C, dtype=np.int64), np.empty(C, dtype=np.int64),
-            np.empty(C), np.empty(C), np.empty(C), np.empty(C), np.empty(C), np.zeros(C, dtype=np.bool_),
-            np.zeros(C, dtype=np.bool_))
+    """The :class:`ToppWork` for up to C points, nt torque terms per point, dof joints and R constraint rows."""
+    return ToppWork(s=np.empty(C), stop=np.zeros(C, dtype=np.bool_), Q=np.empty((C, 2, dof)),
+                    D=np.empty((C, 2, dof)), DD=np.empty((C, 2, dof)), T=np.empty((C, nt, dof)), vel=np.empty(C),
+                    L=np.empty((C, 4, R)), K=np.empty((C, 3, R)), brake=np.empty(C), pair=np.empty(C),
+                    known=np.zeros(C, dtype=np.bool_), MQ=np.empty((C, 1, dof)), MD=np.empty((C, 1, dof)),
+                    MDD=np.empty((C, 1, dof)), ids=np.empty(C, dtype=np.int64), ids2=np.empty(C, dtype=np.int64),
+                    xmax=np.empty(C), x=np.empty(C), sdd=np.empty(C), times=np.empty(C), excess=np.empty(C),
+                    split=np.empty(C, dtype=np.int64), piece=np.empty(C, dtype=np.int64), XM=np.empty(C),
+                    X=np.empty(C), EXC=np.empty(C), DT=np.empty(C), SDD=np.empty(C),
+                    fresh=np.zeros(C, dtype=np.bool_), same=np.zeros(C, dtype=np.bool_))
 
 
-@njit(cache=True, nogil=True)
+@row_kernel
 def _grown(work, C, used):
-    """``work`` with room for C points, its first ``used`` points kept."""
-    new = _work(C, work[5].shape[1], work[2].shape[2], work[7].shape[2])
-    new[0][:used] = work[0][:used]
-    new[1][:used] = work[1][:used]
-    new[2][:used] = work[2][:used]
-    new[3][:used] = work[3][:used]
-    new[4][:used] = work[4][:used]
-    new[5][:used] = work[5][:used]
-    new[6][:used] = work[6][:used]
-    new[7][:used] = work[7][:used]
-    new[8][:used] = work[8][:used]
-    new[9][:used] = work[9][:used]
-    new[10][:used] = work[10][:used]
-    new[11][:used] = work[11][:used]
-    new[12][:used] = work[12][:used]
-    new[13][:used] = work[13][:used]
-    new[14][:used] = work[14][:used]
-    new[23][:used] = work[23][:used]
-    new[24][:used] = work[24][:used]
-    new[25][:used] = work[25][:used]
-    new[26][:used] = work[26][:used]
-    new[27][:used] = work[27][:used]
-    new[28][:used] = work[28][:used]
-    new[29][:used] = work[29][:used]
+    """``work`` with room for C points, its first ``used`` points' data kept (the per-point fields; the per-grid
+    ones are the caller's to copy)."""
+    new = _work(C, work.T.shape[1], work.Q.shape[2], work.L.shape[2])
+    new.s[:used] = work.s[:used]
+    new.stop[:used] = work.stop[:used]
+    new.Q[:used] = work.Q[:used]
+    new.D[:used] = work.D[:used]
+    new.DD[:used] = work.DD[:used]
+    new.T[:used] = work.T[:used]
+    new.vel[:used] = work.vel[:used]
+    new.L[:used] = work.L[:used]
+    new.K[:used] = work.K[:used]
+    new.brake[:used] = work.brake[:used]
+    new.pair[:used] = work.pair[:used]
+    new.known[:used] = work.known[:used]
+    new.MQ[:used] = work.MQ[:used]
+    new.MD[:used] = work.MD[:used]
+    new.MDD[:used] = work.MDD[:used]
+    new.piece[:used] = work.piece[:used]
+    new.XM[:used] = work.XM[:used]
+    new.X[:used] = work.X[:used]
+    new.EXC[:used] = work.EXC[:used]
+    new.DT[:used] = work.DT[:used]
+    new.SDD[:used] = work.SDD[:used]
+    new.fresh[:used] = work.fresh[:used]
     return new
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, tolerance, refinements, max_split,
-              second, new, work):
-    """TOPP-RA of one path into ``work`` (:func:`_work`, grown when the grid outgrows it): returns (work, G,
-    feasible), the grid being s[ids[:G]] with x, s'', times in x[:G], sdd[:G - 1], times[:G]. Point and stage data
-    are kept across the refinement rounds (a stage that is not split has the same rows): each round computes the
-    inserted points and the stages next to them only; ``new`` gets the points each round added."""
+@row_kernel
+def _one_path(knots, joints, stops, limits, dyn, settings, second, new, work):
+    """TOPP-RA of one path (knots (m,), joints (m, dof), stops (m,)) into ``work`` (:class:`ToppWork`, grown when
+    the grid outgrows it): returns (work, G, feasible), the grid being work.s[work.ids[:G]] with x, s'', times in
+    work.x[:G], work.sdd[:G - 1], work.times[:G]. Point and stage data are kept across the refinement rounds (a
+    stage that is not split has the same rows): each round computes the inserted points and the stages next to
+    them only; ``new`` gets the points each round added, ``second`` (m, dof) the spline's q''."""
+    fractions, tolerance, refinements, max_split = settings.fractions, settings.tolerance, settings.refinements, \
+        settings.max_split
     spline_second(knots, joints, stops, second)
-    coef = _coefficients(knots, joints, second)
+    spline = Spline(knots, _coefficients(knots, joints, second))
     s0, stop0, nb = _initial_grid(knots, stops, fractions)
     new[0] = nb + 1
     for r in range(1, new.shape[0]):
         new[r] = 0
     G = s0.shape[0]
-    if G > work[0].shape[0]:
+    if G > work.s.shape[0]:
         work = _grown(work, G + G // 2, 0)
-    s, stop, Q, D, DD, T, vel, L, K, brake, pair, known, MQ, MD, MDD, ids, ids2, xmax, x, sdd, times, excess, split, \
-        piece, XM, X, EXC, DT, SDD, fresh, same = work
+    s, stop, piece, ids, ids2, excess, split = work.s, work.stop, work.piece, work.ids, work.ids2, work.excess, \
+        work.split
     feasible = True
     for g in range(G):
         s[g] = s0[g]
         stop[g] = stop0[g]
         ids[g] = g
     piece[0] = 0
-    feasible = _points(knots, coef, s, stop, 0, G, True, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel)
-    _stages(knots, coef, s, ids, G, 0, piece, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD, MDD)
+    feasible = _points(spline, work, 0, G, True, limits, dyn)
+    _stages(spline, work, ids, G, 0, limits)
     rnd = 0
-    flipped = False  # ids is work[16]
+    flipped = False  # ids is work.ids2
     while True:
-        _passes(s, stop, ids, G, vel, L, K, brake, pair, known, fresh, XM, X, DT, SDD, same, feasible, xmax, x, sdd,
-                times)
+        _passes(work, ids, G, feasible)
         if rnd == refinements or not feasible:
             break
-        _excess(s, ids, G, x, sdd, Q, D, DD, MQ, MD, MDD, vmax, amax, tmax, torque, dyn, same, EXC, excess)
+        _excess(work, ids, G, limits, dyn)
         worst = -np.inf
         for i in range(G - 1):
             worst = _maximum(worst, excess[i])
@@ -929,10 +993,10 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
         G2 = G + extra
         if G2 > s.shape[0]:
             work = _grown(work, G2 + G2 // 2, G)
-            work[15][:G] = ids[:G]
-            work[22][:G - 1] = split[:G - 1]
-            s, stop, Q, D, DD, T, vel, L, K, brake, pair, known, MQ, MD, MDD, ids, ids2, xmax, x, sdd, times, excess, \
-                split, piece, XM, X, EXC, DT, SDD, fresh, same = work
+            work.ids[:G] = ids[:G]
+            work.split[:G - 1] = split[:G - 1]
+            s, stop, piece, ids, ids2, excess, split = work.s, work.stop, work.piece, work.ids, work.ids2, \
+                work.excess, work.split
             flipped = False
         # the refined grid: the inserted points go to the end of the pools (indices G .. G2 - 1)
         g = 0
@@ -951,50 +1015,56 @@ def _one_path(knots, joints, stops, fractions, vmax, amax, tmax, dyn, torque, to
                     ids2[g] = made
                     g += 1
                     made += 1
-        if not _points(knots, coef, s, stop, G, G2, False, piece, torque, dyn, tmax, vmax, Q, D, DD, T, vel):
+        if not _points(spline, work, G, G2, False, limits, dyn):
             feasible = False
-        _stages(knots, coef, s, ids2, G2, G, piece, amax, tmax, D, DD, T, L, K, brake, pair, known, fresh, MQ, MD,
-                MDD)
+        _stages(spline, work, ids2, G2, G, limits)
         ids, ids2 = ids2, ids
         flipped = not flipped
         G = G2
         rnd += 1
         new[rnd] = extra
-    if flipped:  # the grid order in work[15]
-        work[15][:G] = ids[:G]
+    if flipped:  # the grid order in work.ids
+        work.ids[:G] = ids[:G]
     return work, G, feasible
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def topp_paths(knots, joints, stops, fractions, vmax, amax, tmax, rot, trans, mass, com, inertia, gravity, torque,
-               tolerance, refinements, max_split, out_s, out_x, out_sdd, out_times, out_second, out_feasible, out_len,
-               out_new):
+@batch_kernel
+def topp_paths(paths, limits, dyn, settings, out):
     """TOPP-RA of B paths (:func:`nurbs_env.time_law.topp`), in chunks of paths per ``prange`` iteration that
     share their work arrays.
 
     Args:
-        knots: (B, m) s of the joint points [s]. joints: (B, m, dof) [rad]. stops: (B, m) bool.
-        fractions: (N-1,) the uniform stages' inner points as fractions of the path (torch's linspace).
-        vmax, amax, tmax: (dof,) limits (tmax read only when ``torque``). rot .. gravity: the arm
-            (:func:`dynamics_constants`). tolerance, refinements, max_split: as ``topp``'s.
-        out_s, out_x, out_times: (B, W) grid, s'^2 and times; out_sdd (B, W-1); rows past their grid's end are the
-            torch padding. out_second: (B, m, dof) the spline's q''. out_feasible: (B,) bool. out_len: (B,) the
-            length of each path's grid (a row is left unwritten when it exceeds W). out_new: (B, refinements + 1)
-            the points each round added (column 0: the initial grid's midpoints between stops, nb + 1).
+        paths: the :class:`~nurbs_env.kernels.structures.ToppPaths`: knots (B, m) s of the joint points [s],
+            joints (B, m, dof) [rad], stops (B, m) bool.
+        limits: the :class:`~nurbs_env.kernels.structures.ToppLimits`, (dof,) each (tmax read only where
+            ``torque``).
+        dyn: the arm's :class:`~nurbs_env.kernels.structures.Dynamics` (:func:`dynamics_constants`; read only
+            where ``limits.torque``).
+        settings: the :class:`~nurbs_env.kernels.structures.ToppSettings`: fractions (N-1,) the uniform stages'
+            inner points as fractions of the path (torch's linspace); tolerance, refinements, max_split as
+            ``topp``'s.
+        out: the :class:`~nurbs_env.kernels.structures.ToppOutputs`: s, x, times (B, W) grid, s'^2 and times,
+            sdd (B, W-1), rows past their grid's end the torch padding; second (B, m, dof) the spline's q'';
+            feasible (B,) bool; length (B,) the length of each path's grid (a row is left unwritten when it
+            exceeds W); new (B, refinements + 1) the points each round added (column 0: the initial grid's
+            midpoints between stops, nb + 1).
     """
-    B, m, dof = joints.shape
+    B, m, dof = paths.joints.shape
+    # the outputs as local arrays: numba's parallel loop drops a store into a field of a named tuple it captures
+    out_s, out_x, out_sdd, out_times, out_length, out_feasible = out.s, out.x, out.sdd, out.times, out.length, \
+        out.feasible
     W = out_s.shape[1]
+    torque = limits.torque
     R = 4 * dof if torque else 2 * dof
-    dyn = (rot, trans, mass, com, inertia, gravity)
     size = max(1, min(8, B // 16))  # paths per chunk
     chunks = (B + size - 1) // size
     for c in prange(chunks):
         work = _work(W, 6 if torque else 1, dof, R)
         for b in range(c * size, min(B, (c + 1) * size)):
-            work, G, feasible = _one_path(knots[b], joints[b], stops[b], fractions, vmax, amax, tmax, dyn, torque,
-                                          tolerance, refinements, max_split, out_second[b], out_new[b], work)
-            s, ids, x, sdd, times = work[0], work[15], work[18], work[19], work[20]
-            out_len[b] = G
+            work, G, feasible = _one_path(paths.knots[b], paths.joints[b], paths.stops[b], limits, dyn, settings,
+                                          out.second[b], out.new[b], work)
+            s, ids, x, sdd, times = work.s, work.ids, work.x, work.sdd, work.times
+            out_length[b] = G
             out_feasible[b] = feasible
             if G > W:
                 continue

@@ -13,16 +13,16 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from numba import njit, prange
+from numba import prange
 
-from . import PARALLEL_MIN_ITEMS, _require_cache_dir, match_torch_threads
-
-_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+from . import PARALLEL_MIN_ITEMS, match_torch_threads
+from ._presets import batch_kernel, row_kernel
+from .structures import CostOutputs, CostRows, CostTables
 
 __all__ = ["path_costs", "path_lengths", "speed_timing"]
 
 
-@njit(cache=True)
+@row_kernel
 def _speed_row(b, joints, velocity_limits, durations, total):
     """Row b of :func:`speed_timing`: durations[b] (m-1,) and total[b]."""
     m, dof = joints.shape[1], joints.shape[2]
@@ -38,19 +38,19 @@ def _speed_row(b, joints, velocity_limits, durations, total):
     total[b] = s
 
 
-@njit(parallel=True, cache=True)
+@batch_kernel
 def _speed_timing(joints, velocity_limits, durations, total):  # (B, m, dof), (dof,) -> (B, m-1), (B,)
     for b in prange(joints.shape[0]):
         _speed_row(b, joints, velocity_limits, durations, total)
 
 
-@njit(cache=True)
+@row_kernel
 def _speed_timing_serial(joints, velocity_limits, durations, total):  # few paths: no thread-team launch
     for b in range(joints.shape[0]):
         _speed_row(b, joints, velocity_limits, durations, total)
 
 
-@njit(cache=True)
+@row_kernel
 def _row_lengths(b, joints, positions):
     """(f_q, f_dis) of row b: summed absolute joint motion [rad] and Cartesian length [m], in path order."""
     m, dof = joints.shape[1], joints.shape[2]
@@ -66,7 +66,7 @@ def _row_lengths(b, joints, positions):
     return q, c
 
 
-@njit(parallel=True, cache=True)
+@batch_kernel
 def _path_lengths(joints, positions, joint_distance, cartesian_distance):  # (B, m, dof), (B, m, 3) -> (B,), (B,)
     for b in prange(joints.shape[0]):
         joint_distance[b], cartesian_distance[b] = _row_lengths(b, joints, positions)
@@ -97,17 +97,19 @@ def path_lengths(joints: torch.Tensor, positions: torch.Tensor) -> tuple[torch.T
     return torch.from_numpy(joint_distance), torch.from_numpy(cartesian_distance)
 
 
-@njit(cache=True)
-def _row_costs(b, s, joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold, collisions,
-               penalties, values, feasible):
-    """Row b of :func:`path_costs` (scenario s): ``values[:, b]`` = f_t, f_q, f_dis, f_ob, f_s, f, fitness."""
-    f_q, f_dis = _row_lengths(b, joints, positions)  # Eqs. 19-20
-    ok = within_limits[b] and max_jump[b] <= jump_threshold[s]
+@row_kernel
+def _row_costs(b, s, rows, tables, out):
+    """Row b of :func:`path_costs` (scenario s): ``out.values[:, b]`` = f_t, f_q, f_dis, f_ob, f_s, f, fitness
+    and ``out.feasible[b]`` (rows: :class:`~nurbs_env.kernels.structures.CostRows`, tables:
+    :class:`~nurbs_env.kernels.structures.CostTables`, out: :class:`~nurbs_env.kernels.structures.CostOutputs`)."""
+    converged, penalties, values = rows.converged, tables.penalties, out.values
+    f_q, f_dis = _row_lengths(b, rows.joints, rows.positions)  # Eqs. 19-20
+    ok = rows.within_limits[b] and rows.max_jump[b] <= tables.jump_threshold[s]
     for i in range(converged.shape[1]):
         ok = ok and converged[b, i]
-    feasible[b] = ok
-    f_t = travel_time[b]
-    f_ob = penalties[s, 0] * float(collisions[b])
+    out.feasible[b] = ok
+    f_t = rows.travel_time[b]
+    f_ob = penalties[s, 0] * float(rows.collisions[b])
     f_s = penalties[s, 1] * (0.0 if ok else 1.0)
     f = f_t + f_q + f_dis + f_ob + f_s  # Eq. 17, left to right as PathProblem sums cost.terms
     values[0, b] = f_t
@@ -119,25 +121,21 @@ def _row_costs(b, s, joints, positions, travel_time, converged, within_limits, m
     values[6, b] = 1.0 / (1.0 + f)  # Eq. 23
 
 
-@njit(parallel=True, cache=True)
-def _path_costs_parallel(scenario, joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold,
-                         collisions, penalties, values, feasible):
-    for b in prange(joints.shape[0]):
-        _row_costs(b, scenario[b], joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold,
-                   collisions, penalties, values, feasible)
+@batch_kernel
+def _path_costs_parallel(scenario, rows, tables, out):
+    for b in prange(rows.joints.shape[0]):
+        _row_costs(b, scenario[b], rows, tables, out)
 
 
-@njit(cache=True)
-def _path_costs_serial(scenario, joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold,
-                       collisions, penalties, values, feasible):
-    for b in range(joints.shape[0]):  # few paths: no thread-team launch (a few us, more than the work)
-        _row_costs(b, scenario[b], joints, positions, travel_time, converged, within_limits, max_jump, jump_threshold,
-                   collisions, penalties, values, feasible)
+@row_kernel
+def _path_costs_serial(scenario, rows, tables, out):
+    for b in range(rows.joints.shape[0]):  # few paths: no thread-team launch (a few us, more than the work)
+        _row_costs(b, scenario[b], rows, tables, out)
 
 
 def path_costs(travel_time: torch.Tensor, joints: torch.Tensor, positions: torch.Tensor, converged: torch.Tensor,
                within_limits: torch.Tensor, max_jump: torch.Tensor, collisions: torch.Tensor,
-               tables: dict[str, np.ndarray], scenario: np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+               tables: CostTables, scenario: np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Eq. 17's terms, their sum and the fitness of B paths in one pass per path (float64 CPU tensors).
 
     Args:
@@ -146,9 +144,9 @@ def path_costs(travel_time: torch.Tensor, joints: torch.Tensor, positions: torch
         positions: (B, m, 3) [m] their flange positions.
         converged: (B, n) bool, the iterative IK at the samples. within_limits: (B,) bool. max_jump: (B,) [rad].
         collisions: (B,) int64 samples in collision.
-        tables: per scenario (S rows): ``jump_threshold`` (S,) [rad] (f_s where ``max_jump`` exceeds it) and
-            ``penalties`` (S, 2): f_ob per sample in collision (1000 n) and f_s (10 n max_iterations)
-            (:func:`nurbs_env.cost.penalty_weights`).
+        tables: per scenario (S rows, :class:`~nurbs_env.kernels.structures.CostTables`): ``jump_threshold``
+            (S,) [rad] (f_s where ``max_jump`` exceeds it) and ``penalties`` (S, 2): f_ob per sample in collision
+            (1000 n) and f_s (10 n max_iterations) (:func:`nurbs_env.cost.penalty_weights`).
         scenario: (B,) int64 each row's scenario (default: all 0).
 
     Returns:
@@ -161,12 +159,12 @@ def path_costs(travel_time: torch.Tensor, joints: torch.Tensor, positions: torch
         scenario = np.zeros(B, dtype=np.int64)
     values, feasible = np.empty((7, B)), np.empty(B, dtype=np.bool_)
     c = np.ascontiguousarray  # no copy where the tensor is contiguous (as the joint path builds them)
-    args = (scenario, c(joints.numpy()), c(positions.numpy()), c(travel_time.numpy()), c(converged.numpy()),
-            c(within_limits.numpy()), c(max_jump.numpy()), tables["jump_threshold"], c(collisions.numpy()),
-            tables["penalties"], values, feasible)
+    rows = CostRows(c(joints.numpy()), c(positions.numpy()), c(travel_time.numpy()), c(converged.numpy()),
+                    c(within_limits.numpy()), c(max_jump.numpy()), c(collisions.numpy()))
+    out = CostOutputs(values, feasible)
     if B < PARALLEL_MIN_ITEMS:
-        _path_costs_serial(*args)
+        _path_costs_serial(scenario, rows, tables, out)
     else:
         match_torch_threads(B)
-        _path_costs_parallel(*args)
+        _path_costs_parallel(scenario, rows, tables, out)
     return torch.from_numpy(values), torch.from_numpy(feasible)

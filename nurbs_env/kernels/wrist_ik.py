@@ -21,16 +21,15 @@ these functions take (indices ``G_*``).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
-from . import _require_cache_dir
-
-_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+from ._presets import batch_kernel, helper, scratch_kernel
 
 __all__ = ["branch_solve", "branch_solve_trig", "branch_solve_wrist", "closed_form_batch", "geometry_constants",
-           "nearest_solve", "quaternion_matrix", "solve_pose"]
+           "nearest_solve", "nearest_work", "quaternion_matrix", "solve_pose"]
 
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
@@ -58,12 +57,12 @@ def geometry_constants(geo) -> np.ndarray:
     return np.array(values, dtype=np.float64)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def _wrap(x):
     return x - TWO_PI * math.floor((x + math.pi) * INV_TWO_PI)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def quaternion_matrix(w, x, y, z, R):
     """R (3, 3) out: the rotation of the quaternion (w, x, y, z), as
     :func:`nurbs_env.rotations.quaternion_to_matrix`."""
@@ -76,10 +75,34 @@ def quaternion_matrix(w, x, y, z, R):
     R[2, 0], R[2, 1], R[2, 2] = xz - wy, yz + wx, 1.0 - xx - yy
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _column(r0, r1, r2, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
+class Branch(NamedTuple):
+    """One of the closed form's eight branches."""
+
+    shoulder: float  #: +1.0 front (the wrist centre's own side of axis 1), -1.0 back
+    elbow: float  #: +1.0 beta >= 0, -1.0 beta <= 0
+    wrist: int  #: 0 unflipped, 1 flipped (q4 + pi, -q5, q6 + pi)
+
+
+class WristFrame(NamedTuple):
+    """(cos, sin) of the rotations from the base to the wrist's first frame, M = RotX(alpha3)^T Rz(q23)^T
+    RotX(pi/2)^T Rz(q1)^T RotX(alpha0)^T (q23 = q2 + q3; the shoulder's sign folds the pi of a back branch)."""
+
+    ca0: float
+    sa0: float
+    c1: float
+    s1: float
+    shoulder: float
+    c23: float
+    s23: float
+    ca3: float
+    sa3: float
+
+
+@scratch_kernel
+def _column(r0, r1, r2, f):
     """Column entries (M_0c, M_1c, M_2c) of M = RotX(alpha3)^T Rz(q23)^T RotX(pi/2)^T Rz(q1)^T RotX(alpha0)^T R
-    from the rotation's column (r0, r1, r2)."""
+    from the rotation's column (r0, r1, r2); f: the :class:`WristFrame`."""
+    ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3 = f.ca0, f.sa0, f.c1, f.s1, f.shoulder, f.c23, f.s23, f.ca3, f.sa3
     g0 = r0
     g1 = ca0 * r1 + sa0 * r2
     g2 = -sa0 * r1 + ca0 * r2
@@ -92,15 +115,16 @@ def _column(r0, r1, r2, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
     return l0, ca3 * l1 + sa3 * k2, -sa3 * l1 + ca3 * k2
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def _wrist_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3):
-    m00, m10, _ = _column(r00, r10, r20, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3)
-    m01, m11, _ = _column(r01, r11, r21, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3)
-    m02, m12, m22 = _column(r02, r12, r22, ca0, sa0, c1, s1, shoulder, c23, s23, ca3, sa3)
+@scratch_kernel
+def _wrist_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22, frame):
+    """The entries of M (:class:`WristFrame`) R the closed form reads, R = (r00 .. r22) the pose's rotation."""
+    m00, m10, _ = _column(r00, r10, r20, frame)
+    m01, m11, _ = _column(r01, r11, r21, frame)
+    m02, m12, m22 = _column(r02, r12, r22, frame)
     return m00, m01, m02, m10, m11, m12, m22
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
     """One branch of the closed form at one pose; returns whether the wrist centre is in reach.
 
@@ -112,27 +136,29 @@ def branch_solve(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out):
         tol: |sin q5| band of the wrist singularity.
         out: (6,) [rad] out.
     """
-    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, out, 0)
+    return _branch(pose, g, Branch(shoulder, elbow, wrist), ref1, ref4, tol, out, out, 0)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def branch_solve_trig(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig):
     """:func:`branch_solve` and trig (6, 2) out: (cos, sin) of each joint of ``out``, from the closed form's own
     quantities (no further sin or cos) to a few ulps, for a forward kinematics of the solution
     (:func:`~nurbs_env.kernels.forward_kinematics.frames_trig`)."""
-    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, 2)
+    return _branch(pose, g, Branch(shoulder, elbow, wrist), ref1, ref4, tol, out, trig, 2)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+@scratch_kernel
 def branch_solve_wrist(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig):
     """:func:`branch_solve_trig` that writes only the wrist's rows trig[3] and trig[4], (cos, sin) of q4 and q5
     (the same values), for the wrist pole's tests."""
-    return _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, 1)
+    return _branch(pose, g, Branch(shoulder, elbow, wrist), ref1, ref4, tol, out, trig, 1)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
-def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_trig):
-    """:func:`branch_solve`; with ``with_trig`` 2 also :func:`branch_solve_trig`'s trig, with 1 its rows 3 and 4."""
+@helper
+def _branch(pose, g, branch, ref1, ref4, tol, out, trig, with_trig):
+    """:func:`branch_solve` of the :class:`Branch` ``branch``; with ``with_trig`` 2 also :func:`branch_solve_trig`'s
+    trig, with 1 its rows 3 and 4."""
+    shoulder, elbow, wrist = branch.shoulder, branch.elbow, branch.wrist
     w, x, y, z = pose[3], pose[4], pose[5], pose[6]
     s = 2.0 / (w * w + x * x + y * y + z * z)
     xx, yy, zz = s * x * x, s * y * y, s * z * z
@@ -174,7 +200,7 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
     c23, s23 = c2 * c3 - s2 * s3, s2 * c3 + c2 * s3  # of q23 = q2 + q3
     m00, m01, m02, m10, m11, m12, m22 = _wrist_matrix(
         1.0 - yy - zz, xy - wz, xz + wy, xy + wz, 1.0 - xx - zz, yz - wx, xz - wy, yz + wx, 1.0 - xx - yy,
-        ca0, sa0, c1, s1, shoulder, c23, s23, g[G_CA3], g[G_SA3])
+        WristFrame(ca0, sa0, c1, s1, shoulder, c23, s23, g[G_CA3], g[G_SA3]))
     sin_q5 = math.sqrt(m02 * m02 + m12 * m12)
     singular = sin_q5 <= tol
     if singular:
@@ -223,15 +249,32 @@ def _branch(pose, g, shoulder, elbow, wrist, ref1, ref4, tol, out, trig, with_tr
     return reach
 
 
-@njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+class NearestWork(NamedTuple):
+    """The work space of :func:`nearest_solve`, five (6,) float64 rows (:func:`nearest_work`)."""
+
+    candidate: np.ndarray  #: a branch's solution [rad]
+    remainder: np.ndarray  #: its offsets into the ranges [rad]
+    best_remainder: np.ndarray  #: the best branch's offsets
+    best_high: np.ndarray  #: 1.0 where the best branch takes the range's upper turn, else 0.0
+    high: np.ndarray  #: the same of the branch at hand
+
+
+@helper
+def nearest_work(rows):
+    """The :class:`NearestWork` in the rows of ``rows`` (5, >= 6), views of it."""
+    return NearestWork(rows[0, :6], rows[1, :6], rows[2, :6], rows[3, :6], rows[4, :6])
+
+
+@scratch_kernel
 def nearest_solve(pose, q_ref, g, limits, tol, out, work):
     """The closed-form solution nearest ``q_ref`` (6,) within ``limits`` (2, 6) (unit weights), as
     :func:`~nurbs_env.robots.analytic_ik.nearest_solution`; ``q_ref`` where none fits. Returns whether one fits.
 
-    work: (5, 6) work space. (No allocation here: a function that can fail to allocate makes its callers keep
+    work: :class:`NearestWork`. (No allocation here: a function that can fail to allocate makes its callers keep
     reference counts on their arrays, atomic operations that cost more than the closed form.)
     """
-    cand, rem, best_rem, best_high, high = work[0], work[1], work[2], work[3], work[4]  # high: 0.0 / 1.0
+    cand, rem, best_rem, best_high, high = work.candidate, work.remainder, work.best_remainder, work.best_high, \
+        work.high
     best_total = math.inf
     found = False
     for k in range(8):
@@ -269,10 +312,10 @@ def nearest_solve(pose, q_ref, g, limits, tol, out, work):
     return found
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", _nrt=False)
+@helper
 def solve_pose(pose, q_ref, g, branch, limits, tol, out, work):
     """``branch`` (0..7) of the closed form at ``pose`` with the free angles from ``q_ref``, or (branch < 0) the
-    solution nearest ``q_ref`` within ``limits`` (work: (5, 6), :func:`nearest_solve`'s)."""
+    solution nearest ``q_ref`` within ``limits`` (work: :class:`NearestWork`, :func:`nearest_solve`'s)."""
     if branch < 0:
         nearest_solve(pose, q_ref, g, limits, tol, out, work)
     else:
@@ -280,13 +323,13 @@ def solve_pose(pose, q_ref, g, branch, limits, tol, out, work):
                      q_ref[0], q_ref[3], tol, out)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@batch_kernel
 def closed_form_batch(poses, q_ref, g, branch, limits, tol):
     """(K, 6) [rad]: :func:`solve_pose` of poses (K, 7) with references q_ref (K, 6), in parallel."""
     K = poses.shape[0]
     out = np.empty((K, 6))
     for i in prange(K):
-        work = np.empty((5, 6))
+        work = nearest_work(np.empty((5, 6)))
         solve_pose(poses[i], q_ref[i], g, branch, limits, tol, out[i], work)
     return out
 

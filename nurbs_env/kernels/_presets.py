@@ -1,0 +1,51 @@
+"""The kernels' numba decorators, one per kind of kernel: every compiled function of :mod:`nurbs_env.kernels` is
+declared with one of them.
+
+All of them cache the compiled code on disk (``cache=True``, in :func:`nurbs_env.kernels.compiled_code_dir`) and
+use numpy's error model (a division by zero gives inf or NaN, as torch's does, instead of raising; no check per
+division). None uses ``fastmath``: the kernels keep torch's operations in torch's order.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from . import _require_cache_dir
+
+_require_cache_dir()  # numba picks each function's cache folder as its decorator runs: a vetted one
+
+__all__ = ["batch_kernel", "helper", "row_kernel", "scratch_kernel"]
+
+
+def helper(function):
+    """A small function inlined into each caller (numba's ``inline="always"``: its IR is compiled as part of the
+    caller's, so the caller's loop keeps its values in registers); called from Python it is compiled on its own."""
+    return njit(cache=True, nogil=True, error_model="numpy", inline="always")(function)
+
+
+def row_kernel(function):
+    """A serial kernel: one path, one stage of a path or one pass over a few paths, called from a
+    :func:`batch_kernel`'s loop or from Python (without the GIL). It may allocate (numba's reference-counted
+    arrays)."""
+    return njit(cache=True, nogil=True, error_model="numpy")(function)
+
+
+def scratch_kernel(function):
+    """A serial kernel that allocates nothing (its work arrays come from its caller) and keeps no reference counts
+    (numba's ``_nrt=False``): the per-point and per-path functions of the joint tracking, the closed form, the
+    curve points and the forward kinematics, called in the innermost loops of the parallel kernels.
+
+    Why the private flag: numba counts references to every array a function holds or hands on, by atomic
+    operations on the arrays' shared headers; in these functions, which touch a few numbers per array, the counts
+    cost as much as the arithmetic and make the threads contend on the shared inputs (measured: see the
+    documentation's page ``docs/benchmarks.md``, section "Kernel profiles"). Without the runtime such a function
+    cannot allocate (numba refuses to compile it), which keeps the rule "no allocation per point" checked by the
+    compiler. ``tests/test_kernels.py`` shows the counts in the compiled code of a small kernel of this kind with
+    and without the flag."""
+    return njit(cache=True, nogil=True, error_model="numpy", _nrt=False)(function)
+
+
+def batch_kernel(function):
+    """A kernel parallel over the batch (``prange`` over paths or shares of the batch, on numba's thread pool;
+    :func:`nurbs_env.kernels.match_torch_threads` sets its thread count before the call)."""
+    return njit(cache=True, parallel=True, error_model="numpy")(function)
