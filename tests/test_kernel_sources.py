@@ -108,3 +108,18 @@ def test_parallel_loops_store_into_local_arrays_only():
                             bad.append(f"{module}:{fn.name} line {sub.lineno}")
     assert len(list(_prange_loops(next(fn for m, fn in _kernels() if fn.name == "topp_paths")))) == 1
     assert not bad, f"stores into named-tuple fields inside prange loops: {bad}"
+
+
+def test_thread_thresholds_come_from_the_one_table():
+    """Every ``match_torch_threads`` call in the package names its threshold by one of nurbs_env.kernels'
+    constants (MIN_ITEMS_*, PARALLEL_MIN_ITEMS) or takes the default: no number at a call site."""
+    calls, literal = 0, []
+    for path in sorted(KERNELS.parent.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Call) and _decorator_name(node) == "match_torch_threads":
+                calls += 1
+                given = node.args[1:] + [k.value for k in node.keywords if k.arg == "min_items"]
+                literal += [f"{path.name}:{node.lineno}" for g in given
+                            if not (isinstance(g, ast.Name) and (g.id.startswith("MIN_ITEMS_")
+                                                                 or g.id == "PARALLEL_MIN_ITEMS"))]
+    assert calls >= 10 and not literal, (calls, literal)

@@ -460,3 +460,95 @@ def test_precompile_prunes_earlier_kernel_versions(tmp_path):
     assert prune(str(base), str(current), own=True, now=now) == [str(fresh)]
     assert sorted(p.name for p in base.iterdir()) == ["kernels-cur", "kernels-link", "other"]
     assert outside.is_dir()
+
+
+def _leaf(x, out, i):  # a per-point function of a scratch kernel's kind: too large for LLVM to inline
+    acc = 0.0
+    for j in range(x.shape[0]):
+        for k in range(x.shape[0]):
+            acc += np.arctan2(x[j], x[k] + 1.0) * np.cos(x[k]) / (1.0 + np.sqrt(abs(x[j] * x[k])))
+    for j in range(x.shape[0]):
+        acc = np.sin(acc + x[j]) * np.exp(-abs(acc))
+    out[i] = acc
+
+
+def _rows(x, out):  # its caller's loop, handing a view per point
+    for i in range(x.shape[0]):
+        _leaf(x[i], out, i)
+
+
+def _preset_options(preset) -> dict:
+    """A preset's numba options (compiled here without the disk cache)."""
+    def probe(x):
+        return x
+
+    options = dict(preset(probe).targetoptions)
+    for implied in ("cache", "nopython"):  # (njit's own)
+        options.pop(implied, None)
+    return options
+
+
+@needs_numba
+def test_the_scratch_preset_keeps_no_reference_counts_in_the_loop():
+    """Why the scratch kernels carry numba's private ``_nrt=False`` (nurbs_env.kernels._presets.scratch_kernel):
+    with the runtime on, the caller counts a reference to every view it hands to a function in its loop (calls
+    to NRT_incref / NRT_decref, atomic operations, in the loop's block with the call); the preset's compiled code
+    has none. (Timed: the joint-path stage takes 7-13 % more CPU time without the flag.)"""
+    import re
+
+    from numba import njit
+
+    from nurbs_env.kernels import _presets
+
+    scratch = _presets.scratch_kernel
+    assert _preset_options(scratch).get("_nrt") is False
+    assert all("_nrt" not in _preset_options(p) for p in (_presets.helper, _presets.row_kernel,
+                                                           _presets.batch_kernel))
+    x, out = np.random.default_rng(0).uniform(-1, 1, (7, 6)), np.empty(7)
+    counts = {}
+    for name, options in (("runtime", _preset_options(_presets.row_kernel)), ("scratch", _preset_options(scratch))):
+        leaf = njit(**options)(_leaf)
+        rows = njit(**options)(type(_rows)(_rows.__code__, {**_rows.__globals__, "_leaf": leaf}))
+        rows(x, out)
+        want = np.empty(7)
+        for i in range(7):
+            _leaf(x[i], want, i)
+        np.testing.assert_allclose(out, want, rtol=1e-12)
+        ir = next(iter(rows.inspect_llvm().values()))
+        body = re.search(r"define [^\n]*5_rows[^\n]*\{.*?\n\}", ir, re.S).group(0)
+        blocks = re.split(r"\n(?=[A-Za-z_.0-9]+:)", body)
+        call = [b for b in blocks if "5_leaf" in b and not b.startswith("define")]
+        assert len(call) == 1, name  # the loop's block that calls the leaf
+        counts[name] = (body.count("NRT_incref") + body.count("NRT_decref"), call[0].count("NRT_"))
+    assert counts["runtime"][1] > 0 and counts["scratch"] == (0, 0), counts
+
+
+@needs_numba
+def test_a_parallel_loop_drops_stores_into_named_tuple_fields():
+    """Why the batch kernels take the fields they write into local names before their ``prange`` loop
+    (tests/test_kernel_sources.py holds them to it): numba's parallel loop silently drops a store into a field
+    of a named tuple it captures, while the same store through a local name, or inside a called function, lands.
+    Should numba fix it, this test fails and the rule may go."""
+    from typing import NamedTuple
+
+    from numba import njit, prange
+
+    class Pair(NamedTuple):
+        a: np.ndarray
+        b: np.ndarray
+
+    @njit(parallel=True)
+    def through_field(p):
+        for i in prange(p.a.shape[0]):
+            p.a[i] = p.b[i] + 1.0
+
+    @njit(parallel=True)
+    def through_local(p):
+        a = p.a
+        for i in prange(a.shape[0]):
+            a[i] = p.b[i] + 1.0
+
+    for kernel, want in ((through_field, 0.0), (through_local, 2.0)):
+        pair = Pair(np.zeros(8), np.ones(8))
+        kernel(pair)
+        assert (pair.a == want).all(), kernel.__name__

@@ -22,6 +22,15 @@ user (owned by them, not writable by group or others; made with mode 0700), ``NU
 unpickles its cache's index, so a folder another user can write would run their code here. Where none is, the
 code is cached in a folder of this process's own, removed at exit (:func:`cache_dir`).
 
+How a kernel is written: its arguments are grouped into named tuples (:mod:`nurbs_env.kernels.structures`: the
+robot's tables, the curves, the scenario tables, the settings, the outputs; each module's own for its work arrays,
+whose fields are read by name), which the compiled backend's glue (:mod:`nurbs_env.backend`) builds once where it
+builds the tables; each is declared with one decorator of :mod:`nurbs_env.kernels._presets`, one per kind of
+kernel (an inlined helper, a serial kernel, a serial kernel that neither allocates nor counts references, a
+parallel one); and the fewest items for which a kind of kernel runs on several threads are this module's
+``MIN_ITEMS_*`` constants (:func:`match_torch_threads`). ``tests/test_kernel_sources.py`` holds the sources to
+these rules.
+
 Threads: the switch is per thread (a new thread starts with the process-wide default). Several Python threads may
 call ``evaluate`` at once with the kernels on where numba's threading layer is thread-safe (``omp`` or ``tbb``,
 numba's first choices); where it has only ``workqueue``, which aborts the process on concurrent use, the kernels

@@ -35,17 +35,23 @@ def scratch_kernel(function):
     (numba's ``_nrt=False``): the per-point and per-path functions of the joint tracking, the closed form, the
     curve points and the forward kinematics, called in the innermost loops of the parallel kernels.
 
-    Why the private flag: numba counts references to every array a function holds or hands on, by atomic
-    operations on the arrays' shared headers; in these functions, which touch a few numbers per array, the counts
-    cost as much as the arithmetic and make the threads contend on the shared inputs (measured: see the
-    documentation's page ``docs/benchmarks.md``, section "Kernel profiles"). Without the runtime such a function
-    cannot allocate (numba refuses to compile it), which keeps the rule "no allocation per point" checked by the
-    compiler. ``tests/test_kernels.py`` shows the counts in the compiled code of a small kernel of this kind with
-    and without the flag."""
+    Why the private flag: numba counts references to every array a function holds or hands on (a view per
+    point to the function called in a loop, say), by atomic operations on the arrays' shared headers; in these
+    functions, which touch a few numbers per array, the counts cost about as much as the arithmetic and make the
+    threads contend on the shared inputs. Measured without the flag (the same kernels otherwise; paper
+    scenarios, batches 1 to 1,024, one thread, the least CPU time of many calls in alternating processes): the
+    joint-path stage takes 7-13 % more, a whole ``PathProblem.evaluate`` 5-10 % more. Without the runtime a
+    function cannot allocate (numba refuses to compile it), which keeps the rule "no allocation per point"
+    checked by the compiler. ``tests/test_kernels.py`` shows the counts in the loop of a small kernel of this
+    kind compiled with the runtime, and none with this preset."""
     return njit(cache=True, nogil=True, error_model="numpy", _nrt=False)(function)
 
 
 def batch_kernel(function):
     """A kernel parallel over the batch (``prange`` over paths or shares of the batch, on numba's thread pool;
-    :func:`nurbs_env.kernels.match_torch_threads` sets its thread count before the call)."""
+    :func:`nurbs_env.kernels.match_torch_threads` sets its thread count before the call).
+
+    Inside its ``prange`` loop it stores only into local arrays or through called functions, never into a field
+    of a named tuple (``out.length[b] = G``): numba's parallel loop drops such a store silently (numba 0.68;
+    ``tests/test_kernels.py`` shows it, ``tests/test_kernel_sources.py`` checks the kernels)."""
     return njit(cache=True, parallel=True, error_model="numpy")(function)

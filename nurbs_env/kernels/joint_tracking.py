@@ -26,10 +26,11 @@ decide otherwise only where a value lies within ulps of its threshold: a set of 
 conditioning on the torch path (whose own rounding is no closer to the exact value); the counts, rows and
 verdicts are identical on the paper scenarios and on random ones of every difficulty and several seeds.
 
-Speed: inside a path nothing allocates and no numba reference count is kept (the per-path functions are compiled
-with ``_nrt=False`` and take their work arrays from :func:`_workspace`): numba's reference counts are atomic
-operations on the arrays' shared headers, which would cost a third of the time on one thread and make the threads
-contend on the shared inputs. The rows and work arrays live in scratch buffers the caller keeps between calls
+Speed: inside a path nothing allocates and no numba reference count is kept (the per-path functions are
+:func:`~nurbs_env.kernels._presets.scratch_kernel` s, compiled without numba's runtime, and take their work arrays
+from :func:`_workspace`, a :class:`TrackWork`): numba's reference counts are atomic operations on the arrays'
+shared headers, which cost 7-13 % of the stage's time on one thread (measured) and make the threads contend on
+the shared inputs. The rows and work arrays live in scratch buffers the caller keeps between calls
 (fresh memory costs page faults on every call), and so do the outputs, recycled once no result holds them
 (:func:`nurbs_env.backend.joint_tables.tabled_joint_path`). Each point's wrist trigonometry is computed once, with its
 solution, for the segments' tests, from the closed form's own quantities (no libm sin/cos or hypot per point:
