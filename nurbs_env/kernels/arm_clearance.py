@@ -35,7 +35,6 @@ import numpy as np
 from numba import prange
 
 from ._presets import batch_kernel, row_kernel
-
 from .joint_tracking import Curve, CurveIK, _nearest_equivalent, _solve_at
 from .wrist_ik import nearest_work
 

@@ -22,9 +22,8 @@ import numpy as np
 from numba import prange
 
 from ._presets import batch_kernel, helper, scratch_kernel
-from .structures import IKSettings
-
 from .forward_kinematics import arm_constants, flange_pose, frames, jacobian
+from .structures import IKSettings
 from .wrist_ik import quaternion_matrix
 
 __all__ = ["damped_ik", "solve_items"]

@@ -49,7 +49,7 @@ from numba import prange, types
 from numba.extending import intrinsic
 
 from ._presets import batch_kernel, helper, row_kernel
-from .structures import Dynamics, ToppLimits, ToppOutputs, ToppPaths, ToppSettings  # noqa: F401 (documented)
+from .structures import Dynamics
 
 __all__ = ["dynamics_constants", "inverse_dynamics", "pair_at_least", "pair_bound", "pair_enumeration", "spline_second",
            "topp_paths"]
