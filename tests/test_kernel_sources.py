@@ -82,8 +82,14 @@ def test_no_positional_slots_in_work_tuples(module):
     named = {"work", "piece_work", "bw", "dyn", "arm", "ik", "path_ik", "settings", "model", "chord",
              "obstacles", "curves", "refs", "grids", "buffers", "golden", "nearest", "curve", "span", "spans"}
     bad = [f"{node.value.id}[...] at line {node.lineno}" for node in ast.walk(tree)
-           if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) and node.value.id in named]
+           if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) and node.value.id in named
+           and not _whole(node.slice)]
     assert not bad, bad
+
+
+def _whole(index: ast.expr) -> bool:
+    """``x[:]``: the whole structure as a plain tuple (how the Python-facing kernels hand it to numba)."""
+    return isinstance(index, ast.Slice) and index.lower is None and index.upper is None and index.step is None
 
 
 def _prange_loops(fn: ast.FunctionDef):
@@ -106,7 +112,7 @@ def test_parallel_loops_store_into_local_arrays_only():
                     for sub in ast.walk(t):
                         if isinstance(sub, ast.Subscript) and isinstance(sub.value, ast.Attribute):
                             bad.append(f"{module}:{fn.name} line {sub.lineno}")
-    assert len(list(_prange_loops(next(fn for m, fn in _kernels() if fn.name == "topp_paths")))) == 1
+    assert len(list(_prange_loops(next(fn for m, fn in _kernels() if fn.name == "_topp_paths")))) == 1
     assert not bad, f"stores into named-tuple fields inside prange loops: {bad}"
 
 

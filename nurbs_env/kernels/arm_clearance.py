@@ -36,6 +36,10 @@ from numba import prange
 
 from ._presets import batch_kernel, row_kernel
 from .joint_tracking import Curve, CurveIK, _nearest_equivalent, _solve_at
+from .structures import (
+    ArmModel, Chord, ClosedForm, CollisionOutputs, CollisionPaths, Curves, CylinderTables, MotionOutputs,
+    ReferenceTables,
+)
 from .wrist_ik import nearest_work
 
 __all__ = ["curve_collisions", "motion_clearance", "samples_in_collision"]
@@ -462,7 +466,6 @@ def _one_path(model, obstacles, q, known, points, segments, work):
     return count
 
 
-@batch_kernel
 def motion_clearance(model, obstacles, joints, scenario, known, out):
     """ArmObstacleModel.motion_clearance of B paths, in place, each among its own scenario's obstacles.
 
@@ -476,6 +479,17 @@ def motion_clearance(model, obstacles, joints, scenario, known, out):
         out: the :class:`~nurbs_env.kernels.structures.MotionOutputs` points (B, m), segments (B, m-1), counts
             (B,) int64.
     """
+    return _motion_clearance(model[:], obstacles[:], joints, scenario, known, out[:])
+
+
+@batch_kernel
+def _motion_clearance(model_t, obstacles_t, joints, scenario, known, out_t):
+    """:func:`motion_clearance`, its structures passed as plain tuples and rebuilt here by name: numba types a
+    named tuple that Python passes in about 1.4 us, a plain tuple in its C dispatcher (a field costs nothing
+    inside compiled code)."""
+    model = ArmModel(*model_t)
+    obstacles = CylinderTables(*obstacles_t)
+    out = MotionOutputs(*out_t)
     B = joints.shape[0]
     m, k = joints.shape[1], joints.shape[2]
     obst, n_obst = obstacles.cylinders, obstacles.counts
@@ -700,7 +714,6 @@ def _samples_hit(points, segments, s):
     return total
 
 
-@batch_kernel
 def curve_collisions(model, chord, obstacles, scenario, curves, refs, ik, paths, out):
     """The collision stage of B paths in one call: PathProblem.collisions (motion clearance, chord refinement along
     the curves' IK, per-sample verdicts, clearance), in place; returns the first row whose sample_index is bad
@@ -722,6 +735,22 @@ def curve_collisions(model, chord, obstacles, scenario, curves, refs, ik, paths,
         out: the :class:`~nurbs_env.kernels.structures.CollisionOutputs` points (B, m), segments (B, m-1), configs
             (B,) int64, hits (B,) int64, clearance (B,).
     """
+    return _curve_collisions(model[:], chord[:], obstacles[:], scenario, curves[:], refs[:], ik[:], paths[:], out[:])
+
+
+@batch_kernel
+def _curve_collisions(model_t, chord_t, obstacles_t, scenario, curves_t, refs_t, ik_t, paths_t, out_t):
+    """:func:`curve_collisions`, its structures passed as plain tuples and rebuilt here by name: numba types a
+    named tuple that Python passes in about 1.4 us, a plain tuple in its C dispatcher (a field costs nothing
+    inside compiled code)."""
+    model = ArmModel(*model_t)
+    chord = Chord(*chord_t)
+    obstacles = CylinderTables(*obstacles_t)
+    curves = Curves(*curves_t)
+    refs = ReferenceTables(*refs_t)
+    ik = ClosedForm(*ik_t)
+    paths = CollisionPaths(*paths_t)
+    out = CollisionOutputs(*out_t)
     joints, u, count, sample_index = paths.joints, paths.u, paths.count, paths.sample_index
     points, segments, configs, hits, clearance = out.points, out.segments, out.configs, out.hits, out.clearance
     obst, n_obst = obstacles.cylinders, obstacles.counts

@@ -60,6 +60,7 @@ from ._presets import batch_kernel, helper, row_kernel, scratch_kernel
 from .curve_points import (basis_functions, basis_pose, curve_pose, knot_span, span_coefficients, span_polynomials,
                            span_pose)
 from .forward_kinematics import flange_pose, flange_pose_trig, frames
+from .structures import Arm, ClosedForm, Curves, GridTables, ReferenceTables, TrackBuffers, TrackSettings
 from .wrist_ik import (G_SIZE, NearestWork, branch_solve_trig, branch_solve_wrist, nearest_solve, nearest_work,
                        quaternion_matrix, solve_pose)
 
@@ -826,7 +827,6 @@ def _rows_out(out_f, out_b, Bn, n, dof, width):
     return Rows(u, q, x, sm)
 
 
-@batch_kernel
 def track_paths(curves, refs, grids, ik, settings, arm, cap, scenario, tasks, buffers):
     """The refined joint paths of B curves, rows cut to the longest (at most ``cap`` points), each on its own
     scenario.
@@ -865,6 +865,21 @@ def track_paths(curves, refs, grids, ik, settings, arm, cap, scenario, tasks, bu
         is within half the IK's tolerances (less 1e-12), so the iterative IK stops at iteration 0 there whatever
         the rounding; at_samples (B, n, 6): the joints at the samples.
     """
+    return _track_paths(curves[:], refs[:], grids[:], ik[:], settings[:], arm[:], cap, scenario, tasks, buffers[:])
+
+
+@batch_kernel
+def _track_paths(curves_t, refs_t, grids_t, ik_t, settings_t, arm_t, cap, scenario, tasks, buffers_t):
+    """:func:`track_paths`, its structures passed as plain tuples and rebuilt here by name: numba types a
+    named tuple that Python passes in about 1.4 us, a plain tuple in its C dispatcher (a field costs nothing
+    inside compiled code)."""
+    curves = Curves(*curves_t)
+    refs = ReferenceTables(*refs_t)
+    grids = GridTables(*grids_t)
+    ik = ClosedForm(*ik_t)
+    settings = TrackSettings(*settings_t)
+    arm = Arm(*arm_t)
+    buffers = TrackBuffers(*buffers_t)
     cps, ws, degree = curves.control_points, curves.weights, curves.degree
     knots, grid_u, grid_count = refs.knots, grids.u, grids.count
     fbuf, ibuf = buffers.scratch_f, buffers.scratch_i
@@ -962,7 +977,6 @@ def _padded(rows, count, cut):
             smb[k] = False
 
 
-@batch_kernel
 def solve_on_curves(curves, refs, ik, scenario, rows, u, near):
     """(K, 6) [rad]: the closed form at the curves' poses ``(rows[k], u[k])``, each the equivalent (wrist flip,
     2 pi turns) nearest ``near[k]``: :meth:`nurbs_env.problem.PathProblem.curve_solver` as one kernel.
@@ -974,6 +988,17 @@ def solve_on_curves(curves, refs, ik, scenario, rows, u, near):
         scenario: (B,) int64 the table row of each curve (S = 1 and zeros for one scenario).
         rows: (K,) int64, u: (K,), near: (K, 6) [rad].
     """
+    return _solve_on_curves(curves[:], refs[:], ik[:], scenario, rows, u, near)
+
+
+@batch_kernel
+def _solve_on_curves(curves_t, refs_t, ik_t, scenario, rows, u, near):
+    """:func:`solve_on_curves`, its structures passed as plain tuples and rebuilt here by name: numba types a
+    named tuple that Python passes in about 1.4 us, a plain tuple in its C dispatcher (a field costs nothing
+    inside compiled code)."""
+    curves = Curves(*curves_t)
+    refs = ReferenceTables(*refs_t)
+    ik = ClosedForm(*ik_t)
     K = rows.shape[0]
     degree = curves.degree
     out = np.empty((K, 6))

@@ -49,7 +49,7 @@ from numba import prange, types
 from numba.extending import intrinsic
 
 from ._presets import batch_kernel, helper, row_kernel
-from .structures import Dynamics
+from .structures import Dynamics, ToppLimits, ToppOutputs, ToppPaths, ToppSettings
 
 __all__ = ["dynamics_constants", "inverse_dynamics", "pair_at_least", "pair_bound", "pair_enumeration", "spline_second",
            "topp_paths"]
@@ -1028,7 +1028,6 @@ def _one_path(knots, joints, stops, limits, dyn, settings, second, new, work):
     return work, G, feasible
 
 
-@batch_kernel
 def topp_paths(paths, limits, dyn, settings, out):
     """TOPP-RA of B paths (:func:`nurbs_env.time_law.topp`), in chunks of paths per ``prange`` iteration that
     share their work arrays.
@@ -1049,6 +1048,19 @@ def topp_paths(paths, limits, dyn, settings, out):
             exceeds W); new (B, refinements + 1) the points each round added (column 0: the initial grid's
             midpoints between stops, nb + 1).
     """
+    return _topp_paths(paths[:], limits[:], dyn[:], settings[:], out[:])
+
+
+@batch_kernel
+def _topp_paths(paths_t, limits_t, dyn_t, settings_t, out_t):
+    """:func:`topp_paths`, its structures passed as plain tuples and rebuilt here by name: numba types a
+    named tuple that Python passes in about 1.4 us, a plain tuple in its C dispatcher (a field costs nothing
+    inside compiled code)."""
+    paths = ToppPaths(*paths_t)
+    limits = ToppLimits(*limits_t)
+    dyn = Dynamics(*dyn_t)
+    settings = ToppSettings(*settings_t)
+    out = ToppOutputs(*out_t)
     B, m, dof = paths.joints.shape
     # the outputs as local arrays: numba's parallel loop drops a store into a field of a named tuple it captures
     out_s, out_x, out_sdd, out_times, out_length, out_feasible = out.s, out.x, out.sdd, out.times, out.length, \

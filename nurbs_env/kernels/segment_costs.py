@@ -122,14 +122,20 @@ def _row_costs(b, s, rows, tables, out):
 
 
 @batch_kernel
-def _path_costs_parallel(scenario, rows, tables, out):
+def _path_costs_parallel(scenario, rows_t, tables_t, out_t):
+    """:func:`path_costs` of many paths, its structures passed as plain tuples and rebuilt here by name: numba
+    types a named tuple that Python passes in about 1.4 us, a plain tuple in its C dispatcher."""
+    rows, tables, out = CostRows(*rows_t), CostTables(*tables_t), CostOutputs(*out_t)
     for b in prange(rows.joints.shape[0]):
         _row_costs(b, scenario[b], rows, tables, out)
 
 
 @row_kernel
-def _path_costs_serial(scenario, rows, tables, out):
-    for b in range(rows.joints.shape[0]):  # few paths: no thread-team launch (a few us, more than the work)
+def _path_costs_serial(scenario, rows_t, tables_t, out_t):
+    """:func:`_path_costs_parallel` on one thread, for few paths (no thread-team launch: a few us, more than the
+    work)."""
+    rows, tables, out = CostRows(*rows_t), CostTables(*tables_t), CostOutputs(*out_t)
+    for b in range(rows.joints.shape[0]):
         _row_costs(b, scenario[b], rows, tables, out)
 
 
@@ -163,8 +169,8 @@ def path_costs(travel_time: torch.Tensor, joints: torch.Tensor, positions: torch
                     c(within_limits.numpy()), c(max_jump.numpy()), c(collisions.numpy()))
     out = CostOutputs(values, feasible)
     if B < PARALLEL_MIN_ITEMS:
-        _path_costs_serial(scenario, rows, tables, out)
+        _path_costs_serial(scenario, rows[:], tables[:], out[:])
     else:
         match_torch_threads(B)
-        _path_costs_parallel(scenario, rows, tables, out)
+        _path_costs_parallel(scenario, rows[:], tables[:], out[:])
     return torch.from_numpy(values), torch.from_numpy(feasible)
