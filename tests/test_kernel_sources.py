@@ -129,3 +129,24 @@ def test_thread_thresholds_come_from_the_one_table():
                             if not (isinstance(g, ast.Name) and (g.id.startswith("MIN_ITEMS_")
                                                                  or g.id == "PARALLEL_MIN_ITEMS"))]
     assert calls >= 10 and not literal, (calls, literal)
+
+
+def test_kernels_called_from_python_return_no_named_tuple():
+    """A compiled function that Python calls returns arrays, numbers or plain tuples, never a named tuple: numba
+    boxes a named tuple by unpickling its class, Python code in which a pending Ctrl-C raises, and then calls
+    the NULL it got (a segfault instead of a KeyboardInterrupt). The Python wrapper builds the named tuple."""
+    compiled, called = {}, set()
+    for module, tree in _modules().items():
+        if module in NOT_KERNELS:
+            continue
+        for fn in (n for n in tree.body if isinstance(n, ast.FunctionDef)):
+            if fn.decorator_list:
+                compiled[fn.name] = (module, fn)
+            else:  # a plain Python function of the kernel modules: what it calls is called from Python
+                called |= {c.func.id for c in ast.walk(fn) if isinstance(c, ast.Call) and isinstance(c.func, ast.Name)}
+    entry = [compiled[name] for name in sorted(called & set(compiled))]
+    assert any(fn.name == "_track_paths" for _, fn in entry)  # the walk finds the Python-facing kernels
+    bad = [f"{module}:{fn.name} line {node.lineno}" for module, fn in entry for node in ast.walk(fn)
+           if isinstance(node, ast.Return) and isinstance(node.value, ast.Call)
+           and isinstance(node.value.func, ast.Name) and node.value.func.id[:1].isupper()]
+    assert not bad, f"kernels called from Python that return a named tuple: {bad}"

@@ -865,7 +865,8 @@ def track_paths(curves, refs, grids, ik, settings, arm, cap, scenario, tasks, bu
         is within half the IK's tolerances (less 1e-12), so the iterative IK stops at iteration 0 there whatever
         the rounding; at_samples (B, n, 6): the joints at the samples.
     """
-    return _track_paths(curves[:], refs[:], grids[:], ik[:], settings[:], arm[:], cap, scenario, tasks, buffers[:])
+    return TrackedPaths(*_track_paths(curves[:], refs[:], grids[:], ik[:], settings[:], arm[:], cap, scenario, tasks,
+                                      buffers[:]))
 
 
 @batch_kernel
@@ -938,8 +939,10 @@ def _track_paths(curves_t, refs_t, grids_t, ik_t, settings_t, arm_t, cap, scenar
         width = max(width, out.count[b])
     cut = _rows_out(buffers.out_f, buffers.out_b, Bn, n, dof, width)
     _padded(rows, out.count, cut)
-    return TrackedPaths(cut.u, cut.q, cut.x, cut.self_motion, out.count, out.sample_index, out.within, out.max_jump,
-                        out.sample_poses, out.passed, out.at_samples)
+    # a plain tuple, made a TrackedPaths in Python: numba boxes a named tuple by unpickling its class, Python code
+    # where a pending signal raises, and then calls the NULL it got (a segfault on Ctrl-C)
+    return (cut.u, cut.q, cut.x, cut.self_motion, out.count, out.sample_index, out.within, out.max_jump,
+            out.sample_poses, out.passed, out.at_samples)
 
 
 @batch_kernel
