@@ -150,3 +150,20 @@ def test_kernels_called_from_python_return_no_named_tuple():
            if isinstance(node, ast.Return) and isinstance(node.value, ast.Call)
            and isinstance(node.value.func, ast.Name) and node.value.func.id[:1].isupper()]
     assert not bad, f"kernels called from Python that return a named tuple: {bad}"
+
+
+def test_clearance_per_configuration_functions_keep_no_reference_counts():
+    """The arm clearance's functions run once per configuration, pair or chord point are scratch kernels (as row
+    kernels, counting references to their arrays made the collision stage a quarter slower), and the path kernel
+    hands them whole arrays and an index rather than a view per configuration (a view costs its caller two
+    counts)."""
+    functions = {n.name: n for n in ast.walk(_modules()["arm_clearance.py"]) if isinstance(n, ast.FunctionDef)}
+    per_item = ["_origins", "_bounds", "_bounds_many", "_bisect_many", "_repeats", "_solve", "_samples_hit",
+                "_index_ok"]
+    presets = {name: _decorator_name(functions[name].decorator_list[0]) for name in per_item}
+    assert presets == dict.fromkeys(per_item, "scratch_kernel")
+    calls = [c for c in ast.walk(functions["_one_path"])
+             if isinstance(c, ast.Call) and getattr(c.func, "id", "") in ("_origins", "_bounds", "_repeats")]
+    assert len(calls) >= 5  # the walk finds the calls
+    views = [f"line {c.lineno}" for c in calls if any(isinstance(a, ast.Subscript) for a in c.args)]
+    assert not views, f"_one_path passes a view per configuration: {views}"

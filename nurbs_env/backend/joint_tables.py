@@ -65,10 +65,14 @@ class ScenarioTables(NamedTuple):
             (S, K), via_joints (S, K, dof) [rad], branch (S,) int64 closed-form branch, -1 for none.
         grids: the :class:`~nurbs_env.kernels.structures.GridTables`: u, side (int64), sample (bool) (S, G) the
             tracking grids (:class:`TrackingGrid`), row s padded after ``count[s]`` points; count (S,) int64.
+        longest_grid: the most grid points of a scenario, ``max(count)``.
+        samples: the samples n of every scenario's grid.
     """
 
     references: ReferenceTables
     grids: GridTables
+    longest_grid: int
+    samples: int
 
     @classmethod
     def stack(cls, knots: list[Tensor], grids: list[TrackingGrid], u_via: list[Tensor], via_joints: list[Tensor],
@@ -86,6 +90,7 @@ class ScenarioTables(NamedTuple):
         samples = {int(g.is_sample.sum()) for g in grids}
         if len(samples) != 1:
             raise ValueError(f"every scenario must have the same number of samples; got {sorted(samples)}")
+        (n,) = samples
         count = np.array([g.u.shape[0] for g in grids], dtype=np.int64)
         G = int(count.max())
         grid_u, grid_side, grid_sample = np.zeros((S, G)), np.zeros((S, G), np.int64), np.zeros((S, G), np.bool_)
@@ -95,7 +100,7 @@ class ScenarioTables(NamedTuple):
         as64 = lambda xs: np.ascontiguousarray(torch.stack([x.detach().cpu() for x in xs]).to(torch.float64).numpy())  # noqa: E731
         branch = np.array([-1 if b is None else int(b) for b in branches], dtype=np.int64)
         return cls(ReferenceTables(as64(knots), as64(u_via), as64(via_joints), branch),
-                   GridTables(grid_u, grid_side, grid_sample, count))
+                   GridTables(grid_u, grid_side, grid_sample, count), G, n)
 
 
 def compiled_joint_path(
@@ -169,9 +174,7 @@ def tabled_joint_path(robot, control_points: Tensor, weights: Tensor, degree: in
     curves = KernelCurves(np.ascontiguousarray(control_points.detach().numpy()),
                           np.ascontiguousarray(weights.detach().numpy()), int(degree))
     scenario = np.ascontiguousarray(scenario, dtype=np.int64)
-    grids = tables.grids
-    n0 = int(grids.count.max())
-    n = int(grids.sample[0, : grids.count[0]].sum())
+    grids, n0, n = tables.grids, tables.longest_grid, tables.samples
     settings = _settings(float(max_step), float(pos_tol), float(rot_tol))
     B, dof = curves.weights.shape[0], arm["arm"].rot.shape[0]
     tasks = min(match_torch_threads(B, MIN_ITEMS_JOINT_PATH), B)

@@ -33,14 +33,18 @@ def row_kernel(function):
 def scratch_kernel(function):
     """A serial kernel that allocates nothing (its work arrays come from its caller) and keeps no reference counts
     (numba's ``_nrt=False``): the per-point and per-path functions of the joint tracking, the closed form, the
-    curve points and the forward kinematics, called in the innermost loops of the parallel kernels.
+    curve points and the forward kinematics, and the per-configuration functions of the arm clearance, called in
+    the innermost loops of the parallel kernels. A row kernel that calls one in a loop passes whole arrays and an
+    index rather than a view per item, since each view costs the caller a reference count and its release.
 
     Why the private flag: numba counts references to every array a function holds or hands on (a view per
     point to the function called in a loop, say), by atomic operations on the arrays' shared headers; in these
     functions, which touch a few numbers per array, the counts cost about as much as the arithmetic and make the
     threads contend on the shared inputs. Measured without the flag (the same kernels otherwise; paper
     scenarios, batches 1 to 1,024, one thread, the least CPU time of many calls in alternating processes): the
-    joint-path stage takes 7-13 % more, a whole ``PathProblem.evaluate`` 5-10 % more. Without the runtime a
+    joint-path stage takes 7-13 % more, a whole ``PathProblem.evaluate`` 5-10 % more; with the arm clearance's
+    per-configuration functions as row kernels (each configuration's origins and bounds passed as views), the
+    collision stage took 25 % more and ``evaluate`` on ``paper-obstacle`` 10 % more. Without the runtime a
     function cannot allocate (numba refuses to compile it), which keeps the rule "no allocation per point"
     checked by the compiler. ``tests/test_kernels.py`` shows the counts in the loop of a small kernel of this
     kind compiled with the runtime, and none with this preset."""

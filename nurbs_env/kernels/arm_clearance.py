@@ -34,7 +34,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from ._presets import batch_kernel, row_kernel
+from ._presets import batch_kernel, helper, row_kernel, scratch_kernel
 from .joint_tracking import Curve, CurveIK, _nearest_equivalent, _solve_at
 from .structures import (
     ArmModel, Chord, ClosedForm, CollisionOutputs, CollisionPaths, Curves, CylinderTables, MotionOutputs,
@@ -86,21 +86,19 @@ class PathWork(NamedTuple):
     cfg: np.ndarray  #: (3, m) per configuration the upper bound, per motion the Lipschitz bound and least found
     fb: np.ndarray  #: (12, cap) the stretches (two generations of start and bounds at both ends; 10, 11: results)
     ib: np.ndarray  #: (2, cap) int64 each stretch's motion (two generations)
-    R: np.ndarray  #: (k + 1, 3, 3) one configuration's frames
-    p: np.ndarray  #: (k + 1, 3) [m] its origins
-    qm: np.ndarray  #: (k,) [rad] a stretch's midpoint
+    qm: np.ndarray  #: (1, k) [rad] a stretch's midpoint
     mids: np.ndarray  #: (cap, k + 1, 3) [m] the stretches' midpoints' origins
     sel: np.ndarray  #: (max(m, cap),) int64 the configurations to bisect
     bw: BoundsWork  #: for max(m, cap) configurations
 
 
-@row_kernel
+@helper
 def _norm2(x, y):
     v = x * x + y * y
     return math.sqrt(v if v > _TINY else _TINY)
 
 
-@row_kernel
+@helper
 def _sdf(px, py, pz, r, hz):
     """Signed distance of a point relative to a cylinder's centre (collision._sdf)."""
     radial = _norm2(px, py) - r
@@ -111,7 +109,7 @@ def _sdf(px, py, pz, r, hz):
     return inside + _norm2(max(radial, 0.0), max(axial, 0.0))
 
 
-@row_kernel
+@helper
 def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
     """(exact, upper, lower) of one segment and cylinder (collision._closed_form)."""
     k1 = dx * dx + dy * dy
@@ -133,11 +131,14 @@ def _closed_form(ax, ay, az, dx, dy, dz, r, hz):
     return exact, upper, lower
 
 
-@row_kernel
-def _origins(rot, trans, q, R, p):
-    """The joint origins p (k+1, 3) of :func:`nurbs_env.kernels.forward_kinematics.frames` (the same operations
-    in the same order, so the same bits), with the rotations kept in registers (R unused). Joint j's origin
-    does not depend on q[j], so the last joint's rotation is not computed (its angle moves no origin)."""
+@scratch_kernel
+def _origins(rot, trans, configs, i, origins, slot):
+    """The joint origins ``origins[slot]`` (k+1, 3) of configuration ``configs[i]`` (k,) [rad] (configs (n, k),
+    origins (N, k+1, 3)): :func:`nurbs_env.kernels.forward_kinematics.frames`'s (the same operations in the same
+    order, so the same bits), with the rotations kept in registers. Joint j's origin does not depend on q[j], so
+    the last joint's rotation is not computed (its angle moves no origin). Rows are addressed by index, not
+    passed as views: a view costs its caller two reference counts."""
+    q, p = configs[i], origins[slot]
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     px, py, pz = 0.0, 0.0, 0.0
     p[0, 0], p[0, 1], p[0, 2] = 0.0, 0.0, 0.0
@@ -167,14 +168,15 @@ def _origins(rot, trans, q, R, p):
         r20, r21, r22 = c * m20 + s * m21, -s * m20 + c * m21, m22
 
 
-@row_kernel
-def _bounds(p, model, obstacles):
+@scratch_kernel
+def _bounds(origins, j, model, obstacles):
     """(lower, upper, open) of a configuration's clearance by the closed form alone (ArmObstacleModel._bounds with
-    nothing bisected, then the minimum over obstacles), joint origins p (k+1, 3): ``upper`` is the torch code's
+    nothing bisected, then the minimum over obstacles), joint origins ``origins[j]`` (k+1, 3): ``upper`` is the torch code's
     pruning threshold's term, ``open`` the least lower bound of a pair the closed form does not decide (+inf:
     none); model: :class:`~nurbs_env.kernels.structures.ArmModel`, obstacles: :class:`Obstacles`.
     :func:`_bounds_many` gives the bounds exact below a threshold."""
     links, end_point, obst, radius = model.links, model.end_point, obstacles.cylinders, obstacles.radius
+    p = origins[j]
     L = links.shape[0]
     M = obst.shape[0]
     k = p.shape[0] - 1
@@ -205,7 +207,7 @@ def _bounds(p, model, obstacles):
     return lo_all, up_all, open_lo
 
 
-@row_kernel
+@scratch_kernel
 def _bisect_many(pair, n, iterations, t):
     """Minimisers in [0, 1] of the signed distance along a + t d of n pairs (collision._bisect), t (>= n,) out;
     pair (>= n, 10): ax, ay, az, dx, dy, dz, r, hz, k0 = ax dx + ay dy, k1 = dx^2 + dy^2. Each pair takes the
@@ -242,7 +244,7 @@ def _bounds_work(n, L, M):
     return BoundsWork(np.empty((2, n, M)), np.empty((P, 10)), np.empty((P, 2), np.int64), np.empty(P))
 
 
-@row_kernel
+@scratch_kernel
 def _bounds_many(pts, sel, n, model, obstacles, below, lo_out, up_out, bw):
     """:func:`_bounds` (lower, upper; exact below ``below``) of the n configurations ``pts[sel[i]]`` (joint origins
     (k+1, 3) each) into lo_out[i], up_out[i], the bisections of all of them run together (:func:`_bisect_many`).
@@ -309,22 +311,25 @@ def _bounds_many(pts, sel, n, model, obstacles, below, lo_out, up_out, bw):
         up_out[i] = up_all
 
 
-@row_kernel
-def _equal(a, b):
-    for j in range(a.shape[0]):
-        if a[j] != b[j]:
+@scratch_kernel
+def _repeats(q, j):
+    """Whether configuration q[j] equals q[j - 1] (q (m, k); False for j = 0)."""
+    if j == 0:
+        return False
+    for i in range(q.shape[1]):
+        if q[j, i] != q[j - 1, i]:
             return False
     return True
 
 
-@row_kernel
+@helper
 def _tol(best, tol, rtol):
     """The accuracy [m] of a path's minimum whose least clearance found is ``best`` (ArmObstacleModel.accuracy):
     ``tol``, or ``rtol`` times the depth where that is larger."""
     return max(tol, best * -rtol)
 
 
-@row_kernel
+@helper
 def _flag(low, high, found_k, best, tol, graze):
     gap = high - low
     open_sign = (low < 0.0) and (found_k >= 0.0) and (gap > graze)
@@ -338,8 +343,7 @@ def _workspace(m, k, cap, L, M):
     stretches, L links and M obstacles."""
     c = max(m, cap)
     return PathWork(origins=np.empty((m, k + 1, 3)), cfg=np.empty((3, m)), fb=np.empty((12, cap)),
-                    ib=np.empty((2, cap), np.int64), R=np.empty((k + 1, 3, 3)), p=np.empty((k + 1, 3)),
-                    qm=np.empty(k), mids=np.empty((cap, k + 1, 3)), sel=np.empty(c, np.int64),
+                    ib=np.empty((2, cap), np.int64), qm=np.empty((1, k)), mids=np.empty((cap, k + 1, 3)), sel=np.empty(c, np.int64),
                     bw=_bounds_work(c, L, M))
 
 
@@ -363,24 +367,24 @@ def _one_path(model, obstacles, q, known, points, segments, work):
     rot, trans, links, reach, radius = model.rot, model.trans, model.links, model.reach, obstacles.radius
     tol, rtol, graze, max_depth = model.tol, model.rtol, model.graze, model.max_depth
     m, k = q.shape
-    origins, cfg, fb, ib, R, p, qm, mids, sel, bw = work.origins, work.cfg, work.fb, work.ib, work.R, work.p, \
-        work.qm, work.mids, work.sel, work.bw
+    origins, cfg, fb, ib, qm, mids, sel, bw = work.origins, work.cfg, work.fb, work.ib, work.qm, work.mids, \
+        work.sel, work.bw
     upper, lip, found = cfg[0], cfg[1], cfg[2]
     lower = points
     # the pruning threshold: the path's least closed-form upper bound, at least 0; a configuration equal to the
     # one before (the rows' padding, self-motions of the wrist) is copied
     thr = _INF
     for j in range(m):
-        if j > 0 and _equal(q[j], q[j - 1]):
+        if _repeats(q, j):
             continue
-        _origins(rot, trans, q[j], R, origins[j])
-        lower[j], upper[j], found[j] = _bounds(origins[j], model, obstacles)
+        _origins(rot, trans, q, j, origins, j)
+        lower[j], upper[j], found[j] = _bounds(origins, j, model, obstacles)
         thr = min(thr, upper[j])
     thr = max(thr, 0.0)
     cut = thr + radius
     n = 0
     for j in range(m):
-        if not (j > 0 and _equal(q[j], q[j - 1])) and found[j] < cut:  # a pair the closed form leaves open lies
+        if not _repeats(q, j) and found[j] < cut:  # a pair the closed form leaves open lies
             sel[n] = j  # below the threshold: bisected
             n += 1
     if n > 0:
@@ -388,7 +392,7 @@ def _one_path(model, obstacles, q, known, points, segments, work):
         for i in range(n):
             lower[sel[i]], upper[sel[i]] = fb[10, i], fb[11, i]
     for j in range(1, m):
-        if _equal(q[j], q[j - 1]):
+        if _repeats(q, j):
             lower[j], upper[j] = lower[j - 1], upper[j - 1]
     count = m
     F = m - 1
@@ -432,8 +436,8 @@ def _one_path(model, obstacles, q, known, points, segments, work):
             f = ib[ic, s]
             tm = fb[cur, s] + width
             for j in range(k):
-                qm[j] = q[f, j] + tm * (q[f + 1, j] - q[f, j])
-            _origins(rot, trans, qm, R, mids[s])
+                qm[0, j] = q[f, j] + tm * (q[f + 1, j] - q[f, j])
+            _origins(rot, trans, qm, 0, mids, s)
         for s in range(S):
             sel[s] = s
         _bounds_many(mids, sel, S, model, obstacles, below, fb[10], fb[11], bw)
@@ -541,7 +545,7 @@ def samples_in_collision(points, segments, sample_index, hit):
     return -1
 
 
-@row_kernel
+@scratch_kernel
 def _solve(curve, ik, u, near, pose, scratch, q, out):
     """out (6,): the curve's (:class:`~nurbs_env.kernels.joint_tracking.Curve`) closed-form IK
     (:class:`~nurbs_env.kernels.joint_tracking.CurveIK`) at u, the equivalent nearest ``near``
@@ -679,7 +683,7 @@ def _chord_refinement(model, chord, obstacles, curve, ik, row, work):
     return inserted
 
 
-@row_kernel
+@scratch_kernel
 def _index_ok(s, m):
     n = s.shape[0]
     if s[0] != 0 or s[n - 1] > m - 1:
@@ -690,7 +694,7 @@ def _index_ok(s, m):
     return True
 
 
-@row_kernel
+@scratch_kernel
 def _samples_hit(points, segments, s):
     """Samples in collision of one path (collision.samples_in_collision's rule), index s checked."""
     m = points.shape[0]
