@@ -171,8 +171,8 @@ def _origins(rot, trans, configs, i, origins, slot):
 @scratch_kernel
 def _bounds(origins, j, model, obstacles):
     """(lower, upper, open) of a configuration's clearance by the closed form alone (ArmObstacleModel._bounds with
-    nothing bisected, then the minimum over obstacles), joint origins ``origins[j]`` (k+1, 3): ``upper`` is the torch code's
-    pruning threshold's term, ``open`` the least lower bound of a pair the closed form does not decide (+inf:
+    nothing bisected, then the minimum over obstacles), joint origins ``origins[j]`` (k+1, 3): ``upper`` is the
+    torch code's pruning threshold's term, ``open`` the least lower bound of a pair the closed form does not decide (+inf:
     none); model: :class:`~nurbs_env.kernels.structures.ArmModel`, obstacles: :class:`Obstacles`.
     :func:`_bounds_many` gives the bounds exact below a threshold."""
     links, end_point, obst, radius = model.links, model.end_point, obstacles.cylinders, obstacles.radius
@@ -343,8 +343,8 @@ def _workspace(m, k, cap, L, M):
     stretches, L links and M obstacles."""
     c = max(m, cap)
     return PathWork(origins=np.empty((m, k + 1, 3)), cfg=np.empty((3, m)), fb=np.empty((12, cap)),
-                    ib=np.empty((2, cap), np.int64), qm=np.empty((1, k)), mids=np.empty((cap, k + 1, 3)), sel=np.empty(c, np.int64),
-                    bw=_bounds_work(c, L, M))
+                    ib=np.empty((2, cap), np.int64), qm=np.empty((1, k)), mids=np.empty((cap, k + 1, 3)),
+                    sel=np.empty(c, np.int64), bw=_bounds_work(c, L, M))
 
 
 @row_kernel
