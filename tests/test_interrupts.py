@@ -22,6 +22,7 @@ from nurbs_env import PathProblem, scenarios
 from nurbs_env._interrupts import interrupt_in, keeps_interrupts
 from nurbs_env.study import compare
 from nurbs_env.study.runner import run_study
+from nurbs_env.study.runs import run_safely
 from nurbs_env.study.store import StudyStore
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -164,6 +165,50 @@ def test_sigint_at_20_moments_of_an_in_process_study_stores_no_failed_run(tmp_pa
     store, specs = _open(out)
     assert run_study(store, specs).complete
     _same(_records(out), uninterrupted)
+
+
+class _DroppedInterrupt:
+    """Ctrl-C while Python runs this object's ``__del__``: Python cannot propagate the ``KeyboardInterrupt``
+    from there and drops it (as from a weakref callback or a garbage-collector callback)."""
+
+    def __del__(self):
+        signal.raise_signal(signal.SIGINT)
+
+
+def test_a_ctrl_c_that_python_drops_still_stops_the_study_at_the_next_run(tmp_path, capfd):
+    store, specs = _open(tmp_path / "study")
+    calls, hook = [], sys.unraisablehook
+
+    def run_fn(spec):
+        calls.append(spec.key)
+        if len(calls) == 1:
+            _DroppedInterrupt()  # collected at once, its KeyboardInterrupt dropped
+        return run_safely(spec)
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(store, specs, run_fn=run_fn)
+    assert len(calls) == 1 and [r["status"] for r in store.records()] == ["ok"]  # the run itself finished
+    assert "Exception ignored" not in capfd.readouterr().err
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert sys.unraisablehook is hook
+    store, specs = _open(tmp_path / "study")
+    outcome = run_study(store, specs)
+    assert outcome.complete and len(outcome.skipped) == 1
+
+
+def test_the_study_keeps_a_sigint_handler_it_did_not_install(tmp_path):
+    store, specs = _open(tmp_path / "study")
+    seen = []
+    mine = lambda signum, frame: seen.append(signum)  # noqa: E731
+    signal.signal(signal.SIGINT, mine)
+
+    def run_fn(spec):
+        signal.raise_signal(signal.SIGINT)
+        assert signal.getsignal(signal.SIGINT) is mine
+        return run_safely(spec)
+
+    assert run_study(store, specs, run_fn=run_fn, max_runs=2).executed and seen == [signal.SIGINT] * 2
+    assert signal.getsignal(signal.SIGINT) is mine
 
 
 def _env() -> dict:

@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from .._interrupts import noticing_interrupts, raise_if_interrupted
 from .._untrusted import escape_controls
 from .executors import Executor, LocalExecutor
 from .runs import RunSpec, build_problem, run_safely
@@ -60,6 +61,10 @@ def run_study(store: StudyStore, specs: Sequence[RunSpec], *, executor: Executor
 
     Returns:
         A :class:`StudyProgress`.
+
+    Raises:
+        KeyboardInterrupt: Ctrl-C during the study (the runs finished before it are stored), also one that
+            Python dropped where it landed (:func:`~nurbs_env._interrupts.noticing_interrupts`).
     """
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
@@ -85,9 +90,11 @@ def run_study(store: StudyStore, specs: Sequence[RunSpec], *, executor: Executor
 
         bar = tqdm(total=len(specs), initial=len(outcome.skipped), unit="run", desc="runs", dynamic_ncols=True)
     try:
-        busy = _execute(store, pending, executor, run_fn, outcome, budget, done, bar, on_record, wait=False)
-        for spec in busy:  # one at a time: never wait for a lock while holding another
-            _execute(store, [spec], executor, run_fn, outcome, budget, done, bar, on_record, wait=True)
+        with noticing_interrupts():
+            busy = _execute(store, pending, executor, run_fn, outcome, budget, done, bar, on_record, wait=False)
+            for spec in busy:  # one at a time: never wait for a lock while holding another
+                _execute(store, [spec], executor, run_fn, outcome, budget, done, bar, on_record, wait=True)
+            raise_if_interrupted()
     finally:
         if bar is not None:
             bar.close()
@@ -104,6 +111,7 @@ def _execute(store, specs, executor, run_fn, outcome, budget, done, bar, on_reco
 
     def claimed() -> Iterator[RunSpec]:
         for spec in specs:
+            raise_if_interrupted()
             if budget[0] <= 0:
                 return
             lock = store.claim(spec.key, wait=wait)
@@ -135,6 +143,7 @@ def _execute(store, specs, executor, run_fn, outcome, budget, done, bar, on_reco
                 bar.set_postfix_str(f"{spec.key}: {_short(record)}")
             if on_record is not None:
                 on_record(record)
+            raise_if_interrupted()
     finally:
         for lock in locks.values():
             lock.release()
