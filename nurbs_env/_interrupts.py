@@ -28,7 +28,7 @@ from typing import TypeVar
 
 F = TypeVar("F", bound=Callable)
 
-_noticed = [0]  # SIGINTs received by the handler of noticing_interrupts, cleared when a block starts
+_noticed = [0]  # SIGINTs received by the handler of noticing_interrupts; zero outside its block
 
 
 def interrupt_in(exc: BaseException | None) -> KeyboardInterrupt | None:
@@ -102,6 +102,7 @@ def noticing_interrupts() -> Iterator[None]:
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
         sys.unraisablehook = previous_hook
+        _noticed[0] = 0
 
 
 def raise_if_interrupted() -> None:

@@ -19,7 +19,7 @@ import pytest
 import torch
 
 from nurbs_env import PathProblem, scenarios
-from nurbs_env._interrupts import interrupt_in, keeps_interrupts
+from nurbs_env._interrupts import interrupt_in, keeps_interrupts, raise_if_interrupted
 from nurbs_env.study import compare
 from nurbs_env.study.runner import run_study
 from nurbs_env.study.runs import run_safely
@@ -191,6 +191,7 @@ def test_a_ctrl_c_that_python_drops_still_stops_the_study_at_the_next_run(tmp_pa
     assert "Exception ignored" not in capfd.readouterr().err
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     assert sys.unraisablehook is hook
+    raise_if_interrupted()  # the interrupt belonged to that study: nothing left to raise after it
     store, specs = _open(tmp_path / "study")
     outcome = run_study(store, specs)
     assert outcome.complete and len(outcome.skipped) == 1
